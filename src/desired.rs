@@ -1,0 +1,57 @@
+//! The desired trajectory as the controller sees it: splines through the prerecorded
+//! samples of p_ed (17) and Θ_d (19), giving p_ed, ṗ_ed, Θ_d, Θ̇_d at any t (Remark 3).
+//!
+//! Before the first sample and after the last one the trajectory holds: the end value,
+//! zero derivative (a plan never extrapolates a cubic). Never touches: I/O.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::control::Desired;
+use crate::spline::{CubicSpline, SplineError};
+
+/// One prerecorded desired sample.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DesiredSample {
+    pub time_secs: f64,
+    pub p_ed: Vector3<f64>,
+    pub theta_d: Vector3<f64>,
+}
+
+/// Splines of p_ed (3) and Θ_d (3) in one 6-dimensional spline.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DesiredTrajectory {
+    pub spline: CubicSpline,
+}
+
+impl DesiredTrajectory {
+    pub fn fit(samples: &[DesiredSample]) -> Result<Self, SplineError> {
+        let times: Vec<f64> = samples.iter().map(|s| s.time_secs).collect();
+        let values: Vec<Vec<f64>> = samples
+            .iter()
+            .map(|s| vec![s.p_ed.x, s.p_ed.y, s.p_ed.z, s.theta_d.x, s.theta_d.y, s.theta_d.z])
+            .collect();
+        Ok(Self { spline: CubicSpline::fit(&times, &values)? })
+    }
+
+    pub fn start(&self) -> f64 {
+        self.spline.start()
+    }
+
+    pub fn end(&self) -> f64 {
+        self.spline.end()
+    }
+
+    /// p_ed, ṗ_ed, Θ_d, Θ̇_d at `t` (held outside the sampled interval).
+    pub fn at(&self, t: f64) -> Desired {
+        let inside = t >= self.start() && t <= self.end();
+        let p = self.spline.eval(t.clamp(self.start(), self.end()));
+        let d = |i: usize| if inside { p.d1[i] } else { 0.0 };
+        Desired {
+            p_ed: Vector3::new(p.value[0], p.value[1], p.value[2]),
+            p_ed_dot: Vector3::new(d(0), d(1), d(2)),
+            theta_d: Vector3::new(p.value[3], p.value[4], p.value[5]),
+            theta_d_dot: Vector3::new(d(3), d(4), d(5)),
+        }
+    }
+}

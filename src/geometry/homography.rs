@@ -1,0 +1,322 @@
+//! Homographies between the reference image and a current (or desired) image, (10)–(15):
+//! estimation of the projective G from point correspondences, the Euclidean
+//! H = A⁻¹ G A, the depth ratios α_i, the decomposition H = R̄ + x̄_h n*ᵀ into every
+//! physically valid solution, and the choice of one of them.
+//!
+//! Owns: pure linear algebra on correspondences. Never touches: I/O, OpenCV, AprilTag, Rerun.
+//!
+//! Direction convention: p_i ∝ G p_i* (reference → current), as in (15).
+
+use nalgebra::{DMatrix, Matrix3, Point2, Rotation3, Unit, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::so3;
+use crate::camera::Intrinsics;
+
+/// Why a homography could not be computed.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum HomographyError {
+    #[error("need at least 4 correspondences, got {0}")]
+    TooFewPoints(usize),
+    #[error("reference and current point lists differ in length ({reference} vs {current})")]
+    LengthMismatch { reference: usize, current: usize },
+    #[error("a point coordinate is not finite")]
+    NotFinite,
+    #[error("the points are degenerate (collinear or coincident): no unique homography")]
+    Degenerate,
+}
+
+/// Hartley normalization: translate to the centroid, scale to a mean distance of √2.
+fn hartley(points: &[Point2<f64>]) -> Option<Matrix3<f64>> {
+    let n = points.len() as f64;
+    let c = points.iter().fold(nalgebra::Vector2::zeros(), |a, p| a + p.coords) / n;
+    let mean_d = points.iter().map(|p| (p.coords - c).norm()).sum::<f64>() / n;
+    if !(mean_d > 1e-12) {
+        return None;
+    }
+    let s = std::f64::consts::SQRT_2 / mean_d;
+    Some(Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0))
+}
+
+fn apply(t: &Matrix3<f64>, p: &Point2<f64>) -> Point2<f64> {
+    let q = t * Vector3::new(p.x, p.y, 1.0);
+    Point2::new(q.x / q.z, q.y / q.z)
+}
+
+/// The projective homography G with p_i ∝ G p_i* (15), from n ≥ 4 correspondences,
+/// by the Hartley-normalized DLT (least squares in the algebraic error beyond 4 points).
+/// Equivalent to OpenCV's `findHomography(reference, current, method = 0)` up to scale;
+/// returned with ‖G‖_F = 1 and g33 ≥ 0.
+pub fn estimate(reference: &[Point2<f64>], current: &[Point2<f64>]) -> Result<Matrix3<f64>, HomographyError> {
+    if reference.len() != current.len() {
+        return Err(HomographyError::LengthMismatch { reference: reference.len(), current: current.len() });
+    }
+    let n = reference.len();
+    if n < 4 {
+        return Err(HomographyError::TooFewPoints(n));
+    }
+    if reference.iter().chain(current).any(|p| !(p.x.is_finite() && p.y.is_finite())) {
+        return Err(HomographyError::NotFinite);
+    }
+    let tr = hartley(reference).ok_or(HomographyError::Degenerate)?;
+    let tc = hartley(current).ok_or(HomographyError::Degenerate)?;
+    let rows = (2 * n).max(9);
+    let mut a = DMatrix::<f64>::zeros(rows, 9);
+    for i in 0..n {
+        let p = apply(&tr, &reference[i]);
+        let q = apply(&tc, &current[i]);
+        let (x, y, u, v) = (p.x, p.y, q.x, q.y);
+        // q × (G p) = 0, two independent rows per point.
+        let r0 = [0.0, 0.0, 0.0, -x, -y, -1.0, v * x, v * y, v];
+        let r1 = [x, y, 1.0, 0.0, 0.0, 0.0, -u * x, -u * y, -u];
+        for j in 0..9 {
+            a[(2 * i, j)] = r0[j];
+            a[(2 * i + 1, j)] = r1[j];
+        }
+    }
+    let svd = a.svd(false, true);
+    let vt = svd.v_t.ok_or(HomographyError::Degenerate)?;
+    let sv = &svd.singular_values;
+    let mut order: Vec<usize> = (0..sv.len()).collect();
+    order.sort_by(|&i, &j| sv[i].total_cmp(&sv[j]));
+    let (smallest, second) = (sv[order[0]], sv[order[1]]);
+    // A second (near-)null vector means the 8 constraints do not pin G down.
+    if second <= 1e-10 * sv[order[sv.len() - 1]] || !(smallest.is_finite()) {
+        return Err(HomographyError::Degenerate);
+    }
+    let h = vt.row(order[0]);
+    let gn = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
+    let tc_inv = tc.try_inverse().ok_or(HomographyError::Degenerate)?;
+    let mut g = tc_inv * gn * tr;
+    let norm = g.norm();
+    if !(norm > 0.0) || !norm.is_finite() {
+        return Err(HomographyError::Degenerate);
+    }
+    g /= norm;
+    if g[(2, 2)] < 0.0 {
+        g = -g;
+    }
+    Ok(g)
+}
+
+/// The Euclidean homography H = A⁻¹ G A of (15), scaled so that its middle singular value
+/// is 1 (then H = R̄ + x̄_h n*ᵀ exactly, (10)) and signed so that the depth ratios
+/// α_i = z_i*/z_i are positive for the given reference points (normalized coordinates).
+pub fn euclidean(g: &Matrix3<f64>, camera: &Intrinsics, reference_normalized: &[Vector3<f64>]) -> Result<Matrix3<f64>, HomographyError> {
+    let h = camera.inverse() * g * camera.matrix();
+    let sv = h.svd(false, false).singular_values;
+    let mut s: Vec<f64> = sv.iter().copied().collect();
+    s.sort_by(|a, b| b.total_cmp(a));
+    if !(s[1] > 0.0) || !s[1].is_finite() {
+        return Err(HomographyError::Degenerate);
+    }
+    let mut h = h / s[1];
+    // Third row of H m* is 1/α_i (10): make it positive on average.
+    let sum: f64 = reference_normalized.iter().map(|m| (h * m).z).sum();
+    if sum < 0.0 {
+        h = -h;
+    }
+    Ok(h)
+}
+
+/// Depth ratios α_i = z_i*/z_i (10): m_i = α_i H m_i*, so α_i = 1 / (e3ᵀ H m_i*).
+pub fn depth_ratios(h: &Matrix3<f64>, reference_normalized: &[Vector3<f64>]) -> Vec<f64> {
+    reference_normalized.iter().map(|m| 1.0 / (h * m).z).collect()
+}
+
+/// One physically valid decomposition of H = R̄ + x̄_h n*ᵀ (10).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Candidate {
+    /// R̄ (fixed camera: R R*ᵀ (5); camera-in-hand: R of (40)).
+    pub rotation: Rotation3<f64>,
+    /// x̄_h = x̄_f / d* (12) (camera-in-hand: x_h (42)).
+    pub translation_over_depth: Vector3<f64>,
+    /// n*, the unit normal of π* in the reference camera frame, with n*ᵀ m̄* = d* > 0 (2).
+    pub normal: Unit<Vector3<f64>>,
+}
+
+/// Decomposes a normalized Euclidean homography (middle singular value 1) into every
+/// solution (R̄, x̄_h, n*) with all reference points in front of the plane's camera
+/// (n*ᵀ m_i* > 0). Mirrors the SVD construction of Faugeras as written by Ma, Soatto,
+/// Košecká and Sastry (An Invitation to 3-D Vision, §5.3): two solutions in general, one
+/// when H is a pure rotation (then x̄_h = 0 and n* is not observable: `fallback_normal`
+/// is returned in its place).
+pub fn decompose(h: &Matrix3<f64>, reference_normalized: &[Vector3<f64>], fallback_normal: Unit<Vector3<f64>>) -> Vec<Candidate> {
+    let hth = h.transpose() * h;
+    let eig = hth.symmetric_eigen();
+    let mut idx = [0usize, 1, 2];
+    idx.sort_by(|&i, &j| eig.eigenvalues[j].total_cmp(&eig.eigenvalues[i]));
+    let s1 = eig.eigenvalues[idx[0]].max(0.0);
+    let s3 = eig.eigenvalues[idx[2]].max(0.0);
+    let v1: Vector3<f64> = eig.eigenvectors.column(idx[0]).into_owned();
+    let v2: Vector3<f64> = eig.eigenvectors.column(idx[1]).into_owned();
+    let v3: Vector3<f64> = eig.eigenvectors.column(idx[2]).into_owned();
+
+    if s1 - s3 < 1e-12 {
+        // Pure rotation (x̄_h = 0): H itself is R̄.
+        let r = so3::nearest_rotation(h);
+        return vec![Candidate { rotation: r, translation_over_depth: Vector3::zeros(), normal: fallback_normal }];
+    }
+    let a = (1.0 - s3).max(0.0).sqrt();
+    let b = (s1 - 1.0).max(0.0).sqrt();
+    let c = (s1 - s3).sqrt();
+    let u1 = (a * v1 + b * v3) / c;
+    let u2 = (a * v1 - b * v3) / c;
+    let mut out = Vec::with_capacity(2);
+    for u in [u1, u2] {
+        let uu = Matrix3::from_columns(&[v2, u, v2.cross(&u)]);
+        let hv2 = h * v2;
+        let hu = h * u;
+        let ww = Matrix3::from_columns(&[hv2, hu, hv2.cross(&hu)]);
+        let r = so3::nearest_rotation(&(ww * uu.transpose()));
+        let n = v2.cross(&u);
+        let t = (h - r.matrix()) * n;
+        // (R, n, t) and (R, −n, −t) give the same H: keep the one with the points in front.
+        for sign in [1.0, -1.0] {
+            let n_s = n * sign;
+            if reference_normalized.iter().all(|m| n_s.dot(m) > 0.0) {
+                out.push(Candidate { rotation: r, translation_over_depth: t * sign, normal: Unit::new_normalize(n_s) });
+            }
+        }
+    }
+    out
+}
+
+/// What is known when choosing among the candidates.
+#[derive(Clone, Debug, Default)]
+pub struct Prior {
+    /// The known normal n* (fixed camera: n* = −R* e3, from R* (57)).
+    pub normal: Option<Unit<Vector3<f64>>>,
+    /// The solution chosen for the previous frame of the same sequence.
+    pub previous: Option<Candidate>,
+}
+
+/// Why a candidate was chosen.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "rule", rename_all = "snake_case")]
+pub enum ChoiceReason {
+    /// Only one physically valid solution.
+    Single,
+    /// Closest normal to the known n*; the angles (rad) of the chosen and the runner-up.
+    KnownNormal { chosen_rad: f64, other_rad: f64 },
+    /// Closest (rotation, normal) to the previous frame's choice; distances in rad.
+    Continuity { chosen_rad: f64, other_rad: f64 },
+    /// No information to tell the solutions apart: the first was taken.
+    Arbitrary,
+}
+
+/// The chosen candidate and why.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Choice {
+    pub index: usize,
+    pub reason: ChoiceReason,
+}
+
+/// Chooses one candidate: by the known normal when one is given, otherwise by continuity
+/// with the previous frame (rotation angle + normal angle), otherwise the first.
+pub fn choose(candidates: &[Candidate], prior: &Prior) -> Option<Choice> {
+    match candidates.len() {
+        0 => return None,
+        1 => return Some(Choice { index: 0, reason: ChoiceReason::Single }),
+        _ => {}
+    }
+    let best = |score: &dyn Fn(&Candidate) -> f64| {
+        let mut s: Vec<(usize, f64)> = candidates.iter().enumerate().map(|(i, c)| (i, score(c))).collect();
+        s.sort_by(|a, b| a.1.total_cmp(&b.1));
+        (s[0].0, s[0].1, s[1].1)
+    };
+    if let Some(n) = prior.normal {
+        let (index, chosen_rad, other_rad) = best(&|c: &Candidate| c.normal.dot(&n).clamp(-1.0, 1.0).acos());
+        return Some(Choice { index, reason: ChoiceReason::KnownNormal { chosen_rad, other_rad } });
+    }
+    if let Some(p) = &prior.previous {
+        let (index, chosen_rad, other_rad) = best(&|c: &Candidate| {
+            so3::angle_between(&c.rotation, &p.rotation) + c.normal.dot(&p.normal).clamp(-1.0, 1.0).acos()
+        });
+        return Some(Choice { index, reason: ChoiceReason::Continuity { chosen_rad, other_rad } });
+    }
+    Some(Choice { index: 0, reason: ChoiceReason::Arbitrary })
+}
+
+/// Everything the homography step yields for one image, (10)–(15).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Reconstruction {
+    /// Projective G, p_i ∝ G p_i* (15), ‖G‖_F = 1.
+    pub g: Matrix3<f64>,
+    /// Euclidean H = A⁻¹ G A, normalized (10).
+    pub h: Matrix3<f64>,
+    /// α_i for each point (10).
+    pub alphas: Vec<f64>,
+    pub candidates: Vec<Candidate>,
+    pub choice: Choice,
+}
+
+impl Reconstruction {
+    pub fn chosen(&self) -> &Candidate {
+        &self.candidates[self.choice.index]
+    }
+}
+
+/// G, H, α_i and the chosen decomposition from pixel correspondences.
+pub fn reconstruct(camera: &Intrinsics, reference_px: &[Point2<f64>], current_px: &[Point2<f64>], prior: &Prior) -> Result<Reconstruction, HomographyError> {
+    let g = estimate(reference_px, current_px)?;
+    let refn: Vec<Vector3<f64>> = reference_px
+        .iter()
+        .map(|p| {
+            let m = camera.normalized_from_pixel(p);
+            Vector3::new(m.x, m.y, 1.0)
+        })
+        .collect();
+    let h = euclidean(&g, camera, &refn)?;
+    let alphas = depth_ratios(&h, &refn);
+    if alphas.iter().any(|a| !(a.is_finite() && *a > 0.0)) {
+        return Err(HomographyError::Degenerate);
+    }
+    let fallback = prior.normal.or(prior.previous.as_ref().map(|c| c.normal)).unwrap_or(Vector3::z_axis());
+    let candidates = decompose(&h, &refn, fallback);
+    let choice = choose(&candidates, prior).ok_or(HomographyError::Degenerate)?;
+    Ok(Reconstruction { g, h, alphas, candidates, choice })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn dlt_recovers_exact_homography_from_four_and_more_points() {
+        let g_true = Matrix3::new(1.1, 0.05, 12.0, -0.03, 0.95, -7.0, 1e-4, -2e-4, 1.0);
+        let pts: Vec<Point2<f64>> = [(10.0, 20.0), (300.0, 25.0), (290.0, 310.0), (15.0, 280.0), (150.0, 140.0), (60.0, 200.0)]
+            .iter()
+            .map(|&(x, y)| Point2::new(x, y))
+            .collect();
+        for n in [4, 6] {
+            let cur: Vec<Point2<f64>> = pts[..n].iter().map(|p| apply(&g_true, p)).collect();
+            let g = estimate(&pts[..n], &cur).unwrap();
+            let gt = g_true / g_true.norm();
+            assert_relative_eq!(g, gt, epsilon = 1e-10);
+        }
+    }
+
+    #[test]
+    fn bad_inputs_are_errors() {
+        let p = vec![Point2::new(0.0, 0.0); 4];
+        assert_eq!(estimate(&p[..3], &p[..3]), Err(HomographyError::TooFewPoints(3)));
+        assert_eq!(estimate(&p, &p[..3]).unwrap_err(), HomographyError::LengthMismatch { reference: 4, current: 3 });
+        assert_eq!(estimate(&p, &p), Err(HomographyError::Degenerate));
+        let collinear: Vec<Point2<f64>> = (0..4).map(|i| Point2::new(i as f64, 2.0 * i as f64)).collect();
+        assert_eq!(estimate(&collinear, &collinear), Err(HomographyError::Degenerate));
+        let mut nan = collinear.clone();
+        nan[0].x = f64::NAN;
+        assert_eq!(estimate(&nan, &collinear), Err(HomographyError::NotFinite));
+    }
+
+    #[test]
+    fn pure_rotation_gives_one_candidate() {
+        let r = so3::exp(&Vector3::new(0.1, -0.2, 0.05));
+        let refn = vec![Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.1, 0.0, 1.0)];
+        let c = decompose(r.matrix(), &refn, Vector3::z_axis());
+        assert_eq!(c.len(), 1);
+        assert_relative_eq!(*c[0].rotation.matrix(), *r.matrix(), epsilon = 1e-9);
+    }
+}

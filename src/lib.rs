@@ -1,0 +1,19 @@
+//! vservo — homography-based adaptive visual servo tracking after Chen, Dawson, Dixon and
+//! Behal, "Adaptive Homography-Based Visual Servo Tracking for a Fixed Camera Configuration
+//! With a Camera-in-Hand Extension", IEEE TCST 13(5), 2005. Equation numbers in the docs
+//! are the paper's.
+//!
+//! The math core (`camera`, `geometry`, `signals`, `measure`, `control`, `spline`,
+//! `filter`, `desired`, `target`, `sim`) depends on nalgebra only: no OpenCV, AprilTag or
+//! Rerun, no files.
+
+pub mod camera;
+pub mod control;
+pub mod desired;
+pub mod filter;
+pub mod geometry;
+pub mod measure;
+pub mod signals;
+pub mod sim;
+pub mod spline;
+pub mod target;

@@ -1,0 +1,27 @@
+//! From corner pixels to the controller's [`Measurement`]: the homography against the
+//! reference corners (15), its decomposition and choice, α_1 (10), Θ (19)–(21).
+//!
+//! Never touches: I/O, OpenCV, AprilTag, Rerun.
+
+use nalgebra::{Point2, Vector3};
+
+use crate::camera::Intrinsics;
+use crate::control::Measurement;
+use crate::geometry::homography::{self, HomographyError, Prior, Reconstruction};
+use crate::signals;
+
+/// Measures one image: `current_px[i]` corresponds to `reference_px[i]`, point 0 is O_1.
+/// `previous_theta` keeps Θ continuous along a sequence.
+pub fn measure(
+    camera: &Intrinsics,
+    reference_px: &[Point2<f64>],
+    current_px: &[Point2<f64>],
+    prior: &Prior,
+    previous_theta: Option<&Vector3<f64>>,
+) -> Result<(Measurement, Reconstruction), HomographyError> {
+    let rec = homography::reconstruct(camera, reference_px, current_px, prior)?;
+    let chosen = rec.chosen();
+    let theta = signals::axis_angle_continuous(&chosen.rotation, previous_theta);
+    let m = Measurement { p1_px: current_px[0], alpha1: rec.alphas[0], theta, rotation_bar: chosen.rotation };
+    Ok((m, rec))
+}

@@ -1,0 +1,207 @@
+//! The paper's Section VIII scenario, with the documented corrections of NOTES.md.
+
+use nalgebra::{Isometry3, Matrix3, Point2, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::camera::Intrinsics;
+use crate::geometry::so3;
+use crate::target::Target;
+
+/// Desired motion of the form (58): target body velocities v_ed = v_amp sin t,
+/// ω_ed = ω_amp sin t, expressed in F_d (ẋ_fd = R_d v_ed, Ṙ_d = R_d [ω_ed]×).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SinusoidalMotion {
+    pub v_amp: Vector3<f64>,
+    pub omega_amp: Vector3<f64>,
+}
+
+impl SinusoidalMotion {
+    /// (58): v_ed = [0.2 sin t, 0.3 sin t, 0] m/s, ω_ed = [0, 0, 0.52 sin t] rad/s.
+    pub fn paper() -> Self {
+        Self { v_amp: Vector3::new(0.2, 0.3, 0.0), omega_amp: Vector3::new(0.0, 0.0, 0.52) }
+    }
+
+    /// The pose reached from `start` at time t, in closed form. With φ(t) = 1 − cos t,
+    /// R_d(t) = R_d(0) exp([ω_amp φ]×) and x_fd(t) = x_fd(0) + R_d(0) ∫₀^φ exp([ω_amp w]×) v_amp dw.
+    pub fn pose_at(&self, start: &Isometry3<f64>, t: f64) -> Isometry3<f64> {
+        let phi = 1.0 - t.cos();
+        let w = self.omega_amp.norm();
+        let integral = if w < 1e-12 {
+            self.v_amp * phi
+        } else {
+            let k = so3::skew(&(self.omega_amp / w));
+            (Matrix3::identity() * phi + (1.0 - (w * phi).cos()) / w * k + (phi - (w * phi).sin() / w) * (k * k)) * self.v_amp
+        };
+        let r0 = start.rotation.to_rotation_matrix();
+        let r = r0 * so3::exp(&(self.omega_amp * phi));
+        let x = start.translation.vector + r0 * integral;
+        Isometry3::from_parts(Translation3::from(x), UnitQuaternion::from_rotation_matrix(&r))
+    }
+
+    /// Body velocities (v_ed, ω_ed) at t.
+    pub fn velocity_at(&self, t: f64) -> (Vector3<f64>, Vector3<f64>) {
+        (self.v_amp * t.sin(), self.omega_amp * t.sin())
+    }
+}
+
+/// A complete simulation scenario. Poses are `cam_from_target`: a target point s maps to
+/// camera coordinates m̄ = R s + x (3).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Scenario {
+    pub name: String,
+    pub camera: Intrinsics,
+    pub target: Target,
+    /// (x_f(0), R(0)).
+    pub initial: Isometry3<f64>,
+    /// (x_f*, R*): the pose of the reference image.
+    pub reference: Isometry3<f64>,
+    /// (x_fd(0), R_d(0)).
+    pub desired_start: Isometry3<f64>,
+    pub desired_motion: SinusoidalMotion,
+}
+
+fn iso(x: Vector3<f64>, r: Rotation3<f64>) -> Isometry3<f64> {
+    Isometry3::from_parts(Translation3::from(x), UnitQuaternion::from_rotation_matrix(&r))
+}
+
+/// R(0) of (55) with its first row replaced by row2 × row3 (the printed first row makes
+/// the matrix singular-ish, det 0.42: a typo; see NOTES.md), then orthonormalized.
+pub fn paper_r0_corrected() -> Rotation3<f64> {
+    let r2 = Vector3::new(-0.6477, 0.4698, -0.5997);
+    let r3 = Vector3::new(0.5997, -0.1710, -0.7817);
+    let r1 = r2.cross(&r3);
+    so3::nearest_rotation(&Matrix3::from_rows(&[r1.transpose(), r2.transpose(), r3.transpose()]))
+}
+
+/// R* of (57), orthonormalized (printed to 4 decimals).
+pub fn paper_r_star() -> Rotation3<f64> {
+    so3::nearest_rotation(&Matrix3::new(0.9865, 0.0872, -0.1386, 0.0738, -0.9924, -0.0984, -0.1462, 0.0868, -0.9854))
+}
+
+impl Scenario {
+    /// Section VIII: camera (52), target (53), poses (54)–(57) with R(0) corrected and
+    /// R_d(0) = R* Rz(20°) (reproduces (56) and the printed p_di(0)), motion (58).
+    pub fn paper() -> Self {
+        let r_star = paper_r_star();
+        let rd0 = r_star * Rotation3::from_axis_angle(&Vector3::z_axis(), 20f64.to_radians());
+        Self {
+            name: "paper".into(),
+            camera: Intrinsics::paper(),
+            target: Target::paper(),
+            initial: iso(Vector3::new(-0.3, -0.1, 3.7), paper_r0_corrected()),
+            reference: iso(Vector3::new(0.2, 0.1, 4.0), r_star),
+            desired_start: iso(Vector3::new(0.2, 0.1, 4.0), rd0),
+            desired_motion: SinusoidalMotion::paper(),
+        }
+    }
+
+    /// The same geometry scaled so the target spans `factor` times as many pixels
+    /// (focal length × factor, image size × factor, principal point scaled).
+    pub fn scaled_camera(mut self, factor: f64) -> Self {
+        let c = &mut self.camera;
+        c.fu_px *= factor;
+        c.fv_px *= factor;
+        c.u0_px = (c.u0_px + 0.5) * factor - 0.5;
+        c.v0_px = (c.v0_px + 0.5) * factor - 0.5;
+        c.width_px = (c.width_px as f64 * factor).round() as u32;
+        c.height_px = (c.height_px as f64 * factor).round() as u32;
+        self.name = format!("{}-x{factor}", self.name);
+        self
+    }
+
+    /// R* = rotation of the reference pose.
+    pub fn r_star(&self) -> Rotation3<f64> {
+        self.reference.rotation.to_rotation_matrix()
+    }
+
+    /// n*: the unit normal of π* in the camera frame with n*ᵀ m̄* = d* > 0 (2): −R* e3 when
+    /// the target faces the camera.
+    pub fn n_star(&self) -> Unit<Vector3<f64>> {
+        normal_from_r_star(&self.r_star(), &self.reference.translation.vector)
+    }
+
+    /// z_1*: depth of O_1 in the reference pose.
+    pub fn z1_star(&self) -> f64 {
+        (self.reference * nalgebra::Point3::from(self.target.points[0])).z
+    }
+
+    /// The desired pose at t, (58) integrated from (x_fd(0), R_d(0)).
+    pub fn desired_pose(&self, t: f64) -> Isometry3<f64> {
+        self.desired_motion.pose_at(&self.desired_start, t)
+    }
+
+    /// Projects the target at `cam_from_target` (pixels; None if behind the camera).
+    pub fn project(&self, cam_from_target: &Isometry3<f64>) -> Option<Vec<Point2<f64>>> {
+        self.target
+            .points
+            .iter()
+            .map(|s| self.camera.project(&(cam_from_target * nalgebra::Point3::from(*s)).coords))
+            .collect()
+    }
+}
+
+/// n* = ∓R* e3, the sign making d* = n*ᵀ x_f* positive (2).
+pub fn normal_from_r_star(r_star: &Rotation3<f64>, x_f_star: &Vector3<f64>) -> Unit<Vector3<f64>> {
+    let n = r_star * Vector3::z();
+    Unit::new_normalize(if n.dot(x_f_star) > 0.0 { n } else { -n })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn corrected_r0_is_a_rotation_and_keeps_printed_rows() {
+        let r = paper_r0_corrected();
+        assert!((r.matrix().determinant() - 1.0).abs() < 1e-12);
+        assert!((r[(1, 1)] - 0.4698).abs() < 1e-3 && (r[(2, 2)] + 0.7817).abs() < 1e-3);
+        assert!((r[(0, 0)] + 0.4698).abs() < 1e-3 && (r[(0, 1)] + 0.8659).abs() < 1e-3);
+    }
+
+    #[test]
+    fn projection_reproduces_the_printed_pixels() {
+        let s = Scenario::paper();
+        let close = |got: &[Point2<f64>], want: [(f64, f64); 4], what: &str| {
+            for (g, w) in got.iter().zip(want) {
+                // The paper prints whole pixels: each coordinate within rounding (+0.1 px).
+                let e = (g.x - w.0).abs().max((g.y - w.1).abs());
+                assert!(e < 0.6, "{what}: got ({:.2}, {:.2}), paper ({}, {}), {e:.2} px", g.x, g.y, w.0, w.1);
+            }
+        };
+        close(&s.project(&s.initial).unwrap(), [(170., 182.), (110., 213.), (138., 257.), (199., 224.)], "p_i(0)");
+        close(&s.project(&s.desired_pose(0.0)).unwrap(), [(359., 307.), (343., 246.), (282., 263.), (298., 324.)], "p_di(0)");
+        close(&s.project(&s.reference).unwrap(), [(349., 319.), (355., 256.), (292., 251.), (286., 314.)], "p_i*");
+    }
+
+    #[test]
+    fn desired_rd0_matches_56_and_normal_matches_notes() {
+        let s = Scenario::paper();
+        let rd0 = s.desired_start.rotation.to_rotation_matrix();
+        let printed = Matrix3::new(0.9568, -0.2555, -0.1386, -0.2700, -0.9578, -0.0984, -0.1077, 0.1316, -0.9854);
+        assert!((rd0.matrix() - printed).abs().max() < 2e-3);
+        let n = s.n_star();
+        assert!((n.into_inner() - Vector3::new(0.1386, 0.0984, 0.9854)).norm() < 1e-3);
+    }
+
+    #[test]
+    fn closed_form_desired_motion_matches_numerical_integration() {
+        let s = Scenario::paper();
+        let m = s.desired_motion;
+        let dt = 1e-4;
+        let mut pose = s.desired_start;
+        let mut t = 0.0;
+        while t < 3.0 - 1e-12 {
+            // midpoint rule on SE(3)
+            let (v, w) = m.velocity_at(t + dt / 2.0);
+            let r = pose.rotation.to_rotation_matrix();
+            let rmid = r * so3::exp(&(w * dt / 2.0));
+            let x = pose.translation.vector + rmid * v * dt;
+            let rn = r * so3::exp(&(w * dt));
+            pose = iso(x, rn);
+            t += dt;
+        }
+        let exact = s.desired_pose(3.0);
+        assert!((exact.translation.vector - pose.translation.vector).norm() < 1e-7);
+        assert!(exact.rotation.angle_to(&pose.rotation) < 1e-7);
+    }
+}

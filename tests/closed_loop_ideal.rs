@@ -1,0 +1,107 @@
+//! The paper's Section VIII loop with ideal features (no images): convergence figures,
+//! the Lyapunov function (36), bounded estimates — fixed camera with gains (59), and the
+//! camera-in-hand extension (47)–(49) on a scenario of the same scale.
+//!
+//! Prints the measured numbers (run with `--nocapture` to see them).
+
+use vservo::control::Gains;
+use vservo::sim::ideal::{self, IdealLoopConfig, LoopSample};
+use vservo::sim::Configuration;
+
+fn at(samples: &[LoopSample], t: f64) -> &LoopSample {
+    samples.iter().min_by(|a, b| (a.time_secs - t).abs().total_cmp(&(b.time_secs - t).abs())).unwrap()
+}
+
+fn pixel_err(s: &LoopSample) -> f64 {
+    (s.command.e_v.x.powi(2) + s.command.e_v.y.powi(2)).sqrt()
+}
+
+fn report(name: &str, samples: &[LoopSample]) {
+    for t in [0.0, 5.0, 10.0, 15.0, 20.0] {
+        let s = at(samples, t);
+        println!(
+            "{name}: t = {t:4.1} s  |e_v(u,v)| = {:9.4} px  |e_v3| = {:.2e}  |e_w| = {:8.4} deg  z1* = {:.4}  s1 = [{:.4}, {:.4}, {:.4}]  V = {:.4e}",
+            pixel_err(s), s.command.e_v.z.abs(), s.command.e_omega.norm().to_degrees(), s.estimates.z1_star,
+            s.estimates.s1.x, s.estimates.s1.y, s.estimates.s1.z, s.lyapunov
+        );
+    }
+}
+
+fn check_common(name: &str, cfg: &IdealLoopConfig, samples: &[LoopSample]) {
+    report(name, samples);
+    let e0 = samples[0].command.e_omega;
+    let kw = cfg.gains.k_omega;
+    // (32)/(50): ė_ω = −K_ω e_ω, so each axis follows e_ω(0) exp(−K_ω t).
+    let mut worst: f64 = 0.0;
+    for s in samples {
+        for i in 0..3 {
+            let want = e0[i] * (-kw[i] * s.time_secs).exp();
+            worst = worst.max((s.command.e_omega[i] - want).abs());
+        }
+    }
+    println!("{name}: max per-axis deviation of e_w from e_w(0) exp(-K_w t) = {:.3e} rad ({:.4} of |e_w(0)|)", worst, worst / e0.norm());
+    assert!(worst < 0.01 * e0.norm(), "{name}: e_omega leaves the exponential envelope by {worst}");
+
+    let e10 = pixel_err(at(samples, 10.0));
+    let e20 = pixel_err(at(samples, 20.0));
+    assert!(e10 < 0.5, "{name}: pixel error at 10 s is {e10}");
+    assert!(e20 < 0.05, "{name}: pixel error at 20 s is {e20}");
+
+    // (38): V̇ = −e_ωᵀK_ωe_ω − e_vᵀK_ve_v ≤ 0. Allow the Euler step's O(dt²) growth.
+    let mut max_rise: f64 = 0.0;
+    for w in samples.windows(2) {
+        max_rise = max_rise.max((w[1].lyapunov - w[0].lyapunov) / w[0].lyapunov.max(1e-12));
+    }
+    println!("{name}: V(0) = {:.4e}, V(end) = {:.4e}, largest relative one-step rise = {:.2e}", samples[0].lyapunov, samples.last().unwrap().lyapunov, max_rise);
+    assert!(max_rise < 5e-3, "{name}: V rose by a relative {max_rise} in one step");
+    assert!(samples.last().unwrap().lyapunov < samples[0].lyapunov);
+
+    for s in samples {
+        assert!(s.estimates.z1_star.is_finite() && s.estimates.z1_star.abs() < 100.0);
+        assert!(s.estimates.s1.norm() < 10.0);
+        assert!(s.command.v.iter().chain(s.command.omega.iter()).all(|x| x.is_finite()));
+    }
+}
+
+#[test]
+fn fixed_camera_paper_gains_59() {
+    let cfg = IdealLoopConfig::paper(Configuration::FixedCamera);
+    let samples = ideal::run(&cfg).expect("loop runs");
+    check_common("fixed camera (59)", &cfg, &samples);
+    // Against the independent reference simulation (Euler, 1 ms, 30 Hz splined desired):
+    // |e_v(u,v)| ≈ 9.6 px at 5 s, 0.18 px at 10 s, 0.014 px at 20 s; |e_w| ≈ 3.5° at 5 s, 0.13° at 10 s.
+    let e5 = pixel_err(at(&samples, 5.0));
+    let w5 = at(&samples, 5.0).command.e_omega.norm().to_degrees();
+    let w10 = at(&samples, 10.0).command.e_omega.norm().to_degrees();
+    assert!((e5 / 9.6 - 1.0).abs() < 0.3, "|e_v| at 5 s = {e5} px, reference 9.6");
+    assert!((w5 / 3.5 - 1.0).abs() < 0.2, "|e_w| at 5 s = {w5} deg, reference 3.5");
+    assert!((w10 / 0.13 - 1.0).abs() < 0.3, "|e_w| at 10 s = {w10} deg, reference 0.13");
+}
+
+#[test]
+fn camera_in_hand_same_scale() {
+    let cfg = IdealLoopConfig::paper(Configuration::CameraInHand);
+    let samples = ideal::run(&cfg).expect("loop runs");
+    check_common("camera in hand (59)", &cfg, &samples);
+}
+
+#[test]
+fn fixed_camera_coarse_r_star_stays_bounded() {
+    // Section VIII's robustness case: R* replaced by diag{1, −1, −1} in (5).
+    let mut cfg = IdealLoopConfig::paper(Configuration::FixedCamera);
+    cfg.r_star_used = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, -1.0, -1.0)));
+    cfg.gains = Gains::paper_noise_free();
+    let samples = ideal::run(&cfg).expect("loop runs");
+    report("fixed camera, coarse R*", &samples);
+    // With the wrong R*, (32) no longer holds exactly: the errors stay bounded and small
+    // (the paper's Figs 17–18) instead of converging to zero.
+    let tail = samples.iter().filter(|s| s.time_secs >= 15.0);
+    let (mut w, mut p) = (0.0f64, 0.0f64);
+    for s in tail {
+        w = w.max(s.command.e_omega.norm().to_degrees());
+        p = p.max(pixel_err(s));
+    }
+    println!("fixed camera, coarse R*: max over 15-20 s: |e_w| = {w:.3} deg, |e_v(u,v)| = {p:.3} px");
+    assert!(w < 10.0, "rotation error bounded: {w} deg");
+    assert!(p < 10.0, "pixel error bounded: {p} px");
+}
