@@ -9,11 +9,17 @@
 
 pub mod camera;
 pub mod control;
+pub mod dataset;
 pub mod desired;
+pub mod detect;
 pub mod filter;
 pub mod geometry;
+pub mod image;
 pub mod measure;
+pub mod plan;
+pub mod rng;
 pub mod signals;
+pub mod source;
 pub mod sim;
 pub mod spline;
 pub mod target;

@@ -20,7 +20,7 @@ pub fn measure(
     previous_theta: Option<&Vector3<f64>>,
 ) -> Result<(Measurement, Reconstruction), HomographyError> {
     let rec = homography::reconstruct(camera, reference_px, current_px, prior)?;
-    let chosen = rec.chosen();
+    let chosen = rec.best();
     let theta = signals::axis_angle_continuous(&chosen.rotation, previous_theta);
     let m = Measurement { p1_px: current_px[0], alpha1: rec.alphas[0], theta, rotation_bar: chosen.rotation };
     Ok((m, rec))

@@ -189,6 +189,22 @@ pub struct Prior {
     pub normal: Option<Unit<Vector3<f64>>>,
     /// The solution chosen for the previous frame of the same sequence.
     pub previous: Option<Candidate>,
+    /// With a known normal, also fit (R̄, x̄_h) with n* held fixed ([`decompose_with_normal`]);
+    /// the result is `Reconstruction::refined`.
+    pub refine_with_normal: bool,
+}
+
+/// The decomposition with n* known: the (R̄, x̄_h) minimizing ‖H − R̄ − x̄_h n*ᵀ‖_F.
+/// For any R̄ the best x̄_h is (H − R̄) n*, leaving ‖(H − R̄)(I − n*n*ᵀ)‖², which is
+/// smallest for the rotation closest to H (I − n*n*ᵀ) (orthogonal Procrustes). Exact on
+/// noise-free H; with noisy corners it spends no degrees of freedom on n*, which is where
+/// the SVD decomposition's out-of-plane error comes from (NOTES.md).
+pub fn decompose_with_normal(h: &Matrix3<f64>, normal: &Unit<Vector3<f64>>) -> Candidate {
+    let n = normal.into_inner();
+    let p = Matrix3::identity() - n * n.transpose();
+    let r = so3::nearest_rotation(&(h * p));
+    let t = (h - r.matrix()) * n;
+    Candidate { rotation: r, translation_over_depth: t, normal: *normal }
 }
 
 /// Why a candidate was chosen.
@@ -249,11 +265,19 @@ pub struct Reconstruction {
     pub alphas: Vec<f64>,
     pub candidates: Vec<Candidate>,
     pub choice: Choice,
+    /// The known-normal fit, when asked for ([`Prior::refine_with_normal`]).
+    pub refined: Option<Candidate>,
 }
 
 impl Reconstruction {
+    /// The chosen SVD candidate.
     pub fn chosen(&self) -> &Candidate {
         &self.candidates[self.choice.index]
+    }
+
+    /// What the controller should use: the known-normal fit if made, else the chosen candidate.
+    pub fn best(&self) -> &Candidate {
+        self.refined.as_ref().unwrap_or_else(|| self.chosen())
     }
 }
 
@@ -275,7 +299,11 @@ pub fn reconstruct(camera: &Intrinsics, reference_px: &[Point2<f64>], current_px
     let fallback = prior.normal.or(prior.previous.as_ref().map(|c| c.normal)).unwrap_or(Vector3::z_axis());
     let candidates = decompose(&h, &refn, fallback);
     let choice = choose(&candidates, prior).ok_or(HomographyError::Degenerate)?;
-    Ok(Reconstruction { g, h, alphas, candidates, choice })
+    let refined = match (prior.refine_with_normal, prior.normal) {
+        (true, Some(n)) => Some(decompose_with_normal(&h, &n)),
+        _ => None,
+    };
+    Ok(Reconstruction { g, h, alphas, candidates, choice, refined })
 }
 
 #[cfg(test)]
@@ -318,5 +346,46 @@ mod tests {
         let c = decompose(r.matrix(), &refn, Vector3::z_axis());
         assert_eq!(c.len(), 1);
         assert_relative_eq!(*c[0].rotation.matrix(), *r.matrix(), epsilon = 1e-9);
+    }
+
+    #[test]
+    fn known_normal_fit_is_exact_on_exact_h() {
+        let r = so3::exp(&Vector3::new(0.4, -0.9, 1.3));
+        let n = Unit::new_normalize(Vector3::new(0.1, -0.2, 0.97));
+        let x = Vector3::new(0.05, -0.3, 0.2);
+        let h = r.matrix() + x * n.transpose();
+        let c = decompose_with_normal(&h, &n);
+        assert_relative_eq!(*c.rotation.matrix(), *r.matrix(), epsilon = 1e-12);
+        assert_relative_eq!(c.translation_over_depth, x, epsilon = 1e-12);
+    }
+}
+
+/// Planar pose from one image (Zhang's homography method): the pose `cam_from_target`
+/// (m̄ = R s + x) of a plane z = 0 whose points `plane_xy` (metres, in F) are seen at
+/// `pixels`. Used to estimate R* (Remark 1) from the reference image and the tag size.
+pub fn planar_pose(camera: &Intrinsics, plane_xy: &[Point2<f64>], pixels: &[Point2<f64>]) -> Result<nalgebra::Isometry3<f64>, HomographyError> {
+    let g = estimate(plane_xy, pixels)?;
+    let m = camera.inverse() * g; // ∝ [r1 r2 t]
+    let (h1, h2, h3) = (m.column(0).into_owned(), m.column(1).into_owned(), m.column(2).into_owned());
+    let scale = 2.0 / (h1.norm() + h2.norm());
+    let sign = if h3.z >= 0.0 { 1.0 } else { -1.0 };
+    let (r1, r2, t) = (h1 * scale * sign, h2 * scale * sign, h3 * scale * sign);
+    let r = so3::nearest_rotation(&Matrix3::from_columns(&[r1, r2, r1.cross(&r2)]));
+    Ok(nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(t), nalgebra::UnitQuaternion::from_rotation_matrix(&r)))
+}
+
+#[cfg(test)]
+mod pose_tests {
+    use super::*;
+
+    #[test]
+    fn planar_pose_recovers_the_pose_from_exact_corners() {
+        let cam = Intrinsics::paper();
+        let pose = nalgebra::Isometry3::new(Vector3::new(0.2, 0.1, 4.0), Vector3::new(3.0, 0.1, -0.2));
+        let xy: Vec<Point2<f64>> = [(0.1, -0.1), (0.1, 0.1), (-0.1, 0.1), (-0.1, -0.1)].iter().map(|&(x, y)| Point2::new(x, y)).collect();
+        let px: Vec<Point2<f64>> = xy.iter().map(|p| cam.project(&(pose * nalgebra::Point3::new(p.x, p.y, 0.0)).coords).unwrap()).collect();
+        let est = planar_pose(&cam, &xy, &px).unwrap();
+        assert!((est.translation.vector - pose.translation.vector).norm() < 1e-9);
+        assert!(est.rotation.angle_to(&pose.rotation) < 1e-9);
     }
 }

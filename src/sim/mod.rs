@@ -5,6 +5,7 @@
 //! Never touches: OpenCV, AprilTag, Rerun, files.
 
 pub mod ideal;
+pub mod render;
 pub mod plant;
 pub mod scenario;
 

@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Installs what vservo needs on Debian 12, idempotently and quickly when all is there:
+#   - apt: the C libraries the crates bind (OpenCV 4.6, AprilTag 3.3), clang for the
+#     OpenCV binding generator, pkg-config;
+#   - the Rerun viewer/CLI at the rerun crate's exact version, in a virtual environment.
+# Source it (". scripts/setup.sh") to get PATH and CARGO_TARGET_DIR set.
+set -euo pipefail
+
+VSERVO_CACHE="${VSERVO_CACHE:-$HOME/.cache/vservo}"
+RERUN_VERSION="0.36.3"   # must equal the rerun crate version pinned in Cargo.toml
+APT_PACKAGES=(libopencv-dev libapriltag-dev clang libclang-dev pkg-config python3-venv)
+
+missing=()
+for p in "${APT_PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+  echo "setup: installing ${missing[*]}" >&2
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+
+VENV="$VSERVO_CACHE/venv"
+if ! "$VENV/bin/rerun" --version 2>/dev/null | grep -q "$RERUN_VERSION"; then
+  echo "setup: installing the Rerun CLI $RERUN_VERSION into $VENV" >&2
+  rm -rf "$VENV"
+  python3 -m venv "$VENV"
+  "$VENV/bin/pip" install -q --disable-pip-version-check "rerun-sdk==$RERUN_VERSION"
+fi
+
+export PATH="$VENV/bin:$PATH"
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/vservo-target}"

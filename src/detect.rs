@@ -1,0 +1,246 @@
+//! AprilTag detection: the chosen tag's four outer-border corners, **in the order of the
+//! target points s_1..s_4** (see `target`), with id, Hamming distance and decision margin;
+//! and the tag bit patterns for the renderer. The only module that touches `apriltag`.
+//!
+//! Corner convention: the C library reports corners with pixel centres at half-integers
+//! (pixel (c, r) spans [c, c+1]); vservo puts pixel centres at integers, so 0.5 px is
+//! subtracted here (measured: without it every corner is biased by +0.5 px on both axes).
+
+use std::str::FromStr;
+
+use apriltag::{Detector, DetectorBuilder, Family, Image};
+use apriltag_sys as sys;
+use nalgebra::Point2;
+use serde::{Deserialize, Serialize};
+
+use crate::image::GrayImage;
+use crate::sim::render::TagBitmap;
+
+/// Supported tag families.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum TagFamily {
+    #[default]
+    #[serde(rename = "tag36h11")]
+    Tag36h11,
+    #[serde(rename = "tagStandard41h12")]
+    TagStandard41h12,
+}
+
+impl TagFamily {
+    pub fn name(&self) -> &'static str {
+        match self {
+            TagFamily::Tag36h11 => "tag36h11",
+            TagFamily::TagStandard41h12 => "tagStandard41h12",
+        }
+    }
+
+    /// Number of codes in the family (valid ids are 0..count).
+    pub fn count(&self) -> u32 {
+        match self {
+            TagFamily::Tag36h11 => 587,
+            TagFamily::TagStandard41h12 => 2115,
+        }
+    }
+
+    fn library(&self) -> Family {
+        match self {
+            TagFamily::Tag36h11 => Family::tag_36h11(),
+            TagFamily::TagStandard41h12 => Family::tag_standard_41h12(),
+        }
+    }
+}
+
+impl std::fmt::Display for TagFamily {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for TagFamily {
+    type Err = DetectError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "tag36h11" | "36h11" => Ok(TagFamily::Tag36h11),
+            "tagStandard41h12" | "standard41h12" | "41h12" => Ok(TagFamily::TagStandard41h12),
+            other => Err(DetectError::UnknownFamily(other.to_string())),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum DetectError {
+    #[error("unknown tag family {0:?} (known: tag36h11, tagStandard41h12)")]
+    UnknownFamily(String),
+    #[error("tag id {id} is out of range for {family} (0..{count})")]
+    IdOutOfRange { family: TagFamily, id: u32, count: u32 },
+    #[error("max Hamming distance {0} is too large (at most 3 supported by the library's tables)")]
+    MaxHammingTooLarge(u32),
+    #[error("decimation must be ≥ 1, got {0}")]
+    BadDecimation(f32),
+    #[error("the AprilTag library could not create a detector: {0}")]
+    Library(String),
+    #[error("image of {width}×{height} is empty")]
+    EmptyImage { width: u32, height: u32 },
+}
+
+/// Detector settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DetectorConfig {
+    pub family: TagFamily,
+    /// The tag whose corners are the target points.
+    pub tag_id: u32,
+    /// quad_decimate: 1 = full resolution (most accurate corners).
+    pub decimation: f32,
+    /// quad_sigma: Gaussian blur before quad fitting (0 = none; ~0.8 for noisy images).
+    pub blur_sigma: f32,
+    pub refine_edges: bool,
+    pub threads: u8,
+    /// Reject detections with more corrected bits than this.
+    pub max_hamming: u32,
+    /// Reject detections with a lower decision margin.
+    pub min_decision_margin: f32,
+}
+
+impl Default for DetectorConfig {
+    fn default() -> Self {
+        Self { family: TagFamily::Tag36h11, tag_id: 0, decimation: 1.0, blur_sigma: 0.0, refine_edges: true, threads: 1, max_hamming: 1, min_decision_margin: 20.0 }
+    }
+}
+
+/// One accepted tag detection, corners ordered as s_1..s_4.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TagCorners {
+    pub id: u32,
+    pub hamming: u32,
+    pub decision_margin: f32,
+    /// Corners in pixels (vservo convention), `corners[i]` is the image of s_{i+1}.
+    pub corners: [Point2<f64>; 4],
+}
+
+/// Result of looking for the configured tag in one frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "status", rename_all = "snake_case")]
+pub enum Detection {
+    Found(TagCorners),
+    /// The tag was not seen; `others` tags of the family were (rejected or other ids).
+    NotFound { others: usize },
+    /// The id was seen `count` times: which one is the target is unknown.
+    Ambiguous { count: usize },
+}
+
+/// A configured detector. Not `Send` (the C detector is not).
+pub struct TagDetector {
+    inner: Detector,
+    pub config: DetectorConfig,
+}
+
+impl std::fmt::Debug for TagDetector {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TagDetector").field("config", &self.config).finish()
+    }
+}
+
+impl TagDetector {
+    pub fn new(config: DetectorConfig) -> Result<Self, DetectError> {
+        if config.tag_id >= config.family.count() {
+            return Err(DetectError::IdOutOfRange { family: config.family, id: config.tag_id, count: config.family.count() });
+        }
+        if config.max_hamming > 3 {
+            return Err(DetectError::MaxHammingTooLarge(config.max_hamming));
+        }
+        if !(config.decimation >= 1.0) {
+            return Err(DetectError::BadDecimation(config.decimation));
+        }
+        let mut inner = DetectorBuilder::new()
+            .add_family_bits(config.family.library(), config.max_hamming.max(1) as usize)
+            .build()
+            .map_err(|e| DetectError::Library(format!("{e:?}")))?;
+        inner.set_decimation(config.decimation);
+        inner.set_sigma(config.blur_sigma);
+        inner.set_refine_edges(config.refine_edges);
+        inner.set_thread_number(config.threads.max(1));
+        Ok(Self { inner, config })
+    }
+
+    /// All accepted detections of the family (any id), corners in s_1..s_4 order.
+    /// A design for several tags on one plane builds its point list from these.
+    pub fn detect_all(&mut self, img: &GrayImage) -> Result<(Vec<TagCorners>, usize), DetectError> {
+        if img.width == 0 || img.height == 0 {
+            return Err(DetectError::EmptyImage { width: img.width, height: img.height });
+        }
+        // A fresh buffer every call: with decimation ≤ 1 and a blur the C detector
+        // filters its input in place.
+        let (w, h) = (img.width as usize, img.height as usize);
+        let mut buf = Image::zeros_with_alignment(w, h, 96).map_err(|e| DetectError::Library(format!("{e:?}")))?;
+        let stride = buf.stride();
+        {
+            let dst = buf.as_slice_mut();
+            for r in 0..h {
+                dst[r * stride..r * stride + w].copy_from_slice(&img.pixels[r * w..(r + 1) * w]);
+            }
+        }
+        let raw = self.inner.detect(&buf);
+        let total = raw.len();
+        let mut out = Vec::with_capacity(total);
+        for d in raw {
+            if d.hamming() as u32 > self.config.max_hamming || d.decision_margin() < self.config.min_decision_margin {
+                continue;
+            }
+            let c = d.corners();
+            // Library order: (−1,1), (1,1), (1,−1), (−1,−1) in tag coordinates = bottom-left,
+            // bottom-right, top-right, top-left of the printed tag. s_1 is bottom-right.
+            let p = |i: usize| Point2::new(c[i][0] - 0.5, c[i][1] - 0.5);
+            out.push(TagCorners { id: d.id() as u32, hamming: d.hamming() as u32, decision_margin: d.decision_margin(), corners: [p(1), p(2), p(3), p(0)] });
+        }
+        Ok((out, total))
+    }
+
+    /// The configured tag: found, not found, or ambiguous.
+    pub fn detect(&mut self, img: &GrayImage) -> Result<Detection, DetectError> {
+        let (all, _) = self.detect_all(img)?;
+        let want = self.config.tag_id;
+        let mut hits: Vec<TagCorners> = all.iter().filter(|t| t.id == want).cloned().collect();
+        Ok(match hits.len() {
+            0 => Detection::NotFound { others: all.len() },
+            1 => Detection::Found(hits.remove(0)),
+            n => Detection::Ambiguous { count: n },
+        })
+    }
+}
+
+/// The printed cells of tag `id` of `family` (from the library's `apriltag_to_image`).
+pub fn tag_bitmap(family: TagFamily, id: u32) -> Result<TagBitmap, DetectError> {
+    if id >= family.count() {
+        return Err(DetectError::IdOutOfRange { family, id, count: family.count() });
+    }
+    // SAFETY: the family is created and destroyed here; apriltag_to_image returns a new
+    // image_u8 that we copy and destroy.
+    unsafe {
+        let fam = match family {
+            TagFamily::Tag36h11 => sys::tag36h11_create(),
+            TagFamily::TagStandard41h12 => sys::tagStandard41h12_create(),
+        };
+        if fam.is_null() {
+            return Err(DetectError::Library("family create failed".into()));
+        }
+        let width_at_border = (*fam).width_at_border as u32;
+        let im = sys::apriltag_to_image(fam, id as i32);
+        let result = if im.is_null() {
+            Err(DetectError::Library("apriltag_to_image failed".into()))
+        } else {
+            let (w, h, stride) = ((*im).width as usize, (*im).height as usize, (*im).stride as usize);
+            let mut cells = Vec::with_capacity(w * h);
+            for r in 0..h {
+                let row = std::slice::from_raw_parts((*im).buf.add(r * stride), w);
+                cells.extend(row.iter().map(|&v| if v > 127 { 255 } else { 0 }));
+            }
+            sys::image_u8_destroy(im);
+            Ok(TagBitmap { total_width: w as u32, width_at_border, cells })
+        };
+        match family {
+            TagFamily::Tag36h11 => sys::tag36h11_destroy(fam),
+            TagFamily::TagStandard41h12 => sys::tagStandard41h12_destroy(fam),
+        }
+        result
+    }
+}

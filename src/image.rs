@@ -1,0 +1,19 @@
+//! A plain 8-bit gray image: the currency between sources, the renderer, the detector and
+//! the viewer. Row-major, `width × height` bytes, no padding.
+
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct GrayImage {
+    pub width: u32,
+    pub height: u32,
+    pub pixels: Vec<u8>,
+}
+
+impl GrayImage {
+    pub fn new(width: u32, height: u32, fill: u8) -> Self {
+        Self { width, height, pixels: vec![fill; width as usize * height as usize] }
+    }
+
+    pub fn get(&self, col: u32, row: u32) -> u8 {
+        self.pixels[row as usize * self.width as usize + col as usize]
+    }
+}

@@ -1,0 +1,260 @@
+//! The plan: what `vsplan fit` makes from a folder of prerecorded desired images and
+//! `vsrun` follows. Per desired image the corners p_di, G_d against the reference, the
+//! decomposition (α_di, R̄_d, x̄_hd, n*) and its choice, the signals p_ed (17) and Θ_d (19);
+//! the splines through them (Remark 3) and through the corners (for overlays).
+//!
+//! Owns: the plan's content, its fitting from detected corners, and its file format
+//! (JSON, `"format": "vservo-plan"`, versioned, written atomically).
+//! Never touches: OpenCV, AprilTag, Rerun.
+
+use std::path::Path;
+
+use nalgebra::{Matrix3, Point2, Rotation3, Unit, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::camera::Intrinsics;
+use crate::desired::{DesiredSample, DesiredTrajectory};
+use crate::detect::TagFamily;
+use crate::geometry::homography::{Candidate, Choice, Prior};
+use crate::measure::measure;
+use crate::signals;
+use crate::spline::CubicSpline;
+
+pub const FORMAT: &str = "vservo-plan";
+pub const VERSION: u32 = 1;
+
+/// The tag whose border corners are the target points.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TagSpec {
+    pub family: TagFamily,
+    pub id: u32,
+    /// Edge of the outer black border, metres.
+    pub size_m: f64,
+}
+
+/// Where R* came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RStarSource {
+    /// Given by the user (Remark 1: "obtained a priori").
+    Given,
+    /// Estimated from the reference image with the known tag size (planar PnP).
+    PlanarPnp,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Reference {
+    /// The reference image's file name.
+    pub image: String,
+    /// p_i* (13), i = 1..4, pixels.
+    pub corners: Vec<Point2<f64>>,
+    /// R* (57): rotation of F* in the camera frame.
+    pub r_star: Rotation3<f64>,
+    pub r_star_source: RStarSource,
+    /// x_f* estimated by planar PnP (metres), when R* was estimated.
+    pub x_f_star: Option<Vector3<f64>>,
+    /// n*, with n*ᵀ m̄_i* > 0 (2).
+    pub n_star: Unit<Vector3<f64>>,
+}
+
+/// One used desired image.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlanSample {
+    pub time_secs: f64,
+    pub image: String,
+    /// p_di, i = 1..4.
+    pub corners: Vec<Point2<f64>>,
+    /// G_d (15).
+    pub g: Matrix3<f64>,
+    /// α_di (11).
+    pub alphas: Vec<f64>,
+    pub candidates: Vec<Candidate>,
+    pub choice: Choice,
+    /// p_ed (17).
+    pub p_ed: Vector3<f64>,
+    /// Θ_d (19), kept continuous along the sequence.
+    pub theta_d: Vector3<f64>,
+}
+
+/// A desired image that was left out, and why.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Skipped {
+    pub time_secs: f64,
+    pub image: String,
+    pub reason: String,
+}
+
+/// Leave-one-out residuals of the splines: how far each interior sample is from the spline
+/// fitted without it (a measure of noise against smoothness; the fitted spline itself
+/// passes through every sample).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FitResiduals {
+    pub p_ed_uv_rms_px: f64,
+    pub p_ed_uv_max_px: f64,
+    pub theta_d_rms_rad: f64,
+    pub theta_d_max_rad: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    pub format: String,
+    pub version: u32,
+    pub created_by: String,
+    pub camera: Intrinsics,
+    pub tag: TagSpec,
+    pub reference: Reference,
+    pub samples: Vec<PlanSample>,
+    pub skipped: Vec<Skipped>,
+    /// Splines of p_ed and Θ_d: p_ed, ṗ_ed, Θ_d, Θ̇_d at any t.
+    pub trajectory: DesiredTrajectory,
+    /// Spline of the 8 corner coordinates (u_d1, v_d1, …, u_d4, v_d4), for overlays.
+    pub corners_spline: CubicSpline,
+    pub residuals: FitResiduals,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    #[error("need at least 2 usable desired images, got {used} ({skipped} skipped)")]
+    TooFewSamples { used: usize, skipped: usize },
+    #[error("reference corners: {0}")]
+    Reference(String),
+    #[error("spline: {0}")]
+    Spline(#[from] crate::spline::SplineError),
+    #[error("{path}: {why}")]
+    File { path: String, why: String },
+}
+
+/// A detected desired image handed to [`fit`].
+pub struct DesiredInput {
+    pub time_secs: f64,
+    pub image: String,
+    /// Corners in s_1..s_4 order, or why there are none.
+    pub corners: Result<Vec<Point2<f64>>, String>,
+}
+
+/// Fits a plan: homography of each desired image against the reference, decomposition
+/// chosen by n* (and continuity), signals, splines.
+pub fn fit(camera: Intrinsics, tag: TagSpec, reference: Reference, inputs: Vec<DesiredInput>) -> Result<Plan, PlanError> {
+    if reference.corners.len() < 4 {
+        return Err(PlanError::Reference(format!("need 4 corners, got {}", reference.corners.len())));
+    }
+    let mut samples: Vec<PlanSample> = Vec::new();
+    let mut skipped = Vec::new();
+    let mut prev: Option<(Vector3<f64>, Candidate)> = None;
+    for inp in inputs {
+        let corners = match inp.corners {
+            Ok(c) => c,
+            Err(reason) => {
+                skipped.push(Skipped { time_secs: inp.time_secs, image: inp.image, reason });
+                continue;
+            }
+        };
+        let prior = Prior { normal: Some(reference.n_star), previous: prev.as_ref().map(|p| p.1.clone()), refine_with_normal: true };
+        match measure(&camera, &reference.corners, &corners, &prior, prev.as_ref().map(|p| &p.0)) {
+            Ok((m, rec)) => {
+                prev = Some((m.theta, rec.best().clone()));
+                samples.push(PlanSample {
+                    time_secs: inp.time_secs,
+                    image: inp.image,
+                    corners,
+                    g: rec.g,
+                    alphas: rec.alphas.clone(),
+                    candidates: rec.candidates.clone(),
+                    choice: rec.choice.clone(),
+                    p_ed: signals::p_e(&m.p1_px, m.alpha1),
+                    theta_d: m.theta,
+                });
+            }
+            Err(e) => skipped.push(Skipped { time_secs: inp.time_secs, image: inp.image, reason: format!("homography: {e}") }),
+        }
+    }
+    if samples.len() < 2 {
+        return Err(PlanError::TooFewSamples { used: samples.len(), skipped: skipped.len() });
+    }
+    let ds: Vec<DesiredSample> = samples.iter().map(|s| DesiredSample { time_secs: s.time_secs, p_ed: s.p_ed, theta_d: s.theta_d }).collect();
+    let trajectory = DesiredTrajectory::fit(&ds)?;
+    let times: Vec<f64> = samples.iter().map(|s| s.time_secs).collect();
+    let corner_vals: Vec<Vec<f64>> = samples.iter().map(|s| s.corners.iter().flat_map(|p| [p.x, p.y]).collect()).collect();
+    let corners_spline = CubicSpline::fit(&times, &corner_vals)?;
+    let residuals = leave_one_out(&ds);
+    Ok(Plan {
+        format: FORMAT.into(),
+        version: VERSION,
+        created_by: format!("vsplan {}", env!("CARGO_PKG_VERSION")),
+        camera,
+        tag,
+        reference,
+        samples,
+        skipped,
+        trajectory,
+        corners_spline,
+        residuals,
+    })
+}
+
+fn leave_one_out(ds: &[DesiredSample]) -> FitResiduals {
+    let n = ds.len();
+    let (mut su, mut mu, mut st, mut mt, mut k) = (0.0, 0.0f64, 0.0, 0.0f64, 0usize);
+    if n >= 5 {
+        // Windows of 7 samples around each interior one keep this O(n).
+        for i in 2..n - 2 {
+            let lo = i.saturating_sub(3);
+            let hi = (i + 4).min(n);
+            let sub: Vec<DesiredSample> = (lo..hi).filter(|&j| j != i).map(|j| ds[j]).collect();
+            if let Ok(tr) = DesiredTrajectory::fit(&sub) {
+                let d = tr.at(ds[i].time_secs);
+                let eu = ((d.p_ed.x - ds[i].p_ed.x).powi(2) + (d.p_ed.y - ds[i].p_ed.y).powi(2)).sqrt();
+                let et = (d.theta_d - ds[i].theta_d).norm();
+                su += eu * eu;
+                st += et * et;
+                mu = mu.max(eu);
+                mt = mt.max(et);
+                k += 1;
+            }
+        }
+    }
+    let kk = k.max(1) as f64;
+    FitResiduals { p_ed_uv_rms_px: (su / kk).sqrt(), p_ed_uv_max_px: mu, theta_d_rms_rad: (st / kk).sqrt(), theta_d_max_rad: mt }
+}
+
+impl Plan {
+    /// Desired corners p_di at t (held outside the sampled interval).
+    pub fn desired_corners(&self, t: f64) -> Vec<Point2<f64>> {
+        let t = t.clamp(self.corners_spline.start(), self.corners_spline.end());
+        let v = self.corners_spline.eval(t).value;
+        v.chunks(2).map(|c| Point2::new(c[0], c[1])).collect()
+    }
+
+    /// Writes the plan as JSON, atomically (temporary file + rename).
+    pub fn save(&self, path: &Path) -> Result<(), PlanError> {
+        let err = |why: String| PlanError::File { path: path.display().to_string(), why };
+        let text = serde_json::to_string_pretty(self).map_err(|e| err(e.to_string()))?;
+        let tmp = path.with_extension("json.partial");
+        std::fs::write(&tmp, text).map_err(|e| err(e.to_string()))?;
+        std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))?;
+        Ok(())
+    }
+
+    /// Reads and checks a plan file.
+    pub fn load(path: &Path) -> Result<Self, PlanError> {
+        let err = |why: String| PlanError::File { path: path.display().to_string(), why };
+        let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| err(format!("not JSON: {e}")))?;
+        if v.get("format").and_then(|f| f.as_str()) != Some(FORMAT) {
+            return Err(err(format!("not a vservo plan (\"format\" is not \"{FORMAT}\")")));
+        }
+        let ver = v.get("version").and_then(|x| x.as_u64()).unwrap_or(0);
+        if ver != VERSION as u64 {
+            return Err(err(format!("plan version {ver} is not supported (this vsrun reads version {VERSION})")));
+        }
+        let plan: Plan = serde_json::from_value(v).map_err(|e| err(format!("malformed plan: {e}")))?;
+        plan.camera.validate().map_err(|e| err(format!("camera: {e}")))?;
+        if plan.reference.corners.len() < 4 {
+            return Err(err("reference needs 4 corners".into()));
+        }
+        if plan.trajectory.spline.dim != 6 || plan.corners_spline.dim != 2 * plan.reference.corners.len() {
+            return Err(err("spline dimensions do not match".into()));
+        }
+        Ok(plan)
+    }
+}

@@ -1,0 +1,257 @@
+//! A renderer of synthetic frames: an AprilTag (its bit pattern as plain data, with a white
+//! quiet zone) on the plane z = 0 of the target frame F, seen through the camera A of (52)
+//! at a pose `cam_from_target`, anti-aliased by supersampling each pixel's area.
+//!
+//! Conventions: pixel (col, row) covers [col − ½, col + ½] × [row − ½, row + ½] (centre at
+//! integers, see `camera`). In F, x is to the right of the printed tag, y up, z out of the
+//! tag towards the viewer; the tag's outer black-border square spans [−size/2, size/2]².
+//! Never touches: I/O, OpenCV, AprilTag (the bitmap is handed in), Rerun.
+
+use nalgebra::{Isometry3, Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::camera::Intrinsics;
+use crate::image::GrayImage;
+use crate::rng::Rng;
+
+/// A tag's cells as printed: `total_width²` values (0 black, 255 white), row-major, row 0 at
+/// the top. The black border is the square of `width_at_border` cells in the middle.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TagBitmap {
+    pub total_width: u32,
+    pub width_at_border: u32,
+    pub cells: Vec<u8>,
+}
+
+/// What lies around the tag's quiet zone.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Background {
+    /// A uniform gray level.
+    Plain(u8),
+    /// A smooth, low-contrast procedural texture (fixed to the image for a fixed camera,
+    /// fixed to the target plane for camera-in-hand).
+    Texture,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RenderSettings {
+    /// n × n samples per pixel (area sampling on a sheared grid).
+    pub supersample: u32,
+    pub background: Background,
+    /// Background attached to the target plane (camera-in-hand) instead of the image.
+    pub background_on_plane: bool,
+    /// Quiet zone beyond the tag bitmap, in cells.
+    pub quiet_zone_cells: f64,
+    /// Gaussian blur σ in pixels (0: none).
+    pub blur_sigma_px: f64,
+    /// Additive Gaussian pixel noise σ in gray levels (0: none).
+    pub noise_sigma: f64,
+    pub seed: u64,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        Self { supersample: 8, background: Background::Texture, background_on_plane: false, quiet_zone_cells: 1.0, blur_sigma_px: 0.0, noise_sigma: 0.0, seed: 1 }
+    }
+}
+
+/// Renders frames of one tag.
+#[derive(Clone, Debug)]
+pub struct Renderer {
+    pub camera: Intrinsics,
+    pub bitmap: TagBitmap,
+    /// Edge of the black-border square in metres (the paper's 0.2 m).
+    pub tag_size_m: f64,
+    pub settings: RenderSettings,
+    rng: Rng,
+}
+
+fn texture(x: f64, y: f64) -> f64 {
+    // Smooth blobs, 60..200 gray: no sharp corners the detector could mistake for a tag.
+    130.0 + 35.0 * (0.043 * x + 0.5).sin() * (0.031 * y - 0.2).cos() + 25.0 * (0.017 * (x + 2.0 * y)).sin()
+}
+
+impl Renderer {
+    pub fn new(camera: Intrinsics, bitmap: TagBitmap, tag_size_m: f64, settings: RenderSettings) -> Self {
+        let rng = Rng::new(settings.seed);
+        Self { camera, bitmap, tag_size_m, settings, rng }
+    }
+
+    /// Cell edge in metres.
+    pub fn cell_m(&self) -> f64 {
+        self.tag_size_m / self.bitmap.width_at_border as f64
+    }
+
+    /// Renders the tag at `cam_from_target` (m̄ = R s + x, (3)).
+    pub fn render(&mut self, cam_from_target: &Isometry3<f64>) -> GrayImage {
+        let (w, h) = (self.camera.width_px, self.camera.height_px);
+        let mut out = vec![0f32; w as usize * h as usize];
+        let r = cam_from_target.rotation.to_rotation_matrix();
+        let t = cam_from_target.translation.vector;
+        // Plane → pixel homography: p ∝ A [r1 r2 t] (X, Y, 1).
+        let hp = self.camera.matrix() * Matrix3::from_columns(&[r.matrix().column(0).into_owned(), r.matrix().column(1).into_owned(), t]);
+        let hinv = hp.try_inverse().unwrap_or_else(Matrix3::zeros);
+        let a_inv = self.camera.inverse();
+        let normal = r.matrix().column(2).into_owned();
+        let nt = normal.dot(&t);
+        let cell = self.cell_m();
+        let half_bitmap = cell * self.bitmap.total_width as f64 / 2.0;
+        let half_quiet = half_bitmap + cell * self.settings.quiet_zone_cells;
+
+        // Bounding box of the quiet-zone square in the image (supersampled region).
+        let corners = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)];
+        let mut bb = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+        let mut all_front = true;
+        for (sx, sy) in corners {
+            let pc = r * Vector3::new(sx * half_quiet, sy * half_quiet, 0.0) + t;
+            match self.camera.project(&pc) {
+                Some(p) => {
+                    bb = (bb.0.min(p.x), bb.1.min(p.y), bb.2.max(p.x), bb.3.max(p.y));
+                }
+                None => all_front = false,
+            }
+        }
+        if !all_front {
+            bb = (0.0, 0.0, w as f64, h as f64);
+        }
+        let c0 = (bb.0.floor() as i64 - 2).clamp(0, w as i64) as u32;
+        let r0 = (bb.1.floor() as i64 - 2).clamp(0, h as i64) as u32;
+        let c1 = (bb.2.ceil() as i64 + 3).clamp(0, w as i64) as u32;
+        let r1 = (bb.3.ceil() as i64 + 3).clamp(0, h as i64) as u32;
+
+        let bg_plain = match self.settings.background {
+            Background::Plain(v) => Some(v as f64),
+            Background::Texture => None,
+        };
+        let on_plane = self.settings.background_on_plane;
+        // Gray level of one sample at pixel coordinates (u, v).
+        let sample = |u: f64, v: f64| -> f64 {
+            let d = a_inv * Vector3::new(u, v, 1.0);
+            let nd = normal.dot(&d);
+            let lambda = nt / nd;
+            let hit = nd.abs() > 1e-15 && lambda > 0.0;
+            let (x, y) = if hit {
+                let q = hinv * Vector3::new(u, v, 1.0);
+                (q.x / q.z, q.y / q.z)
+            } else {
+                (f64::INFINITY, f64::INFINITY)
+            };
+            if hit && x.abs() <= half_quiet && y.abs() <= half_quiet {
+                if x.abs() < half_bitmap && y.abs() < half_bitmap {
+                    let col = ((x + half_bitmap) / cell).floor() as i64;
+                    let row = ((half_bitmap - y) / cell).floor() as i64;
+                    let n = self.bitmap.total_width as i64;
+                    if (0..n).contains(&col) && (0..n).contains(&row) {
+                        return self.bitmap.cells[(row * n + col) as usize] as f64;
+                    }
+                }
+                return 255.0;
+            }
+            match bg_plain {
+                Some(g) => g,
+                None if on_plane && hit => texture(x / cell * 6.0, y / cell * 6.0),
+                None => texture(u, v),
+            }
+        };
+        let n = self.settings.supersample.max(1);
+        let step = 1.0 / n as f64;
+        for row in 0..h {
+            for col in 0..w {
+                let inside = row >= r0 && row < r1 && col >= c0 && col < c1;
+                let val = if inside {
+                    let mut acc = 0.0;
+                    for j in 0..n {
+                        for i in 0..n {
+                            // A sheared n×n grid: all n² samples have distinct u and
+                            // distinct v, so an axis-aligned edge is resolved to 1/n² px.
+                            let u = col as f64 - 0.5 + (i as f64 + (j as f64 + 0.5) * step) * step;
+                            let v = row as f64 - 0.5 + (j as f64 + (i as f64 + 0.5) * step) * step;
+                            acc += sample(u, v);
+                        }
+                    }
+                    acc / (n * n) as f64
+                } else {
+                    sample(col as f64, row as f64)
+                };
+                out[row as usize * w as usize + col as usize] = val as f32;
+            }
+        }
+        if self.settings.blur_sigma_px > 0.0 {
+            gaussian_blur(&mut out, w as usize, h as usize, self.settings.blur_sigma_px);
+        }
+        let noise = self.settings.noise_sigma;
+        let pixels = out
+            .iter()
+            .map(|&v| {
+                let v = if noise > 0.0 { v as f64 + noise * self.rng.normal() } else { v as f64 };
+                v.round().clamp(0.0, 255.0) as u8
+            })
+            .collect();
+        GrayImage { width: w, height: h, pixels }
+    }
+}
+
+/// Separable Gaussian blur with clamped borders.
+pub fn gaussian_blur(buf: &mut [f32], w: usize, h: usize, sigma: f64) {
+    let radius = (3.0 * sigma).ceil() as i64;
+    let kernel: Vec<f64> = (-radius..=radius).map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp()).collect();
+    let sum: f64 = kernel.iter().sum();
+    let kernel: Vec<f32> = kernel.iter().map(|k| (k / sum) as f32).collect();
+    let mut tmp = vec![0f32; buf.len()];
+    for r in 0..h {
+        for c in 0..w {
+            let mut acc = 0.0;
+            for (k, kv) in kernel.iter().enumerate() {
+                let cc = (c as i64 + k as i64 - radius).clamp(0, w as i64 - 1) as usize;
+                acc += kv * buf[r * w + cc];
+            }
+            tmp[r * w + c] = acc;
+        }
+    }
+    for r in 0..h {
+        for c in 0..w {
+            let mut acc = 0.0;
+            for (k, kv) in kernel.iter().enumerate() {
+                let rr = (r as i64 + k as i64 - radius).clamp(0, h as i64 - 1) as usize;
+                acc += kv * tmp[rr * w + c];
+            }
+            buf[r * w + c] = acc;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn checker() -> TagBitmap {
+        // 4×4 with a 2×2 "border" square: white ring, black centre.
+        let mut cells = vec![255u8; 16];
+        for (r, c) in [(1, 1), (1, 2), (2, 1), (2, 2)] {
+            cells[r * 4 + c] = 0;
+        }
+        TagBitmap { total_width: 4, width_at_border: 2, cells }
+    }
+
+    #[test]
+    fn black_square_area_matches_projection() {
+        // Fronto-parallel: the black square's rendered area equals its projected area.
+        let cam = Intrinsics::paper();
+        let mut r = Renderer::new(cam, checker(), 0.2, RenderSettings { background: Background::Plain(255), ..Default::default() });
+        let pose = Isometry3::new(Vector3::new(0.0123, -0.0071, 4.0), Vector3::new(std::f64::consts::PI, 0.0, 0.0));
+        let img = r.render(&pose);
+        let dark: f64 = img.pixels.iter().map(|&p| (255.0 - p as f64) / 255.0).sum();
+        let side = 0.2 * cam.fu_px / 4.0;
+        assert!((dark - side * side).abs() / (side * side) < 0.005, "dark area {dark} vs {}", side * side);
+        // Its centroid is the projected centre (unbiased anti-aliasing).
+        let (mut cx, mut cy) = (0.0, 0.0);
+        for (i, &p) in img.pixels.iter().enumerate() {
+            let wgt = (255.0 - p as f64) / 255.0;
+            cx += wgt * (i % 512) as f64;
+            cy += wgt * (i / 512) as f64;
+        }
+        let c = cam.project(&pose.translation.vector).unwrap();
+        assert!((cx / dark - c.x).abs() < 0.01 && (cy / dark - c.y).abs() < 0.01, "centroid ({}, {}) vs {c}", cx / dark, cy / dark);
+    }
+}

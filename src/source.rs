@@ -1,0 +1,460 @@
+//! Frame sources behind one interface yielding (time, frame index, gray image): an image
+//! folder, a video file, a live camera (the only users of OpenCV's imgcodecs / videoio),
+//! and the synthetic renderer driven by the plant (closing the loop through images).
+
+use std::path::{Path, PathBuf};
+
+use opencv::core::{Mat, Size, Vector};
+use opencv::prelude::*;
+use opencv::{imgcodecs, imgproc, videoio};
+
+use crate::control::Command;
+use crate::image::GrayImage;
+use crate::sim::render::Renderer;
+use crate::sim::Plant;
+
+/// One frame of any source.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    pub index: u64,
+    pub time_secs: f64,
+    pub image: GrayImage,
+    /// A name for messages (file name, or "frame N").
+    pub label: String,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    #[error("{0}: no such file or folder")]
+    Missing(PathBuf),
+    #[error("{0}: the folder holds no images (looked for {exts})", exts = IMAGE_EXTENSIONS.join(", "))]
+    EmptyFolder(PathBuf),
+    #[error("{0}: not a readable image")]
+    NotAnImage(PathBuf),
+    #[error("{path}: is {got_w}×{got_h}, but the sequence is {want_w}×{want_h}")]
+    SizeMismatch { path: PathBuf, got_w: u32, got_h: u32, want_w: u32, want_h: u32 },
+    #[error("{path}: cannot open as video ({why})")]
+    VideoOpen { path: PathBuf, why: String },
+    #[error("camera {0}: cannot open (no device, or busy)")]
+    CameraOpen(String),
+    #[error("timestamps {path}: line {line}: {why}")]
+    Timestamps { path: PathBuf, line: usize, why: String },
+    #[error("frame rate must be positive, got {0}")]
+    BadFps(f64),
+    #[error("OpenCV: {0}")]
+    OpenCv(#[from] opencv::Error),
+    #[error("{0}: {1}")]
+    Io(PathBuf, std::io::Error),
+}
+
+/// Anything that yields frames in order.
+pub trait FrameSource {
+    /// The next frame, or `None` at the end.
+    fn next_frame(&mut self) -> Result<Option<Frame>, SourceError>;
+    /// Number of frames, when known.
+    fn len_hint(&self) -> Option<u64> {
+        None
+    }
+    /// The command applied after the frame (the synthetic source moves its plant).
+    fn feedback(&mut self, _command: &Command, _dt_secs: f64) {}
+    fn describe(&self) -> String;
+}
+
+pub const IMAGE_EXTENSIONS: [&str; 9] = ["png", "jpg", "jpeg", "pgm", "ppm", "pnm", "bmp", "tif", "tiff"];
+
+/// Is this an image file by its extension?
+pub fn is_image_path(p: &Path) -> bool {
+    p.extension().and_then(|e| e.to_str()).map(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str())).unwrap_or(false)
+}
+
+/// Natural order: digit runs compare by value ("img2" < "img10").
+pub fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
+    let (mut ai, mut bi) = (a.chars().peekable(), b.chars().peekable());
+    loop {
+        match (ai.peek().copied(), bi.peek().copied()) {
+            (None, None) => return std::cmp::Ordering::Equal,
+            (None, _) => return std::cmp::Ordering::Less,
+            (_, None) => return std::cmp::Ordering::Greater,
+            (Some(x), Some(y)) if x.is_ascii_digit() && y.is_ascii_digit() => {
+                let mut na = String::new();
+                while let Some(c) = ai.peek().copied().filter(char::is_ascii_digit) {
+                    na.push(c);
+                    ai.next();
+                }
+                let mut nb = String::new();
+                while let Some(c) = bi.peek().copied().filter(char::is_ascii_digit) {
+                    nb.push(c);
+                    bi.next();
+                }
+                let (ta, tb) = (na.trim_start_matches('0'), nb.trim_start_matches('0'));
+                let ord = ta.len().cmp(&tb.len()).then_with(|| ta.cmp(tb)).then_with(|| na.len().cmp(&nb.len()));
+                if ord != std::cmp::Ordering::Equal {
+                    return ord;
+                }
+            }
+            (Some(x), Some(y)) => {
+                if x != y {
+                    return x.cmp(&y);
+                }
+                ai.next();
+                bi.next();
+            }
+        }
+    }
+}
+
+/// Lists the images of a folder in natural order.
+pub fn list_images(dir: &Path) -> Result<Vec<PathBuf>, SourceError> {
+    if !dir.exists() {
+        return Err(SourceError::Missing(dir.to_path_buf()));
+    }
+    let rd = std::fs::read_dir(dir).map_err(|e| SourceError::Io(dir.to_path_buf(), e))?;
+    let mut v: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_file() && is_image_path(p)).collect();
+    v.sort_by(|a, b| natural_cmp(&a.file_name().unwrap_or_default().to_string_lossy(), &b.file_name().unwrap_or_default().to_string_lossy()));
+    Ok(v)
+}
+
+/// Converts an OpenCV Mat (gray, BGR or BGRA, 8-bit) to a [`GrayImage`].
+pub fn gray_from_mat(m: &Mat) -> Result<GrayImage, SourceError> {
+    let gray = match m.channels() {
+        1 => m.clone(),
+        3 | 4 => {
+            let mut g = Mat::default();
+            let code = if m.channels() == 3 { imgproc::COLOR_BGR2GRAY } else { imgproc::COLOR_BGRA2GRAY };
+            imgproc::cvt_color(m, &mut g, code, 0)?;
+            g
+        }
+        _ => return Err(SourceError::OpenCv(opencv::Error::new(opencv::core::StsBadArg, "unsupported channel count"))),
+    };
+    let gray = if gray.depth() != opencv::core::CV_8U {
+        let mut g8 = Mat::default();
+        let scale = if gray.depth() == opencv::core::CV_16U { 1.0 / 256.0 } else { 1.0 };
+        gray.convert_to(&mut g8, opencv::core::CV_8U, scale, 0.0)?;
+        g8
+    } else {
+        gray
+    };
+    let gray = if gray.is_continuous() { gray } else { gray.try_clone()? };
+    let (w, h) = (gray.cols() as u32, gray.rows() as u32);
+    Ok(GrayImage { width: w, height: h, pixels: gray.data_bytes()?.to_vec() })
+}
+
+/// An OpenCV Mat view of a gray image (copied).
+pub fn mat_from_gray(img: &GrayImage) -> Result<Mat, SourceError> {
+    let m = Mat::new_rows_cols_with_data(img.height as i32, img.width as i32, &img.pixels)?;
+    Ok(m.try_clone()?)
+}
+
+/// Reads one image file as gray.
+pub fn read_gray(path: &Path) -> Result<GrayImage, SourceError> {
+    if !path.exists() {
+        return Err(SourceError::Missing(path.to_path_buf()));
+    }
+    let m = imgcodecs::imread(path, imgcodecs::IMREAD_UNCHANGED).map_err(|_| SourceError::NotAnImage(path.to_path_buf()))?;
+    if m.empty() {
+        return Err(SourceError::NotAnImage(path.to_path_buf()));
+    }
+    gray_from_mat(&m)
+}
+
+/// Writes a gray image (format by extension).
+pub fn write_gray(path: &Path, img: &GrayImage) -> Result<(), SourceError> {
+    let m = mat_from_gray(img)?;
+    let ok = imgcodecs::imwrite(path, &m, &Vector::new())?;
+    if !ok {
+        return Err(SourceError::NotAnImage(path.to_path_buf()));
+    }
+    Ok(())
+}
+
+/// Frame times: a constant rate, or a file.
+#[derive(Clone, Debug)]
+pub enum Timing {
+    Fps(f64),
+    /// One time in seconds per image, in order (lines "t" or "name t"; `#` comments).
+    File(PathBuf),
+}
+
+/// Reads a timestamps file: for each line "t" or "name t".
+pub fn read_timestamps(path: &Path) -> Result<Vec<(Option<String>, f64)>, SourceError> {
+    let text = std::fs::read_to_string(path).map_err(|e| SourceError::Io(path.to_path_buf(), e))?;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.split('#').next().unwrap_or("").trim();
+        if line.is_empty() {
+            continue;
+        }
+        let parts: Vec<&str> = line.split(|c: char| c.is_whitespace() || c == ',').filter(|s| !s.is_empty()).collect();
+        let (name, t) = match parts.as_slice() {
+            [t] => (None, *t),
+            [n, t] => (Some(n.to_string()), *t),
+            _ => return Err(SourceError::Timestamps { path: path.to_path_buf(), line: i + 1, why: format!("expected \"t\" or \"name t\", got {line:?}") }),
+        };
+        let t: f64 = t.parse().map_err(|_| SourceError::Timestamps { path: path.to_path_buf(), line: i + 1, why: format!("{t:?} is not a number") })?;
+        if !t.is_finite() {
+            return Err(SourceError::Timestamps { path: path.to_path_buf(), line: i + 1, why: "time is not finite".into() });
+        }
+        if let Some(&(_, prev)) = out.last() {
+            if t <= prev {
+                return Err(SourceError::Timestamps { path: path.to_path_buf(), line: i + 1, why: format!("time {t} does not increase (previous {prev})") });
+            }
+        }
+        out.push((name, t));
+    }
+    Ok(out)
+}
+
+/// A folder of images in natural order.
+pub struct ImageFolder {
+    dir: PathBuf,
+    files: Vec<PathBuf>,
+    times: Vec<f64>,
+    next: usize,
+    size: Option<(u32, u32)>,
+}
+
+impl ImageFolder {
+    /// Opens `dir`, leaving out `exclude` (e.g. the reference image).
+    pub fn open(dir: &Path, timing: &Timing, exclude: Option<&Path>) -> Result<Self, SourceError> {
+        let mut files = list_images(dir)?;
+        if let Some(x) = exclude {
+            files.retain(|f| f.as_path() != x);
+        }
+        if files.is_empty() {
+            return Err(SourceError::EmptyFolder(dir.to_path_buf()));
+        }
+        let times = match timing {
+            Timing::Fps(fps) => {
+                if !(fps.is_finite() && *fps > 0.0) {
+                    return Err(SourceError::BadFps(*fps));
+                }
+                (0..files.len()).map(|k| k as f64 / fps).collect()
+            }
+            Timing::File(p) => {
+                let ts = read_timestamps(p)?;
+                let named = ts.iter().any(|(n, _)| n.is_some());
+                if named {
+                    let map: std::collections::HashMap<String, f64> = ts.iter().filter_map(|(n, t)| n.clone().map(|n| (n, *t))).collect();
+                    let mut v = Vec::new();
+                    for f in &files {
+                        let name = f.file_name().unwrap_or_default().to_string_lossy().to_string();
+                        match map.get(&name) {
+                            Some(t) => v.push(*t),
+                            None => return Err(SourceError::Timestamps { path: p.clone(), line: 0, why: format!("no time for {name}") }),
+                        }
+                    }
+                    v
+                } else {
+                    if ts.len() != files.len() {
+                        return Err(SourceError::Timestamps { path: p.clone(), line: ts.len(), why: format!("{} times for {} images", ts.len(), files.len()) });
+                    }
+                    ts.into_iter().map(|(_, t)| t).collect()
+                }
+            }
+        };
+        Ok(Self { dir: dir.to_path_buf(), files, times, next: 0, size: None })
+    }
+
+    pub fn files(&self) -> &[PathBuf] {
+        &self.files
+    }
+}
+
+impl FrameSource for ImageFolder {
+    fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
+        let Some(path) = self.files.get(self.next).cloned() else { return Ok(None) };
+        let img = read_gray(&path)?;
+        match self.size {
+            None => self.size = Some((img.width, img.height)),
+            Some((w, h)) if (w, h) != (img.width, img.height) => {
+                return Err(SourceError::SizeMismatch { path, got_w: img.width, got_h: img.height, want_w: w, want_h: h });
+            }
+            _ => {}
+        }
+        let k = self.next;
+        self.next += 1;
+        Ok(Some(Frame { index: k as u64, time_secs: self.times[k], image: img, label: path.file_name().unwrap_or_default().to_string_lossy().into_owned() }))
+    }
+    fn len_hint(&self) -> Option<u64> {
+        Some(self.files.len() as u64)
+    }
+    fn describe(&self) -> String {
+        format!("image folder {} ({} images)", self.dir.display(), self.files.len())
+    }
+}
+
+/// A video file through OpenCV's FFmpeg backend; times from the container.
+pub struct VideoFile {
+    path: PathBuf,
+    cap: videoio::VideoCapture,
+    index: u64,
+    fps: f64,
+    frames: Option<u64>,
+    last_time: f64,
+}
+
+impl VideoFile {
+    pub fn open(path: &Path) -> Result<Self, SourceError> {
+        if !path.exists() {
+            return Err(SourceError::Missing(path.to_path_buf()));
+        }
+        let cap = videoio::VideoCapture::from_file(path, videoio::CAP_FFMPEG)
+            .map_err(|e| SourceError::VideoOpen { path: path.to_path_buf(), why: e.message.clone() })?;
+        if !cap.is_opened().unwrap_or(false) {
+            return Err(SourceError::VideoOpen { path: path.to_path_buf(), why: "no decodable video stream".into() });
+        }
+        let fps = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
+        let n = cap.get(videoio::CAP_PROP_FRAME_COUNT).unwrap_or(0.0);
+        Ok(Self { path: path.to_path_buf(), cap, index: 0, fps, frames: (n > 0.0).then_some(n as u64), last_time: f64::NEG_INFINITY })
+    }
+
+    /// The container's nominal frame rate (0 if unknown).
+    pub fn fps(&self) -> f64 {
+        self.fps
+    }
+}
+
+impl FrameSource for VideoFile {
+    fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
+        let mut m = Mat::default();
+        if !self.cap.read(&mut m)? || m.empty() {
+            return Ok(None);
+        }
+        let ms = self.cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(f64::NAN);
+        let mut t = if ms.is_finite() && ms >= 0.0 { ms / 1000.0 } else { f64::NAN };
+        if !t.is_finite() || t <= self.last_time {
+            // Containers without usable timestamps: fall back to the nominal rate.
+            t = if self.fps > 0.0 { self.index as f64 / self.fps } else { self.index as f64 / 30.0 };
+            if t <= self.last_time {
+                t = self.last_time + 1e-6;
+            }
+        }
+        self.last_time = t;
+        let img = gray_from_mat(&m)?;
+        let k = self.index;
+        self.index += 1;
+        Ok(Some(Frame { index: k, time_secs: t, image: img, label: format!("frame {k}") }))
+    }
+    fn len_hint(&self) -> Option<u64> {
+        self.frames
+    }
+    fn describe(&self) -> String {
+        format!("video {} ({:.2} fps)", self.path.display(), self.fps)
+    }
+}
+
+/// A live camera (V4L2) by index or device path; times from the wall clock since opening.
+pub struct LiveCamera {
+    name: String,
+    cap: videoio::VideoCapture,
+    start: std::time::Instant,
+    index: u64,
+}
+
+impl LiveCamera {
+    pub fn open(spec: &str) -> Result<Self, SourceError> {
+        let cap = if let Ok(i) = spec.parse::<i32>() {
+            videoio::VideoCapture::new(i, videoio::CAP_V4L2)
+        } else {
+            videoio::VideoCapture::from_file(spec, videoio::CAP_V4L2)
+        }
+        .map_err(|_| SourceError::CameraOpen(spec.to_string()))?;
+        if !cap.is_opened().unwrap_or(false) {
+            return Err(SourceError::CameraOpen(spec.to_string()));
+        }
+        Ok(Self { name: spec.to_string(), cap, start: std::time::Instant::now(), index: 0 })
+    }
+}
+
+impl FrameSource for LiveCamera {
+    fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
+        let mut m = Mat::default();
+        if !self.cap.read(&mut m)? || m.empty() {
+            return Ok(None);
+        }
+        let t = self.start.elapsed().as_secs_f64();
+        let k = self.index;
+        self.index += 1;
+        Ok(Some(Frame { index: k, time_secs: t, image: gray_from_mat(&m)?, label: format!("frame {k}") }))
+    }
+    fn describe(&self) -> String {
+        format!("camera {}", self.name)
+    }
+}
+
+/// The renderer looking at the plant: each frame is rendered at the plant's current pose;
+/// the commanded velocities move the plant (closing the loop through images).
+pub struct Synthetic {
+    pub renderer: Renderer,
+    pub plant: Plant,
+    pub fps: f64,
+    /// Plant integration steps per frame (the plant runs finer than the camera).
+    pub substeps: u32,
+    pub frames: u64,
+    index: u64,
+}
+
+impl Synthetic {
+    pub fn new(renderer: Renderer, plant: Plant, fps: f64, duration_secs: f64) -> Result<Self, SourceError> {
+        if !(fps.is_finite() && fps > 0.0) {
+            return Err(SourceError::BadFps(fps));
+        }
+        let frames = (duration_secs * fps).round().max(0.0) as u64 + 1;
+        Ok(Self { renderer, plant, fps, substeps: 10, frames, index: 0 })
+    }
+}
+
+impl FrameSource for Synthetic {
+    fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
+        if self.index >= self.frames {
+            return Ok(None);
+        }
+        let k = self.index;
+        self.index += 1;
+        let img = self.renderer.render(&self.plant.cam_from_target);
+        Ok(Some(Frame { index: k, time_secs: k as f64 / self.fps, image: img, label: format!("frame {k}") }))
+    }
+    fn len_hint(&self) -> Option<u64> {
+        Some(self.frames)
+    }
+    fn feedback(&mut self, command: &Command, dt_secs: f64) {
+        let n = self.substeps.max(1);
+        for _ in 0..n {
+            self.plant.step(&command.v, &command.omega, dt_secs / n as f64);
+        }
+    }
+    fn describe(&self) -> String {
+        format!("synthetic render ({:.1} fps, {} frames)", self.fps, self.frames)
+    }
+}
+
+/// Writes gray frames to a video file (codec by extension: .mp4 → H.264 (avc1), .avi → MJPG).
+pub struct VideoSink {
+    writer: videoio::VideoWriter,
+}
+
+impl VideoSink {
+    pub fn create(path: &Path, fps: f64, width: u32, height: u32) -> Result<Self, SourceError> {
+        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+        let fourcc = match ext.as_str() {
+            "avi" => videoio::VideoWriter::fourcc('M', 'J', 'P', 'G')?,
+            _ => videoio::VideoWriter::fourcc('a', 'v', 'c', '1')?,
+        };
+        let writer = videoio::VideoWriter::new_with_backend(path, videoio::CAP_FFMPEG, fourcc, fps, Size::new(width as i32, height as i32), false)?;
+        if !writer.is_opened()? {
+            return Err(SourceError::VideoOpen { path: path.to_path_buf(), why: "the FFmpeg backend cannot write this format".into() });
+        }
+        Ok(Self { writer })
+    }
+
+    pub fn write(&mut self, img: &GrayImage) -> Result<(), SourceError> {
+        let m = mat_from_gray(img)?;
+        self.writer.write(&m)?;
+        Ok(())
+    }
+
+    pub fn finish(mut self) -> Result<(), SourceError> {
+        self.writer.release()?;
+        Ok(())
+    }
+}

@@ -1,0 +1,188 @@
+//! Real AprilTag detection on real rendered pixels: at ≥ 50 random poses over the
+//! workspace, at the paper's scale (the 0.2 m tag at ~4 m spans ~63 px) and at a larger
+//! scale (≳ 250 px), the tag is found every time, corners come in the order of s_1..s_4,
+//! and their error against the projected s_i is unbiased and small. Then the
+//! render → detect → homography → decomposition chain against truth, next to OpenCV's
+//! findHomography + decomposeHomographyMat on the same corners. Prints the numbers.
+
+use nalgebra::{Isometry3, Point2, Vector3};
+use opencv::core::{Mat, Vector};
+use opencv::prelude::*;
+use vservo::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector, TagFamily};
+use vservo::geometry::homography::{self, Prior};
+use vservo::geometry::so3;
+use vservo::image::GrayImage;
+use vservo::rng::Rng;
+use vservo::sim::render::{Background, RenderSettings, Renderer};
+use vservo::sim::Scenario;
+
+/// A random pose of the target over the paper's workspace: around the reference pose,
+/// shifted and tilted (up to ~35°) and turned about its normal.
+fn random_pose(rng: &mut Rng, sc: &Scenario) -> Isometry3<f64> {
+    loop {
+        let base = sc.reference;
+        let shift = Vector3::new(rng.range(-0.5, 0.3), rng.range(-0.4, 0.4), rng.range(-0.6, 0.6));
+        let turn = so3::exp(&(Vector3::new(0.0, 0.0, 1.0) * rng.range(-3.1, 3.1)));
+        let tilt = so3::exp(&(Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), 0.0) * 0.6));
+        let r = base.rotation.to_rotation_matrix() * tilt * turn;
+        let pose = Isometry3::from_parts(nalgebra::Translation3::from(base.translation.vector + shift), nalgebra::UnitQuaternion::from_rotation_matrix(&r));
+        let Some(px) = sc.project(&pose) else { continue };
+        let (w, h) = (sc.camera.width_px as f64, sc.camera.height_px as f64);
+        if px.iter().all(|p| p.x > 20.0 && p.y > 20.0 && p.x < w - 20.0 && p.y < h - 20.0) {
+            return pose;
+        }
+    }
+}
+
+struct Stats {
+    ex: Vec<f64>,
+    ey: Vec<f64>,
+}
+
+impl Stats {
+    fn mean(v: &[f64]) -> f64 {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
+    fn rms(&self) -> f64 {
+        ((self.ex.iter().map(|e| e * e).sum::<f64>() + self.ey.iter().map(|e| e * e).sum::<f64>()) / (2 * self.ex.len()) as f64).sqrt()
+    }
+}
+
+fn percentile(v: &mut [f64], p: f64) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[((v.len() - 1) as f64 * p).round() as usize]
+}
+
+fn detect_one(det: &mut TagDetector, img: &GrayImage) -> [Point2<f64>; 4] {
+    match det.detect(img).unwrap() {
+        Detection::Found(t) => t.corners,
+        other => panic!("tag not found: {other:?}"),
+    }
+}
+
+fn run_scale(scale: f64, family: TagFamily, poses: usize) -> (Stats, Vec<(Vec<Point2<f64>>, Vec<Point2<f64>>, Isometry3<f64>)>) {
+    let sc = if scale == 1.0 { Scenario::paper() } else { Scenario::paper().scaled_camera(scale) };
+    let bitmap = tag_bitmap(family, 7).unwrap();
+    let mut r = Renderer::new(sc.camera, bitmap, 0.2, RenderSettings { background: Background::Texture, ..Default::default() });
+    let mut det = TagDetector::new(DetectorConfig { family, tag_id: 7, ..Default::default() }).unwrap();
+    let mut rng = Rng::new(42 + scale as u64);
+    let mut st = Stats { ex: vec![], ey: vec![] };
+    let mut pairs = vec![];
+    for _ in 0..poses {
+        let pose = random_pose(&mut rng, &sc);
+        let img = r.render(&pose);
+        let corners = detect_one(&mut det, &img);
+        let truth = sc.project(&pose).unwrap();
+        for (c, t) in corners.iter().zip(&truth) {
+            let (dx, dy) = (c.x - t.x, c.y - t.y);
+            assert!(dx.abs() < 1.5 && dy.abs() < 1.5, "corner order or accuracy broken: detected {c}, projected {t}");
+            st.ex.push(dx);
+            st.ey.push(dy);
+        }
+        pairs.push((corners.to_vec(), truth, pose));
+    }
+    (st, pairs)
+}
+
+#[test]
+fn corners_are_unbiased_and_accurate_at_paper_scale_and_large_scale() {
+    for (scale, family) in [(1.0, TagFamily::Tag36h11), (4.0, TagFamily::Tag36h11), (1.0, TagFamily::TagStandard41h12)] {
+        let (st, _) = run_scale(scale, family, 60);
+        let (bx, by, rms) = (Stats::mean(&st.ex), Stats::mean(&st.ey), st.rms());
+        println!("detection {family} x{scale}: 60 poses, bias ({bx:+.4}, {by:+.4}) px, RMS {rms:.4} px, max {:.3} px",
+            st.ex.iter().chain(&st.ey).fold(0.0f64, |m, e| m.max(e.abs())));
+        assert!(bx.abs() <= 0.05 && by.abs() <= 0.05, "bias ({bx}, {by})");
+        if scale == 1.0 {
+            assert!(rms <= 0.3, "RMS {rms}");
+        }
+    }
+}
+
+fn mat3(m: &nalgebra::Matrix3<f64>) -> Mat {
+    let rows: Vec<Vec<f64>> = (0..3).map(|r| (0..3).map(|c| m[(r, c)]).collect()).collect();
+    Mat::from_slice_2d(&rows).unwrap()
+}
+
+#[test]
+fn render_detect_homography_decomposition_chain() {
+    for scale in [1.0, 4.0] {
+        let sc = if scale == 1.0 { Scenario::paper() } else { Scenario::paper().scaled_camera(scale) };
+        let bitmap = tag_bitmap(TagFamily::Tag36h11, 7).unwrap();
+        let mut r = Renderer::new(sc.camera, bitmap, 0.2, RenderSettings::default());
+        let mut det = TagDetector::new(DetectorConfig { tag_id: 7, ..Default::default() }).unwrap();
+        let ref_px = detect_one(&mut det, &r.render(&sc.reference)).to_vec();
+        let ref_true = sc.project(&sc.reference).unwrap();
+        let mut rng = Rng::new(9);
+        let (mut rot_err, mut alpha_err, mut cv_rot_err, mut refined_err) = (vec![], vec![], vec![], vec![]);
+        let n_star = sc.n_star();
+        let k = mat3(&sc.camera.matrix());
+        for _ in 0..50 {
+            let pose = random_pose(&mut rng, &sc);
+            let cur = detect_one(&mut det, &r.render(&pose)).to_vec();
+            let rec = homography::reconstruct(&sc.camera, &ref_px, &cur, &Prior { normal: Some(n_star), previous: None, refine_with_normal: true }).unwrap();
+            let r_bar_true = pose.rotation.to_rotation_matrix() * sc.r_star().transpose();
+            rot_err.push(so3::angle_between(&rec.chosen().rotation, &r_bar_true).to_degrees());
+            refined_err.push(so3::angle_between(&rec.best().rotation, &r_bar_true).to_degrees());
+            // α_i true = z_i*/z_i.
+            let z = |iso: &Isometry3<f64>, i: usize| (iso * nalgebra::Point3::from(sc.target.points[i])).z;
+            for i in 0..4 {
+                alpha_err.push((rec.alphas[i] - z(&sc.reference, i) / z(&pose, i)).abs());
+            }
+            // OpenCV on the same corners: findHomography(method 0) + decomposeHomographyMat, same n* rule.
+            let src: Vector<opencv::core::Point2f> = ref_px.iter().map(|p| opencv::core::Point2f::new(p.x as f32, p.y as f32)).collect();
+            let dst: Vector<opencv::core::Point2f> = cur.iter().map(|p| opencv::core::Point2f::new(p.x as f32, p.y as f32)).collect();
+            let g = opencv::calib3d::find_homography(&src, &dst, &mut Mat::default(), 0, 3.0).unwrap();
+            let (mut rs, mut ts, mut ns) = (Vector::<Mat>::new(), Vector::<Mat>::new(), Vector::<Mat>::new());
+            opencv::calib3d::decompose_homography_mat(&g, &k, &mut rs, &mut ts, &mut ns).unwrap();
+            let mut best = (f64::INFINITY, 0usize);
+            for j in 0..ns.len() {
+                let n = ns.get(j).unwrap();
+                let nv = Vector3::new(*n.at_2d::<f64>(0, 0).unwrap(), *n.at_2d::<f64>(1, 0).unwrap(), *n.at_2d::<f64>(2, 0).unwrap());
+                let a = nv.dot(&n_star).clamp(-1.0, 1.0).acos();
+                if a < best.0 {
+                    best = (a, j);
+                }
+            }
+            let rm = rs.get(best.1).unwrap();
+            let rcv = nalgebra::Matrix3::from_fn(|a, b| *rm.at_2d::<f64>(a as i32, b as i32).unwrap());
+            cv_rot_err.push(so3::angle_between(&vservo::geometry::so3::nearest_rotation(&rcv), &r_bar_true).to_degrees());
+        }
+        let ref_err = ref_px.iter().zip(&ref_true).map(|(a, b)| (a - b).norm()).fold(0.0f64, f64::max);
+        println!(
+            "chain x{scale}: R̄ error median {:.3}°, 95th {:.3}° | known-n* fit median {:.3}°, 95th {:.3}° | OpenCV median {:.3}°, 95th {:.3}° | α error median {:.2e}, 95th {:.2e} | reference corners max error {ref_err:.3} px",
+            percentile(&mut rot_err.clone(), 0.5), percentile(&mut rot_err.clone(), 0.95),
+            percentile(&mut refined_err.clone(), 0.5), percentile(&mut refined_err.clone(), 0.95),
+            percentile(&mut cv_rot_err.clone(), 0.5), percentile(&mut cv_rot_err.clone(), 0.95),
+            percentile(&mut alpha_err.clone(), 0.5), percentile(&mut alpha_err.clone(), 0.95)
+        );
+        let med = percentile(&mut rot_err, 0.5);
+        assert!(med < if scale == 1.0 { 6.0 } else { 1.0 }, "median rotation error {med}° at x{scale}");
+        let med_refined = percentile(&mut refined_err, 0.5);
+        assert!(med_refined < med, "the known-normal fit helps: {med_refined}° vs {med}°");
+        assert!(percentile(&mut alpha_err, 0.95) < 0.01);
+    }
+}
+
+#[test]
+fn not_found_and_ambiguous_are_values() {
+    let mut det = TagDetector::new(DetectorConfig { tag_id: 3, ..Default::default() }).unwrap();
+    // Blank image: not found.
+    let blank = GrayImage::new(200, 150, 128);
+    assert!(matches!(det.detect(&blank).unwrap(), Detection::NotFound { .. }));
+    // Two copies of tag 3 side by side: ambiguous.
+    let sc = Scenario::paper();
+    let mut r = Renderer::new(sc.camera, tag_bitmap(TagFamily::Tag36h11, 3).unwrap(), 0.2, RenderSettings { background: Background::Plain(255), ..Default::default() });
+    let left = Isometry3::new(Vector3::new(-0.3, 0.0, 3.0), Vector3::new(std::f64::consts::PI, 0.0, 0.0));
+    let right = Isometry3::new(Vector3::new(0.3, 0.0, 3.0), Vector3::new(std::f64::consts::PI, 0.0, 0.0));
+    let (a, b) = (r.render(&left), r.render(&right));
+    let both = GrayImage { width: a.width, height: a.height, pixels: a.pixels.iter().zip(&b.pixels).map(|(x, y)| (*x).min(*y)).collect() };
+    assert_eq!(det.detect(&both).unwrap(), Detection::Ambiguous { count: 2 });
+    // A different id is not the target.
+    let mut det5 = TagDetector::new(DetectorConfig { tag_id: 5, ..Default::default() }).unwrap();
+    assert!(matches!(det5.detect(&a).unwrap(), Detection::NotFound { others: 1 }));
+    // Empty image and bad settings are errors, not panics.
+    assert!(det.detect(&GrayImage::new(0, 0, 0)).is_err());
+    assert!(TagDetector::new(DetectorConfig { tag_id: 100_000, ..Default::default() }).is_err());
+    assert!(TagDetector::new(DetectorConfig { max_hamming: 9, ..Default::default() }).is_err());
+    assert!("tag99x".parse::<TagFamily>().is_err());
+}
