@@ -8,6 +8,7 @@
 //! Rerun, no files.
 
 pub mod camera;
+pub mod cli;
 pub mod control;
 pub mod dataset;
 pub mod desired;
@@ -23,3 +24,4 @@ pub mod source;
 pub mod sim;
 pub mod spline;
 pub mod target;
+pub mod viz;

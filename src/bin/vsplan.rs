@@ -1,1 +1,224 @@
-fn main() {}
+//! vsplan — turn a folder of prerecorded desired images into a plan for `vsrun`
+//! (the desired trajectory of Chen et al. 2005, Remark 3), or generate a dataset.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use clap::{Parser, Subcommand};
+use nalgebra::{Point2, Vector3};
+use vservo::cli::{self, bad, runtime, Failure};
+use vservo::detect::{Detection, DetectorConfig, TagDetector};
+use vservo::geometry::homography;
+use vservo::plan::{self, DesiredInput, RStarSource, Reference, TagSpec};
+use vservo::sim::scenario::normal_from_r_star;
+use vservo::source::{self, FrameSource, ImageFolder, Timing};
+
+#[derive(Parser, Debug)]
+#[command(name = "vsplan", version, about = "Fit a visual-servo tracking plan from prerecorded desired images",
+    long_about = "Fit a visual-servo tracking plan from prerecorded desired images.\n\n\
+For each desired image the tag's four border corners p_di are detected, the projective homography G_d \
+against the reference image (15) is computed and decomposed into (α_di, R̄_d, x̄_hd, n*), the solution \
+is chosen by the known normal n* and by continuity, and the signals p_ed = [u_d1, v_d1, −ln α_d1] (17) \
+and Θ_d = u_d θ_d (19) are splined (not-a-knot cubic, as MATLAB's spline) for the feed-forward terms \
+ṗ_ed, Θ̇_d of (28)–(31).")]
+struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Fit a plan from a folder of desired images.
+    Fit(FitArgs),
+    /// Render a dataset (reference, desired sequence, current video, ground truth) with vservo's renderer.
+    Dataset(DatasetArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct FitArgs {
+    /// Folder of desired images (PNG, JPEG, PGM, BMP, TIFF), in natural name order.
+    desired_dir: PathBuf,
+    /// The reference image (p_i*, the pose F*). Default: a `reference.*` in the folder or its
+    /// parent, else the first image.
+    #[arg(long)]
+    reference: Option<PathBuf>,
+    /// Camera file (JSON: fu_px, fv_px, u0_px, v0_px, skew_angle_rad, width_px, height_px).
+    /// Default: camera.json in the folder or its parent.
+    #[arg(long)]
+    camera: Option<PathBuf>,
+    /// Tag as FAMILY:ID (families: tag36h11, tagStandard41h12).
+    #[arg(long, default_value = "tag36h11:0", value_parser = cli::parse_tag)]
+    tag: (vservo::detect::TagFamily, u32),
+    /// Edge of the tag's outer black border, metres (the paper's target: 0.2).
+    #[arg(long, default_value_t = 0.2)]
+    tag_size: f64,
+    /// Frame rate of the desired images (times t_k = k / fps).
+    #[arg(long, conflicts_with = "timestamps")]
+    fps: Option<f64>,
+    /// Timestamps file: lines "t" or "name t" (seconds). Default: timestamps.txt in the folder if present, else --fps 30.
+    #[arg(long)]
+    timestamps: Option<PathBuf>,
+    /// R* (57), row-major 9 numbers. Default: estimated from the reference image by planar PnP with --tag-size.
+    #[arg(long, value_parser = cli::parse_rotation, conflicts_with = "r_star_rotvec")]
+    r_star: Option<nalgebra::Rotation3<f64>>,
+    /// R* as a rotation vector uθ (radians), "x,y,z".
+    #[arg(long, value_parser = cli::parse_vec3)]
+    r_star_rotvec: Option<[f64; 3]>,
+    /// Output plan file.
+    #[arg(short, long, default_value = "plan.json")]
+    output: PathBuf,
+    /// Also record the plan to a Rerun .rrd file (images, corners, samples and splines).
+    #[arg(long)]
+    save: Option<PathBuf>,
+}
+
+#[derive(clap::Args, Debug)]
+struct DatasetArgs {
+    /// Output folder.
+    out: PathBuf,
+    /// Camera scale: 1 = the paper's 512×512 camera (52); 4 = a 2048×2048 camera with 4× focal
+    /// length (the 0.2 m tag spans ~250 px).
+    #[arg(long, default_value_t = 1.0)]
+    scale: f64,
+    #[arg(long, default_value = "tag36h11:0", value_parser = cli::parse_tag)]
+    tag: (vservo::detect::TagFamily, u32),
+    #[arg(long, default_value_t = 30.0)]
+    fps: f64,
+    #[arg(long, default_value_t = 20.0)]
+    duration: f64,
+}
+
+fn find_default(dir: &Path, stem: &str) -> Option<PathBuf> {
+    for d in [Some(dir), dir.parent()].into_iter().flatten() {
+        if let Ok(rd) = std::fs::read_dir(d) {
+            let mut v: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.file_stem().map(|s| s == stem).unwrap_or(false) && p.is_file()).collect();
+            v.sort();
+            if stem == "camera" {
+                v.retain(|p| p.extension().map(|e| e == "json").unwrap_or(false));
+            } else {
+                v.retain(|p| source::is_image_path(p));
+            }
+            if let Some(p) = v.into_iter().next() {
+                return Some(p);
+            }
+        }
+    }
+    None
+}
+
+fn detect_corners(det: &mut TagDetector, img: &vservo::image::GrayImage) -> Result<Vec<Point2<f64>>, String> {
+    match det.detect(img) {
+        Ok(Detection::Found(t)) => Ok(t.corners.to_vec()),
+        Ok(Detection::NotFound { others }) => Err(format!("tag not found ({others} other tags seen)")),
+        Ok(Detection::Ambiguous { count }) => Err(format!("tag id seen {count} times (ambiguous)")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+fn fit(a: FitArgs) -> Result<(), Failure> {
+    let start = Instant::now();
+    let dir = &a.desired_dir;
+    if !dir.is_dir() {
+        return Err(bad(anyhow::anyhow!("{}: not a folder", dir.display())));
+    }
+    if !(a.tag_size.is_finite() && a.tag_size > 0.0) {
+        return Err(bad(anyhow::anyhow!("--tag-size must be positive, got {}", a.tag_size)));
+    }
+    let camera_path = a.camera.clone().or_else(|| find_default(dir, "camera")).ok_or_else(|| bad(anyhow::anyhow!("no camera file: pass --camera (no camera.json in {} or its parent)", dir.display())))?;
+    let camera = cli::read_camera(&camera_path)?;
+    let timing = match (&a.fps, &a.timestamps) {
+        (Some(f), _) => Timing::Fps(*f),
+        (None, Some(p)) => Timing::File(p.clone()),
+        (None, None) if dir.join("timestamps.txt").is_file() => Timing::File(dir.join("timestamps.txt")),
+        _ => Timing::Fps(30.0),
+    };
+    let images = source::list_images(dir).map_err(bad)?;
+    let reference_path = a.reference.clone().or_else(|| find_default(dir, "reference")).or_else(|| images.first().cloned()).ok_or_else(|| bad(anyhow::anyhow!("{}: no images", dir.display())))?;
+    let (family, id) = a.tag;
+    let mut det = TagDetector::new(DetectorConfig { family, tag_id: id, ..Default::default() }).map_err(bad)?;
+
+    // Reference: p_i*, R* and n*.
+    let ref_img = source::read_gray(&reference_path).map_err(bad)?;
+    if (ref_img.width, ref_img.height) != (camera.width_px, camera.height_px) {
+        return Err(bad(anyhow::anyhow!("reference {} is {}×{} but the camera is {}×{}", reference_path.display(), ref_img.width, ref_img.height, camera.width_px, camera.height_px)));
+    }
+    let ref_corners = detect_corners(&mut det, &ref_img).map_err(|e| bad(anyhow::anyhow!("reference {}: {e}", reference_path.display())))?;
+    let h = a.tag_size / 2.0;
+    let plane: Vec<Point2<f64>> = [(h, -h), (h, h), (-h, h), (-h, -h)].iter().map(|&(x, y)| Point2::new(x, y)).collect();
+    let pnp = homography::planar_pose(&camera, &plane, &ref_corners).map_err(|e| bad(anyhow::anyhow!("reference pose: {e}")))?;
+    let given = a.r_star.or(a.r_star_rotvec.map(|v| vservo::geometry::so3::exp(&Vector3::from(v))));
+    let (r_star, src, x_f_star) = match given {
+        Some(r) => (r, RStarSource::Given, None),
+        None => (pnp.rotation.to_rotation_matrix(), RStarSource::PlanarPnp, Some(pnp.translation.vector)),
+    };
+    let n_star = normal_from_r_star(&r_star, &pnp.translation.vector);
+    let reference = Reference { image: reference_path.file_name().unwrap_or_default().to_string_lossy().into(), corners: ref_corners, r_star, r_star_source: src, x_f_star, n_star };
+
+    let exclude = reference_path.canonicalize().ok();
+    let mut folder = ImageFolder::open(dir, &timing, None).map_err(bad)?;
+    let total = folder.len_hint().unwrap_or(0);
+    let mut inputs = Vec::new();
+    let progress = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| indicatif::ProgressBar::new(total));
+    loop {
+        let fr = match folder.next_frame() {
+            Ok(Some(f)) => f,
+            Ok(None) => break,
+            Err(e) => return Err(bad(e)),
+        };
+        if let Some(p) = &progress {
+            p.inc(1);
+        }
+        let path = dir.join(&fr.label);
+        if exclude.is_some() && path.canonicalize().ok() == exclude {
+            continue;
+        }
+        let corners = if (fr.image.width, fr.image.height) != (camera.width_px, camera.height_px) {
+            Err(format!("image is {}×{}, camera is {}×{}", fr.image.width, fr.image.height, camera.width_px, camera.height_px))
+        } else {
+            detect_corners(&mut det, &fr.image)
+        };
+        inputs.push(DesiredInput { time_secs: fr.time_secs, image: fr.label, corners });
+    }
+    if let Some(p) = progress {
+        p.finish_and_clear();
+    }
+    let plan = plan::fit(camera, TagSpec { family, id, size_m: a.tag_size }, reference, inputs).map_err(runtime)?;
+    plan.save(&a.output).map_err(runtime)?;
+    let r = &plan.residuals;
+    println!(
+        "vsplan: {} desired images used, {} skipped; {:.2} s of trajectory; R* from {}; leave-one-out spline residuals: p_ed {:.3} px RMS ({:.3} max), Θ_d {:.3}° RMS ({:.3}° max); wrote {} in {:.2} s",
+        plan.samples.len(), plan.skipped.len(), plan.trajectory.end() - plan.trajectory.start(),
+        match plan.reference.r_star_source { RStarSource::Given => "--r-star", RStarSource::PlanarPnp => "planar PnP on the reference image" },
+        r.p_ed_uv_rms_px, r.p_ed_uv_max_px, r.theta_d_rms_rad.to_degrees(), r.theta_d_max_rad.to_degrees(),
+        a.output.display(), start.elapsed().as_secs_f64()
+    );
+    for s in plan.skipped.iter().take(10) {
+        println!("  skipped {} (t = {:.3} s): {}", s.image, s.time_secs, s.reason);
+    }
+    if let Some(rrd) = &a.save {
+        vservo::viz::log_plan(&plan, dir, rrd).map_err(runtime)?;
+        println!("vsplan: recorded {}", rrd.display());
+    }
+    Ok(())
+}
+
+fn dataset(a: DatasetArgs) -> Result<(), Failure> {
+    if !(a.scale > 0.0 && a.scale <= 8.0) {
+        return Err(bad(anyhow::anyhow!("--scale must be in (0, 8], got {}", a.scale)));
+    }
+    let sc = vservo::sim::Scenario::paper();
+    let scenario = if a.scale == 1.0 { sc } else { sc.scaled_camera(a.scale) };
+    let spec = vservo::dataset::DatasetSpec { scenario, family: a.tag.0, tag_id: a.tag.1, tag_size_m: 0.2, fps: a.fps, duration_secs: a.duration, approach_secs: 2.0 };
+    vservo::dataset::generate(&a.out, &spec).map_err(runtime)?;
+    println!("vsplan: wrote dataset to {}", a.out.display());
+    Ok(())
+}
+
+fn main() {
+    let args = Args::parse();
+    let r = match args.command {
+        Command::Fit(a) => fit(a),
+        Command::Dataset(a) => dataset(a),
+    };
+    cli::exit_with("vsplan", r)
+}

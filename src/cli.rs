@@ -1,0 +1,88 @@
+//! Shared pieces of the two front ends: exit codes, camera files, tag specs.
+
+use std::path::Path;
+
+use crate::camera::Intrinsics;
+use crate::detect::TagFamily;
+
+/// A failure with the exit code it deserves: 2 for bad input, 1 for a runtime failure.
+#[derive(Debug)]
+pub enum Failure {
+    BadInput(anyhow::Error),
+    Runtime(anyhow::Error),
+}
+
+impl Failure {
+    pub fn code(&self) -> i32 {
+        match self {
+            Failure::BadInput(_) => 2,
+            Failure::Runtime(_) => 1,
+        }
+    }
+    pub fn error(&self) -> &anyhow::Error {
+        match self {
+            Failure::BadInput(e) | Failure::Runtime(e) => e,
+        }
+    }
+}
+
+pub fn bad(e: impl Into<anyhow::Error>) -> Failure {
+    Failure::BadInput(e.into())
+}
+
+pub fn runtime(e: impl Into<anyhow::Error>) -> Failure {
+    Failure::Runtime(e.into())
+}
+
+/// Prints `prog: reason` on one line and exits with the failure's code.
+pub fn exit_with(prog: &str, r: Result<(), Failure>) -> ! {
+    match r {
+        Ok(()) => std::process::exit(0),
+        Err(f) => {
+            eprintln!("{prog}: {:#}", f.error());
+            std::process::exit(f.code())
+        }
+    }
+}
+
+/// Reads a camera file: JSON with the fields of [`Intrinsics`] (fu_px, fv_px, u0_px, v0_px,
+/// skew_angle_rad (optional), width_px, height_px).
+pub fn read_camera(path: &Path) -> Result<Intrinsics, Failure> {
+    let text = std::fs::read_to_string(path).map_err(|e| bad(anyhow::anyhow!("camera file {}: {e}", path.display())))?;
+    let cam: Intrinsics = serde_json::from_str(&text).map_err(|e| bad(anyhow::anyhow!("camera file {}: {e}", path.display())))?;
+    cam.validate().map_err(|e| bad(anyhow::anyhow!("camera file {}: {e}", path.display())))?;
+    Ok(cam)
+}
+
+/// Parses "family:id", e.g. "tag36h11:0".
+pub fn parse_tag(s: &str) -> Result<(TagFamily, u32), String> {
+    let (f, id) = s.split_once(':').ok_or_else(|| format!("expected FAMILY:ID (e.g. tag36h11:0), got {s:?}"))?;
+    let family: TagFamily = f.parse().map_err(|e: crate::detect::DetectError| e.to_string())?;
+    let id: u32 = id.parse().map_err(|_| format!("tag id {id:?} is not a number"))?;
+    if id >= family.count() {
+        return Err(format!("tag id {id} is out of range for {family} (0..{})", family.count()));
+    }
+    Ok((family, id))
+}
+
+/// Parses "a,b,c" into three numbers.
+pub fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| format!("expected three numbers a,b,c, got {s:?}"))?;
+    if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
+        return Err(format!("expected three finite numbers a,b,c, got {s:?}"));
+    }
+    Ok([v[0], v[1], v[2]])
+}
+
+/// Parses nine comma-separated numbers (row-major) into a rotation, checking it is one.
+pub fn parse_rotation(s: &str) -> Result<nalgebra::Rotation3<f64>, String> {
+    let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| format!("expected 9 numbers (row-major), got {s:?}"))?;
+    if v.len() != 9 {
+        return Err(format!("expected 9 numbers (row-major), got {}", v.len()));
+    }
+    let m = nalgebra::Matrix3::from_row_slice(&v);
+    if (m * m.transpose() - nalgebra::Matrix3::identity()).abs().max() > 1e-2 || m.determinant() < 0.9 {
+        return Err(format!("not a rotation matrix (RRᵀ ≠ I or det ≠ 1): {s}"));
+    }
+    Ok(crate::geometry::so3::nearest_rotation(&m))
+}
