@@ -30,4 +30,5 @@ if ! "$VENV/bin/rerun" --version 2>/dev/null | grep -q "$RERUN_VERSION"; then
 fi
 
 export PATH="$VENV/bin:$PATH"
+rerun analytics disable >/dev/null 2>&1 || true
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/vservo-target}"

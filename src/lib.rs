@@ -19,6 +19,7 @@ pub mod image;
 pub mod measure;
 pub mod plan;
 pub mod rng;
+pub mod run;
 pub mod signals;
 pub mod source;
 pub mod sim;

@@ -1,1 +1,250 @@
-fn main() {}
+//! vsrun — run the adaptive visual servo tracking controller of Chen et al. (2005) on a
+//! current image stream against a plan, streaming everything to Rerun and the commands as
+//! JSON lines.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Instant;
+
+use clap::{Parser, ValueEnum};
+use vservo::cli::{self, bad, runtime, Failure};
+use vservo::control::{Estimates, Gains};
+use vservo::detect::{tag_bitmap, DetectorConfig, TagDetector};
+use vservo::plan::Plan;
+use vservo::run::{RunSettings, Runner};
+use vservo::sim::render::{RenderSettings, Renderer};
+use vservo::sim::{Configuration, Plant, Scenario};
+use vservo::source::{FrameSource, ImageFolder, LiveCamera, Synthetic, Timing, VideoFile};
+use vservo::viz;
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Config {
+    /// Fixed camera, the target on the end-effector moves: (28)–(31).
+    FixedCamera,
+    /// Camera on the end-effector, the target is fixed: (47)–(49).
+    CameraInHand,
+}
+
+#[derive(Parser, Debug)]
+#[command(name = "vsrun", version, about = "Track a prerecorded desired image trajectory with the adaptive homography-based visual servo controller",
+    long_about = "Track a prerecorded desired image trajectory (a plan from `vsplan fit`) with the adaptive \
+homography-based visual servo controller of Chen, Dawson, Dixon and Behal (2005).\n\n\
+Per frame: the tag's corners p_i, the homography G against the reference (15) and its decomposition, \
+the errors e_v = p_e − p_ed (16) and e_ω = Θ − Θ_d (18), the commanded velocities (fixed camera: ω_e (28), \
+v_e (29); camera-in-hand: ω_c (47), v_c (48)) and the adaptive estimates ẑ_1* (30)/(49), ŝ_1 (31).\n\n\
+Exactly one source: --video, --images, --camera or --synthetic (which renders the plant's pose and \
+closes the loop through images).")]
+struct Args {
+    /// The plan (from `vsplan fit`).
+    #[arg(long)]
+    plan: PathBuf,
+    /// Current stream from a video file (times from the container).
+    #[arg(long, group = "source")]
+    video: Option<PathBuf>,
+    /// Current stream from an image folder (times from --fps).
+    #[arg(long, group = "source")]
+    images: Option<PathBuf>,
+    /// Live camera: index (0) or device (/dev/video0).
+    #[arg(long, group = "source")]
+    camera: Option<String>,
+    /// Synthetic closed loop: render the target at the plant's pose from the paper's
+    /// initial pose (54)–(55, corrected), move the plant with the commands.
+    #[arg(long, group = "source")]
+    synthetic: bool,
+    /// Who moves.
+    #[arg(long, value_enum, default_value = "fixed-camera")]
+    config: Config,
+    /// Gains: paper59 (noise-free), paper60 (noisy), in-hand, or a JSON file {k_v, k_omega, gamma1, gamma2}.
+    #[arg(long)]
+    gains: Option<String>,
+    /// Gaussian noise on each measured corner coordinate, σ in pixels (the paper: 1).
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+    /// Third-order Butterworth low-pass on the corner coordinates, cutoff in rad/s (the paper: 10).
+    #[arg(long)]
+    filter: Option<f64>,
+    /// Use the coarse R* = diag{1, −1, −1} in (5) instead of the plan's.
+    #[arg(long)]
+    coarse_r_star: bool,
+    /// Limit on ‖v‖ (m/s).
+    #[arg(long, default_value_t = f64::INFINITY)]
+    v_max: f64,
+    /// Limit on ‖ω‖ (rad/s).
+    #[arg(long, default_value_t = f64::INFINITY)]
+    omega_max: f64,
+    /// Duration, seconds (synthetic: default the plan's length; others: stop early).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Frame rate of --images and --synthetic.
+    #[arg(long, default_value_t = 30.0)]
+    fps: f64,
+    /// Initial estimate ẑ_1*(0) (the paper does not state it).
+    #[arg(long, default_value_t = 0.0)]
+    z1_star0: f64,
+    /// Commands as JSON lines to this file ("-" for stdout).
+    #[arg(long)]
+    jsonl: Option<PathBuf>,
+    /// Save the Rerun recording to this .rrd file.
+    #[arg(long, conflicts_with_all = ["connect", "spawn"])]
+    save: Option<PathBuf>,
+    /// Stream to a running Rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy).
+    #[arg(long)]
+    connect: Option<String>,
+    /// Spawn a Rerun viewer.
+    #[arg(long)]
+    spawn: bool,
+    /// Seed for the corner noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+fn gains(spec: Option<&str>, config: Config) -> Result<Gains, Failure> {
+    let g = match spec {
+        None => match config {
+            Config::FixedCamera => Gains::paper_noise_free(),
+            Config::CameraInHand => Gains::camera_in_hand(),
+        },
+        Some(s) => match Gains::preset(s) {
+            Some(g) => g,
+            None => {
+                let text = std::fs::read_to_string(s).map_err(|e| bad(anyhow::anyhow!("--gains {s:?}: not a preset (paper59, paper60, in-hand) nor a readable file: {e}")))?;
+                serde_json::from_str(&text).map_err(|e| bad(anyhow::anyhow!("--gains {s}: {e}")))?
+            }
+        },
+    };
+    g.validate().map_err(bad)?;
+    Ok(g)
+}
+
+fn run(a: Args) -> Result<(), Failure> {
+    let start = Instant::now();
+    let plan = Plan::load(&a.plan).map_err(bad)?;
+    let g = gains(a.gains.as_deref(), a.config)?;
+    if !(a.noise >= 0.0 && a.noise.is_finite()) {
+        return Err(bad(anyhow::anyhow!("--noise must be ≥ 0, got {}", a.noise)));
+    }
+    let configuration = match a.config {
+        Config::FixedCamera => Configuration::FixedCamera,
+        Config::CameraInHand => Configuration::CameraInHand,
+    };
+    let duration = a.duration.unwrap_or(plan.trajectory.end());
+    let mut source: Box<dyn FrameSource> = if let Some(v) = &a.video {
+        Box::new(VideoFile::open(v).map_err(bad)?)
+    } else if let Some(d) = &a.images {
+        Box::new(ImageFolder::open(d, &Timing::Fps(a.fps), None).map_err(bad)?)
+    } else if let Some(c) = &a.camera {
+        Box::new(LiveCamera::open(c).map_err(bad)?)
+    } else if a.synthetic {
+        let sc = Scenario::paper();
+        let bitmap = tag_bitmap(plan.tag.family, plan.tag.id).map_err(bad)?;
+        let settings = RenderSettings { background_on_plane: configuration == Configuration::CameraInHand, ..Default::default() };
+        let renderer = Renderer::new(plan.camera, bitmap, plan.tag.size_m, settings);
+        Box::new(Synthetic::new(renderer, Plant::new(sc.initial, configuration), a.fps, duration).map_err(bad)?)
+    } else {
+        return Err(bad(anyhow::anyhow!("no source: pass one of --video, --images, --camera, --synthetic")));
+    };
+    let mut det = TagDetector::new(DetectorConfig { family: plan.tag.family, tag_id: plan.tag.id, ..Default::default() }).map_err(bad)?;
+    let settings = RunSettings {
+        configuration, gains: g, noise_sigma_px: a.noise, filter_cutoff_rad_s: a.filter,
+        r_star_override: a.coarse_r_star.then(|| nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, -1.0, -1.0)))),
+        v_max: a.v_max, omega_max: a.omega_max, seed: a.seed, initial_estimates: Estimates { z1_star: a.z1_star0, ..Default::default() },
+    };
+    let sink = if let Some(p) = &a.save { Some(viz::Sink::Save(p.clone())) } else if let Some(u) = &a.connect { Some(viz::Sink::Connect(u.clone())) } else if a.spawn { Some(viz::Sink::Spawn) } else { None };
+    let rec = match &sink {
+        Some(s) => Some(viz::open(s, false).map_err(runtime)?),
+        None => None,
+    };
+    if let Some(r) = &rec {
+        viz::log_camera(r, &plan.camera).map_err(runtime)?;
+        let names = [("signals/e_v/u", "e_v u (px)"), ("signals/e_v/v", "e_v v (px)"), ("signals/e_v/log_alpha", "e_v −ln α")];
+        for (i, (p, n)) in names.iter().enumerate() { viz::style(r, p, n, viz::AXES[i]).map_err(runtime)?; }
+        for (i, ax) in ["x", "y", "z"].iter().enumerate() {
+            viz::style(r, &format!("signals/e_omega/{ax}"), &format!("e_ω {ax}"), viz::AXES[i]).map_err(runtime)?;
+            viz::style(r, &format!("command/v/{ax}"), &format!("v {ax}"), viz::AXES[i]).map_err(runtime)?;
+            viz::style(r, &format!("command/omega/{ax}"), &format!("ω {ax}"), viz::AXES[i]).map_err(runtime)?;
+            viz::style(r, &format!("estimate/s1/{ax}"), &format!("ŝ_1 {ax}"), viz::AXES[i]).map_err(runtime)?;
+        }
+        viz::style(r, "estimate/z1_star", "ẑ_1*", viz::ORANGE).map_err(runtime)?;
+        r.log_static("world/camera/image/reference", &rerun::Points2D::new(plan.reference.corners.iter().map(|p| [p.x as f32 + 0.5, p.y as f32 + 0.5])).with_colors([viz::BLUE])).map_err(runtime)?;
+    }
+    let mut out: Option<Box<dyn Write>> = match &a.jsonl {
+        Some(p) if p.as_os_str() == "-" => Some(Box::new(std::io::stdout())),
+        Some(p) => Some(Box::new(std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| bad(anyhow::anyhow!("{}: {e}", p.display())))?))),
+        None => None,
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let s = stop.clone();
+        let _ = ctrlc::set_handler(move || s.store(true, Ordering::SeqCst));
+    }
+    let mut runner = Runner::new(plan, settings);
+    let (mut frames, mut lost) = (0u64, 0u64);
+    let (mut sq_px, mut sq_w, mut n_ok) = (0.0, 0.0, 0u64);
+    let mut last: Option<vservo::run::FrameRecord> = None;
+    let progress = (std::io::IsTerminal::is_terminal(&std::io::stderr())).then(|| indicatif::ProgressBar::new(source.len_hint().unwrap_or(0)));
+    while !stop.load(Ordering::SeqCst) {
+        let fr = match source.next_frame() {
+            Ok(Some(f)) => f,
+            Ok(None) => break,
+            Err(e) => return Err(runtime(e)),
+        };
+        if fr.time_secs > duration + 1e-9 {
+            break;
+        }
+        let detection = det.detect(&fr.image).map_err(runtime)?;
+        let (record, cmd) = runner.step(fr.index, fr.time_secs, &detection);
+        let dt = 1.0 / a.fps;
+        source.feedback(&cmd, dt);
+        frames += 1;
+        if record.status != "tracking" { lost += 1; }
+        if let (Some(ev), Some(ew)) = (record.e_v, record.e_omega) {
+            sq_px += ev[0] * ev[0] + ev[1] * ev[1];
+            sq_w += ew.iter().map(|x| x * x).sum::<f64>();
+            n_ok += 1;
+        }
+        if let Some(r) = &rec {
+            viz::set_time(r, fr.index, fr.time_secs);
+            viz::image(r, &fr.image).map_err(runtime)?;
+            if let Some(c) = &record.corners {
+                let p: Vec<nalgebra::Point2<f64>> = c.iter().map(|q| nalgebra::Point2::new(q[0], q[1])).collect();
+                viz::corners(r, "world/camera/image/corners", &p, viz::GREEN).map_err(runtime)?;
+            }
+            let d: Vec<nalgebra::Point2<f64>> = record.desired_corners.iter().map(|q| nalgebra::Point2::new(q[0], q[1])).collect();
+            viz::corners(r, "world/camera/image/desired", &d, viz::ORANGE).map_err(runtime)?;
+            if let (Some(ev), Some(ew)) = (record.e_v, record.e_omega) {
+                for (i, p) in ["u", "v", "log_alpha"].iter().enumerate() { viz::scalar(r, &format!("signals/e_v/{p}"), ev[i]).map_err(runtime)?; }
+                for (i, ax) in ["x", "y", "z"].iter().enumerate() {
+                    viz::scalar(r, &format!("signals/e_omega/{ax}"), ew[i]).map_err(runtime)?;
+                    viz::scalar(r, &format!("command/v/{ax}"), record.v[i]).map_err(runtime)?;
+                    viz::scalar(r, &format!("command/omega/{ax}"), record.omega[i]).map_err(runtime)?;
+                    viz::scalar(r, &format!("estimate/s1/{ax}"), record.s1_hat[i]).map_err(runtime)?;
+                }
+                viz::scalar(r, "estimate/z1_star", record.z1_star_hat).map_err(runtime)?;
+            }
+        }
+        if let Some(o) = &mut out {
+            serde_json::to_writer(&mut *o, &record).map_err(runtime)?;
+            o.write_all(b"\n").map_err(runtime)?;
+        }
+        if let Some(p) = &progress { p.inc(1); }
+        last = Some(record);
+    }
+    if let Some(p) = progress { p.finish_and_clear(); }
+    if let Some(o) = &mut out { o.flush().map_err(runtime)?; }
+    drop(rec);
+    let secs = start.elapsed().as_secs_f64();
+    let (fe_px, fe_w) = last.as_ref().and_then(|l| Some(((l.e_v?[0].powi(2) + l.e_v?[1].powi(2)).sqrt(), (l.e_omega?.iter().map(|x| x * x).sum::<f64>()).sqrt()))).unwrap_or((f64::NAN, f64::NAN));
+    let nn = n_ok.max(1) as f64;
+    eprintln!(
+        "vsrun: {frames} frames, {lost} lost{}; final |e_v(u,v)| = {fe_px:.3} px, |e_ω| = {:.3}°; RMS |e_v(u,v)| = {:.3} px, RMS |e_ω| = {:.3}°; {:.1} frames/s",
+        if stop.load(Ordering::SeqCst) { " (interrupted)" } else { "" },
+        fe_w.to_degrees(), (sq_px / nn).sqrt(), (sq_w / nn).sqrt().to_degrees(), frames as f64 / secs
+    );
+    Ok(())
+}
+
+fn main() {
+    cli::exit_with("vsrun", run(Args::parse()))
+}

@@ -1,0 +1,157 @@
+//! One frame of `vsrun`: detected corners → (noise, filter) → homography against the plan's
+//! reference → e_v, e_ω → the fixed-camera (28)–(31) or camera-in-hand (47)–(49) command,
+//! with velocity limits and a hold when the tag is lost. Never touches: OpenCV, Rerun.
+
+use nalgebra::{Point2, Rotation3, Vector3};
+use serde::Serialize;
+
+use crate::control::{CameraInHand, Command, Estimates, FixedCamera, Gains};
+use crate::detect::Detection;
+use crate::filter::Butterworth3;
+use crate::geometry::homography::{Candidate, Prior};
+use crate::measure::measure;
+use crate::plan::Plan;
+use crate::rng::Rng;
+use crate::sim::scenario::normal_from_r_star;
+use crate::sim::Configuration;
+
+#[derive(Clone, Debug)]
+pub struct RunSettings {
+    pub configuration: Configuration,
+    pub gains: Gains,
+    /// Gaussian noise added to each measured corner coordinate, σ in pixels.
+    pub noise_sigma_px: f64,
+    /// Third-order Butterworth on the corner coordinates, cutoff in rad/s.
+    pub filter_cutoff_rad_s: Option<f64>,
+    /// R* used in (5) instead of the plan's (e.g. the coarse diag{1, −1, −1}).
+    pub r_star_override: Option<Rotation3<f64>>,
+    pub v_max: f64,
+    pub omega_max: f64,
+    pub seed: u64,
+    pub initial_estimates: Estimates,
+}
+
+/// What one frame produced (also the JSON-lines record).
+#[derive(Clone, Debug, Serialize)]
+pub struct FrameRecord {
+    pub time_secs: f64,
+    pub frame: u64,
+    /// "tracking", "lost" (no tag: zero command) or "held" (tag seen, homography failed).
+    pub status: &'static str,
+    pub reason: Option<String>,
+    pub corners: Option<Vec<[f64; 2]>>,
+    pub desired_corners: Vec<[f64; 2]>,
+    pub e_v: Option<[f64; 3]>,
+    pub e_omega: Option<[f64; 3]>,
+    pub v: [f64; 3],
+    pub omega: [f64; 3],
+    pub z1_star_hat: f64,
+    pub s1_hat: [f64; 3],
+    pub candidates: usize,
+    pub choice: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub truth: Option<serde_json::Value>,
+}
+
+pub struct Runner {
+    pub plan: Plan,
+    pub settings: RunSettings,
+    pub estimates: Estimates,
+    fixed: FixedCamera,
+    in_hand: CameraInHand,
+    prior_normal: nalgebra::Unit<Vector3<f64>>,
+    prev_theta: Option<Vector3<f64>>,
+    prev_cand: Option<Candidate>,
+    filter: Option<Butterworth3>,
+    rng: Rng,
+    last_time: Option<f64>,
+}
+
+fn a3(v: &Vector3<f64>) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+fn clamp_norm(v: Vector3<f64>, max: f64) -> Vector3<f64> {
+    let n = v.norm();
+    if max.is_finite() && n > max { v * (max / n) } else { v }
+}
+
+impl Runner {
+    pub fn new(plan: Plan, settings: RunSettings) -> Self {
+        let r_star = settings.r_star_override.unwrap_or(plan.reference.r_star);
+        let x = plan.reference.x_f_star.unwrap_or(Vector3::new(0.0, 0.0, 1.0));
+        let prior_normal = if settings.r_star_override.is_some() { normal_from_r_star(&r_star, &x) } else { plan.reference.n_star };
+        let fixed = FixedCamera { camera: plan.camera, gains: settings.gains, r_star };
+        let in_hand = CameraInHand { camera: plan.camera, gains: settings.gains };
+        Self { estimates: settings.initial_estimates, rng: Rng::new(settings.seed), fixed, in_hand, prior_normal, prev_theta: None, prev_cand: None, filter: None, last_time: None, plan, settings }
+    }
+
+    /// Processes one frame's detection at time `t` (seconds since the run started).
+    pub fn step(&mut self, frame: u64, t: f64, detection: &Detection) -> (FrameRecord, Command) {
+        let dt = match self.last_time {
+            Some(p) if t > p => t - p,
+            _ => 1.0 / 30.0,
+        };
+        self.last_time = Some(t);
+        let desired = self.plan.trajectory.at(t);
+        let desired_corners: Vec<[f64; 2]> = self.plan.desired_corners(t).iter().map(|p| [p.x, p.y]).collect();
+        let zero = Command { v: Vector3::zeros(), omega: Vector3::zeros(), e_v: Vector3::zeros(), e_omega: Vector3::zeros(), z1_star_rate: 0.0, s1_rate: Vector3::zeros() };
+        let mut rec = FrameRecord {
+            time_secs: t, frame, status: "lost", reason: None, corners: None, desired_corners, e_v: None, e_omega: None,
+            v: [0.0; 3], omega: [0.0; 3], z1_star_hat: self.estimates.z1_star, s1_hat: a3(&self.estimates.s1), candidates: 0, choice: None, truth: None,
+        };
+        let corners = match detection {
+            Detection::Found(tc) => tc.corners.to_vec(),
+            Detection::NotFound { others } => {
+                rec.reason = Some(format!("tag not found ({others} other tags)"));
+                return (rec, zero);
+            }
+            Detection::Ambiguous { count } => {
+                rec.reason = Some(format!("tag id seen {count} times"));
+                return (rec, zero);
+            }
+        };
+        // Corner noise (the paper's noise case) and the Butterworth filter on the image data.
+        let mut flat: Vec<f64> = corners.iter().flat_map(|p| [p.x, p.y]).collect();
+        if self.settings.noise_sigma_px > 0.0 {
+            for v in &mut flat {
+                *v += self.settings.noise_sigma_px * self.rng.normal();
+            }
+        }
+        if let Some(fc) = self.settings.filter_cutoff_rad_s {
+            if self.filter.is_none() {
+                self.filter = Butterworth3::new(fc, dt, flat.len()).ok();
+            }
+            if let Some(f) = &mut self.filter {
+                flat = f.filter(&flat);
+            }
+        }
+        let pts: Vec<Point2<f64>> = flat.chunks(2).map(|c| Point2::new(c[0], c[1])).collect();
+        rec.corners = Some(pts.iter().map(|p| [p.x, p.y]).collect());
+        let prior = Prior { normal: Some(self.prior_normal), previous: self.prev_cand.clone(), refine_with_normal: true };
+        let (m, recon) = match measure(&self.plan.camera, &self.plan.reference.corners, &pts, &prior, self.prev_theta.as_ref()) {
+            Ok(x) => x,
+            Err(e) => {
+                rec.status = "held";
+                rec.reason = Some(format!("homography: {e}"));
+                return (rec, zero);
+            }
+        };
+        self.prev_theta = Some(m.theta);
+        self.prev_cand = Some(recon.best().clone());
+        let mut c = match self.settings.configuration {
+            Configuration::FixedCamera => self.fixed.step(&mut self.estimates, &m, &desired, dt),
+            Configuration::CameraInHand => self.in_hand.step(&mut self.estimates, &m, &desired, dt),
+        };
+        c.v = clamp_norm(c.v, self.settings.v_max);
+        c.omega = clamp_norm(c.omega, self.settings.omega_max);
+        rec.status = "tracking";
+        rec.e_v = Some(a3(&c.e_v));
+        rec.e_omega = Some(a3(&c.e_omega));
+        rec.v = a3(&c.v);
+        rec.omega = a3(&c.omega);
+        rec.candidates = recon.candidates.len();
+        rec.choice = Some(format!("{:?}", recon.choice.reason));
+        (rec, c)
+    }
+}

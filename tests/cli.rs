@@ -1,0 +1,114 @@
+//! The two binaries end to end on the bundled dataset: `vsplan fit` makes a plan whose
+//! splines pass through its samples; `vsrun` on the bundled H.264 video writes one JSON
+//! line per frame without NaN and an .rrd that the real `rerun` CLI verifies and prints
+//! with one row per frame; bad input exits 2 with a one-line reason.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use vservo::plan::Plan;
+
+fn out_dir() -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vservo-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn dataset() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/paper")
+}
+
+fn fit_plan(dir: &Path) -> PathBuf {
+    let plan = dir.join("plan.json");
+    let rrd = dir.join("plan.rrd");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
+        .args(["fit"]).arg(dataset().join("desired")).arg("-o").arg(&plan).arg("--save").arg(&rrd)
+        .output().unwrap();
+    assert!(o.status.success(), "vsplan failed: {}", String::from_utf8_lossy(&o.stderr));
+    println!("{}", String::from_utf8_lossy(&o.stdout));
+    plan
+}
+
+#[test]
+fn vsplan_fit_makes_a_plan_through_its_samples() {
+    let dir = out_dir().join("fit");
+    std::fs::create_dir_all(&dir).unwrap();
+    let plan = Plan::load(&fit_plan(&dir)).expect("plan parses");
+    assert_eq!(plan.samples.len(), 601, "every desired image used");
+    assert!(plan.skipped.is_empty());
+    for s in &plan.samples {
+        let d = plan.trajectory.at(s.time_secs);
+        assert!((d.p_ed - s.p_ed).norm() < 1e-9 && (d.theta_d - s.theta_d).norm() < 1e-9, "spline misses sample at {}", s.time_secs);
+        assert!(d.p_ed_dot.iter().chain(d.theta_d_dot.iter()).all(|x| x.is_finite()));
+    }
+    // Θ_d is continuous: no axis flips between neighbours.
+    for w in plan.samples.windows(2) {
+        assert!((w[1].theta_d - w[0].theta_d).norm() < 0.5, "Θ_d jumps at {}", w[1].time_secs);
+    }
+}
+
+fn rerun_cli() -> Option<String> {
+    Command::new("rerun").arg("--version").output().ok().filter(|o| o.status.success()).map(|_| "rerun".to_string())
+}
+
+#[test]
+fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
+    let dir = out_dir().join("run");
+    std::fs::create_dir_all(&dir).unwrap();
+    let plan = fit_plan(&dir);
+    let jsonl = dir.join("cmd.jsonl");
+    let rrd = dir.join("run.rrd");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan").arg(&plan).arg("--video").arg(dataset().join("current.mp4"))
+        .arg("--jsonl").arg(&jsonl).arg("--save").arg(&rrd)
+        .output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "vsrun failed: {stderr}");
+    println!("{stderr}");
+    assert!(stderr.contains("601 frames"), "{stderr}");
+    let text = std::fs::read_to_string(&jsonl).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 601, "one JSON line per frame");
+    let mut tracking = 0;
+    for l in &lines {
+        assert!(!l.contains("NaN") && !l.contains("null,\"e_omega\":null") || l.contains("\"lost\""), "{l}");
+        let v: serde_json::Value = serde_json::from_str(l).expect("valid JSON");
+        if v["status"] == "tracking" {
+            tracking += 1;
+            for k in ["e_v", "e_omega", "v", "omega"] {
+                assert!(v[k].as_array().unwrap().iter().all(|x| x.as_f64().map(f64::is_finite).unwrap_or(false)), "{k} in {l}");
+            }
+        }
+    }
+    assert!(tracking >= 590, "tracked {tracking} of 601 frames");
+    let Some(rerun) = rerun_cli() else {
+        panic!("the rerun CLI is not on PATH: run the tests through scripts/test.sh, which installs it");
+    };
+    let v = Command::new(&rerun).args(["rrd", "verify"]).arg(&rrd).output().unwrap();
+    assert!(v.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&v.stderr));
+    let p = Command::new(&rerun).args(["rrd", "print"]).arg(&rrd).output().unwrap();
+    let printed = String::from_utf8_lossy(&p.stdout);
+    let rows = |entity: &str, column: &str| -> usize {
+        printed.lines().filter(|l| l.contains(&format!(" - {entity} - ")) && l.contains(column))
+            .filter_map(|l| l.split(" with ").nth(1)?.split(' ').next()?.parse::<usize>().ok()).sum()
+    };
+    for e in ["/signals/e_v/u", "/signals/e_omega/x", "/command/v/x", "/command/omega/z", "/estimate/z1_star", "/estimate/s1/y"] {
+        assert_eq!(rows(e, "Scalars:scalars"), tracking, "{e}: one row per tracked frame");
+    }
+    assert_eq!(rows("/world/camera/image", "Image:buffer"), 601, "one image per frame");
+    assert_eq!(rows("/world/camera/image/corners", "Points2D:positions"), tracking);
+}
+
+#[test]
+fn bad_input_exits_2_with_one_line() {
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).args(["--plan", "/no/such/plan.json", "--synthetic"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+    assert!(e.contains("/no/such/plan.json"));
+    let empty = out_dir().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&empty).output().unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).args(["fit", "/tmp", "--tag", "tag36h11:99999"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+}
