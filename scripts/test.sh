@@ -4,4 +4,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/setup.sh
-cargo test --release --locked -- --nocapture "$@"
+LOG="$(mktemp)"
+cargo test --release --locked -- --nocapture "$@" 2>&1 | tee "$LOG"
+# One closing line for the whole suite (cargo's last line is the doc-tests').
+awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
+     END { printf "%d passed, %d failed\n", p, f }' "$LOG"
+rm -f "$LOG"
