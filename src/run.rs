@@ -39,18 +39,17 @@ pub struct FrameRecord {
     /// "tracking", "lost" (no tag: zero command) or "held" (tag seen, homography failed).
     pub status: &'static str,
     pub reason: Option<String>,
-    pub corners: Option<Vec<[f64; 2]>>,
-    pub desired_corners: Vec<[f64; 2]>,
-    pub e_v: Option<[f64; 3]>,
-    pub e_omega: Option<[f64; 3]>,
-    pub v: [f64; 3],
-    pub omega: [f64; 3],
+    /// Measured corners after noise and filter (serialized as [u, v] pairs, like all vectors here).
+    pub corners: Option<Vec<Point2<f64>>>,
+    pub desired_corners: Vec<Point2<f64>>,
+    pub e_v: Option<Vector3<f64>>,
+    pub e_omega: Option<Vector3<f64>>,
+    pub v: Vector3<f64>,
+    pub omega: Vector3<f64>,
     pub z1_star_hat: f64,
-    pub s1_hat: [f64; 3],
+    pub s1_hat: Vector3<f64>,
     pub candidates: usize,
     pub choice: Option<String>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub truth: Option<serde_json::Value>,
 }
 
 pub struct Runner {
@@ -65,10 +64,6 @@ pub struct Runner {
     filter: Option<Butterworth3>,
     rng: Rng,
     last_time: Option<f64>,
-}
-
-fn a3(v: &Vector3<f64>) -> [f64; 3] {
-    [v.x, v.y, v.z]
 }
 
 fn clamp_norm(v: Vector3<f64>, max: f64) -> Vector3<f64> {
@@ -94,11 +89,11 @@ impl Runner {
         };
         self.last_time = Some(t);
         let desired = self.plan.trajectory.at(t);
-        let desired_corners: Vec<[f64; 2]> = self.plan.desired_corners(t).iter().map(|p| [p.x, p.y]).collect();
+        let desired_corners = self.plan.desired_corners(t);
         let zero = Command { v: Vector3::zeros(), omega: Vector3::zeros(), e_v: Vector3::zeros(), e_omega: Vector3::zeros(), z1_star_rate: 0.0, s1_rate: Vector3::zeros() };
         let mut rec = FrameRecord {
             time_secs: t, frame, status: "lost", reason: None, corners: None, desired_corners, e_v: None, e_omega: None,
-            v: [0.0; 3], omega: [0.0; 3], z1_star_hat: self.estimates.z1_star, s1_hat: a3(&self.estimates.s1), candidates: 0, choice: None, truth: None,
+            v: Vector3::zeros(), omega: Vector3::zeros(), z1_star_hat: self.estimates.z1_star, s1_hat: self.estimates.s1, candidates: 0, choice: None,
         };
         let corners = match detection {
             Detection::Found(tc) => tc.corners.to_vec(),
@@ -127,7 +122,7 @@ impl Runner {
             }
         }
         let pts: Vec<Point2<f64>> = flat.chunks(2).map(|c| Point2::new(c[0], c[1])).collect();
-        rec.corners = Some(pts.iter().map(|p| [p.x, p.y]).collect());
+        rec.corners = Some(pts.clone());
         let prior = Prior { normal: Some(self.prior_normal), previous: self.prev_cand.clone(), refine_with_normal: true };
         let (m, recon) = match measure(&self.plan.camera, &self.plan.reference.corners, &pts, &prior, self.prev_theta.as_ref()) {
             Ok(x) => x,
@@ -146,10 +141,10 @@ impl Runner {
         c.v = clamp_norm(c.v, self.settings.v_max);
         c.omega = clamp_norm(c.omega, self.settings.omega_max);
         rec.status = "tracking";
-        rec.e_v = Some(a3(&c.e_v));
-        rec.e_omega = Some(a3(&c.e_omega));
-        rec.v = a3(&c.v);
-        rec.omega = a3(&c.omega);
+        rec.e_v = Some(c.e_v);
+        rec.e_omega = Some(c.e_omega);
+        rec.v = c.v;
+        rec.omega = c.omega;
         rec.candidates = recon.candidates.len();
         rec.choice = Some(format!("{:?}", recon.choice.reason));
         (rec, c)

@@ -55,8 +55,8 @@ pub trait FrameSource {
     fn len_hint(&self) -> Option<u64> {
         None
     }
-    /// The command applied after the frame (the synthetic source moves its plant).
-    fn feedback(&mut self, _command: &Command, _dt_secs: f64) {}
+    /// The command applied until the next frame (the synthetic source moves its plant).
+    fn feedback(&mut self, _command: &Command) {}
     fn describe(&self) -> String;
 }
 
@@ -417,10 +417,11 @@ impl FrameSource for Synthetic {
     fn len_hint(&self) -> Option<u64> {
         Some(self.frames)
     }
-    fn feedback(&mut self, command: &Command, dt_secs: f64) {
+    fn feedback(&mut self, command: &Command) {
+        // Zero-order hold over one frame period.
         let n = self.substeps.max(1);
         for _ in 0..n {
-            self.plant.step(&command.v, &command.omega, dt_secs / n as f64);
+            self.plant.step(&command.v, &command.omega, 1.0 / (self.fps * n as f64));
         }
     }
     fn describe(&self) -> String {

@@ -10,12 +10,15 @@
 
 use std::path::Path;
 
+use nalgebra::Point2;
+
 use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, TimeSeriesView, Vertical};
 use rerun::RecordingStream;
 
 use crate::camera::Intrinsics;
 use crate::image::GrayImage;
 use crate::plan::Plan;
+use crate::run::FrameRecord;
 
 pub const GREEN: [u8; 3] = [40, 200, 80];
 pub const ORANGE: [u8; 3] = [250, 150, 30];
@@ -92,7 +95,7 @@ pub fn scalar(rec: &RecordingStream, path: &str, v: f64) -> anyhow::Result<()> {
 }
 
 /// Image pixels (vservo: centre at integers) → Rerun 2D (centre at +0.5).
-fn pts(p: &[nalgebra::Point2<f64>]) -> Vec<[f32; 2]> {
+fn pts(p: &[Point2<f64>]) -> Vec<[f32; 2]> {
     p.iter().map(|q| [q.x as f32 + 0.5, q.y as f32 + 0.5]).collect()
 }
 
@@ -101,7 +104,7 @@ pub fn image(rec: &RecordingStream, img: &GrayImage) -> anyhow::Result<()> {
     Ok(())
 }
 
-pub fn corners(rec: &RecordingStream, path: &str, p: &[nalgebra::Point2<f64>], color: [u8; 3]) -> anyhow::Result<()> {
+pub fn corners(rec: &RecordingStream, path: &str, p: &[Point2<f64>], color: [u8; 3]) -> anyhow::Result<()> {
     let labels: Vec<String> = (1..=p.len()).map(|i| format!("{i}")).collect();
     let mut strip = pts(p);
     if let Some(first) = strip.first().copied() {
@@ -109,6 +112,52 @@ pub fn corners(rec: &RecordingStream, path: &str, p: &[nalgebra::Point2<f64>], c
     }
     rec.log(path, &rerun::Points2D::new(pts(p)).with_colors([color]).with_radii([2.0f32]).with_labels(labels))?;
     rec.log(format!("{path}/outline"), &rerun::LineStrips2D::new([strip]).with_colors([color]))?;
+    Ok(())
+}
+
+/// The reference corners p_i*, static.
+pub fn reference(rec: &RecordingStream, p: &[Point2<f64>]) -> anyhow::Result<()> {
+    rec.log_static("world/camera/image/reference", &rerun::Points2D::new(pts(p)).with_colors([BLUE]).with_radii([2.0f32]))?;
+    Ok(())
+}
+
+/// Static setup of a `vsrun` recording: the camera, the reference corners, the series styles.
+pub fn setup_run(rec: &RecordingStream, cam: &Intrinsics, reference_corners: &[Point2<f64>]) -> anyhow::Result<()> {
+    log_camera(rec, cam)?;
+    reference(rec, reference_corners)?;
+    for (i, (p, n)) in [("u", "e_v u (px)"), ("v", "e_v v (px)"), ("log_alpha", "e_v −ln α")].iter().enumerate() {
+        style(rec, &format!("signals/e_v/{p}"), n, AXES[i])?;
+    }
+    for (i, ax) in ["x", "y", "z"].iter().enumerate() {
+        style(rec, &format!("signals/e_omega/{ax}"), &format!("e_ω {ax}"), AXES[i])?;
+        style(rec, &format!("command/v/{ax}"), &format!("v {ax}"), AXES[i])?;
+        style(rec, &format!("command/omega/{ax}"), &format!("ω {ax}"), AXES[i])?;
+        style(rec, &format!("estimate/s1/{ax}"), &format!("ŝ_1 {ax}"), AXES[i])?;
+    }
+    style(rec, "estimate/z1_star", "ẑ_1*", ORANGE)
+}
+
+/// One `vsrun` frame: the image, current and desired corners, and (when tracking) every
+/// signal, command and estimate.
+pub fn log_frame(rec: &RecordingStream, img: &GrayImage, r: &FrameRecord) -> anyhow::Result<()> {
+    set_time(rec, r.frame, r.time_secs);
+    image(rec, img)?;
+    if let Some(c) = &r.corners {
+        corners(rec, "world/camera/image/corners", c, GREEN)?;
+    }
+    corners(rec, "world/camera/image/desired", &r.desired_corners, ORANGE)?;
+    if let (Some(ev), Some(ew)) = (r.e_v, r.e_omega) {
+        for (i, p) in ["u", "v", "log_alpha"].iter().enumerate() {
+            scalar(rec, &format!("signals/e_v/{p}"), ev[i])?;
+        }
+        for (i, ax) in ["x", "y", "z"].iter().enumerate() {
+            scalar(rec, &format!("signals/e_omega/{ax}"), ew[i])?;
+            scalar(rec, &format!("command/v/{ax}"), r.v[i])?;
+            scalar(rec, &format!("command/omega/{ax}"), r.omega[i])?;
+            scalar(rec, &format!("estimate/s1/{ax}"), r.s1_hat[i])?;
+        }
+        scalar(rec, "estimate/z1_star", r.z1_star_hat)?;
+    }
     Ok(())
 }
 
@@ -125,7 +174,7 @@ pub fn log_plan(plan: &Plan, dir: &Path, rrd: &Path) -> anyhow::Result<()> {
         style(&rec, &format!("plan/theta_d/{a}/spline"), &format!("Θ_d{a} spline"), AXES[i])?;
         rec.log_static(format!("plan/theta_d/{a}/sample"), &rerun::SeriesPoints::new().with_names([format!("Θ_d{a} sample")]).with_colors([AXES[i]]))?;
     }
-    rec.log_static("world/camera/image/reference", &rerun::Points2D::new(pts(&plan.reference.corners)).with_colors([BLUE]).with_radii([2.0f32]))?;
+    reference(&rec, &plan.reference.corners)?;
     for (k, s) in plan.samples.iter().enumerate() {
         set_time(&rec, k as u64, s.time_secs);
         if let Ok(img) = crate::source::read_gray(&dir.join(&s.image)) {

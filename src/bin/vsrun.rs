@@ -157,17 +157,7 @@ fn run(a: Args) -> Result<(), Failure> {
         None => None,
     };
     if let Some(r) = &rec {
-        viz::log_camera(r, &plan.camera).map_err(runtime)?;
-        let names = [("signals/e_v/u", "e_v u (px)"), ("signals/e_v/v", "e_v v (px)"), ("signals/e_v/log_alpha", "e_v −ln α")];
-        for (i, (p, n)) in names.iter().enumerate() { viz::style(r, p, n, viz::AXES[i]).map_err(runtime)?; }
-        for (i, ax) in ["x", "y", "z"].iter().enumerate() {
-            viz::style(r, &format!("signals/e_omega/{ax}"), &format!("e_ω {ax}"), viz::AXES[i]).map_err(runtime)?;
-            viz::style(r, &format!("command/v/{ax}"), &format!("v {ax}"), viz::AXES[i]).map_err(runtime)?;
-            viz::style(r, &format!("command/omega/{ax}"), &format!("ω {ax}"), viz::AXES[i]).map_err(runtime)?;
-            viz::style(r, &format!("estimate/s1/{ax}"), &format!("ŝ_1 {ax}"), viz::AXES[i]).map_err(runtime)?;
-        }
-        viz::style(r, "estimate/z1_star", "ẑ_1*", viz::ORANGE).map_err(runtime)?;
-        r.log_static("world/camera/image/reference", &rerun::Points2D::new(plan.reference.corners.iter().map(|p| [p.x as f32 + 0.5, p.y as f32 + 0.5])).with_colors([viz::BLUE])).map_err(runtime)?;
+        viz::setup_run(r, &plan.camera, &plan.reference.corners).map_err(runtime)?;
     }
     let mut out: Option<Box<dyn Write>> = match &a.jsonl {
         Some(p) if p.as_os_str() == "-" => Some(Box::new(std::io::stdout())),
@@ -195,34 +185,16 @@ fn run(a: Args) -> Result<(), Failure> {
         }
         let detection = det.detect(&fr.image).map_err(runtime)?;
         let (record, cmd) = runner.step(fr.index, fr.time_secs, &detection);
-        let dt = 1.0 / a.fps;
-        source.feedback(&cmd, dt);
+        source.feedback(&cmd);
         frames += 1;
         if record.status != "tracking" { lost += 1; }
         if let (Some(ev), Some(ew)) = (record.e_v, record.e_omega) {
-            sq_px += ev[0] * ev[0] + ev[1] * ev[1];
-            sq_w += ew.iter().map(|x| x * x).sum::<f64>();
+            sq_px += ev.x * ev.x + ev.y * ev.y;
+            sq_w += ew.norm_squared();
             n_ok += 1;
         }
         if let Some(r) = &rec {
-            viz::set_time(r, fr.index, fr.time_secs);
-            viz::image(r, &fr.image).map_err(runtime)?;
-            if let Some(c) = &record.corners {
-                let p: Vec<nalgebra::Point2<f64>> = c.iter().map(|q| nalgebra::Point2::new(q[0], q[1])).collect();
-                viz::corners(r, "world/camera/image/corners", &p, viz::GREEN).map_err(runtime)?;
-            }
-            let d: Vec<nalgebra::Point2<f64>> = record.desired_corners.iter().map(|q| nalgebra::Point2::new(q[0], q[1])).collect();
-            viz::corners(r, "world/camera/image/desired", &d, viz::ORANGE).map_err(runtime)?;
-            if let (Some(ev), Some(ew)) = (record.e_v, record.e_omega) {
-                for (i, p) in ["u", "v", "log_alpha"].iter().enumerate() { viz::scalar(r, &format!("signals/e_v/{p}"), ev[i]).map_err(runtime)?; }
-                for (i, ax) in ["x", "y", "z"].iter().enumerate() {
-                    viz::scalar(r, &format!("signals/e_omega/{ax}"), ew[i]).map_err(runtime)?;
-                    viz::scalar(r, &format!("command/v/{ax}"), record.v[i]).map_err(runtime)?;
-                    viz::scalar(r, &format!("command/omega/{ax}"), record.omega[i]).map_err(runtime)?;
-                    viz::scalar(r, &format!("estimate/s1/{ax}"), record.s1_hat[i]).map_err(runtime)?;
-                }
-                viz::scalar(r, "estimate/z1_star", record.z1_star_hat).map_err(runtime)?;
-            }
+            viz::log_frame(r, &fr.image, &record).map_err(runtime)?;
         }
         if let Some(o) = &mut out {
             serde_json::to_writer(&mut *o, &record).map_err(runtime)?;
@@ -235,7 +207,7 @@ fn run(a: Args) -> Result<(), Failure> {
     if let Some(o) = &mut out { o.flush().map_err(runtime)?; }
     drop(rec);
     let secs = start.elapsed().as_secs_f64();
-    let (fe_px, fe_w) = last.as_ref().and_then(|l| Some(((l.e_v?[0].powi(2) + l.e_v?[1].powi(2)).sqrt(), (l.e_omega?.iter().map(|x| x * x).sum::<f64>()).sqrt()))).unwrap_or((f64::NAN, f64::NAN));
+    let (fe_px, fe_w) = last.as_ref().and_then(|l| Some((l.e_v?.xy().norm(), l.e_omega?.norm()))).unwrap_or((f64::NAN, f64::NAN));
     let nn = n_ok.max(1) as f64;
     eprintln!(
         "vsrun: {frames} frames, {lost} lost{}; final |e_v(u,v)| = {fe_px:.3} px, |e_ω| = {:.3}°; RMS |e_v(u,v)| = {:.3} px, RMS |e_ω| = {:.3}°; {:.1} frames/s",
