@@ -86,3 +86,8 @@ pub fn parse_rotation(s: &str) -> Result<nalgebra::Rotation3<f64>, String> {
     }
     Ok(crate::geometry::so3::nearest_rotation(&m))
 }
+
+/// A progress bar on stderr when it is a terminal; nothing otherwise (quiet in pipes and CI).
+pub fn progress(len: Option<u64>) -> Option<indicatif::ProgressBar> {
+    std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| indicatif::ProgressBar::new(len.unwrap_or(0)))
+}

@@ -116,27 +116,28 @@ pub fn list_images(dir: &Path) -> Result<Vec<PathBuf>, SourceError> {
 
 /// Converts an OpenCV Mat (gray, BGR or BGRA, 8-bit) to a [`GrayImage`].
 pub fn gray_from_mat(m: &Mat) -> Result<GrayImage, SourceError> {
-    let gray = match m.channels() {
-        1 => m.clone(),
+    // Convert only what needs converting; a continuous 8-bit gray Mat is copied once.
+    let mut converted = Mat::default();
+    let gray: &Mat = match m.channels() {
+        1 => m,
         3 | 4 => {
-            let mut g = Mat::default();
             let code = if m.channels() == 3 { imgproc::COLOR_BGR2GRAY } else { imgproc::COLOR_BGRA2GRAY };
-            imgproc::cvt_color(m, &mut g, code, 0)?;
-            g
+            imgproc::cvt_color(m, &mut converted, code, 0)?;
+            &converted
         }
         _ => return Err(SourceError::OpenCv(opencv::Error::new(opencv::core::StsBadArg, "unsupported channel count"))),
     };
-    let gray = if gray.depth() != opencv::core::CV_8U {
-        let mut g8 = Mat::default();
+    let mut g8 = Mat::default();
+    let gray: &Mat = if gray.depth() != opencv::core::CV_8U {
         let scale = if gray.depth() == opencv::core::CV_16U { 1.0 / 256.0 } else { 1.0 };
         gray.convert_to(&mut g8, opencv::core::CV_8U, scale, 0.0)?;
-        g8
+        &g8
     } else {
         gray
     };
-    let gray = if gray.is_continuous() { gray } else { gray.try_clone()? };
     let (w, h) = (gray.cols() as u32, gray.rows() as u32);
-    Ok(GrayImage { width: w, height: h, pixels: gray.data_bytes()?.to_vec() })
+    let pixels = if gray.is_continuous() { gray.data_bytes()?.to_vec() } else { gray.try_clone()?.data_bytes()?.to_vec() };
+    Ok(GrayImage { width: w, height: h, pixels })
 }
 
 /// An OpenCV Mat view of a gray image (copied).
@@ -214,12 +215,9 @@ pub struct ImageFolder {
 }
 
 impl ImageFolder {
-    /// Opens `dir`, leaving out `exclude` (e.g. the reference image).
-    pub fn open(dir: &Path, timing: &Timing, exclude: Option<&Path>) -> Result<Self, SourceError> {
-        let mut files = list_images(dir)?;
-        if let Some(x) = exclude {
-            files.retain(|f| f.as_path() != x);
-        }
+    /// Opens `dir`: its images in natural order.
+    pub fn open(dir: &Path, timing: &Timing) -> Result<Self, SourceError> {
+        let files = list_images(dir)?;
         if files.is_empty() {
             return Err(SourceError::EmptyFolder(dir.to_path_buf()));
         }

@@ -32,12 +32,11 @@ fn mean(img: &GrayImage) -> f64 {
 fn folder_mixed_formats_natural_order_and_times() {
     let d = tmpdir("folder");
     let names = ["img1.png", "img2.pgm", "img10.bmp", "img3.tiff", "img4.jpg"];
-    let order = [0u32, 1, 4, 2, 3]; // brightness index by natural order: img1, img2, img3, img4, img10
     for (name, k) in names.iter().zip([0u32, 1, 4, 2, 3]) {
         source::write_gray(&d.join(name), &frame(k, 64, 48)).unwrap();
     }
     std::fs::write(d.join("notes.txt"), "not an image").unwrap();
-    let mut f = ImageFolder::open(&d, &Timing::Fps(10.0), None).unwrap();
+    let mut f = ImageFolder::open(&d, &Timing::Fps(10.0)).unwrap();
     assert_eq!(f.len_hint(), Some(5));
     let mut labels = vec![];
     let mut k = 0;
@@ -49,13 +48,12 @@ fn folder_mixed_formats_natural_order_and_times() {
         labels.push(fr.label);
         k += 1;
     }
-    let _ = order;
     assert_eq!(labels, ["img1.png", "img2.pgm", "img3.tiff", "img4.jpg", "img10.bmp"]);
 
     // Times from a file, by name.
     let ts = d.join("times.txt");
     std::fs::write(&ts, "# name time\nimg1.png 0.0\nimg2.pgm 0.5\nimg3.tiff 0.75\nimg4.jpg 1.0\nimg10.bmp 2.0\n").unwrap();
-    let mut f = ImageFolder::open(&d, &Timing::File(ts.clone()), None).unwrap();
+    let mut f = ImageFolder::open(&d, &Timing::File(ts.clone())).unwrap();
     let mut times = vec![];
     while let Some(fr) = f.next_frame().unwrap() {
         times.push(fr.time_secs);
@@ -63,22 +61,22 @@ fn folder_mixed_formats_natural_order_and_times() {
     assert_eq!(times, [0.0, 0.5, 0.75, 1.0, 2.0]);
     // Non-increasing times are an error naming the line.
     std::fs::write(&ts, "0\n1\n1\n2\n3\n").unwrap();
-    let e = ImageFolder::open(&d, &Timing::File(ts), None).err().unwrap();
+    let e = ImageFolder::open(&d, &Timing::File(ts)).err().unwrap();
     assert!(e.to_string().contains("line 3"), "{e}");
 }
 
 #[test]
 fn bad_folders_are_clear_errors() {
     let d = tmpdir("empty");
-    assert!(matches!(ImageFolder::open(&d, &Timing::Fps(30.0), None), Err(SourceError::EmptyFolder(_))));
-    assert!(matches!(ImageFolder::open(Path::new("/no/such/dir"), &Timing::Fps(30.0), None), Err(SourceError::Missing(_))));
-    assert!(matches!(ImageFolder::open(&d, &Timing::Fps(0.0), None), Err(SourceError::EmptyFolder(_)) | Err(SourceError::BadFps(_))));
+    assert!(matches!(ImageFolder::open(&d, &Timing::Fps(30.0)), Err(SourceError::EmptyFolder(_))));
+    assert!(matches!(ImageFolder::open(Path::new("/no/such/dir"), &Timing::Fps(30.0)), Err(SourceError::Missing(_))));
+    assert!(matches!(ImageFolder::open(&d, &Timing::Fps(0.0)), Err(SourceError::EmptyFolder(_)) | Err(SourceError::BadFps(_))));
 
     // A corrupt file with an image extension.
     let d = tmpdir("corrupt");
     source::write_gray(&d.join("a1.png"), &frame(0, 32, 32)).unwrap();
     std::fs::write(d.join("a2.png"), b"definitely not a PNG").unwrap();
-    let mut f = ImageFolder::open(&d, &Timing::Fps(30.0), None).unwrap();
+    let mut f = ImageFolder::open(&d, &Timing::Fps(30.0)).unwrap();
     assert!(f.next_frame().unwrap().is_some());
     let e = f.next_frame().err().unwrap();
     assert!(matches!(e, SourceError::NotAnImage(_)), "{e}");
@@ -88,7 +86,7 @@ fn bad_folders_are_clear_errors() {
     let d = tmpdir("sizes");
     source::write_gray(&d.join("a1.png"), &frame(0, 32, 32)).unwrap();
     source::write_gray(&d.join("a2.png"), &frame(0, 40, 32)).unwrap();
-    let mut f = ImageFolder::open(&d, &Timing::Fps(30.0), None).unwrap();
+    let mut f = ImageFolder::open(&d, &Timing::Fps(30.0)).unwrap();
     f.next_frame().unwrap();
     let e = f.next_frame().err().unwrap();
     assert!(matches!(e, SourceError::SizeMismatch { .. }), "{e}");

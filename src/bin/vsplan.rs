@@ -132,8 +132,8 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         (None, None) if dir.join("timestamps.txt").is_file() => Timing::File(dir.join("timestamps.txt")),
         _ => Timing::Fps(30.0),
     };
-    let images = source::list_images(dir).map_err(bad)?;
-    let reference_path = a.reference.clone().or_else(|| find_default(dir, "reference")).or_else(|| images.first().cloned()).ok_or_else(|| bad(anyhow::anyhow!("{}: no images", dir.display())))?;
+    let mut folder = ImageFolder::open(dir, &timing).map_err(bad)?;
+    let reference_path = a.reference.clone().or_else(|| find_default(dir, "reference")).or_else(|| folder.files().first().cloned()).ok_or_else(|| bad(anyhow::anyhow!("{}: no images", dir.display())))?;
     let (family, id) = a.tag;
     let mut det = TagDetector::new(DetectorConfig { family, tag_id: id, ..Default::default() }).map_err(bad)?;
 
@@ -155,10 +155,8 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
     let reference = Reference { image: reference_path.file_name().unwrap_or_default().to_string_lossy().into(), corners: ref_corners, r_star, r_star_source: src, x_f_star, n_star };
 
     let exclude = reference_path.canonicalize().ok();
-    let mut folder = ImageFolder::open(dir, &timing, None).map_err(bad)?;
-    let total = folder.len_hint().unwrap_or(0);
     let mut inputs = Vec::new();
-    let progress = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| indicatif::ProgressBar::new(total));
+    let progress = cli::progress(folder.len_hint());
     loop {
         let fr = match folder.next_frame() {
             Ok(Some(f)) => f,

@@ -133,7 +133,7 @@ fn run(a: Args) -> Result<(), Failure> {
     let mut source: Box<dyn FrameSource> = if let Some(v) = &a.video {
         Box::new(VideoFile::open(v).map_err(bad)?)
     } else if let Some(d) = &a.images {
-        Box::new(ImageFolder::open(d, &Timing::Fps(a.fps), None).map_err(bad)?)
+        Box::new(ImageFolder::open(d, &Timing::Fps(a.fps)).map_err(bad)?)
     } else if let Some(c) = &a.camera {
         Box::new(LiveCamera::open(c).map_err(bad)?)
     } else if a.synthetic {
@@ -173,7 +173,7 @@ fn run(a: Args) -> Result<(), Failure> {
     let (mut frames, mut lost) = (0u64, 0u64);
     let (mut sq_px, mut sq_w, mut n_ok) = (0.0, 0.0, 0u64);
     let mut last: Option<vservo::run::FrameRecord> = None;
-    let progress = (std::io::IsTerminal::is_terminal(&std::io::stderr())).then(|| indicatif::ProgressBar::new(source.len_hint().unwrap_or(0)));
+    let progress = cli::progress(source.len_hint());
     while !stop.load(Ordering::SeqCst) {
         let fr = match source.next_frame() {
             Ok(Some(f)) => f,
