@@ -112,8 +112,12 @@ impl Intrinsics {
 
     /// m = A⁻¹ p (14): pixel (u, v) → normalized coordinates (x/z, y/z).
     pub fn normalized_from_pixel(&self, p: &Point2<f64>) -> Vector2<f64> {
-        let m = self.inverse() * Vector3::new(p.x, p.y, 1.0);
-        Vector2::new(m.x, m.y)
+        self.ray_from_pixel(p).xy()
+    }
+
+    /// m = A⁻¹ p as the homogeneous ray (x/z, y/z, 1) of (7)–(9), (14).
+    pub fn ray_from_pixel(&self, p: &Point2<f64>) -> Vector3<f64> {
+        self.inverse() * Vector3::new(p.x, p.y, 1.0)
     }
 
     /// Projects a point given in camera coordinates (z forward) to pixels, or `None`

@@ -3,9 +3,11 @@
 //! agree with OpenCV's `decomposeHomographyMat` on the same G (the only OpenCV use in the
 //! math core's tests).
 
-use nalgebra::{Matrix3, Point2, Vector3};
+mod common;
+
+use common::{mat3, to_mat3, to_vec3};
+use nalgebra::{Point2, Vector3};
 use opencv::core::{Mat, Vector};
-use opencv::prelude::*;
 use vservo::camera::Intrinsics;
 use vservo::geometry::homography::{self, ChoiceReason, Prior};
 use vservo::geometry::so3;
@@ -95,8 +97,7 @@ fn depth_ratios_match_truth() {
         let rec = homography::reconstruct(&cam, &c.ref_px, &c.cur_px, &Prior { normal: Some(nalgebra::Unit::new_normalize(c.n)), previous: None, refine_with_normal: false }).unwrap();
         // Recompute the true depths from the plane: z* = d*/(n·m*) with d* = 1 (x̄_h is x̄_f/d*).
         for (i, p) in c.ref_px.iter().enumerate() {
-            let m = cam.normalized_from_pixel(p);
-            let m = Vector3::new(m.x, m.y, 1.0);
+            let m = cam.ray_from_pixel(p);
             let z_star = 1.0 / c.n.dot(&m);
             let cur = c.r_bar * (m * z_star) + c.x_h;
             let alpha = z_star / cur.z;
@@ -104,19 +105,6 @@ fn depth_ratios_match_truth() {
         }
         done += 1;
     }
-}
-
-fn mat3(m: &Matrix3<f64>) -> Mat {
-    let rows: Vec<Vec<f64>> = (0..3).map(|r| (0..3).map(|c| m[(r, c)]).collect()).collect();
-    Mat::from_slice_2d(&rows).unwrap()
-}
-
-fn to_mat3(m: &Mat) -> Matrix3<f64> {
-    Matrix3::from_fn(|r, c| *m.at_2d::<f64>(r as i32, c as i32).unwrap())
-}
-
-fn to_vec3(m: &Mat) -> Vector3<f64> {
-    Vector3::new(*m.at_2d::<f64>(0, 0).unwrap(), *m.at_2d::<f64>(1, 0).unwrap(), *m.at_2d::<f64>(2, 0).unwrap())
 }
 
 #[test]
@@ -129,7 +117,7 @@ fn candidates_agree_with_opencv_decompose_homography_mat() {
     while done < 1000 {
         let Some(c) = random_case(&mut rng, &cam) else { continue };
         let g = homography::estimate(&c.ref_px, &c.cur_px).unwrap();
-        let refn: Vec<Vector3<f64>> = c.ref_px.iter().map(|p| { let m = cam.normalized_from_pixel(p); Vector3::new(m.x, m.y, 1.0) }).collect();
+        let refn: Vec<Vector3<f64>> = c.ref_px.iter().map(|p| cam.ray_from_pixel(p)).collect();
         let h = homography::euclidean(&g, &cam, &refn).unwrap();
         let ours = homography::decompose(&h, &refn, Vector3::z_axis());
         let mut rs = Vector::<Mat>::new();

@@ -5,9 +5,11 @@
 //! render → detect → homography → decomposition chain against truth, next to OpenCV's
 //! findHomography + decomposeHomographyMat on the same corners. Prints the numbers.
 
+mod common;
+
+use common::{mat3, to_mat3, to_vec3};
 use nalgebra::{Isometry3, Point2, Vector3};
 use opencv::core::{Mat, Vector};
-use opencv::prelude::*;
 use vservo::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector, TagFamily};
 use vservo::geometry::homography::{self, Prior};
 use vservo::geometry::so3;
@@ -98,11 +100,6 @@ fn corners_are_unbiased_and_accurate_at_paper_scale_and_large_scale() {
     }
 }
 
-fn mat3(m: &nalgebra::Matrix3<f64>) -> Mat {
-    let rows: Vec<Vec<f64>> = (0..3).map(|r| (0..3).map(|c| m[(r, c)]).collect()).collect();
-    Mat::from_slice_2d(&rows).unwrap()
-}
-
 #[test]
 fn render_detect_homography_decomposition_chain() {
     for scale in [1.0, 4.0] {
@@ -136,15 +133,13 @@ fn render_detect_homography_decomposition_chain() {
             opencv::calib3d::decompose_homography_mat(&g, &k, &mut rs, &mut ts, &mut ns).unwrap();
             let mut best = (f64::INFINITY, 0usize);
             for j in 0..ns.len() {
-                let n = ns.get(j).unwrap();
-                let nv = Vector3::new(*n.at_2d::<f64>(0, 0).unwrap(), *n.at_2d::<f64>(1, 0).unwrap(), *n.at_2d::<f64>(2, 0).unwrap());
+                let nv = to_vec3(&ns.get(j).unwrap());
                 let a = nv.dot(&n_star).clamp(-1.0, 1.0).acos();
                 if a < best.0 {
                     best = (a, j);
                 }
             }
-            let rm = rs.get(best.1).unwrap();
-            let rcv = nalgebra::Matrix3::from_fn(|a, b| *rm.at_2d::<f64>(a as i32, b as i32).unwrap());
+            let rcv = to_mat3(&rs.get(best.1).unwrap());
             cv_rot_err.push(so3::angle_between(&vservo::geometry::so3::nearest_rotation(&rcv), &r_bar_true).to_degrees());
         }
         let ref_err = ref_px.iter().zip(&ref_true).map(|(a, b)| (a - b).norm()).fold(0.0f64, f64::max);

@@ -1,6 +1,6 @@
 //! Camera-in-hand extension: (47)–(49).
 
-use super::{ae_lv, upper_inverse, Command, Desired, Estimates, Gains, Measurement};
+use super::{ae_lv, Command, Desired, Estimates, Gains, Measurement};
 use crate::camera::Intrinsics;
 use crate::geometry::so3::{l_omega_inverse, skew};
 use crate::signals;
@@ -22,7 +22,7 @@ impl CameraInHand {
         // (47): ω_c = L_ω⁻¹ (K_ω e_ω − Θ̇_d)
         let omega = l_omega_inverse(&m.theta) * (g.k_omega.component_mul(&e_w) - d.theta_d_dot);
         let (ael, m1) = ae_lv(&self.camera, &m.p1_px);
-        let ael_inv = upper_inverse(&ael).unwrap_or_else(nalgebra::Matrix3::zeros);
+        let ael_inv = ael.try_inverse().unwrap_or_else(nalgebra::Matrix3::zeros); // Remark 4: invertible
         let m1x_w = skew(&m1) * omega; // [m_1]× ω_c
         // (48): v_c = (1/α_1)(A_e L_v)⁻¹(K_v e_v − ẑ_1* ṗ_ed) + (1/α_1)[m_1]× ω_c ẑ_1*
         let v = (1.0 / m.alpha1) * (ael_inv * (g.k_v.component_mul(&e_v) - est.z1_star * d.p_ed_dot))

@@ -2,7 +2,7 @@
 
 use nalgebra::{Rotation3, Vector3};
 
-use super::{ae_lv, upper_inverse, Command, Desired, Estimates, Gains, Measurement};
+use super::{ae_lv, Command, Desired, Estimates, Gains, Measurement};
 use crate::camera::Intrinsics;
 use crate::geometry::so3::{l_omega_inverse, skew};
 use crate::signals;
@@ -30,7 +30,7 @@ impl FixedCamera {
         let omega = rt * (l_omega_inverse(&m.theta) * (d.theta_d_dot - kw.component_mul(&e_w)));
         // (29): v_e = −(1/α_1) Rᵀ (A_e L_v)⁻¹ (K_v e_v − ẑ_1* ṗ_ed) − [ω_e]× ŝ_1
         let (ael, _) = ae_lv(&self.camera, &m.p1_px);
-        let ael_inv = upper_inverse(&ael).unwrap_or_else(nalgebra::Matrix3::zeros);
+        let ael_inv = ael.try_inverse().unwrap_or_else(nalgebra::Matrix3::zeros); // Remark 4: invertible
         let v = -(1.0 / m.alpha1) * (rt * (ael_inv * (kv.component_mul(&e_v) - est.z1_star * d.p_ed_dot)))
             - omega.cross(&est.s1);
         // (30): dẑ_1*/dt = −γ_1 e_vᵀ ṗ_ed

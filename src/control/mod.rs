@@ -78,14 +78,10 @@ pub fn l_v(m1x: f64, m1y: f64) -> Matrix3<f64> {
 
 /// A_e L_v (Remark 4: invertible upper triangular) and m_1 for a pixel p_1.
 pub(crate) fn ae_lv(camera: &Intrinsics, p1: &Point2<f64>) -> (Matrix3<f64>, Vector3<f64>) {
-    let m = camera.normalized_from_pixel(p1);
-    (camera.matrix_e() * l_v(m.x, m.y), Vector3::new(m.x, m.y, 1.0))
+    let m = camera.ray_from_pixel(p1);
+    (camera.matrix_e() * l_v(m.x, m.y), m)
 }
 
-/// Inverse of an upper-triangular 3×3 with non-zero diagonal (A_e L_v).
-pub(crate) fn upper_inverse(m: &Matrix3<f64>) -> Option<Matrix3<f64>> {
-    m.try_inverse()
-}
 
 /// The Lyapunov function (36):
 /// V = ½ e_ωᵀe_ω + (z_1*/2) e_vᵀe_v + z̃_1*²/(2γ_1) + ½ s̃_1ᵀ Γ_2⁻¹ s̃_1,

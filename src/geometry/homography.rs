@@ -284,13 +284,7 @@ impl Reconstruction {
 /// G, H, α_i and the chosen decomposition from pixel correspondences.
 pub fn reconstruct(camera: &Intrinsics, reference_px: &[Point2<f64>], current_px: &[Point2<f64>], prior: &Prior) -> Result<Reconstruction, HomographyError> {
     let g = estimate(reference_px, current_px)?;
-    let refn: Vec<Vector3<f64>> = reference_px
-        .iter()
-        .map(|p| {
-            let m = camera.normalized_from_pixel(p);
-            Vector3::new(m.x, m.y, 1.0)
-        })
-        .collect();
+    let refn: Vec<Vector3<f64>> = reference_px.iter().map(|p| camera.ray_from_pixel(p)).collect();
     let h = euclidean(&g, camera, &refn)?;
     let alphas = depth_ratios(&h, &refn);
     if alphas.iter().any(|a| !(a.is_finite() && *a > 0.0)) {

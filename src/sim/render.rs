@@ -199,24 +199,24 @@ pub fn gaussian_blur(buf: &mut [f32], w: usize, h: usize, sigma: f64) {
     let sum: f64 = kernel.iter().sum();
     let kernel: Vec<f32> = kernel.iter().map(|k| (k / sum) as f32).collect();
     let mut tmp = vec![0f32; buf.len()];
+    convolve_1d(buf, &mut tmp, w, h, &kernel, true);
+    convolve_1d(&tmp, buf, w, h, &kernel, false);
+}
+
+/// One pass of a separable filter along rows (`along_rows`) or columns, borders clamped.
+fn convolve_1d(src: &[f32], dst: &mut [f32], w: usize, h: usize, kernel: &[f32], along_rows: bool) {
+    let radius = (kernel.len() / 2) as i64;
+    let (len, step) = if along_rows { (w as i64, 1) } else { (h as i64, w) };
     for r in 0..h {
         for c in 0..w {
+            let pos = if along_rows { c as i64 } else { r as i64 };
+            let base = r * w + c - pos as usize * step;
             let mut acc = 0.0;
             for (k, kv) in kernel.iter().enumerate() {
-                let cc = (c as i64 + k as i64 - radius).clamp(0, w as i64 - 1) as usize;
-                acc += kv * buf[r * w + cc];
+                let q = (pos + k as i64 - radius).clamp(0, len - 1) as usize;
+                acc += kv * src[base + q * step];
             }
-            tmp[r * w + c] = acc;
-        }
-    }
-    for r in 0..h {
-        for c in 0..w {
-            let mut acc = 0.0;
-            for (k, kv) in kernel.iter().enumerate() {
-                let rr = (r as i64 + k as i64 - radius).clamp(0, h as i64 - 1) as usize;
-                acc += kv * tmp[rr * w + c];
-            }
-            buf[r * w + c] = acc;
+            dst[r * w + c] = acc;
         }
     }
 }
