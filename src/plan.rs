@@ -158,9 +158,9 @@ pub fn fit(camera: Intrinsics, tag: TagSpec, reference: Reference, inputs: Vec<D
                     image: inp.image,
                     corners,
                     g: rec.g,
-                    alphas: rec.alphas.clone(),
-                    candidates: rec.candidates.clone(),
-                    choice: rec.choice.clone(),
+                    alphas: rec.alphas,
+                    candidates: rec.candidates,
+                    choice: rec.choice,
                     p_ed: signals::p_e(&m.p1_px, m.alpha1),
                     theta_d: m.theta,
                 });
