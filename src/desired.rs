@@ -8,7 +8,18 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::control::Desired;
-use crate::spline::{CubicSpline, SplineError};
+use crate::spline::{CubicSpline, SmoothingReport, SplineError};
+
+/// How the splines follow the samples.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Smoothing {
+    /// Through every sample (not-a-knot), as the paper's MATLAB `spline`.
+    Interpolate,
+    /// Smoothing splines with λ set from the samples' own noise level (measured samples).
+    #[default]
+    Auto,
+}
 
 /// One prerecorded desired sample.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -24,14 +35,26 @@ pub struct DesiredTrajectory {
     pub spline: CubicSpline,
 }
 
+fn columns(samples: &[DesiredSample]) -> (Vec<f64>, Vec<Vec<f64>>) {
+    let times = samples.iter().map(|s| s.time_secs).collect();
+    let values = samples.iter().map(|s| vec![s.p_ed.x, s.p_ed.y, s.p_ed.z, s.theta_d.x, s.theta_d.y, s.theta_d.z]).collect();
+    (times, values)
+}
+
 impl DesiredTrajectory {
+    /// Interpolating splines through every sample (the paper's Remark 3; right for exact samples).
     pub fn fit(samples: &[DesiredSample]) -> Result<Self, SplineError> {
-        let times: Vec<f64> = samples.iter().map(|s| s.time_secs).collect();
-        let values: Vec<Vec<f64>> = samples
-            .iter()
-            .map(|s| vec![s.p_ed.x, s.p_ed.y, s.p_ed.z, s.theta_d.x, s.theta_d.y, s.theta_d.z])
-            .collect();
+        let (times, values) = columns(samples);
         Ok(Self { spline: CubicSpline::fit(&times, &values)? })
+    }
+
+    /// Smoothing splines ([`CubicSpline::fit_smoothing`]): for samples measured from images,
+    /// whose noise an interpolating spline would pass on, differentiated, into the
+    /// feed-forward terms ṗ_ed, Θ̇_d. One report per component (p_ed u, v, −ln α; Θ_d x, y, z).
+    pub fn fit_smoothing(samples: &[DesiredSample]) -> Result<(Self, Vec<SmoothingReport>), SplineError> {
+        let (times, values) = columns(samples);
+        let (spline, reports) = CubicSpline::fit_smoothing(&times, &values)?;
+        Ok((Self { spline }, reports))
     }
 
     pub fn start(&self) -> f64 {

@@ -13,15 +13,16 @@ use nalgebra::{Matrix3, Point2, Rotation3, Unit, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::Intrinsics;
-use crate::desired::{DesiredSample, DesiredTrajectory};
+use crate::desired::{DesiredSample, DesiredTrajectory, Smoothing};
 use crate::detect::TagFamily;
 use crate::geometry::homography::{Candidate, Choice, Prior};
 use crate::measure::measure;
 use crate::signals;
-use crate::spline::CubicSpline;
+use crate::spline::{CubicSpline, SmoothingReport};
 
 pub const FORMAT: &str = "vservo-plan";
-pub const VERSION: u32 = 1;
+/// 2: smoothing splines (`smoothing`, `fit_report`), residuals against the fitted splines.
+pub const VERSION: u32 = 2;
 
 /// The tag whose border corners are the target points.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -84,9 +85,7 @@ pub struct Skipped {
     pub reason: String,
 }
 
-/// Leave-one-out residuals of the splines: how far each interior sample is from the spline
-/// fitted without it (a measure of noise against smoothness; the fitted spline itself
-/// passes through every sample).
+/// Residuals of the samples against the fitted splines (zero when interpolated).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FitResiduals {
     pub p_ed_uv_rms_px: f64,
@@ -107,6 +106,10 @@ pub struct Plan {
     pub skipped: Vec<Skipped>,
     /// Splines of p_ed and Θ_d: p_ed, ṗ_ed, Θ_d, Θ̇_d at any t.
     pub trajectory: DesiredTrajectory,
+    pub smoothing: Smoothing,
+    /// Per component of the trajectory (p_ed u, v, −ln α; Θ_d x, y, z): the samples' noise σ,
+    /// the smoothing weight λ and the RMS residual.
+    pub fit_report: Vec<SmoothingReport>,
     /// Spline of the 8 corner coordinates (u_d1, v_d1, …, u_d4, v_d4), for overlays.
     pub corners_spline: CubicSpline,
     pub residuals: FitResiduals,
@@ -134,7 +137,7 @@ pub struct DesiredInput {
 
 /// Fits a plan: homography of each desired image against the reference, decomposition
 /// chosen by n* (and continuity), signals, splines.
-pub fn fit(camera: Intrinsics, tag: TagSpec, reference: Reference, inputs: Vec<DesiredInput>) -> Result<Plan, PlanError> {
+pub fn fit(camera: Intrinsics, tag: TagSpec, reference: Reference, inputs: Vec<DesiredInput>, smoothing: Smoothing) -> Result<Plan, PlanError> {
     if reference.corners.len() < 4 {
         return Err(PlanError::Reference(format!("need 4 corners, got {}", reference.corners.len())));
     }
@@ -172,11 +175,22 @@ pub fn fit(camera: Intrinsics, tag: TagSpec, reference: Reference, inputs: Vec<D
         return Err(PlanError::TooFewSamples { used: samples.len(), skipped: skipped.len() });
     }
     let ds: Vec<DesiredSample> = samples.iter().map(|s| DesiredSample { time_secs: s.time_secs, p_ed: s.p_ed, theta_d: s.theta_d }).collect();
-    let trajectory = DesiredTrajectory::fit(&ds)?;
     let times: Vec<f64> = samples.iter().map(|s| s.time_secs).collect();
     let corner_vals: Vec<Vec<f64>> = samples.iter().map(|s| s.corners.iter().flat_map(|p| [p.x, p.y]).collect()).collect();
-    let corners_spline = CubicSpline::fit(&times, &corner_vals)?;
-    let residuals = leave_one_out(&ds);
+    let (trajectory, fit_report, corners_spline) = match smoothing {
+        Smoothing::Interpolate => {
+            let (_, mut report) = DesiredTrajectory::fit_smoothing(&ds)?;
+            for r in &mut report {
+                (r.lambda, r.residual_rms) = (0.0, 0.0);
+            }
+            (DesiredTrajectory::fit(&ds)?, report, CubicSpline::fit(&times, &corner_vals)?)
+        }
+        Smoothing::Auto => {
+            let (tr, report) = DesiredTrajectory::fit_smoothing(&ds)?;
+            (tr, report, CubicSpline::fit_smoothing(&times, &corner_vals)?.0)
+        }
+    };
+    let residuals = residuals(&ds, &trajectory);
     Ok(Plan {
         format: FORMAT.into(),
         version: VERSION,
@@ -187,34 +201,26 @@ pub fn fit(camera: Intrinsics, tag: TagSpec, reference: Reference, inputs: Vec<D
         samples,
         skipped,
         trajectory,
+        smoothing,
+        fit_report,
         corners_spline,
         residuals,
     })
 }
 
-fn leave_one_out(ds: &[DesiredSample]) -> FitResiduals {
-    let n = ds.len();
-    let (mut su, mut mu, mut st, mut mt, mut k) = (0.0, 0.0f64, 0.0, 0.0f64, 0usize);
-    if n >= 5 {
-        // Windows of 7 samples around each interior one keep this O(n).
-        for i in 2..n - 2 {
-            let lo = i.saturating_sub(3);
-            let hi = (i + 4).min(n);
-            let sub: Vec<DesiredSample> = (lo..hi).filter(|&j| j != i).map(|j| ds[j]).collect();
-            if let Ok(tr) = DesiredTrajectory::fit(&sub) {
-                let d = tr.at(ds[i].time_secs);
-                let eu = ((d.p_ed.x - ds[i].p_ed.x).powi(2) + (d.p_ed.y - ds[i].p_ed.y).powi(2)).sqrt();
-                let et = (d.theta_d - ds[i].theta_d).norm();
-                su += eu * eu;
-                st += et * et;
-                mu = mu.max(eu);
-                mt = mt.max(et);
-                k += 1;
-            }
-        }
+fn residuals(ds: &[DesiredSample], tr: &DesiredTrajectory) -> FitResiduals {
+    let (mut su, mut mu, mut st, mut mt) = (0.0, 0.0f64, 0.0, 0.0f64);
+    for s in ds {
+        let d = tr.at(s.time_secs);
+        let eu = (d.p_ed.xy() - s.p_ed.xy()).norm();
+        let et = (d.theta_d - s.theta_d).norm();
+        su += eu * eu;
+        st += et * et;
+        mu = mu.max(eu);
+        mt = mt.max(et);
     }
-    let kk = k.max(1) as f64;
-    FitResiduals { p_ed_uv_rms_px: (su / kk).sqrt(), p_ed_uv_max_px: mu, theta_d_rms_rad: (st / kk).sqrt(), theta_d_max_rad: mt }
+    let n = ds.len().max(1) as f64;
+    FitResiduals { p_ed_uv_rms_px: (su / n).sqrt(), p_ed_uv_max_px: mu, theta_d_rms_rad: (st / n).sqrt(), theta_d_max_rad: mt }
 }
 
 impl Plan {

@@ -28,6 +28,17 @@ pub struct CubicSpline {
     pub moments: Vec<f64>,
 }
 
+/// How one component of a smoothing spline was fitted.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SmoothingReport {
+    /// The samples' noise σ estimated by [`noise_sigma`] (units of the component).
+    pub noise_sigma: f64,
+    /// The smoothing weight λ (0: interpolated).
+    pub lambda: f64,
+    /// RMS of sample − spline.
+    pub residual_rms: f64,
+}
+
 /// Value and derivatives at one time.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SplinePoint {
@@ -41,24 +52,8 @@ impl CubicSpline {
     /// is continuous at the second and the second-to-last knots. With 2 samples the
     /// spline is the line, with 3 the parabola through them (as MATLAB).
     pub fn fit(times: &[f64], samples: &[Vec<f64>]) -> Result<Self, SplineError> {
+        let dim = check_samples(times, samples)?;
         let n = times.len();
-        if n < 2 || samples.len() != n {
-            return Err(SplineError::TooFewSamples(n.min(samples.len())));
-        }
-        let dim = samples[0].len();
-        for (i, s) in samples.iter().enumerate() {
-            if s.len() != dim {
-                return Err(SplineError::WrongDimension { index: i, got: s.len(), expected: dim });
-            }
-            if s.iter().any(|v| !v.is_finite()) {
-                return Err(SplineError::NotFinite(i));
-            }
-        }
-        for i in 0..n {
-            if !times[i].is_finite() || (i > 0 && times[i] <= times[i - 1]) {
-                return Err(SplineError::TimesNotIncreasing(i));
-            }
-        }
         let values: Vec<f64> = samples.iter().flatten().copied().collect();
         let mut moments = vec![0.0; n * dim];
         for c in 0..dim {
@@ -69,6 +64,44 @@ impl CubicSpline {
             }
         }
         Ok(Self { dim, knots: times.to_vec(), values, moments })
+    }
+
+    /// Fits a cubic *smoothing* spline per component: the natural cubic g minimizing
+    /// Σ_k (y_k − g(t_k))² + λ ∫ g''(t)² dt (Reinsch), with λ chosen per component so that
+    /// the RMS residual equals the noise σ estimated from the samples themselves
+    /// ([`noise_sigma`], Morozov's discrepancy principle). A component whose σ is zero
+    /// (exact samples) is interpolated with not-a-knot ends, as [`CubicSpline::fit`].
+    ///
+    /// Why: the feed-forward terms ṗ_ed and Θ̇_d of (28)–(31) are derivatives of the fit; an
+    /// interpolating spline through samples with noise σ at rate 1/h differentiates that
+    /// noise into ~σ/h (at the paper's scale Θ_d from decomposition is several degrees
+    /// noisy, which makes Θ̇_d ~2 rad/s of noise against a 0.52 rad/s signal).
+    pub fn fit_smoothing(times: &[f64], samples: &[Vec<f64>]) -> Result<(Self, Vec<SmoothingReport>), SplineError> {
+        let dim = check_samples(times, samples)?;
+        let n = times.len();
+        let mut values = vec![0.0; n * dim];
+        let mut moments = vec![0.0; n * dim];
+        let mut reports = Vec::with_capacity(dim);
+        for c in 0..dim {
+            let y: Vec<f64> = samples.iter().map(|s| s[c]).collect();
+            let sigma = noise_sigma(&y);
+            let scale = y.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
+            let (g, gamma, lambda) = if n < 4 || sigma <= 1e-12 * scale {
+                (y.clone(), moments_not_a_knot(times, &y), 0.0)
+            } else {
+                let (g, gamma, lambda) = smooth_to_residual(times, &y, sigma);
+                let mut full = vec![0.0; n];
+                full[1..n - 1].copy_from_slice(&gamma);
+                (g, full, lambda)
+            };
+            let rms = (y.iter().zip(&g).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / n as f64).sqrt();
+            for k in 0..n {
+                values[k * dim + c] = g[k];
+                moments[k * dim + c] = gamma[k];
+            }
+            reports.push(SmoothingReport { noise_sigma: sigma, lambda, residual_rms: rms });
+        }
+        Ok((Self { dim, knots: times.to_vec(), values, moments }, reports))
     }
 
     pub fn start(&self) -> f64 {
@@ -102,6 +135,126 @@ impl CubicSpline {
         }
         p
     }
+}
+
+fn check_samples(times: &[f64], samples: &[Vec<f64>]) -> Result<usize, SplineError> {
+    let n = times.len();
+    if n < 2 || samples.len() != n {
+        return Err(SplineError::TooFewSamples(n.min(samples.len())));
+    }
+    let dim = samples[0].len();
+    for (i, s) in samples.iter().enumerate() {
+        if s.len() != dim {
+            return Err(SplineError::WrongDimension { index: i, got: s.len(), expected: dim });
+        }
+        if s.iter().any(|v| !v.is_finite()) {
+            return Err(SplineError::NotFinite(i));
+        }
+    }
+    for i in 0..n {
+        if !times[i].is_finite() || (i > 0 && times[i] <= times[i - 1]) {
+            return Err(SplineError::TimesNotIncreasing(i));
+        }
+    }
+    Ok(dim)
+}
+
+/// The white-noise σ of a sampled smooth signal, from its third differences
+/// y_{k+3} − 3y_{k+2} + 3y_{k+1} − y_k (variance 20σ² for white noise, nearly blind to a
+/// signal that is smooth at the sample rate), robustly by the median absolute value
+/// (σ = median|Δ³y| / 0.6745 / √20), so that a few outliers do not inflate it.
+pub fn noise_sigma(y: &[f64]) -> f64 {
+    if y.len() < 4 {
+        return 0.0;
+    }
+    let mut d: Vec<f64> = y.windows(4).map(|w| (w[3] - 3.0 * w[2] + 3.0 * w[1] - w[0]).abs()).collect();
+    d.sort_by(f64::total_cmp);
+    let med = if d.len() % 2 == 1 { d[d.len() / 2] } else { 0.5 * (d[d.len() / 2 - 1] + d[d.len() / 2]) };
+    med / 0.6745 / 20f64.sqrt()
+}
+
+/// The Reinsch smoothing spline for one λ: solves (R + λ QᵀQ) γ = Qᵀy (banded, width 2)
+/// for the second derivatives γ at the interior knots and returns g = y − λ Q γ.
+/// Q (n × n−2) and R (n−2 × n−2) as in Green & Silverman, *Nonparametric Regression and
+/// Generalized Linear Models*, §2.1.2; the pair (g, γ) satisfies Qᵀg = Rγ, so it is the
+/// natural cubic spline with values g and moments (0, γ, 0).
+fn smooth_once(t: &[f64], y: &[f64], lambda: f64) -> (Vec<f64>, Vec<f64>) {
+    let n = t.len();
+    let m = n - 2;
+    let h: Vec<f64> = (0..n - 1).map(|i| t[i + 1] - t[i]).collect();
+    // Column j of Q (interior knot i = j + 1) has a_j, c_j, d_j in rows i − 1, i, i + 1.
+    let a: Vec<f64> = (0..m).map(|j| 1.0 / h[j]).collect();
+    let d: Vec<f64> = (0..m).map(|j| 1.0 / h[j + 1]).collect();
+    let c: Vec<f64> = (0..m).map(|j| -a[j] - d[j]).collect();
+    // Band of B = R + λQᵀQ: b[j] = [B_jj, B_j,j−1, B_j,j−2].
+    let mut b = vec![[0.0f64; 3]; m];
+    let mut rhs = vec![0.0; m];
+    for j in 0..m {
+        let i = j + 1;
+        b[j][0] = (h[i - 1] + h[i]) / 3.0 + lambda * (a[j] * a[j] + c[j] * c[j] + d[j] * d[j]);
+        if j >= 1 {
+            b[j][1] = h[i - 1] / 6.0 + lambda * (c[j - 1] * a[j] + d[j - 1] * c[j]);
+        }
+        if j >= 2 {
+            b[j][2] = lambda * d[j - 2] * a[j];
+        }
+        rhs[j] = a[j] * y[i - 1] + c[j] * y[i] + d[j] * y[i + 1];
+    }
+    // Banded Cholesky B = L Lᵀ, l[j][k] = L_{j, j−k}.
+    let mut l = vec![[0.0f64; 3]; m];
+    for j in 0..m {
+        for k in (0..=2.min(j)).rev() {
+            let i = j - k;
+            let mut s = b[j][k];
+            // Σ_{q < i} L_{j,q} L_{i,q}, q within both bands.
+            for q in j.saturating_sub(2)..i {
+                s -= l[j][j - q] * l[i][i - q];
+            }
+            l[j][k] = if k == 0 { s.max(1e-300).sqrt() } else { s / l[i][0] };
+        }
+    }
+    let mut z = rhs;
+    for j in 0..m {
+        for k in 1..=2.min(j) {
+            z[j] -= l[j][k] * z[j - k];
+        }
+        z[j] /= l[j][0];
+    }
+    for j in (0..m).rev() {
+        for k in 1..=2 {
+            if j + k < m {
+                z[j] -= l[j + k][k] * z[j + k];
+            }
+        }
+        z[j] /= l[j][0];
+    }
+    let gamma = z;
+    let mut g = y.to_vec();
+    for j in 0..m {
+        let i = j + 1;
+        g[i - 1] -= lambda * a[j] * gamma[j];
+        g[i] -= lambda * c[j] * gamma[j];
+        g[i + 1] -= lambda * d[j] * gamma[j];
+    }
+    (g, gamma)
+}
+
+/// Bisects log λ so that the RMS residual of [`smooth_once`] equals `sigma` (it grows
+/// monotonically with λ, towards the least-squares line's).
+fn smooth_to_residual(t: &[f64], y: &[f64], sigma: f64) -> (Vec<f64>, Vec<f64>, f64) {
+    let n = t.len() as f64;
+    let hbar = (t[t.len() - 1] - t[0]) / (n - 1.0);
+    let rms = |g: &[f64]| (y.iter().zip(g).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / n).sqrt();
+    // λ ~ h³ smooths over a few samples; search 10 decades below to 16 above.
+    let (mut lo, mut hi) = ((hbar.powi(3)).ln() - 23.0, (hbar.powi(3)).ln() + 37.0);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        let (g, _) = smooth_once(t, y, mid.exp());
+        if rms(&g) > sigma { hi = mid } else { lo = mid }
+    }
+    let lambda = lo.exp();
+    let (g, gamma) = smooth_once(t, y, lambda);
+    (g, gamma, lambda)
 }
 
 /// Second derivatives at the knots for the not-a-knot spline, by a tridiagonal solve.
@@ -206,5 +359,47 @@ mod tests {
         assert_eq!(CubicSpline::fit(&[0.0, 0.0], &[vec![1.0], vec![2.0]]), Err(SplineError::TimesNotIncreasing(1)));
         assert!(matches!(CubicSpline::fit(&[0.0, 1.0], &[vec![1.0], vec![2.0, 3.0]]), Err(SplineError::WrongDimension { .. })));
         assert_eq!(CubicSpline::fit(&[0.0, 1.0], &[vec![f64::NAN], vec![2.0]]), Err(SplineError::NotFinite(0)));
+    }
+
+    #[test]
+    fn smoothing_spline_is_a_c2_spline_and_removes_noise() {
+        // sin t at 30 Hz with σ = 0.05 noise: the smoothing spline's derivative is far
+        // closer to cos t than the interpolating one's.
+        let times: Vec<f64> = (0..=600).map(|k| k as f64 / 30.0).collect();
+        let mut rng = crate::rng::Rng::new(7);
+        let sigma = 0.05;
+        let samples: Vec<Vec<f64>> = times.iter().map(|&t| vec![t.sin() + sigma * rng.normal(), 2.0 * t]).collect();
+        let (s, rep) = CubicSpline::fit_smoothing(&times, &samples).unwrap();
+        assert!((rep[0].noise_sigma - sigma).abs() < 0.15 * sigma, "σ estimate {}", rep[0].noise_sigma);
+        assert!((rep[0].residual_rms - rep[0].noise_sigma).abs() < 1e-3 * sigma);
+        assert_eq!(rep[1].lambda, 0.0, "exact samples are interpolated");
+        let interp = CubicSpline::fit(&times, &samples).unwrap();
+        let (mut e_s, mut e_i) = (0.0f64, 0.0f64);
+        for k in 30..570 {
+            let t = k as f64 / 30.0 + 0.013;
+            e_s = e_s.max((s.eval(t).d1[0] - t.cos()).abs());
+            e_i = e_i.max((interp.eval(t).d1[0] - t.cos()).abs());
+            assert!((s.eval(t).d1[1] - 2.0).abs() < 1e-9);
+        }
+        assert!(e_s < 0.25 && e_s < 0.1 * e_i, "max derivative error: smoothing {e_s}, interpolating {e_i}");
+        // C¹ continuity across knots: the value and slope from both sides agree.
+        for k in 1..600 {
+            let t = times[k];
+            let (l, r) = (s.eval(t - 1e-9), s.eval(t + 1e-9));
+            assert!((l.value[0] - r.value[0]).abs() < 1e-7 && (l.d1[0] - r.d1[0]).abs() < 1e-5, "kink at {t}");
+        }
+    }
+
+    #[test]
+    fn noise_estimate_ignores_smooth_signal_and_outliers() {
+        let y: Vec<f64> = (0..300).map(|k| 50.0 * (k as f64 / 30.0).sin()).collect();
+        assert!(noise_sigma(&y) < 1e-3);
+        let mut rng = crate::rng::Rng::new(3);
+        let mut z: Vec<f64> = y.iter().map(|v| v + 0.1 * rng.normal()).collect();
+        for k in (0..300).step_by(50) {
+            z[k] += 30.0;
+        }
+        let s = noise_sigma(&z);
+        assert!((s - 0.1).abs() < 0.03, "σ with outliers {s}");
     }
 }

@@ -1,5 +1,5 @@
 //! The two binaries end to end on the bundled dataset: `vsplan fit` makes a plan whose
-//! splines pass through its samples; `vsrun` on the bundled H.264 video writes one JSON
+//! smoothing splines follow its samples and the ground truth; `vsrun` on the bundled H.264 video writes one JSON
 //! line per frame without NaN and an .rrd that the real `rerun` CLI verifies and prints
 //! with one row per frame; bad input exits 2 with a one-line reason.
 
@@ -28,18 +28,49 @@ fn fit_plan(dir: &Path) -> PathBuf {
     plan
 }
 
+fn rotation_rows(v: &serde_json::Value) -> nalgebra::Rotation3<f64> {
+    let r = |i: usize, j: usize| v[i][j].as_f64().unwrap();
+    nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_fn(r))
+}
+
 #[test]
-fn vsplan_fit_makes_a_plan_through_its_samples() {
+fn vsplan_fit_makes_a_plan_whose_splines_follow_the_samples_and_the_truth() {
     let dir = out_dir().join("fit");
     std::fs::create_dir_all(&dir).unwrap();
     let plan = Plan::load(&fit_plan(&dir)).expect("plan parses");
     assert_eq!(plan.samples.len(), 601, "every desired image used");
     assert!(plan.skipped.is_empty());
+    assert_eq!(plan.fit_report.len(), 6);
+    // The smoothing splines stay within a few noise σ of every sample…
     for s in &plan.samples {
         let d = plan.trajectory.at(s.time_secs);
-        assert!((d.p_ed - s.p_ed).norm() < 1e-9 && (d.theta_d - s.theta_d).norm() < 1e-9, "spline misses sample at {}", s.time_secs);
+        let (fit, got) = ([d.p_ed.x, d.p_ed.y, d.p_ed.z, d.theta_d.x, d.theta_d.y, d.theta_d.z], [s.p_ed.x, s.p_ed.y, s.p_ed.z, s.theta_d.x, s.theta_d.y, s.theta_d.z]);
+        for c in 0..6 {
+            let sigma = plan.fit_report[c].noise_sigma;
+            assert!((fit[c] - got[c]).abs() < 8.0 * sigma + 1e-9, "component {c} misses the sample at {} by {} (σ {sigma})", s.time_secs, (fit[c] - got[c]).abs());
+        }
         assert!(d.p_ed_dot.iter().chain(d.theta_d_dot.iter()).all(|x| x.is_finite()));
     }
+    // …and are closer to the true Θ_d (from the dataset's ground-truth poses: R̄_d = R_d R*ᵀ (5))
+    // than the samples are, with a derivative Θ̇_d near the true one.
+    let truth: Vec<serde_json::Value> = std::fs::read_to_string(dataset().join("desired/truth.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let reference: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dataset().join("reference.json")).unwrap()).unwrap();
+    let r_star = rotation_rows(&reference["r_star"]);
+    let theta_true: Vec<nalgebra::Vector3<f64>> = truth.iter().map(|t| vservo::geometry::so3::log(&(rotation_rows(&t["rotation"]) * r_star.transpose()))).collect();
+    let (mut e_sample, mut e_spline, mut e_rate, mut n) = (0.0, 0.0, 0.0, 0.0);
+    for k in 1..plan.samples.len() - 1 {
+        let s = &plan.samples[k];
+        let d = plan.trajectory.at(s.time_secs);
+        e_sample += (s.theta_d - theta_true[k]).norm_squared();
+        e_spline += (d.theta_d - theta_true[k]).norm_squared();
+        let rate_true = (theta_true[k + 1] - theta_true[k - 1]) / (2.0 / 30.0);
+        e_rate += (d.theta_d_dot - rate_true).norm_squared();
+        n += 1.0;
+    }
+    let (e_sample, e_spline, e_rate) = ((e_sample / n).sqrt(), (e_spline / n).sqrt(), (e_rate / n).sqrt());
+    println!("plan vs truth: Θ_d samples {:.3}° RMS, spline {:.3}° RMS; Θ̇_d {:.4} rad/s RMS", e_sample.to_degrees(), e_spline.to_degrees(), e_rate);
+    assert!(e_spline < 0.8 * e_sample, "smoothing does not approach the truth: spline {e_spline} vs samples {e_sample}");
+    assert!(e_rate < 0.25, "Θ̇_d error {e_rate} rad/s against a 0.52 rad/s signal");
     // Θ_d is continuous: no axis flips between neighbours.
     for w in plan.samples.windows(2) {
         assert!((w[1].theta_d - w[0].theta_d).norm() < 0.5, "Θ_d jumps at {}", w[1].time_secs);

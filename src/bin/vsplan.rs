@@ -7,6 +7,7 @@ use std::time::Instant;
 use clap::{Parser, Subcommand};
 use nalgebra::{Point2, Vector3};
 use vservo::cli::{self, bad, runtime, Failure};
+use vservo::desired::Smoothing;
 use vservo::detect::{Detection, DetectorConfig, TagDetector};
 use vservo::geometry::homography;
 use vservo::plan::{self, DesiredInput, RStarSource, Reference, TagSpec};
@@ -64,6 +65,11 @@ struct FitArgs {
     /// R* as a rotation vector uθ (radians), "x,y,z".
     #[arg(long, value_parser = cli::parse_vec3)]
     r_star_rotvec: Option<[f64; 3]>,
+    /// Interpolate the samples (the paper's MATLAB `spline`) instead of smoothing them.
+    /// Default: smoothing splines whose weight is set from the samples' own noise, so that
+    /// the feed-forward derivatives ṗ_ed, Θ̇_d do not differentiate measurement noise.
+    #[arg(long)]
+    interpolate: bool,
     /// Output plan file.
     #[arg(short, long, default_value = "plan.json")]
     output: PathBuf,
@@ -180,13 +186,16 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
     if let Some(p) = progress {
         p.finish_and_clear();
     }
-    let plan = plan::fit(camera, TagSpec { family, id, size_m: a.tag_size }, reference, inputs).map_err(runtime)?;
+    let smoothing = if a.interpolate { Smoothing::Interpolate } else { Smoothing::Auto };
+    let plan = plan::fit(camera, TagSpec { family, id, size_m: a.tag_size }, reference, inputs, smoothing).map_err(runtime)?;
     plan.save(&a.output).map_err(runtime)?;
     let r = &plan.residuals;
     println!(
-        "vsplan: {} desired images used, {} skipped; {:.2} s of trajectory; R* from {}; leave-one-out spline residuals: p_ed {:.3} px RMS ({:.3} max), Θ_d {:.3}° RMS ({:.3}° max); wrote {} in {:.2} s",
+        "vsplan: {} desired images used, {} skipped; {:.2} s of trajectory; R* from {}; {}; noise σ of the samples: p_ed {:.3} px, Θ_d {:.3}°; residuals against the splines: p_ed {:.3} px RMS ({:.3} max), Θ_d {:.3}° RMS ({:.3}° max); wrote {} in {:.2} s",
         plan.samples.len(), plan.skipped.len(), plan.trajectory.end() - plan.trajectory.start(),
         match plan.reference.r_star_source { RStarSource::Given => "--r-star", RStarSource::PlanarPnp => "planar PnP on the reference image" },
+        match plan.smoothing { Smoothing::Interpolate => "interpolating splines", Smoothing::Auto => "smoothing splines" },
+        rms3(&plan.fit_report[0..2]), rms3(&plan.fit_report[3..6]).to_degrees(),
         r.p_ed_uv_rms_px, r.p_ed_uv_max_px, r.theta_d_rms_rad.to_degrees(), r.theta_d_max_rad.to_degrees(),
         a.output.display(), start.elapsed().as_secs_f64()
     );
@@ -198,6 +207,11 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         println!("vsplan: recorded {}", rrd.display());
     }
     Ok(())
+}
+
+/// √(Σσ²) over some components' noise estimates.
+fn rms3(r: &[vservo::spline::SmoothingReport]) -> f64 {
+    r.iter().map(|x| x.noise_sigma * x.noise_sigma).sum::<f64>().sqrt()
 }
 
 fn dataset(a: DatasetArgs) -> Result<(), Failure> {
