@@ -57,6 +57,15 @@ pub trait FrameSource {
     }
     /// The command applied until the next frame (the synthetic source moves its plant).
     fn feedback(&mut self, _command: &Command) {}
+    /// A video file the Rerun viewer can play itself (MP4 with H.264, H.265 or AV1): logged
+    /// once as an asset, each frame then as a reference to its timestamp (`Frame::time_secs`).
+    fn video_asset(&self) -> Option<&Path> {
+        None
+    }
+    /// The true pose of the target in the camera frame at the last frame, when known.
+    fn truth(&self) -> Option<nalgebra::Isometry3<f64>> {
+        None
+    }
     fn describe(&self) -> String;
 }
 
@@ -159,6 +168,15 @@ pub fn read_gray(path: &Path) -> Result<GrayImage, SourceError> {
 }
 
 /// Writes a gray image (format by extension).
+/// JPEG bytes of a gray image (quality 1–100), for compact image logging.
+pub fn encode_jpeg(img: &GrayImage, quality: i32) -> Result<Vec<u8>, SourceError> {
+    let m = mat_from_gray(img)?;
+    let mut buf = Vector::<u8>::new();
+    let params = Vector::<i32>::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, quality.clamp(1, 100)]);
+    imgcodecs::imencode(".jpg", &m, &mut buf, &params)?;
+    Ok(buf.to_vec())
+}
+
 pub fn write_gray(path: &Path, img: &GrayImage) -> Result<(), SourceError> {
     let m = mat_from_gray(img)?;
     let ok = imgcodecs::imwrite(path, &m, &Vector::new())?;
@@ -289,6 +307,16 @@ pub struct VideoFile {
     fps: f64,
     frames: Option<u64>,
     last_time: f64,
+    /// MP4-family container with a codec the Rerun viewer decodes.
+    rerun_playable: bool,
+}
+
+/// FourCCs of the codecs Rerun's video asset plays (in an MP4 container).
+const RERUN_CODECS: [&str; 6] = ["avc1", "h264", "hev1", "hvc1", "hevc", "av01"];
+
+fn fourcc_text(code: f64) -> String {
+    let c = code as u32;
+    (0..4).map(|i| char::from(((c >> (8 * i)) & 0xff) as u8)).collect::<String>().to_ascii_lowercase()
 }
 
 impl VideoFile {
@@ -303,7 +331,10 @@ impl VideoFile {
         }
         let fps = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
         let n = cap.get(videoio::CAP_PROP_FRAME_COUNT).unwrap_or(0.0);
-        Ok(Self { path: path.to_path_buf(), cap, index: 0, fps, frames: (n > 0.0).then_some(n as u64), last_time: f64::NEG_INFINITY })
+        let fourcc = fourcc_text(cap.get(videoio::CAP_PROP_FOURCC).unwrap_or(0.0));
+        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+        let rerun_playable = ["mp4", "m4v", "mov"].contains(&ext.as_str()) && RERUN_CODECS.contains(&fourcc.as_str());
+        Ok(Self { path: path.to_path_buf(), cap, index: 0, fps, frames: (n > 0.0).then_some(n as u64), last_time: f64::NEG_INFINITY, rerun_playable })
     }
 
     /// The container's nominal frame rate (0 if unknown).
@@ -335,6 +366,9 @@ impl FrameSource for VideoFile {
     }
     fn len_hint(&self) -> Option<u64> {
         self.frames
+    }
+    fn video_asset(&self) -> Option<&Path> {
+        self.rerun_playable.then_some(self.path.as_path())
     }
     fn describe(&self) -> String {
         format!("video {} ({:.2} fps)", self.path.display(), self.fps)
@@ -390,6 +424,7 @@ pub struct Synthetic {
     pub substeps: u32,
     pub frames: u64,
     index: u64,
+    rendered_at: nalgebra::Isometry3<f64>,
 }
 
 impl Synthetic {
@@ -398,7 +433,8 @@ impl Synthetic {
             return Err(SourceError::BadFps(fps));
         }
         let frames = (duration_secs * fps).round().max(0.0) as u64 + 1;
-        Ok(Self { renderer, plant, fps, substeps: 10, frames, index: 0 })
+        let rendered_at = plant.cam_from_target;
+        Ok(Self { renderer, plant, fps, substeps: 10, frames, index: 0, rendered_at })
     }
 }
 
@@ -409,7 +445,8 @@ impl FrameSource for Synthetic {
         }
         let k = self.index;
         self.index += 1;
-        let img = self.renderer.render(&self.plant.cam_from_target);
+        self.rendered_at = self.plant.cam_from_target;
+        let img = self.renderer.render(&self.rendered_at);
         Ok(Some(Frame { index: k, time_secs: k as f64 / self.fps, image: img, label: format!("frame {k}") }))
     }
     fn len_hint(&self) -> Option<u64> {
@@ -421,6 +458,9 @@ impl FrameSource for Synthetic {
         for _ in 0..n {
             self.plant.step(&command.v, &command.omega, 1.0 / (self.fps * n as f64));
         }
+    }
+    fn truth(&self) -> Option<nalgebra::Isometry3<f64>> {
+        Some(self.rendered_at)
     }
     fn describe(&self) -> String {
         format!("synthetic render ({:.1} fps, {} frames)", self.fps, self.frames)

@@ -1,22 +1,24 @@
 //! The Rerun recording: entity layout, styling and the default blueprint. The only module
 //! that touches `rerun`.
 //!
-//! Entities: `world/camera` (Pinhole, RDF) with `world/camera/image` (the frame) and
-//! overlays `.../corners` (current), `.../desired`, `.../reference`, `.../track`;
-//! `signals/e_v/{u,v,log_alpha}`, `signals/e_omega/{x,y,z}`, `command/v/*`,
-//! `command/omega/*`, `estimate/z1_star`, `estimate/s1/*`, `truth/*`; for plans
-//! `plan/p_ed/*`, `plan/theta_d/*` (samples as points, the spline as a line).
+//! Entities: `world` is the camera frame (RDF). `world/camera/image` holds the Pinhole
+//! (the frustum in 3D) and the frame — a video asset plus per-frame references for MP4
+//! videos, else JPEG at a chosen rate — with overlays `.../corners` (current, green),
+//! `.../desired` (orange), `.../reference` (blue), `.../truth` (exact projections, synthetic).
+//! `world/target/{estimate,truth,reference}`: the target's pose (transform + tag outline).
+//! Series: `signals/e_v/{u,v,log_alpha}`, `signals/e_omega/{x,y,z}`, `command/v/*`,
+//! `command/omega/*`, `estimate/z1_star`, `estimate/s1/*`, `truth/e_v/*`, `truth/e_omega/*`;
+//! for plans `plan/p_ed/*`, `plan/theta_d/*` (samples as points, the spline as a line).
 //! Timelines: `frame` (sequence) and `time` (seconds).
 
 use std::path::Path;
 
-use nalgebra::Point2;
+use nalgebra::{Point2, UnitQuaternion, Vector3};
 
-use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, TimeSeriesView, Vertical};
+use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, Spatial3DView, TimeSeriesView, Vertical};
 use rerun::RecordingStream;
 
 use crate::camera::Intrinsics;
-use crate::image::GrayImage;
 use crate::plan::Plan;
 use crate::run::FrameRecord;
 
@@ -35,12 +37,20 @@ pub enum Sink {
 
 fn blueprint_run() -> Blueprint {
     Blueprint::new(Horizontal::new([
-        Spatial2DView::new("camera image").with_origin("world/camera/image").into(),
+        Vertical::new([
+            Spatial2DView::new("camera image").with_origin("world/camera/image").into(),
+            Spatial3DView::new("3D: camera frustum, target poses").with_origin("world").into(),
+        ])
+        .into(),
         Vertical::new([
             TimeSeriesView::new("e_v (pixels, −ln α)").with_origin("signals/e_v").into(),
             TimeSeriesView::new("e_ω (rad)").with_origin("signals/e_omega").into(),
-            TimeSeriesView::new("commands").with_origin("command").into(),
-            TimeSeriesView::new("estimates").with_origin("estimate").into(),
+            TimeSeriesView::new("truth: e_v, e_ω").with_origin("truth").into(),
+        ])
+        .into(),
+        Vertical::new([
+            TimeSeriesView::new("commands v (m/s), ω (rad/s)").with_origin("command").into(),
+            TimeSeriesView::new("estimates ẑ_1*, ŝ_1").with_origin("estimate").into(),
         ])
         .into(),
     ]))
@@ -74,7 +84,8 @@ pub fn log_camera(rec: &RecordingStream, cam: &Intrinsics) -> anyhow::Result<()>
     rec.log_static(
         "world/camera/image",
         &rerun::Pinhole::from_focal_length_and_resolution([cam.fu_px as f32, cam.fv_px as f32], [cam.width_px as f32, cam.height_px as f32])
-            .with_principal_point([cam.u0_px as f32 + 0.5, cam.v0_px as f32 + 0.5]),
+            .with_principal_point([cam.u0_px as f32 + 0.5, cam.v0_px as f32 + 0.5])
+            .with_image_plane_distance(1.0),
     )?;
     Ok(())
 }
@@ -99,11 +110,6 @@ fn pts(p: &[Point2<f64>]) -> Vec<[f32; 2]> {
     p.iter().map(|q| [q.x as f32 + 0.5, q.y as f32 + 0.5]).collect()
 }
 
-pub fn image(rec: &RecordingStream, img: &GrayImage) -> anyhow::Result<()> {
-    rec.log("world/camera/image", &rerun::Image::from_l8(img.pixels.clone(), [img.width, img.height]))?;
-    Ok(())
-}
-
 pub fn corners(rec: &RecordingStream, path: &str, p: &[Point2<f64>], color: [u8; 3]) -> anyhow::Result<()> {
     let labels: Vec<String> = (1..=p.len()).map(|i| format!("{i}")).collect();
     let mut strip = pts(p);
@@ -121,15 +127,62 @@ pub fn reference(rec: &RecordingStream, p: &[Point2<f64>]) -> anyhow::Result<()>
     Ok(())
 }
 
-/// Static setup of a `vsrun` recording: the camera, the reference corners, the series styles.
-pub fn setup_run(rec: &RecordingStream, cam: &Intrinsics, reference_corners: &[Point2<f64>]) -> anyhow::Result<()> {
-    log_camera(rec, cam)?;
-    reference(rec, reference_corners)?;
+/// What to show as the frame's pixels.
+pub enum Pixels<'a> {
+    /// A frame of the video asset logged by [`video_asset`], at this presentation time.
+    VideoFrame { time_secs: f64 },
+    /// An encoded (JPEG) image.
+    Encoded(&'a [u8]),
+    /// Nothing this frame (image rate limit).
+    Skip,
+}
+
+/// Logs an MP4 video once as an asset; frames then refer to it ([`Pixels::VideoFrame`]).
+pub fn video_asset(rec: &RecordingStream, path: &Path) -> anyhow::Result<()> {
+    rec.log_static("world/camera/image", &rerun::AssetVideo::from_file_path(path)?)?;
+    Ok(())
+}
+
+/// A pose of F in the camera (= world) frame, with the tag's outline drawn in F.
+pub fn target_pose(rec: &RecordingStream, path: &str, x_f: &Vector3<f64>, rotation_vector: &Vector3<f64>) -> anyhow::Result<()> {
+    let q = UnitQuaternion::from_scaled_axis(*rotation_vector);
+    let c = q.coords;
+    rec.log(
+        path,
+        &rerun::Transform3D::from_translation_rotation([x_f.x as f32, x_f.y as f32, x_f.z as f32], rerun::Quaternion::from_xyzw([c.x as f32, c.y as f32, c.z as f32, c.w as f32])),
+    )?;
+    Ok(())
+}
+
+fn target_outline(rec: &RecordingStream, path: &str, size_m: f64, color: [u8; 3]) -> anyhow::Result<()> {
+    let h = (size_m / 2.0) as f32;
+    let square = vec![[h, -h, 0.0], [h, h, 0.0], [-h, h, 0.0], [-h, -h, 0.0], [h, -h, 0.0]];
+    let normal = vec![[0.0, 0.0, 0.0], [0.0, 0.0, h]];
+    rec.log_static(format!("{path}/outline"), &rerun::LineStrips3D::new([square, normal]).with_colors([color]))?;
+    Ok(())
+}
+
+/// Static setup of a `vsrun` recording: the camera, the reference corners (and the
+/// reference pose when known), the series styles, the target outlines.
+pub fn setup_run(rec: &RecordingStream, plan: &Plan) -> anyhow::Result<()> {
+    log_camera(rec, &plan.camera)?;
+    reference(rec, &plan.reference.corners)?;
+    let size = plan.tag.size_m;
+    for (p, c) in [("world/target/estimate", GREEN), ("world/target/truth", [200, 200, 200]), ("world/target/reference", BLUE)] {
+        target_outline(rec, p, size, c)?;
+    }
+    if let Some(x) = plan.reference.x_f_star {
+        let rv = plan.reference.r_star.scaled_axis();
+        let q = UnitQuaternion::from_scaled_axis(rv).coords;
+        rec.log_static("world/target/reference", &rerun::Transform3D::from_translation_rotation([x.x as f32, x.y as f32, x.z as f32], rerun::Quaternion::from_xyzw([q.x as f32, q.y as f32, q.z as f32, q.w as f32])))?;
+    }
     for (i, (p, n)) in [("u", "e_v u (px)"), ("v", "e_v v (px)"), ("log_alpha", "e_v −ln α")].iter().enumerate() {
         style(rec, &format!("signals/e_v/{p}"), n, AXES[i])?;
+        style(rec, &format!("truth/e_v/{p}"), &format!("true {n}"), AXES[i])?;
     }
     for (i, ax) in ["x", "y", "z"].iter().enumerate() {
         style(rec, &format!("signals/e_omega/{ax}"), &format!("e_ω {ax}"), AXES[i])?;
+        style(rec, &format!("truth/e_omega/{ax}"), &format!("true e_ω {ax} (rad)"), AXES[i])?;
         style(rec, &format!("command/v/{ax}"), &format!("v {ax}"), AXES[i])?;
         style(rec, &format!("command/omega/{ax}"), &format!("ω {ax}"), AXES[i])?;
         style(rec, &format!("estimate/s1/{ax}"), &format!("ŝ_1 {ax}"), AXES[i])?;
@@ -137,11 +190,16 @@ pub fn setup_run(rec: &RecordingStream, cam: &Intrinsics, reference_corners: &[P
     style(rec, "estimate/z1_star", "ẑ_1*", ORANGE)
 }
 
-/// One `vsrun` frame: the image, current and desired corners, and (when tracking) every
-/// signal, command and estimate.
-pub fn log_frame(rec: &RecordingStream, img: &GrayImage, r: &FrameRecord) -> anyhow::Result<()> {
+/// One `vsrun` frame: the pixels, current and desired corners, and (when tracking) every
+/// signal, command and estimate; the pose estimate and the truth when known.
+pub fn log_frame(rec: &RecordingStream, pixels: Pixels<'_>, r: &FrameRecord) -> anyhow::Result<()> {
     set_time(rec, r.frame, r.time_secs);
-    image(rec, img)?;
+    match pixels {
+        // +1 µs: the viewer shows the latest frame at or before the reference.
+        Pixels::VideoFrame { time_secs } => rec.log("world/camera/image", &rerun::VideoFrameReference::new(rerun::components::VideoTimestamp::from_nanos((time_secs * 1e9).round() as i64 + 1000)))?,
+        Pixels::Encoded(bytes) => rec.log("world/camera/image", &rerun::EncodedImage::from_file_contents(bytes.to_vec()).with_media_type(rerun::MediaType::JPEG))?,
+        Pixels::Skip => {}
+    }
     if let Some(c) = &r.corners {
         corners(rec, "world/camera/image/corners", c, GREEN)?;
     }
@@ -157,6 +215,19 @@ pub fn log_frame(rec: &RecordingStream, img: &GrayImage, r: &FrameRecord) -> any
             scalar(rec, &format!("estimate/s1/{ax}"), r.s1_hat[i])?;
         }
         scalar(rec, "estimate/z1_star", r.z1_star_hat)?;
+    }
+    if let Some(p) = &r.pose_estimate {
+        target_pose(rec, "world/target/estimate", &p.x_f, &p.rotation_vector)?;
+    }
+    if let Some(t) = &r.truth {
+        target_pose(rec, "world/target/truth", &t.x_f, &t.rotation_vector)?;
+        rec.log("world/camera/image/truth", &rerun::Points2D::new(pts(&t.corners)).with_colors([[200, 200, 200]]).with_radii([1.5f32]))?;
+        for (i, p) in ["u", "v", "log_alpha"].iter().enumerate() {
+            scalar(rec, &format!("truth/e_v/{p}"), t.e_v[i])?;
+        }
+        for (i, ax) in ["x", "y", "z"].iter().enumerate() {
+            scalar(rec, &format!("truth/e_omega/{ax}"), t.e_omega[i])?;
+        }
     }
     Ok(())
 }
@@ -177,8 +248,9 @@ pub fn log_plan(plan: &Plan, dir: &Path, rrd: &Path) -> anyhow::Result<()> {
     reference(&rec, &plan.reference.corners)?;
     for (k, s) in plan.samples.iter().enumerate() {
         set_time(&rec, k as u64, s.time_secs);
-        if let Ok(img) = crate::source::read_gray(&dir.join(&s.image)) {
-            image(&rec, &img)?;
+        // The file's own bytes (PNG, JPEG, …): no decoding, no re-encoding.
+        if let Ok(bytes) = std::fs::read(dir.join(&s.image)) {
+            rec.log("world/camera/image", &rerun::EncodedImage::from_file_contents(bytes))?;
         }
         corners(&rec, "world/camera/image/desired", &s.corners, ORANGE)?;
         for i in 0..3 {

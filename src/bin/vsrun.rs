@@ -95,6 +95,12 @@ struct Args {
     /// Spawn a Rerun viewer.
     #[arg(long)]
     spawn: bool,
+    /// Rerun: frames of sources other than an MP4 video (H.264/H.265/AV1, logged as the video
+    /// asset plus one frame reference per frame, never re-encoded) are logged as JPEG at most
+    /// this often (per second of stream time); 0 logs no images. Overlays and signals are
+    /// logged every frame regardless.
+    #[arg(long, default_value_t = 10.0)]
+    image_fps: f64,
     /// Seed for the corner noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -125,11 +131,17 @@ fn run(a: Args) -> Result<(), Failure> {
     if !(a.noise >= 0.0 && a.noise.is_finite()) {
         return Err(bad(anyhow::anyhow!("--noise must be ≥ 0, got {}", a.noise)));
     }
+    if !(a.image_fps >= 0.0 && a.image_fps.is_finite()) {
+        return Err(bad(anyhow::anyhow!("--image-fps must be ≥ 0, got {}", a.image_fps)));
+    }
     let configuration = match a.config {
         Config::FixedCamera => Configuration::FixedCamera,
         Config::CameraInHand => Configuration::CameraInHand,
     };
     let duration = a.duration.unwrap_or(plan.trajectory.end());
+    // The synthetic source renders the paper's scenario (54)–(58) (the bundled datasets are
+    // of it); its truth is compared with that scenario's desired trajectory.
+    let scenario = Scenario { camera: plan.camera, ..Scenario::paper() };
     let mut source: Box<dyn FrameSource> = if let Some(v) = &a.video {
         Box::new(VideoFile::open(v).map_err(bad)?)
     } else if let Some(d) = &a.images {
@@ -137,7 +149,7 @@ fn run(a: Args) -> Result<(), Failure> {
     } else if let Some(c) = &a.camera {
         Box::new(LiveCamera::open(c).map_err(bad)?)
     } else if a.synthetic {
-        let sc = Scenario::paper();
+        let sc = &scenario;
         let bitmap = tag_bitmap(plan.tag.family, plan.tag.id).map_err(bad)?;
         let settings = RenderSettings { background_on_plane: configuration == Configuration::CameraInHand, ..Default::default() };
         let renderer = Renderer::new(plan.camera, bitmap, plan.tag.size_m, settings);
@@ -156,9 +168,14 @@ fn run(a: Args) -> Result<(), Failure> {
         Some(s) => Some(viz::open(s, false).map_err(runtime)?),
         None => None,
     };
+    let video_asset = source.video_asset().map(|p| p.to_path_buf());
     if let Some(r) = &rec {
-        viz::setup_run(r, &plan.camera, &plan.reference.corners).map_err(runtime)?;
+        viz::setup_run(r, &plan).map_err(runtime)?;
+        if let Some(p) = &video_asset {
+            viz::video_asset(r, p).map_err(runtime)?;
+        }
     }
+    let mut next_image_time = f64::NEG_INFINITY;
     let mut out: Option<Box<dyn Write>> = match &a.jsonl {
         Some(p) if p.as_os_str() == "-" => Some(Box::new(std::io::stdout())),
         Some(p) => Some(Box::new(std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| bad(anyhow::anyhow!("{}: {e}", p.display())))?))),
@@ -172,6 +189,7 @@ fn run(a: Args) -> Result<(), Failure> {
     let mut runner = Runner::new(plan, settings);
     let (mut frames, mut lost) = (0u64, 0u64);
     let (mut sq_px, mut sq_w, mut n_ok) = (0.0, 0.0, 0u64);
+    let (mut tsq_px, mut tsq_w, mut n_truth) = (0.0, 0.0, 0u64);
     let mut last: Option<vservo::run::FrameRecord> = None;
     let progress = cli::progress(source.len_hint());
     while !stop.load(Ordering::SeqCst) {
@@ -184,7 +202,15 @@ fn run(a: Args) -> Result<(), Failure> {
             break;
         }
         let detection = det.detect(&fr.image).map_err(runtime)?;
-        let (record, cmd) = runner.step(fr.index, fr.time_secs, &detection);
+        let (mut record, cmd) = runner.step(fr.index, fr.time_secs, &detection);
+        if let Some(pose) = source.truth() {
+            record.truth = scenario.tracking_truth(&pose, fr.time_secs);
+            if let Some(tr) = &record.truth {
+                tsq_px += tr.e_v.xy().norm_squared();
+                tsq_w += tr.e_omega.norm_squared();
+                n_truth += 1;
+            }
+        }
         source.feedback(&cmd);
         frames += 1;
         if record.status != "tracking" { lost += 1; }
@@ -194,7 +220,17 @@ fn run(a: Args) -> Result<(), Failure> {
             n_ok += 1;
         }
         if let Some(r) = &rec {
-            viz::log_frame(r, &fr.image, &record).map_err(runtime)?;
+            let jpeg;
+            let pixels = if video_asset.is_some() {
+                viz::Pixels::VideoFrame { time_secs: fr.time_secs }
+            } else if a.image_fps > 0.0 && fr.time_secs >= next_image_time - 1e-9 {
+                next_image_time = fr.time_secs.max(next_image_time) + 1.0 / a.image_fps;
+                jpeg = vservo::source::encode_jpeg(&fr.image, 90).map_err(runtime)?;
+                viz::Pixels::Encoded(&jpeg)
+            } else {
+                viz::Pixels::Skip
+            };
+            viz::log_frame(r, pixels, &record).map_err(runtime)?;
         }
         if let Some(o) = &mut out {
             serde_json::to_writer(&mut *o, &record).map_err(runtime)?;
@@ -209,8 +245,15 @@ fn run(a: Args) -> Result<(), Failure> {
     let secs = start.elapsed().as_secs_f64();
     let (fe_px, fe_w) = last.as_ref().and_then(|l| Some((l.e_v?.xy().norm(), l.e_omega?.norm()))).unwrap_or((f64::NAN, f64::NAN));
     let nn = n_ok.max(1) as f64;
+    let truth = if n_truth > 0 {
+        let (ft_px, ft_w) = last.as_ref().and_then(|l| l.truth.as_ref()).map(|t| (t.e_v.xy().norm(), t.e_omega.norm())).unwrap_or((f64::NAN, f64::NAN));
+        let nt = n_truth as f64;
+        format!("; truth: final |e_v(u,v)| = {ft_px:.3} px, |e_ω| = {:.3}°, RMS {:.3} px, {:.3}°", ft_w.to_degrees(), (tsq_px / nt).sqrt(), (tsq_w / nt).sqrt().to_degrees())
+    } else {
+        String::new()
+    };
     eprintln!(
-        "vsrun: {frames} frames, {lost} lost{}; final |e_v(u,v)| = {fe_px:.3} px, |e_ω| = {:.3}°; RMS |e_v(u,v)| = {:.3} px, RMS |e_ω| = {:.3}°; {:.1} frames/s",
+        "vsrun: {frames} frames, {lost} lost{}; final |e_v(u,v)| = {fe_px:.3} px, |e_ω| = {:.3}°; RMS |e_v(u,v)| = {:.3} px, RMS |e_ω| = {:.3}°{truth}; {:.1} frames/s",
         if stop.load(Ordering::SeqCst) { " (interrupted)" } else { "" },
         fe_w.to_degrees(), (sq_px / nn).sqrt(), (sq_w / nn).sqrt().to_degrees(), frames as f64 / secs
     );

@@ -140,6 +140,46 @@ impl Scenario {
     }
 }
 
+/// Where the plant truly is against where the paper's desired trajectory truly is, at one
+/// time: the same signals the controller forms, but from exact geometry.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TrackingTruth {
+    /// x_f (m) and the rotation vector of R, the true pose of F in the camera frame.
+    pub x_f: Vector3<f64>,
+    pub rotation_vector: Vector3<f64>,
+    /// The exact projections p_i of s_i.
+    pub corners: Vec<Point2<f64>>,
+    /// p_e(true) − p_ed(true) (16)–(17): u, v in pixels, −ln α_1 with α_1 = z_1*/z_1 (10).
+    pub e_v: Vector3<f64>,
+    /// Θ(true) − Θ_d(true) (18), Θ of R̄ = R R*ᵀ (5).
+    pub e_omega: Vector3<f64>,
+}
+
+impl Scenario {
+    /// The true tracking errors of `cam_from_target` against the desired pose at `t`
+    /// (None if a point is behind the camera).
+    pub fn tracking_truth(&self, cam_from_target: &Isometry3<f64>, t: f64) -> Option<TrackingTruth> {
+        let desired = self.desired_pose(t);
+        let r_star_t = self.reference.rotation.inverse();
+        let z1_star = self.z1_star();
+        let p_e = |pose: &Isometry3<f64>| -> Option<(Vector3<f64>, Vector3<f64>, Vec<Point2<f64>>)> {
+            let px = self.project(pose)?;
+            let z1 = (pose * nalgebra::Point3::from(self.target.points[0])).z;
+            let theta = crate::geometry::so3::log(&(pose.rotation * r_star_t).to_rotation_matrix());
+            Some((crate::signals::p_e(&px[0], z1_star / z1), theta, px))
+        };
+        let (pe, theta, corners) = p_e(cam_from_target)?;
+        let (ped, theta_d, _) = p_e(&desired)?;
+        Some(TrackingTruth {
+            x_f: cam_from_target.translation.vector,
+            rotation_vector: cam_from_target.rotation.scaled_axis(),
+            corners,
+            e_v: pe - ped,
+            e_omega: theta - theta_d,
+        })
+    }
+}
+
 /// n* = ∓R* e3, the sign making d* = n*ᵀ x_f* positive (2).
 pub fn normal_from_r_star(r_star: &Rotation3<f64>, x_f_star: &Vector3<f64>) -> Unit<Vector3<f64>> {
     let n = r_star * Vector3::z();
