@@ -99,11 +99,14 @@ pub struct DetectorConfig {
     pub max_hamming: u32,
     /// Reject detections with a lower decision margin.
     pub min_decision_margin: f32,
+    /// Refine the four outer corners by line fits to the border edges ([`crate::corners`]);
+    /// a tag whose edges do not refine cleanly keeps the library's corners.
+    pub subpixel_edges: bool,
 }
 
 impl Default for DetectorConfig {
     fn default() -> Self {
-        Self { family: TagFamily::Tag36h11, tag_id: 0, decimation: 1.0, blur_sigma: 0.0, refine_edges: true, threads: 1, max_hamming: 1, min_decision_margin: 20.0 }
+        Self { family: TagFamily::Tag36h11, tag_id: 0, decimation: 1.0, blur_sigma: 0.0, refine_edges: true, threads: 1, max_hamming: 1, min_decision_margin: 20.0, subpixel_edges: true }
     }
 }
 
@@ -190,7 +193,13 @@ impl TagDetector {
             // Library order: (−1,1), (1,1), (1,−1), (−1,−1) in tag coordinates = bottom-left,
             // bottom-right, top-right, top-left of the printed tag. s_1 is bottom-right.
             let p = |i: usize| Point2::new(c[i][0] - 0.5, c[i][1] - 0.5);
-            out.push(TagCorners { id: d.id() as u32, hamming: d.hamming() as u32, decision_margin: d.decision_margin(), corners: [p(1), p(2), p(3), p(0)] });
+            let mut corners = [p(1), p(2), p(3), p(0)];
+            if self.config.subpixel_edges {
+                if let Some(r) = crate::corners::refine_quad(img, &corners, &crate::corners::EdgeRefineConfig::default()) {
+                    corners = r;
+                }
+            }
+            out.push(TagCorners { id: d.id() as u32, hamming: d.hamming() as u32, decision_margin: d.decision_margin(), corners });
         }
         Ok((out, total))
     }

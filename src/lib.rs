@@ -12,6 +12,7 @@ pub mod cli;
 pub mod control;
 pub mod dataset;
 pub mod desired;
+pub mod corners;
 pub mod detect;
 pub mod filter;
 pub mod geometry;

@@ -29,6 +29,9 @@ pub struct RunSettings {
     pub omega_max: f64,
     pub seed: u64,
     pub initial_estimates: Estimates,
+    /// Where in the hold interval the feed-forward rates are evaluated, in frame periods
+    /// (0: at the frame time, as a continuous-time law; 0.5: mid-hold).
+    pub feedforward_lead: f64,
 }
 
 /// What one frame produced (also the JSON-lines record).
@@ -114,7 +117,15 @@ impl Runner {
             _ => 1.0 / 30.0,
         };
         self.last_time = Some(t);
-        let desired = self.plan.trajectory.at(t);
+        // The command is held for one frame period (zero-order hold): the feed-forward rates
+        // ṗ_ed, Θ̇_d are taken `feedforward_lead` periods ahead (½: their mean over the hold
+        // to second order), the errors e_v, e_ω at the frame's own time.
+        let mut desired = self.plan.trajectory.at(t);
+        if self.settings.feedforward_lead != 0.0 {
+            let ahead = self.plan.trajectory.at(t + self.settings.feedforward_lead * dt);
+            desired.p_ed_dot = ahead.p_ed_dot;
+            desired.theta_d_dot = ahead.theta_d_dot;
+        }
         let desired_corners = self.plan.desired_corners(t);
         let zero = Command { v: Vector3::zeros(), omega: Vector3::zeros(), e_v: Vector3::zeros(), e_omega: Vector3::zeros(), z1_star_rate: 0.0, s1_rate: Vector3::zeros() };
         let mut rec = FrameRecord {

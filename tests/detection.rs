@@ -62,11 +62,11 @@ fn detect_one(det: &mut TagDetector, img: &GrayImage) -> [Point2<f64>; 4] {
     }
 }
 
-fn run_scale(scale: f64, family: TagFamily, poses: usize) -> (Stats, Vec<(Vec<Point2<f64>>, Vec<Point2<f64>>, Isometry3<f64>)>) {
+fn run_scale(scale: f64, family: TagFamily, poses: usize, subpixel_edges: bool) -> (Stats, Vec<(Vec<Point2<f64>>, Vec<Point2<f64>>, Isometry3<f64>)>) {
     let sc = if scale == 1.0 { Scenario::paper() } else { Scenario::paper().scaled_camera(scale) };
     let bitmap = tag_bitmap(family, 7).unwrap();
     let mut r = Renderer::new(sc.camera, bitmap, 0.2, RenderSettings { background: Background::Texture, ..Default::default() });
-    let mut det = TagDetector::new(DetectorConfig { family, tag_id: 7, ..Default::default() }).unwrap();
+    let mut det = TagDetector::new(DetectorConfig { family, tag_id: 7, subpixel_edges, ..Default::default() }).unwrap();
     let mut rng = Rng::new(42 + scale as u64);
     let mut st = Stats { ex: vec![], ey: vec![] };
     let mut pairs = vec![];
@@ -89,10 +89,17 @@ fn run_scale(scale: f64, family: TagFamily, poses: usize) -> (Stats, Vec<(Vec<Po
 #[test]
 fn corners_are_unbiased_and_accurate_at_paper_scale_and_large_scale() {
     for (scale, family) in [(1.0, TagFamily::Tag36h11), (4.0, TagFamily::Tag36h11), (1.0, TagFamily::TagStandard41h12)] {
-        let (st, _) = run_scale(scale, family, 60);
+        let (st, _) = run_scale(scale, family, 60, true);
         let (bx, by, rms) = (Stats::mean(&st.ex), Stats::mean(&st.ey), st.rms());
         println!("detection {family} x{scale}: 60 poses, bias ({bx:+.4}, {by:+.4}) px, RMS {rms:.4} px, max {:.3} px",
             st.ex.iter().chain(&st.ey).fold(0.0f64, |m, e| m.max(e.abs())));
+        if family == TagFamily::Tag36h11 {
+            // The border-edge line fits beat the library's quad corners (36h11 has a white
+            // surround to fit against; 41h12's border is framed by data bits and keeps them).
+            let (lib, _) = run_scale(scale, family, 60, false);
+            println!("detection {family} x{scale}: library corners alone RMS {:.4} px", lib.rms());
+            assert!(rms < 0.5 * lib.rms(), "edge refinement RMS {rms} vs library {}", lib.rms());
+        }
         assert!(bx.abs() <= 0.05 && by.abs() <= 0.05, "bias ({bx}, {by})");
         if scale == 1.0 {
             assert!(rms <= 0.3, "RMS {rms}");
@@ -151,7 +158,7 @@ fn render_detect_homography_decomposition_chain() {
             percentile(&mut alpha_err.clone(), 0.5), percentile(&mut alpha_err.clone(), 0.95)
         );
         let med = percentile(&mut rot_err, 0.5);
-        assert!(med < if scale == 1.0 { 6.0 } else { 1.0 }, "median rotation error {med}° at x{scale}");
+        assert!(med < if scale == 1.0 { 1.0 } else { 0.2 }, "median rotation error {med}° at x{scale}");
         let med_refined = percentile(&mut refined_err, 0.5);
         assert!(med_refined < med, "the known-normal fit helps: {med_refined}° vs {med}°");
         assert!(percentile(&mut alpha_err, 0.95) < 0.01);

@@ -80,6 +80,11 @@ struct Args {
     /// Frame rate of --images and --synthetic.
     #[arg(long, default_value_t = 30.0)]
     fps: f64,
+    /// Evaluate the feed-forward rates ṗ_ed, Θ̇_d this many frame periods after the frame
+    /// (the command is held until the next frame: ½ is the hold's midpoint; 0 is the
+    /// continuous-time law evaluated at the frame time).
+    #[arg(long, default_value_t = 0.5)]
+    ff_lead: f64,
     /// Initial estimate ẑ_1*(0) (the paper does not state it).
     #[arg(long, default_value_t = 0.0)]
     z1_star0: f64,
@@ -131,6 +136,9 @@ fn run(a: Args) -> Result<(), Failure> {
     if !(a.noise >= 0.0 && a.noise.is_finite()) {
         return Err(bad(anyhow::anyhow!("--noise must be ≥ 0, got {}", a.noise)));
     }
+    if !(a.ff_lead.is_finite() && (0.0..=2.0).contains(&a.ff_lead)) {
+        return Err(bad(anyhow::anyhow!("--ff-lead must be in [0, 2] frame periods, got {}", a.ff_lead)));
+    }
     if !(a.image_fps >= 0.0 && a.image_fps.is_finite()) {
         return Err(bad(anyhow::anyhow!("--image-fps must be ≥ 0, got {}", a.image_fps)));
     }
@@ -162,6 +170,7 @@ fn run(a: Args) -> Result<(), Failure> {
         configuration, gains: g, noise_sigma_px: a.noise, filter_cutoff_rad_s: a.filter,
         r_star_override: a.coarse_r_star.then(|| nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, -1.0, -1.0)))),
         v_max: a.v_max, omega_max: a.omega_max, seed: a.seed, initial_estimates: Estimates { z1_star: a.z1_star0, ..Default::default() },
+        feedforward_lead: a.ff_lead,
     };
     let sink = if let Some(p) = &a.save { Some(viz::Sink::Save(p.clone())) } else if let Some(u) = &a.connect { Some(viz::Sink::Connect(u.clone())) } else if a.spawn { Some(viz::Sink::Spawn) } else { None };
     let rec = match &sink {

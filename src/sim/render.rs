@@ -65,6 +65,8 @@ pub struct Renderer {
     pub tag_size_m: f64,
     pub settings: RenderSettings,
     rng: Rng,
+    /// The image-fixed texture background, computed on the first render.
+    background_cache: Option<Vec<f32>>,
 }
 
 fn texture(x: f64, y: f64) -> f64 {
@@ -75,7 +77,7 @@ fn texture(x: f64, y: f64) -> f64 {
 impl Renderer {
     pub fn new(camera: Intrinsics, bitmap: TagBitmap, tag_size_m: f64, settings: RenderSettings) -> Self {
         let rng = Rng::new(settings.seed);
-        Self { camera, bitmap, tag_size_m, settings, rng }
+        Self { camera, bitmap, tag_size_m, settings, rng, background_cache: None }
     }
 
     /// Cell edge in metres.
@@ -125,54 +127,103 @@ impl Renderer {
             Background::Texture => None,
         };
         let on_plane = self.settings.background_on_plane;
-        // Gray level of one sample at pixel coordinates (u, v).
-        let sample = |u: f64, v: f64| -> f64 {
+        let n_cells = self.bitmap.total_width as i64;
+        // Which part of the target a sample at pixel coordinates (u, v) sees: a bitmap cell
+        // (≥ 0), the quiet zone (−1) or beyond it / off the plane (−2), and the plane point.
+        let region = |u: f64, v: f64| -> (i64, f64, f64) {
             let d = a_inv * Vector3::new(u, v, 1.0);
             let nd = normal.dot(&d);
-            let lambda = nt / nd;
-            let hit = nd.abs() > 1e-15 && lambda > 0.0;
-            let (x, y) = if hit {
-                let q = hinv * Vector3::new(u, v, 1.0);
-                (q.x / q.z, q.y / q.z)
-            } else {
-                (f64::INFINITY, f64::INFINITY)
-            };
-            if hit && x.abs() <= half_quiet && y.abs() <= half_quiet {
+            if !(nd.abs() > 1e-15 && nt / nd > 0.0) {
+                return (-2, f64::INFINITY, f64::INFINITY);
+            }
+            let q = hinv * Vector3::new(u, v, 1.0);
+            let (x, y) = (q.x / q.z, q.y / q.z);
+            if x.abs() <= half_quiet && y.abs() <= half_quiet {
                 if x.abs() < half_bitmap && y.abs() < half_bitmap {
                     let col = ((x + half_bitmap) / cell).floor() as i64;
                     let row = ((half_bitmap - y) / cell).floor() as i64;
-                    let n = self.bitmap.total_width as i64;
-                    if (0..n).contains(&col) && (0..n).contains(&row) {
-                        return self.bitmap.cells[(row * n + col) as usize] as f64;
+                    if (0..n_cells).contains(&col) && (0..n_cells).contains(&row) {
+                        return (row * n_cells + col, x, y);
                     }
                 }
-                return 255.0;
+                return (-1, x, y);
             }
+            (-2, x, y)
+        };
+        let cells = &self.bitmap.cells;
+        let level = |id: i64| if id >= 0 { cells[id as usize] as f64 } else { 255.0 };
+        let background = |u: f64, v: f64, x: f64, y: f64| -> f64 {
             match bg_plain {
                 Some(g) => g,
-                None if on_plane && hit => texture(x / cell * 6.0, y / cell * 6.0),
+                None if on_plane && x.is_finite() => texture(x / cell * 6.0, y / cell * 6.0),
                 None => texture(u, v),
             }
         };
-        let n = self.settings.supersample.max(1);
-        let step = 1.0 / n as f64;
+        // Gray level of one sample at pixel coordinates (u, v).
+        let sample = |u: f64, v: f64| -> f64 {
+            let (id, x, y) = region(u, v);
+            if id >= -1 { level(id) } else { background(u, v, x, y) }
+        };
+        // Outside the tag's box: one sample per pixel (the background is smooth); the
+        // image-fixed texture is the same every frame and computed once.
+        let fixed_texture = bg_plain.is_none() && !on_plane;
+        if fixed_texture && self.background_cache.as_ref().map(|b| b.len()) != Some(out.len()) {
+            self.background_cache = Some((0..h).flat_map(|r| (0..w).map(move |c| texture(c as f64, r as f64) as f32)).collect());
+        }
         for row in 0..h {
             for col in 0..w {
-                let inside = row >= r0 && row < r1 && col >= c0 && col < c1;
-                let val = if inside {
+                if row >= r0 && row < r1 && col >= c0 && col < c1 {
+                    continue;
+                }
+                let i = row as usize * w as usize + col as usize;
+                out[i] = match (&self.background_cache, fixed_texture) {
+                    (Some(b), true) => b[i],
+                    _ => sample(col as f64, row as f64) as f32,
+                };
+            }
+        }
+        // Inside it: the regions seen at the pixel corners decide. A pixel whose four corners
+        // see the same cell lies wholly in it (a cell and the pixel's image on the plane are
+        // convex): one value. Otherwise n × n samples on a sheared grid (all n² samples
+        // have distinct u and distinct v, so an axis-aligned edge is resolved to 1/n² px).
+        let n = self.settings.supersample.max(1);
+        let step = 1.0 / n as f64;
+        let gw = (c1 - c0 + 1) as usize;
+        let mut grid = Vec::with_capacity(gw * (r1 - r0 + 1) as usize);
+        for gr in r0..=r1 {
+            for gc in c0..=c1 {
+                grid.push(region(gc as f64 - 0.5, gr as f64 - 0.5).0);
+            }
+        }
+        // The quiet zone and the outside are not convex: a pixel holding a corner of the
+        // bitmap or quiet-zone square is always supersampled.
+        let mut corner_pixels = Vec::with_capacity(8);
+        for half in [half_bitmap, half_quiet] {
+            for (sx, sy) in corners {
+                if let Some(p) = self.camera.project(&(r * Vector3::new(sx * half, sy * half, 0.0) + t)) {
+                    corner_pixels.push(((p.x + 0.5).floor() as i64, (p.y + 0.5).floor() as i64));
+                }
+            }
+        }
+        for row in r0..r1 {
+            for col in c0..c1 {
+                let g = (row - r0) as usize * gw + (col - c0) as usize;
+                let ids = [grid[g], grid[g + 1], grid[g + gw], grid[g + gw + 1]];
+                let uniform = ids.iter().all(|&x| x == ids[0]) && (ids[0] >= 0 || !corner_pixels.contains(&(col as i64, row as i64)));
+                let val = if uniform && ids[0] >= -1 {
+                    level(ids[0])
+                } else if uniform && bg_plain.is_some() {
+                    bg_plain.unwrap_or(0.0)
+                } else {
                     let mut acc = 0.0;
                     for j in 0..n {
                         for i in 0..n {
-                            // A sheared n×n grid: all n² samples have distinct u and
-                            // distinct v, so an axis-aligned edge is resolved to 1/n² px.
                             let u = col as f64 - 0.5 + (i as f64 + (j as f64 + 0.5) * step) * step;
                             let v = row as f64 - 0.5 + (j as f64 + (i as f64 + 0.5) * step) * step;
                             acc += sample(u, v);
                         }
                     }
                     acc / (n * n) as f64
-                } else {
-                    sample(col as f64, row as f64)
                 };
                 out[row as usize * w as usize + col as usize] = val as f32;
             }
