@@ -173,12 +173,13 @@ pub fn noise_sigma(y: &[f64]) -> f64 {
     med / 0.6745 / 20f64.sqrt()
 }
 
-/// The Reinsch smoothing spline for one λ: solves (R + λ QᵀQ) γ = Qᵀy (banded, width 2)
-/// for the second derivatives γ at the interior knots and returns g = y − λ Q γ.
+/// The Reinsch smoothing spline for one λ and sample weights w (minimizing
+/// Σ w_k (y_k − g_k)² + λ ∫ g''²): solves (R + λ QᵀW⁻¹Q) γ = Qᵀy (banded, width 2) for the
+/// second derivatives γ at the interior knots and returns g = y − λ W⁻¹Q γ.
 /// Q (n × n−2) and R (n−2 × n−2) as in Green & Silverman, *Nonparametric Regression and
 /// Generalized Linear Models*, §2.1.2; the pair (g, γ) satisfies Qᵀg = Rγ, so it is the
 /// natural cubic spline with values g and moments (0, γ, 0).
-fn smooth_once(t: &[f64], y: &[f64], lambda: f64) -> (Vec<f64>, Vec<f64>) {
+fn smooth_once(t: &[f64], y: &[f64], w: &[f64], lambda: f64) -> (Vec<f64>, Vec<f64>) {
     let n = t.len();
     let m = n - 2;
     let h: Vec<f64> = (0..n - 1).map(|i| t[i + 1] - t[i]).collect();
@@ -191,12 +192,13 @@ fn smooth_once(t: &[f64], y: &[f64], lambda: f64) -> (Vec<f64>, Vec<f64>) {
     let mut rhs = vec![0.0; m];
     for j in 0..m {
         let i = j + 1;
-        b[j][0] = (h[i - 1] + h[i]) / 3.0 + lambda * (a[j] * a[j] + c[j] * c[j] + d[j] * d[j]);
+        // QᵀW⁻¹Q: rows i − 1, i, i + 1 of column j weighted by 1/w.
+        b[j][0] = (h[i - 1] + h[i]) / 3.0 + lambda * (a[j] * a[j] / w[i - 1] + c[j] * c[j] / w[i] + d[j] * d[j] / w[i + 1]);
         if j >= 1 {
-            b[j][1] = h[i - 1] / 6.0 + lambda * (c[j - 1] * a[j] + d[j - 1] * c[j]);
+            b[j][1] = h[i - 1] / 6.0 + lambda * (c[j - 1] * a[j] / w[i - 1] + d[j - 1] * c[j] / w[i]);
         }
         if j >= 2 {
-            b[j][2] = lambda * d[j - 2] * a[j];
+            b[j][2] = lambda * d[j - 2] * a[j] / w[i - 1];
         }
         rhs[j] = a[j] * y[i - 1] + c[j] * y[i] + d[j] * y[i + 1];
     }
@@ -232,9 +234,9 @@ fn smooth_once(t: &[f64], y: &[f64], lambda: f64) -> (Vec<f64>, Vec<f64>) {
     let mut g = y.to_vec();
     for j in 0..m {
         let i = j + 1;
-        g[i - 1] -= lambda * a[j] * gamma[j];
-        g[i] -= lambda * c[j] * gamma[j];
-        g[i + 1] -= lambda * d[j] * gamma[j];
+        g[i - 1] -= lambda * a[j] * gamma[j] / w[i - 1];
+        g[i] -= lambda * c[j] * gamma[j] / w[i];
+        g[i + 1] -= lambda * d[j] * gamma[j] / w[i + 1];
     }
     (g, gamma)
 }
@@ -244,16 +246,27 @@ fn smooth_once(t: &[f64], y: &[f64], lambda: f64) -> (Vec<f64>, Vec<f64>) {
 fn smooth_to_residual(t: &[f64], y: &[f64], sigma: f64) -> (Vec<f64>, Vec<f64>, f64) {
     let n = t.len() as f64;
     let hbar = (t[t.len() - 1] - t[0]) / (n - 1.0);
+    let ones = vec![1.0; t.len()];
     let rms = |g: &[f64]| (y.iter().zip(g).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / n).sqrt();
     // λ ~ h³ smooths over a few samples; search 10 decades below to 16 above.
     let (mut lo, mut hi) = ((hbar.powi(3)).ln() - 23.0, (hbar.powi(3)).ln() + 37.0);
     for _ in 0..60 {
         let mid = 0.5 * (lo + hi);
-        let (g, _) = smooth_once(t, y, mid.exp());
+        let (g, _) = smooth_once(t, y, &ones, mid.exp());
         if rms(&g) > sigma { hi = mid } else { lo = mid }
     }
     let lambda = lo.exp();
-    let (g, gamma) = smooth_once(t, y, lambda);
+    // Robustness: a few reweighting passes (Huber weights at 2.5σ) so that the odd wrong
+    // sample (a decomposition picked badly) pulls the curve less than its neighbours do.
+    let mut w = ones.clone();
+    let (mut g, mut gamma) = smooth_once(t, y, &w, lambda);
+    for _ in 0..3 {
+        for k in 0..t.len() {
+            let r = (y[k] - g[k]).abs();
+            w[k] = if r <= 2.5 * sigma { 1.0 } else { 2.5 * sigma / r };
+        }
+        (g, gamma) = smooth_once(t, y, &w, lambda);
+    }
     (g, gamma, lambda)
 }
 

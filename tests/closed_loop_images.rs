@@ -1,0 +1,107 @@
+//! The paper's Section VIII loop with images in it: `vsplan fit` on the bundled desired
+//! images, then `vsrun --synthetic` renders the target at the plant's pose, detects the tag,
+//! measures, commands and moves the plant, 30 frames/s for 20 s. Fixed camera with gains
+//! (59) and camera-in-hand. Compared with the ideal-feature loop (no images) sampled at the
+//! same 30 Hz, and checked against the run's own ground truth.
+//!
+//! Prints the measured numbers (run with `--nocapture` to see them).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use vservo::sim::ideal::{self, IdealLoopConfig};
+use vservo::sim::Configuration;
+
+fn dir() -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vservo-loop-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn plan(dir: &Path) -> PathBuf {
+    let p = dir.join("plan.json");
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/paper/desired");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&data).arg("-o").arg(&p).output().unwrap();
+    assert!(o.status.success(), "vsplan: {}", String::from_utf8_lossy(&o.stderr));
+    p
+}
+
+/// RMS over [10, 20] s of ‖e_v(u,v)‖ (px) and ‖e_ω‖ (°), measured and true, and lost frames.
+struct Window {
+    ev: f64,
+    ew: f64,
+    ev_true: f64,
+    ew_true: f64,
+    lost: usize,
+    frames: usize,
+}
+
+fn run(plan: &Path, config: &str, out: &Path) -> Window {
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan").arg(plan).args(["--synthetic", "--config", config]).arg("--jsonl").arg(out)
+        .output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "vsrun: {stderr}");
+    println!("{config}: {}", stderr.trim());
+    let text = std::fs::read_to_string(out).unwrap();
+    let (mut w, mut n) = (Window { ev: 0.0, ew: 0.0, ev_true: 0.0, ew_true: 0.0, lost: 0, frames: 0 }, 0.0);
+    for line in text.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        w.frames += 1;
+        if v["status"] != "tracking" {
+            w.lost += 1;
+            continue;
+        }
+        let t = v["time_secs"].as_f64().unwrap();
+        if t < 10.0 {
+            continue;
+        }
+        let f = |x: &serde_json::Value, i: usize| x[i].as_f64().unwrap();
+        let (ev, ew) = (&v["e_v"], &v["e_omega"]);
+        let (tv, tw) = (&v["truth"]["e_v"], &v["truth"]["e_omega"]);
+        w.ev += f(ev, 0).powi(2) + f(ev, 1).powi(2);
+        w.ew += f(ew, 0).powi(2) + f(ew, 1).powi(2) + f(ew, 2).powi(2);
+        w.ev_true += f(tv, 0).powi(2) + f(tv, 1).powi(2);
+        w.ew_true += f(tw, 0).powi(2) + f(tw, 1).powi(2) + f(tw, 2).powi(2);
+        n += 1.0;
+    }
+    w.ev = (w.ev / n).sqrt();
+    w.ew = (w.ew / n).sqrt().to_degrees();
+    w.ev_true = (w.ev_true / n).sqrt();
+    w.ew_true = (w.ew_true / n).sqrt().to_degrees();
+    w
+}
+
+/// The same window of the ideal-feature loop, controlled at 30 Hz like the camera.
+fn ideal_at_30hz(configuration: Configuration) -> (f64, f64) {
+    let mut cfg = IdealLoopConfig::paper(configuration);
+    cfg.dt_secs = 1.0 / 30.0;
+    let s = ideal::run(&cfg).unwrap();
+    let win: Vec<_> = s.iter().filter(|x| x.time_secs >= 10.0).collect();
+    let n = win.len() as f64;
+    let ev = (win.iter().map(|x| x.command.e_v.xy().norm_squared()).sum::<f64>() / n).sqrt();
+    let ew = (win.iter().map(|x| x.command.e_omega.norm_squared()).sum::<f64>() / n).sqrt().to_degrees();
+    (ev, ew)
+}
+
+#[test]
+fn synthetic_loop_through_images_tracks_like_the_ideal_loop() {
+    let d = dir();
+    let plan = plan(&d);
+    for (config, configuration) in [("fixed-camera", Configuration::FixedCamera), ("camera-in-hand", Configuration::CameraInHand)] {
+        let w = run(&plan, config, &d.join(format!("{config}.jsonl")));
+        let (ideal_ev, ideal_ew) = ideal_at_30hz(configuration);
+        println!(
+            "images in the loop, {config}, 10–20 s RMS: |e_v(u,v)| {:.3} px (true {:.3}), |e_ω| {:.3}° (true {:.3}°); ideal features at 30 Hz: {ideal_ev:.3} px, {ideal_ew:.3}°; {} of {} frames lost",
+            w.ev, w.ev_true, w.ew, w.ew_true, w.lost, w.frames
+        );
+        assert_eq!(w.frames, 601, "one record per frame");
+        assert_eq!(w.lost, 0, "the tag stays detected");
+        // Measured and true pixel errors agree (corners are accurate to ~0.01 px).
+        assert!((w.ev - w.ev_true).abs() < 0.1, "measured {} vs true {}", w.ev, w.ev_true);
+        // Converged to about the ideal loop's level at the same rate: within 1.5× of it
+        // plus the rotation-estimate floor (~0.35° median at this 63 px target).
+        assert!(w.ev < 1.5 * ideal_ev.max(0.5), "{config}: e_v {} px vs ideal {ideal_ev}", w.ev);
+        assert!(w.ew < 0.75 && w.ew_true < 0.75, "{config}: e_ω {}° (true {}°)", w.ew, w.ew_true);
+    }
+}
