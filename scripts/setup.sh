@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
 # Installs what vservo needs on Debian 12, idempotently and quickly when all is there:
 #   - apt: the C libraries the crates bind (OpenCV 4.6, AprilTag 3.3), clang for the
-#     OpenCV binding generator, pkg-config;
+#     OpenCV binding generator, pkg-config; ffmpeg, which the native Rerun viewer calls to
+#     decode the H.264 video assets vsrun logs;
 #   - the Rerun viewer/CLI at the rerun crate's exact version, in a virtual environment.
 # Source it (". scripts/setup.sh") to get PATH and CARGO_TARGET_DIR set.
 set -euo pipefail
 
 VSERVO_CACHE="${VSERVO_CACHE:-$HOME/.cache/vservo}"
 RERUN_VERSION="0.36.3"   # must equal the rerun crate version pinned in Cargo.toml
-APT_PACKAGES=(libopencv-dev libapriltag-dev clang libclang-dev pkg-config python3-venv)
+APT_PACKAGES=(libopencv-dev libapriltag-dev clang libclang-dev pkg-config python3-venv ffmpeg)
 
 missing=()
 for p in "${APT_PACKAGES[@]}"; do

@@ -15,7 +15,8 @@ use std::path::Path;
 
 use nalgebra::{Point2, UnitQuaternion, Vector3};
 
-use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, Spatial3DView, TimeSeriesView, Vertical};
+use rerun::blueprint::{Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, Spatial3DView, TimePanel, TimeSeriesView, Vertical};
+use rerun::blueprint::components::{PanelState, PlayState};
 use rerun::RecordingStream;
 
 use crate::camera::Intrinsics;
@@ -35,36 +36,48 @@ pub enum Sink {
     Spawn,
 }
 
+fn series(name: &str, contents: &[&str]) -> rerun::blueprint::ContainerLike {
+    TimeSeriesView::new(name).with_origin("/").with_contents(contents.iter().map(|c| c.to_string())).into()
+}
+
+/// Panels for a recording: the layout speaks for itself, start at the end of the data.
+fn compact(bp: Blueprint) -> Blueprint {
+    bp.with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
+        .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
+        .with_time_panel(TimePanel::new().with_state(PanelState::Collapsed).with_timeline("time").with_play_state(PlayState::Following))
+}
+
 fn blueprint_run() -> Blueprint {
-    Blueprint::new(Horizontal::new([
+    compact(Blueprint::new(Horizontal::new([
         Vertical::new([
-            Spatial2DView::new("camera image").with_origin("world/camera/image").into(),
-            Spatial3DView::new("3D: camera frustum, target poses").with_origin("world").into(),
+            Spatial2DView::new("camera: current (green), desired (orange), reference (blue), true (gray) corners").with_origin("world/camera/image").into(),
+            Spatial3DView::new("3D: camera frustum, target estimate (green), truth (gray), reference (blue)").with_origin("world").into(),
         ])
         .into(),
         Vertical::new([
-            TimeSeriesView::new("e_v (pixels, −ln α)").with_origin("signals/e_v").into(),
-            TimeSeriesView::new("e_ω (rad)").with_origin("signals/e_omega").into(),
-            TimeSeriesView::new("truth: e_v, e_ω").with_origin("truth").into(),
+            series("e_v u, v (px) — measured and true", &["/signals/e_v/u", "/signals/e_v/v", "/truth/e_v/u", "/truth/e_v/v"]),
+            series("e_ω (rad) — measured and true", &["/signals/e_omega/**", "/truth/e_omega/**"]),
+            series("e_v3 = −ln α_1 — measured and true", &["/signals/e_v/log_alpha", "/truth/e_v/log_alpha"]),
         ])
         .into(),
         Vertical::new([
-            TimeSeriesView::new("commands v (m/s), ω (rad/s)").with_origin("command").into(),
-            TimeSeriesView::new("estimates ẑ_1*, ŝ_1").with_origin("estimate").into(),
+            series("command v (m/s)", &["/command/v/**"]),
+            series("command ω (rad/s)", &["/command/omega/**"]),
+            series("estimates ẑ_1*, ŝ_1 (m)", &["/estimate/**"]),
         ])
         .into(),
-    ]))
+    ])))
 }
 
 fn blueprint_plan() -> Blueprint {
-    Blueprint::new(Horizontal::new([
+    compact(Blueprint::new(Horizontal::new([
         Spatial2DView::new("desired image").with_origin("world/camera/image").into(),
         Vertical::new([
             TimeSeriesView::new("p_ed (Fig. 3)").with_origin("plan/p_ed").into(),
             TimeSeriesView::new("Θ_d (Fig. 4)").with_origin("plan/theta_d").into(),
         ])
         .into(),
-    ]))
+    ])))
 }
 
 /// Opens a recording with the run blueprint (or the plan blueprint).

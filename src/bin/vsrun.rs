@@ -102,9 +102,9 @@ struct Args {
     spawn: bool,
     /// Rerun: frames of sources other than an MP4 video (H.264/H.265/AV1, logged as the video
     /// asset plus one frame reference per frame, never re-encoded) are logged as JPEG at most
-    /// this often (per second of stream time); 0 logs no images. Overlays and signals are
-    /// logged every frame regardless.
-    #[arg(long, default_value_t = 10.0)]
+    /// this often (per second of stream time; the default keeps every frame of a 30 fps
+    /// stream); 0 logs no images. Overlays and signals are logged every frame regardless.
+    #[arg(long, default_value_t = 30.0)]
     image_fps: f64,
     /// Seed for the corner noise.
     #[arg(long, default_value_t = 1)]
