@@ -12,5 +12,5 @@ B="$CARGO_TARGET_DIR/release"
 mkdir -p out
 "$B/vsplan" fit datasets/paper/desired -o out/plan.json --save out/plan.rrd
 "$B/vsrun" --plan out/plan.json --video datasets/paper/current.mp4 --jsonl out/video.jsonl --save out/video.rrd
-"$B/vsrun" --plan out/plan.json --synthetic --jsonl out/synthetic.jsonl --save out/synthetic.rrd || echo "demo: the synthetic loop failed (see README, known issues)"
+"$B/vsrun" --plan out/plan.json --synthetic --jsonl out/synthetic.jsonl --save out/synthetic.rrd
 echo "demo: done; open a recording with: $VSERVO_CACHE/venv/bin/rerun out/video.rrd"

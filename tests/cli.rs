@@ -41,15 +41,21 @@ fn vsplan_fit_makes_a_plan_whose_splines_follow_the_samples_and_the_truth() {
     assert_eq!(plan.samples.len(), 601, "every desired image used");
     assert!(plan.skipped.is_empty());
     assert_eq!(plan.fit_report.len(), 6);
-    // The smoothing splines stay within a few noise σ of every sample…
-    for s in &plan.samples {
-        let d = plan.trajectory.at(s.time_secs);
-        let (fit, got) = ([d.p_ed.x, d.p_ed.y, d.p_ed.z, d.theta_d.x, d.theta_d.y, d.theta_d.z], [s.p_ed.x, s.p_ed.y, s.p_ed.z, s.theta_d.x, s.theta_d.y, s.theta_d.z]);
-        for c in 0..6 {
-            let sigma = plan.fit_report[c].noise_sigma;
-            assert!((fit[c] - got[c]).abs() < 8.0 * sigma + 1e-9, "component {c} misses the sample at {} by {} (σ {sigma})", s.time_secs, (fit[c] - got[c]).abs());
-        }
-        assert!(d.p_ed_dot.iter().chain(d.theta_d_dot.iter()).all(|x| x.is_finite()));
+    // The smoothing splines follow the samples to about their noise σ: RMS residual ≤ 1.5σ
+    // and few beyond 4σ (the robust fit lets the odd bad sample go), away from the ends,
+    // which a natural smoothing spline bends towards g'' = 0.
+    let inner: Vec<_> = plan.samples.iter().filter(|s| s.time_secs > 0.5 && s.time_secs < 19.5).collect();
+    for c in 0..6 {
+        let sigma = plan.fit_report[c].noise_sigma;
+        let res: Vec<f64> = inner.iter().map(|s| {
+            let d = plan.trajectory.at(s.time_secs);
+            let (fit, got) = ([d.p_ed.x, d.p_ed.y, d.p_ed.z, d.theta_d.x, d.theta_d.y, d.theta_d.z], [s.p_ed.x, s.p_ed.y, s.p_ed.z, s.theta_d.x, s.theta_d.y, s.theta_d.z]);
+            assert!(d.p_ed_dot.iter().chain(d.theta_d_dot.iter()).all(|x| x.is_finite()));
+            fit[c] - got[c]
+        }).collect();
+        let rms = (res.iter().map(|r| r * r).sum::<f64>() / res.len() as f64).sqrt();
+        let far = res.iter().filter(|r| r.abs() > 4.0 * sigma).count();
+        assert!(rms <= 1.5 * sigma && far * 33 < res.len(), "component {c}: RMS residual {rms}, {far} beyond 4σ (σ {sigma})");
     }
     // …and are closer to the true Θ_d (from the dataset's ground-truth poses: R̄_d = R_d R*ᵀ (5))
     // than the samples are, with a derivative Θ̇_d near the true one.
@@ -125,8 +131,48 @@ fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
     for e in ["/signals/e_v/u", "/signals/e_omega/x", "/command/v/x", "/command/omega/z", "/estimate/z1_star", "/estimate/s1/y"] {
         assert_eq!(rows(e, "Scalars:scalars"), tracking, "{e}: one row per tracked frame");
     }
-    assert_eq!(rows("/world/camera/image", "Image:buffer"), 601, "one image per frame");
+    // The H.264 MP4 is logged once as a video asset, each frame as a reference into it.
+    assert_eq!(rows("/world/camera/image", "AssetVideo:blob"), 1, "one video asset");
+    assert_eq!(rows("/world/camera/image", "VideoFrameReference:timestamp"), 601, "one frame reference per frame");
     assert_eq!(rows("/world/camera/image/corners", "Points2D:positions"), tracking);
+    assert_eq!(rows("/world/target/estimate", "Transform3D:"), tracking, "a reconstructed pose per tracked frame");
+    assert!(std::fs::metadata(&rrd).unwrap().len() < 20_000_000, "no raw frames in the recording");
+}
+
+fn rrd_rows(rrd: &Path) -> impl Fn(&str, &str) -> usize {
+    let v = Command::new("rerun").args(["rrd", "verify"]).arg(rrd).output().expect("rerun CLI on PATH (scripts/test.sh)");
+    assert!(v.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&v.stderr));
+    let p = Command::new("rerun").args(["rrd", "print"]).arg(rrd).output().unwrap();
+    let printed = String::from_utf8_lossy(&p.stdout).into_owned();
+    move |entity: &str, column: &str| -> usize {
+        printed.lines().filter(|l| l.contains(&format!(" - {entity} - ")) && l.contains(column))
+            .filter_map(|l| l.split(" with ").nth(1)?.split(' ').next()?.parse::<usize>().ok()).sum()
+    }
+}
+
+#[test]
+fn vsrun_synthetic_records_jpeg_frames_and_the_truth() {
+    let dir = out_dir().join("synthetic");
+    std::fs::create_dir_all(&dir).unwrap();
+    let plan = fit_plan(&dir);
+    let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan").arg(&plan).args(["--synthetic", "--duration", "2", "--image-fps", "15"])
+        .arg("--jsonl").arg(&jsonl).arg("--save").arg(&rrd)
+        .output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "vsrun failed: {stderr}");
+    assert!(stderr.contains("61 frames, 0 lost") && stderr.contains("truth:"), "{stderr}");
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 61);
+    for v in &lines {
+        assert!(v["truth"]["e_v"].as_array().map(|a| a.len() == 3).unwrap_or(false), "truth in every synthetic record");
+    }
+    let rows = rrd_rows(&rrd);
+    assert_eq!(rows("/world/camera/image", "EncodedImage:blob"), 31, "JPEG at 15 of the 30 frames/s");
+    assert_eq!(rows("/truth/e_v/u", "Scalars:scalars"), 61);
+    assert_eq!(rows("/world/target/truth", "Transform3D:"), 61);
+    assert_eq!(rows("/world/camera/image/truth", "Points2D:positions"), 61);
 }
 
 #[test]
