@@ -99,9 +99,11 @@ fn synthetic_loop_through_images_tracks_like_the_ideal_loop() {
         assert_eq!(w.lost, 0, "the tag stays detected");
         // Measured and true pixel errors agree (corners are accurate to ~0.01 px).
         assert!((w.ev - w.ev_true).abs() < 0.1, "measured {} vs true {}", w.ev, w.ev_true);
-        // Converged to about the ideal loop's level at the same rate: within 1.5× of it
-        // plus the rotation-estimate floor (~0.35° median at this 63 px target).
-        assert!(w.ev < 1.5 * ideal_ev.max(0.5), "{config}: e_v {} px vs ideal {ideal_ev}", w.ev);
-        assert!(w.ew < 0.75 && w.ew_true < 0.75, "{config}: e_ω {}° (true {}°)", w.ew, w.ew_true);
+        // The foundation's convergence figures with images in the loop: ‖e_v(u,v)‖ under
+        // 0.5 px RMS over 10–20 s and ‖e_ω‖ under 0.5°, measured and true; and no worse than
+        // the ideal-feature loop controlled at the same rate.
+        assert!(w.ev < 0.5 && w.ev_true < 0.5, "{config}: e_v {} px (true {})", w.ev, w.ev_true);
+        assert!(w.ew < 0.5 && w.ew_true < 0.5, "{config}: e_ω {}° (true {}°)", w.ew, w.ew_true);
+        assert!(w.ev < ideal_ev.max(0.3), "{config}: e_v {} px vs ideal {ideal_ev}", w.ev);
     }
 }
