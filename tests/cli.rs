@@ -75,8 +75,8 @@ fn vsplan_fit_makes_a_plan_whose_splines_follow_the_samples_and_the_truth() {
     }
     let (e_sample, e_spline, e_rate) = ((e_sample / n).sqrt(), (e_spline / n).sqrt(), (e_rate / n).sqrt());
     println!("plan vs truth: Θ_d samples {:.3}° RMS, spline {:.3}° RMS; Θ̇_d {:.4} rad/s RMS", e_sample.to_degrees(), e_spline.to_degrees(), e_rate);
-    assert!(e_spline < 0.8 * e_sample, "smoothing does not approach the truth: spline {e_spline} vs samples {e_sample}");
-    assert!(e_rate < 0.25, "Θ̇_d error {e_rate} rad/s against a 0.52 rad/s signal");
+    assert!(e_spline < 0.6 * e_sample, "smoothing does not approach the truth: spline {e_spline} vs samples {e_sample}");
+    assert!(e_rate < 0.1, "Θ̇_d error {e_rate} rad/s against a 0.52 rad/s signal");
     // Θ_d is continuous: no axis flips between neighbours.
     for w in plan.samples.windows(2) {
         assert!((w[1].theta_d - w[0].theta_d).norm() < 0.5, "Θ_d jumps at {}", w[1].time_secs);
