@@ -33,6 +33,13 @@ pub struct TagSpec {
     pub size_m: f64,
 }
 
+/// A pose of F in the camera frame.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PoseEstimate {
+    pub x_f: Vector3<f64>,
+    pub rotation_vector: Vector3<f64>,
+}
+
 /// Where R* came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -224,6 +231,18 @@ fn residuals(ds: &[DesiredSample], tr: &DesiredTrajectory) -> FitResiduals {
 }
 
 impl Plan {
+    /// The target's pose from one image's measurement, when the reference pose is known
+    /// (R* and x_f* by planar PnP): R = R̄ R* (5), m̄_1 = (z_1*/α_1) m_1 (10), x_f = m̄_1 − R s_1 (3).
+    pub fn reconstruct_pose(&self, p1_px: &Point2<f64>, alpha1: f64, rotation_bar: &Rotation3<f64>) -> Option<PoseEstimate> {
+        let x_star = self.reference.x_f_star?;
+        let r_star = self.reference.r_star;
+        let s1 = crate::target::Target::square(self.tag.size_m).points[0];
+        let z1_star = (r_star * s1 + x_star).z;
+        let r = rotation_bar * r_star;
+        let x_f = self.camera.ray_from_pixel(p1_px) * (z1_star / alpha1) - r * s1;
+        Some(PoseEstimate { x_f, rotation_vector: r.scaled_axis() })
+    }
+
     /// Desired corners p_di at t (held outside the sampled interval).
     pub fn desired_corners(&self, t: f64) -> Vec<Point2<f64>> {
         let t = t.clamp(self.corners_spline.start(), self.corners_spline.end());

@@ -51,23 +51,17 @@ pub struct FrameRecord {
     pub omega: Vector3<f64>,
     pub z1_star_hat: f64,
     pub s1_hat: Vector3<f64>,
-    pub candidates: usize,
-    pub choice: Option<String>,
+    /// Every physically valid decomposition of G (R̄, x̄_h, n*) and which one was chosen, why.
+    pub candidates: Vec<Candidate>,
+    pub choice: Option<crate::geometry::homography::Choice>,
     /// The target's pose reconstructed from this frame, when the plan knows the reference
     /// pose (R* and x_f* by planar PnP): R = R̄ R* (5), m̄_1 = (z_1*/α_1) m_1 (10),
     /// x_f = m̄_1 − R s_1 (3).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub pose_estimate: Option<PoseEstimate>,
+    pub pose_estimate: Option<crate::plan::PoseEstimate>,
     /// Synthetic runs: the true pose and the true tracking errors.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub truth: Option<crate::sim::scenario::TrackingTruth>,
-}
-
-/// A pose of F in the camera frame.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct PoseEstimate {
-    pub x_f: Vector3<f64>,
-    pub rotation_vector: Vector3<f64>,
 }
 
 pub struct Runner {
@@ -99,17 +93,6 @@ impl Runner {
         Self { estimates: settings.initial_estimates, rng: Rng::new(settings.seed), fixed, in_hand, prior_normal, prev_theta: None, prev_cand: None, filter: None, last_time: None, plan, settings }
     }
 
-    fn pose_estimate(&self, m: &crate::control::Measurement) -> Option<PoseEstimate> {
-        let x_star = self.plan.reference.x_f_star?;
-        let r_star = self.plan.reference.r_star;
-        let s1 = crate::target::Target::square(self.plan.tag.size_m).points[0];
-        let z1_star = (r_star * s1 + x_star).z;
-        let r = m.rotation_bar * r_star;
-        let m1 = self.plan.camera.ray_from_pixel(&m.p1_px);
-        let x_f = m1 * (z1_star / m.alpha1) - r * s1;
-        Some(PoseEstimate { x_f, rotation_vector: r.scaled_axis() })
-    }
-
     /// Processes one frame's detection at time `t` (seconds since the run started).
     pub fn step(&mut self, frame: u64, t: f64, detection: &Detection) -> (FrameRecord, Command) {
         let dt = match self.last_time {
@@ -130,7 +113,7 @@ impl Runner {
         let zero = Command { v: Vector3::zeros(), omega: Vector3::zeros(), e_v: Vector3::zeros(), e_omega: Vector3::zeros(), z1_star_rate: 0.0, s1_rate: Vector3::zeros() };
         let mut rec = FrameRecord {
             time_secs: t, frame, status: "lost", reason: None, corners: None, desired_corners, e_v: None, e_omega: None,
-            v: Vector3::zeros(), omega: Vector3::zeros(), z1_star_hat: self.estimates.z1_star, s1_hat: self.estimates.s1, candidates: 0, choice: None, pose_estimate: None, truth: None,
+            v: Vector3::zeros(), omega: Vector3::zeros(), z1_star_hat: self.estimates.z1_star, s1_hat: self.estimates.s1, candidates: Vec::new(), choice: None, pose_estimate: None, truth: None,
         };
         let corners = match detection {
             Detection::Found(tc) => tc.corners.to_vec(),
@@ -182,9 +165,9 @@ impl Runner {
         rec.e_omega = Some(c.e_omega);
         rec.v = c.v;
         rec.omega = c.omega;
-        rec.candidates = recon.candidates.len();
-        rec.choice = Some(format!("{:?}", recon.choice.reason));
-        rec.pose_estimate = self.pose_estimate(&m);
+        rec.pose_estimate = self.plan.reconstruct_pose(&m.p1_px, m.alpha1, &m.rotation_bar);
+        rec.candidates = recon.candidates;
+        rec.choice = Some(recon.choice);
         (rec, c)
     }
 }

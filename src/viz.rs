@@ -71,7 +71,11 @@ fn blueprint_run() -> Blueprint {
 
 fn blueprint_plan() -> Blueprint {
     compact(Blueprint::new(Horizontal::new([
-        Spatial2DView::new("desired image").with_origin("world/camera/image").into(),
+        Vertical::new([
+            Spatial2DView::new("desired image: corners (orange), reference (blue)").with_origin("world/camera/image").into(),
+            Spatial3DView::new("3D: camera, desired pose (orange), reference pose (blue)").with_origin("world").into(),
+        ])
+        .into(),
         Vertical::new([
             TimeSeriesView::new("p_ed (Fig. 3)").with_origin("plan/p_ed").into(),
             TimeSeriesView::new("Θ_d (Fig. 4)").with_origin("plan/theta_d").into(),
@@ -158,12 +162,20 @@ pub fn video_asset(rec: &RecordingStream, path: &Path) -> anyhow::Result<()> {
 
 /// A pose of F in the camera (= world) frame, with the tag's outline drawn in F.
 pub fn target_pose(rec: &RecordingStream, path: &str, x_f: &Vector3<f64>, rotation_vector: &Vector3<f64>) -> anyhow::Result<()> {
-    let q = UnitQuaternion::from_scaled_axis(*rotation_vector);
-    let c = q.coords;
-    rec.log(
-        path,
-        &rerun::Transform3D::from_translation_rotation([x_f.x as f32, x_f.y as f32, x_f.z as f32], rerun::Quaternion::from_xyzw([c.x as f32, c.y as f32, c.z as f32, c.w as f32])),
-    )?;
+    rec.log(path, &transform(x_f, rotation_vector))?;
+    Ok(())
+}
+
+fn transform(x_f: &Vector3<f64>, rotation_vector: &Vector3<f64>) -> rerun::Transform3D {
+    let c = UnitQuaternion::from_scaled_axis(*rotation_vector).coords;
+    rerun::Transform3D::from_translation_rotation([x_f.x as f32, x_f.y as f32, x_f.z as f32], rerun::Quaternion::from_xyzw([c.x as f32, c.y as f32, c.z as f32, c.w as f32]))
+}
+
+/// The reference pose (x_f*, R*), static, when the plan knows it.
+fn reference_pose(rec: &RecordingStream, plan: &Plan) -> anyhow::Result<()> {
+    if let Some(x) = plan.reference.x_f_star {
+        rec.log_static("world/target/reference", &transform(&x, &plan.reference.r_star.scaled_axis()))?;
+    }
     Ok(())
 }
 
@@ -184,11 +196,7 @@ pub fn setup_run(rec: &RecordingStream, plan: &Plan) -> anyhow::Result<()> {
     for (p, c) in [("world/target/estimate", GREEN), ("world/target/truth", [200, 200, 200]), ("world/target/reference", BLUE)] {
         target_outline(rec, p, size, c)?;
     }
-    if let Some(x) = plan.reference.x_f_star {
-        let rv = plan.reference.r_star.scaled_axis();
-        let q = UnitQuaternion::from_scaled_axis(rv).coords;
-        rec.log_static("world/target/reference", &rerun::Transform3D::from_translation_rotation([x.x as f32, x.y as f32, x.z as f32], rerun::Quaternion::from_xyzw([q.x as f32, q.y as f32, q.z as f32, q.w as f32])))?;
-    }
+    reference_pose(rec, plan)?;
     for (i, (p, n)) in [("u", "e_v u (px)"), ("v", "e_v v (px)"), ("log_alpha", "e_v −ln α")].iter().enumerate() {
         style(rec, &format!("signals/e_v/{p}"), n, AXES[i])?;
         style(rec, &format!("truth/e_v/{p}"), &format!("true {n}"), AXES[i])?;
@@ -259,6 +267,10 @@ pub fn log_plan(plan: &Plan, dir: &Path, rrd: &Path) -> anyhow::Result<()> {
         rec.log_static(format!("plan/theta_d/{a}/sample"), &rerun::SeriesPoints::new().with_names([format!("Θ_d{a} sample")]).with_colors([AXES[i]]))?;
     }
     reference(&rec, &plan.reference.corners)?;
+    for (p, c) in [("world/target/desired", ORANGE), ("world/target/reference", BLUE)] {
+        target_outline(&rec, p, plan.tag.size_m, c)?;
+    }
+    reference_pose(&rec, plan)?;
     for (k, s) in plan.samples.iter().enumerate() {
         set_time(&rec, k as u64, s.time_secs);
         // The file's own bytes (PNG, JPEG, …): no decoding, no re-encoding.
@@ -266,6 +278,12 @@ pub fn log_plan(plan: &Plan, dir: &Path, rrd: &Path) -> anyhow::Result<()> {
             rec.log("world/camera/image", &rerun::EncodedImage::from_file_contents(bytes))?;
         }
         corners(&rec, "world/camera/image/desired", &s.corners, ORANGE)?;
+        // The desired pose reconstructed from the image (where the reference pose is known).
+        if let (Some(c), Some(&alpha1)) = (s.candidates.get(s.choice.index), s.alphas.first()) {
+            if let Some(p) = plan.reconstruct_pose(&s.corners[0], alpha1, &c.rotation) {
+                target_pose(&rec, "world/target/desired", &p.x_f, &p.rotation_vector)?;
+            }
+        }
         for i in 0..3 {
             scalar(&rec, &format!("plan/p_ed/{}/sample", ["u", "v", "log_alpha"][i]), s.p_ed[i])?;
             scalar(&rec, &format!("plan/theta_d/{}/sample", ["x", "y", "z"][i]), s.theta_d[i])?;
