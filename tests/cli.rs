@@ -1,7 +1,8 @@
 //! The two binaries end to end on the bundled dataset: `vsplan fit` makes a plan whose
 //! smoothing splines follow its samples and the ground truth; `vsrun` on the bundled H.264 video writes one JSON
 //! line per frame without NaN and an .rrd that the real `rerun` CLI verifies and prints
-//! with one row per frame; bad input exits 2 with a one-line reason.
+//! with one row per frame; Ctrl-C ends a run with complete files; bad input exits 2 with a
+//! one-line reason.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -188,4 +189,30 @@ fn bad_input_exits_2_with_one_line() {
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
     let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).args(["fit", "/tmp", "--tag", "tag36h11:99999"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn ctrl_c_ends_the_run_with_a_complete_recording() {
+    let dir = out_dir().join("interrupt");
+    std::fs::create_dir_all(&dir).unwrap();
+    let plan = fit_plan(&dir);
+    let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
+    let child = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan").arg(&plan).arg("--synthetic").arg("--jsonl").arg(&jsonl).arg("--save").arg(&rrd)
+        .stderr(std::process::Stdio::piped())
+        .spawn().unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let k = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(k.success());
+    let o = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "interrupted run should end normally: {stderr}");
+    assert!(stderr.contains("(interrupted)"), "{stderr}");
+    let frames: usize = stderr.split("vsrun: ").nth(1).and_then(|s| s.split(' ').next()).and_then(|n| n.parse().ok()).expect("summary line");
+    assert!(frames > 0 && frames < 601, "stopped early: {frames}");
+    let lines = std::fs::read_to_string(&jsonl).unwrap().lines().count();
+    assert_eq!(lines, frames, "every processed frame is in the JSONL");
+    // The footer is written: the real CLI verifies the file, and it holds every frame.
+    let rows = rrd_rows(&rrd);
+    assert_eq!(rows("/signals/e_v/u", "Scalars:scalars"), frames);
 }
