@@ -45,6 +45,9 @@ pub struct FrameRecord {
     /// Measured corners after noise and filter (serialized as [u, v] pairs, like all vectors here).
     pub corners: Option<Vec<Point2<f64>>>,
     pub desired_corners: Vec<Point2<f64>>,
+    /// G (15), the projective homography from the reference corners to these, with
+    /// ‖G‖_F = 1 and g_33 ≥ 0 (when tracking).
+    pub g: Option<nalgebra::Matrix3<f64>>,
     pub e_v: Option<Vector3<f64>>,
     pub e_omega: Option<Vector3<f64>>,
     pub v: Vector3<f64>,
@@ -112,7 +115,7 @@ impl Runner {
         let desired_corners = self.plan.desired_corners(t);
         let zero = Command { v: Vector3::zeros(), omega: Vector3::zeros(), e_v: Vector3::zeros(), e_omega: Vector3::zeros(), z1_star_rate: 0.0, s1_rate: Vector3::zeros() };
         let mut rec = FrameRecord {
-            time_secs: t, frame, status: "lost", reason: None, corners: None, desired_corners, e_v: None, e_omega: None,
+            time_secs: t, frame, status: "lost", reason: None, corners: None, desired_corners, g: None, e_v: None, e_omega: None,
             v: Vector3::zeros(), omega: Vector3::zeros(), z1_star_hat: self.estimates.z1_star, s1_hat: self.estimates.s1, candidates: Vec::new(), choice: None, pose_estimate: None, truth: None,
         };
         let corners = match detection {
@@ -166,6 +169,7 @@ impl Runner {
         rec.v = c.v;
         rec.omega = c.omega;
         rec.pose_estimate = self.plan.reconstruct_pose(&m.p1_px, m.alpha1, &m.rotation_bar);
+        rec.g = Some(recon.g);
         rec.candidates = recon.candidates;
         rec.choice = Some(recon.choice);
         (rec, c)

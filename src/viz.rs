@@ -4,7 +4,8 @@
 //! Entities: `world` is the camera frame (RDF). `world/camera/image` holds the Pinhole
 //! (the frustum in 3D) and the frame — a video asset plus per-frame references for MP4
 //! videos, else JPEG at a chosen rate — with overlays `.../corners` (current, green),
-//! `.../desired` (orange), `.../reference` (blue), `.../truth` (exact projections, synthetic).
+//! `.../desired` (orange), `.../reference` (blue), `.../truth` (exact projections, synthetic),
+//! `.../track` (the current corners' last 2 s).
 //! `world/target/{estimate,truth,reference}`: the target's pose (transform + tag outline).
 //! Series: `signals/e_v/{u,v,log_alpha}`, `signals/e_omega/{x,y,z}`, `command/v/*`,
 //! `command/omega/*`, `estimate/z1_star`, `estimate/s1/*`, `truth/e_v/*`, `truth/e_omega/*`;
@@ -209,6 +210,36 @@ pub fn setup_run(rec: &RecordingStream, plan: &Plan) -> anyhow::Result<()> {
         style(rec, &format!("estimate/s1/{ax}"), &format!("ŝ_1 {ax}"), AXES[i])?;
     }
     style(rec, "estimate/z1_star", "ẑ_1*", ORANGE)
+}
+
+/// The recent path of each current corner in the image (`world/camera/image/track`).
+pub struct CornerTracks {
+    history: std::collections::VecDeque<Vec<Point2<f64>>>,
+    length: usize,
+}
+
+impl CornerTracks {
+    /// Keeps the last `length` frames.
+    pub fn new(length: usize) -> Self {
+        Self { history: std::collections::VecDeque::with_capacity(length + 1), length }
+    }
+
+    /// Adds this frame's corners (or forgets the track when the tag is lost) and logs it.
+    pub fn log(&mut self, rec: &RecordingStream, corners: Option<&[Point2<f64>]>) -> anyhow::Result<()> {
+        match corners {
+            Some(c) => {
+                self.history.push_back(c.to_vec());
+                if self.history.len() > self.length {
+                    self.history.pop_front();
+                }
+            }
+            None => self.history.clear(),
+        }
+        let n = self.history.front().map(|c| c.len()).unwrap_or(0);
+        let strips: Vec<Vec<[f32; 2]>> = (0..n).map(|i| self.history.iter().filter_map(|c| c.get(i)).map(|p| [p.x as f32 + 0.5, p.y as f32 + 0.5]).collect()).collect();
+        rec.log("world/camera/image/track", &rerun::LineStrips2D::new(strips).with_colors([GREEN]).with_radii([0.5f32]))?;
+        Ok(())
+    }
 }
 
 /// One `vsrun` frame: the pixels, current and desired corners, and (when tracking) every

@@ -112,7 +112,7 @@ fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
         let v: serde_json::Value = serde_json::from_str(l).expect("valid JSON");
         if v["status"] == "tracking" {
             tracking += 1;
-            for k in ["e_v", "e_omega", "v", "omega"] {
+            for k in ["e_v", "e_omega", "v", "omega", "g"] {
                 assert!(v[k].as_array().unwrap().iter().all(|x| x.as_f64().map(f64::is_finite).unwrap_or(false)), "{k} in {l}");
             }
         }
@@ -136,6 +136,7 @@ fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
     assert_eq!(rows("/world/camera/image", "AssetVideo:blob"), 1, "one video asset");
     assert_eq!(rows("/world/camera/image", "VideoFrameReference:timestamp"), 601, "one frame reference per frame");
     assert_eq!(rows("/world/camera/image/corners", "Points2D:positions"), tracking);
+    assert_eq!(rows("/world/camera/image/track", "LineStrips2D:strips"), 601, "corner tracks every frame");
     assert_eq!(rows("/world/target/estimate", "Transform3D:"), tracking, "a reconstructed pose per tracked frame");
     assert!(std::fs::metadata(&rrd).unwrap().len() < 20_000_000, "no raw frames in the recording");
 }

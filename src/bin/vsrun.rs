@@ -185,6 +185,7 @@ fn run(a: Args) -> Result<(), Failure> {
         }
     }
     let mut next_image_time = f64::NEG_INFINITY;
+    let mut tracks = viz::CornerTracks::new((2.0 * a.fps.max(1.0)).round() as usize);
     let mut out: Option<Box<dyn Write>> = match &a.jsonl {
         Some(p) if p.as_os_str() == "-" => Some(Box::new(std::io::stdout())),
         Some(p) => Some(Box::new(std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| bad(anyhow::anyhow!("{}: {e}", p.display())))?))),
@@ -240,6 +241,7 @@ fn run(a: Args) -> Result<(), Failure> {
                 viz::Pixels::Skip
             };
             viz::log_frame(r, pixels, &record).map_err(runtime)?;
+            tracks.log(r, record.corners.as_deref()).map_err(runtime)?;
         }
         if let Some(o) = &mut out {
             serde_json::to_writer(&mut *o, &record).map_err(runtime)?;
