@@ -41,5 +41,8 @@ run() {  # name, then vsrun options
 
 run noise-free-59 --gains paper59
 run noise-1px-butterworth-60 --gains paper60 --noise 1 --filter 10
+# The same without the image boundary (the paper simulates ideal features): detect on a
+# sensor 256 px larger on every side.
+run noise-1px-butterworth-60-margin256 --gains paper60 --noise 1 --filter 10 --margin 256
 run coarse-r-star --gains paper59 --coarse-r-star
 run camera-in-hand --config camera-in-hand

@@ -16,4 +16,16 @@ impl GrayImage {
     pub fn get(&self, col: u32, row: u32) -> u8 {
         self.pixels[row as usize * self.width as usize + col as usize]
     }
+
+    /// The `width × height` window whose top-left pixel is (col, row), clipped to the image.
+    pub fn crop(&self, col: u32, row: u32, width: u32, height: u32) -> Self {
+        let w = width.min(self.width.saturating_sub(col));
+        let h = height.min(self.height.saturating_sub(row));
+        let mut pixels = Vec::with_capacity(w as usize * h as usize);
+        for r in row..row + h {
+            let start = r as usize * self.width as usize + col as usize;
+            pixels.extend_from_slice(&self.pixels[start..start + w as usize]);
+        }
+        Self { width: w, height: h, pixels }
+    }
 }

@@ -21,6 +21,10 @@ pub struct Frame {
     pub image: GrayImage,
     /// A name for messages (file name, or "frame N").
     pub label: String,
+    /// Synthetic runs with a margin: a larger rendering around `image` (the camera's view)
+    /// and the margin in pixels; the tag is detected on it, so that it is found beyond the
+    /// camera's bounds as in a simulation with ideal features.
+    pub sensor: Option<(GrayImage, u32)>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -289,7 +293,7 @@ impl FrameSource for ImageFolder {
         }
         let k = self.next;
         self.next += 1;
-        Ok(Some(Frame { index: k as u64, time_secs: self.times[k], image: img, label: path.file_name().unwrap_or_default().to_string_lossy().into_owned() }))
+        Ok(Some(Frame { index: k as u64, time_secs: self.times[k], image: img, label: path.file_name().unwrap_or_default().to_string_lossy().into_owned(), sensor: None }))
     }
     fn len_hint(&self) -> Option<u64> {
         Some(self.files.len() as u64)
@@ -362,7 +366,7 @@ impl FrameSource for VideoFile {
         let img = gray_from_mat(&m)?;
         let k = self.index;
         self.index += 1;
-        Ok(Some(Frame { index: k, time_secs: t, image: img, label: format!("frame {k}") }))
+        Ok(Some(Frame { index: k, time_secs: t, image: img, label: format!("frame {k}"), sensor: None }))
     }
     fn len_hint(&self) -> Option<u64> {
         self.frames
@@ -407,7 +411,7 @@ impl FrameSource for LiveCamera {
         let t = self.start.elapsed().as_secs_f64();
         let k = self.index;
         self.index += 1;
-        Ok(Some(Frame { index: k, time_secs: t, image: gray_from_mat(&m)?, label: format!("frame {k}") }))
+        Ok(Some(Frame { index: k, time_secs: t, image: gray_from_mat(&m)?, label: format!("frame {k}"), sensor: None }))
     }
     fn describe(&self) -> String {
         format!("camera {}", self.name)
@@ -425,6 +429,9 @@ pub struct Synthetic {
     pub frames: u64,
     index: u64,
     rendered_at: nalgebra::Isometry3<f64>,
+    margin_px: u32,
+    /// The camera's own image size.
+    view: (u32, u32),
 }
 
 impl Synthetic {
@@ -434,7 +441,20 @@ impl Synthetic {
         }
         let frames = (duration_secs * fps).round().max(0.0) as u64 + 1;
         let rendered_at = plant.cam_from_target;
-        Ok(Self { renderer, plant, fps, substeps: 10, frames, index: 0, rendered_at })
+        let view = (renderer.camera.width_px, renderer.camera.height_px);
+        Ok(Self { renderer, plant, fps, substeps: 10, frames, index: 0, rendered_at, margin_px: 0, view })
+    }
+
+    /// Renders `margin_px` beyond the camera's bounds on every side (same focal length,
+    /// principal point shifted) for detection; frames still show the camera's view.
+    pub fn with_margin(mut self, margin_px: u32) -> Self {
+        let c = &mut self.renderer.camera;
+        c.u0_px += margin_px as f64;
+        c.v0_px += margin_px as f64;
+        c.width_px = self.view.0 + 2 * margin_px;
+        c.height_px = self.view.1 + 2 * margin_px;
+        self.margin_px = margin_px;
+        self
     }
 }
 
@@ -447,7 +467,11 @@ impl FrameSource for Synthetic {
         self.index += 1;
         self.rendered_at = self.plant.cam_from_target;
         let img = self.renderer.render(&self.rendered_at);
-        Ok(Some(Frame { index: k, time_secs: k as f64 / self.fps, image: img, label: format!("frame {k}") }))
+        let (image, sensor) = match self.margin_px {
+            0 => (img, None),
+            m => (img.crop(m, m, self.view.0, self.view.1), Some((img, m))),
+        };
+        Ok(Some(Frame { index: k, time_secs: k as f64 / self.fps, image, label: format!("frame {k}"), sensor }))
     }
     fn len_hint(&self) -> Option<u64> {
         Some(self.frames)

@@ -53,6 +53,11 @@ struct Args {
     /// initial pose (54)–(55, corrected), move the plant with the commands.
     #[arg(long, group = "source")]
     synthetic: bool,
+    /// Synthetic: also detect the tag up to this many pixels beyond the camera's bounds (a
+    /// larger sensor with the same focal length; frames still show the camera's view). The
+    /// paper's simulation has ideal features and no image boundary; 0 keeps the boundary.
+    #[arg(long, default_value_t = 0)]
+    margin: u32,
     /// Who moves.
     #[arg(long, value_enum, default_value = "fixed-camera")]
     config: Config,
@@ -139,6 +144,12 @@ fn run(a: Args) -> Result<(), Failure> {
     if !(a.ff_lead.is_finite() && (0.0..=2.0).contains(&a.ff_lead)) {
         return Err(bad(anyhow::anyhow!("--ff-lead must be in [0, 2] frame periods, got {}", a.ff_lead)));
     }
+    if a.margin > 0 && !a.synthetic {
+        return Err(bad(anyhow::anyhow!("--margin applies to --synthetic only")));
+    }
+    if a.margin > 4096 {
+        return Err(bad(anyhow::anyhow!("--margin {} px is too large (at most 4096)", a.margin)));
+    }
     if !(a.image_fps >= 0.0 && a.image_fps.is_finite()) {
         return Err(bad(anyhow::anyhow!("--image-fps must be ≥ 0, got {}", a.image_fps)));
     }
@@ -161,7 +172,7 @@ fn run(a: Args) -> Result<(), Failure> {
         let bitmap = tag_bitmap(plan.tag.family, plan.tag.id).map_err(bad)?;
         let settings = RenderSettings { background_on_plane: configuration == Configuration::CameraInHand, ..Default::default() };
         let renderer = Renderer::new(plan.camera, bitmap, plan.tag.size_m, settings);
-        Box::new(Synthetic::new(renderer, Plant::new(sc.initial, configuration), a.fps, duration).map_err(bad)?)
+        Box::new(Synthetic::new(renderer, Plant::new(sc.initial, configuration), a.fps, duration).map_err(bad)?.with_margin(a.margin))
     } else {
         return Err(bad(anyhow::anyhow!("no source: pass one of --video, --images, --camera, --synthetic")));
     };
@@ -211,7 +222,20 @@ fn run(a: Args) -> Result<(), Failure> {
         if fr.time_secs > duration + 1e-9 {
             break;
         }
-        let detection = det.detect(&fr.image).map_err(runtime)?;
+        let detection = match &fr.sensor {
+            // Detected on the larger rendering: corners back into the camera's pixels.
+            Some((big, m)) => match det.detect(big).map_err(runtime)? {
+                vservo::detect::Detection::Found(mut t) => {
+                    for p in &mut t.corners {
+                        p.x -= *m as f64;
+                        p.y -= *m as f64;
+                    }
+                    vservo::detect::Detection::Found(t)
+                }
+                other => other,
+            },
+            None => det.detect(&fr.image).map_err(runtime)?,
+        };
         let (mut record, cmd) = runner.step(fr.index, fr.time_secs, &detection);
         if let Some(pose) = source.truth() {
             record.truth = scenario.tracking_truth(&pose, fr.time_secs);
