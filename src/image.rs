@@ -29,3 +29,17 @@ impl GrayImage {
         Self { width: w, height: h, pixels }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn crop_takes_the_window_and_clips_at_the_border() {
+        let img = GrayImage { width: 4, height: 3, pixels: (0..12).collect() };
+        let c = img.crop(1, 1, 2, 2);
+        assert_eq!((c.width, c.height, c.pixels.clone()), (2, 2, vec![5, 6, 9, 10]));
+        let c = img.crop(3, 2, 5, 5);
+        assert_eq!((c.width, c.height, c.pixels), (1, 1, vec![11]));
+    }
+}

@@ -190,6 +190,10 @@ fn bad_input_exits_2_with_one_line() {
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
     let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).args(["fit", "/tmp", "--tag", "tag36h11:99999"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
+    let video = dataset().join("current.mp4");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).args(["--plan", "/no/such/plan.json", "--margin", "8", "--video"]).arg(&video).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--margin applies to --synthetic only"));
 }
 
 #[test]

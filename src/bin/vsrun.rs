@@ -136,6 +136,12 @@ fn gains(spec: Option<&str>, config: Config) -> Result<Gains, Failure> {
 
 fn run(a: Args) -> Result<(), Failure> {
     let start = Instant::now();
+    if a.margin > 0 && !a.synthetic {
+        return Err(bad(anyhow::anyhow!("--margin applies to --synthetic only")));
+    }
+    if a.margin > 4096 {
+        return Err(bad(anyhow::anyhow!("--margin {} px is too large (at most 4096)", a.margin)));
+    }
     let plan = Plan::load(&a.plan).map_err(bad)?;
     let g = gains(a.gains.as_deref(), a.config)?;
     if !(a.noise >= 0.0 && a.noise.is_finite()) {
@@ -143,12 +149,6 @@ fn run(a: Args) -> Result<(), Failure> {
     }
     if !(a.ff_lead.is_finite() && (0.0..=2.0).contains(&a.ff_lead)) {
         return Err(bad(anyhow::anyhow!("--ff-lead must be in [0, 2] frame periods, got {}", a.ff_lead)));
-    }
-    if a.margin > 0 && !a.synthetic {
-        return Err(bad(anyhow::anyhow!("--margin applies to --synthetic only")));
-    }
-    if a.margin > 4096 {
-        return Err(bad(anyhow::anyhow!("--margin {} px is too large (at most 4096)", a.margin)));
     }
     if !(a.image_fps >= 0.0 && a.image_fps.is_finite()) {
         return Err(bad(anyhow::anyhow!("--image-fps must be ≥ 0, got {}", a.image_fps)));
