@@ -122,30 +122,25 @@ fn edge_points(img: &GrayImage, a: Vector2<f64>, b: Vector2<f64>, outward: Vecto
             continue;
         }
         let mid = 0.5 * (dark + bright);
-        // The single mid-level crossing; profiles with several (clutter) are dropped.
-        let mut crossing = None;
-        let mut count = 0;
-        for k in 0..n_prof - 1 {
-            let (p0, p1) = (profile[k] - mid, profile[k + 1] - mid);
+        // A clean step crosses the mid level exactly once, upwards; profiles with more
+        // crossings (clutter, data bits) are dropped.
+        let (mut rising, mut falling) = (0, 0);
+        for w in profile.windows(2) {
+            let (p0, p1) = (w[0] - mid, w[1] - mid);
             if p0 < 0.0 && p1 >= 0.0 {
-                count += 1;
-                let f = p0 / (p0 - p1);
-                crossing = Some(-half + (k as f64 + f) * step);
+                rising += 1;
             } else if p0 >= 0.0 && p1 < 0.0 {
-                count += 1;
+                falling += 1;
             }
         }
-        if let (Some(_), 1) = (crossing, count) {
+        if (rising, falling) == (1, 0) {
             // Where the edge is: the area estimator. For a step from `dark` (s < s*) to
             // `bright` over [−half, half], ∫ (v − dark) ds = (bright − dark)(half − s*), for
             // any symmetric blur, pixel-area sampling included. (The mid-level crossing of
             // interpolated pixel values is biased by up to ~0.1 px with the edge's phase
             // against the pixel grid, which does not average out along an edge close to a
             // pixel axis or a diagonal.)
-            let mut area = 0.0;
-            for k in 0..n_prof - 1 {
-                area += 0.5 * (profile[k] + profile[k + 1] - 2.0 * dark) * step;
-            }
+            let area: f64 = profile.windows(2).map(|w| 0.5 * (w[0] + w[1] - 2.0 * dark) * step).sum();
             let s = half - area / (bright - dark);
             out.push(base + outward * s);
         }
