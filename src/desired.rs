@@ -8,7 +8,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::control::Desired;
-use crate::spline::{CubicSpline, SmoothingReport, SplineError};
+use crate::spline::{noise_sigma, CubicSpline, SmoothingReport, SplineError};
 
 /// How the splines follow the samples.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -39,6 +39,18 @@ fn columns(samples: &[DesiredSample]) -> (Vec<f64>, Vec<Vec<f64>>) {
     let times = samples.iter().map(|s| s.time_secs).collect();
     let values = samples.iter().map(|s| vec![s.p_ed.x, s.p_ed.y, s.p_ed.z, s.theta_d.x, s.theta_d.y, s.theta_d.z]).collect();
     (times, values)
+}
+
+/// Per component (p_ed u, v, −ln α; Θ_d x, y, z) the samples' noise σ, for splines that
+/// interpolate them (λ = 0, no residual).
+pub fn noise_report(samples: &[DesiredSample]) -> Vec<SmoothingReport> {
+    let (_, values) = columns(samples);
+    (0..6)
+        .map(|c| {
+            let y: Vec<f64> = values.iter().map(|v| v[c]).collect();
+            SmoothingReport { noise_sigma: noise_sigma(&y), lambda: 0.0, residual_rms: 0.0 }
+        })
+        .collect()
 }
 
 impl DesiredTrajectory {

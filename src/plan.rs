@@ -185,13 +185,7 @@ pub fn fit(camera: Intrinsics, tag: TagSpec, reference: Reference, inputs: Vec<D
     let times: Vec<f64> = samples.iter().map(|s| s.time_secs).collect();
     let corner_vals: Vec<Vec<f64>> = samples.iter().map(|s| s.corners.iter().flat_map(|p| [p.x, p.y]).collect()).collect();
     let (trajectory, fit_report, corners_spline) = match smoothing {
-        Smoothing::Interpolate => {
-            let (_, mut report) = DesiredTrajectory::fit_smoothing(&ds)?;
-            for r in &mut report {
-                (r.lambda, r.residual_rms) = (0.0, 0.0);
-            }
-            (DesiredTrajectory::fit(&ds)?, report, CubicSpline::fit(&times, &corner_vals)?)
-        }
+        Smoothing::Interpolate => (DesiredTrajectory::fit(&ds)?, crate::desired::noise_report(&ds), CubicSpline::fit(&times, &corner_vals)?),
         Smoothing::Auto => {
             let (tr, report) = DesiredTrajectory::fit_smoothing(&ds)?;
             (tr, report, CubicSpline::fit_smoothing(&times, &corner_vals)?.0)
