@@ -131,6 +131,23 @@ pub enum Detection {
     Ambiguous { count: usize },
 }
 
+impl Detection {
+    /// The same detection with its corners moved by (−du, −dv): from the pixels of an image
+    /// whose (du, dv) is this camera's (0, 0) (a larger synthetic sensor) into the camera's.
+    pub fn shifted_back(self, du: f64, dv: f64) -> Self {
+        match self {
+            Detection::Found(mut t) => {
+                for p in &mut t.corners {
+                    p.x -= du;
+                    p.y -= dv;
+                }
+                Detection::Found(t)
+            }
+            other => other,
+        }
+    }
+}
+
 /// A configured detector. Not `Send` (the C detector is not).
 pub struct TagDetector {
     inner: Detector,

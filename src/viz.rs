@@ -27,6 +27,7 @@ use crate::run::FrameRecord;
 pub const GREEN: [u8; 3] = [40, 200, 80];
 pub const ORANGE: [u8; 3] = [250, 150, 30];
 pub const BLUE: [u8; 3] = [60, 130, 250];
+pub const GRAY: [u8; 3] = [200, 200, 200];
 pub const AXES: [[u8; 3]; 3] = [[230, 60, 60], [60, 180, 60], [60, 110, 230]];
 
 /// Where the recording goes.
@@ -48,13 +49,18 @@ fn compact(bp: Blueprint) -> Blueprint {
         .with_time_panel(TimePanel::new().with_state(PanelState::Collapsed).with_timeline("time").with_play_state(PlayState::Following))
 }
 
+/// The camera image above the 3D scene (camera frame = world).
+fn camera_views(image_title: &str, scene_title: &str) -> rerun::blueprint::ContainerLike {
+    Vertical::new([
+        Spatial2DView::new(image_title).with_origin("world/camera/image").into(),
+        Spatial3DView::new(scene_title).with_origin("world").into(),
+    ])
+    .into()
+}
+
 fn blueprint_run() -> Blueprint {
     compact(Blueprint::new(Horizontal::new([
-        Vertical::new([
-            Spatial2DView::new("camera: current (green), desired (orange), reference (blue), true (gray) corners").with_origin("world/camera/image").into(),
-            Spatial3DView::new("3D: camera frustum, target estimate (green), truth (gray), reference (blue)").with_origin("world").into(),
-        ])
-        .into(),
+        camera_views("camera: current (green), desired (orange), reference (blue), true (gray) corners", "3D: camera frustum, target estimate (green), truth (gray), reference (blue)"),
         Vertical::new([
             series("e_v u, v (px) — measured and true", &["/signals/e_v/u", "/signals/e_v/v", "/truth/e_v/u", "/truth/e_v/v"]),
             series("e_ω (rad) — measured and true", &["/signals/e_omega/**", "/truth/e_omega/**"]),
@@ -72,11 +78,7 @@ fn blueprint_run() -> Blueprint {
 
 fn blueprint_plan() -> Blueprint {
     compact(Blueprint::new(Horizontal::new([
-        Vertical::new([
-            Spatial2DView::new("desired image: corners (orange), reference (blue)").with_origin("world/camera/image").into(),
-            Spatial3DView::new("3D: camera, desired pose (orange), reference pose (blue)").with_origin("world").into(),
-        ])
-        .into(),
+        camera_views("desired image: corners (orange), reference (blue)", "3D: camera, desired pose (orange), reference pose (blue)"),
         Vertical::new([
             TimeSeriesView::new("p_ed (Fig. 3)").with_origin("plan/p_ed").into(),
             TimeSeriesView::new("Θ_d (Fig. 4)").with_origin("plan/theta_d").into(),
@@ -124,8 +126,12 @@ pub fn scalar(rec: &RecordingStream, path: &str, v: f64) -> anyhow::Result<()> {
 }
 
 /// Image pixels (vservo: centre at integers) → Rerun 2D (centre at +0.5).
+fn px(q: &Point2<f64>) -> [f32; 2] {
+    [q.x as f32 + 0.5, q.y as f32 + 0.5]
+}
+
 fn pts(p: &[Point2<f64>]) -> Vec<[f32; 2]> {
-    p.iter().map(|q| [q.x as f32 + 0.5, q.y as f32 + 0.5]).collect()
+    p.iter().map(px).collect()
 }
 
 pub fn corners(rec: &RecordingStream, path: &str, p: &[Point2<f64>], color: [u8; 3]) -> anyhow::Result<()> {
@@ -146,11 +152,11 @@ pub fn reference(rec: &RecordingStream, p: &[Point2<f64>]) -> anyhow::Result<()>
 }
 
 /// What to show as the frame's pixels.
-pub enum Pixels<'a> {
+pub enum Pixels {
     /// A frame of the video asset logged by [`video_asset`], at this presentation time.
     VideoFrame { time_secs: f64 },
-    /// An encoded (JPEG) image.
-    Encoded(&'a [u8]),
+    /// An encoded (JPEG) image, handed over to the recording.
+    Encoded(Vec<u8>),
     /// Nothing this frame (image rate limit).
     Skip,
 }
@@ -194,7 +200,7 @@ pub fn setup_run(rec: &RecordingStream, plan: &Plan) -> anyhow::Result<()> {
     log_camera(rec, &plan.camera)?;
     reference(rec, &plan.reference.corners)?;
     let size = plan.tag.size_m;
-    for (p, c) in [("world/target/estimate", GREEN), ("world/target/truth", [200, 200, 200]), ("world/target/reference", BLUE)] {
+    for (p, c) in [("world/target/estimate", GREEN), ("world/target/truth", GRAY), ("world/target/reference", BLUE)] {
         target_outline(rec, p, size, c)?;
     }
     reference_pose(rec, plan)?;
@@ -236,7 +242,7 @@ impl CornerTracks {
             None => self.history.clear(),
         }
         let n = self.history.front().map(|c| c.len()).unwrap_or(0);
-        let strips: Vec<Vec<[f32; 2]>> = (0..n).map(|i| self.history.iter().filter_map(|c| c.get(i)).map(|p| [p.x as f32 + 0.5, p.y as f32 + 0.5]).collect()).collect();
+        let strips: Vec<Vec<[f32; 2]>> = (0..n).map(|i| self.history.iter().filter_map(|c| c.get(i)).map(px).collect()).collect();
         rec.log("world/camera/image/track", &rerun::LineStrips2D::new(strips).with_colors([GREEN]).with_radii([0.5f32]))?;
         Ok(())
     }
@@ -244,12 +250,12 @@ impl CornerTracks {
 
 /// One `vsrun` frame: the pixels, current and desired corners, and (when tracking) every
 /// signal, command and estimate; the pose estimate and the truth when known.
-pub fn log_frame(rec: &RecordingStream, pixels: Pixels<'_>, r: &FrameRecord) -> anyhow::Result<()> {
+pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord) -> anyhow::Result<()> {
     set_time(rec, r.frame, r.time_secs);
     match pixels {
         // +1 µs: the viewer shows the latest frame at or before the reference.
         Pixels::VideoFrame { time_secs } => rec.log("world/camera/image", &rerun::VideoFrameReference::new(rerun::components::VideoTimestamp::from_nanos((time_secs * 1e9).round() as i64 + 1000)))?,
-        Pixels::Encoded(bytes) => rec.log("world/camera/image", &rerun::EncodedImage::from_file_contents(bytes.to_vec()).with_media_type(rerun::MediaType::JPEG))?,
+        Pixels::Encoded(bytes) => rec.log("world/camera/image", &rerun::EncodedImage::from_file_contents(bytes).with_media_type(rerun::MediaType::JPEG))?,
         Pixels::Skip => {}
     }
     if let Some(c) = &r.corners {
@@ -273,7 +279,7 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels<'_>, r: &FrameRecord) -> 
     }
     if let Some(t) = &r.truth {
         target_pose(rec, "world/target/truth", &t.x_f, &t.rotation_vector)?;
-        rec.log("world/camera/image/truth", &rerun::Points2D::new(pts(&t.corners)).with_colors([[200, 200, 200]]).with_radii([1.5f32]))?;
+        rec.log("world/camera/image/truth", &rerun::Points2D::new(pts(&t.corners)).with_colors([GRAY]).with_radii([1.5f32]))?;
         for (i, p) in ["u", "v", "log_alpha"].iter().enumerate() {
             scalar(rec, &format!("truth/e_v/{p}"), t.e_v[i])?;
         }

@@ -134,6 +134,27 @@ fn gains(spec: Option<&str>, config: Config) -> Result<Gains, Failure> {
     Ok(g)
 }
 
+/// Sums for the summary's RMS of ‖e_v(u,v)‖ (px) and ‖e_ω‖ (°).
+#[derive(Default)]
+struct ErrorRms {
+    px2: f64,
+    w2: f64,
+    n: u64,
+}
+
+impl ErrorRms {
+    fn add(&mut self, e_v: &nalgebra::Vector3<f64>, e_omega: &nalgebra::Vector3<f64>) {
+        self.px2 += e_v.xy().norm_squared();
+        self.w2 += e_omega.norm_squared();
+        self.n += 1;
+    }
+
+    fn rms(&self) -> (f64, f64) {
+        let n = self.n.max(1) as f64;
+        ((self.px2 / n).sqrt(), (self.w2 / n).sqrt().to_degrees())
+    }
+}
+
 fn run(a: Args) -> Result<(), Failure> {
     let start = Instant::now();
     if a.margin > 0 && !a.synthetic {
@@ -209,8 +230,7 @@ fn run(a: Args) -> Result<(), Failure> {
     }
     let mut runner = Runner::new(plan, settings);
     let (mut frames, mut lost) = (0u64, 0u64);
-    let (mut sq_px, mut sq_w, mut n_ok) = (0.0, 0.0, 0u64);
-    let (mut tsq_px, mut tsq_w, mut n_truth) = (0.0, 0.0, 0u64);
+    let (mut measured, mut true_errors) = (ErrorRms::default(), ErrorRms::default());
     let mut last: Option<vservo::run::FrameRecord> = None;
     let progress = cli::progress(source.len_hint());
     while !stop.load(Ordering::SeqCst) {
@@ -224,43 +244,28 @@ fn run(a: Args) -> Result<(), Failure> {
         }
         let detection = match &fr.sensor {
             // Detected on the larger rendering: corners back into the camera's pixels.
-            Some((big, m)) => match det.detect(big).map_err(runtime)? {
-                vservo::detect::Detection::Found(mut t) => {
-                    for p in &mut t.corners {
-                        p.x -= *m as f64;
-                        p.y -= *m as f64;
-                    }
-                    vservo::detect::Detection::Found(t)
-                }
-                other => other,
-            },
+            Some((big, m)) => det.detect(big).map_err(runtime)?.shifted_back(*m as f64, *m as f64),
             None => det.detect(&fr.image).map_err(runtime)?,
         };
         let (mut record, cmd) = runner.step(fr.index, fr.time_secs, &detection);
         if let Some(pose) = source.truth() {
             record.truth = scenario.tracking_truth(&pose, fr.time_secs);
             if let Some(tr) = &record.truth {
-                tsq_px += tr.e_v.xy().norm_squared();
-                tsq_w += tr.e_omega.norm_squared();
-                n_truth += 1;
+                true_errors.add(&tr.e_v, &tr.e_omega);
             }
         }
         source.feedback(&cmd);
         frames += 1;
         if record.status != "tracking" { lost += 1; }
         if let (Some(ev), Some(ew)) = (record.e_v, record.e_omega) {
-            sq_px += ev.x * ev.x + ev.y * ev.y;
-            sq_w += ew.norm_squared();
-            n_ok += 1;
+            measured.add(&ev, &ew);
         }
         if let Some(r) = &rec {
-            let jpeg;
             let pixels = if video_asset.is_some() {
                 viz::Pixels::VideoFrame { time_secs: fr.time_secs }
             } else if a.image_fps > 0.0 && fr.time_secs >= next_image_time - 1e-9 {
                 next_image_time = fr.time_secs.max(next_image_time) + 1.0 / a.image_fps;
-                jpeg = vservo::source::encode_jpeg(&fr.image, 90).map_err(runtime)?;
-                viz::Pixels::Encoded(&jpeg)
+                viz::Pixels::Encoded(vservo::source::encode_jpeg(&fr.image, 90).map_err(runtime)?)
             } else {
                 viz::Pixels::Skip
             };
@@ -279,18 +284,18 @@ fn run(a: Args) -> Result<(), Failure> {
     drop(rec);
     let secs = start.elapsed().as_secs_f64();
     let (fe_px, fe_w) = last.as_ref().and_then(|l| Some((l.e_v?.xy().norm(), l.e_omega?.norm()))).unwrap_or((f64::NAN, f64::NAN));
-    let nn = n_ok.max(1) as f64;
-    let truth = if n_truth > 0 {
+    let truth = if true_errors.n > 0 {
         let (ft_px, ft_w) = last.as_ref().and_then(|l| l.truth.as_ref()).map(|t| (t.e_v.xy().norm(), t.e_omega.norm())).unwrap_or((f64::NAN, f64::NAN));
-        let nt = n_truth as f64;
-        format!("; truth: final |e_v(u,v)| = {ft_px:.3} px, |e_ω| = {:.3}°, RMS {:.3} px, {:.3}°", ft_w.to_degrees(), (tsq_px / nt).sqrt(), (tsq_w / nt).sqrt().to_degrees())
+        let (r_px, r_w) = true_errors.rms();
+        format!("; truth: final |e_v(u,v)| = {ft_px:.3} px, |e_ω| = {:.3}°, RMS {r_px:.3} px, {r_w:.3}°", ft_w.to_degrees())
     } else {
         String::new()
     };
+    let (rms_px, rms_w) = measured.rms();
     eprintln!(
-        "vsrun: {frames} frames, {lost} lost{}; final |e_v(u,v)| = {fe_px:.3} px, |e_ω| = {:.3}°; RMS |e_v(u,v)| = {:.3} px, RMS |e_ω| = {:.3}°{truth}; {:.1} frames/s",
+        "vsrun: {frames} frames, {lost} lost{}; final |e_v(u,v)| = {fe_px:.3} px, |e_ω| = {:.3}°; RMS |e_v(u,v)| = {rms_px:.3} px, RMS |e_ω| = {rms_w:.3}°{truth}; {:.1} frames/s",
         if stop.load(Ordering::SeqCst) { " (interrupted)" } else { "" },
-        fe_w.to_degrees(), (sq_px / nn).sqrt(), (sq_w / nn).sqrt().to_degrees(), frames as f64 / secs
+        fe_w.to_degrees(), frames as f64 / secs
     );
     Ok(())
 }
