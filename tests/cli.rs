@@ -84,8 +84,26 @@ fn vsplan_fit_makes_a_plan_whose_splines_follow_the_samples_and_the_truth() {
     }
 }
 
-fn rerun_cli() -> Option<String> {
-    Command::new("rerun").arg("--version").output().ok().filter(|o| o.status.success()).map(|_| "rerun".to_string())
+/// `vsrun --plan PLAN --jsonl JSONL --save RRD`, to which a test adds the source.
+fn vsrun(plan: &Path, jsonl: &Path, rrd: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_vsrun"));
+    c.arg("--plan").arg(plan).arg("--jsonl").arg(jsonl).arg("--save").arg(rrd);
+    c
+}
+
+/// Checks an .rrd with the real `rerun rrd verify`, then counts rows per entity and column
+/// from `rerun rrd print`'s chunk summaries.
+fn rrd_rows(rrd: &Path) -> impl Fn(&str, &str) -> usize {
+    let on_path = Command::new("rerun").arg("--version").output().map(|o| o.status.success()).unwrap_or(false);
+    assert!(on_path, "the rerun CLI is not on PATH: run the tests through scripts/test.sh, which installs it");
+    let v = Command::new("rerun").args(["rrd", "verify"]).arg(rrd).output().unwrap();
+    assert!(v.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&v.stderr));
+    let p = Command::new("rerun").args(["rrd", "print"]).arg(rrd).output().unwrap();
+    let printed = String::from_utf8_lossy(&p.stdout).into_owned();
+    move |entity: &str, column: &str| -> usize {
+        printed.lines().filter(|l| l.contains(&format!(" - {entity} - ")) && l.contains(column))
+            .filter_map(|l| l.split(" with ").nth(1)?.split(' ').next()?.parse::<usize>().ok()).sum()
+    }
 }
 
 #[test]
@@ -95,10 +113,7 @@ fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
     let plan = fit_plan(&dir);
     let jsonl = dir.join("cmd.jsonl");
     let rrd = dir.join("run.rrd");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan").arg(&plan).arg("--video").arg(dataset().join("current.mp4"))
-        .arg("--jsonl").arg(&jsonl).arg("--save").arg(&rrd)
-        .output().unwrap();
+    let o = vsrun(&plan, &jsonl, &rrd).arg("--video").arg(dataset().join("current.mp4")).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "vsrun failed: {stderr}");
     println!("{stderr}");
@@ -118,17 +133,7 @@ fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
         }
     }
     assert!(tracking >= 590, "tracked {tracking} of 601 frames");
-    let Some(rerun) = rerun_cli() else {
-        panic!("the rerun CLI is not on PATH: run the tests through scripts/test.sh, which installs it");
-    };
-    let v = Command::new(&rerun).args(["rrd", "verify"]).arg(&rrd).output().unwrap();
-    assert!(v.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&v.stderr));
-    let p = Command::new(&rerun).args(["rrd", "print"]).arg(&rrd).output().unwrap();
-    let printed = String::from_utf8_lossy(&p.stdout);
-    let rows = |entity: &str, column: &str| -> usize {
-        printed.lines().filter(|l| l.contains(&format!(" - {entity} - ")) && l.contains(column))
-            .filter_map(|l| l.split(" with ").nth(1)?.split(' ').next()?.parse::<usize>().ok()).sum()
-    };
+    let rows = rrd_rows(&rrd);
     for e in ["/signals/e_v/u", "/signals/e_omega/x", "/command/v/x", "/command/omega/z", "/estimate/z1_star", "/estimate/s1/y"] {
         assert_eq!(rows(e, "Scalars:scalars"), tracking, "{e}: one row per tracked frame");
     }
@@ -141,27 +146,13 @@ fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
     assert!(std::fs::metadata(&rrd).unwrap().len() < 20_000_000, "no raw frames in the recording");
 }
 
-fn rrd_rows(rrd: &Path) -> impl Fn(&str, &str) -> usize {
-    let v = Command::new("rerun").args(["rrd", "verify"]).arg(rrd).output().expect("rerun CLI on PATH (scripts/test.sh)");
-    assert!(v.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&v.stderr));
-    let p = Command::new("rerun").args(["rrd", "print"]).arg(rrd).output().unwrap();
-    let printed = String::from_utf8_lossy(&p.stdout).into_owned();
-    move |entity: &str, column: &str| -> usize {
-        printed.lines().filter(|l| l.contains(&format!(" - {entity} - ")) && l.contains(column))
-            .filter_map(|l| l.split(" with ").nth(1)?.split(' ').next()?.parse::<usize>().ok()).sum()
-    }
-}
-
 #[test]
 fn vsrun_synthetic_records_jpeg_frames_and_the_truth() {
     let dir = out_dir().join("synthetic");
     std::fs::create_dir_all(&dir).unwrap();
     let plan = fit_plan(&dir);
     let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan").arg(&plan).args(["--synthetic", "--duration", "2", "--image-fps", "15"])
-        .arg("--jsonl").arg(&jsonl).arg("--save").arg(&rrd)
-        .output().unwrap();
+    let o = vsrun(&plan, &jsonl, &rrd).args(["--synthetic", "--duration", "2", "--image-fps", "15"]).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "vsrun failed: {stderr}");
     assert!(stderr.contains("61 frames, 0 lost") && stderr.contains("truth:"), "{stderr}");
@@ -202,10 +193,7 @@ fn ctrl_c_ends_the_run_with_a_complete_recording() {
     std::fs::create_dir_all(&dir).unwrap();
     let plan = fit_plan(&dir);
     let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
-    let child = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan").arg(&plan).arg("--synthetic").arg("--jsonl").arg(&jsonl).arg("--save").arg(&rrd)
-        .stderr(std::process::Stdio::piped())
-        .spawn().unwrap();
+    let child = vsrun(&plan, &jsonl, &rrd).arg("--synthetic").stderr(std::process::Stdio::piped()).spawn().unwrap();
     std::thread::sleep(std::time::Duration::from_secs(3));
     let k = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
     assert!(k.success());
