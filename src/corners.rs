@@ -3,9 +3,9 @@
 //!
 //! The detector's corners come from a quad fitted to a segmented outline; each side of a
 //! tag's black border, though, is a straight edge tens of pixels long (a pinhole camera maps
-//! lines to lines). Sampling that edge at every pixel along the side, locating it on each
-//! intensity profile across the side (by the area between the profile and the dark level,
-//! which is unbiased for an area-sampled or symmetrically blurred step),
+//! lines to lines). Sampling that edge in every pixel row (or column) it crosses, locating it
+//! on each row's pixels by the area between them and the dark level (exact for an
+//! area-sampled or symmetrically blurred straight step, whatever its phase on the grid),
 //! fitting a line by total least squares and intersecting neighbouring lines averages the
 //! localization noise of some 40 samples per side at the paper's scale. Rotation from the
 //! homography of a small target is very sensitive to corner noise (NOTES.md), so this matters.
@@ -20,7 +20,8 @@ use crate::image::GrayImage;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EdgeRefineConfig {
     /// Half-length of each profile across the edge, as a fraction of the side length
-    /// (clamped to [1, 4] px): well inside the tag's one-cell black border and quiet zone.
+    /// (rounded to whole pixels, clamped to [2, 4]): inside the tag's one-cell black border
+    /// and quiet zone.
     pub search_fraction: f64,
     /// Fraction of each side left out at both ends (the corners' own neighbourhoods).
     pub end_margin: f64,
@@ -34,19 +35,6 @@ impl Default for EdgeRefineConfig {
     fn default() -> Self {
         Self { search_fraction: 0.05, end_margin: 0.12, min_contrast: 30.0, max_shift_px: 1.5 }
     }
-}
-
-/// Bilinear intensity at (u, v), pixel centres at integers; None outside the image.
-fn bilinear(img: &GrayImage, u: f64, v: f64) -> Option<f64> {
-    let (w, h) = (img.width as f64, img.height as f64);
-    if !(u >= 0.0 && v >= 0.0 && u <= w - 1.0 && v <= h - 1.0) {
-        return None;
-    }
-    let (c0, r0) = (u.floor() as u32, v.floor() as u32);
-    let (c1, r1) = ((c0 + 1).min(img.width - 1), (r0 + 1).min(img.height - 1));
-    let (fu, fv) = (u - c0 as f64, v - r0 as f64);
-    let g = |c, r| img.get(c, r) as f64;
-    Some((1.0 - fv) * ((1.0 - fu) * g(c0, r0) + fu * g(c1, r0)) + fv * ((1.0 - fu) * g(c0, r1) + fu * g(c1, r1)))
 }
 
 /// A line n·x = c with unit normal n.
@@ -84,68 +72,71 @@ fn intersect(a: &Line, b: &Line) -> Option<Vector2<f64>> {
 }
 
 /// Edge points of the side from `a` to `b` of a dark quad on a bright surround; `outward`
-/// is the unit normal pointing away from the quad.
-fn edge_points(img: &GrayImage, a: Vector2<f64>, b: Vector2<f64>, outward: Vector2<f64>, cfg: &EdgeRefineConfig) -> Vec<Vector2<f64>> {
+/// is the unit normal pointing away from the quad. Appended to `out`.
+///
+/// Each profile runs along a pixel row (for a side steeper than 45°) or column (otherwise)
+/// across the side, over whole pixels: for an area-sampled straight edge, the pixels of a
+/// row strip sum to the strip's bright area, so the distance from the edge to the bright
+/// end is Σ (P − dark) / (bright − dark) pixel lengths — exactly, with no interpolation, for
+/// any phase of the edge against the grid (and for any symmetric blur). The point found is
+/// the edge's crossing at the strip's centre. Which rows (columns) and which pixels of them
+/// are used is a whole-pixel choice, so a slightly different initial quad gives the same
+/// samples and the same refined corners.
+fn edge_points(img: &GrayImage, a: Vector2<f64>, b: Vector2<f64>, outward: Vector2<f64>, cfg: &EdgeRefineConfig, out: &mut Vec<Vector2<f64>>) {
     let side = b - a;
     let len = side.norm();
-    let dir = side / len;
-    let half = (cfg.search_fraction * len).clamp(1.0, 4.0);
-    // Fine steps: the trapezoid rule on the interpolated profile errs at the kinks of the
-    // bilinear interpolant (pixel centres), by O(step²).
-    let step = 0.0625;
-    let n_prof = (2.0 * half / step).round() as usize + 1;
-    let mut out = Vec::new();
-    let mut t = cfg.end_margin * len;
-    let mut profile = vec![0.0; n_prof];
-    while t <= (1.0 - cfg.end_margin) * len {
-        let base = a + dir * t;
-        t += 1.0;
-        let mut ok = true;
-        for (k, p) in profile.iter_mut().enumerate() {
-            let s = -half + k as f64 * step;
-            let q = base + outward * s;
-            match bilinear(img, q.x, q.y) {
-                Some(v) => *p = v,
-                None => {
-                    ok = false;
-                    break;
-                }
-            }
-        }
-        if !ok {
+    // rows: t = u along the profile, s = v indexes the profiles; columns: the other way.
+    let rows = side.y.abs() >= side.x.abs();
+    let t_s = |p: Vector2<f64>| if rows { (p.x, p.y) } else { (p.y, p.x) };
+    let ((ta, sa), (tb, sb)) = (t_s(a), t_s(b));
+    let (n_t, n_s) = if rows { (img.width as i64, img.height as i64) } else { (img.height as i64, img.width as i64) };
+    let bright_up = if rows { outward.x > 0.0 } else { outward.y > 0.0 };
+    let half = (cfg.search_fraction * len).round().clamp(2.0, 4.0) as i64;
+    let (s0, s1) = (sa + cfg.end_margin * (sb - sa), sa + (1.0 - cfg.end_margin) * (sb - sa));
+    let (s_lo, s_hi) = (s0.min(s1).ceil() as i64, s0.max(s1).floor() as i64);
+    let w = img.width as usize;
+    let px = |t: i64, s: i64| -> f64 {
+        let (c, r) = if rows { (t, s) } else { (s, t) };
+        img.pixels[r as usize * w + c as usize] as f64
+    };
+    for sv in s_lo.max(0)..=s_hi.min(n_s - 1) {
+        let t_line = ta + (tb - ta) * (sv as f64 - sa) / (sb - sa);
+        if !t_line.is_finite() {
             continue;
         }
-        // Plateaus: the first and last eighth of a pixel of the profile.
-        let dark = profile[0].min(profile[1]).min(profile[2]);
-        let bright = profile[n_prof - 1].max(profile[n_prof - 2]).max(profile[n_prof - 3]);
+        let c = t_line.round() as i64;
+        let (c0, c1) = (c - half, c + half);
+        if c0 < 0 || c1 >= n_t {
+            continue;
+        }
+        let (dark_end, bright_end) = if bright_up { (c0, c1) } else { (c1, c0) };
+        let (dark, bright) = (px(dark_end, sv), px(bright_end, sv));
         if bright - dark < cfg.min_contrast {
             continue;
         }
+        // A clean step rises through the mid level once, from the dark end to the bright
+        // end; profiles with more crossings (clutter, data bits) are dropped.
         let mid = 0.5 * (dark + bright);
-        // A clean step crosses the mid level exactly once, upwards; profiles with more
-        // crossings (clutter, data bits) are dropped.
-        let (mut rising, mut falling) = (0, 0);
-        for w in profile.windows(2) {
-            let (p0, p1) = (w[0] - mid, w[1] - mid);
-            if p0 < 0.0 && p1 >= 0.0 {
+        let (mut rising, mut falling, mut sum) = (0, 0, 0.0);
+        let mut prev = dark;
+        for k in 0..=2 * half {
+            let t = if bright_up { c0 + k } else { c1 - k };
+            let v = px(t, sv);
+            if prev < mid && v >= mid {
                 rising += 1;
-            } else if p0 >= 0.0 && p1 < 0.0 {
+            } else if prev >= mid && v < mid {
                 falling += 1;
             }
+            prev = v;
+            sum += v - dark;
         }
-        if (rising, falling) == (1, 0) {
-            // Where the edge is: the area estimator. For a step from `dark` (s < s*) to
-            // `bright` over [−half, half], ∫ (v − dark) ds = (bright − dark)(half − s*), for
-            // any symmetric blur, pixel-area sampling included. (The mid-level crossing of
-            // interpolated pixel values is biased by up to ~0.1 px with the edge's phase
-            // against the pixel grid, which does not average out along an edge close to a
-            // pixel axis or a diagonal.)
-            let area: f64 = profile.windows(2).map(|w| 0.5 * (w[0] + w[1] - 2.0 * dark) * step).sum();
-            let s = half - area / (bright - dark);
-            out.push(base + outward * s);
+        if (rising, falling) != (1, 0) {
+            continue;
         }
+        let bright_len = sum / (bright - dark);
+        let t_edge = if bright_up { c1 as f64 + 0.5 - bright_len } else { c0 as f64 - 0.5 + bright_len };
+        out.push(if rows { Vector2::new(t_edge, sv as f64) } else { Vector2::new(sv as f64, t_edge) });
     }
-    out
 }
 
 /// Refines the four corners of a dark-bordered quad (in order around it, as a detector
@@ -162,8 +153,11 @@ pub fn refine_quad(img: &GrayImage, corners: &[Point2<f64>; 4], cfg: &EdgeRefine
         if normal.dot(&(0.5 * (a + b) - centroid)) < 0.0 {
             normal = -normal;
         }
-        let pts = edge_points(img, a, b, normal, cfg);
-        if (pts.len() as f64) < 0.3 * (b - a).norm() * (1.0 - 2.0 * cfg.end_margin) {
+        let mut pts = Vec::with_capacity(64);
+        edge_points(img, a, b, normal, cfg, &mut pts);
+        // Profiles are one per pixel row or column: |Δv| or |Δu| of them, whichever is larger.
+        let spanned = (b - a).x.abs().max((b - a).y.abs());
+        if (pts.len() as f64) < 0.3 * spanned * (1.0 - 2.0 * cfg.end_margin) {
             return None;
         }
         let mut line = fit_line(&pts)?;

@@ -8,7 +8,9 @@
 
 use std::str::FromStr;
 
-use apriltag::{Detector, DetectorBuilder, Family, Image};
+use std::ptr::NonNull;
+
+use apriltag::{Detector, DetectorBuilder, Family};
 use apriltag_sys as sys;
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
@@ -148,10 +150,43 @@ impl Detection {
     }
 }
 
+/// The C detector, owned. (The crate's `Detector::detect` takes only whole images; vservo
+/// hands it windows of a frame, so it calls `apriltag_detector_detect` itself.)
+struct RawDetector(NonNull<sys::apriltag_detector_t>);
+
+impl Drop for RawDetector {
+    fn drop(&mut self) {
+        // SAFETY: the pointer came from `Detector::into_raw` and is released once.
+        drop(unsafe { Detector::from_raw(self.0.as_ptr()) });
+    }
+}
+
+/// A rectangle of an image in pixels: columns `x0..x0 + width`, rows `y0..y0 + height`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Region {
+    pub x0: u32,
+    pub y0: u32,
+    pub width: u32,
+    pub height: u32,
+}
+
+impl Region {
+    pub fn full(img: &GrayImage) -> Self {
+        Self { x0: 0, y0: 0, width: img.width, height: img.height }
+    }
+    pub fn area(&self) -> u64 {
+        self.width as u64 * self.height as u64
+    }
+}
+
 /// A configured detector. Not `Send` (the C detector is not).
 pub struct TagDetector {
-    inner: Detector,
+    raw: RawDetector,
     pub config: DetectorConfig,
+    /// The detector's input: one copy of the searched pixels, reused from call to call
+    /// (the C detector may blur its input in place, so it never sees the frame itself).
+    buf: Vec<u8>,
+    decimation: f32,
 }
 
 impl std::fmt::Debug for TagDetector {
@@ -179,58 +214,110 @@ impl TagDetector {
         inner.set_sigma(config.blur_sigma);
         inner.set_refine_edges(config.refine_edges);
         inner.set_thread_number(config.threads.max(1));
-        Ok(Self { inner, config })
+        let decimation = config.decimation;
+        Ok(Self { raw: RawDetector(inner.into_raw()), config, buf: Vec::new(), decimation })
     }
 
-    /// All accepted detections of the family (any id), corners in s_1..s_4 order.
-    /// A design for several tags on one plane builds its point list from these.
+    /// All accepted detections of the family (any id), corners in s_1..s_4 order, and the
+    /// number of raw detections. A design for several tags on one plane builds its point
+    /// list from these.
     pub fn detect_all(&mut self, img: &GrayImage) -> Result<(Vec<TagCorners>, usize), DetectError> {
+        let mut out = Vec::new();
+        let total = self.detect_in(img, Region::full(img), self.config.decimation, None, &mut out)?;
+        Ok((out, total))
+    }
+
+    /// Detects in `region` of `img` only (its pixels copied once into the detector's
+    /// buffer), at quad decimation `decimation` (≥ 1; the corners are refined at full
+    /// resolution either way), appending the accepted detections to `out` with corners in
+    /// `img`'s pixels; with `refine_only`, only that id's corners are refined (the others
+    /// keep the library's). Returns the number of raw detections. For results equal to a
+    /// full-frame search, start the region at multiples of 4 pixels: the library's
+    /// adaptive threshold works on 4 × 4 tiles counted from the image's origin.
+    pub fn detect_in(&mut self, img: &GrayImage, region: Region, decimation: f32, refine_only: Option<u32>, out: &mut Vec<TagCorners>) -> Result<usize, DetectError> {
         if img.width == 0 || img.height == 0 {
             return Err(DetectError::EmptyImage { width: img.width, height: img.height });
         }
-        // A fresh buffer every call: with decimation ≤ 1 and a blur the C detector
-        // filters its input in place.
-        let (w, h) = (img.width as usize, img.height as usize);
-        let mut buf = Image::zeros_with_alignment(w, h, 96).map_err(|e| DetectError::Library(format!("{e:?}")))?;
-        let stride = buf.stride();
-        {
-            let dst = buf.as_slice_mut();
-            for r in 0..h {
-                dst[r * stride..r * stride + w].copy_from_slice(&img.pixels[r * w..(r + 1) * w]);
-            }
+        if !(decimation >= 1.0) {
+            return Err(DetectError::BadDecimation(decimation));
         }
-        let raw = self.inner.detect(&buf);
-        let total = raw.len();
-        let mut out = Vec::with_capacity(total);
-        for d in raw {
-            if d.hamming() as u32 > self.config.max_hamming || d.decision_margin() < self.config.min_decision_margin {
-                continue;
+        let x0 = region.x0.min(img.width - 1) as usize;
+        let y0 = region.y0.min(img.height - 1) as usize;
+        let w = (region.width as usize).min(img.width as usize - x0);
+        let h = (region.height as usize).min(img.height as usize - y0);
+        if w < 8 || h < 8 {
+            return Ok(0);
+        }
+        // Rows padded to 16 bytes, as the library's own images are.
+        let stride = w.div_ceil(16) * 16;
+        if self.buf.len() < stride * h {
+            self.buf.resize(stride * h, 0);
+        }
+        let iw = img.width as usize;
+        for r in 0..h {
+            let src = (y0 + r) * iw + x0;
+            self.buf[r * stride..r * stride + w].copy_from_slice(&img.pixels[src..src + w]);
+        }
+        let first = out.len();
+        let mut im = sys::image_u8_t { width: w as i32, height: h as i32, stride: stride as i32, buf: self.buf.as_mut_ptr() };
+        if decimation != self.decimation {
+            // SAFETY: the detector is owned; quad_decimate is a plain field read per call.
+            unsafe { (*self.raw.0.as_ptr()).quad_decimate = decimation };
+            self.decimation = decimation;
+        }
+        // SAFETY: `im` describes `self.buf` (stride × h bytes, alive for the call); the
+        // returned zarray holds `apriltag_detection_t*` and is destroyed with them below.
+        let (dx, dy) = (x0 as f64 - 0.5, y0 as f64 - 0.5);
+        let total = unsafe {
+            let za = sys::apriltag_detector_detect(self.raw.0.as_ptr(), &mut im);
+            if za.is_null() {
+                return Err(DetectError::Library("apriltag_detector_detect returned null".into()));
             }
-            let c = d.corners();
-            // Library order: (−1,1), (1,1), (1,−1), (−1,−1) in tag coordinates = bottom-left,
-            // bottom-right, top-right, top-left of the printed tag. s_1 is bottom-right.
-            let p = |i: usize| Point2::new(c[i][0] - 0.5, c[i][1] - 0.5);
-            let mut corners = [p(1), p(2), p(3), p(0)];
-            if self.config.subpixel_edges {
-                if let Some(r) = crate::corners::refine_quad(img, &corners, &crate::corners::EdgeRefineConfig::default()) {
-                    corners = r;
+            let n = (*za).size.max(0) as usize;
+            let data = (*za).data as *const *const sys::apriltag_detection_t;
+            for i in 0..n {
+                let d = &**data.add(i);
+                if d.hamming as u32 > self.config.max_hamming || d.decision_margin < self.config.min_decision_margin {
+                    continue;
+                }
+                // Library order: (−1,1), (1,1), (1,−1), (−1,−1) in tag coordinates =
+                // bottom-left, bottom-right, top-right, top-left of the printed tag. s_1 is
+                // bottom-right. Window pixels → image pixels, pixel centres at integers.
+                let p = |k: usize| Point2::new(d.p[k][0] + dx, d.p[k][1] + dy);
+                out.push(TagCorners { id: d.id as u32, hamming: d.hamming as u32, decision_margin: d.decision_margin, corners: [p(1), p(2), p(3), p(0)] });
+            }
+            sys::apriltag_detections_destroy(za);
+            n
+        };
+        if self.config.subpixel_edges {
+            for t in out[first..].iter_mut().filter(|t| refine_only.is_none_or(|id| t.id == id)) {
+                if let Some(r) = crate::corners::refine_quad(img, &t.corners, &crate::corners::EdgeRefineConfig::default()) {
+                    t.corners = r;
                 }
             }
-            out.push(TagCorners { id: d.id() as u32, hamming: d.hamming() as u32, decision_margin: d.decision_margin(), corners });
         }
-        Ok((out, total))
+        Ok(total)
     }
 
     /// The configured tag: found, not found, or ambiguous.
     pub fn detect(&mut self, img: &GrayImage) -> Result<Detection, DetectError> {
-        let (all, _) = self.detect_all(img)?;
+        let mut all = Vec::new();
+        self.detect_in(img, Region::full(img), self.config.decimation, Some(self.config.tag_id), &mut all)?;
+        Ok(self.select(all))
+    }
+
+    /// The configured tag among accepted detections.
+    pub fn select(&self, mut all: Vec<TagCorners>) -> Detection {
         let want = self.config.tag_id;
-        let mut hits: Vec<TagCorners> = all.iter().filter(|t| t.id == want).cloned().collect();
-        Ok(match hits.len() {
+        let hits = all.iter().filter(|t| t.id == want).count();
+        match hits {
             0 => Detection::NotFound { others: all.len() },
-            1 => Detection::Found(hits.remove(0)),
+            1 => {
+                let i = all.iter().position(|t| t.id == want).unwrap_or(0);
+                Detection::Found(all.swap_remove(i))
+            }
             n => Detection::Ambiguous { count: n },
-        })
+        }
     }
 }
 

@@ -62,6 +62,15 @@ pub struct FrameRecord {
     /// x_f = m̄_1 − R s_1 (3).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub pose_estimate: Option<crate::plan::PoseEstimate>,
+    /// How the tag was looked for: "window" (around the predicted quad) or "full" (frame).
+    pub found_by: Option<crate::track::FoundBy>,
+    /// The window searched first, `[u0, v0, width, height]` in pixels (its top-left pixel's
+    /// outer corner at (u0 − ½, v0 − ½)), when there was one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub window: Option<[f64; 4]>,
+    /// Why the full frame was searched.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fallback: Option<&'static str>,
     /// Synthetic runs: the true pose and the true tracking errors.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub truth: Option<crate::sim::scenario::TrackingTruth>,
@@ -116,7 +125,7 @@ impl Runner {
         let zero = Command { v: Vector3::zeros(), omega: Vector3::zeros(), e_v: Vector3::zeros(), e_omega: Vector3::zeros(), z1_star_rate: 0.0, s1_rate: Vector3::zeros() };
         let mut rec = FrameRecord {
             time_secs: t, frame, status: "lost", reason: None, corners: None, desired_corners, g: None, e_v: None, e_omega: None,
-            v: Vector3::zeros(), omega: Vector3::zeros(), z1_star_hat: self.estimates.z1_star, s1_hat: self.estimates.s1, candidates: Vec::new(), choice: None, pose_estimate: None, truth: None,
+            v: Vector3::zeros(), omega: Vector3::zeros(), z1_star_hat: self.estimates.z1_star, s1_hat: self.estimates.s1, candidates: Vec::new(), choice: None, pose_estimate: None, found_by: None, window: None, fallback: None, truth: None,
         };
         let corners = match detection {
             Detection::Found(tc) => tc.corners.to_vec(),

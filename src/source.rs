@@ -19,12 +19,14 @@ pub struct Frame {
     pub index: u64,
     pub time_secs: f64,
     pub image: GrayImage,
-    /// A name for messages (file name, or "frame N").
+    /// The image's file name (image folders; empty for other sources: `index` says it).
     pub label: String,
     /// Synthetic runs with a margin: a larger rendering around `image` (the camera's view)
     /// and the margin in pixels; the tag is detected on it, so that it is found beyond the
     /// camera's bounds as in a simulation with ideal features.
     pub sensor: Option<(GrayImage, u32)>,
+    /// When the frame was decoded (or rendered): the start of its latency.
+    pub decoded_at: std::time::Instant,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -71,6 +73,9 @@ pub trait FrameSource {
         None
     }
     fn describe(&self) -> String;
+    /// Hands back a frame's pixel buffer for reuse (sources that decode into buffers keep
+    /// one spare, so that steady-state decoding allocates nothing).
+    fn recycle(&mut self, _image: GrayImage) {}
 }
 
 pub const IMAGE_EXTENSIONS: [&str; 9] = ["png", "jpg", "jpeg", "pgm", "ppm", "pnm", "bmp", "tif", "tiff"];
@@ -151,6 +156,37 @@ pub fn gray_from_mat(m: &Mat) -> Result<GrayImage, SourceError> {
     let (w, h) = (gray.cols() as u32, gray.rows() as u32);
     let pixels = if gray.is_continuous() { gray.data_bytes()?.to_vec() } else { gray.try_clone()?.data_bytes()?.to_vec() };
     Ok(GrayImage { width: w, height: h, pixels })
+}
+
+/// Converts an 8-bit gray, BGR or BGRA Mat into `out`, reusing its buffer: the colour
+/// conversion writes straight into it (one pass over the pixels, no intermediate copy).
+pub fn gray_into(m: &Mat, out: &mut GrayImage) -> Result<(), SourceError> {
+    let (w, h) = (m.cols().max(0) as u32, m.rows().max(0) as u32);
+    let code = match (m.channels(), m.depth()) {
+        (1, opencv::core::CV_8U) => None,
+        (3, opencv::core::CV_8U) => Some(imgproc::COLOR_BGR2GRAY),
+        (4, opencv::core::CV_8U) => Some(imgproc::COLOR_BGRA2GRAY),
+        _ => {
+            *out = gray_from_mat(m)?;
+            return Ok(());
+        }
+    };
+    out.width = w;
+    out.height = h;
+    out.pixels.resize(w as usize * h as usize, 0);
+    let want = out.pixels.as_ptr();
+    let mut dst = Mat::new_rows_cols_with_data_mut(h as i32, w as i32, out.pixels.as_mut_slice())?;
+    match code {
+        Some(c) => imgproc::cvt_color(m, &mut dst, c, 0)?,
+        None => m.copy_to(&mut dst)?,
+    }
+    if dst.data() != want {
+        // OpenCV reallocated (it should not for a matching 8-bit gray header): copy back.
+        let bytes = dst.data_bytes()?.to_vec();
+        drop(dst);
+        out.pixels.copy_from_slice(&bytes);
+    }
+    Ok(())
 }
 
 /// An OpenCV Mat view of a gray image (copied).
@@ -293,7 +329,7 @@ impl FrameSource for ImageFolder {
         }
         let k = self.next;
         self.next += 1;
-        Ok(Some(Frame { index: k as u64, time_secs: self.times[k], image: img, label: path.file_name().unwrap_or_default().to_string_lossy().into_owned(), sensor: None }))
+        Ok(Some(Frame { index: k as u64, time_secs: self.times[k], image: img, label: path.file_name().unwrap_or_default().to_string_lossy().into_owned(), sensor: None, decoded_at: std::time::Instant::now() }))
     }
     fn len_hint(&self) -> Option<u64> {
         Some(self.files.len() as u64)
@@ -313,6 +349,9 @@ pub struct VideoFile {
     last_time: f64,
     /// MP4-family container with a codec the Rerun viewer decodes.
     rerun_playable: bool,
+    /// The decoder's output (BGR), reused.
+    decoded: Mat,
+    spare: Option<GrayImage>,
 }
 
 /// FourCCs of the codecs Rerun's video asset plays (in an MP4 container).
@@ -338,7 +377,7 @@ impl VideoFile {
         let fourcc = fourcc_text(cap.get(videoio::CAP_PROP_FOURCC).unwrap_or(0.0));
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
         let rerun_playable = ["mp4", "m4v", "mov"].contains(&ext.as_str()) && RERUN_CODECS.contains(&fourcc.as_str());
-        Ok(Self { path: path.to_path_buf(), cap, index: 0, fps, frames: (n > 0.0).then_some(n as u64), last_time: f64::NEG_INFINITY, rerun_playable })
+        Ok(Self { path: path.to_path_buf(), cap, index: 0, fps, frames: (n > 0.0).then_some(n as u64), last_time: f64::NEG_INFINITY, rerun_playable, decoded: Mat::default(), spare: None })
     }
 
     /// The container's nominal frame rate (0 if unknown).
@@ -349,8 +388,7 @@ impl VideoFile {
 
 impl FrameSource for VideoFile {
     fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
-        let mut m = Mat::default();
-        if !self.cap.read(&mut m)? || m.empty() {
+        if !self.cap.read(&mut self.decoded)? || self.decoded.empty() {
             return Ok(None);
         }
         let ms = self.cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(f64::NAN);
@@ -363,10 +401,14 @@ impl FrameSource for VideoFile {
             }
         }
         self.last_time = t;
-        let img = gray_from_mat(&m)?;
+        let mut img = self.spare.take().unwrap_or_else(|| GrayImage::new(0, 0, 0));
+        gray_into(&self.decoded, &mut img)?;
         let k = self.index;
         self.index += 1;
-        Ok(Some(Frame { index: k, time_secs: t, image: img, label: format!("frame {k}"), sensor: None }))
+        Ok(Some(Frame { index: k, time_secs: t, image: img, label: String::new(), sensor: None, decoded_at: std::time::Instant::now() }))
+    }
+    fn recycle(&mut self, image: GrayImage) {
+        self.spare = Some(image);
     }
     fn len_hint(&self) -> Option<u64> {
         self.frames
@@ -385,6 +427,8 @@ pub struct LiveCamera {
     cap: videoio::VideoCapture,
     start: std::time::Instant,
     index: u64,
+    decoded: Mat,
+    spare: Option<GrayImage>,
 }
 
 impl LiveCamera {
@@ -398,20 +442,24 @@ impl LiveCamera {
         if !cap.is_opened().unwrap_or(false) {
             return Err(SourceError::CameraOpen(spec.to_string()));
         }
-        Ok(Self { name: spec.to_string(), cap, start: std::time::Instant::now(), index: 0 })
+        Ok(Self { name: spec.to_string(), cap, start: std::time::Instant::now(), index: 0, decoded: Mat::default(), spare: None })
     }
 }
 
 impl FrameSource for LiveCamera {
     fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
-        let mut m = Mat::default();
-        if !self.cap.read(&mut m)? || m.empty() {
+        if !self.cap.read(&mut self.decoded)? || self.decoded.empty() {
             return Ok(None);
         }
         let t = self.start.elapsed().as_secs_f64();
         let k = self.index;
         self.index += 1;
-        Ok(Some(Frame { index: k, time_secs: t, image: gray_from_mat(&m)?, label: format!("frame {k}"), sensor: None }))
+        let mut img = self.spare.take().unwrap_or_else(|| GrayImage::new(0, 0, 0));
+        gray_into(&self.decoded, &mut img)?;
+        Ok(Some(Frame { index: k, time_secs: t, image: img, label: String::new(), sensor: None, decoded_at: std::time::Instant::now() }))
+    }
+    fn recycle(&mut self, image: GrayImage) {
+        self.spare = Some(image);
     }
     fn describe(&self) -> String {
         format!("camera {}", self.name)
@@ -432,6 +480,9 @@ pub struct Synthetic {
     margin_px: u32,
     /// The camera's own image size.
     view: (u32, u32),
+    spare: Option<GrayImage>,
+    /// Frame buffers handed back from other threads (the logger).
+    returned: (std::sync::mpsc::Sender<GrayImage>, std::sync::mpsc::Receiver<GrayImage>),
 }
 
 impl Synthetic {
@@ -442,7 +493,12 @@ impl Synthetic {
         let frames = (duration_secs * fps).round().max(0.0) as u64 + 1;
         let rendered_at = plant.cam_from_target;
         let view = (renderer.camera.width_px, renderer.camera.height_px);
-        Ok(Self { renderer, plant, fps, substeps: 10, frames, index: 0, rendered_at, margin_px: 0, view })
+        Ok(Self { renderer, plant, fps, substeps: 10, frames, index: 0, rendered_at, margin_px: 0, view, spare: None, returned: std::sync::mpsc::channel() })
+    }
+
+    /// Where other threads hand frame buffers back (see [`FrameSource::recycle`]).
+    pub fn recycler(&self) -> std::sync::mpsc::Sender<GrayImage> {
+        self.returned.0.clone()
     }
 
     /// Renders `margin_px` beyond the camera's bounds on every side (same focal length,
@@ -466,12 +522,21 @@ impl FrameSource for Synthetic {
         let k = self.index;
         self.index += 1;
         self.rendered_at = self.plant.cam_from_target;
-        let img = self.renderer.render(&self.rendered_at);
+        while let Ok(img) = self.returned.1.try_recv() {
+            self.recycle(img);
+        }
+        let mut img = self.spare.take().unwrap_or_else(|| GrayImage::new(0, 0, 0));
+        self.renderer.render_into(&self.rendered_at, &mut img);
         let (image, sensor) = match self.margin_px {
             0 => (img, None),
             m => (img.crop(m, m, self.view.0, self.view.1), Some((img, m))),
         };
-        Ok(Some(Frame { index: k, time_secs: k as f64 / self.fps, image, label: format!("frame {k}"), sensor }))
+        Ok(Some(Frame { index: k, time_secs: k as f64 / self.fps, image, label: String::new(), sensor, decoded_at: std::time::Instant::now() }))
+    }
+    fn recycle(&mut self, image: GrayImage) {
+        if self.margin_px == 0 {
+            self.spare = Some(image);
+        }
     }
     fn len_hint(&self) -> Option<u64> {
         Some(self.frames)

@@ -28,6 +28,8 @@ pub const GREEN: [u8; 3] = [40, 200, 80];
 pub const ORANGE: [u8; 3] = [250, 150, 30];
 pub const BLUE: [u8; 3] = [60, 130, 250];
 pub const GRAY: [u8; 3] = [200, 200, 200];
+/// The tracker's search window.
+pub const WINDOW: [u8; 3] = [230, 210, 60];
 pub const AXES: [[u8; 3]; 3] = [[230, 60, 60], [60, 180, 60], [60, 110, 230]];
 
 /// Where the recording goes.
@@ -248,8 +250,8 @@ impl CornerTracks {
     }
 }
 
-/// One `vsrun` frame: the pixels, current and desired corners, and (when tracking) every
-/// signal, command and estimate; the pose estimate and the truth when known.
+/// One `vsrun` frame's pixels, overlays (current and desired corners, the searched window,
+/// the true corners) and poses. The series go through [`SeriesBatch`].
 pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord) -> anyhow::Result<()> {
     set_time(rec, r.frame, r.time_secs);
     match pixels {
@@ -262,17 +264,12 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord) -> anyh
         corners(rec, "world/camera/image/corners", c, GREEN)?;
     }
     corners(rec, "world/camera/image/desired", &r.desired_corners, ORANGE)?;
-    if let (Some(ev), Some(ew)) = (r.e_v, r.e_omega) {
-        for (i, p) in ["u", "v", "log_alpha"].iter().enumerate() {
-            scalar(rec, &format!("signals/e_v/{p}"), ev[i])?;
-        }
-        for (i, ax) in ["x", "y", "z"].iter().enumerate() {
-            scalar(rec, &format!("signals/e_omega/{ax}"), ew[i])?;
-            scalar(rec, &format!("command/v/{ax}"), r.v[i])?;
-            scalar(rec, &format!("command/omega/{ax}"), r.omega[i])?;
-            scalar(rec, &format!("estimate/s1/{ax}"), r.s1_hat[i])?;
-        }
-        scalar(rec, "estimate/z1_star", r.z1_star_hat)?;
+    match &r.window {
+        Some([u0, v0, w, h]) => rec.log(
+            "world/camera/image/window",
+            &rerun::Boxes2D::from_mins_and_sizes([[*u0 as f32, *v0 as f32]], [[*w as f32, *h as f32]]).with_colors([WINDOW]).with_labels([if r.found_by == Some(crate::track::FoundBy::Window) { "window" } else { "window (missed: full frame)" }]),
+        )?,
+        None => rec.log("world/camera/image/window", &rerun::Clear::flat())?,
     }
     if let Some(p) = &r.pose_estimate {
         target_pose(rec, "world/target/estimate", &p.x_f, &p.rotation_vector)?;
@@ -280,14 +277,126 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord) -> anyh
     if let Some(t) = &r.truth {
         target_pose(rec, "world/target/truth", &t.x_f, &t.rotation_vector)?;
         rec.log("world/camera/image/truth", &rerun::Points2D::new(pts(&t.corners)).with_colors([GRAY]).with_radii([1.5f32]))?;
-        for (i, p) in ["u", "v", "log_alpha"].iter().enumerate() {
-            scalar(rec, &format!("truth/e_v/{p}"), t.e_v[i])?;
-        }
-        for (i, ax) in ["x", "y", "z"].iter().enumerate() {
-            scalar(rec, &format!("truth/e_omega/{ax}"), t.e_omega[i])?;
-        }
     }
     Ok(())
+}
+
+/// The run's time series, sent as columns (`send_columns`, ~20× cheaper than a row per
+/// value) every `rows` frames and at the end.
+pub struct SeriesBatch {
+    rows: usize,
+    /// (frame, time) of tracked frames, then of frames with truth.
+    tracked: (Vec<i64>, Vec<f64>),
+    truth: (Vec<i64>, Vec<f64>),
+    /// Values per entity, in the order of [`Self::TRACKED`] / [`Self::TRUTH`].
+    tracked_values: Vec<Vec<f64>>,
+    truth_values: Vec<Vec<f64>>,
+}
+
+impl SeriesBatch {
+    const TRACKED: [&'static str; 16] = [
+        "signals/e_v/u", "signals/e_v/v", "signals/e_v/log_alpha",
+        "signals/e_omega/x", "signals/e_omega/y", "signals/e_omega/z",
+        "command/v/x", "command/v/y", "command/v/z",
+        "command/omega/x", "command/omega/y", "command/omega/z",
+        "estimate/s1/x", "estimate/s1/y", "estimate/s1/z", "estimate/z1_star",
+    ];
+    const TRUTH: [&'static str; 6] = ["truth/e_v/u", "truth/e_v/v", "truth/e_v/log_alpha", "truth/e_omega/x", "truth/e_omega/y", "truth/e_omega/z"];
+
+    pub fn new(rows: usize) -> Self {
+        let rows = rows.max(1);
+        Self {
+            rows,
+            tracked: (Vec::with_capacity(rows), Vec::with_capacity(rows)),
+            truth: (Vec::with_capacity(rows), Vec::with_capacity(rows)),
+            tracked_values: vec![Vec::with_capacity(rows); Self::TRACKED.len()],
+            truth_values: vec![Vec::with_capacity(rows); Self::TRUTH.len()],
+        }
+    }
+
+    pub fn add(&mut self, rec: &RecordingStream, r: &FrameRecord) -> anyhow::Result<()> {
+        if let (Some(ev), Some(ew)) = (r.e_v, r.e_omega) {
+            self.tracked.0.push(r.frame as i64);
+            self.tracked.1.push(r.time_secs);
+            let vals = [ev[0], ev[1], ev[2], ew[0], ew[1], ew[2], r.v[0], r.v[1], r.v[2], r.omega[0], r.omega[1], r.omega[2], r.s1_hat[0], r.s1_hat[1], r.s1_hat[2], r.z1_star_hat];
+            for (col, v) in self.tracked_values.iter_mut().zip(vals) {
+                col.push(v);
+            }
+        }
+        if let Some(t) = &r.truth {
+            self.truth.0.push(r.frame as i64);
+            self.truth.1.push(r.time_secs);
+            let vals = [t.e_v[0], t.e_v[1], t.e_v[2], t.e_omega[0], t.e_omega[1], t.e_omega[2]];
+            for (col, v) in self.truth_values.iter_mut().zip(vals) {
+                col.push(v);
+            }
+        }
+        if self.tracked.0.len() >= self.rows || self.truth.0.len() >= self.rows {
+            self.flush(rec)?;
+        }
+        Ok(())
+    }
+
+    fn send(rec: &RecordingStream, index: &mut (Vec<i64>, Vec<f64>), paths: &[&str], values: &mut [Vec<f64>]) -> anyhow::Result<()> {
+        if index.0.is_empty() {
+            return Ok(());
+        }
+        let frames = rerun::TimeColumn::new_sequence("frame", index.0.drain(..));
+        let times = rerun::TimeColumn::new_duration_secs("time", index.1.drain(..));
+        for (path, col) in paths.iter().zip(values.iter_mut()) {
+            rec.send_columns(*path, [frames.clone(), times.clone()], rerun::Scalars::new(col.drain(..)).columns_of_unit_batches()?)?;
+        }
+        Ok(())
+    }
+
+    pub fn flush(&mut self, rec: &RecordingStream) -> anyhow::Result<()> {
+        Self::send(rec, &mut self.tracked, &Self::TRACKED, &mut self.tracked_values)?;
+        Self::send(rec, &mut self.truth, &Self::TRUTH, &mut self.truth_values)
+    }
+}
+
+/// The Rerun side of a `vsrun`: the recording, the corner tracks, the series batch. Runs on
+/// the logger thread ([`crate::pipeline::VizSink`]).
+pub struct RunLogger {
+    rec: Option<RecordingStream>,
+    tracks: CornerTracks,
+    series: SeriesBatch,
+    video: bool,
+    jpeg_quality: i32,
+}
+
+impl RunLogger {
+    /// `video`: the source is the video asset already logged ([`video_asset`]); frames are
+    /// then references to it. `track_frames`: length of the corner tracks.
+    pub fn new(rec: RecordingStream, video: bool, track_frames: usize) -> Self {
+        Self { rec: Some(rec), tracks: CornerTracks::new(track_frames), series: SeriesBatch::new(64), video, jpeg_quality: 90 }
+    }
+}
+
+impl crate::pipeline::FrameLogger for RunLogger {
+    fn log(&mut self, f: &crate::pipeline::VizFrame) -> anyhow::Result<()> {
+        let Some(rec) = &self.rec else { return Ok(()) };
+        let r = &f.record;
+        let pixels = if self.video {
+            Pixels::VideoFrame { time_secs: r.time_secs }
+        } else if let Some(img) = &f.image {
+            Pixels::Encoded(crate::source::encode_jpeg(img, self.jpeg_quality)?)
+        } else {
+            Pixels::Skip
+        };
+        log_frame(rec, pixels, r)?;
+        self.tracks.log(rec, r.corners.as_deref())?;
+        self.series.add(rec, r)
+    }
+
+    fn finish(mut self: Box<Self>) -> anyhow::Result<()> {
+        if let Some(rec) = self.rec.take() {
+            self.series.flush(&rec)?;
+            // The .rrd footer is written when the last clone of the stream is dropped.
+            drop(rec);
+        }
+        Ok(())
+    }
 }
 
 /// Records a plan: each desired image with its corners, the samples and the fitted curves.

@@ -2,21 +2,21 @@
 //! current image stream against a plan, streaming everything to Rerun and the commands as
 //! JSON lines.
 
-use std::io::Write;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Instant;
 
 use clap::{Parser, ValueEnum};
 use vservo::cli::{self, bad, runtime, Failure};
 use vservo::control::{Estimates, Gains};
 use vservo::detect::{tag_bitmap, DetectorConfig, TagDetector};
+use vservo::pipeline::{percentile, Decoder, Feed, Input, JsonlSink, Outputs, Pipeline, Summary, VizSink};
 use vservo::plan::Plan;
 use vservo::run::{RunSettings, Runner};
 use vservo::sim::render::{RenderSettings, Renderer};
 use vservo::sim::{Configuration, Plant, Scenario};
 use vservo::source::{FrameSource, ImageFolder, LiveCamera, Synthetic, Timing, VideoFile};
+use vservo::track::{Tracker, TrackerConfig};
 use vservo::viz;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -114,6 +114,18 @@ struct Args {
     /// Seed for the corner noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Search every frame in full instead of a window around the tag's predicted quad
+    /// (the tracker falls back to the full frame by itself when the window misses).
+    #[arg(long)]
+    no_track: bool,
+    /// Print what each stage of the per-frame path costs and the latency from frame decoded
+    /// to command (tracking and full-frame frames apart).
+    #[arg(long)]
+    profile: bool,
+    /// Write the run's figures (frames, frames/s, latency percentiles, stage costs) to this
+    /// JSON file (what scripts/bench.sh reads).
+    #[arg(long)]
+    stats: Option<PathBuf>,
 }
 
 fn gains(spec: Option<&str>, config: Config) -> Result<Gains, Failure> {
@@ -134,29 +146,7 @@ fn gains(spec: Option<&str>, config: Config) -> Result<Gains, Failure> {
     Ok(g)
 }
 
-/// Sums for the summary's RMS of ‖e_v(u,v)‖ (px) and ‖e_ω‖ (°).
-#[derive(Default)]
-struct ErrorRms {
-    px2: f64,
-    w2: f64,
-    n: u64,
-}
-
-impl ErrorRms {
-    fn add(&mut self, e_v: &nalgebra::Vector3<f64>, e_omega: &nalgebra::Vector3<f64>) {
-        self.px2 += e_v.xy().norm_squared();
-        self.w2 += e_omega.norm_squared();
-        self.n += 1;
-    }
-
-    fn rms(&self) -> (f64, f64) {
-        let n = self.n.max(1) as f64;
-        ((self.px2 / n).sqrt(), (self.w2 / n).sqrt().to_degrees())
-    }
-}
-
 fn run(a: Args) -> Result<(), Failure> {
-    let start = Instant::now();
     if a.margin > 0 && !a.synthetic {
         return Err(bad(anyhow::anyhow!("--margin applies to --synthetic only")));
     }
@@ -182,122 +172,142 @@ fn run(a: Args) -> Result<(), Failure> {
     // The synthetic source renders the paper's scenario (54)–(58) (the bundled datasets are
     // of it); its truth is compared with that scenario's desired trajectory.
     let scenario = Scenario { camera: plan.camera, ..Scenario::paper() };
-    let mut source: Box<dyn FrameSource> = if let Some(v) = &a.video {
-        Box::new(VideoFile::open(v).map_err(bad)?)
+    let decoded = |src: Box<dyn FrameSource + Send>, feed| Input::Decoded(Decoder::spawn(src, feed));
+    let input = if let Some(v) = &a.video {
+        decoded(Box::new(VideoFile::open(v).map_err(bad)?), Feed::Queue)
     } else if let Some(d) = &a.images {
-        Box::new(ImageFolder::open(d, &Timing::Fps(a.fps)).map_err(bad)?)
+        decoded(Box::new(ImageFolder::open(d, &Timing::Fps(a.fps)).map_err(bad)?), Feed::Queue)
     } else if let Some(c) = &a.camera {
-        Box::new(LiveCamera::open(c).map_err(bad)?)
+        decoded(Box::new(LiveCamera::open(c).map_err(bad)?), Feed::Latest)
     } else if a.synthetic {
-        let sc = &scenario;
         let bitmap = tag_bitmap(plan.tag.family, plan.tag.id).map_err(bad)?;
         let settings = RenderSettings { background_on_plane: configuration == Configuration::CameraInHand, ..Default::default() };
         let renderer = Renderer::new(plan.camera, bitmap, plan.tag.size_m, settings);
-        Box::new(Synthetic::new(renderer, Plant::new(sc.initial, configuration), a.fps, duration).map_err(bad)?.with_margin(a.margin))
+        Input::Synthetic(Box::new(Synthetic::new(renderer, Plant::new(scenario.initial, configuration), a.fps, duration).map_err(bad)?.with_margin(a.margin)))
     } else {
         return Err(bad(anyhow::anyhow!("no source: pass one of --video, --images, --camera, --synthetic")));
     };
-    let mut det = TagDetector::new(DetectorConfig { family: plan.tag.family, tag_id: plan.tag.id, ..Default::default() }).map_err(bad)?;
+    let det = TagDetector::new(DetectorConfig { family: plan.tag.family, tag_id: plan.tag.id, ..Default::default() }).map_err(bad)?;
+    let tracker = Tracker::new(det, TrackerConfig { enabled: !a.no_track, ..Default::default() });
     let settings = RunSettings {
         configuration, gains: g, noise_sigma_px: a.noise, filter_cutoff_rad_s: a.filter,
         r_star_override: a.coarse_r_star.then(|| nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, -1.0, -1.0)))),
         v_max: a.v_max, omega_max: a.omega_max, seed: a.seed, initial_estimates: Estimates { z1_star: a.z1_star0, ..Default::default() },
         feedforward_lead: a.ff_lead,
     };
-    let sink = if let Some(p) = &a.save { Some(viz::Sink::Save(p.clone())) } else if let Some(u) = &a.connect { Some(viz::Sink::Connect(u.clone())) } else if a.spawn { Some(viz::Sink::Spawn) } else { None };
-    let rec = match &sink {
-        Some(s) => Some(viz::open(s, false).map_err(runtime)?),
-        None => None,
-    };
-    let video_asset = source.video_asset().map(|p| p.to_path_buf());
-    if let Some(r) = &rec {
-        viz::setup_run(r, &plan).map_err(runtime)?;
-        if let Some(p) = &video_asset {
-            viz::video_asset(r, p).map_err(runtime)?;
+    let jsonl = match &a.jsonl {
+        Some(p) if p.as_os_str() == "-" => Some(JsonlSink::spawn(Box::new(std::io::stdout()), true)),
+        Some(p) => {
+            let f = std::fs::File::create(p).map_err(|e| bad(anyhow::anyhow!("{}: {e}", p.display())))?;
+            Some(JsonlSink::spawn(Box::new(f), false))
         }
-    }
-    let mut next_image_time = f64::NEG_INFINITY;
-    let mut tracks = viz::CornerTracks::new((2.0 * a.fps.max(1.0)).round() as usize);
-    let mut out: Option<Box<dyn Write>> = match &a.jsonl {
-        Some(p) if p.as_os_str() == "-" => Some(Box::new(std::io::stdout())),
-        Some(p) => Some(Box::new(std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| bad(anyhow::anyhow!("{}: {e}", p.display())))?))),
         None => None,
     };
+    let sink = if let Some(p) = &a.save { Some(viz::Sink::Save(p.clone())) } else if let Some(u) = &a.connect { Some(viz::Sink::Connect(u.clone())) } else if a.spawn { Some(viz::Sink::Spawn) } else { None };
+    let viz = match &sink {
+        Some(s) => {
+            let rec = viz::open(s, false).map_err(runtime)?;
+            viz::setup_run(&rec, &plan).map_err(runtime)?;
+            let video = input.video_asset().map(|p| p.to_path_buf());
+            if let Some(p) = &video {
+                viz::video_asset(&rec, p).map_err(runtime)?;
+            }
+            let recycle = Some(input.recycler());
+            let logger = viz::RunLogger::new(rec, video.is_some(), (2.0 * a.fps.max(1.0)).round() as usize);
+            Some(VizSink::spawn(Box::new(logger), recycle))
+        }
+        None => None,
+    };
+    let outputs = Outputs { jsonl, viz, image_fps: a.image_fps, max_backlog: 8 };
     let stop = Arc::new(AtomicBool::new(false));
     {
         let s = stop.clone();
         let _ = ctrlc::set_handler(move || s.store(true, Ordering::SeqCst));
     }
-    let mut runner = Runner::new(plan, settings);
-    let (mut frames, mut lost) = (0u64, 0u64);
-    let (mut measured, mut true_errors) = (ErrorRms::default(), ErrorRms::default());
-    let mut last: Option<vservo::run::FrameRecord> = None;
-    let progress = cli::progress(source.len_hint());
-    while !stop.load(Ordering::SeqCst) {
-        let fr = match source.next_frame() {
-            Ok(Some(f)) => f,
-            Ok(None) => break,
-            Err(e) => return Err(runtime(e)),
-        };
-        if fr.time_secs > duration + 1e-9 {
-            break;
+    let truth = a.synthetic.then_some(scenario);
+    let mut pipeline = Pipeline { tracker, runner: Runner::new(plan, settings), scenario: truth, duration_secs: duration };
+    let progress = cli::progress(input.len_hint());
+    let sum = pipeline.run(input, outputs, &stop, |_| {
+        if let Some(p) = &progress {
+            p.inc(1);
         }
-        let detection = match &fr.sensor {
-            // Detected on the larger rendering: corners back into the camera's pixels.
-            Some((big, m)) => det.detect(big).map_err(runtime)?.shifted_back(*m as f64, *m as f64),
-            None => det.detect(&fr.image).map_err(runtime)?,
-        };
-        let (mut record, cmd) = runner.step(fr.index, fr.time_secs, &detection);
-        if let Some(pose) = source.truth() {
-            record.truth = scenario.tracking_truth(&pose, fr.time_secs);
-            if let Some(tr) = &record.truth {
-                true_errors.add(&tr.e_v, &tr.e_omega);
-            }
-        }
-        source.feedback(&cmd);
-        frames += 1;
-        if record.status != "tracking" { lost += 1; }
-        if let (Some(ev), Some(ew)) = (record.e_v, record.e_omega) {
-            measured.add(&ev, &ew);
-        }
-        if let Some(r) = &rec {
-            let pixels = if video_asset.is_some() {
-                viz::Pixels::VideoFrame { time_secs: fr.time_secs }
-            } else if a.image_fps > 0.0 && fr.time_secs >= next_image_time - 1e-9 {
-                next_image_time = fr.time_secs.max(next_image_time) + 1.0 / a.image_fps;
-                viz::Pixels::Encoded(vservo::source::encode_jpeg(&fr.image, 90).map_err(runtime)?)
-            } else {
-                viz::Pixels::Skip
-            };
-            viz::log_frame(r, pixels, &record).map_err(runtime)?;
-            tracks.log(r, record.corners.as_deref()).map_err(runtime)?;
-        }
-        if let Some(o) = &mut out {
-            serde_json::to_writer(&mut *o, &record).map_err(runtime)?;
-            o.write_all(b"\n").map_err(runtime)?;
-        }
-        if let Some(p) = &progress { p.inc(1); }
-        last = Some(record);
+    });
+    if let Some(p) = progress {
+        p.finish_and_clear();
     }
-    if let Some(p) = progress { p.finish_and_clear(); }
-    if let Some(o) = &mut out { o.flush().map_err(runtime)?; }
-    drop(rec);
-    let secs = start.elapsed().as_secs_f64();
-    let (fe_px, fe_w) = last.as_ref().and_then(|l| Some((l.e_v?.xy().norm(), l.e_omega?.norm()))).unwrap_or((f64::NAN, f64::NAN));
-    let truth = if true_errors.n > 0 {
-        let (ft_px, ft_w) = last.as_ref().and_then(|l| l.truth.as_ref()).map(|t| (t.e_v.xy().norm(), t.e_omega.norm())).unwrap_or((f64::NAN, f64::NAN));
-        let (r_px, r_w) = true_errors.rms();
-        format!("; truth: final |e_v(u,v)| = {ft_px:.3} px, |e_ω| = {:.3}°, RMS {r_px:.3} px, {r_w:.3}°", ft_w.to_degrees())
-    } else {
-        String::new()
-    };
-    let (rms_px, rms_w) = measured.rms();
-    eprintln!(
-        "vsrun: {frames} frames, {lost} lost{}; final |e_v(u,v)| = {fe_px:.3} px, |e_ω| = {:.3}°; RMS |e_v(u,v)| = {rms_px:.3} px, RMS |e_ω| = {rms_w:.3}°{truth}; {:.1} frames/s",
-        if stop.load(Ordering::SeqCst) { " (interrupted)" } else { "" },
-        fe_w.to_degrees(), frames as f64 / secs
-    );
+    let sum = sum.map_err(runtime)?;
+    for e in &sum.sink_errors {
+        eprintln!("vsrun: warning: {e}");
+    }
+    eprintln!("vsrun: {}", summary_line(&sum));
+    if a.profile {
+        eprintln!("{}", profile_text(&sum));
+    }
+    if let Some(p) = &a.stats {
+        std::fs::write(p, serde_json::to_string_pretty(&stats_json(&sum)).map_err(runtime)?).map_err(|e| runtime(anyhow::anyhow!("{}: {e}", p.display())))?;
+    }
     Ok(())
+}
+
+fn stats_json(s: &Summary) -> serde_json::Value {
+    let q = |v: &[f32]| serde_json::json!({"p50_us": percentile(v, 0.5), "p99_us": percentile(v, 0.99), "max_us": percentile(v, 1.0), "frames": v.len()});
+    let p = &s.profile;
+    let st = |x: &vservo::pipeline::Stage| serde_json::json!({"mean_us": x.mean_us(), "count": x.count});
+    serde_json::json!({
+        "frames": s.frames, "lost": s.lost, "dropped": s.dropped, "found_by_window": s.found_by_window, "found_full": s.found_full,
+        "frames_per_sec": s.frames_per_sec(), "wall_secs": s.wall.as_secs_f64(), "interrupted": s.interrupted,
+        "latency_window": q(&s.latency_window_us), "latency_full": q(&s.latency_full_us), "latency_written": q(&s.latency_written_us),
+        "profile": {"decode": st(&p.decode), "wait": st(&p.wait), "render": st(&p.render), "detect_window": st(&p.detect_window), "detect_full": st(&p.detect_full),
+                    "control": st(&p.control), "handoff": st(&p.handoff), "jsonl": st(&p.jsonl), "viz": st(&p.viz)},
+    })
+}
+
+fn ms(us: Option<f64>) -> String {
+    us.map(|u| format!("{:.3}", u / 1000.0)).unwrap_or_else(|| "–".into())
+}
+
+/// The one-line summary: frames, errors (measured and true), speed, latency.
+fn summary_line(s: &Summary) -> String {
+    let mut out = format!("{} frames, {} lost{}", s.frames, s.lost, if s.interrupted { " (interrupted)" } else { "" });
+    if s.dropped > 0 {
+        out += &format!(", {} dropped (live: newer frame first)", s.dropped);
+    }
+    match (s.last_tracked, s.measured.rms()) {
+        (Some((frame, px, w)), Some((rms_px, rms_w))) => {
+            out += &format!("; final |e_v(u,v)| = {px:.3} px, |e_ω| = {:.3}° (frame {frame}); RMS |e_v(u,v)| = {rms_px:.3} px, RMS |e_ω| = {rms_w:.3}°", w.to_degrees());
+        }
+        _ => out += "; no frame tracked (no error to report)",
+    }
+    if let (Some((px, w)), Some((r_px, r_w))) = (s.last_truth, s.truth.rms()) {
+        out += &format!("; truth: final |e_v(u,v)| = {px:.3} px, |e_ω| = {:.3}°, RMS {r_px:.3} px, {r_w:.3}°", w.to_degrees());
+    }
+    out += &format!("; {:.1} frames/s; tag found in the window in {} of {} frames", s.frames_per_sec(), s.found_by_window, s.frames);
+    out += &format!("; decoded→command p50/p99 {}/{} ms (window)", ms(percentile(&s.latency_window_us, 0.5)), ms(percentile(&s.latency_window_us, 0.99)));
+    if !s.latency_full_us.is_empty() {
+        out += &format!(", {}/{} ms (full frame)", ms(percentile(&s.latency_full_us, 0.5)), ms(percentile(&s.latency_full_us, 0.99)));
+    }
+    out
+}
+
+/// Mean cost per frame of each stage, and the latencies.
+fn profile_text(s: &Summary) -> String {
+    let p = &s.profile;
+    let line = |name: &str, st: &vservo::pipeline::Stage| format!("  {name:<34} {:>9.1} µs × {}\n", st.mean_us(), st.count);
+    let mut out = String::from("vsrun: profile (mean per call × calls)\n");
+    out += &line("decode + gray (decoder thread)", &p.decode);
+    out += &line("wait for a frame", &p.wait);
+    out += &line("render (synthetic)", &p.render);
+    out += &line("detect, window", &p.detect_window);
+    out += &line("detect, full frame", &p.detect_full);
+    out += &line("measure + control (+ plant)", &p.control);
+    out += &line("hand-off to the sinks", &p.handoff);
+    out += &line("JSON lines (writer thread)", &p.jsonl);
+    out += &line("Rerun (logger thread)", &p.viz);
+    let q = |v: &[f32]| format!("p50 {} ms, p99 {} ms, max {} ms ({} frames)", ms(percentile(v, 0.5)), ms(percentile(v, 0.99)), ms(percentile(v, 1.0)), v.len());
+    out += &format!("  decoded → command, window:     {}\n", q(&s.latency_window_us));
+    out += &format!("  decoded → command, full frame: {}\n", q(&s.latency_full_us));
+    out += &format!("  decoded → JSON line written:   {}", q(&s.latency_written_us));
+    out
 }
 
 fn main() {

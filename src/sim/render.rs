@@ -32,6 +32,38 @@ pub enum Background {
     /// A smooth, low-contrast procedural texture (fixed to the image for a fixed camera,
     /// fixed to the target plane for camera-in-hand).
     Texture,
+    /// Clutter fixed to the image, as a real scene has behind a tag: hundreds of sharp-edged
+    /// rectangles, frames and bars of every gray level (from this seed), which give the
+    /// detector's segmentation as much to do as a photograph does.
+    Clutter(u64),
+}
+
+/// The clutter background of `w × h` pixels (see [`Background::Clutter`]).
+pub fn clutter(w: u32, h: u32, seed: u64) -> Vec<f32> {
+    let (wi, hi) = (w as i64, h as i64);
+    let mut img = vec![128f32; (w as usize) * (h as usize)];
+    let mut rng = Rng::new(seed);
+    let n = 150 + (w as u64 * h as u64 / 1500) as usize;
+    let big = (w.min(h) as f64 / 5.0).max(8.0);
+    for k in 0..n {
+        let rw = rng.range(3.0, big) as i64;
+        let rh = rng.range(3.0, big) as i64;
+        let x0 = rng.range(-(rw as f64), w as f64) as i64;
+        let y0 = rng.range(-(rh as f64), h as f64) as i64;
+        let level = rng.range(10.0, 245.0) as f32;
+        // Every third shape is a frame (a dark or bright outline: quad-like to the detector).
+        let frame = k % 3 == 0;
+        let thick = rng.range(1.0, 4.0) as i64;
+        for y in y0.max(0)..(y0 + rh).min(hi) {
+            for x in x0.max(0)..(x0 + rw).min(wi) {
+                let edge = x - x0 < thick || y - y0 < thick || x0 + rw - 1 - x < thick || y0 + rh - 1 - y < thick;
+                if !frame || edge {
+                    img[y as usize * w as usize + x as usize] = level;
+                }
+            }
+        }
+    }
+    img
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -67,6 +99,10 @@ pub struct Renderer {
     rng: Rng,
     /// The image-fixed texture background, computed on the first render.
     background_cache: Option<Vec<f32>>,
+    /// The image-fixed background as pixels, for renders that draw only the tag's box.
+    background_pixels: Option<Vec<u8>>,
+    /// Per-pixel values before rounding, reused from frame to frame.
+    scratch: Vec<f32>,
 }
 
 fn texture(x: f64, y: f64) -> f64 {
@@ -77,7 +113,7 @@ fn texture(x: f64, y: f64) -> f64 {
 impl Renderer {
     pub fn new(camera: Intrinsics, bitmap: TagBitmap, tag_size_m: f64, settings: RenderSettings) -> Self {
         let rng = Rng::new(settings.seed);
-        Self { camera, bitmap, tag_size_m, settings, rng, background_cache: None }
+        Self { camera, bitmap, tag_size_m, settings, rng, background_cache: None, background_pixels: None, scratch: Vec::new() }
     }
 
     /// Cell edge in metres.
@@ -87,8 +123,26 @@ impl Renderer {
 
     /// Renders the tag at `cam_from_target` (m̄ = R s + x, (3)).
     pub fn render(&mut self, cam_from_target: &Isometry3<f64>) -> GrayImage {
+        let mut img = GrayImage::new(0, 0, 0);
+        self.render_into(cam_from_target, &mut img);
+        img
+    }
+
+    /// Whether a frame can be drawn as the cached background plus the tag's box: the
+    /// background is fixed to the image, and no blur or pixel noise touches the rest.
+    pub fn draws_box_only(&self) -> bool {
+        let s = &self.settings;
+        s.blur_sigma_px == 0.0 && s.noise_sigma == 0.0 && !(s.background_on_plane && s.background == Background::Texture)
+    }
+
+    /// Renders into `img`, reusing its buffer. When [`Self::draws_box_only`], only the
+    /// tag's bounding box is rendered onto a copy of the cached background (the same
+    /// pixels as a full render).
+    pub fn render_into(&mut self, cam_from_target: &Isometry3<f64>, img: &mut GrayImage) {
         let (w, h) = (self.camera.width_px, self.camera.height_px);
-        let mut out = vec![0f32; w as usize * h as usize];
+        let box_only = self.draws_box_only();
+        let mut out = std::mem::take(&mut self.scratch);
+        out.resize(w as usize * h as usize, 0.0);
         let r = cam_from_target.rotation.to_rotation_matrix();
         let t = cam_from_target.translation.vector;
         // Plane → pixel homography: p ∝ A [r1 r2 t] (X, Y, 1).
@@ -124,9 +178,23 @@ impl Renderer {
 
         let bg_plain = match self.settings.background {
             Background::Plain(v) => Some(v as f64),
-            Background::Texture => None,
+            Background::Texture | Background::Clutter(_) => None,
         };
-        let on_plane = self.settings.background_on_plane;
+        // Clutter is fixed to the image whatever the configuration.
+        let clutter_seed = match self.settings.background {
+            Background::Clutter(seed) => Some(seed),
+            _ => None,
+        };
+        let on_plane = self.settings.background_on_plane && clutter_seed.is_none();
+        // The image-fixed background is the same every frame: computed once.
+        let fixed_texture = bg_plain.is_none() && !on_plane;
+        if fixed_texture && self.background_cache.as_ref().map(|b| b.len()) != Some(out.len()) {
+            self.background_cache = Some(match clutter_seed {
+                Some(seed) => clutter(w, h, seed),
+                None => (0..h).flat_map(|r| (0..w).map(move |c| texture(c as f64, r as f64) as f32)).collect(),
+            });
+        }
+        let clutter_cache = if clutter_seed.is_some() { self.background_cache.as_deref() } else { None };
         let n_cells = self.bitmap.total_width as i64;
         // Which part of the target a sample at pixel coordinates (u, v) sees: a bitmap cell
         // (≥ 0), the quiet zone (−1) or beyond it / off the plane (−2), and the plane point.
@@ -156,6 +224,11 @@ impl Renderer {
             match bg_plain {
                 Some(g) => g,
                 None if on_plane && x.is_finite() => texture(x / cell * 6.0, y / cell * 6.0),
+                // Clutter: the nearest pixel of the cached image.
+                None if clutter_seed.is_some() => match &clutter_cache {
+                    Some(b) => b[(v.round().clamp(0.0, h as f64 - 1.0) as usize) * w as usize + u.round().clamp(0.0, w as f64 - 1.0) as usize] as f64,
+                    None => 128.0,
+                },
                 None => texture(u, v),
             }
         };
@@ -164,13 +237,13 @@ impl Renderer {
             let (id, x, y) = region(u, v);
             if id >= -1 { level(id) } else { background(u, v, x, y) }
         };
-        // Outside the tag's box: one sample per pixel (the background is smooth); the
-        // image-fixed texture is the same every frame and computed once.
-        let fixed_texture = bg_plain.is_none() && !on_plane;
-        if fixed_texture && self.background_cache.as_ref().map(|b| b.len()) != Some(out.len()) {
-            self.background_cache = Some((0..h).flat_map(|r| (0..w).map(move |c| texture(c as f64, r as f64) as f32)).collect());
+        if box_only && self.background_pixels.as_ref().map(|b| b.len()) != Some(out.len()) {
+            self.background_pixels = Some(match (&self.background_cache, bg_plain) {
+                (Some(b), None) => b.iter().map(|&v| v.round().clamp(0.0, 255.0) as u8).collect(),
+                _ => vec![bg_plain.unwrap_or(0.0).round().clamp(0.0, 255.0) as u8; out.len()],
+            });
         }
-        for row in 0..h {
+        for row in (0..h).filter(|_| !box_only) {
             for col in 0..w {
                 if row >= r0 && row < r1 && col >= c0 && col < c1 {
                     continue;
@@ -231,15 +304,27 @@ impl Renderer {
         if self.settings.blur_sigma_px > 0.0 {
             gaussian_blur(&mut out, w as usize, h as usize, self.settings.blur_sigma_px);
         }
-        let noise = self.settings.noise_sigma;
-        let pixels = out
-            .iter()
-            .map(|&v| {
+        img.width = w;
+        img.height = h;
+        if box_only {
+            let bg = self.background_pixels.as_deref().unwrap_or(&[]);
+            img.pixels.clear();
+            img.pixels.extend_from_slice(bg);
+            for row in r0..r1 {
+                let a = row as usize * w as usize;
+                for i in a + c0 as usize..a + c1 as usize {
+                    img.pixels[i] = out[i].round().clamp(0.0, 255.0) as u8;
+                }
+            }
+        } else {
+            let noise = self.settings.noise_sigma;
+            img.pixels.clear();
+            img.pixels.extend(out.iter().map(|&v| {
                 let v = if noise > 0.0 { v as f64 + noise * self.rng.normal() } else { v as f64 };
                 v.round().clamp(0.0, 255.0) as u8
-            })
-            .collect();
-        GrayImage { width: w, height: h, pixels }
+            }));
+        }
+        self.scratch = out;
     }
 }
 

@@ -1,0 +1,71 @@
+#!/usr/bin/env bash
+# Speed of vsrun against decoding alone, on the same frames, in one run:
+#   1. renders benchmark clips with vservo's own renderer (vsbench clip; H.264 MP4, 20 s at
+#      30 fps, the tag on the bundled dataset's current path): 512² plain and cluttered,
+#      1280×720 and 1920×1080 cluttered — cached in $VSERVO_CACHE/bench;
+#   2. per clip: frames/s of decoding only (vsbench decode: an OpenCV read loop in Rust), of
+#      vsrun with no outputs and of vsrun with JSON lines + .rrd, their ratios to decoding,
+#      and vsrun's p50/p99 latency from frame decoded to command (tracking frames and
+#      full-frame frames apart), best of REPEAT runs (default 3) for each figure.
+# Speed only: the plan is the bundled paper plan whatever the clip's camera.
+# Usage: bash scripts/bench.sh [REPEAT]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+. scripts/setup.sh
+REPEAT="${1:-3}"
+cargo build --release --locked --bins >&2
+B="$CARGO_TARGET_DIR/release"
+C="$VSERVO_CACHE/bench"
+mkdir -p "$C"
+"$B/vsplan" fit datasets/paper/desired -o "$C/plan.json" 2>/dev/null
+
+CLIPS=("512x512 plain" "512x512 clutter" "1280x720 clutter" "1920x1080 clutter")
+for spec in "${CLIPS[@]}"; do
+  set -- $spec
+  f="$C/$1-$2.mp4"
+  [ -s "$f" ] || "$B/vsbench" clip "$f" --size "$1" --scene "$2" --seconds 20 --fps 30
+done
+
+T="$(mktemp -d)"
+trap 'rm -rf "$T"' EXIT
+for spec in "${CLIPS[@]}"; do
+  set -- $spec
+  f="$C/$1-$2.mp4"
+  for r in $(seq "$REPEAT"); do
+    "$B/vsbench" decode "$f" > "$T/$1-$2.decode.$r.json"
+    "$B/vsrun" --plan "$C/plan.json" --video "$f" --stats "$T/$1-$2.bare.$r.json" 2>/dev/null
+    "$B/vsrun" --plan "$C/plan.json" --video "$f" --jsonl "$T/cmd.jsonl" --save "$T/run.rrd" --stats "$T/$1-$2.full.$r.json" 2>/dev/null
+  done
+done
+
+python3 - "$T" "$REPEAT" "${CLIPS[@]}" <<'PY'
+import json, sys, os, platform
+d, rep, clips = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
+load = lambda n: json.load(open(os.path.join(d, n)))
+ms = lambda us: "–" if us is None else f"{us / 1000:.2f}"
+cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
+print(f"machine: {os.cpu_count()} cores, {cpu}; best of {rep} runs per figure; 600 frames per clip")
+print("| clip | decode only | vsrun, no outputs | vsrun, JSONL + .rrd | ratio (no outputs / with outputs) | tag found in window | p50 / p99 decoded→command, window (ms) | p50 / p99, full frame (ms) |")
+print("|---|---|---|---|---|---|---|---|")
+for c in clips:
+    size, scene = c.split()
+    k = f"{size}-{scene}"
+    dec = max(load(f"{k}.decode.{r}.json")["frames_per_sec"] for r in range(1, rep + 1))
+    bare = [load(f"{k}.bare.{r}.json") for r in range(1, rep + 1)]
+    full = [load(f"{k}.full.{r}.json") for r in range(1, rep + 1)]
+    fb = max(x["frames_per_sec"] for x in bare)
+    ff = max(x["frames_per_sec"] for x in full)
+    best = max(full, key=lambda x: x["frames_per_sec"])
+    lw = min((x["latency_window"]["p99_us"] or 1e18, x) for x in full)[1]["latency_window"]
+    lf = best["latency_full"]
+    print(f"| {size.replace('x', '×')} {scene} | {dec:.0f} fps | {fb:.0f} fps | {ff:.0f} fps | {fb / dec:.2f}× / {ff / dec:.2f}× | {best['found_by_window']} / {best['frames']} "
+          f"| {ms(lw['p50_us'])} / {ms(lw['p99_us'])} | {ms(lf['p50_us'])} / {ms(lf['p99_us'])} ({lf['frames']} frames) |")
+print()
+print("per-frame cost of each stage, µs (vsrun with JSONL + .rrd, best run):")
+for c in clips:
+    size, scene = c.split()
+    k = f"{size}-{scene}"
+    best = max((load(f"{k}.full.{r}.json") for r in range(1, rep + 1)), key=lambda x: x["frames_per_sec"])
+    p = best["profile"]
+    print(f"  {size} {scene}: " + ", ".join(f"{n} {p[n]['mean_us']:.0f}" for n in ["decode", "wait", "detect_window", "detect_full", "control", "handoff", "jsonl", "viz"]))
+PY
