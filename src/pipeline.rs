@@ -288,6 +288,7 @@ impl VizSink {
         let handle = std::thread::Builder::new()
             .name("vservo-viz".into())
             .spawn(move || {
+                lower_priority(10);
                 let mut rep = SinkReport::default();
                 for mut f in rx {
                     q.fetch_sub(1, Ordering::Relaxed);
@@ -327,6 +328,21 @@ impl VizSink {
         drop(self.tx);
         self.handle.join().unwrap_or_default()
     }
+}
+
+/// Lowers the calling thread's scheduling priority by `nice` (Linux threads each have
+/// their own): on a machine with fewer cores than busy threads the logger then yields to
+/// the decoder and the command's path instead of preempting them when woken. Best effort.
+fn lower_priority(nice: i32) {
+    #[cfg(target_os = "linux")]
+    // SAFETY: plain syscalls on the calling thread's own id.
+    unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        let now = libc::getpriority(libc::PRIO_PROCESS, tid);
+        libc::setpriority(libc::PRIO_PROCESS, tid, now + nice);
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = nice;
 }
 
 /// The sinks of a run.

@@ -78,6 +78,15 @@ pub trait FrameSource {
     fn recycle(&mut self, _image: GrayImage) {}
 }
 
+/// Keeps a returned frame buffer for reuse: enough for the frames in flight (the queue of
+/// two, the one being processed, one being logged), so that steady-state decoding neither
+/// allocates nor frees (large buffers are mapped and unmapped by the allocator each time).
+fn keep_spare(spare: &mut Vec<GrayImage>, image: GrayImage) {
+    if spare.len() < 6 {
+        spare.push(image);
+    }
+}
+
 pub const IMAGE_EXTENSIONS: [&str; 9] = ["png", "jpg", "jpeg", "pgm", "ppm", "pnm", "bmp", "tif", "tiff"];
 
 /// Is this an image file by its extension?
@@ -351,7 +360,7 @@ pub struct VideoFile {
     rerun_playable: bool,
     /// The decoder's output (BGR), reused.
     decoded: Mat,
-    spare: Option<GrayImage>,
+    spare: Vec<GrayImage>,
 }
 
 /// FourCCs of the codecs Rerun's video asset plays (in an MP4 container).
@@ -377,7 +386,7 @@ impl VideoFile {
         let fourcc = fourcc_text(cap.get(videoio::CAP_PROP_FOURCC).unwrap_or(0.0));
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
         let rerun_playable = ["mp4", "m4v", "mov"].contains(&ext.as_str()) && RERUN_CODECS.contains(&fourcc.as_str());
-        Ok(Self { path: path.to_path_buf(), cap, index: 0, fps, frames: (n > 0.0).then_some(n as u64), last_time: f64::NEG_INFINITY, rerun_playable, decoded: Mat::default(), spare: None })
+        Ok(Self { path: path.to_path_buf(), cap, index: 0, fps, frames: (n > 0.0).then_some(n as u64), last_time: f64::NEG_INFINITY, rerun_playable, decoded: Mat::default(), spare: Vec::new() })
     }
 
     /// The container's nominal frame rate (0 if unknown).
@@ -401,14 +410,14 @@ impl FrameSource for VideoFile {
             }
         }
         self.last_time = t;
-        let mut img = self.spare.take().unwrap_or_else(|| GrayImage::new(0, 0, 0));
+        let mut img = self.spare.pop().unwrap_or_else(|| GrayImage::new(0, 0, 0));
         gray_into(&self.decoded, &mut img)?;
         let k = self.index;
         self.index += 1;
         Ok(Some(Frame { index: k, time_secs: t, image: img, label: String::new(), sensor: None, decoded_at: std::time::Instant::now() }))
     }
     fn recycle(&mut self, image: GrayImage) {
-        self.spare = Some(image);
+        keep_spare(&mut self.spare, image);
     }
     fn len_hint(&self) -> Option<u64> {
         self.frames
@@ -428,7 +437,7 @@ pub struct LiveCamera {
     start: std::time::Instant,
     index: u64,
     decoded: Mat,
-    spare: Option<GrayImage>,
+    spare: Vec<GrayImage>,
 }
 
 impl LiveCamera {
@@ -442,7 +451,7 @@ impl LiveCamera {
         if !cap.is_opened().unwrap_or(false) {
             return Err(SourceError::CameraOpen(spec.to_string()));
         }
-        Ok(Self { name: spec.to_string(), cap, start: std::time::Instant::now(), index: 0, decoded: Mat::default(), spare: None })
+        Ok(Self { name: spec.to_string(), cap, start: std::time::Instant::now(), index: 0, decoded: Mat::default(), spare: Vec::new() })
     }
 }
 
@@ -454,12 +463,12 @@ impl FrameSource for LiveCamera {
         let t = self.start.elapsed().as_secs_f64();
         let k = self.index;
         self.index += 1;
-        let mut img = self.spare.take().unwrap_or_else(|| GrayImage::new(0, 0, 0));
+        let mut img = self.spare.pop().unwrap_or_else(|| GrayImage::new(0, 0, 0));
         gray_into(&self.decoded, &mut img)?;
         Ok(Some(Frame { index: k, time_secs: t, image: img, label: String::new(), sensor: None, decoded_at: std::time::Instant::now() }))
     }
     fn recycle(&mut self, image: GrayImage) {
-        self.spare = Some(image);
+        keep_spare(&mut self.spare, image);
     }
     fn describe(&self) -> String {
         format!("camera {}", self.name)
@@ -480,7 +489,7 @@ pub struct Synthetic {
     margin_px: u32,
     /// The camera's own image size.
     view: (u32, u32),
-    spare: Option<GrayImage>,
+    spare: Vec<GrayImage>,
     /// Frame buffers handed back from other threads (the logger).
     returned: (std::sync::mpsc::Sender<GrayImage>, std::sync::mpsc::Receiver<GrayImage>),
 }
@@ -493,7 +502,7 @@ impl Synthetic {
         let frames = (duration_secs * fps).round().max(0.0) as u64 + 1;
         let rendered_at = plant.cam_from_target;
         let view = (renderer.camera.width_px, renderer.camera.height_px);
-        Ok(Self { renderer, plant, fps, substeps: 10, frames, index: 0, rendered_at, margin_px: 0, view, spare: None, returned: std::sync::mpsc::channel() })
+        Ok(Self { renderer, plant, fps, substeps: 10, frames, index: 0, rendered_at, margin_px: 0, view, spare: Vec::new(), returned: std::sync::mpsc::channel() })
     }
 
     /// Where other threads hand frame buffers back (see [`FrameSource::recycle`]).
@@ -525,7 +534,7 @@ impl FrameSource for Synthetic {
         while let Ok(img) = self.returned.1.try_recv() {
             self.recycle(img);
         }
-        let mut img = self.spare.take().unwrap_or_else(|| GrayImage::new(0, 0, 0));
+        let mut img = self.spare.pop().unwrap_or_else(|| GrayImage::new(0, 0, 0));
         self.renderer.render_into(&self.rendered_at, &mut img);
         let (image, sensor) = match self.margin_px {
             0 => (img, None),
@@ -535,7 +544,7 @@ impl FrameSource for Synthetic {
     }
     fn recycle(&mut self, image: GrayImage) {
         if self.margin_px == 0 {
-            self.spare = Some(image);
+            keep_spare(&mut self.spare, image);
         }
     }
     fn len_hint(&self) -> Option<u64> {

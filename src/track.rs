@@ -49,7 +49,8 @@ pub struct TrackerConfig {
     /// Full frame when the predicted quad comes this close to the image border (pixels).
     pub border_px: f64,
     /// Decimate in the window so that the tag's side is at least this many pixels in the
-    /// decimated image (a 36h11 cell stays ≥ 8 px): large tags cost what small ones do.
+    /// decimated image (a tag36h11 cell ≥ 3.75 px there, as the library finds reliably): the
+    /// segmentation costs a quarter or less, and large tags cost what small ones do.
     pub decimated_side_px: f64,
     pub max_decimation: u32,
     /// Full frame when the window's decision margin falls below this fraction of its
@@ -69,7 +70,7 @@ impl Default for TrackerConfig {
             min_margin_px: 16.0,
             motion_allowance: 0.5,
             border_px: 3.0,
-            decimated_side_px: 80.0,
+            decimated_side_px: 30.0,
             max_decimation: 4,
             margin_drop: 0.5,
             max_gap_secs: 0.5,
