@@ -120,6 +120,9 @@ pub struct TagCorners {
     pub decision_margin: f32,
     /// Corners in pixels (vservo convention), `corners[i]` is the image of s_{i+1}.
     pub corners: [Point2<f64>; 4],
+    /// The corners were refined by the edge fits (else they are the library's).
+    #[serde(default)]
+    pub refined: bool,
 }
 
 /// Result of looking for the configured tag in one frame.
@@ -284,7 +287,7 @@ impl TagDetector {
                 // bottom-left, bottom-right, top-right, top-left of the printed tag. s_1 is
                 // bottom-right. Window pixels → image pixels, pixel centres at integers.
                 let p = |k: usize| Point2::new(d.p[k][0] + dx, d.p[k][1] + dy);
-                out.push(TagCorners { id: d.id as u32, hamming: d.hamming as u32, decision_margin: d.decision_margin, corners: [p(1), p(2), p(3), p(0)] });
+                out.push(TagCorners { id: d.id as u32, hamming: d.hamming as u32, decision_margin: d.decision_margin, corners: [p(1), p(2), p(3), p(0)], refined: false });
             }
             sys::apriltag_detections_destroy(za);
             n
@@ -293,6 +296,7 @@ impl TagDetector {
             for t in out[first..].iter_mut().filter(|t| refine_only.is_none_or(|id| t.id == id)) {
                 if let Some(r) = crate::corners::refine_quad(img, &t.corners, &crate::corners::EdgeRefineConfig::default()) {
                     t.corners = r;
+                    t.refined = true;
                 }
             }
         }

@@ -6,7 +6,8 @@
 //! prediction (the window's pixels only, copied once into the detector's buffer; large tags
 //! decimated in it so the cost stays flat), maps the corners back and refines them at full
 //! resolution as a full-frame search does. It falls back to the full frame, on the same
-//! frame, when the window misses the tag, finds it twice, or its decision margin drops; it
+//! frame, when the window misses the tag, finds it twice, its corners do not refine, or its
+//! decision margin drops; it
 //! searches the full frame while the tag is near the image border, on the first frame and
 //! while the tag is lost — so a tag that appears or comes back is found in the first frame
 //! it is fully visible.
@@ -184,7 +185,11 @@ impl Tracker {
                 self.scratch.clear();
                 self.detector.detect_in(img, region, decimation, Some(want), &mut self.scratch)?;
                 let mut hits = self.scratch.iter().filter(|c| c.id == want);
+                let must_refine = self.detector.config.subpixel_edges;
                 let why = match (hits.next(), hits.next()) {
+                    // Decimated quads can be off by pixels; only corners that refined at full
+                    // resolution are taken from a window.
+                    (Some(tc), None) if must_refine && !tc.refined => "corners did not refine in the window",
                     (Some(tc), None) if tc.decision_margin >= self.config.margin_drop * self.margin_mean => {
                         let tc = tc.clone();
                         self.remember(t, &tc);
@@ -222,12 +227,13 @@ mod tests {
         let before = Seen { time_secs: 0.0, corners: square(200.0, 200.0, 60.0) };
         let last = Seen { time_secs: 0.1, corners: square(210.0, 200.0, 60.0) };
         let (r, d) = plan_window(Some(&last), Some(&before), 0.2, 512, 512, &cfg).unwrap();
-        assert_eq!(d, 1.0);
-        assert_eq!((r.x0 % 4, r.y0 % 4, r.width % 4, r.height % 4), (0, 0, 0, 0));
+        // A 60 px tag is searched at half resolution, the window on 8-pixel boundaries.
+        assert_eq!(d, 2.0);
+        assert_eq!((r.x0 % 8, r.y0 % 8, r.width % 8, r.height % 8), (0, 0, 0, 0));
         // Predicted at 220: the window holds [180 − pad, 250 + pad] horizontally.
         let pad = 18.0 + 0.5 * 10.0;
         assert!(r.x0 as f64 <= 180.0 - pad && (r.x0 + r.width) as f64 >= 250.0 + pad, "{r:?}");
-        assert!(r.x0 as f64 > 180.0 - pad - 4.0 && ((r.x0 + r.width) as f64) < 250.0 + pad + 4.0, "{r:?}");
+        assert!(r.x0 as f64 > 180.0 - pad - 8.0 && ((r.x0 + r.width) as f64) < 250.0 + pad + 8.0, "{r:?}");
         assert!(r.y0 as f64 <= 170.0 - pad && (r.y0 + r.height) as f64 >= 230.0 + pad);
     }
 

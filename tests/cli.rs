@@ -133,7 +133,11 @@ fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
         }
     }
     assert!(tracking >= 590, "tracked {tracking} of 601 frames");
+    // The tag is tracked in a window after the first frame's full-frame search.
+    let by_window = lines.iter().filter(|l| l.contains("\"found_by\":\"window\"")).count();
+    assert!(lines[0].contains("\"found_by\":\"full\"") && by_window >= 590, "{by_window} of 601 found in the window");
     let rows = rrd_rows(&rrd);
+    assert!(rows("/world/camera/image/window", "Boxes2D:half_sizes") >= by_window, "the window in the viewer");
     for e in ["/signals/e_v/u", "/signals/e_omega/x", "/command/v/x", "/command/omega/z", "/estimate/z1_star", "/estimate/s1/y"] {
         assert_eq!(rows(e, "Scalars:scalars"), tracking, "{e}: one row per tracked frame");
     }

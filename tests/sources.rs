@@ -122,3 +122,38 @@ fn videos_written_and_read_back() {
         assert_eq!(k, 10, "{ext}: frame count");
     }
 }
+
+/// The decoder thread: a file source delivers every frame in order through its queue of
+/// two; a live feed keeps only the newest frame, dropping (and counting) the ones a slow
+/// consumer did not take, never queueing them. Buffers handed back are reused.
+#[test]
+fn decoder_thread_queues_files_and_keeps_only_the_newest_live_frame() {
+    use vservo::pipeline::{Decoder, Feed};
+    let dir = tmpdir("decoder");
+    for k in 0..40 {
+        source::write_gray(&dir.join(format!("f{k:02}.png")), &frame(k % 10, 64, 48)).unwrap();
+    }
+    let mut d = Decoder::spawn(Box::new(ImageFolder::open(&dir, &Timing::Fps(30.0)).unwrap()), Feed::Queue);
+    let recycle = d.recycler();
+    let mut seen = vec![];
+    while let Some(f) = d.next() {
+        let f = f.unwrap();
+        seen.push(f.index);
+        recycle.send(f.image).unwrap();
+    }
+    assert_eq!(seen, (0..40).collect::<Vec<u64>>(), "a file source loses nothing");
+    assert_eq!(d.dropped(), 0);
+    d.finish();
+
+    let mut d = Decoder::spawn(Box::new(ImageFolder::open(&dir, &Timing::Fps(30.0)).unwrap()), Feed::Latest);
+    let mut seen = vec![];
+    while let Some(f) = d.next() {
+        seen.push(f.unwrap().index);
+        std::thread::sleep(std::time::Duration::from_millis(15));
+    }
+    let dropped = d.dropped();
+    d.finish();
+    assert!(seen.windows(2).all(|w| w[0] < w[1]), "newest first, in order: {seen:?}");
+    assert!(dropped > 0 && seen.len() < 40, "a slow consumer sees fewer frames: {} seen, {dropped} dropped", seen.len());
+    assert_eq!(seen.len() as u64 + dropped, 40, "every frame is either delivered or counted as dropped");
+}

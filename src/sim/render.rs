@@ -287,6 +287,9 @@ impl Renderer {
                     level(ids[0])
                 } else if uniform && bg_plain.is_some() {
                     bg_plain.unwrap_or(0.0)
+                } else if let (true, true, Some(b)) = (uniform, fixed_texture, &self.background_cache) {
+                    // Wholly background, fixed to the image: as outside the box, one value.
+                    b[row as usize * w as usize + col as usize] as f64
                 } else {
                     let mut acc = 0.0;
                     for j in 0..n {
