@@ -139,7 +139,7 @@ fn decoder_thread_queues_files_and_keeps_only_the_newest_live_frame() {
     while let Some(f) = d.next() {
         let f = f.unwrap();
         seen.push(f.index);
-        recycle.send(f.image).unwrap();
+        let _ = recycle.send(f.image); // (fails only once the decoder has ended)
     }
     assert_eq!(seen, (0..40).collect::<Vec<u64>>(), "a file source loses nothing");
     assert_eq!(d.dropped(), 0);
