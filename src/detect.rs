@@ -307,20 +307,17 @@ impl TagDetector {
     pub fn detect(&mut self, img: &GrayImage) -> Result<Detection, DetectError> {
         let mut all = Vec::new();
         self.detect_in(img, Region::full(img), self.config.decimation, Some(self.config.tag_id), &mut all)?;
-        Ok(self.select(all))
+        Ok(self.select(&all))
     }
 
-    /// The configured tag among accepted detections.
-    pub fn select(&self, mut all: Vec<TagCorners>) -> Detection {
+    /// The configured tag among accepted detections: found (a copy), not found, ambiguous.
+    pub fn select(&self, all: &[TagCorners]) -> Detection {
         let want = self.config.tag_id;
-        let hits = all.iter().filter(|t| t.id == want).count();
-        match hits {
-            0 => Detection::NotFound { others: all.len() },
-            1 => {
-                let i = all.iter().position(|t| t.id == want).unwrap_or(0);
-                Detection::Found(all.swap_remove(i))
-            }
-            n => Detection::Ambiguous { count: n },
+        let mut hits = all.iter().filter(|t| t.id == want);
+        match (hits.next(), hits.next()) {
+            (None, _) => Detection::NotFound { others: all.len() },
+            (Some(t), None) => Detection::Found(t.clone()),
+            (Some(_), Some(_)) => Detection::Ambiguous { count: 2 + hits.count() },
         }
     }
 }

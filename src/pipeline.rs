@@ -281,7 +281,8 @@ pub struct VizSink {
 }
 
 impl VizSink {
-    pub fn spawn(mut logger: Box<dyn FrameLogger>, recycle: Option<mpsc::Sender<GrayImage>>) -> Self {
+    /// Logs on its own thread; pixel buffers go back through `recycle` once logged.
+    pub fn spawn(mut logger: Box<dyn FrameLogger>, recycle: mpsc::Sender<GrayImage>) -> Self {
         let (tx, rx) = mpsc::channel::<VizFrame>();
         let queued = Arc::new(AtomicUsize::new(0));
         let q = queued.clone();
@@ -299,8 +300,8 @@ impl VizSink {
                         }
                         rep.busy.add(t0.elapsed());
                     }
-                    if let (Some(img), Some(r)) = (f.image.take(), &recycle) {
-                        let _ = r.send(img);
+                    if let Some(img) = f.image.take() {
+                        let _ = recycle.send(img);
                     }
                 }
                 if let Err(e) = logger.finish() {
@@ -396,6 +397,23 @@ pub struct Profile {
     pub viz: Stage,
 }
 
+impl Profile {
+    /// Every stage: its key (in `--stats`), what it is, its times.
+    pub fn stages(&self) -> [(&'static str, &'static str, &Stage); 9] {
+        [
+            ("decode", "decode + gray (decoder thread)", &self.decode),
+            ("wait", "wait for a frame", &self.wait),
+            ("render", "render (synthetic)", &self.render),
+            ("detect_window", "detect, window", &self.detect_window),
+            ("detect_full", "detect, full frame", &self.detect_full),
+            ("control", "measure + control (+ plant)", &self.control),
+            ("handoff", "hand-off to the sinks", &self.handoff),
+            ("jsonl", "JSON lines (writer thread)", &self.jsonl),
+            ("viz", "Rerun (logger thread)", &self.viz),
+        ]
+    }
+}
+
 /// What a run did.
 #[derive(Clone, Debug, Default)]
 pub struct Summary {
@@ -422,7 +440,6 @@ pub struct Summary {
     pub wall: Duration,
     pub profile: Profile,
     pub sink_errors: Vec<String>,
-    pub last_record: Option<Arc<FrameRecord>>,
 }
 
 /// The `p`-quantile (0..1) of `v`, None when empty.
@@ -454,13 +471,12 @@ pub struct Pipeline {
 impl Pipeline {
     /// Runs until the input ends, `duration_secs` passes or `stop` is set. `on_frame` is
     /// called after each frame's command was handed to the sinks (e.g. a progress bar).
-    pub fn run(&mut self, input: Input, mut outputs: Outputs, stop: &AtomicBool, mut on_frame: impl FnMut(&FrameRecord)) -> Result<Summary, anyhow::Error> {
+    pub fn run(&mut self, mut input: Input, mut outputs: Outputs, stop: &AtomicBool, mut on_frame: impl FnMut(&FrameRecord)) -> Result<Summary, anyhow::Error> {
         let start = Instant::now();
         let mut sum = Summary::default();
         let cap = input.len_hint().unwrap_or(1024).min(1 << 20) as usize;
         sum.latency_window_us.reserve(cap);
         let mut next_image_time = f64::NEG_INFINITY;
-        let mut input = input;
         // Frame buffers go back to the source from the command's path and the logger.
         let recycler = input.recycler();
         let mut failure: Option<anyhow::Error> = None;
@@ -512,10 +528,8 @@ impl Pipeline {
                 s.feedback(&command);
             }
             sum.profile.control.total += t2.elapsed();
-            hand_off(&mut sum, record, fr, &mut outputs, &mut next_image_time, &recycler);
-            if let Some(r) = &sum.last_record {
-                on_frame(r);
-            }
+            let record = hand_off(&mut sum, record, fr, &outputs, &mut next_image_time, &recycler);
+            on_frame(&record);
         }
         sum.interrupted = stop.load(Ordering::SeqCst);
         if let Input::Decoded(d) = input {
@@ -567,7 +581,7 @@ impl Pipeline {
 }
 
 /// The rest of a frame after its command: to the sinks, into the sums, buffers back.
-fn hand_off(sum: &mut Summary, record: FrameRecord, fr: Frame, outputs: &mut Outputs, next_image_time: &mut f64, recycler: &mpsc::Sender<GrayImage>) {
+fn hand_off(sum: &mut Summary, record: FrameRecord, fr: Frame, outputs: &Outputs, next_image_time: &mut f64, recycler: &mpsc::Sender<GrayImage>) -> Arc<FrameRecord> {
     let t3 = Instant::now();
     let record = Arc::new(record);
     if let Some(j) = &outputs.jsonl {
@@ -616,5 +630,5 @@ fn hand_off(sum: &mut Summary, record: FrameRecord, fr: Frame, outputs: &mut Out
         sum.truth.add(&t.e_v, &t.e_omega);
         sum.last_truth = Some((t.e_v.xy().norm(), t.e_omega.norm()));
     }
-    sum.last_record = Some(record);
+    record
 }

@@ -73,17 +73,26 @@ pub trait FrameSource {
         None
     }
     fn describe(&self) -> String;
-    /// Hands back a frame's pixel buffer for reuse (sources that decode into buffers keep
-    /// one spare, so that steady-state decoding allocates nothing).
+    /// Hands back a frame's pixel buffer for reuse (sources that decode or render into
+    /// buffers keep a few spare, so that steady-state decoding allocates nothing).
     fn recycle(&mut self, _image: GrayImage) {}
 }
 
-/// Keeps a returned frame buffer for reuse: enough for the frames in flight (the queue of
-/// two, the one being processed, one being logged), so that steady-state decoding neither
+/// Frame buffers handed back for reuse: enough for the frames in flight (the queue of two,
+/// the one being processed, one being logged), so that steady-state decoding neither
 /// allocates nor frees (large buffers are mapped and unmapped by the allocator each time).
-fn keep_spare(spare: &mut Vec<GrayImage>, image: GrayImage) {
-    if spare.len() < 6 {
-        spare.push(image);
+#[derive(Default)]
+struct FramePool(Vec<GrayImage>);
+
+impl FramePool {
+    /// A buffer to decode into (empty when none is spare).
+    fn take(&mut self) -> GrayImage {
+        self.0.pop().unwrap_or_else(|| GrayImage::new(0, 0, 0))
+    }
+    fn keep(&mut self, image: GrayImage) {
+        if self.0.len() < 6 {
+            self.0.push(image);
+        }
     }
 }
 
@@ -360,7 +369,7 @@ pub struct VideoFile {
     rerun_playable: bool,
     /// The decoder's output (BGR), reused.
     decoded: Mat,
-    spare: Vec<GrayImage>,
+    spare: FramePool,
 }
 
 /// FourCCs of the codecs Rerun's video asset plays (in an MP4 container).
@@ -386,7 +395,7 @@ impl VideoFile {
         let fourcc = fourcc_text(cap.get(videoio::CAP_PROP_FOURCC).unwrap_or(0.0));
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
         let rerun_playable = ["mp4", "m4v", "mov"].contains(&ext.as_str()) && RERUN_CODECS.contains(&fourcc.as_str());
-        Ok(Self { path: path.to_path_buf(), cap, index: 0, fps, frames: (n > 0.0).then_some(n as u64), last_time: f64::NEG_INFINITY, rerun_playable, decoded: Mat::default(), spare: Vec::new() })
+        Ok(Self { path: path.to_path_buf(), cap, index: 0, fps, frames: (n > 0.0).then_some(n as u64), last_time: f64::NEG_INFINITY, rerun_playable, decoded: Mat::default(), spare: FramePool::default() })
     }
 
     /// The container's nominal frame rate (0 if unknown).
@@ -410,14 +419,14 @@ impl FrameSource for VideoFile {
             }
         }
         self.last_time = t;
-        let mut img = self.spare.pop().unwrap_or_else(|| GrayImage::new(0, 0, 0));
+        let mut img = self.spare.take();
         gray_into(&self.decoded, &mut img)?;
         let k = self.index;
         self.index += 1;
         Ok(Some(Frame { index: k, time_secs: t, image: img, label: String::new(), sensor: None, decoded_at: std::time::Instant::now() }))
     }
     fn recycle(&mut self, image: GrayImage) {
-        keep_spare(&mut self.spare, image);
+        self.spare.keep(image);
     }
     fn len_hint(&self) -> Option<u64> {
         self.frames
@@ -437,7 +446,7 @@ pub struct LiveCamera {
     start: std::time::Instant,
     index: u64,
     decoded: Mat,
-    spare: Vec<GrayImage>,
+    spare: FramePool,
 }
 
 impl LiveCamera {
@@ -451,7 +460,7 @@ impl LiveCamera {
         if !cap.is_opened().unwrap_or(false) {
             return Err(SourceError::CameraOpen(spec.to_string()));
         }
-        Ok(Self { name: spec.to_string(), cap, start: std::time::Instant::now(), index: 0, decoded: Mat::default(), spare: Vec::new() })
+        Ok(Self { name: spec.to_string(), cap, start: std::time::Instant::now(), index: 0, decoded: Mat::default(), spare: FramePool::default() })
     }
 }
 
@@ -463,12 +472,12 @@ impl FrameSource for LiveCamera {
         let t = self.start.elapsed().as_secs_f64();
         let k = self.index;
         self.index += 1;
-        let mut img = self.spare.pop().unwrap_or_else(|| GrayImage::new(0, 0, 0));
+        let mut img = self.spare.take();
         gray_into(&self.decoded, &mut img)?;
         Ok(Some(Frame { index: k, time_secs: t, image: img, label: String::new(), sensor: None, decoded_at: std::time::Instant::now() }))
     }
     fn recycle(&mut self, image: GrayImage) {
-        keep_spare(&mut self.spare, image);
+        self.spare.keep(image);
     }
     fn describe(&self) -> String {
         format!("camera {}", self.name)
@@ -489,7 +498,7 @@ pub struct Synthetic {
     margin_px: u32,
     /// The camera's own image size.
     view: (u32, u32),
-    spare: Vec<GrayImage>,
+    spare: FramePool,
     /// Frame buffers handed back from other threads (the logger).
     returned: (std::sync::mpsc::Sender<GrayImage>, std::sync::mpsc::Receiver<GrayImage>),
 }
@@ -502,7 +511,7 @@ impl Synthetic {
         let frames = (duration_secs * fps).round().max(0.0) as u64 + 1;
         let rendered_at = plant.cam_from_target;
         let view = (renderer.camera.width_px, renderer.camera.height_px);
-        Ok(Self { renderer, plant, fps, substeps: 10, frames, index: 0, rendered_at, margin_px: 0, view, spare: Vec::new(), returned: std::sync::mpsc::channel() })
+        Ok(Self { renderer, plant, fps, substeps: 10, frames, index: 0, rendered_at, margin_px: 0, view, spare: FramePool::default(), returned: std::sync::mpsc::channel() })
     }
 
     /// Where other threads hand frame buffers back (see [`FrameSource::recycle`]).
@@ -534,7 +543,7 @@ impl FrameSource for Synthetic {
         while let Ok(img) = self.returned.1.try_recv() {
             self.recycle(img);
         }
-        let mut img = self.spare.pop().unwrap_or_else(|| GrayImage::new(0, 0, 0));
+        let mut img = self.spare.take();
         self.renderer.render_into(&self.rendered_at, &mut img);
         let (image, sensor) = match self.margin_px {
             0 => (img, None),
@@ -544,7 +553,7 @@ impl FrameSource for Synthetic {
     }
     fn recycle(&mut self, image: GrayImage) {
         if self.margin_px == 0 {
-            keep_spare(&mut self.spare, image);
+            self.spare.keep(image);
         }
     }
     fn len_hint(&self) -> Option<u64> {

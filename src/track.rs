@@ -184,20 +184,18 @@ impl Tracker {
             Ok((region, decimation)) => {
                 self.scratch.clear();
                 self.detector.detect_in(img, region, decimation, Some(want), &mut self.scratch)?;
-                let mut hits = self.scratch.iter().filter(|c| c.id == want);
                 let must_refine = self.detector.config.subpixel_edges;
-                let why = match (hits.next(), hits.next()) {
+                let why = match self.detector.select(&self.scratch) {
                     // Decimated quads can be off by pixels; only corners that refined at full
                     // resolution are taken from a window.
-                    (Some(tc), None) if must_refine && !tc.refined => "corners did not refine in the window",
-                    (Some(tc), None) if tc.decision_margin >= self.config.margin_drop * self.margin_mean => {
-                        let tc = tc.clone();
+                    Detection::Found(tc) if must_refine && !tc.refined => "corners did not refine in the window",
+                    Detection::Found(tc) if tc.decision_margin >= self.config.margin_drop * self.margin_mean => {
                         self.remember(t, &tc);
                         return Ok(Tracked { detection: Detection::Found(tc), found_by: FoundBy::Window, window: Some(region), decimation, fallback: None });
                     }
-                    (Some(_), None) => "decision margin dropped in the window",
-                    (None, _) => "not found in the window",
-                    (Some(_), Some(_)) => "id seen twice in the window",
+                    Detection::Found(_) => "decision margin dropped in the window",
+                    Detection::NotFound { .. } => "not found in the window",
+                    Detection::Ambiguous { .. } => "id seen twice in the window",
                 };
                 (Some(region), decimation, why)
             }

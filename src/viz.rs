@@ -281,16 +281,48 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord) -> anyh
     Ok(())
 }
 
+/// Series with values on the same rows (frames), buffered and sent as columns.
+struct SeriesGroup {
+    paths: &'static [&'static str],
+    frames: Vec<i64>,
+    times: Vec<f64>,
+    /// One column per path.
+    values: Vec<Vec<f64>>,
+}
+
+impl SeriesGroup {
+    fn new(paths: &'static [&'static str], rows: usize) -> Self {
+        Self { paths, frames: Vec::with_capacity(rows), times: Vec::with_capacity(rows), values: vec![Vec::with_capacity(rows); paths.len()] }
+    }
+
+    fn push(&mut self, frame: u64, time_secs: f64, values: &[f64]) {
+        self.frames.push(frame as i64);
+        self.times.push(time_secs);
+        for (col, &v) in self.values.iter_mut().zip(values) {
+            col.push(v);
+        }
+    }
+
+    fn send(&mut self, rec: &RecordingStream) -> anyhow::Result<()> {
+        if self.frames.is_empty() {
+            return Ok(());
+        }
+        let frames = rerun::TimeColumn::new_sequence("frame", self.frames.drain(..));
+        let times = rerun::TimeColumn::new_duration_secs("time", self.times.drain(..));
+        for (path, col) in self.paths.iter().zip(self.values.iter_mut()) {
+            rec.send_columns(*path, [frames.clone(), times.clone()], rerun::Scalars::new(col.drain(..)).columns_of_unit_batches()?)?;
+        }
+        Ok(())
+    }
+}
+
 /// The run's time series, sent as columns (`send_columns`, ~20× cheaper than a row per
-/// value) every `rows` frames and at the end.
+/// value) every `rows` frames and at the end: the measured signals, commands and estimates
+/// of tracked frames, and the truth of synthetic frames.
 pub struct SeriesBatch {
     rows: usize,
-    /// (frame, time) of tracked frames, then of frames with truth.
-    tracked: (Vec<i64>, Vec<f64>),
-    truth: (Vec<i64>, Vec<f64>),
-    /// Values per entity, in the order of [`Self::TRACKED`] / [`Self::TRUTH`].
-    tracked_values: Vec<Vec<f64>>,
-    truth_values: Vec<Vec<f64>>,
+    tracked: SeriesGroup,
+    truth: SeriesGroup,
 }
 
 impl SeriesBatch {
@@ -305,53 +337,25 @@ impl SeriesBatch {
 
     pub fn new(rows: usize) -> Self {
         let rows = rows.max(1);
-        Self {
-            rows,
-            tracked: (Vec::with_capacity(rows), Vec::with_capacity(rows)),
-            truth: (Vec::with_capacity(rows), Vec::with_capacity(rows)),
-            tracked_values: vec![Vec::with_capacity(rows); Self::TRACKED.len()],
-            truth_values: vec![Vec::with_capacity(rows); Self::TRUTH.len()],
-        }
+        Self { rows, tracked: SeriesGroup::new(&Self::TRACKED, rows), truth: SeriesGroup::new(&Self::TRUTH, rows) }
     }
 
     pub fn add(&mut self, rec: &RecordingStream, r: &FrameRecord) -> anyhow::Result<()> {
         if let (Some(ev), Some(ew)) = (r.e_v, r.e_omega) {
-            self.tracked.0.push(r.frame as i64);
-            self.tracked.1.push(r.time_secs);
-            let vals = [ev[0], ev[1], ev[2], ew[0], ew[1], ew[2], r.v[0], r.v[1], r.v[2], r.omega[0], r.omega[1], r.omega[2], r.s1_hat[0], r.s1_hat[1], r.s1_hat[2], r.z1_star_hat];
-            for (col, v) in self.tracked_values.iter_mut().zip(vals) {
-                col.push(v);
-            }
+            self.tracked.push(r.frame, r.time_secs, &[ev[0], ev[1], ev[2], ew[0], ew[1], ew[2], r.v[0], r.v[1], r.v[2], r.omega[0], r.omega[1], r.omega[2], r.s1_hat[0], r.s1_hat[1], r.s1_hat[2], r.z1_star_hat]);
         }
         if let Some(t) = &r.truth {
-            self.truth.0.push(r.frame as i64);
-            self.truth.1.push(r.time_secs);
-            let vals = [t.e_v[0], t.e_v[1], t.e_v[2], t.e_omega[0], t.e_omega[1], t.e_omega[2]];
-            for (col, v) in self.truth_values.iter_mut().zip(vals) {
-                col.push(v);
-            }
+            self.truth.push(r.frame, r.time_secs, &[t.e_v[0], t.e_v[1], t.e_v[2], t.e_omega[0], t.e_omega[1], t.e_omega[2]]);
         }
-        if self.tracked.0.len() >= self.rows || self.truth.0.len() >= self.rows {
+        if self.tracked.frames.len() >= self.rows || self.truth.frames.len() >= self.rows {
             self.flush(rec)?;
         }
         Ok(())
     }
 
-    fn send(rec: &RecordingStream, index: &mut (Vec<i64>, Vec<f64>), paths: &[&str], values: &mut [Vec<f64>]) -> anyhow::Result<()> {
-        if index.0.is_empty() {
-            return Ok(());
-        }
-        let frames = rerun::TimeColumn::new_sequence("frame", index.0.drain(..));
-        let times = rerun::TimeColumn::new_duration_secs("time", index.1.drain(..));
-        for (path, col) in paths.iter().zip(values.iter_mut()) {
-            rec.send_columns(*path, [frames.clone(), times.clone()], rerun::Scalars::new(col.drain(..)).columns_of_unit_batches()?)?;
-        }
-        Ok(())
-    }
-
     pub fn flush(&mut self, rec: &RecordingStream) -> anyhow::Result<()> {
-        Self::send(rec, &mut self.tracked, &Self::TRACKED, &mut self.tracked_values)?;
-        Self::send(rec, &mut self.truth, &Self::TRUTH, &mut self.truth_values)
+        self.tracked.send(rec)?;
+        self.truth.send(rec)
     }
 }
 

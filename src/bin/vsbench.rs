@@ -65,16 +65,16 @@ fn clip(out: PathBuf, size: &str, scene: Scene, seconds: f64, fps: f64) -> Resul
     if !(seconds > 0.0 && seconds.is_finite() && fps > 0.0 && fps.is_finite()) {
         return Err(bad(anyhow::anyhow!("--seconds and --fps must be positive")));
     }
+    // The paper's camera scaled to the frame height, then widened about its centre.
     let paper = Scenario::paper();
     let k = h as f64 / paper.camera.height_px as f64;
-    let mut camera = paper.camera;
-    camera.fu_px *= k;
-    camera.fv_px *= k;
-    camera.u0_px = (w as f64 - 1.0) / 2.0 + (paper.camera.u0_px - (paper.camera.width_px as f64 - 1.0) / 2.0) * k;
-    camera.v0_px = (h as f64 - 1.0) / 2.0 + (paper.camera.v0_px - (paper.camera.height_px as f64 - 1.0) / 2.0) * k;
+    let mut scenario = paper.scaled_camera(k);
+    let camera = &mut scenario.camera;
+    camera.u0_px += (w as f64 - camera.width_px as f64) / 2.0;
     camera.width_px = w;
     camera.height_px = h;
-    let spec = DatasetSpec { scenario: Scenario { camera, ..paper }, family: TagFamily::Tag36h11, tag_id: 0, tag_size_m: 0.2, fps, duration_secs: seconds, approach_secs: 2.0 };
+    let camera = *camera;
+    let spec = DatasetSpec { scenario, family: TagFamily::Tag36h11, tag_id: 0, tag_size_m: 0.2, fps, duration_secs: seconds, approach_secs: 2.0 };
     let background = match scene {
         Scene::Plain => Background::Plain(150),
         Scene::Clutter => Background::Clutter(7),

@@ -212,7 +212,7 @@ fn run(a: Args) -> Result<(), Failure> {
             if let Some(p) = &video {
                 viz::video_asset(&rec, p).map_err(runtime)?;
             }
-            let recycle = Some(input.recycler());
+            let recycle = input.recycler();
             let logger = viz::RunLogger::new(rec, video.is_some(), (2.0 * a.fps.max(1.0)).round() as usize);
             Some(VizSink::spawn(Box::new(logger), recycle))
         }
@@ -251,14 +251,13 @@ fn run(a: Args) -> Result<(), Failure> {
 
 fn stats_json(s: &Summary) -> serde_json::Value {
     let q = |v: &[f32]| serde_json::json!({"p50_us": percentile(v, 0.5), "p99_us": percentile(v, 0.99), "max_us": percentile(v, 1.0), "frames": v.len()});
-    let p = &s.profile;
-    let st = |x: &vservo::pipeline::Stage| serde_json::json!({"mean_us": x.mean_us(), "count": x.count});
+    let profile: serde_json::Map<String, serde_json::Value> =
+        s.profile.stages().into_iter().map(|(key, _, st)| (key.to_string(), serde_json::json!({"mean_us": st.mean_us(), "count": st.count}))).collect();
     serde_json::json!({
         "frames": s.frames, "lost": s.lost, "dropped": s.dropped, "found_by_window": s.found_by_window, "found_full": s.found_full,
         "frames_per_sec": s.frames_per_sec(), "wall_secs": s.wall.as_secs_f64(), "interrupted": s.interrupted,
         "latency_window": q(&s.latency_window_us), "latency_full": q(&s.latency_full_us), "latency_written": q(&s.latency_written_us),
-        "profile": {"decode": st(&p.decode), "wait": st(&p.wait), "render": st(&p.render), "detect_window": st(&p.detect_window), "detect_full": st(&p.detect_full),
-                    "control": st(&p.control), "handoff": st(&p.handoff), "jsonl": st(&p.jsonl), "viz": st(&p.viz)},
+        "profile": profile,
     })
 }
 
@@ -291,18 +290,10 @@ fn summary_line(s: &Summary) -> String {
 
 /// Mean cost per frame of each stage, and the latencies.
 fn profile_text(s: &Summary) -> String {
-    let p = &s.profile;
-    let line = |name: &str, st: &vservo::pipeline::Stage| format!("  {name:<34} {:>9.1} µs × {}\n", st.mean_us(), st.count);
     let mut out = String::from("vsrun: profile (mean per call × calls)\n");
-    out += &line("decode + gray (decoder thread)", &p.decode);
-    out += &line("wait for a frame", &p.wait);
-    out += &line("render (synthetic)", &p.render);
-    out += &line("detect, window", &p.detect_window);
-    out += &line("detect, full frame", &p.detect_full);
-    out += &line("measure + control (+ plant)", &p.control);
-    out += &line("hand-off to the sinks", &p.handoff);
-    out += &line("JSON lines (writer thread)", &p.jsonl);
-    out += &line("Rerun (logger thread)", &p.viz);
+    for (_, name, st) in s.profile.stages() {
+        out += &format!("  {name:<34} {:>9.1} µs × {}\n", st.mean_us(), st.count);
+    }
     let q = |v: &[f32]| format!("p50 {} ms, p99 {} ms, max {} ms ({} frames)", ms(percentile(v, 0.5)), ms(percentile(v, 0.99)), ms(percentile(v, 1.0)), v.len());
     out += &format!("  decoded → command, window:     {}\n", q(&s.latency_window_us));
     out += &format!("  decoded → command, full frame: {}\n", q(&s.latency_full_us));
