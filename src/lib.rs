@@ -26,6 +26,7 @@ pub mod signals;
 pub mod source;
 pub mod sim;
 pub mod spline;
+pub mod stop;
 pub mod target;
 pub mod track;
 pub mod viz;

@@ -104,7 +104,11 @@ impl Decoder {
                     let (item, last) = match next {
                         Ok(Some(f)) => (Ok(f), false),
                         Ok(None) => break,
-                        Err(e) => (Err(e), true),
+                        // One bad frame: the stream goes on.
+                        Err(e) => {
+                            let last = !e.is_bad_frame();
+                            (Err(e), last)
+                        }
                     };
                     if let Some(tx) = &tx_queue {
                         if tx.send(item).is_err() {
@@ -134,18 +138,32 @@ impl Decoder {
 
     /// The next frame (blocking), an error, or None at the end.
     pub fn next(&mut self) -> Option<Result<Frame, SourceError>> {
+        self.next_unless(&AtomicBool::new(false))
+    }
+
+    /// The next frame, an error, or None at the end or once `stop` is set (checked every
+    /// 50 ms while waiting: a stalled camera does not keep a stop waiting).
+    pub fn next_unless(&mut self, stop: &AtomicBool) -> Option<Result<Frame, SourceError>> {
+        const POLL: Duration = Duration::from_millis(50);
         match &self.channel {
-            Channel::Queue(rx) => rx.recv().ok(),
+            Channel::Queue(rx) => loop {
+                match rx.recv_timeout(POLL) {
+                    Ok(f) => return Some(f),
+                    Err(mpsc::RecvTimeoutError::Disconnected) => return None,
+                    Err(mpsc::RecvTimeoutError::Timeout) if stop.load(Ordering::SeqCst) => return None,
+                    Err(mpsc::RecvTimeoutError::Timeout) => {}
+                }
+            },
             Channel::Latest(s) => {
                 let mut g = s.0.lock().unwrap_or_else(|e| e.into_inner());
                 loop {
                     if let Some(f) = g.frame.take() {
                         return Some(f);
                     }
-                    if g.ended {
+                    if g.ended || stop.load(Ordering::SeqCst) {
                         return None;
                     }
-                    g = s.1.wait(g).unwrap_or_else(|e| e.into_inner());
+                    g = s.1.wait_timeout(g, POLL).unwrap_or_else(|e| e.into_inner()).0;
                 }
             }
         }
@@ -277,15 +295,28 @@ pub trait FrameLogger: Send {
 pub struct VizSink {
     tx: mpsc::Sender<VizFrame>,
     queued: Arc<AtomicUsize>,
+    logged: Arc<AtomicU64>,
+    /// Frames not handed over because the logger was `MAX_VIZ_QUEUE` frames behind.
+    refused: AtomicU64,
     handle: JoinHandle<SinkReport>,
+    /// How long `finish` waits for the recording's end (None: as long as it takes).
+    finish_within: Option<Duration>,
+    what: String,
 }
+
+/// Frames the logger may be behind before new ones are not logged (a viewer that stalls
+/// must not grow the process without bound).
+pub const MAX_VIZ_QUEUE: usize = 4096;
 
 impl VizSink {
     /// Logs on its own thread; pixel buffers go back through `recycle` once logged.
-    pub fn spawn(mut logger: Box<dyn FrameLogger>, recycle: mpsc::Sender<GrayImage>) -> Self {
+    /// `finish_within` bounds the wait for the end of the recording (a viewer over the
+    /// network that went away); `what` names the destination in warnings.
+    pub fn spawn(mut logger: Box<dyn FrameLogger>, recycle: mpsc::Sender<GrayImage>, finish_within: Option<Duration>, what: &str) -> Self {
         let (tx, rx) = mpsc::channel::<VizFrame>();
         let queued = Arc::new(AtomicUsize::new(0));
-        let q = queued.clone();
+        let logged = Arc::new(AtomicU64::new(0));
+        let (q, n) = (queued.clone(), logged.clone());
         let handle = std::thread::Builder::new()
             .name("vservo-viz".into())
             .spawn(move || {
@@ -299,6 +330,7 @@ impl VizSink {
                             rep.error = Some(format!("{e:#}"));
                         }
                         rep.busy.add(t0.elapsed());
+                        n.fetch_add(1, Ordering::Relaxed);
                     }
                     if let Some(img) = f.image.take() {
                         let _ = recycle.send(img);
@@ -310,7 +342,7 @@ impl VizSink {
                 rep
             })
             .expect("spawn the logger");
-        Self { tx, queued, handle }
+        Self { tx, queued, logged, refused: AtomicU64::new(0), handle, finish_within, what: what.to_string() }
     }
 
     /// Frames handed over and not yet logged.
@@ -318,16 +350,53 @@ impl VizSink {
         self.queued.load(Ordering::Relaxed)
     }
 
-    pub fn send(&self, f: VizFrame) {
+    /// Hands a frame over; returns it (for its buffer) when the logger is too far behind.
+    pub fn send(&self, f: VizFrame) -> Option<VizFrame> {
+        if self.backlog() >= MAX_VIZ_QUEUE {
+            self.refused.fetch_add(1, Ordering::Relaxed);
+            return Some(f);
+        }
         self.queued.fetch_add(1, Ordering::Relaxed);
-        if self.tx.send(f).is_err() {
-            self.queued.fetch_sub(1, Ordering::Relaxed);
+        match self.tx.send(f) {
+            Ok(()) => None,
+            Err(mpsc::SendError(f)) => {
+                self.queued.fetch_sub(1, Ordering::Relaxed);
+                Some(f)
+            }
         }
     }
 
+    /// Ends the recording: waits for the logger (at most `finish_within`, then leaves it
+    /// behind with an error saying what may not have arrived).
     pub fn finish(self) -> SinkReport {
-        drop(self.tx);
-        self.handle.join().unwrap_or_default()
+        let Self { tx, queued, logged, refused, handle, finish_within, what } = self;
+        drop(tx);
+        let refused = refused.into_inner();
+        let mut rep = match finish_within {
+            None => handle.join().unwrap_or_default(),
+            Some(limit) => {
+                let deadline = Instant::now() + limit;
+                while !handle.is_finished() && Instant::now() < deadline {
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+                if handle.is_finished() {
+                    handle.join().unwrap_or_default()
+                } else {
+                    let (done, behind) = (logged.load(Ordering::Relaxed), queued.load(Ordering::Relaxed));
+                    SinkReport {
+                        error: Some(format!(
+                            "{what} did not take the end of the recording within {:.1} s ({done} frames logged, {behind} not yet); left behind, it may lack the last frames",
+                            limit.as_secs_f64()
+                        )),
+                        ..Default::default()
+                    }
+                }
+            }
+        };
+        if refused > 0 {
+            rep.error.get_or_insert(format!("{what}: {refused} frames not logged (the logger was {MAX_VIZ_QUEUE} frames behind)"));
+        }
+        rep
     }
 }
 
@@ -426,6 +495,15 @@ pub struct Summary {
     /// Images not logged because the logger was behind.
     pub images_skipped: u64,
     pub interrupted: bool,
+    /// Frames that could not be read or decoded (each also counted as lost).
+    pub unreadable: u64,
+    pub first_unreadable: Option<String>,
+    /// Lost frames on which the last command was held (`--hold-frames`).
+    pub holding: u64,
+    /// Frames after the plan's end (the desired held at its final value).
+    pub past_plan_end: u64,
+    /// Frames whose time step was bounded (non-positive, or a gap of many periods).
+    pub dt_bounded: u64,
     pub measured: ErrorRms,
     pub truth: ErrorRms,
     /// Final ‖e_v(u,v)‖ (px), ‖e_ω‖ (rad) of the last tracked frame, and its frame.
@@ -483,10 +561,26 @@ impl Pipeline {
         while !stop.load(Ordering::SeqCst) {
             let t0 = Instant::now();
             let fr = match &mut input {
-                Input::Decoded(d) => match d.next() {
+                Input::Decoded(d) => match d.next_unless(stop) {
                     Some(Ok(f)) => {
                         sum.profile.wait.add(t0.elapsed());
                         f
+                    }
+                    Some(Err(SourceError::BadFrame { index, time_secs, label, why })) => {
+                        if time_secs > self.duration_secs + 1e-9 {
+                            break;
+                        }
+                        // A frame that did not decode is a lost frame: the command the
+                        // lost-tag policy gives, a record that says why.
+                        let what = if label.is_empty() { format!("frame {index} unreadable: {why}") } else { format!("frame {index} ({label}) unreadable: {why}") };
+                        let (mut record, _) = self.runner.step(index, time_secs, &Detection::NotFound { others: 0 });
+                        record.reason = Some(what.clone());
+                        record.unreadable = true;
+                        sum.unreadable += 1;
+                        sum.first_unreadable.get_or_insert(what);
+                        let record = hand_off(&mut sum, record, t0, None, &outputs, &mut next_image_time, &recycler);
+                        on_frame(&record);
+                        continue;
                     }
                     Some(Err(e)) => {
                         failure = Some(e.into());
@@ -528,7 +622,7 @@ impl Pipeline {
                 s.feedback(&command);
             }
             sum.profile.control.total += t2.elapsed();
-            let record = hand_off(&mut sum, record, fr, &outputs, &mut next_image_time, &recycler);
+            let record = hand_off(&mut sum, record, fr.decoded_at, Some((fr.time_secs, fr.image)), &outputs, &mut next_image_time, &recycler);
             on_frame(&record);
         }
         sum.interrupted = stop.load(Ordering::SeqCst);
@@ -548,6 +642,9 @@ impl Pipeline {
             sum.sink_errors.extend(rep.error.map(|e| format!("Rerun: {e}")));
         }
         sum.wall = start.elapsed();
+        if failure.is_none() && sum.frames > 0 && sum.unreadable == sum.frames {
+            return Err(anyhow::anyhow!("no frame could be read ({} unreadable; the first: {})", sum.unreadable, sum.first_unreadable.clone().unwrap_or_default()));
+        }
         match failure {
             Some(e) if sum.frames == 0 => Err(e),
             Some(e) => Err(e.context(format!("after {} frames", sum.frames))),
@@ -581,18 +678,22 @@ impl Pipeline {
 }
 
 /// The rest of a frame after its command: to the sinks, into the sums, buffers back.
-fn hand_off(sum: &mut Summary, record: FrameRecord, fr: Frame, outputs: &Outputs, next_image_time: &mut f64, recycler: &mpsc::Sender<GrayImage>) -> Arc<FrameRecord> {
+/// `frame`: the frame's time and pixels (None for a frame that could not be read).
+fn hand_off(sum: &mut Summary, record: FrameRecord, decoded_at: Instant, frame: Option<(f64, GrayImage)>, outputs: &Outputs, next_image_time: &mut f64, recycler: &mpsc::Sender<GrayImage>) -> Arc<FrameRecord> {
     let t3 = Instant::now();
     let record = Arc::new(record);
     if let Some(j) = &outputs.jsonl {
-        let _ = j.tx.send((record.clone(), fr.decoded_at));
+        let _ = j.tx.send((record.clone(), decoded_at));
     }
-    let latency = fr.decoded_at.elapsed().as_secs_f64() as f32 * 1e6;
-    let mut image = Some(fr.image);
+    let latency = decoded_at.elapsed().as_secs_f64() as f32 * 1e6;
+    let (time_secs, mut image) = match frame {
+        Some((t, img)) => (t, Some(img)),
+        None => (record.time_secs, None),
+    };
     if let Some(v) = &outputs.viz {
-        let due = outputs.image_fps > 0.0 && fr.time_secs >= *next_image_time - 1e-9;
+        let due = image.is_some() && outputs.image_fps > 0.0 && time_secs >= *next_image_time - 1e-9;
         let img = if due {
-            *next_image_time = fr.time_secs.max(*next_image_time) + 1.0 / outputs.image_fps;
+            *next_image_time = time_secs.max(*next_image_time) + 1.0 / outputs.image_fps;
             if v.backlog() < outputs.max_backlog.max(1) {
                 image.take()
             } else {
@@ -602,7 +703,11 @@ fn hand_off(sum: &mut Summary, record: FrameRecord, fr: Frame, outputs: &Outputs
         } else {
             None
         };
-        v.send(VizFrame { record: record.clone(), image: img });
+        if let Some(back) = v.send(VizFrame { record: record.clone(), image: img }) {
+            if let Some(img) = back.image {
+                let _ = recycler.send(img);
+            }
+        }
     }
     if let Some(img) = image {
         let _ = recycler.send(img);
@@ -621,6 +726,15 @@ fn hand_off(sum: &mut Summary, record: FrameRecord, fr: Frame, outputs: &Outputs
     }
     if record.status != "tracking" {
         sum.lost += 1;
+    }
+    if record.status == "holding" {
+        sum.holding += 1;
+    }
+    if record.past_plan_end {
+        sum.past_plan_end += 1;
+    }
+    if record.dt_bounded.is_some() {
+        sum.dt_bounded += 1;
     }
     if let (Some(ev), Some(ew)) = (record.e_v, record.e_omega) {
         sum.measured.add(&ev, &ew);

@@ -32,16 +32,34 @@ pub struct RunSettings {
     /// Where in the hold interval the feed-forward rates are evaluated, in frame periods
     /// (0: at the frame time, as a continuous-time law; 0.5: mid-hold).
     pub feedforward_lead: f64,
+    /// Frames for which the last command is held when the tag is lost (then zero).
+    pub hold_frames: u32,
 }
+
+/// A time step longer than this many frame periods (dropped frames, a camera clock that
+/// jumped) is bounded to it before it enters the adaptive update laws (30), (31), (49).
+pub const MAX_STEP_PERIODS: f64 = 5.0;
 
 /// What one frame produced (also the JSON-lines record).
 #[derive(Clone, Debug, Serialize)]
 pub struct FrameRecord {
     pub time_secs: f64,
     pub frame: u64,
-    /// "tracking", "lost" (no tag: zero command) or "held" (tag seen, homography failed).
+    /// "tracking"; "holding" (no measurement — tag not found, frame unreadable or
+    /// homography failed — and the last command held, `hold_frames`); "lost" (no
+    /// measurement, zero command). The adaptive estimates do not move unless tracking.
     pub status: &'static str,
     pub reason: Option<String>,
+    /// The time step the controller integrated over (s).
+    pub dt_secs: f64,
+    /// Why the time step was bounded (a non-positive step, or a gap of many frame periods).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dt_bounded: Option<String>,
+    /// After the plan's end: the desired held at its final value, zero feed-forward.
+    pub past_plan_end: bool,
+    /// The frame could not be read or decoded (a lost frame; `reason` says why).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub unreadable: bool,
     /// Measured corners after noise and filter (serialized as [u, v] pairs, like all vectors here).
     pub corners: Option<Vec<Point2<f64>>>,
     pub desired_corners: Vec<Point2<f64>>,
@@ -57,6 +75,9 @@ pub struct FrameRecord {
     /// Every physically valid decomposition of G (R̄, x̄_h, n*) and which one was chosen, why.
     pub candidates: Vec<Candidate>,
     pub choice: Option<crate::geometry::homography::Choice>,
+    /// What the controller used: p_1, α_1 (10), Θ (19) and R̄ — with a known n* the chosen
+    /// candidate refined with the normal held fixed, so it may differ from `candidates`.
+    pub measurement: Option<crate::control::Measurement>,
     /// The target's pose reconstructed from this frame, when the plan knows the reference
     /// pose (R* and x_f* by planar PnP): R = R̄ R* (5), m̄_1 = (z_1*/α_1) m_1 (10),
     /// x_f = m̄_1 − R s_1 (3).
@@ -88,6 +109,11 @@ pub struct Runner {
     filter: Option<Butterworth3>,
     rng: Rng,
     last_time: Option<f64>,
+    /// Recent positive time steps (their median is the frame period).
+    steps: std::collections::VecDeque<f64>,
+    last_command: Option<Command>,
+    /// Frames since the last tracked one.
+    lost_streak: u32,
 }
 
 fn clamp_norm(v: Vector3<f64>, max: f64) -> Vector3<f64> {
@@ -102,16 +128,63 @@ impl Runner {
         let prior_normal = if settings.r_star_override.is_some() { normal_from_r_star(&r_star, &x) } else { plan.reference.n_star };
         let fixed = FixedCamera { camera: plan.camera, gains: settings.gains, r_star };
         let in_hand = CameraInHand { camera: plan.camera, gains: settings.gains };
-        Self { estimates: settings.initial_estimates, rng: Rng::new(settings.seed), fixed, in_hand, prior_normal, prev_theta: None, prev_cand: None, filter: None, last_time: None, plan, settings }
+        Self { estimates: settings.initial_estimates, rng: Rng::new(settings.seed), fixed, in_hand, prior_normal, prev_theta: None, prev_cand: None, filter: None, last_time: None, steps: Default::default(), last_command: None, lost_streak: 0, plan, settings }
+    }
+
+    /// Processes one frame's detection at time `t` (seconds since the run started).
+    /// The frame period: the median of the recent positive time steps (1/30 s before any).
+    pub fn period(&self) -> f64 {
+        if self.steps.is_empty() {
+            return 1.0 / 30.0;
+        }
+        let mut v: Vec<f64> = self.steps.iter().copied().collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    }
+
+    /// The time step since the previous frame, bounded to (0, MAX_STEP_PERIODS periods],
+    /// and why it was bounded.
+    fn time_step(&mut self, t: f64) -> (f64, Option<String>) {
+        let prev = self.last_time.replace(t);
+        let Some(p) = prev else { return (self.period(), None) };
+        let dt = t - p;
+        let period = self.period();
+        if !(dt > 0.0) {
+            return (period, Some(format!("time step {dt:.6} s is not positive: {period:.6} s (the frame period) used")));
+        }
+        if self.steps.len() == 31 {
+            self.steps.pop_front();
+        }
+        self.steps.push_back(dt);
+        let max = MAX_STEP_PERIODS * period;
+        if dt > max && self.steps.len() > 1 {
+            return (max, Some(format!("time step {dt:.4} s is {:.1} frame periods: bounded to {max:.4} s", dt / period)));
+        }
+        (dt, None)
+    }
+
+    /// No measurement this frame: hold the last command for `hold_frames` frames, then zero.
+    fn without_measurement(&mut self, mut rec: FrameRecord, reason: String) -> (FrameRecord, Command) {
+        self.lost_streak += 1;
+        rec.reason = Some(reason);
+        let zero = Command { v: Vector3::zeros(), omega: Vector3::zeros(), e_v: Vector3::zeros(), e_omega: Vector3::zeros(), z1_star_rate: 0.0, s1_rate: Vector3::zeros() };
+        match self.last_command {
+            Some(c) if self.lost_streak <= self.settings.hold_frames => {
+                rec.status = "holding";
+                rec.v = c.v;
+                rec.omega = c.omega;
+                (rec, Command { z1_star_rate: 0.0, s1_rate: Vector3::zeros(), ..c })
+            }
+            _ => {
+                rec.status = "lost";
+                (rec, zero)
+            }
+        }
     }
 
     /// Processes one frame's detection at time `t` (seconds since the run started).
     pub fn step(&mut self, frame: u64, t: f64, detection: &Detection) -> (FrameRecord, Command) {
-        let dt = match self.last_time {
-            Some(p) if t > p => t - p,
-            _ => 1.0 / 30.0,
-        };
-        self.last_time = Some(t);
+        let (dt, dt_bounded) = self.time_step(t);
         // The command is held for one frame period (zero-order hold): the feed-forward rates
         // ṗ_ed, Θ̇_d are taken `feedforward_lead` periods ahead (½: their mean over the hold
         // to second order), the errors e_v, e_ω at the frame's own time.
@@ -122,22 +195,17 @@ impl Runner {
             desired.theta_d_dot = ahead.theta_d_dot;
         }
         let desired_corners = self.plan.desired_corners(t);
-        let zero = Command { v: Vector3::zeros(), omega: Vector3::zeros(), e_v: Vector3::zeros(), e_omega: Vector3::zeros(), z1_star_rate: 0.0, s1_rate: Vector3::zeros() };
-        let mut rec = FrameRecord {
-            time_secs: t, frame, status: "lost", reason: None, corners: None, desired_corners, g: None, e_v: None, e_omega: None,
-            v: Vector3::zeros(), omega: Vector3::zeros(), z1_star_hat: self.estimates.z1_star, s1_hat: self.estimates.s1, candidates: Vec::new(), choice: None, pose_estimate: None, found_by: None, window: None, fallback: None, truth: None,
+        let rec = FrameRecord {
+            time_secs: t, frame, status: "lost", reason: None, dt_secs: dt, dt_bounded, past_plan_end: t > self.plan.trajectory.end() + 1e-9, unreadable: false,
+            corners: None, desired_corners, g: None, e_v: None, e_omega: None,
+            v: Vector3::zeros(), omega: Vector3::zeros(), z1_star_hat: self.estimates.z1_star, s1_hat: self.estimates.s1, candidates: Vec::new(), choice: None, measurement: None, pose_estimate: None, found_by: None, window: None, fallback: None, truth: None,
         };
         let corners = match detection {
             Detection::Found(tc) => tc.corners.to_vec(),
-            Detection::NotFound { others } => {
-                rec.reason = Some(format!("tag not found ({others} other tags)"));
-                return (rec, zero);
-            }
-            Detection::Ambiguous { count } => {
-                rec.reason = Some(format!("tag id seen {count} times"));
-                return (rec, zero);
-            }
+            Detection::NotFound { others } => return self.without_measurement(rec, format!("tag not found ({others} other tags)")),
+            Detection::Ambiguous { count } => return self.without_measurement(rec, format!("tag id seen {count} times")),
         };
+        let mut rec = rec;
         // Corner noise (the paper's noise case) and the Butterworth filter on the image data.
         let mut flat: Vec<f64> = corners.iter().flat_map(|p| [p.x, p.y]).collect();
         if self.settings.noise_sigma_px > 0.0 {
@@ -158,11 +226,7 @@ impl Runner {
         let prior = Prior { normal: Some(self.prior_normal), previous: self.prev_cand.clone(), refine_with_normal: true };
         let (m, recon) = match measure(&self.plan.camera, &self.plan.reference.corners, &pts, &prior, self.prev_theta.as_ref()) {
             Ok(x) => x,
-            Err(e) => {
-                rec.status = "held";
-                rec.reason = Some(format!("homography: {e}"));
-                return (rec, zero);
-            }
+            Err(e) => return self.without_measurement(rec, format!("homography: {e}")),
         };
         self.prev_theta = Some(m.theta);
         self.prev_cand = Some(recon.best().clone());
@@ -172,6 +236,8 @@ impl Runner {
         };
         c.v = clamp_norm(c.v, self.settings.v_max);
         c.omega = clamp_norm(c.omega, self.settings.omega_max);
+        self.lost_streak = 0;
+        self.last_command = Some(c);
         rec.status = "tracking";
         rec.e_v = Some(c.e_v);
         rec.e_omega = Some(c.e_omega);
@@ -181,6 +247,7 @@ impl Runner {
         rec.g = Some(recon.g);
         rec.candidates = recon.candidates;
         rec.choice = Some(recon.choice);
+        rec.measurement = Some(m);
         (rec, c)
     }
 }

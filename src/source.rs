@@ -51,6 +51,17 @@ pub enum SourceError {
     OpenCv(#[from] opencv::Error),
     #[error("{0}: {1}")]
     Io(PathBuf, std::io::Error),
+    /// One frame could not be read or decoded; the stream goes on after it (the run counts
+    /// it as a lost frame).
+    #[error("frame {index} ({label}) unreadable: {why}")]
+    BadFrame { index: u64, time_secs: f64, label: String, why: String },
+}
+
+impl SourceError {
+    /// Whether the stream goes on after this error (one bad frame, not a broken source).
+    pub fn is_bad_frame(&self) -> bool {
+        matches!(self, SourceError::BadFrame { .. })
+    }
 }
 
 /// Anything that yields frames in order.
@@ -337,17 +348,20 @@ impl ImageFolder {
 impl FrameSource for ImageFolder {
     fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
         let Some(path) = self.files.get(self.next).cloned() else { return Ok(None) };
-        let img = read_gray(&path)?;
+        let k = self.next;
+        self.next += 1;
+        let label = path.file_name().unwrap_or_default().to_string_lossy().into_owned();
+        // One unreadable or odd-sized image is one lost frame, not the end of the run.
+        let bad = |why: String| SourceError::BadFrame { index: k as u64, time_secs: self.times[k], label: label.clone(), why };
+        let img = read_gray(&path).map_err(|e| bad(e.to_string()))?;
         match self.size {
             None => self.size = Some((img.width, img.height)),
             Some((w, h)) if (w, h) != (img.width, img.height) => {
-                return Err(SourceError::SizeMismatch { path, got_w: img.width, got_h: img.height, want_w: w, want_h: h });
+                return Err(bad(SourceError::SizeMismatch { path, got_w: img.width, got_h: img.height, want_w: w, want_h: h }.to_string()));
             }
             _ => {}
         }
-        let k = self.next;
-        self.next += 1;
-        Ok(Some(Frame { index: k as u64, time_secs: self.times[k], image: img, label: path.file_name().unwrap_or_default().to_string_lossy().into_owned(), sensor: None, decoded_at: std::time::Instant::now() }))
+        Ok(Some(Frame { index: k as u64, time_secs: self.times[k], image: img, label, sensor: None, decoded_at: std::time::Instant::now() }))
     }
     fn len_hint(&self) -> Option<u64> {
         Some(self.files.len() as u64)
@@ -370,7 +384,13 @@ pub struct VideoFile {
     /// The decoder's output (BGR), reused.
     decoded: Mat,
     spare: FramePool,
+    /// Reads in a row that gave no frame.
+    failures: u32,
+    read_error: Option<String>,
 }
+
+/// Reads in a row that may fail before a video is taken to end early.
+const MAX_VIDEO_FAILURES: u32 = 8;
 
 /// FourCCs of the codecs Rerun's video asset plays (in an MP4 container).
 const RERUN_CODECS: [&str; 6] = ["avc1", "h264", "hev1", "hvc1", "hevc", "av01"];
@@ -395,7 +415,11 @@ impl VideoFile {
         let fourcc = fourcc_text(cap.get(videoio::CAP_PROP_FOURCC).unwrap_or(0.0));
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
         let rerun_playable = ["mp4", "m4v", "mov"].contains(&ext.as_str()) && RERUN_CODECS.contains(&fourcc.as_str());
-        Ok(Self { path: path.to_path_buf(), cap, index: 0, fps, frames: (n > 0.0).then_some(n as u64), last_time: f64::NEG_INFINITY, rerun_playable, decoded: Mat::default(), spare: FramePool::default() })
+        Ok(Self { path: path.to_path_buf(), cap, index: 0, fps, frames: (n > 0.0).then_some(n as u64), last_time: f64::NEG_INFINITY, rerun_playable, decoded: Mat::default(), spare: FramePool::default(), failures: 0, read_error: None })
+    }
+
+    fn nominal_time(&self, index: u64) -> f64 {
+        index as f64 / if self.fps > 0.0 { self.fps } else { 30.0 }
     }
 
     /// The container's nominal frame rate (0 if unknown).
@@ -406,14 +430,34 @@ impl VideoFile {
 
 impl FrameSource for VideoFile {
     fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
-        if !self.cap.read(&mut self.decoded)? || self.decoded.empty() {
+        let ok = match self.cap.read(&mut self.decoded) {
+            Ok(ok) => ok && !self.decoded.empty(),
+            Err(e) => {
+                self.read_error = Some(e.message);
+                false
+            }
+        };
+        if !ok {
+            // Before the container's frame count: a frame that did not decode. Skip it as a
+            // lost frame, a few times in a row at most (then the file is taken to end here).
+            let more = self.frames.is_some_and(|n| self.index + 1 < n);
+            if more && self.failures < MAX_VIDEO_FAILURES {
+                self.failures += 1;
+                let k = self.index;
+                self.index += 1;
+                let t = self.nominal_time(k).max(self.last_time + 1e-6);
+                self.last_time = t;
+                let why = self.read_error.take().unwrap_or_else(|| "the decoder returned no frame".into());
+                return Err(SourceError::BadFrame { index: k, time_secs: t, label: String::new(), why });
+            }
             return Ok(None);
         }
+        self.failures = 0;
         let ms = self.cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(f64::NAN);
         let mut t = if ms.is_finite() && ms >= 0.0 { ms / 1000.0 } else { f64::NAN };
         if !t.is_finite() || t <= self.last_time {
             // Containers without usable timestamps: fall back to the nominal rate.
-            t = if self.fps > 0.0 { self.index as f64 / self.fps } else { self.index as f64 / 30.0 };
+            t = self.nominal_time(self.index);
             if t <= self.last_time {
                 t = self.last_time + 1e-6;
             }

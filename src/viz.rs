@@ -89,6 +89,50 @@ fn blueprint_plan() -> Blueprint {
     ])))
 }
 
+/// Where a `--connect` URL (`rerun+http://host:port/proxy`, `rerun://…`, `rerun+https://…`)
+/// listens: host and port (9876 when the URL names none).
+pub fn viewer_address(url: &str) -> Result<(String, u16), String> {
+    let rest = ["rerun+http://", "rerun+https://", "rerun://", "http://", "https://"]
+        .iter()
+        .find_map(|s| url.strip_prefix(s))
+        .ok_or_else(|| format!("{url:?}: a viewer URL starts with rerun+http://, rerun+https:// or rerun:// (e.g. rerun+http://127.0.0.1:9876/proxy)"))?;
+    let authority = rest.split('/').next().unwrap_or("");
+    if authority.is_empty() {
+        return Err(format!("{url:?}: no host"));
+    }
+    // [v6 address]:port, or host:port.
+    let (host, port) = match authority.strip_prefix('[') {
+        Some(v6) => {
+            let (h, after) = v6.split_once(']').ok_or_else(|| format!("{url:?}: unclosed '['"))?;
+            (h, after.strip_prefix(':'))
+        }
+        None => match authority.rsplit_once(':') {
+            Some((h, p)) => (h, Some(p)),
+            None => (authority, None),
+        },
+    };
+    let port = match port {
+        None => 9876,
+        Some(p) => p.parse::<u16>().map_err(|_| format!("{url:?}: port {p:?} is not a number"))?,
+    };
+    Ok((host.to_string(), port))
+}
+
+/// Whether something listens at the viewer URL: a TCP connection within `timeout`.
+pub fn check_viewer(url: &str, timeout: std::time::Duration) -> Result<(), String> {
+    use std::net::ToSocketAddrs;
+    let (host, port) = viewer_address(url)?;
+    let addrs: Vec<_> = (host.as_str(), port).to_socket_addrs().map_err(|e| format!("{host}:{port}: {e}"))?.collect();
+    let mut last = format!("{host}:{port}: no address");
+    for a in addrs {
+        match std::net::TcpStream::connect_timeout(&a, timeout) {
+            Ok(_) => return Ok(()),
+            Err(e) => last = format!("{a}: {e}"),
+        }
+    }
+    Err(last)
+}
+
 /// Opens a recording with the run blueprint (or the plan blueprint).
 pub fn open(sink: &Sink, for_plan: bool) -> anyhow::Result<RecordingStream> {
     let bp = if for_plan { blueprint_plan() } else { blueprint_run() };
@@ -367,13 +411,22 @@ pub struct RunLogger {
     series: SeriesBatch,
     video: bool,
     jpeg_quality: i32,
+    /// Streams to a viewer: how long the final flush may wait for it.
+    flush_within: Option<std::time::Duration>,
 }
 
 impl RunLogger {
+    /// Bounds the final flush (a viewer over the network): what has not reached the viewer
+    /// by then is reported as an error instead of waited for.
+    pub fn with_flush_timeout(mut self, d: std::time::Duration) -> Self {
+        self.flush_within = Some(d);
+        self
+    }
+
     /// `video`: the source is the video asset already logged ([`video_asset`]); frames are
     /// then references to it. `track_frames`: length of the corner tracks.
     pub fn new(rec: RecordingStream, video: bool, track_frames: usize) -> Self {
-        Self { rec: Some(rec), tracks: CornerTracks::new(track_frames), series: SeriesBatch::new(64), video, jpeg_quality: 90 }
+        Self { rec: Some(rec), tracks: CornerTracks::new(track_frames), series: SeriesBatch::new(64), video, jpeg_quality: 90, flush_within: None }
     }
 }
 
@@ -396,6 +449,11 @@ impl crate::pipeline::FrameLogger for RunLogger {
     fn finish(mut self: Box<Self>) -> anyhow::Result<()> {
         if let Some(rec) = self.rec.take() {
             self.series.flush(&rec)?;
+            if let Some(d) = self.flush_within {
+                if let Err(e) = rec.flush_with_timeout(d) {
+                    return Err(anyhow::anyhow!("the viewer did not take the whole recording ({e}); the last frames may be missing there"));
+                }
+            }
             // The .rrd footer is written when the last clone of the stream is dropped.
             drop(rec);
         }

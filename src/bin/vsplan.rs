@@ -20,8 +20,10 @@ use vservo::source::{self, FrameSource, ImageFolder, Timing};
 For each desired image the tag's four border corners p_di are detected, the projective homography G_d \
 against the reference image (15) is computed and decomposed into (α_di, R̄_d, x̄_hd, n*), the solution \
 is chosen by the known normal n* and by continuity, and the signals p_ed = [u_d1, v_d1, −ln α_d1] (17) \
-and Θ_d = u_d θ_d (19) are splined (not-a-knot cubic, as MATLAB's spline) for the feed-forward terms \
-ṗ_ed, Θ̇_d of (28)–(31).")]
+and Θ_d = u_d θ_d (19) are fitted with cubic smoothing splines (Remark 3) for the feed-forward terms \
+ṗ_ed, Θ̇_d of (28)–(31): the weight of each is set from the samples' own noise, so the derivatives do not \
+differentiate detection noise; --interpolate passes through every sample instead (not-a-knot, as the \
+paper's MATLAB `spline`).")]
 struct Args {
     #[command(subcommand)]
     command: Command,

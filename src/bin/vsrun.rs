@@ -3,8 +3,6 @@
 //! JSON lines.
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 use clap::{Parser, ValueEnum};
 use vservo::cli::{self, bad, runtime, Failure};
@@ -35,7 +33,10 @@ Per frame: the tag's corners p_i, the homography G against the reference (15) an
 the errors e_v = p_e − p_ed (16) and e_ω = Θ − Θ_d (18), the commanded velocities (fixed camera: ω_e (28), \
 v_e (29); camera-in-hand: ω_c (47), v_c (48)) and the adaptive estimates ẑ_1* (30)/(49), ŝ_1 (31).\n\n\
 Exactly one source: --video, --images, --camera or --synthetic (which renders the plant's pose and \
-closes the loop through images).")]
+closes the loop through images).\n\n\
+Ctrl-C, SIGTERM and SIGHUP end the run after the frame in hand: the JSON lines end on a whole record and \
+the recording is complete (a second signal ends at once). Exit codes: 0 done (also when stopped by a \
+signal), 1 runtime failure (no frame readable, a sink failed to open, a required viewer absent), 2 bad input.")]
 struct Args {
     /// The plan (from `vsplan fit`).
     #[arg(long)]
@@ -79,9 +80,16 @@ struct Args {
     /// Limit on ‖ω‖ (rad/s).
     #[arg(long, default_value_t = f64::INFINITY)]
     omega_max: f64,
-    /// Duration, seconds (synthetic: default the plan's length; others: stop early).
+    /// Stop after this much stream time, seconds. Default: a video, folder or camera runs
+    /// to its end — past the plan's end the desired holds its final value with zero
+    /// feed-forward, and records say `"past_plan_end": true`; --synthetic runs the plan's length.
     #[arg(long)]
     duration: Option<f64>,
+    /// When the tag is lost (or a frame unreadable, or the homography fails): hold the last
+    /// command for this many frames, then command zero. 0 commands zero at once. The
+    /// adaptive estimates do not move while there is no measurement.
+    #[arg(long, default_value_t = 0)]
+    hold_frames: u32,
     /// Frame rate of --images and --synthetic.
     #[arg(long, default_value_t = 30.0)]
     fps: f64,
@@ -99,9 +107,15 @@ struct Args {
     /// Save the Rerun recording to this .rrd file.
     #[arg(long, conflicts_with_all = ["connect", "spawn"])]
     save: Option<PathBuf>,
-    /// Stream to a running Rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy).
+    /// Stream to a running Rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy). Checked at
+    /// the start: when nothing listens there the run goes on without it (a warning), unless
+    /// --require-viewer. A viewer never delays a command; at the end vsrun waits at most
+    /// 2 s for it to take the rest of the recording.
     #[arg(long)]
     connect: Option<String>,
+    /// With --connect: fail (exit 1) when the viewer cannot be reached at the start.
+    #[arg(long, requires = "connect")]
+    require_viewer: bool,
     /// Spawn a Rerun viewer.
     #[arg(long)]
     spawn: bool,
@@ -150,6 +164,11 @@ fn run(a: Args) -> Result<(), Failure> {
     if a.margin > 0 && !a.synthetic {
         return Err(bad(anyhow::anyhow!("--margin applies to --synthetic only")));
     }
+    if let Some(d) = a.duration {
+        if !(d > 0.0) {
+            return Err(bad(anyhow::anyhow!("--duration must be > 0 s, got {d}")));
+        }
+    }
     if a.margin > 4096 {
         return Err(bad(anyhow::anyhow!("--margin {} px is too large (at most 4096)", a.margin)));
     }
@@ -168,7 +187,8 @@ fn run(a: Args) -> Result<(), Failure> {
         Config::FixedCamera => Configuration::FixedCamera,
         Config::CameraInHand => Configuration::CameraInHand,
     };
-    let duration = a.duration.unwrap_or(plan.trajectory.end());
+    // A decoded stream runs to its end unless told; the synthetic loop runs the plan.
+    let duration = a.duration.unwrap_or(if a.synthetic { plan.trajectory.end() } else { f64::INFINITY });
     // The synthetic source renders the paper's scenario (54)–(58) (the bundled datasets are
     // of it); its truth is compared with that scenario's desired trajectory.
     let scenario = Scenario { camera: plan.camera, ..Scenario::paper() };
@@ -193,7 +213,7 @@ fn run(a: Args) -> Result<(), Failure> {
         configuration, gains: g, noise_sigma_px: a.noise, filter_cutoff_rad_s: a.filter,
         r_star_override: a.coarse_r_star.then(|| nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, -1.0, -1.0)))),
         v_max: a.v_max, omega_max: a.omega_max, seed: a.seed, initial_estimates: Estimates { z1_star: a.z1_star0, ..Default::default() },
-        feedforward_lead: a.ff_lead,
+        feedforward_lead: a.ff_lead, hold_frames: a.hold_frames,
     };
     let jsonl = match &a.jsonl {
         Some(p) if p.as_os_str() == "-" => Some(JsonlSink::spawn(Box::new(std::io::stdout()), true)),
@@ -203,7 +223,19 @@ fn run(a: Args) -> Result<(), Failure> {
         }
         None => None,
     };
-    let sink = if let Some(p) = &a.save { Some(viz::Sink::Save(p.clone())) } else if let Some(u) = &a.connect { Some(viz::Sink::Connect(u.clone())) } else if a.spawn { Some(viz::Sink::Spawn) } else { None };
+    if let Some(u) = &a.connect {
+        viz::viewer_address(u).map_err(|e| bad(anyhow::anyhow!("--connect {e}")))?;
+    }
+    let mut sink = if let Some(p) = &a.save { Some(viz::Sink::Save(p.clone())) } else if let Some(u) = &a.connect { Some(viz::Sink::Connect(u.clone())) } else if a.spawn { Some(viz::Sink::Spawn) } else { None };
+    if let Some(viz::Sink::Connect(u)) = &sink {
+        if let Err(e) = viz::check_viewer(u, std::time::Duration::from_secs(1)) {
+            if a.require_viewer {
+                return Err(runtime(anyhow::anyhow!("no Rerun viewer at {u} ({e}) and --require-viewer was given")));
+            }
+            eprintln!("vsrun: warning: no Rerun viewer at {u} ({e}); running without it");
+            sink = None;
+        }
+    }
     let viz = match &sink {
         Some(s) => {
             let rec = viz::open(s, false).map_err(runtime)?;
@@ -213,21 +245,41 @@ fn run(a: Args) -> Result<(), Failure> {
                 viz::video_asset(&rec, p).map_err(runtime)?;
             }
             let recycle = input.recycler();
-            let logger = viz::RunLogger::new(rec, video.is_some(), (2.0 * a.fps.max(1.0)).round() as usize);
-            Some(VizSink::spawn(Box::new(logger), recycle))
+            let mut logger = viz::RunLogger::new(rec, video.is_some(), (2.0 * a.fps.max(1.0)).round() as usize);
+            if !matches!(s, viz::Sink::Save(_)) {
+                logger = logger.with_flush_timeout(std::time::Duration::from_millis(1500));
+            }
+            // A viewer over the network may vanish: bound the wait for its final flush.
+            let (within, what) = match s {
+                viz::Sink::Save(p) => (None, format!("recording {}", p.display())),
+                viz::Sink::Connect(u) => (Some(std::time::Duration::from_secs(2)), format!("the Rerun viewer at {u}")),
+                viz::Sink::Spawn => (Some(std::time::Duration::from_secs(2)), "the spawned Rerun viewer".to_string()),
+            };
+            Some(VizSink::spawn(Box::new(logger), recycle, within, &what))
         }
         None => None,
     };
     let outputs = Outputs { jsonl, viz, image_fps: a.image_fps, max_backlog: 8 };
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let s = stop.clone();
-        let _ = ctrlc::set_handler(move || s.store(true, Ordering::SeqCst));
-    }
+    let stop = vservo::stop::install().map_err(|e| runtime(anyhow::anyhow!("cannot install the signal handlers: {e}")))?;
     let truth = a.synthetic.then_some(scenario);
     let mut pipeline = Pipeline { tracker, runner: Runner::new(plan, settings), scenario: truth, duration_secs: duration };
     let progress = cli::progress(input.len_hint());
-    let sum = pipeline.run(input, outputs, &stop, |_| {
+    let mut warned = 0u32;
+    let sum = pipeline.run(input, outputs, stop, |r| {
+        if r.unreadable {
+            warned += 1;
+            let msg = match warned {
+                1..=5 => Some(format!("vsrun: warning: {} (a lost frame)", r.reason.as_deref().unwrap_or("frame unreadable"))),
+                6 => Some("vsrun: warning: more unreadable frames (counted in the summary)".to_string()),
+                _ => None,
+            };
+            if let Some(m) = msg {
+                match &progress {
+                    Some(p) => p.println(m),
+                    None => eprintln!("{m}"),
+                }
+            }
+        }
         if let Some(p) = &progress {
             p.inc(1);
         }
@@ -255,7 +307,8 @@ fn stats_json(s: &Summary) -> serde_json::Value {
         s.profile.stages().into_iter().map(|(key, _, st)| (key.to_string(), serde_json::json!({"mean_us": st.mean_us(), "count": st.count}))).collect();
     serde_json::json!({
         "frames": s.frames, "lost": s.lost, "dropped": s.dropped, "found_by_window": s.found_by_window, "found_full": s.found_full,
-        "frames_per_sec": s.frames_per_sec(), "wall_secs": s.wall.as_secs_f64(), "interrupted": s.interrupted,
+        "frames_per_sec": s.frames_per_sec(), "wall_secs": s.wall.as_secs_f64(), "interrupted": s.interrupted, "stopped_by": vservo::stop::signal_name(),
+        "unreadable": s.unreadable, "holding": s.holding, "past_plan_end": s.past_plan_end, "dt_bounded": s.dt_bounded,
         "latency_window": q(&s.latency_window_us), "latency_full": q(&s.latency_full_us), "latency_written": q(&s.latency_written_us),
         "profile": profile,
     })
@@ -267,9 +320,26 @@ fn ms(us: Option<f64>) -> String {
 
 /// The one-line summary: frames, errors (measured and true), speed, latency.
 fn summary_line(s: &Summary) -> String {
-    let mut out = format!("{} frames, {} lost{}", s.frames, s.lost, if s.interrupted { " (interrupted)" } else { "" });
+    let stopped = match (s.interrupted, vservo::stop::signal_name()) {
+        (true, Some(sig)) => format!(" (interrupted by {sig})"),
+        (true, None) => " (interrupted)".to_string(),
+        _ => String::new(),
+    };
+    let mut out = format!("{} frames, {} lost{stopped}", s.frames, s.lost);
+    if s.unreadable > 0 {
+        out += &format!(" ({} unreadable)", s.unreadable);
+    }
+    if s.holding > 0 {
+        out += &format!(", last command held on {} lost frames", s.holding);
+    }
     if s.dropped > 0 {
         out += &format!(", {} dropped (live: newer frame first)", s.dropped);
+    }
+    if s.past_plan_end > 0 {
+        out += &format!(", {} past the plan's end (desired held at its final value)", s.past_plan_end);
+    }
+    if s.dt_bounded > 0 {
+        out += &format!(", time step bounded on {} frames (see dt_bounded)", s.dt_bounded);
     }
     match (s.last_tracked, s.measured.rms()) {
         (Some((frame, px, w)), Some((rms_px, rms_w))) => {
