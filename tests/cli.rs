@@ -1,33 +1,15 @@
 //! The two binaries end to end on the bundled dataset: `vsplan fit` makes a plan whose
 //! smoothing splines follow its samples and the ground truth; `vsrun` on the bundled H.264 video writes one JSON
 //! line per frame without NaN and an .rrd that the real `rerun` CLI verifies and prints
-//! with one row per frame; Ctrl-C ends a run with complete files; bad input exits 2 with a
-//! one-line reason.
+//! with one row per frame; bad input exits 2 with a one-line reason (signals, viewers
+//! and bad frames: `reliability.rs`).
 
-use std::path::{Path, PathBuf};
+mod common;
+
 use std::process::Command;
+
+use common::{dataset, fit_plan, out_dir, rrd_rows, vsrun};
 use vservo::plan::Plan;
-
-fn out_dir() -> PathBuf {
-    let d = std::env::temp_dir().join(format!("vservo-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn dataset() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/paper")
-}
-
-fn fit_plan(dir: &Path) -> PathBuf {
-    let plan = dir.join("plan.json");
-    let rrd = dir.join("plan.rrd");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
-        .args(["fit"]).arg(dataset().join("desired")).arg("-o").arg(&plan).arg("--save").arg(&rrd)
-        .output().unwrap();
-    assert!(o.status.success(), "vsplan failed: {}", String::from_utf8_lossy(&o.stderr));
-    println!("{}", String::from_utf8_lossy(&o.stdout));
-    plan
-}
 
 fn rotation_rows(v: &serde_json::Value) -> nalgebra::Rotation3<f64> {
     let r = |i: usize, j: usize| v[i][j].as_f64().unwrap();
@@ -84,28 +66,6 @@ fn vsplan_fit_makes_a_plan_whose_splines_follow_the_samples_and_the_truth() {
     }
 }
 
-/// `vsrun --plan PLAN --jsonl JSONL --save RRD`, to which a test adds the source.
-fn vsrun(plan: &Path, jsonl: &Path, rrd: &Path) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_vsrun"));
-    c.arg("--plan").arg(plan).arg("--jsonl").arg(jsonl).arg("--save").arg(rrd);
-    c
-}
-
-/// Checks an .rrd with the real `rerun rrd verify`, then counts rows per entity and column
-/// from `rerun rrd print`'s chunk summaries.
-fn rrd_rows(rrd: &Path) -> impl Fn(&str, &str) -> usize {
-    let on_path = Command::new("rerun").arg("--version").output().map(|o| o.status.success()).unwrap_or(false);
-    assert!(on_path, "the rerun CLI is not on PATH: run the tests through scripts/test.sh, which installs it");
-    let v = Command::new("rerun").args(["rrd", "verify"]).arg(rrd).output().unwrap();
-    assert!(v.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&v.stderr));
-    let p = Command::new("rerun").args(["rrd", "print"]).arg(rrd).output().unwrap();
-    let printed = String::from_utf8_lossy(&p.stdout).into_owned();
-    move |entity: &str, column: &str| -> usize {
-        printed.lines().filter(|l| l.contains(&format!(" - {entity} - ")) && l.contains(column))
-            .filter_map(|l| l.split(" with ").nth(1)?.split(' ').next()?.parse::<usize>().ok()).sum()
-    }
-}
-
 #[test]
 fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
     let dir = out_dir().join("run");
@@ -130,6 +90,16 @@ fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
             for k in ["e_v", "e_omega", "v", "omega", "g"] {
                 assert!(v[k].as_array().unwrap().iter().all(|x| x.as_f64().map(f64::is_finite).unwrap_or(false)), "{k} in {l}");
             }
+            // What the controller used: Θ is the rotation vector of the R̄ recorded beside
+            // it, and that R̄ is within a few degrees of the chosen decomposition candidate.
+            let m = &v["measurement"];
+            let r_bar = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_iterator(m["rotation_bar"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap())));
+            let theta = nalgebra::Vector3::from_iterator(m["theta"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()));
+            assert!((r_bar.scaled_axis() - theta).norm() < 1e-9 || (r_bar.angle() - std::f64::consts::PI).abs() < 1e-3, "Θ is uθ of R̄: {l}");
+            let chosen = &v["candidates"][v["choice"]["index"].as_u64().unwrap() as usize]["rotation"];
+            let r_c = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_iterator(chosen.as_array().unwrap().iter().map(|x| x.as_f64().unwrap())));
+            assert!(r_bar.angle_to(&r_c).to_degrees() < 5.0, "R̄ used vs chosen candidate: {l}");
+            assert!(m["alpha1"].as_f64().is_some_and(|a| a > 0.0) && v["dt_secs"].as_f64().is_some_and(|d| d > 0.0), "{l}");
         }
     }
     assert!(tracking >= 590, "tracked {tracking} of 601 frames");
@@ -189,27 +159,4 @@ fn bad_input_exits_2_with_one_line() {
     let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).args(["--plan", "/no/such/plan.json", "--margin", "8", "--video"]).arg(&video).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--margin applies to --synthetic only"));
-}
-
-#[test]
-fn ctrl_c_ends_the_run_with_a_complete_recording() {
-    let dir = out_dir().join("interrupt");
-    std::fs::create_dir_all(&dir).unwrap();
-    let plan = fit_plan(&dir);
-    let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
-    let child = vsrun(&plan, &jsonl, &rrd).arg("--synthetic").stderr(std::process::Stdio::piped()).spawn().unwrap();
-    std::thread::sleep(std::time::Duration::from_secs(3));
-    let k = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
-    assert!(k.success());
-    let o = child.wait_with_output().unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "interrupted run should end normally: {stderr}");
-    assert!(stderr.contains("(interrupted)"), "{stderr}");
-    let frames: usize = stderr.split("vsrun: ").nth(1).and_then(|s| s.split(' ').next()).and_then(|n| n.parse().ok()).expect("summary line");
-    assert!(frames > 0 && frames < 601, "stopped early: {frames}");
-    let lines = std::fs::read_to_string(&jsonl).unwrap().lines().count();
-    assert_eq!(lines, frames, "every processed frame is in the JSONL");
-    // The footer is written: the real CLI verifies the file, and it holds every frame.
-    let rows = rrd_rows(&rrd);
-    assert_eq!(rows("/signals/e_v/u", "Scalars:scalars"), frames);
 }

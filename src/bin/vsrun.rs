@@ -90,9 +90,13 @@ struct Args {
     /// adaptive estimates do not move while there is no measurement.
     #[arg(long, default_value_t = 0)]
     hold_frames: u32,
-    /// Frame rate of --images and --synthetic.
+    /// Frame rate of --synthetic, and of --images without timestamps.
     #[arg(long, default_value_t = 30.0)]
     fps: f64,
+    /// --images: a timestamps file, lines "t" or "name t" (seconds; the format vsplan fit
+    /// reads). Default: timestamps.txt in the folder when there is one, else --fps.
+    #[arg(long, requires = "images")]
+    timestamps: Option<PathBuf>,
     /// Evaluate the feed-forward rates ṗ_ed, Θ̇_d this many frame periods after the frame
     /// (the command is held until the next frame: ½ is the hold's midpoint; 0 is the
     /// continuous-time law evaluated at the frame time).
@@ -196,7 +200,13 @@ fn run(a: Args) -> Result<(), Failure> {
     let input = if let Some(v) = &a.video {
         decoded(Box::new(VideoFile::open(v).map_err(bad)?), Feed::Queue)
     } else if let Some(d) = &a.images {
-        decoded(Box::new(ImageFolder::open(d, &Timing::Fps(a.fps)).map_err(bad)?), Feed::Queue)
+        let beside = d.join("timestamps.txt");
+        let timing = match &a.timestamps {
+            Some(p) => Timing::File(p.clone()),
+            None if beside.is_file() => Timing::File(beside),
+            None => Timing::Fps(a.fps),
+        };
+        decoded(Box::new(ImageFolder::open(d, &timing).map_err(bad)?), Feed::Queue)
     } else if let Some(c) = &a.camera {
         decoded(Box::new(LiveCamera::open(c).map_err(bad)?), Feed::Latest)
     } else if a.synthetic {

@@ -1,5 +1,10 @@
-//! Helpers shared by the integration tests that compare with OpenCV.
+//! Helpers shared by the integration tests: OpenCV matrix conversions (for the tests that
+//! compare with OpenCV), scratch folders, the bundled dataset, a fitted plan, the vsrun
+//! command line, and .rrd checks with the real `rerun` CLI.
 #![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
 
 use nalgebra::{Matrix3, Vector3};
 use opencv::core::Mat;
@@ -20,3 +25,48 @@ pub fn to_mat3(m: &Mat) -> Matrix3<f64> {
 pub fn to_vec3(m: &Mat) -> Vector3<f64> {
     Vector3::new(*m.at_2d::<f64>(0, 0).unwrap(), *m.at_2d::<f64>(1, 0).unwrap(), *m.at_2d::<f64>(2, 0).unwrap())
 }
+
+
+pub fn out_dir() -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vservo-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+pub fn dataset() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/paper")
+}
+
+pub fn fit_plan(dir: &Path) -> PathBuf {
+    let plan = dir.join("plan.json");
+    let rrd = dir.join("plan.rrd");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
+        .args(["fit"]).arg(dataset().join("desired")).arg("-o").arg(&plan).arg("--save").arg(&rrd)
+        .output().unwrap();
+    assert!(o.status.success(), "vsplan failed: {}", String::from_utf8_lossy(&o.stderr));
+    println!("{}", String::from_utf8_lossy(&o.stdout));
+    plan
+}
+
+/// `vsrun --plan PLAN --jsonl JSONL --save RRD`, to which a test adds the source.
+pub fn vsrun(plan: &Path, jsonl: &Path, rrd: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_vsrun"));
+    c.arg("--plan").arg(plan).arg("--jsonl").arg(jsonl).arg("--save").arg(rrd);
+    c
+}
+
+/// Checks an .rrd with the real `rerun rrd verify`, then counts rows per entity and column
+/// from `rerun rrd print`'s chunk summaries.
+pub fn rrd_rows(rrd: &Path) -> impl Fn(&str, &str) -> usize {
+    let on_path = Command::new("rerun").arg("--version").output().map(|o| o.status.success()).unwrap_or(false);
+    assert!(on_path, "the rerun CLI is not on PATH: run the tests through scripts/test.sh, which installs it");
+    let v = Command::new("rerun").args(["rrd", "verify"]).arg(rrd).output().unwrap();
+    assert!(v.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&v.stderr));
+    let p = Command::new("rerun").args(["rrd", "print"]).arg(rrd).output().unwrap();
+    let printed = String::from_utf8_lossy(&p.stdout).into_owned();
+    move |entity: &str, column: &str| -> usize {
+        printed.lines().filter(|l| l.contains(&format!(" - {entity} - ")) && l.contains(column))
+            .filter_map(|l| l.split(" with ").nth(1)?.split(' ').next()?.parse::<usize>().ok()).sum()
+    }
+}
+
