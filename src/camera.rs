@@ -38,13 +38,13 @@ fn right_angle() -> f64 {
 /// Why an `Intrinsics` value cannot be used.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum CameraError {
-    #[error("focal lengths must be finite and positive, got fu = {fu}, fv = {fv}")]
+    #[error("focal lengths must lie in (0, 1e7] px, got fu = {fu}, fv = {fv}")]
     BadFocal { fu: f64, fv: f64 },
-    #[error("principal point must be finite, got ({u0}, {v0})")]
+    #[error("principal point must be finite and within 1e7 px, got ({u0}, {v0})")]
     BadPrincipalPoint { u0: f64, v0: f64 },
-    #[error("skew angle φ must lie in (0, π), got {0} rad")]
+    #[error("skew angle φ must lie in [0.1, π − 0.1] rad (π/2: no skew), got {0} rad")]
     BadSkew(f64),
-    #[error("image size must be non-zero, got {0}×{1}")]
+    #[error("image size must be 1..=100000 px each way, got {0}×{1}")]
     BadSize(u32, u32),
 }
 
@@ -58,17 +58,20 @@ impl Intrinsics {
 
     /// Checks that A is invertible and describes a real camera.
     pub fn validate(&self) -> Result<(), CameraError> {
-        if !(self.fu_px.is_finite() && self.fv_px.is_finite() && self.fu_px > 0.0 && self.fv_px > 0.0) {
+        // Bounds far beyond any real camera, so that A (52), A⁻¹ and the homographies built
+        // with them stay finite.
+        let focal = |f: f64| f > 0.0 && f <= 1e7;
+        if !(focal(self.fu_px) && focal(self.fv_px)) {
             return Err(CameraError::BadFocal { fu: self.fu_px, fv: self.fv_px });
         }
-        if !(self.u0_px.is_finite() && self.v0_px.is_finite()) {
+        if !(self.u0_px.abs() <= 1e7 && self.v0_px.abs() <= 1e7) {
             return Err(CameraError::BadPrincipalPoint { u0: self.u0_px, v0: self.v0_px });
         }
         let phi = self.skew_angle_rad;
-        if !(phi.is_finite() && phi > 0.0 && phi < std::f64::consts::PI) {
+        if !(phi >= 0.1 && phi <= std::f64::consts::PI - 0.1) {
             return Err(CameraError::BadSkew(phi));
         }
-        if self.width_px == 0 || self.height_px == 0 {
+        if self.width_px == 0 || self.height_px == 0 || self.width_px > 100_000 || self.height_px > 100_000 {
             return Err(CameraError::BadSize(self.width_px, self.height_px));
         }
         Ok(())

@@ -49,8 +49,13 @@ pub fn exit_with(prog: &str, r: Result<(), Failure>) -> ! {
 /// skew_angle_rad (optional), width_px, height_px).
 pub fn read_camera(path: &Path) -> Result<Intrinsics, Failure> {
     let text = std::fs::read_to_string(path).map_err(|e| bad(anyhow::anyhow!("camera file {}: {e}", path.display())))?;
-    let cam: Intrinsics = serde_json::from_str(&text).map_err(|e| bad(anyhow::anyhow!("camera file {}: {e}", path.display())))?;
-    cam.validate().map_err(|e| bad(anyhow::anyhow!("camera file {}: {e}", path.display())))?;
+    parse_camera(&text).map_err(|e| bad(anyhow::anyhow!("camera file {}: {e}", path.display())))
+}
+
+/// Parses and checks a camera (JSON, the fields of [`Intrinsics`]).
+pub fn parse_camera(text: &str) -> Result<Intrinsics, String> {
+    let cam: Intrinsics = serde_json::from_str(text).map_err(|e| e.to_string())?;
+    cam.validate().map_err(|e| e.to_string())?;
     Ok(cam)
 }
 

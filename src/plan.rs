@@ -258,21 +258,50 @@ impl Plan {
     pub fn load(path: &Path) -> Result<Self, PlanError> {
         let err = |why: String| PlanError::File { path: path.display().to_string(), why };
         let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
-        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| err(format!("not JSON: {e}")))?;
+        Self::from_json(&text).map_err(err)
+    }
+
+    /// Parses and checks a plan: format and version, then everything vsrun relies on —
+    /// the camera, the tag, the reference (corners, R* a rotation, n* a unit vector), and
+    /// the splines' shapes, knots and values.
+    pub fn from_json(text: &str) -> Result<Self, String> {
+        let v: serde_json::Value = serde_json::from_str(text).map_err(|e| format!("not JSON: {e}"))?;
         if v.get("format").and_then(|f| f.as_str()) != Some(FORMAT) {
-            return Err(err(format!("not a vservo plan (\"format\" is not \"{FORMAT}\")")));
+            return Err(format!("not a vservo plan (\"format\" is not \"{FORMAT}\")"));
         }
         let ver = v.get("version").and_then(|x| x.as_u64()).unwrap_or(0);
         if ver != VERSION as u64 {
-            return Err(err(format!("plan version {ver} is not supported (this vsrun reads version {VERSION})")));
+            return Err(format!("plan version {ver} is not supported (this vsrun reads version {VERSION})"));
         }
-        let plan: Plan = serde_json::from_value(v).map_err(|e| err(format!("malformed plan: {e}")))?;
-        plan.camera.validate().map_err(|e| err(format!("camera: {e}")))?;
-        if plan.reference.corners.len() < 4 {
-            return Err(err("reference needs 4 corners".into()));
+        let plan: Plan = serde_json::from_value(v).map_err(|e| format!("malformed plan: {e}"))?;
+        plan.camera.validate().map_err(|e| format!("camera: {e}"))?;
+        if plan.tag.id >= plan.tag.family.count() {
+            return Err(format!("tag id {} is out of range for {}", plan.tag.id, plan.tag.family));
         }
-        if plan.trajectory.spline.dim != 6 || plan.corners_spline.dim != 2 * plan.reference.corners.len() {
-            return Err(err("spline dimensions do not match".into()));
+        if !(plan.tag.size_m > 0.0 && plan.tag.size_m <= 1e3) {
+            return Err(format!("tag size {} m must lie in (0, 1000]", plan.tag.size_m));
+        }
+        let r = &plan.reference;
+        if r.corners.len() != 4 {
+            return Err(format!("the reference needs the tag's 4 corners, has {}", r.corners.len()));
+        }
+        if r.corners.iter().any(|p| !(p.x.abs() <= 1e7 && p.y.abs() <= 1e7)) {
+            return Err("reference corners must be finite pixels".into());
+        }
+        let m = r.r_star.matrix();
+        if !((m * m.transpose() - nalgebra::Matrix3::identity()).abs().max() < 1e-6 && (m.determinant() - 1.0).abs() < 1e-6) {
+            return Err("reference r_star is not a rotation matrix".into());
+        }
+        if !((r.n_star.norm() - 1.0).abs() < 1e-6) {
+            return Err("reference n_star is not a unit vector".into());
+        }
+        if r.x_f_star.is_some_and(|x| !(x.norm() <= 1e6)) {
+            return Err("reference x_f_star must be finite".into());
+        }
+        plan.trajectory.spline.validate().map_err(|e| format!("trajectory spline: {e}"))?;
+        plan.corners_spline.validate().map_err(|e| format!("corners spline: {e}"))?;
+        if plan.trajectory.spline.dim != 6 || plan.corners_spline.dim != 2 * r.corners.len() {
+            return Err("spline dimensions do not match (6 signals; 2 per corner)".into());
         }
         Ok(plan)
     }

@@ -266,7 +266,13 @@ pub enum Timing {
 /// Reads a timestamps file: for each line "t" or "name t".
 pub fn read_timestamps(path: &Path) -> Result<Vec<(Option<String>, f64)>, SourceError> {
     let text = std::fs::read_to_string(path).map_err(|e| SourceError::Io(path.to_path_buf(), e))?;
-    let mut out = Vec::new();
+    parse_timestamps(&text).map_err(|(line, why)| SourceError::Timestamps { path: path.to_path_buf(), line, why })
+}
+
+/// Parses timestamps: per line "t" or "name t" (seconds; whitespace or a comma between;
+/// `#` starts a comment), strictly increasing and finite. Errors carry the line number.
+pub fn parse_timestamps(text: &str) -> Result<Vec<(Option<String>, f64)>, (usize, String)> {
+    let mut out: Vec<(Option<String>, f64)> = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line = line.split('#').next().unwrap_or("").trim();
         if line.is_empty() {
@@ -276,15 +282,15 @@ pub fn read_timestamps(path: &Path) -> Result<Vec<(Option<String>, f64)>, Source
         let (name, t) = match parts.as_slice() {
             [t] => (None, *t),
             [n, t] => (Some(n.to_string()), *t),
-            _ => return Err(SourceError::Timestamps { path: path.to_path_buf(), line: i + 1, why: format!("expected \"t\" or \"name t\", got {line:?}") }),
+            _ => return Err((i + 1, format!("expected \"t\" or \"name t\", got {line:?}"))),
         };
-        let t: f64 = t.parse().map_err(|_| SourceError::Timestamps { path: path.to_path_buf(), line: i + 1, why: format!("{t:?} is not a number") })?;
+        let t: f64 = t.parse().map_err(|_| (i + 1, format!("{t:?} is not a number")))?;
         if !t.is_finite() {
-            return Err(SourceError::Timestamps { path: path.to_path_buf(), line: i + 1, why: "time is not finite".into() });
+            return Err((i + 1, "time is not finite".into()));
         }
         if let Some(&(_, prev)) = out.last() {
             if t <= prev {
-                return Err(SourceError::Timestamps { path: path.to_path_buf(), line: i + 1, why: format!("time {t} does not increase (previous {prev})") });
+                return Err((i + 1, format!("time {t} does not increase (previous {prev})")));
             }
         }
         out.push((name, t));

@@ -114,6 +114,26 @@ impl CubicSpline {
 
     /// Value, first and second derivative at `t`. Outside the knots the end pieces are
     /// extended (as MATLAB's `ppval`); callers that must not extrapolate clamp `t`.
+    /// Checks a spline read from a file: knots finite and strictly increasing (at least
+    /// two), values and second derivatives `dim` per knot, all finite.
+    pub fn validate(&self) -> Result<(), String> {
+        let n = self.knots.len();
+        if self.dim == 0 || n < 2 {
+            return Err(format!("needs at least 2 knots and 1 component, has {n} knots of {} components", self.dim));
+        }
+        if self.values.len() != n * self.dim || self.moments.len() != n * self.dim {
+            return Err(format!("{n} knots of {} components need {} values and second derivatives, got {} and {}", self.dim, n * self.dim, self.values.len(), self.moments.len()));
+        }
+        if let Some(w) = self.knots.windows(2).find(|w| !(w[1] > w[0]) || !w[0].is_finite() || !w[1].is_finite()) {
+            return Err(format!("knots must be finite and increasing ({} then {})", w[0], w[1]));
+        }
+        // Bounded so that evaluation cannot overflow.
+        if let Some(x) = self.values.iter().chain(&self.moments).find(|x| !(x.abs() <= 1e12)) {
+            return Err(format!("value {x} is not finite or beyond 1e12"));
+        }
+        Ok(())
+    }
+
     pub fn eval(&self, t: f64) -> SplinePoint {
         let n = self.knots.len();
         let k = match self.knots.partition_point(|&x| x <= t) {

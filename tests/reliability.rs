@@ -1,7 +1,7 @@
 //! Failure paths of `vsrun` end to end, as a user meets them: signals (SIGINT, SIGTERM,
 //! SIGHUP) mid-run, a viewer that is not there or is killed mid-run, a clip longer than the
-//! plan, unreadable and odd-sized images in a folder, a lost tag with `--hold-frames`, a
-//! time gap; and the runner's time-step bounds on times no source produces.
+//! plan, unreadable and odd-sized images in a folder, damaged frames in a video, a lost tag
+//! with `--hold-frames`, a time gap; and the runner's time-step bounds on times no source produces.
 
 mod common;
 
@@ -305,4 +305,46 @@ fn the_runner_bounds_time_steps_no_source_produces() {
     }
     assert!(out[3].1.as_deref().unwrap().contains("not positive"));
     assert!((out[7].0 - 5.0 * period).abs() < 1e-9 && out[7].2, "60 s: bounded, past the 20 s plan");
+}
+
+#[test]
+fn a_video_with_damaged_frames_runs_on_past_them() {
+    // 60 frames of MJPG; the JPEG data of frames 20 and 21 overwritten with noise.
+    let dir = out_dir().join("damaged-video");
+    std::fs::create_dir_all(&dir).unwrap();
+    let video = dir.join("clip.avi");
+    let first = vservo::source::read_gray(&dataset().join("desired/desired_0000.png")).unwrap();
+    let mut w = vservo::source::VideoSink::create(&video, 30.0, first.width, first.height).unwrap();
+    for k in 0..60 {
+        w.write(&vservo::source::read_gray(&dataset().join(format!("desired/desired_{k:04}.png"))).unwrap()).unwrap();
+    }
+    w.finish().unwrap();
+    let mut bytes = std::fs::read(&video).unwrap();
+    let soi: Vec<usize> = bytes.windows(3).enumerate().filter(|(_, w)| w == &[0xFF, 0xD8, 0xFF]).map(|(i, _)| i).collect();
+    assert_eq!(soi.len(), 60, "one JPEG per frame");
+    let mut x = 12345u32;
+    for f in [20, 21] {
+        for b in &mut bytes[soi[f]..soi[f] + 600] {
+            x = x.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            *b = (x >> 16) as u8;
+        }
+    }
+    std::fs::write(&video, &bytes).unwrap();
+    let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
+    let o = vsrun(plan(), &jsonl, &rrd).arg("--video").arg(&video).output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    println!("{stderr}");
+    assert!(o.status.success(), "{stderr}");
+    let recs = records(&jsonl);
+    let tracked: Vec<u64> = recs.iter().filter(|r| r["status"] == "tracking").map(|r| r["frame"].as_u64().unwrap()).collect();
+    println!("{} records, {} tracked; not tracked: {:?}", recs.len(), tracked.len(), recs.iter().filter(|r| r["status"] != "tracking").map(|r| (r["frame"].as_u64(), r["reason"].as_str().map(str::to_string))).collect::<Vec<_>>());
+    // Whatever the decoder makes of the damage (a skipped, concealed or failed frame), the
+    // run goes on to the clip's end and tracks the frames after it.
+    // (Debian 12's FFmpeg fails to decode the two: they are unreadable, lost frames.)
+    assert_eq!(recs.len(), 60, "a record per frame of the clip");
+    assert!(recs.iter().all(|r| r["status"] == "tracking" || (20..=22).contains(&r["frame"].as_u64().unwrap())), "only the damaged frames are not tracked");
+    assert!(tracked.len() >= 57);
+    for r in recs.iter().filter(|r| r["unreadable"] == true) {
+        assert!(r["status"] == "lost" && stderr.contains(&format!("warning: frame {} unreadable", r["frame"])), "{r}");
+    }
 }
