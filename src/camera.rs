@@ -38,7 +38,7 @@ fn right_angle() -> f64 {
 /// Why an `Intrinsics` value cannot be used.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum CameraError {
-    #[error("focal lengths must lie in (0, 1e7] px, got fu = {fu}, fv = {fv}")]
+    #[error("focal lengths must lie in [1, 1e7] px, got fu = {fu}, fv = {fv}")]
     BadFocal { fu: f64, fv: f64 },
     #[error("principal point must be finite and within 1e7 px, got ({u0}, {v0})")]
     BadPrincipalPoint { u0: f64, v0: f64 },
@@ -60,7 +60,7 @@ impl Intrinsics {
     pub fn validate(&self) -> Result<(), CameraError> {
         // Bounds far beyond any real camera, so that A (52), A⁻¹ and the homographies built
         // with them stay finite.
-        let focal = |f: f64| f > 0.0 && f <= 1e7;
+        let focal = |f: f64| (1.0..=1e7).contains(&f);
         if !(focal(self.fu_px) && focal(self.fv_px)) {
             return Err(CameraError::BadFocal { fu: self.fu_px, fv: self.fv_px });
         }

@@ -124,8 +124,9 @@ impl CubicSpline {
         if self.values.len() != n * self.dim || self.moments.len() != n * self.dim {
             return Err(format!("{n} knots of {} components need {} values and second derivatives, got {} and {}", self.dim, n * self.dim, self.values.len(), self.moments.len()));
         }
-        if let Some(w) = self.knots.windows(2).find(|w| !(w[1] > w[0]) || !w[0].is_finite() || !w[1].is_finite()) {
-            return Err(format!("knots must be finite and increasing ({} then {})", w[0], w[1]));
+        // Times within 1e9 s, at least 1 µs apart: the segment lengths h divide in `eval`.
+        if let Some(w) = self.knots.windows(2).find(|w| !(w[1] - w[0] >= 1e-6) || !(w[0].abs() <= 1e9 && w[1].abs() <= 1e9)) {
+            return Err(format!("knots must be times within 1e9 s, increasing by at least 1 µs ({} then {})", w[0], w[1]));
         }
         // Bounded so that evaluation cannot overflow.
         if let Some(x) = self.values.iter().chain(&self.moments).find(|x| !(x.abs() <= 1e12)) {

@@ -301,3 +301,29 @@ proptest! {
         }
     }
 }
+
+/// What the fuzzers found, kept as regressions: a plan whose last knot is 1e300 (its
+/// desired corners were NaN) and a camera with fv = 1e-300 (A⁻¹ overflowed); and what
+/// review found beside them: knots closer than 1 µs, a spline whose values were emptied
+/// (an index out of bounds in `eval` before plans were checked).
+#[test]
+fn fuzz_findings_are_refused() {
+    let base: Value = serde_json::from_str(plan_text()).unwrap();
+    let edit = |ptr: &str, new: Value| {
+        let mut v = base.clone();
+        *v.pointer_mut(ptr).unwrap_or_else(|| panic!("{ptr}")) = new;
+        Plan::from_json(&v.to_string())
+    };
+    let n = base["corners_spline"]["knots"].as_array().unwrap().len();
+    let e = edit(&format!("/corners_spline/knots/{}", n - 1), serde_json::json!(1e300)).unwrap_err();
+    assert!(e.contains("corners spline: knots"), "{e}");
+    let t0 = base["trajectory"]["spline"]["knots"][0].as_f64().unwrap();
+    let e = edit("/trajectory/spline/knots/1", serde_json::json!(t0 + 1e-9)).unwrap_err();
+    assert!(e.contains("trajectory spline: knots"), "{e}");
+    let e = edit("/trajectory/spline/values", serde_json::json!([])).unwrap_err();
+    assert!(e.contains("values"), "{e}");
+    let e = edit("/camera/fv_px", serde_json::json!(1e-300)).unwrap_err();
+    assert!(e.contains("camera: focal lengths"), "{e}");
+    let e = vservo::cli::parse_camera(r#"{"fu_px": 1, "fv_px": 1e-300, "u0_px": 0, "v0_px": 0, "width_px": 1, "height_px": 1}"#).unwrap_err();
+    assert!(e.contains("focal"), "{e}");
+}
