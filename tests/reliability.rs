@@ -158,7 +158,9 @@ fn a_clip_longer_than_the_plan_runs_to_its_end_with_the_desired_held() {
         std::fs::copy(dataset().join(f), dir.join(f)).unwrap();
     }
     let plan = dir.join("plan.json");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&desired).arg("-o").arg(&plan).output().unwrap();
+    // Run from the dataset's folder with a relative path: camera.json and reference.png are
+    // found in the images' parent folder all the same.
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).current_dir(&dir).args(["fit", "desired", "-o"]).arg(&plan).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
     let o = vsrun(&plan, &jsonl, &rrd).arg("--video").arg(dataset().join("current.mp4")).output().unwrap();

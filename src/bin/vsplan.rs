@@ -97,7 +97,9 @@ struct DatasetArgs {
 }
 
 fn find_default(dir: &Path, stem: &str) -> Option<PathBuf> {
-    for d in [Some(dir), dir.parent()].into_iter().flatten() {
+    // "desired" given from its parent folder has the parent "": look in the absolute path.
+    let abs = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf());
+    for d in [Some(abs.as_path()), abs.parent()].into_iter().flatten() {
         if let Ok(rd) = std::fs::read_dir(d) {
             let mut v: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.file_stem().map(|s| s == stem).unwrap_or(false) && p.is_file()).collect();
             v.sort();
@@ -192,12 +194,17 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
     let plan = plan::fit(camera, TagSpec { family, id, size_m: a.tag_size }, reference, inputs, smoothing).map_err(runtime)?;
     plan.save(&a.output).map_err(runtime)?;
     let r = &plan.residuals;
+    // The noise σ comes from third differences: it needs 4 samples.
+    let sigma = if plan.samples.len() >= 4 {
+        format!("noise σ of the samples: p_ed {:.3} px, Θ_d {:.3}°", rms3(&plan.fit_report[0..2]), rms3(&plan.fit_report[3..6]).to_degrees())
+    } else {
+        format!("noise σ not estimated ({} samples; 4 needed), the samples interpolated", plan.samples.len())
+    };
     println!(
-        "vsplan: {} desired images used, {} skipped; {:.2} s of trajectory; R* from {}; {}; noise σ of the samples: p_ed {:.3} px, Θ_d {:.3}°; residuals against the splines: p_ed {:.3} px RMS ({:.3} max), Θ_d {:.3}° RMS ({:.3}° max); wrote {} in {:.2} s",
+        "vsplan: {} desired images used, {} skipped; {:.2} s of trajectory; R* from {}; {}; {sigma}; residuals against the splines: p_ed {:.3} px RMS ({:.3} max), Θ_d {:.3}° RMS ({:.3}° max); wrote {} in {:.2} s",
         plan.samples.len(), plan.skipped.len(), plan.trajectory.end() - plan.trajectory.start(),
         match plan.reference.r_star_source { RStarSource::Given => "--r-star", RStarSource::PlanarPnp => "planar PnP on the reference image" },
         match plan.smoothing { Smoothing::Interpolate => "interpolating splines", Smoothing::Auto => "smoothing splines" },
-        rms3(&plan.fit_report[0..2]), rms3(&plan.fit_report[3..6]).to_degrees(),
         r.p_ed_uv_rms_px, r.p_ed_uv_max_px, r.theta_d_rms_rad.to_degrees(), r.theta_d_max_rad.to_degrees(),
         a.output.display(), start.elapsed().as_secs_f64()
     );
