@@ -719,10 +719,12 @@ fn hand_off(sum: &mut Summary, record: FrameRecord, decoded_at: Instant, frame: 
             sum.found_by_window += 1;
             sum.latency_window_us.push(latency);
         }
-        _ => {
+        Some(FoundBy::Full) => {
             sum.found_full += 1;
             sum.latency_full_us.push(latency);
         }
+        // An unreadable frame: nothing was searched.
+        None => {}
     }
     if record.status != "tracking" {
         sum.lost += 1;
