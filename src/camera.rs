@@ -10,6 +10,8 @@
 use nalgebra::{Matrix3, Point2, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::distortion::Distortion;
+
 /// Intrinsic parameters in the form of (52).
 ///
 /// `A = [[f k_u, −f k_u cot φ, u0], [0, f k_v / sin φ, v0], [0, 0, 1]]`.
@@ -29,6 +31,9 @@ pub struct Intrinsics {
     /// Image width and height in pixels (not part of A; used by renderers and sources).
     pub width_px: u32,
     pub height_px: u32,
+    /// Lens distortion (OpenCV's model, coefficients in its order); none by default.
+    #[serde(default, rename = "distortion_coefficients", skip_serializing_if = "Distortion::is_none")]
+    pub distortion: Distortion,
 }
 
 fn right_angle() -> f64 {
@@ -53,7 +58,7 @@ impl Intrinsics {
     /// u0 = 257, v0 = 253, φ = 90°, on a 512×512 image.
     pub fn paper() -> Self {
         let f = 12.5 * 101.4;
-        Self { fu_px: f, fv_px: f, u0_px: 257.0, v0_px: 253.0, skew_angle_rad: right_angle(), width_px: 512, height_px: 512 }
+        Self { fu_px: f, fv_px: f, u0_px: 257.0, v0_px: 253.0, skew_angle_rad: right_angle(), width_px: 512, height_px: 512, distortion: Distortion::default() }
     }
 
     /// Checks that A is invertible and describes a real camera.
@@ -121,6 +126,24 @@ impl Intrinsics {
     /// m = A⁻¹ p as the homogeneous ray (x/z, y/z, 1) of (7)–(9), (14).
     pub fn ray_from_pixel(&self, p: &Point2<f64>) -> Vector3<f64> {
         self.inverse() * Vector3::new(p.x, p.y, 1.0)
+    }
+
+    /// A pixel as the lens images it → the ideal pinhole pixel p = A m (14) the paper's
+    /// equations take (None where the distortion model cannot be inverted).
+    pub fn ideal_from_seen(&self, p: &Point2<f64>) -> Option<Point2<f64>> {
+        if self.distortion.is_none() {
+            return Some(*p);
+        }
+        let m = self.distortion.undistort(&self.normalized_from_pixel(p))?;
+        Some(self.pixel_from_normalized(&m))
+    }
+
+    /// The ideal pinhole pixel → where the lens images it.
+    pub fn seen_from_ideal(&self, p: &Point2<f64>) -> Point2<f64> {
+        if self.distortion.is_none() {
+            return *p;
+        }
+        self.pixel_from_normalized(&self.distortion.distort(&self.normalized_from_pixel(p)))
     }
 
     /// Projects a point given in camera coordinates (z forward) to pixels, or `None`

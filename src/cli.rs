@@ -45,18 +45,14 @@ pub fn exit_with(prog: &str, r: Result<(), Failure>) -> ! {
     }
 }
 
-/// Reads a camera file: JSON with the fields of [`Intrinsics`] (fu_px, fv_px, u0_px, v0_px,
-/// skew_angle_rad (optional), width_px, height_px).
+/// Reads a camera file: vservo JSON, OpenCV FileStorage (YAML/XML/JSON) or ROS camera_info.
 pub fn read_camera(path: &Path) -> Result<Intrinsics, Failure> {
-    let text = std::fs::read_to_string(path).map_err(|e| bad(anyhow::anyhow!("camera file {}: {e}", path.display())))?;
-    parse_camera(&text).map_err(|e| bad(anyhow::anyhow!("camera file {}: {e}", path.display())))
+    crate::camera_file::read(path).map(|(c, _)| c).map_err(|e| bad(anyhow::anyhow!(e)))
 }
 
-/// Parses and checks a camera (JSON, the fields of [`Intrinsics`]).
+/// Parses and checks a camera file's text (any format [`crate::camera_file`] reads).
 pub fn parse_camera(text: &str) -> Result<Intrinsics, String> {
-    let cam: Intrinsics = serde_json::from_str(text).map_err(|e| e.to_string())?;
-    cam.validate().map_err(|e| e.to_string())?;
-    Ok(cam)
+    crate::camera_file::parse(text).map(|(c, _)| c)
 }
 
 /// Parses "family:id", e.g. "tag36h11:0".

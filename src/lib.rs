@@ -3,17 +3,19 @@
 //! With a Camera-in-Hand Extension", IEEE TCST 13(5), 2005. Equation numbers in the docs
 //! are the paper's.
 //!
-//! The math core (`camera`, `geometry`, `signals`, `measure`, `control`, `spline`,
+//! The math core (`camera`, `distortion`, `geometry`, `signals`, `measure`, `control`, `spline`,
 //! `filter`, `desired`, `target`, `sim`) depends on nalgebra only: no OpenCV, AprilTag or
 //! Rerun, no files.
 
 pub mod camera;
+pub mod camera_file;
 pub mod cli;
 pub mod control;
 pub mod dataset;
 pub mod desired;
 pub mod corners;
 pub mod detect;
+pub mod distortion;
 pub mod filter;
 pub mod geometry;
 pub mod image;

@@ -60,8 +60,13 @@ pub struct FrameRecord {
     /// The frame could not be read or decoded (a lost frame; `reason` says why).
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub unreadable: bool,
-    /// Measured corners after noise and filter (serialized as [u, v] pairs, like all vectors here).
+    /// Measured corners after noise and filter, as the lens images them (serialized as
+    /// [u, v] pairs, like all vectors here).
     pub corners: Option<Vec<Point2<f64>>>,
+    /// The same corners as ideal pinhole pixels (distortion removed): what the homography
+    /// used. Only for cameras with distortion (else equal to `corners`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub corners_ideal: Option<Vec<Point2<f64>>>,
     pub desired_corners: Vec<Point2<f64>>,
     /// G (15), the projective homography from the reference corners to these, with
     /// ‖G‖_F = 1 and g_33 ≥ 0 (when tracking).
@@ -197,7 +202,7 @@ impl Runner {
         let desired_corners = self.plan.desired_corners(t);
         let rec = FrameRecord {
             time_secs: t, frame, status: "lost", reason: None, dt_secs: dt, dt_bounded, past_plan_end: t > self.plan.trajectory.end() + 1e-9, unreadable: false,
-            corners: None, desired_corners, g: None, e_v: None, e_omega: None,
+            corners: None, corners_ideal: None, desired_corners, g: None, e_v: None, e_omega: None,
             v: Vector3::zeros(), omega: Vector3::zeros(), z1_star_hat: self.estimates.z1_star, s1_hat: self.estimates.s1, candidates: Vec::new(), choice: None, measurement: None, pose_estimate: None, found_by: None, window: None, fallback: None, truth: None,
         };
         let corners = match detection {
@@ -221,8 +226,20 @@ impl Runner {
                 flat = f.filter(&flat);
             }
         }
-        let pts: Vec<Point2<f64>> = flat.chunks(2).map(|c| Point2::new(c[0], c[1])).collect();
-        rec.corners = Some(pts.clone());
+        let seen: Vec<Point2<f64>> = flat.chunks(2).map(|c| Point2::new(c[0], c[1])).collect();
+        rec.corners = Some(seen.clone());
+        // The paper's p_i are ideal pinhole pixels (14): the lens's distortion removed.
+        let pts: Vec<Point2<f64>> = if self.plan.camera.distortion.is_none() {
+            seen
+        } else {
+            match seen.iter().map(|p| self.plan.camera.ideal_from_seen(p)).collect::<Option<Vec<_>>>() {
+                Some(ideal) => {
+                    rec.corners_ideal = Some(ideal.clone());
+                    ideal
+                }
+                None => return self.without_measurement(rec, "a corner is beyond where the lens model can be inverted".into()),
+            }
+        };
         let prior = Prior { normal: Some(self.prior_normal), previous: self.prev_cand.clone(), refine_with_normal: true };
         let (m, recon) = match measure(&self.plan.camera, &self.plan.reference.corners, &pts, &prior, self.prev_theta.as_ref()) {
             Ok(x) => x,

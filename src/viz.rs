@@ -244,7 +244,8 @@ fn target_outline(rec: &RecordingStream, path: &str, size_m: f64, color: [u8; 3]
 /// reference pose when known), the series styles, the target outlines.
 pub fn setup_run(rec: &RecordingStream, plan: &Plan) -> anyhow::Result<()> {
     log_camera(rec, &plan.camera)?;
-    reference(rec, &plan.reference.corners)?;
+    let seen: Vec<Point2<f64>> = plan.reference.corners.iter().map(|p| plan.camera.seen_from_ideal(p)).collect();
+    reference(rec, &seen)?;
     let size = plan.tag.size_m;
     for (p, c) in [("world/target/estimate", GREEN), ("world/target/truth", GRAY), ("world/target/reference", BLUE)] {
         target_outline(rec, p, size, c)?;
@@ -296,7 +297,7 @@ impl CornerTracks {
 
 /// One `vsrun` frame's pixels, overlays (current and desired corners, the searched window,
 /// the true corners) and poses. The series go through [`SeriesBatch`].
-pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord) -> anyhow::Result<()> {
+pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera: &Intrinsics) -> anyhow::Result<()> {
     set_time(rec, r.frame, r.time_secs);
     match pixels {
         // +1 µs: the viewer shows the latest frame at or before the reference.
@@ -307,7 +308,9 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord) -> anyh
     if let Some(c) = &r.corners {
         corners(rec, "world/camera/image/corners", c, GREEN)?;
     }
-    corners(rec, "world/camera/image/desired", &r.desired_corners, ORANGE)?;
+    // The plan's corners are ideal pinhole pixels: drawn where the lens images them.
+    let desired: Vec<Point2<f64>> = r.desired_corners.iter().map(|p| camera.seen_from_ideal(p)).collect();
+    corners(rec, "world/camera/image/desired", &desired, ORANGE)?;
     match &r.window {
         Some([u0, v0, w, h]) => rec.log(
             "world/camera/image/window",
@@ -407,6 +410,8 @@ impl SeriesBatch {
 /// the logger thread ([`crate::pipeline::VizSink`]).
 pub struct RunLogger {
     rec: Option<RecordingStream>,
+    /// Where overlays of ideal pixels are drawn (through the lens's distortion).
+    camera: Intrinsics,
     tracks: CornerTracks,
     series: SeriesBatch,
     video: bool,
@@ -425,8 +430,8 @@ impl RunLogger {
 
     /// `video`: the source is the video asset already logged ([`video_asset`]); frames are
     /// then references to it. `track_frames`: length of the corner tracks.
-    pub fn new(rec: RecordingStream, video: bool, track_frames: usize) -> Self {
-        Self { rec: Some(rec), tracks: CornerTracks::new(track_frames), series: SeriesBatch::new(64), video, jpeg_quality: 90, flush_within: None }
+    pub fn new(rec: RecordingStream, camera: Intrinsics, video: bool, track_frames: usize) -> Self {
+        Self { rec: Some(rec), camera, tracks: CornerTracks::new(track_frames), series: SeriesBatch::new(64), video, jpeg_quality: 90, flush_within: None }
     }
 }
 
@@ -441,7 +446,7 @@ impl crate::pipeline::FrameLogger for RunLogger {
         } else {
             Pixels::Skip
         };
-        log_frame(rec, pixels, r)?;
+        log_frame(rec, pixels, r, &self.camera)?;
         self.tracks.log(rec, r.corners.as_deref())?;
         self.series.add(rec, r)
     }

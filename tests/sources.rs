@@ -78,9 +78,11 @@ fn bad_folders_are_clear_errors() {
     std::fs::write(d.join("a2.png"), b"definitely not a PNG").unwrap();
     let mut f = ImageFolder::open(&d, &Timing::Fps(30.0)).unwrap();
     assert!(f.next_frame().unwrap().is_some());
+    // One bad frame: the stream goes on after it.
     let e = f.next_frame().err().unwrap();
-    assert!(matches!(e, SourceError::NotAnImage(_)), "{e}");
-    assert!(e.to_string().contains("a2.png"));
+    assert!(matches!(e, SourceError::BadFrame { index: 1, .. }) && e.is_bad_frame(), "{e}");
+    assert!(e.to_string().contains("a2.png") && e.to_string().contains("not a readable image"), "{e}");
+    assert!(f.next_frame().unwrap().is_none(), "the end after the bad frame");
 
     // Images of different sizes.
     let d = tmpdir("sizes");
@@ -89,8 +91,8 @@ fn bad_folders_are_clear_errors() {
     let mut f = ImageFolder::open(&d, &Timing::Fps(30.0)).unwrap();
     f.next_frame().unwrap();
     let e = f.next_frame().err().unwrap();
-    assert!(matches!(e, SourceError::SizeMismatch { .. }), "{e}");
-    assert!(e.to_string().contains("40×32"));
+    assert!(matches!(e, SourceError::BadFrame { .. }), "{e}");
+    assert!(e.to_string().contains("40×32"), "{e}");
 
     // Not a video.
     let bad = d.join("x.mp4");

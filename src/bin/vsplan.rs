@@ -45,8 +45,11 @@ struct FitArgs {
     /// parent, else the first image.
     #[arg(long)]
     reference: Option<PathBuf>,
-    /// Camera file (JSON: fu_px, fv_px, u0_px, v0_px, skew_angle_rad, width_px, height_px).
-    /// Default: camera.json in the folder or its parent.
+    /// Camera file, told apart by content: vservo JSON (fu_px, fv_px, u0_px, v0_px,
+    /// skew_angle_rad, width_px, height_px[, distortion_coefficients]), OpenCV FileStorage
+    /// YAML/XML/JSON (camera_matrix, distortion_coefficients, image_width, image_height) or
+    /// ROS camera_info YAML. Corners are undistorted with its coefficients. Default:
+    /// camera.{json,yml,yaml,xml} in the folder or its parent.
     #[arg(long)]
     camera: Option<PathBuf>,
     /// Tag as FAMILY:ID (families: tag36h11, tagStandard41h12).
@@ -104,7 +107,7 @@ fn find_default(dir: &Path, stem: &str) -> Option<PathBuf> {
             let mut v: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.file_stem().map(|s| s == stem).unwrap_or(false) && p.is_file()).collect();
             v.sort();
             if stem == "camera" {
-                v.retain(|p| p.extension().map(|e| e == "json").unwrap_or(false));
+                v.retain(|p| p.extension().is_some_and(|e| ["json", "yml", "yaml", "xml"].iter().any(|x| e.eq_ignore_ascii_case(x))));
             } else {
                 v.retain(|p| source::is_image_path(p));
             }
@@ -116,9 +119,10 @@ fn find_default(dir: &Path, stem: &str) -> Option<PathBuf> {
     None
 }
 
-fn detect_corners(det: &mut TagDetector, img: &vservo::image::GrayImage) -> Result<Vec<Point2<f64>>, String> {
+/// The tag's corners as ideal pinhole pixels (the lens's distortion removed, (14)).
+fn detect_corners(det: &mut TagDetector, img: &vservo::image::GrayImage, camera: &vservo::camera::Intrinsics) -> Result<Vec<Point2<f64>>, String> {
     match det.detect(img) {
-        Ok(Detection::Found(t)) => Ok(t.corners.to_vec()),
+        Ok(Detection::Found(t)) => t.corners.iter().map(|p| camera.ideal_from_seen(p).ok_or_else(|| format!("corner ({:.1}, {:.1}) is beyond where the lens model can be inverted", p.x, p.y))).collect(),
         Ok(Detection::NotFound { others }) => Err(format!("tag not found ({others} other tags seen)")),
         Ok(Detection::Ambiguous { count }) => Err(format!("tag id seen {count} times (ambiguous)")),
         Err(e) => Err(e.to_string()),
@@ -134,7 +138,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
     if !(a.tag_size.is_finite() && a.tag_size > 0.0) {
         return Err(bad(anyhow::anyhow!("--tag-size must be positive, got {}", a.tag_size)));
     }
-    let camera_path = a.camera.clone().or_else(|| find_default(dir, "camera")).ok_or_else(|| bad(anyhow::anyhow!("no camera file: pass --camera (no camera.json in {} or its parent)", dir.display())))?;
+    let camera_path = a.camera.clone().or_else(|| find_default(dir, "camera")).ok_or_else(|| bad(anyhow::anyhow!("no camera file: pass --camera (no camera.json/.yml/.yaml/.xml in {} or its parent)", dir.display())))?;
     let camera = cli::read_camera(&camera_path)?;
     let timing = match (&a.fps, &a.timestamps) {
         (Some(f), _) => Timing::Fps(*f),
@@ -152,7 +156,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
     if (ref_img.width, ref_img.height) != (camera.width_px, camera.height_px) {
         return Err(bad(anyhow::anyhow!("reference {} is {}×{} but the camera is {}×{}", reference_path.display(), ref_img.width, ref_img.height, camera.width_px, camera.height_px)));
     }
-    let ref_corners = detect_corners(&mut det, &ref_img).map_err(|e| bad(anyhow::anyhow!("reference {}: {e}", reference_path.display())))?;
+    let ref_corners = detect_corners(&mut det, &ref_img, &camera).map_err(|e| bad(anyhow::anyhow!("reference {}: {e}", reference_path.display())))?;
     let h = a.tag_size / 2.0;
     let plane: Vec<Point2<f64>> = [(h, -h), (h, h), (-h, h), (-h, -h)].iter().map(|&(x, y)| Point2::new(x, y)).collect();
     let pnp = homography::planar_pose(&camera, &plane, &ref_corners).map_err(|e| bad(anyhow::anyhow!("reference pose: {e}")))?;
@@ -171,6 +175,11 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         let fr = match folder.next_frame() {
             Ok(Some(f)) => f,
             Ok(None) => break,
+            // An unreadable image is a skipped sample, reported with the others.
+            Err(source::SourceError::BadFrame { time_secs, label, why, .. }) => {
+                inputs.push(DesiredInput { time_secs, image: label, corners: Err(why) });
+                continue;
+            }
             Err(e) => return Err(bad(e)),
         };
         if let Some(p) = &progress {
@@ -183,7 +192,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         let corners = if (fr.image.width, fr.image.height) != (camera.width_px, camera.height_px) {
             Err(format!("image is {}×{}, camera is {}×{}", fr.image.width, fr.image.height, camera.width_px, camera.height_px))
         } else {
-            detect_corners(&mut det, &fr.image)
+            detect_corners(&mut det, &fr.image, &camera)
         };
         inputs.push(DesiredInput { time_secs: fr.time_secs, image: fr.label, corners });
     }

@@ -255,7 +255,7 @@ fn run(a: Args) -> Result<(), Failure> {
                 viz::video_asset(&rec, p).map_err(runtime)?;
             }
             let recycle = input.recycler();
-            let mut logger = viz::RunLogger::new(rec, video.is_some(), (2.0 * a.fps.max(1.0)).round() as usize);
+            let mut logger = viz::RunLogger::new(rec, plan.camera, video.is_some(), (2.0 * a.fps.max(1.0)).round() as usize);
             if !matches!(s, viz::Sink::Save(_)) {
                 logger = logger.with_flush_timeout(std::time::Duration::from_millis(1500));
             }

@@ -1,0 +1,170 @@
+//! Real cameras: the calibration files users have (OpenCV FileStorage YAML/XML/JSON written
+//! by OpenCV itself, ROS camera_info, vservo JSON) read to the same camera; errors name the
+//! key; the lens model agrees with OpenCV's projectPoints; the runner measures on
+//! undistorted corners.
+
+mod common;
+
+use nalgebra::Point2;
+use opencv::core::{Mat, Point3d, Vector};
+use opencv::prelude::*;
+
+use vservo::camera::Intrinsics;
+use vservo::camera_file::{self, CameraFormat};
+use vservo::distortion::Distortion;
+
+fn camera() -> Intrinsics {
+    let mut c = Intrinsics::paper();
+    c.skew_angle_rad = 1.55;
+    c.distortion = Distortion::from_coefficients(&[-0.3, 0.12, 0.0012, -0.0007, -0.02]).unwrap();
+    c
+}
+
+fn close(a: &Intrinsics, b: &Intrinsics) {
+    let d = |x: f64, y: f64| assert!((x - y).abs() < 1e-9 * (1.0 + x.abs()), "{a:?} vs {b:?}");
+    d(a.fu_px, b.fu_px);
+    d(a.fv_px, b.fv_px);
+    d(a.u0_px, b.u0_px);
+    d(a.v0_px, b.v0_px);
+    d(a.skew_angle_rad, b.skew_angle_rad);
+    assert_eq!((a.width_px, a.height_px), (b.width_px, b.height_px));
+    for (x, y) in a.distortion.coefficients().iter().zip(b.distortion.coefficients()) {
+        d(*x, y);
+    }
+}
+
+#[test]
+fn files_written_by_opencv_read_back_to_the_same_camera() {
+    let dir = common::out_dir().join("camera-files");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cam = camera();
+    for ext in ["yml", "xml", "json"] {
+        let p = dir.join(format!("camera.{ext}"));
+        camera_file::write_opencv(&p, &cam, &[("rms_reprojection_error_px", 0.12)]).unwrap();
+        let text = std::fs::read_to_string(&p).unwrap();
+        assert!(text.contains("camera_matrix") && text.contains("distortion_coefficients"), "{text}");
+        let (back, format) = camera_file::read(&p).unwrap_or_else(|e| panic!("{ext}: {e}"));
+        assert_eq!(format, CameraFormat::OpenCv, "{ext}");
+        close(&cam, &back);
+    }
+    // vservo's own JSON carries the coefficients too.
+    let json = serde_json::to_string(&cam).unwrap();
+    assert!(json.contains("\"distortion_coefficients\":[-0.3,0.12,0.0012,-0.0007,-0.02]"), "{json}");
+    let (back, format) = camera_file::parse(&json).unwrap();
+    assert_eq!(format, CameraFormat::VservoJson);
+    close(&cam, &back);
+}
+
+const ROS: &str = "image_width: 640
+image_height: 480
+camera_name: narrow_stereo
+camera_matrix:
+  rows: 3
+  cols: 3
+  data: [612.5, 0, 321.25, 0, 610.75, 238.5, 0, 0, 1]
+distortion_model: plumb_bob
+distortion_coefficients:
+  rows: 1
+  cols: 5
+  data: [-0.21, 0.05, 0.001, -0.002, 0]
+rectification_matrix:
+  rows: 3
+  cols: 3
+  data: [1, 0, 0, 0, 1, 0, 0, 0, 1]
+projection_matrix:
+  rows: 3
+  cols: 4
+  data: [612.5, 0, 321.25, 0, 0, 610.75, 238.5, 0, 0, 0, 1, 0]
+";
+
+#[test]
+fn a_ros_camera_info_file_is_read() {
+    let (c, format) = camera_file::parse(ROS).unwrap();
+    assert_eq!(format, CameraFormat::RosCameraInfo);
+    assert_eq!((c.fu_px, c.fv_px, c.u0_px, c.v0_px, c.width_px, c.height_px), (612.5, 610.75, 321.25, 238.5, 640, 480));
+    assert!((c.skew_angle_rad - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+    assert_eq!(c.distortion.coefficients(), vec![-0.21, 0.05, 0.001, -0.002]);
+    let rational = ROS.replace("plumb_bob", "rational_polynomial").replace("cols: 5\n  data: [-0.21, 0.05, 0.001, -0.002, 0]", "cols: 8\n  data: [-0.21, 0.05, 0.001, -0.002, 0.01, 0.1, 0.02, 0.003]");
+    assert_eq!(camera_file::parse(&rational).unwrap().0.distortion.coefficients().len(), 8);
+}
+
+#[test]
+fn a_bad_camera_file_is_one_line_naming_the_key() {
+    let cases = [
+        (ROS.replace("camera_matrix:", "camera_matrixx:"), "\"camera_matrix\""),
+        (ROS.replace("data: [612.5, 0, 321.25, 0, 610.75, 238.5, 0, 0, 1]", "data: [0, 0, 321.25, 0, 0, 238.5, 0, 0, 1]"), "singular"),
+        (ROS.replace("image_width: 640\n", ""), "\"image_width\""),
+        (ROS.replace("plumb_bob", "equidistant"), "\"distortion_model\""),
+        (ROS.replace("cols: 5\n  data: [-0.21, 0.05, 0.001, -0.002, 0]", "cols: 3\n  data: [-0.21, 0.05, 0.001]"), "\"distortion_coefficients\""),
+        ("not a camera at all: [".to_string(), "camera"),
+    ];
+    for (text, key) in cases {
+        let e = camera_file::parse(&text).expect_err(key);
+        assert!(e.contains(key) && !e.contains('\n'), "{key}: {e}");
+    }
+    let e = camera_file::read(std::path::Path::new("/no/such/camera.yml")).unwrap_err();
+    assert!(e.contains("/no/such/camera.yml"), "{e}");
+}
+
+#[test]
+fn the_lens_model_agrees_with_opencv_project_points() {
+    // (OpenCV's projectPoints ignores K's skew term; calibrations have none.)
+    let mut cam = camera();
+    cam.skew_angle_rad = std::f64::consts::FRAC_PI_2;
+    let a = cam.matrix();
+    let rows: Vec<Vec<f64>> = (0..3).map(|r| (0..3).map(|c| a[(r, c)]).collect()).collect();
+    let k = Mat::from_slice_2d(&rows).unwrap();
+    let d = Mat::from_slice(&cam.distortion.coefficients()).unwrap().try_clone().unwrap();
+    let mut object = Vector::<Point3d>::new();
+    for i in -8..=8 {
+        for j in -8..=8 {
+            object.push(Point3d::new(i as f64 * 0.03, j as f64 * 0.03, 1.0));
+        }
+    }
+    let zero = Mat::from_slice(&[0.0f64, 0.0, 0.0]).unwrap().try_clone().unwrap();
+    let mut image = Vector::<opencv::core::Point2d>::new();
+    opencv::calib3d::project_points_def(&object, &zero, &zero, &k, &d, &mut image).unwrap();
+    let mut worst = 0.0f64;
+    for (o, p) in object.iter().zip(image.iter()) {
+        let ideal = cam.pixel_from_normalized(&nalgebra::Vector2::new(o.x, o.y));
+        let seen = cam.seen_from_ideal(&ideal);
+        worst = worst.max((seen - Point2::new(p.x, p.y)).norm());
+        let back = cam.ideal_from_seen(&Point2::new(p.x, p.y)).unwrap();
+        assert!((back - ideal).norm() < 1e-7, "undistorted {back} vs {ideal}");
+    }
+    assert!(worst < 1e-9, "distorted pixels differ from OpenCV's by {worst} px");
+}
+
+#[test]
+fn the_runner_measures_on_undistorted_corners() {
+    use vservo::detect::{Detection, TagCorners};
+    let dir = common::out_dir().join("lens-plan");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut plan = vservo::plan::Plan::load(&common::fit_plan(&dir)).unwrap();
+    // A strong lens for this narrow camera (a wide-angle lens's bending at the image's edge).
+    plan.camera.distortion = Distortion::from_coefficients(&[-3.0, 5.0, 0.001, -0.001]).unwrap();
+    let settings = vservo::run::RunSettings {
+        configuration: vservo::sim::Configuration::FixedCamera, gains: vservo::control::Gains::paper_noise_free(),
+        noise_sigma_px: 0.0, filter_cutoff_rad_s: None, r_star_override: None, v_max: f64::INFINITY, omega_max: f64::INFINITY,
+        seed: 1, initial_estimates: Default::default(), feedforward_lead: 0.5, hold_frames: 0,
+    };
+    let mut pinhole = plan.clone();
+    pinhole.camera.distortion = Distortion::default();
+    let mut lens = vservo::run::Runner::new(plan.clone(), settings.clone());
+    let mut ideal_runner = vservo::run::Runner::new(pinhole, settings);
+    // Ideal corners off the desired ones; the lens images them elsewhere.
+    let t = 7.0;
+    let ideal: Vec<Point2<f64>> = plan.desired_corners(t).iter().map(|p| Point2::new(p.x + 9.0, p.y - 4.0)).collect();
+    let seen: Vec<Point2<f64>> = ideal.iter().map(|p| plan.camera.seen_from_ideal(p)).collect();
+    assert!((seen[0] - ideal[0]).norm() > 1.0, "the lens moves the corner");
+    let det = |q: &[Point2<f64>]| Detection::Found(TagCorners { id: plan.tag.id, hamming: 0, decision_margin: 80.0, corners: [q[0], q[1], q[2], q[3]], refined: true });
+    let (rec, _) = lens.step(0, t, &det(&seen));
+    let (want, _) = ideal_runner.step(0, t, &det(&ideal));
+    assert_eq!(rec.status, "tracking");
+    assert!((rec.e_v.unwrap() - want.e_v.unwrap()).norm() < 1e-6 && (rec.e_omega.unwrap() - want.e_omega.unwrap()).norm() < 1e-8, "{:?} {:?} vs {:?} {:?}", rec.e_v, rec.e_omega, want.e_v, want.e_omega);
+    assert!((rec.v - want.v).norm() < 1e-6 * (1.0 + want.v.norm()));
+    let used = rec.corners_ideal.as_ref().expect("corners_ideal for a lens with distortion");
+    assert!((used[0] - ideal[0]).norm() < 1e-6);
+    assert_eq!(rec.corners.as_ref().unwrap()[0], seen[0], "corners stay as seen");
+    assert!(want.corners_ideal.is_none());
+}
