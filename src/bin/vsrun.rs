@@ -177,6 +177,9 @@ fn run(a: Args) -> Result<(), Failure> {
         return Err(bad(anyhow::anyhow!("--margin {} px is too large (at most 4096)", a.margin)));
     }
     let plan = Plan::load(&a.plan).map_err(bad)?;
+    if a.synthetic && !plan.camera.distortion.is_none() {
+        return Err(bad(anyhow::anyhow!("--synthetic renders through a pinhole, but the plan's camera has lens distortion ({:?}): the loop would measure a lens it does not render", plan.camera.distortion.coefficients())));
+    }
     let g = gains(a.gains.as_deref(), a.config)?;
     if !(a.noise >= 0.0 && a.noise.is_finite()) {
         return Err(bad(anyhow::anyhow!("--noise must be ≥ 0, got {}", a.noise)));
