@@ -168,3 +168,31 @@ fn the_runner_measures_on_undistorted_corners() {
     assert_eq!(rec.corners.as_ref().unwrap()[0], seen[0], "corners stay as seen");
     assert!(want.corners_ideal.is_none());
 }
+
+#[test]
+fn vsplan_takes_an_opencv_yaml_camera_beside_the_images() {
+    let dir = common::out_dir().join("yaml-camera");
+    let desired = dir.join("desired");
+    std::fs::create_dir_all(&desired).unwrap();
+    for k in 0..12 {
+        let name = format!("desired_{k:04}.png");
+        std::fs::copy(common::dataset().join("desired").join(&name), desired.join(&name)).unwrap();
+    }
+    std::fs::copy(common::dataset().join("reference.png"), dir.join("reference.png")).unwrap();
+    let cam = camera_file::read(&common::dataset().join("camera.json")).unwrap().0;
+    camera_file::write_opencv(&dir.join("camera.yml"), &cam, &[]).unwrap();
+    let plan = dir.join("plan.json");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&desired).arg("-o").arg(&plan).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let p = vservo::plan::Plan::load(&plan).unwrap();
+    close(&cam, &p.camera);
+    assert_eq!(p.samples.len(), 12);
+    // A camera file that does not fit the images is one line naming it.
+    let mut wrong = cam;
+    wrong.width_px = 640;
+    camera_file::write_opencv(&dir.join("camera.yml"), &wrong, &[]).unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&desired).arg("-o").arg(&plan).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.trim().lines().count() == 1 && e.contains("640"), "{e}");
+}
