@@ -155,18 +155,31 @@ impl Renderer {
         let half_bitmap = cell * self.bitmap.total_width as f64 / 2.0;
         let half_quiet = half_bitmap + cell * self.settings.quiet_zone_cells;
 
-        // Bounding box of the quiet-zone square in the image (supersampled region).
+        // Bounding box of the quiet-zone square in the image (supersampled region): its
+        // edges' points as the lens images them (with no lens, the corners decide).
         let corners = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)];
+        let lens = !self.camera.distortion.is_none();
+        let camera = self.camera;
         let mut bb = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
         let mut all_front = true;
-        for (sx, sy) in corners {
-            let pc = r * Vector3::new(sx * half_quiet, sy * half_quiet, 0.0) + t;
-            match self.camera.project(&pc) {
-                Some(p) => {
-                    bb = (bb.0.min(p.x), bb.1.min(p.y), bb.2.max(p.x), bb.3.max(p.y));
+        let steps = if lens { 32 } else { 1 };
+        for (k, &(sx, sy)) in corners.iter().enumerate() {
+            let (ex, ey) = corners[(k + 1) % 4];
+            for j in 0..steps {
+                let f = j as f64 / steps as f64;
+                let (x, y) = (sx + f * (ex - sx), sy + f * (ey - sy));
+                let pc = r * Vector3::new(x * half_quiet, y * half_quiet, 0.0) + t;
+                match camera.project(&pc) {
+                    Some(p) => {
+                        let p = camera.seen_from_ideal(&p);
+                        bb = (bb.0.min(p.x), bb.1.min(p.y), bb.2.max(p.x), bb.3.max(p.y));
+                    }
+                    None => all_front = false,
                 }
-                None => all_front = false,
             }
+        }
+        if !(bb.0.is_finite() && bb.1.is_finite() && bb.2.is_finite() && bb.3.is_finite()) {
+            all_front = false;
         }
         if !all_front {
             bb = (0.0, 0.0, w as f64, h as f64);
@@ -199,6 +212,15 @@ impl Renderer {
         // Which part of the target a sample at pixel coordinates (u, v) sees: a bitmap cell
         // (≥ 0), the quiet zone (−1) or beyond it / off the plane (−2), and the plane point.
         let region = |u: f64, v: f64| -> (i64, f64, f64) {
+            // A pixel as the lens images it → the ideal pinhole pixel the plane maps to.
+            let (u, v) = if lens {
+                match camera.ideal_from_seen(&nalgebra::Point2::new(u, v)) {
+                    Some(p) => (p.x, p.y),
+                    None => return (-2, f64::INFINITY, f64::INFINITY),
+                }
+            } else {
+                (u, v)
+            };
             let d = a_inv * Vector3::new(u, v, 1.0);
             let nd = normal.dot(&d);
             if !(nd.abs() > 1e-15 && nt / nd > 0.0) {
@@ -273,7 +295,7 @@ impl Renderer {
         let mut corner_pixels = Vec::with_capacity(8);
         for half in [half_bitmap, half_quiet] {
             for (sx, sy) in corners {
-                if let Some(p) = self.camera.project(&(r * Vector3::new(sx * half, sy * half, 0.0) + t)) {
+                if let Some(p) = self.camera.project(&(r * Vector3::new(sx * half, sy * half, 0.0) + t)).map(|p| camera.seen_from_ideal(&p)) {
                     corner_pixels.push(((p.x + 0.5).floor() as i64, (p.y + 0.5).floor() as i64));
                 }
             }
