@@ -82,7 +82,9 @@ fn intersect(a: &Line, b: &Line) -> Option<Vector2<f64>> {
 /// the edge's crossing at the strip's centre. Which rows (columns) and which pixels of them
 /// are used is a whole-pixel choice, so a slightly different initial quad gives the same
 /// samples and the same refined corners.
-fn edge_points(img: &GrayImage, a: Vector2<f64>, b: Vector2<f64>, outward: Vector2<f64>, cfg: &EdgeRefineConfig, out: &mut Vec<Vector2<f64>>) {
+/// `curve`: where the edge is expected between `a` and `b` when it is not straight in the
+/// image (a lens bends it), as a polyline from a to b; profiles are centred on it.
+fn edge_points(img: &GrayImage, a: Vector2<f64>, b: Vector2<f64>, outward: Vector2<f64>, cfg: &EdgeRefineConfig, curve: Option<&[Vector2<f64>]>, out: &mut Vec<Vector2<f64>>) {
     let side = b - a;
     let len = side.norm();
     // rows: t = u along the profile, s = v indexes the profiles; columns: the other way.
@@ -100,7 +102,18 @@ fn edge_points(img: &GrayImage, a: Vector2<f64>, b: Vector2<f64>, outward: Vecto
         img.pixels[r as usize * w + c as usize] as f64
     };
     for sv in s_lo.max(0)..=s_hi.min(n_s - 1) {
-        let t_line = ta + (tb - ta) * (sv as f64 - sa) / (sb - sa);
+        let t_line = match curve {
+            None => ta + (tb - ta) * (sv as f64 - sa) / (sb - sa),
+            // The polyline's crossing of this row (or column).
+            Some(poly) => poly
+                .windows(2)
+                .find_map(|w| {
+                    let ((t0, s0), (t1, s1)) = (t_s(w[0]), t_s(w[1]));
+                    let sv = sv as f64;
+                    ((s0 <= sv && sv <= s1) || (s1 <= sv && sv <= s0)).then(|| if s1 == s0 { t0 } else { t0 + (t1 - t0) * (sv - s0) / (s1 - s0) })
+                })
+                .unwrap_or(f64::NAN),
+        };
         if !t_line.is_finite() {
             continue;
         }
@@ -143,7 +156,20 @@ fn edge_points(img: &GrayImage, a: Vector2<f64>, b: Vector2<f64>, outward: Vecto
 /// returns them). Returns None when a side has too few clean edge samples or a corner
 /// would move more than `max_shift_px`; the caller then keeps the detector's corners.
 pub fn refine_quad(img: &GrayImage, corners: &[Point2<f64>; 4], cfg: &EdgeRefineConfig) -> Option<[Point2<f64>; 4]> {
+    refine_quad_through(img, corners, cfg, None)
+}
+
+/// As [`refine_quad`], for a camera whose lens distorts: the border's edges are straight in
+/// ideal pinhole pixels, not in the image, so the edge points are taken along the curves the
+/// lens makes of them, mapped to ideal pixels, fitted with lines there and intersected; the
+/// corners are returned as seen (where the lens images the intersections).
+pub fn refine_quad_through(img: &GrayImage, corners: &[Point2<f64>; 4], cfg: &EdgeRefineConfig, camera: Option<&crate::camera::Intrinsics>) -> Option<[Point2<f64>; 4]> {
+    let camera = camera.filter(|c| !c.distortion.is_none());
     let c: Vec<Vector2<f64>> = corners.iter().map(|p| p.coords).collect();
+    let ideal: Option<Vec<Vector2<f64>>> = match camera {
+        Some(cam) => Some(corners.iter().map(|p| cam.ideal_from_seen(p).map(|q| q.coords)).collect::<Option<Vec<_>>>()?),
+        None => None,
+    };
     let centroid = c.iter().fold(Vector2::zeros(), |a, p| a + p) / 4.0;
     let mut lines = Vec::with_capacity(4);
     for i in 0..4 {
@@ -154,7 +180,19 @@ pub fn refine_quad(img: &GrayImage, corners: &[Point2<f64>; 4], cfg: &EdgeRefine
             normal = -normal;
         }
         let mut pts = Vec::with_capacity(64);
-        edge_points(img, a, b, normal, cfg, &mut pts);
+        let curve: Option<Vec<Vector2<f64>>> = match (camera, &ideal) {
+            (Some(cam), Some(q)) => {
+                let (qa, qb) = (q[i], q[(i + 1) % 4]);
+                let n = ((b - a).norm().ceil() as usize).clamp(2, 4096);
+                Some((0..=n).map(|k| cam.seen_from_ideal(&Point2::from(qa + (qb - qa) * (k as f64 / n as f64))).coords).collect())
+            }
+            _ => None,
+        };
+        edge_points(img, a, b, normal, cfg, curve.as_deref(), &mut pts);
+        if let Some(cam) = camera {
+            // Straight in ideal pixels: fit there.
+            pts = pts.iter().filter_map(|p| cam.ideal_from_seen(&Point2::from(*p)).map(|q| q.coords)).collect();
+        }
         // Profiles are one per pixel row or column: |Δv| or |Δu| of them, whichever is larger.
         let spanned = (b - a).x.abs().max((b - a).y.abs());
         if (pts.len() as f64) < 0.3 * spanned * (1.0 - 2.0 * cfg.end_margin) {
@@ -173,6 +211,10 @@ pub fn refine_quad(img: &GrayImage, corners: &[Point2<f64>; 4], cfg: &EdgeRefine
     for i in 0..4 {
         // Corner i joins side i − 1 (from corner i − 1) and side i (to corner i + 1).
         let p = intersect(&lines[(i + 3) % 4], &lines[i])?;
+        let p = match camera {
+            Some(cam) => cam.seen_from_ideal(&Point2::from(p)).coords,
+            None => p,
+        };
         if (p - c[i]).norm() > cfg.max_shift_px || !p.iter().all(|x| x.is_finite()) {
             return None;
         }

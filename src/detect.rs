@@ -104,11 +104,14 @@ pub struct DetectorConfig {
     /// Refine the four outer corners by line fits to the border edges ([`crate::corners`]);
     /// a tag whose edges do not refine cleanly keeps the library's corners.
     pub subpixel_edges: bool,
+    /// The camera, when its lens distorts: edges are fitted as straight lines in its ideal
+    /// pinhole pixels ([`crate::corners::refine_quad_through`]).
+    pub camera: Option<crate::camera::Intrinsics>,
 }
 
 impl Default for DetectorConfig {
     fn default() -> Self {
-        Self { family: TagFamily::Tag36h11, tag_id: 0, decimation: 1.0, blur_sigma: 0.0, refine_edges: true, threads: 1, max_hamming: 1, min_decision_margin: 20.0, subpixel_edges: true }
+        Self { family: TagFamily::Tag36h11, tag_id: 0, decimation: 1.0, blur_sigma: 0.0, refine_edges: true, threads: 1, max_hamming: 1, min_decision_margin: 20.0, subpixel_edges: true, camera: None }
     }
 }
 
@@ -294,7 +297,7 @@ impl TagDetector {
         };
         if self.config.subpixel_edges {
             for t in out[first..].iter_mut().filter(|t| refine_only.is_none_or(|id| t.id == id)) {
-                if let Some(r) = crate::corners::refine_quad(img, &t.corners, &crate::corners::EdgeRefineConfig::default()) {
+                if let Some(r) = crate::corners::refine_quad_through(img, &t.corners, &crate::corners::EdgeRefineConfig::default(), self.config.camera.as_ref()) {
                     t.corners = r;
                     t.refined = true;
                 }

@@ -206,7 +206,7 @@ fn corner_rms(lens: Distortion, scale: f64) -> (f64, f64) {
     let mut sc = vservo::sim::Scenario::paper().scaled_camera(scale);
     sc.camera.distortion = lens;
     let mut renderer = Renderer::new(sc.camera, tag_bitmap(TagFamily::Tag36h11, 0).unwrap(), 0.2, RenderSettings::default());
-    let mut det = TagDetector::new(DetectorConfig::default()).unwrap();
+    let mut det = TagDetector::new(DetectorConfig { camera: Some(sc.camera), ..Default::default() }).unwrap();
     let (mut sum, mut ignored, mut n) = (0.0, 0.0, 0);
     for k in 0..40 {
         let pose = sc.desired_pose(k as f64 * 0.5);
@@ -226,15 +226,15 @@ fn corner_rms(lens: Distortion, scale: f64) -> (f64, f64) {
 #[test]
 fn corners_through_a_lens_are_undistorted_to_the_true_ideal_pixels() {
     // The lens of issue 9 (k1 = −0.3, k2 = 0.12) on the paper's camera. (A wide-angle lens,
-    // k1 = −3, k2 = 5 on the ×4 camera, measured once: 0.57 px undistorted, 18.2 px ignored,
-    // 0.0022 px without a lens — the straight-line edge fits on strongly curved edges.)
+    // k1 = −3, k2 = 5 on the ×4 camera, measured once — 50 s of rendering: 0.0014 px
+    // undistorted, 18.6 px ignored, 0.0022 px without a lens; 0.57 px when the edges were
+    // still fitted as straight lines in the image.)
     for (name, lens, scale) in [("paper camera, k1 −0.3 k2 0.12", [-0.3, 0.12, 0.0, 0.0], 1.0)] {
         let (without, _) = corner_rms(Distortion::default(), scale);
         let (with, ignored) = corner_rms(Distortion::from_coefficients(&lens).unwrap(), scale);
         println!("{name}: corner RMS {with:.4} px through the lens, undistorted ({ignored:.3} px with the lens ignored); {without:.4} px without a lens");
-        // Undistortion takes out the lens: well under a tenth of what ignoring it costs, and
-        // a few hundredths of a pixel. (Issue 9's 1.3× of the lens-free error needs the edge
-        // fits done in undistorted coordinates: today's fit straight lines to curved edges.)
-        assert!(with < 0.1 * ignored && with < 0.05, "{name}: {with} px through the lens ({ignored} ignored, {without} without)");
+        // Edges fitted as straight lines in ideal pixels: as accurate as with no lens (issue
+        // 9's target: within 1.3×), a small fraction of what ignoring the lens costs.
+        assert!(with < 1.3 * without && with < 0.05 * ignored, "{name}: {with} px through the lens ({ignored} ignored, {without} without)");
     }
 }

@@ -149,7 +149,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
     let mut folder = ImageFolder::open(dir, &timing).map_err(bad)?;
     let reference_path = a.reference.clone().or_else(|| find_default(dir, "reference")).or_else(|| folder.files().first().cloned()).ok_or_else(|| bad(anyhow::anyhow!("{}: no images", dir.display())))?;
     let (family, id) = a.tag;
-    let mut det = TagDetector::new(DetectorConfig { family, tag_id: id, ..Default::default() }).map_err(bad)?;
+    let mut det = TagDetector::new(DetectorConfig { family, tag_id: id, camera: Some(camera), ..Default::default() }).map_err(bad)?;
 
     // Reference: p_i*, R* and n*.
     let ref_img = source::read_gray(&reference_path).map_err(bad)?;

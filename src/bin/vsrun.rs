@@ -220,7 +220,7 @@ fn run(a: Args) -> Result<(), Failure> {
     } else {
         return Err(bad(anyhow::anyhow!("no source: pass one of --video, --images, --camera, --synthetic")));
     };
-    let det = TagDetector::new(DetectorConfig { family: plan.tag.family, tag_id: plan.tag.id, ..Default::default() }).map_err(bad)?;
+    let det = TagDetector::new(DetectorConfig { family: plan.tag.family, tag_id: plan.tag.id, camera: Some(plan.camera), ..Default::default() }).map_err(bad)?;
     let tracker = Tracker::new(det, TrackerConfig { enabled: !a.no_track, ..Default::default() });
     let settings = RunSettings {
         configuration, gains: g, noise_sigma_px: a.noise, filter_cutoff_rad_s: a.filter,
