@@ -160,3 +160,35 @@ fn bad_input_exits_2_with_one_line() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--margin applies to --synthetic only"));
 }
+
+#[test]
+fn vsplan_record_from_a_video_makes_a_sequence_vsplan_fit_reads() {
+    let dir = out_dir().join("record");
+    let _ = std::fs::remove_dir_all(&dir);
+    let desired = dir.join("desired");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("record").arg(dataset().join("current.mp4")).arg(&desired).args(["--duration", "1.5", "--reference", "3"]).output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("tag tag36h11:0 found") && stdout.contains("recorded 46 frames"), "{stdout}");
+    let times = std::fs::read_to_string(desired.join("timestamps.txt")).unwrap();
+    assert_eq!(times.lines().count(), 46);
+    assert!(times.lines().nth(45).unwrap().starts_with("frame_00045.png 1.5"), "{times}");
+    let pngs = std::fs::read_dir(&desired).unwrap().filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "png")).count();
+    assert_eq!(pngs, 46);
+    // The reference beside the folder is frame 3's pixels.
+    let (r, f3) = (vservo::source::read_gray(&dir.join("reference.png")).unwrap(), vservo::source::read_gray(&desired.join("frame_00003.png")).unwrap());
+    assert_eq!(r, f3);
+    // vsplan fit takes the folder as it is (with the camera beside it).
+    std::fs::copy(dataset().join("camera.json"), dir.join("camera.json")).unwrap();
+    let plan = dir.join("plan.json");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&desired).arg("-o").arg(&plan).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let p = Plan::load(&plan).unwrap();
+    assert_eq!(p.samples.len(), 46);
+    assert!((p.trajectory.end() - 1.5).abs() < 1e-6);
+    // Into a folder that holds images already, or over an existing reference: refused.
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("record").arg(dataset().join("current.mp4")).arg(&desired).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("record").arg(dataset().join("current.mp4")).arg(dir.join("other")).args(["--reference", "0"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+}

@@ -35,6 +35,29 @@ enum Command {
     Fit(FitArgs),
     /// Render a dataset (reference, desired sequence, current video, ground truth) with vservo's renderer.
     Dataset(DatasetArgs),
+    /// Teach by showing: record a desired image sequence from a camera or a video file (the
+    /// frames as PNG with timestamps.txt, the format `vsplan fit` reads), printing whether
+    /// the tag is found as you move it along the desired path. Ends at the source's end, on
+    /// Ctrl-C / SIGTERM, or after --duration.
+    Record(RecordArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct RecordArgs {
+    /// A camera (index, e.g. 0, or a device, e.g. /dev/video0) or a video file.
+    source: String,
+    /// Output folder (created; must not hold images already).
+    out_dir: PathBuf,
+    /// The tag to look for, FAMILY:ID.
+    #[arg(long, default_value = "tag36h11:0", value_parser = cli::parse_tag)]
+    tag: (vservo::detect::TagFamily, u32),
+    /// Stop after this many seconds of stream time.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Also save frame N (0: the first) as reference.png beside the output folder (in its
+    /// parent, where `vsplan fit` looks for it, as in datasets/paper). Never overwrites.
+    #[arg(long)]
+    reference: Option<u64>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -244,11 +267,97 @@ fn dataset(a: DatasetArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+fn record(a: RecordArgs) -> Result<(), Failure> {
+    use vservo::source::{LiveCamera, VideoFile};
+    if let Some(d) = a.duration {
+        if !(d > 0.0) {
+            return Err(bad(anyhow::anyhow!("--duration must be > 0 s, got {d}")));
+        }
+    }
+    let path = Path::new(&a.source);
+    let mut src: Box<dyn FrameSource> = if path.is_file() {
+        Box::new(VideoFile::open(path).map_err(bad)?)
+    } else if a.source.parse::<i32>().is_ok() || a.source.starts_with("/dev/") {
+        Box::new(LiveCamera::open(&a.source).map_err(bad)?)
+    } else {
+        return Err(bad(anyhow::anyhow!("{}: neither a video file nor a camera (an index such as 0, or /dev/videoN)", a.source)));
+    };
+    std::fs::create_dir_all(&a.out_dir).map_err(|e| bad(anyhow::anyhow!("{}: {e}", a.out_dir.display())))?;
+    if !source::list_images(&a.out_dir).map_err(bad)?.is_empty() {
+        return Err(bad(anyhow::anyhow!("{}: already holds images; record into an empty folder", a.out_dir.display())));
+    }
+    let abs_out = std::fs::canonicalize(&a.out_dir).unwrap_or_else(|_| a.out_dir.clone());
+    let reference_path = abs_out.parent().unwrap_or(Path::new(".")).join("reference.png");
+    if a.reference.is_some() && reference_path.exists() {
+        return Err(bad(anyhow::anyhow!("{} exists; not overwriting it (remove it, or leave out --reference)", reference_path.display())));
+    }
+    let stop = vservo::stop::install().map_err(|e| runtime(anyhow::anyhow!("signal handlers: {e}")))?;
+    let (family, id) = a.tag;
+    let mut det = TagDetector::new(DetectorConfig { family, tag_id: id, ..Default::default() }).map_err(bad)?;
+    let mut times = String::new();
+    let (mut n, mut found, mut unreadable, mut t0) = (0u64, 0u64, 0u64, None::<f64>);
+    let (mut window_found, mut window_n, mut next_report) = (0u64, 0u64, 0.0);
+    let mut reference_saved = false;
+    while !stop.load(std::sync::atomic::Ordering::SeqCst) {
+        let fr = match src.next_frame() {
+            Ok(Some(f)) => f,
+            Ok(None) => break,
+            Err(e) if e.is_bad_frame() => {
+                unreadable += 1;
+                eprintln!("vsplan: warning: {e} (not recorded)");
+                continue;
+            }
+            Err(e) => return Err(runtime(e)),
+        };
+        let start = *t0.get_or_insert(fr.time_secs);
+        let t = fr.time_secs - start;
+        if a.duration.is_some_and(|d| t > d + 1e-9) {
+            break;
+        }
+        let name = format!("frame_{n:05}.png");
+        source::write_gray(&a.out_dir.join(&name), &fr.image).map_err(runtime)?;
+        times += &format!("{name} {t:.6}\n");
+        if a.reference == Some(n) {
+            source::write_gray(&reference_path, &fr.image).map_err(runtime)?;
+            reference_saved = true;
+        }
+        let seen = matches!(det.detect(&fr.image), Ok(Detection::Found(_)));
+        found += seen as u64;
+        window_found += seen as u64;
+        window_n += 1;
+        n += 1;
+        // What the user needs while moving the tag: is it seen? Once a second.
+        if t >= next_report {
+            println!("vsplan: t = {t:6.2} s: tag {family}:{id} {} ({window_found}/{window_n} frames this second)", if seen { "found" } else { "NOT FOUND" });
+            (window_found, window_n, next_report) = (0, 0, next_report + 1.0);
+        }
+        src.recycle(fr.image);
+    }
+    // Atomically, so a half-written file never looks like a sequence's times.
+    let tmp = a.out_dir.join("timestamps.txt.partial");
+    std::fs::write(&tmp, &times).and_then(|_| std::fs::rename(&tmp, a.out_dir.join("timestamps.txt"))).map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.out_dir.display())))?;
+    if n == 0 {
+        return Err(runtime(anyhow::anyhow!("{}: no frame recorded ({unreadable} unreadable)", a.source)));
+    }
+    if a.reference.is_some() && !reference_saved {
+        eprintln!("vsplan: warning: --reference {} is beyond the {n} frames recorded; no reference.png", a.reference.unwrap_or(0));
+    }
+    println!(
+        "vsplan: recorded {n} frames to {} (tag found in {found}){}{}{}",
+        a.out_dir.display(),
+        if unreadable > 0 { format!(", {unreadable} unreadable skipped") } else { String::new() },
+        if reference_saved { format!(", reference {}", reference_path.display()) } else { String::new() },
+        match vservo::stop::signal_name() { Some(s) => format!(" (stopped by {s})"), None => String::new() },
+    );
+    Ok(())
+}
+
 fn main() {
     let args = Args::parse();
     let r = match args.command {
         Command::Fit(a) => fit(a),
         Command::Dataset(a) => dataset(a),
+        Command::Record(a) => record(a),
     };
     cli::exit_with("vsplan", r)
 }
