@@ -7,6 +7,7 @@
 //! `filter`, `desired`, `target`, `sim`) depends on nalgebra only: no OpenCV, AprilTag or
 //! Rerun, no files.
 
+pub mod calibrate;
 pub mod camera;
 pub mod camera_file;
 pub mod cli;

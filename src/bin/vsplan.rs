@@ -40,6 +40,24 @@ enum Command {
     /// the tag is found as you move it along the desired path. Ends at the source's end, on
     /// Ctrl-C / SIGTERM, or after --duration.
     Record(RecordArgs),
+    /// Calibrate a camera from views of a board (OpenCV calib3d): writes an OpenCV
+    /// FileStorage YAML (camera_matrix, distortion_coefficients, image_width, image_height,
+    /// avg_reprojection_error) that `--camera` and `vsplan fit` read. Move the board over the
+    /// whole image, tilted, in 15–30 views.
+    Calibrate(CalibrateArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct CalibrateArgs {
+    /// Folder of images of the board.
+    images_dir: PathBuf,
+    /// The board: chessboard:COLSxROWS:SQUARE_M (inner corners, square side in metres) or
+    /// circles:COLSxROWS:SPACING_M (a symmetric circle grid).
+    #[arg(long, value_parser = |s: &str| s.parse::<vservo::calibrate::Board>())]
+    board: vservo::calibrate::Board,
+    /// Output camera file (YAML; .xml or .json for those formats).
+    #[arg(short, long, default_value = "camera.yml")]
+    output: PathBuf,
 }
 
 #[derive(clap::Args, Debug)]
@@ -352,12 +370,46 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+fn calibrate(a: CalibrateArgs) -> Result<(), Failure> {
+    let files = source::list_images(&a.images_dir).map_err(bad)?;
+    if files.is_empty() {
+        return Err(bad(source::SourceError::EmptyFolder(a.images_dir.clone())));
+    }
+    let mut images = Vec::new();
+    for f in &files {
+        let name = f.file_name().unwrap_or_default().to_string_lossy().into_owned();
+        match source::read_gray(f) {
+            Ok(img) => images.push((name, img)),
+            Err(e) => eprintln!("vsplan: warning: {e} (left out)"),
+        }
+    }
+    let cal = vservo::calibrate::calibrate(&images, &a.board).map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.images_dir.display())))?;
+    for v in &cal.views {
+        match v.rms_px {
+            Some(e) => println!("  {:<32} {e:.3} px", v.name),
+            None => println!("  {:<32} board not found (left out)", v.name),
+        }
+    }
+    let used = cal.views.iter().filter(|v| v.rms_px.is_some()).count();
+    if cal.coverage < 0.75 {
+        eprintln!("vsplan: warning: the board covered {:.0} % of the image (4×4 cells); the distortion is poorly known where it never was: add views near the edges and corners", 100.0 * cal.coverage);
+    }
+    vservo::camera_file::write_opencv(&a.output, &cal.camera, &[("avg_reprojection_error", cal.rms_px)]).map_err(|e| runtime(anyhow::anyhow!(e)))?;
+    let c = &cal.camera;
+    println!(
+        "vsplan: calibrated from {used} of {} views: RMS reprojection {:.3} px; fx {:.2}, fy {:.2}, cx {:.2}, cy {:.2} px; distortion {:?}; coverage {:.0} %; wrote {}",
+        cal.views.len(), cal.rms_px, c.fu_px, c.fv_px, c.u0_px, c.v0_px, c.distortion.coefficients(), 100.0 * cal.coverage, a.output.display()
+    );
+    Ok(())
+}
+
 fn main() {
     let args = Args::parse();
     let r = match args.command {
         Command::Fit(a) => fit(a),
         Command::Dataset(a) => dataset(a),
         Command::Record(a) => record(a),
+        Command::Calibrate(a) => calibrate(a),
     };
     cli::exit_with("vsplan", r)
 }
