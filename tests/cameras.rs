@@ -172,13 +172,7 @@ fn the_runner_measures_on_undistorted_corners() {
 #[test]
 fn vsplan_takes_an_opencv_yaml_camera_beside_the_images() {
     let dir = common::out_dir().join("yaml-camera");
-    let desired = dir.join("desired");
-    std::fs::create_dir_all(&desired).unwrap();
-    for k in 0..12 {
-        let name = format!("desired_{k:04}.png");
-        std::fs::copy(common::dataset().join("desired").join(&name), desired.join(&name)).unwrap();
-    }
-    std::fs::copy(common::dataset().join("reference.png"), dir.join("reference.png")).unwrap();
+    let desired = common::short_desired(&dir, 12, false);
     let cam = camera_file::read(&common::dataset().join("camera.json")).unwrap().0;
     camera_file::write_opencv(&dir.join("camera.yml"), &cam, &[]).unwrap();
     let plan = dir.join("plan.json");

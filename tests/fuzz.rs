@@ -33,15 +33,7 @@ fn plan_text() -> &'static str {
     static TEXT: OnceLock<String> = OnceLock::new();
     TEXT.get_or_init(|| {
         let dir = common::out_dir().join("fuzz-plan");
-        let desired = dir.join("desired");
-        std::fs::create_dir_all(&desired).unwrap();
-        for k in 0..12 {
-            let name = format!("desired_{k:04}.png");
-            std::fs::copy(common::dataset().join("desired").join(&name), desired.join(&name)).unwrap();
-        }
-        for f in ["camera.json", "reference.png"] {
-            std::fs::copy(common::dataset().join(f), dir.join(f)).unwrap();
-        }
+        let desired = common::short_desired(&dir, 12, true);
         let out: PathBuf = dir.join("plan.json");
         let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&desired).arg("-o").arg(&out).output().unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

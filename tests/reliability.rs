@@ -148,15 +148,7 @@ fn a_viewer_killed_mid_run_delays_neither_commands_nor_the_exit() {
 fn a_clip_longer_than_the_plan_runs_to_its_end_with_the_desired_held() {
     // A 5 s plan from the first 150 desired images, against the 20 s video.
     let dir = out_dir().join("short-plan");
-    let desired = dir.join("desired");
-    std::fs::create_dir_all(&desired).unwrap();
-    for k in 0..150 {
-        let name = format!("desired_{k:04}.png");
-        std::fs::copy(dataset().join("desired").join(&name), desired.join(&name)).unwrap();
-    }
-    for f in ["camera.json", "reference.png"] {
-        std::fs::copy(dataset().join(f), dir.join(f)).unwrap();
-    }
+    common::short_desired(&dir, 150, true);
     let plan = dir.join("plan.json");
     // Run from the dataset's folder with a relative path: camera.json and reference.png are
     // found in the images' parent folder all the same.

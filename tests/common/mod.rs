@@ -70,3 +70,20 @@ pub fn rrd_rows(rrd: &Path) -> impl Fn(&str, &str) -> usize {
     }
 }
 
+
+/// A short desired sequence: the first `n` bundled desired images in `dir/desired`, the
+/// reference image beside it (and `camera.json` too when `with_camera`). Returns the
+/// images' folder.
+pub fn short_desired(dir: &Path, n: usize, with_camera: bool) -> PathBuf {
+    let desired = dir.join("desired");
+    std::fs::create_dir_all(&desired).unwrap();
+    for k in 0..n {
+        let name = format!("desired_{k:04}.png");
+        std::fs::copy(dataset().join("desired").join(&name), desired.join(&name)).unwrap();
+    }
+    std::fs::copy(dataset().join("reference.png"), dir.join("reference.png")).unwrap();
+    if with_camera {
+        std::fs::copy(dataset().join("camera.json"), dir.join("camera.json")).unwrap();
+    }
+    desired
+}
