@@ -105,17 +105,14 @@ pub fn calibrate(images: &[(String, GrayImage)], board: &Board) -> Result<Calibr
             return Err(format!("{name} is {}×{}, the first image {w}×{h}", img.width, img.height));
         }
         let mat = crate::source::mat_from_gray(img).map_err(|e| e.to_string())?;
-        match board.find(&mat).map_err(cv)? {
-            Some(pts) => {
-                for p in pts.iter() {
-                    let (cx, cy) = (((p.x as f64 / w as f64) * 4.0).clamp(0.0, 3.0) as usize, ((p.y as f64 / h as f64) * 4.0).clamp(0.0, 3.0) as usize);
-                    cells[cy * 4 + cx] = true;
-                }
-                obj_all.push(object.clone());
-                img_all.push(pts);
-                used.push(views.len());
+        if let Some(pts) = board.find(&mat).map_err(cv)? {
+            for p in pts.iter() {
+                let (cx, cy) = (((p.x as f64 / w as f64) * 4.0).clamp(0.0, 3.0) as usize, ((p.y as f64 / h as f64) * 4.0).clamp(0.0, 3.0) as usize);
+                cells[cy * 4 + cx] = true;
             }
-            None => {}
+            obj_all.push(object.clone());
+            img_all.push(pts);
+            used.push(views.len());
         }
         views.push(View { name: name.clone(), rms_px: None });
     }

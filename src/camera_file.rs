@@ -54,14 +54,15 @@ pub fn parse(text: &str) -> Result<(Intrinsics, CameraFormat), String> {
         }
         Ok(n)
     };
-    let ros = node("distortion_model").is_ok() || node("camera_name").is_ok();
+    let model = node("distortion_model").ok();
+    let ros = model.is_some() || node("camera_name").is_ok();
     let k = matrix(&node("camera_matrix")?, "camera_matrix")?;
     let coeffs = match node("distortion_coefficients") {
         Ok(n) => matrix(&n, "distortion_coefficients")?.2,
-        Err(_) if node("distortion_model").is_err() => Vec::new(),
+        Err(_) if model.is_none() => Vec::new(),
         Err(e) => return Err(e),
     };
-    if let Ok(m) = node("distortion_model") {
+    if let Some(m) = model {
         let model = m.to_string().map_err(|e| one_line(&e.message))?;
         match model.as_str() {
             "plumb_bob" | "rational_polynomial" | "" => {}

@@ -164,10 +164,10 @@ pub fn refine_quad(img: &GrayImage, corners: &[Point2<f64>; 4], cfg: &EdgeRefine
 /// lens makes of them, mapped to ideal pixels, fitted with lines there and intersected; the
 /// corners are returned as seen (where the lens images the intersections).
 pub fn refine_quad_through(img: &GrayImage, corners: &[Point2<f64>; 4], cfg: &EdgeRefineConfig, camera: Option<&crate::camera::Intrinsics>) -> Option<[Point2<f64>; 4]> {
-    let camera = camera.filter(|c| !c.distortion.is_none());
     let c: Vec<Vector2<f64>> = corners.iter().map(|p| p.coords).collect();
-    let ideal: Option<Vec<Vector2<f64>>> = match camera {
-        Some(cam) => Some(corners.iter().map(|p| cam.ideal_from_seen(p).map(|q| q.coords)).collect::<Option<Vec<_>>>()?),
+    // With a distorting lens: the camera and the corners in its ideal pixels.
+    let lens: Option<(&crate::camera::Intrinsics, Vec<Vector2<f64>>)> = match camera.filter(|c| !c.distortion.is_none()) {
+        Some(cam) => Some((cam, corners.iter().map(|p| cam.ideal_from_seen(p).map(|q| q.coords)).collect::<Option<Vec<_>>>()?)),
         None => None,
     };
     let centroid = c.iter().fold(Vector2::zeros(), |a, p| a + p) / 4.0;
@@ -180,16 +180,13 @@ pub fn refine_quad_through(img: &GrayImage, corners: &[Point2<f64>; 4], cfg: &Ed
             normal = -normal;
         }
         let mut pts = Vec::with_capacity(64);
-        let curve: Option<Vec<Vector2<f64>>> = match (camera, &ideal) {
-            (Some(cam), Some(q)) => {
-                let (qa, qb) = (q[i], q[(i + 1) % 4]);
-                let n = ((b - a).norm().ceil() as usize).clamp(2, 4096);
-                Some((0..=n).map(|k| cam.seen_from_ideal(&Point2::from(qa + (qb - qa) * (k as f64 / n as f64))).coords).collect())
-            }
-            _ => None,
-        };
+        let curve: Option<Vec<Vector2<f64>>> = lens.as_ref().map(|(cam, q)| {
+            let (qa, qb) = (q[i], q[(i + 1) % 4]);
+            let n = ((b - a).norm().ceil() as usize).clamp(2, 4096);
+            (0..=n).map(|k| cam.seen_from_ideal(&Point2::from(qa + (qb - qa) * (k as f64 / n as f64))).coords).collect()
+        });
         edge_points(img, a, b, normal, cfg, curve.as_deref(), &mut pts);
-        if let Some(cam) = camera {
+        if let Some((cam, _)) = &lens {
             // Straight in ideal pixels: fit there.
             pts = pts.iter().filter_map(|p| cam.ideal_from_seen(&Point2::from(*p)).map(|q| q.coords)).collect();
         }
@@ -211,8 +208,8 @@ pub fn refine_quad_through(img: &GrayImage, corners: &[Point2<f64>; 4], cfg: &Ed
     for i in 0..4 {
         // Corner i joins side i − 1 (from corner i − 1) and side i (to corner i + 1).
         let p = intersect(&lines[(i + 3) % 4], &lines[i])?;
-        let p = match camera {
-            Some(cam) => cam.seen_from_ideal(&Point2::from(p)).coords,
+        let p = match &lens {
+            Some((cam, _)) => cam.seen_from_ideal(&Point2::from(p)).coords,
             None => p,
         };
         if (p - c[i]).norm() > cfg.max_shift_px || !p.iter().all(|x| x.is_finite()) {

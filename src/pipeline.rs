@@ -573,11 +573,9 @@ impl Pipeline {
                         // A frame that did not decode is a lost frame: the command the
                         // lost-tag policy gives, a record that says why.
                         let what = if label.is_empty() { format!("frame {index} unreadable: {why}") } else { format!("frame {index} ({label}) unreadable: {why}") };
-                        let (mut record, _) = self.runner.step(index, time_secs, &Detection::NotFound { others: 0 });
-                        record.reason = Some(what.clone());
-                        record.unreadable = true;
                         sum.unreadable += 1;
-                        sum.first_unreadable.get_or_insert(what);
+                        sum.first_unreadable.get_or_insert(what.clone());
+                        let (record, _) = self.runner.step_unreadable(index, time_secs, what);
                         let record = hand_off(&mut sum, record, t0, None, &outputs, &mut next_image_time, &recycler);
                         on_frame(&record);
                         continue;
@@ -622,7 +620,7 @@ impl Pipeline {
                 s.feedback(&command);
             }
             sum.profile.control.total += t2.elapsed();
-            let record = hand_off(&mut sum, record, fr.decoded_at, Some((fr.time_secs, fr.image)), &outputs, &mut next_image_time, &recycler);
+            let record = hand_off(&mut sum, record, fr.decoded_at, Some(fr.image), &outputs, &mut next_image_time, &recycler);
             on_frame(&record);
         }
         sum.interrupted = stop.load(Ordering::SeqCst);
@@ -678,18 +676,15 @@ impl Pipeline {
 }
 
 /// The rest of a frame after its command: to the sinks, into the sums, buffers back.
-/// `frame`: the frame's time and pixels (None for a frame that could not be read).
-fn hand_off(sum: &mut Summary, record: FrameRecord, decoded_at: Instant, frame: Option<(f64, GrayImage)>, outputs: &Outputs, next_image_time: &mut f64, recycler: &mpsc::Sender<GrayImage>) -> Arc<FrameRecord> {
+/// `image`: the frame's pixels (None for a frame that could not be read).
+fn hand_off(sum: &mut Summary, record: FrameRecord, decoded_at: Instant, mut image: Option<GrayImage>, outputs: &Outputs, next_image_time: &mut f64, recycler: &mpsc::Sender<GrayImage>) -> Arc<FrameRecord> {
     let t3 = Instant::now();
     let record = Arc::new(record);
     if let Some(j) = &outputs.jsonl {
         let _ = j.tx.send((record.clone(), decoded_at));
     }
     let latency = decoded_at.elapsed().as_secs_f64() as f32 * 1e6;
-    let (time_secs, mut image) = match frame {
-        Some((t, img)) => (t, Some(img)),
-        None => (record.time_secs, None),
-    };
+    let time_secs = record.time_secs;
     if let Some(v) = &outputs.viz {
         let due = image.is_some() && outputs.image_fps > 0.0 && time_secs >= *next_image_time - 1e-9;
         let img = if due {

@@ -136,7 +136,6 @@ impl Runner {
         Self { estimates: settings.initial_estimates, rng: Rng::new(settings.seed), fixed, in_hand, prior_normal, prev_theta: None, prev_cand: None, filter: None, last_time: None, steps: Default::default(), last_command: None, lost_streak: 0, plan, settings }
     }
 
-    /// Processes one frame's detection at time `t` (seconds since the run started).
     /// The frame period: the median of the recent positive time steps (1/30 s before any).
     pub fn period(&self) -> f64 {
         if self.steps.is_empty() {
@@ -187,9 +186,28 @@ impl Runner {
         }
     }
 
+    /// A frame's record before its measurement: time step, desired corners, estimates.
+    fn begin(&mut self, frame: u64, t: f64) -> FrameRecord {
+        let (dt, dt_bounded) = self.time_step(t);
+        FrameRecord {
+            time_secs: t, frame, status: "lost", reason: None, dt_secs: dt, dt_bounded, past_plan_end: t > self.plan.trajectory.end() + 1e-9, unreadable: false,
+            corners: None, corners_ideal: None, desired_corners: self.plan.desired_corners(t), g: None, e_v: None, e_omega: None,
+            v: Vector3::zeros(), omega: Vector3::zeros(), z1_star_hat: self.estimates.z1_star, s1_hat: self.estimates.s1, candidates: Vec::new(), choice: None, measurement: None, pose_estimate: None, found_by: None, window: None, fallback: None, truth: None,
+        }
+    }
+
+    /// A frame that could not be read or decoded: a lost frame (the lost-tag policy's
+    /// command), its record saying why.
+    pub fn step_unreadable(&mut self, frame: u64, t: f64, why: String) -> (FrameRecord, Command) {
+        let mut rec = self.begin(frame, t);
+        rec.unreadable = true;
+        self.without_measurement(rec, why)
+    }
+
     /// Processes one frame's detection at time `t` (seconds since the run started).
     pub fn step(&mut self, frame: u64, t: f64, detection: &Detection) -> (FrameRecord, Command) {
-        let (dt, dt_bounded) = self.time_step(t);
+        let mut rec = self.begin(frame, t);
+        let dt = rec.dt_secs;
         // The command is held for one frame period (zero-order hold): the feed-forward rates
         // ṗ_ed, Θ̇_d are taken `feedforward_lead` periods ahead (½: their mean over the hold
         // to second order), the errors e_v, e_ω at the frame's own time.
@@ -199,18 +217,11 @@ impl Runner {
             desired.p_ed_dot = ahead.p_ed_dot;
             desired.theta_d_dot = ahead.theta_d_dot;
         }
-        let desired_corners = self.plan.desired_corners(t);
-        let rec = FrameRecord {
-            time_secs: t, frame, status: "lost", reason: None, dt_secs: dt, dt_bounded, past_plan_end: t > self.plan.trajectory.end() + 1e-9, unreadable: false,
-            corners: None, corners_ideal: None, desired_corners, g: None, e_v: None, e_omega: None,
-            v: Vector3::zeros(), omega: Vector3::zeros(), z1_star_hat: self.estimates.z1_star, s1_hat: self.estimates.s1, candidates: Vec::new(), choice: None, measurement: None, pose_estimate: None, found_by: None, window: None, fallback: None, truth: None,
-        };
         let corners = match detection {
             Detection::Found(tc) => tc.corners.to_vec(),
             Detection::NotFound { others } => return self.without_measurement(rec, format!("tag not found ({others} other tags)")),
             Detection::Ambiguous { count } => return self.without_measurement(rec, format!("tag id seen {count} times")),
         };
-        let mut rec = rec;
         // Corner noise (the paper's noise case) and the Butterworth filter on the image data.
         let mut flat: Vec<f64> = corners.iter().flat_map(|p| [p.x, p.y]).collect();
         if self.settings.noise_sigma_px > 0.0 {

@@ -392,7 +392,6 @@ pub struct VideoFile {
     spare: FramePool,
     /// Reads in a row that gave no frame.
     failures: u32,
-    read_error: Option<String>,
 }
 
 /// Reads in a row that may fail before a video is taken to end early.
@@ -421,7 +420,7 @@ impl VideoFile {
         let fourcc = fourcc_text(cap.get(videoio::CAP_PROP_FOURCC).unwrap_or(0.0));
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
         let rerun_playable = ["mp4", "m4v", "mov"].contains(&ext.as_str()) && RERUN_CODECS.contains(&fourcc.as_str());
-        Ok(Self { path: path.to_path_buf(), cap, index: 0, fps, frames: (n > 0.0).then_some(n as u64), last_time: f64::NEG_INFINITY, rerun_playable, decoded: Mat::default(), spare: FramePool::default(), failures: 0, read_error: None })
+        Ok(Self { path: path.to_path_buf(), cap, index: 0, fps, frames: (n > 0.0).then_some(n as u64), last_time: f64::NEG_INFINITY, rerun_playable, decoded: Mat::default(), spare: FramePool::default(), failures: 0 })
     }
 
     fn nominal_time(&self, index: u64) -> f64 {
@@ -436,12 +435,9 @@ impl VideoFile {
 
 impl FrameSource for VideoFile {
     fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
-        let ok = match self.cap.read(&mut self.decoded) {
-            Ok(ok) => ok && !self.decoded.empty(),
-            Err(e) => {
-                self.read_error = Some(e.message);
-                false
-            }
+        let (ok, read_error) = match self.cap.read(&mut self.decoded) {
+            Ok(ok) => (ok && !self.decoded.empty(), None),
+            Err(e) => (false, Some(e.message)),
         };
         if !ok {
             // Before the container's frame count: a frame that did not decode. Skip it as a
@@ -453,7 +449,7 @@ impl FrameSource for VideoFile {
                 self.index += 1;
                 let t = self.nominal_time(k).max(self.last_time + 1e-6);
                 self.last_time = t;
-                let why = self.read_error.take().unwrap_or_else(|| "the decoder returned no frame".into());
+                let why = read_error.unwrap_or_else(|| "the decoder returned no frame".into());
                 return Err(SourceError::BadFrame { index: k, time_secs: t, label: String::new(), why });
             }
             return Ok(None);

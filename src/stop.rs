@@ -4,7 +4,7 @@
 //! second signal while stopping ends the process at once (exit 128 + signal).
 //!
 //! The handler only stores the signal's number in an atomic (async-signal-safe); the run
-//! polls [`requested`] between frames.
+//! polls the flag [`install`] returns between frames.
 
 use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 
@@ -35,16 +35,6 @@ pub fn install() -> std::io::Result<&'static AtomicBool> {
         }
     }
     Ok(&STOP)
-}
-
-/// The stop flag (set by a signal, or by anyone who wants the run to end).
-pub fn flag() -> &'static AtomicBool {
-    &STOP
-}
-
-/// Whether a stop was asked for.
-pub fn requested() -> bool {
-    STOP.load(Ordering::SeqCst)
 }
 
 /// The signal that asked for the stop, by name ("SIGTERM"), if one did.

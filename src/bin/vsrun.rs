@@ -259,15 +259,16 @@ fn run(a: Args) -> Result<(), Failure> {
             }
             let recycle = input.recycler();
             let mut logger = viz::RunLogger::new(rec, plan.camera, video.is_some(), (2.0 * a.fps.max(1.0)).round() as usize);
-            if !matches!(s, viz::Sink::Save(_)) {
-                logger = logger.with_flush_timeout(std::time::Duration::from_millis(1500));
-            }
-            // A viewer over the network may vanish: bound the wait for its final flush.
+            // A viewer over the network may vanish: bound the wait for its final flush
+            // (the logger's own flush gives up 0.5 s before the logger is left behind).
             let (within, what) = match s {
                 viz::Sink::Save(p) => (None, format!("recording {}", p.display())),
                 viz::Sink::Connect(u) => (Some(std::time::Duration::from_secs(2)), format!("the Rerun viewer at {u}")),
                 viz::Sink::Spawn => (Some(std::time::Duration::from_secs(2)), "the spawned Rerun viewer".to_string()),
             };
+            if let Some(w) = within {
+                logger = logger.with_flush_timeout(w - std::time::Duration::from_millis(500));
+            }
             Some(VizSink::spawn(Box::new(logger), recycle, within, &what))
         }
         None => None,
