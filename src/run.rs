@@ -40,6 +40,9 @@ pub struct RunSettings {
 /// jumped) is bounded to it before it enters the adaptive update laws (30), (31), (49).
 pub const MAX_STEP_PERIODS: f64 = 5.0;
 
+/// Time steps whose median is the frame period.
+const STEPS_KEPT: usize = 31;
+
 /// What one frame produced (also the JSON-lines record).
 #[derive(Clone, Debug, Serialize)]
 pub struct FrameRecord {
@@ -133,17 +136,21 @@ impl Runner {
         let prior_normal = if settings.r_star_override.is_some() { normal_from_r_star(&r_star, &x) } else { plan.reference.n_star };
         let fixed = FixedCamera { camera: plan.camera, gains: settings.gains, r_star };
         let in_hand = CameraInHand { camera: plan.camera, gains: settings.gains };
-        Self { estimates: settings.initial_estimates, rng: Rng::new(settings.seed), fixed, in_hand, prior_normal, prev_theta: None, prev_cand: None, filter: None, last_time: None, steps: Default::default(), last_command: None, lost_streak: 0, plan, settings }
+        Self { estimates: settings.initial_estimates, rng: Rng::new(settings.seed), fixed, in_hand, prior_normal, prev_theta: None, prev_cand: None, filter: None, last_time: None, steps: std::collections::VecDeque::with_capacity(STEPS_KEPT + 1), last_command: None, lost_streak: 0, plan, settings }
     }
 
     /// The frame period: the median of the recent positive time steps (1/30 s before any).
     pub fn period(&self) -> f64 {
-        if self.steps.is_empty() {
+        let n = self.steps.len();
+        if n == 0 {
             return 1.0 / 30.0;
         }
-        let mut v: Vec<f64> = self.steps.iter().copied().collect();
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
+        // On the stack: this runs every frame.
+        let mut v = [0.0f64; STEPS_KEPT];
+        for (d, s) in v.iter_mut().zip(&self.steps) {
+            *d = *s;
+        }
+        *v[..n].select_nth_unstable_by(n / 2, f64::total_cmp).1
     }
 
     /// The time step since the previous frame, bounded to (0, MAX_STEP_PERIODS periods],
@@ -156,7 +163,7 @@ impl Runner {
         if !(dt > 0.0) {
             return (period, Some(format!("time step {dt:.6} s is not positive: {period:.6} s (the frame period) used")));
         }
-        if self.steps.len() == 31 {
+        if self.steps.len() == STEPS_KEPT {
             self.steps.pop_front();
         }
         self.steps.push_back(dt);
