@@ -55,6 +55,21 @@ pub fn parse_camera(text: &str) -> Result<Intrinsics, String> {
     crate::camera_file::parse(text).map(|(c, _)| c)
 }
 
+/// A rigid transform from a flag: inline "rx,ry,rz,tx,ty,tz" or a file holding that or a
+/// 4×4 matrix (see [`crate::robot::parse_transform`]).
+pub fn read_transform(flag: &str, arg: &str) -> Result<nalgebra::Isometry3<f64>, Failure> {
+    let path = Path::new(arg);
+    let (text, from) = if path.is_file() {
+        (std::fs::read_to_string(path).map_err(|e| bad(anyhow::anyhow!("{flag} {arg}: {e}")))?, format!("{flag} {}", path.display()))
+    } else {
+        (arg.to_string(), format!("{flag} {arg:?}"))
+    };
+    crate::robot::parse_transform(&text).map_err(|e| {
+        let hint = if path.is_file() || arg.contains(',') { "" } else { " (nor a readable file)" };
+        bad(anyhow::anyhow!("{from}: {e}{hint}"))
+    })
+}
+
 /// Parses "family:id", e.g. "tag36h11:0".
 pub fn parse_tag(s: &str) -> Result<(TagFamily, u32), String> {
     let (f, id) = s.split_once(':').ok_or_else(|| format!("expected FAMILY:ID (e.g. tag36h11:0), got {s:?}"))?;

@@ -4,7 +4,7 @@
 //! are the paper's.
 //!
 //! The math core (`camera`, `distortion`, `geometry`, `signals`, `measure`, `control`, `spline`,
-//! `filter`, `desired`, `target`, `sim`) depends on nalgebra only: no OpenCV, AprilTag or
+//! `filter`, `desired`, `target`, `robot`, `sim`) depends on nalgebra only: no OpenCV, AprilTag or
 //! Rerun, no files.
 
 pub mod calibrate;
@@ -24,6 +24,7 @@ pub mod measure;
 pub mod pipeline;
 pub mod plan;
 pub mod rng;
+pub mod robot;
 pub mod run;
 pub mod signals;
 pub mod source;

@@ -617,7 +617,7 @@ impl Pipeline {
                     record.truth = sc.tracking_truth(&pose, fr.time_secs);
                 }
                 // Zero-order hold: the plant moves under this command until the next frame.
-                s.feedback(&command);
+                s.feedback(&command, record.command_in.as_ref());
             }
             sum.profile.control.total += t2.elapsed();
             let record = hand_off(&mut sum, record, fr.decoded_at, Some(fr.image), &outputs, &mut next_image_time, &recycler);

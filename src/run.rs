@@ -12,6 +12,7 @@ use crate::geometry::homography::{Candidate, Prior};
 use crate::measure::measure;
 use crate::plan::Plan;
 use crate::rng::Rng;
+use crate::robot::{CommandFrame, Mounting, RobotTwist};
 use crate::sim::scenario::normal_from_r_star;
 use crate::sim::Configuration;
 
@@ -34,6 +35,10 @@ pub struct RunSettings {
     pub feedforward_lead: f64,
     /// Frames for which the last command is held when the tag is lost (then zero).
     pub hold_frames: u32,
+    /// The frame the command is also given in (`command_in` of the records), and the
+    /// transforms that takes.
+    pub command_frame: CommandFrame,
+    pub mounting: Mounting,
 }
 
 /// A time step longer than this many frame periods (dropped frames, a camera clock that
@@ -78,6 +83,10 @@ pub struct FrameRecord {
     pub e_omega: Option<Vector3<f64>>,
     pub v: Vector3<f64>,
     pub omega: Vector3<f64>,
+    /// The same command in the robot frame asked for (`--command-frame`; absent for the
+    /// paper's), converted with this frame's R = R̄ R* (the last measured one while holding).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub command_in: Option<RobotTwist>,
     pub z1_star_hat: f64,
     pub s1_hat: Vector3<f64>,
     /// Every physically valid decomposition of G (R̄, x̄_h, n*) and which one was chosen, why.
@@ -122,6 +131,8 @@ pub struct Runner {
     last_command: Option<Command>,
     /// Frames since the last tracked one.
     lost_streak: u32,
+    /// R = R̄ R* (5) of the last measurement (converts commands to the robot's frames).
+    last_r: Rotation3<f64>,
 }
 
 fn clamp_norm(v: Vector3<f64>, max: f64) -> Vector3<f64> {
@@ -136,7 +147,7 @@ impl Runner {
         let prior_normal = if settings.r_star_override.is_some() { normal_from_r_star(&r_star, &x) } else { plan.reference.n_star };
         let fixed = FixedCamera { camera: plan.camera, gains: settings.gains, r_star };
         let in_hand = CameraInHand { camera: plan.camera, gains: settings.gains };
-        Self { estimates: settings.initial_estimates, rng: Rng::new(settings.seed), fixed, in_hand, prior_normal, prev_theta: None, prev_cand: None, filter: None, last_time: None, steps: std::collections::VecDeque::with_capacity(STEPS_KEPT + 1), last_command: None, lost_streak: 0, plan, settings }
+        Self { estimates: settings.initial_estimates, rng: Rng::new(settings.seed), fixed, in_hand, prior_normal, prev_theta: None, prev_cand: None, filter: None, last_time: None, steps: std::collections::VecDeque::with_capacity(STEPS_KEPT + 1), last_command: None, lost_streak: 0, last_r: r_star, plan, settings }
     }
 
     /// The frame period: the median of the recent positive time steps (1/30 s before any).
@@ -184,13 +195,21 @@ impl Runner {
                 rec.status = "holding";
                 rec.v = c.v;
                 rec.omega = c.omega;
+                rec.command_in = self.in_robot_frame(&c);
                 (rec, Command { z1_star_rate: 0.0, s1_rate: Vector3::zeros(), ..c })
             }
             _ => {
                 rec.status = "lost";
+                rec.command_in = self.in_robot_frame(&zero);
                 (rec, zero)
             }
         }
+    }
+
+    /// The command in the robot frame of the settings (none for the paper's).
+    fn in_robot_frame(&self, c: &Command) -> Option<RobotTwist> {
+        let s = &self.settings;
+        (s.command_frame != CommandFrame::Paper).then(|| crate::robot::to_frame(s.configuration, s.command_frame, &s.mounting, &c.v, &c.omega, &self.last_r))
     }
 
     /// A frame's record before its measurement: time step, desired corners, estimates.
@@ -199,7 +218,7 @@ impl Runner {
         FrameRecord {
             time_secs: t, frame, status: "lost", reason: None, dt_secs: dt, dt_bounded, past_plan_end: t > self.plan.trajectory.end() + 1e-9, unreadable: false,
             corners: None, corners_ideal: None, desired_corners: self.plan.desired_corners(t), g: None, e_v: None, e_omega: None,
-            v: Vector3::zeros(), omega: Vector3::zeros(), z1_star_hat: self.estimates.z1_star, s1_hat: self.estimates.s1, candidates: Vec::new(), choice: None, measurement: None, pose_estimate: None, found_by: None, window: None, fallback: None, truth: None,
+            v: Vector3::zeros(), omega: Vector3::zeros(), command_in: None, z1_star_hat: self.estimates.z1_star, s1_hat: self.estimates.s1, candidates: Vec::new(), choice: None, measurement: None, pose_estimate: None, found_by: None, window: None, fallback: None, truth: None,
         }
     }
 
@@ -264,6 +283,7 @@ impl Runner {
             Err(e) => return self.without_measurement(rec, format!("homography: {e}")),
         };
         self.prev_theta = Some(m.theta);
+        self.last_r = m.rotation_bar * self.fixed.r_star;
         self.prev_cand = Some(recon.best().clone());
         let mut c = match self.settings.configuration {
             Configuration::FixedCamera => self.fixed.step(&mut self.estimates, &m, &desired, dt),
@@ -278,6 +298,7 @@ impl Runner {
         rec.e_omega = Some(c.e_omega);
         rec.v = c.v;
         rec.omega = c.omega;
+        rec.command_in = self.in_robot_frame(&c);
         rec.pose_estimate = self.plan.reconstruct_pose(&m.p1_px, m.alpha1, &m.rotation_bar);
         rec.g = Some(recon.g);
         rec.candidates = recon.candidates;

@@ -73,7 +73,9 @@ pub trait FrameSource {
         None
     }
     /// The command applied until the next frame (the synthetic source moves its plant).
-    fn feedback(&mut self, _command: &Command) {}
+    /// `robot`: the same command in a robot frame, when one was asked for (the synthetic
+    /// plant then moves by it, through its own kinematics).
+    fn feedback(&mut self, _command: &Command, _robot: Option<&crate::robot::RobotTwist>) {}
     /// A video file the Rerun viewer can play itself (MP4 with H.264, H.265 or AV1): logged
     /// once as an asset, each frame then as a reference to its timestamp (`Frame::time_secs`).
     fn video_asset(&self) -> Option<&Path> {
@@ -539,6 +541,8 @@ pub struct Synthetic {
     /// Plant integration steps per frame (the plant runs finer than the camera).
     pub substeps: u32,
     pub frames: u64,
+    /// How the robot carries the target or camera (used when commands come in a robot frame).
+    pub mounting: crate::robot::Mounting,
     index: u64,
     rendered_at: nalgebra::Isometry3<f64>,
     margin_px: u32,
@@ -557,7 +561,7 @@ impl Synthetic {
         let frames = (duration_secs * fps).round().max(0.0) as u64 + 1;
         let rendered_at = plant.cam_from_target;
         let view = (renderer.camera.width_px, renderer.camera.height_px);
-        Ok(Self { renderer, plant, fps, substeps: 10, frames, index: 0, rendered_at, margin_px: 0, view, spare: FramePool::default(), returned: std::sync::mpsc::channel() })
+        Ok(Self { renderer, plant, fps, substeps: 10, frames, mounting: Default::default(), index: 0, rendered_at, margin_px: 0, view, spare: FramePool::default(), returned: std::sync::mpsc::channel() })
     }
 
     /// Where other threads hand frame buffers back (see [`FrameSource::recycle`]).
@@ -605,11 +609,15 @@ impl FrameSource for Synthetic {
     fn len_hint(&self) -> Option<u64> {
         Some(self.frames)
     }
-    fn feedback(&mut self, command: &Command) {
+    fn feedback(&mut self, command: &Command, robot: Option<&crate::robot::RobotTwist>) {
         // Zero-order hold over one frame period.
         let n = self.substeps.max(1);
+        let dt = 1.0 / (self.fps * n as f64);
         for _ in 0..n {
-            self.plant.step(&command.v, &command.omega, 1.0 / (self.fps * n as f64));
+            match robot {
+                Some(tw) => self.plant.step_robot(tw, &self.mounting, dt),
+                None => self.plant.step(&command.v, &command.omega, dt),
+            }
         }
     }
     fn truth(&self) -> Option<nalgebra::Isometry3<f64>> {

@@ -59,6 +59,8 @@ fn settings() -> RunSettings {
         initial_estimates: Default::default(),
         feedforward_lead: 0.5,
         hold_frames: 0,
+        command_frame: Default::default(),
+        mounting: Default::default(),
     }
 }
 

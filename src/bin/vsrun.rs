@@ -11,6 +11,7 @@ use vservo::detect::{tag_bitmap, DetectorConfig, TagDetector};
 use vservo::pipeline::{percentile, Decoder, Feed, Input, JsonlSink, Outputs, Pipeline, Summary, VizSink};
 use vservo::plan::Plan;
 use vservo::run::{RunSettings, Runner};
+use vservo::robot::{CommandFrame, Mounting};
 use vservo::sim::render::{RenderSettings, Renderer};
 use vservo::sim::{Configuration, Plant, Scenario};
 use vservo::source::{FrameSource, ImageFolder, LiveCamera, Synthetic, Timing, VideoFile};
@@ -105,6 +106,26 @@ struct Args {
     /// Initial estimate ẑ_1*(0) (the paper does not state it).
     #[arg(long, default_value_t = 0.0)]
     z1_star0: f64,
+    /// Also give each command in a robot frame (the record's `command_in`, beside the paper's
+    /// `v`, `omega`): paper (none); camera (the moving body's velocity in the camera's axes);
+    /// base (the tool's velocity and angular velocity in the robot base's axes: fixed
+    /// camera, needs --base-from-camera); tool (the tool's body twist: needs
+    /// --tool-from-target or, in hand, --tool-from-camera). Twists of the tool are of its
+    /// origin; without --tool-from-target the fixed camera's are of the target's origin O_F.
+    /// With --synthetic the plant is moved by this twist, through its own kinematics.
+    #[arg(long, value_enum, default_value = "paper")]
+    command_frame: FrameArg,
+    /// The fixed camera's pose in the robot base: "rx,ry,rz,tx,ty,tz" (rotation vector, rad;
+    /// translation, m) or a file with that or a 4×4 matrix (row-major, numpy/JSON style).
+    #[arg(long, value_name = "TRANSFORM")]
+    base_from_camera: Option<String>,
+    /// Fixed camera: the target frame F (its origin O_F, z along the tag's normal) in the tool
+    /// frame, as --base-from-camera.
+    #[arg(long, value_name = "TRANSFORM")]
+    tool_from_target: Option<String>,
+    /// Camera-in-hand: the camera in the tool frame (the hand–eye transform), as --base-from-camera.
+    #[arg(long, value_name = "TRANSFORM")]
+    tool_from_camera: Option<String>,
     /// Commands as JSON lines to this file ("-" for stdout).
     #[arg(long)]
     jsonl: Option<PathBuf>,
@@ -146,6 +167,14 @@ struct Args {
     stats: Option<PathBuf>,
 }
 
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum FrameArg {
+    Paper,
+    Camera,
+    Base,
+    Tool,
+}
+
 fn gains(spec: Option<&str>, config: Config) -> Result<Gains, Failure> {
     let g = match spec {
         None => match config {
@@ -176,6 +205,23 @@ fn run(a: Args) -> Result<(), Failure> {
     if a.margin > 4096 {
         return Err(bad(anyhow::anyhow!("--margin {} px is too large (at most 4096)", a.margin)));
     }
+    let transform = |flag: &str, s: &Option<String>| s.as_deref().map(|s| cli::read_transform(flag, s)).transpose();
+    let mounting = Mounting {
+        base_from_camera: transform("--base-from-camera", &a.base_from_camera)?,
+        tool_from_target: transform("--tool-from-target", &a.tool_from_target)?,
+        tool_from_camera: transform("--tool-from-camera", &a.tool_from_camera)?,
+    };
+    let command_frame = match a.command_frame {
+        FrameArg::Paper => CommandFrame::Paper,
+        FrameArg::Camera => CommandFrame::Camera,
+        FrameArg::Base => CommandFrame::Base,
+        FrameArg::Tool => CommandFrame::Tool,
+    };
+    let configuration = match a.config {
+        Config::FixedCamera => Configuration::FixedCamera,
+        Config::CameraInHand => Configuration::CameraInHand,
+    };
+    vservo::robot::check(configuration, command_frame, &mounting).map_err(|e| bad(anyhow::anyhow!(e)))?;
     let plan = Plan::load(&a.plan).map_err(bad)?;
     if a.synthetic && !plan.camera.distortion.is_none() {
         return Err(bad(anyhow::anyhow!("--synthetic with a lens (the plan's camera has distortion {:?}) is not supported yet: the closed loop through a lens is untested; fit the plan with a pinhole camera for synthetic runs", plan.camera.distortion.coefficients())));
@@ -190,10 +236,6 @@ fn run(a: Args) -> Result<(), Failure> {
     if !(a.image_fps >= 0.0 && a.image_fps.is_finite()) {
         return Err(bad(anyhow::anyhow!("--image-fps must be ≥ 0, got {}", a.image_fps)));
     }
-    let configuration = match a.config {
-        Config::FixedCamera => Configuration::FixedCamera,
-        Config::CameraInHand => Configuration::CameraInHand,
-    };
     // A decoded stream runs to its end unless told; the synthetic loop runs the plan.
     let duration = a.duration.unwrap_or(if a.synthetic { plan.trajectory.end() } else { f64::INFINITY });
     // The synthetic source renders the paper's scenario (54)–(58) (the bundled datasets are
@@ -216,7 +258,9 @@ fn run(a: Args) -> Result<(), Failure> {
         let bitmap = tag_bitmap(plan.tag.family, plan.tag.id).map_err(bad)?;
         let settings = RenderSettings { background_on_plane: configuration == Configuration::CameraInHand, ..Default::default() };
         let renderer = Renderer::new(plan.camera, bitmap, plan.tag.size_m, settings);
-        Input::Synthetic(Box::new(Synthetic::new(renderer, Plant::new(scenario.initial, configuration), a.fps, duration).map_err(bad)?.with_margin(a.margin)))
+        let mut s = Synthetic::new(renderer, Plant::new(scenario.initial, configuration), a.fps, duration).map_err(bad)?.with_margin(a.margin);
+        s.mounting = mounting;
+        Input::Synthetic(Box::new(s))
     } else {
         return Err(bad(anyhow::anyhow!("no source: pass one of --video, --images, --camera, --synthetic")));
     };
@@ -226,7 +270,7 @@ fn run(a: Args) -> Result<(), Failure> {
         configuration, gains: g, noise_sigma_px: a.noise, filter_cutoff_rad_s: a.filter,
         r_star_override: a.coarse_r_star.then(|| nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, -1.0, -1.0)))),
         v_max: a.v_max, omega_max: a.omega_max, seed: a.seed, initial_estimates: Estimates { z1_star: a.z1_star0, ..Default::default() },
-        feedforward_lead: a.ff_lead, hold_frames: a.hold_frames,
+        feedforward_lead: a.ff_lead, hold_frames: a.hold_frames, command_frame, mounting,
     };
     let jsonl = match &a.jsonl {
         Some(p) if p.as_os_str() == "-" => Some(JsonlSink::spawn(Box::new(std::io::stdout()), true)),

@@ -35,6 +35,17 @@ pub fn exp(theta_u: &Vector3<f64>) -> Rotation3<f64> {
     Rotation3::from_matrix_unchecked(m)
 }
 
+/// The left Jacobian of SO(3), J(φ) = I + (1 − cos θ)/θ² [φ]× + (θ − sin θ)/θ³ [φ]×²: a body
+/// moving with constant (v, ω) for a time t is displaced by J(ω t) v t (in its starting axes).
+pub fn left_jacobian(phi: &Vector3<f64>) -> Matrix3<f64> {
+    let theta = phi.norm();
+    let k = skew(phi);
+    let half = sinc(theta / 2.0);
+    // (θ − sin θ)/θ³, by its series near 0 where the difference cancels.
+    let c = if theta < 1e-3 { 1.0 / 6.0 - theta * theta / 120.0 } else { (theta - theta.sin()) / theta.powi(3) };
+    Matrix3::identity() + 0.5 * half * half * k + c * (k * k)
+}
+
 /// The axis-angle vector Θ = uθ of a rotation, (19)–(21), with θ ∈ [0, π].
 ///
 /// (21) divides by sin θ; here θ = atan2(‖vee(R − Rᵀ)‖, (tr R − 1)/2) and the axis comes
