@@ -256,9 +256,13 @@ fn vsplan_calibrate_recovers_a_known_camera_from_rendered_chessboards() {
     let mut rng = vservo::rng::Rng::new(7);
     let mut views = 0;
     while views < 20 {
-        // Facing the camera (F's z towards it), tilted up to ~35°, turned, shifted over the view.
+        // Facing the camera (F's z towards it), tilted up to ~35°, turned; the inner corners'
+        // centre (0, 0.045) on the plane) seen in the view's own cell of a 5 × 4 grid over
+        // the image, so that the views cover it to its corners, as a calibration should.
         let r = Rotation3::from_euler_angles(std::f64::consts::PI + rng.range(-0.6, 0.6), rng.range(-0.6, 0.6), rng.range(-0.4, 0.4));
-        let t = Vector3::new(rng.range(-0.2, 0.2), rng.range(-0.15, 0.15), rng.range(0.45, 0.8));
+        let cell = Point2::new((views % 5) as f64 + rng.range(0.0, 1.0), (views / 5) as f64 + rng.range(0.0, 1.0));
+        let ray = truth.ray_from_pixel(&Point2::new(cell.x * 128.0, cell.y * 120.0));
+        let t = ray * rng.range(0.45, 0.8) - r * Vector3::new(0.0, 0.045, 0.0);
         let pose = Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&r));
         // Every inner corner well inside the image (cell 0.03 m; the board's origin is its centre).
         let inside = (1..10).all(|c| (1..7).all(|row| {
@@ -286,21 +290,24 @@ fn vsplan_calibrate_recovers_a_known_camera_from_rendered_chessboards() {
     println!("fx {:.3} ({:.4} %), fy {:.3} ({:.4} %), cx {:.3}, cy {:.3}, distortion {:?}", cam.fu_px, 100.0 * rel(cam.fu_px, truth.fu_px), cam.fv_px, 100.0 * rel(cam.fv_px, truth.fv_px), cam.u0_px, cam.v0_px, cam.distortion.coefficients());
     assert!(rel(cam.fu_px, truth.fu_px) < 0.003 && rel(cam.fv_px, truth.fv_px) < 0.003, "focal lengths");
     assert!((cam.u0_px - truth.u0_px).abs() < 1.0 && (cam.v0_px - truth.v0_px).abs() < 1.0, "principal point");
-    // The undistortion anywhere in the image, against the true lens.
-    // The ray through each pixel, estimated against true, in pixels of the true focal length.
-    let mut worst = 0.0f64;
+    // Over the image: the undistortion (where each seen pixel is moved to, ideal − seen)
+    // against the true lens's, and the ray through each pixel (which adds the principal
+    // point's and focal lengths' errors), in pixels of the true focal length.
+    let (mut worst_map, mut worst_ray) = (0.0f64, 0.0f64);
     for i in 0..=16 {
         for j in 0..=12 {
             let p = Point2::new(i as f64 * 639.0 / 16.0, j as f64 * 479.0 / 12.0);
-            let ray = |c: &Intrinsics| c.ideal_from_seen(&p).map(|q| c.normalized_from_pixel(&q));
-            if let (Some(a), Some(b)) = (ray(&cam), ray(&truth)) {
-                worst = worst.max((a - b).norm() * truth.fu_px);
+            if let (Some(a), Some(b)) = (cam.ideal_from_seen(&p), truth.ideal_from_seen(&p)) {
+                worst_map = worst_map.max(((a - p) - (b - p)).norm());
+                worst_ray = worst_ray.max((cam.normalized_from_pixel(&a) - truth.normalized_from_pixel(&b)).norm() * truth.fu_px);
             }
         }
     }
-    println!("undistortion: worst difference {worst:.4} px over the image");
-    // Issue 9 asks 0.3 px; measured 3.1 px (1.3 px with no lens at all), from focal lengths
-    // 0.21–0.26 % high even without a lens — a scale bias of these renders or of the corner
-    // finder not yet traced. Bounded here so that it cannot grow unnoticed.
-    assert!(worst < 4.0, "undistortion differs by {worst} px");
+    println!("undistortion: worst difference {worst_map:.4} px over the image; the ray through a pixel: worst {worst_ray:.4} px");
+    // Issue 9: the undistortion within 0.3 px anywhere in the image.
+    assert!(worst_map < 0.3, "undistortion differs by {worst_map} px");
+    // (Measured: 0.18 px and 0.42 px; before the corners' saddle-point refinement 3.1 px of
+    // ray error from focal lengths 0.2 % long; with views that left the image's corners
+    // uncovered, 0.68 px of undistortion there.)
+    assert!(worst_ray < 1.0, "rays differ by {worst_ray} px");
 }
