@@ -311,3 +311,44 @@ fn vsplan_calibrate_recovers_a_known_camera_from_rendered_chessboards() {
     // uncovered, 0.68 px of undistortion there.)
     assert!(worst_ray < 1.0, "rays differ by {worst_ray} px");
 }
+
+/// Θ_d, R̄, e_v through a lens (issue 9's figures): a dataset rendered with no lens and one
+/// through the paper camera with k1 = −0.3, k2 = 0.12, each fitted and run (vsplan fit on
+/// the desired images, vsrun on the H.264 current clip), measured against ground truth by
+/// scripts/lens_figures.py. At 5 fps here; scripts/lens.sh gives the 30 fps figures.
+#[test]
+fn theta_d_rotation_bar_and_e_v_through_a_lens_are_as_good_as_without() {
+    use std::process::Command;
+    let dir = common::out_dir().join("lens-figures");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let bin = |b: &str| Command::new(match b { "vsplan" => env!("CARGO_BIN_EXE_vsplan"), _ => env!("CARGO_BIN_EXE_vsrun") });
+    let ok = |o: std::process::Output| {
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        o
+    };
+    for (name, lens) in [("nolens", None), ("lens", Some("--distortion=-0.3,0.12,0,0"))] {
+        ok(bin("vsplan").arg("dataset").arg(dir.join(name)).args(["--fps", "5", "--duration", "20"]).args(lens).output().unwrap());
+    }
+    let figures = |name: &str, ds: &str, extra: &[&std::ffi::OsStr]| -> serde_json::Value {
+        let (plan, run) = (dir.join(format!("{name}.plan.json")), dir.join(format!("{name}.jsonl")));
+        ok(bin("vsplan").arg("fit").arg(dir.join(ds).join("desired")).arg("-o").arg(&plan).args(extra).output().unwrap());
+        ok(bin("vsrun").arg("--plan").arg(&plan).arg("--video").arg(dir.join(ds).join("current.mp4")).arg("--jsonl").arg(&run).output().unwrap());
+        let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/lens_figures.py");
+        let o = ok(Command::new("python3").arg(script).arg(dir.join(ds)).arg(&plan).arg(&run).output().unwrap());
+        let f: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        println!("{name}: {f}");
+        assert_eq!(f["samples"], 101);
+        assert!(f["frames"].as_u64().unwrap() >= 98, "{f}");
+        f
+    };
+    let pinhole = dir.join("nolens/camera.json");
+    let (none, given, ignored) = (figures("nolens", "nolens", &[]), figures("lens", "lens", &[]), figures("ignored", "lens", &["--camera".as_ref(), pinhole.as_os_str()]));
+    let median = |f: &serde_json::Value, k: &str| f[k][0].as_f64().unwrap();
+    // Issue 9: with the lens handled, each figure within 1.3× of the lens-free one (plus a
+    // hair for 101 samples' scatter); ignoring the lens costs several times that in Θ_d.
+    for (k, floor) in [("theta_d_deg", 0.01), ("rotation_bar_deg", 0.05), ("e_v_px", 0.003)] {
+        assert!(median(&given, k) <= 1.3 * median(&none, k) + floor, "{k}: {} through the lens vs {} without", median(&given, k), median(&none, k));
+    }
+    assert!(median(&ignored, "theta_d_deg") > 3.0 * median(&given, "theta_d_deg"), "the lens matters: {ignored} vs {given}");
+}

@@ -138,6 +138,10 @@ struct DatasetArgs {
     fps: f64,
     #[arg(long, default_value_t = 20.0)]
     duration: f64,
+    /// Render through a lens: OpenCV's distortion coefficients k1,k2,p1,p2[,k3[,k4,k5,k6]]
+    /// (e.g. -0.3,0.12,0,0), written into camera.json. Ground truth stays in ideal pinhole terms.
+    #[arg(long, value_name = "K1,K2,P1,P2[,...]")]
+    distortion: Option<String>,
 }
 
 fn find_default(dir: &Path, stem: &str) -> Option<PathBuf> {
@@ -278,7 +282,12 @@ fn dataset(a: DatasetArgs) -> Result<(), Failure> {
         return Err(bad(anyhow::anyhow!("--scale must be in (0, 8], got {}", a.scale)));
     }
     let sc = vservo::sim::Scenario::paper();
-    let scenario = if a.scale == 1.0 { sc } else { sc.scaled_camera(a.scale) };
+    let mut scenario = if a.scale == 1.0 { sc } else { sc.scaled_camera(a.scale) };
+    if let Some(d) = &a.distortion {
+        let k: Vec<f64> = d.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|e| bad(anyhow::anyhow!("--distortion {d:?}: {e}")))?;
+        scenario.camera.distortion = vservo::distortion::Distortion::from_coefficients(&k).map_err(|e| bad(anyhow::anyhow!("--distortion {d:?}: {e}")))?;
+        scenario.camera.validate().map_err(|e| bad(anyhow::anyhow!("--distortion {d:?}: {e}")))?;
+    }
     let spec = vservo::dataset::DatasetSpec { scenario, family: a.tag.0, tag_id: a.tag.1, tag_size_m: 0.2, fps: a.fps, duration_secs: a.duration, approach_secs: 2.0 };
     vservo::dataset::generate(&a.out, &spec).map_err(runtime)?;
     println!("vsplan: wrote dataset to {}", a.out.display());

@@ -223,9 +223,6 @@ fn run(a: Args) -> Result<(), Failure> {
     };
     vservo::robot::check(configuration, command_frame, &mounting).map_err(|e| bad(anyhow::anyhow!(e)))?;
     let plan = Plan::load(&a.plan).map_err(bad)?;
-    if a.synthetic && !plan.camera.distortion.is_none() {
-        return Err(bad(anyhow::anyhow!("--synthetic with a lens (the plan's camera has distortion {:?}) is not supported yet: the closed loop through a lens is untested; fit the plan with a pinhole camera for synthetic runs", plan.camera.distortion.coefficients())));
-    }
     let g = gains(a.gains.as_deref(), a.config)?;
     if !(a.noise >= 0.0 && a.noise.is_finite()) {
         return Err(bad(anyhow::anyhow!("--noise must be ≥ 0, got {}", a.noise)));
