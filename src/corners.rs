@@ -10,6 +10,15 @@
 //! localization noise of some 40 samples per side at the paper's scale. Rotation from the
 //! homography of a small target is very sensitive to corner noise (NOTES.md), so this matters.
 //!
+//! Real images blur. Each edge location is then re-centred in a window symmetric about it
+//! (the centroid of the step's differences: the same estimate for a sharp step, and one that
+//! keeps both of a blurred step's tails). And the border is one cell wide: under a blur of a
+//! third of a cell or more, a light data cell one cell inside pulls the border's edge
+//! outwards (libapriltag's corners too, by 0.07–0.2 px on 32 px tags). Where the tag's code
+//! is known, profiles in front of light cells get their own offset in the line fit, so the
+//! line is placed by those in front of dark cells. Measured on degraded renders (blur, noise,
+//! vignetting, JPEG; tests/detection.rs): never worse than the library's corners.
+//!
 //! Never touches: I/O, OpenCV, AprilTag, Rerun.
 
 use nalgebra::{Point2, Vector2};
@@ -29,11 +38,21 @@ pub struct EdgeRefineConfig {
     pub min_contrast: f64,
     /// A refined corner further than this from the detector's is rejected (pixels).
     pub max_shift_px: f64,
+    /// Half-width of the window the edge is re-centred in, as a fraction of the side length
+    /// (clamped to [1.5, 6] px); 0: no re-centring.
+    pub window_fraction: f64,
+    /// The side of the quad in cells (the tag's black border square: 8 for tag36h11).
+    pub border_cells: f64,
+    /// Per side (from corner i to corner i + 1), bit k set when the k-th cell along it just
+    /// inside the border is dark. Under blur the edge of a light data cell one cell inside
+    /// pulls the border's edge outwards; profiles in front of light cells then get their
+    /// own offset in the line fit (see [`fit_line_grouped`]).
+    pub inner_dark: Option<[u16; 4]>,
 }
 
 impl Default for EdgeRefineConfig {
     fn default() -> Self {
-        Self { search_fraction: 0.05, end_margin: 0.12, min_contrast: 30.0, max_shift_px: 1.5 }
+        Self { search_fraction: 0.05, end_margin: 0.12, min_contrast: 30.0, max_shift_px: 1.5, window_fraction: 0.06, inner_dark: None, border_cells: 8.0 }
     }
 }
 
@@ -63,6 +82,54 @@ fn fit_line(pts: &[Vector2<f64>]) -> Option<Line> {
     Some(Line { n, c: n.dot(&mean) })
 }
 
+/// A line fitted to edge points of which some ("light": in front of a light data cell) may
+/// sit `offset` off it along its normal.
+#[derive(Clone, Copy, Debug)]
+struct GroupedLine {
+    line: Line,
+    offset: f64,
+}
+
+impl GroupedLine {
+    fn residual(&self, p: &Vector2<f64>, clean: bool) -> f64 {
+        self.line.n.dot(p) - self.line.c - if clean { 0.0 } else { self.offset }
+    }
+}
+
+/// Total least squares line through clean points and, offset from it by one common amount,
+/// the other points: the direction from both groups' scatter about their own means, the
+/// line through the clean points' mean. The offset is kept only where the data show it (over
+/// three standard errors); otherwise, and when either group has fewer than 3 points, one
+/// line through all points ([`fit_line`]).
+fn fit_line_grouped(pts: &[(Vector2<f64>, bool)]) -> Option<GroupedLine> {
+    let plain = |pts: &[(Vector2<f64>, bool)]| {
+        let all: Vec<Vector2<f64>> = pts.iter().map(|(p, _)| *p).collect();
+        fit_line(&all).map(|line| GroupedLine { line, offset: 0.0 })
+    };
+    let (nc, nl) = pts.iter().fold((0usize, 0usize), |(c, l), (_, clean)| if *clean { (c + 1, l) } else { (c, l + 1) });
+    if nc < 3 || nl < 3 {
+        return plain(pts);
+    }
+    let mean = |want: bool| pts.iter().filter(|(_, c)| *c == want).fold(Vector2::zeros(), |a, (p, _)| a + p) / if want { nc } else { nl } as f64;
+    let (mc, ml) = (mean(true), mean(false));
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for (p, clean) in pts {
+        let d = p - if *clean { mc } else { ml };
+        sxx += d.x * d.x;
+        sxy += d.x * d.y;
+        syy += d.y * d.y;
+    }
+    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let n = Vector2::new(-angle.sin(), angle.cos());
+    let g = GroupedLine { line: Line { n, c: n.dot(&mc) }, offset: n.dot(&ml) - n.dot(&mc) };
+    let ss: f64 = pts.iter().map(|(p, clean)| g.residual(p, *clean).powi(2)).sum();
+    let sigma = (ss / (pts.len() as f64 - 3.0).max(1.0)).sqrt();
+    let se = sigma * (1.0 / nc as f64 + 1.0 / nl as f64).sqrt();
+    // Three standard errors: at two, noise alone (8 gray levels, JPEG) admitted offsets often
+    // enough to cost more than the blur's bias they remove (tests/detection.rs).
+    if g.offset.abs() > 3.0 * se { Some(g) } else { plain(pts) }
+}
+
 fn intersect(a: &Line, b: &Line) -> Option<Vector2<f64>> {
     let det = a.n.x * b.n.y - a.n.y * b.n.x;
     if det.abs() < 1e-9 {
@@ -84,7 +151,7 @@ fn intersect(a: &Line, b: &Line) -> Option<Vector2<f64>> {
 /// samples and the same refined corners.
 /// `curve`: where the edge is expected between `a` and `b` when it is not straight in the
 /// image (a lens bends it), as a polyline from a to b; profiles are centred on it.
-fn edge_points(img: &GrayImage, a: Vector2<f64>, b: Vector2<f64>, outward: Vector2<f64>, cfg: &EdgeRefineConfig, curve: Option<&[Vector2<f64>]>, out: &mut Vec<Vector2<f64>>) {
+fn edge_points(img: &GrayImage, a: Vector2<f64>, b: Vector2<f64>, outward: Vector2<f64>, cfg: &EdgeRefineConfig, curve: Option<&[Vector2<f64>]>, inner_dark: Option<u16>, out: &mut Vec<(Vector2<f64>, bool)>) {
     let side = b - a;
     let len = side.norm();
     // rows: t = u along the profile, s = v indexes the profiles; columns: the other way.
@@ -101,7 +168,17 @@ fn edge_points(img: &GrayImage, a: Vector2<f64>, b: Vector2<f64>, outward: Vecto
         let (c, r) = if rows { (t, s) } else { (s, t) };
         img.pixels[r as usize * w + c as usize] as f64
     };
+    let cells = cfg.border_cells.round().max(1.0) as i64;
     for sv in s_lo.max(0)..=s_hi.min(n_s - 1) {
+        // Clean: the cells just inside the border here are dark (and a third of a cell
+        // away from light ones).
+        let clean = inner_dark.is_none_or(|dark| {
+            let f = (sv as f64 - sa) / (sb - sa) * cells as f64;
+            let is_dark = |k: i64| k < 0 || k >= cells || dark & (1 << k) != 0;
+            let k = f.floor() as i64;
+            let frac = f - k as f64;
+            is_dark(k) && !(frac < 0.33 && !is_dark(k - 1)) && !(frac > 0.67 && !is_dark(k + 1))
+        });
         let t_line = match curve {
             None => ta + (tb - ta) * (sv as f64 - sa) / (sb - sa),
             // The polyline's crossing of this row (or column).
@@ -147,8 +224,40 @@ fn edge_points(img: &GrayImage, a: Vector2<f64>, b: Vector2<f64>, outward: Vecto
             continue;
         }
         let bright_len = sum / (bright - dark);
-        let t_edge = if bright_up { c1 as f64 + 0.5 - bright_len } else { c0 as f64 - 0.5 + bright_len };
-        out.push(if rows { Vector2::new(t_edge, sv as f64) } else { Vector2::new(sv as f64, t_edge) });
+        let mut t_edge = if bright_up { c1 as f64 + 0.5 - bright_len } else { c0 as f64 - 0.5 + bright_len };
+        if cfg.window_fraction > 0.0 {
+            // Re-centred: the centroid of the step's differences in a window symmetric about
+            // the edge. For an area-sampled step this is the same estimate (summation by
+            // parts); for a blurred one the symmetric window keeps the blur's tails of
+            // both sides, where the fixed profile cut one of them short.
+            let wv = (cfg.window_fraction * len).clamp(1.5, 6.0);
+            let sign = if bright_up { 1.0 } else { -1.0 };
+            for _ in 0..3 {
+                let (lo, hi) = ((t_edge - wv - 0.5).floor() as i64, (t_edge + wv + 0.5).ceil() as i64);
+                if lo < 0 || hi + 1 >= n_t {
+                    break;
+                }
+                let (mut sw, mut swx) = (0.0, 0.0);
+                for k in lo..=hi {
+                    let x = k as f64 + 0.5;
+                    let wgt = (wv + 0.5 - (x - t_edge).abs()).clamp(0.0, 1.0);
+                    if wgt > 0.0 {
+                        let d = sign * (px(k + 1, sv) - px(k, sv));
+                        sw += wgt * d;
+                        swx += wgt * d * x;
+                    }
+                }
+                if sw < 0.5 * (bright - dark) {
+                    break;
+                }
+                let next = swx / sw;
+                if (next - t_edge).abs() > 1.0 {
+                    break;
+                }
+                t_edge = next;
+            }
+        }
+        out.push((if rows { Vector2::new(t_edge, sv as f64) } else { Vector2::new(sv as f64, t_edge) }, clean));
     }
 }
 
@@ -185,24 +294,24 @@ pub fn refine_quad_through(img: &GrayImage, corners: &[Point2<f64>; 4], cfg: &Ed
             let n = ((b - a).norm().ceil() as usize).clamp(2, 4096);
             (0..=n).map(|k| cam.seen_from_ideal(&Point2::from(qa + (qb - qa) * (k as f64 / n as f64))).coords).collect()
         });
-        edge_points(img, a, b, normal, cfg, curve.as_deref(), &mut pts);
+        edge_points(img, a, b, normal, cfg, curve.as_deref(), cfg.inner_dark.map(|m| m[i]), &mut pts);
         if let Some((cam, _)) = &lens {
             // Straight in ideal pixels: fit there.
-            pts = pts.iter().filter_map(|p| cam.ideal_from_seen(&Point2::from(*p)).map(|q| q.coords)).collect();
+            pts = pts.iter().filter_map(|(p, clean)| cam.ideal_from_seen(&Point2::from(*p)).map(|q| (q.coords, *clean))).collect();
         }
         // Profiles are one per pixel row or column: |Δv| or |Δu| of them, whichever is larger.
         let spanned = (b - a).x.abs().max((b - a).y.abs());
         if (pts.len() as f64) < 0.3 * spanned * (1.0 - 2.0 * cfg.end_margin) {
             return None;
         }
-        let mut line = fit_line(&pts)?;
+        let mut line = fit_line_grouped(&pts)?;
         // One pass of outlier rejection at 3× the median residual (at least 0.1 px).
-        let mut res: Vec<f64> = pts.iter().map(|p| (line.n.dot(p) - line.c).abs()).collect();
+        let mut res: Vec<f64> = pts.iter().map(|(p, clean)| line.residual(p, *clean).abs()).collect();
         res.sort_by(f64::total_cmp);
         let cut = (3.0 * res[res.len() / 2]).max(0.1);
-        let kept: Vec<Vector2<f64>> = pts.into_iter().filter(|p| (line.n.dot(p) - line.c).abs() <= cut).collect();
-        line = fit_line(&kept)?;
-        lines.push(line);
+        pts.retain(|(p, clean)| line.residual(p, *clean).abs() <= cut);
+        line = fit_line_grouped(&pts)?;
+        lines.push(line.line);
     }
     let mut out = *corners;
     for i in 0..4 {

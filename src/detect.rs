@@ -44,6 +44,14 @@ impl TagFamily {
         }
     }
 
+    /// Cells across the black border square (width_at_border).
+    pub fn border_cells(&self) -> f64 {
+        match self {
+            TagFamily::Tag36h11 => 8.0,
+            TagFamily::TagStandard41h12 => 5.0,
+        }
+    }
+
     fn library(&self) -> Family {
         match self {
             TagFamily::Tag36h11 => Family::tag_36h11(),
@@ -193,6 +201,8 @@ pub struct TagDetector {
     /// (the C detector may blur its input in place, so it never sees the frame itself).
     buf: Vec<u8>,
     decimation: f32,
+    /// Per tag id, the dark cells inside its border ([`inner_dark_cells`]), looked up once.
+    inner_dark: std::collections::HashMap<u32, Option<[u16; 4]>>,
 }
 
 impl std::fmt::Debug for TagDetector {
@@ -221,7 +231,7 @@ impl TagDetector {
         inner.set_refine_edges(config.refine_edges);
         inner.set_thread_number(config.threads.max(1));
         let decimation = config.decimation;
-        Ok(Self { raw: RawDetector(inner.into_raw()), config, buf: Vec::new(), decimation })
+        Ok(Self { raw: RawDetector(inner.into_raw()), config, buf: Vec::new(), decimation, inner_dark: std::collections::HashMap::new() })
     }
 
     /// All accepted detections of the family (any id), corners in s_1..s_4 order, and the
@@ -296,8 +306,11 @@ impl TagDetector {
             n
         };
         if self.config.subpixel_edges {
+            let family = self.config.family;
             for t in out[first..].iter_mut().filter(|t| refine_only.is_none_or(|id| t.id == id)) {
-                if let Some(r) = crate::corners::refine_quad_through(img, &t.corners, &crate::corners::EdgeRefineConfig::default(), self.config.camera.as_ref()) {
+                let inner_dark = *self.inner_dark.entry(t.id).or_insert_with(|| tag_bitmap(family, t.id).ok().and_then(|b| inner_dark_cells(&b)));
+                let cfg = crate::corners::EdgeRefineConfig { inner_dark, border_cells: family.border_cells(), ..Default::default() };
+                if let Some(r) = crate::corners::refine_quad_through(img, &t.corners, &cfg, self.config.camera.as_ref()) {
                     t.corners = r;
                     t.refined = true;
                 }
@@ -323,6 +336,39 @@ impl TagDetector {
             (Some(_), Some(_)) => Detection::Ambiguous { count: 2 + hits.count() },
         }
     }
+}
+
+/// Per side of the quad s_1 → s_2 → s_3 → s_4 → s_1, which cells along it just inside the
+/// black border are dark (bit k: the k-th cell from the side's first corner), for
+/// [`crate::corners::EdgeRefineConfig::inner_dark`]. `None` when the border is not a plain
+/// one-cell square (tagStandard41h12 frames it by data bits).
+pub fn inner_dark_cells(bitmap: &TagBitmap) -> Option<[u16; 4]> {
+    let (t, w) = (bitmap.total_width as usize, bitmap.width_at_border as usize);
+    if w < 3 || w > t || w > 16 || (t - w) % 2 != 0 {
+        return None;
+    }
+    let o = (t - w) / 2;
+    let dark = |row: usize, col: usize| bitmap.cells[row * t + col] < 128;
+    // The border itself must be dark all round.
+    if !(0..w).all(|k| dark(o, o + k) && dark(o + w - 1, o + k) && dark(o + k, o) && dark(o + k, o + w - 1)) {
+        return None;
+    }
+    // Rows run top to bottom of the printed tag; s_1 is its bottom-right corner.
+    let cell = |side: usize, k: usize| match side {
+        0 => dark(o + w - 1 - k, o + w - 2), // right side, bottom → top
+        1 => dark(o + 1, o + w - 1 - k),     // top side, right → left
+        2 => dark(o + k, o + 1),             // left side, top → bottom
+        _ => dark(o + w - 2, o + k),         // bottom side, left → right
+    };
+    let mut out = [0u16; 4];
+    for (side, m) in out.iter_mut().enumerate() {
+        for k in 0..w {
+            if cell(side, k) {
+                *m |= 1 << k;
+            }
+        }
+    }
+    Some(out)
 }
 
 /// The printed cells of tag `id` of `family` (from the library's `apriltag_to_image`).

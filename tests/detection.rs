@@ -188,3 +188,118 @@ fn not_found_and_ambiguous_are_values() {
     assert!(TagDetector::new(DetectorConfig { max_hamming: 9, ..Default::default() }).is_err());
     assert!("tag99x".parse::<TagFamily>().is_err());
 }
+
+/// The image through JPEG at quality `q` (OpenCV's encoder and decoder).
+fn jpeg(img: &GrayImage, q: i32) -> GrayImage {
+    use opencv::prelude::*;
+    let m = vservo::source::mat_from_gray(img).unwrap();
+    let mut buf = Vector::<u8>::new();
+    opencv::imgcodecs::imencode(".jpg", &m, &mut buf, &Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, q])).unwrap();
+    let d = opencv::imgcodecs::imdecode(&buf, opencv::imgcodecs::IMREAD_GRAYSCALE).unwrap();
+    GrayImage { width: img.width, height: img.height, pixels: d.data_bytes().unwrap().to_vec() }
+}
+
+/// Vignetting: brightness falling off as 1 − strength·(r/r_max)² about (cx, cy).
+fn vignette(img: &mut GrayImage, strength: f64, cx: f64, cy: f64) {
+    let (w, h) = (img.width as usize, img.height as usize);
+    let r2max = (w * w + h * h) as f64 / 4.0;
+    for y in 0..h {
+        for x in 0..w {
+            let r2 = ((x as f64 - cx).powi(2) + (y as f64 - cy).powi(2)) / r2max;
+            let p = &mut img.pixels[y * w + x];
+            *p = (*p as f64 * (1.0 - strength * r2)).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+}
+
+/// Issue 9: on realistically degraded images (blur, noise, vignetting, JPEG, and all of them
+/// together) the refined corners are at least as accurate as libapriltag's own, at the
+/// paper's scale (tag ≈ 63 px, cell ≈ 8 px) and at half of it (≈ 32 px, a 4 px border cell,
+/// where blur couples the border's edges with the data bits'). RMS over 20 poses of the
+/// desired trajectory against the true projections; prints the table.
+#[test]
+fn refined_corners_beat_the_librarys_on_degraded_images() {
+    // name, blur σ (px), noise σ (gray levels), vignetting strength, JPEG quality (0: none)
+    let cases = [
+        ("clean", 0.0, 0.0, 0.0, 0),
+        ("blur 0.7", 0.7, 0.0, 0.0, 0),
+        ("blur 1.2", 1.2, 0.0, 0.0, 0),
+        ("blur 1.6", 1.6, 0.0, 0.0, 0),
+        ("blur 2.0", 2.0, 0.0, 0.0, 0),
+        ("noise 3", 0.0, 3.0, 0.0, 0),
+        ("noise 8", 0.0, 8.0, 0.0, 0),
+        ("vignetting 0.5", 0.0, 0.0, 0.5, 0),
+        ("JPEG 75", 0.0, 0.0, 0.0, 75),
+        ("JPEG 50", 0.0, 0.0, 0.0, 50),
+        ("blur 1, noise 3, vign., JPEG 80", 1.0, 3.0, 0.4, 80),
+        ("blur 1.5, noise 5, vign., JPEG 70", 1.5, 5.0, 0.5, 70),
+    ];
+    for scale in [1.0, 0.5] {
+        let sc = Scenario::paper().scaled_camera(scale);
+        println!("tag ≈ {:.0} px | libapriltag RMS (outward bias) | refined RMS (outward bias) | not refined", 63.0 * scale);
+        for (name, blur, noise, vign, q) in cases {
+            let settings = RenderSettings { background: Background::Texture, blur_sigma_px: blur, noise_sigma: noise, ..Default::default() };
+            let mut r = Renderer::new(sc.camera, tag_bitmap(TagFamily::Tag36h11, 0).unwrap(), 0.2, settings);
+            let mut lib = TagDetector::new(DetectorConfig { subpixel_edges: false, ..Default::default() }).unwrap();
+            let mut ours = TagDetector::new(DetectorConfig::default()).unwrap();
+            let (mut sl, mut so, mut bl, mut bo, mut n, mut declined) = (0.0, 0.0, 0.0, 0.0, 0, 0);
+            for k in 0..20 {
+                let pose = sc.desired_pose(k as f64);
+                let truth = sc.project(&pose).unwrap();
+                let mut img = r.render(&pose);
+                if vign > 0.0 {
+                    vignette(&mut img, vign, sc.camera.u0_px + 100.0 * scale, sc.camera.v0_px - 80.0 * scale);
+                }
+                if q > 0 {
+                    img = jpeg(&img, q);
+                }
+                let (Detection::Found(a), Detection::Found(b)) = (lib.detect(&img).unwrap(), ours.detect(&img).unwrap()) else { continue };
+                declined += !b.refined as usize;
+                let centre = truth.iter().fold(Vector3::zeros().xy(), |s, p| s + p.coords) / 4.0;
+                for i in 0..4 {
+                    let out = (truth[i].coords - centre).normalize();
+                    let (dl, dr) = (a.corners[i] - truth[i], b.corners[i] - truth[i]);
+                    sl += dl.norm_squared();
+                    so += dr.norm_squared();
+                    bl += dl.dot(&out);
+                    bo += dr.dot(&out);
+                    n += 1;
+                }
+            }
+            assert!(n >= 40, "{name}: the tag found in only {} images", n / 4);
+            let (rl, ro) = ((sl / n as f64).sqrt(), (so / n as f64).sqrt());
+            println!("{name:<34} | {rl:.4} px ({:+.4}) | {ro:.4} px ({:+.4}) | {declined}", bl / n as f64, bo / n as f64);
+            assert!(ro <= rl * 1.02, "{name}, scale {scale}: refined {ro:.4} px vs the library's {rl:.4} px");
+        }
+    }
+}
+
+/// The cells inside the border that the refinement's grouped line fit relies on are where
+/// the renderer puts them: sampled on a large clean render through the detected corners.
+#[test]
+fn inner_dark_cells_match_the_rendered_tag() {
+    let sc = Scenario::paper().scaled_camera(4.0);
+    for id in [0u32, 7, 123] {
+        let bitmap = tag_bitmap(TagFamily::Tag36h11, id).unwrap();
+        let mask = vservo::detect::inner_dark_cells(&bitmap).expect("a plain one-cell border");
+        let mut r = Renderer::new(sc.camera, bitmap.clone(), 0.2, RenderSettings { background: Background::Plain(200), ..Default::default() });
+        let img = r.render(&sc.desired_pose(3.0));
+        let mut det = TagDetector::new(DetectorConfig { tag_id: id, ..Default::default() }).unwrap();
+        let c = detect_one(&mut det, &img);
+        // Bilinear interpolation between the corners (fine for a near-frontal view at the
+        // centre of a cell): side i runs from corner i to corner i + 1; "inside" is towards
+        // the opposite side, 1.5 cells in from this one.
+        for side in 0..4 {
+            let (a, b) = (c[side].coords, c[(side + 1) % 4].coords);
+            let (d, e) = (c[(side + 3) % 4].coords, c[(side + 2) % 4].coords);
+            for k in 0..8 {
+                let f = (k as f64 + 0.5) / 8.0;
+                let g = 1.5 / 8.0;
+                let p = (a + (b - a) * f) * (1.0 - g) + (d + (e - d) * f) * g;
+                let v = img.pixels[p.y.round() as usize * img.width as usize + p.x.round() as usize];
+                let dark = mask[side] & (1 << k) != 0;
+                assert_eq!(v < 128, dark, "id {id}, side {side}, cell {k}: pixel {v} at {p}");
+            }
+        }
+    }
+}
