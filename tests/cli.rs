@@ -166,9 +166,14 @@ fn vsplan_record_from_a_video_makes_a_sequence_vsplan_fit_reads() {
     let dir = out_dir().join("record");
     let _ = std::fs::remove_dir_all(&dir);
     let desired = dir.join("desired");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("record").arg(dataset().join("current.mp4")).arg(&desired).args(["--duration", "1.5", "--reference", "3"]).output().unwrap();
+    let rrd = dir.join("record.rrd");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("record").arg(dataset().join("current.mp4")).arg(&desired).args(["--duration", "1.5", "--reference", "3", "--save"]).arg(&rrd).output().unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The live view, saved: the frames at 10 a second, the outline and the found series every frame.
+    let rows = common::rrd_rows(&rrd);
+    let (images, found, outline) = (rows("/record/image", "EncodedImage:blob"), rows("/record/found", "Scalars:scalars"), rows("/record/image/tag/outline", "LineStrips2D:strips"));
+    assert!((15..=17).contains(&images) && found == 46 && outline == 46, "images {images}, found {found}, outlines {outline}");
     assert!(stdout.contains("tag tag36h11:0 found") && stdout.contains("recorded 46 frames"), "{stdout}");
     let times = std::fs::read_to_string(desired.join("timestamps.txt")).unwrap();
     assert_eq!(times.lines().count(), 46);

@@ -33,7 +33,7 @@ fn max_corner_gap(a: &[serde_json::Value], b: &[serde_json::Value]) -> f64 {
     assert_eq!(a.len(), b.len());
     a.iter().zip(b).flat_map(|(x, y)| {
         let (p, q) = (x["truth"]["corners"].as_array().unwrap(), y["truth"]["corners"].as_array().unwrap());
-        p.iter().zip(q).map(|(p, q)| ((p[0].as_f64().unwrap() - q[0].as_f64().unwrap()).hypot(p[1].as_f64().unwrap() - q[1].as_f64().unwrap()))).collect::<Vec<_>>()
+        p.iter().zip(q).map(|(p, q)| (p[0].as_f64().unwrap() - q[0].as_f64().unwrap()).hypot(p[1].as_f64().unwrap() - q[1].as_f64().unwrap())).collect::<Vec<_>>()
     }).fold(0.0, f64::max)
 }
 

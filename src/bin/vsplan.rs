@@ -76,6 +76,21 @@ struct RecordArgs {
     /// parent, where `vsplan fit` looks for it, as in datasets/paper). Never overwrites.
     #[arg(long)]
     reference: Option<u64>,
+    /// Show the recording live in a running Rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy;
+    /// start one with `rerun`): the frames, the tag's outline when found, found or not over
+    /// time. Checked at the start: when nothing listens there, a warning and no view.
+    #[arg(long, conflicts_with_all = ["save", "spawn"])]
+    connect: Option<String>,
+    /// Spawn a Rerun viewer for the live view.
+    #[arg(long, conflicts_with = "save")]
+    spawn: bool,
+    /// Save the same view to an .rrd file.
+    #[arg(long)]
+    save: Option<PathBuf>,
+    /// Frames shown per second of stream time in the view (the outline and the found series
+    /// are logged every frame).
+    #[arg(long, default_value_t = 10.0)]
+    view_fps: f64,
 }
 
 #[derive(clap::Args, Debug)]
@@ -318,6 +333,31 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
     if a.reference.is_some() && reference_path.exists() {
         return Err(bad(anyhow::anyhow!("{} exists; not overwriting it (remove it, or leave out --reference)", reference_path.display())));
     }
+    if !(a.view_fps >= 0.0 && a.view_fps.is_finite()) {
+        return Err(bad(anyhow::anyhow!("--view-fps must be ≥ 0, got {}", a.view_fps)));
+    }
+    if let Some(u) = &a.connect {
+        vservo::viz::viewer_address(u).map_err(|e| bad(anyhow::anyhow!("--connect {e}")))?;
+    }
+    let sink = match (&a.save, &a.connect, a.spawn) {
+        (Some(p), _, _) => Some(vservo::viz::Sink::Save(p.clone())),
+        (_, Some(u), _) => match vservo::viz::check_viewer(u, std::time::Duration::from_secs(1)) {
+            Ok(()) => Some(vservo::viz::Sink::Connect(u.clone())),
+            Err(e) => {
+                eprintln!("vsplan: warning: no Rerun viewer at {u} ({e}); recording without the live view");
+                None
+            }
+        },
+        (_, _, true) => Some(vservo::viz::Sink::Spawn),
+        _ => None,
+    };
+    let mut view = match &sink {
+        Some(s) => {
+            let within = (!matches!(s, vservo::viz::Sink::Save(_))).then(|| std::time::Duration::from_secs(2));
+            Some(vservo::viz::RecordView::open(s, a.view_fps, within).map_err(runtime)?)
+        }
+        None => None,
+    };
     let stop = vservo::stop::install().map_err(|e| runtime(anyhow::anyhow!("signal handlers: {e}")))?;
     let (family, id) = a.tag;
     let mut det = TagDetector::new(DetectorConfig { family, tag_id: id, ..Default::default() }).map_err(bad)?;
@@ -348,7 +388,17 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
             source::write_gray(&reference_path, &fr.image).map_err(runtime)?;
             reference_saved = true;
         }
-        let seen = matches!(det.detect(&fr.image), Ok(Detection::Found(_)));
+        let tag = match det.detect(&fr.image) {
+            Ok(Detection::Found(t)) => Some(t.corners),
+            _ => None,
+        };
+        let seen = tag.is_some();
+        if let Some(v) = &mut view {
+            if let Err(e) = v.frame(n, t, &fr.image, tag.as_ref().map(|c| &c[..])) {
+                eprintln!("vsplan: warning: the live view failed ({e:#}); recording goes on without it");
+                view = None;
+            }
+        }
         found += seen as u64;
         window_found += seen as u64;
         window_n += 1;
@@ -363,6 +413,11 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
     // Atomically, so a half-written file never looks like a sequence's times.
     let tmp = a.out_dir.join("timestamps.txt.partial");
     std::fs::write(&tmp, &times).and_then(|_| std::fs::rename(&tmp, a.out_dir.join("timestamps.txt"))).map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.out_dir.display())))?;
+    if let Some(v) = view {
+        if let Err(e) = v.finish() {
+            eprintln!("vsplan: warning: {e:#}; the last frames may be missing from the view");
+        }
+    }
     if n == 0 {
         return Err(runtime(anyhow::anyhow!("{}: no frame recorded ({unreadable} unreadable)", a.source)));
     }
