@@ -351,4 +351,27 @@ fn theta_d_rotation_bar_and_e_v_through_a_lens_are_as_good_as_without() {
         assert!(median(&given, k) <= 1.3 * median(&none, k) + floor, "{k}: {} through the lens vs {} without", median(&given, k), median(&none, k));
     }
     assert!(median(&ignored, "theta_d_deg") > 3.0 * median(&given, "theta_d_deg"), "the lens matters: {ignored} vs {given}");
+
+    // The closed loop through the lens (the renderer draws the plant's pose through it, the
+    // detector undistorts): tracks as well as without one. True RMS over 10–20 s.
+    let window = |name: &str| -> (f64, f64) {
+        let jsonl = dir.join(format!("{name}.synthetic.jsonl"));
+        ok(bin("vsrun").arg("--plan").arg(dir.join(format!("{name}.plan.json"))).arg("--synthetic").arg("--jsonl").arg(&jsonl).output().unwrap());
+        let (mut ev, mut ew, mut n) = (0.0, 0.0, 0.0);
+        for line in std::fs::read_to_string(&jsonl).unwrap().lines() {
+            let r: serde_json::Value = serde_json::from_str(line).unwrap();
+            assert_eq!(r["status"], "tracking", "{name}: frame {} lost", r["frame"]);
+            if r["time_secs"].as_f64().unwrap() >= 10.0 {
+                let (v, w) = (&r["truth"]["e_v"], &r["truth"]["e_omega"]);
+                let f = |x: &serde_json::Value, i: usize| x[i].as_f64().unwrap();
+                ev += f(v, 0).powi(2) + f(v, 1).powi(2);
+                ew += f(w, 0).powi(2) + f(w, 1).powi(2) + f(w, 2).powi(2);
+                n += 1.0;
+            }
+        }
+        ((ev / n).sqrt(), (ew / n).sqrt().to_degrees())
+    };
+    let ((pv, pw), (lv, lw)) = (window("nolens"), window("lens"));
+    println!("closed loop, true RMS over 10–20 s: no lens {pv:.3} px, {pw:.3}°; through the lens {lv:.3} px, {lw:.3}°");
+    assert!(lv <= 1.3 * pv + 0.05 && lw <= 1.3 * pw + 0.02, "through the lens {lv} px {lw}° vs {pv} px {pw}°");
 }

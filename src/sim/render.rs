@@ -103,6 +103,43 @@ pub struct Renderer {
     background_pixels: Option<Vec<u8>>,
     /// Per-pixel values before rounding, reused from frame to frame.
     scratch: Vec<f32>,
+    /// Through a lens: for the camera it was made for, the ideal pixel of every pixel corner
+    /// (col − ½, row − ½), as offsets from it; samples between corners are interpolated.
+    lens_map: Option<(Intrinsics, Vec<[f32; 2]>)>,
+}
+
+/// The ideal pixel of each pixel corner of `camera`'s image (offsets, NaN where the lens
+/// model cannot be inverted).
+fn lens_map(camera: &Intrinsics) -> Vec<[f32; 2]> {
+    let (w, h) = (camera.width_px as usize, camera.height_px as usize);
+    let mut out = Vec::with_capacity((w + 1) * (h + 1));
+    for j in 0..=h {
+        for i in 0..=w {
+            let p = nalgebra::Point2::new(i as f64 - 0.5, j as f64 - 0.5);
+            out.push(match camera.ideal_from_seen(&p) {
+                Some(q) => [(q.x - p.x) as f32, (q.y - p.y) as f32],
+                None => [f32::NAN, f32::NAN],
+            });
+        }
+    }
+    out
+}
+
+/// The ideal pixel of the seen pixel (u, v) by bilinear interpolation in the lens map
+/// (the distortion is smooth: its second derivatives are ~1e-3 px per px², so the error is
+/// ~1e-4 px); None outside the map or next to a point the model could not invert.
+fn ideal_from_map(map: &[[f32; 2]], w: usize, h: usize, u: f64, v: f64) -> Option<(f64, f64)> {
+    let (gx, gy) = (u + 0.5, v + 0.5);
+    let (i, j) = (gx.floor(), gy.floor());
+    if !(i >= 0.0 && j >= 0.0 && (i as usize) < w && (j as usize) < h) {
+        return None;
+    }
+    let (i, j, fx, fy) = (i as usize, j as usize, gx - i, gy - j);
+    let at = |a: usize, b: usize| map[b * (w + 1) + a];
+    let (p00, p10, p01, p11) = (at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1));
+    let mix = |k: usize| (1.0 - fy) * ((1.0 - fx) * p00[k] as f64 + fx * p10[k] as f64) + fy * ((1.0 - fx) * p01[k] as f64 + fx * p11[k] as f64);
+    let (dx, dy) = (mix(0), mix(1));
+    (dx.is_finite() && dy.is_finite()).then_some((u + dx, v + dy))
 }
 
 fn texture(x: f64, y: f64) -> f64 {
@@ -113,7 +150,7 @@ fn texture(x: f64, y: f64) -> f64 {
 impl Renderer {
     pub fn new(camera: Intrinsics, bitmap: TagBitmap, tag_size_m: f64, settings: RenderSettings) -> Self {
         let rng = Rng::new(settings.seed);
-        Self { camera, bitmap, tag_size_m, settings, rng, background_cache: None, background_pixels: None, scratch: Vec::new() }
+        Self { camera, bitmap, tag_size_m, settings, rng, background_cache: None, background_pixels: None, scratch: Vec::new(), lens_map: None }
     }
 
     /// Cell edge in metres.
@@ -160,6 +197,11 @@ impl Renderer {
         let corners = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)];
         let lens = !self.camera.distortion.is_none();
         let camera = self.camera;
+        if lens && self.lens_map.as_ref().is_none_or(|(c, _)| *c != camera) {
+            self.lens_map = Some((camera, lens_map(&camera)));
+        }
+        let map: &[[f32; 2]] = self.lens_map.as_ref().map(|(_, m)| m.as_slice()).unwrap_or(&[]);
+        let (mw, mh) = (w as usize, h as usize);
         let mut bb = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
         let mut all_front = true;
         let steps = if lens { 32 } else { 1 };
@@ -214,8 +256,8 @@ impl Renderer {
         let region = |u: f64, v: f64| -> (i64, f64, f64) {
             // A pixel as the lens images it → the ideal pinhole pixel the plane maps to.
             let (u, v) = if lens {
-                match camera.ideal_from_seen(&nalgebra::Point2::new(u, v)) {
-                    Some(p) => (p.x, p.y),
+                match ideal_from_map(map, mw, mh, u, v).or_else(|| camera.ideal_from_seen(&nalgebra::Point2::new(u, v)).map(|p| (p.x, p.y))) {
+                    Some(p) => p,
                     None => return (-2, f64::INFINITY, f64::INFINITY),
                 }
             } else {
