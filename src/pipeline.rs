@@ -652,6 +652,10 @@ impl Pipeline {
 
     /// Detect and control one frame.
     fn step(&mut self, fr: &Frame, sum: &mut Summary) -> Result<(FrameRecord, crate::control::Command), anyhow::Error> {
+        let cam = &self.runner.plan.camera;
+        if (fr.image.width, fr.image.height) != (cam.width_px, cam.height_px) {
+            return Err(FrameSizeMismatch { frame: fr.index, size: (fr.image.width, fr.image.height), camera: (cam.width_px, cam.height_px) }.into());
+        }
         let t1 = Instant::now();
         let (img, shift) = match &fr.sensor {
             // Detected on the larger rendering: corners back into the camera's pixels.
@@ -673,6 +677,16 @@ impl Pipeline {
         sum.profile.control.add(t2.elapsed());
         Ok((record, command))
     }
+}
+
+/// The frames are not from the plan's camera: its pixels would be read with another camera's
+/// intrinsics (bad input, not a failure of the run).
+#[derive(Debug, thiserror::Error)]
+#[error("frame {frame} is {}×{} px but the plan's camera is {}×{} px (its image width × height): these frames are not from the camera the plan was fitted with", size.0, size.1, camera.0, camera.1)]
+pub struct FrameSizeMismatch {
+    pub frame: u64,
+    pub size: (u32, u32),
+    pub camera: (u32, u32),
 }
 
 /// The rest of a frame after its command: to the sinks, into the sums, buffers back.

@@ -197,3 +197,22 @@ fn vsplan_record_from_a_video_makes_a_sequence_vsplan_fit_reads() {
     let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("record").arg(dataset().join("current.mp4")).arg(dir.join("other")).args(["--reference", "0"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
 }
+
+#[test]
+fn frames_from_another_camera_are_refused() {
+    // The ×4 dataset's 2048² video against a plan of the 512² camera: one line, exit 2,
+    // before any command is given.
+    let dir = out_dir().join("wrong-camera");
+    std::fs::create_dir_all(&dir).unwrap();
+    let desired = common::short_desired(&dir, 8, true);
+    let plan = dir.join("plan.json");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&desired).arg("-o").arg(&plan).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let jsonl = dir.join("run.jsonl");
+    let video = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/large/current.mp4");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(&plan).arg("--video").arg(&video).arg("--jsonl").arg(&jsonl).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.trim().lines().count() == 1 && err.contains("2048×2048") && err.contains("512×512"), "{err}");
+    assert_eq!(std::fs::read_to_string(&jsonl).unwrap_or_default().lines().count(), 0, "no command for a frame of another camera");
+}

@@ -342,7 +342,7 @@ fn run(a: Args) -> Result<(), Failure> {
     if let Some(p) = progress {
         p.finish_and_clear();
     }
-    let sum = sum.map_err(runtime)?;
+    let sum = sum.map_err(|e| if e.is::<vservo::pipeline::FrameSizeMismatch>() { bad(e.context(format!("--plan {}", a.plan.display()))) } else { runtime(e) })?;
     for e in &sum.sink_errors {
         eprintln!("vsrun: warning: {e}");
     }
