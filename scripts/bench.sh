@@ -7,7 +7,8 @@
 #      vsrun with no outputs and of vsrun with JSON lines + .rrd, their ratios to decoding,
 #      and vsrun's p50/p99 latency from frame decoded to command (tracking frames and
 #      full-frame frames apart), best of REPEAT runs (default 3) for each figure.
-# Speed only: the plan is the bundled paper plan whatever the clip's camera.
+# Speed only: each clip size gets its plan from `vsbench plan` (its camera, the desired corners
+# projected exactly).
 # Usage: bash scripts/bench.sh [REPEAT]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -17,13 +18,13 @@ cargo build --release --locked --bins >&2
 B="$CARGO_TARGET_DIR/release"
 C="$VSERVO_CACHE/bench"
 mkdir -p "$C"
-"$B/vsplan" fit datasets/paper/desired -o "$C/plan.json" 2>/dev/null
 
 CLIPS=("512x512 plain" "512x512 clutter" "1280x720 clutter" "1920x1080 clutter")
 for spec in "${CLIPS[@]}"; do
   set -- $spec
   f="$C/$1-$2.mp4"
   [ -s "$f" ] || "$B/vsbench" clip "$f" --size "$1" --scene "$2" --seconds 20 --fps 30
+  [ -s "$C/plan-$1.json" ] || "$B/vsbench" plan "$C/plan-$1.json" --size "$1"
 done
 
 T="$(mktemp -d)"
@@ -33,8 +34,8 @@ for spec in "${CLIPS[@]}"; do
   f="$C/$1-$2.mp4"
   for r in $(seq "$REPEAT"); do
     "$B/vsbench" decode "$f" > "$T/$1-$2.decode.$r.json"
-    "$B/vsrun" --plan "$C/plan.json" --video "$f" --stats "$T/$1-$2.bare.$r.json" 2>/dev/null
-    "$B/vsrun" --plan "$C/plan.json" --video "$f" --jsonl "$T/cmd.jsonl" --save "$T/run.rrd" --stats "$T/$1-$2.full.$r.json" 2>/dev/null
+    "$B/vsrun" --plan "$C/plan-$1.json" --video "$f" --stats "$T/$1-$2.bare.$r.json" 2>/dev/null || { echo "bench: vsrun failed on $f (run it by hand to see why)" >&2; exit 1; }
+    "$B/vsrun" --plan "$C/plan-$1.json" --video "$f" --jsonl "$T/cmd.jsonl" --save "$T/run.rrd" --stats "$T/$1-$2.full.$r.json" 2>/dev/null || { echo "bench: vsrun failed on $f" >&2; exit 1; }
   done
 done
 

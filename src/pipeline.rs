@@ -620,7 +620,8 @@ impl Pipeline {
                 s.feedback(&command, record.command_in.as_ref());
             }
             sum.profile.control.total += t2.elapsed();
-            let record = hand_off(&mut sum, record, fr.decoded_at, Some(fr.image), &outputs, &mut next_image_time, &recycler);
+            let image = fr.ideal.is_none().then_some(fr.image);
+            let record = hand_off(&mut sum, record, fr.decoded_at, image, &outputs, &mut next_image_time, &recycler);
             on_frame(&record);
         }
         sum.interrupted = stop.load(Ordering::SeqCst);
@@ -652,6 +653,17 @@ impl Pipeline {
 
     /// Detect and control one frame.
     fn step(&mut self, fr: &Frame, sum: &mut Summary) -> Result<(FrameRecord, crate::control::Command), anyhow::Error> {
+        if let Some(ideal) = &fr.ideal {
+            // Ideal features: the exact projections are the detection.
+            let t2 = Instant::now();
+            let detection = match ideal {
+                Some(c) => Detection::Found(crate::detect::TagCorners { id: self.runner.plan.tag.id, hamming: 0, decision_margin: f32::INFINITY, corners: *c, refined: false }),
+                None => Detection::NotFound { others: 0 },
+            };
+            let (record, command) = self.runner.step(fr.index, fr.time_secs, &detection);
+            sum.profile.control.add(t2.elapsed());
+            return Ok((record, command));
+        }
         let cam = &self.runner.plan.camera;
         if (fr.image.width, fr.image.height) != (cam.width_px, cam.height_px) {
             return Err(FrameSizeMismatch { frame: fr.index, size: (fr.image.width, fr.image.height), camera: (cam.width_px, cam.height_px) }.into());

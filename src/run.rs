@@ -22,8 +22,10 @@ pub struct RunSettings {
     pub gains: Gains,
     /// Gaussian noise added to each measured corner coordinate, σ in pixels.
     pub noise_sigma_px: f64,
-    /// Third-order Butterworth on the corner coordinates, cutoff in rad/s.
+    /// Third-order Butterworth on the image data, cutoff in rad/s.
     pub filter_cutoff_rad_s: Option<f64>,
+    /// What the filter acts on.
+    pub filter_on: FilterOn,
     /// R* used in (5) instead of the plan's (e.g. the coarse diag{1, −1, −1}).
     pub r_star_override: Option<Rotation3<f64>>,
     pub v_max: f64,
@@ -39,6 +41,19 @@ pub struct RunSettings {
     /// transforms that takes.
     pub command_frame: CommandFrame,
     pub mounting: Mounting,
+}
+
+/// Where the Butterworth filter acts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum FilterOn {
+    /// On p_i − p_di(t), the corners' departure from the plan's desired corners, which are
+    /// added back after the filter: the planned motion is known, so only the unplanned part
+    /// (slow when tracking works) is filtered and the filter's lag does not trail the plan.
+    #[default]
+    Residual,
+    /// On the corner coordinates themselves, as the paper's Section VIII says (its lag
+    /// trails the planned motion by ~0.2 s at 10 rad/s).
+    Image,
 }
 
 /// A time step longer than this many frame periods (dropped frames, a camera clock that
@@ -249,34 +264,43 @@ impl Runner {
             Detection::Ambiguous { count } => return self.without_measurement(rec, format!("tag id seen {count} times")),
         };
         // Corner noise (the paper's noise case) and the Butterworth filter on the image data.
-        let mut flat: Vec<f64> = corners.iter().flat_map(|p| [p.x, p.y]).collect();
+        let mut seen = corners;
         if self.settings.noise_sigma_px > 0.0 {
-            for v in &mut flat {
-                *v += self.settings.noise_sigma_px * self.rng.normal();
+            for p in &mut seen {
+                p.x += self.settings.noise_sigma_px * self.rng.normal();
+                p.y += self.settings.noise_sigma_px * self.rng.normal();
             }
         }
+        // The paper's p_i are ideal pinhole pixels (14): the lens's distortion removed.
+        let lens = !self.plan.camera.distortion.is_none();
+        let mut pts: Vec<Point2<f64>> = if !lens {
+            seen.clone()
+        } else {
+            match seen.iter().map(|p| self.plan.camera.ideal_from_seen(p)).collect::<Option<Vec<_>>>() {
+                Some(ideal) => ideal,
+                None => return self.without_measurement(rec, "a corner is beyond where the lens model can be inverted".into()),
+            }
+        };
+        // The Butterworth filter on the image data (ideal pixels): on the residual against the
+        // plan's desired corners, or on the corners themselves.
         if let Some(fc) = self.settings.filter_cutoff_rad_s {
-            if self.filter.is_none() {
-                self.filter = Butterworth3::new(fc, dt, flat.len()).ok();
+            let residual = self.settings.filter_on == FilterOn::Residual;
+            let mut flat: Vec<f64> = pts.iter().zip(&rec.desired_corners).flat_map(|(p, d)| if residual { [p.x - d.x, p.y - d.y] } else { [p.x, p.y] }).collect();
+            // Designed for the frame period once one is measured (the first frame passes
+            // unfiltered): designed for the 1/30 s default, it would be 33× too wide at 1 kHz.
+            if self.filter.is_none() && !self.steps.is_empty() {
+                self.filter = Butterworth3::new(fc, self.period(), flat.len()).ok();
             }
             if let Some(f) = &mut self.filter {
                 flat = f.filter(&flat);
             }
+            pts = flat.chunks(2).zip(&rec.desired_corners).map(|(c, d)| if residual { Point2::new(c[0] + d.x, c[1] + d.y) } else { Point2::new(c[0], c[1]) }).collect();
+            seen = if lens { pts.iter().map(|p| self.plan.camera.seen_from_ideal(p)).collect() } else { pts.clone() };
         }
-        let seen: Vec<Point2<f64>> = flat.chunks(2).map(|c| Point2::new(c[0], c[1])).collect();
-        rec.corners = Some(seen.clone());
-        // The paper's p_i are ideal pinhole pixels (14): the lens's distortion removed.
-        let pts: Vec<Point2<f64>> = if self.plan.camera.distortion.is_none() {
-            seen
-        } else {
-            match seen.iter().map(|p| self.plan.camera.ideal_from_seen(p)).collect::<Option<Vec<_>>>() {
-                Some(ideal) => {
-                    rec.corners_ideal = Some(ideal.clone());
-                    ideal
-                }
-                None => return self.without_measurement(rec, "a corner is beyond where the lens model can be inverted".into()),
-            }
-        };
+        rec.corners = Some(seen);
+        if lens {
+            rec.corners_ideal = Some(pts.clone());
+        }
         let prior = Prior { normal: Some(self.prior_normal), previous: self.prev_cand.clone(), refine_with_normal: true };
         let (m, recon) = match measure(&self.plan.camera, &self.plan.reference.corners, &pts, &prior, self.prev_theta.as_ref()) {
             Ok(x) => x,

@@ -27,6 +27,10 @@ pub struct Frame {
     pub sensor: Option<(GrayImage, u32)>,
     /// When the frame was decoded (or rendered): the start of its latency.
     pub decoded_at: std::time::Instant,
+    /// Synthetic runs with ideal features: no image (`image` is empty), the target points'
+    /// exact projections as the lens images them instead (`Some(None)`: a point is behind
+    /// the camera). `None` for every frame that has pixels.
+    pub ideal: Option<Option<[nalgebra::Point2<f64>; 4]>>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -369,7 +373,7 @@ impl FrameSource for ImageFolder {
             }
             _ => {}
         }
-        Ok(Some(Frame { index: k as u64, time_secs: self.times[k], image: img, label, sensor: None, decoded_at: std::time::Instant::now() }))
+        Ok(Some(Frame { index: k as u64, time_secs: self.times[k], image: img, label, sensor: None, decoded_at: std::time::Instant::now(), ideal: None }))
     }
     fn len_hint(&self) -> Option<u64> {
         Some(self.files.len() as u64)
@@ -471,7 +475,7 @@ impl FrameSource for VideoFile {
         gray_into(&self.decoded, &mut img)?;
         let k = self.index;
         self.index += 1;
-        Ok(Some(Frame { index: k, time_secs: t, image: img, label: String::new(), sensor: None, decoded_at: std::time::Instant::now() }))
+        Ok(Some(Frame { index: k, time_secs: t, image: img, label: String::new(), sensor: None, decoded_at: std::time::Instant::now(), ideal: None }))
     }
     fn recycle(&mut self, image: GrayImage) {
         self.spare.keep(image);
@@ -522,7 +526,7 @@ impl FrameSource for LiveCamera {
         self.index += 1;
         let mut img = self.spare.take();
         gray_into(&self.decoded, &mut img)?;
-        Ok(Some(Frame { index: k, time_secs: t, image: img, label: String::new(), sensor: None, decoded_at: std::time::Instant::now() }))
+        Ok(Some(Frame { index: k, time_secs: t, image: img, label: String::new(), sensor: None, decoded_at: std::time::Instant::now(), ideal: None }))
     }
     fn recycle(&mut self, image: GrayImage) {
         self.spare.keep(image);
@@ -530,6 +534,17 @@ impl FrameSource for LiveCamera {
     fn describe(&self) -> String {
         format!("camera {}", self.name)
     }
+}
+
+/// What the synthetic loop measures.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Features {
+    /// Render the target and detect it (the default).
+    #[default]
+    Images,
+    /// The target points projected exactly (the paper's simulation): no rendering, no image
+    /// boundary, any frame rate.
+    Ideal,
 }
 
 /// The renderer looking at the plant: each frame is rendered at the plant's current pose;
@@ -543,6 +558,8 @@ pub struct Synthetic {
     pub frames: u64,
     /// How the robot carries the target or camera (used when commands come in a robot frame).
     pub mounting: crate::robot::Mounting,
+    /// Rendered images, or ideal features.
+    pub features: Features,
     index: u64,
     rendered_at: nalgebra::Isometry3<f64>,
     margin_px: u32,
@@ -561,7 +578,7 @@ impl Synthetic {
         let frames = (duration_secs * fps).round().max(0.0) as u64 + 1;
         let rendered_at = plant.cam_from_target;
         let view = (renderer.camera.width_px, renderer.camera.height_px);
-        Ok(Self { renderer, plant, fps, substeps: 10, frames, mounting: Default::default(), index: 0, rendered_at, margin_px: 0, view, spare: FramePool::default(), returned: std::sync::mpsc::channel() })
+        Ok(Self { renderer, plant, fps, substeps: 10, frames, mounting: Default::default(), features: Features::Images, index: 0, rendered_at, margin_px: 0, view, spare: FramePool::default(), returned: std::sync::mpsc::channel() })
     }
 
     /// Where other threads hand frame buffers back (see [`FrameSource::recycle`]).
@@ -590,6 +607,17 @@ impl FrameSource for Synthetic {
         let k = self.index;
         self.index += 1;
         self.rendered_at = self.plant.cam_from_target;
+        if self.features == Features::Ideal {
+            let cam = &self.renderer.camera;
+            let pose = self.rendered_at;
+            let seen: Option<Vec<nalgebra::Point2<f64>>> = crate::target::Target::square(self.renderer.tag_size_m)
+                .points
+                .iter()
+                .map(|s| cam.project(&(pose * nalgebra::Point3::from(*s)).coords).map(|p| cam.seen_from_ideal(&p)))
+                .collect();
+            let ideal = seen.map(|v| [v[0], v[1], v[2], v[3]]);
+            return Ok(Some(Frame { index: k, time_secs: k as f64 / self.fps, image: GrayImage::new(0, 0, 0), label: String::new(), sensor: None, decoded_at: std::time::Instant::now(), ideal: Some(ideal) }));
+        }
         while let Ok(img) = self.returned.1.try_recv() {
             self.recycle(img);
         }
@@ -599,7 +627,7 @@ impl FrameSource for Synthetic {
             0 => (img, None),
             m => (img.crop(m, m, self.view.0, self.view.1), Some((img, m))),
         };
-        Ok(Some(Frame { index: k, time_secs: k as f64 / self.fps, image, label: String::new(), sensor, decoded_at: std::time::Instant::now() }))
+        Ok(Some(Frame { index: k, time_secs: k as f64 / self.fps, image, label: String::new(), sensor, decoded_at: std::time::Instant::now(), ideal: None }))
     }
     fn recycle(&mut self, image: GrayImage) {
         if self.margin_px == 0 {

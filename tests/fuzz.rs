@@ -51,7 +51,7 @@ fn settings() -> RunSettings {
         configuration: vservo::sim::Configuration::FixedCamera,
         gains: vservo::control::Gains::paper_noise_free(),
         noise_sigma_px: 0.0,
-        filter_cutoff_rad_s: None,
+        filter_cutoff_rad_s: None, filter_on: Default::default(),
         r_star_override: None,
         v_max: f64::INFINITY,
         omega_max: f64::INFINITY,

@@ -32,6 +32,14 @@ struct Args {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// A plan for the clips of one size (their camera, the desired corners projected
+    /// exactly): what vsrun needs to run on them.
+    Plan {
+        out: PathBuf,
+        /// Frame size, WIDTHxHEIGHT.
+        #[arg(long, default_value = "512x512")]
+        size: String,
+    },
     /// Render a clip of tag36h11:0 (0.2 m) moving as the bundled dataset's current stream
     /// does (the paper's scenario (53)–(58)), seen by the paper's camera scaled to the frame
     /// height, written as H.264 MP4 (or MJPG .avi).
@@ -65,15 +73,8 @@ fn clip(out: PathBuf, size: &str, scene: Scene, seconds: f64, fps: f64) -> Resul
     if !(seconds > 0.0 && seconds.is_finite() && fps > 0.0 && fps.is_finite()) {
         return Err(bad(anyhow::anyhow!("--seconds and --fps must be positive")));
     }
-    // The paper's camera scaled to the frame height, then widened about its centre.
-    let paper = Scenario::paper();
-    let k = h as f64 / paper.camera.height_px as f64;
-    let mut scenario = paper.scaled_camera(k);
-    let camera = &mut scenario.camera;
-    camera.u0_px += (w as f64 - camera.width_px as f64) / 2.0;
-    camera.width_px = w;
-    camera.height_px = h;
-    let camera = *camera;
+    let scenario = clip_scenario(w, h);
+    let camera = scenario.camera;
     let spec = DatasetSpec { scenario, family: TagFamily::Tag36h11, tag_id: 0, tag_size_m: 0.2, fps, duration_secs: seconds, approach_secs: 2.0 };
     let background = match scene {
         Scene::Plain => Background::Plain(150),
@@ -90,6 +91,36 @@ fn clip(out: PathBuf, size: &str, scene: Scene, seconds: f64, fps: f64) -> Resul
     }
     sink.finish().map_err(runtime)?;
     eprintln!("vsbench: {} — {n} frames {w}×{h}, {scene:?}", out.display());
+    Ok(())
+}
+
+/// The paper's scenario seen by the paper's camera scaled to the frame height, then widened
+/// about its centre: the camera of a `clip` of that size.
+fn clip_scenario(w: u32, h: u32) -> Scenario {
+    let paper = Scenario::paper();
+    let k = h as f64 / paper.camera.height_px as f64;
+    let mut scenario = paper.scaled_camera(k);
+    let camera = &mut scenario.camera;
+    camera.u0_px += (w as f64 - camera.width_px as f64) / 2.0;
+    camera.width_px = w;
+    camera.height_px = h;
+    scenario
+}
+
+/// A plan for the clips of one size: the desired corners projected exactly (30 per second
+/// over 20 s), fitted as `vsplan fit` fits detected ones.
+fn plan(out: PathBuf, size: &str) -> Result<(), Failure> {
+    use vservo::plan::{DesiredInput, RStarSource, Reference, TagSpec};
+    let (w, h) = parse_size(size)?;
+    let sc = clip_scenario(w, h);
+    let project = |pose| sc.project(&pose).ok_or_else(|| runtime(anyhow::anyhow!("the desired trajectory leaves the view of a {w}×{h} clip")));
+    let r_star = sc.reference.rotation.to_rotation_matrix();
+    let x = sc.reference.translation.vector;
+    let reference = Reference { image: "reference (projected)".into(), corners: project(sc.reference)?, r_star, r_star_source: RStarSource::Given, x_f_star: Some(x), n_star: vservo::sim::scenario::normal_from_r_star(&r_star, &x) };
+    let inputs = (0..=600).map(|k| Ok(DesiredInput { time_secs: k as f64 / 30.0, image: format!("projected_{k:04}"), corners: Ok(project(sc.desired_pose(k as f64 / 30.0))?) })).collect::<Result<Vec<_>, Failure>>()?;
+    let plan = vservo::plan::fit(sc.camera, TagSpec { family: TagFamily::Tag36h11, id: 0, size_m: 0.2 }, reference, inputs, vservo::desired::Smoothing::Auto).map_err(runtime)?;
+    plan.save(&out).map_err(runtime)?;
+    eprintln!("vsbench: {} — a plan for {w}×{h} clips", out.display());
     Ok(())
 }
 
@@ -114,6 +145,7 @@ fn main() {
     let r = match a.command {
         Command::Clip { out, size, scene, seconds, fps } => clip(out, &size, scene, seconds, fps),
         Command::Decode { video } => decode(video),
+        Command::Plan { out, size } => plan(out, &size),
     };
     vservo::cli::exit_with("vsbench", r)
 }

@@ -10,7 +10,7 @@ use vservo::control::{Estimates, Gains};
 use vservo::detect::{tag_bitmap, DetectorConfig, TagDetector};
 use vservo::pipeline::{percentile, Decoder, Feed, Input, JsonlSink, Outputs, Pipeline, Summary, VizSink};
 use vservo::plan::Plan;
-use vservo::run::{RunSettings, Runner};
+use vservo::run::{FilterOn, RunSettings, Runner};
 use vservo::robot::{CommandFrame, Mounting};
 use vservo::sim::render::{RenderSettings, Renderer};
 use vservo::sim::{Configuration, Plant, Scenario};
@@ -69,9 +69,19 @@ struct Args {
     /// Gaussian noise on each measured corner coordinate, σ in pixels (the paper: 1).
     #[arg(long, default_value_t = 0.0)]
     noise: f64,
-    /// Third-order Butterworth low-pass on the corner coordinates, cutoff in rad/s (the paper: 10).
+    /// Third-order Butterworth low-pass on the image data, cutoff in rad/s (the paper: 10).
     #[arg(long)]
     filter: Option<f64>,
+    /// What --filter acts on: residual (the corners' departure from the plan's desired
+    /// corners p_di(t), which are added back: the planned motion is not delayed) or image
+    /// (the corner coordinates, as the paper's Section VIII says; its lag trails the plan).
+    #[arg(long, value_enum, default_value = "residual", requires = "filter")]
+    filter_on: FilterOnArg,
+    /// --synthetic: what the loop measures: images (render, detect) or ideal (the target
+    /// points projected exactly, as the paper's simulation: no rendering, no image boundary,
+    /// any --fps, e.g. 1000).
+    #[arg(long, value_enum, default_value = "images")]
+    features: FeaturesArg,
     /// Use the coarse R* = diag{1, −1, −1} in (5) instead of the plan's.
     #[arg(long)]
     coarse_r_star: bool,
@@ -168,6 +178,18 @@ struct Args {
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
+enum FilterOnArg {
+    Residual,
+    Image,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+enum FeaturesArg {
+    Images,
+    Ideal,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
 enum FrameArg {
     Paper,
     Camera,
@@ -201,6 +223,15 @@ fn run(a: Args) -> Result<(), Failure> {
         if !(d > 0.0) {
             return Err(bad(anyhow::anyhow!("--duration must be > 0 s, got {d}")));
         }
+    }
+    if a.features == FeaturesArg::Ideal && !a.synthetic {
+        return Err(bad(anyhow::anyhow!("--features ideal applies to --synthetic only")));
+    }
+    if a.features == FeaturesArg::Ideal && a.margin > 0 {
+        return Err(bad(anyhow::anyhow!("--margin has no meaning with --features ideal (ideal features have no image boundary)")));
+    }
+    if !(a.fps.is_finite() && a.fps > 0.0 && a.fps <= 100_000.0) {
+        return Err(bad(anyhow::anyhow!("--fps must be in (0, 100000], got {}", a.fps)));
     }
     if a.margin > 4096 {
         return Err(bad(anyhow::anyhow!("--margin {} px is too large (at most 4096)", a.margin)));
@@ -257,6 +288,9 @@ fn run(a: Args) -> Result<(), Failure> {
         let renderer = Renderer::new(plan.camera, bitmap, plan.tag.size_m, settings);
         let mut s = Synthetic::new(renderer, Plant::new(scenario.initial, configuration), a.fps, duration).map_err(bad)?.with_margin(a.margin);
         s.mounting = mounting;
+        if a.features == FeaturesArg::Ideal {
+            s.features = vservo::source::Features::Ideal;
+        }
         Input::Synthetic(Box::new(s))
     } else {
         return Err(bad(anyhow::anyhow!("no source: pass one of --video, --images, --camera, --synthetic")));
@@ -265,6 +299,7 @@ fn run(a: Args) -> Result<(), Failure> {
     let tracker = Tracker::new(det, TrackerConfig { enabled: !a.no_track, ..Default::default() });
     let settings = RunSettings {
         configuration, gains: g, noise_sigma_px: a.noise, filter_cutoff_rad_s: a.filter,
+        filter_on: match a.filter_on { FilterOnArg::Residual => FilterOn::Residual, FilterOnArg::Image => FilterOn::Image },
         r_star_override: a.coarse_r_star.then(|| nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, -1.0, -1.0)))),
         v_max: a.v_max, omega_max: a.omega_max, seed: a.seed, initial_estimates: Estimates { z1_star: a.z1_star0, ..Default::default() },
         feedforward_lead: a.ff_lead, hold_frames: a.hold_frames, command_frame, mounting,
@@ -405,7 +440,10 @@ fn summary_line(s: &Summary) -> String {
     if let (Some((px, w)), Some((r_px, r_w))) = (s.last_truth, s.truth.rms()) {
         out += &format!("; truth: final |e_v(u,v)| = {px:.3} px, |e_ω| = {:.3}°, RMS {r_px:.3} px, {r_w:.3}°", w.to_degrees());
     }
-    out += &format!("; {:.1} frames/s; tag found in the window in {} of {} frames", s.frames_per_sec(), s.found_by_window, s.frames);
+    out += &format!("; {:.1} frames/s", s.frames_per_sec());
+    if s.found_by_window + s.found_full > 0 {
+        out += &format!("; tag found in the window in {} of {} frames", s.found_by_window, s.frames);
+    }
     out += &format!("; decoded→command p50/p99 {}/{} ms (window)", ms(percentile(&s.latency_window_us, 0.5)), ms(percentile(&s.latency_window_us, 0.99)));
     if !s.latency_full_us.is_empty() {
         out += &format!(", {}/{} ms (full frame)", ms(percentile(&s.latency_full_us, 0.5)), ms(percentile(&s.latency_full_us, 0.99)));
