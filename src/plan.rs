@@ -237,6 +237,35 @@ impl Plan {
         Some(PoseEstimate { x_f, rotation_vector: r.scaled_axis() })
     }
 
+    /// The scenario this plan describes, for a synthetic loop and its truth: the plan's camera
+    /// and tag, the reference pose (R*, x_f*), and the desired poses reconstructed from the
+    /// trajectory every `step_secs` (R_d = R̄_d R* (5) with R̄_d = exp(Θ_d); O_1 at
+    /// (z_1*/α_d1) A⁻¹ p_d1 (10), x_fd = m̄_d1 − R_d s_1 (3)). The start pose is the paper's
+    /// initial one (54)–(55); set `initial` for another. None when the plan does not know
+    /// x_f* (R* given rather than estimated from the reference image).
+    pub fn scenario(&self, step_secs: f64) -> Option<crate::sim::Scenario> {
+        let x_star = self.reference.x_f_star?;
+        let (t0, t1) = (self.trajectory.start(), self.trajectory.end());
+        let n = (((t1 - t0) / step_secs).ceil() as usize).clamp(1, 10_000_000);
+        let mut table = Vec::with_capacity(n + 1);
+        for k in 0..=n {
+            let t = t0 + (t1 - t0) * k as f64 / n as f64;
+            let d = self.trajectory.at(t);
+            let pose = self.reconstruct_pose(&Point2::new(d.p_ed.x, d.p_ed.y), (-d.p_ed.z).exp(), &crate::geometry::so3::exp(&d.theta_d))?;
+            table.push((t, nalgebra::Isometry3::new(pose.x_f, pose.rotation_vector)));
+        }
+        let reference = nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(x_star), nalgebra::UnitQuaternion::from_rotation_matrix(&self.reference.r_star));
+        Some(crate::sim::Scenario {
+            name: "plan".into(),
+            camera: self.camera,
+            target: crate::target::Target::square(self.tag.size_m),
+            reference,
+            desired_start: table[0].1,
+            desired_table: Some(table),
+            ..crate::sim::Scenario::paper()
+        })
+    }
+
     /// Desired corners p_di at t (held outside the sampled interval).
     pub fn desired_corners(&self, t: f64) -> Vec<Point2<f64>> {
         let t = t.clamp(self.corners_spline.start(), self.corners_spline.end());

@@ -51,8 +51,9 @@ struct Args {
     /// Live camera: index (0) or device (/dev/video0).
     #[arg(long, group = "source")]
     camera: Option<String>,
-    /// Synthetic closed loop: render the target at the plant's pose from the paper's
-    /// initial pose (54)–(55, corrected), move the plant with the commands.
+    /// Synthetic closed loop: render the target at the plant's pose, move the plant with the
+    /// commands. Starts from the paper's initial pose (54)–(55, corrected) unless
+    /// --start-pose or --start-offset; the truth is against the plan's desired poses.
     #[arg(long, group = "source")]
     synthetic: bool,
     /// Synthetic: also detect the tag up to this many pixels beyond the camera's bounds (a
@@ -60,6 +61,15 @@ struct Args {
     /// paper's simulation has ideal features and no image boundary; 0 keeps the boundary.
     #[arg(long, default_value_t = 0)]
     margin: u32,
+    /// --synthetic: the start pose of F in the camera frame, "rx,ry,rz,x,y,z" (rotation
+    /// vector in rad, position in m) or a file with that or a 4×4 matrix.
+    #[arg(long, value_name = "POSE", conflicts_with = "start_offset", requires = "synthetic")]
+    start_pose: Option<String>,
+    /// --synthetic: start this far from the plan's first desired pose, "rx,ry,rz,x,y,z" in the
+    /// camera's axes (the rotation applied on the left, the translation added); e.g.
+    /// 0,0,0.2,0.05,0,0 starts 0.2 rad about the optical axis and 5 cm to the right.
+    #[arg(long, value_name = "OFFSET", requires = "synthetic")]
+    start_offset: Option<String>,
     /// Who moves.
     #[arg(long, value_enum, default_value = "fixed-camera")]
     config: Config,
@@ -266,9 +276,36 @@ fn run(a: Args) -> Result<(), Failure> {
     }
     // A decoded stream runs to its end unless told; the synthetic loop runs the plan.
     let duration = a.duration.unwrap_or(if a.synthetic { plan.trajectory.end() } else { f64::INFINITY });
-    // The synthetic source renders the paper's scenario (54)–(58) (the bundled datasets are
-    // of it); its truth is compared with that scenario's desired trajectory.
-    let scenario = Scenario { camera: plan.camera, ..Scenario::paper() };
+    // The synthetic loop's truth: the plan's own desired poses (reconstructed from its
+    // trajectory, 100 per second), when the plan knows the reference pose.
+    let plan_scenario = if a.synthetic { plan.scenario(0.01) } else { None };
+    if a.synthetic && plan_scenario.is_none() {
+        eprintln!("vsrun: warning: the plan does not know the reference pose (x_f*: R* was given, not estimated), so the synthetic run has no truth");
+    }
+    let mut scenario = plan_scenario.clone().unwrap_or(Scenario { camera: plan.camera, ..Scenario::paper() });
+    if let Some(s) = &a.start_pose {
+        scenario.initial = cli::read_transform("--start-pose", s)?;
+    }
+    if let Some(s) = &a.start_offset {
+        if plan_scenario.is_none() {
+            return Err(bad(anyhow::anyhow!("--start-offset needs the plan's desired poses, and this plan does not know the reference pose (x_f*); give --start-pose")));
+        }
+        let off = cli::read_transform("--start-offset", s)?;
+        let d0 = scenario.desired_pose(plan.trajectory.start());
+        scenario.initial = nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(d0.translation.vector + off.translation.vector), off.rotation * d0.rotation);
+    }
+    if a.synthetic {
+        // Where the start pose puts the target: in front of the camera, in the view.
+        let seen = scenario.project(&scenario.initial);
+        let (w, h) = (plan.camera.width_px as f64, plan.camera.height_px as f64);
+        match seen {
+            None => return Err(bad(anyhow::anyhow!("the start pose puts the target behind the camera"))),
+            Some(p) if a.features == FeaturesArg::Images && !p.iter().all(|q| q.x >= 0.0 && q.y >= 0.0 && q.x < w && q.y < h) && a.margin == 0 => {
+                eprintln!("vsrun: warning: the start pose puts the target partly outside the {w}×{h} view (give --start-pose or --start-offset)");
+            }
+            _ => {}
+        }
+    }
     let decoded = |src: Box<dyn FrameSource + Send>, feed| Input::Decoded(Decoder::spawn(src, feed));
     let input = if let Some(v) = &a.video {
         decoded(Box::new(VideoFile::open(v).map_err(bad)?), Feed::Queue)
@@ -351,7 +388,7 @@ fn run(a: Args) -> Result<(), Failure> {
     };
     let outputs = Outputs { jsonl, viz, image_fps: a.image_fps, max_backlog: 8 };
     let stop = vservo::stop::install().map_err(|e| runtime(anyhow::anyhow!("cannot install the signal handlers: {e}")))?;
-    let truth = a.synthetic.then_some(scenario);
+    let truth = plan_scenario.map(|_| scenario);
     let mut pipeline = Pipeline { tracker, runner: Runner::new(plan, settings), scenario: truth, duration_secs: duration };
     let progress = cli::progress(input.len_hint());
     let mut warned = 0u32;

@@ -58,6 +58,11 @@ pub struct Scenario {
     /// (x_fd(0), R_d(0)).
     pub desired_start: Isometry3<f64>,
     pub desired_motion: SinusoidalMotion,
+    /// Desired poses sampled in time (a plan's trajectory): when given, [`Scenario::desired_pose`]
+    /// interpolates them (position linearly, rotation by slerp, held beyond the ends)
+    /// instead of integrating `desired_motion`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub desired_table: Option<Vec<(f64, Isometry3<f64>)>>,
 }
 
 fn iso(x: Vector3<f64>, r: Rotation3<f64>) -> Isometry3<f64> {
@@ -92,6 +97,7 @@ impl Scenario {
             reference: iso(Vector3::new(0.2, 0.1, 4.0), r_star),
             desired_start: iso(Vector3::new(0.2, 0.1, 4.0), rd0),
             desired_motion: SinusoidalMotion::paper(),
+            desired_table: None,
         }
     }
 
@@ -127,7 +133,21 @@ impl Scenario {
 
     /// The desired pose at t, (58) integrated from (x_fd(0), R_d(0)).
     pub fn desired_pose(&self, t: f64) -> Isometry3<f64> {
-        self.desired_motion.pose_at(&self.desired_start, t)
+        match self.desired_table.as_deref() {
+            Some(table) if !table.is_empty() => {
+                let k = table.partition_point(|(tk, _)| *tk <= t);
+                if k == 0 {
+                    return table[0].1;
+                }
+                if k == table.len() {
+                    return table[k - 1].1;
+                }
+                let ((t0, a), (t1, b)) = (table[k - 1], table[k]);
+                let f = if t1 > t0 { (t - t0) / (t1 - t0) } else { 0.0 };
+                Isometry3::from_parts(Translation3::from(a.translation.vector.lerp(&b.translation.vector, f)), a.rotation.slerp(&b.rotation, f))
+            }
+            _ => self.desired_motion.pose_at(&self.desired_start, t),
+        }
     }
 
     /// Projects the target at `cam_from_target` (pixels; None if behind the camera).
