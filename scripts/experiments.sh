@@ -1,48 +1,60 @@
 #!/usr/bin/env bash
-# The paper's Section VIII experiments with images in the loop (render → detect → control →
-# plant), each one documented command, on the plan fitted from the bundled desired images.
-# Prints each run's summary line (measured and true errors; final and RMS over the run)
-# and the 10–20 s RMS from its JSON lines. Results in out/experiments/*.jsonl (and .rrd
-# with --save). About 2 minutes on 2 cores.
+# The paper's Section VIII experiments, each in both modes: ideal features (the target points
+# projected exactly, control at 1 kHz, as the paper simulates) and images in the loop (render
+# → detect → control → plant at 30 frames/s). The plan is fitted from the bundled desired
+# images; truth is against the plan's desired poses. Prints one table: truth and measured
+# RMS of ‖e_v(u,v)‖ and ‖e_ω‖ over 10–20 s and the frames lost. Results in
+# out/experiments/*.jsonl; --save also writes a recording per experiment (.rrd), whose plots
+# carry the paper's figure numbers. About 3 minutes on 2 cores.
+# Usage: bash scripts/experiments.sh [--save]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/setup.sh
-cargo build --release --locked --bins
+cargo build --release --locked --bins >&2
 B="$CARGO_TARGET_DIR/release"
 O=out/experiments
 mkdir -p "$O"
 SAVE=0
 [[ "${1:-}" == "--save" ]] && SAVE=1
-"$B/vsplan" fit datasets/paper/desired -o "$O/plan.json"
+"$B/vsplan" fit datasets/paper/desired -o "$O/plan.json" >&2
 
-window() {  # 10–20 s RMS of |e_v(u,v)| and |e_ω|, measured and true, from a JSONL file
-  python3 - "$1" <<'PY'
+row() {  # name, mode, then vsrun options: one table row from the run's JSON lines
+  local name=$1 mode=$2; shift 2
+  local slug; slug="$(echo "$name-$mode" | tr ' ,()*/' '------' | tr -s '-')"
+  local mode_args=(--features images --fps 30)
+  [[ $mode == ideal ]] && mode_args=(--features ideal --fps 1000 --image-fps 0)
+  local extra=()
+  [[ $SAVE == 1 ]] && extra=(--save "$O/$slug.rrd")
+  "$B/vsrun" --plan "$O/plan.json" --synthetic "${mode_args[@]}" "$@" --jsonl "$O/$slug.jsonl" "${extra[@]}" 2>"$O/$slug.log" || true
+  python3 - "$O/$slug.jsonl" "$name" "$mode" "$*" <<'PY'
 import json, math, sys
-rs = [json.loads(l) for l in open(sys.argv[1])]
+path, name, mode, args = sys.argv[1:5]
+try:
+    rs = [json.loads(l) for l in open(path)]
+except FileNotFoundError:
+    rs = []
 w = [r for r in rs if r["time_secs"] >= 10 and r["status"] == "tracking"]
 lost = sum(r["status"] != "tracking" for r in rs)
-if not w:
-    print(f"  10–20 s: no tracked frames ({lost} of {len(rs)} lost)"); sys.exit()
 rms = lambda xs: math.sqrt(sum(x * x for x in xs) / len(xs))
-ev = rms([math.hypot(*r["e_v"][:2]) for r in w]); ew = math.degrees(rms([math.sqrt(sum(x * x for x in r["e_omega"])) for r in w]))
-tv = rms([math.hypot(*r["truth"]["e_v"][:2]) for r in w]); tw = math.degrees(rms([math.sqrt(sum(x * x for x in r["truth"]["e_omega"])) for r in w]))
-print(f"  10–20 s RMS: |e_v(u,v)| {ev:.3f} px (true {tv:.3f}), |e_ω| {ew:.3f}° (true {tw:.3f}°); {lost} of {len(rs)} frames lost")
+if w:
+    tv = rms([math.hypot(*r["truth"]["e_v"][:2]) for r in w]); tw = math.degrees(rms([math.sqrt(sum(x * x for x in r["truth"]["e_omega"])) for r in w]))
+    ev = rms([math.hypot(*r["e_v"][:2]) for r in w]); ew = math.degrees(rms([math.sqrt(sum(x * x for x in r["e_omega"])) for r in w]))
+    cells = f"{tv:.3f} px | {tw:.3f}° | {ev:.3f} px | {ew:.3f}°"
+else:
+    cells = "– | – | – | –"
+mode = "ideal, 1 kHz" if mode == "ideal" else "images, 30 fps"
+print(f"| {name} | {mode} | {cells} | {lost} / {len(rs)} | `{args}` |", flush=True)
 PY
 }
 
-run() {  # name, then vsrun options
-  local name=$1; shift
-  echo "== $name: vsrun --synthetic $*"
-  local extra=()
-  [[ $SAVE == 1 ]] && extra=(--save "$O/$name.rrd")
-  "$B/vsrun" --plan "$O/plan.json" --synthetic "$@" --jsonl "$O/$name.jsonl" "${extra[@]}" || true
-  window "$O/$name.jsonl"
-}
-
-run noise-free-59 --gains paper59
-run noise-1px-butterworth-60 --gains paper60 --noise 1 --filter 10
-# The same without the image boundary (the paper simulates ideal features): detect on a
-# sensor 256 px larger on every side.
-run noise-1px-butterworth-60-margin256 --gains paper60 --noise 1 --filter 10 --margin 256
-run coarse-r-star --gains paper59 --coarse-r-star
-run camera-in-hand --config camera-in-hand
+echo "| experiment | mode | ‖e_v(u,v)‖ true | ‖e_ω‖ true | ‖e_v(u,v)‖ measured | ‖e_ω‖ measured | lost | vsrun options |"
+echo "|---|---|---|---|---|---|---|---|"
+for mode in ideal images; do
+  row "noise-free, gains (59) (Figs 5–10)" $mode --gains paper59
+  row "1 px noise, Butterworth on the residual, gains (60) (Figs 11–16)" $mode --gains paper60 --noise 1 --filter 10
+  row "the same, Butterworth on the image coordinates (the paper's literal choice)" $mode --gains paper60 --noise 1 --filter 10 --filter-on image
+  row "the same, no filter" $mode --gains paper60 --noise 1
+  row "1 px noise, coarse R* = diag{1,−1,−1}, residual filter (Figs 17–18)" $mode --gains paper60 --noise 1 --filter 10 --coarse-r-star
+  row "noise-free, coarse R*" $mode --gains paper59 --coarse-r-star
+  row "camera-in-hand (Section VII)" $mode --config camera-in-hand
+done
