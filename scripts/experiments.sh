@@ -50,11 +50,11 @@ PY
 echo "| experiment | mode | ‖e_v(u,v)‖ true | ‖e_ω‖ true | ‖e_v(u,v)‖ measured | ‖e_ω‖ measured | lost | vsrun options |"
 echo "|---|---|---|---|---|---|---|---|"
 for mode in ideal images; do
-  row "noise-free, gains (59) (Figs 5–10)" $mode --gains paper59
-  row "1 px noise, Butterworth on the residual, gains (60) (Figs 11–16)" $mode --gains paper60 --noise 1 --filter 10
+  row "noise-free, gains (59) (Figs 5–10)" $mode --gains paper59 --figures noise-free
+  row "1 px noise, Butterworth on the residual, gains (60) (Figs 11–16)" $mode --gains paper60 --noise 1 --filter 10 --figures noise
   row "the same, Butterworth on the image coordinates (the paper's literal choice)" $mode --gains paper60 --noise 1 --filter 10 --filter-on image
   row "the same, no filter" $mode --gains paper60 --noise 1
-  row "1 px noise, coarse R* = diag{1,−1,−1}, residual filter (Figs 17–18)" $mode --gains paper60 --noise 1 --filter 10 --coarse-r-star
+  row "1 px noise, coarse R* = diag{1,−1,−1}, residual filter (Figs 17–18)" $mode --gains paper60 --noise 1 --filter 10 --coarse-r-star --figures coarse-r-star
   row "noise-free, coarse R*" $mode --gains paper59 --coarse-r-star
   row "camera-in-hand (Section VII)" $mode --config camera-in-hand
 done

@@ -425,6 +425,15 @@ pub struct Outputs {
     pub image_fps: f64,
     /// Images are skipped while the logger is this many frames behind.
     pub max_backlog: usize,
+    /// Frames to the logger at most this often (per second of stream time; infinite: every
+    /// frame). A 1 kHz ideal-feature loop outruns the logger by ten times.
+    pub log_fps: f64,
+}
+
+/// When the next image and the next frame go to the logger (stream time).
+struct Schedule {
+    image: f64,
+    log: f64,
 }
 
 /// Running sums for an RMS of ‖e_v(u,v)‖ (px) and ‖e_ω‖ (°).
@@ -554,7 +563,7 @@ impl Pipeline {
         let mut sum = Summary::default();
         let cap = input.len_hint().unwrap_or(1024).min(1 << 20) as usize;
         sum.latency_window_us.reserve(cap);
-        let mut next_image_time = f64::NEG_INFINITY;
+        let mut schedule = Schedule { image: f64::NEG_INFINITY, log: f64::NEG_INFINITY };
         // Frame buffers go back to the source from the command's path and the logger.
         let recycler = input.recycler();
         let mut failure: Option<anyhow::Error> = None;
@@ -576,7 +585,7 @@ impl Pipeline {
                         sum.unreadable += 1;
                         sum.first_unreadable.get_or_insert(what.clone());
                         let (record, _) = self.runner.step_unreadable(index, time_secs, what);
-                        let record = hand_off(&mut sum, record, t0, None, &outputs, &mut next_image_time, &recycler);
+                        let record = hand_off(&mut sum, record, t0, None, &outputs, &mut schedule, &recycler);
                         on_frame(&record);
                         continue;
                     }
@@ -621,7 +630,7 @@ impl Pipeline {
             }
             sum.profile.control.total += t2.elapsed();
             let image = fr.ideal.is_none().then_some(fr.image);
-            let record = hand_off(&mut sum, record, fr.decoded_at, image, &outputs, &mut next_image_time, &recycler);
+            let record = hand_off(&mut sum, record, fr.decoded_at, image, &outputs, &mut schedule, &recycler);
             on_frame(&record);
         }
         sum.interrupted = stop.load(Ordering::SeqCst);
@@ -703,7 +712,7 @@ pub struct FrameSizeMismatch {
 
 /// The rest of a frame after its command: to the sinks, into the sums, buffers back.
 /// `image`: the frame's pixels (None for a frame that could not be read).
-fn hand_off(sum: &mut Summary, record: FrameRecord, decoded_at: Instant, mut image: Option<GrayImage>, outputs: &Outputs, next_image_time: &mut f64, recycler: &mpsc::Sender<GrayImage>) -> Arc<FrameRecord> {
+fn hand_off(sum: &mut Summary, record: FrameRecord, decoded_at: Instant, mut image: Option<GrayImage>, outputs: &Outputs, due: &mut Schedule, recycler: &mpsc::Sender<GrayImage>) -> Arc<FrameRecord> {
     let t3 = Instant::now();
     let record = Arc::new(record);
     if let Some(j) = &outputs.jsonl {
@@ -711,10 +720,14 @@ fn hand_off(sum: &mut Summary, record: FrameRecord, decoded_at: Instant, mut ima
     }
     let latency = decoded_at.elapsed().as_secs_f64() as f32 * 1e6;
     let time_secs = record.time_secs;
-    if let Some(v) = &outputs.viz {
-        let due = image.is_some() && outputs.image_fps > 0.0 && time_secs >= *next_image_time - 1e-9;
-        let img = if due {
-            *next_image_time = time_secs.max(*next_image_time) + 1.0 / outputs.image_fps;
+    let log_due = time_secs >= due.log - 1e-9;
+    if log_due && outputs.log_fps.is_finite() && outputs.log_fps > 0.0 {
+        due.log = time_secs.max(due.log) + 1.0 / outputs.log_fps;
+    }
+    if let (Some(v), true) = (&outputs.viz, log_due) {
+        let image_due = image.is_some() && outputs.image_fps > 0.0 && time_secs >= due.image - 1e-9;
+        let img = if image_due {
+            due.image = time_secs.max(due.image) + 1.0 / outputs.image_fps;
             if v.backlog() < outputs.max_backlog.max(1) {
                 image.take()
             } else {

@@ -60,19 +60,47 @@ fn camera_views(image_title: &str, scene_title: &str) -> rerun::blueprint::Conta
     .into()
 }
 
-fn blueprint_run() -> Blueprint {
+/// Which of the paper's figures a run reproduces: its plots carry their numbers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Figures {
+    /// Figs 5–10, the noise-free case.
+    NoiseFree,
+    /// Figs 11–16, the noise-injected case.
+    Noise,
+    /// Figs 17–18, noise with the coarse R*.
+    CoarseRStar,
+}
+
+impl Figures {
+    /// Figure numbers of: translation error, rotation error, ẑ_1*, ŝ_1, ω, v.
+    fn numbers(self) -> [Option<u32>; 6] {
+        match self {
+            Figures::NoiseFree => [Some(5), Some(6), Some(7), Some(8), Some(9), Some(10)],
+            Figures::Noise => [Some(11), Some(12), Some(13), Some(14), Some(15), Some(16)],
+            Figures::CoarseRStar => [Some(17), Some(18), None, None, None, None],
+        }
+    }
+}
+
+fn blueprint_run(figures: Option<Figures>) -> Blueprint {
+    let n = figures.map(|f| f.numbers()).unwrap_or([None; 6]);
+    let t = |k: usize, title: &str| match n[k] {
+        Some(f) => format!("Fig. {f} {title}"),
+        None => title.to_string(),
+    };
     compact(Blueprint::new(Horizontal::new([
         camera_views("camera: current (green), desired (orange), reference (blue), true (gray) corners", "3D: camera frustum, target estimate (green), truth (gray), reference (blue)"),
         Vertical::new([
-            series("e_v u, v (px) — measured and true", &["/signals/e_v/u", "/signals/e_v/v", "/truth/e_v/u", "/truth/e_v/v"]),
-            series("e_ω (rad) — measured and true", &["/signals/e_omega/**", "/truth/e_omega/**"]),
-            series("e_v3 = −ln α_1 — measured and true", &["/signals/e_v/log_alpha", "/truth/e_v/log_alpha"]),
+            series(&t(0, "translation error e_v u, v (px) — measured; true lighter"), &["/signals/e_v/u", "/signals/e_v/v", "/truth/e_v/u", "/truth/e_v/v"]),
+            series(&t(0, "translation error e_v3 = −ln α_1 — measured; true lighter"), &["/signals/e_v/log_alpha", "/truth/e_v/log_alpha"]),
+            series(&t(1, "rotation error e_ω (rad) — measured; true lighter"), &["/signals/e_omega/**", "/truth/e_omega/**"]),
         ])
         .into(),
         Vertical::new([
-            series("command v (m/s)", &["/command/v/**"]),
-            series("command ω (rad/s)", &["/command/omega/**"]),
-            series("estimates ẑ_1*, ŝ_1 (m)", &["/estimate/**"]),
+            series(&t(5, "linear velocity v (m/s)"), &["/command/v/**"]),
+            series(&t(4, "angular velocity ω (rad/s)"), &["/command/omega/**"]),
+            series(&t(2, "estimate ẑ_1* (m)"), &["/estimate/z1_star"]),
+            series(&t(3, "estimates ŝ_1 (m)"), &["/estimate/s1/**"]),
         ])
         .into(),
     ])))
@@ -189,7 +217,15 @@ pub fn check_viewer(url: &str, timeout: std::time::Duration) -> Result<(), Strin
 
 /// Opens a recording with the run blueprint (or the plan blueprint).
 pub fn open(sink: &Sink, for_plan: bool) -> anyhow::Result<RecordingStream> {
-    let bp = if for_plan { blueprint_plan() } else { blueprint_run() };
+    open_with(sink, if for_plan { blueprint_plan() } else { blueprint_run(None) })
+}
+
+/// A run's recording whose plots carry the numbers of the paper's `figures`.
+pub fn open_run(sink: &Sink, figures: Option<Figures>) -> anyhow::Result<RecordingStream> {
+    open_with(sink, blueprint_run(figures))
+}
+
+fn open_with(sink: &Sink, bp: Blueprint) -> anyhow::Result<RecordingStream> {
     let b = rerun::RecordingStreamBuilder::new("vservo").with_blueprint(bp);
     Ok(match sink {
         Sink::Save(p) => b.save(p)?,
@@ -212,6 +248,13 @@ pub fn log_camera(rec: &RecordingStream, cam: &Intrinsics) -> anyhow::Result<()>
 
 pub fn style(rec: &RecordingStream, path: &str, name: &str, color: [u8; 3]) -> anyhow::Result<()> {
     rec.log_static(path, &rerun::SeriesLines::new().with_names([name]).with_colors([color]))?;
+    Ok(())
+}
+
+/// A true curve beside its measured one: the same hue, lighter and thinner.
+fn style_truth(rec: &RecordingStream, path: &str, name: &str, color: [u8; 3]) -> anyhow::Result<()> {
+    let light = color.map(|c| (c as u16 + (255 - c as u16) * 11 / 20) as u8);
+    rec.log_static(path, &rerun::SeriesLines::new().with_names([name]).with_colors([light]).with_widths([0.75f32]))?;
     Ok(())
 }
 
@@ -307,11 +350,11 @@ pub fn setup_run(rec: &RecordingStream, plan: &Plan) -> anyhow::Result<()> {
     reference_pose(rec, plan)?;
     for (i, (p, n)) in [("u", "e_v u (px)"), ("v", "e_v v (px)"), ("log_alpha", "e_v −ln α")].iter().enumerate() {
         style(rec, &format!("signals/e_v/{p}"), n, AXES[i])?;
-        style(rec, &format!("truth/e_v/{p}"), &format!("true {n}"), AXES[i])?;
+        style_truth(rec, &format!("truth/e_v/{p}"), &format!("true {n}"), AXES[i])?;
     }
     for (i, ax) in ["x", "y", "z"].iter().enumerate() {
         style(rec, &format!("signals/e_omega/{ax}"), &format!("e_ω {ax}"), AXES[i])?;
-        style(rec, &format!("truth/e_omega/{ax}"), &format!("true e_ω {ax} (rad)"), AXES[i])?;
+        style_truth(rec, &format!("truth/e_omega/{ax}"), &format!("true e_ω {ax} (rad)"), AXES[i])?;
         style(rec, &format!("command/v/{ax}"), &format!("v {ax}"), AXES[i])?;
         style(rec, &format!("command/omega/{ax}"), &format!("ω {ax}"), AXES[i])?;
         style(rec, &format!("estimate/s1/{ax}"), &format!("ŝ_1 {ax}"), AXES[i])?;

@@ -164,12 +164,21 @@ struct Args {
     /// Spawn a Rerun viewer.
     #[arg(long)]
     spawn: bool,
+    /// Name the recording's plots after the paper's figures this run reproduces: noise-free
+    /// (Figs 5–10), noise (11–16), coarse-r-star (17–18), e.g. "Fig. 11 translation error".
+    #[arg(long, value_enum)]
+    figures: Option<FiguresArg>,
     /// Rerun: frames of sources other than an MP4 video (H.264/H.265/AV1, logged as the video
     /// asset plus one frame reference per frame, never re-encoded) are logged as JPEG at most
     /// this often (per second of stream time; the default keeps every frame of a 30 fps
     /// stream); 0 logs no images. Overlays and signals are logged every frame regardless.
     #[arg(long, default_value_t = 30.0)]
     image_fps: f64,
+    /// Rerun: frames logged per second of stream time (the JSON lines keep every frame).
+    /// Default: every frame, or 100 a second with --features ideal (a 1 kHz loop outruns the
+    /// logger).
+    #[arg(long)]
+    log_fps: Option<f64>,
     /// Seed for the corner noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -185,6 +194,13 @@ struct Args {
     /// JSON file (what scripts/bench.sh reads).
     #[arg(long)]
     stats: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum FiguresArg {
+    NoiseFree,
+    Noise,
+    CoarseRStar,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -270,6 +286,9 @@ fn run(a: Args) -> Result<(), Failure> {
     }
     if !(a.ff_lead.is_finite() && (0.0..=2.0).contains(&a.ff_lead)) {
         return Err(bad(anyhow::anyhow!("--ff-lead must be in [0, 2] frame periods, got {}", a.ff_lead)));
+    }
+    if a.log_fps.is_some_and(|f| !(f > 0.0)) {
+        return Err(bad(anyhow::anyhow!("--log-fps must be > 0")));
     }
     if !(a.image_fps >= 0.0 && a.image_fps.is_finite()) {
         return Err(bad(anyhow::anyhow!("--image-fps must be ≥ 0, got {}", a.image_fps)));
@@ -364,7 +383,12 @@ fn run(a: Args) -> Result<(), Failure> {
     }
     let viz = match &sink {
         Some(s) => {
-            let rec = viz::open(s, false).map_err(runtime)?;
+            let figures = a.figures.map(|f| match f {
+                FiguresArg::NoiseFree => viz::Figures::NoiseFree,
+                FiguresArg::Noise => viz::Figures::Noise,
+                FiguresArg::CoarseRStar => viz::Figures::CoarseRStar,
+            });
+            let rec = viz::open_run(s, figures).map_err(runtime)?;
             viz::setup_run(&rec, &plan).map_err(runtime)?;
             let video = input.video_asset().map(|p| p.to_path_buf());
             if let Some(p) = &video {
@@ -386,7 +410,8 @@ fn run(a: Args) -> Result<(), Failure> {
         }
         None => None,
     };
-    let outputs = Outputs { jsonl, viz, image_fps: a.image_fps, max_backlog: 8 };
+    let log_fps = a.log_fps.unwrap_or(if a.features == FeaturesArg::Ideal { 100.0 } else { f64::INFINITY });
+    let outputs = Outputs { jsonl, viz, image_fps: a.image_fps, max_backlog: 8, log_fps };
     let stop = vservo::stop::install().map_err(|e| runtime(anyhow::anyhow!("cannot install the signal handlers: {e}")))?;
     let truth = plan_scenario.map(|_| scenario);
     let mut pipeline = Pipeline { tracker, runner: Runner::new(plan, settings), scenario: truth, duration_secs: duration };
