@@ -1,0 +1,86 @@
+//! The paper's noise experiments (Section VIII): ideal features at 1 kHz and images at
+//! 30 frames/s, 1 px of corner noise, the third-order 10 rad/s Butterworth, gains (60). Where
+//! the filter acts decides it: on the image coordinates its lag trails the planned motion;
+//! on the residual against the plan's desired corners it does not. Truth RMS over 10–20 s.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+/// True RMS of ‖e_v(u,v)‖ (px) and ‖e_ω‖ (°) over 10–20 s, and the frames not tracked.
+fn run(plan: &Path, out: &Path, args: &[&str]) -> (f64, f64, usize) {
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(plan).arg("--synthetic").args(args).arg("--jsonl").arg(out).output().unwrap();
+    assert!(o.status.success(), "vsrun {args:?}: {}", String::from_utf8_lossy(&o.stderr));
+    let (mut ev, mut ew, mut n, mut lost) = (0.0, 0.0, 0.0, 0);
+    for line in std::fs::read_to_string(out).unwrap().lines() {
+        let r: serde_json::Value = serde_json::from_str(line).unwrap();
+        if r["status"] != "tracking" {
+            lost += 1;
+            continue;
+        }
+        if r["time_secs"].as_f64().unwrap() >= 10.0 {
+            let f = |k: &str, i: usize| r["truth"][k][i].as_f64().unwrap();
+            ev += f("e_v", 0).powi(2) + f("e_v", 1).powi(2);
+            ew += f("e_omega", 0).powi(2) + f("e_omega", 1).powi(2) + f("e_omega", 2).powi(2);
+            n += 1.0;
+        }
+    }
+    if n == 0.0 {
+        return (f64::INFINITY, f64::INFINITY, lost);
+    }
+    ((ev / n).sqrt(), (ew / n).sqrt().to_degrees(), lost)
+}
+
+#[test]
+fn the_noise_case_tracks_with_the_filter_on_the_residual() {
+    let dir = common::out_dir().join("noise");
+    std::fs::create_dir_all(&dir).unwrap();
+    let plan = common::fit_plan(&dir);
+    let j = |n: &str| dir.join(format!("{n}.jsonl"));
+    let ideal = ["--features", "ideal", "--fps", "1000", "--gains", "paper60", "--noise", "1", "--filter", "10"];
+    let (rv, rw, rl) = run(&plan, &j("residual"), &ideal);
+    let (iv, iw, il) = run(&plan, &j("image"), &[&ideal[..], &["--filter-on", "image"]].concat());
+    let (nv, nw, _) = run(&plan, &j("none"), &ideal[..8]);
+    println!("ideal features, 1 kHz, 1 px noise, gains (60): residual filter {rv:.3} px {rw:.3}°; image filter {iv:.3} px {iw:.3}°; no filter {nv:.3} px {nw:.3}°");
+    assert_eq!((rl, il), (0, 0));
+    // The issue's independent simulation: 1.48 px / 0.78° (residual), 20.8 px (image: the lag), 9.4 px (none).
+    assert!(rv < 1.8 && rw < 2.0, "residual filter: {rv} px, {rw}°");
+    assert!(iv > 15.0, "the image filter's lag trails the plan: {iv} px");
+    assert!(nv > 5.0 && rv < nv / 3.0, "no filter: {nv} px");
+    // Images in the loop at 30 frames/s: the tag is never lost (issue 10: ≤ 7 px, ≤ 4°).
+    let (mv, mw, ml) = run(&plan, &j("images"), &["--gains", "paper60", "--noise", "1", "--filter", "10"]);
+    println!("images, 30 fps, 1 px noise, gains (60), residual filter: {mv:.3} px {mw:.3}°, {ml} frames lost");
+    assert_eq!(ml, 0, "the tag was lost");
+    assert!(mv <= 7.0 && mw <= 4.0, "{mv} px, {mw}°");
+}
+
+#[test]
+fn ideal_features_run_at_any_rate_without_images() {
+    let dir = common::out_dir().join("ideal");
+    std::fs::create_dir_all(&dir).unwrap();
+    let plan = common::fit_plan(&dir);
+    let rrd = dir.join("ideal.rrd");
+    let out = dir.join("ideal.jsonl");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(&plan).args(["--synthetic", "--features", "ideal", "--fps", "1000", "--duration", "2"]).arg("--jsonl").arg(&out).arg("--save").arg(&rrd).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let recs: Vec<serde_json::Value> = std::fs::read_to_string(&out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(recs.len(), 2001, "every millisecond a record");
+    // The exact projections are the measurement: the corners are the true ones.
+    let r = &recs[500];
+    for i in 0..4 {
+        for k in 0..2 {
+            assert!((r["corners"][i][k].as_f64().unwrap() - r["truth"]["corners"][i][k].as_f64().unwrap()).abs() < 1e-9, "{r}");
+        }
+    }
+    // The recording holds 100 frames a second and no image.
+    let rows = common::rrd_rows(&rrd);
+    let logged = rows("/signals/e_v/u", "Scalars:scalars");
+    assert!((195..=205).contains(&logged), "{logged} frames logged");
+    assert_eq!(rows("/world/camera/image", "EncodedImage:blob"), 0);
+    // Refused where it makes no sense.
+    for args in [&["--features", "ideal", "--margin", "10"][..], &["--fps", "0"][..]] {
+        let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(&plan).arg("--synthetic").args(args).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+    }
+}
