@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Θ_d, R̄ and e_v errors of a plan and a vsrun recording against a dataset's ground truth.
+"""Θ_d, R̄ and e_v errors of a plan (one tag or a board) and a vsrun recording against a dataset's ground truth.
 
 usage: lens_figures.py DATASET PLAN RUN_JSONL  → one JSON line: the medians (and 90th
 percentiles) of |Θ_d − Θ_d true| (deg, the plan's samples), the angle between R̄ and the
@@ -31,6 +31,8 @@ plan = json.load(open(plan_path))
 r_star = mat(ref["r_star"]); x_star = ref["x_f_star"]
 h = ref["tag"]["size_m"] / 2
 s1 = [h, -h, 0.0]
+if plan.get("board"):  # O_1 is the board's first tag's s_1
+    s1 = plan["board"]["tags"][0]["corners"][0] + [0.0]
 def project(rot, x):
     m = [a + b for a, b in zip(mv(rot, s1), x)]
     return cam["fu_px"] * m[0] / m[2] + cam["u0_px"], cam["fv_px"] * m[1] / m[2] + cam["v0_px"], m[2]

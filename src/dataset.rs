@@ -24,6 +24,9 @@ pub struct DatasetSpec {
     pub duration_secs: f64,
     /// Time constant of the current path's approach from (x_f(0), R(0)) to the desired one.
     pub approach_secs: f64,
+    /// A board of several tags rendered instead of the one tag (`family`, `tag_id` and
+    /// `tag_size_m` then unused).
+    pub board: Option<crate::board::Board>,
 }
 
 #[derive(Serialize)]
@@ -59,9 +62,12 @@ pub fn current_path(spec: &DatasetSpec, t: f64) -> Isometry3<f64> {
 pub fn generate(out: &Path, spec: &DatasetSpec) -> anyhow::Result<()> {
     let sc = &spec.scenario;
     std::fs::create_dir_all(out.join("desired"))?;
-    let bitmap = tag_bitmap(spec.family, spec.tag_id)?;
+    let (bitmap, size_m) = match &spec.board {
+        Some(b) => crate::detect::board_bitmap(b).map_err(|e| anyhow::anyhow!(e))?,
+        None => (tag_bitmap(spec.family, spec.tag_id)?, spec.tag_size_m),
+    };
     let settings = RenderSettings { background: Background::Plain(150), ..Default::default() };
-    let mut r = Renderer::new(sc.camera, bitmap, spec.tag_size_m, settings);
+    let mut r = Renderer::new(sc.camera, bitmap, size_m, settings);
     std::fs::write(out.join("camera.json"), serde_json::to_string_pretty(&sc.camera)?)?;
     write_gray(&out.join("reference.png"), &r.render(&sc.reference))?;
     let (x, rot) = rows(&sc.reference);

@@ -371,6 +371,49 @@ pub fn inner_dark_cells(bitmap: &TagBitmap) -> Option<[u16; 4]> {
     Some(out)
 }
 
+/// A grid-aligned board ([`crate::board::Board`]) as one bitmap for the renderer: every tag's
+/// border square painted onto white, one white cell around, padded to a square about the
+/// board's centre; and the edge (metres) the renderer is to give its border square. Needs
+/// axis-aligned tags of one size at whole cells from each other, the board centred on F's
+/// origin (as `Board::grid` makes them).
+pub fn board_bitmap(board: &crate::board::Board) -> Result<(TagBitmap, f64), String> {
+    let family = board.family;
+    let w = family.border_cells() as usize;
+    let s = board.first_tag_size();
+    let cell = s / w as f64;
+    let pts = board.plane_points();
+    let (xmin, xmax) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.x), b.max(p.x)));
+    let (ymin, ymax) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.y), b.max(p.y)));
+    let whole = |v: f64| ((v / cell).round() - v / cell).abs() < 1e-6;
+    if (xmin + xmax).abs() > 1e-9 || (ymin + ymax).abs() > 1e-9 {
+        return Err("the renderer draws boards centred on the target frame's origin".into());
+    }
+    let (nx, ny) = (((xmax - xmin) / cell).round() as usize, ((ymax - ymin) / cell).round() as usize);
+    if nx % 2 != ny % 2 {
+        return Err("the board's width and height in cells differ in parity: it cannot be padded to a centred square".into());
+    }
+    let side = nx.max(ny) + 2;
+    let (ox, oy) = ((side - nx) / 2, (side - ny) / 2);
+    let mut cells = vec![255u8; side * side];
+    for t in &board.tags {
+        let c = &t.corners;
+        let axis = (c[1][0] - c[0][0]).abs() < 1e-9 && (c[2][1] - c[1][1]).abs() < 1e-9 && c[0][1] < c[1][1] && c[2][0] < c[1][0];
+        let (x0, y1) = (c[2][0], c[2][1]);
+        if !axis || ((c[1][1] - c[0][1]) - s).abs() > 1e-9 || !whole(x0 - xmin) || !whole(ymax - y1) {
+            return Err(format!("tag {}: the renderer draws axis-aligned tags of one size at whole cells ({cell} m) apart", t.id));
+        }
+        let bm = tag_bitmap(family, t.id).map_err(|e| e.to_string())?;
+        let (tw, off) = (bm.total_width as usize, (bm.total_width as usize - w) / 2);
+        let (col0, row0) = (ox + ((x0 - xmin) / cell).round() as usize, oy + ((ymax - y1) / cell).round() as usize);
+        for r in 0..w {
+            for k in 0..w {
+                cells[(row0 + r) * side + col0 + k] = bm.cells[(off + r) * tw + off + k];
+            }
+        }
+    }
+    Ok((TagBitmap { total_width: side as u32, width_at_border: (side - 2) as u32, cells }, cell * (side - 2) as f64))
+}
+
 /// The printed cells of tag `id` of `family` (from the library's `apriltag_to_image`).
 pub fn tag_bitmap(family: TagFamily, id: u32) -> Result<TagBitmap, DetectError> {
     if id >= family.count() {

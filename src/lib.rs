@@ -4,9 +4,10 @@
 //! are the paper's.
 //!
 //! The math core (`camera`, `distortion`, `geometry`, `signals`, `measure`, `control`, `spline`,
-//! `filter`, `desired`, `target`, `robot`, `sim`) depends on nalgebra only: no OpenCV, AprilTag or
+//! `filter`, `desired`, `target`, `board`, `robot`, `sim`) depends on nalgebra only: no OpenCV, AprilTag or
 //! Rerun, no files.
 
+pub mod board;
 pub mod calibrate;
 pub mod camera;
 pub mod camera_file;

@@ -665,11 +665,15 @@ impl Pipeline {
         if let Some(ideal) = &fr.ideal {
             // Ideal features: the exact projections are the detection.
             let t2 = Instant::now();
-            let detection = match ideal {
-                Some(c) => Detection::Found(crate::detect::TagCorners { id: self.runner.plan.tag.id, hamming: 0, decision_margin: f32::INFINITY, corners: *c, refined: false }),
-                None => Detection::NotFound { others: 0 },
+            let tag = |id: u32, c: &[nalgebra::Point2<f64>]| crate::detect::TagCorners { id, hamming: 0, decision_margin: f32::INFINITY, corners: [c[0], c[1], c[2], c[3]], refined: false };
+            let (record, command) = match (ideal, self.runner.plan.board.clone()) {
+                (Some(c), Some(board)) => {
+                    let tags: Vec<crate::detect::TagCorners> = board.tags.iter().zip(c.chunks(4)).map(|(t, q)| tag(t.id, q)).collect();
+                    self.runner.step_tags(fr.index, fr.time_secs, &tags)
+                }
+                (Some(c), None) if c.len() >= 4 => self.runner.step(fr.index, fr.time_secs, &Detection::Found(tag(self.runner.plan.tag.id, c))),
+                _ => self.runner.step(fr.index, fr.time_secs, &Detection::NotFound { others: 0 }),
             };
-            let (record, command) = self.runner.step(fr.index, fr.time_secs, &detection);
             sum.profile.control.add(t2.elapsed());
             return Ok((record, command));
         }
@@ -678,6 +682,24 @@ impl Pipeline {
             return Err(FrameSizeMismatch { frame: fr.index, size: (fr.image.width, fr.image.height), camera: (cam.width_px, cam.height_px) }.into());
         }
         let t1 = Instant::now();
+        if self.runner.plan.board.is_some() {
+            // A board: every tag of the frame, searched in full.
+            let img = fr.sensor.as_ref().map(|(big, _)| big).unwrap_or(&fr.image);
+            let shift = fr.sensor.as_ref().map_or(0.0, |(_, m)| *m as f64);
+            let (mut tags, _) = self.tracker.detector.detect_all(img)?;
+            for t in &mut tags {
+                for p in &mut t.corners {
+                    p.x -= shift;
+                    p.y -= shift;
+                }
+            }
+            sum.profile.detect_full.add(t1.elapsed());
+            let t2 = Instant::now();
+            let (mut record, command) = self.runner.step_tags(fr.index, fr.time_secs, &tags);
+            record.found_by = Some(FoundBy::Full);
+            sum.profile.control.add(t2.elapsed());
+            return Ok((record, command));
+        }
         let (img, shift) = match &fr.sensor {
             // Detected on the larger rendering: corners back into the camera's pixels.
             Some((big, m)) => (big, *m as f64),

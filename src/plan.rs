@@ -120,6 +120,11 @@ pub struct Plan {
     /// Spline of the 8 corner coordinates (u_d1, v_d1, …, u_d4, v_d4), for overlays.
     pub corners_spline: CubicSpline,
     pub residuals: FitResiduals,
+    /// A board of several tags ([`crate::board`]): then `reference.corners`, the samples'
+    /// corners and `corners_spline` hold every tag's corners in the board's order (hidden
+    /// ones completed through the homography), and `tag` is the board's first tag.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board: Option<crate::board::Board>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -206,6 +211,7 @@ pub fn fit(camera: Intrinsics, tag: TagSpec, reference: Reference, inputs: Vec<D
         fit_report,
         corners_spline,
         residuals,
+        board: None,
     })
 }
 
@@ -230,7 +236,10 @@ impl Plan {
     pub fn reconstruct_pose(&self, p1_px: &Point2<f64>, alpha1: f64, rotation_bar: &Rotation3<f64>) -> Option<PoseEstimate> {
         let x_star = self.reference.x_f_star?;
         let r_star = self.reference.r_star;
-        let s1 = crate::target::Target::square(self.tag.size_m).points[0];
+        let s1 = match &self.board {
+            Some(b) => b.points()[0],
+            None => crate::target::Target::square(self.tag.size_m).points[0],
+        };
         let z1_star = (r_star * s1 + x_star).z;
         let r = rotation_bar * r_star;
         let x_f = self.camera.ray_from_pixel(p1_px) * (z1_star / alpha1) - r * s1;
@@ -258,7 +267,10 @@ impl Plan {
         Some(crate::sim::Scenario {
             name: "plan".into(),
             camera: self.camera,
-            target: crate::target::Target::square(self.tag.size_m),
+            target: match &self.board {
+                Some(b) => crate::target::Target { points: b.points() },
+                None => crate::target::Target::square(self.tag.size_m),
+            },
             reference,
             desired_start: table[0].1,
             desired_table: Some(table),
@@ -311,8 +323,15 @@ impl Plan {
             return Err(format!("tag size {} m must lie in (0, 1000]", plan.tag.size_m));
         }
         let r = &plan.reference;
-        if r.corners.len() != 4 {
-            return Err(format!("the reference needs the tag's 4 corners, has {}", r.corners.len()));
+        let want = match &plan.board {
+            Some(b) => {
+                b.validate().map_err(|e| format!("board: {e}"))?;
+                4 * b.tags.len()
+            }
+            None => 4,
+        };
+        if r.corners.len() != want {
+            return Err(format!("the reference needs {want} corners (4 per tag), has {}", r.corners.len()));
         }
         if r.corners.iter().any(|p| !(p.x.abs() <= 1e7 && p.y.abs() <= 1e7)) {
             return Err("reference corners must be finite pixels".into());

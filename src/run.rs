@@ -91,6 +91,9 @@ pub struct FrameRecord {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub corners_ideal: Option<Vec<Point2<f64>>>,
     pub desired_corners: Vec<Point2<f64>>,
+    /// A board plan: the ids of the tags seen (their corners measured; the others' completed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tags_used: Option<Vec<u32>>,
     /// G (15), the projective homography from the reference corners to these, with
     /// ‖G‖_F = 1 and g_33 ≥ 0 (when tracking).
     pub g: Option<nalgebra::Matrix3<f64>>,
@@ -232,7 +235,7 @@ impl Runner {
         let (dt, dt_bounded) = self.time_step(t);
         FrameRecord {
             time_secs: t, frame, status: "lost", reason: None, dt_secs: dt, dt_bounded, past_plan_end: t > self.plan.trajectory.end() + 1e-9, unreadable: false,
-            corners: None, corners_ideal: None, desired_corners: self.plan.desired_corners(t), g: None, e_v: None, e_omega: None,
+            corners: None, corners_ideal: None, desired_corners: self.plan.desired_corners(t), tags_used: None, g: None, e_v: None, e_omega: None,
             v: Vector3::zeros(), omega: Vector3::zeros(), command_in: None, z1_star_hat: self.estimates.z1_star, s1_hat: self.estimates.s1, candidates: Vec::new(), choice: None, measurement: None, pose_estimate: None, found_by: None, window: None, fallback: None, truth: None,
         }
     }
@@ -247,7 +250,44 @@ impl Runner {
 
     /// Processes one frame's detection at time `t` (seconds since the run started).
     pub fn step(&mut self, frame: u64, t: f64, detection: &Detection) -> (FrameRecord, Command) {
+        let rec = self.begin(frame, t);
+        let corners = match detection {
+            Detection::Found(tc) => tc.corners.iter().copied().enumerate().collect(),
+            Detection::NotFound { others } => return self.without_measurement(rec, format!("tag not found ({others} other tags)")),
+            Detection::Ambiguous { count } => return self.without_measurement(rec, format!("tag id seen {count} times")),
+        };
+        self.step_points(rec, corners)
+    }
+
+    /// A board plan's frame: every detected tag of the board (others are ignored; a tag seen
+    /// twice makes the frame ambiguous). At least one tag must be seen.
+    pub fn step_tags(&mut self, frame: u64, t: f64, tags: &[crate::detect::TagCorners]) -> (FrameRecord, Command) {
         let mut rec = self.begin(frame, t);
+        let Some(board) = &self.plan.board else { return self.without_measurement(rec, "not a board plan".into()) };
+        let mut used: Vec<u32> = Vec::new();
+        let mut seen = Vec::new();
+        for tc in tags {
+            if let Some(k) = board.index_of(tc.id) {
+                if used.contains(&tc.id) {
+                    return self.without_measurement(rec, format!("tag {} seen twice", tc.id));
+                }
+                used.push(tc.id);
+                seen.extend(tc.corners.iter().enumerate().map(|(i, p)| (k + i, *p)));
+            }
+        }
+        if used.is_empty() {
+            return self.without_measurement(rec, format!("no tag of the board seen ({} other tags)", tags.len()));
+        }
+        used.sort_unstable();
+        rec.tags_used = Some(used);
+        self.step_points(rec, seen)
+    }
+
+    /// The measurement and command from target points seen at pixels (`(index, pixel)`;
+    /// indices into the plan's reference corners; for a board, the others are completed
+    /// through the homography of the seen ones).
+    fn step_points(&mut self, mut rec: FrameRecord, corners: Vec<(usize, Point2<f64>)>) -> (FrameRecord, Command) {
+        let t = rec.time_secs;
         let dt = rec.dt_secs;
         // The command is held for one frame period (zero-order hold): the feed-forward rates
         // ṗ_ed, Θ̇_d are taken `feedforward_lead` periods ahead (½: their mean over the hold
@@ -258,29 +298,36 @@ impl Runner {
             desired.p_ed_dot = ahead.p_ed_dot;
             desired.theta_d_dot = ahead.theta_d_dot;
         }
-        let corners = match detection {
-            Detection::Found(tc) => tc.corners.to_vec(),
-            Detection::NotFound { others } => return self.without_measurement(rec, format!("tag not found ({others} other tags)")),
-            Detection::Ambiguous { count } => return self.without_measurement(rec, format!("tag id seen {count} times")),
-        };
         // Corner noise (the paper's noise case) and the Butterworth filter on the image data.
         let mut seen = corners;
         if self.settings.noise_sigma_px > 0.0 {
-            for p in &mut seen {
+            for (_, p) in &mut seen {
                 p.x += self.settings.noise_sigma_px * self.rng.normal();
                 p.y += self.settings.noise_sigma_px * self.rng.normal();
             }
         }
         // The paper's p_i are ideal pinhole pixels (14): the lens's distortion removed.
         let lens = !self.plan.camera.distortion.is_none();
-        let mut pts: Vec<Point2<f64>> = if !lens {
-            seen.clone()
+        let ideal_seen: Vec<(usize, Point2<f64>)> = if !lens {
+            seen
         } else {
-            match seen.iter().map(|p| self.plan.camera.ideal_from_seen(p)).collect::<Option<Vec<_>>>() {
+            match seen.iter().map(|(i, p)| self.plan.camera.ideal_from_seen(p).map(|q| (*i, q))).collect::<Option<Vec<_>>>() {
                 Some(ideal) => ideal,
                 None => return self.without_measurement(rec, "a corner is beyond where the lens model can be inverted".into()),
             }
         };
+        // A board: the hidden tags' corners through the plane's homography (in ideal pixels,
+        // where the plane maps to the image by a homography).
+        let n = self.plan.reference.corners.len();
+        let mut pts: Vec<Point2<f64>> = if ideal_seen.len() == n && ideal_seen.iter().enumerate().all(|(k, (i, _))| k == *i) {
+            ideal_seen.into_iter().map(|(_, p)| p).collect()
+        } else {
+            match self.plan.board.as_ref().and_then(|b| crate::board::complete(&b.plane_points(), &ideal_seen)) {
+                Some(all) => all,
+                None => return self.without_measurement(rec, "the seen corners do not determine the board's homography".into()),
+            }
+        };
+        let mut seen: Vec<Point2<f64>> = if lens { pts.iter().map(|p| self.plan.camera.seen_from_ideal(p)).collect() } else { pts.clone() };
         // The Butterworth filter on the image data (ideal pixels): on the residual against the
         // plan's desired corners, or on the corners themselves.
         if let Some(fc) = self.settings.filter_cutoff_rad_s {

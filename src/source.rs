@@ -30,7 +30,7 @@ pub struct Frame {
     /// Synthetic runs with ideal features: no image (`image` is empty), the target points'
     /// exact projections as the lens images them instead (`Some(None)`: a point is behind
     /// the camera). `None` for every frame that has pixels.
-    pub ideal: Option<Option<[nalgebra::Point2<f64>; 4]>>,
+    pub ideal: Option<Option<Vec<nalgebra::Point2<f64>>>>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -560,6 +560,8 @@ pub struct Synthetic {
     pub mounting: crate::robot::Mounting,
     /// Rendered images, or ideal features.
     pub features: Features,
+    /// The target points projected with ideal features (s_1..s_4 of the tag, or a board's).
+    pub target_points: Vec<nalgebra::Vector3<f64>>,
     index: u64,
     rendered_at: nalgebra::Isometry3<f64>,
     margin_px: u32,
@@ -578,7 +580,8 @@ impl Synthetic {
         let frames = (duration_secs * fps).round().max(0.0) as u64 + 1;
         let rendered_at = plant.cam_from_target;
         let view = (renderer.camera.width_px, renderer.camera.height_px);
-        Ok(Self { renderer, plant, fps, substeps: 10, frames, mounting: Default::default(), features: Features::Images, index: 0, rendered_at, margin_px: 0, view, spare: FramePool::default(), returned: std::sync::mpsc::channel() })
+        let target_points = crate::target::Target::square(renderer.tag_size_m).points;
+        Ok(Self { renderer, plant, fps, substeps: 10, frames, mounting: Default::default(), features: Features::Images, target_points, index: 0, rendered_at, margin_px: 0, view, spare: FramePool::default(), returned: std::sync::mpsc::channel() })
     }
 
     /// Where other threads hand frame buffers back (see [`FrameSource::recycle`]).
@@ -610,13 +613,12 @@ impl FrameSource for Synthetic {
         if self.features == Features::Ideal {
             let cam = &self.renderer.camera;
             let pose = self.rendered_at;
-            let seen: Option<Vec<nalgebra::Point2<f64>>> = crate::target::Target::square(self.renderer.tag_size_m)
-                .points
+            let seen: Option<Vec<nalgebra::Point2<f64>>> = self
+                .target_points
                 .iter()
                 .map(|s| cam.project(&(pose * nalgebra::Point3::from(*s)).coords).map(|p| cam.seen_from_ideal(&p)))
                 .collect();
-            let ideal = seen.map(|v| [v[0], v[1], v[2], v[3]]);
-            return Ok(Some(Frame { index: k, time_secs: k as f64 / self.fps, image: GrayImage::new(0, 0, 0), label: String::new(), sensor: None, decoded_at: std::time::Instant::now(), ideal: Some(ideal) }));
+            return Ok(Some(Frame { index: k, time_secs: k as f64 / self.fps, image: GrayImage::new(0, 0, 0), label: String::new(), sensor: None, decoded_at: std::time::Instant::now(), ideal: Some(seen) }));
         }
         while let Ok(img) = self.returned.1.try_recv() {
             self.recycle(img);

@@ -14,7 +14,7 @@ use vservo::sim::Scenario;
 use vservo::track::{FoundBy, Tracker, TrackerConfig};
 
 fn spec(sc: Scenario) -> DatasetSpec {
-    DatasetSpec { scenario: sc, family: TagFamily::Tag36h11, tag_id: 0, tag_size_m: 0.2, fps: 30.0, duration_secs: 20.0, approach_secs: 2.0 }
+    DatasetSpec { scenario: sc, family: TagFamily::Tag36h11, tag_id: 0, tag_size_m: 0.2, fps: 30.0, duration_secs: 20.0, approach_secs: 2.0, board: None }
 }
 
 fn detector() -> TagDetector {

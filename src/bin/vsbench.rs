@@ -75,7 +75,7 @@ fn clip(out: PathBuf, size: &str, scene: Scene, seconds: f64, fps: f64) -> Resul
     }
     let scenario = clip_scenario(w, h);
     let camera = scenario.camera;
-    let spec = DatasetSpec { scenario, family: TagFamily::Tag36h11, tag_id: 0, tag_size_m: 0.2, fps, duration_secs: seconds, approach_secs: 2.0 };
+    let spec = DatasetSpec { scenario, family: TagFamily::Tag36h11, tag_id: 0, tag_size_m: 0.2, fps, duration_secs: seconds, approach_secs: 2.0, board: None };
     let background = match scene {
         Scene::Plain => Background::Plain(150),
         Scene::Clutter => Background::Clutter(7),

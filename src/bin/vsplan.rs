@@ -45,6 +45,30 @@ enum Command {
     /// avg_reprojection_error) that `--camera` and `vsplan fit` read. Move the board over the
     /// whole image, tilted, in 15–30 views.
     Calibrate(CalibrateArgs),
+    /// Write a board file for a ROWSxCOLS grid of tags (several tags on one plane: more points,
+    /// a better homography). `vsplan fit --board FILE` uses it; O_1 is the first tag's s_1
+    /// (its bottom-right border corner; the top-left tag's).
+    Board(BoardArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct BoardArgs {
+    /// Grid size, ROWSxCOLS (e.g. 2x2).
+    grid: String,
+    /// Edge of each tag's black border, metres.
+    #[arg(long)]
+    tag_size: f64,
+    /// Between neighbouring tags' black borders, metres (default: two cells of the tag, its
+    /// white margin on each side; whole cells keep the board renderable).
+    #[arg(long)]
+    gap: Option<f64>,
+    #[arg(long, default_value = "tag36h11")]
+    family: vservo::detect::TagFamily,
+    /// Id of the top-left tag; the others follow row by row.
+    #[arg(long, default_value_t = 0)]
+    first_id: u32,
+    #[arg(short, long, default_value = "board.json")]
+    output: PathBuf,
 }
 
 #[derive(clap::Args, Debug)]
@@ -111,6 +135,10 @@ struct FitArgs {
     /// Tag as FAMILY:ID (families: tag36h11, tagStandard41h12).
     #[arg(long, default_value = "tag36h11:0", value_parser = cli::parse_tag)]
     tag: (vservo::detect::TagFamily, u32),
+    /// A board of several tags (a file from `vsplan board`, or written by hand): every tag of
+    /// it seen in an image enters the homography; --tag and --tag-size are then the board's.
+    #[arg(long, conflicts_with_all = ["tag", "tag_size"])]
+    board: Option<PathBuf>,
     /// Edge of the tag's outer black border, metres (the paper's target: 0.2).
     #[arg(long, default_value_t = 0.2)]
     tag_size: f64,
@@ -157,6 +185,9 @@ struct DatasetArgs {
     /// (e.g. -0.3,0.12,0,0), written into camera.json. Ground truth stays in ideal pinhole terms.
     #[arg(long, value_name = "K1,K2,P1,P2[,...]")]
     distortion: Option<String>,
+    /// Render a board of several tags (a `vsplan board` file) instead of the one tag.
+    #[arg(long, conflicts_with = "tag")]
+    board: Option<PathBuf>,
 }
 
 fn find_default(dir: &Path, stem: &str) -> Option<PathBuf> {
@@ -208,17 +239,34 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
     };
     let mut folder = ImageFolder::open(dir, &timing).map_err(bad)?;
     let reference_path = a.reference.clone().or_else(|| find_default(dir, "reference")).or_else(|| folder.files().first().cloned()).ok_or_else(|| bad(anyhow::anyhow!("{}: no images", dir.display())))?;
-    let (family, id) = a.tag;
+    let board = match &a.board {
+        Some(p) => Some(vservo::board::Board::from_json(&std::fs::read_to_string(p).map_err(|e| bad(anyhow::anyhow!("{}: {e}", p.display())))?).map_err(|e| bad(anyhow::anyhow!("{}: {e}", p.display())))?),
+        None => None,
+    };
+    let (family, id) = match &board {
+        Some(b) => (b.family, b.tags[0].id),
+        None => a.tag,
+    };
+    let tag_size = board.as_ref().map_or(a.tag_size, |b| b.first_tag_size());
     let mut det = TagDetector::new(DetectorConfig { family, tag_id: id, camera: Some(camera), ..Default::default() }).map_err(bad)?;
+    let detect = |det: &mut TagDetector, img: &vservo::image::GrayImage| -> Result<Vec<Point2<f64>>, String> {
+        match &board {
+            Some(b) => detect_board(det, b, img, &camera).map(|(p, _)| p),
+            None => detect_corners(det, img, &camera),
+        }
+    };
 
     // Reference: p_i*, R* and n*.
     let ref_img = source::read_gray(&reference_path).map_err(bad)?;
     if (ref_img.width, ref_img.height) != (camera.width_px, camera.height_px) {
         return Err(bad(anyhow::anyhow!("reference {} is {}×{} but the camera is {}×{}", reference_path.display(), ref_img.width, ref_img.height, camera.width_px, camera.height_px)));
     }
-    let ref_corners = detect_corners(&mut det, &ref_img, &camera).map_err(|e| bad(anyhow::anyhow!("reference {}: {e}", reference_path.display())))?;
-    let h = a.tag_size / 2.0;
-    let plane: Vec<Point2<f64>> = [(h, -h), (h, h), (-h, h), (-h, -h)].iter().map(|&(x, y)| Point2::new(x, y)).collect();
+    let ref_corners = detect(&mut det, &ref_img).map_err(|e| bad(anyhow::anyhow!("reference {}: {e}", reference_path.display())))?;
+    let h = tag_size / 2.0;
+    let plane: Vec<Point2<f64>> = match &board {
+        Some(b) => b.plane_points(),
+        None => [(h, -h), (h, h), (-h, h), (-h, -h)].iter().map(|&(x, y)| Point2::new(x, y)).collect(),
+    };
     let pnp = homography::planar_pose(&camera, &plane, &ref_corners).map_err(|e| bad(anyhow::anyhow!("reference pose: {e}")))?;
     let given = a.r_star.or(a.r_star_rotvec.map(|v| vservo::geometry::so3::exp(&Vector3::from(v))));
     let (r_star, src, x_f_star) = match given {
@@ -252,7 +300,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         let corners = if (fr.image.width, fr.image.height) != (camera.width_px, camera.height_px) {
             Err(format!("image is {}×{}, camera is {}×{}", fr.image.width, fr.image.height, camera.width_px, camera.height_px))
         } else {
-            detect_corners(&mut det, &fr.image, &camera)
+            detect(&mut det, &fr.image)
         };
         inputs.push(DesiredInput { time_secs: fr.time_secs, image: fr.label, corners });
     }
@@ -260,7 +308,8 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         p.finish_and_clear();
     }
     let smoothing = if a.interpolate { Smoothing::Interpolate } else { Smoothing::Auto };
-    let plan = plan::fit(camera, TagSpec { family, id, size_m: a.tag_size }, reference, inputs, smoothing).map_err(runtime)?;
+    let mut plan = plan::fit(camera, TagSpec { family, id, size_m: tag_size }, reference, inputs, smoothing).map_err(runtime)?;
+    plan.board = board;
     plan.save(&a.output).map_err(runtime)?;
     let r = &plan.residuals;
     // The noise σ comes from third differences: it needs 4 samples.
@@ -303,10 +352,55 @@ fn dataset(a: DatasetArgs) -> Result<(), Failure> {
         scenario.camera.distortion = vservo::distortion::Distortion::from_coefficients(&k).map_err(|e| bad(anyhow::anyhow!("--distortion {d:?}: {e}")))?;
         scenario.camera.validate().map_err(|e| bad(anyhow::anyhow!("--distortion {d:?}: {e}")))?;
     }
-    let spec = vservo::dataset::DatasetSpec { scenario, family: a.tag.0, tag_id: a.tag.1, tag_size_m: 0.2, fps: a.fps, duration_secs: a.duration, approach_secs: 2.0 };
+    let board = match &a.board {
+        Some(p) => Some(vservo::board::Board::from_json(&std::fs::read_to_string(p).map_err(|e| bad(anyhow::anyhow!("{}: {e}", p.display())))?).map_err(|e| bad(anyhow::anyhow!("{}: {e}", p.display())))?),
+        None => None,
+    };
+    let spec = vservo::dataset::DatasetSpec { scenario, family: a.tag.0, tag_id: a.tag.1, tag_size_m: 0.2, fps: a.fps, duration_secs: a.duration, approach_secs: 2.0, board };
     vservo::dataset::generate(&a.out, &spec).map_err(runtime)?;
     println!("vsplan: wrote dataset to {}", a.out.display());
     Ok(())
+}
+
+fn board(a: BoardArgs) -> Result<(), Failure> {
+    let (r, c) = a.grid.split_once(['x', 'X']).and_then(|(r, c)| Some((r.trim().parse::<u32>().ok()?, c.trim().parse::<u32>().ok()?))).filter(|&(r, c)| r >= 1 && c >= 1 && r * c <= 1000).ok_or_else(|| bad(anyhow::anyhow!("grid: expected ROWSxCOLS (e.g. 2x2), got {:?}", a.grid)))?;
+    if !(a.tag_size.is_finite() && a.tag_size > 0.0) {
+        return Err(bad(anyhow::anyhow!("--tag-size must be positive metres, got {}", a.tag_size)));
+    }
+    let gap = a.gap.unwrap_or(2.0 * a.tag_size / a.family.border_cells());
+    if !(gap.is_finite() && gap >= 0.0) {
+        return Err(bad(anyhow::anyhow!("--gap must be ≥ 0 metres, got {gap}")));
+    }
+    let b = vservo::board::Board::grid(a.family, r, c, a.tag_size, gap, a.first_id);
+    b.validate().map_err(|e| bad(anyhow::anyhow!(e)))?;
+    std::fs::write(&a.output, serde_json::to_string_pretty(&b).map_err(runtime)?).map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.output.display())))?;
+    println!("vsplan: wrote {} ({r}×{c} tags {}–{}, {} m, {gap} m apart)", a.output.display(), a.first_id, a.first_id + r * c - 1, a.tag_size);
+    Ok(())
+}
+
+/// A board's points in one image as ideal pixels, every tag's (those not seen completed
+/// through the homography of the seen ones), and the ids seen.
+fn detect_board(det: &mut TagDetector, board: &vservo::board::Board, img: &vservo::image::GrayImage, camera: &vservo::camera::Intrinsics) -> Result<(Vec<Point2<f64>>, Vec<u32>), String> {
+    let (tags, _) = det.detect_all(img).map_err(|e| e.to_string())?;
+    let mut seen = Vec::new();
+    let mut ids = Vec::new();
+    for t in &tags {
+        if let Some(k) = board.index_of(t.id) {
+            if ids.contains(&t.id) {
+                return Err(format!("tag {} seen twice (ambiguous)", t.id));
+            }
+            ids.push(t.id);
+            for (i, p) in t.corners.iter().enumerate() {
+                seen.push((k + i, camera.ideal_from_seen(p).ok_or_else(|| format!("corner ({:.1}, {:.1}) is beyond where the lens model can be inverted", p.x, p.y))?));
+            }
+        }
+    }
+    if ids.is_empty() {
+        return Err(format!("no tag of the board seen ({} other tags)", tags.len()));
+    }
+    ids.sort_unstable();
+    let all = vservo::board::complete(&board.plane_points(), &seen).ok_or("the seen corners do not determine the board's homography")?;
+    Ok((all, ids))
 }
 
 fn record(a: RecordArgs) -> Result<(), Failure> {
@@ -472,6 +566,7 @@ fn main() {
     let r = match args.command {
         Command::Fit(a) => fit(a),
         Command::Dataset(a) => dataset(a),
+        Command::Board(a) => board(a),
         Command::Record(a) => record(a),
         Command::Calibrate(a) => calibrate(a),
     };

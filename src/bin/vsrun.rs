@@ -339,10 +339,16 @@ fn run(a: Args) -> Result<(), Failure> {
     } else if let Some(c) = &a.camera {
         decoded(Box::new(LiveCamera::open(c).map_err(bad)?), Feed::Latest)
     } else if a.synthetic {
-        let bitmap = tag_bitmap(plan.tag.family, plan.tag.id).map_err(bad)?;
+        let (bitmap, size_m) = match &plan.board {
+            Some(b) => vservo::detect::board_bitmap(b).map_err(|e| bad(anyhow::anyhow!("--synthetic with this board: {e}")))?,
+            None => (tag_bitmap(plan.tag.family, plan.tag.id).map_err(bad)?, plan.tag.size_m),
+        };
         let settings = RenderSettings { background_on_plane: configuration == Configuration::CameraInHand, ..Default::default() };
-        let renderer = Renderer::new(plan.camera, bitmap, plan.tag.size_m, settings);
+        let renderer = Renderer::new(plan.camera, bitmap, size_m, settings);
         let mut s = Synthetic::new(renderer, Plant::new(scenario.initial, configuration), a.fps, duration).map_err(bad)?.with_margin(a.margin);
+        if let Some(b) = &plan.board {
+            s.target_points = b.points();
+        }
         s.mounting = mounting;
         if a.features == FeaturesArg::Ideal {
             s.features = vservo::source::Features::Ideal;
