@@ -2,7 +2,7 @@
 # The paper's Section VIII experiments, each in both modes: ideal features (the target points
 # projected exactly, control at 1 kHz, as the paper simulates) and images in the loop (render
 # → detect → control → plant at 30 frames/s). The plan is fitted from the bundled desired
-# images; truth is against the plan's desired poses. Prints one table: truth and measured
+# images (and a 2×2 board's from its rendered images); truth is against the plan's desired poses. Prints one table: truth and measured
 # RMS of ‖e_v(u,v)‖ and ‖e_ω‖ over 10–20 s and the frames lost. Results in
 # out/experiments/*.jsonl; --save also writes a recording per experiment (.rrd), whose plots
 # carry the paper's figure numbers. About 3 minutes on 2 cores.
@@ -18,6 +18,17 @@ SAVE=0
 [[ "${1:-}" == "--save" ]] && SAVE=1
 "$B/vsplan" fit datasets/paper/desired -o "$O/plan.json" >&2
 
+# A 2×2 board of the single tag's overall size (0.2 m), its desired images rendered along
+# the same trajectory by vsplan dataset, its plan fitted the same way.
+BOARD="$O/board"
+if [ ! -s "$BOARD/plan.json" ]; then
+  rm -rf "$BOARD"; mkdir -p "$BOARD"
+  "$B/vsplan" board 2x2 --tag-size 0.08888888888889 -o "$BOARD/board.json" >&2
+  "$B/vsplan" dataset "$BOARD/ds" --board "$BOARD/board.json" >&2
+  "$B/vsplan" fit "$BOARD/ds/desired" --board "$BOARD/board.json" -o "$BOARD/plan.json" >&2
+fi
+PLAN="$O/plan.json"
+
 row() {  # name, mode, then vsrun options: one table row from the run's JSON lines
   local name=$1 mode=$2; shift 2
   local slug; slug="$(echo "$name-$mode" | tr ' ,()*/' '------' | tr -s '-')"
@@ -25,7 +36,7 @@ row() {  # name, mode, then vsrun options: one table row from the run's JSON lin
   [[ $mode == ideal ]] && mode_args=(--features ideal --fps 1000 --image-fps 0)
   local extra=()
   [[ $SAVE == 1 ]] && extra=(--save "$O/$slug.rrd")
-  "$B/vsrun" --plan "$O/plan.json" --synthetic "${mode_args[@]}" "$@" --jsonl "$O/$slug.jsonl" "${extra[@]}" 2>"$O/$slug.log" || true
+  "$B/vsrun" --plan "$PLAN" --synthetic "${mode_args[@]}" "$@" --jsonl "$O/$slug.jsonl" "${extra[@]}" 2>"$O/$slug.log" || true
   python3 - "$O/$slug.jsonl" "$name" "$mode" "$*" <<'PY'
 import json, math, sys
 path, name, mode, args = sys.argv[1:5]
@@ -57,4 +68,9 @@ for mode in ideal images; do
   row "1 px noise, coarse R* = diag{1,−1,−1}, residual filter (Figs 17–18)" $mode --gains paper60 --noise 1 --filter 10 --coarse-r-star --figures coarse-r-star
   row "noise-free, coarse R*" $mode --gains paper59 --coarse-r-star
   row "camera-in-hand (Section VII)" $mode --config camera-in-hand
+  PLAN="$BOARD/plan.json"
+  row "2×2 board (footnote 1), noise-free, gains (59)" $mode --gains paper59
+  row "2×2 board, 1 px noise, residual filter, gains (60)" $mode --gains paper60 --noise 1 --filter 10
+  row "2×2 board, 1 px noise, coarse R*, residual filter" $mode --gains paper60 --noise 1 --filter 10 --coarse-r-star
+  PLAN="$O/plan.json"
 done
