@@ -308,6 +308,7 @@ impl Runner {
         }
         // The paper's p_i are ideal pinhole pixels (14): the lens's distortion removed.
         let lens = !self.plan.camera.distortion.is_none();
+        let measured = seen.clone();
         let ideal_seen: Vec<(usize, Point2<f64>)> = if !lens {
             seen
         } else {
@@ -327,7 +328,11 @@ impl Runner {
                 None => return self.without_measurement(rec, "the seen corners do not determine the board's homography".into()),
             }
         };
+        // As the lens images them: the measured ones as they were, the completed ones through the lens.
         let mut seen: Vec<Point2<f64>> = if lens { pts.iter().map(|p| self.plan.camera.seen_from_ideal(p)).collect() } else { pts.clone() };
+        for (i, p) in measured {
+            seen[i] = p;
+        }
         // The Butterworth filter on the image data (ideal pixels): on the residual against the
         // plan's desired corners, or on the corners themselves.
         if let Some(fc) = self.settings.filter_cutoff_rad_s {
