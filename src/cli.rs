@@ -70,6 +70,12 @@ pub fn read_transform(flag: &str, arg: &str) -> Result<nalgebra::Isometry3<f64>,
     })
 }
 
+/// Reads and checks a board file ([`crate::board::Board`]).
+pub fn read_board(path: &Path) -> Result<crate::board::Board, Failure> {
+    let text = std::fs::read_to_string(path).map_err(|e| bad(anyhow::anyhow!("{}: {e}", path.display())))?;
+    crate::board::Board::from_json(&text).map_err(|e| bad(anyhow::anyhow!("{}: {e}", path.display())))
+}
+
 /// Parses "family:id", e.g. "tag36h11:0".
 pub fn parse_tag(s: &str) -> Result<(TagFamily, u32), String> {
     let (f, id) = s.split_once(':').ok_or_else(|| format!("expected FAMILY:ID (e.g. tag36h11:0), got {s:?}"))?;

@@ -240,7 +240,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
     let mut folder = ImageFolder::open(dir, &timing).map_err(bad)?;
     let reference_path = a.reference.clone().or_else(|| find_default(dir, "reference")).or_else(|| folder.files().first().cloned()).ok_or_else(|| bad(anyhow::anyhow!("{}: no images", dir.display())))?;
     let board = match &a.board {
-        Some(p) => Some(vservo::board::Board::from_json(&std::fs::read_to_string(p).map_err(|e| bad(anyhow::anyhow!("{}: {e}", p.display())))?).map_err(|e| bad(anyhow::anyhow!("{}: {e}", p.display())))?),
+        Some(p) => Some(cli::read_board(p)?),
         None => None,
     };
     let (family, id) = match &board {
@@ -353,7 +353,7 @@ fn dataset(a: DatasetArgs) -> Result<(), Failure> {
         scenario.camera.validate().map_err(|e| bad(anyhow::anyhow!("--distortion {d:?}: {e}")))?;
     }
     let board = match &a.board {
-        Some(p) => Some(vservo::board::Board::from_json(&std::fs::read_to_string(p).map_err(|e| bad(anyhow::anyhow!("{}: {e}", p.display())))?).map_err(|e| bad(anyhow::anyhow!("{}: {e}", p.display())))?),
+        Some(p) => Some(cli::read_board(p)?),
         None => None,
     };
     let spec = vservo::dataset::DatasetSpec { scenario, family: a.tag.0, tag_id: a.tag.1, tag_size_m: 0.2, fps: a.fps, duration_secs: a.duration, approach_secs: 2.0, board };
