@@ -82,6 +82,9 @@ fn fit_line(pts: &[Vector2<f64>]) -> Option<Line> {
     Some(Line { n, c: n.dot(&mean) })
 }
 
+/// The smallest offset of the light cells' edge points that the grouped line fit acts on (px).
+const MIN_GROUP_OFFSET_PX: f64 = 0.1;
+
 /// A line fitted to edge points of which some ("light": in front of a light data cell) may
 /// sit `offset` off it along its normal.
 #[derive(Clone, Copy, Debug)]
@@ -99,7 +102,7 @@ impl GroupedLine {
 /// Total least squares line through clean points and, offset from it by one common amount,
 /// the other points: the direction from both groups' scatter about their own means, the
 /// line through the clean points' mean. The offset is kept only where the data show it (over
-/// three standard errors); otherwise, and when either group has fewer than 3 points, one
+/// three standard errors and [`MIN_GROUP_OFFSET_PX`]); otherwise, and when either group has fewer than 3 points, one
 /// line through all points ([`fit_line`]).
 fn fit_line_grouped(pts: &[(Vector2<f64>, bool)]) -> Option<GroupedLine> {
     let plain = |pts: &[(Vector2<f64>, bool)]| {
@@ -126,8 +129,10 @@ fn fit_line_grouped(pts: &[(Vector2<f64>, bool)]) -> Option<GroupedLine> {
     let sigma = (ss / (pts.len() as f64 - 3.0).max(1.0)).sqrt();
     let se = sigma * (1.0 / nc as f64 + 1.0 / nl as f64).sqrt();
     // Three standard errors: at two, noise alone (8 gray levels, JPEG) admitted offsets often
-    // enough to cost more than the blur's bias they remove (tests/detection.rs).
-    if g.offset.abs() > 3.0 * se { Some(g) } else { plain(pts) }
+    // enough to cost more than the blur's bias they remove (tests/detection.rs). And at least
+    // MIN_GROUP_OFFSET_PX: H.264's artefacts along the edges passed 3 standard errors with
+    // smaller offsets (R̄ median 1.76° on a clip against 1.48° without the grouped fit).
+    if g.offset.abs() > (3.0 * se).max(MIN_GROUP_OFFSET_PX) { Some(g) } else { plain(pts) }
 }
 
 fn intersect(a: &Line, b: &Line) -> Option<Vector2<f64>> {
