@@ -21,12 +21,12 @@ SAVE=0
 # A 2×2 board of the single tag's overall size (0.2 m), its desired images rendered along
 # the same trajectory by vsplan dataset, its plan fitted the same way.
 BOARD="$O/board"
-if [ ! -s "$BOARD/plan.json" ]; then
+if [ ! -s "$BOARD/ds/current.mp4" ]; then  # the rendering is kept; the plan is fitted anew
   rm -rf "$BOARD"; mkdir -p "$BOARD"
   "$B/vsplan" board 2x2 --tag-size 0.08888888888889 -o "$BOARD/board.json" >&2
   "$B/vsplan" dataset "$BOARD/ds" --board "$BOARD/board.json" >&2
-  "$B/vsplan" fit "$BOARD/ds/desired" --board "$BOARD/board.json" -o "$BOARD/plan.json" >&2
 fi
+"$B/vsplan" fit "$BOARD/ds/desired" --board "$BOARD/board.json" -o "$BOARD/plan.json" >&2
 PLAN="$O/plan.json"
 
 row() {  # name, mode, then vsrun options: one table row from the run's JSON lines
