@@ -69,17 +69,21 @@ fn fit_line(pts: &[Vector2<f64>]) -> Option<Line> {
         return None;
     }
     let mean = pts.iter().fold(Vector2::zeros(), |a, p| a + p) / pts.len() as f64;
+    let n = scatter_normal(pts.iter().map(|p| p - mean));
+    Some(Line { n, c: n.dot(&mean) })
+}
+
+/// The unit normal of the total least squares line through points given by their offsets
+/// from the line's point: the direction is the scatter's principal eigenvector.
+fn scatter_normal(offsets: impl Iterator<Item = Vector2<f64>>) -> Vector2<f64> {
     let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
-    for p in pts {
-        let d = p - mean;
+    for d in offsets {
         sxx += d.x * d.x;
         sxy += d.x * d.y;
         syy += d.y * d.y;
     }
-    // Direction = principal eigenvector of the scatter; the normal is perpendicular.
     let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
-    let n = Vector2::new(-angle.sin(), angle.cos());
-    Some(Line { n, c: n.dot(&mean) })
+    Vector2::new(-angle.sin(), angle.cos())
 }
 
 /// The smallest offset of the light cells' edge points that the grouped line fit acts on (px).
@@ -115,15 +119,7 @@ fn fit_line_grouped(pts: &[(Vector2<f64>, bool)]) -> Option<GroupedLine> {
     }
     let mean = |want: bool| pts.iter().filter(|(_, c)| *c == want).fold(Vector2::zeros(), |a, (p, _)| a + p) / if want { nc } else { nl } as f64;
     let (mc, ml) = (mean(true), mean(false));
-    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
-    for (p, clean) in pts {
-        let d = p - if *clean { mc } else { ml };
-        sxx += d.x * d.x;
-        sxy += d.x * d.y;
-        syy += d.y * d.y;
-    }
-    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
-    let n = Vector2::new(-angle.sin(), angle.cos());
+    let n = scatter_normal(pts.iter().map(|(p, clean)| p - if *clean { mc } else { ml }));
     let g = GroupedLine { line: Line { n, c: n.dot(&mc) }, offset: n.dot(&ml) - n.dot(&mc) };
     let ss: f64 = pts.iter().map(|(p, clean)| g.residual(p, *clean).powi(2)).sum();
     let sigma = (ss / (pts.len() as f64 - 3.0).max(1.0)).sqrt();

@@ -136,6 +136,16 @@ pub struct TagCorners {
     pub refined: bool,
 }
 
+impl TagCorners {
+    /// Moves the corners by (−du, −dv) (see [`Detection::shifted_back`]).
+    pub fn shift_back(&mut self, du: f64, dv: f64) {
+        for p in &mut self.corners {
+            p.x -= du;
+            p.y -= dv;
+        }
+    }
+}
+
 /// Result of looking for the configured tag in one frame.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "status", rename_all = "snake_case")]
@@ -153,10 +163,7 @@ impl Detection {
     pub fn shifted_back(self, du: f64, dv: f64) -> Self {
         match self {
             Detection::Found(mut t) => {
-                for p in &mut t.corners {
-                    p.x -= du;
-                    p.y -= dv;
-                }
+                t.shift_back(du, dv);
                 Detection::Found(t)
             }
             other => other,

@@ -665,15 +665,7 @@ impl Pipeline {
         if let Some(ideal) = &fr.ideal {
             // Ideal features: the exact projections are the detection.
             let t2 = Instant::now();
-            let tag = |id: u32, c: &[nalgebra::Point2<f64>]| crate::detect::TagCorners { id, hamming: 0, decision_margin: f32::INFINITY, corners: [c[0], c[1], c[2], c[3]], refined: false };
-            let (record, command) = match (ideal, self.runner.plan.board.clone()) {
-                (Some(c), Some(board)) => {
-                    let tags: Vec<crate::detect::TagCorners> = board.tags.iter().zip(c.chunks(4)).map(|(t, q)| tag(t.id, q)).collect();
-                    self.runner.step_tags(fr.index, fr.time_secs, &tags)
-                }
-                (Some(c), None) if c.len() >= 4 => self.runner.step(fr.index, fr.time_secs, &Detection::Found(tag(self.runner.plan.tag.id, c))),
-                _ => self.runner.step(fr.index, fr.time_secs, &Detection::NotFound { others: 0 }),
-            };
+            let (record, command) = self.runner.step_exact(fr.index, fr.time_secs, ideal.as_deref());
             sum.profile.control.add(t2.elapsed());
             return Ok((record, command));
         }
@@ -682,16 +674,16 @@ impl Pipeline {
             return Err(FrameSizeMismatch { frame: fr.index, size: (fr.image.width, fr.image.height), camera: (cam.width_px, cam.height_px) }.into());
         }
         let t1 = Instant::now();
+        let (img, shift) = match &fr.sensor {
+            // Detected on the larger rendering: corners back into the camera's pixels.
+            Some((big, m)) => (big, *m as f64),
+            None => (&fr.image, 0.0),
+        };
         if self.runner.plan.board.is_some() {
             // A board: every tag of the frame, searched in full.
-            let img = fr.sensor.as_ref().map(|(big, _)| big).unwrap_or(&fr.image);
-            let shift = fr.sensor.as_ref().map_or(0.0, |(_, m)| *m as f64);
             let (mut tags, _) = self.tracker.detector.detect_all(img)?;
             for t in &mut tags {
-                for p in &mut t.corners {
-                    p.x -= shift;
-                    p.y -= shift;
-                }
+                t.shift_back(shift, shift);
             }
             sum.profile.detect_full.add(t1.elapsed());
             let t2 = Instant::now();
@@ -700,11 +692,6 @@ impl Pipeline {
             sum.profile.control.add(t2.elapsed());
             return Ok((record, command));
         }
-        let (img, shift) = match &fr.sensor {
-            // Detected on the larger rendering: corners back into the camera's pixels.
-            Some((big, m)) => (big, *m as f64),
-            None => (&fr.image, 0.0),
-        };
         let tracked = self.tracker.detect(img, fr.time_secs)?;
         let detect_time = t1.elapsed();
         match tracked.found_by {

@@ -259,6 +259,24 @@ impl Runner {
         self.step_points(rec, corners)
     }
 
+    /// Ideal features: every target point's exact pixel, in the plan's order (None: a point
+    /// is behind the camera).
+    pub fn step_exact(&mut self, frame: u64, t: f64, points: Option<&[Point2<f64>]>) -> (FrameRecord, Command) {
+        let mut rec = self.begin(frame, t);
+        match points {
+            Some(p) if p.len() == self.plan.reference.corners.len() => {
+                rec.tags_used = self.plan.board.as_ref().map(|b| {
+                    let mut ids: Vec<u32> = b.tags.iter().map(|t| t.id).collect();
+                    ids.sort_unstable();
+                    ids
+                });
+                self.step_points(rec, p.iter().copied().enumerate().collect())
+            }
+            Some(p) => self.without_measurement(rec, format!("{} exact points for the plan's {}", p.len(), self.plan.reference.corners.len())),
+            None => self.without_measurement(rec, "a target point is behind the camera".into()),
+        }
+    }
+
     /// A board plan's frame: every detected tag of the board (others are ignored; a tag seen
     /// twice makes the frame ambiguous). At least one tag must be seen.
     pub fn step_tags(&mut self, frame: u64, t: f64, tags: &[crate::detect::TagCorners]) -> (FrameRecord, Command) {
@@ -308,9 +326,8 @@ impl Runner {
         }
         // The paper's p_i are ideal pinhole pixels (14): the lens's distortion removed.
         let lens = !self.plan.camera.distortion.is_none();
-        let measured = seen.clone();
         let ideal_seen: Vec<(usize, Point2<f64>)> = if !lens {
-            seen
+            seen.clone()
         } else {
             match seen.iter().map(|(i, p)| self.plan.camera.ideal_from_seen(p).map(|q| (*i, q))).collect::<Option<Vec<_>>>() {
                 Some(ideal) => ideal,
@@ -328,11 +345,13 @@ impl Runner {
                 None => return self.without_measurement(rec, "the seen corners do not determine the board's homography".into()),
             }
         };
-        // As the lens images them: the measured ones as they were, the completed ones through the lens.
-        let mut seen: Vec<Point2<f64>> = if lens { pts.iter().map(|p| self.plan.camera.seen_from_ideal(p)).collect() } else { pts.clone() };
-        for (i, p) in measured {
-            seen[i] = p;
+        // As the lens images them: the measured ones as they were, the completed ones through
+        // the lens.
+        let mut measured: Vec<Option<Point2<f64>>> = vec![None; n];
+        for (i, p) in seen {
+            measured[i] = Some(p);
         }
+        let mut seen: Vec<Point2<f64>> = measured.iter().zip(&pts).map(|(m, p)| m.unwrap_or_else(|| if lens { self.plan.camera.seen_from_ideal(p) } else { *p })).collect();
         // The Butterworth filter on the image data (ideal pixels): on the residual against the
         // plan's desired corners, or on the corners themselves.
         if let Some(fc) = self.settings.filter_cutoff_rad_s {
