@@ -51,13 +51,60 @@ fn compact(bp: Blueprint) -> Blueprint {
         .with_time_panel(TimePanel::new().with_state(PanelState::Collapsed).with_timeline("time").with_play_state(PlayState::Following))
 }
 
-/// The camera image above the 3D scene (camera frame = world).
-fn camera_views(image_title: &str, scene_title: &str) -> rerun::blueprint::ContainerLike {
-    Vertical::new([
-        Spatial2DView::new(image_title).with_origin("world/camera/image").into(),
-        Spatial3DView::new(scene_title).with_origin("world").into(),
-    ])
-    .into()
+/// A blueprint and, when it has a 3D scene, where that view's blueprint lives (its
+/// properties, such as the eye, are logged below that path).
+struct Layout {
+    blueprint: Blueprint,
+    scene: Option<rerun::EntityPath>,
+}
+
+/// The camera image above the 3D scene (camera frame = world), and the scene view's path.
+fn camera_views(image_title: &str, scene_title: &str) -> (rerun::blueprint::ContainerLike, rerun::EntityPath) {
+    let scene: rerun::blueprint::ContainerLike = Spatial3DView::new(scene_title).with_origin("world").into();
+    let path = match &scene {
+        rerun::blueprint::ContainerLike::View(v) => v.blueprint_path(),
+        _ => unreachable!("a Spatial3DView converts to ContainerLike::View"),
+    };
+    (Vertical::new([Spatial2DView::new(image_title).with_origin("world/camera/image").into(), scene]).into(), path)
+}
+
+/// Where the 3D view's eye opens: the camera at the origin (RDF: up is −y) and the
+/// target at `target` both in view. The eye orbits the middle of the camera–target
+/// segment from behind, above and to the side of the camera, at about 1.3× the
+/// segment's length (the viewer's default eye frames the scene's bounding box, whose
+/// frustum line makes the target tiny).
+pub fn scene_eye(target: &Vector3<f64>) -> Option<(Vector3<f64>, Vector3<f64>, Vector3<f64>)> {
+    let d = target.norm();
+    if !(d.is_finite() && d > 1e-6) {
+        return None;
+    }
+    let forward = target / d;
+    let up0 = Vector3::new(0.0, -1.0, 0.0);
+    // Up orthogonal to the line of sight; if the target lies straight up or down, any side.
+    let up = {
+        let u = up0 - forward * forward.dot(&up0);
+        if u.norm() > 1e-3 { u.normalize() } else { forward.cross(&Vector3::x()).normalize() }
+    };
+    let side = forward.cross(&up).normalize();
+    let look = target / 2.0;
+    let eye = look + (forward * -0.3 + up * 0.6 + side * 0.8) * d;
+    Some((eye, look, up0))
+}
+
+/// Where the target is, in the camera frame, for framing the 3D view: the plan's x_f*
+/// when known, else the reference corners' centre at the depth their size implies.
+fn scene_target(plan: &Plan) -> Vector3<f64> {
+    if let Some(x) = plan.reference.x_f_star {
+        return x;
+    }
+    let c = &plan.camera;
+    let p = &plan.reference.corners;
+    let n = p.len().max(1) as f64;
+    let (su, sv) = p.iter().fold((0.0, 0.0), |(a, b), q| (a + q.x, b + q.y));
+    let (mu, mv) = (su / n, sv / n);
+    let side = if p.len() >= 2 { (0..p.len()).map(|i| (p[(i + 1) % p.len()] - p[i]).norm()).sum::<f64>() / n } else { 0.0 };
+    let z = if side > 1e-6 { c.fu_px * plan.tag.size_m / side } else { 1.0 };
+    Vector3::new((mu - c.u0_px) / c.fu_px * z, (mv - c.v0_px) / c.fv_px * z, z)
 }
 
 /// Which of the paper's figures a run reproduces: its plots carry their numbers.
@@ -82,14 +129,15 @@ impl Figures {
     }
 }
 
-fn blueprint_run(figures: Option<Figures>) -> Blueprint {
+fn blueprint_run(figures: Option<Figures>) -> Layout {
     let n = figures.map(|f| f.numbers()).unwrap_or([None; 6]);
     let t = |k: usize, title: &str| match n[k] {
         Some(f) => format!("Fig. {f} {title}"),
         None => title.to_string(),
     };
-    compact(Blueprint::new(Horizontal::new([
-        camera_views("camera: current (green), desired (orange), reference (blue), true (gray) corners", "3D: camera frustum, target estimate (green), truth (gray), reference (blue)"),
+    let (views, scene) = camera_views("camera: current (green), desired (orange), reference (blue), true (gray) corners", "3D: camera frustum, target estimate (green), truth (gray), reference (blue)");
+    let blueprint = compact(Blueprint::new(Horizontal::new([
+        views,
         Vertical::new([
             series(&t(0, "translation error e_v u, v (px) — measured; true lighter"), &["/signals/e_v/u", "/signals/e_v/v", "/truth/e_v/u", "/truth/e_v/v"]),
             series(&t(0, "translation error e_v3 = −ln α_1 — measured; true lighter"), &["/signals/e_v/log_alpha", "/truth/e_v/log_alpha"]),
@@ -103,18 +151,21 @@ fn blueprint_run(figures: Option<Figures>) -> Blueprint {
             series(&t(3, "estimates ŝ_1 (m)"), &["/estimate/s1/**"]),
         ])
         .into(),
-    ])))
+    ])));
+    Layout { blueprint, scene: Some(scene) }
 }
 
-fn blueprint_plan() -> Blueprint {
-    compact(Blueprint::new(Horizontal::new([
-        camera_views("desired image: corners (orange), reference (blue)", "3D: camera, desired pose (orange), reference pose (blue)"),
+fn blueprint_plan() -> Layout {
+    let (views, scene) = camera_views("desired image: corners (orange), reference (blue)", "3D: camera, desired pose (orange), reference pose (blue)");
+    let blueprint = compact(Blueprint::new(Horizontal::new([
+        views,
         Vertical::new([
             TimeSeriesView::new("p_ed (Fig. 3)").with_origin("plan/p_ed").into(),
             TimeSeriesView::new("Θ_d (Fig. 4)").with_origin("plan/theta_d").into(),
         ])
         .into(),
-    ])))
+    ])));
+    Layout { blueprint, scene: Some(scene) }
 }
 
 fn blueprint_record() -> Blueprint {
@@ -215,23 +266,70 @@ pub fn check_viewer(url: &str, timeout: std::time::Duration) -> Result<(), Strin
     Err(last)
 }
 
-/// Opens a recording with the run blueprint (or the plan blueprint).
-pub fn open(sink: &Sink, for_plan: bool) -> anyhow::Result<RecordingStream> {
-    open_with(sink, if for_plan { blueprint_plan() } else { blueprint_run(None) })
+/// Opens a plan's recording, its 3D view framed on the camera and the plan's target.
+pub fn open_plan(sink: &Sink, plan: &Plan) -> anyhow::Result<RecordingStream> {
+    open_with(sink, blueprint_plan(), Some(scene_target(plan)))
 }
 
-/// A run's recording whose plots carry the numbers of the paper's `figures`.
-pub fn open_run(sink: &Sink, figures: Option<Figures>) -> anyhow::Result<RecordingStream> {
-    open_with(sink, blueprint_run(figures))
+/// A run's recording whose plots carry the numbers of the paper's `figures`, its 3D view
+/// framed on the camera and the plan's target.
+pub fn open_run(sink: &Sink, figures: Option<Figures>, plan: &Plan) -> anyhow::Result<RecordingStream> {
+    open_with(sink, blueprint_run(figures), Some(scene_target(plan)))
 }
 
-fn open_with(sink: &Sink, bp: Blueprint) -> anyhow::Result<RecordingStream> {
-    let b = rerun::RecordingStreamBuilder::new("vservo").with_blueprint(bp);
-    Ok(match sink {
+const APP: &str = "vservo";
+
+fn open_with(sink: &Sink, layout: Layout, target: Option<Vector3<f64>>) -> anyhow::Result<RecordingStream> {
+    let b = rerun::RecordingStreamBuilder::new(APP);
+    let rec = match sink {
         Sink::Save(p) => b.save(p)?,
         Sink::Connect(url) => b.connect_grpc_opts(url.clone())?,
         Sink::Spawn => b.spawn()?,
-    })
+    };
+    let eye = match (&layout.scene, target.as_ref().and_then(scene_eye)) {
+        (Some(view), Some(e)) => Some((view.clone(), e)),
+        _ => None,
+    };
+    send_blueprint(&rec, &layout.blueprint, eye)?;
+    Ok(rec)
+}
+
+/// Sends `bp` (active and default) with, when given, the opening eye of its 3D view.
+///
+/// Rerun 0.36's Rust blueprint builder cannot set a 3D view's eye, so the blueprint's
+/// messages are made on a scratch stream, the `EyeControls3D` property is logged on a
+/// blueprint stream of the same id below the view's path (where the viewer looks for
+/// view properties), and both go out as one blueprint before its activation.
+fn send_blueprint(rec: &RecordingStream, bp: &Blueprint, eye: Option<(rerun::EntityPath, (Vector3<f64>, Vector3<f64>, Vector3<f64>))>) -> anyhow::Result<()> {
+    use rerun::external::re_log_types::LogMsg;
+    use rerun::external::re_sdk_types::blueprint::archetypes::EyeControls3D;
+    let activation = rerun::blueprint::BlueprintActivation { make_active: true, make_default: true };
+    let (scratch, storage) = rerun::RecordingStreamBuilder::new(APP).send_properties(false).memory()?;
+    bp.send(&scratch, activation)?;
+    let mut msgs = Vec::new();
+    let mut command = None;
+    for m in storage.take() {
+        match m {
+            LogMsg::BlueprintActivationCommand(c) => command = Some(c),
+            m if m.store_id().kind() == rerun::StoreKind::Blueprint => msgs.push(m),
+            _ => {}
+        }
+    }
+    drop(scratch);
+    let command = command.ok_or_else(|| anyhow::anyhow!("the blueprint produced no activation"))?;
+    if let Some((view, (position, look, up))) = eye {
+        let f = |v: Vector3<f64>| [v.x as f32, v.y as f32, v.z as f32];
+        let (extra, storage) = rerun::RecordingStreamBuilder::new(APP).recording_id(command.blueprint_id.recording_id().clone()).blueprint().memory()?;
+        extra.set_time_sequence("blueprint", 0);
+        extra.log(
+            view.join(&rerun::EntityPath::from_single_string("EyeControls3D")),
+            &EyeControls3D::new().with_position(f(position)).with_look_target(f(look)).with_eye_up(f(up)),
+        )?;
+        msgs.extend(storage.take().into_iter().filter(|m| !matches!(m, LogMsg::SetStoreInfo(_))));
+        drop(extra);
+    }
+    rec.send_blueprint(msgs, command);
+    Ok(())
 }
 
 /// Static setup: camera pinhole and series styles.
@@ -565,7 +663,7 @@ impl crate::pipeline::FrameLogger for RunLogger {
 
 /// Records a plan: each desired image with its corners, the samples and the fitted curves.
 pub fn log_plan(plan: &Plan, dir: &Path, rrd: &Path) -> anyhow::Result<()> {
-    let rec = open(&Sink::Save(rrd.to_path_buf()), true)?;
+    let rec = open_plan(&Sink::Save(rrd.to_path_buf()), plan)?;
     log_camera(&rec, &plan.camera)?;
     for (i, n) in ["u_d1", "v_d1", "−ln α_d1"].iter().enumerate() {
         style(&rec, &format!("plan/p_ed/{}/spline", ["u", "v", "log_alpha"][i]), &format!("{n} spline"), AXES[i])?;

@@ -78,6 +78,19 @@ fn ideal_features_run_at_any_rate_without_images() {
     let logged = rows("/signals/e_v/u", "Scalars:scalars");
     assert!((195..=205).contains(&logged), "{logged} frames logged");
     assert_eq!(rows("/world/camera/image", "EncodedImage:blob"), 0);
+    // The 3D view opens on the camera (the origin) and the target (x_f*, 4 m away): both
+    // well inside the eye's field, the eye looking at the segment's middle.
+    let (eye, look, up) = common::rrd_eye(&rrd);
+    let x_star: Vec<f64> = serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(&plan).unwrap()).unwrap()["reference"]["x_f_star"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let v = |a: [f64; 3]| nalgebra::Vector3::new(a[0], a[1], a[2]);
+    let (eye, look, target) = (v(eye), v(look), v([x_star[0], x_star[1], x_star[2]]));
+    assert!((look - target / 2.0).norm() < 1e-3, "looks at {look}");
+    assert_eq!(up, [0.0, -1.0, 0.0], "RDF: up is −y");
+    for (what, p) in [("camera", nalgebra::Vector3::zeros()), ("target", target)] {
+        let angle = (p - eye).angle(&(look - eye)).to_degrees();
+        assert!(angle < 30.0, "the {what} is {angle:.1}° off the eye's axis");
+    }
+    assert!((eye - look).norm() < 1.5 * target.norm(), "the eye is {} m away", (eye - look).norm());
     // Refused where it makes no sense.
     for args in [&["--features", "ideal", "--margin", "10"][..], &["--fps", "0"][..]] {
         let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(&plan).arg("--synthetic").args(args).output().unwrap();

@@ -394,7 +394,7 @@ fn run(a: Args) -> Result<(), Failure> {
                 FiguresArg::Noise => viz::Figures::Noise,
                 FiguresArg::CoarseRStar => viz::Figures::CoarseRStar,
             });
-            let rec = viz::open_run(s, figures).map_err(runtime)?;
+            let rec = viz::open_run(s, figures, &plan).map_err(runtime)?;
             viz::setup_run(&rec, &plan).map_err(runtime)?;
             let video = input.video_asset().map(|p| p.to_path_buf());
             if let Some(p) = &video {

@@ -70,6 +70,29 @@ pub fn rrd_rows(rrd: &Path) -> impl Fn(&str, &str) -> usize {
     }
 }
 
+/// The opening eye of the recording's 3D view, as the real `rerun rrd print -vvv` shows its
+/// blueprint: (position, look target, up), after checking that the property sits below a
+/// view of class 3D.
+pub fn rrd_eye(rrd: &Path) -> ([f64; 3], [f64; 3], [f64; 3]) {
+    let p = Command::new("rerun").args(["rrd", "print", "-vvv"]).arg(rrd).output().unwrap();
+    assert!(p.status.success(), "rerun rrd print: {}", String::from_utf8_lossy(&p.stderr));
+    let text = String::from_utf8_lossy(&p.stdout).into_owned();
+    let lines: Vec<&str> = text.lines().collect();
+    let header = |suffix: &str| lines.iter().position(|l| l.starts_with("Chunk(") && l.trim_end().ends_with(&format!("{suffix} -")));
+    let eye_at = lines.iter().position(|l| l.starts_with("Chunk(") && l.contains("/EyeControls3D -")).expect("an EyeControls3D property in the blueprint");
+    let view = lines[eye_at].split(" - ").nth(1).unwrap().trim().trim_end_matches("/EyeControls3D").to_string();
+    let view_at = header(&format!(" - {view}")).unwrap_or_else(|| panic!("no blueprint for {view}"));
+    let row = |from: usize| *lines[from..].iter().find(|l| l.contains("│ │ row_")).unwrap();
+    assert!(row(view_at).contains("[3D]"), "{view} is not a 3D view: {}", row(view_at));
+    // Columns in the order printed: eye_up, look_target, position.
+    let nums: Vec<f64> = row(eye_at).split("[[").skip(1).flat_map(|c| c.split("]]").next().unwrap().split(", ").map(|x| x.trim().parse::<f64>().unwrap()).collect::<Vec<_>>()).collect();
+    assert_eq!(nums.len(), 9, "{}", row(eye_at));
+    let v = |k: usize| [nums[3 * k], nums[3 * k + 1], nums[3 * k + 2]];
+    let header_line = lines[eye_at..].iter().find(|l| l.contains("EyeControls3D:eye_up") && l.contains("RowId")).unwrap();
+    let order: Vec<usize> = ["EyeControls3D:eye_up", "EyeControls3D:look_target", "EyeControls3D:position"].iter().map(|c| header_line.find(c).unwrap()).collect();
+    assert!(order[0] < order[1] && order[1] < order[2], "columns not in the expected order: {header_line}");
+    (v(2), v(1), v(0))
+}
 
 /// A short desired sequence: the first `n` bundled desired images in `dir/desired`, the
 /// reference image beside it (and `camera.json` too when `with_camera`). Returns the
