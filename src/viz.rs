@@ -87,7 +87,7 @@ pub fn scene_eye(target: &Vector3<f64>) -> Option<(Vector3<f64>, Vector3<f64>, V
     };
     let side = forward.cross(&up).normalize();
     let look = target / 2.0;
-    let eye = look + (forward * -0.3 + up * 0.6 + side * 0.8) * d;
+    let eye = look + (forward * -0.1 + up * 0.5 + side * 0.85) * d;
     Some((eye, look, up0))
 }
 
