@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use crate::camera::Intrinsics;
 use crate::desired::{DesiredSample, DesiredTrajectory, Smoothing};
 use crate::detect::TagFamily;
-use crate::geometry::homography::{Candidate, Choice, Prior};
+use crate::geometry::homography::{Candidate, Choice, NormalFit, Prior};
 use crate::measure::measure;
 use crate::signals;
 use crate::spline::{CubicSpline, SmoothingReport};
@@ -164,7 +164,7 @@ pub fn fit(camera: Intrinsics, tag: TagSpec, reference: Reference, inputs: Vec<D
                 continue;
             }
         };
-        let prior = Prior { normal: Some(reference.n_star), previous: prev.as_ref().map(|p| p.1.clone()), refine_with_normal: true };
+        let prior = Prior { normal: Some(reference.n_star), previous: prev.as_ref().map(|p| p.1.clone()), normal_fit: NormalFit::Pixels };
         match measure(&camera, &reference.corners, &corners, &prior, prev.as_ref().map(|p| &p.0)) {
             Ok((m, rec)) => {
                 prev = Some((m.theta, rec.best().clone()));

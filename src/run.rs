@@ -8,7 +8,7 @@ use serde::Serialize;
 use crate::control::{CameraInHand, Command, Estimates, FixedCamera, Gains};
 use crate::detect::Detection;
 use crate::filter::Butterworth3;
-use crate::geometry::homography::{Candidate, Prior};
+use crate::geometry::homography::{Candidate, NormalFit, Prior};
 use crate::measure::measure;
 use crate::plan::Plan;
 use crate::rng::Rng;
@@ -139,6 +139,8 @@ pub struct Runner {
     fixed: FixedCamera,
     in_hand: CameraInHand,
     prior_normal: nalgebra::Unit<Vector3<f64>>,
+    /// Pixels for the plan's n*; Frobenius for a normal from a coarse R* override.
+    normal_fit: NormalFit,
     prev_theta: Option<Vector3<f64>>,
     prev_cand: Option<Candidate>,
     filter: Option<Butterworth3>,
@@ -163,9 +165,13 @@ impl Runner {
         let r_star = settings.r_star_override.unwrap_or(plan.reference.r_star);
         let x = plan.reference.x_f_star.unwrap_or(Vector3::new(0.0, 0.0, 1.0));
         let prior_normal = if settings.r_star_override.is_some() { normal_from_r_star(&r_star, &x) } else { plan.reference.n_star };
+        // A normal from an override is a guess (the paper's coarse R* is 10° off n*): a fit
+        // in pixels would force the corners onto the wrong plane (9.9° RMS rotation error
+        // in the coarse-R* noise case, 3.6° with the Frobenius fit).
+        let normal_fit = if settings.r_star_override.is_some() { NormalFit::Frobenius } else { NormalFit::Pixels };
         let fixed = FixedCamera { camera: plan.camera, gains: settings.gains, r_star };
         let in_hand = CameraInHand { camera: plan.camera, gains: settings.gains };
-        Self { estimates: settings.initial_estimates, rng: Rng::new(settings.seed), fixed, in_hand, prior_normal, prev_theta: None, prev_cand: None, filter: None, last_time: None, steps: std::collections::VecDeque::with_capacity(STEPS_KEPT + 1), last_command: None, lost_streak: 0, last_r: r_star, plan, settings }
+        Self { estimates: settings.initial_estimates, rng: Rng::new(settings.seed), fixed, in_hand, prior_normal, normal_fit, prev_theta: None, prev_cand: None, filter: None, last_time: None, steps: std::collections::VecDeque::with_capacity(STEPS_KEPT + 1), last_command: None, lost_streak: 0, last_r: r_star, plan, settings }
     }
 
     /// The frame period: the median of the recent positive time steps (1/30 s before any).
@@ -372,7 +378,7 @@ impl Runner {
         if lens {
             rec.corners_ideal = Some(pts.clone());
         }
-        let prior = Prior { normal: Some(self.prior_normal), previous: self.prev_cand.clone(), refine_with_normal: true };
+        let prior = Prior { normal: Some(self.prior_normal), previous: self.prev_cand.clone(), normal_fit: self.normal_fit };
         let (m, recon) = match measure(&self.plan.camera, &self.plan.reference.corners, &pts, &prior, self.prev_theta.as_ref()) {
             Ok(x) => x,
             Err(e) => return self.without_measurement(rec, format!("homography: {e}")),

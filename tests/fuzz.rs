@@ -18,7 +18,7 @@ use proptest::test_runner::Config;
 use serde_json::Value;
 
 use vservo::detect::{Detection, TagCorners};
-use vservo::geometry::homography::Prior;
+use vservo::geometry::homography::{NormalFit, Prior};
 use vservo::plan::Plan;
 use vservo::run::{RunSettings, Runner};
 
@@ -269,7 +269,7 @@ proptest! {
     #[test]
     fn measure_on_arbitrary_corners_errs_or_is_finite(q in corner_set()) {
         let plan = plan();
-        let prior = Prior { normal: Some(plan.reference.n_star), previous: None, refine_with_normal: true };
+        let prior = Prior { normal: Some(plan.reference.n_star), previous: None, normal_fit: NormalFit::Pixels };
         if let Ok((m, rec)) = vservo::measure::measure(&plan.camera, &plan.reference.corners, &q, &prior, None) {
             prop_assert!(m.alpha1.is_finite() && m.alpha1 > 0.0, "α_1 = {}", m.alpha1);
             prop_assert!(m.theta.iter().all(|x| x.is_finite()) && m.p1_px.x.is_finite() && m.p1_px.y.is_finite());

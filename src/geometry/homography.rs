@@ -189,9 +189,24 @@ pub struct Prior {
     pub normal: Option<Unit<Vector3<f64>>>,
     /// The solution chosen for the previous frame of the same sequence.
     pub previous: Option<Candidate>,
-    /// With a known normal, also fit (R̄, x̄_h) with n* held fixed ([`decompose_with_normal`]);
-    /// the result is `Reconstruction::refined`.
-    pub refine_with_normal: bool,
+    /// With a known normal, also fit (R̄, x̄_h) with n* held fixed; the result is
+    /// `Reconstruction::refined`.
+    pub normal_fit: NormalFit,
+}
+
+/// How the decomposition with n* held fixed is fitted (see [`Prior::normal_fit`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum NormalFit {
+    /// No known-normal fit: the chosen candidate of the SVD decomposition.
+    #[default]
+    None,
+    /// [`decompose_with_normal`]: closest in the Frobenius norm of H. Forgiving when n* is
+    /// only roughly known (a coarse R*), since it does not force the pixels onto a wrong plane.
+    Frobenius,
+    /// [`decompose_with_normal`] then [`refine_with_normal_in_pixels`]: least squares in
+    /// pixels, the estimate for an accurately known n* (several times less tilt noise on a
+    /// small target).
+    Pixels,
 }
 
 /// The decomposition with n* known: the (R̄, x̄_h) minimizing ‖H − R̄ − x̄_h n*ᵀ‖_F.
@@ -205,6 +220,71 @@ pub fn decompose_with_normal(h: &Matrix3<f64>, normal: &Unit<Vector3<f64>>) -> C
     let r = so3::nearest_rotation(&(h * p));
     let t = (h - r.matrix()) * n;
     Candidate { rotation: r, translation_over_depth: t, normal: *normal }
+}
+
+/// The decomposition with n* known, fitted to the pixels: the (R̄, x̄_h) whose homography
+/// H = R̄ + x̄_h n*ᵀ (10) maps the reference points `reference_normalized` (m_i*, z = 1)
+/// closest, in pixels, to `current_px` (p_i = A m_i (13)). Gauss–Newton over the six
+/// parameters (a left rotation increment and x̄_h) from `start`.
+///
+/// The homography of four points has eight degrees of freedom; with n* known the model has
+/// six. [`decompose_with_normal`] removes the two extra ones in the Frobenius metric of H,
+/// where the perspective terms that carry the plane's tilt weigh little; here they are
+/// removed where the noise is, in the pixels (the least-squares estimate for Gaussian
+/// corner noise), which is what a small target's tilt needs.
+pub fn refine_with_normal_in_pixels(start: &Candidate, camera: &Intrinsics, reference_normalized: &[Vector3<f64>], current_px: &[Point2<f64>]) -> Candidate {
+    let k = camera.matrix();
+    let n = start.normal.into_inner();
+    let (mut r, mut x) = (start.rotation, start.translation_over_depth);
+    let residuals = |r: &Rotation3<f64>, x: &Vector3<f64>| -> Option<f64> {
+        let mut sum = 0.0;
+        for (m, p) in reference_normalized.iter().zip(current_px) {
+            let q = k * (r * m + x * n.dot(m));
+            if !(q.z > 0.0) {
+                return None;
+            }
+            sum += (q.x / q.z - p.x).powi(2) + (q.y / q.z - p.y).powi(2);
+        }
+        Some(sum)
+    };
+    let Some(mut cost) = residuals(&r, &x) else { return start.clone() };
+    for _ in 0..10 {
+        let mut jtj = nalgebra::Matrix6::<f64>::zeros();
+        let mut jtr = nalgebra::Vector6::<f64>::zeros();
+        for (m, p) in reference_normalized.iter().zip(current_px) {
+            let q = r * m + x * n.dot(m);
+            let kq = k * q;
+            let (u, v) = (kq.x / kq.z, kq.y / kq.z);
+            // d(u, v)/dq, with the last row of A = (0, 0, 1).
+            let du = (k.row(0).transpose() - Vector3::z() * u) / kq.z;
+            let dv = (k.row(1).transpose() - Vector3::z() * v) / kq.z;
+            // dq/dδθ = −[R̄ m]× (R̄ ← exp(δθ) R̄), dq/dx̄_h = (n*ᵀ m) I.
+            let dq_dtheta = -so3::skew(&(r * m));
+            for (d, res) in [(du, u - p.x), (dv, v - p.y)] {
+                let jt = dq_dtheta.transpose() * d;
+                let jx = d * n.dot(m);
+                let j = nalgebra::Vector6::new(jt.x, jt.y, jt.z, jx.x, jx.y, jx.z);
+                jtj += j * j.transpose();
+                jtr += j * res;
+            }
+        }
+        let Some(step) = jtj.cholesky().map(|c| c.solve(&(-jtr))) else { break };
+        let r_new = so3::exp(&Vector3::new(step[0], step[1], step[2])) * r;
+        let x_new = x + Vector3::new(step[3], step[4], step[5]);
+        match residuals(&r_new, &x_new) {
+            Some(c) if c <= cost => {
+                let done = cost - c <= 1e-12 * cost.max(1e-300);
+                r = r_new;
+                x = x_new;
+                cost = c;
+                if done || step.norm() < 1e-12 {
+                    break;
+                }
+            }
+            _ => break,
+        }
+    }
+    Candidate { rotation: r, translation_over_depth: x, normal: start.normal }
 }
 
 /// Why a candidate was chosen.
@@ -265,7 +345,7 @@ pub struct Reconstruction {
     pub alphas: Vec<f64>,
     pub candidates: Vec<Candidate>,
     pub choice: Choice,
-    /// The known-normal fit, when asked for ([`Prior::refine_with_normal`]).
+    /// The known-normal fit, when asked for ([`Prior::normal_fit`]).
     pub refined: Option<Candidate>,
 }
 
@@ -293,8 +373,9 @@ pub fn reconstruct(camera: &Intrinsics, reference_px: &[Point2<f64>], current_px
     let fallback = prior.normal.or(prior.previous.as_ref().map(|c| c.normal)).unwrap_or(Vector3::z_axis());
     let candidates = decompose(&h, &refn, fallback);
     let choice = choose(&candidates, prior).ok_or(HomographyError::Degenerate)?;
-    let refined = match (prior.refine_with_normal, prior.normal) {
-        (true, Some(n)) => Some(decompose_with_normal(&h, &n)),
+    let refined = match (prior.normal_fit, prior.normal) {
+        (NormalFit::Frobenius, Some(n)) => Some(decompose_with_normal(&h, &n)),
+        (NormalFit::Pixels, Some(n)) => Some(refine_with_normal_in_pixels(&decompose_with_normal(&h, &n), camera, &refn, current_px)),
         _ => None,
     };
     Ok(Reconstruction { g, h, alphas, candidates, choice, refined })
@@ -342,6 +423,38 @@ mod tests {
         assert_relative_eq!(*c[0].rotation.matrix(), *r.matrix(), epsilon = 1e-9);
     }
 
+    /// At the paper's scale (a 63 px tag, 4 m away) the tilt is what noise spoils: fitted
+    /// in pixels, the known-normal decomposition's rotation error is several times smaller
+    /// than fitted in the Frobenius norm of H, and both are exact without noise.
+    #[test]
+    fn known_normal_fit_in_pixels_beats_the_frobenius_fit_under_noise() {
+        let sc = crate::sim::Scenario::paper();
+        let reference_px = sc.project(&sc.reference).unwrap();
+        let refn: Vec<Vector3<f64>> = reference_px.iter().map(|p| sc.camera.ray_from_pixel(p)).collect();
+        let normal = crate::sim::scenario::normal_from_r_star(&sc.r_star(), &sc.reference.translation.vector);
+        let pose = sc.desired_pose(12.0);
+        let truth = pose.rotation.to_rotation_matrix() * sc.reference.rotation.to_rotation_matrix().inverse();
+        let px = sc.project(&pose).unwrap();
+        let fit = |p: &[Point2<f64>]| {
+            let h = euclidean(&estimate(&reference_px, p).unwrap(), &sc.camera, &refn).unwrap();
+            let f = decompose_with_normal(&h, &normal);
+            let q = refine_with_normal_in_pixels(&f, &sc.camera, &refn, p);
+            (so3::angle_between(&f.rotation, &truth), so3::angle_between(&q.rotation, &truth))
+        };
+        let (f0, q0) = fit(&px);
+        assert!(f0 < 1e-8 && q0 < 1e-8, "{f0} {q0}");
+        let mut rng = crate::rng::Rng::new(3);
+        let (mut f2, mut q2) = (0.0, 0.0);
+        for _ in 0..2000 {
+            let noisy: Vec<Point2<f64>> = px.iter().map(|p| Point2::new(p.x + 0.04 * rng.normal(), p.y + 0.04 * rng.normal())).collect();
+            let (f, q) = fit(&noisy);
+            f2 += f * f;
+            q2 += q * q;
+        }
+        let (f, q) = ((f2 / 2000.0).sqrt().to_degrees(), (q2 / 2000.0).sqrt().to_degrees());
+        assert!(q < f / 2.5, "pixels {q:.3}°, Frobenius {f:.3}°");
+    }
+
     #[test]
     fn known_normal_fit_is_exact_on_exact_h() {
         let r = so3::exp(&Vector3::new(0.4, -0.9, 1.3));
@@ -383,3 +496,4 @@ mod pose_tests {
         assert!(est.rotation.angle_to(&pose.rotation) < 1e-9);
     }
 }
+

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use super::{Configuration, Plant, Scenario};
 use crate::control::{self, CameraInHand, Command, Estimates, FixedCamera, Gains};
 use crate::desired::{DesiredSample, DesiredTrajectory};
-use crate::geometry::homography::{HomographyError, Prior};
+use crate::geometry::homography::{HomographyError, NormalFit, Prior};
 use crate::measure::measure;
 use crate::signals;
 
@@ -92,7 +92,7 @@ pub fn desired_from_scenario(scenario: &Scenario, rate_hz: f64, duration_secs: f
 /// Runs the ideal-feature closed loop; one sample per control step.
 pub fn run(cfg: &IdealLoopConfig) -> Result<Vec<LoopSample>, LoopError> {
     let sc = &cfg.scenario;
-    let prior = Prior { normal: Some(super::scenario::normal_from_r_star(&cfg.r_star_used, &sc.reference.translation.vector)), previous: None, refine_with_normal: false };
+    let prior = Prior { normal: Some(super::scenario::normal_from_r_star(&cfg.r_star_used, &sc.reference.translation.vector)), previous: None, normal_fit: NormalFit::None };
     let desired = desired_from_scenario(sc, cfg.desired_rate_hz, cfg.duration_secs, &prior)?;
     let reference_px = sc.project(&sc.reference).ok_or(LoopError::NotVisible(0.0))?;
     let mut plant = Plant::new(sc.initial, cfg.configuration);
