@@ -5,8 +5,11 @@
 # images (and a 2×2 board's from its rendered images); truth is against the plan's desired poses. Prints one table: truth and measured
 # RMS of ‖e_v(u,v)‖ and ‖e_ω‖ over 10–20 s and the frames lost. Results in
 # out/experiments/*.jsonl; --save also writes a recording per experiment (.rrd), whose plots
-# carry the paper's figure numbers. About 3 minutes on 2 cores.
-# Usage: bash scripts/experiments.sh [--save]
+# carry the paper's figure numbers. With --seeds N every noisy experiment runs with noise
+# seeds 1..N and its cells give the median over seeds and, in brackets, the worst (a one-tag
+# rotation error at K_ω = 0.4 s⁻¹ is dominated by the slowest part of the noise, so one seed
+# says little). About 3 minutes on 2 cores per seed.
+# Usage: bash scripts/experiments.sh [--save] [--seeds N]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/setup.sh
@@ -15,7 +18,15 @@ B="$CARGO_TARGET_DIR/release"
 O=out/experiments
 mkdir -p "$O"
 SAVE=0
-[[ "${1:-}" == "--save" ]] && SAVE=1
+SEEDS=1
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --save) SAVE=1 ;;
+    --seeds) SEEDS="$2"; shift ;;
+    *) echo "usage: bash scripts/experiments.sh [--save] [--seeds N]" >&2; exit 2 ;;
+  esac
+  shift
+done
 "$B/vsplan" fit datasets/paper/desired -o "$O/plan.json" >&2
 
 # A 2×2 board of the single tag's overall size (0.2 m), its desired images rendered along
@@ -29,32 +40,49 @@ fi
 "$B/vsplan" fit "$BOARD/ds/desired" --board "$BOARD/board.json" -o "$BOARD/plan.json" >&2
 PLAN="$O/plan.json"
 
-row() {  # name, mode, then vsrun options: one table row from the run's JSON lines
+row() {  # name, mode, then vsrun options: one table row from the runs' JSON lines
   local name=$1 mode=$2; shift 2
   local slug; slug="$(echo "$name-$mode" | tr ' ,()*/' '------' | tr -s '-')"
   local mode_args=(--features images --fps 30)
   [[ $mode == ideal ]] && mode_args=(--features ideal --fps 1000 --image-fps 0)
-  local extra=()
-  [[ $SAVE == 1 ]] && extra=(--save "$O/$slug.rrd")
-  "$B/vsrun" --plan "$PLAN" --synthetic "${mode_args[@]}" "$@" --jsonl "$O/$slug.jsonl" "${extra[@]}" 2>"$O/$slug.log" || true
-  python3 - "$O/$slug.jsonl" "$name" "$mode" "$*" <<'PY'
-import json, math, sys
-path, name, mode, args = sys.argv[1:5]
-try:
-    rs = [json.loads(l) for l in open(path)]
-except FileNotFoundError:
-    rs = []
-w = [r for r in rs if r["time_secs"] >= 10 and r["status"] == "tracking"]
-lost = sum(r["status"] != "tracking" for r in rs)
+  local n=1 files=()
+  [[ " $* " == *" --noise "* ]] && n=$SEEDS
+  for seed in $(seq 1 "$n"); do
+    local f="$O/$slug-seed$seed"
+    local extra=()
+    [[ $SAVE == 1 && $seed == 1 ]] && extra=(--save "$O/$slug.rrd")
+    "$B/vsrun" --plan "$PLAN" --synthetic "${mode_args[@]}" "$@" --seed "$seed" --jsonl "$f.jsonl" "${extra[@]}" 2>"$f.log" || true
+    files+=("$f.jsonl")
+  done
+  python3 - "$name" "$mode" "$*" "${files[@]}" <<'PY'
+import json, math, statistics, sys
+name, mode, args = sys.argv[1:4]
 rms = lambda xs: math.sqrt(sum(x * x for x in xs) / len(xs))
-if w:
-    tv = rms([math.hypot(*r["truth"]["e_v"][:2]) for r in w]); tw = math.degrees(rms([math.sqrt(sum(x * x for x in r["truth"]["e_omega"])) for r in w]))
-    ev = rms([math.hypot(*r["e_v"][:2]) for r in w]); ew = math.degrees(rms([math.sqrt(sum(x * x for x in r["e_omega"])) for r in w]))
-    cells = f"{tv:.3f} px | {tw:.3f}° | {ev:.3f} px | {ew:.3f}°"
-else:
-    cells = "– | – | – | –"
+runs, lost, frames = [], 0, 0
+for path in sys.argv[4:]:
+    try:
+        rs = [json.loads(l) for l in open(path)]
+    except FileNotFoundError:
+        rs = []
+    w = [r for r in rs if r["time_secs"] >= 10 and r["status"] == "tracking"]
+    lost += sum(r["status"] != "tracking" for r in rs)
+    frames += len(rs)
+    if w:
+        runs.append((rms([math.hypot(*r["truth"]["e_v"][:2]) for r in w]), math.degrees(rms([math.sqrt(sum(x * x for x in r["truth"]["e_omega"])) for r in w])),
+                     rms([math.hypot(*r["e_v"][:2]) for r in w]), math.degrees(rms([math.sqrt(sum(x * x for x in r["e_omega"])) for r in w]))))
+    else:
+        runs.append(None)
+def cell(k, unit):
+    xs = [r[k] for r in runs if r is not None]
+    if not xs:
+        return "–"
+    med = statistics.median(xs)
+    worst = "" if len(runs) == 1 else (f" ({max(xs):.3f})" if len(xs) == len(runs) else " (lost)")
+    return f"{med:.3f}{unit}{worst}"
+cells = " | ".join([cell(0, " px"), cell(1, "°"), cell(2, " px"), cell(3, "°")])
 mode = "ideal, 1 kHz" if mode == "ideal" else "images, 30 fps"
-print(f"| {name} | {mode} | {cells} | {lost} / {len(rs)} | `{args}` |", flush=True)
+seeds = f", {len(runs)} seeds" if len(runs) > 1 else ""
+print(f"| {name} | {mode}{seeds} | {cells} | {lost} / {frames} | `{args}` |", flush=True)
 PY
 }
 

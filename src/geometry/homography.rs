@@ -140,7 +140,8 @@ pub struct Candidate {
 /// (n*ᵀ m_i* > 0). Mirrors the SVD construction of Faugeras as written by Ma, Soatto,
 /// Košecká and Sastry (An Invitation to 3-D Vision, §5.3): two solutions in general, one
 /// when H is a pure rotation (then x̄_h = 0 and n* is not observable: `fallback_normal`
-/// is returned in its place).
+/// is returned in its place), and that one too when noise leaves no split with every point
+/// in front (H within noise of a rotation).
 pub fn decompose(h: &Matrix3<f64>, reference_normalized: &[Vector3<f64>], fallback_normal: Unit<Vector3<f64>>) -> Vec<Candidate> {
     let hth = h.transpose() * h;
     let eig = hth.symmetric_eigen();
@@ -178,6 +179,12 @@ pub fn decompose(h: &Matrix3<f64>, reference_normalized: &[Vector3<f64>], fallba
                 out.push(Candidate { rotation: r, translation_over_depth: t * sign, normal: Unit::new_normalize(n_s) });
             }
         }
+    }
+    if out.is_empty() {
+        // Neither split has every point in front: near the reference pose (x̄_h ≈ 0) noise
+        // turns the normal of the split at random and it can cut through the points. H is
+        // then within noise of a rotation: the same answer as the exact pure-rotation case.
+        out.push(Candidate { rotation: so3::nearest_rotation(h), translation_over_depth: Vector3::zeros(), normal: fallback_normal });
     }
     out
 }
@@ -412,6 +419,21 @@ mod tests {
         let mut nan = collinear.clone();
         nan[0].x = f64::NAN;
         assert_eq!(estimate(&nan, &collinear), Err(HomographyError::NotFinite));
+    }
+
+    /// Near the reference pose with noise, the split's normal can cut through the points
+    /// (both signs fail the in-front test): the decomposition still answers, with H's
+    /// nearest rotation, instead of leaving no candidate (a frame lost as "degenerate").
+    #[test]
+    fn no_valid_split_falls_back_to_the_nearest_rotation() {
+        let r = so3::exp(&Vector3::new(0.02, -0.01, 0.3));
+        // A tiny translation along a normal at right angles to the points' mean ray.
+        let h = r.matrix() + Vector3::new(1e-4, 0.0, 0.0) * Vector3::new(1.0, 0.0, 0.0).transpose();
+        let refn = vec![Vector3::new(-0.1, 0.0, 1.0), Vector3::new(0.1, 0.0, 1.0), Vector3::new(0.1, 0.1, 1.0), Vector3::new(-0.1, 0.1, 1.0)];
+        let h = h / h.svd(false, false).singular_values[1];
+        let c = decompose(&h, &refn, Vector3::z_axis());
+        assert!(!c.is_empty());
+        assert!(so3::angle_between(&c[0].rotation, &r) < 1e-3, "{}", so3::angle_between(&c[0].rotation, &r));
     }
 
     #[test]
