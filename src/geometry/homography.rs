@@ -294,6 +294,16 @@ pub fn refine_with_normal_in_pixels(start: &Candidate, camera: &Intrinsics, refe
     Candidate { rotation: r, translation_over_depth: x, normal: start.normal }
 }
 
+/// Σ‖p_i − A (R̄ + x̄_h n*ᵀ) m_i*‖² in pixels (infinite when a point falls behind).
+fn pixel_cost(c: &Candidate, camera: &Intrinsics, reference_normalized: &[Vector3<f64>], current_px: &[Point2<f64>]) -> f64 {
+    let k = camera.matrix();
+    let n = c.normal.into_inner();
+    reference_normalized.iter().zip(current_px).map(|(m, p)| {
+        let q = k * (c.rotation * m + c.translation_over_depth * n.dot(m));
+        if q.z > 0.0 { (q.x / q.z - p.x).powi(2) + (q.y / q.z - p.y).powi(2) } else { f64::INFINITY }
+    }).sum()
+}
+
 /// Why a candidate was chosen.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "rule", rename_all = "snake_case")]
@@ -382,7 +392,18 @@ pub fn reconstruct(camera: &Intrinsics, reference_px: &[Point2<f64>], current_px
     let choice = choose(&candidates, prior).ok_or(HomographyError::Degenerate)?;
     let refined = match (prior.normal_fit, prior.normal) {
         (NormalFit::Frobenius, Some(n)) => Some(decompose_with_normal(&h, &n)),
-        (NormalFit::Pixels, Some(n)) => Some(refine_with_normal_in_pixels(&decompose_with_normal(&h, &n), camera, &refn, current_px)),
+        (NormalFit::Pixels, Some(n)) => {
+            // Small targets have two nearby minima in pixels (the tilt's sign): start from the
+            // Frobenius fit and from the previous frame's answer, keep the better fit.
+            let mut best = refine_with_normal_in_pixels(&decompose_with_normal(&h, &n), camera, &refn, current_px);
+            if let Some(p) = prior.previous.as_ref().filter(|p| p.normal == n) {
+                let other = refine_with_normal_in_pixels(p, camera, &refn, current_px);
+                if pixel_cost(&other, camera, &refn, current_px) < pixel_cost(&best, camera, &refn, current_px) {
+                    best = other;
+                }
+            }
+            Some(best)
+        }
         _ => None,
     };
     Ok(Reconstruction { g, h, alphas, candidates, choice, refined })
