@@ -58,7 +58,10 @@ fn vsplan_fit_makes_a_plan_whose_splines_follow_the_samples_and_the_truth() {
     }
     let (e_sample, e_spline, e_rate) = ((e_sample / n).sqrt(), (e_spline / n).sqrt(), (e_rate / n).sqrt());
     println!("plan vs truth: Θ_d samples {:.3}° RMS, spline {:.3}° RMS; Θ̇_d {:.4} rad/s RMS", e_sample.to_degrees(), e_spline.to_degrees(), e_rate);
-    assert!(e_spline < 0.6 * e_sample, "smoothing does not approach the truth: spline {e_spline} vs samples {e_sample}");
+    // The samples' noise is small since the known-normal fit is made in pixels (0.086° RMS
+    // against the truth, most of it the plan's R* — a bias no smoothing removes): the spline
+    // must not be worse than the samples, and close to the truth.
+    assert!(e_spline <= e_sample && e_spline < 0.15f64.to_radians(), "smoothing does not approach the truth: spline {e_spline} vs samples {e_sample}");
     assert!(e_rate < 0.1, "Θ̇_d error {e_rate} rad/s against a 0.52 rad/s signal");
     // Θ_d is continuous: no axis flips between neighbours.
     for w in plan.samples.windows(2) {
@@ -82,6 +85,7 @@ fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
     let lines: Vec<&str> = text.lines().collect();
     assert_eq!(lines.len(), 601, "one JSON line per frame");
     let mut tracking = 0;
+    let mut apart = Vec::new();
     for l in &lines {
         assert!(!l.contains("NaN") && !l.contains("null,\"e_omega\":null") || l.contains("\"lost\""), "{l}");
         let v: serde_json::Value = serde_json::from_str(l).expect("valid JSON");
@@ -91,18 +95,22 @@ fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
                 assert!(v[k].as_array().unwrap().iter().all(|x| x.as_f64().map(f64::is_finite).unwrap_or(false)), "{k} in {l}");
             }
             // What the controller used: Θ is the rotation vector of the R̄ recorded beside
-            // it, and that R̄ is within a few degrees of the chosen decomposition candidate.
+            // it, and that R̄ (the known-normal fit in pixels) is near the chosen candidate of
+            // the SVD decomposition (the noisier one: 1.4° apart at the median, 8° at most).
             let m = &v["measurement"];
             let r_bar = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_iterator(m["rotation_bar"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap())));
             let theta = nalgebra::Vector3::from_iterator(m["theta"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()));
             assert!((r_bar.scaled_axis() - theta).norm() < 1e-9 || (r_bar.angle() - std::f64::consts::PI).abs() < 1e-3, "Θ is uθ of R̄: {l}");
             let chosen = &v["candidates"][v["choice"]["index"].as_u64().unwrap() as usize]["rotation"];
             let r_c = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_iterator(chosen.as_array().unwrap().iter().map(|x| x.as_f64().unwrap())));
-            assert!(r_bar.angle_to(&r_c).to_degrees() < 5.0, "R̄ used vs chosen candidate: {l}");
+            assert!(r_bar.angle_to(&r_c).to_degrees() < 12.0, "R̄ used vs chosen candidate: {l}");
+            apart.push(r_bar.angle_to(&r_c).to_degrees());
             assert!(m["alpha1"].as_f64().is_some_and(|a| a > 0.0) && v["dt_secs"].as_f64().is_some_and(|d| d > 0.0), "{l}");
         }
     }
     assert!(tracking >= 590, "tracked {tracking} of 601 frames");
+    apart.sort_by(f64::total_cmp);
+    assert!(apart[apart.len() / 2] < 3.0, "R̄ used vs chosen candidate: median {}°", apart[apart.len() / 2]);
     // The tag is tracked in a window after the first frame's full-frame search.
     let by_window = lines.iter().filter(|l| l.contains("\"found_by\":\"window\"")).count();
     assert!(lines[0].contains("\"found_by\":\"full\"") && by_window >= 590, "{by_window} of 601 found in the window");
