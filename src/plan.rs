@@ -164,7 +164,7 @@ pub fn fit(camera: Intrinsics, tag: TagSpec, reference: Reference, inputs: Vec<D
                 continue;
             }
         };
-        let prior = Prior { normal: Some(reference.n_star), previous: prev.as_ref().map(|p| p.1.clone()), normal_fit: NormalFit::Pixels };
+        let prior = Prior { normal: Some(reference.n_star), previous: prev.as_ref().map(|p| p.1.clone()), normal_fit: NormalFit::Pixels, starts: vec![] };
         match measure(&camera, &reference.corners, &corners, &prior, prev.as_ref().map(|p| &p.0)) {
             Ok((m, rec)) => {
                 prev = Some((m.theta, rec.best().clone()));

@@ -378,7 +378,11 @@ impl Runner {
         if lens {
             rec.corners_ideal = Some(pts.clone());
         }
-        let prior = Prior { normal: Some(self.prior_normal), previous: self.prev_cand.clone(), normal_fit: self.normal_fit };
+        // The pixel fit also starts from the plan's R̄_d(t) = exp(Θ_d(t)) (19): near it when
+        // tracking works, so the right one of a small target's two tilt minima is found
+        // (images at 30 fps, 1 px noise, seeds 1–3: 1.6–2.4° true RMS instead of 3.0–5.4°).
+        let starts = vec![crate::geometry::so3::exp(&desired.theta_d)];
+        let prior = Prior { normal: Some(self.prior_normal), previous: self.prev_cand.clone(), normal_fit: self.normal_fit, starts };
         let (m, recon) = match measure(&self.plan.camera, &self.plan.reference.corners, &pts, &prior, self.prev_theta.as_ref()) {
             Ok(x) => x,
             Err(e) => return self.without_measurement(rec, format!("homography: {e}")),

@@ -66,7 +66,7 @@ fn true_solution_is_a_candidate_and_the_known_normal_picks_it() {
     let (mut done, mut worst, mut two) = (0, 0.0f64, 0);
     while done < 1000 {
         let Some(c) = random_case(&mut rng, &cam) else { continue };
-        let prior = Prior { normal: Some(nalgebra::Unit::new_normalize(c.n)), previous: None, normal_fit: homography::NormalFit::None };
+        let prior = Prior { normal: Some(nalgebra::Unit::new_normalize(c.n)), previous: None, normal_fit: homography::NormalFit::None, starts: vec![] };
         let rec = homography::reconstruct(&cam, &c.ref_px, &c.cur_px, &prior).expect("reconstructs");
         let err = |k: &homography::Candidate| {
             (k.rotation.matrix() - c.r_bar.matrix()).abs().max()
@@ -94,7 +94,7 @@ fn depth_ratios_match_truth() {
     let mut done = 0;
     while done < 200 {
         let Some(c) = random_case(&mut rng, &cam) else { continue };
-        let rec = homography::reconstruct(&cam, &c.ref_px, &c.cur_px, &Prior { normal: Some(nalgebra::Unit::new_normalize(c.n)), previous: None, normal_fit: homography::NormalFit::None }).unwrap();
+        let rec = homography::reconstruct(&cam, &c.ref_px, &c.cur_px, &Prior { normal: Some(nalgebra::Unit::new_normalize(c.n)), previous: None, normal_fit: homography::NormalFit::None, starts: vec![] }).unwrap();
         // Recompute the true depths from the plane: z* = d*/(n·m*) with d* = 1 (x̄_h is x̄_f/d*).
         for (i, p) in c.ref_px.iter().enumerate() {
             let m = cam.ray_from_pixel(p);

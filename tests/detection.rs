@@ -123,7 +123,7 @@ fn render_detect_homography_decomposition_chain() {
         for _ in 0..50 {
             let pose = random_pose(&mut rng, &sc);
             let cur = detect_one(&mut det, &r.render(&pose)).to_vec();
-            let rec = homography::reconstruct(&sc.camera, &ref_px, &cur, &Prior { normal: Some(n_star), previous: None, normal_fit: homography::NormalFit::Pixels }).unwrap();
+            let rec = homography::reconstruct(&sc.camera, &ref_px, &cur, &Prior { normal: Some(n_star), previous: None, normal_fit: homography::NormalFit::Pixels, starts: vec![] }).unwrap();
             let r_bar_true = pose.rotation.to_rotation_matrix() * sc.r_star().transpose();
             rot_err.push(so3::angle_between(&rec.chosen().rotation, &r_bar_true).to_degrees());
             refined_err.push(so3::angle_between(&rec.best().rotation, &r_bar_true).to_degrees());

@@ -269,7 +269,7 @@ proptest! {
     #[test]
     fn measure_on_arbitrary_corners_errs_or_is_finite(q in corner_set()) {
         let plan = plan();
-        let prior = Prior { normal: Some(plan.reference.n_star), previous: None, normal_fit: NormalFit::Pixels };
+        let prior = Prior { normal: Some(plan.reference.n_star), previous: None, normal_fit: NormalFit::Pixels, starts: vec![] };
         if let Ok((m, rec)) = vservo::measure::measure(&plan.camera, &plan.reference.corners, &q, &prior, None) {
             prop_assert!(m.alpha1.is_finite() && m.alpha1 > 0.0, "α_1 = {}", m.alpha1);
             prop_assert!(m.theta.iter().all(|x| x.is_finite()) && m.p1_px.x.is_finite() && m.p1_px.y.is_finite());

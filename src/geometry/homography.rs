@@ -199,6 +199,9 @@ pub struct Prior {
     /// With a known normal, also fit (R̄, x̄_h) with n* held fixed; the result is
     /// `Reconstruction::refined`.
     pub normal_fit: NormalFit,
+    /// Further rotations R̄ to start the pixel fit from (e.g. the plan's desired R̄_d(t)); the
+    /// best fit in pixels of all starts is kept.
+    pub starts: Vec<Rotation3<f64>>,
 }
 
 /// How the decomposition with n* held fixed is fitted (see [`Prior::normal_fit`]).
@@ -393,13 +396,19 @@ pub fn reconstruct(camera: &Intrinsics, reference_px: &[Point2<f64>], current_px
     let refined = match (prior.normal_fit, prior.normal) {
         (NormalFit::Frobenius, Some(n)) => Some(decompose_with_normal(&h, &n)),
         (NormalFit::Pixels, Some(n)) => {
-            // Small targets have two nearby minima in pixels (the tilt's sign): start from the
-            // Frobenius fit and from the previous frame's answer, keep the better fit.
+            // A small target has two nearby minima in pixels (the tilt's sign): start from the
+            // Frobenius fit and from each of `prior.starts`, keep the best fit. (Starting from
+            // the previous frame's answer instead locks onto a wrong minimum once noise has
+            // put it there: 14.7° against 3.2° from the desired R̄_d(t), unfiltered 1 px noise.)
             let mut best = refine_with_normal_in_pixels(&decompose_with_normal(&h, &n), camera, &refn, current_px);
-            if let Some(p) = prior.previous.as_ref().filter(|p| p.normal == n) {
-                let other = refine_with_normal_in_pixels(p, camera, &refn, current_px);
-                if pixel_cost(&other, camera, &refn, current_px) < pixel_cost(&best, camera, &refn, current_px) {
+            let mut best_cost = pixel_cost(&best, camera, &refn, current_px);
+            for r in &prior.starts {
+                let start = Candidate { rotation: *r, translation_over_depth: (h - r.matrix()) * n.into_inner(), normal: n };
+                let other = refine_with_normal_in_pixels(&start, camera, &refn, current_px);
+                let c = pixel_cost(&other, camera, &refn, current_px);
+                if c < best_cost {
                     best = other;
+                    best_cost = c;
                 }
             }
             Some(best)
@@ -496,6 +505,22 @@ mod tests {
         }
         let (f, q) = ((f2 / 2000.0).sqrt().to_degrees(), (q2 / 2000.0).sqrt().to_degrees());
         assert!(q < f / 2.5, "pixels {q:.3}°, Frobenius {f:.3}°");
+        // Extra starts (here a rotation near the truth, as the plan's R̄_d is when tracking
+        // works): the kept fit is never worse in pixels, and at more noise, where the tilt's
+        // two minima compete, it is nearer the truth.
+        let prior = |starts: Vec<Rotation3<f64>>| Prior { normal: Some(normal), previous: None, normal_fit: NormalFit::Pixels, starts };
+        let near = so3::exp(&Vector3::new(0.01, -0.01, 0.0)) * truth;
+        let (mut plain2, mut started2) = (0.0, 0.0);
+        for _ in 0..2000 {
+            let noisy: Vec<Point2<f64>> = px.iter().map(|p| Point2::new(p.x + 0.3 * rng.normal(), p.y + 0.3 * rng.normal())).collect();
+            let a = reconstruct(&sc.camera, &reference_px, &noisy, &prior(vec![])).unwrap();
+            let b = reconstruct(&sc.camera, &reference_px, &noisy, &prior(vec![near])).unwrap();
+            let (a, b) = (a.best(), b.best());
+            assert!(pixel_cost(b, &sc.camera, &refn, &noisy) <= pixel_cost(a, &sc.camera, &refn, &noisy) + 1e-9);
+            plain2 += so3::angle_between(&a.rotation, &truth).powi(2);
+            started2 += so3::angle_between(&b.rotation, &truth).powi(2);
+        }
+        assert!(started2 < 0.8 * plain2, "with a start near the truth {:.2}°, without {:.2}°", (started2 / 2000.0).sqrt().to_degrees(), (plain2 / 2000.0).sqrt().to_degrees());
     }
 
     #[test]

@@ -92,7 +92,7 @@ pub fn desired_from_scenario(scenario: &Scenario, rate_hz: f64, duration_secs: f
 /// Runs the ideal-feature closed loop; one sample per control step.
 pub fn run(cfg: &IdealLoopConfig) -> Result<Vec<LoopSample>, LoopError> {
     let sc = &cfg.scenario;
-    let prior = Prior { normal: Some(super::scenario::normal_from_r_star(&cfg.r_star_used, &sc.reference.translation.vector)), previous: None, normal_fit: NormalFit::None };
+    let prior = Prior { normal: Some(super::scenario::normal_from_r_star(&cfg.r_star_used, &sc.reference.translation.vector)), previous: None, normal_fit: NormalFit::None, starts: vec![] };
     let desired = desired_from_scenario(sc, cfg.desired_rate_hz, cfg.duration_secs, &prior)?;
     let reference_px = sc.project(&sc.reference).ok_or(LoopError::NotVisible(0.0))?;
     let mut plant = Plant::new(sc.initial, cfg.configuration);
