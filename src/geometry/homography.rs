@@ -246,18 +246,11 @@ pub fn refine_with_normal_in_pixels(start: &Candidate, camera: &Intrinsics, refe
     let k = camera.matrix();
     let n = start.normal.into_inner();
     let (mut r, mut x) = (start.rotation, start.translation_over_depth);
-    let residuals = |r: &Rotation3<f64>, x: &Vector3<f64>| -> Option<f64> {
-        let mut sum = 0.0;
-        for (m, p) in reference_normalized.iter().zip(current_px) {
-            let q = k * (r * m + x * n.dot(m));
-            if !(q.z > 0.0) {
-                return None;
-            }
-            sum += (q.x / q.z - p.x).powi(2) + (q.y / q.z - p.y).powi(2);
-        }
-        Some(sum)
-    };
-    let Some(mut cost) = residuals(&r, &x) else { return start.clone() };
+    let cost_of = |r: &Rotation3<f64>, x: &Vector3<f64>| pixel_cost(&Candidate { rotation: *r, translation_over_depth: *x, normal: start.normal }, camera, reference_normalized, current_px);
+    let mut cost = cost_of(&r, &x);
+    if !cost.is_finite() {
+        return start.clone();
+    }
     for _ in 0..10 {
         let mut jtj = nalgebra::Matrix6::<f64>::zeros();
         let mut jtr = nalgebra::Vector6::<f64>::zeros();
@@ -281,8 +274,8 @@ pub fn refine_with_normal_in_pixels(start: &Candidate, camera: &Intrinsics, refe
         let Some(step) = jtj.cholesky().map(|c| c.solve(&(-jtr))) else { break };
         let r_new = so3::exp(&Vector3::new(step[0], step[1], step[2])) * r;
         let x_new = x + Vector3::new(step[3], step[4], step[5]);
-        match residuals(&r_new, &x_new) {
-            Some(c) if c <= cost => {
+        match cost_of(&r_new, &x_new) {
+            c if c <= cost => {
                 let done = cost - c <= 1e-12 * cost.max(1e-300);
                 r = r_new;
                 x = x_new;
