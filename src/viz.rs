@@ -40,6 +40,49 @@ pub enum Sink {
     Spawn,
 }
 
+/// A `--connect` URL at which no viewer answered.
+#[derive(Clone, Debug)]
+pub struct NoViewer {
+    pub url: String,
+    pub why: String,
+}
+
+impl Sink {
+    /// The sink the command line asks for (`--save` before `--connect` before `--spawn`),
+    /// with a `--connect` URL checked first (a TCP connection within 1 s): a viewer that is
+    /// not there is an error the caller may refuse on or go on without.
+    pub fn from_args(save: Option<&Path>, connect: Option<&str>, spawn: bool) -> Result<Option<Sink>, NoViewer> {
+        Ok(match (save, connect, spawn) {
+            (Some(p), _, _) => Some(Sink::Save(p.to_path_buf())),
+            (_, Some(u), _) => {
+                check_viewer(u, std::time::Duration::from_secs(1)).map_err(|why| NoViewer { url: u.to_string(), why })?;
+                Some(Sink::Connect(u.to_string()))
+            }
+            (_, _, true) => Some(Sink::Spawn),
+            _ => None,
+        })
+    }
+
+    /// How long the final flush may wait: as long as it takes for a file, 2 s for a viewer
+    /// (one over the network may vanish, and Rerun 0.36's gRPC sink never finishes its
+    /// flush when nobody listens).
+    pub fn flush_bound(&self) -> Option<std::time::Duration> {
+        match self {
+            Sink::Save(_) => None,
+            Sink::Connect(_) | Sink::Spawn => Some(std::time::Duration::from_secs(2)),
+        }
+    }
+
+    /// What the sink is, for messages.
+    pub fn describe(&self) -> String {
+        match self {
+            Sink::Save(p) => format!("recording {}", p.display()),
+            Sink::Connect(u) => format!("the Rerun viewer at {u}"),
+            Sink::Spawn => "the spawned Rerun viewer".to_string(),
+        }
+    }
+}
+
 fn series(name: &str, contents: &[&str]) -> rerun::blueprint::ContainerLike {
     TimeSeriesView::new(name).with_origin("/").with_contents(contents.iter().map(|c| c.to_string())).into()
 }

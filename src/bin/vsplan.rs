@@ -433,23 +433,12 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
     if let Some(u) = &a.connect {
         vservo::viz::viewer_address(u).map_err(|e| bad(anyhow::anyhow!("--connect {e}")))?;
     }
-    let sink = match (&a.save, &a.connect, a.spawn) {
-        (Some(p), _, _) => Some(vservo::viz::Sink::Save(p.clone())),
-        (_, Some(u), _) => match vservo::viz::check_viewer(u, std::time::Duration::from_secs(1)) {
-            Ok(()) => Some(vservo::viz::Sink::Connect(u.clone())),
-            Err(e) => {
-                eprintln!("vsplan: warning: no Rerun viewer at {u} ({e}); recording without the live view");
-                None
-            }
-        },
-        (_, _, true) => Some(vservo::viz::Sink::Spawn),
-        _ => None,
-    };
+    let sink = vservo::viz::Sink::from_args(a.save.as_deref(), a.connect.as_deref(), a.spawn).unwrap_or_else(|e| {
+        eprintln!("vsplan: warning: no Rerun viewer at {} ({}); recording without the live view", e.url, e.why);
+        None
+    });
     let mut view = match &sink {
-        Some(s) => {
-            let within = (!matches!(s, vservo::viz::Sink::Save(_))).then(|| std::time::Duration::from_secs(2));
-            Some(vservo::viz::RecordView::open(s, a.view_fps, within).map_err(runtime)?)
-        }
+        Some(s) => Some(vservo::viz::RecordView::open(s, a.view_fps, s.flush_bound()).map_err(runtime)?),
         None => None,
     };
     let stop = vservo::stop::install().map_err(|e| runtime(anyhow::anyhow!("signal handlers: {e}")))?;

@@ -377,16 +377,14 @@ fn run(a: Args) -> Result<(), Failure> {
     if let Some(u) = &a.connect {
         viz::viewer_address(u).map_err(|e| bad(anyhow::anyhow!("--connect {e}")))?;
     }
-    let mut sink = if let Some(p) = &a.save { Some(viz::Sink::Save(p.clone())) } else if let Some(u) = &a.connect { Some(viz::Sink::Connect(u.clone())) } else if a.spawn { Some(viz::Sink::Spawn) } else { None };
-    if let Some(viz::Sink::Connect(u)) = &sink {
-        if let Err(e) = viz::check_viewer(u, std::time::Duration::from_secs(1)) {
-            if a.require_viewer {
-                return Err(runtime(anyhow::anyhow!("no Rerun viewer at {u} ({e}) and --require-viewer was given")));
-            }
-            eprintln!("vsrun: warning: no Rerun viewer at {u} ({e}); running without it");
-            sink = None;
+    let sink = match viz::Sink::from_args(a.save.as_deref(), a.connect.as_deref(), a.spawn) {
+        Ok(s) => s,
+        Err(e) if a.require_viewer => return Err(runtime(anyhow::anyhow!("no Rerun viewer at {} ({}) and --require-viewer was given", e.url, e.why))),
+        Err(e) => {
+            eprintln!("vsrun: warning: no Rerun viewer at {} ({}); running without it", e.url, e.why);
+            None
         }
-    }
+    };
     let viz = match &sink {
         Some(s) => {
             let figures = a.figures.map(|f| match f {
@@ -404,11 +402,7 @@ fn run(a: Args) -> Result<(), Failure> {
             let mut logger = viz::RunLogger::new(rec, plan.camera, video.is_some(), (2.0 * a.fps.max(1.0)).round() as usize);
             // A viewer over the network may vanish: bound the wait for its final flush
             // (the logger's own flush gives up 0.5 s before the logger is left behind).
-            let (within, what) = match s {
-                viz::Sink::Save(p) => (None, format!("recording {}", p.display())),
-                viz::Sink::Connect(u) => (Some(std::time::Duration::from_secs(2)), format!("the Rerun viewer at {u}")),
-                viz::Sink::Spawn => (Some(std::time::Duration::from_secs(2)), "the spawned Rerun viewer".to_string()),
-            };
+            let (within, what) = (s.flush_bound(), s.describe());
             if let Some(w) = within {
                 logger = logger.with_flush_timeout(w - std::time::Duration::from_millis(500));
             }
