@@ -22,6 +22,10 @@ pub fn measure(
     let rec = homography::reconstruct(camera, reference_px, current_px, prior)?;
     let chosen = rec.best();
     let theta = signals::axis_angle_continuous(&chosen.rotation, previous_theta);
-    let m = Measurement { p1_px: current_px[0], alpha1: rec.alphas[0], theta, rotation_bar: chosen.rotation };
+    // p_1: with more than four points (a board) the least-squares homography's image of
+    // p_1* (15), which all points inform, rather than O_1's own noisy corner; with four the
+    // homography is exact and the two are the same.
+    let p1_px = if current_px.len() > 4 { homography::apply(&rec.g, &reference_px[0]) } else { current_px[0] };
+    let m = Measurement { p1_px, alpha1: rec.alphas[0], theta, rotation_bar: chosen.rotation };
     Ok((m, rec))
 }

@@ -38,7 +38,8 @@ fn hartley(points: &[Point2<f64>]) -> Option<Matrix3<f64>> {
     Some(Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0))
 }
 
-fn apply(t: &Matrix3<f64>, p: &Point2<f64>) -> Point2<f64> {
+/// The point a homography maps `p` to (pixels to pixels).
+pub fn apply(t: &Matrix3<f64>, p: &Point2<f64>) -> Point2<f64> {
     let q = t * Vector3::new(p.x, p.y, 1.0);
     Point2::new(q.x / q.z, q.y / q.z)
 }
