@@ -679,16 +679,22 @@ impl Pipeline {
             Some((big, m)) => (big, *m as f64),
             None => (&fr.image, 0.0),
         };
-        if self.runner.plan.board.is_some() {
-            // A board: every tag of the frame, searched in full.
-            let (mut tags, _) = self.tracker.detector.detect_all(img)?;
-            for t in &mut tags {
+        if let Some(board) = &self.runner.plan.board {
+            // A board: its tags in a window around where they were, else the full frame.
+            let ids: Vec<u32> = board.tags.iter().map(|t| t.id).collect();
+            let mut tracked = self.tracker.detect_board(img, fr.time_secs, &ids)?;
+            for t in &mut tracked.tags {
                 t.shift_back(shift, shift);
             }
-            sum.profile.detect_full.add(t1.elapsed());
+            match tracked.found_by {
+                FoundBy::Window => sum.profile.detect_window.add(t1.elapsed()),
+                FoundBy::Full => sum.profile.detect_full.add(t1.elapsed()),
+            }
             let t2 = Instant::now();
-            let (mut record, command) = self.runner.step_tags(fr.index, fr.time_secs, &tags);
-            record.found_by = Some(FoundBy::Full);
+            let (mut record, command) = self.runner.step_tags(fr.index, fr.time_secs, &tracked.tags);
+            record.found_by = Some(tracked.found_by);
+            record.window = tracked.window.map(|r| [r.x0 as f64 - shift, r.y0 as f64 - shift, r.width as f64, r.height as f64]);
+            record.fallback = tracked.fallback;
             sum.profile.control.add(t2.elapsed());
             return Ok((record, command));
         }

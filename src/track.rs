@@ -17,6 +17,9 @@
 //! window it sees the same thresholded pixels as a full-frame search, and (undecimated)
 //! finds the same quad.
 //!
+//! A board is tracked the same way, its window around the box of its tags seen last and
+//! decimated for the smallest of them ([`Tracker::detect_board`]).
+//!
 //! [`plan_window`] is the prediction and window geometry alone (no FFI); [`Tracker`] drives
 //! the detector.
 
@@ -90,6 +93,12 @@ pub struct Seen {
 /// The window to search at time `t`, with its decimation, from the last (and the one
 /// before) detection; or why the full frame must be searched.
 pub fn plan_window(last: Option<&Seen>, before: Option<&Seen>, t: f64, width: u32, height: u32, cfg: &TrackerConfig) -> Result<(Region, f32), &'static str> {
+    plan_window_for(last, before, t, width, height, cfg, None)
+}
+
+/// [`plan_window`] for a quad that holds several tags (a board's seen tags' bounding box):
+/// the decimation is chosen for the smallest tag's side `tag_side`, not the quad's.
+pub fn plan_window_for(last: Option<&Seen>, before: Option<&Seen>, t: f64, width: u32, height: u32, cfg: &TrackerConfig, tag_side: Option<f64>) -> Result<(Region, f32), &'static str> {
     if !cfg.enabled {
         return Err("tracking off");
     }
@@ -124,7 +133,7 @@ pub fn plan_window(last: Option<&Seen>, before: Option<&Seen>, t: f64, width: u3
     let lo = lo.inf(&last.corners.iter().fold(lo, |a, p| a.inf(&p.coords)));
     let hi = hi.sup(&last.corners.iter().fold(hi, |a, p| a.sup(&p.coords)));
     let pad = (cfg.margin_fraction * side).max(cfg.min_margin_px) + cfg.motion_allowance * motion;
-    let decimation = ((side / cfg.decimated_side_px).floor() as u32).clamp(1, cfg.max_decimation.max(1));
+    let decimation = ((tag_side.unwrap_or(side) / cfg.decimated_side_px).floor() as u32).clamp(1, cfg.max_decimation.max(1));
     let align = 4.0 * decimation as f64;
     let x0 = ((lo.x - pad) / align).floor().max(0.0) * align;
     let y0 = ((lo.y - pad) / align).floor().max(0.0) * align;
@@ -150,6 +159,31 @@ pub struct Tracked {
     pub fallback: Option<&'static str>,
 }
 
+/// What the tracker found of a board in one frame: the board's tags seen (and any other
+/// accepted tag in the searched area), and where they were looked for.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackedTags {
+    pub tags: Vec<TagCorners>,
+    pub found_by: FoundBy,
+    pub window: Option<Region>,
+    pub decimation: f32,
+    pub fallback: Option<&'static str>,
+}
+
+/// The axis-aligned box of the board's seen corners, as a quad (for [`plan_window_for`]),
+/// and the smallest seen tag's longest side.
+fn board_quad(tags: &[TagCorners], ids: &[u32]) -> Option<([Point2<f64>; 4], f64)> {
+    let mine: Vec<&TagCorners> = tags.iter().filter(|t| ids.contains(&t.id)).collect();
+    if mine.is_empty() {
+        return None;
+    }
+    let pts = mine.iter().flat_map(|t| t.corners.iter());
+    let lo = pts.clone().fold(Vector2::repeat(f64::INFINITY), |a, p| a.inf(&p.coords));
+    let hi = pts.fold(Vector2::repeat(f64::NEG_INFINITY), |a, p| a.sup(&p.coords));
+    let side = mine.iter().map(|t| (0..4).map(|i| (t.corners[(i + 1) % 4] - t.corners[i]).norm()).fold(0.0, f64::max)).fold(f64::INFINITY, f64::min);
+    Some(([Point2::new(hi.x, hi.y), Point2::new(hi.x, lo.y), Point2::new(lo.x, lo.y), Point2::new(lo.x, hi.y)], side))
+}
+
 /// The tag detector with a memory of where the tag was.
 pub struct Tracker {
     pub detector: TagDetector,
@@ -158,23 +192,69 @@ pub struct Tracker {
     before: Option<Seen>,
     margin_mean: f32,
     scratch: Vec<TagCorners>,
+    /// For a board: the smallest seen tag's side (the window's decimation is chosen for it).
+    board_tag_side: Option<f64>,
 }
 
 impl Tracker {
     pub fn new(detector: TagDetector, config: TrackerConfig) -> Self {
-        Self { detector, config, last: None, before: None, margin_mean: 0.0, scratch: Vec::with_capacity(8) }
+        Self { detector, config, last: None, before: None, margin_mean: 0.0, scratch: Vec::with_capacity(8), board_tag_side: None }
     }
 
     /// Forgets the tag (the next frame is searched in full).
     pub fn reset(&mut self) {
         self.last = None;
         self.before = None;
+        self.board_tag_side = None;
     }
 
     fn remember(&mut self, t: f64, tc: &TagCorners) {
         self.before = self.last.take();
         self.last = Some(Seen { time_secs: t, corners: tc.corners });
         self.margin_mean = if self.before.is_none() { tc.decision_margin } else { 0.8 * self.margin_mean + 0.2 * tc.decision_margin };
+    }
+
+    /// A board's tags (ids `ids`) in `img` at time `t`: searched in a window around the box
+    /// of the tags seen in the last frames (predicted at constant velocity), decimated for
+    /// the smallest tag; the full frame when no tag of the board is there (or their corners
+    /// did not refine), and on the first frame, near the border, after a loss. Tags hidden
+    /// at the last detection and showing again outside the window are found by the next
+    /// full-frame search only.
+    pub fn detect_board(&mut self, img: &GrayImage, t: f64, ids: &[u32]) -> Result<TrackedTags, DetectError> {
+        let tag_side = self.board_tag_side;
+        let (window, decimation, fallback) = match plan_window_for(self.last.as_ref(), self.before.as_ref(), t, img.width, img.height, &self.config, tag_side) {
+            Ok((region, decimation)) => {
+                let mut found = Vec::new();
+                self.detector.detect_in(img, region, decimation, None, &mut found)?;
+                let must_refine = self.detector.config.subpixel_edges;
+                let mine = found.iter().filter(|t| ids.contains(&t.id));
+                let why = if mine.clone().next().is_none() {
+                    "no tag of the board in the window"
+                } else if must_refine && mine.clone().any(|t| !t.refined) {
+                    "corners did not refine in the window"
+                } else {
+                    self.remember_board(t, &found, ids);
+                    return Ok(TrackedTags { tags: found, found_by: FoundBy::Window, window: Some(region), decimation, fallback: None });
+                };
+                (Some(region), decimation, why)
+            }
+            Err(why) => (None, 1.0, why),
+        };
+        let (tags, _) = self.detector.detect_all(img)?;
+        if board_quad(&tags, ids).is_some() {
+            self.remember_board(t, &tags, ids);
+        } else {
+            self.reset();
+        }
+        Ok(TrackedTags { tags, found_by: FoundBy::Full, window, decimation, fallback: Some(fallback) })
+    }
+
+    fn remember_board(&mut self, t: f64, tags: &[TagCorners], ids: &[u32]) {
+        if let Some((quad, side)) = board_quad(tags, ids) {
+            self.before = self.last.take();
+            self.last = Some(Seen { time_secs: t, corners: quad });
+            self.board_tag_side = Some(side);
+        }
     }
 
     /// The configured tag in `img` at time `t` (seconds).
@@ -246,6 +326,26 @@ mod tests {
         assert_eq!(plan_window(None, None, 0.0, 512, 512, &cfg), Err("no previous detection"));
         let off = TrackerConfig { enabled: false, ..cfg };
         assert_eq!(plan_window(Some(&last), None, 1.03, 512, 512, &off), Err("tracking off"));
+    }
+
+    #[test]
+    fn a_board_window_holds_every_seen_tag_and_is_decimated_for_the_smallest() {
+        let tag = |id: u32, cx: f64, cy: f64, side: f64| TagCorners { id, hamming: 0, decision_margin: 50.0, corners: square(cx, cy, side), refined: true };
+        // Two 28 px tags 40 px apart, and a stranger far away.
+        let tags = [tag(0, 200.0, 200.0, 28.0), tag(1, 240.0, 200.0, 28.0), tag(9, 450.0, 450.0, 60.0)];
+        let (quad, side) = board_quad(&tags, &[0, 1]).unwrap();
+        assert_eq!(side, 28.0);
+        let lo = quad.iter().fold(Vector2::repeat(f64::INFINITY), |a, p| a.inf(&p.coords));
+        let hi = quad.iter().fold(Vector2::repeat(f64::NEG_INFINITY), |a, p| a.sup(&p.coords));
+        assert_eq!((lo.x, lo.y, hi.x, hi.y), (186.0, 186.0, 254.0, 214.0));
+        let last = Seen { time_secs: 0.0, corners: quad };
+        let cfg = TrackerConfig::default();
+        // The box's 68 px side alone would decimate by 2, where 28 px tags are 14 px: not by tags.
+        assert_eq!(plan_window(Some(&last), None, 0.03, 512, 512, &cfg).unwrap().1, 2.0);
+        let (r, d) = plan_window_for(Some(&last), None, 0.03, 512, 512, &cfg, Some(side)).unwrap();
+        assert_eq!(d, 1.0);
+        assert!(r.x0 as f64 <= 186.0 && (r.x0 + r.width) as f64 >= 254.0 && r.y0 as f64 <= 186.0 && (r.y0 + r.height) as f64 >= 214.0, "{r:?}");
+        assert!(board_quad(&tags, &[5]).is_none());
     }
 
     #[test]

@@ -73,9 +73,15 @@ fn a_board_fits_runs_and_beats_one_tag_of_its_size() {
     let syn = dir.join("synthetic.jsonl");
     let o = ok(Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(&plan).args(["--synthetic", "--duration", "6"]).arg("--jsonl").arg(&syn).output().unwrap());
     println!("{}", String::from_utf8_lossy(&o.stderr).trim());
-    let last: serde_json::Value = serde_json::from_str(std::fs::read_to_string(&syn).unwrap().lines().last().unwrap()).unwrap();
+    let recs: Vec<serde_json::Value> = std::fs::read_to_string(&syn).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let last = recs.last().unwrap();
     let ev = last["truth"]["e_v"][0].as_f64().unwrap().hypot(last["truth"]["e_v"][1].as_f64().unwrap());
     assert!(ev < 3.0 && last["status"] == "tracking", "{last}");
+    // The board is tracked in a window after the first frame's full-frame search, every
+    // tag of it in the window.
+    let windowed = recs.iter().filter(|r| r["found_by"] == "window").count();
+    assert!(recs[0]["found_by"] == "full" && windowed + 2 >= recs.len(), "{windowed} of {} frames in the window", recs.len());
+    assert!(recs.iter().filter(|r| r["found_by"] == "window").all(|r| r["tags_used"].as_array().map(|a| a.len()) == Some(4) && r["window"].is_array()));
 }
 
 #[test]
