@@ -41,6 +41,9 @@ pub struct RunSettings {
     /// transforms that takes.
     pub command_frame: CommandFrame,
     pub mounting: Mounting,
+    /// How R̄ is taken from H with n* known; `None`: in pixels for the plan's n*, in the
+    /// Frobenius norm for a normal from `r_star_override` (a guess).
+    pub normal_fit: Option<NormalFit>,
 }
 
 /// Where the Butterworth filter acts.
@@ -168,7 +171,7 @@ impl Runner {
         // A normal from an override is a guess (the paper's coarse R* is 10° off n*): a fit
         // in pixels would force the corners onto the wrong plane (9.9° RMS rotation error
         // in the coarse-R* noise case, 3.6° with the Frobenius fit).
-        let normal_fit = if settings.r_star_override.is_some() { NormalFit::Frobenius } else { NormalFit::Pixels };
+        let normal_fit = settings.normal_fit.unwrap_or(if settings.r_star_override.is_some() { NormalFit::Frobenius } else { NormalFit::Pixels });
         let fixed = FixedCamera { camera: plan.camera, gains: settings.gains, r_star };
         let in_hand = CameraInHand { camera: plan.camera, gains: settings.gains };
         Self { estimates: settings.initial_estimates, rng: Rng::new(settings.seed), fixed, in_hand, prior_normal, normal_fit, prev_theta: None, prev_cand: None, filter: None, last_time: None, steps: std::collections::VecDeque::with_capacity(STEPS_KEPT + 1), last_command: None, lost_streak: 0, last_r: r_star, plan, settings }

@@ -146,7 +146,7 @@ fn the_runner_measures_on_undistorted_corners() {
     let settings = vservo::run::RunSettings {
         configuration: vservo::sim::Configuration::FixedCamera, gains: vservo::control::Gains::paper_noise_free(),
         noise_sigma_px: 0.0, filter_cutoff_rad_s: None, filter_on: Default::default(), r_star_override: None, v_max: f64::INFINITY, omega_max: f64::INFINITY,
-        seed: 1, initial_estimates: Default::default(), feedforward_lead: 0.5, hold_frames: 0, command_frame: Default::default(), mounting: Default::default(),
+        seed: 1, initial_estimates: Default::default(), feedforward_lead: 0.5, hold_frames: 0, command_frame: Default::default(), mounting: Default::default(), normal_fit: None,
     };
     let mut pinhole = plan.clone();
     pinhole.camera.distortion = Distortion::default();

@@ -60,7 +60,7 @@ fn settings() -> RunSettings {
         feedforward_lead: 0.5,
         hold_frames: 0,
         command_frame: Default::default(),
-        mounting: Default::default(),
+        mounting: Default::default(), normal_fit: None,
     }
 }
 

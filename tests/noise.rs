@@ -42,10 +42,14 @@ fn the_noise_case_tracks_with_the_filter_on_the_residual() {
     let (rv, rw, rl) = run(&plan, &j("residual"), &ideal);
     let (iv, iw, il) = run(&plan, &j("image"), &[&ideal[..], &["--filter-on", "image"]].concat());
     let (nv, nw, _) = run(&plan, &j("none"), &ideal[..8]);
+    // R̄ fitted in H's Frobenius norm rather than in pixels: the small tag's tilt noise
+    // returns (session 5's 1.44°).
+    let (_, fw, _) = run(&plan, &j("frobenius"), &[&ideal[..], &["--normal-fit", "frobenius"]].concat());
+    assert!(rw < 0.8 && fw > 1.5 * rw, "pixels {rw}°, Frobenius {fw}°");
     println!("ideal features, 1 kHz, 1 px noise, gains (60): residual filter {rv:.3} px {rw:.3}°; image filter {iv:.3} px {iw:.3}°; no filter {nv:.3} px {nw:.3}°");
     assert_eq!((rl, il), (0, 0));
     // The independent simulation: 1.48 px / 0.78° (residual), 20.8 px (image: the lag), 9.4 px (none).
-    assert!(rv < 1.8 && rw < 2.0, "residual filter: {rv} px, {rw}°");
+    assert!(rv < 1.5 && rw < 0.8, "residual filter: {rv} px, {rw}°");
     assert!(iv > 15.0, "the image filter's lag trails the plan: {iv} px");
     // Without a filter the pixel noise reaches the decomposition whole: the rotation is
     // several times worse (and the translation worse too).

@@ -10,6 +10,7 @@ use vservo::control::{Estimates, Gains};
 use vservo::detect::{tag_bitmap, DetectorConfig, TagDetector};
 use vservo::pipeline::{percentile, Decoder, Feed, Input, JsonlSink, Outputs, Pipeline, Summary, VizSink};
 use vservo::plan::Plan;
+use vservo::geometry::homography::NormalFit;
 use vservo::run::{FilterOn, RunSettings, Runner};
 use vservo::robot::{CommandFrame, Mounting};
 use vservo::sim::render::{RenderSettings, Renderer};
@@ -95,6 +96,13 @@ struct Args {
     /// Use the coarse R* = diag{1, −1, −1} in (5) instead of the plan's.
     #[arg(long)]
     coarse_r_star: bool,
+    /// How R̄ is taken from the homography with n* known: pixels (least squares in the
+    /// corners' pixels: the estimate for an accurate n*, several times less tilt noise on a
+    /// small tag), frobenius (closest in H's Frobenius norm: forgiving of a rough n*), svd
+    /// (the chosen candidate of the SVD decomposition, n* only choosing); auto: pixels, or
+    /// frobenius with --coarse-r-star.
+    #[arg(long, value_enum, default_value = "auto")]
+    normal_fit: NormalFitArg,
     /// Limit on ‖v‖ (m/s).
     #[arg(long, default_value_t = f64::INFINITY)]
     v_max: f64,
@@ -201,6 +209,14 @@ enum FiguresArg {
     NoiseFree,
     Noise,
     CoarseRStar,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum NormalFitArg {
+    Auto,
+    Pixels,
+    Frobenius,
+    Svd,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -365,6 +381,12 @@ fn run(a: Args) -> Result<(), Failure> {
         r_star_override: a.coarse_r_star.then(|| nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, -1.0, -1.0)))),
         v_max: a.v_max, omega_max: a.omega_max, seed: a.seed, initial_estimates: Estimates { z1_star: a.z1_star0, ..Default::default() },
         feedforward_lead: a.ff_lead, hold_frames: a.hold_frames, command_frame, mounting,
+        normal_fit: match a.normal_fit {
+            NormalFitArg::Auto => None,
+            NormalFitArg::Pixels => Some(NormalFit::Pixels),
+            NormalFitArg::Frobenius => Some(NormalFit::Frobenius),
+            NormalFitArg::Svd => Some(NormalFit::None),
+        },
     };
     let jsonl = match &a.jsonl {
         Some(p) if p.as_os_str() == "-" => Some(JsonlSink::spawn(Box::new(std::io::stdout()), true)),
