@@ -93,7 +93,9 @@ for mode in ideal images; do
   row "1 px noise, Butterworth on the residual, gains (60) (Figs 11–16)" $mode --gains paper60 --noise 1 --filter 10 --figures noise
   row "the same, Butterworth on the image coordinates (the paper's literal choice)" $mode --gains paper60 --noise 1 --filter 10 --filter-on image
   row "the same, no filter" $mode --gains paper60 --noise 1
+  row "the same, observer on the command (--filter-on command)" $mode --gains paper60 --noise 1 --filter 10 --filter-on command
   row "1 px noise, coarse R* = diag{1,−1,−1}, residual filter (Figs 17–18)" $mode --gains paper60 --noise 1 --filter 10 --coarse-r-star --figures coarse-r-star
+  row "the same, observer on the command" $mode --gains paper60 --noise 1 --filter 10 --coarse-r-star --filter-on command
   row "noise-free, coarse R*" $mode --gains paper59 --coarse-r-star
   row "camera-in-hand (Section VII)" $mode --config camera-in-hand
   PLAN="$BOARD/plan.json"

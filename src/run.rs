@@ -57,6 +57,12 @@ pub enum FilterOn {
     /// On the corner coordinates themselves, as the paper's Section VIII says (its lag
     /// trails the planned motion by ~0.2 s at 10 rad/s).
     Image,
+    /// An observer whose model is the command: the corners predicted from the last
+    /// estimate's pose (R = R̄ R* (5), O_1 from p_1, α_1 and z_1* (10)) moved by the command
+    /// held over one frame period, corrected towards the measured ones by a first-order
+    /// gain 1 − exp(−ω_c T). Neither the planned nor the commanded motion is delayed (the
+    /// start's transient included); needs the plan's x_f* (else as `Residual`).
+    Command,
 }
 
 /// A time step longer than this many frame periods (dropped frames, a camera clock that
@@ -147,6 +153,8 @@ pub struct Runner {
     prev_theta: Option<Vector3<f64>>,
     prev_cand: Option<Candidate>,
     filter: Option<Butterworth3>,
+    /// `FilterOn::Command`: the corners (ideal pixels) predicted for the next frame.
+    predicted: Option<Vec<Point2<f64>>>,
     rng: Rng,
     last_time: Option<f64>,
     /// Recent positive time steps (their median is the frame period).
@@ -174,7 +182,7 @@ impl Runner {
         let normal_fit = settings.normal_fit.unwrap_or(if settings.r_star_override.is_some() { NormalFit::Frobenius } else { NormalFit::Pixels });
         let fixed = FixedCamera { camera: plan.camera, gains: settings.gains, r_star };
         let in_hand = CameraInHand { camera: plan.camera, gains: settings.gains };
-        Self { estimates: settings.initial_estimates, rng: Rng::new(settings.seed), fixed, in_hand, prior_normal, normal_fit, prev_theta: None, prev_cand: None, filter: None, last_time: None, steps: std::collections::VecDeque::with_capacity(STEPS_KEPT + 1), last_command: None, lost_streak: 0, last_r: r_star, plan, settings }
+        Self { estimates: settings.initial_estimates, rng: Rng::new(settings.seed), fixed, in_hand, prior_normal, normal_fit, prev_theta: None, prev_cand: None, filter: None, predicted: None, last_time: None, steps: std::collections::VecDeque::with_capacity(STEPS_KEPT + 1), last_command: None, lost_streak: 0, last_r: r_star, plan, settings }
     }
 
     /// The frame period: the median of the recent positive time steps (1/30 s before any).
@@ -212,9 +220,30 @@ impl Runner {
         (dt, None)
     }
 
+    /// The corners `now` (ideal pixels) one frame period later: moved by the image motion
+    /// of the target's points when the pose `pose` is moved by the command `c` held (the
+    /// plant's own model: T ← T Δ for the fixed camera, Δ⁻¹ T in hand). Only the motion is
+    /// taken from the model, so the plan's own small errors in x_f*, R* and the tag's size
+    /// (which put the model's corners ~0.5 px off the measured ones) do not enter.
+    fn predict_corners(&self, now: &[Point2<f64>], pose: &crate::plan::PoseEstimate, c: &Command) -> Option<Vec<Point2<f64>>> {
+        let points = match &self.plan.board {
+            Some(b) => b.points(),
+            None => crate::target::Target::square(self.plan.tag.size_m).points,
+        };
+        let before = nalgebra::Isometry3::new(pose.x_f, pose.rotation_vector);
+        let mut plant = crate::sim::Plant::new(before, self.settings.configuration);
+        plant.step(&c.v, &c.omega, self.period());
+        let cam = &self.plan.camera;
+        points.iter().zip(now).map(|(s, p)| {
+            let s = nalgebra::Point3::from(*s);
+            Some(p + (cam.project(&(plant.cam_from_target * s).coords)? - cam.project(&(before * s).coords)?))
+        }).collect()
+    }
+
     /// No measurement this frame: hold the last command for `hold_frames` frames, then zero.
     fn without_measurement(&mut self, mut rec: FrameRecord, reason: String) -> (FrameRecord, Command) {
         self.lost_streak += 1;
+        self.predicted = None;
         rec.reason = Some(reason);
         let zero = Command { v: Vector3::zeros(), omega: Vector3::zeros(), e_v: Vector3::zeros(), e_omega: Vector3::zeros(), z1_star_rate: 0.0, s1_rate: Vector3::zeros() };
         match self.last_command {
@@ -363,8 +392,15 @@ impl Runner {
         let mut seen: Vec<Point2<f64>> = measured.iter().zip(&pts).map(|(m, p)| m.unwrap_or_else(|| if lens { self.plan.camera.seen_from_ideal(p) } else { *p })).collect();
         // The Butterworth filter on the image data (ideal pixels): on the residual against the
         // plan's desired corners, or on the corners themselves.
-        if let Some(fc) = self.settings.filter_cutoff_rad_s {
-            let residual = self.settings.filter_on == FilterOn::Residual;
+        let observer = self.settings.filter_on == FilterOn::Command && self.plan.reference.x_f_star.is_some();
+        if let (Some(fc), true) = (self.settings.filter_cutoff_rad_s, observer) {
+            if let Some(pred) = self.predicted.take().filter(|p| p.len() == pts.len()) {
+                let gain = 1.0 - (-fc * dt).exp();
+                pts = pred.iter().zip(&pts).map(|(p, z)| p + (z - p) * gain).collect();
+            }
+            seen = if lens { pts.iter().map(|p| self.plan.camera.seen_from_ideal(p)).collect() } else { pts.clone() };
+        } else if let Some(fc) = self.settings.filter_cutoff_rad_s {
+            let residual = self.settings.filter_on != FilterOn::Image;
             let mut flat: Vec<f64> = pts.iter().zip(&rec.desired_corners).flat_map(|(p, d)| if residual { [p.x - d.x, p.y - d.y] } else { [p.x, p.y] }).collect();
             // Designed for the frame period once one is measured (the first frame passes
             // unfiltered): designed for the 1/30 s default, it would be 33× too wide at 1 kHz.
@@ -408,6 +444,10 @@ impl Runner {
         rec.omega = c.omega;
         rec.command_in = self.in_robot_frame(&c);
         rec.pose_estimate = self.plan.reconstruct_pose(&m.p1_px, m.alpha1, &m.rotation_bar);
+        if observer {
+            // Only once the frame period is measured (the first frame's is a guess).
+            self.predicted = if self.steps.is_empty() { None } else { rec.pose_estimate.as_ref().and_then(|pose| self.predict_corners(&pts, pose, &c)) };
+        }
         rec.g = Some(recon.g);
         rec.candidates = recon.candidates;
         rec.choice = Some(recon.choice);

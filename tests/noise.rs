@@ -103,3 +103,31 @@ fn ideal_features_run_at_any_rate_without_images() {
         assert_eq!(o.status.code(), Some(2), "{args:?}");
     }
 }
+
+/// The observer whose model is the command (`--filter-on command`) does not delay the
+/// start's transient: the residual Butterworth lets the −190 px initial error through
+/// ~0.2 s late, the loop overshoots by over 100 px; the observer follows the commanded
+/// motion and overshoots a third as far.
+#[test]
+fn the_command_observer_does_not_delay_the_start() {
+    let dir = common::out_dir().join("observer");
+    std::fs::create_dir_all(&dir).unwrap();
+    let plan = common::fit_plan(&dir);
+    let overshoot = |on: &str| -> (f64, usize) {
+        let out = dir.join(format!("{on}.jsonl"));
+        let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(&plan).args(["--synthetic", "--duration", "3", "--gains", "paper60", "--noise", "1", "--filter", "10", "--filter-on", on]).arg("--jsonl").arg(&out).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let recs: Vec<serde_json::Value> = std::fs::read_to_string(&out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        let lost = recs.iter().filter(|r| r["status"] != "tracking").count();
+        // The first 0.5 s close the initial error; after it, how far the truth swings past.
+        let after = recs.iter().filter(|r| r["time_secs"].as_f64().unwrap() > 0.5);
+        let worst = after.map(|r| r["truth"]["e_v"][0].as_f64().unwrap().hypot(r["truth"]["e_v"][1].as_f64().unwrap())).fold(0.0, f64::max);
+        (worst, lost)
+    };
+    let (residual, _) = overshoot("residual");
+    let (command, lost) = overshoot("command");
+    println!("after 0.5 s, worst true |e_v(u,v)|: residual filter {residual:.1} px, command observer {command:.1} px");
+    assert_eq!(lost, 0);
+    // (Part of what is left is the adaptive estimates' own transient from ẑ_1*(0) = 0.)
+    assert!(residual > 100.0 && command < 0.4 * residual, "residual {residual} px, command {command} px");
+}

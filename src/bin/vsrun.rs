@@ -84,8 +84,11 @@ struct Args {
     #[arg(long)]
     filter: Option<f64>,
     /// What --filter acts on: residual (the corners' departure from the plan's desired
-    /// corners p_di(t), which are added back: the planned motion is not delayed) or image
-    /// (the corner coordinates, as the paper's Section VIII says; its lag trails the plan).
+    /// corners p_di(t), which are added back: the planned motion is not delayed), image
+    /// (the corner coordinates, as the paper's Section VIII says; its lag trails the plan),
+    /// or command (an observer: the corners predicted from the last pose estimate moved by
+    /// the command, corrected towards the measured ones at the cutoff; no lag for commanded
+    /// motion either, the start's transient included; needs the plan's x_f*).
     #[arg(long, value_enum, default_value = "residual", requires = "filter")]
     filter_on: FilterOnArg,
     /// --synthetic: what the loop measures: images (render, detect) or ideal (the target
@@ -223,6 +226,7 @@ enum NormalFitArg {
 enum FilterOnArg {
     Residual,
     Image,
+    Command,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
@@ -377,7 +381,7 @@ fn run(a: Args) -> Result<(), Failure> {
     let tracker = Tracker::new(det, TrackerConfig { enabled: !a.no_track, ..Default::default() });
     let settings = RunSettings {
         configuration, gains: g, noise_sigma_px: a.noise, filter_cutoff_rad_s: a.filter,
-        filter_on: match a.filter_on { FilterOnArg::Residual => FilterOn::Residual, FilterOnArg::Image => FilterOn::Image },
+        filter_on: match a.filter_on { FilterOnArg::Residual => FilterOn::Residual, FilterOnArg::Image => FilterOn::Image, FilterOnArg::Command => FilterOn::Command },
         r_star_override: a.coarse_r_star.then(|| nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, -1.0, -1.0)))),
         v_max: a.v_max, omega_max: a.omega_max, seed: a.seed, initial_estimates: Estimates { z1_star: a.z1_star0, ..Default::default() },
         feedforward_lead: a.ff_lead, hold_frames: a.hold_frames, command_frame, mounting,
