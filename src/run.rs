@@ -390,8 +390,8 @@ impl Runner {
             measured[i] = Some(p);
         }
         let mut seen: Vec<Point2<f64>> = measured.iter().zip(&pts).map(|(m, p)| m.unwrap_or_else(|| if lens { self.plan.camera.seen_from_ideal(p) } else { *p })).collect();
-        // The Butterworth filter on the image data (ideal pixels): on the residual against the
-        // plan's desired corners, or on the corners themselves.
+        // The filter on the image data (ideal pixels): the observer on the command, or the
+        // Butterworth on the residual against the plan's desired corners or on the corners.
         let observer = self.settings.filter_on == FilterOn::Command && self.settings.filter_cutoff_rad_s.is_some() && self.plan.reference.x_f_star.is_some();
         if let (Some(fc), true) = (self.settings.filter_cutoff_rad_s, observer) {
             if let Some(pred) = self.predicted.take().filter(|p| p.len() == pts.len()) {
