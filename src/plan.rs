@@ -231,15 +231,21 @@ fn residuals(ds: &[DesiredSample], tr: &DesiredTrajectory) -> FitResiduals {
 }
 
 impl Plan {
+    /// The target's points s_i in F, in the order of the plan's corners: the tag's square
+    /// (53), or every tag's corners of the board.
+    pub fn target(&self) -> crate::target::Target {
+        match &self.board {
+            Some(b) => crate::target::Target { points: b.points() },
+            None => crate::target::Target::square(self.tag.size_m),
+        }
+    }
+
     /// The target's pose from one image's measurement, when the reference pose is known
     /// (R* and x_f* by planar PnP): R = R̄ R* (5), m̄_1 = (z_1*/α_1) m_1 (10), x_f = m̄_1 − R s_1 (3).
     pub fn reconstruct_pose(&self, p1_px: &Point2<f64>, alpha1: f64, rotation_bar: &Rotation3<f64>) -> Option<PoseEstimate> {
         let x_star = self.reference.x_f_star?;
         let r_star = self.reference.r_star;
-        let s1 = match &self.board {
-            Some(b) => b.points()[0],
-            None => crate::target::Target::square(self.tag.size_m).points[0],
-        };
+        let s1 = self.target().points[0];
         let z1_star = (r_star * s1 + x_star).z;
         let r = rotation_bar * r_star;
         let x_f = self.camera.ray_from_pixel(p1_px) * (z1_star / alpha1) - r * s1;
@@ -267,10 +273,7 @@ impl Plan {
         Some(crate::sim::Scenario {
             name: "plan".into(),
             camera: self.camera,
-            target: match &self.board {
-                Some(b) => crate::target::Target { points: b.points() },
-                None => crate::target::Target::square(self.tag.size_m),
-            },
+            target: self.target(),
             reference,
             desired_start: table[0].1,
             desired_table: Some(table),

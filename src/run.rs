@@ -226,10 +226,7 @@ impl Runner {
     /// taken from the model, so the plan's own small errors in x_f*, R* and the tag's size
     /// (which put the model's corners ~0.5 px off the measured ones) do not enter.
     fn predict_corners(&self, now: &[Point2<f64>], pose: &crate::plan::PoseEstimate, c: &Command) -> Option<Vec<Point2<f64>>> {
-        let points = match &self.plan.board {
-            Some(b) => b.points(),
-            None => crate::target::Target::square(self.plan.tag.size_m).points,
-        };
+        let points = self.plan.target().points;
         let before = nalgebra::Isometry3::new(pose.x_f, pose.rotation_vector);
         let mut plant = crate::sim::Plant::new(before, self.settings.configuration);
         plant.step(&c.v, &c.omega, self.period());

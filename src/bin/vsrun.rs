@@ -366,9 +366,7 @@ fn run(a: Args) -> Result<(), Failure> {
         let settings = RenderSettings { background_on_plane: configuration == Configuration::CameraInHand, ..Default::default() };
         let renderer = Renderer::new(plan.camera, bitmap, size_m, settings);
         let mut s = Synthetic::new(renderer, Plant::new(scenario.initial, configuration), a.fps, duration).map_err(bad)?.with_margin(a.margin);
-        if let Some(b) = &plan.board {
-            s.target_points = b.points();
-        }
+        s.target_points = plan.target().points;
         s.mounting = mounting;
         if a.features == FeaturesArg::Ideal {
             s.features = vservo::source::Features::Ideal;
