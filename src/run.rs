@@ -395,7 +395,6 @@ impl Runner {
                 let gain = 1.0 - (-fc * dt).exp();
                 pts = pred.iter().zip(&pts).map(|(p, z)| p + (z - p) * gain).collect();
             }
-            seen = if lens { pts.iter().map(|p| self.plan.camera.seen_from_ideal(p)).collect() } else { pts.clone() };
         } else if let Some(fc) = self.settings.filter_cutoff_rad_s {
             let residual = self.settings.filter_on != FilterOn::Image;
             let mut flat: Vec<f64> = pts.iter().zip(&rec.desired_corners).flat_map(|(p, d)| if residual { [p.x - d.x, p.y - d.y] } else { [p.x, p.y] }).collect();
@@ -408,6 +407,9 @@ impl Runner {
                 flat = f.filter(&flat);
             }
             pts = flat.chunks(2).zip(&rec.desired_corners).map(|(c, d)| if residual { Point2::new(c[0] + d.x, c[1] + d.y) } else { Point2::new(c[0], c[1]) }).collect();
+        }
+        if self.settings.filter_cutoff_rad_s.is_some() {
+            // The filtered corners as the lens images them.
             seen = if lens { pts.iter().map(|p| self.plan.camera.seen_from_ideal(p)).collect() } else { pts.clone() };
         }
         rec.corners = Some(seen);
