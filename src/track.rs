@@ -221,8 +221,7 @@ impl Tracker {
     /// at the last detection and showing again outside the window are found by the next
     /// full-frame search only.
     pub fn detect_board(&mut self, img: &GrayImage, t: f64, ids: &[u32]) -> Result<TrackedTags, DetectError> {
-        let tag_side = self.board_tag_side;
-        let (window, decimation, fallback) = match plan_window_for(self.last.as_ref(), self.before.as_ref(), t, img.width, img.height, &self.config, tag_side) {
+        let (window, decimation, fallback) = match plan_window_for(self.last.as_ref(), self.before.as_ref(), t, img.width, img.height, &self.config, self.board_tag_side) {
             Ok((region, decimation)) => {
                 let mut found = Vec::new();
                 self.detector.detect_in(img, region, decimation, None, &mut found)?;
@@ -241,20 +240,19 @@ impl Tracker {
             Err(why) => (None, 1.0, why),
         };
         let (tags, _) = self.detector.detect_all(img)?;
-        if board_quad(&tags, ids).is_some() {
-            self.remember_board(t, &tags, ids);
-        } else {
+        if !self.remember_board(t, &tags, ids) {
             self.reset();
         }
         Ok(TrackedTags { tags, found_by: FoundBy::Full, window, decimation, fallback: Some(fallback) })
     }
 
-    fn remember_board(&mut self, t: f64, tags: &[TagCorners], ids: &[u32]) {
-        if let Some((quad, side)) = board_quad(tags, ids) {
-            self.before = self.last.take();
-            self.last = Some(Seen { time_secs: t, corners: quad });
-            self.board_tag_side = Some(side);
-        }
+    /// Remembers where the board's seen tags are; false when none of them is among `tags`.
+    fn remember_board(&mut self, t: f64, tags: &[TagCorners], ids: &[u32]) -> bool {
+        let Some((quad, side)) = board_quad(tags, ids) else { return false };
+        self.before = self.last.take();
+        self.last = Some(Seen { time_secs: t, corners: quad });
+        self.board_tag_side = Some(side);
+        true
     }
 
     /// The configured tag in `img` at time `t` (seconds).
