@@ -244,13 +244,18 @@ pub fn decompose_with_normal(h: &Matrix3<f64>, normal: &Unit<Vector3<f64>>) -> C
 /// removed where the noise is, in the pixels (the least-squares estimate for Gaussian
 /// corner noise), which is what a small target's tilt needs.
 pub fn refine_with_normal_in_pixels(start: &Candidate, camera: &Intrinsics, reference_normalized: &[Vector3<f64>], current_px: &[Point2<f64>]) -> Candidate {
+    fit_in_pixels(start, camera, reference_normalized, current_px).0
+}
+
+/// [`refine_with_normal_in_pixels`] and the fit's [`pixel_cost`].
+fn fit_in_pixels(start: &Candidate, camera: &Intrinsics, reference_normalized: &[Vector3<f64>], current_px: &[Point2<f64>]) -> (Candidate, f64) {
     let k = camera.matrix();
     let n = start.normal.into_inner();
     let (mut r, mut x) = (start.rotation, start.translation_over_depth);
     let cost_of = |r: &Rotation3<f64>, x: &Vector3<f64>| pixel_cost(&Candidate { rotation: *r, translation_over_depth: *x, normal: start.normal }, camera, reference_normalized, current_px);
     let mut cost = cost_of(&r, &x);
     if !cost.is_finite() {
-        return start.clone();
+        return (start.clone(), cost);
     }
     for _ in 0..10 {
         let mut jtj = nalgebra::Matrix6::<f64>::zeros();
@@ -288,7 +293,7 @@ pub fn refine_with_normal_in_pixels(start: &Candidate, camera: &Intrinsics, refe
             _ => break,
         }
     }
-    Candidate { rotation: r, translation_over_depth: x, normal: start.normal }
+    (Candidate { rotation: r, translation_over_depth: x, normal: start.normal }, cost)
 }
 
 /// Σ‖p_i − A (R̄ + x̄_h n*ᵀ) m_i*‖² in pixels (infinite when a point falls behind).
@@ -394,12 +399,10 @@ pub fn reconstruct(camera: &Intrinsics, reference_px: &[Point2<f64>], current_px
             // Frobenius fit and from each of `prior.starts`, keep the best fit. (Starting from
             // the previous frame's answer instead locks onto a wrong minimum once noise has
             // put it there: 14.7° against 3.2° from the desired R̄_d(t), unfiltered 1 px noise.)
-            let mut best = refine_with_normal_in_pixels(&decompose_with_normal(&h, &n), camera, &refn, current_px);
-            let mut best_cost = pixel_cost(&best, camera, &refn, current_px);
+            let (mut best, mut best_cost) = fit_in_pixels(&decompose_with_normal(&h, &n), camera, &refn, current_px);
             for r in &prior.starts {
                 let start = Candidate { rotation: *r, translation_over_depth: (h - r.matrix()) * n.into_inner(), normal: n };
-                let other = refine_with_normal_in_pixels(&start, camera, &refn, current_px);
-                let c = pixel_cost(&other, camera, &refn, current_px);
+                let (other, c) = fit_in_pixels(&start, camera, &refn, current_px);
                 if c < best_cost {
                     best = other;
                     best_cost = c;
@@ -558,4 +561,3 @@ mod pose_tests {
         assert!(est.rotation.angle_to(&pose.rotation) < 1e-9);
     }
 }
-
