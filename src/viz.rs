@@ -94,11 +94,11 @@ fn compact(bp: Blueprint) -> Blueprint {
         .with_time_panel(TimePanel::new().with_state(PanelState::Collapsed).with_timeline("time").with_play_state(PlayState::Following))
 }
 
-/// A blueprint and, when it has a 3D scene, where that view's blueprint lives (its
-/// properties, such as the eye, are logged below that path).
+/// A blueprint and where its 3D view's blueprint lives (its properties, such as the eye,
+/// are logged below that path).
 struct Layout {
     blueprint: Blueprint,
-    scene: Option<rerun::EntityPath>,
+    scene: rerun::EntityPath,
 }
 
 /// The camera image above the 3D scene (camera frame = world), and the scene view's path.
@@ -113,9 +113,9 @@ fn camera_views(image_title: &str, scene_title: &str) -> (rerun::blueprint::Cont
 
 /// Where the 3D view's eye opens: the camera at the origin (RDF: up is −y) and the
 /// target at `target` both in view. The eye orbits the middle of the camera–target
-/// segment from behind, above and to the side of the camera, at about 1.3× the
-/// segment's length (the viewer's default eye frames the scene's bounding box, whose
-/// frustum line makes the target tiny).
+/// segment, looking at it nearly side-on and a little from above, about one segment's
+/// length away (the viewer's default eye frames the scene's bounding box, whose frustum
+/// line makes the target tiny).
 pub fn scene_eye(target: &Vector3<f64>) -> Option<(Vector3<f64>, Vector3<f64>, Vector3<f64>)> {
     let d = target.norm();
     if !(d.is_finite() && d > 1e-6) {
@@ -195,7 +195,7 @@ fn blueprint_run(figures: Option<Figures>) -> Layout {
         ])
         .into(),
     ])));
-    Layout { blueprint, scene: Some(scene) }
+    Layout { blueprint, scene }
 }
 
 fn blueprint_plan() -> Layout {
@@ -208,7 +208,7 @@ fn blueprint_plan() -> Layout {
         ])
         .into(),
     ])));
-    Layout { blueprint, scene: Some(scene) }
+    Layout { blueprint, scene }
 }
 
 fn blueprint_record() -> Blueprint {
@@ -229,16 +229,11 @@ pub struct RecordView {
 }
 
 impl RecordView {
-    /// `flush_within`: how long the final flush may wait (a viewer over the network).
-    pub fn open(sink: &Sink, image_fps: f64, flush_within: Option<std::time::Duration>) -> anyhow::Result<Self> {
-        let rec = rerun::RecordingStreamBuilder::new("vservo").with_blueprint(blueprint_record());
-        let rec = match sink {
-            Sink::Save(p) => rec.save(p)?,
-            Sink::Connect(url) => rec.connect_grpc_opts(url.clone())?,
-            Sink::Spawn => rec.spawn()?,
-        };
+    /// The final flush waits as long as the sink allows ([`Sink::flush_bound`]).
+    pub fn open(sink: &Sink, image_fps: f64) -> anyhow::Result<Self> {
+        let rec = start(rerun::RecordingStreamBuilder::new(APP).with_blueprint(blueprint_record()), sink)?;
         rec.log_static("record/found", &rerun::SeriesLines::new().with_names(["tag found"]).with_colors([GREEN]))?;
-        Ok(Self { rec, flush_within, image_every: if image_fps > 0.0 { 1.0 / image_fps } else { f64::INFINITY }, next_image: 0.0 })
+        Ok(Self { rec, flush_within: sink.flush_bound(), image_every: if image_fps > 0.0 { 1.0 / image_fps } else { f64::INFINITY }, next_image: 0.0 })
     }
 
     pub fn frame(&mut self, frame: u64, t: f64, img: &crate::image::GrayImage, tag: Option<&[Point2<f64>]>) -> anyhow::Result<()> {
@@ -311,29 +306,29 @@ pub fn check_viewer(url: &str, timeout: std::time::Duration) -> Result<(), Strin
 
 /// Opens a plan's recording, its 3D view framed on the camera and the plan's target.
 pub fn open_plan(sink: &Sink, plan: &Plan) -> anyhow::Result<RecordingStream> {
-    open_with(sink, blueprint_plan(), Some(scene_target(plan)))
+    open_with(sink, blueprint_plan(), &scene_target(plan))
 }
 
 /// A run's recording whose plots carry the numbers of the paper's `figures`, its 3D view
 /// framed on the camera and the plan's target.
 pub fn open_run(sink: &Sink, figures: Option<Figures>, plan: &Plan) -> anyhow::Result<RecordingStream> {
-    open_with(sink, blueprint_run(figures), Some(scene_target(plan)))
+    open_with(sink, blueprint_run(figures), &scene_target(plan))
 }
 
 const APP: &str = "vservo";
 
-fn open_with(sink: &Sink, layout: Layout, target: Option<Vector3<f64>>) -> anyhow::Result<RecordingStream> {
-    let b = rerun::RecordingStreamBuilder::new(APP);
-    let rec = match sink {
-        Sink::Save(p) => b.save(p)?,
-        Sink::Connect(url) => b.connect_grpc_opts(url.clone())?,
-        Sink::Spawn => b.spawn()?,
-    };
-    let eye = match (&layout.scene, target.as_ref().and_then(scene_eye)) {
-        (Some(view), Some(e)) => Some((view.clone(), e)),
-        _ => None,
-    };
-    send_blueprint(&rec, &layout.blueprint, eye)?;
+/// The recording `builder` makes for `sink`.
+fn start(builder: rerun::RecordingStreamBuilder, sink: &Sink) -> anyhow::Result<RecordingStream> {
+    Ok(match sink {
+        Sink::Save(p) => builder.save(p)?,
+        Sink::Connect(url) => builder.connect_grpc_opts(url.clone())?,
+        Sink::Spawn => builder.spawn()?,
+    })
+}
+
+fn open_with(sink: &Sink, layout: Layout, target: &Vector3<f64>) -> anyhow::Result<RecordingStream> {
+    let rec = start(rerun::RecordingStreamBuilder::new(APP), sink)?;
+    send_blueprint(&rec, &layout.blueprint, scene_eye(target).map(|e| (layout.scene, e)))?;
     Ok(rec)
 }
 

@@ -438,7 +438,7 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
         None
     });
     let mut view = match &sink {
-        Some(s) => Some(vservo::viz::RecordView::open(s, a.view_fps, s.flush_bound()).map_err(runtime)?),
+        Some(s) => Some(vservo::viz::RecordView::open(s, a.view_fps).map_err(runtime)?),
         None => None,
     };
     let stop = vservo::stop::install().map_err(|e| runtime(anyhow::anyhow!("signal handlers: {e}")))?;
