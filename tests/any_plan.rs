@@ -13,7 +13,7 @@ use vservo::sim::Scenario;
 fn the_plans_desired_poses_agree_with_the_papers_scenario() {
     let dir = common::out_dir().join("plan-truth");
     std::fs::create_dir_all(&dir).unwrap();
-    let plan = Plan::load(&common::fit_plan(&dir)).unwrap();
+    let plan = Plan::load(&common::fit_plan()).unwrap();
     let from_plan = plan.scenario(0.01).expect("the bundled plan knows x_f*");
     let paper = Scenario::paper();
     let (mut dx, mut dr, mut dv) = (0.0f64, 0.0f64, 0.0f64);

@@ -140,7 +140,7 @@ fn the_runner_measures_on_undistorted_corners() {
     use vservo::detect::{Detection, TagCorners};
     let dir = common::out_dir().join("lens-plan");
     std::fs::create_dir_all(&dir).unwrap();
-    let mut plan = vservo::plan::Plan::load(&common::fit_plan(&dir)).unwrap();
+    let mut plan = vservo::plan::Plan::load(&common::fit_plan()).unwrap();
     // A strong lens for this narrow camera (a wide-angle lens's bending at the image's edge).
     plan.camera.distortion = Distortion::from_coefficients(&[-3.0, 5.0, 0.001, -0.001]).unwrap();
     let settings = vservo::run::RunSettings {

@@ -20,7 +20,7 @@ fn rotation_rows(v: &serde_json::Value) -> nalgebra::Rotation3<f64> {
 fn vsplan_fit_makes_a_plan_whose_splines_follow_the_samples_and_the_truth() {
     let dir = out_dir().join("fit");
     std::fs::create_dir_all(&dir).unwrap();
-    let plan = Plan::load(&fit_plan(&dir)).expect("plan parses");
+    let plan = Plan::load(&fit_plan()).expect("plan parses");
     assert_eq!(plan.samples.len(), 601, "every desired image used");
     assert!(plan.skipped.is_empty());
     assert_eq!(plan.fit_report.len(), 6);
@@ -73,7 +73,7 @@ fn vsplan_fit_makes_a_plan_whose_splines_follow_the_samples_and_the_truth() {
 fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
     let dir = out_dir().join("run");
     std::fs::create_dir_all(&dir).unwrap();
-    let plan = fit_plan(&dir);
+    let plan = fit_plan();
     let jsonl = dir.join("cmd.jsonl");
     let rrd = dir.join("run.rrd");
     let o = vsrun(&plan, &jsonl, &rrd).arg("--video").arg(dataset().join("current.mp4")).output().unwrap();
@@ -132,7 +132,7 @@ fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
 fn vsrun_synthetic_records_jpeg_frames_and_the_truth() {
     let dir = out_dir().join("synthetic");
     std::fs::create_dir_all(&dir).unwrap();
-    let plan = fit_plan(&dir);
+    let plan = fit_plan();
     let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
     let o = vsrun(&plan, &jsonl, &rrd).args(["--synthetic", "--duration", "2", "--image-fps", "15"]).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);

@@ -36,7 +36,7 @@ fn run(plan: &Path, out: &Path, args: &[&str]) -> (f64, f64, usize) {
 fn the_noise_case_tracks_with_the_filter_on_the_residual() {
     let dir = common::out_dir().join("noise");
     std::fs::create_dir_all(&dir).unwrap();
-    let plan = common::fit_plan(&dir);
+    let plan = common::fit_plan();
     let j = |n: &str| dir.join(format!("{n}.jsonl"));
     let ideal = ["--features", "ideal", "--fps", "1000", "--gains", "paper60", "--noise", "1", "--filter", "10"];
     let (rv, rw, rl) = run(&plan, &j("residual"), &ideal);
@@ -65,7 +65,7 @@ fn the_noise_case_tracks_with_the_filter_on_the_residual() {
 fn ideal_features_run_at_any_rate_without_images() {
     let dir = common::out_dir().join("ideal");
     std::fs::create_dir_all(&dir).unwrap();
-    let plan = common::fit_plan(&dir);
+    let plan = common::fit_plan();
     let rrd = dir.join("ideal.rrd");
     let out = dir.join("ideal.jsonl");
     let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(&plan).args(["--synthetic", "--features", "ideal", "--fps", "1000", "--duration", "2"]).arg("--jsonl").arg(&out).arg("--save").arg(&rrd).output().unwrap();
@@ -112,7 +112,7 @@ fn ideal_features_run_at_any_rate_without_images() {
 fn the_command_observer_does_not_delay_the_start() {
     let dir = common::out_dir().join("observer");
     std::fs::create_dir_all(&dir).unwrap();
-    let plan = common::fit_plan(&dir);
+    let plan = common::fit_plan();
     let overshoot = |on: &str| -> (f64, usize) {
         let out = dir.join(format!("{on}.jsonl"));
         let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(&plan).args(["--synthetic", "--duration", "3", "--gains", "paper60", "--noise", "1", "--filter", "10", "--filter-on", on]).arg("--jsonl").arg(&out).output().unwrap();

@@ -8,20 +8,10 @@ mod common;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 use common::{dataset, fit_plan, out_dir, rrd_rows, vsrun};
 
-/// One plan (the bundled desired sequence) for every test of this file.
-fn plan() -> &'static Path {
-    static PLAN: OnceLock<PathBuf> = OnceLock::new();
-    PLAN.get_or_init(|| {
-        let dir = out_dir().join("plan");
-        std::fs::create_dir_all(&dir).unwrap();
-        fit_plan(&dir)
-    })
-}
 
 fn records(path: &Path) -> Vec<serde_json::Value> {
     std::fs::read_to_string(path).unwrap().lines().map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not a whole JSON record ({e}): {l}"))).collect()
@@ -48,7 +38,7 @@ fn each_signal_ends_the_run_with_whole_records_and_a_complete_recording() {
             let dir = out_dir().join(format!("signal-{sig}"));
             std::fs::create_dir_all(&dir).unwrap();
             let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
-            let child = vsrun(plan(), &jsonl, &rrd).args(["--synthetic", "--config", "camera-in-hand"]).stderr(Stdio::piped()).spawn().unwrap();
+            let child = vsrun(fit_plan(), &jsonl, &rrd).args(["--synthetic", "--config", "camera-in-hand"]).stderr(Stdio::piped()).spawn().unwrap();
             (sig, child, jsonl, rrd)
         })
         .collect();
@@ -75,19 +65,19 @@ fn an_absent_viewer_is_a_warning_or_with_require_viewer_an_error() {
     let url = format!("rerun+http://127.0.0.1:{}/proxy", free_port());
     let video = dataset().join("current.mp4");
     let t0 = Instant::now();
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(plan()).arg("--video").arg(&video).args(["--duration", "3", "--connect", &url]).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(fit_plan()).arg("--video").arg(&video).args(["--duration", "3", "--connect", &url]).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
     assert!(stderr.contains(&format!("warning: no Rerun viewer at {url}")) && stderr.contains("running without it"), "{stderr}");
     assert_eq!(summary_frames(&stderr), 91);
     assert!(t0.elapsed() < Duration::from_secs(20), "an absent viewer must not hold the run: {:?}", t0.elapsed());
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(plan()).arg("--video").arg(&video).args(["--connect", &url, "--require-viewer"]).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(fit_plan()).arg("--video").arg(&video).args(["--connect", &url, "--require-viewer"]).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{stderr}");
     assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
     assert!(stderr.contains("--require-viewer"), "{stderr}");
     // A URL that is not one is bad input.
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(plan()).arg("--video").arg(&video).args(["--connect", "localhost:9876"]).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(fit_plan()).arg("--video").arg(&video).args(["--connect", "localhost:9876"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
@@ -114,7 +104,7 @@ fn a_viewer_killed_mid_run_delays_neither_commands_nor_the_exit() {
     }
     let url = format!("rerun+http://127.0.0.1:{port}/proxy");
     let mut run = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan").arg(plan())
+        .arg("--plan").arg(fit_plan())
         .args(["--synthetic", "--config", "camera-in-hand", "--duration", "5", "--jsonl", "-", "--connect", &url])
         .stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
     // Commands arrive on stdout as they are made; the last one's arrival is the last frame.
@@ -191,7 +181,7 @@ fn unreadable_images_are_lost_frames_and_only_an_unreadable_folder_fails() {
     std::fs::write(dir.join("frame_0011.png"), &png[..png.len() / 3]).unwrap();
     vservo::source::write_gray(&dir.join("frame_0020.png"), &vservo::image::GrayImage::new(100, 80, 0)).unwrap();
     let (jsonl, rrd) = (dir.join("../bad-frames.jsonl"), dir.join("../bad-frames.rrd"));
-    let o = vsrun(plan(), &jsonl, &rrd).arg("--images").arg(&dir).output().unwrap();
+    let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--images").arg(&dir).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
     let recs = records(&jsonl);
@@ -211,7 +201,7 @@ fn unreadable_images_are_lost_frames_and_only_an_unreadable_folder_fails() {
     for k in 0..3 {
         std::fs::write(none.join(format!("{k}.jpg")), b"garbage").unwrap();
     }
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(plan()).arg("--images").arg(&none).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(fit_plan()).arg("--images").arg(&none).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{stderr}");
     assert!(stderr.lines().last().unwrap().contains("no frame could be read (3 unreadable"), "{stderr}");
@@ -227,7 +217,7 @@ fn hold_frames_holds_the_last_command_then_zero_with_the_estimates_frozen() {
         vservo::source::write_gray(&dir.join(format!("frame_{k:04}.png")), &blank).unwrap();
     }
     let (jsonl, rrd) = (dir.join("../hold.jsonl"), dir.join("../hold.rrd"));
-    let o = vsrun(plan(), &jsonl, &rrd).arg("--images").arg(&dir).args(["--hold-frames", "3"]).output().unwrap();
+    let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--images").arg(&dir).args(["--hold-frames", "3"]).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
     let r = records(&jsonl);
@@ -257,7 +247,7 @@ fn a_gap_in_the_timestamps_is_bounded_and_reported() {
     let times: String = (0..20).map(|k| format!("{}\n", k as f64 / 30.0 + if k >= 10 { 2.0 } else { 0.0 })).collect();
     std::fs::write(dir.join("timestamps.txt"), times).unwrap();
     let (jsonl, rrd) = (dir.join("../gap.jsonl"), dir.join("../gap.rrd"));
-    let o = vsrun(plan(), &jsonl, &rrd).arg("--images").arg(&dir).output().unwrap();
+    let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--images").arg(&dir).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
     let r = records(&jsonl);
@@ -272,7 +262,7 @@ fn a_gap_in_the_timestamps_is_bounded_and_reported() {
 fn the_runner_bounds_time_steps_no_source_produces() {
     use vservo::detect::{Detection, TagCorners};
     use vservo::run::{RunSettings, Runner};
-    let plan = vservo::plan::Plan::load(plan()).unwrap();
+    let plan = vservo::plan::Plan::load(fit_plan()).unwrap();
     let settings = RunSettings {
         configuration: vservo::sim::Configuration::FixedCamera,
         gains: vservo::control::Gains::paper_noise_free(),
@@ -325,7 +315,7 @@ fn a_video_with_damaged_frames_runs_on_past_them() {
     }
     std::fs::write(&video, &bytes).unwrap();
     let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
-    let o = vsrun(plan(), &jsonl, &rrd).arg("--video").arg(&video).output().unwrap();
+    let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--video").arg(&video).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     println!("{stderr}");
     assert!(o.status.success(), "{stderr}");

@@ -41,7 +41,7 @@ fn max_corner_gap(a: &[serde_json::Value], b: &[serde_json::Value]) -> f64 {
 fn converted_commands_drive_the_plant_along_the_same_trajectory() {
     let dir = common::out_dir().join("robot-frames");
     std::fs::create_dir_all(&dir).unwrap();
-    let plan = common::fit_plan(&dir);
+    let plan = common::fit_plan();
     let j = |n: &str| dir.join(format!("{n}.jsonl"));
     let paper = run(&plan, &j("paper"), &[]);
     assert!(paper.iter().all(|r| r.get("command_in").is_none()), "the paper's frame adds nothing");

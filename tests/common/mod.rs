@@ -37,15 +37,22 @@ pub fn dataset() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/paper")
 }
 
-pub fn fit_plan(dir: &Path) -> PathBuf {
-    let plan = dir.join("plan.json");
-    let rrd = dir.join("plan.rrd");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
-        .args(["fit"]).arg(dataset().join("desired")).arg("-o").arg(&plan).arg("--save").arg(&rrd)
-        .output().unwrap();
-    assert!(o.status.success(), "vsplan failed: {}", String::from_utf8_lossy(&o.stderr));
-    println!("{}", String::from_utf8_lossy(&o.stdout));
-    plan
+/// `vsplan fit` on the bundled desired images (with `--save`), once per test binary: every
+/// test of it reads the same plan.
+pub fn fit_plan() -> &'static Path {
+    static PLAN: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    PLAN.get_or_init(|| {
+        let dir = out_dir().join("paper-plan");
+        std::fs::create_dir_all(&dir).unwrap();
+        let plan = dir.join("plan.json");
+        let rrd = dir.join("plan.rrd");
+        let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
+            .args(["fit"]).arg(dataset().join("desired")).arg("-o").arg(&plan).arg("--save").arg(&rrd)
+            .output().unwrap();
+        assert!(o.status.success(), "vsplan failed: {}", String::from_utf8_lossy(&o.stderr));
+        println!("{}", String::from_utf8_lossy(&o.stdout));
+        plan
+    })
 }
 
 /// `vsrun --plan PLAN --jsonl JSONL --save RRD`, to which a test adds the source.
