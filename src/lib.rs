@@ -3,35 +3,26 @@
 //! With a Camera-in-Hand Extension", IEEE TCST 13(5), 2005. Equation numbers in the docs
 //! are the paper's.
 //!
-//! The math core (`camera`, `distortion`, `geometry`, `signals`, `measure`, `control`, `spline`,
-//! `filter`, `desired`, `target`, `board`, `robot`, `sim`) depends on nalgebra only: no OpenCV, AprilTag or
-//! Rerun, no files.
+//! Layers, each importing only those below it (`tests/layers.rs` keeps it so):
+//!
+//! | layer    | what                                                                    | needs |
+//! |----------|-------------------------------------------------------------------------|-------|
+//! | `viz`    | Rerun: entities, blueprint, sinks                                       | feature `viz` (rerun) |
+//! | `run`    | the one-frame step, the pipeline's threads and sinks, stop, CLI helpers | feature `vision` |
+//! | `io`     | plan file; camera files, frame sources, calibration, datasets           | plan: nothing; the rest: `vision` (OpenCV) |
+//! | `sim`    | the paper's scenario, the plant, ideal features, the renderer           | nothing |
+//! | `vision` | gray images, corner refinement; AprilTag detection, tracking window     | detect, track: `vision` (libapriltag) |
+//! | `core`   | camera + lens, SO(3), homography, signals, control laws, splines, filters, boards, robot frames | nalgebra, serde |
+//!
+//! `cargo build --no-default-features` builds `core`, `sim`, `vision::{image, corners}` and
+//! `io::plan` without OpenCV, AprilTag or Rerun: the control laws, the homography and its
+//! decomposition, the plan file, the splines and the synthetic plant.
 
-pub mod board;
-pub mod calibrate;
-pub mod camera;
-pub mod camera_file;
-pub mod cli;
-pub mod control;
-pub mod dataset;
-pub mod desired;
-pub mod corners;
-pub mod detect;
-pub mod distortion;
-pub mod filter;
-pub mod geometry;
-pub mod image;
-pub mod measure;
-pub mod pipeline;
-pub mod plan;
-pub mod rng;
-pub mod robot;
+pub mod core;
+pub mod io;
+#[cfg(feature = "vision")]
 pub mod run;
-pub mod signals;
-pub mod source;
 pub mod sim;
-pub mod spline;
-pub mod stop;
-pub mod target;
-pub mod track;
+pub mod vision;
+#[cfg(feature = "viz")]
 pub mod viz;

@@ -1,12 +1,13 @@
 //! The synthetic loop for any plan: its truth comes from the plan's own desired poses, and
 //! it starts where it is told (`--start-pose`, `--start-offset`).
+#![cfg(all(feature = "vision", feature = "viz"))]
 
 mod common;
 
 use std::process::Command;
 
-use vservo::geometry::so3;
-use vservo::plan::Plan;
+use vservo::core::geometry::so3;
+use vservo::io::plan::Plan;
 use vservo::sim::Scenario;
 
 #[test]

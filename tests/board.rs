@@ -1,6 +1,7 @@
 //! Boards of several tags (the paper's footnote 1): a 2×2 board of the single tag's overall
 //! size (0.2 m), rendered along the paper's trajectory, fitted with `vsplan fit --board`,
 //! run on its video and in the synthetic loop; tracking goes on while one tag is seen.
+#![cfg(all(feature = "vision", feature = "viz"))]
 
 mod common;
 
@@ -8,9 +9,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use nalgebra::Point2;
-use vservo::detect::TagCorners;
-use vservo::plan::Plan;
-use vservo::run::{RunSettings, Runner};
+use vservo::vision::detect::TagCorners;
+use vservo::io::plan::Plan;
+use vservo::run::step::{RunSettings, Runner};
 
 fn ok(o: std::process::Output) -> std::process::Output {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -92,7 +93,7 @@ fn tracking_goes_on_while_one_tag_is_seen() {
     let board = plan.board.clone().unwrap();
     let sc = plan.scenario(0.01).unwrap();
     let settings = RunSettings {
-        configuration: vservo::sim::Configuration::FixedCamera, gains: vservo::control::Gains::paper_noise_free(), noise_sigma_px: 0.0,
+        configuration: vservo::core::control::Configuration::FixedCamera, gains: vservo::core::control::Gains::paper_noise_free(), noise_sigma_px: 0.0,
         filter_cutoff_rad_s: None, filter_on: Default::default(), r_star_override: None, v_max: f64::INFINITY, omega_max: f64::INFINITY,
         seed: 1, initial_estimates: Default::default(), feedforward_lead: 0.5, hold_frames: 0, command_frame: Default::default(), mounting: Default::default(), normal_fit: None,
     };
@@ -123,14 +124,15 @@ fn tracking_goes_on_while_one_tag_is_seen() {
 
 #[test]
 fn boards_the_renderer_cannot_draw_are_refused() {
-    use vservo::board::Board;
-    use vservo::detect::{board_bitmap, TagFamily};
+    use vservo::core::board::Board;
+    use vservo::core::target::TagFamily;
+    use vservo::vision::detect::board_bitmap;
     let ok = Board::grid(TagFamily::Tag36h11, 2, 3, 0.08, 0.02, 0);
     let (bm, size) = board_bitmap(&ok).unwrap();
     assert_eq!(bm.total_width, bm.width_at_border + 2);
     assert!((size - 0.01 * bm.width_at_border as f64).abs() < 1e-12);
     // Tag 0 (top left) as the bitmap holds it: its own border square, cell for cell.
-    let tag0 = vservo::detect::tag_bitmap(TagFamily::Tag36h11, 0).unwrap();
+    let tag0 = vservo::vision::detect::tag_bitmap(TagFamily::Tag36h11, 0).unwrap();
     let w = bm.total_width as usize;
     let row0 = (w - 2 - 18) / 2 + 1; // 2 rows of 8 cells, a gap of 2: 18 cells, centred
     for r in 0..8 {

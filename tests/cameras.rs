@@ -2,6 +2,7 @@
 //! by OpenCV itself, ROS camera_info, vservo JSON) read to the same camera; errors name the
 //! key; the lens model agrees with OpenCV's projectPoints; the runner measures on
 //! undistorted corners.
+#![cfg(all(feature = "vision", feature = "viz"))]
 
 mod common;
 
@@ -9,9 +10,9 @@ use nalgebra::Point2;
 use opencv::core::{Mat, Point3d, Vector};
 use opencv::prelude::*;
 
-use vservo::camera::Intrinsics;
-use vservo::camera_file::{self, CameraFormat};
-use vservo::distortion::Distortion;
+use vservo::core::camera::Intrinsics;
+use vservo::io::camera_file::{self, CameraFormat};
+use vservo::core::distortion::Distortion;
 
 fn camera() -> Intrinsics {
     let mut c = Intrinsics::paper();
@@ -137,21 +138,21 @@ fn the_lens_model_agrees_with_opencv_project_points() {
 
 #[test]
 fn the_runner_measures_on_undistorted_corners() {
-    use vservo::detect::{Detection, TagCorners};
+    use vservo::vision::detect::{Detection, TagCorners};
     let dir = common::out_dir().join("lens-plan");
     std::fs::create_dir_all(&dir).unwrap();
-    let mut plan = vservo::plan::Plan::load(&common::fit_plan()).unwrap();
+    let mut plan = vservo::io::plan::Plan::load(&common::fit_plan()).unwrap();
     // A strong lens for this narrow camera (a wide-angle lens's bending at the image's edge).
     plan.camera.distortion = Distortion::from_coefficients(&[-3.0, 5.0, 0.001, -0.001]).unwrap();
-    let settings = vservo::run::RunSettings {
-        configuration: vservo::sim::Configuration::FixedCamera, gains: vservo::control::Gains::paper_noise_free(),
+    let settings = vservo::run::step::RunSettings {
+        configuration: vservo::core::control::Configuration::FixedCamera, gains: vservo::core::control::Gains::paper_noise_free(),
         noise_sigma_px: 0.0, filter_cutoff_rad_s: None, filter_on: Default::default(), r_star_override: None, v_max: f64::INFINITY, omega_max: f64::INFINITY,
         seed: 1, initial_estimates: Default::default(), feedforward_lead: 0.5, hold_frames: 0, command_frame: Default::default(), mounting: Default::default(), normal_fit: None,
     };
     let mut pinhole = plan.clone();
     pinhole.camera.distortion = Distortion::default();
-    let mut lens = vservo::run::Runner::new(plan.clone(), settings.clone());
-    let mut ideal_runner = vservo::run::Runner::new(pinhole, settings);
+    let mut lens = vservo::run::step::Runner::new(plan.clone(), settings.clone());
+    let mut ideal_runner = vservo::run::step::Runner::new(pinhole, settings);
     // Ideal corners off the desired ones; the lens images them elsewhere.
     let t = 7.0;
     let ideal: Vec<Point2<f64>> = plan.desired_corners(t).iter().map(|p| Point2::new(p.x + 9.0, p.y - 4.0)).collect();
@@ -178,7 +179,7 @@ fn vsplan_takes_an_opencv_yaml_camera_beside_the_images() {
     let plan = dir.join("plan.json");
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&desired).arg("-o").arg(&plan).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let p = vservo::plan::Plan::load(&plan).unwrap();
+    let p = vservo::io::plan::Plan::load(&plan).unwrap();
     close(&cam, &p.camera);
     assert_eq!(p.samples.len(), 12);
     // A camera file that does not fit the images is one line naming it.
@@ -195,7 +196,8 @@ fn vsplan_takes_an_opencv_yaml_camera_beside_the_images() {
 /// projections, along the paper's desired trajectory, for a camera with `lens`; and the
 /// RMS when the lens is ignored (the detected corners taken as ideal).
 fn corner_rms(lens: Distortion, scale: f64) -> (f64, f64) {
-    use vservo::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector, TagFamily};
+    use vservo::core::target::TagFamily;
+use vservo::vision::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector};
     use vservo::sim::render::{RenderSettings, Renderer};
     let mut sc = vservo::sim::Scenario::paper().scaled_camera(scale);
     sc.camera.distortion = lens;
@@ -235,9 +237,9 @@ fn corners_through_a_lens_are_undistorted_to_the_true_ideal_pixels() {
 
 /// A 10 × 7-square chessboard (9 × 6 inner corners) of 3 cm squares as the renderer's
 /// bitmap: 10 × 10 cells, the last three rows white.
-fn chessboard() -> vservo::sim::render::TagBitmap {
+fn chessboard() -> vservo::vision::image::TagBitmap {
     let cells = (0..10).flat_map(|r| (0..10).map(move |c| if r >= 7 || (r + c) % 2 == 1 { 255 } else { 0 })).collect();
-    vservo::sim::render::TagBitmap { total_width: 10, width_at_border: 10, cells }
+    vservo::vision::image::TagBitmap { total_width: 10, width_at_border: 10, cells }
 }
 
 #[test]
@@ -253,7 +255,7 @@ fn vsplan_calibrate_recovers_a_known_camera_from_rendered_chessboards() {
     let dir = common::out_dir().join("calibration-views");
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    let mut rng = vservo::rng::Rng::new(7);
+    let mut rng = vservo::core::rng::Rng::new(7);
     let mut views = 0;
     while views < 20 {
         // Facing the camera (F's z towards it), tilted up to ~35°, turned; the inner corners'
@@ -272,11 +274,11 @@ fn vsplan_calibrate_recovers_a_known_camera_from_rendered_chessboards() {
         if !inside {
             continue;
         }
-        vservo::source::write_gray(&dir.join(format!("view_{views:02}.png")), &renderer.render(&pose)).unwrap();
+        vservo::io::source::write_gray(&dir.join(format!("view_{views:02}.png")), &renderer.render(&pose)).unwrap();
         views += 1;
     }
     // One image without the board: reported and left out.
-    vservo::source::write_gray(&dir.join("view_99.png"), &vservo::image::GrayImage::new(640, 480, 180)).unwrap();
+    vservo::io::source::write_gray(&dir.join("view_99.png"), &vservo::vision::image::GrayImage::new(640, 480, 180)).unwrap();
     let out = common::out_dir().join("calibrated.yml");
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("calibrate").arg(&dir).args(["--board", "chessboard:9x6:0.03", "-o"]).arg(&out).output().unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);

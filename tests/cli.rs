@@ -3,13 +3,14 @@
 //! line per frame without NaN and an .rrd that the real `rerun` CLI verifies and prints
 //! with one row per frame; bad input exits 2 with a one-line reason (signals, viewers
 //! and bad frames: `reliability.rs`).
+#![cfg(all(feature = "vision", feature = "viz"))]
 
 mod common;
 
 use std::process::Command;
 
 use common::{dataset, fit_plan, out_dir, rrd_rows, vsrun};
-use vservo::plan::Plan;
+use vservo::io::plan::Plan;
 
 fn rotation_rows(v: &serde_json::Value) -> nalgebra::Rotation3<f64> {
     let r = |i: usize, j: usize| v[i][j].as_f64().unwrap();
@@ -45,7 +46,7 @@ fn vsplan_fit_makes_a_plan_whose_splines_follow_the_samples_and_the_truth() {
     let truth: Vec<serde_json::Value> = std::fs::read_to_string(dataset().join("desired/truth.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     let reference: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dataset().join("reference.json")).unwrap()).unwrap();
     let r_star = rotation_rows(&reference["r_star"]);
-    let theta_true: Vec<nalgebra::Vector3<f64>> = truth.iter().map(|t| vservo::geometry::so3::log(&(rotation_rows(&t["rotation"]) * r_star.transpose()))).collect();
+    let theta_true: Vec<nalgebra::Vector3<f64>> = truth.iter().map(|t| vservo::core::geometry::so3::log(&(rotation_rows(&t["rotation"]) * r_star.transpose()))).collect();
     let (mut e_sample, mut e_spline, mut e_rate, mut n) = (0.0, 0.0, 0.0, 0.0);
     for k in 1..plan.samples.len() - 1 {
         let s = &plan.samples[k];
@@ -189,7 +190,7 @@ fn vsplan_record_from_a_video_makes_a_sequence_vsplan_fit_reads() {
     let pngs = std::fs::read_dir(&desired).unwrap().filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "png")).count();
     assert_eq!(pngs, 46);
     // The reference beside the folder is frame 3's pixels.
-    let (r, f3) = (vservo::source::read_gray(&dir.join("reference.png")).unwrap(), vservo::source::read_gray(&desired.join("frame_00003.png")).unwrap());
+    let (r, f3) = (vservo::io::source::read_gray(&dir.join("reference.png")).unwrap(), vservo::io::source::read_gray(&desired.join("frame_00003.png")).unwrap());
     assert_eq!(r, f3);
     // vsplan fit takes the folder as it is (with the camera beside it).
     std::fs::copy(dataset().join("camera.json"), dir.join("camera.json")).unwrap();

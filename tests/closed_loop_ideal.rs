@@ -4,9 +4,9 @@
 //!
 //! Prints the measured numbers (run with `--nocapture` to see them).
 
-use vservo::control::Gains;
+use vservo::core::control::Gains;
 use vservo::sim::ideal::{self, IdealLoopConfig, LoopSample};
-use vservo::sim::Configuration;
+use vservo::core::control::Configuration;
 
 fn at(samples: &[LoopSample], t: f64) -> &LoopSample {
     samples.iter().min_by(|a, b| (a.time_secs - t).abs().total_cmp(&(b.time_secs - t).abs())).unwrap()

@@ -5,12 +5,13 @@
 //! same 30 Hz, and checked against the run's own ground truth.
 //!
 //! Prints the measured numbers (run with `--nocapture` to see them).
+#![cfg(all(feature = "vision", feature = "viz"))]
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use vservo::sim::ideal::{self, IdealLoopConfig};
-use vservo::sim::Configuration;
+use vservo::core::control::Configuration;
 
 fn dir() -> PathBuf {
     let d = std::env::temp_dir().join(format!("vservo-loop-{}", std::process::id()));

@@ -2,16 +2,17 @@
 //! (R̄, x̄_h, n*) is among the candidates and the known-n* rule picks it; the candidates
 //! agree with OpenCV's `decomposeHomographyMat` on the same G (the only OpenCV use in the
 //! math core's tests).
+#![cfg(feature = "vision")]
 
 mod common;
 
 use common::{mat3, to_mat3, to_vec3};
 use nalgebra::{Point2, Vector3};
 use opencv::core::{Mat, Vector};
-use vservo::camera::Intrinsics;
-use vservo::geometry::homography::{self, ChoiceReason, Prior};
-use vservo::geometry::so3;
-use vservo::rng::Rng;
+use vservo::core::camera::Intrinsics;
+use vservo::core::geometry::homography::{self, ChoiceReason, Prior};
+use vservo::core::geometry::so3;
+use vservo::core::rng::Rng;
 
 struct Case {
     r_bar: nalgebra::Rotation3<f64>,

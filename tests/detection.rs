@@ -4,17 +4,19 @@
 //! and their error against the projected s_i is unbiased and small. Then the
 //! render → detect → homography → decomposition chain against truth, next to OpenCV's
 //! findHomography + decomposeHomographyMat on the same corners. Prints the numbers.
+#![cfg(all(feature = "vision", feature = "viz"))]
 
 mod common;
 
 use common::{mat3, to_mat3, to_vec3};
 use nalgebra::{Isometry3, Point2, Vector3};
 use opencv::core::{Mat, Vector};
-use vservo::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector, TagFamily};
-use vservo::geometry::homography::{self, Prior};
-use vservo::geometry::so3;
-use vservo::image::GrayImage;
-use vservo::rng::Rng;
+use vservo::core::target::TagFamily;
+use vservo::vision::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector};
+use vservo::core::geometry::homography::{self, Prior};
+use vservo::core::geometry::so3;
+use vservo::vision::image::GrayImage;
+use vservo::core::rng::Rng;
 use vservo::sim::render::{Background, RenderSettings, Renderer};
 use vservo::sim::Scenario;
 
@@ -147,7 +149,7 @@ fn render_detect_homography_decomposition_chain() {
                 }
             }
             let rcv = to_mat3(&rs.get(best.1).unwrap());
-            cv_rot_err.push(so3::angle_between(&vservo::geometry::so3::nearest_rotation(&rcv), &r_bar_true).to_degrees());
+            cv_rot_err.push(so3::angle_between(&vservo::core::geometry::so3::nearest_rotation(&rcv), &r_bar_true).to_degrees());
         }
         let ref_err = ref_px.iter().zip(&ref_true).map(|(a, b)| (a - b).norm()).fold(0.0f64, f64::max);
         println!(
@@ -192,7 +194,7 @@ fn not_found_and_ambiguous_are_values() {
 /// The image through JPEG at quality `q` (OpenCV's encoder and decoder).
 fn jpeg(img: &GrayImage, q: i32) -> GrayImage {
     use opencv::prelude::*;
-    let m = vservo::source::mat_from_gray(img).unwrap();
+    let m = vservo::io::source::mat_from_gray(img).unwrap();
     let mut buf = Vector::<u8>::new();
     opencv::imgcodecs::imencode(".jpg", &m, &mut buf, &Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, q])).unwrap();
     let d = opencv::imgcodecs::imdecode(&buf, opencv::imgcodecs::IMREAD_GRAYSCALE).unwrap();
@@ -281,7 +283,7 @@ fn inner_dark_cells_match_the_rendered_tag() {
     let sc = Scenario::paper().scaled_camera(4.0);
     for id in [0u32, 7, 123] {
         let bitmap = tag_bitmap(TagFamily::Tag36h11, id).unwrap();
-        let mask = vservo::detect::inner_dark_cells(&bitmap).expect("a plain one-cell border");
+        let mask = vservo::vision::detect::inner_dark_cells(&bitmap).expect("a plain one-cell border");
         let mut r = Renderer::new(sc.camera, bitmap.clone(), 0.2, RenderSettings { background: Background::Plain(200), ..Default::default() });
         let img = r.render(&sc.desired_pose(3.0));
         let mut det = TagDetector::new(DetectorConfig { tag_id: id, ..Default::default() }).unwrap();

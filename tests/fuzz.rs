@@ -6,6 +6,7 @@
 //!
 //! Case counts are bounded for the suite; `PROPTEST_CASES=N` runs longer (README: how long
 //! it ran and what it found).
+#![cfg(all(feature = "vision", feature = "viz"))]
 
 mod common;
 
@@ -17,10 +18,10 @@ use proptest::prelude::*;
 use proptest::test_runner::Config;
 use serde_json::Value;
 
-use vservo::detect::{Detection, TagCorners};
-use vservo::geometry::homography::{NormalFit, Prior};
-use vservo::plan::Plan;
-use vservo::run::{RunSettings, Runner};
+use vservo::vision::detect::{Detection, TagCorners};
+use vservo::core::geometry::homography::{NormalFit, Prior};
+use vservo::io::plan::Plan;
+use vservo::run::step::{RunSettings, Runner};
 
 /// The suite's case count, or `PROPTEST_CASES` when set.
 fn cases(default: u32) -> Config {
@@ -48,8 +49,8 @@ fn plan() -> &'static Plan {
 
 fn settings() -> RunSettings {
     RunSettings {
-        configuration: vservo::sim::Configuration::FixedCamera,
-        gains: vservo::control::Gains::paper_noise_free(),
+        configuration: vservo::core::control::Configuration::FixedCamera,
+        gains: vservo::core::control::Gains::paper_noise_free(),
         noise_sigma_px: 0.0,
         filter_cutoff_rad_s: None, filter_on: Default::default(),
         r_star_override: None,
@@ -65,7 +66,7 @@ fn settings() -> RunSettings {
 }
 
 /// Every number of a record is finite, and a tracking record has what it should.
-fn assert_finite_record(r: &vservo::run::FrameRecord) {
+fn assert_finite_record(r: &vservo::run::step::FrameRecord) {
     let v = serde_json::to_value(r).unwrap();
     fn walk(v: &Value, path: &str) {
         match v {
@@ -211,7 +212,7 @@ proptest! {
                 o.insert(k.to_string(), v);
             }
         }
-        if let Ok(cam) = vservo::cli::parse_camera(&Value::Object(o).to_string()) {
+        if let Ok(cam) = vservo::run::cli::parse_camera(&Value::Object(o).to_string()) {
             let (a, ai) = (cam.matrix(), cam.inverse());
             prop_assert!(a.iter().chain(ai.iter()).all(|x| x.is_finite()));
             prop_assert!(((a * ai) - nalgebra::Matrix3::identity()).abs().max() < 1e-6);
@@ -224,7 +225,7 @@ proptest! {
     /// Timestamps: arbitrary lines of digits, signs, names, separators, comments, nan/inf.
     #[test]
     fn timestamps_are_refused_with_a_line_or_increase(text in "([ \t]*([a-z_]{1,6}\\.png[ ,\t]+)?-?[0-9]{0,4}(\\.[0-9]{0,3})?(e-?[0-9]{1,3})?[ \t]*(#[a-z ]*)?\n|nan\n|inf\n|-inf\n|1 2 3\n|\n){0,12}") {
-        match vservo::source::parse_timestamps(&text) {
+        match vservo::io::source::parse_timestamps(&text) {
             Ok(ts) => {
                 prop_assert!(ts.iter().all(|(_, t)| t.is_finite()));
                 prop_assert!(ts.windows(2).all(|w| w[1].1 > w[0].1));
@@ -270,7 +271,7 @@ proptest! {
     fn measure_on_arbitrary_corners_errs_or_is_finite(q in corner_set()) {
         let plan = plan();
         let prior = Prior { normal: Some(plan.reference.n_star), previous: None, normal_fit: NormalFit::Pixels, starts: vec![] };
-        if let Ok((m, rec)) = vservo::measure::measure(&plan.camera, &plan.reference.corners, &q, &prior, None) {
+        if let Ok((m, rec)) = vservo::core::measure::measure(&plan.camera, &plan.reference.corners, &q, &prior, None) {
             prop_assert!(m.alpha1.is_finite() && m.alpha1 > 0.0, "α_1 = {}", m.alpha1);
             prop_assert!(m.theta.iter().all(|x| x.is_finite()) && m.p1_px.x.is_finite() && m.p1_px.y.is_finite());
             let r = m.rotation_bar.matrix();
@@ -318,6 +319,6 @@ fn fuzz_findings_are_refused() {
     assert!(e.contains("values"), "{e}");
     let e = edit("/camera/fv_px", serde_json::json!(1e-300)).unwrap_err();
     assert!(e.contains("camera: focal lengths"), "{e}");
-    let e = vservo::cli::parse_camera(r#"{"fu_px": 1, "fv_px": 1e-300, "u0_px": 0, "v0_px": 0, "width_px": 1, "height_px": 1}"#).unwrap_err();
+    let e = vservo::run::cli::parse_camera(r#"{"fu_px": 1, "fv_px": 1e-300, "u0_px": 0, "v0_px": 0, "width_px": 1, "height_px": 1}"#).unwrap_err();
     assert!(e.contains("focal"), "{e}");
 }

@@ -2,6 +2,7 @@
 //! SIGHUP) mid-run, a viewer that is not there or is killed mid-run, a clip longer than the
 //! plan, unreadable and odd-sized images in a folder, damaged frames in a video, a lost tag
 //! with `--hold-frames`, a time gap; and the runner's time-step bounds on times no source produces.
+#![cfg(all(feature = "vision", feature = "viz"))]
 
 mod common;
 
@@ -179,7 +180,7 @@ fn unreadable_images_are_lost_frames_and_only_an_unreadable_folder_fails() {
     std::fs::write(dir.join("frame_0010.png"), b"this is not a PNG").unwrap();
     let png = std::fs::read(dir.join("frame_0011.png")).unwrap();
     std::fs::write(dir.join("frame_0011.png"), &png[..png.len() / 3]).unwrap();
-    vservo::source::write_gray(&dir.join("frame_0020.png"), &vservo::image::GrayImage::new(100, 80, 0)).unwrap();
+    vservo::io::source::write_gray(&dir.join("frame_0020.png"), &vservo::vision::image::GrayImage::new(100, 80, 0)).unwrap();
     let (jsonl, rrd) = (dir.join("../bad-frames.jsonl"), dir.join("../bad-frames.rrd"));
     let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--images").arg(&dir).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
@@ -211,10 +212,10 @@ fn unreadable_images_are_lost_frames_and_only_an_unreadable_folder_fails() {
 fn hold_frames_holds_the_last_command_then_zero_with_the_estimates_frozen() {
     let dir = image_folder("hold", 30);
     // The tag leaves the view for frames 12–16 (a blank frame of the same size).
-    let img = vservo::source::read_gray(&dir.join("frame_0000.png")).unwrap();
+    let img = vservo::io::source::read_gray(&dir.join("frame_0000.png")).unwrap();
     for k in 12..17 {
-        let blank = vservo::image::GrayImage::new(img.width, img.height, 128);
-        vservo::source::write_gray(&dir.join(format!("frame_{k:04}.png")), &blank).unwrap();
+        let blank = vservo::vision::image::GrayImage::new(img.width, img.height, 128);
+        vservo::io::source::write_gray(&dir.join(format!("frame_{k:04}.png")), &blank).unwrap();
     }
     let (jsonl, rrd) = (dir.join("../hold.jsonl"), dir.join("../hold.rrd"));
     let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--images").arg(&dir).args(["--hold-frames", "3"]).output().unwrap();
@@ -260,12 +261,12 @@ fn a_gap_in_the_timestamps_is_bounded_and_reported() {
 
 #[test]
 fn the_runner_bounds_time_steps_no_source_produces() {
-    use vservo::detect::{Detection, TagCorners};
-    use vservo::run::{RunSettings, Runner};
-    let plan = vservo::plan::Plan::load(fit_plan()).unwrap();
+    use vservo::vision::detect::{Detection, TagCorners};
+    use vservo::run::step::{RunSettings, Runner};
+    let plan = vservo::io::plan::Plan::load(fit_plan()).unwrap();
     let settings = RunSettings {
-        configuration: vservo::sim::Configuration::FixedCamera,
-        gains: vservo::control::Gains::paper_noise_free(),
+        configuration: vservo::core::control::Configuration::FixedCamera,
+        gains: vservo::core::control::Gains::paper_noise_free(),
         noise_sigma_px: 0.0, filter_cutoff_rad_s: None, filter_on: Default::default(), r_star_override: None,
         v_max: f64::INFINITY, omega_max: f64::INFINITY, seed: 1,
         initial_estimates: Default::default(), feedforward_lead: 0.5, hold_frames: 0, command_frame: Default::default(), mounting: Default::default(), normal_fit: None,
@@ -297,10 +298,10 @@ fn a_video_with_damaged_frames_runs_on_past_them() {
     let dir = out_dir().join("damaged-video");
     std::fs::create_dir_all(&dir).unwrap();
     let video = dir.join("clip.avi");
-    let first = vservo::source::read_gray(&dataset().join("desired/desired_0000.png")).unwrap();
-    let mut w = vservo::source::VideoSink::create(&video, 30.0, first.width, first.height).unwrap();
+    let first = vservo::io::source::read_gray(&dataset().join("desired/desired_0000.png")).unwrap();
+    let mut w = vservo::io::source::VideoSink::create(&video, 30.0, first.width, first.height).unwrap();
     for k in 0..60 {
-        w.write(&vservo::source::read_gray(&dataset().join(format!("desired/desired_{k:04}.png"))).unwrap()).unwrap();
+        w.write(&vservo::io::source::read_gray(&dataset().join(format!("desired/desired_{k:04}.png"))).unwrap()).unwrap();
     }
     w.finish().unwrap();
     let mut bytes = std::fs::read(&video).unwrap();

@@ -1,10 +1,11 @@
 //! Frame sources on small generated inputs: a folder with mixed formats in natural order,
 //! times from --fps and from a timestamps file; .mp4 (H.264) and .avi (MJPG) written and
 //! read back with the container's times; bad inputs give clear errors, never panics.
+#![cfg(all(feature = "vision", feature = "viz"))]
 
 use std::path::{Path, PathBuf};
-use vservo::image::GrayImage;
-use vservo::source::{self, FrameSource, ImageFolder, SourceError, Timing, VideoFile, VideoSink};
+use vservo::vision::image::GrayImage;
+use vservo::io::source::{self, FrameSource, ImageFolder, SourceError, Timing, VideoFile, VideoSink};
 
 fn tmpdir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("vservo-test-{name}-{}", std::process::id()));
@@ -130,7 +131,7 @@ fn videos_written_and_read_back() {
 /// consumer did not take, never queueing them. Buffers handed back are reused.
 #[test]
 fn decoder_thread_queues_files_and_keeps_only_the_newest_live_frame() {
-    use vservo::pipeline::{Decoder, Feed};
+    use vservo::run::pipeline::{Decoder, Feed};
     let dir = tmpdir("decoder");
     for k in 0..40 {
         source::write_gray(&dir.join(format!("f{k:02}.png")), &frame(k % 10, 64, 48)).unwrap();

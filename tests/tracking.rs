@@ -4,14 +4,16 @@
 //! full-frame search to 0.01 px — at the paper's scale, on clutter, and for a large tag
 //! decimated in its window. A tag that appears, or comes back after being hidden, is found
 //! in the first frame it is fully visible.
+#![cfg(all(feature = "vision", feature = "viz"))]
 
 use nalgebra::{Isometry3, Point2};
-use vservo::dataset::{current_path, DatasetSpec};
-use vservo::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector, TagFamily};
-use vservo::image::GrayImage;
+use vservo::io::dataset::{current_path, DatasetSpec};
+use vservo::core::target::TagFamily;
+use vservo::vision::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector};
+use vservo::vision::image::GrayImage;
 use vservo::sim::render::{Background, RenderSettings, Renderer};
 use vservo::sim::Scenario;
-use vservo::track::{FoundBy, Tracker, TrackerConfig};
+use vservo::vision::track::{FoundBy, Tracker, TrackerConfig};
 
 fn spec(sc: Scenario) -> DatasetSpec {
     DatasetSpec { scenario: sc, family: TagFamily::Tag36h11, tag_id: 0, tag_size_m: 0.2, fps: 30.0, duration_secs: 20.0, approach_secs: 2.0, board: None }

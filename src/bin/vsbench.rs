@@ -8,12 +8,13 @@ use std::time::Instant;
 use clap::{Parser, Subcommand, ValueEnum};
 use opencv::prelude::*;
 use opencv::videoio;
-use vservo::cli::{bad, runtime, Failure};
-use vservo::dataset::{current_path, DatasetSpec};
-use vservo::detect::{tag_bitmap, TagFamily};
+use vservo::run::cli::{bad, runtime, Failure};
+use vservo::io::dataset::{current_path, DatasetSpec};
+use vservo::core::target::TagFamily;
+use vservo::vision::detect::tag_bitmap;
 use vservo::sim::render::{Background, RenderSettings, Renderer};
 use vservo::sim::Scenario;
-use vservo::source::VideoSink;
+use vservo::io::source::VideoSink;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum Scene {
@@ -84,7 +85,7 @@ fn clip(out: PathBuf, size: &str, scene: Scene, seconds: f64, fps: f64) -> Resul
     let mut r = Renderer::new(camera, bitmap, 0.2, RenderSettings { background, ..Default::default() });
     let mut sink = VideoSink::create(&out, fps, w, h).map_err(bad)?;
     let n = (seconds * fps).round() as usize;
-    let mut img = vservo::image::GrayImage::new(0, 0, 0);
+    let mut img = vservo::vision::image::GrayImage::new(0, 0, 0);
     for f in 0..n {
         r.render_into(&current_path(&spec, f as f64 / fps), &mut img);
         sink.write(&img).map_err(runtime)?;
@@ -110,15 +111,8 @@ fn clip_scenario(w: u32, h: u32) -> Scenario {
 /// A plan for the clips of one size: the desired corners projected exactly (30 per second
 /// over 20 s), fitted as `vsplan fit` fits detected ones.
 fn plan(out: PathBuf, size: &str) -> Result<(), Failure> {
-    use vservo::plan::{DesiredInput, RStarSource, Reference, TagSpec};
     let (w, h) = parse_size(size)?;
-    let sc = clip_scenario(w, h);
-    let project = |pose| sc.project(&pose).ok_or_else(|| runtime(anyhow::anyhow!("the desired trajectory leaves the view of a {w}×{h} clip")));
-    let r_star = sc.reference.rotation.to_rotation_matrix();
-    let x = sc.reference.translation.vector;
-    let reference = Reference { image: "reference (projected)".into(), corners: project(sc.reference)?, r_star, r_star_source: RStarSource::Given, x_f_star: Some(x), n_star: vservo::sim::scenario::normal_from_r_star(&r_star, &x) };
-    let inputs = (0..=600).map(|k| Ok(DesiredInput { time_secs: k as f64 / 30.0, image: format!("projected_{k:04}"), corners: Ok(project(sc.desired_pose(k as f64 / 30.0))?) })).collect::<Result<Vec<_>, Failure>>()?;
-    let plan = vservo::plan::fit(sc.camera, TagSpec { family: TagFamily::Tag36h11, id: 0, size_m: 0.2 }, reference, inputs, vservo::desired::Smoothing::Auto).map_err(runtime)?;
+    let plan = vservo::io::plan::projected(&clip_scenario(w, h), 30.0, 20.0).map_err(runtime)?;
     plan.save(&out).map_err(runtime)?;
     eprintln!("vsbench: {} — a plan for {w}×{h} clips", out.display());
     Ok(())
@@ -147,5 +141,5 @@ fn main() {
         Command::Decode { video } => decode(video),
         Command::Plan { out, size } => plan(out, &size),
     };
-    vservo::cli::exit_with("vsbench", r)
+    vservo::run::cli::exit_with("vsbench", r)
 }

@@ -6,13 +6,13 @@ use std::time::Instant;
 
 use clap::{Parser, Subcommand};
 use nalgebra::{Point2, Vector3};
-use vservo::cli::{self, bad, runtime, Failure};
-use vservo::desired::Smoothing;
-use vservo::detect::{Detection, DetectorConfig, TagDetector};
-use vservo::geometry::homography;
-use vservo::plan::{self, DesiredInput, RStarSource, Reference, TagSpec};
-use vservo::sim::scenario::normal_from_r_star;
-use vservo::source::{self, FrameSource, ImageFolder, Timing};
+use vservo::run::cli::{self, bad, runtime, Failure};
+use vservo::core::desired::Smoothing;
+use vservo::vision::detect::{Detection, DetectorConfig, TagDetector};
+use vservo::core::geometry::homography;
+use vservo::io::plan::{self, DesiredInput, RStarSource, Reference, TagSpec};
+use vservo::core::geometry::normal_from_r_star;
+use vservo::io::source::{self, FrameSource, ImageFolder, Timing};
 
 #[derive(Parser, Debug)]
 #[command(name = "vsplan", version, about = "Fit a visual-servo tracking plan from prerecorded desired images",
@@ -63,7 +63,7 @@ struct BoardArgs {
     #[arg(long)]
     gap: Option<f64>,
     #[arg(long, default_value = "tag36h11")]
-    family: vservo::detect::TagFamily,
+    family: vservo::core::target::TagFamily,
     /// Id of the top-left tag; the others follow row by row.
     #[arg(long, default_value_t = 0)]
     first_id: u32,
@@ -77,8 +77,8 @@ struct CalibrateArgs {
     images_dir: PathBuf,
     /// The board: chessboard:COLSxROWS:SQUARE_M (inner corners, square side in metres) or
     /// circles:COLSxROWS:SPACING_M (a symmetric circle grid).
-    #[arg(long, value_parser = |s: &str| s.parse::<vservo::calibrate::Board>())]
-    board: vservo::calibrate::Board,
+    #[arg(long, value_parser = |s: &str| s.parse::<vservo::io::calibrate::Board>())]
+    board: vservo::io::calibrate::Board,
     /// Output camera file (YAML; .xml or .json for those formats).
     #[arg(short, long, default_value = "camera.yml")]
     output: PathBuf,
@@ -86,13 +86,15 @@ struct CalibrateArgs {
 
 #[derive(clap::Args, Debug)]
 struct RecordArgs {
-    /// A camera (index, e.g. 0, or a device, e.g. /dev/video0) or a video file.
+    /// A camera (index, e.g. 0, or a device, e.g. /dev/video0), a video file, or "-": a
+    /// YUV4MPEG2 stream on standard input (a simulator, `ffmpeg -f yuv4mpegpipe`), frame k at
+    /// k / rate unless its FRAME header says `XTIME=<seconds>`.
     source: String,
     /// Output folder (created; must not hold images already).
     out_dir: PathBuf,
     /// The tag to look for, FAMILY:ID.
     #[arg(long, default_value = "tag36h11:0", value_parser = cli::parse_tag)]
-    tag: (vservo::detect::TagFamily, u32),
+    tag: (vservo::core::target::TagFamily, u32),
     /// Stop after this many seconds of stream time.
     #[arg(long)]
     duration: Option<f64>,
@@ -134,7 +136,7 @@ struct FitArgs {
     camera: Option<PathBuf>,
     /// Tag as FAMILY:ID (families: tag36h11, tagStandard41h12).
     #[arg(long, default_value = "tag36h11:0", value_parser = cli::parse_tag)]
-    tag: (vservo::detect::TagFamily, u32),
+    tag: (vservo::core::target::TagFamily, u32),
     /// A board of several tags (a file from `vsplan board`, or written by hand): every tag of
     /// it seen in an image enters the homography; --tag and --tag-size are then the board's.
     #[arg(long, conflicts_with_all = ["tag", "tag_size"])]
@@ -176,7 +178,7 @@ struct DatasetArgs {
     #[arg(long, default_value_t = 1.0)]
     scale: f64,
     #[arg(long, default_value = "tag36h11:0", value_parser = cli::parse_tag)]
-    tag: (vservo::detect::TagFamily, u32),
+    tag: (vservo::core::target::TagFamily, u32),
     #[arg(long, default_value_t = 30.0)]
     fps: f64,
     #[arg(long, default_value_t = 20.0)]
@@ -211,7 +213,7 @@ fn find_default(dir: &Path, stem: &str) -> Option<PathBuf> {
 }
 
 /// The tag's corners as ideal pinhole pixels (the lens's distortion removed, (14)).
-fn detect_corners(det: &mut TagDetector, img: &vservo::image::GrayImage, camera: &vservo::camera::Intrinsics) -> Result<Vec<Point2<f64>>, String> {
+fn detect_corners(det: &mut TagDetector, img: &vservo::vision::image::GrayImage, camera: &vservo::core::camera::Intrinsics) -> Result<Vec<Point2<f64>>, String> {
     match det.detect(img) {
         Ok(Detection::Found(t)) => t.corners.iter().map(|p| camera.ideal_from_seen(p).ok_or_else(|| format!("corner ({:.1}, {:.1}) is beyond where the lens model can be inverted", p.x, p.y))).collect(),
         Ok(Detection::NotFound { others }) => Err(format!("tag not found ({others} other tags seen)")),
@@ -249,7 +251,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
     };
     let tag_size = board.as_ref().map_or(a.tag_size, |b| b.first_tag_size());
     let mut det = TagDetector::new(DetectorConfig { family, tag_id: id, camera: Some(camera), ..Default::default() }).map_err(bad)?;
-    let detect = |det: &mut TagDetector, img: &vservo::image::GrayImage| -> Result<Vec<Point2<f64>>, String> {
+    let detect = |det: &mut TagDetector, img: &vservo::vision::image::GrayImage| -> Result<Vec<Point2<f64>>, String> {
         match &board {
             Some(b) => detect_board(det, b, img, &camera).map(|(p, _)| p),
             None => detect_corners(det, img, &camera),
@@ -268,7 +270,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         None => [(h, -h), (h, h), (-h, h), (-h, -h)].iter().map(|&(x, y)| Point2::new(x, y)).collect(),
     };
     let pnp = homography::planar_pose(&camera, &plane, &ref_corners).map_err(|e| bad(anyhow::anyhow!("reference pose: {e}")))?;
-    let given = a.r_star.or(a.r_star_rotvec.map(|v| vservo::geometry::so3::exp(&Vector3::from(v))));
+    let given = a.r_star.or(a.r_star_rotvec.map(|v| vservo::core::geometry::so3::exp(&Vector3::from(v))));
     let (r_star, src, x_f_star) = match given {
         Some(r) => (r, RStarSource::Given, None),
         None => (pnp.rotation.to_rotation_matrix(), RStarSource::PlanarPnp, Some(pnp.translation.vector)),
@@ -337,7 +339,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
 }
 
 /// √(Σσ²) over some components' noise estimates.
-fn rms3(r: &[vservo::spline::SmoothingReport]) -> f64 {
+fn rms3(r: &[vservo::core::spline::SmoothingReport]) -> f64 {
     r.iter().map(|x| x.noise_sigma * x.noise_sigma).sum::<f64>().sqrt()
 }
 
@@ -349,15 +351,15 @@ fn dataset(a: DatasetArgs) -> Result<(), Failure> {
     let mut scenario = if a.scale == 1.0 { sc } else { sc.scaled_camera(a.scale) };
     if let Some(d) = &a.distortion {
         let k: Vec<f64> = d.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|e| bad(anyhow::anyhow!("--distortion {d:?}: {e}")))?;
-        scenario.camera.distortion = vservo::distortion::Distortion::from_coefficients(&k).map_err(|e| bad(anyhow::anyhow!("--distortion {d:?}: {e}")))?;
+        scenario.camera.distortion = vservo::core::distortion::Distortion::from_coefficients(&k).map_err(|e| bad(anyhow::anyhow!("--distortion {d:?}: {e}")))?;
         scenario.camera.validate().map_err(|e| bad(anyhow::anyhow!("--distortion {d:?}: {e}")))?;
     }
     let board = match &a.board {
         Some(p) => Some(cli::read_board(p)?),
         None => None,
     };
-    let spec = vservo::dataset::DatasetSpec { scenario, family: a.tag.0, tag_id: a.tag.1, tag_size_m: 0.2, fps: a.fps, duration_secs: a.duration, approach_secs: 2.0, board };
-    vservo::dataset::generate(&a.out, &spec).map_err(runtime)?;
+    let spec = vservo::io::dataset::DatasetSpec { scenario, family: a.tag.0, tag_id: a.tag.1, tag_size_m: 0.2, fps: a.fps, duration_secs: a.duration, approach_secs: 2.0, board };
+    vservo::io::dataset::generate(&a.out, &spec).map_err(runtime)?;
     println!("vsplan: wrote dataset to {}", a.out.display());
     Ok(())
 }
@@ -371,7 +373,7 @@ fn board(a: BoardArgs) -> Result<(), Failure> {
     if !(gap.is_finite() && gap >= 0.0) {
         return Err(bad(anyhow::anyhow!("--gap must be ≥ 0 metres, got {gap}")));
     }
-    let b = vservo::board::Board::grid(a.family, r, c, a.tag_size, gap, a.first_id);
+    let b = vservo::core::board::Board::grid(a.family, r, c, a.tag_size, gap, a.first_id);
     b.validate().map_err(|e| bad(anyhow::anyhow!(e)))?;
     std::fs::write(&a.output, serde_json::to_string_pretty(&b).map_err(runtime)?).map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.output.display())))?;
     println!("vsplan: wrote {} ({r}×{c} tags {}–{}, {} m, {gap} m apart)", a.output.display(), a.first_id, a.first_id + r * c - 1, a.tag_size);
@@ -380,7 +382,7 @@ fn board(a: BoardArgs) -> Result<(), Failure> {
 
 /// A board's points in one image as ideal pixels, every tag's (those not seen completed
 /// through the homography of the seen ones), and the ids seen.
-fn detect_board(det: &mut TagDetector, board: &vservo::board::Board, img: &vservo::image::GrayImage, camera: &vservo::camera::Intrinsics) -> Result<(Vec<Point2<f64>>, Vec<u32>), String> {
+fn detect_board(det: &mut TagDetector, board: &vservo::core::board::Board, img: &vservo::vision::image::GrayImage, camera: &vservo::core::camera::Intrinsics) -> Result<(Vec<Point2<f64>>, Vec<u32>), String> {
     let (tags, _) = det.detect_all(img).map_err(|e| e.to_string())?;
     let mut seen = Vec::new();
     let mut ids = Vec::new();
@@ -399,19 +401,21 @@ fn detect_board(det: &mut TagDetector, board: &vservo::board::Board, img: &vserv
         return Err(format!("no tag of the board seen ({} other tags)", tags.len()));
     }
     ids.sort_unstable();
-    let all = vservo::board::complete(&board.plane_points(), &seen).ok_or("the seen corners do not determine the board's homography")?;
+    let all = vservo::core::board::complete(&board.plane_points(), &seen).ok_or("the seen corners do not determine the board's homography")?;
     Ok((all, ids))
 }
 
 fn record(a: RecordArgs) -> Result<(), Failure> {
-    use vservo::source::{LiveCamera, VideoFile};
+    use vservo::io::source::{LiveCamera, VideoFile};
     if let Some(d) = a.duration {
         if !(d > 0.0) {
             return Err(bad(anyhow::anyhow!("--duration must be > 0 s, got {d}")));
         }
     }
     let path = Path::new(&a.source);
-    let mut src: Box<dyn FrameSource> = if path.is_file() {
+    let mut src: Box<dyn FrameSource> = if a.source == "-" {
+        Box::new(cli::stdin_stream().map_err(bad)?)
+    } else if path.is_file() {
         Box::new(VideoFile::open(path).map_err(bad)?)
     } else if a.source.parse::<i32>().is_ok() || a.source.starts_with("/dev/") {
         Box::new(LiveCamera::open(&a.source).map_err(bad)?)
@@ -441,7 +445,7 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
         Some(s) => Some(vservo::viz::RecordView::open(s, a.view_fps).map_err(runtime)?),
         None => None,
     };
-    let stop = vservo::stop::install().map_err(|e| runtime(anyhow::anyhow!("signal handlers: {e}")))?;
+    let stop = vservo::run::stop::install().map_err(|e| runtime(anyhow::anyhow!("signal handlers: {e}")))?;
     let (family, id) = a.tag;
     let mut det = TagDetector::new(DetectorConfig { family, tag_id: id, ..Default::default() }).map_err(bad)?;
     let mut times = String::new();
@@ -512,7 +516,7 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
         a.out_dir.display(),
         if unreadable > 0 { format!(", {unreadable} unreadable skipped") } else { String::new() },
         if reference_saved { format!(", reference {}", reference_path.display()) } else { String::new() },
-        match vservo::stop::signal_name() { Some(s) => format!(" (stopped by {s})"), None => String::new() },
+        match vservo::run::stop::signal_name() { Some(s) => format!(" (stopped by {s})"), None => String::new() },
     );
     Ok(())
 }
@@ -530,7 +534,7 @@ fn calibrate(a: CalibrateArgs) -> Result<(), Failure> {
             Err(e) => eprintln!("vsplan: warning: {e} (left out)"),
         }
     }
-    let cal = vservo::calibrate::calibrate(&images, &a.board).map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.images_dir.display())))?;
+    let cal = vservo::io::calibrate::calibrate(&images, &a.board).map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.images_dir.display())))?;
     for v in &cal.views {
         match v.rms_px {
             Some(e) => println!("  {:<32} {e:.3} px", v.name),
@@ -541,7 +545,7 @@ fn calibrate(a: CalibrateArgs) -> Result<(), Failure> {
     if cal.coverage < 0.75 {
         eprintln!("vsplan: warning: the board covered {:.0} % of the image (4×4 cells); the distortion is poorly known where it never was: add views near the edges and corners", 100.0 * cal.coverage);
     }
-    vservo::camera_file::write_opencv(&a.output, &cal.camera, &[("avg_reprojection_error", cal.rms_px)]).map_err(|e| runtime(anyhow::anyhow!(e)))?;
+    vservo::io::camera_file::write_opencv(&a.output, &cal.camera, &[("avg_reprojection_error", cal.rms_px)]).map_err(|e| runtime(anyhow::anyhow!(e)))?;
     let c = &cal.camera;
     println!(
         "vsplan: calibrated from {used} of {} views: RMS reprojection {:.3} px; fx {:.2}, fy {:.2}, cx {:.2}, cy {:.2} px; distortion {:?}; coverage {:.0} %; wrote {}",

@@ -5,18 +5,19 @@
 use std::path::PathBuf;
 
 use clap::{Parser, ValueEnum};
-use vservo::cli::{self, bad, runtime, Failure};
-use vservo::control::{Estimates, Gains};
-use vservo::detect::{tag_bitmap, DetectorConfig, TagDetector};
-use vservo::pipeline::{percentile, Decoder, Feed, Input, JsonlSink, Outputs, Pipeline, Summary, VizSink};
-use vservo::plan::Plan;
-use vservo::geometry::homography::NormalFit;
-use vservo::run::{FilterOn, RunSettings, Runner};
-use vservo::robot::{CommandFrame, Mounting};
+use vservo::run::cli::{self, bad, runtime, Failure};
+use vservo::core::control::{Estimates, Gains};
+use vservo::vision::detect::{tag_bitmap, DetectorConfig, TagDetector};
+use vservo::run::pipeline::{percentile, Decoder, Feed, Input, JsonlSink, Outputs, Pipeline, Summary, VizSink};
+use vservo::io::plan::Plan;
+use vservo::core::geometry::homography::NormalFit;
+use vservo::run::step::{FilterOn, RunSettings, Runner};
+use vservo::core::robot::{CommandFrame, Mounting};
 use vservo::sim::render::{RenderSettings, Renderer};
-use vservo::sim::{Configuration, Plant, Scenario};
-use vservo::source::{FrameSource, ImageFolder, LiveCamera, Synthetic, Timing, VideoFile};
-use vservo::track::{Tracker, TrackerConfig};
+use vservo::core::control::Configuration;
+use vservo::sim::{Plant, Scenario};
+use vservo::io::source::{FrameSource, ImageFolder, LiveCamera, Synthetic, Timing, VideoFile};
+use vservo::vision::track::{Tracker, TrackerConfig};
 use vservo::viz;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -43,9 +44,19 @@ struct Args {
     /// The plan (from `vsplan fit`).
     #[arg(long)]
     plan: PathBuf,
-    /// Current stream from a video file (times from the container).
+    /// Current stream from a video file (times from the container), or "-": a YUV4MPEG2
+    /// stream on standard input from another process (a simulator, `ffmpeg -f
+    /// yuv4mpegpipe`, GStreamer's y4menc): mono, 4:2:0, 4:2:2 or 4:4:4, the luma used; frame
+    /// k's time is k / rate unless its FRAME header says `XTIME=<seconds>`. Each frame's JSON
+    /// line is written and flushed as soon as its command exists, so a plant can run in
+    /// lockstep (write a frame, read its line, move, render the next).
     #[arg(long, group = "source")]
     video: Option<PathBuf>,
+    /// With --video -: keep only the newest frame when frames arrive faster than they are
+    /// processed (a free-running plant or a live stream; the dropped ones are counted), instead
+    /// of every frame in order (lockstep, or a recorded stream piped in).
+    #[arg(long)]
+    latest_only: bool,
     /// Current stream from an image folder (times from --fps).
     #[arg(long, group = "source")]
     images: Option<PathBuf>,
@@ -298,7 +309,7 @@ fn run(a: Args) -> Result<(), Failure> {
         Config::FixedCamera => Configuration::FixedCamera,
         Config::CameraInHand => Configuration::CameraInHand,
     };
-    vservo::robot::check(configuration, command_frame, &mounting).map_err(|e| bad(anyhow::anyhow!(e)))?;
+    vservo::core::robot::check(configuration, command_frame, &mounting).map_err(|e| bad(anyhow::anyhow!(e)))?;
     let plan = Plan::load(&a.plan).map_err(bad)?;
     let g = gains(a.gains.as_deref(), a.config)?;
     if !(a.noise >= 0.0 && a.noise.is_finite()) {
@@ -346,7 +357,13 @@ fn run(a: Args) -> Result<(), Failure> {
         }
     }
     let decoded = |src: Box<dyn FrameSource + Send>, feed| Input::Decoded(Decoder::spawn(src, feed));
-    let input = if let Some(v) = &a.video {
+    if a.latest_only && a.video.as_deref() != Some(std::path::Path::new("-")) {
+        return Err(bad(anyhow::anyhow!("--latest-only applies to --video - only (a live camera always keeps the newest frame)")));
+    }
+    let input = if a.video.as_deref().is_some_and(|v| v.as_os_str() == "-") {
+        let feed = if a.latest_only { Feed::Latest } else { Feed::Queue };
+        decoded(Box::new(cli::stdin_stream().map_err(bad)?), feed)
+    } else if let Some(v) = &a.video {
         decoded(Box::new(VideoFile::open(v).map_err(bad)?), Feed::Queue)
     } else if let Some(d) = &a.images {
         let beside = d.join("timestamps.txt");
@@ -360,7 +377,7 @@ fn run(a: Args) -> Result<(), Failure> {
         decoded(Box::new(LiveCamera::open(c).map_err(bad)?), Feed::Latest)
     } else if a.synthetic {
         let (bitmap, size_m) = match &plan.board {
-            Some(b) => vservo::detect::board_bitmap(b).map_err(|e| bad(anyhow::anyhow!("--synthetic with this board: {e}")))?,
+            Some(b) => vservo::vision::detect::board_bitmap(b).map_err(|e| bad(anyhow::anyhow!("--synthetic with this board: {e}")))?,
             None => (tag_bitmap(plan.tag.family, plan.tag.id).map_err(bad)?, plan.tag.size_m),
         };
         let settings = RenderSettings { background_on_plane: configuration == Configuration::CameraInHand, ..Default::default() };
@@ -369,7 +386,7 @@ fn run(a: Args) -> Result<(), Failure> {
         s.target_points = plan.target().points;
         s.mounting = mounting;
         if a.features == FeaturesArg::Ideal {
-            s.features = vservo::source::Features::Ideal;
+            s.features = vservo::io::source::Features::Ideal;
         }
         Input::Synthetic(Box::new(s))
     } else {
@@ -436,7 +453,7 @@ fn run(a: Args) -> Result<(), Failure> {
     };
     let log_fps = a.log_fps.unwrap_or(if a.features == FeaturesArg::Ideal { 100.0 } else { f64::INFINITY });
     let outputs = Outputs { jsonl, viz, image_fps: a.image_fps, max_backlog: 8, log_fps };
-    let stop = vservo::stop::install().map_err(|e| runtime(anyhow::anyhow!("cannot install the signal handlers: {e}")))?;
+    let stop = vservo::run::stop::install().map_err(|e| runtime(anyhow::anyhow!("cannot install the signal handlers: {e}")))?;
     let truth = plan_scenario.map(|_| scenario);
     let mut pipeline = Pipeline { tracker, runner: Runner::new(plan, settings), scenario: truth, duration_secs: duration };
     let progress = cli::progress(input.len_hint());
@@ -463,7 +480,7 @@ fn run(a: Args) -> Result<(), Failure> {
     if let Some(p) = progress {
         p.finish_and_clear();
     }
-    let sum = sum.map_err(|e| if e.is::<vservo::pipeline::FrameSizeMismatch>() { bad(e.context(format!("--plan {}", a.plan.display()))) } else { runtime(e) })?;
+    let sum = sum.map_err(|e| if e.is::<vservo::run::pipeline::FrameSizeMismatch>() { bad(e.context(format!("--plan {}", a.plan.display()))) } else { runtime(e) })?;
     for e in &sum.sink_errors {
         eprintln!("vsrun: warning: {e}");
     }
@@ -483,7 +500,7 @@ fn stats_json(s: &Summary) -> serde_json::Value {
         s.profile.stages().into_iter().map(|(key, _, st)| (key.to_string(), serde_json::json!({"mean_us": st.mean_us(), "count": st.count}))).collect();
     serde_json::json!({
         "frames": s.frames, "lost": s.lost, "dropped": s.dropped, "found_by_window": s.found_by_window, "found_full": s.found_full,
-        "frames_per_sec": s.frames_per_sec(), "wall_secs": s.wall.as_secs_f64(), "interrupted": s.interrupted, "stopped_by": vservo::stop::signal_name(),
+        "frames_per_sec": s.frames_per_sec(), "wall_secs": s.wall.as_secs_f64(), "interrupted": s.interrupted, "stopped_by": vservo::run::stop::signal_name(),
         "unreadable": s.unreadable, "holding": s.holding, "past_plan_end": s.past_plan_end, "dt_bounded": s.dt_bounded,
         "latency_window": q(&s.latency_window_us), "latency_full": q(&s.latency_full_us), "latency_written": q(&s.latency_written_us),
         "profile": profile,
@@ -496,7 +513,7 @@ fn ms(us: Option<f64>) -> String {
 
 /// The one-line summary: frames, errors (measured and true), speed, latency.
 fn summary_line(s: &Summary) -> String {
-    let stopped = match (s.interrupted, vservo::stop::signal_name()) {
+    let stopped = match (s.interrupted, vservo::run::stop::signal_name()) {
         (true, Some(sig)) => format!(" (interrupted by {sig})"),
         (true, None) => " (interrupted)".to_string(),
         _ => String::new(),

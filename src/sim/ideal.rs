@@ -6,12 +6,13 @@
 use nalgebra::{Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use super::{Configuration, Plant, Scenario};
-use crate::control::{self, CameraInHand, Command, Estimates, FixedCamera, Gains};
-use crate::desired::{DesiredSample, DesiredTrajectory};
-use crate::geometry::homography::{HomographyError, NormalFit, Prior};
-use crate::measure::measure;
-use crate::signals;
+use super::{Plant, Scenario};
+use crate::core::control::Configuration;
+use crate::core::control::{self, CameraInHand, Command, Estimates, FixedCamera, Gains};
+use crate::core::desired::{DesiredSample, DesiredTrajectory};
+use crate::core::geometry::homography::{HomographyError, NormalFit, Prior};
+use crate::core::measure::measure;
+use crate::core::signals;
 
 #[derive(Debug, thiserror::Error)]
 pub enum LoopError {
@@ -20,7 +21,7 @@ pub enum LoopError {
     #[error("homography failed at t = {t:.3} s: {source}")]
     Homography { t: f64, source: HomographyError },
     #[error("desired trajectory: {0}")]
-    Spline(#[from] crate::spline::SplineError),
+    Spline(#[from] crate::core::spline::SplineError),
 }
 
 /// Settings of an ideal-feature run.
@@ -92,7 +93,7 @@ pub fn desired_from_scenario(scenario: &Scenario, rate_hz: f64, duration_secs: f
 /// Runs the ideal-feature closed loop; one sample per control step.
 pub fn run(cfg: &IdealLoopConfig) -> Result<Vec<LoopSample>, LoopError> {
     let sc = &cfg.scenario;
-    let prior = Prior { normal: Some(super::scenario::normal_from_r_star(&cfg.r_star_used, &sc.reference.translation.vector)), previous: None, normal_fit: NormalFit::None, starts: vec![] };
+    let prior = Prior { normal: Some(crate::core::geometry::normal_from_r_star(&cfg.r_star_used, &sc.reference.translation.vector)), previous: None, normal_fit: NormalFit::None, starts: vec![] };
     let desired = desired_from_scenario(sc, cfg.desired_rate_hz, cfg.duration_secs, &prior)?;
     let reference_px = sc.project(&sc.reference).ok_or(LoopError::NotVisible(0.0))?;
     let mut plant = Plant::new(sc.initial, cfg.configuration);

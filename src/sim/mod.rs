@@ -9,5 +9,5 @@ pub mod render;
 pub mod plant;
 pub mod scenario;
 
-pub use plant::{Configuration, Plant};
+pub use plant::Plant;
 pub use scenario::Scenario;

@@ -2,29 +2,17 @@
 //! constant over the step (the group exponential).
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use serde::{Deserialize, Serialize};
 
-use crate::geometry::so3;
-use crate::robot::{CommandFrame, Mounting, RobotTwist};
+
+use crate::core::control::Configuration;
+use crate::core::geometry::so3;
+use crate::core::robot::{CommandFrame, Mounting, RobotTwist};
 
 /// The motion of a body under a body twist (v, ω) held for `dt`: exp of the twist on SE(3),
 /// rotation exp(ω dt), displacement J(ω dt) v dt in the starting axes.
 fn body_motion(v: &Vector3<f64>, omega: &Vector3<f64>, dt: f64) -> Isometry3<f64> {
     let phi = omega * dt;
     Isometry3::from_parts(Translation3::from(so3::left_jacobian(&phi) * v * dt), UnitQuaternion::from_rotation_matrix(&so3::exp(&phi)))
-}
-
-/// Who moves.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum Configuration {
-    /// Fixed camera, the target (end-effector) moves with (v_e, ω_e) expressed in F:
-    /// ẋ_f = R v_e, Ṙ = R [ω_e]× (61), (77).
-    #[default]
-    FixedCamera,
-    /// Camera-in-hand, the camera moves with (v_c, ω_c) expressed in its own frame:
-    /// ṁ̄ = −v_c + [m̄]× ω_c (45), [ω_c]× = −Ṙ Rᵀ (44).
-    CameraInHand,
 }
 
 /// The relative pose `cam_from_target` (m̄ = R s + x) and how it evolves.
@@ -51,10 +39,10 @@ impl Plant {
         self.cam_from_target.rotation.renormalize();
     }
 
-    /// Applies a twist given in a robot frame (see [`crate::robot`]) for `dt_secs`, the way
+    /// Applies a twist given in a robot frame (see [`crate::core::robot`]) for `dt_secs`, the way
     /// the robot would: it moves its tool (or, in the camera frame's or base's axes, the
     /// tool's origin by v dt and its orientation by exp(ω dt) from the left), and the target
-    /// or camera follows through `mounting`. Independent of [`crate::robot::to_frame`], so the
+    /// or camera follows through `mounting`. Independent of [`crate::core::robot::to_frame`], so the
     /// two check each other.
     pub fn step_robot(&mut self, twist: &RobotTwist, mounting: &Mounting, dt_secs: f64) {
         let body = |t: &Isometry3<f64>| t * body_motion(&twist.v, &twist.omega, dt_secs);
@@ -114,7 +102,7 @@ mod tests {
     /// kinematics) moves like the plant moved by the paper's command.
     #[test]
     fn converted_twists_move_the_plant_alike() {
-        use crate::robot::{to_frame, Mounting};
+        use crate::core::robot::{to_frame, Mounting};
         let t0 = Isometry3::new(Vector3::new(0.1, -0.2, 3.0), Vector3::new(0.3, 0.1, -0.2));
         let (v, w) = (Vector3::new(0.1, 0.2, -0.3), Vector3::new(0.05, -0.1, 0.2));
         let m = Mounting {

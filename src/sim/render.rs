@@ -10,18 +10,9 @@
 use nalgebra::{Isometry3, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::camera::Intrinsics;
-use crate::image::GrayImage;
-use crate::rng::Rng;
-
-/// A tag's cells as printed: `total_width²` values (0 black, 255 white), row-major, row 0 at
-/// the top. The black border is the square of `width_at_border` cells in the middle.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct TagBitmap {
-    pub total_width: u32,
-    pub width_at_border: u32,
-    pub cells: Vec<u8>,
-}
+use crate::core::camera::Intrinsics;
+use crate::vision::image::{GrayImage, TagBitmap};
+use crate::core::rng::Rng;
 
 /// What lies around the tag's quiet zone.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

@@ -3,9 +3,9 @@
 use nalgebra::{Isometry3, Matrix3, Point2, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::camera::Intrinsics;
-use crate::geometry::so3;
-use crate::target::Target;
+use crate::core::camera::Intrinsics;
+use crate::core::geometry::{normal_from_r_star, so3};
+use crate::core::target::Target;
 
 /// Desired motion of the form (58): target body velocities v_ed = v_amp sin t,
 /// ω_ed = ω_amp sin t, expressed in F_d (ẋ_fd = R_d v_ed, Ṙ_d = R_d [ω_ed]×).
@@ -185,8 +185,8 @@ impl Scenario {
         let p_e = |pose: &Isometry3<f64>| -> Option<(Vector3<f64>, Vector3<f64>, Vec<Point2<f64>>)> {
             let px = self.project(pose)?;
             let z1 = (pose * nalgebra::Point3::from(self.target.points[0])).z;
-            let theta = crate::geometry::so3::log(&(pose.rotation * r_star_t).to_rotation_matrix());
-            Some((crate::signals::p_e(&px[0], z1_star / z1), theta, px))
+            let theta = crate::core::geometry::so3::log(&(pose.rotation * r_star_t).to_rotation_matrix());
+            Some((crate::core::signals::p_e(&px[0], z1_star / z1), theta, px))
         };
         let (pe, theta, corners) = p_e(cam_from_target)?;
         let (ped, theta_d, _) = p_e(&desired)?;
@@ -198,12 +198,6 @@ impl Scenario {
             e_omega: theta - theta_d,
         })
     }
-}
-
-/// n* = ∓R* e3, the sign making d* = n*ᵀ x_f* positive (2).
-pub fn normal_from_r_star(r_star: &Rotation3<f64>, x_f_star: &Vector3<f64>) -> Unit<Vector3<f64>> {
-    let n = r_star * Vector3::z();
-    Unit::new_normalize(if n.dot(x_f_star) > 0.0 { n } else { -n })
 }
 
 #[cfg(test)]
@@ -263,5 +257,56 @@ mod tests {
         let exact = s.desired_pose(3.0);
         assert!((exact.translation.vector - pose.translation.vector).norm() < 1e-7);
         assert!(exact.rotation.angle_to(&pose.rotation) < 1e-7);
+    }
+
+    /// At the paper's scale (a 63 px tag, 4 m away) the tilt is what noise spoils: fitted
+    /// in pixels, the known-normal decomposition's rotation error is several times smaller
+    /// than fitted in the Frobenius norm of H, and both are exact without noise.
+    #[test]
+    fn known_normal_fit_in_pixels_beats_the_frobenius_fit_under_noise() {
+        use crate::core::geometry::homography::*;
+        use crate::core::geometry::so3;
+        use nalgebra::{Point2, Rotation3, Vector3};
+        let sc = Scenario::paper();
+        let reference_px = sc.project(&sc.reference).unwrap();
+        let refn: Vec<Vector3<f64>> = reference_px.iter().map(|p| sc.camera.ray_from_pixel(p)).collect();
+        let normal = crate::core::geometry::normal_from_r_star(&sc.r_star(), &sc.reference.translation.vector);
+        let pose = sc.desired_pose(12.0);
+        let truth = pose.rotation.to_rotation_matrix() * sc.reference.rotation.to_rotation_matrix().inverse();
+        let px = sc.project(&pose).unwrap();
+        let fit = |p: &[Point2<f64>]| {
+            let h = euclidean(&estimate(&reference_px, p).unwrap(), &sc.camera, &refn).unwrap();
+            let f = decompose_with_normal(&h, &normal);
+            let q = refine_with_normal_in_pixels(&f, &sc.camera, &refn, p);
+            (so3::angle_between(&f.rotation, &truth), so3::angle_between(&q.rotation, &truth))
+        };
+        let (f0, q0) = fit(&px);
+        assert!(f0 < 1e-8 && q0 < 1e-8, "{f0} {q0}");
+        let mut rng = crate::core::rng::Rng::new(3);
+        let (mut f2, mut q2) = (0.0, 0.0);
+        for _ in 0..2000 {
+            let noisy: Vec<Point2<f64>> = px.iter().map(|p| Point2::new(p.x + 0.04 * rng.normal(), p.y + 0.04 * rng.normal())).collect();
+            let (f, q) = fit(&noisy);
+            f2 += f * f;
+            q2 += q * q;
+        }
+        let (f, q) = ((f2 / 2000.0).sqrt().to_degrees(), (q2 / 2000.0).sqrt().to_degrees());
+        assert!(q < f / 2.5, "pixels {q:.3}°, Frobenius {f:.3}°");
+        // Extra starts (here a rotation near the truth, as the plan's R̄_d is when tracking
+        // works): the kept fit is never worse in pixels, and at more noise, where the tilt's
+        // two minima compete, it is nearer the truth.
+        let prior = |starts: Vec<Rotation3<f64>>| Prior { normal: Some(normal), previous: None, normal_fit: NormalFit::Pixels, starts };
+        let near = so3::exp(&Vector3::new(0.01, -0.01, 0.0)) * truth;
+        let (mut plain2, mut started2) = (0.0, 0.0);
+        for _ in 0..2000 {
+            let noisy: Vec<Point2<f64>> = px.iter().map(|p| Point2::new(p.x + 0.3 * rng.normal(), p.y + 0.3 * rng.normal())).collect();
+            let a = reconstruct(&sc.camera, &reference_px, &noisy, &prior(vec![])).unwrap();
+            let b = reconstruct(&sc.camera, &reference_px, &noisy, &prior(vec![near])).unwrap();
+            let (a, b) = (a.best(), b.best());
+            assert!(pixel_cost(b, &sc.camera, &refn, &noisy) <= pixel_cost(a, &sc.camera, &refn, &noisy) + 1e-9);
+            plain2 += so3::angle_between(&a.rotation, &truth).powi(2);
+            started2 += so3::angle_between(&b.rotation, &truth).powi(2);
+        }
+        assert!(started2 < 0.8 * plain2, "with a start near the truth {:.2}°, without {:.2}°", (started2 / 2000.0).sqrt().to_degrees(), (plain2 / 2000.0).sqrt().to_degrees());
     }
 }

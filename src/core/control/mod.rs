@@ -1,0 +1,111 @@
+//! The adaptive controllers of the paper: the fixed-camera law (28)–(31) and the
+//! camera-in-hand extension (47)–(49), the gain presets (59)/(60), the adaptive estimates
+//! and the Lyapunov function (36).
+//!
+//! Owns: the control laws as pure steps `step(&self, &mut Estimates, &Measurement,
+//! &Desired, dt) -> Command`. Never touches: I/O, OpenCV, AprilTag, Rerun.
+
+mod camera_in_hand;
+mod fixed_camera;
+mod gains;
+
+pub use camera_in_hand::CameraInHand;
+pub use fixed_camera::FixedCamera;
+pub use gains::{Gains, GainsError};
+
+use nalgebra::{Matrix3, Point2, Rotation3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::core::camera::Intrinsics;
+
+/// Who moves.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Configuration {
+    /// Fixed camera, the target (end-effector) moves with (v_e, ω_e) expressed in F:
+    /// ẋ_f = R v_e, Ṙ = R [ω_e]× (61), (77).
+    #[default]
+    FixedCamera,
+    /// Camera-in-hand, the camera moves with (v_c, ω_c) expressed in its own frame:
+    /// ṁ̄ = −v_c + [m̄]× ω_c (45), [ω_c]× = −Ṙ Rᵀ (44).
+    CameraInHand,
+}
+
+/// What one image tells the controller.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Measurement {
+    /// p_1: pixel coordinates of target point O_1 (13).
+    pub p1_px: Point2<f64>,
+    /// α_1 = z_1*/z_1 (10).
+    pub alpha1: f64,
+    /// Θ = uθ of R̄ (19) (camera-in-hand: of R (40)).
+    pub theta: Vector3<f64>,
+    /// R̄ itself (fixed camera: R = R̄ R* is formed from it with the configured R* (5)).
+    pub rotation_bar: Rotation3<f64>,
+}
+
+/// The desired signals and their feed-forward derivatives at one instant (Remark 3).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Desired {
+    pub p_ed: Vector3<f64>,
+    pub p_ed_dot: Vector3<f64>,
+    pub theta_d: Vector3<f64>,
+    pub theta_d_dot: Vector3<f64>,
+}
+
+/// The adaptive estimates ẑ_1* and ŝ_1 (ŝ_1 is unused by the camera-in-hand law).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Estimates {
+    pub z1_star: f64,
+    pub s1: Vector3<f64>,
+}
+
+impl Default for Estimates {
+    /// ẑ_1*(0) = 0, ŝ_1(0) = 0: the paper states no initial estimates; zero assumes nothing.
+    fn default() -> Self {
+        Self { z1_star: 0.0, s1: Vector3::zeros() }
+    }
+}
+
+/// The output of one control step.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Command {
+    /// Linear velocity: v_e (29) in F (fixed camera) or v_c (48) in the camera frame.
+    pub v: Vector3<f64>,
+    /// Angular velocity: ω_e (28) or ω_c (47).
+    pub omega: Vector3<f64>,
+    /// e_v (16).
+    pub e_v: Vector3<f64>,
+    /// e_ω (18).
+    pub e_omega: Vector3<f64>,
+    /// ẑ_1* rate used for the update, (30) or (49).
+    pub z1_star_rate: f64,
+    /// ŝ_1 rate used for the update, (31) (zero for camera-in-hand).
+    pub s1_rate: Vector3<f64>,
+}
+
+/// L_v of (27) from the normalized coordinates of O_1 (m_1 = A⁻¹ p_1).
+pub fn l_v(m1x: f64, m1y: f64) -> Matrix3<f64> {
+    Matrix3::new(1.0, 0.0, -m1x, 0.0, 1.0, -m1y, 0.0, 0.0, 1.0)
+}
+
+/// A_e L_v (Remark 4: invertible upper triangular) and m_1 for a pixel p_1.
+pub(crate) fn ae_lv(camera: &Intrinsics, p1: &Point2<f64>) -> (Matrix3<f64>, Vector3<f64>) {
+    let m = camera.ray_from_pixel(p1);
+    (camera.matrix_e() * l_v(m.x, m.y), m)
+}
+
+
+/// The Lyapunov function (36):
+/// V = ½ e_ωᵀe_ω + (z_1*/2) e_vᵀe_v + z̃_1*²/(2γ_1) + ½ s̃_1ᵀ Γ_2⁻¹ s̃_1,
+/// with z̃ = z_1* − ẑ_1*, s̃ = s_1 − ŝ_1 (34). Pass `s1_true = None` for the camera-in-hand
+/// form (Section VII: the s̃_1 term removed).
+pub fn lyapunov(gains: &Gains, e_omega: &Vector3<f64>, e_v: &Vector3<f64>, z1_star_true: f64, s1_true: Option<&Vector3<f64>>, est: &Estimates) -> f64 {
+    let zt = z1_star_true - est.z1_star;
+    let mut v = 0.5 * e_omega.dot(e_omega) + 0.5 * z1_star_true * e_v.dot(e_v) + zt * zt / (2.0 * gains.gamma1);
+    if let Some(s1) = s1_true {
+        let st = s1 - est.s1;
+        v += 0.5 * st.component_div(&gains.gamma2).dot(&st);
+    }
+    v
+}

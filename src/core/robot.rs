@@ -1,0 +1,210 @@
+//! Commands in the robot's frames. The paper's commands are body twists: fixed camera,
+//! (v_e, ω_e) of the target frame F in F's own axes — ẋ_f = R v_e, Ṙ = R [ω_e]× (61), (77);
+//! camera-in-hand, (v_c, ω_c) of the camera in its own axes (44), (45). A robot takes a twist
+//! of its tool: in the tool's own axes, or its velocity and angular velocity in the base's
+//! axes (as e.g. a "speedl"/Cartesian velocity interface does). This module converts.
+//!
+//! For a frame B rigidly attached to the moving frame A, with B_from_A = (R_BA, p) (p: A's
+//! origin in B), the body twists are related by ω_B = R_BA ω_A and v_B = R_BA v_A − ω_B × p
+//! (the velocity of B's origin = that of A's origin + ω × (B's origin − A's origin)).
+//! Re-expressing the body twist of B in another frame's axes C needs only R_CB.
+//!
+//! Never touches: I/O, OpenCV, Rerun.
+
+use nalgebra::{Isometry3, Matrix4, Rotation3, Translation3, UnitQuaternion, Vector3};
+use serde::{Serialize, Serializer};
+
+use crate::core::geometry::so3;
+use crate::core::control::Configuration;
+
+/// The frame a command is given in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum CommandFrame {
+    /// The paper's: (v_e, ω_e) in F (fixed camera), (v_c, ω_c) in the camera frame (in hand).
+    #[default]
+    Paper,
+    /// The moving body's velocity and angular velocity in the camera's axes (fixed camera:
+    /// of the tool, or the target when no `tool_from_target` is given; in hand: the paper's).
+    Camera,
+    /// The tool's velocity and angular velocity in the robot base's axes (fixed camera; needs
+    /// `base_from_camera`).
+    Base,
+    /// The tool's body twist: its origin's velocity and its angular velocity in its own axes.
+    Tool,
+}
+
+impl CommandFrame {
+    pub fn name(self) -> &'static str {
+        match self {
+            CommandFrame::Paper => "paper",
+            CommandFrame::Camera => "camera",
+            CommandFrame::Base => "base",
+            CommandFrame::Tool => "tool",
+        }
+    }
+}
+
+impl Serialize for CommandFrame {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+/// Where things are mounted (each optional; [`check`] says which a frame needs).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Mounting {
+    /// The fixed camera's pose in the robot base (its extrinsics).
+    pub base_from_camera: Option<Isometry3<f64>>,
+    /// Fixed camera: the target frame F in the tool frame (the target is on the end-effector).
+    pub tool_from_target: Option<Isometry3<f64>>,
+    /// Camera-in-hand: the camera in the tool frame (the hand–eye transform).
+    pub tool_from_camera: Option<Isometry3<f64>>,
+}
+
+/// A converted command: which frame's axes, the velocity of which point.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RobotTwist {
+    pub frame: CommandFrame,
+    /// Whose origin `v` is the velocity of: "tool", "target" or "camera".
+    pub point: &'static str,
+    pub v: Vector3<f64>,
+    pub omega: Vector3<f64>,
+}
+
+/// Whether `frame` can be formed for `configuration` from `mounting`, and no transform is
+/// given that the configuration cannot use.
+pub fn check(configuration: Configuration, frame: CommandFrame, m: &Mounting) -> Result<(), String> {
+    match configuration {
+        Configuration::FixedCamera => {
+            if m.tool_from_camera.is_some() {
+                return Err("--tool-from-camera is the hand–eye transform of --config camera-in-hand; with a fixed camera give --tool-from-target".into());
+            }
+            match frame {
+                CommandFrame::Base if m.base_from_camera.is_none() => Err("--command-frame base needs --base-from-camera (the fixed camera's pose in the robot base)".into()),
+                CommandFrame::Tool if m.tool_from_target.is_none() => Err("--command-frame tool needs --tool-from-target (the target's pose in the tool frame)".into()),
+                _ => Ok(()),
+            }
+        }
+        Configuration::CameraInHand => {
+            if m.tool_from_target.is_some() {
+                return Err("--tool-from-target is for --config fixed-camera (the target on the end-effector); in hand give --tool-from-camera".into());
+            }
+            if m.base_from_camera.is_some() {
+                return Err("--base-from-camera is the fixed camera's extrinsics; with the camera in hand it moves".into());
+            }
+            match frame {
+                CommandFrame::Base => Err("--command-frame base with the camera in hand needs the tool's pose in the base (the robot's forward kinematics), which vservo does not have: use --command-frame tool with --tool-from-camera".into()),
+                CommandFrame::Tool if m.tool_from_camera.is_none() => Err("--command-frame tool needs --tool-from-camera (the camera's pose in the tool frame, the hand–eye transform)".into()),
+                _ => Ok(()),
+            }
+        }
+    }
+}
+
+/// The body twist of B from that of A, with `b_from_a` = B_from_A (see the module docs).
+pub fn body_twist_of_attached(b_from_a: &Isometry3<f64>, v_a: &Vector3<f64>, omega_a: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let r = b_from_a.rotation;
+    let omega_b = r * omega_a;
+    (r * v_a - omega_b.cross(&b_from_a.translation.vector), omega_b)
+}
+
+/// Converts the paper's command (v, ω) to `frame` (which [`check`] accepted). `cam_from_target`
+/// is R of (5) (the target's orientation in the camera, R = R̄ R*), used by the fixed camera's
+/// camera and base frames.
+pub fn to_frame(configuration: Configuration, frame: CommandFrame, m: &Mounting, v: &Vector3<f64>, omega: &Vector3<f64>, cam_from_target: &Rotation3<f64>) -> RobotTwist {
+    let twist = |point, (v, omega)| RobotTwist { frame, point, v, omega };
+    match configuration {
+        Configuration::FixedCamera => {
+            if frame == CommandFrame::Paper {
+                return twist("target", (*v, *omega));
+            }
+            let (point, (vt, wt), cam_from_tool) = match &m.tool_from_target {
+                Some(tt) => ("tool", body_twist_of_attached(tt, v, omega), cam_from_target * tt.rotation.inverse().to_rotation_matrix()),
+                None => ("target", (*v, *omega), *cam_from_target),
+            };
+            match frame {
+                CommandFrame::Tool => twist(point, (vt, wt)),
+                CommandFrame::Camera => twist(point, (cam_from_tool * vt, cam_from_tool * wt)),
+                CommandFrame::Base | CommandFrame::Paper => {
+                    let r = m.base_from_camera.map(|b| b.rotation.to_rotation_matrix() * cam_from_tool).unwrap_or(cam_from_tool);
+                    twist(point, (r * vt, r * wt))
+                }
+            }
+        }
+        Configuration::CameraInHand => match (frame, &m.tool_from_camera) {
+            (CommandFrame::Tool, Some(tc)) => twist("tool", body_twist_of_attached(tc, v, omega)),
+            _ => twist("camera", (*v, *omega)),
+        },
+    }
+}
+
+/// Parses a rigid transform: "rx,ry,rz,tx,ty,tz" (rotation vector in rad, translation in m),
+/// or the text of a 4×4 homogeneous matrix (16 numbers, row-major, separated by spaces,
+/// commas, semicolons or brackets — as numpy.savetxt or a JSON [[…], …] array writes it).
+pub fn parse_transform(text: &str) -> Result<Isometry3<f64>, String> {
+    let nums: Result<Vec<f64>, _> = text.split(|c: char| c.is_whitespace() || ",;[]".contains(c)).filter(|s| !s.is_empty()).map(|s| s.parse::<f64>()).collect();
+    let nums = nums.map_err(|e| format!("not a list of numbers ({e})"))?;
+    if nums.iter().any(|x| !x.is_finite()) {
+        return Err("a number is not finite".into());
+    }
+    match nums.len() {
+        6 => {
+            let rv = Vector3::new(nums[0], nums[1], nums[2]);
+            if rv.norm() > 2.0 * std::f64::consts::PI {
+                return Err(format!("rotation vector of {:.3} rad: more than a full turn (radians expected)", rv.norm()));
+            }
+            Ok(Isometry3::from_parts(Translation3::new(nums[3], nums[4], nums[5]), UnitQuaternion::from_rotation_matrix(&so3::exp(&rv))))
+        }
+        16 => {
+            let t = Matrix4::from_row_slice(&nums);
+            let last = t.fixed_view::<1, 4>(3, 0);
+            if (last[0].abs() + last[1].abs() + last[2].abs() + (last[3] - 1.0).abs()) > 1e-9 {
+                return Err(format!("the 4×4 matrix's last row is {:?}, not [0, 0, 0, 1]", [last[0], last[1], last[2], last[3]]));
+            }
+            let r = t.fixed_view::<3, 3>(0, 0).into_owned();
+            let off = (r.transpose() * r - nalgebra::Matrix3::identity()).abs().max();
+            if off > 1e-4 || r.determinant() < 0.0 {
+                return Err(format!("the 4×4 matrix's upper-left 3×3 is not a rotation (‖RᵀR − I‖_max = {off:.2e}, det {:.4})", r.determinant()));
+            }
+            let rot = so3::nearest_rotation(&r);
+            Ok(Isometry3::from_parts(Translation3::new(t[(0, 3)], t[(1, 3)], t[(2, 3)]), UnitQuaternion::from_rotation_matrix(&rot)))
+        }
+        n => Err(format!("{n} numbers: expected 6 (rx,ry,rz,tx,ty,tz: rotation vector in rad, translation in m) or 16 (a 4×4 matrix)")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn attached_frame_moves_with_the_body() {
+        // B's origin and axes, moved by A's body twist for a small dt, agree with B's twist.
+        let a = Isometry3::new(Vector3::new(0.3, -0.1, 2.0), Vector3::new(0.2, -0.4, 0.1));
+        let b_from_a = Isometry3::new(Vector3::new(0.05, 0.12, -0.2), Vector3::new(-0.3, 0.5, 0.9));
+        let (v, w) = (Vector3::new(0.1, -0.2, 0.05), Vector3::new(0.3, 0.1, -0.2));
+        let dt = 1e-7;
+        let step = |t: &Isometry3<f64>, v: &Vector3<f64>, w: &Vector3<f64>| t * Isometry3::new(v * dt, w * dt);
+        let b0 = a * b_from_a.inverse();
+        let b1 = step(&a, &v, &w) * b_from_a.inverse();
+        let (vb, wb) = body_twist_of_attached(&b_from_a, &v, &w);
+        let b1_direct = step(&b0, &vb, &wb);
+        assert!((b1.translation.vector - b1_direct.translation.vector).norm() < 1e-12);
+        assert!(b1.rotation.angle_to(&b1_direct.rotation) < 1e-12);
+    }
+
+    #[test]
+    fn transforms_parse_both_ways() {
+        let a = parse_transform("0.1, -0.2, 0.3, 1, 2, 3").unwrap();
+        let m = a.to_homogeneous();
+        let text: String = (0..4).map(|i| (0..4).map(|j| format!("{:.17} ", m[(i, j)])).collect::<String>() + "\n").collect();
+        let b = parse_transform(&text).unwrap();
+        assert!((a.to_homogeneous() - b.to_homogeneous()).abs().max() < 1e-12);
+        assert!(parse_transform("[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]").unwrap().to_homogeneous().is_identity(0.0));
+        assert!(parse_transform("1 2 3").unwrap_err().contains("3 numbers"));
+        assert!(parse_transform("[[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]").unwrap_err().contains("not a rotation"));
+        assert!(parse_transform("[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,1,1]]").unwrap_err().contains("last row"));
+        assert!(parse_transform("0,0,90,0,0,0").unwrap_err().contains("radians"));
+        assert!(parse_transform("a,b").is_err());
+    }
+}

@@ -1,0 +1,15 @@
+//! Files and devices: the plan file, camera files, frame sources (image folders, videos,
+//! live and network cameras, pipes), calibration, generated datasets.
+//!
+//! `plan` is plain Rust (serde_json) and always built; the rest needs the `vision` feature
+//! (OpenCV's imgcodecs, videoio and calib3d, libapriltag). Imports `core`, `vision`, `sim`.
+
+#[cfg(feature = "vision")]
+pub mod calibrate;
+#[cfg(feature = "vision")]
+pub mod camera_file;
+#[cfg(feature = "vision")]
+pub mod dataset;
+pub mod plan;
+#[cfg(feature = "vision")]
+pub mod source;

@@ -1,0 +1,126 @@
+//! Shared pieces of the two front ends: exit codes, camera files, tag specs.
+
+use std::path::Path;
+
+use crate::core::camera::Intrinsics;
+use crate::core::target::TagFamily;
+
+/// A failure with the exit code it deserves: 2 for bad input, 1 for a runtime failure.
+#[derive(Debug)]
+pub enum Failure {
+    BadInput(anyhow::Error),
+    Runtime(anyhow::Error),
+}
+
+impl Failure {
+    pub fn code(&self) -> i32 {
+        match self {
+            Failure::BadInput(_) => 2,
+            Failure::Runtime(_) => 1,
+        }
+    }
+    pub fn error(&self) -> &anyhow::Error {
+        match self {
+            Failure::BadInput(e) | Failure::Runtime(e) => e,
+        }
+    }
+}
+
+pub fn bad(e: impl Into<anyhow::Error>) -> Failure {
+    Failure::BadInput(e.into())
+}
+
+pub fn runtime(e: impl Into<anyhow::Error>) -> Failure {
+    Failure::Runtime(e.into())
+}
+
+/// Prints `prog: reason` on one line and exits with the failure's code.
+pub fn exit_with(prog: &str, r: Result<(), Failure>) -> ! {
+    match r {
+        Ok(()) => std::process::exit(0),
+        Err(f) => {
+            eprintln!("{prog}: {:#}", f.error());
+            std::process::exit(f.code())
+        }
+    }
+}
+
+/// Reads a camera file: vservo JSON, OpenCV FileStorage (YAML/XML/JSON) or ROS camera_info.
+pub fn read_camera(path: &Path) -> Result<Intrinsics, Failure> {
+    crate::io::camera_file::read(path).map(|(c, _)| c).map_err(|e| bad(anyhow::anyhow!(e)))
+}
+
+/// Parses and checks a camera file's text (any format [`crate::io::camera_file`] reads).
+pub fn parse_camera(text: &str) -> Result<Intrinsics, String> {
+    crate::io::camera_file::parse(text).map(|(c, _)| c)
+}
+
+/// A rigid transform from a flag: inline "rx,ry,rz,tx,ty,tz" or a file holding that or a
+/// 4×4 matrix (see [`crate::core::robot::parse_transform`]).
+pub fn read_transform(flag: &str, arg: &str) -> Result<nalgebra::Isometry3<f64>, Failure> {
+    let path = Path::new(arg);
+    let (text, from) = if path.is_file() {
+        (std::fs::read_to_string(path).map_err(|e| bad(anyhow::anyhow!("{flag} {arg}: {e}")))?, format!("{flag} {}", path.display()))
+    } else {
+        (arg.to_string(), format!("{flag} {arg:?}"))
+    };
+    crate::core::robot::parse_transform(&text).map_err(|e| {
+        let hint = if path.is_file() || arg.contains(',') { "" } else { " (nor a readable file)" };
+        bad(anyhow::anyhow!("{from}: {e}{hint}"))
+    })
+}
+
+/// Reads and checks a board file ([`crate::core::board::Board`]).
+pub fn read_board(path: &Path) -> Result<crate::core::board::Board, Failure> {
+    let text = std::fs::read_to_string(path).map_err(|e| bad(anyhow::anyhow!("{}: {e}", path.display())))?;
+    crate::core::board::Board::from_json(&text).map_err(|e| bad(anyhow::anyhow!("{}: {e}", path.display())))
+}
+
+/// Parses "family:id", e.g. "tag36h11:0".
+pub fn parse_tag(s: &str) -> Result<(TagFamily, u32), String> {
+    let (f, id) = s.split_once(':').ok_or_else(|| format!("expected FAMILY:ID (e.g. tag36h11:0), got {s:?}"))?;
+    let family: TagFamily = f.parse().map_err(|e: crate::core::target::UnknownFamily| e.to_string())?;
+    let id: u32 = id.parse().map_err(|_| format!("tag id {id:?} is not a number"))?;
+    if id >= family.count() {
+        return Err(format!("tag id {id} is out of range for {family} (0..{})", family.count()));
+    }
+    Ok((family, id))
+}
+
+/// Parses "a,b,c" into three numbers.
+pub fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| format!("expected three numbers a,b,c, got {s:?}"))?;
+    if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
+        return Err(format!("expected three finite numbers a,b,c, got {s:?}"));
+    }
+    Ok([v[0], v[1], v[2]])
+}
+
+/// Parses nine comma-separated numbers (row-major) into a rotation, checking it is one.
+pub fn parse_rotation(s: &str) -> Result<nalgebra::Rotation3<f64>, String> {
+    let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| format!("expected 9 numbers (row-major), got {s:?}"))?;
+    if v.len() != 9 {
+        return Err(format!("expected 9 numbers (row-major), got {}", v.len()));
+    }
+    let m = nalgebra::Matrix3::from_row_slice(&v);
+    if (m * m.transpose() - nalgebra::Matrix3::identity()).abs().max() > 1e-2 || m.determinant() < 0.9 {
+        return Err(format!("not a rotation matrix (RRᵀ ≠ I or det ≠ 1): {s}"));
+    }
+    Ok(crate::core::geometry::so3::nearest_rotation(&m))
+}
+
+/// A progress bar on stderr when it is a terminal; nothing otherwise (quiet in pipes and CI).
+pub fn progress(len: Option<u64>) -> Option<indicatif::ProgressBar> {
+    std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| indicatif::ProgressBar::new(len.unwrap_or(0)))
+}
+
+/// The YUV4MPEG2 stream on standard input (`--video -`, `vsplan record -`). Refuses a
+/// terminal: frames come from another process, e.g. `ffmpeg -i in.mp4 -f yuv4mpegpipe -pix_fmt
+/// gray - | vsrun --video - …`.
+pub fn stdin_stream() -> Result<crate::io::source::Y4mStream, anyhow::Error> {
+    // SAFETY: isatty only reads the descriptor's state.
+    if unsafe { libc::isatty(0) } == 1 {
+        anyhow::bail!("-: standard input is a terminal; pipe a YUV4MPEG2 stream into it (e.g. ffmpeg -i in.mp4 -f yuv4mpegpipe -pix_fmt gray - | …)");
+    }
+    Ok(crate::io::source::Y4mStream::open(Box::new(std::io::stdin()), "standard input")?)
+}

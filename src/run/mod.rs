@@ -1,0 +1,9 @@
+//! The run: the one-frame step (measure → control → record), the pipeline's threads and
+//! sinks, ending on a signal, and the pieces the command-line front ends share.
+//!
+//! Needs the `vision` feature. Imports `core`, `vision`, `sim`, `io`.
+
+pub mod cli;
+pub mod pipeline;
+pub mod step;
+pub mod stop;

@@ -1,0 +1,456 @@
+//! One frame of `vsrun`: detected corners → (noise, filter) → homography against the plan's
+//! reference → e_v, e_ω → the fixed-camera (28)–(31) or camera-in-hand (47)–(49) command,
+//! with velocity limits and a hold when the tag is lost. Never touches: OpenCV, Rerun.
+
+use nalgebra::{Point2, Rotation3, Vector3};
+use serde::Serialize;
+
+use crate::core::control::{CameraInHand, Command, Estimates, FixedCamera, Gains};
+use crate::vision::detect::Detection;
+use crate::core::filter::Butterworth3;
+use crate::core::geometry::homography::{Candidate, NormalFit, Prior};
+use crate::core::measure::measure;
+use crate::io::plan::Plan;
+use crate::core::rng::Rng;
+use crate::core::robot::{CommandFrame, Mounting, RobotTwist};
+use crate::core::geometry::normal_from_r_star;
+use crate::core::control::Configuration;
+
+#[derive(Clone, Debug)]
+pub struct RunSettings {
+    pub configuration: Configuration,
+    pub gains: Gains,
+    /// Gaussian noise added to each measured corner coordinate, σ in pixels.
+    pub noise_sigma_px: f64,
+    /// Third-order Butterworth on the image data, cutoff in rad/s.
+    pub filter_cutoff_rad_s: Option<f64>,
+    /// What the filter acts on.
+    pub filter_on: FilterOn,
+    /// R* used in (5) instead of the plan's (e.g. the coarse diag{1, −1, −1}).
+    pub r_star_override: Option<Rotation3<f64>>,
+    pub v_max: f64,
+    pub omega_max: f64,
+    pub seed: u64,
+    pub initial_estimates: Estimates,
+    /// Where in the hold interval the feed-forward rates are evaluated, in frame periods
+    /// (0: at the frame time, as a continuous-time law; 0.5: mid-hold).
+    pub feedforward_lead: f64,
+    /// Frames for which the last command is held when the tag is lost (then zero).
+    pub hold_frames: u32,
+    /// The frame the command is also given in (`command_in` of the records), and the
+    /// transforms that takes.
+    pub command_frame: CommandFrame,
+    pub mounting: Mounting,
+    /// How R̄ is taken from H with n* known; `None`: in pixels for the plan's n*, in the
+    /// Frobenius norm for a normal from `r_star_override` (a guess).
+    pub normal_fit: Option<NormalFit>,
+}
+
+/// Where the Butterworth filter acts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum FilterOn {
+    /// On p_i − p_di(t), the corners' departure from the plan's desired corners, which are
+    /// added back after the filter: the planned motion is known, so only the unplanned part
+    /// (slow when tracking works) is filtered and the filter's lag does not trail the plan.
+    #[default]
+    Residual,
+    /// On the corner coordinates themselves, as the paper's Section VIII says (its lag
+    /// trails the planned motion by ~0.2 s at 10 rad/s).
+    Image,
+    /// An observer whose model is the command: the corners predicted from the last
+    /// estimate's pose (R = R̄ R* (5), O_1 from p_1, α_1 and z_1* (10)) moved by the command
+    /// held over one frame period, corrected towards the measured ones by a first-order
+    /// gain 1 − exp(−ω_c T). Neither the planned nor the commanded motion is delayed (the
+    /// start's transient included); needs the plan's x_f* (else as `Residual`).
+    Command,
+}
+
+/// A time step longer than this many frame periods (dropped frames, a camera clock that
+/// jumped) is bounded to it before it enters the adaptive update laws (30), (31), (49).
+pub const MAX_STEP_PERIODS: f64 = 5.0;
+
+/// Time steps whose median is the frame period.
+const STEPS_KEPT: usize = 31;
+
+/// What one frame produced (also the JSON-lines record).
+#[derive(Clone, Debug, Serialize)]
+pub struct FrameRecord {
+    pub time_secs: f64,
+    pub frame: u64,
+    /// "tracking"; "holding" (no measurement — tag not found, frame unreadable or
+    /// homography failed — and the last command held, `hold_frames`); "lost" (no
+    /// measurement, zero command). The adaptive estimates do not move unless tracking.
+    pub status: &'static str,
+    pub reason: Option<String>,
+    /// The time step the controller integrated over (s).
+    pub dt_secs: f64,
+    /// Why the time step was bounded (a non-positive step, or a gap of many frame periods).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dt_bounded: Option<String>,
+    /// After the plan's end: the desired held at its final value, zero feed-forward.
+    pub past_plan_end: bool,
+    /// The frame could not be read or decoded (a lost frame; `reason` says why).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub unreadable: bool,
+    /// Measured corners after noise and filter, as the lens images them (serialized as
+    /// [u, v] pairs, like all vectors here).
+    pub corners: Option<Vec<Point2<f64>>>,
+    /// The same corners as ideal pinhole pixels (distortion removed): what the homography
+    /// used. Only for cameras with distortion (else equal to `corners`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub corners_ideal: Option<Vec<Point2<f64>>>,
+    pub desired_corners: Vec<Point2<f64>>,
+    /// A board plan: the ids of the tags seen (their corners measured; the others' completed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tags_used: Option<Vec<u32>>,
+    /// G (15), the projective homography from the reference corners to these, with
+    /// ‖G‖_F = 1 and g_33 ≥ 0 (when tracking).
+    pub g: Option<nalgebra::Matrix3<f64>>,
+    pub e_v: Option<Vector3<f64>>,
+    pub e_omega: Option<Vector3<f64>>,
+    pub v: Vector3<f64>,
+    pub omega: Vector3<f64>,
+    /// The same command in the robot frame asked for (`--command-frame`; absent for the
+    /// paper's), converted with this frame's R = R̄ R* (the last measured one while holding).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub command_in: Option<RobotTwist>,
+    pub z1_star_hat: f64,
+    pub s1_hat: Vector3<f64>,
+    /// Every physically valid decomposition of G (R̄, x̄_h, n*) and which one was chosen, why.
+    pub candidates: Vec<Candidate>,
+    pub choice: Option<crate::core::geometry::homography::Choice>,
+    /// What the controller used: p_1, α_1 (10), Θ (19) and R̄ — with a known n* the chosen
+    /// candidate refined with the normal held fixed, so it may differ from `candidates`.
+    pub measurement: Option<crate::core::control::Measurement>,
+    /// The target's pose reconstructed from this frame, when the plan knows the reference
+    /// pose (R* and x_f* by planar PnP): R = R̄ R* (5), m̄_1 = (z_1*/α_1) m_1 (10),
+    /// x_f = m̄_1 − R s_1 (3).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pose_estimate: Option<crate::io::plan::PoseEstimate>,
+    /// How the tag was looked for: "window" (around the predicted quad) or "full" (frame).
+    pub found_by: Option<crate::vision::track::FoundBy>,
+    /// The window searched first, `[u0, v0, width, height]` in pixels (its top-left pixel's
+    /// outer corner at (u0 − ½, v0 − ½)), when there was one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub window: Option<[f64; 4]>,
+    /// Why the full frame was searched.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fallback: Option<&'static str>,
+    /// Synthetic runs: the true pose and the true tracking errors.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub truth: Option<crate::sim::scenario::TrackingTruth>,
+}
+
+pub struct Runner {
+    pub plan: Plan,
+    pub settings: RunSettings,
+    pub estimates: Estimates,
+    fixed: FixedCamera,
+    in_hand: CameraInHand,
+    prior_normal: nalgebra::Unit<Vector3<f64>>,
+    /// Pixels for the plan's n*; Frobenius for a normal from a coarse R* override.
+    normal_fit: NormalFit,
+    prev_theta: Option<Vector3<f64>>,
+    prev_cand: Option<Candidate>,
+    filter: Option<Butterworth3>,
+    /// `FilterOn::Command`: the corners (ideal pixels) predicted for the next frame.
+    predicted: Option<Vec<Point2<f64>>>,
+    rng: Rng,
+    last_time: Option<f64>,
+    /// Recent positive time steps (their median is the frame period).
+    steps: std::collections::VecDeque<f64>,
+    last_command: Option<Command>,
+    /// Frames since the last tracked one.
+    lost_streak: u32,
+    /// R = R̄ R* (5) of the last measurement (converts commands to the robot's frames).
+    last_r: Rotation3<f64>,
+}
+
+fn clamp_norm(v: Vector3<f64>, max: f64) -> Vector3<f64> {
+    let n = v.norm();
+    if max.is_finite() && n > max { v * (max / n) } else { v }
+}
+
+impl Runner {
+    pub fn new(plan: Plan, settings: RunSettings) -> Self {
+        let r_star = settings.r_star_override.unwrap_or(plan.reference.r_star);
+        let x = plan.reference.x_f_star.unwrap_or(Vector3::new(0.0, 0.0, 1.0));
+        let prior_normal = if settings.r_star_override.is_some() { normal_from_r_star(&r_star, &x) } else { plan.reference.n_star };
+        // A normal from an override is a guess (the paper's coarse R* is 10° off n*): a fit
+        // in pixels would force the corners onto the wrong plane (9.9° RMS rotation error
+        // in the coarse-R* noise case, 3.6° with the Frobenius fit).
+        let normal_fit = settings.normal_fit.unwrap_or(if settings.r_star_override.is_some() { NormalFit::Frobenius } else { NormalFit::Pixels });
+        let fixed = FixedCamera { camera: plan.camera, gains: settings.gains, r_star };
+        let in_hand = CameraInHand { camera: plan.camera, gains: settings.gains };
+        Self { estimates: settings.initial_estimates, rng: Rng::new(settings.seed), fixed, in_hand, prior_normal, normal_fit, prev_theta: None, prev_cand: None, filter: None, predicted: None, last_time: None, steps: std::collections::VecDeque::with_capacity(STEPS_KEPT + 1), last_command: None, lost_streak: 0, last_r: r_star, plan, settings }
+    }
+
+    /// The frame period: the median of the recent positive time steps (1/30 s before any).
+    pub fn period(&self) -> f64 {
+        let n = self.steps.len();
+        if n == 0 {
+            return 1.0 / 30.0;
+        }
+        // On the stack: this runs every frame.
+        let mut v = [0.0f64; STEPS_KEPT];
+        for (d, s) in v.iter_mut().zip(&self.steps) {
+            *d = *s;
+        }
+        *v[..n].select_nth_unstable_by(n / 2, f64::total_cmp).1
+    }
+
+    /// The time step since the previous frame, bounded to (0, MAX_STEP_PERIODS periods],
+    /// and why it was bounded.
+    fn time_step(&mut self, t: f64) -> (f64, Option<String>) {
+        let prev = self.last_time.replace(t);
+        let Some(p) = prev else { return (self.period(), None) };
+        let dt = t - p;
+        let period = self.period();
+        if !(dt > 0.0) {
+            return (period, Some(format!("time step {dt:.6} s is not positive: {period:.6} s (the frame period) used")));
+        }
+        if self.steps.len() == STEPS_KEPT {
+            self.steps.pop_front();
+        }
+        self.steps.push_back(dt);
+        let max = MAX_STEP_PERIODS * period;
+        if dt > max && self.steps.len() > 1 {
+            return (max, Some(format!("time step {dt:.4} s is {:.1} frame periods: bounded to {max:.4} s", dt / period)));
+        }
+        (dt, None)
+    }
+
+    /// The corners `now` (ideal pixels) one frame period later: moved by the image motion
+    /// of the target's points when the pose `pose` is moved by the command `c` held (the
+    /// plant's own model: T ← T Δ for the fixed camera, Δ⁻¹ T in hand). Only the motion is
+    /// taken from the model, so the plan's own small errors in x_f*, R* and the tag's size
+    /// (which put the model's corners ~0.5 px off the measured ones) do not enter.
+    fn predict_corners(&self, now: &[Point2<f64>], pose: &crate::io::plan::PoseEstimate, c: &Command) -> Option<Vec<Point2<f64>>> {
+        let points = self.plan.target().points;
+        let before = nalgebra::Isometry3::new(pose.x_f, pose.rotation_vector);
+        let mut plant = crate::sim::Plant::new(before, self.settings.configuration);
+        plant.step(&c.v, &c.omega, self.period());
+        let cam = &self.plan.camera;
+        points.iter().zip(now).map(|(s, p)| {
+            let s = nalgebra::Point3::from(*s);
+            Some(p + (cam.project(&(plant.cam_from_target * s).coords)? - cam.project(&(before * s).coords)?))
+        }).collect()
+    }
+
+    /// No measurement this frame: hold the last command for `hold_frames` frames, then zero.
+    fn without_measurement(&mut self, mut rec: FrameRecord, reason: String) -> (FrameRecord, Command) {
+        self.lost_streak += 1;
+        self.predicted = None;
+        rec.reason = Some(reason);
+        let zero = Command { v: Vector3::zeros(), omega: Vector3::zeros(), e_v: Vector3::zeros(), e_omega: Vector3::zeros(), z1_star_rate: 0.0, s1_rate: Vector3::zeros() };
+        match self.last_command {
+            Some(c) if self.lost_streak <= self.settings.hold_frames => {
+                rec.status = "holding";
+                rec.v = c.v;
+                rec.omega = c.omega;
+                rec.command_in = self.in_robot_frame(&c);
+                (rec, Command { z1_star_rate: 0.0, s1_rate: Vector3::zeros(), ..c })
+            }
+            _ => {
+                rec.status = "lost";
+                rec.command_in = self.in_robot_frame(&zero);
+                (rec, zero)
+            }
+        }
+    }
+
+    /// The command in the robot frame of the settings (none for the paper's).
+    fn in_robot_frame(&self, c: &Command) -> Option<RobotTwist> {
+        let s = &self.settings;
+        (s.command_frame != CommandFrame::Paper).then(|| crate::core::robot::to_frame(s.configuration, s.command_frame, &s.mounting, &c.v, &c.omega, &self.last_r))
+    }
+
+    /// A frame's record before its measurement: time step, desired corners, estimates.
+    fn begin(&mut self, frame: u64, t: f64) -> FrameRecord {
+        let (dt, dt_bounded) = self.time_step(t);
+        FrameRecord {
+            time_secs: t, frame, status: "lost", reason: None, dt_secs: dt, dt_bounded, past_plan_end: t > self.plan.trajectory.end() + 1e-9, unreadable: false,
+            corners: None, corners_ideal: None, desired_corners: self.plan.desired_corners(t), tags_used: None, g: None, e_v: None, e_omega: None,
+            v: Vector3::zeros(), omega: Vector3::zeros(), command_in: None, z1_star_hat: self.estimates.z1_star, s1_hat: self.estimates.s1, candidates: Vec::new(), choice: None, measurement: None, pose_estimate: None, found_by: None, window: None, fallback: None, truth: None,
+        }
+    }
+
+    /// A frame that could not be read or decoded: a lost frame (the lost-tag policy's
+    /// command), its record saying why.
+    pub fn step_unreadable(&mut self, frame: u64, t: f64, why: String) -> (FrameRecord, Command) {
+        let mut rec = self.begin(frame, t);
+        rec.unreadable = true;
+        self.without_measurement(rec, why)
+    }
+
+    /// Processes one frame's detection at time `t` (seconds since the run started).
+    pub fn step(&mut self, frame: u64, t: f64, detection: &Detection) -> (FrameRecord, Command) {
+        let rec = self.begin(frame, t);
+        let corners = match detection {
+            Detection::Found(tc) => tc.corners.iter().copied().enumerate().collect(),
+            Detection::NotFound { others } => return self.without_measurement(rec, format!("tag not found ({others} other tags)")),
+            Detection::Ambiguous { count } => return self.without_measurement(rec, format!("tag id seen {count} times")),
+        };
+        self.step_points(rec, corners)
+    }
+
+    /// Ideal features: every target point's exact pixel, in the plan's order (None: a point
+    /// is behind the camera).
+    pub fn step_exact(&mut self, frame: u64, t: f64, points: Option<&[Point2<f64>]>) -> (FrameRecord, Command) {
+        let mut rec = self.begin(frame, t);
+        match points {
+            Some(p) if p.len() == self.plan.reference.corners.len() => {
+                rec.tags_used = self.plan.board.as_ref().map(|b| {
+                    let mut ids: Vec<u32> = b.tags.iter().map(|t| t.id).collect();
+                    ids.sort_unstable();
+                    ids
+                });
+                self.step_points(rec, p.iter().copied().enumerate().collect())
+            }
+            Some(p) => self.without_measurement(rec, format!("{} exact points for the plan's {}", p.len(), self.plan.reference.corners.len())),
+            None => self.without_measurement(rec, "a target point is behind the camera".into()),
+        }
+    }
+
+    /// A board plan's frame: every detected tag of the board (others are ignored; a tag seen
+    /// twice makes the frame ambiguous). At least one tag must be seen.
+    pub fn step_tags(&mut self, frame: u64, t: f64, tags: &[crate::vision::detect::TagCorners]) -> (FrameRecord, Command) {
+        let mut rec = self.begin(frame, t);
+        let Some(board) = &self.plan.board else { return self.without_measurement(rec, "not a board plan".into()) };
+        let mut used: Vec<u32> = Vec::new();
+        let mut seen = Vec::new();
+        for tc in tags {
+            if let Some(k) = board.index_of(tc.id) {
+                if used.contains(&tc.id) {
+                    return self.without_measurement(rec, format!("tag {} seen twice", tc.id));
+                }
+                used.push(tc.id);
+                seen.extend(tc.corners.iter().enumerate().map(|(i, p)| (k + i, *p)));
+            }
+        }
+        if used.is_empty() {
+            return self.without_measurement(rec, format!("no tag of the board seen ({} other tags)", tags.len()));
+        }
+        used.sort_unstable();
+        rec.tags_used = Some(used);
+        self.step_points(rec, seen)
+    }
+
+    /// The measurement and command from target points seen at pixels (`(index, pixel)`;
+    /// indices into the plan's reference corners; for a board, the others are completed
+    /// through the homography of the seen ones).
+    fn step_points(&mut self, mut rec: FrameRecord, corners: Vec<(usize, Point2<f64>)>) -> (FrameRecord, Command) {
+        let t = rec.time_secs;
+        let dt = rec.dt_secs;
+        // The command is held for one frame period (zero-order hold): the feed-forward rates
+        // ṗ_ed, Θ̇_d are taken `feedforward_lead` periods ahead (½: their mean over the hold
+        // to second order), the errors e_v, e_ω at the frame's own time.
+        let mut desired = self.plan.trajectory.at(t);
+        if self.settings.feedforward_lead != 0.0 {
+            let ahead = self.plan.trajectory.at(t + self.settings.feedforward_lead * dt);
+            desired.p_ed_dot = ahead.p_ed_dot;
+            desired.theta_d_dot = ahead.theta_d_dot;
+        }
+        // Corner noise (the paper's noise case) and the Butterworth filter on the image data.
+        let mut seen = corners;
+        if self.settings.noise_sigma_px > 0.0 {
+            for (_, p) in &mut seen {
+                p.x += self.settings.noise_sigma_px * self.rng.normal();
+                p.y += self.settings.noise_sigma_px * self.rng.normal();
+            }
+        }
+        // The paper's p_i are ideal pinhole pixels (14): the lens's distortion removed.
+        let lens = !self.plan.camera.distortion.is_none();
+        let ideal_seen: Vec<(usize, Point2<f64>)> = if !lens {
+            seen.clone()
+        } else {
+            match seen.iter().map(|(i, p)| self.plan.camera.ideal_from_seen(p).map(|q| (*i, q))).collect::<Option<Vec<_>>>() {
+                Some(ideal) => ideal,
+                None => return self.without_measurement(rec, "a corner is beyond where the lens model can be inverted".into()),
+            }
+        };
+        // A board: the hidden tags' corners through the plane's homography (in ideal pixels,
+        // where the plane maps to the image by a homography).
+        let n = self.plan.reference.corners.len();
+        let mut pts: Vec<Point2<f64>> = if ideal_seen.len() == n && ideal_seen.iter().enumerate().all(|(k, (i, _))| k == *i) {
+            ideal_seen.into_iter().map(|(_, p)| p).collect()
+        } else {
+            match self.plan.board.as_ref().and_then(|b| crate::core::board::complete(&b.plane_points(), &ideal_seen)) {
+                Some(all) => all,
+                None => return self.without_measurement(rec, "the seen corners do not determine the board's homography".into()),
+            }
+        };
+        // As the lens images them: the measured ones as they were, the completed ones through
+        // the lens.
+        let mut measured: Vec<Option<Point2<f64>>> = vec![None; n];
+        for (i, p) in seen {
+            measured[i] = Some(p);
+        }
+        let mut seen: Vec<Point2<f64>> = measured.iter().zip(&pts).map(|(m, p)| m.unwrap_or_else(|| if lens { self.plan.camera.seen_from_ideal(p) } else { *p })).collect();
+        // The filter on the image data (ideal pixels): the observer on the command, or the
+        // Butterworth on the residual against the plan's desired corners or on the corners.
+        let observer = self.settings.filter_on == FilterOn::Command && self.settings.filter_cutoff_rad_s.is_some() && self.plan.reference.x_f_star.is_some();
+        if let (Some(fc), true) = (self.settings.filter_cutoff_rad_s, observer) {
+            if let Some(pred) = self.predicted.take().filter(|p| p.len() == pts.len()) {
+                let gain = 1.0 - (-fc * dt).exp();
+                pts = pred.iter().zip(&pts).map(|(p, z)| p + (z - p) * gain).collect();
+            }
+        } else if let Some(fc) = self.settings.filter_cutoff_rad_s {
+            let residual = self.settings.filter_on != FilterOn::Image;
+            let mut flat: Vec<f64> = pts.iter().zip(&rec.desired_corners).flat_map(|(p, d)| if residual { [p.x - d.x, p.y - d.y] } else { [p.x, p.y] }).collect();
+            // Designed for the frame period once one is measured (the first frame passes
+            // unfiltered): designed for the 1/30 s default, it would be 33× too wide at 1 kHz.
+            if self.filter.is_none() && !self.steps.is_empty() {
+                self.filter = Butterworth3::new(fc, self.period(), flat.len()).ok();
+            }
+            if let Some(f) = &mut self.filter {
+                flat = f.filter(&flat);
+            }
+            pts = flat.chunks(2).zip(&rec.desired_corners).map(|(c, d)| if residual { Point2::new(c[0] + d.x, c[1] + d.y) } else { Point2::new(c[0], c[1]) }).collect();
+        }
+        if self.settings.filter_cutoff_rad_s.is_some() {
+            // The filtered corners as the lens images them.
+            seen = if lens { pts.iter().map(|p| self.plan.camera.seen_from_ideal(p)).collect() } else { pts.clone() };
+        }
+        rec.corners = Some(seen);
+        if lens {
+            rec.corners_ideal = Some(pts.clone());
+        }
+        // The pixel fit also starts from the plan's R̄_d(t) = exp(Θ_d(t)) (19): near it when
+        // tracking works, so the right one of a small target's two tilt minima is found
+        // (images at 30 fps, 1 px noise, seeds 1–3: 1.6–2.4° true RMS instead of 3.0–5.4°).
+        let starts = vec![crate::core::geometry::so3::exp(&desired.theta_d)];
+        let prior = Prior { normal: Some(self.prior_normal), previous: self.prev_cand.clone(), normal_fit: self.normal_fit, starts };
+        let (m, recon) = match measure(&self.plan.camera, &self.plan.reference.corners, &pts, &prior, self.prev_theta.as_ref()) {
+            Ok(x) => x,
+            Err(e) => return self.without_measurement(rec, format!("homography: {e}")),
+        };
+        self.prev_theta = Some(m.theta);
+        self.last_r = m.rotation_bar * self.fixed.r_star;
+        self.prev_cand = Some(recon.best().clone());
+        let mut c = match self.settings.configuration {
+            Configuration::FixedCamera => self.fixed.step(&mut self.estimates, &m, &desired, dt),
+            Configuration::CameraInHand => self.in_hand.step(&mut self.estimates, &m, &desired, dt),
+        };
+        c.v = clamp_norm(c.v, self.settings.v_max);
+        c.omega = clamp_norm(c.omega, self.settings.omega_max);
+        self.lost_streak = 0;
+        self.last_command = Some(c);
+        rec.status = "tracking";
+        rec.e_v = Some(c.e_v);
+        rec.e_omega = Some(c.e_omega);
+        rec.v = c.v;
+        rec.omega = c.omega;
+        rec.command_in = self.in_robot_frame(&c);
+        rec.pose_estimate = self.plan.reconstruct_pose(&m.p1_px, m.alpha1, &m.rotation_bar);
+        if observer {
+            // Only once the frame period is measured (the first frame's is a guess).
+            self.predicted = if self.steps.is_empty() { None } else { rec.pose_estimate.as_ref().and_then(|pose| self.predict_corners(&pts, pose, &c)) };
+        }
+        rec.g = Some(recon.g);
+        rec.candidates = recon.candidates;
+        rec.choice = Some(recon.choice);
+        rec.measurement = Some(m);
+        (rec, c)
+    }
+}

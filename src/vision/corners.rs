@@ -1,0 +1,386 @@
+//! Sub-pixel refinement of a tag's four outer corners by fitting straight lines to its
+//! border edges.
+//!
+//! The detector's corners come from a quad fitted to a segmented outline; each side of a
+//! tag's black border, though, is a straight edge tens of pixels long (a pinhole camera maps
+//! lines to lines). Sampling that edge in every pixel row (or column) it crosses, locating it
+//! on each row's pixels by the area between them and the dark level (exact for an
+//! area-sampled or symmetrically blurred straight step, whatever its phase on the grid),
+//! fitting a line by total least squares and intersecting neighbouring lines averages the
+//! localization noise of some 40 samples per side at the paper's scale. Rotation from the
+//! homography of a small target is very sensitive to corner noise (NOTES.md), so this matters.
+//!
+//! Real images blur. Each edge location is then re-centred in a window symmetric about it
+//! (the centroid of the step's differences: the same estimate for a sharp step, and one that
+//! keeps both of a blurred step's tails). And the border is one cell wide: under a blur of a
+//! third of a cell or more, a light data cell one cell inside pulls the border's edge
+//! outwards (libapriltag's corners too, by 0.07–0.2 px on 32 px tags). Where the tag's code
+//! is known, profiles in front of light cells get their own offset in the line fit, so the
+//! line is placed by those in front of dark cells. Measured on degraded renders (blur, noise,
+//! vignetting, JPEG; tests/detection.rs): never worse than the library's corners.
+//!
+//! Never touches: I/O, OpenCV, AprilTag, Rerun.
+
+use nalgebra::{Point2, Vector2};
+
+use crate::vision::image::GrayImage;
+
+/// How the edges are sampled.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EdgeRefineConfig {
+    /// Half-length of each profile across the edge, as a fraction of the side length
+    /// (rounded to whole pixels, clamped to [2, 4]): inside the tag's one-cell black border
+    /// and quiet zone.
+    pub search_fraction: f64,
+    /// Fraction of each side left out at both ends (the corners' own neighbourhoods).
+    pub end_margin: f64,
+    /// Least dark-to-bright step, in gray levels, for a profile to count.
+    pub min_contrast: f64,
+    /// A refined corner further than this from the detector's is rejected (pixels).
+    pub max_shift_px: f64,
+    /// Half-width of the window the edge is re-centred in, as a fraction of the side length
+    /// (clamped to [1.5, 6] px); 0: no re-centring.
+    pub window_fraction: f64,
+    /// The side of the quad in cells (the tag's black border square: 8 for tag36h11).
+    pub border_cells: f64,
+    /// Per side (from corner i to corner i + 1), bit k set when the k-th cell along it just
+    /// inside the border is dark. Under blur the edge of a light data cell one cell inside
+    /// pulls the border's edge outwards; profiles in front of light cells then get their
+    /// own offset in the line fit (see [`fit_line_grouped`]).
+    pub inner_dark: Option<[u16; 4]>,
+}
+
+impl Default for EdgeRefineConfig {
+    fn default() -> Self {
+        Self { search_fraction: 0.05, end_margin: 0.12, min_contrast: 30.0, max_shift_px: 1.5, window_fraction: 0.06, inner_dark: None, border_cells: 8.0 }
+    }
+}
+
+/// A line n·x = c with unit normal n.
+#[derive(Clone, Copy, Debug)]
+struct Line {
+    n: Vector2<f64>,
+    c: f64,
+}
+
+/// Total least squares line through points.
+fn fit_line(pts: &[Vector2<f64>]) -> Option<Line> {
+    if pts.len() < 3 {
+        return None;
+    }
+    let mean = pts.iter().fold(Vector2::zeros(), |a, p| a + p) / pts.len() as f64;
+    let n = scatter_normal(pts.iter().map(|p| p - mean));
+    Some(Line { n, c: n.dot(&mean) })
+}
+
+/// The unit normal of the total least squares line through points given by their offsets
+/// from the line's point: the direction is the scatter's principal eigenvector.
+fn scatter_normal(offsets: impl Iterator<Item = Vector2<f64>>) -> Vector2<f64> {
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for d in offsets {
+        sxx += d.x * d.x;
+        sxy += d.x * d.y;
+        syy += d.y * d.y;
+    }
+    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    Vector2::new(-angle.sin(), angle.cos())
+}
+
+/// The smallest offset of the light cells' edge points that the grouped line fit acts on (px).
+const MIN_GROUP_OFFSET_PX: f64 = 0.1;
+
+/// A line fitted to edge points of which some ("light": in front of a light data cell) may
+/// sit `offset` off it along its normal.
+#[derive(Clone, Copy, Debug)]
+struct GroupedLine {
+    line: Line,
+    offset: f64,
+}
+
+impl GroupedLine {
+    fn residual(&self, p: &Vector2<f64>, clean: bool) -> f64 {
+        self.line.n.dot(p) - self.line.c - if clean { 0.0 } else { self.offset }
+    }
+}
+
+/// Total least squares line through clean points and, offset from it by one common amount,
+/// the other points: the direction from both groups' scatter about their own means, the
+/// line through the clean points' mean. The offset is kept only where the data show it (over
+/// three standard errors and [`MIN_GROUP_OFFSET_PX`]); otherwise, and when either group has fewer than 3 points, one
+/// line through all points ([`fit_line`]).
+fn fit_line_grouped(pts: &[(Vector2<f64>, bool)]) -> Option<GroupedLine> {
+    let plain = |pts: &[(Vector2<f64>, bool)]| {
+        let all: Vec<Vector2<f64>> = pts.iter().map(|(p, _)| *p).collect();
+        fit_line(&all).map(|line| GroupedLine { line, offset: 0.0 })
+    };
+    let (nc, nl) = pts.iter().fold((0usize, 0usize), |(c, l), (_, clean)| if *clean { (c + 1, l) } else { (c, l + 1) });
+    if nc < 3 || nl < 3 {
+        return plain(pts);
+    }
+    let mean = |want: bool| pts.iter().filter(|(_, c)| *c == want).fold(Vector2::zeros(), |a, (p, _)| a + p) / if want { nc } else { nl } as f64;
+    let (mc, ml) = (mean(true), mean(false));
+    let n = scatter_normal(pts.iter().map(|(p, clean)| p - if *clean { mc } else { ml }));
+    let g = GroupedLine { line: Line { n, c: n.dot(&mc) }, offset: n.dot(&ml) - n.dot(&mc) };
+    let ss: f64 = pts.iter().map(|(p, clean)| g.residual(p, *clean).powi(2)).sum();
+    let sigma = (ss / (pts.len() as f64 - 3.0).max(1.0)).sqrt();
+    let se = sigma * (1.0 / nc as f64 + 1.0 / nl as f64).sqrt();
+    // Three standard errors: at two, noise alone (8 gray levels, JPEG) admitted offsets often
+    // enough to cost more than the blur's bias they remove (tests/detection.rs). And at least
+    // MIN_GROUP_OFFSET_PX: H.264's artefacts along the edges passed 3 standard errors with
+    // smaller offsets (R̄ median 1.76° on a clip against 1.48° without the grouped fit).
+    if g.offset.abs() > (3.0 * se).max(MIN_GROUP_OFFSET_PX) { Some(g) } else { plain(pts) }
+}
+
+fn intersect(a: &Line, b: &Line) -> Option<Vector2<f64>> {
+    let det = a.n.x * b.n.y - a.n.y * b.n.x;
+    if det.abs() < 1e-9 {
+        return None;
+    }
+    Some(Vector2::new((a.c * b.n.y - b.c * a.n.y) / det, (a.n.x * b.c - b.n.x * a.c) / det))
+}
+
+/// Edge points of the side from `a` to `b` of a dark quad on a bright surround; `outward`
+/// is the unit normal pointing away from the quad. Appended to `out`.
+///
+/// Each profile runs along a pixel row (for a side steeper than 45°) or column (otherwise)
+/// across the side, over whole pixels: for an area-sampled straight edge, the pixels of a
+/// row strip sum to the strip's bright area, so the distance from the edge to the bright
+/// end is Σ (P − dark) / (bright − dark) pixel lengths — exactly, with no interpolation, for
+/// any phase of the edge against the grid (and for any symmetric blur). The point found is
+/// the edge's crossing at the strip's centre. Which rows (columns) and which pixels of them
+/// are used is a whole-pixel choice, so a slightly different initial quad gives the same
+/// samples and the same refined corners.
+/// `curve`: where the edge is expected between `a` and `b` when it is not straight in the
+/// image (a lens bends it), as a polyline from a to b; profiles are centred on it.
+fn edge_points(img: &GrayImage, a: Vector2<f64>, b: Vector2<f64>, outward: Vector2<f64>, cfg: &EdgeRefineConfig, curve: Option<&[Vector2<f64>]>, inner_dark: Option<u16>, out: &mut Vec<(Vector2<f64>, bool)>) {
+    let side = b - a;
+    let len = side.norm();
+    // rows: t = u along the profile, s = v indexes the profiles; columns: the other way.
+    let rows = side.y.abs() >= side.x.abs();
+    let t_s = |p: Vector2<f64>| if rows { (p.x, p.y) } else { (p.y, p.x) };
+    let ((ta, sa), (tb, sb)) = (t_s(a), t_s(b));
+    let (n_t, n_s) = if rows { (img.width as i64, img.height as i64) } else { (img.height as i64, img.width as i64) };
+    let bright_up = if rows { outward.x > 0.0 } else { outward.y > 0.0 };
+    let half = (cfg.search_fraction * len).round().clamp(2.0, 4.0) as i64;
+    let (s0, s1) = (sa + cfg.end_margin * (sb - sa), sa + (1.0 - cfg.end_margin) * (sb - sa));
+    let (s_lo, s_hi) = (s0.min(s1).ceil() as i64, s0.max(s1).floor() as i64);
+    let w = img.width as usize;
+    let px = |t: i64, s: i64| -> f64 {
+        let (c, r) = if rows { (t, s) } else { (s, t) };
+        img.pixels[r as usize * w + c as usize] as f64
+    };
+    let cells = cfg.border_cells.round().max(1.0) as i64;
+    for sv in s_lo.max(0)..=s_hi.min(n_s - 1) {
+        // Clean: the cells just inside the border here are dark (and a third of a cell
+        // away from light ones).
+        let clean = inner_dark.is_none_or(|dark| {
+            let f = (sv as f64 - sa) / (sb - sa) * cells as f64;
+            let is_dark = |k: i64| k < 0 || k >= cells || dark & (1 << k) != 0;
+            let k = f.floor() as i64;
+            let frac = f - k as f64;
+            is_dark(k) && !(frac < 0.33 && !is_dark(k - 1)) && !(frac > 0.67 && !is_dark(k + 1))
+        });
+        let t_line = match curve {
+            None => ta + (tb - ta) * (sv as f64 - sa) / (sb - sa),
+            // The polyline's crossing of this row (or column).
+            Some(poly) => poly
+                .windows(2)
+                .find_map(|w| {
+                    let ((t0, s0), (t1, s1)) = (t_s(w[0]), t_s(w[1]));
+                    let sv = sv as f64;
+                    ((s0 <= sv && sv <= s1) || (s1 <= sv && sv <= s0)).then(|| if s1 == s0 { t0 } else { t0 + (t1 - t0) * (sv - s0) / (s1 - s0) })
+                })
+                .unwrap_or(f64::NAN),
+        };
+        if !t_line.is_finite() {
+            continue;
+        }
+        let c = t_line.round() as i64;
+        let (c0, c1) = (c - half, c + half);
+        if c0 < 0 || c1 >= n_t {
+            continue;
+        }
+        let (dark_end, bright_end) = if bright_up { (c0, c1) } else { (c1, c0) };
+        let (dark, bright) = (px(dark_end, sv), px(bright_end, sv));
+        if bright - dark < cfg.min_contrast {
+            continue;
+        }
+        // A clean step rises through the mid level once, from the dark end to the bright
+        // end; profiles with more crossings (clutter, data bits) are dropped.
+        let mid = 0.5 * (dark + bright);
+        let (mut rising, mut falling, mut sum) = (0, 0, 0.0);
+        let mut prev = dark;
+        for k in 0..=2 * half {
+            let t = if bright_up { c0 + k } else { c1 - k };
+            let v = px(t, sv);
+            if prev < mid && v >= mid {
+                rising += 1;
+            } else if prev >= mid && v < mid {
+                falling += 1;
+            }
+            prev = v;
+            sum += v - dark;
+        }
+        if (rising, falling) != (1, 0) {
+            continue;
+        }
+        let bright_len = sum / (bright - dark);
+        let mut t_edge = if bright_up { c1 as f64 + 0.5 - bright_len } else { c0 as f64 - 0.5 + bright_len };
+        if cfg.window_fraction > 0.0 {
+            // Re-centred: the centroid of the step's differences in a window symmetric about
+            // the edge. For an area-sampled step this is the same estimate (summation by
+            // parts); for a blurred one the symmetric window keeps the blur's tails of
+            // both sides, where the fixed profile cut one of them short.
+            let wv = (cfg.window_fraction * len).clamp(1.5, 6.0);
+            let sign = if bright_up { 1.0 } else { -1.0 };
+            for _ in 0..3 {
+                let (lo, hi) = ((t_edge - wv - 0.5).floor() as i64, (t_edge + wv + 0.5).ceil() as i64);
+                if lo < 0 || hi + 1 >= n_t {
+                    break;
+                }
+                let (mut sw, mut swx) = (0.0, 0.0);
+                for k in lo..=hi {
+                    let x = k as f64 + 0.5;
+                    let wgt = (wv + 0.5 - (x - t_edge).abs()).clamp(0.0, 1.0);
+                    if wgt > 0.0 {
+                        let d = sign * (px(k + 1, sv) - px(k, sv));
+                        sw += wgt * d;
+                        swx += wgt * d * x;
+                    }
+                }
+                if sw < 0.5 * (bright - dark) {
+                    break;
+                }
+                let next = swx / sw;
+                if (next - t_edge).abs() > 1.0 {
+                    break;
+                }
+                t_edge = next;
+            }
+        }
+        out.push((if rows { Vector2::new(t_edge, sv as f64) } else { Vector2::new(sv as f64, t_edge) }, clean));
+    }
+}
+
+/// Refines the four corners of a dark-bordered quad (in order around it, as a detector
+/// returns them). Returns None when a side has too few clean edge samples or a corner
+/// would move more than `max_shift_px`; the caller then keeps the detector's corners.
+pub fn refine_quad(img: &GrayImage, corners: &[Point2<f64>; 4], cfg: &EdgeRefineConfig) -> Option<[Point2<f64>; 4]> {
+    refine_quad_through(img, corners, cfg, None)
+}
+
+/// As [`refine_quad`], for a camera whose lens distorts: the border's edges are straight in
+/// ideal pinhole pixels, not in the image, so the edge points are taken along the curves the
+/// lens makes of them, mapped to ideal pixels, fitted with lines there and intersected; the
+/// corners are returned as seen (where the lens images the intersections).
+pub fn refine_quad_through(img: &GrayImage, corners: &[Point2<f64>; 4], cfg: &EdgeRefineConfig, camera: Option<&crate::core::camera::Intrinsics>) -> Option<[Point2<f64>; 4]> {
+    let c: Vec<Vector2<f64>> = corners.iter().map(|p| p.coords).collect();
+    // With a distorting lens: the camera and the corners in its ideal pixels.
+    let lens: Option<(&crate::core::camera::Intrinsics, Vec<Vector2<f64>>)> = match camera.filter(|c| !c.distortion.is_none()) {
+        Some(cam) => Some((cam, corners.iter().map(|p| cam.ideal_from_seen(p).map(|q| q.coords)).collect::<Option<Vec<_>>>()?)),
+        None => None,
+    };
+    let centroid = c.iter().fold(Vector2::zeros(), |a, p| a + p) / 4.0;
+    let mut lines = Vec::with_capacity(4);
+    for i in 0..4 {
+        let (a, b) = (c[i], c[(i + 1) % 4]);
+        let dir = (b - a).try_normalize(1e-9)?;
+        let mut normal = Vector2::new(-dir.y, dir.x);
+        if normal.dot(&(0.5 * (a + b) - centroid)) < 0.0 {
+            normal = -normal;
+        }
+        let mut pts = Vec::with_capacity(64);
+        let curve: Option<Vec<Vector2<f64>>> = lens.as_ref().map(|(cam, q)| {
+            let (qa, qb) = (q[i], q[(i + 1) % 4]);
+            let n = ((b - a).norm().ceil() as usize).clamp(2, 4096);
+            (0..=n).map(|k| cam.seen_from_ideal(&Point2::from(qa + (qb - qa) * (k as f64 / n as f64))).coords).collect()
+        });
+        edge_points(img, a, b, normal, cfg, curve.as_deref(), cfg.inner_dark.map(|m| m[i]), &mut pts);
+        if let Some((cam, _)) = &lens {
+            // Straight in ideal pixels: fit there.
+            pts = pts.iter().filter_map(|(p, clean)| cam.ideal_from_seen(&Point2::from(*p)).map(|q| (q.coords, *clean))).collect();
+        }
+        // Profiles are one per pixel row or column: |Δv| or |Δu| of them, whichever is larger.
+        let spanned = (b - a).x.abs().max((b - a).y.abs());
+        if (pts.len() as f64) < 0.3 * spanned * (1.0 - 2.0 * cfg.end_margin) {
+            return None;
+        }
+        let mut line = fit_line_grouped(&pts)?;
+        // One pass of outlier rejection at 3× the median residual (at least 0.1 px).
+        let mut res: Vec<f64> = pts.iter().map(|(p, clean)| line.residual(p, *clean).abs()).collect();
+        res.sort_by(f64::total_cmp);
+        let cut = (3.0 * res[res.len() / 2]).max(0.1);
+        pts.retain(|(p, clean)| line.residual(p, *clean).abs() <= cut);
+        line = fit_line_grouped(&pts)?;
+        lines.push(line.line);
+    }
+    let mut out = *corners;
+    for i in 0..4 {
+        // Corner i joins side i − 1 (from corner i − 1) and side i (to corner i + 1).
+        let p = intersect(&lines[(i + 3) % 4], &lines[i])?;
+        let p = match &lens {
+            Some((cam, _)) => cam.seen_from_ideal(&Point2::from(p)).coords,
+            None => p,
+        };
+        if (p - c[i]).norm() > cfg.max_shift_px || !p.iter().all(|x| x.is_finite()) {
+            return None;
+        }
+        out[i] = Point2::from(p);
+    }
+    Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An area-sampled dark square (corners given) on a bright background.
+    fn square_image(w: u32, quad: &[Vector2<f64>; 4]) -> GrayImage {
+        let inside = |x: f64, y: f64| {
+            (0..4).all(|i| {
+                let (a, b) = (quad[i], quad[(i + 1) % 4]);
+                (b.x - a.x) * (y - a.y) - (b.y - a.y) * (x - a.x) <= 0.0
+            })
+        };
+        let mut img = GrayImage::new(w, w, 0);
+        let n = 16;
+        for r in 0..w {
+            for col in 0..w {
+                let mut acc = 0.0;
+                for j in 0..n {
+                    for i in 0..n {
+                        let x = col as f64 - 0.5 + (i as f64 + 0.5) / n as f64;
+                        let y = r as f64 - 0.5 + (j as f64 + 0.5) / n as f64;
+                        acc += if inside(x, y) { 20.0 } else { 230.0 };
+                    }
+                }
+                img.pixels[(r * w + col) as usize] = (acc / (n * n) as f64).round() as u8;
+            }
+        }
+        img
+    }
+
+    #[test]
+    fn recovers_corners_of_a_rotated_square_from_perturbed_guesses() {
+        let quad = [Vector2::new(30.3, 20.7), Vector2::new(22.1, 70.2), Vector2::new(71.6, 78.45), Vector2::new(79.9, 28.9)];
+        let img = square_image(100, &quad);
+        let guess = [
+            Point2::new(quad[0].x + 0.4, quad[0].y - 0.3),
+            Point2::new(quad[1].x - 0.35, quad[1].y + 0.2),
+            Point2::new(quad[2].x + 0.3, quad[2].y + 0.4),
+            Point2::new(quad[3].x - 0.2, quad[3].y - 0.45),
+        ];
+        let out = refine_quad(&img, &guess, &EdgeRefineConfig::default()).expect("refined");
+        for i in 0..4 {
+            let e = (out[i].coords - quad[i]).norm();
+            assert!(e < 0.05, "corner {i} off by {e} px");
+        }
+    }
+
+    #[test]
+    fn declines_a_flat_image() {
+        let img = GrayImage::new(50, 50, 128);
+        let q = [Point2::new(10.0, 10.0), Point2::new(10.0, 40.0), Point2::new(40.0, 40.0), Point2::new(40.0, 10.0)];
+        assert!(refine_quad(&img, &q, &EdgeRefineConfig::default()).is_none());
+    }
+}

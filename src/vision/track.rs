@@ -1,0 +1,357 @@
+//! Tracking detection: look for the tag where it is about to be, not in the whole frame.
+//!
+//! AprilTag's cost is its whole-image segmentation, while a servoed tag covers a few percent
+//! of the frame and moves little between frames. The tracker predicts the tag's quad from
+//! the last two detections (constant velocity in the image), searches a window around the
+//! prediction (the window's pixels only, copied once into the detector's buffer; large tags
+//! decimated in it so the cost stays flat), maps the corners back and refines them at full
+//! resolution as a full-frame search does. It falls back to the full frame, on the same
+//! frame, when the window misses the tag, finds it twice, its corners do not refine, or its
+//! decision margin drops; it
+//! searches the full frame while the tag is near the image border, on the first frame and
+//! while the tag is lost — so a tag that appears or comes back is found in the first frame
+//! it is fully visible.
+//!
+//! Windows start and end at multiples of 4 pixels (times the decimation): the library's
+//! adaptive threshold works on 4 × 4 tiles counted from the image origin, so inside the
+//! window it sees the same thresholded pixels as a full-frame search, and (undecimated)
+//! finds the same quad.
+//!
+//! A board is tracked the same way, its window around the box of its tags seen last and
+//! decimated for the smallest of them ([`Tracker::detect_board`]).
+//!
+//! [`plan_window`] is the prediction and window geometry alone (no FFI); [`Tracker`] drives
+//! the detector.
+
+use nalgebra::{Point2, Vector2};
+use serde::Serialize;
+
+use crate::vision::detect::{DetectError, Detection, Region, TagCorners, TagDetector};
+use crate::vision::image::GrayImage;
+
+/// How the tag of a frame was found (or looked for).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FoundBy {
+    /// In the predicted window.
+    Window,
+    /// In the whole frame.
+    Full,
+}
+
+/// Tracker settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackerConfig {
+    /// Search windows at all (false: every frame is a full-frame search).
+    pub enabled: bool,
+    /// Window margin around the predicted quad, as a fraction of the tag's side...
+    pub margin_fraction: f64,
+    /// ...and at least this many pixels.
+    pub min_margin_px: f64,
+    /// The prediction's error allowance, as a fraction of the predicted motion.
+    pub motion_allowance: f64,
+    /// Full frame when the predicted quad comes this close to the image border (pixels).
+    pub border_px: f64,
+    /// Decimate in the window so that the tag's side is at least this many pixels in the
+    /// decimated image (a tag36h11 cell ≥ 3.75 px there, as the library finds reliably): the
+    /// segmentation costs a quarter or less, and large tags cost what small ones do.
+    pub decimated_side_px: f64,
+    pub max_decimation: u32,
+    /// Full frame when the window's decision margin falls below this fraction of its
+    /// running mean.
+    pub margin_drop: f32,
+    /// Predictions older than this (seconds since the last detection) are not trusted.
+    pub max_gap_secs: f64,
+    /// A window covering more than this fraction of the frame is not worth it: full frame.
+    pub max_window_fraction: f64,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            margin_fraction: 0.3,
+            min_margin_px: 16.0,
+            motion_allowance: 0.5,
+            border_px: 3.0,
+            decimated_side_px: 30.0,
+            max_decimation: 4,
+            margin_drop: 0.5,
+            max_gap_secs: 0.5,
+            max_window_fraction: 0.5,
+        }
+    }
+}
+
+/// A detected quad and when.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Seen {
+    pub time_secs: f64,
+    pub corners: [Point2<f64>; 4],
+}
+
+/// The window to search at time `t`, with its decimation, from the last (and the one
+/// before) detection; or why the full frame must be searched.
+pub fn plan_window(last: Option<&Seen>, before: Option<&Seen>, t: f64, width: u32, height: u32, cfg: &TrackerConfig) -> Result<(Region, f32), &'static str> {
+    plan_window_for(last, before, t, width, height, cfg, None)
+}
+
+/// [`plan_window`] for a quad that holds several tags (a board's seen tags' bounding box):
+/// the decimation is chosen for the smallest tag's side `tag_side`, not the quad's.
+pub fn plan_window_for(last: Option<&Seen>, before: Option<&Seen>, t: f64, width: u32, height: u32, cfg: &TrackerConfig, tag_side: Option<f64>) -> Result<(Region, f32), &'static str> {
+    if !cfg.enabled {
+        return Err("tracking off");
+    }
+    let last = last.ok_or("no previous detection")?;
+    let gap = t - last.time_secs;
+    if !(gap >= 0.0 && gap <= cfg.max_gap_secs) {
+        return Err("previous detection too old");
+    }
+    // Constant velocity in the image: q(t) = q_k + (q_k − q_{k−1}) (t − t_k) / (t_k − t_{k−1}).
+    let mut predicted = last.corners;
+    if let Some(b) = before {
+        let dt = last.time_secs - b.time_secs;
+        if dt > 0.0 && last.time_secs - b.time_secs <= cfg.max_gap_secs {
+            let s = gap / dt;
+            for i in 0..4 {
+                predicted[i] = last.corners[i] + (last.corners[i] - b.corners[i]) * s;
+            }
+        }
+    }
+    let motion = (0..4).map(|i| (predicted[i] - last.corners[i]).norm()).fold(0.0, f64::max);
+    let side = (0..4).map(|i| (predicted[(i + 1) % 4] - predicted[i]).norm()).fold(0.0, f64::max);
+    if !(side.is_finite() && motion.is_finite()) || side < 4.0 {
+        return Err("degenerate prediction");
+    }
+    let (w, h) = (width as f64, height as f64);
+    let lo = predicted.iter().fold(Vector2::repeat(f64::INFINITY), |a, p| a.inf(&p.coords));
+    let hi = predicted.iter().fold(Vector2::repeat(f64::NEG_INFINITY), |a, p| a.sup(&p.coords));
+    if lo.x < cfg.border_px || lo.y < cfg.border_px || hi.x > w - 1.0 - cfg.border_px || hi.y > h - 1.0 - cfg.border_px {
+        return Err("tag near the image border");
+    }
+    // The window holds the last and the predicted quad, a margin and the motion allowance.
+    let lo = lo.inf(&last.corners.iter().fold(lo, |a, p| a.inf(&p.coords)));
+    let hi = hi.sup(&last.corners.iter().fold(hi, |a, p| a.sup(&p.coords)));
+    let pad = (cfg.margin_fraction * side).max(cfg.min_margin_px) + cfg.motion_allowance * motion;
+    let decimation = ((tag_side.unwrap_or(side) / cfg.decimated_side_px).floor() as u32).clamp(1, cfg.max_decimation.max(1));
+    let align = 4.0 * decimation as f64;
+    let x0 = ((lo.x - pad) / align).floor().max(0.0) * align;
+    let y0 = ((lo.y - pad) / align).floor().max(0.0) * align;
+    let x1 = (((hi.x + pad) / align).ceil() * align).min(w);
+    let y1 = (((hi.y + pad) / align).ceil() * align).min(h);
+    let region = Region { x0: x0 as u32, y0: y0 as u32, width: (x1 - x0) as u32, height: (y1 - y0) as u32 };
+    if region.area() as f64 > cfg.max_window_fraction * w * h {
+        return Err("window would cover most of the frame");
+    }
+    Ok((region, decimation as f32))
+}
+
+/// What the tracker found in one frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tracked {
+    pub detection: Detection,
+    pub found_by: FoundBy,
+    /// The window searched first, if any (also when the search then fell back).
+    pub window: Option<Region>,
+    /// The window's decimation (1 when none).
+    pub decimation: f32,
+    /// Why the full frame was searched, if it was.
+    pub fallback: Option<&'static str>,
+}
+
+/// What the tracker found of a board in one frame: the board's tags seen (and any other
+/// accepted tag in the searched area), and where they were looked for.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackedTags {
+    pub tags: Vec<TagCorners>,
+    pub found_by: FoundBy,
+    pub window: Option<Region>,
+    pub decimation: f32,
+    pub fallback: Option<&'static str>,
+}
+
+/// The axis-aligned box of the board's seen corners, as a quad (for [`plan_window_for`]),
+/// and the smallest seen tag's longest side.
+fn board_quad(tags: &[TagCorners], ids: &[u32]) -> Option<([Point2<f64>; 4], f64)> {
+    let mine: Vec<&TagCorners> = tags.iter().filter(|t| ids.contains(&t.id)).collect();
+    if mine.is_empty() {
+        return None;
+    }
+    let pts = mine.iter().flat_map(|t| t.corners.iter());
+    let lo = pts.clone().fold(Vector2::repeat(f64::INFINITY), |a, p| a.inf(&p.coords));
+    let hi = pts.fold(Vector2::repeat(f64::NEG_INFINITY), |a, p| a.sup(&p.coords));
+    let side = mine.iter().map(|t| (0..4).map(|i| (t.corners[(i + 1) % 4] - t.corners[i]).norm()).fold(0.0, f64::max)).fold(f64::INFINITY, f64::min);
+    Some(([Point2::new(hi.x, hi.y), Point2::new(hi.x, lo.y), Point2::new(lo.x, lo.y), Point2::new(lo.x, hi.y)], side))
+}
+
+/// The tag detector with a memory of where the tag was.
+pub struct Tracker {
+    pub detector: TagDetector,
+    pub config: TrackerConfig,
+    last: Option<Seen>,
+    before: Option<Seen>,
+    margin_mean: f32,
+    scratch: Vec<TagCorners>,
+    /// For a board: the smallest seen tag's side (the window's decimation is chosen for it).
+    board_tag_side: Option<f64>,
+}
+
+impl Tracker {
+    pub fn new(detector: TagDetector, config: TrackerConfig) -> Self {
+        Self { detector, config, last: None, before: None, margin_mean: 0.0, scratch: Vec::with_capacity(8), board_tag_side: None }
+    }
+
+    /// Forgets the tag (the next frame is searched in full).
+    pub fn reset(&mut self) {
+        self.last = None;
+        self.before = None;
+        self.board_tag_side = None;
+    }
+
+    fn remember(&mut self, t: f64, tc: &TagCorners) {
+        self.before = self.last.take();
+        self.last = Some(Seen { time_secs: t, corners: tc.corners });
+        self.margin_mean = if self.before.is_none() { tc.decision_margin } else { 0.8 * self.margin_mean + 0.2 * tc.decision_margin };
+    }
+
+    /// A board's tags (ids `ids`) in `img` at time `t`: searched in a window around the box
+    /// of the tags seen in the last frames (predicted at constant velocity), decimated for
+    /// the smallest tag; the full frame when no tag of the board is there (or their corners
+    /// did not refine), and on the first frame, near the border, after a loss. Tags hidden
+    /// at the last detection and showing again outside the window are found by the next
+    /// full-frame search only.
+    pub fn detect_board(&mut self, img: &GrayImage, t: f64, ids: &[u32]) -> Result<TrackedTags, DetectError> {
+        let (window, decimation, fallback) = match plan_window_for(self.last.as_ref(), self.before.as_ref(), t, img.width, img.height, &self.config, self.board_tag_side) {
+            Ok((region, decimation)) => {
+                let mut found = Vec::new();
+                self.detector.detect_in(img, region, decimation, None, &mut found)?;
+                let must_refine = self.detector.config.subpixel_edges;
+                let mine = found.iter().filter(|t| ids.contains(&t.id));
+                let why = if mine.clone().next().is_none() {
+                    "no tag of the board in the window"
+                } else if must_refine && mine.clone().any(|t| !t.refined) {
+                    "corners did not refine in the window"
+                } else {
+                    self.remember_board(t, &found, ids);
+                    return Ok(TrackedTags { tags: found, found_by: FoundBy::Window, window: Some(region), decimation, fallback: None });
+                };
+                (Some(region), decimation, why)
+            }
+            Err(why) => (None, 1.0, why),
+        };
+        let (tags, _) = self.detector.detect_all(img)?;
+        if !self.remember_board(t, &tags, ids) {
+            self.reset();
+        }
+        Ok(TrackedTags { tags, found_by: FoundBy::Full, window, decimation, fallback: Some(fallback) })
+    }
+
+    /// Remembers where the board's seen tags are; false when none of them is among `tags`.
+    fn remember_board(&mut self, t: f64, tags: &[TagCorners], ids: &[u32]) -> bool {
+        let Some((quad, side)) = board_quad(tags, ids) else { return false };
+        self.before = self.last.take();
+        self.last = Some(Seen { time_secs: t, corners: quad });
+        self.board_tag_side = Some(side);
+        true
+    }
+
+    /// The configured tag in `img` at time `t` (seconds).
+    pub fn detect(&mut self, img: &GrayImage, t: f64) -> Result<Tracked, DetectError> {
+        let want = self.detector.config.tag_id;
+        let (window, decimation, fallback) = match plan_window(self.last.as_ref(), self.before.as_ref(), t, img.width, img.height, &self.config) {
+            Ok((region, decimation)) => {
+                self.scratch.clear();
+                self.detector.detect_in(img, region, decimation, Some(want), &mut self.scratch)?;
+                let must_refine = self.detector.config.subpixel_edges;
+                let why = match self.detector.select(&self.scratch) {
+                    // Decimated quads can be off by pixels; only corners that refined at full
+                    // resolution are taken from a window.
+                    Detection::Found(tc) if must_refine && !tc.refined => "corners did not refine in the window",
+                    Detection::Found(tc) if tc.decision_margin >= self.config.margin_drop * self.margin_mean => {
+                        self.remember(t, &tc);
+                        return Ok(Tracked { detection: Detection::Found(tc), found_by: FoundBy::Window, window: Some(region), decimation, fallback: None });
+                    }
+                    Detection::Found(_) => "decision margin dropped in the window",
+                    Detection::NotFound { .. } => "not found in the window",
+                    Detection::Ambiguous { .. } => "id seen twice in the window",
+                };
+                (Some(region), decimation, why)
+            }
+            Err(why) => (None, 1.0, why),
+        };
+        let detection = self.detector.detect(img)?;
+        match &detection {
+            Detection::Found(tc) => self.remember(t, tc),
+            _ => self.reset(),
+        }
+        Ok(Tracked { detection, found_by: FoundBy::Full, window, decimation, fallback: Some(fallback) })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn square(cx: f64, cy: f64, side: f64) -> [Point2<f64>; 4] {
+        let h = side / 2.0;
+        [Point2::new(cx + h, cy + h), Point2::new(cx + h, cy - h), Point2::new(cx - h, cy - h), Point2::new(cx - h, cy + h)]
+    }
+
+    #[test]
+    fn window_follows_the_predicted_motion_and_is_tile_aligned() {
+        let cfg = TrackerConfig::default();
+        let before = Seen { time_secs: 0.0, corners: square(200.0, 200.0, 60.0) };
+        let last = Seen { time_secs: 0.1, corners: square(210.0, 200.0, 60.0) };
+        let (r, d) = plan_window(Some(&last), Some(&before), 0.2, 512, 512, &cfg).unwrap();
+        // A 60 px tag is searched at half resolution, the window on 8-pixel boundaries.
+        assert_eq!(d, 2.0);
+        assert_eq!((r.x0 % 8, r.y0 % 8, r.width % 8, r.height % 8), (0, 0, 0, 0));
+        // Predicted at 220: the window holds [180 − pad, 250 + pad] horizontally.
+        let pad = 18.0 + 0.5 * 10.0;
+        assert!(r.x0 as f64 <= 180.0 - pad && (r.x0 + r.width) as f64 >= 250.0 + pad, "{r:?}");
+        assert!(r.x0 as f64 > 180.0 - pad - 8.0 && ((r.x0 + r.width) as f64) < 250.0 + pad + 8.0, "{r:?}");
+        assert!(r.y0 as f64 <= 170.0 - pad && (r.y0 + r.height) as f64 >= 230.0 + pad);
+    }
+
+    #[test]
+    fn falls_back_near_the_border_when_stale_or_without_history() {
+        let cfg = TrackerConfig::default();
+        let last = Seen { time_secs: 1.0, corners: square(30.0, 200.0, 60.0) };
+        assert_eq!(plan_window(Some(&last), None, 1.03, 512, 512, &cfg), Err("tag near the image border"));
+        let last = Seen { time_secs: 1.0, corners: square(200.0, 200.0, 60.0) };
+        assert!(plan_window(Some(&last), None, 1.03, 512, 512, &cfg).is_ok());
+        assert_eq!(plan_window(Some(&last), None, 2.0, 512, 512, &cfg), Err("previous detection too old"));
+        assert_eq!(plan_window(None, None, 0.0, 512, 512, &cfg), Err("no previous detection"));
+        let off = TrackerConfig { enabled: false, ..cfg };
+        assert_eq!(plan_window(Some(&last), None, 1.03, 512, 512, &off), Err("tracking off"));
+    }
+
+    #[test]
+    fn a_board_window_holds_every_seen_tag_and_is_decimated_for_the_smallest() {
+        let tag = |id: u32, cx: f64, cy: f64, side: f64| TagCorners { id, hamming: 0, decision_margin: 50.0, corners: square(cx, cy, side), refined: true };
+        // Two 28 px tags 40 px apart, and a stranger far away.
+        let tags = [tag(0, 200.0, 200.0, 28.0), tag(1, 240.0, 200.0, 28.0), tag(9, 450.0, 450.0, 60.0)];
+        let (quad, side) = board_quad(&tags, &[0, 1]).unwrap();
+        assert_eq!(side, 28.0);
+        let lo = quad.iter().fold(Vector2::repeat(f64::INFINITY), |a, p| a.inf(&p.coords));
+        let hi = quad.iter().fold(Vector2::repeat(f64::NEG_INFINITY), |a, p| a.sup(&p.coords));
+        assert_eq!((lo.x, lo.y, hi.x, hi.y), (186.0, 186.0, 254.0, 214.0));
+        let last = Seen { time_secs: 0.0, corners: quad };
+        let cfg = TrackerConfig::default();
+        // The box's 68 px side alone would decimate by 2, where 28 px tags are 14 px: not by tags.
+        assert_eq!(plan_window(Some(&last), None, 0.03, 512, 512, &cfg).unwrap().1, 2.0);
+        let (r, d) = plan_window_for(Some(&last), None, 0.03, 512, 512, &cfg, Some(side)).unwrap();
+        assert_eq!(d, 1.0);
+        assert!(r.x0 as f64 <= 186.0 && (r.x0 + r.width) as f64 >= 254.0 && r.y0 as f64 <= 186.0 && (r.y0 + r.height) as f64 >= 214.0, "{r:?}");
+        assert!(board_quad(&tags, &[5]).is_none());
+    }
+
+    #[test]
+    fn large_tags_are_decimated_with_aligned_windows() {
+        let cfg = TrackerConfig::default();
+        let last = Seen { time_secs: 0.0, corners: square(960.0, 540.0, 330.0) };
+        let (r, d) = plan_window(Some(&last), None, 0.033, 1920, 1080, &cfg).unwrap();
+        assert_eq!(d, 4.0);
+        assert_eq!((r.x0 % 16, r.y0 % 16), (0, 0));
+    }
+}

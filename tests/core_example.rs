@@ -1,0 +1,45 @@
+//! README's "The core in your own code", run: the plan file, the measurement and the
+//! fixed-camera law (28)–(31) from the core alone. The suite runs it with the default
+//! features off (`cargo test --no-default-features`), so it proves the core builds and works
+//! without OpenCV, AprilTag or Rerun.
+
+use vservo::core::control::{Configuration, Estimates, FixedCamera, Gains};
+use vservo::core::geometry::homography::Prior;
+use vservo::core::measure::measure;
+use vservo::io::plan::Plan;
+use vservo::sim::{Plant, Scenario};
+
+#[test]
+fn the_readme_loop_converges_with_the_core_alone() {
+    let sc = Scenario::paper();
+    let path = std::env::temp_dir().join(format!("vservo-core-example-{}.json", std::process::id()));
+    vservo::io::plan::projected(&sc, 30.0, 20.0).unwrap().save(&path).unwrap();
+
+    // The README's example: a plan from a file, a law, estimates; one step per frame.
+    let plan = Plan::load(&path).unwrap();
+    let law = FixedCamera { camera: plan.camera.clone(), gains: Gains::paper_noise_free(), r_star: plan.reference.r_star };
+    let mut estimates = Estimates::default();
+    let prior = Prior { normal: Some(plan.reference.n_star), ..Default::default() };
+
+    // The robot: the paper's plant from its initial pose (54)–(55), seen exactly.
+    let mut plant = Plant::new(sc.initial, Configuration::FixedCamera);
+    let dt = 1e-3;
+    let (mut first, mut last) = (0.0, 0.0);
+    for k in 0..=20_000 {
+        let t = k as f64 * dt;
+        let corners = sc.project(&plant.cam_from_target).expect("the target stays in view");
+        let (m, _) = measure(&plan.camera, &plan.reference.corners, &corners, &prior, None).unwrap();
+        let command = law.step(&mut estimates, &m, &plan.trajectory.at(t), dt);
+        plant.step(&command.v, &command.omega, dt);
+        let e = command.e_v.fixed_rows::<2>(0).norm();
+        if k == 0 {
+            first = e;
+        }
+        last = e;
+    }
+    let _ = std::fs::remove_file(&path);
+    // The paper's loop: ~200 px at the start, well under a pixel after 20 s.
+    assert!(first > 50.0, "e_v(0) = {first} px");
+    assert!(last < 0.5, "‖e_v(u,v)‖ at 20 s = {last} px");
+    assert!(estimates.z1_star > 0.0, "ẑ_1* learnt nothing: {}", estimates.z1_star);
+}
