@@ -24,11 +24,18 @@ fn the_plans_desired_poses_agree_with_the_papers_scenario() {
         dx = dx.max((a.translation.vector - b.translation.vector).norm());
         dr = dr.max(so3::angle_between(&a.rotation.to_rotation_matrix(), &b.rotation.to_rotation_matrix()));
         // The truth of one pose against both: the same errors up to the plan's own error.
-        let pose = b * nalgebra::Isometry3::new(nalgebra::Vector3::new(0.02, -0.01, 0.05), nalgebra::Vector3::new(0.0, 0.0, 0.1));
+        let pose = b * nalgebra::Isometry3::new(
+            nalgebra::Vector3::new(0.02, -0.01, 0.05),
+            nalgebra::Vector3::new(0.0, 0.0, 0.1),
+        );
         let (ta, tb) = (from_plan.tracking_truth(&pose, t).unwrap(), paper.tracking_truth(&pose, t).unwrap());
         dv = dv.max((ta.e_v.xy() - tb.e_v.xy()).norm());
     }
-    println!("plan-derived desired poses vs the paper's: ≤ {:.2} mm, ≤ {:.3}°; truth e_v(u,v) differs ≤ {dv:.3} px", dx * 1e3, dr.to_degrees());
+    println!(
+        "plan-derived desired poses vs the paper's: ≤ {:.2} mm, ≤ {:.3}°; truth e_v(u,v) differs ≤ {dv:.3} px",
+        dx * 1e3,
+        dr.to_degrees()
+    );
     // Within the plan's own error (its Θ_d samples are ~0.2° off the truth, up to ~2° at worst
     // before smoothing).
     assert!(dx < 0.02 && dr.to_degrees() < 1.0 && dv < 0.5, "{dx} m, {dr} rad, {dv} px");
@@ -39,17 +46,32 @@ fn a_synthetic_loop_runs_on_a_plan_of_another_camera() {
     let dir = common::out_dir().join("plan-1280x720");
     std::fs::create_dir_all(&dir).unwrap();
     let plan = dir.join("plan.json");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsbench")).arg("plan").arg(&plan).args(["--size", "1280x720"]).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsbench"))
+        .arg("plan")
+        .arg(&plan)
+        .args(["--size", "1280x720"])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let jsonl = dir.join("run.jsonl");
     let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan").arg(&plan).args(["--synthetic", "--duration", "8", "--start-offset", "0,0,0.15,0.04,-0.03,0.1"]).arg("--jsonl").arg(&jsonl)
-        .output().unwrap();
+        .arg("--plan")
+        .arg(&plan)
+        .args(["--synthetic", "--duration", "8", "--start-offset", "0,0,0.15,0.04,-0.03,0.1"])
+        .arg("--jsonl")
+        .arg(&jsonl)
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     println!("{}", err.trim());
-    let recs: Vec<serde_json::Value> = std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    assert!(recs.iter().all(|r| r["status"] == "tracking"), "frames lost: {}", recs.iter().filter(|r| r["status"] != "tracking").count());
+    let recs: Vec<serde_json::Value> =
+        std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(
+        recs.iter().all(|r| r["status"] == "tracking"),
+        "frames lost: {}",
+        recs.iter().filter(|r| r["status"] != "tracking").count()
+    );
     let first = &recs[0]["truth"]["e_v"];
     let last = &recs.last().unwrap()["truth"]["e_v"];
     let n = |v: &serde_json::Value| v[0].as_f64().unwrap().hypot(v[1].as_f64().unwrap());
@@ -58,10 +80,14 @@ fn a_synthetic_loop_runs_on_a_plan_of_another_camera() {
     assert!(n(last) < 1.0, "converged onto the plan's trajectory: {last}");
     // The start pose, as given, is where the first frame's truth is.
     let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan").arg(&plan).args(["--synthetic", "--duration", "0.1", "--start-pose", "0.05,3.0,0.1,0.1,0.05,4.2", "--jsonl", "-"])
-        .output().unwrap();
+        .arg("--plan")
+        .arg(&plan)
+        .args(["--synthetic", "--duration", "0.1", "--start-pose", "0.05,3.0,0.1,0.1,0.05,4.2", "--jsonl", "-"])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r: serde_json::Value = serde_json::from_str(String::from_utf8_lossy(&o.stdout).lines().next().unwrap()).unwrap();
+    let r: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&o.stdout).lines().next().unwrap()).unwrap();
     let x = &r["truth"]["x_f"];
     assert!((x[0].as_f64().unwrap() - 0.1).abs() < 1e-9 && (x[2].as_f64().unwrap() - 4.2).abs() < 1e-9, "{x}");
 }

@@ -9,9 +9,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use nalgebra::Point2;
-use vservo::vision::detect::TagCorners;
 use vservo::io::plan::Plan;
 use vservo::run::step::{RunSettings, Runner};
+use vservo::vision::detect::TagCorners;
 
 fn ok(o: std::process::Output) -> std::process::Output {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -24,10 +24,28 @@ fn board_plan(dir: &Path, fps: &str) -> (PathBuf, PathBuf) {
     let _ = std::fs::remove_dir_all(dir);
     std::fs::create_dir_all(dir).unwrap();
     let board = dir.join("board.json");
-    ok(Command::new(env!("CARGO_BIN_EXE_vsplan")).args(["board", "2x2", "--tag-size", &format!("{}", 0.2 * 8.0 / 18.0), "-o"]).arg(&board).output().unwrap());
-    ok(Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("dataset").arg(dir.join("ds")).args(["--fps", fps, "--duration", "20", "--board"]).arg(&board).output().unwrap());
+    ok(Command::new(env!("CARGO_BIN_EXE_vsplan"))
+        .args(["board", "2x2", "--tag-size", &format!("{}", 0.2 * 8.0 / 18.0), "-o"])
+        .arg(&board)
+        .output()
+        .unwrap());
+    ok(Command::new(env!("CARGO_BIN_EXE_vsplan"))
+        .arg("dataset")
+        .arg(dir.join("ds"))
+        .args(["--fps", fps, "--duration", "20", "--board"])
+        .arg(&board)
+        .output()
+        .unwrap());
     let plan = dir.join("plan.json");
-    ok(Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(dir.join("ds/desired")).arg("--board").arg(&board).arg("-o").arg(&plan).output().unwrap());
+    ok(Command::new(env!("CARGO_BIN_EXE_vsplan"))
+        .arg("fit")
+        .arg(dir.join("ds/desired"))
+        .arg("--board")
+        .arg(&board)
+        .arg("-o")
+        .arg(&plan)
+        .output()
+        .unwrap());
     (plan, dir.join("ds"))
 }
 
@@ -49,40 +67,93 @@ fn a_board_fits_runs_and_beats_one_tag_of_its_size() {
     assert_eq!(p.tag.id, board.tags[0].id);
     // On its video: every frame with all four tags.
     let run = dir.join("video.jsonl");
-    ok(Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(&plan).arg("--video").arg(ds.join("current.mp4")).arg("--jsonl").arg(&run).output().unwrap());
-    let recs: Vec<serde_json::Value> = std::fs::read_to_string(&run).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    assert!(recs.iter().all(|r| r["status"] == "tracking" && r["tags_used"] == serde_json::json!([0, 1, 2, 3])), "{}", recs[0]);
+    ok(Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan")
+        .arg(&plan)
+        .arg("--video")
+        .arg(ds.join("current.mp4"))
+        .arg("--jsonl")
+        .arg(&run)
+        .output()
+        .unwrap());
+    let recs: Vec<serde_json::Value> =
+        std::fs::read_to_string(&run).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(
+        recs.iter().all(|r| r["status"] == "tracking" && r["tags_used"] == serde_json::json!([0, 1, 2, 3])),
+        "{}",
+        recs[0]
+    );
     assert_eq!(recs[0]["corners"].as_array().unwrap().len(), 16);
     let with_board = figures(&ds, &plan, &run);
     // One tag of the board's overall size, same trajectory, same rate.
     let single = dir.join("single");
-    ok(Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("dataset").arg(&single).args(["--fps", "5", "--duration", "20"]).output().unwrap());
+    ok(Command::new(env!("CARGO_BIN_EXE_vsplan"))
+        .arg("dataset")
+        .arg(&single)
+        .args(["--fps", "5", "--duration", "20"])
+        .output()
+        .unwrap());
     let splan = dir.join("single.plan.json");
-    ok(Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(single.join("desired")).arg("-o").arg(&splan).output().unwrap());
+    ok(Command::new(env!("CARGO_BIN_EXE_vsplan"))
+        .arg("fit")
+        .arg(single.join("desired"))
+        .arg("-o")
+        .arg(&splan)
+        .output()
+        .unwrap());
     let srun = dir.join("single.jsonl");
-    ok(Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(&splan).arg("--video").arg(single.join("current.mp4")).arg("--jsonl").arg(&srun).output().unwrap());
+    ok(Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan")
+        .arg(&splan)
+        .arg("--video")
+        .arg(single.join("current.mp4"))
+        .arg("--jsonl")
+        .arg(&srun)
+        .output()
+        .unwrap());
     let one_tag = figures(&single, &splan, &srun);
     println!("2×2 board: {with_board}\none tag:   {one_tag}");
     let m = |f: &serde_json::Value, k: &str| f[k][0].as_f64().unwrap();
     // More points, a better homography: R̄ (the noisiest) better with the board. Θ_d: since
     // the known-normal fit is made in pixels the one tag's samples are as good (0.084° against
     // the board's 0.100° of four 28 px tags, median); the board stays within 1.3×.
-    assert!(m(&with_board, "rotation_bar_deg") < m(&one_tag, "rotation_bar_deg"), "R̄: board {with_board} vs one tag {one_tag}");
-    assert!(m(&with_board, "theta_d_deg") < 1.3 * m(&one_tag, "theta_d_deg"), "Θ_d: board {with_board} vs one tag {one_tag}");
+    assert!(
+        m(&with_board, "rotation_bar_deg") < m(&one_tag, "rotation_bar_deg"),
+        "R̄: board {with_board} vs one tag {one_tag}"
+    );
+    assert!(
+        m(&with_board, "theta_d_deg") < 1.3 * m(&one_tag, "theta_d_deg"),
+        "Θ_d: board {with_board} vs one tag {one_tag}"
+    );
 
     // The synthetic loop through the board's images, and the noise case with ideal features.
     let syn = dir.join("synthetic.jsonl");
-    let o = ok(Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(&plan).args(["--synthetic", "--duration", "6"]).arg("--jsonl").arg(&syn).output().unwrap());
+    let o = ok(Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan")
+        .arg(&plan)
+        .args(["--synthetic", "--duration", "6"])
+        .arg("--jsonl")
+        .arg(&syn)
+        .output()
+        .unwrap());
     println!("{}", String::from_utf8_lossy(&o.stderr).trim());
-    let recs: Vec<serde_json::Value> = std::fs::read_to_string(&syn).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let recs: Vec<serde_json::Value> =
+        std::fs::read_to_string(&syn).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     let last = recs.last().unwrap();
     let ev = last["truth"]["e_v"][0].as_f64().unwrap().hypot(last["truth"]["e_v"][1].as_f64().unwrap());
     assert!(ev < 3.0 && last["status"] == "tracking", "{last}");
     // The board is tracked in a window after the first frame's full-frame search, every
     // tag of it in the window.
     let windowed = recs.iter().filter(|r| r["found_by"] == "window").count();
-    assert!(recs[0]["found_by"] == "full" && windowed + 2 >= recs.len(), "{windowed} of {} frames in the window", recs.len());
-    assert!(recs.iter().filter(|r| r["found_by"] == "window").all(|r| r["tags_used"].as_array().map(|a| a.len()) == Some(4) && r["window"].is_array()));
+    assert!(
+        recs[0]["found_by"] == "full" && windowed + 2 >= recs.len(),
+        "{windowed} of {} frames in the window",
+        recs.len()
+    );
+    assert!(recs
+        .iter()
+        .filter(|r| r["found_by"] == "window")
+        .all(|r| r["tags_used"].as_array().map(|a| a.len()) == Some(4) && r["window"].is_array()));
 }
 
 #[test]
@@ -93,15 +164,39 @@ fn tracking_goes_on_while_one_tag_is_seen() {
     let board = plan.board.clone().unwrap();
     let sc = plan.scenario(0.01).unwrap();
     let settings = RunSettings {
-        configuration: vservo::core::control::Configuration::FixedCamera, gains: vservo::core::control::Gains::paper_noise_free(), noise_sigma_px: 0.0,
-        filter_cutoff_rad_s: None, filter_on: Default::default(), r_star_override: None, v_max: f64::INFINITY, omega_max: f64::INFINITY,
-        seed: 1, initial_estimates: Default::default(), feedforward_lead: 0.5, hold_frames: 0, command_frame: Default::default(), mounting: Default::default(), normal_fit: None,
+        configuration: vservo::core::control::Configuration::FixedCamera,
+        gains: vservo::core::control::Gains::paper_noise_free(),
+        noise_sigma_px: 0.0,
+        filter_cutoff_rad_s: None,
+        filter_on: Default::default(),
+        r_star_override: None,
+        v_max: f64::INFINITY,
+        omega_max: f64::INFINITY,
+        seed: 1,
+        initial_estimates: Default::default(),
+        feedforward_lead: 0.5,
+        hold_frames: 0,
+        command_frame: Default::default(),
+        mounting: Default::default(),
+        normal_fit: None,
     };
     // The exact projections of every tag at a pose off the desired one.
     let t = 6.0;
-    let pose = sc.desired_pose(t) * nalgebra::Isometry3::new(nalgebra::Vector3::new(0.02, -0.01, 0.03), nalgebra::Vector3::new(0.05, -0.03, 0.1));
+    let pose = sc.desired_pose(t)
+        * nalgebra::Isometry3::new(nalgebra::Vector3::new(0.02, -0.01, 0.03), nalgebra::Vector3::new(0.05, -0.03, 0.1));
     let px = sc.project(&pose).unwrap();
-    let tags: Vec<TagCorners> = board.tags.iter().zip(px.chunks(4)).map(|(b, c)| TagCorners { id: b.id, hamming: 0, decision_margin: 100.0, corners: [c[0], c[1], c[2], c[3]], refined: true }).collect();
+    let tags: Vec<TagCorners> = board
+        .tags
+        .iter()
+        .zip(px.chunks(4))
+        .map(|(b, c)| TagCorners {
+            id: b.id,
+            hamming: 0,
+            decision_margin: 100.0,
+            corners: [c[0], c[1], c[2], c[3]],
+            refined: true,
+        })
+        .collect();
     let (all, _) = Runner::new(plan.clone(), settings.clone()).step_tags(0, t, &tags);
     assert_eq!(all.status, "tracking");
     for keep in [vec![3usize], vec![1, 2], vec![0]] {
@@ -113,7 +208,11 @@ fn tracking_goes_on_while_one_tag_is_seen() {
         let c = r.corners.as_ref().unwrap();
         let worst = c.iter().zip(&px).map(|(a, b): (&Point2<f64>, &Point2<f64>)| (a - b).norm()).fold(0.0, f64::max);
         assert!(worst < 1e-6, "{keep:?}: completed corners off by {worst} px");
-        assert!((r.e_v.unwrap() - all.e_v.unwrap()).norm() < 1e-6 && (r.e_omega.unwrap() - all.e_omega.unwrap()).norm() < 1e-6, "{keep:?}");
+        assert!(
+            (r.e_v.unwrap() - all.e_v.unwrap()).norm() < 1e-6
+                && (r.e_omega.unwrap() - all.e_omega.unwrap()).norm() < 1e-6,
+            "{keep:?}"
+        );
     }
     // No tag of the board: lost, with the reason.
     let other = TagCorners { id: 77, ..tags[0].clone() };

@@ -11,8 +11,8 @@ use opencv::core::{Mat, Point3d, Vector};
 use opencv::prelude::*;
 
 use vservo::core::camera::Intrinsics;
-use vservo::io::camera_file::{self, CameraFormat};
 use vservo::core::distortion::Distortion;
+use vservo::io::camera_file::{self, CameraFormat};
 
 fn camera() -> Intrinsics {
     let mut c = Intrinsics::paper();
@@ -85,7 +85,10 @@ fn a_ros_camera_info_file_is_read() {
     assert_eq!((c.fu_px, c.fv_px, c.u0_px, c.v0_px, c.width_px, c.height_px), (612.5, 610.75, 321.25, 238.5, 640, 480));
     assert!((c.skew_angle_rad - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
     assert_eq!(c.distortion.coefficients(), vec![-0.21, 0.05, 0.001, -0.002]);
-    let rational = ROS.replace("plumb_bob", "rational_polynomial").replace("cols: 5\n  data: [-0.21, 0.05, 0.001, -0.002, 0]", "cols: 8\n  data: [-0.21, 0.05, 0.001, -0.002, 0.01, 0.1, 0.02, 0.003]");
+    let rational = ROS.replace("plumb_bob", "rational_polynomial").replace(
+        "cols: 5\n  data: [-0.21, 0.05, 0.001, -0.002, 0]",
+        "cols: 8\n  data: [-0.21, 0.05, 0.001, -0.002, 0.01, 0.1, 0.02, 0.003]",
+    );
     assert_eq!(camera_file::parse(&rational).unwrap().0.distortion.coefficients().len(), 8);
 }
 
@@ -93,10 +96,19 @@ fn a_ros_camera_info_file_is_read() {
 fn a_bad_camera_file_is_one_line_naming_the_key() {
     let cases = [
         (ROS.replace("camera_matrix:", "camera_matrixx:"), "\"camera_matrix\""),
-        (ROS.replace("data: [612.5, 0, 321.25, 0, 610.75, 238.5, 0, 0, 1]", "data: [0, 0, 321.25, 0, 0, 238.5, 0, 0, 1]"), "singular"),
+        (
+            ROS.replace(
+                "data: [612.5, 0, 321.25, 0, 610.75, 238.5, 0, 0, 1]",
+                "data: [0, 0, 321.25, 0, 0, 238.5, 0, 0, 1]",
+            ),
+            "singular",
+        ),
         (ROS.replace("image_width: 640\n", ""), "\"image_width\""),
         (ROS.replace("plumb_bob", "equidistant"), "\"distortion_model\""),
-        (ROS.replace("cols: 5\n  data: [-0.21, 0.05, 0.001, -0.002, 0]", "cols: 3\n  data: [-0.21, 0.05, 0.001]"), "\"distortion_coefficients\""),
+        (
+            ROS.replace("cols: 5\n  data: [-0.21, 0.05, 0.001, -0.002, 0]", "cols: 3\n  data: [-0.21, 0.05, 0.001]"),
+            "\"distortion_coefficients\"",
+        ),
         ("not a camera at all: [".to_string(), "camera"),
     ];
     for (text, key) in cases {
@@ -145,9 +157,21 @@ fn the_runner_measures_on_undistorted_corners() {
     // A strong lens for this narrow camera (a wide-angle lens's bending at the image's edge).
     plan.camera.distortion = Distortion::from_coefficients(&[-3.0, 5.0, 0.001, -0.001]).unwrap();
     let settings = vservo::run::step::RunSettings {
-        configuration: vservo::core::control::Configuration::FixedCamera, gains: vservo::core::control::Gains::paper_noise_free(),
-        noise_sigma_px: 0.0, filter_cutoff_rad_s: None, filter_on: Default::default(), r_star_override: None, v_max: f64::INFINITY, omega_max: f64::INFINITY,
-        seed: 1, initial_estimates: Default::default(), feedforward_lead: 0.5, hold_frames: 0, command_frame: Default::default(), mounting: Default::default(), normal_fit: None,
+        configuration: vservo::core::control::Configuration::FixedCamera,
+        gains: vservo::core::control::Gains::paper_noise_free(),
+        noise_sigma_px: 0.0,
+        filter_cutoff_rad_s: None,
+        filter_on: Default::default(),
+        r_star_override: None,
+        v_max: f64::INFINITY,
+        omega_max: f64::INFINITY,
+        seed: 1,
+        initial_estimates: Default::default(),
+        feedforward_lead: 0.5,
+        hold_frames: 0,
+        command_frame: Default::default(),
+        mounting: Default::default(),
+        normal_fit: None,
     };
     let mut pinhole = plan.clone();
     pinhole.camera.distortion = Distortion::default();
@@ -158,11 +182,27 @@ fn the_runner_measures_on_undistorted_corners() {
     let ideal: Vec<Point2<f64>> = plan.desired_corners(t).iter().map(|p| Point2::new(p.x + 9.0, p.y - 4.0)).collect();
     let seen: Vec<Point2<f64>> = ideal.iter().map(|p| plan.camera.seen_from_ideal(p)).collect();
     assert!((seen[0] - ideal[0]).norm() > 1.0, "the lens moves the corner");
-    let det = |q: &[Point2<f64>]| Detection::Found(TagCorners { id: plan.tag.id, hamming: 0, decision_margin: 80.0, corners: [q[0], q[1], q[2], q[3]], refined: true });
+    let det = |q: &[Point2<f64>]| {
+        Detection::Found(TagCorners {
+            id: plan.tag.id,
+            hamming: 0,
+            decision_margin: 80.0,
+            corners: [q[0], q[1], q[2], q[3]],
+            refined: true,
+        })
+    };
     let (rec, _) = lens.step(0, t, &det(&seen));
     let (want, _) = ideal_runner.step(0, t, &det(&ideal));
     assert_eq!(rec.status, "tracking");
-    assert!((rec.e_v.unwrap() - want.e_v.unwrap()).norm() < 1e-6 && (rec.e_omega.unwrap() - want.e_omega.unwrap()).norm() < 1e-8, "{:?} {:?} vs {:?} {:?}", rec.e_v, rec.e_omega, want.e_v, want.e_omega);
+    assert!(
+        (rec.e_v.unwrap() - want.e_v.unwrap()).norm() < 1e-6
+            && (rec.e_omega.unwrap() - want.e_omega.unwrap()).norm() < 1e-8,
+        "{:?} {:?} vs {:?} {:?}",
+        rec.e_v,
+        rec.e_omega,
+        want.e_v,
+        want.e_omega
+    );
     assert!((rec.v - want.v).norm() < 1e-6 * (1.0 + want.v.norm()));
     let used = rec.corners_ideal.as_ref().expect("corners_ideal for a lens with distortion");
     assert!((used[0] - ideal[0]).norm() < 1e-6);
@@ -177,7 +217,13 @@ fn vsplan_takes_an_opencv_yaml_camera_beside_the_images() {
     let cam = camera_file::read(&common::dataset().join("camera.json")).unwrap().0;
     camera_file::write_opencv(&dir.join("camera.yml"), &cam, &[]).unwrap();
     let plan = dir.join("plan.json");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&desired).arg("-o").arg(&plan).output().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan"))
+        .arg("fit")
+        .arg(&desired)
+        .arg("-o")
+        .arg(&plan)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let p = vservo::io::plan::Plan::load(&plan).unwrap();
     close(&cam, &p.camera);
@@ -186,7 +232,13 @@ fn vsplan_takes_an_opencv_yaml_camera_beside_the_images() {
     let mut wrong = cam;
     wrong.width_px = 640;
     camera_file::write_opencv(&dir.join("camera.yml"), &wrong, &[]).unwrap();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&desired).arg("-o").arg(&plan).output().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan"))
+        .arg("fit")
+        .arg(&desired)
+        .arg("-o")
+        .arg(&plan)
+        .output()
+        .unwrap();
     let e = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{e}");
     assert!(e.trim().lines().count() == 1 && e.contains("640"), "{e}");
@@ -197,11 +249,12 @@ fn vsplan_takes_an_opencv_yaml_camera_beside_the_images() {
 /// RMS when the lens is ignored (the detected corners taken as ideal).
 fn corner_rms(lens: Distortion, scale: f64) -> (f64, f64) {
     use vservo::core::target::TagFamily;
-use vservo::vision::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector};
     use vservo::sim::render::{RenderSettings, Renderer};
+    use vservo::vision::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector};
     let mut sc = vservo::sim::Scenario::paper().scaled_camera(scale);
     sc.camera.distortion = lens;
-    let mut renderer = Renderer::new(sc.camera, tag_bitmap(TagFamily::Tag36h11, 0).unwrap(), 0.2, RenderSettings::default());
+    let mut renderer =
+        Renderer::new(sc.camera, tag_bitmap(TagFamily::Tag36h11, 0).unwrap(), 0.2, RenderSettings::default());
     let mut det = TagDetector::new(DetectorConfig { camera: Some(sc.camera), ..Default::default() }).unwrap();
     let (mut sum, mut ignored, mut n) = (0.0, 0.0, 0);
     for k in 0..40 {
@@ -231,7 +284,10 @@ fn corners_through_a_lens_are_undistorted_to_the_true_ideal_pixels() {
         println!("{name}: corner RMS {with:.4} px through the lens, undistorted ({ignored:.3} px with the lens ignored); {without:.4} px without a lens");
         // Edges fitted as straight lines in ideal pixels: as accurate as with no lens (issue
         // 9's target: within 1.3×), a small fraction of what ignoring the lens costs.
-        assert!(with < 1.3 * without && with < 0.05 * ignored, "{name}: {with} px through the lens ({ignored} ignored, {without} without)");
+        assert!(
+            with < 1.3 * without && with < 0.05 * ignored,
+            "{name}: {with} px through the lens ({ignored} ignored, {without} without)"
+        );
     }
 }
 
@@ -247,10 +303,21 @@ fn vsplan_calibrate_recovers_a_known_camera_from_rendered_chessboards() {
     use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
     use vservo::sim::render::{Background, RenderSettings, Renderer};
     let truth = Intrinsics {
-        fu_px: 600.0, fv_px: 605.0, u0_px: 322.0, v0_px: 236.5, skew_angle_rad: std::f64::consts::FRAC_PI_2, width_px: 640, height_px: 480,
+        fu_px: 600.0,
+        fv_px: 605.0,
+        u0_px: 322.0,
+        v0_px: 236.5,
+        skew_angle_rad: std::f64::consts::FRAC_PI_2,
+        width_px: 640,
+        height_px: 480,
         distortion: Distortion::from_coefficients(&[-0.25, 0.08, 0.001, -0.0005]).unwrap(),
     };
-    let settings = RenderSettings { supersample: 4, background: Background::Plain(180), quiet_zone_cells: 1.0, ..Default::default() };
+    let settings = RenderSettings {
+        supersample: 4,
+        background: Background::Plain(180),
+        quiet_zone_cells: 1.0,
+        ..Default::default()
+    };
     let mut renderer = Renderer::new(truth, chessboard(), 0.3, settings);
     let dir = common::out_dir().join("calibration-views");
     let _ = std::fs::remove_dir_all(&dir);
@@ -261,16 +328,25 @@ fn vsplan_calibrate_recovers_a_known_camera_from_rendered_chessboards() {
         // Facing the camera (F's z towards it), tilted up to ~35°, turned; the inner corners'
         // centre (0, 0.045) on the plane) seen in the view's own cell of a 5 × 4 grid over
         // the image, so that the views cover it to its corners, as a calibration should.
-        let r = Rotation3::from_euler_angles(std::f64::consts::PI + rng.range(-0.6, 0.6), rng.range(-0.6, 0.6), rng.range(-0.4, 0.4));
+        let r = Rotation3::from_euler_angles(
+            std::f64::consts::PI + rng.range(-0.6, 0.6),
+            rng.range(-0.6, 0.6),
+            rng.range(-0.4, 0.4),
+        );
         let cell = Point2::new((views % 5) as f64 + rng.range(0.0, 1.0), (views / 5) as f64 + rng.range(0.0, 1.0));
         let ray = truth.ray_from_pixel(&Point2::new(cell.x * 128.0, cell.y * 120.0));
         let t = ray * rng.range(0.45, 0.8) - r * Vector3::new(0.0, 0.045, 0.0);
         let pose = Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&r));
         // Every inner corner well inside the image (cell 0.03 m; the board's origin is its centre).
-        let inside = (1..10).all(|c| (1..7).all(|row| {
-            let s = Vector3::new(-0.15 + 0.03 * c as f64, 0.15 - 0.03 * row as f64, 0.0);
-            truth.project(&(pose * nalgebra::Point3::from(s)).coords).map(|p| truth.seen_from_ideal(&p)).is_some_and(|p| p.x > 15.0 && p.y > 15.0 && p.x < 625.0 && p.y < 465.0)
-        }));
+        let inside = (1..10).all(|c| {
+            (1..7).all(|row| {
+                let s = Vector3::new(-0.15 + 0.03 * c as f64, 0.15 - 0.03 * row as f64, 0.0);
+                truth
+                    .project(&(pose * nalgebra::Point3::from(s)).coords)
+                    .map(|p| truth.seen_from_ideal(&p))
+                    .is_some_and(|p| p.x > 15.0 && p.y > 15.0 && p.x < 625.0 && p.y < 465.0)
+            })
+        });
         if !inside {
             continue;
         }
@@ -278,18 +354,39 @@ fn vsplan_calibrate_recovers_a_known_camera_from_rendered_chessboards() {
         views += 1;
     }
     // One image without the board: reported and left out.
-    vservo::io::source::write_gray(&dir.join("view_99.png"), &vservo::vision::image::GrayImage::new(640, 480, 180)).unwrap();
+    vservo::io::source::write_gray(&dir.join("view_99.png"), &vservo::vision::image::GrayImage::new(640, 480, 180))
+        .unwrap();
     let out = common::out_dir().join("calibrated.yml");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("calibrate").arg(&dir).args(["--board", "chessboard:9x6:0.03", "-o"]).arg(&out).output().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan"))
+        .arg("calibrate")
+        .arg(&dir)
+        .args(["--board", "chessboard:9x6:0.03", "-o"])
+        .arg(&out)
+        .output()
+        .unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
     println!("{stdout}{}", String::from_utf8_lossy(&o.stderr));
     assert!(o.status.success());
-    assert!(stdout.contains("view_99.png") && stdout.contains("board not found (left out)") && stdout.contains("from 20 of 21 views"), "{stdout}");
+    assert!(
+        stdout.contains("view_99.png")
+            && stdout.contains("board not found (left out)")
+            && stdout.contains("from 20 of 21 views"),
+        "{stdout}"
+    );
     let text = std::fs::read_to_string(&out).unwrap();
     assert!(text.contains("avg_reprojection_error"), "{text}");
     let (cam, _) = camera_file::read(&out).unwrap();
     let rel = |a: f64, b: f64| (a - b).abs() / b;
-    println!("fx {:.3} ({:.4} %), fy {:.3} ({:.4} %), cx {:.3}, cy {:.3}, distortion {:?}", cam.fu_px, 100.0 * rel(cam.fu_px, truth.fu_px), cam.fv_px, 100.0 * rel(cam.fv_px, truth.fv_px), cam.u0_px, cam.v0_px, cam.distortion.coefficients());
+    println!(
+        "fx {:.3} ({:.4} %), fy {:.3} ({:.4} %), cx {:.3}, cy {:.3}, distortion {:?}",
+        cam.fu_px,
+        100.0 * rel(cam.fu_px, truth.fu_px),
+        cam.fv_px,
+        100.0 * rel(cam.fv_px, truth.fv_px),
+        cam.u0_px,
+        cam.v0_px,
+        cam.distortion.coefficients()
+    );
     assert!(rel(cam.fu_px, truth.fu_px) < 0.003 && rel(cam.fv_px, truth.fv_px) < 0.003, "focal lengths");
     assert!((cam.u0_px - truth.u0_px).abs() < 1.0 && (cam.v0_px - truth.v0_px).abs() < 1.0, "principal point");
     // Over the image: the undistortion (where each seen pixel is moved to, ideal − seen)
@@ -301,7 +398,8 @@ fn vsplan_calibrate_recovers_a_known_camera_from_rendered_chessboards() {
             let p = Point2::new(i as f64 * 639.0 / 16.0, j as f64 * 479.0 / 12.0);
             if let (Some(a), Some(b)) = (cam.ideal_from_seen(&p), truth.ideal_from_seen(&p)) {
                 worst_map = worst_map.max(((a - p) - (b - p)).norm());
-                worst_ray = worst_ray.max((cam.normalized_from_pixel(&a) - truth.normalized_from_pixel(&b)).norm() * truth.fu_px);
+                worst_ray = worst_ray
+                    .max((cam.normalized_from_pixel(&a) - truth.normalized_from_pixel(&b)).norm() * truth.fu_px);
             }
         }
     }
@@ -324,18 +422,44 @@ fn theta_d_rotation_bar_and_e_v_through_a_lens_are_as_good_as_without() {
     let dir = common::out_dir().join("lens-figures");
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    let bin = |b: &str| Command::new(match b { "vsplan" => env!("CARGO_BIN_EXE_vsplan"), _ => env!("CARGO_BIN_EXE_vsrun") });
+    let bin = |b: &str| {
+        Command::new(match b {
+            "vsplan" => env!("CARGO_BIN_EXE_vsplan"),
+            _ => env!("CARGO_BIN_EXE_vsrun"),
+        })
+    };
     let ok = |o: std::process::Output| {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         o
     };
     for (name, lens) in [("nolens", None), ("lens", Some("--distortion=-0.3,0.12,0,0"))] {
-        ok(bin("vsplan").arg("dataset").arg(dir.join(name)).args(["--fps", "5", "--duration", "20"]).args(lens).output().unwrap());
+        ok(bin("vsplan")
+            .arg("dataset")
+            .arg(dir.join(name))
+            .args(["--fps", "5", "--duration", "20"])
+            .args(lens)
+            .output()
+            .unwrap());
     }
     let figures = |name: &str, ds: &str, extra: &[&std::ffi::OsStr]| -> serde_json::Value {
         let (plan, run) = (dir.join(format!("{name}.plan.json")), dir.join(format!("{name}.jsonl")));
-        ok(bin("vsplan").arg("fit").arg(dir.join(ds).join("desired")).arg("-o").arg(&plan).args(extra).output().unwrap());
-        ok(bin("vsrun").arg("--plan").arg(&plan).arg("--video").arg(dir.join(ds).join("current.mp4")).arg("--jsonl").arg(&run).output().unwrap());
+        ok(bin("vsplan")
+            .arg("fit")
+            .arg(dir.join(ds).join("desired"))
+            .arg("-o")
+            .arg(&plan)
+            .args(extra)
+            .output()
+            .unwrap());
+        ok(bin("vsrun")
+            .arg("--plan")
+            .arg(&plan)
+            .arg("--video")
+            .arg(dir.join(ds).join("current.mp4"))
+            .arg("--jsonl")
+            .arg(&run)
+            .output()
+            .unwrap());
         let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/lens_figures.py");
         let o = ok(Command::new("python3").arg(script).arg(dir.join(ds)).arg(&plan).arg(&run).output().unwrap());
         let f: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
@@ -345,20 +469,39 @@ fn theta_d_rotation_bar_and_e_v_through_a_lens_are_as_good_as_without() {
         f
     };
     let pinhole = dir.join("nolens/camera.json");
-    let (none, given, ignored) = (figures("nolens", "nolens", &[]), figures("lens", "lens", &[]), figures("ignored", "lens", &["--camera".as_ref(), pinhole.as_os_str()]));
+    let (none, given, ignored) = (
+        figures("nolens", "nolens", &[]),
+        figures("lens", "lens", &[]),
+        figures("ignored", "lens", &["--camera".as_ref(), pinhole.as_os_str()]),
+    );
     let median = |f: &serde_json::Value, k: &str| f[k][0].as_f64().unwrap();
     // Issue 9: with the lens handled, each figure within 1.3× of the lens-free one (plus a
     // hair for 101 samples' scatter); ignoring the lens costs several times that in Θ_d.
     for (k, floor) in [("theta_d_deg", 0.01), ("rotation_bar_deg", 0.05), ("e_v_px", 0.003)] {
-        assert!(median(&given, k) <= 1.3 * median(&none, k) + floor, "{k}: {} through the lens vs {} without", median(&given, k), median(&none, k));
+        assert!(
+            median(&given, k) <= 1.3 * median(&none, k) + floor,
+            "{k}: {} through the lens vs {} without",
+            median(&given, k),
+            median(&none, k)
+        );
     }
-    assert!(median(&ignored, "theta_d_deg") > 3.0 * median(&given, "theta_d_deg"), "the lens matters: {ignored} vs {given}");
+    assert!(
+        median(&ignored, "theta_d_deg") > 3.0 * median(&given, "theta_d_deg"),
+        "the lens matters: {ignored} vs {given}"
+    );
 
     // The closed loop through the lens (the renderer draws the plant's pose through it, the
     // detector undistorts): tracks as well as without one. True RMS over 10–20 s.
     let window = |name: &str| -> (f64, f64) {
         let jsonl = dir.join(format!("{name}.synthetic.jsonl"));
-        ok(bin("vsrun").arg("--plan").arg(dir.join(format!("{name}.plan.json"))).arg("--synthetic").arg("--jsonl").arg(&jsonl).output().unwrap());
+        ok(bin("vsrun")
+            .arg("--plan")
+            .arg(dir.join(format!("{name}.plan.json")))
+            .arg("--synthetic")
+            .arg("--jsonl")
+            .arg(&jsonl)
+            .output()
+            .unwrap());
         let (mut ev, mut ew, mut n) = (0.0, 0.0, 0.0);
         for line in std::fs::read_to_string(&jsonl).unwrap().lines() {
             let r: serde_json::Value = serde_json::from_str(line).unwrap();

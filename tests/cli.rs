@@ -31,22 +31,39 @@ fn vsplan_fit_makes_a_plan_whose_splines_follow_the_samples_and_the_truth() {
     let inner: Vec<_> = plan.samples.iter().filter(|s| s.time_secs > 0.5 && s.time_secs < 19.5).collect();
     for c in 0..6 {
         let sigma = plan.fit_report[c].noise_sigma;
-        let res: Vec<f64> = inner.iter().map(|s| {
-            let d = plan.trajectory.at(s.time_secs);
-            let (fit, got) = ([d.p_ed.x, d.p_ed.y, d.p_ed.z, d.theta_d.x, d.theta_d.y, d.theta_d.z], [s.p_ed.x, s.p_ed.y, s.p_ed.z, s.theta_d.x, s.theta_d.y, s.theta_d.z]);
-            assert!(d.p_ed_dot.iter().chain(d.theta_d_dot.iter()).all(|x| x.is_finite()));
-            fit[c] - got[c]
-        }).collect();
+        let res: Vec<f64> = inner
+            .iter()
+            .map(|s| {
+                let d = plan.trajectory.at(s.time_secs);
+                let (fit, got) = (
+                    [d.p_ed.x, d.p_ed.y, d.p_ed.z, d.theta_d.x, d.theta_d.y, d.theta_d.z],
+                    [s.p_ed.x, s.p_ed.y, s.p_ed.z, s.theta_d.x, s.theta_d.y, s.theta_d.z],
+                );
+                assert!(d.p_ed_dot.iter().chain(d.theta_d_dot.iter()).all(|x| x.is_finite()));
+                fit[c] - got[c]
+            })
+            .collect();
         let rms = (res.iter().map(|r| r * r).sum::<f64>() / res.len() as f64).sqrt();
         let far = res.iter().filter(|r| r.abs() > 4.0 * sigma).count();
-        assert!(rms <= 1.5 * sigma && far * 33 < res.len(), "component {c}: RMS residual {rms}, {far} beyond 4σ (σ {sigma})");
+        assert!(
+            rms <= 1.5 * sigma && far * 33 < res.len(),
+            "component {c}: RMS residual {rms}, {far} beyond 4σ (σ {sigma})"
+        );
     }
     // …and are closer to the true Θ_d (from the dataset's ground-truth poses: R̄_d = R_d R*ᵀ (5))
     // than the samples are, with a derivative Θ̇_d near the true one.
-    let truth: Vec<serde_json::Value> = std::fs::read_to_string(dataset().join("desired/truth.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    let reference: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dataset().join("reference.json")).unwrap()).unwrap();
+    let truth: Vec<serde_json::Value> = std::fs::read_to_string(dataset().join("desired/truth.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let reference: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dataset().join("reference.json")).unwrap()).unwrap();
     let r_star = rotation_rows(&reference["r_star"]);
-    let theta_true: Vec<nalgebra::Vector3<f64>> = truth.iter().map(|t| vservo::core::geometry::so3::log(&(rotation_rows(&t["rotation"]) * r_star.transpose()))).collect();
+    let theta_true: Vec<nalgebra::Vector3<f64>> = truth
+        .iter()
+        .map(|t| vservo::core::geometry::so3::log(&(rotation_rows(&t["rotation"]) * r_star.transpose())))
+        .collect();
     let (mut e_sample, mut e_spline, mut e_rate, mut n) = (0.0, 0.0, 0.0, 0.0);
     for k in 1..plan.samples.len() - 1 {
         let s = &plan.samples[k];
@@ -58,11 +75,19 @@ fn vsplan_fit_makes_a_plan_whose_splines_follow_the_samples_and_the_truth() {
         n += 1.0;
     }
     let (e_sample, e_spline, e_rate) = ((e_sample / n).sqrt(), (e_spline / n).sqrt(), (e_rate / n).sqrt());
-    println!("plan vs truth: Θ_d samples {:.3}° RMS, spline {:.3}° RMS; Θ̇_d {:.4} rad/s RMS", e_sample.to_degrees(), e_spline.to_degrees(), e_rate);
+    println!(
+        "plan vs truth: Θ_d samples {:.3}° RMS, spline {:.3}° RMS; Θ̇_d {:.4} rad/s RMS",
+        e_sample.to_degrees(),
+        e_spline.to_degrees(),
+        e_rate
+    );
     // The samples' noise is small since the known-normal fit is made in pixels (0.086° RMS
     // against the truth, most of it the plan's R* — a bias no smoothing removes): the spline
     // must not be worse than the samples, and close to the truth.
-    assert!(e_spline <= e_sample && e_spline < 0.15f64.to_radians(), "smoothing does not approach the truth: spline {e_spline} vs samples {e_sample}");
+    assert!(
+        e_spline <= e_sample && e_spline < 0.15f64.to_radians(),
+        "smoothing does not approach the truth: spline {e_spline} vs samples {e_sample}"
+    );
     assert!(e_rate < 0.1, "Θ̇_d error {e_rate} rad/s against a 0.52 rad/s signal");
     // Θ_d is continuous: no axis flips between neighbours.
     for w in plan.samples.windows(2) {
@@ -93,20 +118,34 @@ fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
         if v["status"] == "tracking" {
             tracking += 1;
             for k in ["e_v", "e_omega", "v", "omega", "g"] {
-                assert!(v[k].as_array().unwrap().iter().all(|x| x.as_f64().map(f64::is_finite).unwrap_or(false)), "{k} in {l}");
+                assert!(
+                    v[k].as_array().unwrap().iter().all(|x| x.as_f64().map(f64::is_finite).unwrap_or(false)),
+                    "{k} in {l}"
+                );
             }
             // What the controller used: Θ is the rotation vector of the R̄ recorded beside
             // it, and that R̄ (the known-normal fit in pixels) is near the chosen candidate of
             // the SVD decomposition (the noisier one: 1.4° apart at the median, 8° at most).
             let m = &v["measurement"];
-            let r_bar = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_iterator(m["rotation_bar"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap())));
-            let theta = nalgebra::Vector3::from_iterator(m["theta"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()));
-            assert!((r_bar.scaled_axis() - theta).norm() < 1e-9 || (r_bar.angle() - std::f64::consts::PI).abs() < 1e-3, "Θ is uθ of R̄: {l}");
+            let r_bar = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_iterator(
+                m["rotation_bar"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()),
+            ));
+            let theta =
+                nalgebra::Vector3::from_iterator(m["theta"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()));
+            assert!(
+                (r_bar.scaled_axis() - theta).norm() < 1e-9 || (r_bar.angle() - std::f64::consts::PI).abs() < 1e-3,
+                "Θ is uθ of R̄: {l}"
+            );
             let chosen = &v["candidates"][v["choice"]["index"].as_u64().unwrap() as usize]["rotation"];
-            let r_c = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_iterator(chosen.as_array().unwrap().iter().map(|x| x.as_f64().unwrap())));
+            let r_c = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_iterator(
+                chosen.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()),
+            ));
             assert!(r_bar.angle_to(&r_c).to_degrees() < 12.0, "R̄ used vs chosen candidate: {l}");
             apart.push(r_bar.angle_to(&r_c).to_degrees());
-            assert!(m["alpha1"].as_f64().is_some_and(|a| a > 0.0) && v["dt_secs"].as_f64().is_some_and(|d| d > 0.0), "{l}");
+            assert!(
+                m["alpha1"].as_f64().is_some_and(|a| a > 0.0) && v["dt_secs"].as_f64().is_some_and(|d| d > 0.0),
+                "{l}"
+            );
         }
     }
     assert!(tracking >= 590, "tracked {tracking} of 601 frames");
@@ -117,7 +156,14 @@ fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
     assert!(lines[0].contains("\"found_by\":\"full\"") && by_window >= 590, "{by_window} of 601 found in the window");
     let rows = rrd_rows(&rrd);
     assert!(rows("/world/camera/image/window", "Boxes2D:half_sizes") >= by_window, "the window in the viewer");
-    for e in ["/signals/e_v/u", "/signals/e_omega/x", "/command/v/x", "/command/omega/z", "/estimate/z1_star", "/estimate/s1/y"] {
+    for e in [
+        "/signals/e_v/u",
+        "/signals/e_omega/x",
+        "/command/v/x",
+        "/command/omega/z",
+        "/estimate/z1_star",
+        "/estimate/s1/y",
+    ] {
         assert_eq!(rows(e, "Scalars:scalars"), tracking, "{e}: one row per tracked frame");
     }
     // The H.264 MP4 is logged once as a video asset, each frame as a reference into it.
@@ -139,7 +185,8 @@ fn vsrun_synthetic_records_jpeg_frames_and_the_truth() {
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "vsrun failed: {stderr}");
     assert!(stderr.contains("61 frames, 0 lost") && stderr.contains("truth:"), "{stderr}");
-    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let lines: Vec<serde_json::Value> =
+        std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert_eq!(lines.len(), 61);
     for v in &lines {
         assert!(v["truth"]["e_v"].as_array().map(|a| a.len() == 3).unwrap_or(false), "truth in every synthetic record");
@@ -153,7 +200,10 @@ fn vsrun_synthetic_records_jpeg_frames_and_the_truth() {
 
 #[test]
 fn bad_input_exits_2_with_one_line() {
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).args(["--plan", "/no/such/plan.json", "--synthetic"]).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .args(["--plan", "/no/such/plan.json", "--synthetic"])
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(2));
     let e = String::from_utf8_lossy(&o.stderr);
     assert_eq!(e.trim().lines().count(), 1, "{e}");
@@ -162,10 +212,15 @@ fn bad_input_exits_2_with_one_line() {
     std::fs::create_dir_all(&empty).unwrap();
     let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&empty).output().unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).args(["fit", "/tmp", "--tag", "tag36h11:99999"]).output().unwrap();
+    let o =
+        Command::new(env!("CARGO_BIN_EXE_vsplan")).args(["fit", "/tmp", "--tag", "tag36h11:99999"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
     let video = dataset().join("current.mp4");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).args(["--plan", "/no/such/plan.json", "--margin", "8", "--video"]).arg(&video).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .args(["--plan", "/no/such/plan.json", "--margin", "8", "--video"])
+        .arg(&video)
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--margin applies to --synthetic only"));
 }
@@ -176,21 +231,41 @@ fn vsplan_record_from_a_video_makes_a_sequence_vsplan_fit_reads() {
     let _ = std::fs::remove_dir_all(&dir);
     let desired = dir.join("desired");
     let rrd = dir.join("record.rrd");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("record").arg(dataset().join("current.mp4")).arg(&desired).args(["--duration", "1.5", "--reference", "3", "--save"]).arg(&rrd).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
+        .arg("record")
+        .arg(dataset().join("current.mp4"))
+        .arg(&desired)
+        .args(["--duration", "1.5", "--reference", "3", "--save"])
+        .arg(&rrd)
+        .output()
+        .unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // The live view, saved: the frames at 10 a second, the outline and the found series every frame.
     let rows = common::rrd_rows(&rrd);
-    let (images, found, outline) = (rows("/record/image", "EncodedImage:blob"), rows("/record/found", "Scalars:scalars"), rows("/record/image/tag/outline", "LineStrips2D:strips"));
-    assert!((15..=17).contains(&images) && found == 46 && outline == 46, "images {images}, found {found}, outlines {outline}");
+    let (images, found, outline) = (
+        rows("/record/image", "EncodedImage:blob"),
+        rows("/record/found", "Scalars:scalars"),
+        rows("/record/image/tag/outline", "LineStrips2D:strips"),
+    );
+    assert!(
+        (15..=17).contains(&images) && found == 46 && outline == 46,
+        "images {images}, found {found}, outlines {outline}"
+    );
     assert!(stdout.contains("tag tag36h11:0 found") && stdout.contains("recorded 46 frames"), "{stdout}");
     let times = std::fs::read_to_string(desired.join("timestamps.txt")).unwrap();
     assert_eq!(times.lines().count(), 46);
     assert!(times.lines().nth(45).unwrap().starts_with("frame_00045.png 1.5"), "{times}");
-    let pngs = std::fs::read_dir(&desired).unwrap().filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "png")).count();
+    let pngs = std::fs::read_dir(&desired)
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "png"))
+        .count();
     assert_eq!(pngs, 46);
     // The reference beside the folder is frame 3's pixels.
-    let (r, f3) = (vservo::io::source::read_gray(&dir.join("reference.png")).unwrap(), vservo::io::source::read_gray(&desired.join("frame_00003.png")).unwrap());
+    let (r, f3) = (
+        vservo::io::source::read_gray(&dir.join("reference.png")).unwrap(),
+        vservo::io::source::read_gray(&desired.join("frame_00003.png")).unwrap(),
+    );
     assert_eq!(r, f3);
     // vsplan fit takes the folder as it is (with the camera beside it).
     std::fs::copy(dataset().join("camera.json"), dir.join("camera.json")).unwrap();
@@ -201,9 +276,20 @@ fn vsplan_record_from_a_video_makes_a_sequence_vsplan_fit_reads() {
     assert_eq!(p.samples.len(), 46);
     assert!((p.trajectory.end() - 1.5).abs() < 1e-6);
     // Into a folder that holds images already, or over an existing reference: refused.
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("record").arg(dataset().join("current.mp4")).arg(&desired).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
+        .arg("record")
+        .arg(dataset().join("current.mp4"))
+        .arg(&desired)
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(2));
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("record").arg(dataset().join("current.mp4")).arg(dir.join("other")).args(["--reference", "0"]).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
+        .arg("record")
+        .arg(dataset().join("current.mp4"))
+        .arg(dir.join("other"))
+        .args(["--reference", "0"])
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
@@ -219,9 +305,21 @@ fn frames_from_another_camera_are_refused() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let jsonl = dir.join("run.jsonl");
     let video = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/large/current.mp4");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(&plan).arg("--video").arg(&video).arg("--jsonl").arg(&jsonl).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan")
+        .arg(&plan)
+        .arg("--video")
+        .arg(&video)
+        .arg("--jsonl")
+        .arg(&jsonl)
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.trim().lines().count() == 1 && err.contains("2048×2048") && err.contains("512×512"), "{err}");
-    assert_eq!(std::fs::read_to_string(&jsonl).unwrap_or_default().lines().count(), 0, "no command for a frame of another camera");
+    assert_eq!(
+        std::fs::read_to_string(&jsonl).unwrap_or_default().lines().count(),
+        0,
+        "no command for a frame of another camera"
+    );
 }

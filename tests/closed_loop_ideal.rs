@@ -4,9 +4,9 @@
 //!
 //! Prints the measured numbers (run with `--nocapture` to see them).
 
+use vservo::core::control::Configuration;
 use vservo::core::control::Gains;
 use vservo::sim::ideal::{self, IdealLoopConfig, LoopSample};
-use vservo::core::control::Configuration;
 
 fn at(samples: &[LoopSample], t: f64) -> &LoopSample {
     samples.iter().min_by(|a, b| (a.time_secs - t).abs().total_cmp(&(b.time_secs - t).abs())).unwrap()
@@ -39,7 +39,11 @@ fn check_common(name: &str, cfg: &IdealLoopConfig, samples: &[LoopSample]) {
             worst = worst.max((s.command.e_omega[i] - want).abs());
         }
     }
-    println!("{name}: max per-axis deviation of e_w from e_w(0) exp(-K_w t) = {:.3e} rad ({:.4} of |e_w(0)|)", worst, worst / e0.norm());
+    println!(
+        "{name}: max per-axis deviation of e_w from e_w(0) exp(-K_w t) = {:.3e} rad ({:.4} of |e_w(0)|)",
+        worst,
+        worst / e0.norm()
+    );
     assert!(worst < 0.01 * e0.norm(), "{name}: e_omega leaves the exponential envelope by {worst}");
 
     let e10 = pixel_err(at(samples, 10.0));
@@ -52,7 +56,12 @@ fn check_common(name: &str, cfg: &IdealLoopConfig, samples: &[LoopSample]) {
     for w in samples.windows(2) {
         max_rise = max_rise.max((w[1].lyapunov - w[0].lyapunov) / w[0].lyapunov.max(1e-12));
     }
-    println!("{name}: V(0) = {:.4e}, V(end) = {:.4e}, largest relative one-step rise = {:.2e}", samples[0].lyapunov, samples.last().unwrap().lyapunov, max_rise);
+    println!(
+        "{name}: V(0) = {:.4e}, V(end) = {:.4e}, largest relative one-step rise = {:.2e}",
+        samples[0].lyapunov,
+        samples.last().unwrap().lyapunov,
+        max_rise
+    );
     assert!(max_rise < 5e-3, "{name}: V rose by a relative {max_rise} in one step");
     assert!(samples.last().unwrap().lyapunov < samples[0].lyapunov);
 
@@ -89,7 +98,9 @@ fn camera_in_hand_same_scale() {
 fn fixed_camera_coarse_r_star_stays_bounded() {
     // Section VIII's robustness case: R* replaced by diag{1, −1, −1} in (5).
     let mut cfg = IdealLoopConfig::paper(Configuration::FixedCamera);
-    cfg.r_star_used = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, -1.0, -1.0)));
+    cfg.r_star_used = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_diagonal(
+        &nalgebra::Vector3::new(1.0, -1.0, -1.0),
+    ));
     cfg.gains = Gains::paper_noise_free();
     let samples = ideal::run(&cfg).expect("loop runs");
     report("fixed camera, coarse R*", &samples);

@@ -10,8 +10,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use vservo::sim::ideal::{self, IdealLoopConfig};
 use vservo::core::control::Configuration;
+use vservo::sim::ideal::{self, IdealLoopConfig};
 
 fn dir() -> PathBuf {
     let d = std::env::temp_dir().join(format!("vservo-loop-{}", std::process::id()));
@@ -39,8 +39,13 @@ struct Window {
 
 fn run(plan: &Path, config: &str, out: &Path) -> Window {
     let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan").arg(plan).args(["--synthetic", "--config", config]).arg("--jsonl").arg(out)
-        .output().unwrap();
+        .arg("--plan")
+        .arg(plan)
+        .args(["--synthetic", "--config", config])
+        .arg("--jsonl")
+        .arg(out)
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "vsrun: {stderr}");
     println!("{config}: {}", stderr.trim());
@@ -89,7 +94,9 @@ fn ideal_at_30hz(configuration: Configuration) -> (f64, f64) {
 fn synthetic_loop_through_images_tracks_like_the_ideal_loop() {
     let d = dir();
     let plan = plan(&d);
-    for (config, configuration) in [("fixed-camera", Configuration::FixedCamera), ("camera-in-hand", Configuration::CameraInHand)] {
+    for (config, configuration) in
+        [("fixed-camera", Configuration::FixedCamera), ("camera-in-hand", Configuration::CameraInHand)]
+    {
         let w = run(&plan, config, &d.join(format!("{config}.jsonl")));
         let (ideal_ev, ideal_ew) = ideal_at_30hz(configuration);
         println!(

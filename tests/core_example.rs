@@ -17,7 +17,8 @@ fn the_readme_loop_converges_with_the_core_alone() {
 
     // The README's example: a plan from a file, a law, estimates; one step per frame.
     let plan = Plan::load(&path).unwrap();
-    let law = FixedCamera { camera: plan.camera.clone(), gains: Gains::paper_noise_free(), r_star: plan.reference.r_star };
+    let law =
+        FixedCamera { camera: plan.camera.clone(), gains: Gains::paper_noise_free(), r_star: plan.reference.r_star };
     let mut estimates = Estimates::default();
     let prior = Prior { normal: Some(plan.reference.n_star), ..Default::default() };
 

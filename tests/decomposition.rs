@@ -67,10 +67,17 @@ fn true_solution_is_a_candidate_and_the_known_normal_picks_it() {
     let (mut done, mut worst, mut two) = (0, 0.0f64, 0);
     while done < 1000 {
         let Some(c) = random_case(&mut rng, &cam) else { continue };
-        let prior = Prior { normal: Some(nalgebra::Unit::new_normalize(c.n)), previous: None, normal_fit: homography::NormalFit::None, starts: vec![] };
+        let prior = Prior {
+            normal: Some(nalgebra::Unit::new_normalize(c.n)),
+            previous: None,
+            normal_fit: homography::NormalFit::None,
+            starts: vec![],
+        };
         let rec = homography::reconstruct(&cam, &c.ref_px, &c.cur_px, &prior).expect("reconstructs");
         let err = |k: &homography::Candidate| {
-            (k.rotation.matrix() - c.r_bar.matrix()).abs().max()
+            (k.rotation.matrix() - c.r_bar.matrix())
+                .abs()
+                .max()
                 .max((k.translation_over_depth - c.x_h).abs().max())
                 .max((k.normal.into_inner() - c.n).abs().max())
         };
@@ -95,7 +102,18 @@ fn depth_ratios_match_truth() {
     let mut done = 0;
     while done < 200 {
         let Some(c) = random_case(&mut rng, &cam) else { continue };
-        let rec = homography::reconstruct(&cam, &c.ref_px, &c.cur_px, &Prior { normal: Some(nalgebra::Unit::new_normalize(c.n)), previous: None, normal_fit: homography::NormalFit::None, starts: vec![] }).unwrap();
+        let rec = homography::reconstruct(
+            &cam,
+            &c.ref_px,
+            &c.cur_px,
+            &Prior {
+                normal: Some(nalgebra::Unit::new_normalize(c.n)),
+                previous: None,
+                normal_fit: homography::NormalFit::None,
+                starts: vec![],
+            },
+        )
+        .unwrap();
         // Recompute the true depths from the plane: z* = d*/(n·m*) with d* = 1 (x̄_h is x̄_f/d*).
         for (i, p) in c.ref_px.iter().enumerate() {
             let m = cam.ray_from_pixel(p);
@@ -133,7 +151,11 @@ fn candidates_agree_with_opencv_decompose_homography_mat() {
                 let r = to_mat3(&rs.get(j).unwrap());
                 let t = to_vec3(&ts.get(j).unwrap());
                 let n = to_vec3(&ns.get(j).unwrap());
-                let e = (r - cand.rotation.matrix()).abs().max().max((t - cand.translation_over_depth).abs().max()).max((n - cand.normal.into_inner()).abs().max());
+                let e = (r - cand.rotation.matrix())
+                    .abs()
+                    .max()
+                    .max((t - cand.translation_over_depth).abs().max())
+                    .max((n - cand.normal.into_inner()).abs().max());
                 best = best.min(e);
             }
             assert!(best < 1e-6, "case {done}: candidate not among OpenCV's solutions (off by {best})");

@@ -11,14 +11,14 @@ mod common;
 use common::{mat3, to_mat3, to_vec3};
 use nalgebra::{Isometry3, Point2, Vector3};
 use opencv::core::{Mat, Vector};
-use vservo::core::target::TagFamily;
-use vservo::vision::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector};
 use vservo::core::geometry::homography::{self, Prior};
 use vservo::core::geometry::so3;
-use vservo::vision::image::GrayImage;
 use vservo::core::rng::Rng;
+use vservo::core::target::TagFamily;
 use vservo::sim::render::{Background, RenderSettings, Renderer};
 use vservo::sim::Scenario;
+use vservo::vision::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector};
+use vservo::vision::image::GrayImage;
 
 /// A random pose of the target over the paper's workspace: around the reference pose,
 /// shifted and tilted (up to ~35°) and turned about its normal.
@@ -29,7 +29,10 @@ fn random_pose(rng: &mut Rng, sc: &Scenario) -> Isometry3<f64> {
         let turn = so3::exp(&(Vector3::new(0.0, 0.0, 1.0) * rng.range(-3.1, 3.1)));
         let tilt = so3::exp(&(Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), 0.0) * 0.6));
         let r = base.rotation.to_rotation_matrix() * tilt * turn;
-        let pose = Isometry3::from_parts(nalgebra::Translation3::from(base.translation.vector + shift), nalgebra::UnitQuaternion::from_rotation_matrix(&r));
+        let pose = Isometry3::from_parts(
+            nalgebra::Translation3::from(base.translation.vector + shift),
+            nalgebra::UnitQuaternion::from_rotation_matrix(&r),
+        );
         let Some(px) = sc.project(&pose) else { continue };
         let (w, h) = (sc.camera.width_px as f64, sc.camera.height_px as f64);
         if px.iter().all(|p| p.x > 20.0 && p.y > 20.0 && p.x < w - 20.0 && p.y < h - 20.0) {
@@ -48,7 +51,9 @@ impl Stats {
         v.iter().sum::<f64>() / v.len() as f64
     }
     fn rms(&self) -> f64 {
-        ((self.ex.iter().map(|e| e * e).sum::<f64>() + self.ey.iter().map(|e| e * e).sum::<f64>()) / (2 * self.ex.len()) as f64).sqrt()
+        ((self.ex.iter().map(|e| e * e).sum::<f64>() + self.ey.iter().map(|e| e * e).sum::<f64>())
+            / (2 * self.ex.len()) as f64)
+            .sqrt()
     }
 }
 
@@ -64,10 +69,16 @@ fn detect_one(det: &mut TagDetector, img: &GrayImage) -> [Point2<f64>; 4] {
     }
 }
 
-fn run_scale(scale: f64, family: TagFamily, poses: usize, subpixel_edges: bool) -> (Stats, Vec<(Vec<Point2<f64>>, Vec<Point2<f64>>, Isometry3<f64>)>) {
+fn run_scale(
+    scale: f64,
+    family: TagFamily,
+    poses: usize,
+    subpixel_edges: bool,
+) -> (Stats, Vec<(Vec<Point2<f64>>, Vec<Point2<f64>>, Isometry3<f64>)>) {
     let sc = if scale == 1.0 { Scenario::paper() } else { Scenario::paper().scaled_camera(scale) };
     let bitmap = tag_bitmap(family, 7).unwrap();
-    let mut r = Renderer::new(sc.camera, bitmap, 0.2, RenderSettings { background: Background::Texture, ..Default::default() });
+    let mut r =
+        Renderer::new(sc.camera, bitmap, 0.2, RenderSettings { background: Background::Texture, ..Default::default() });
     let mut det = TagDetector::new(DetectorConfig { family, tag_id: 7, subpixel_edges, ..Default::default() }).unwrap();
     let mut rng = Rng::new(42 + scale as u64);
     let mut st = Stats { ex: vec![], ey: vec![] };
@@ -90,11 +101,14 @@ fn run_scale(scale: f64, family: TagFamily, poses: usize, subpixel_edges: bool) 
 
 #[test]
 fn corners_are_unbiased_and_accurate_at_paper_scale_and_large_scale() {
-    for (scale, family) in [(1.0, TagFamily::Tag36h11), (4.0, TagFamily::Tag36h11), (1.0, TagFamily::TagStandard41h12)] {
+    for (scale, family) in [(1.0, TagFamily::Tag36h11), (4.0, TagFamily::Tag36h11), (1.0, TagFamily::TagStandard41h12)]
+    {
         let (st, _) = run_scale(scale, family, 60, true);
         let (bx, by, rms) = (Stats::mean(&st.ex), Stats::mean(&st.ey), st.rms());
-        println!("detection {family} x{scale}: 60 poses, bias ({bx:+.4}, {by:+.4}) px, RMS {rms:.4} px, max {:.3} px",
-            st.ex.iter().chain(&st.ey).fold(0.0f64, |m, e| m.max(e.abs())));
+        println!(
+            "detection {family} x{scale}: 60 poses, bias ({bx:+.4}, {by:+.4}) px, RMS {rms:.4} px, max {:.3} px",
+            st.ex.iter().chain(&st.ey).fold(0.0f64, |m, e| m.max(e.abs()))
+        );
         if family == TagFamily::Tag36h11 {
             // The border-edge line fits beat the library's quad corners (36h11 has a white
             // surround to fit against; 41h12's border is framed by data bits and keeps them).
@@ -125,7 +139,18 @@ fn render_detect_homography_decomposition_chain() {
         for _ in 0..50 {
             let pose = random_pose(&mut rng, &sc);
             let cur = detect_one(&mut det, &r.render(&pose)).to_vec();
-            let rec = homography::reconstruct(&sc.camera, &ref_px, &cur, &Prior { normal: Some(n_star), previous: None, normal_fit: homography::NormalFit::Pixels, starts: vec![] }).unwrap();
+            let rec = homography::reconstruct(
+                &sc.camera,
+                &ref_px,
+                &cur,
+                &Prior {
+                    normal: Some(n_star),
+                    previous: None,
+                    normal_fit: homography::NormalFit::Pixels,
+                    starts: vec![],
+                },
+            )
+            .unwrap();
             let r_bar_true = pose.rotation.to_rotation_matrix() * sc.r_star().transpose();
             rot_err.push(so3::angle_between(&rec.chosen().rotation, &r_bar_true).to_degrees());
             refined_err.push(so3::angle_between(&rec.best().rotation, &r_bar_true).to_degrees());
@@ -135,8 +160,10 @@ fn render_detect_homography_decomposition_chain() {
                 alpha_err.push((rec.alphas[i] - z(&sc.reference, i) / z(&pose, i)).abs());
             }
             // OpenCV on the same corners: findHomography(method 0) + decomposeHomographyMat, same n* rule.
-            let src: Vector<opencv::core::Point2f> = ref_px.iter().map(|p| opencv::core::Point2f::new(p.x as f32, p.y as f32)).collect();
-            let dst: Vector<opencv::core::Point2f> = cur.iter().map(|p| opencv::core::Point2f::new(p.x as f32, p.y as f32)).collect();
+            let src: Vector<opencv::core::Point2f> =
+                ref_px.iter().map(|p| opencv::core::Point2f::new(p.x as f32, p.y as f32)).collect();
+            let dst: Vector<opencv::core::Point2f> =
+                cur.iter().map(|p| opencv::core::Point2f::new(p.x as f32, p.y as f32)).collect();
             let g = opencv::calib3d::find_homography(&src, &dst, &mut Mat::default(), 0, 3.0).unwrap();
             let (mut rs, mut ts, mut ns) = (Vector::<Mat>::new(), Vector::<Mat>::new(), Vector::<Mat>::new());
             opencv::calib3d::decompose_homography_mat(&g, &k, &mut rs, &mut ts, &mut ns).unwrap();
@@ -149,7 +176,9 @@ fn render_detect_homography_decomposition_chain() {
                 }
             }
             let rcv = to_mat3(&rs.get(best.1).unwrap());
-            cv_rot_err.push(so3::angle_between(&vservo::core::geometry::so3::nearest_rotation(&rcv), &r_bar_true).to_degrees());
+            cv_rot_err.push(
+                so3::angle_between(&vservo::core::geometry::so3::nearest_rotation(&rcv), &r_bar_true).to_degrees(),
+            );
         }
         let ref_err = ref_px.iter().zip(&ref_true).map(|(a, b)| (a - b).norm()).fold(0.0f64, f64::max);
         println!(
@@ -175,11 +204,20 @@ fn not_found_and_ambiguous_are_values() {
     assert!(matches!(det.detect(&blank).unwrap(), Detection::NotFound { .. }));
     // Two copies of tag 3 side by side: ambiguous.
     let sc = Scenario::paper();
-    let mut r = Renderer::new(sc.camera, tag_bitmap(TagFamily::Tag36h11, 3).unwrap(), 0.2, RenderSettings { background: Background::Plain(255), ..Default::default() });
+    let mut r = Renderer::new(
+        sc.camera,
+        tag_bitmap(TagFamily::Tag36h11, 3).unwrap(),
+        0.2,
+        RenderSettings { background: Background::Plain(255), ..Default::default() },
+    );
     let left = Isometry3::new(Vector3::new(-0.3, 0.0, 3.0), Vector3::new(std::f64::consts::PI, 0.0, 0.0));
     let right = Isometry3::new(Vector3::new(0.3, 0.0, 3.0), Vector3::new(std::f64::consts::PI, 0.0, 0.0));
     let (a, b) = (r.render(&left), r.render(&right));
-    let both = GrayImage { width: a.width, height: a.height, pixels: a.pixels.iter().zip(&b.pixels).map(|(x, y)| (*x).min(*y)).collect() };
+    let both = GrayImage {
+        width: a.width,
+        height: a.height,
+        pixels: a.pixels.iter().zip(&b.pixels).map(|(x, y)| (*x).min(*y)).collect(),
+    };
     assert_eq!(det.detect(&both).unwrap(), Detection::Ambiguous { count: 2 });
     // A different id is not the target.
     let mut det5 = TagDetector::new(DetectorConfig { tag_id: 5, ..Default::default() }).unwrap();
@@ -196,7 +234,13 @@ fn jpeg(img: &GrayImage, q: i32) -> GrayImage {
     use opencv::prelude::*;
     let m = vservo::io::source::mat_from_gray(img).unwrap();
     let mut buf = Vector::<u8>::new();
-    opencv::imgcodecs::imencode(".jpg", &m, &mut buf, &Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, q])).unwrap();
+    opencv::imgcodecs::imencode(
+        ".jpg",
+        &m,
+        &mut buf,
+        &Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, q]),
+    )
+    .unwrap();
     let d = opencv::imgcodecs::imdecode(&buf, opencv::imgcodecs::IMREAD_GRAYSCALE).unwrap();
     GrayImage { width: img.width, height: img.height, pixels: d.data_bytes().unwrap().to_vec() }
 }
@@ -238,9 +282,17 @@ fn refined_corners_beat_the_librarys_on_degraded_images() {
     ];
     for scale in [1.0, 0.5] {
         let sc = Scenario::paper().scaled_camera(scale);
-        println!("tag ≈ {:.0} px | libapriltag RMS (outward bias) | refined RMS (outward bias) | not refined", 63.0 * scale);
+        println!(
+            "tag ≈ {:.0} px | libapriltag RMS (outward bias) | refined RMS (outward bias) | not refined",
+            63.0 * scale
+        );
         for (name, blur, noise, vign, q) in cases {
-            let settings = RenderSettings { background: Background::Texture, blur_sigma_px: blur, noise_sigma: noise, ..Default::default() };
+            let settings = RenderSettings {
+                background: Background::Texture,
+                blur_sigma_px: blur,
+                noise_sigma: noise,
+                ..Default::default()
+            };
             let mut r = Renderer::new(sc.camera, tag_bitmap(TagFamily::Tag36h11, 0).unwrap(), 0.2, settings);
             let mut lib = TagDetector::new(DetectorConfig { subpixel_edges: false, ..Default::default() }).unwrap();
             let mut ours = TagDetector::new(DetectorConfig::default()).unwrap();
@@ -255,7 +307,11 @@ fn refined_corners_beat_the_librarys_on_degraded_images() {
                 if q > 0 {
                     img = jpeg(&img, q);
                 }
-                let (Detection::Found(a), Detection::Found(b)) = (lib.detect(&img).unwrap(), ours.detect(&img).unwrap()) else { continue };
+                let (Detection::Found(a), Detection::Found(b)) =
+                    (lib.detect(&img).unwrap(), ours.detect(&img).unwrap())
+                else {
+                    continue;
+                };
                 declined += !b.refined as usize;
                 let centre = truth.iter().fold(Vector3::zeros().xy(), |s, p| s + p.coords) / 4.0;
                 for i in 0..4 {
@@ -270,7 +326,11 @@ fn refined_corners_beat_the_librarys_on_degraded_images() {
             }
             assert!(n >= 40, "{name}: the tag found in only {} images", n / 4);
             let (rl, ro) = ((sl / n as f64).sqrt(), (so / n as f64).sqrt());
-            println!("{name:<34} | {rl:.4} px ({:+.4}) | {ro:.4} px ({:+.4}) | {declined}", bl / n as f64, bo / n as f64);
+            println!(
+                "{name:<34} | {rl:.4} px ({:+.4}) | {ro:.4} px ({:+.4}) | {declined}",
+                bl / n as f64,
+                bo / n as f64
+            );
             assert!(ro <= rl * 1.02, "{name}, scale {scale}: refined {ro:.4} px vs the library's {rl:.4} px");
         }
     }
@@ -284,7 +344,12 @@ fn inner_dark_cells_match_the_rendered_tag() {
     for id in [0u32, 7, 123] {
         let bitmap = tag_bitmap(TagFamily::Tag36h11, id).unwrap();
         let mask = vservo::vision::detect::inner_dark_cells(&bitmap).expect("a plain one-cell border");
-        let mut r = Renderer::new(sc.camera, bitmap.clone(), 0.2, RenderSettings { background: Background::Plain(200), ..Default::default() });
+        let mut r = Renderer::new(
+            sc.camera,
+            bitmap.clone(),
+            0.2,
+            RenderSettings { background: Background::Plain(200), ..Default::default() },
+        );
         let img = r.render(&sc.desired_pose(3.0));
         let mut det = TagDetector::new(DetectorConfig { tag_id: id, ..Default::default() }).unwrap();
         let c = detect_one(&mut det, &img);

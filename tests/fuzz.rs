@@ -18,10 +18,10 @@ use proptest::prelude::*;
 use proptest::test_runner::Config;
 use serde_json::Value;
 
-use vservo::vision::detect::{Detection, TagCorners};
 use vservo::core::geometry::homography::{NormalFit, Prior};
 use vservo::io::plan::Plan;
 use vservo::run::step::{RunSettings, Runner};
+use vservo::vision::detect::{Detection, TagCorners};
 
 /// The suite's case count, or `PROPTEST_CASES` when set.
 fn cases(default: u32) -> Config {
@@ -36,7 +36,13 @@ fn plan_text() -> &'static str {
         let dir = common::out_dir().join("fuzz-plan");
         let desired = common::short_desired(&dir, 12, true);
         let out: PathBuf = dir.join("plan.json");
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&desired).arg("-o").arg(&out).output().unwrap();
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan"))
+            .arg("fit")
+            .arg(&desired)
+            .arg("-o")
+            .arg(&out)
+            .output()
+            .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         std::fs::read_to_string(out).unwrap()
     })
@@ -52,7 +58,8 @@ fn settings() -> RunSettings {
         configuration: vservo::core::control::Configuration::FixedCamera,
         gains: vservo::core::control::Gains::paper_noise_free(),
         noise_sigma_px: 0.0,
-        filter_cutoff_rad_s: None, filter_on: Default::default(),
+        filter_cutoff_rad_s: None,
+        filter_on: Default::default(),
         r_star_override: None,
         v_max: f64::INFINITY,
         omega_max: f64::INFINITY,
@@ -61,7 +68,8 @@ fn settings() -> RunSettings {
         feedforward_lead: 0.5,
         hold_frames: 0,
         command_frame: Default::default(),
-        mounting: Default::default(), normal_fit: None,
+        mounting: Default::default(),
+        normal_fit: None,
     }
 }
 
@@ -91,7 +99,8 @@ fn assert_finite_record(r: &vservo::run::step::FrameRecord) {
 /// A leaf replacement for the structure-aware plan mutations.
 fn leaf() -> impl Strategy<Value = Value> {
     prop_oneof![
-        prop::sample::select(vec![0.0, -0.0, -1.0, 1.0, 1e-300, -1e-300, 1e300, -1e300, 1e12, 3.0e7, 0.5]).prop_map(|x| serde_json::json!(x)),
+        prop::sample::select(vec![0.0, -0.0, -1.0, 1.0, 1e-300, -1e-300, 1e300, -1e300, 1e12, 3.0e7, 0.5])
+            .prop_map(|x| serde_json::json!(x)),
         (-1e4f64..1e4).prop_map(|x| serde_json::json!(x)),
         any::<i64>().prop_map(|x| serde_json::json!(x)),
         Just(serde_json::json!(u64::MAX)),
@@ -146,7 +155,17 @@ fn exercise(plan: Plan) {
         assert!(c.iter().all(|p| p.x.is_finite() && p.y.is_finite()));
         let shift = k as f64 * 3.0;
         let quad = [c[0], c[1], c[2], c[3]].map(|p| Point2::new(p.x + shift, p.y - shift));
-        let (rec, cmd) = runner.step(k as u64, t, &Detection::Found(TagCorners { id: plan.tag.id, hamming: 0, decision_margin: 50.0, corners: quad, refined: true }));
+        let (rec, cmd) = runner.step(
+            k as u64,
+            t,
+            &Detection::Found(TagCorners {
+                id: plan.tag.id,
+                hamming: 0,
+                decision_margin: 50.0,
+                corners: quad,
+                refined: true,
+            }),
+        );
         assert!(cmd.v.iter().chain(cmd.omega.iter()).all(|x| x.is_finite()));
         assert_finite_record(&rec);
     }
@@ -191,7 +210,8 @@ proptest! {
 fn camera_field() -> impl Strategy<Value = Value> {
     prop_oneof![
         (-1e4f64..1e4).prop_map(|x| serde_json::json!(x)),
-        prop::sample::select(vec![0.0, -1.0, 1e-300, 1e300, 1e7, 1.5707963267948966, 3.14159, 0.1]).prop_map(|x| serde_json::json!(x)),
+        prop::sample::select(vec![0.0, -1.0, 1e-300, 1e300, 1e7, 1.5707963267948966, 3.14159, 0.1])
+            .prop_map(|x| serde_json::json!(x)),
         (0u64..200_000).prop_map(|x| serde_json::json!(x)),
         Just(Value::Null),
         Just(serde_json::json!("512")),
@@ -249,16 +269,24 @@ fn coordinate() -> impl Strategy<Value = f64> {
 /// Four corners: free, collinear, with coincident points, or a tiny or huge quad.
 fn corner_set() -> impl Strategy<Value = [Point2<f64>; 4]> {
     let free = prop::array::uniform4((coordinate(), coordinate())).prop_map(|a| a.map(|(x, y)| Point2::new(x, y)));
-    let collinear = ((coordinate(), coordinate()), (-10.0f64..10.0, -10.0f64..10.0), prop::array::uniform4(-50.0f64..50.0))
-        .prop_map(|((x, y), (dx, dy), s)| s.map(|k| Point2::new(x + k * dx, y + k * dy)));
-    let coincident = (prop::array::uniform3((coordinate(), coordinate())), 0usize..4, 0usize..4).prop_map(|(a, i, j)| {
-        let mut q = [Point2::new(a[0].0, a[0].1), Point2::new(a[1].0, a[1].1), Point2::new(a[2].0, a[2].1), Point2::new(a[0].0, a[0].1)];
-        q[i] = q[j];
-        q
-    });
-    let scaled = (prop::sample::select(vec![1e-9, 1e-4, 1.0, 1e4, 1e9]), 0.0f64..500.0, 0.0f64..500.0, -0.3f64..0.3).prop_map(|(s, cx, cy, w)| {
-        [(-1.0, -1.0), (1.0, -1.0 + w), (1.0, 1.0), (-1.0, 1.0)].map(|(x, y)| Point2::new(cx + s * x, cy + s * y))
-    });
+    let collinear =
+        ((coordinate(), coordinate()), (-10.0f64..10.0, -10.0f64..10.0), prop::array::uniform4(-50.0f64..50.0))
+            .prop_map(|((x, y), (dx, dy), s)| s.map(|k| Point2::new(x + k * dx, y + k * dy)));
+    let coincident =
+        (prop::array::uniform3((coordinate(), coordinate())), 0usize..4, 0usize..4).prop_map(|(a, i, j)| {
+            let mut q = [
+                Point2::new(a[0].0, a[0].1),
+                Point2::new(a[1].0, a[1].1),
+                Point2::new(a[2].0, a[2].1),
+                Point2::new(a[0].0, a[0].1),
+            ];
+            q[i] = q[j];
+            q
+        });
+    let scaled = (prop::sample::select(vec![1e-9, 1e-4, 1.0, 1e4, 1e9]), 0.0f64..500.0, 0.0f64..500.0, -0.3f64..0.3)
+        .prop_map(|(s, cx, cy, w)| {
+            [(-1.0, -1.0), (1.0, -1.0 + w), (1.0, 1.0), (-1.0, 1.0)].map(|(x, y)| Point2::new(cx + s * x, cy + s * y))
+        });
     prop_oneof![free, collinear, coincident, scaled]
 }
 
@@ -319,6 +347,9 @@ fn fuzz_findings_are_refused() {
     assert!(e.contains("values"), "{e}");
     let e = edit("/camera/fv_px", serde_json::json!(1e-300)).unwrap_err();
     assert!(e.contains("camera: focal lengths"), "{e}");
-    let e = vservo::run::cli::parse_camera(r#"{"fu_px": 1, "fv_px": 1e-300, "u0_px": 0, "v0_px": 0, "width_px": 1, "height_px": 1}"#).unwrap_err();
+    let e = vservo::run::cli::parse_camera(
+        r#"{"fu_px": 1, "fv_px": 1e-300, "u0_px": 0, "v0_px": 0, "width_px": 1, "height_px": 1}"#,
+    )
+    .unwrap_err();
     assert!(e.contains("focal"), "{e}");
 }

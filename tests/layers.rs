@@ -64,7 +64,9 @@ fn all_sources() -> Vec<(String, String)> {
     assert!(files.len() > 20, "found only {} sources", files.len());
     files
         .into_iter()
-        .map(|p| (p.strip_prefix(root).unwrap().to_string_lossy().replace('\\', "/"), std::fs::read_to_string(&p).unwrap()))
+        .map(|p| {
+            (p.strip_prefix(root).unwrap().to_string_lossy().replace('\\', "/"), std::fs::read_to_string(&p).unwrap())
+        })
         .collect()
 }
 

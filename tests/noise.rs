@@ -11,7 +11,15 @@ use std::process::Command;
 
 /// True RMS of ‖e_v(u,v)‖ (px) and ‖e_ω‖ (°) over 10–20 s, and the frames not tracked.
 fn run(plan: &Path, out: &Path, args: &[&str]) -> (f64, f64, usize) {
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(plan).arg("--synthetic").args(args).arg("--jsonl").arg(out).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan")
+        .arg(plan)
+        .arg("--synthetic")
+        .args(args)
+        .arg("--jsonl")
+        .arg(out)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "vsrun {args:?}: {}", String::from_utf8_lossy(&o.stderr));
     let (mut ev, mut ew, mut n, mut lost) = (0.0, 0.0, 0.0, 0);
     for line in std::fs::read_to_string(out).unwrap().lines() {
@@ -69,15 +77,28 @@ fn ideal_features_run_at_any_rate_without_images() {
     let plan = common::fit_plan();
     let rrd = dir.join("ideal.rrd");
     let out = dir.join("ideal.jsonl");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(&plan).args(["--synthetic", "--features", "ideal", "--fps", "1000", "--duration", "2"]).arg("--jsonl").arg(&out).arg("--save").arg(&rrd).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan")
+        .arg(&plan)
+        .args(["--synthetic", "--features", "ideal", "--fps", "1000", "--duration", "2"])
+        .arg("--jsonl")
+        .arg(&out)
+        .arg("--save")
+        .arg(&rrd)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let recs: Vec<serde_json::Value> = std::fs::read_to_string(&out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let recs: Vec<serde_json::Value> =
+        std::fs::read_to_string(&out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert_eq!(recs.len(), 2001, "every millisecond a record");
     // The exact projections are the measurement: the corners are the true ones.
     let r = &recs[500];
     for i in 0..4 {
         for k in 0..2 {
-            assert!((r["corners"][i][k].as_f64().unwrap() - r["truth"]["corners"][i][k].as_f64().unwrap()).abs() < 1e-9, "{r}");
+            assert!(
+                (r["corners"][i][k].as_f64().unwrap() - r["truth"]["corners"][i][k].as_f64().unwrap()).abs() < 1e-9,
+                "{r}"
+            );
         }
     }
     // The recording holds 100 frames a second and no image.
@@ -88,7 +109,13 @@ fn ideal_features_run_at_any_rate_without_images() {
     // The 3D view opens on the camera (the origin) and the target (x_f*, 4 m away): both
     // well inside the eye's field, the eye looking at the segment's middle.
     let (eye, look, up) = common::rrd_eye(&rrd);
-    let x_star: Vec<f64> = serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(&plan).unwrap()).unwrap()["reference"]["x_f_star"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let x_star: Vec<f64> = serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(&plan).unwrap()).unwrap()
+        ["reference"]["x_f_star"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
     let v = |a: [f64; 3]| nalgebra::Vector3::new(a[0], a[1], a[2]);
     let (eye, look, target) = (v(eye), v(look), v([x_star[0], x_star[1], x_star[2]]));
     assert!((look - target / 2.0).norm() < 1e-3, "looks at {look}");
@@ -100,7 +127,13 @@ fn ideal_features_run_at_any_rate_without_images() {
     assert!((eye - look).norm() < 1.5 * target.norm(), "the eye is {} m away", (eye - look).norm());
     // Refused where it makes no sense.
     for args in [&["--features", "ideal", "--margin", "10"][..], &["--fps", "0"][..]] {
-        let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(&plan).arg("--synthetic").args(args).output().unwrap();
+        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+            .arg("--plan")
+            .arg(&plan)
+            .arg("--synthetic")
+            .args(args)
+            .output()
+            .unwrap();
         assert_eq!(o.status.code(), Some(2), "{args:?}");
     }
 }
@@ -116,13 +149,35 @@ fn the_command_observer_does_not_delay_the_start() {
     let plan = common::fit_plan();
     let overshoot = |on: &str| -> (f64, usize) {
         let out = dir.join(format!("{on}.jsonl"));
-        let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(&plan).args(["--synthetic", "--duration", "3", "--gains", "paper60", "--noise", "1", "--filter", "10", "--filter-on", on]).arg("--jsonl").arg(&out).output().unwrap();
+        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+            .arg("--plan")
+            .arg(&plan)
+            .args([
+                "--synthetic",
+                "--duration",
+                "3",
+                "--gains",
+                "paper60",
+                "--noise",
+                "1",
+                "--filter",
+                "10",
+                "--filter-on",
+                on,
+            ])
+            .arg("--jsonl")
+            .arg(&out)
+            .output()
+            .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let recs: Vec<serde_json::Value> = std::fs::read_to_string(&out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        let recs: Vec<serde_json::Value> =
+            std::fs::read_to_string(&out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
         let lost = recs.iter().filter(|r| r["status"] != "tracking").count();
         // The first 0.5 s close the initial error; after it, how far the truth swings past.
         let after = recs.iter().filter(|r| r["time_secs"].as_f64().unwrap() > 0.5);
-        let worst = after.map(|r| r["truth"]["e_v"][0].as_f64().unwrap().hypot(r["truth"]["e_v"][1].as_f64().unwrap())).fold(0.0, f64::max);
+        let worst = after
+            .map(|r| r["truth"]["e_v"][0].as_f64().unwrap().hypot(r["truth"]["e_v"][1].as_f64().unwrap()))
+            .fold(0.0, f64::max);
         (worst, lost)
     };
     let (residual, _) = overshoot("residual");

@@ -13,15 +13,22 @@ use std::time::{Duration, Instant};
 
 use common::{dataset, fit_plan, out_dir, rrd_rows, vsrun};
 
-
 fn records(path: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(path).unwrap().lines().map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not a whole JSON record ({e}): {l}"))).collect()
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not a whole JSON record ({e}): {l}")))
+        .collect()
 }
 
 /// The frame count of the summary line ("vsrun: N frames, …").
 fn summary_frames(stderr: &str) -> usize {
     let line = stderr.lines().find(|l| l.contains(" frames, ")).unwrap_or_else(|| panic!("no summary line: {stderr}"));
-    line.trim_start_matches("vsrun: ").split(' ').next().and_then(|n| n.parse().ok()).unwrap_or_else(|| panic!("{line}"))
+    line.trim_start_matches("vsrun: ")
+        .split(' ')
+        .next()
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{line}"))
 }
 
 /// A free TCP port on loopback (nothing listens there once this returns).
@@ -39,7 +46,11 @@ fn each_signal_ends_the_run_with_whole_records_and_a_complete_recording() {
             let dir = out_dir().join(format!("signal-{sig}"));
             std::fs::create_dir_all(&dir).unwrap();
             let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
-            let child = vsrun(fit_plan(), &jsonl, &rrd).args(["--synthetic", "--config", "camera-in-hand"]).stderr(Stdio::piped()).spawn().unwrap();
+            let child = vsrun(fit_plan(), &jsonl, &rrd)
+                .args(["--synthetic", "--config", "camera-in-hand"])
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap();
             (sig, child, jsonl, rrd)
         })
         .collect();
@@ -66,19 +77,43 @@ fn an_absent_viewer_is_a_warning_or_with_require_viewer_an_error() {
     let url = format!("rerun+http://127.0.0.1:{}/proxy", free_port());
     let video = dataset().join("current.mp4");
     let t0 = Instant::now();
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(fit_plan()).arg("--video").arg(&video).args(["--duration", "3", "--connect", &url]).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan")
+        .arg(fit_plan())
+        .arg("--video")
+        .arg(&video)
+        .args(["--duration", "3", "--connect", &url])
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
-    assert!(stderr.contains(&format!("warning: no Rerun viewer at {url}")) && stderr.contains("running without it"), "{stderr}");
+    assert!(
+        stderr.contains(&format!("warning: no Rerun viewer at {url}")) && stderr.contains("running without it"),
+        "{stderr}"
+    );
     assert_eq!(summary_frames(&stderr), 91);
     assert!(t0.elapsed() < Duration::from_secs(20), "an absent viewer must not hold the run: {:?}", t0.elapsed());
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(fit_plan()).arg("--video").arg(&video).args(["--connect", &url, "--require-viewer"]).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan")
+        .arg(fit_plan())
+        .arg("--video")
+        .arg(&video)
+        .args(["--connect", &url, "--require-viewer"])
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{stderr}");
     assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
     assert!(stderr.contains("--require-viewer"), "{stderr}");
     // A URL that is not one is bad input.
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(fit_plan()).arg("--video").arg(&video).args(["--connect", "localhost:9876"]).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan")
+        .arg(fit_plan())
+        .arg("--video")
+        .arg(&video)
+        .args(["--connect", "localhost:9876"])
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
@@ -88,7 +123,13 @@ fn a_viewer_killed_mid_run_delays_neither_commands_nor_the_exit() {
     let port = free_port();
     // The real viewer's gRPC server, headless, in its own process group (the `rerun` on PATH
     // is a wrapper that starts the binary as a child).
-    let mut server = Command::new("rerun").args(["--serve-grpc", "--port", &port.to_string()]).stdout(Stdio::null()).stderr(Stdio::null()).process_group(0).spawn().expect("the rerun CLI (scripts/test.sh installs it)");
+    let mut server = Command::new("rerun")
+        .args(["--serve-grpc", "--port", &port.to_string()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .process_group(0)
+        .spawn()
+        .expect("the rerun CLI (scripts/test.sh installs it)");
     /// Kills the server's process group however the test ends.
     struct Group(i32);
     impl Drop for Group {
@@ -105,9 +146,13 @@ fn a_viewer_killed_mid_run_delays_neither_commands_nor_the_exit() {
     }
     let url = format!("rerun+http://127.0.0.1:{port}/proxy");
     let mut run = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan").arg(fit_plan())
+        .arg("--plan")
+        .arg(fit_plan())
         .args(["--synthetic", "--config", "camera-in-hand", "--duration", "5", "--jsonl", "-", "--connect", &url])
-        .stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     // Commands arrive on stdout as they are made; the last one's arrival is the last frame.
     let stdout = run.stdout.take().unwrap();
     let reader = std::thread::spawn(move || {
@@ -132,7 +177,10 @@ fn a_viewer_killed_mid_run_delays_neither_commands_nor_the_exit() {
     assert_eq!(n, 151, "every command of the 5 s run was written: {stderr}");
     assert_eq!(summary_frames(&stderr), 151);
     assert!(exit_after < Duration::from_secs(2), "exited {exit_after:?} after the last command");
-    assert!(stderr.contains("warning: Rerun:") && stderr.contains("may be missing"), "says what was not delivered: {stderr}");
+    assert!(
+        stderr.contains("warning: Rerun:") && stderr.contains("may be missing"),
+        "says what was not delivered: {stderr}"
+    );
 }
 
 #[test]
@@ -143,7 +191,12 @@ fn a_clip_longer_than_the_plan_runs_to_its_end_with_the_desired_held() {
     let plan = dir.join("plan.json");
     // Run from the dataset's folder with a relative path: camera.json and reference.png are
     // found in the images' parent folder all the same.
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).current_dir(&dir).args(["fit", "desired", "-o"]).arg(&plan).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
+        .current_dir(&dir)
+        .args(["fit", "desired", "-o"])
+        .arg(&plan)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
     let o = vsrun(&plan, &jsonl, &rrd).arg("--video").arg(dataset().join("current.mp4")).output().unwrap();
@@ -153,12 +206,23 @@ fn a_clip_longer_than_the_plan_runs_to_its_end_with_the_desired_held() {
     assert_eq!(recs.len(), 601, "the whole clip, not cut at the plan's end");
     let past: Vec<&serde_json::Value> = recs.iter().filter(|r| r["past_plan_end"] == true).collect();
     let end = 149.0 / 30.0;
-    assert!(recs.iter().all(|r| (r["past_plan_end"] == true) == (r["time_secs"].as_f64().unwrap() > end + 1e-6)), "past_plan_end after {end} s");
+    assert!(
+        recs.iter().all(|r| (r["past_plan_end"] == true) == (r["time_secs"].as_f64().unwrap() > end + 1e-6)),
+        "past_plan_end after {end} s"
+    );
     assert_eq!(past.len(), 601 - 150);
     assert!(stderr.contains(&format!("{} past the plan's end", past.len())), "{stderr}");
-    assert!(past.windows(2).all(|w| w[0]["desired_corners"] == w[1]["desired_corners"]), "the desired corners hold their final value");
+    assert!(
+        past.windows(2).all(|w| w[0]["desired_corners"] == w[1]["desired_corners"]),
+        "the desired corners hold their final value"
+    );
     // --duration still stops earlier.
-    let o = vsrun(&plan, &jsonl, &rrd).arg("--video").arg(dataset().join("current.mp4")).args(["--duration", "2"]).output().unwrap();
+    let o = vsrun(&plan, &jsonl, &rrd)
+        .arg("--video")
+        .arg(dataset().join("current.mp4"))
+        .args(["--duration", "2"])
+        .output()
+        .unwrap();
     assert!(o.status.success());
     assert_eq!(records(&jsonl).len(), 61);
 }
@@ -169,7 +233,11 @@ fn image_folder(name: &str, n: usize) -> PathBuf {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     for k in 0..n {
-        std::fs::copy(dataset().join("desired").join(format!("desired_{k:04}.png")), dir.join(format!("frame_{k:04}.png"))).unwrap();
+        std::fs::copy(
+            dataset().join("desired").join(format!("desired_{k:04}.png")),
+            dir.join(format!("frame_{k:04}.png")),
+        )
+        .unwrap();
     }
     dir
 }
@@ -180,7 +248,8 @@ fn unreadable_images_are_lost_frames_and_only_an_unreadable_folder_fails() {
     std::fs::write(dir.join("frame_0010.png"), b"this is not a PNG").unwrap();
     let png = std::fs::read(dir.join("frame_0011.png")).unwrap();
     std::fs::write(dir.join("frame_0011.png"), &png[..png.len() / 3]).unwrap();
-    vservo::io::source::write_gray(&dir.join("frame_0020.png"), &vservo::vision::image::GrayImage::new(100, 80, 0)).unwrap();
+    vservo::io::source::write_gray(&dir.join("frame_0020.png"), &vservo::vision::image::GrayImage::new(100, 80, 0))
+        .unwrap();
     let (jsonl, rrd) = (dir.join("../bad-frames.jsonl"), dir.join("../bad-frames.rrd"));
     let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--images").arg(&dir).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
@@ -189,7 +258,10 @@ fn unreadable_images_are_lost_frames_and_only_an_unreadable_folder_fails() {
     assert_eq!(recs.len(), 30, "every frame has a record");
     for k in [10, 11, 20] {
         let r = &recs[k];
-        assert!(r["unreadable"] == true && r["status"] == "lost" && r["v"] == serde_json::json!([0.0, 0.0, 0.0]), "{r}");
+        assert!(
+            r["unreadable"] == true && r["status"] == "lost" && r["v"] == serde_json::json!([0.0, 0.0, 0.0]),
+            "{r}"
+        );
         assert!(r["reason"].as_str().unwrap().contains(&format!("frame_{k:04}.png")), "{r}");
         assert!(stderr.contains(&format!("warning: frame {k} (frame_{k:04}.png) unreadable")), "{stderr}");
     }
@@ -202,7 +274,13 @@ fn unreadable_images_are_lost_frames_and_only_an_unreadable_folder_fails() {
     for k in 0..3 {
         std::fs::write(none.join(format!("{k}.jpg")), b"garbage").unwrap();
     }
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(fit_plan()).arg("--images").arg(&none).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan")
+        .arg(fit_plan())
+        .arg("--images")
+        .arg(&none)
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{stderr}");
     assert!(stderr.lines().last().unwrap().contains("no frame could be read (3 unreadable"), "{stderr}");
@@ -252,7 +330,10 @@ fn a_gap_in_the_timestamps_is_bounded_and_reported() {
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
     let r = records(&jsonl);
-    assert!((r[10]["time_secs"].as_f64().unwrap() - (2.0 + 10.0 / 30.0)).abs() < 1e-9, "timestamps.txt beside the images is read");
+    assert!(
+        (r[10]["time_secs"].as_f64().unwrap() - (2.0 + 10.0 / 30.0)).abs() < 1e-9,
+        "timestamps.txt beside the images is read"
+    );
     assert!((r[10]["dt_secs"].as_f64().unwrap() - 5.0 / 30.0).abs() < 1e-6, "{}", r[10]);
     assert!(r[10]["dt_bounded"].as_str().unwrap().contains("frame periods"), "{}", r[10]);
     assert!(r.iter().enumerate().all(|(k, x)| (k == 10) == x.get("dt_bounded").is_some()));
@@ -261,15 +342,25 @@ fn a_gap_in_the_timestamps_is_bounded_and_reported() {
 
 #[test]
 fn the_runner_bounds_time_steps_no_source_produces() {
-    use vservo::vision::detect::{Detection, TagCorners};
     use vservo::run::step::{RunSettings, Runner};
+    use vservo::vision::detect::{Detection, TagCorners};
     let plan = vservo::io::plan::Plan::load(fit_plan()).unwrap();
     let settings = RunSettings {
         configuration: vservo::core::control::Configuration::FixedCamera,
         gains: vservo::core::control::Gains::paper_noise_free(),
-        noise_sigma_px: 0.0, filter_cutoff_rad_s: None, filter_on: Default::default(), r_star_override: None,
-        v_max: f64::INFINITY, omega_max: f64::INFINITY, seed: 1,
-        initial_estimates: Default::default(), feedforward_lead: 0.5, hold_frames: 0, command_frame: Default::default(), mounting: Default::default(), normal_fit: None,
+        noise_sigma_px: 0.0,
+        filter_cutoff_rad_s: None,
+        filter_on: Default::default(),
+        r_star_override: None,
+        v_max: f64::INFINITY,
+        omega_max: f64::INFINITY,
+        seed: 1,
+        initial_estimates: Default::default(),
+        feedforward_lead: 0.5,
+        hold_frames: 0,
+        command_frame: Default::default(),
+        mounting: Default::default(),
+        normal_fit: None,
     };
     let mut runner = Runner::new(plan.clone(), settings);
     let period = 1.0 / 30.0;
@@ -278,7 +369,13 @@ fn the_runner_bounds_time_steps_no_source_produces() {
     let mut out = Vec::new();
     for (k, &t) in times.iter().enumerate() {
         let c = plan.desired_corners(t);
-        let det = Detection::Found(TagCorners { id: plan.tag.id, hamming: 0, decision_margin: 100.0, corners: [c[0], c[1], c[2], c[3]], refined: true });
+        let det = Detection::Found(TagCorners {
+            id: plan.tag.id,
+            hamming: 0,
+            decision_margin: 100.0,
+            corners: [c[0], c[1], c[2], c[3]],
+            refined: true,
+        });
         let (rec, cmd) = runner.step(k as u64, t, &det);
         assert!(cmd.v.iter().chain(cmd.omega.iter()).all(|x| x.is_finite()));
         out.push((rec.dt_secs, rec.dt_bounded.clone(), rec.past_plan_end));
@@ -301,11 +398,13 @@ fn a_video_with_damaged_frames_runs_on_past_them() {
     let first = vservo::io::source::read_gray(&dataset().join("desired/desired_0000.png")).unwrap();
     let mut w = vservo::io::source::VideoSink::create(&video, 30.0, first.width, first.height).unwrap();
     for k in 0..60 {
-        w.write(&vservo::io::source::read_gray(&dataset().join(format!("desired/desired_{k:04}.png"))).unwrap()).unwrap();
+        w.write(&vservo::io::source::read_gray(&dataset().join(format!("desired/desired_{k:04}.png"))).unwrap())
+            .unwrap();
     }
     w.finish().unwrap();
     let mut bytes = std::fs::read(&video).unwrap();
-    let soi: Vec<usize> = bytes.windows(3).enumerate().filter(|(_, w)| w == &[0xFF, 0xD8, 0xFF]).map(|(i, _)| i).collect();
+    let soi: Vec<usize> =
+        bytes.windows(3).enumerate().filter(|(_, w)| w == &[0xFF, 0xD8, 0xFF]).map(|(i, _)| i).collect();
     assert_eq!(soi.len(), 60, "one JPEG per frame");
     let mut x = 12345u32;
     for f in [20, 21] {
@@ -321,13 +420,25 @@ fn a_video_with_damaged_frames_runs_on_past_them() {
     println!("{stderr}");
     assert!(o.status.success(), "{stderr}");
     let recs = records(&jsonl);
-    let tracked: Vec<u64> = recs.iter().filter(|r| r["status"] == "tracking").map(|r| r["frame"].as_u64().unwrap()).collect();
-    println!("{} records, {} tracked; not tracked: {:?}", recs.len(), tracked.len(), recs.iter().filter(|r| r["status"] != "tracking").map(|r| (r["frame"].as_u64(), r["reason"].as_str().map(str::to_string))).collect::<Vec<_>>());
+    let tracked: Vec<u64> =
+        recs.iter().filter(|r| r["status"] == "tracking").map(|r| r["frame"].as_u64().unwrap()).collect();
+    println!(
+        "{} records, {} tracked; not tracked: {:?}",
+        recs.len(),
+        tracked.len(),
+        recs.iter()
+            .filter(|r| r["status"] != "tracking")
+            .map(|r| (r["frame"].as_u64(), r["reason"].as_str().map(str::to_string)))
+            .collect::<Vec<_>>()
+    );
     // Whatever the decoder makes of the damage (a skipped, concealed or failed frame), the
     // run goes on to the clip's end and tracks the frames after it.
     // (Debian 12's FFmpeg fails to decode the two: they are unreadable, lost frames.)
     assert_eq!(recs.len(), 60, "a record per frame of the clip");
-    assert!(recs.iter().all(|r| r["status"] == "tracking" || (20..=22).contains(&r["frame"].as_u64().unwrap())), "only the damaged frames are not tracked");
+    assert!(
+        recs.iter().all(|r| r["status"] == "tracking" || (20..=22).contains(&r["frame"].as_u64().unwrap())),
+        "only the damaged frames are not tracked"
+    );
     assert!(tracked.len() >= 57);
     for r in recs.iter().filter(|r| r["unreadable"] == true) {
         assert!(r["status"] == "lost" && stderr.contains(&format!("warning: frame {} unreadable", r["frame"])), "{r}");

@@ -19,8 +19,14 @@ const TOOL_FROM_CAMERA: &str = "0,0,1.5,0.03,0,0.1";
 
 fn run(plan: &Path, out: &Path, args: &[&str]) -> Vec<serde_json::Value> {
     let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan").arg(plan).args(["--synthetic", "--duration", "3"]).arg("--jsonl").arg(out).args(args)
-        .output().unwrap();
+        .arg("--plan")
+        .arg(plan)
+        .args(["--synthetic", "--duration", "3"])
+        .arg("--jsonl")
+        .arg(out)
+        .args(args)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "vsrun {args:?}: {}", String::from_utf8_lossy(&o.stderr));
     std::fs::read_to_string(out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
 }
@@ -32,10 +38,19 @@ fn v3(x: &serde_json::Value) -> nalgebra::Vector3<f64> {
 /// The largest distance between the true corners of two runs, frame by frame (px).
 fn max_corner_gap(a: &[serde_json::Value], b: &[serde_json::Value]) -> f64 {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).flat_map(|(x, y)| {
-        let (p, q) = (x["truth"]["corners"].as_array().unwrap(), y["truth"]["corners"].as_array().unwrap());
-        p.iter().zip(q).map(|(p, q)| (p[0].as_f64().unwrap() - q[0].as_f64().unwrap()).hypot(p[1].as_f64().unwrap() - q[1].as_f64().unwrap())).collect::<Vec<_>>()
-    }).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .flat_map(|(x, y)| {
+            let (p, q) = (x["truth"]["corners"].as_array().unwrap(), y["truth"]["corners"].as_array().unwrap());
+            p.iter()
+                .zip(q)
+                .map(|(p, q)| {
+                    (p[0].as_f64().unwrap() - q[0].as_f64().unwrap())
+                        .hypot(p[1].as_f64().unwrap() - q[1].as_f64().unwrap())
+                })
+                .collect::<Vec<_>>()
+        })
+        .fold(0.0, f64::max)
 }
 
 #[test]
@@ -59,7 +74,8 @@ fn converted_commands_drive_the_plant_along_the_same_trajectory() {
     assert!((v3(&r["command_in"]["v"]) - v3(&r["v"])).norm() > 0.01, "a different twist: {r}");
 
     // Base axes: the same trajectory up to the hold, which shrinks with the frame period.
-    let base_args = ["--command-frame", "base", "--base-from-camera", BASE_FROM_CAMERA, "--tool-from-target", TOOL_FROM_TARGET];
+    let base_args =
+        ["--command-frame", "base", "--base-from-camera", BASE_FROM_CAMERA, "--tool-from-target", TOOL_FROM_TARGET];
     let base = run(&plan, &j("base"), &base_args);
     assert_eq!(base[30]["command_in"]["frame"], "base");
     let gap30 = max_corner_gap(&paper, &base);
@@ -71,7 +87,11 @@ fn converted_commands_drive_the_plant_along_the_same_trajectory() {
 
     // Camera-in-hand, the tool carrying the camera.
     let hpaper = run(&plan, &j("hpaper"), &["--config", "camera-in-hand"]);
-    let htool = run(&plan, &j("htool"), &["--config", "camera-in-hand", "--command-frame", "tool", "--tool-from-camera", TOOL_FROM_CAMERA]);
+    let htool = run(
+        &plan,
+        &j("htool"),
+        &["--config", "camera-in-hand", "--command-frame", "tool", "--tool-from-camera", TOOL_FROM_CAMERA],
+    );
     let gap = max_corner_gap(&hpaper, &htool);
     println!("camera in hand, tool frame: largest true-corner gap {gap:.2e} px");
     assert!(gap < 1e-6, "{gap}");
@@ -89,12 +109,21 @@ fn frames_that_cannot_be_formed_are_refused() {
         (&["--command-frame", "base"][..], "needs --base-from-camera"),
         (&["--command-frame", "tool"][..], "needs --tool-from-target"),
         (&["--config", "camera-in-hand", "--command-frame", "base"][..], "forward kinematics"),
-        (&["--config", "camera-in-hand", "--tool-from-target", TOOL_FROM_TARGET][..], "--tool-from-target is for --config fixed-camera"),
+        (
+            &["--config", "camera-in-hand", "--tool-from-target", TOOL_FROM_TARGET][..],
+            "--tool-from-target is for --config fixed-camera",
+        ),
         (&["--tool-from-camera", TOOL_FROM_CAMERA][..], "hand–eye"),
         (&["--command-frame", "base", "--base-from-camera", "1,2,3"][..], "3 numbers"),
         (&["--command-frame", "base", "--base-from-camera", matrix.to_str().unwrap()][..], "not a rotation"),
     ] {
-        let o = Command::new(env!("CARGO_BIN_EXE_vsrun")).arg("--plan").arg(&plan).arg("--synthetic").args(args).output().unwrap();
+        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+            .arg("--plan")
+            .arg(&plan)
+            .arg("--synthetic")
+            .args(args)
+            .output()
+            .unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(says) && err.lines().count() == 1, "{args:?}: {err}");

@@ -4,8 +4,8 @@
 #![cfg(all(feature = "vision", feature = "viz"))]
 
 use std::path::{Path, PathBuf};
-use vservo::vision::image::GrayImage;
 use vservo::io::source::{self, FrameSource, ImageFolder, SourceError, Timing, VideoFile, VideoSink};
+use vservo::vision::image::GrayImage;
 
 fn tmpdir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("vservo-test-{name}-{}", std::process::id()));
@@ -53,7 +53,8 @@ fn folder_mixed_formats_natural_order_and_times() {
 
     // Times from a file, by name.
     let ts = d.join("times.txt");
-    std::fs::write(&ts, "# name time\nimg1.png 0.0\nimg2.pgm 0.5\nimg3.tiff 0.75\nimg4.jpg 1.0\nimg10.bmp 2.0\n").unwrap();
+    std::fs::write(&ts, "# name time\nimg1.png 0.0\nimg2.pgm 0.5\nimg3.tiff 0.75\nimg4.jpg 1.0\nimg10.bmp 2.0\n")
+        .unwrap();
     let mut f = ImageFolder::open(&d, &Timing::File(ts.clone())).unwrap();
     let mut times = vec![];
     while let Some(fr) = f.next_frame().unwrap() {
@@ -71,7 +72,10 @@ fn bad_folders_are_clear_errors() {
     let d = tmpdir("empty");
     assert!(matches!(ImageFolder::open(&d, &Timing::Fps(30.0)), Err(SourceError::EmptyFolder(_))));
     assert!(matches!(ImageFolder::open(Path::new("/no/such/dir"), &Timing::Fps(30.0)), Err(SourceError::Missing(_))));
-    assert!(matches!(ImageFolder::open(&d, &Timing::Fps(0.0)), Err(SourceError::EmptyFolder(_)) | Err(SourceError::BadFps(_))));
+    assert!(matches!(
+        ImageFolder::open(&d, &Timing::Fps(0.0)),
+        Err(SourceError::EmptyFolder(_)) | Err(SourceError::BadFps(_))
+    ));
 
     // A corrupt file with an image extension.
     let d = tmpdir("corrupt");
@@ -119,7 +123,11 @@ fn videos_written_and_read_back() {
             assert_eq!((fr.image.width, fr.image.height), (160, 120));
             assert!((fr.time_secs - k as f64 / 25.0).abs() < 1e-3, "{ext}: frame {k} at {} s", fr.time_secs);
             let want = mean(&frame(k, 160, 120));
-            assert!((mean(&fr.image) - want).abs() < 3.0, "{ext}: frame {k} brightness {} want {want}", mean(&fr.image));
+            assert!(
+                (mean(&fr.image) - want).abs() < 3.0,
+                "{ext}: frame {k} brightness {} want {want}",
+                mean(&fr.image)
+            );
             k += 1;
         }
         assert_eq!(k, 10, "{ext}: frame count");
@@ -157,6 +165,10 @@ fn decoder_thread_queues_files_and_keeps_only_the_newest_live_frame() {
     let dropped = d.dropped();
     d.finish();
     assert!(seen.windows(2).all(|w| w[0] < w[1]), "newest first, in order: {seen:?}");
-    assert!(dropped > 0 && seen.len() < 40, "a slow consumer sees fewer frames: {} seen, {dropped} dropped", seen.len());
+    assert!(
+        dropped > 0 && seen.len() < 40,
+        "a slow consumer sees fewer frames: {} seen, {dropped} dropped",
+        seen.len()
+    );
     assert_eq!(seen.len() as u64 + dropped, 40, "every frame is either delivered or counted as dropped");
 }

@@ -7,16 +7,25 @@
 #![cfg(all(feature = "vision", feature = "viz"))]
 
 use nalgebra::{Isometry3, Point2};
-use vservo::io::dataset::{current_path, DatasetSpec};
 use vservo::core::target::TagFamily;
-use vservo::vision::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector};
-use vservo::vision::image::GrayImage;
+use vservo::io::dataset::{current_path, DatasetSpec};
 use vservo::sim::render::{Background, RenderSettings, Renderer};
 use vservo::sim::Scenario;
+use vservo::vision::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector};
+use vservo::vision::image::GrayImage;
 use vservo::vision::track::{FoundBy, Tracker, TrackerConfig};
 
 fn spec(sc: Scenario) -> DatasetSpec {
-    DatasetSpec { scenario: sc, family: TagFamily::Tag36h11, tag_id: 0, tag_size_m: 0.2, fps: 30.0, duration_secs: 20.0, approach_secs: 2.0, board: None }
+    DatasetSpec {
+        scenario: sc,
+        family: TagFamily::Tag36h11,
+        tag_id: 0,
+        tag_size_m: 0.2,
+        fps: 30.0,
+        duration_secs: 20.0,
+        approach_secs: 2.0,
+        board: None,
+    }
 }
 
 fn detector() -> TagDetector {
@@ -35,7 +44,12 @@ fn corners(d: &Detection) -> Option<[Point2<f64>; 4]> {
 /// difference in px, the largest window decimation).
 fn along_the_path(sc: Scenario, background: Background, frames: usize, step: usize) -> (usize, usize, f64, f32) {
     let sp = spec(sc.clone());
-    let mut r = Renderer::new(sc.camera, tag_bitmap(TagFamily::Tag36h11, 0).unwrap(), 0.2, RenderSettings { background, ..Default::default() });
+    let mut r = Renderer::new(
+        sc.camera,
+        tag_bitmap(TagFamily::Tag36h11, 0).unwrap(),
+        0.2,
+        RenderSettings { background, ..Default::default() },
+    );
     let mut tracker = Tracker::new(detector(), TrackerConfig::default());
     let mut full = detector();
     let (mut by_window, mut worst, mut max_dec) = (0, 0.0f64, 1.0f32);
@@ -76,7 +90,12 @@ fn window_and_full_frame_corners_agree_along_the_path() {
 fn a_tag_that_appears_or_comes_back_is_found_in_its_first_visible_frame() {
     let sc = Scenario::paper();
     let sp = spec(sc.clone());
-    let mut r = Renderer::new(sc.camera, tag_bitmap(TagFamily::Tag36h11, 0).unwrap(), 0.2, RenderSettings { background: Background::Texture, ..Default::default() });
+    let mut r = Renderer::new(
+        sc.camera,
+        tag_bitmap(TagFamily::Tag36h11, 0).unwrap(),
+        0.2,
+        RenderSettings { background: Background::Texture, ..Default::default() },
+    );
     let blank = {
         // The same background with the tag far outside the view: nothing to find.
         let away = Isometry3::translation(100.0, 0.0, 4.0);
@@ -111,7 +130,12 @@ fn a_tag_that_appears_or_comes_back_is_found_in_its_first_visible_frame() {
 fn a_window_that_misses_falls_back_to_the_full_frame_in_the_same_frame() {
     let sc = Scenario::paper();
     let sp = spec(sc.clone());
-    let mut r = Renderer::new(sc.camera, tag_bitmap(TagFamily::Tag36h11, 0).unwrap(), 0.2, RenderSettings { background: Background::Texture, ..Default::default() });
+    let mut r = Renderer::new(
+        sc.camera,
+        tag_bitmap(TagFamily::Tag36h11, 0).unwrap(),
+        0.2,
+        RenderSettings { background: Background::Texture, ..Default::default() },
+    );
     let mut tracker = Tracker::new(detector(), TrackerConfig::default());
     tracker.detect(&r.render(&current_path(&sp, 0.0)), 0.0).unwrap();
     tracker.detect(&r.render(&current_path(&sp, 1.0 / 30.0)), 1.0 / 30.0).unwrap();

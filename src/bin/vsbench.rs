@@ -8,13 +8,13 @@ use std::time::Instant;
 use clap::{Parser, Subcommand, ValueEnum};
 use opencv::prelude::*;
 use opencv::videoio;
-use vservo::run::cli::{bad, runtime, Failure};
-use vservo::io::dataset::{current_path, DatasetSpec};
 use vservo::core::target::TagFamily;
-use vservo::vision::detect::tag_bitmap;
+use vservo::io::dataset::{current_path, DatasetSpec};
+use vservo::io::source::VideoSink;
+use vservo::run::cli::{bad, runtime, Failure};
 use vservo::sim::render::{Background, RenderSettings, Renderer};
 use vservo::sim::Scenario;
-use vservo::io::source::VideoSink;
+use vservo::vision::detect::tag_bitmap;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum Scene {
@@ -61,7 +61,8 @@ enum Command {
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), Failure> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| bad(anyhow::anyhow!("--size: expected WIDTHxHEIGHT, got {s:?}")))?;
+    let (w, h) =
+        s.split_once(['x', 'X']).ok_or_else(|| bad(anyhow::anyhow!("--size: expected WIDTHxHEIGHT, got {s:?}")))?;
     let p = |v: &str| v.trim().parse::<u32>().ok().filter(|&n| (16..=8192).contains(&n));
     match (p(w), p(h)) {
         (Some(w), Some(h)) => Ok((w, h)),
@@ -76,7 +77,16 @@ fn clip(out: PathBuf, size: &str, scene: Scene, seconds: f64, fps: f64) -> Resul
     }
     let scenario = clip_scenario(w, h);
     let camera = scenario.camera;
-    let spec = DatasetSpec { scenario, family: TagFamily::Tag36h11, tag_id: 0, tag_size_m: 0.2, fps, duration_secs: seconds, approach_secs: 2.0, board: None };
+    let spec = DatasetSpec {
+        scenario,
+        family: TagFamily::Tag36h11,
+        tag_id: 0,
+        tag_size_m: 0.2,
+        fps,
+        duration_secs: seconds,
+        approach_secs: 2.0,
+        board: None,
+    };
     let background = match scene {
         Scene::Plain => Background::Plain(150),
         Scene::Clutter => Background::Clutter(7),

@@ -6,16 +6,19 @@ use std::time::Instant;
 
 use clap::{Parser, Subcommand};
 use nalgebra::{Point2, Vector3};
-use vservo::run::cli::{self, bad, runtime, Failure};
 use vservo::core::desired::Smoothing;
-use vservo::vision::detect::{Detection, DetectorConfig, TagDetector};
 use vservo::core::geometry::homography;
-use vservo::io::plan::{self, DesiredInput, RStarSource, Reference, TagSpec};
 use vservo::core::geometry::normal_from_r_star;
+use vservo::io::plan::{self, DesiredInput, RStarSource, Reference, TagSpec};
 use vservo::io::source::{self, FrameSource, ImageFolder, Timing};
+use vservo::run::cli::{self, bad, runtime, Failure};
+use vservo::vision::detect::{Detection, DetectorConfig, TagDetector};
 
 #[derive(Parser, Debug)]
-#[command(name = "vsplan", version, about = "Fit a visual-servo tracking plan from prerecorded desired images",
+#[command(
+    name = "vsplan",
+    version,
+    about = "Fit a visual-servo tracking plan from prerecorded desired images",
     long_about = "Fit a visual-servo tracking plan from prerecorded desired images.\n\n\
 For each desired image the tag's four border corners p_di are detected, the projective homography G_d \
 against the reference image (15) is computed and decomposed into (α_di, R̄_d, x̄_hd, n*), the solution \
@@ -23,7 +26,8 @@ is chosen by the known normal n* and by continuity, and the signals p_ed = [u_d1
 and Θ_d = u_d θ_d (19) are fitted with cubic smoothing splines (Remark 3) for the feed-forward terms \
 ṗ_ed, Θ̇_d of (28)–(31): the weight of each is set from the samples' own noise, so the derivatives do not \
 differentiate detection noise; --interpolate passes through every sample instead (not-a-knot, as the \
-paper's MATLAB `spline`).")]
+paper's MATLAB `spline`)."
+)]
 struct Args {
     #[command(subcommand)]
     command: Command,
@@ -197,10 +201,16 @@ fn find_default(dir: &Path, stem: &str) -> Option<PathBuf> {
     let abs = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf());
     for d in [Some(abs.as_path()), abs.parent()].into_iter().flatten() {
         if let Ok(rd) = std::fs::read_dir(d) {
-            let mut v: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.file_stem().map(|s| s == stem).unwrap_or(false) && p.is_file()).collect();
+            let mut v: Vec<PathBuf> = rd
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.file_stem().map(|s| s == stem).unwrap_or(false) && p.is_file())
+                .collect();
             v.sort();
             if stem == "camera" {
-                v.retain(|p| p.extension().is_some_and(|e| ["json", "yml", "yaml", "xml"].iter().any(|x| e.eq_ignore_ascii_case(x))));
+                v.retain(|p| {
+                    p.extension()
+                        .is_some_and(|e| ["json", "yml", "yaml", "xml"].iter().any(|x| e.eq_ignore_ascii_case(x)))
+                });
             } else {
                 v.retain(|p| source::is_image_path(p));
             }
@@ -213,9 +223,21 @@ fn find_default(dir: &Path, stem: &str) -> Option<PathBuf> {
 }
 
 /// The tag's corners as ideal pinhole pixels (the lens's distortion removed, (14)).
-fn detect_corners(det: &mut TagDetector, img: &vservo::vision::image::GrayImage, camera: &vservo::core::camera::Intrinsics) -> Result<Vec<Point2<f64>>, String> {
+fn detect_corners(
+    det: &mut TagDetector,
+    img: &vservo::vision::image::GrayImage,
+    camera: &vservo::core::camera::Intrinsics,
+) -> Result<Vec<Point2<f64>>, String> {
     match det.detect(img) {
-        Ok(Detection::Found(t)) => t.corners.iter().map(|p| camera.ideal_from_seen(p).ok_or_else(|| format!("corner ({:.1}, {:.1}) is beyond where the lens model can be inverted", p.x, p.y))).collect(),
+        Ok(Detection::Found(t)) => t
+            .corners
+            .iter()
+            .map(|p| {
+                camera.ideal_from_seen(p).ok_or_else(|| {
+                    format!("corner ({:.1}, {:.1}) is beyond where the lens model can be inverted", p.x, p.y)
+                })
+            })
+            .collect(),
         Ok(Detection::NotFound { others }) => Err(format!("tag not found ({others} other tags seen)")),
         Ok(Detection::Ambiguous { count }) => Err(format!("tag id seen {count} times (ambiguous)")),
         Err(e) => Err(e.to_string()),
@@ -231,7 +253,12 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
     if !(a.tag_size.is_finite() && a.tag_size > 0.0) {
         return Err(bad(anyhow::anyhow!("--tag-size must be positive, got {}", a.tag_size)));
     }
-    let camera_path = a.camera.clone().or_else(|| find_default(dir, "camera")).ok_or_else(|| bad(anyhow::anyhow!("no camera file: pass --camera (no camera.json/.yml/.yaml/.xml in {} or its parent)", dir.display())))?;
+    let camera_path = a.camera.clone().or_else(|| find_default(dir, "camera")).ok_or_else(|| {
+        bad(anyhow::anyhow!(
+            "no camera file: pass --camera (no camera.json/.yml/.yaml/.xml in {} or its parent)",
+            dir.display()
+        ))
+    })?;
     let camera = cli::read_camera(&camera_path)?;
     let timing = match (&a.fps, &a.timestamps) {
         (Some(f), _) => Timing::Fps(*f),
@@ -240,7 +267,12 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         _ => Timing::Fps(30.0),
     };
     let mut folder = ImageFolder::open(dir, &timing).map_err(bad)?;
-    let reference_path = a.reference.clone().or_else(|| find_default(dir, "reference")).or_else(|| folder.files().first().cloned()).ok_or_else(|| bad(anyhow::anyhow!("{}: no images", dir.display())))?;
+    let reference_path = a
+        .reference
+        .clone()
+        .or_else(|| find_default(dir, "reference"))
+        .or_else(|| folder.files().first().cloned())
+        .ok_or_else(|| bad(anyhow::anyhow!("{}: no images", dir.display())))?;
     let board = match &a.board {
         Some(p) => Some(cli::read_board(p)?),
         None => None,
@@ -250,7 +282,8 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         None => a.tag,
     };
     let tag_size = board.as_ref().map_or(a.tag_size, |b| b.first_tag_size());
-    let mut det = TagDetector::new(DetectorConfig { family, tag_id: id, camera: Some(camera), ..Default::default() }).map_err(bad)?;
+    let mut det = TagDetector::new(DetectorConfig { family, tag_id: id, camera: Some(camera), ..Default::default() })
+        .map_err(bad)?;
     let detect = |det: &mut TagDetector, img: &vservo::vision::image::GrayImage| -> Result<Vec<Point2<f64>>, String> {
         match &board {
             Some(b) => detect_board(det, b, img, &camera).map(|(p, _)| p),
@@ -261,22 +294,38 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
     // Reference: p_i*, R* and n*.
     let ref_img = source::read_gray(&reference_path).map_err(bad)?;
     if (ref_img.width, ref_img.height) != (camera.width_px, camera.height_px) {
-        return Err(bad(anyhow::anyhow!("reference {} is {}×{} but the camera is {}×{}", reference_path.display(), ref_img.width, ref_img.height, camera.width_px, camera.height_px)));
+        return Err(bad(anyhow::anyhow!(
+            "reference {} is {}×{} but the camera is {}×{}",
+            reference_path.display(),
+            ref_img.width,
+            ref_img.height,
+            camera.width_px,
+            camera.height_px
+        )));
     }
-    let ref_corners = detect(&mut det, &ref_img).map_err(|e| bad(anyhow::anyhow!("reference {}: {e}", reference_path.display())))?;
+    let ref_corners =
+        detect(&mut det, &ref_img).map_err(|e| bad(anyhow::anyhow!("reference {}: {e}", reference_path.display())))?;
     let h = tag_size / 2.0;
     let plane: Vec<Point2<f64>> = match &board {
         Some(b) => b.plane_points(),
         None => [(h, -h), (h, h), (-h, h), (-h, -h)].iter().map(|&(x, y)| Point2::new(x, y)).collect(),
     };
-    let pnp = homography::planar_pose(&camera, &plane, &ref_corners).map_err(|e| bad(anyhow::anyhow!("reference pose: {e}")))?;
+    let pnp = homography::planar_pose(&camera, &plane, &ref_corners)
+        .map_err(|e| bad(anyhow::anyhow!("reference pose: {e}")))?;
     let given = a.r_star.or(a.r_star_rotvec.map(|v| vservo::core::geometry::so3::exp(&Vector3::from(v))));
     let (r_star, src, x_f_star) = match given {
         Some(r) => (r, RStarSource::Given, None),
         None => (pnp.rotation.to_rotation_matrix(), RStarSource::PlanarPnp, Some(pnp.translation.vector)),
     };
     let n_star = normal_from_r_star(&r_star, &pnp.translation.vector);
-    let reference = Reference { image: reference_path.file_name().unwrap_or_default().to_string_lossy().into(), corners: ref_corners, r_star, r_star_source: src, x_f_star, n_star };
+    let reference = Reference {
+        image: reference_path.file_name().unwrap_or_default().to_string_lossy().into(),
+        corners: ref_corners,
+        r_star,
+        r_star_source: src,
+        x_f_star,
+        n_star,
+    };
 
     let exclude = reference_path.canonicalize().ok();
     let mut inputs = Vec::new();
@@ -300,7 +349,10 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
             continue;
         }
         let corners = if (fr.image.width, fr.image.height) != (camera.width_px, camera.height_px) {
-            Err(format!("image is {}×{}, camera is {}×{}", fr.image.width, fr.image.height, camera.width_px, camera.height_px))
+            Err(format!(
+                "image is {}×{}, camera is {}×{}",
+                fr.image.width, fr.image.height, camera.width_px, camera.height_px
+            ))
         } else {
             detect(&mut det, &fr.image)
         };
@@ -310,13 +362,18 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         p.finish_and_clear();
     }
     let smoothing = if a.interpolate { Smoothing::Interpolate } else { Smoothing::Auto };
-    let mut plan = plan::fit(camera, TagSpec { family, id, size_m: tag_size }, reference, inputs, smoothing).map_err(runtime)?;
+    let mut plan =
+        plan::fit(camera, TagSpec { family, id, size_m: tag_size }, reference, inputs, smoothing).map_err(runtime)?;
     plan.board = board;
     plan.save(&a.output).map_err(runtime)?;
     let r = &plan.residuals;
     // The noise σ comes from third differences: it needs 4 samples.
     let sigma = if plan.samples.len() >= 4 {
-        format!("noise σ of the samples: p_ed {:.3} px, Θ_d {:.3}°", rms3(&plan.fit_report[0..2]), rms3(&plan.fit_report[3..6]).to_degrees())
+        format!(
+            "noise σ of the samples: p_ed {:.3} px, Θ_d {:.3}°",
+            rms3(&plan.fit_report[0..2]),
+            rms3(&plan.fit_report[3..6]).to_degrees()
+        )
     } else {
         format!("noise σ not estimated ({} samples; 4 needed), the samples interpolated", plan.samples.len())
     };
@@ -350,22 +407,41 @@ fn dataset(a: DatasetArgs) -> Result<(), Failure> {
     let sc = vservo::sim::Scenario::paper();
     let mut scenario = if a.scale == 1.0 { sc } else { sc.scaled_camera(a.scale) };
     if let Some(d) = &a.distortion {
-        let k: Vec<f64> = d.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|e| bad(anyhow::anyhow!("--distortion {d:?}: {e}")))?;
-        scenario.camera.distortion = vservo::core::distortion::Distortion::from_coefficients(&k).map_err(|e| bad(anyhow::anyhow!("--distortion {d:?}: {e}")))?;
+        let k: Vec<f64> = d
+            .split(',')
+            .map(|x| x.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| bad(anyhow::anyhow!("--distortion {d:?}: {e}")))?;
+        scenario.camera.distortion = vservo::core::distortion::Distortion::from_coefficients(&k)
+            .map_err(|e| bad(anyhow::anyhow!("--distortion {d:?}: {e}")))?;
         scenario.camera.validate().map_err(|e| bad(anyhow::anyhow!("--distortion {d:?}: {e}")))?;
     }
     let board = match &a.board {
         Some(p) => Some(cli::read_board(p)?),
         None => None,
     };
-    let spec = vservo::io::dataset::DatasetSpec { scenario, family: a.tag.0, tag_id: a.tag.1, tag_size_m: 0.2, fps: a.fps, duration_secs: a.duration, approach_secs: 2.0, board };
+    let spec = vservo::io::dataset::DatasetSpec {
+        scenario,
+        family: a.tag.0,
+        tag_id: a.tag.1,
+        tag_size_m: 0.2,
+        fps: a.fps,
+        duration_secs: a.duration,
+        approach_secs: 2.0,
+        board,
+    };
     vservo::io::dataset::generate(&a.out, &spec).map_err(runtime)?;
     println!("vsplan: wrote dataset to {}", a.out.display());
     Ok(())
 }
 
 fn board(a: BoardArgs) -> Result<(), Failure> {
-    let (r, c) = a.grid.split_once(['x', 'X']).and_then(|(r, c)| Some((r.trim().parse::<u32>().ok()?, c.trim().parse::<u32>().ok()?))).filter(|&(r, c)| r >= 1 && c >= 1 && r * c <= 1000).ok_or_else(|| bad(anyhow::anyhow!("grid: expected ROWSxCOLS (e.g. 2x2), got {:?}", a.grid)))?;
+    let (r, c) = a
+        .grid
+        .split_once(['x', 'X'])
+        .and_then(|(r, c)| Some((r.trim().parse::<u32>().ok()?, c.trim().parse::<u32>().ok()?)))
+        .filter(|&(r, c)| r >= 1 && c >= 1 && r * c <= 1000)
+        .ok_or_else(|| bad(anyhow::anyhow!("grid: expected ROWSxCOLS (e.g. 2x2), got {:?}", a.grid)))?;
     if !(a.tag_size.is_finite() && a.tag_size > 0.0) {
         return Err(bad(anyhow::anyhow!("--tag-size must be positive metres, got {}", a.tag_size)));
     }
@@ -375,14 +451,26 @@ fn board(a: BoardArgs) -> Result<(), Failure> {
     }
     let b = vservo::core::board::Board::grid(a.family, r, c, a.tag_size, gap, a.first_id);
     b.validate().map_err(|e| bad(anyhow::anyhow!(e)))?;
-    std::fs::write(&a.output, serde_json::to_string_pretty(&b).map_err(runtime)?).map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.output.display())))?;
-    println!("vsplan: wrote {} ({r}×{c} tags {}–{}, {} m, {gap} m apart)", a.output.display(), a.first_id, a.first_id + r * c - 1, a.tag_size);
+    std::fs::write(&a.output, serde_json::to_string_pretty(&b).map_err(runtime)?)
+        .map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.output.display())))?;
+    println!(
+        "vsplan: wrote {} ({r}×{c} tags {}–{}, {} m, {gap} m apart)",
+        a.output.display(),
+        a.first_id,
+        a.first_id + r * c - 1,
+        a.tag_size
+    );
     Ok(())
 }
 
 /// A board's points in one image as ideal pixels, every tag's (those not seen completed
 /// through the homography of the seen ones), and the ids seen.
-fn detect_board(det: &mut TagDetector, board: &vservo::core::board::Board, img: &vservo::vision::image::GrayImage, camera: &vservo::core::camera::Intrinsics) -> Result<(Vec<Point2<f64>>, Vec<u32>), String> {
+fn detect_board(
+    det: &mut TagDetector,
+    board: &vservo::core::board::Board,
+    img: &vservo::vision::image::GrayImage,
+    camera: &vservo::core::camera::Intrinsics,
+) -> Result<(Vec<Point2<f64>>, Vec<u32>), String> {
     let (tags, _) = det.detect_all(img).map_err(|e| e.to_string())?;
     let mut seen = Vec::new();
     let mut ids = Vec::new();
@@ -393,7 +481,12 @@ fn detect_board(det: &mut TagDetector, board: &vservo::core::board::Board, img: 
             }
             ids.push(t.id);
             for (i, p) in t.corners.iter().enumerate() {
-                seen.push((k + i, camera.ideal_from_seen(p).ok_or_else(|| format!("corner ({:.1}, {:.1}) is beyond where the lens model can be inverted", p.x, p.y))?));
+                seen.push((
+                    k + i,
+                    camera.ideal_from_seen(p).ok_or_else(|| {
+                        format!("corner ({:.1}, {:.1}) is beyond where the lens model can be inverted", p.x, p.y)
+                    })?,
+                ));
             }
         }
     }
@@ -401,7 +494,8 @@ fn detect_board(det: &mut TagDetector, board: &vservo::core::board::Board, img: 
         return Err(format!("no tag of the board seen ({} other tags)", tags.len()));
     }
     ids.sort_unstable();
-    let all = vservo::core::board::complete(&board.plane_points(), &seen).ok_or("the seen corners do not determine the board's homography")?;
+    let all = vservo::core::board::complete(&board.plane_points(), &seen)
+        .ok_or("the seen corners do not determine the board's homography")?;
     Ok((all, ids))
 }
 
@@ -420,7 +514,10 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
     } else if a.source.parse::<i32>().is_ok() || a.source.starts_with("/dev/") {
         Box::new(LiveCamera::open(&a.source).map_err(bad)?)
     } else {
-        return Err(bad(anyhow::anyhow!("{}: neither a video file nor a camera (an index such as 0, or /dev/videoN)", a.source)));
+        return Err(bad(anyhow::anyhow!(
+            "{}: neither a video file nor a camera (an index such as 0, or /dev/videoN)",
+            a.source
+        )));
     };
     std::fs::create_dir_all(&a.out_dir).map_err(|e| bad(anyhow::anyhow!("{}: {e}", a.out_dir.display())))?;
     if !source::list_images(&a.out_dir).map_err(bad)?.is_empty() {
@@ -429,7 +526,10 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
     let abs_out = std::fs::canonicalize(&a.out_dir).unwrap_or_else(|_| a.out_dir.clone());
     let reference_path = abs_out.parent().unwrap_or(Path::new(".")).join("reference.png");
     if a.reference.is_some() && reference_path.exists() {
-        return Err(bad(anyhow::anyhow!("{} exists; not overwriting it (remove it, or leave out --reference)", reference_path.display())));
+        return Err(bad(anyhow::anyhow!(
+            "{} exists; not overwriting it (remove it, or leave out --reference)",
+            reference_path.display()
+        )));
     }
     if !(a.view_fps >= 0.0 && a.view_fps.is_finite()) {
         return Err(bad(anyhow::anyhow!("--view-fps must be ≥ 0, got {}", a.view_fps)));
@@ -492,14 +592,19 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
         n += 1;
         // What the user needs while moving the tag: is it seen? Once a second.
         if t >= next_report {
-            println!("vsplan: t = {t:6.2} s: tag {family}:{id} {} ({window_found}/{window_n} frames this second)", if seen { "found" } else { "NOT FOUND" });
+            println!(
+                "vsplan: t = {t:6.2} s: tag {family}:{id} {} ({window_found}/{window_n} frames this second)",
+                if seen { "found" } else { "NOT FOUND" }
+            );
             (window_found, window_n, next_report) = (0, 0, next_report + 1.0);
         }
         src.recycle(fr.image);
     }
     // Atomically, so a half-written file never looks like a sequence's times.
     let tmp = a.out_dir.join("timestamps.txt.partial");
-    std::fs::write(&tmp, &times).and_then(|_| std::fs::rename(&tmp, a.out_dir.join("timestamps.txt"))).map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.out_dir.display())))?;
+    std::fs::write(&tmp, &times)
+        .and_then(|_| std::fs::rename(&tmp, a.out_dir.join("timestamps.txt")))
+        .map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.out_dir.display())))?;
     if let Some(v) = view {
         if let Err(e) = v.finish() {
             eprintln!("vsplan: warning: {e:#}; the last frames may be missing from the view");
@@ -509,14 +614,20 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
         return Err(runtime(anyhow::anyhow!("{}: no frame recorded ({unreadable} unreadable)", a.source)));
     }
     if a.reference.is_some() && !reference_saved {
-        eprintln!("vsplan: warning: --reference {} is beyond the {n} frames recorded; no reference.png", a.reference.unwrap_or(0));
+        eprintln!(
+            "vsplan: warning: --reference {} is beyond the {n} frames recorded; no reference.png",
+            a.reference.unwrap_or(0)
+        );
     }
     println!(
         "vsplan: recorded {n} frames to {} (tag found in {found}){}{}{}",
         a.out_dir.display(),
         if unreadable > 0 { format!(", {unreadable} unreadable skipped") } else { String::new() },
         if reference_saved { format!(", reference {}", reference_path.display()) } else { String::new() },
-        match vservo::run::stop::signal_name() { Some(s) => format!(" (stopped by {s})"), None => String::new() },
+        match vservo::run::stop::signal_name() {
+            Some(s) => format!(" (stopped by {s})"),
+            None => String::new(),
+        },
     );
     Ok(())
 }
@@ -534,7 +645,8 @@ fn calibrate(a: CalibrateArgs) -> Result<(), Failure> {
             Err(e) => eprintln!("vsplan: warning: {e} (left out)"),
         }
     }
-    let cal = vservo::io::calibrate::calibrate(&images, &a.board).map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.images_dir.display())))?;
+    let cal = vservo::io::calibrate::calibrate(&images, &a.board)
+        .map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.images_dir.display())))?;
     for v in &cal.views {
         match v.rms_px {
             Some(e) => println!("  {:<32} {e:.3} px", v.name),
@@ -545,7 +657,8 @@ fn calibrate(a: CalibrateArgs) -> Result<(), Failure> {
     if cal.coverage < 0.75 {
         eprintln!("vsplan: warning: the board covered {:.0} % of the image (4×4 cells); the distortion is poorly known where it never was: add views near the edges and corners", 100.0 * cal.coverage);
     }
-    vservo::io::camera_file::write_opencv(&a.output, &cal.camera, &[("avg_reprojection_error", cal.rms_px)]).map_err(|e| runtime(anyhow::anyhow!(e)))?;
+    vservo::io::camera_file::write_opencv(&a.output, &cal.camera, &[("avg_reprojection_error", cal.rms_px)])
+        .map_err(|e| runtime(anyhow::anyhow!(e)))?;
     let c = &cal.camera;
     println!(
         "vsplan: calibrated from {used} of {} views: RMS reprojection {:.3} px; fx {:.2}, fy {:.2}, cx {:.2}, cy {:.2} px; distortion {:?}; coverage {:.0} %; wrote {}",

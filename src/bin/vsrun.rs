@@ -5,18 +5,18 @@
 use std::path::PathBuf;
 
 use clap::{Parser, ValueEnum};
-use vservo::run::cli::{self, bad, runtime, Failure};
-use vservo::core::control::{Estimates, Gains};
-use vservo::vision::detect::{tag_bitmap, DetectorConfig, TagDetector};
-use vservo::run::pipeline::{percentile, Decoder, Feed, Input, JsonlSink, Outputs, Pipeline, Summary, VizSink};
-use vservo::io::plan::Plan;
-use vservo::core::geometry::homography::NormalFit;
-use vservo::run::step::{FilterOn, RunSettings, Runner};
-use vservo::core::robot::{CommandFrame, Mounting};
-use vservo::sim::render::{RenderSettings, Renderer};
 use vservo::core::control::Configuration;
-use vservo::sim::{Plant, Scenario};
+use vservo::core::control::{Estimates, Gains};
+use vservo::core::geometry::homography::NormalFit;
+use vservo::core::robot::{CommandFrame, Mounting};
+use vservo::io::plan::Plan;
 use vservo::io::source::{FrameSource, ImageFolder, LiveCamera, Synthetic, Timing, VideoFile};
+use vservo::run::cli::{self, bad, runtime, Failure};
+use vservo::run::pipeline::{percentile, Decoder, Feed, Input, JsonlSink, Outputs, Pipeline, Summary, VizSink};
+use vservo::run::step::{FilterOn, RunSettings, Runner};
+use vservo::sim::render::{RenderSettings, Renderer};
+use vservo::sim::{Plant, Scenario};
+use vservo::vision::detect::{tag_bitmap, DetectorConfig, TagDetector};
 use vservo::vision::track::{Tracker, TrackerConfig};
 use vservo::viz;
 
@@ -29,7 +29,10 @@ enum Config {
 }
 
 #[derive(Parser, Debug)]
-#[command(name = "vsrun", version, about = "Track a prerecorded desired image trajectory with the adaptive homography-based visual servo controller",
+#[command(
+    name = "vsrun",
+    version,
+    about = "Track a prerecorded desired image trajectory with the adaptive homography-based visual servo controller",
     long_about = "Track a prerecorded desired image trajectory (a plan from `vsplan fit`) with the adaptive \
 homography-based visual servo controller of Chen, Dawson, Dixon and Behal (2005).\n\n\
 Per frame: the tag's corners p_i, the homography G against the reference (15) and its decomposition, \
@@ -39,7 +42,8 @@ Exactly one source: --video, --images, --camera or --synthetic (which renders th
 closes the loop through images).\n\n\
 Ctrl-C, SIGTERM and SIGHUP end the run after the frame in hand: the JSON lines end on a whole record and \
 the recording is complete (a second signal ends at once). Exit codes: 0 done (also when stopped by a \
-signal), 1 runtime failure (no frame readable, a sink failed to open, a required viewer absent), 2 bad input.")]
+signal), 1 runtime failure (no frame readable, a sink failed to open, a required viewer absent), 2 bad input."
+)]
 struct Args {
     /// The plan (from `vsplan fit`).
     #[arg(long)]
@@ -263,7 +267,11 @@ fn gains(spec: Option<&str>, config: Config) -> Result<Gains, Failure> {
         Some(s) => match Gains::preset(s) {
             Some(g) => g,
             None => {
-                let text = std::fs::read_to_string(s).map_err(|e| bad(anyhow::anyhow!("--gains {s:?}: not a preset (paper59, paper60, in-hand) nor a readable file: {e}")))?;
+                let text = std::fs::read_to_string(s).map_err(|e| {
+                    bad(anyhow::anyhow!(
+                        "--gains {s:?}: not a preset (paper59, paper60, in-hand) nor a readable file: {e}"
+                    ))
+                })?;
                 serde_json::from_str(&text).map_err(|e| bad(anyhow::anyhow!("--gains {s}: {e}")))?
             }
         },
@@ -285,7 +293,9 @@ fn run(a: Args) -> Result<(), Failure> {
         return Err(bad(anyhow::anyhow!("--features ideal applies to --synthetic only")));
     }
     if a.features == FeaturesArg::Ideal && a.margin > 0 {
-        return Err(bad(anyhow::anyhow!("--margin has no meaning with --features ideal (ideal features have no image boundary)")));
+        return Err(bad(anyhow::anyhow!(
+            "--margin has no meaning with --features ideal (ideal features have no image boundary)"
+        )));
     }
     if !(a.fps.is_finite() && a.fps > 0.0 && a.fps <= 100_000.0) {
         return Err(bad(anyhow::anyhow!("--fps must be in (0, 100000], got {}", a.fps)));
@@ -342,7 +352,10 @@ fn run(a: Args) -> Result<(), Failure> {
         }
         let off = cli::read_transform("--start-offset", s)?;
         let d0 = scenario.desired_pose(plan.trajectory.start());
-        scenario.initial = nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(d0.translation.vector + off.translation.vector), off.rotation * d0.rotation);
+        scenario.initial = nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::from(d0.translation.vector + off.translation.vector),
+            off.rotation * d0.rotation,
+        );
     }
     if a.synthetic {
         // Where the start pose puts the target: in front of the camera, in the view.
@@ -350,7 +363,11 @@ fn run(a: Args) -> Result<(), Failure> {
         let (w, h) = (plan.camera.width_px as f64, plan.camera.height_px as f64);
         match seen {
             None => return Err(bad(anyhow::anyhow!("the start pose puts the target behind the camera"))),
-            Some(p) if a.features == FeaturesArg::Images && !p.iter().all(|q| q.x >= 0.0 && q.y >= 0.0 && q.x < w && q.y < h) && a.margin == 0 => {
+            Some(p)
+                if a.features == FeaturesArg::Images
+                    && !p.iter().all(|q| q.x >= 0.0 && q.y >= 0.0 && q.x < w && q.y < h)
+                    && a.margin == 0 =>
+            {
                 eprintln!("vsrun: warning: the start pose puts the target partly outside the {w}×{h} view (give --start-pose or --start-offset)");
             }
             _ => {}
@@ -358,7 +375,9 @@ fn run(a: Args) -> Result<(), Failure> {
     }
     let decoded = |src: Box<dyn FrameSource + Send>, feed| Input::Decoded(Decoder::spawn(src, feed));
     if a.latest_only && a.video.as_deref() != Some(std::path::Path::new("-")) {
-        return Err(bad(anyhow::anyhow!("--latest-only applies to --video - only (a live camera always keeps the newest frame)")));
+        return Err(bad(anyhow::anyhow!(
+            "--latest-only applies to --video - only (a live camera always keeps the newest frame)"
+        )));
     }
     let input = if a.video.as_deref().is_some_and(|v| v.as_os_str() == "-") {
         let feed = if a.latest_only { Feed::Latest } else { Feed::Queue };
@@ -377,12 +396,16 @@ fn run(a: Args) -> Result<(), Failure> {
         decoded(Box::new(LiveCamera::open(c).map_err(bad)?), Feed::Latest)
     } else if a.synthetic {
         let (bitmap, size_m) = match &plan.board {
-            Some(b) => vservo::vision::detect::board_bitmap(b).map_err(|e| bad(anyhow::anyhow!("--synthetic with this board: {e}")))?,
+            Some(b) => vservo::vision::detect::board_bitmap(b)
+                .map_err(|e| bad(anyhow::anyhow!("--synthetic with this board: {e}")))?,
             None => (tag_bitmap(plan.tag.family, plan.tag.id).map_err(bad)?, plan.tag.size_m),
         };
-        let settings = RenderSettings { background_on_plane: configuration == Configuration::CameraInHand, ..Default::default() };
+        let settings =
+            RenderSettings { background_on_plane: configuration == Configuration::CameraInHand, ..Default::default() };
         let renderer = Renderer::new(plan.camera, bitmap, size_m, settings);
-        let mut s = Synthetic::new(renderer, Plant::new(scenario.initial, configuration), a.fps, duration).map_err(bad)?.with_margin(a.margin);
+        let mut s = Synthetic::new(renderer, Plant::new(scenario.initial, configuration), a.fps, duration)
+            .map_err(bad)?
+            .with_margin(a.margin);
         s.target_points = plan.target().points;
         s.mounting = mounting;
         if a.features == FeaturesArg::Ideal {
@@ -392,14 +415,37 @@ fn run(a: Args) -> Result<(), Failure> {
     } else {
         return Err(bad(anyhow::anyhow!("no source: pass one of --video, --images, --camera, --synthetic")));
     };
-    let det = TagDetector::new(DetectorConfig { family: plan.tag.family, tag_id: plan.tag.id, camera: Some(plan.camera), ..Default::default() }).map_err(bad)?;
+    let det = TagDetector::new(DetectorConfig {
+        family: plan.tag.family,
+        tag_id: plan.tag.id,
+        camera: Some(plan.camera),
+        ..Default::default()
+    })
+    .map_err(bad)?;
     let tracker = Tracker::new(det, TrackerConfig { enabled: !a.no_track, ..Default::default() });
     let settings = RunSettings {
-        configuration, gains: g, noise_sigma_px: a.noise, filter_cutoff_rad_s: a.filter,
-        filter_on: match a.filter_on { FilterOnArg::Residual => FilterOn::Residual, FilterOnArg::Image => FilterOn::Image, FilterOnArg::Command => FilterOn::Command },
-        r_star_override: a.coarse_r_star.then(|| nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, -1.0, -1.0)))),
-        v_max: a.v_max, omega_max: a.omega_max, seed: a.seed, initial_estimates: Estimates { z1_star: a.z1_star0, ..Default::default() },
-        feedforward_lead: a.ff_lead, hold_frames: a.hold_frames, command_frame, mounting,
+        configuration,
+        gains: g,
+        noise_sigma_px: a.noise,
+        filter_cutoff_rad_s: a.filter,
+        filter_on: match a.filter_on {
+            FilterOnArg::Residual => FilterOn::Residual,
+            FilterOnArg::Image => FilterOn::Image,
+            FilterOnArg::Command => FilterOn::Command,
+        },
+        r_star_override: a.coarse_r_star.then(|| {
+            nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(
+                1.0, -1.0, -1.0,
+            )))
+        }),
+        v_max: a.v_max,
+        omega_max: a.omega_max,
+        seed: a.seed,
+        initial_estimates: Estimates { z1_star: a.z1_star0, ..Default::default() },
+        feedforward_lead: a.ff_lead,
+        hold_frames: a.hold_frames,
+        command_frame,
+        mounting,
         normal_fit: match a.normal_fit {
             NormalFitArg::Auto => None,
             NormalFitArg::Pixels => Some(NormalFit::Pixels),
@@ -420,7 +466,13 @@ fn run(a: Args) -> Result<(), Failure> {
     }
     let sink = match viz::Sink::from_args(a.save.as_deref(), a.connect.as_deref(), a.spawn) {
         Ok(s) => s,
-        Err(e) if a.require_viewer => return Err(runtime(anyhow::anyhow!("no Rerun viewer at {} ({}) and --require-viewer was given", e.url, e.why))),
+        Err(e) if a.require_viewer => {
+            return Err(runtime(anyhow::anyhow!(
+                "no Rerun viewer at {} ({}) and --require-viewer was given",
+                e.url,
+                e.why
+            )))
+        }
         Err(e) => {
             eprintln!("vsrun: warning: no Rerun viewer at {} ({}); running without it", e.url, e.why);
             None
@@ -440,7 +492,8 @@ fn run(a: Args) -> Result<(), Failure> {
                 viz::video_asset(&rec, p).map_err(runtime)?;
             }
             let recycle = input.recycler();
-            let mut logger = viz::RunLogger::new(rec, plan.camera, video.is_some(), (2.0 * a.fps.max(1.0)).round() as usize);
+            let mut logger =
+                viz::RunLogger::new(rec, plan.camera, video.is_some(), (2.0 * a.fps.max(1.0)).round() as usize);
             // A viewer over the network may vanish: bound the wait for its final flush
             // (the logger's own flush gives up 0.5 s before the logger is left behind).
             let (within, what) = (s.flush_bound(), s.describe());
@@ -453,16 +506,21 @@ fn run(a: Args) -> Result<(), Failure> {
     };
     let log_fps = a.log_fps.unwrap_or(if a.features == FeaturesArg::Ideal { 100.0 } else { f64::INFINITY });
     let outputs = Outputs { jsonl, viz, image_fps: a.image_fps, max_backlog: 8, log_fps };
-    let stop = vservo::run::stop::install().map_err(|e| runtime(anyhow::anyhow!("cannot install the signal handlers: {e}")))?;
+    let stop = vservo::run::stop::install()
+        .map_err(|e| runtime(anyhow::anyhow!("cannot install the signal handlers: {e}")))?;
     let truth = plan_scenario.map(|_| scenario);
-    let mut pipeline = Pipeline { tracker, runner: Runner::new(plan, settings), scenario: truth, duration_secs: duration };
+    let mut pipeline =
+        Pipeline { tracker, runner: Runner::new(plan, settings), scenario: truth, duration_secs: duration };
     let progress = cli::progress(input.len_hint());
     let mut warned = 0u32;
     let sum = pipeline.run(input, outputs, stop, |r| {
         if r.unreadable {
             warned += 1;
             let msg = match warned {
-                1..=5 => Some(format!("vsrun: warning: {} (a lost frame)", r.reason.as_deref().unwrap_or("frame unreadable"))),
+                1..=5 => Some(format!(
+                    "vsrun: warning: {} (a lost frame)",
+                    r.reason.as_deref().unwrap_or("frame unreadable")
+                )),
                 6 => Some("vsrun: warning: more unreadable frames (counted in the summary)".to_string()),
                 _ => None,
             };
@@ -480,7 +538,13 @@ fn run(a: Args) -> Result<(), Failure> {
     if let Some(p) = progress {
         p.finish_and_clear();
     }
-    let sum = sum.map_err(|e| if e.is::<vservo::run::pipeline::FrameSizeMismatch>() { bad(e.context(format!("--plan {}", a.plan.display()))) } else { runtime(e) })?;
+    let sum = sum.map_err(|e| {
+        if e.is::<vservo::run::pipeline::FrameSizeMismatch>() {
+            bad(e.context(format!("--plan {}", a.plan.display())))
+        } else {
+            runtime(e)
+        }
+    })?;
     for e in &sum.sink_errors {
         eprintln!("vsrun: warning: {e}");
     }
@@ -489,15 +553,20 @@ fn run(a: Args) -> Result<(), Failure> {
         eprintln!("{}", profile_text(&sum));
     }
     if let Some(p) = &a.stats {
-        std::fs::write(p, serde_json::to_string_pretty(&stats_json(&sum)).map_err(runtime)?).map_err(|e| runtime(anyhow::anyhow!("{}: {e}", p.display())))?;
+        std::fs::write(p, serde_json::to_string_pretty(&stats_json(&sum)).map_err(runtime)?)
+            .map_err(|e| runtime(anyhow::anyhow!("{}: {e}", p.display())))?;
     }
     Ok(())
 }
 
 fn stats_json(s: &Summary) -> serde_json::Value {
     let q = |v: &[f32]| serde_json::json!({"p50_us": percentile(v, 0.5), "p99_us": percentile(v, 0.99), "max_us": percentile(v, 1.0), "frames": v.len()});
-    let profile: serde_json::Map<String, serde_json::Value> =
-        s.profile.stages().into_iter().map(|(key, _, st)| (key.to_string(), serde_json::json!({"mean_us": st.mean_us(), "count": st.count}))).collect();
+    let profile: serde_json::Map<String, serde_json::Value> = s
+        .profile
+        .stages()
+        .into_iter()
+        .map(|(key, _, st)| (key.to_string(), serde_json::json!({"mean_us": st.mean_us(), "count": st.count})))
+        .collect();
     serde_json::json!({
         "frames": s.frames, "lost": s.lost, "dropped": s.dropped, "found_by_window": s.found_by_window, "found_full": s.found_full,
         "frames_per_sec": s.frames_per_sec(), "wall_secs": s.wall.as_secs_f64(), "interrupted": s.interrupted, "stopped_by": vservo::run::stop::signal_name(),
@@ -541,15 +610,26 @@ fn summary_line(s: &Summary) -> String {
         _ => out += "; no frame tracked (no error to report)",
     }
     if let (Some((px, w)), Some((r_px, r_w))) = (s.last_truth, s.truth.rms()) {
-        out += &format!("; truth: final |e_v(u,v)| = {px:.3} px, |e_ω| = {:.3}°, RMS {r_px:.3} px, {r_w:.3}°", w.to_degrees());
+        out += &format!(
+            "; truth: final |e_v(u,v)| = {px:.3} px, |e_ω| = {:.3}°, RMS {r_px:.3} px, {r_w:.3}°",
+            w.to_degrees()
+        );
     }
     out += &format!("; {:.1} frames/s", s.frames_per_sec());
     if s.found_by_window + s.found_full > 0 {
         out += &format!("; tag found in the window in {} of {} frames", s.found_by_window, s.frames);
     }
-    out += &format!("; decoded→command p50/p99 {}/{} ms (window)", ms(percentile(&s.latency_window_us, 0.5)), ms(percentile(&s.latency_window_us, 0.99)));
+    out += &format!(
+        "; decoded→command p50/p99 {}/{} ms (window)",
+        ms(percentile(&s.latency_window_us, 0.5)),
+        ms(percentile(&s.latency_window_us, 0.99))
+    );
     if !s.latency_full_us.is_empty() {
-        out += &format!(", {}/{} ms (full frame)", ms(percentile(&s.latency_full_us, 0.5)), ms(percentile(&s.latency_full_us, 0.99)));
+        out += &format!(
+            ", {}/{} ms (full frame)",
+            ms(percentile(&s.latency_full_us, 0.5)),
+            ms(percentile(&s.latency_full_us, 0.99))
+        );
     }
     out
 }
@@ -560,7 +640,15 @@ fn profile_text(s: &Summary) -> String {
     for (_, name, st) in s.profile.stages() {
         out += &format!("  {name:<34} {:>9.1} µs × {}\n", st.mean_us(), st.count);
     }
-    let q = |v: &[f32]| format!("p50 {} ms, p99 {} ms, max {} ms ({} frames)", ms(percentile(v, 0.5)), ms(percentile(v, 0.99)), ms(percentile(v, 1.0)), v.len());
+    let q = |v: &[f32]| {
+        format!(
+            "p50 {} ms, p99 {} ms, max {} ms ({} frames)",
+            ms(percentile(v, 0.5)),
+            ms(percentile(v, 0.99)),
+            ms(percentile(v, 1.0)),
+            v.len()
+        )
+    };
     out += &format!("  decoded → command, window:     {}\n", q(&s.latency_window_us));
     out += &format!("  decoded → command, full frame: {}\n", q(&s.latency_full_us));
     out += &format!("  decoded → JSON line written:   {}", q(&s.latency_written_us));

@@ -158,7 +158,13 @@ mod tests {
         let b = Board::grid(TagFamily::Tag36h11, 2, 2, 0.08, 0.02, 0);
         let plane = b.plane_points();
         let h = nalgebra::Matrix3::new(900.0, 30.0, 250.0, -20.0, 880.0, 260.0, 0.05, -0.08, 1.0);
-        let img: Vec<Point2<f64>> = plane.iter().map(|q| { let v = h * Vector3::new(q.x, q.y, 1.0); Point2::new(v.x / v.z, v.y / v.z) }).collect();
+        let img: Vec<Point2<f64>> = plane
+            .iter()
+            .map(|q| {
+                let v = h * Vector3::new(q.x, q.y, 1.0);
+                Point2::new(v.x / v.z, v.y / v.z)
+            })
+            .collect();
         // Only the last tag seen.
         let seen: Vec<(usize, Point2<f64>)> = (12..16).map(|i| (i, img[i])).collect();
         let all = complete(&plane, &seen).unwrap();

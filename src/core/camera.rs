@@ -58,7 +58,16 @@ impl Intrinsics {
     /// u0 = 257, v0 = 253, φ = 90°, on a 512×512 image.
     pub fn paper() -> Self {
         let f = 12.5 * 101.4;
-        Self { fu_px: f, fv_px: f, u0_px: 257.0, v0_px: 253.0, skew_angle_rad: right_angle(), width_px: 512, height_px: 512, distortion: Distortion::default() }
+        Self {
+            fu_px: f,
+            fv_px: f,
+            u0_px: 257.0,
+            v0_px: 253.0,
+            skew_angle_rad: right_angle(),
+            width_px: 512,
+            height_px: 512,
+            distortion: Distortion::default(),
+        }
     }
 
     /// Checks that A is invertible and describes a real camera.
@@ -86,11 +95,7 @@ impl Intrinsics {
     pub fn matrix(&self) -> Matrix3<f64> {
         let phi = self.skew_angle_rad;
         let cot = phi.cos() / phi.sin();
-        Matrix3::new(
-            self.fu_px, -self.fu_px * cot, self.u0_px,
-            0.0, self.fv_px / phi.sin(), self.v0_px,
-            0.0, 0.0, 1.0,
-        )
+        Matrix3::new(self.fu_px, -self.fu_px * cot, self.u0_px, 0.0, self.fv_px / phi.sin(), self.v0_px, 0.0, 0.0, 1.0)
     }
 
     /// A⁻¹ in closed form (A is upper triangular).
@@ -98,9 +103,15 @@ impl Intrinsics {
         let a = self.matrix();
         let (a11, a12, a13, a22, a23) = (a[(0, 0)], a[(0, 1)], a[(0, 2)], a[(1, 1)], a[(1, 2)]);
         Matrix3::new(
-            1.0 / a11, -a12 / (a11 * a22), (a12 * a23 - a13 * a22) / (a11 * a22),
-            0.0, 1.0 / a22, -a23 / a22,
-            0.0, 0.0, 1.0,
+            1.0 / a11,
+            -a12 / (a11 * a22),
+            (a12 * a23 - a13 * a22) / (a11 * a22),
+            0.0,
+            1.0 / a22,
+            -a23 / a22,
+            0.0,
+            0.0,
+            1.0,
         )
     }
 

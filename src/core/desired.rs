@@ -37,7 +37,8 @@ pub struct DesiredTrajectory {
 
 fn columns(samples: &[DesiredSample]) -> (Vec<f64>, Vec<Vec<f64>>) {
     let times = samples.iter().map(|s| s.time_secs).collect();
-    let values = samples.iter().map(|s| vec![s.p_ed.x, s.p_ed.y, s.p_ed.z, s.theta_d.x, s.theta_d.y, s.theta_d.z]).collect();
+    let values =
+        samples.iter().map(|s| vec![s.p_ed.x, s.p_ed.y, s.p_ed.z, s.theta_d.x, s.theta_d.y, s.theta_d.z]).collect();
     (times, values)
 }
 

@@ -43,10 +43,16 @@ impl Distortion {
             return Err(format!("distortion coefficient {x} is not finite or beyond 1e4"));
         }
         if c.len() > 8 && c[8..].iter().any(|&x| x != 0.0) {
-            return Err(format!("{} distortion coefficients: thin-prism and tilt terms (beyond k6) are not supported", c.len()));
+            return Err(format!(
+                "{} distortion coefficients: thin-prism and tilt terms (beyond k6) are not supported",
+                c.len()
+            ));
         }
         if !matches!(c.len(), 0 | 4 | 5 | 8 | 12 | 14) {
-            return Err(format!("{} distortion coefficients: expected 4, 5 or 8 (k1, k2, p1, p2[, k3[, k4, k5, k6]])", c.len()));
+            return Err(format!(
+                "{} distortion coefficients: expected 4, 5 or 8 (k1, k2, p1, p2[, k3[, k4, k5, k6]])",
+                c.len()
+            ));
         }
         let g = |i: usize| c.get(i).copied().unwrap_or(0.0);
         Ok(Self { k1: g(0), k2: g(1), p1: g(2), p2: g(3), k3: g(4), k4: g(5), k5: g(6), k6: g(7) })
@@ -80,7 +86,8 @@ impl Distortion {
         let (x, y) = (m.x, m.y);
         let r2 = x * x + y * y;
         let (r4, r6) = (r2 * r2, r2 * r2 * r2);
-        let radial = (1.0 + self.k1 * r2 + self.k2 * r4 + self.k3 * r6) / (1.0 + self.k4 * r2 + self.k5 * r4 + self.k6 * r6);
+        let radial =
+            (1.0 + self.k1 * r2 + self.k2 * r4 + self.k3 * r6) / (1.0 + self.k4 * r2 + self.k5 * r4 + self.k6 * r6);
         Vector2::new(
             x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x),
             y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y,
@@ -105,8 +112,10 @@ impl Distortion {
             }
             // Central differences: the Jacobian to ~1e-10, ample for Newton's steps.
             let h = 1e-6 * (1.0 + m.norm());
-            let dx = (self.distort(&(m + Vector2::new(h, 0.0))) - self.distort(&(m - Vector2::new(h, 0.0)))) / (2.0 * h);
-            let dy = (self.distort(&(m + Vector2::new(0.0, h))) - self.distort(&(m - Vector2::new(0.0, h)))) / (2.0 * h);
+            let dx =
+                (self.distort(&(m + Vector2::new(h, 0.0))) - self.distort(&(m - Vector2::new(h, 0.0)))) / (2.0 * h);
+            let dy =
+                (self.distort(&(m + Vector2::new(0.0, h))) - self.distort(&(m - Vector2::new(0.0, h)))) / (2.0 * h);
             let j = nalgebra::Matrix2::from_columns(&[dx, dy]);
             // A fold (det ≤ 0) means the model is not invertible here.
             if !(j.determinant() > 1e-9) {
@@ -157,7 +166,10 @@ mod tests {
         assert!(Distortion::from_coefficients(&[0.1, 0.2, 0.0]).is_err());
         assert!(Distortion::from_coefficients(&[f64::NAN, 0.0, 0.0, 0.0]).is_err());
         assert!(Distortion::from_coefficients(&[0.1; 14]).is_err());
-        assert_eq!(Distortion::from_coefficients(&[0.1, 0.2, 0.0, 0.0, 0.0]).unwrap().coefficients(), vec![0.1, 0.2, 0.0, 0.0]);
+        assert_eq!(
+            Distortion::from_coefficients(&[0.1, 0.2, 0.0, 0.0, 0.0]).unwrap().coefficients(),
+            vec![0.1, 0.2, 0.0, 0.0]
+        );
     }
 
     #[test]

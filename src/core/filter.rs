@@ -46,7 +46,8 @@ impl Butterworth3 {
         let c = 1.0 / (cutoff_rad_s * dt_secs / 2.0).tan();
         let first = Section { b: [1.0 / (1.0 + c), 1.0 / (1.0 + c), 0.0], a: [1.0, (1.0 - c) / (1.0 + c), 0.0] };
         let a0 = c * c + c + 1.0;
-        let second = Section { b: [1.0 / a0, 2.0 / a0, 1.0 / a0], a: [1.0, (2.0 - 2.0 * c * c) / a0, (c * c - c + 1.0) / a0] };
+        let second =
+            Section { b: [1.0 / a0, 2.0 / a0, 1.0 / a0], a: [1.0, (2.0 - 2.0 * c * c) / a0, (c * c - c + 1.0) / a0] };
         Ok(Self { sections: [first, second], state: vec![[[0.0; 2]; 2]; channels], started: false })
     }
 

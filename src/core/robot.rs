@@ -14,8 +14,8 @@
 use nalgebra::{Isometry3, Matrix4, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::{Serialize, Serializer};
 
-use crate::core::geometry::so3;
 use crate::core::control::Configuration;
+use crate::core::geometry::so3;
 
 /// The frame a command is given in.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -80,8 +80,13 @@ pub fn check(configuration: Configuration, frame: CommandFrame, m: &Mounting) ->
                 return Err("--tool-from-camera is the hand–eye transform of --config camera-in-hand; with a fixed camera give --tool-from-target".into());
             }
             match frame {
-                CommandFrame::Base if m.base_from_camera.is_none() => Err("--command-frame base needs --base-from-camera (the fixed camera's pose in the robot base)".into()),
-                CommandFrame::Tool if m.tool_from_target.is_none() => Err("--command-frame tool needs --tool-from-target (the target's pose in the tool frame)".into()),
+                CommandFrame::Base if m.base_from_camera.is_none() => {
+                    Err("--command-frame base needs --base-from-camera (the fixed camera's pose in the robot base)"
+                        .into())
+                }
+                CommandFrame::Tool if m.tool_from_target.is_none() => {
+                    Err("--command-frame tool needs --tool-from-target (the target's pose in the tool frame)".into())
+                }
                 _ => Ok(()),
             }
         }
@@ -90,7 +95,9 @@ pub fn check(configuration: Configuration, frame: CommandFrame, m: &Mounting) ->
                 return Err("--tool-from-target is for --config fixed-camera (the target on the end-effector); in hand give --tool-from-camera".into());
             }
             if m.base_from_camera.is_some() {
-                return Err("--base-from-camera is the fixed camera's extrinsics; with the camera in hand it moves".into());
+                return Err(
+                    "--base-from-camera is the fixed camera's extrinsics; with the camera in hand it moves".into()
+                );
             }
             match frame {
                 CommandFrame::Base => Err("--command-frame base with the camera in hand needs the tool's pose in the base (the robot's forward kinematics), which vservo does not have: use --command-frame tool with --tool-from-camera".into()),
@@ -102,7 +109,11 @@ pub fn check(configuration: Configuration, frame: CommandFrame, m: &Mounting) ->
 }
 
 /// The body twist of B from that of A, with `b_from_a` = B_from_A (see the module docs).
-pub fn body_twist_of_attached(b_from_a: &Isometry3<f64>, v_a: &Vector3<f64>, omega_a: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+pub fn body_twist_of_attached(
+    b_from_a: &Isometry3<f64>,
+    v_a: &Vector3<f64>,
+    omega_a: &Vector3<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
     let r = b_from_a.rotation;
     let omega_b = r * omega_a;
     (r * v_a - omega_b.cross(&b_from_a.translation.vector), omega_b)
@@ -111,7 +122,14 @@ pub fn body_twist_of_attached(b_from_a: &Isometry3<f64>, v_a: &Vector3<f64>, ome
 /// Converts the paper's command (v, ω) to `frame` (which [`check`] accepted). `cam_from_target`
 /// is R of (5) (the target's orientation in the camera, R = R̄ R*), used by the fixed camera's
 /// camera and base frames.
-pub fn to_frame(configuration: Configuration, frame: CommandFrame, m: &Mounting, v: &Vector3<f64>, omega: &Vector3<f64>, cam_from_target: &Rotation3<f64>) -> RobotTwist {
+pub fn to_frame(
+    configuration: Configuration,
+    frame: CommandFrame,
+    m: &Mounting,
+    v: &Vector3<f64>,
+    omega: &Vector3<f64>,
+    cam_from_target: &Rotation3<f64>,
+) -> RobotTwist {
     let twist = |point, (v, omega)| RobotTwist { frame, point, v, omega };
     match configuration {
         Configuration::FixedCamera => {
@@ -119,14 +137,21 @@ pub fn to_frame(configuration: Configuration, frame: CommandFrame, m: &Mounting,
                 return twist("target", (*v, *omega));
             }
             let (point, (vt, wt), cam_from_tool) = match &m.tool_from_target {
-                Some(tt) => ("tool", body_twist_of_attached(tt, v, omega), cam_from_target * tt.rotation.inverse().to_rotation_matrix()),
+                Some(tt) => (
+                    "tool",
+                    body_twist_of_attached(tt, v, omega),
+                    cam_from_target * tt.rotation.inverse().to_rotation_matrix(),
+                ),
                 None => ("target", (*v, *omega), *cam_from_target),
             };
             match frame {
                 CommandFrame::Tool => twist(point, (vt, wt)),
                 CommandFrame::Camera => twist(point, (cam_from_tool * vt, cam_from_tool * wt)),
                 CommandFrame::Base | CommandFrame::Paper => {
-                    let r = m.base_from_camera.map(|b| b.rotation.to_rotation_matrix() * cam_from_tool).unwrap_or(cam_from_tool);
+                    let r = m
+                        .base_from_camera
+                        .map(|b| b.rotation.to_rotation_matrix() * cam_from_tool)
+                        .unwrap_or(cam_from_tool);
                     twist(point, (r * vt, r * wt))
                 }
             }
@@ -142,7 +167,11 @@ pub fn to_frame(configuration: Configuration, frame: CommandFrame, m: &Mounting,
 /// or the text of a 4×4 homogeneous matrix (16 numbers, row-major, separated by spaces,
 /// commas, semicolons or brackets — as numpy.savetxt or a JSON [[…], …] array writes it).
 pub fn parse_transform(text: &str) -> Result<Isometry3<f64>, String> {
-    let nums: Result<Vec<f64>, _> = text.split(|c: char| c.is_whitespace() || ",;[]".contains(c)).filter(|s| !s.is_empty()).map(|s| s.parse::<f64>()).collect();
+    let nums: Result<Vec<f64>, _> = text
+        .split(|c: char| c.is_whitespace() || ",;[]".contains(c))
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse::<f64>())
+        .collect();
     let nums = nums.map_err(|e| format!("not a list of numbers ({e})"))?;
     if nums.iter().any(|x| !x.is_finite()) {
         return Err("a number is not finite".into());
@@ -197,10 +226,14 @@ mod tests {
     fn transforms_parse_both_ways() {
         let a = parse_transform("0.1, -0.2, 0.3, 1, 2, 3").unwrap();
         let m = a.to_homogeneous();
-        let text: String = (0..4).map(|i| (0..4).map(|j| format!("{:.17} ", m[(i, j)])).collect::<String>() + "\n").collect();
+        let text: String =
+            (0..4).map(|i| (0..4).map(|j| format!("{:.17} ", m[(i, j)])).collect::<String>() + "\n").collect();
         let b = parse_transform(&text).unwrap();
         assert!((a.to_homogeneous() - b.to_homogeneous()).abs().max() < 1e-12);
-        assert!(parse_transform("[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]").unwrap().to_homogeneous().is_identity(0.0));
+        assert!(parse_transform("[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]")
+            .unwrap()
+            .to_homogeneous()
+            .is_identity(0.0));
         assert!(parse_transform("1 2 3").unwrap_err().contains("3 numbers"));
         assert!(parse_transform("[[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]").unwrap_err().contains("not a rotation"));
         assert!(parse_transform("[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,1,1]]").unwrap_err().contains("last row"));

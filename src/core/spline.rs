@@ -122,11 +122,22 @@ impl CubicSpline {
             return Err(format!("needs at least 2 knots and 1 component, has {n} knots of {} components", self.dim));
         }
         if self.values.len() != n * self.dim || self.moments.len() != n * self.dim {
-            return Err(format!("{n} knots of {} components need {} values and second derivatives, got {} and {}", self.dim, n * self.dim, self.values.len(), self.moments.len()));
+            return Err(format!(
+                "{n} knots of {} components need {} values and second derivatives, got {} and {}",
+                self.dim,
+                n * self.dim,
+                self.values.len(),
+                self.moments.len()
+            ));
         }
         // Times within 1e9 s, at least 1 µs apart: the segment lengths h divide in `eval`.
-        if let Some(w) = self.knots.windows(2).find(|w| !(w[1] - w[0] >= 1e-6) || !(w[0].abs() <= 1e9 && w[1].abs() <= 1e9)) {
-            return Err(format!("knots must be times within 1e9 s, increasing by at least 1 µs ({} then {})", w[0], w[1]));
+        if let Some(w) =
+            self.knots.windows(2).find(|w| !(w[1] - w[0] >= 1e-6) || !(w[0].abs() <= 1e9 && w[1].abs() <= 1e9))
+        {
+            return Err(format!(
+                "knots must be times within 1e9 s, increasing by at least 1 µs ({} then {})",
+                w[0], w[1]
+            ));
         }
         // Bounded so that evaluation cannot overflow.
         if let Some(x) = self.values.iter().chain(&self.moments).find(|x| !(x.abs() <= 1e12)) {
@@ -150,8 +161,12 @@ impl CubicSpline {
         for c in 0..d {
             let (y0, y1) = (self.values[k * d + c], self.values[(k + 1) * d + c]);
             let (m0, m1) = (self.moments[k * d + c], self.moments[(k + 1) * d + c]);
-            p.value[c] = m0 * a * a * a / (6.0 * h) + m1 * b * b * b / (6.0 * h) + (y0 / h - m0 * h / 6.0) * a + (y1 / h - m1 * h / 6.0) * b;
-            p.d1[c] = -m0 * a * a / (2.0 * h) + m1 * b * b / (2.0 * h) - (y0 / h - m0 * h / 6.0) + (y1 / h - m1 * h / 6.0);
+            p.value[c] = m0 * a * a * a / (6.0 * h)
+                + m1 * b * b * b / (6.0 * h)
+                + (y0 / h - m0 * h / 6.0) * a
+                + (y1 / h - m1 * h / 6.0) * b;
+            p.d1[c] =
+                -m0 * a * a / (2.0 * h) + m1 * b * b / (2.0 * h) - (y0 / h - m0 * h / 6.0) + (y1 / h - m1 * h / 6.0);
             p.d2[c] = (m0 * a + m1 * b) / h;
         }
         p
@@ -214,7 +229,8 @@ fn smooth_once(t: &[f64], y: &[f64], w: &[f64], lambda: f64) -> (Vec<f64>, Vec<f
     for j in 0..m {
         let i = j + 1;
         // QᵀW⁻¹Q: rows i − 1, i, i + 1 of column j weighted by 1/w.
-        b[j][0] = (h[i - 1] + h[i]) / 3.0 + lambda * (a[j] * a[j] / w[i - 1] + c[j] * c[j] / w[i] + d[j] * d[j] / w[i + 1]);
+        b[j][0] =
+            (h[i - 1] + h[i]) / 3.0 + lambda * (a[j] * a[j] / w[i - 1] + c[j] * c[j] / w[i] + d[j] * d[j] / w[i + 1]);
         if j >= 1 {
             b[j][1] = h[i - 1] / 6.0 + lambda * (c[j - 1] * a[j] / w[i - 1] + d[j - 1] * c[j] / w[i]);
         }
@@ -274,7 +290,11 @@ fn smooth_to_residual(t: &[f64], y: &[f64], sigma: f64) -> (Vec<f64>, Vec<f64>, 
     for _ in 0..60 {
         let mid = 0.5 * (lo + hi);
         let (g, _) = smooth_once(t, y, &ones, mid.exp());
-        if rms(&g) > sigma { hi = mid } else { lo = mid }
+        if rms(&g) > sigma {
+            hi = mid
+        } else {
+            lo = mid
+        }
     }
     let lambda = lo.exp();
     // Robustness: a few reweighting passes (Huber weights at 2.5σ) so that the odd wrong
@@ -391,7 +411,10 @@ mod tests {
     fn rejects_bad_samples() {
         assert_eq!(CubicSpline::fit(&[0.0], &[vec![1.0]]), Err(SplineError::TooFewSamples(1)));
         assert_eq!(CubicSpline::fit(&[0.0, 0.0], &[vec![1.0], vec![2.0]]), Err(SplineError::TimesNotIncreasing(1)));
-        assert!(matches!(CubicSpline::fit(&[0.0, 1.0], &[vec![1.0], vec![2.0, 3.0]]), Err(SplineError::WrongDimension { .. })));
+        assert!(matches!(
+            CubicSpline::fit(&[0.0, 1.0], &[vec![1.0], vec![2.0, 3.0]]),
+            Err(SplineError::WrongDimension { .. })
+        ));
         assert_eq!(CubicSpline::fit(&[0.0, 1.0], &[vec![f64::NAN], vec![2.0]]), Err(SplineError::NotFinite(0)));
     }
 

@@ -24,7 +24,12 @@ impl Target {
     pub fn square(size_m: f64) -> Self {
         let h = size_m / 2.0;
         Self {
-            points: vec![Vector3::new(h, -h, 0.0), Vector3::new(h, h, 0.0), Vector3::new(-h, h, 0.0), Vector3::new(-h, -h, 0.0)],
+            points: vec![
+                Vector3::new(h, -h, 0.0),
+                Vector3::new(h, h, 0.0),
+                Vector3::new(-h, h, 0.0),
+                Vector3::new(-h, -h, 0.0),
+            ],
         }
     }
 
@@ -67,7 +72,6 @@ impl TagFamily {
             TagFamily::TagStandard41h12 => 5.0,
         }
     }
-
 }
 
 impl std::fmt::Display for TagFamily {

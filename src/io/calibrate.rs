@@ -24,7 +24,9 @@ impl std::str::FromStr for Board {
     type Err = String;
     /// "chessboard:9x6:0.025" or "circles:7x5:0.03".
     fn from_str(s: &str) -> Result<Self, String> {
-        let usage = || format!("{s:?}: expected chessboard:COLSxROWS:SQUARE_M or circles:COLSxROWS:SPACING_M (e.g. chessboard:9x6:0.025)");
+        let usage = || {
+            format!("{s:?}: expected chessboard:COLSxROWS:SQUARE_M or circles:COLSxROWS:SPACING_M (e.g. chessboard:9x6:0.025)")
+        };
         let parts: Vec<&str> = s.split(':').collect();
         let [kind, dims, size] = parts.as_slice() else { return Err(usage()) };
         let (c, r) = dims.split_once(['x', 'X']).ok_or_else(usage)?;
@@ -52,7 +54,9 @@ impl Board {
     /// The board's points in its plane (metres), row by row as OpenCV orders them.
     fn object_points(&self) -> Vector<Point3f> {
         let (cols, rows, s) = self.pattern();
-        (0..rows).flat_map(|r| (0..cols).map(move |c| Point3f::new((c as f64 * s) as f32, (r as f64 * s) as f32, 0.0))).collect()
+        (0..rows)
+            .flat_map(|r| (0..cols).map(move |c| Point3f::new((c as f64 * s) as f32, (r as f64 * s) as f32, 0.0)))
+            .collect()
     }
 
     /// The board's points in one image, or None when it is not found.
@@ -62,7 +66,12 @@ impl Board {
         let mut pts = Vector::<Point2f>::new();
         let found = match self {
             Board::Chessboard { .. } => {
-                let found = opencv::calib3d::find_chessboard_corners_sb(img, size, &mut pts, opencv::calib3d::CALIB_CB_EXHAUSTIVE | opencv::calib3d::CALIB_CB_ACCURACY)?;
+                let found = opencv::calib3d::find_chessboard_corners_sb(
+                    img,
+                    size,
+                    &mut pts,
+                    opencv::calib3d::CALIB_CB_EXHAUSTIVE | opencv::calib3d::CALIB_CB_ACCURACY,
+                )?;
                 if found {
                     // The sector-based finder's corners carry a bias that depends on the
                     // board's tilt (measured on renders: focal lengths 0.2 % long, a ray 3 px
@@ -70,12 +79,18 @@ impl Board {
                     // (0.01 %). Its window: a third of the closest corner spacing, so that it
                     // never reaches the next corner.
                     let half = (closest_spacing(&pts, cols as usize) / 3.0).floor().clamp(2.0, 10.0) as i32;
-                    let criteria = TermCriteria::new(opencv::core::TermCriteria_COUNT + opencv::core::TermCriteria_EPS, 100, 1e-6)?;
+                    let criteria = TermCriteria::new(
+                        opencv::core::TermCriteria_COUNT + opencv::core::TermCriteria_EPS,
+                        100,
+                        1e-6,
+                    )?;
                     opencv::imgproc::corner_sub_pix(img, &mut pts, Size::new(half, half), Size::new(-1, -1), criteria)?;
                 }
                 found
             }
-            Board::Circles { .. } => opencv::calib3d::find_circles_grid(img, size, &mut pts, opencv::calib3d::CALIB_CB_SYMMETRIC_GRID, None)?,
+            Board::Circles { .. } => {
+                opencv::calib3d::find_circles_grid(img, size, &mut pts, opencv::calib3d::CALIB_CB_SYMMETRIC_GRID, None)?
+            }
         };
         Ok(found.then_some(pts))
     }
@@ -136,7 +151,10 @@ pub fn calibrate(images: &[(String, GrayImage)], board: &Board) -> Result<Calibr
         let mat = crate::io::source::mat_from_gray(img).map_err(|e| e.to_string())?;
         if let Some(pts) = board.find(&mat).map_err(cv)? {
             for p in pts.iter() {
-                let (cx, cy) = (((p.x as f64 / w as f64) * 4.0).clamp(0.0, 3.0) as usize, ((p.y as f64 / h as f64) * 4.0).clamp(0.0, 3.0) as usize);
+                let (cx, cy) = (
+                    ((p.x as f64 / w as f64) * 4.0).clamp(0.0, 3.0) as usize,
+                    ((p.y as f64 / h as f64) * 4.0).clamp(0.0, 3.0) as usize,
+                );
                 cells[cy * 4 + cx] = true;
             }
             obj_all.push(object.clone());
@@ -146,24 +164,63 @@ pub fn calibrate(images: &[(String, GrayImage)], board: &Board) -> Result<Calibr
         views.push(View { name: name.clone(), rms_px: None });
     }
     if used.len() < 3 {
-        return Err(format!("the board was found in {} of {} images; at least 3 views are needed", used.len(), images.len()));
+        return Err(format!(
+            "the board was found in {} of {} images; at least 3 views are needed",
+            used.len(),
+            images.len()
+        ));
     }
     let (mut k, mut d) = (Mat::default(), Mat::default());
     let (mut rvecs, mut tvecs) = (Vector::<Mat>::new(), Vector::<Mat>::new());
-    let criteria = TermCriteria::new(opencv::core::TermCriteria_COUNT + opencv::core::TermCriteria_EPS, 100, f64::EPSILON).map_err(cv)?;
-    let rms = opencv::calib3d::calibrate_camera(&obj_all, &img_all, Size::new(w as i32, h as i32), &mut k, &mut d, &mut rvecs, &mut tvecs, opencv::calib3d::CALIB_FIX_K3, criteria).map_err(cv)?;
+    let criteria =
+        TermCriteria::new(opencv::core::TermCriteria_COUNT + opencv::core::TermCriteria_EPS, 100, f64::EPSILON)
+            .map_err(cv)?;
+    let rms = opencv::calib3d::calibrate_camera(
+        &obj_all,
+        &img_all,
+        Size::new(w as i32, h as i32),
+        &mut k,
+        &mut d,
+        &mut rvecs,
+        &mut tvecs,
+        opencv::calib3d::CALIB_FIX_K3,
+        criteria,
+    )
+    .map_err(cv)?;
     // Per-view reprojection RMS.
     for (j, &vi) in used.iter().enumerate() {
         let mut proj = Vector::<Point2f>::new();
-        opencv::calib3d::project_points_def(&obj_all.get(j).map_err(cv)?, &rvecs.get(j).map_err(cv)?, &tvecs.get(j).map_err(cv)?, &k, &d, &mut proj).map_err(cv)?;
+        opencv::calib3d::project_points_def(
+            &obj_all.get(j).map_err(cv)?,
+            &rvecs.get(j).map_err(cv)?,
+            &tvecs.get(j).map_err(cv)?,
+            &k,
+            &d,
+            &mut proj,
+        )
+        .map_err(cv)?;
         let seen = img_all.get(j).map_err(cv)?;
-        let s: f64 = proj.iter().zip(seen.iter()).map(|(a, b)| ((a.x - b.x) as f64).powi(2) + ((a.y - b.y) as f64).powi(2)).sum();
+        let s: f64 = proj
+            .iter()
+            .zip(seen.iter())
+            .map(|(a, b)| ((a.x - b.x) as f64).powi(2) + ((a.y - b.y) as f64).powi(2))
+            .sum();
         views[vi].rms_px = Some((s / seen.len().max(1) as f64).sqrt());
     }
     let at = |r: i32, c: i32| -> Result<f64, String> { k.at_2d::<f64>(r, c).map(|x| *x).map_err(cv) };
-    let coeffs: Vec<f64> = (0..d.total() as i32).map(|i| d.at::<f64>(i).map(|x| *x).map_err(cv)).collect::<Result<_, _>>()?;
+    let coeffs: Vec<f64> =
+        (0..d.total() as i32).map(|i| d.at::<f64>(i).map(|x| *x).map_err(cv)).collect::<Result<_, _>>()?;
     let (fu, fv, u0, v0) = (at(0, 0)?, at(1, 1)?, at(0, 2)?, at(1, 2)?);
-    let camera = Intrinsics { fu_px: fu, fv_px: fv, u0_px: u0, v0_px: v0, skew_angle_rad: std::f64::consts::FRAC_PI_2, width_px: w, height_px: h, distortion: Distortion::from_coefficients(&coeffs)? };
+    let camera = Intrinsics {
+        fu_px: fu,
+        fv_px: fv,
+        u0_px: u0,
+        v0_px: v0,
+        skew_angle_rad: std::f64::consts::FRAC_PI_2,
+        width_px: w,
+        height_px: h,
+        distortion: Distortion::from_coefficients(&coeffs)?,
+    };
     camera.validate().map_err(|e| format!("the calibration is not a usable camera: {e}"))?;
     Ok(Calibration { camera, rms_px: rms, views, coverage: cells.iter().filter(|&&c| c).count() as f64 / 16.0 })
 }

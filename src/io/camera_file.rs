@@ -41,9 +41,19 @@ pub fn parse(text: &str) -> Result<(Intrinsics, CameraFormat), String> {
         }
     }
     // FileStorage needs its YAML directive; ROS files have none.
-    let source = if t.starts_with('%') || t.starts_with('<') || t.starts_with('{') { text.to_string() } else { format!("%YAML:1.0\n---\n{text}") };
-    let fs = FileStorage::new(&source, opencv::core::FileStorage_READ | opencv::core::FileStorage_MEMORY, "")
-        .map_err(|e| format!("not a camera file vservo knows (vservo JSON, OpenCV YAML/XML/JSON, ROS camera_info): {}", one_line(&e.message)))?;
+    let source = if t.starts_with('%') || t.starts_with('<') || t.starts_with('{') {
+        text.to_string()
+    } else {
+        format!("%YAML:1.0\n---\n{text}")
+    };
+    let fs = FileStorage::new(&source, opencv::core::FileStorage_READ | opencv::core::FileStorage_MEMORY, "").map_err(
+        |e| {
+            format!(
+                "not a camera file vservo knows (vservo JSON, OpenCV YAML/XML/JSON, ROS camera_info): {}",
+                one_line(&e.message)
+            )
+        },
+    )?;
     if !fs.is_opened().unwrap_or(false) {
         return Err("not a camera file vservo knows (vservo JSON, OpenCV YAML/XML/JSON, ROS camera_info)".into());
     }
@@ -66,7 +76,11 @@ pub fn parse(text: &str) -> Result<(Intrinsics, CameraFormat), String> {
         let model = m.to_string().map_err(|e| one_line(&e.message))?;
         match model.as_str() {
             "plumb_bob" | "rational_polynomial" | "" => {}
-            other => return Err(format!("key \"distortion_model\": {other:?} is not supported (plumb_bob or rational_polynomial)")),
+            other => {
+                return Err(format!(
+                    "key \"distortion_model\": {other:?} is not supported (plumb_bob or rational_polynomial)"
+                ))
+            }
         }
     }
     let size = |key: &str| -> Result<u32, String> {
@@ -82,7 +96,8 @@ pub fn parse(text: &str) -> Result<(Intrinsics, CameraFormat), String> {
     if (rows, cols) != (3, 3) {
         return Err(format!("key \"camera_matrix\": {rows}×{cols}, expected 3×3"));
     }
-    let distortion = Distortion::from_coefficients(&coeffs).map_err(|e| format!("key \"distortion_coefficients\": {e}"))?;
+    let distortion =
+        Distortion::from_coefficients(&coeffs).map_err(|e| format!("key \"distortion_coefficients\": {e}"))?;
     let cam = from_matrix(&a, width, height, distortion)?;
     Ok((cam, if ros { CameraFormat::RosCameraInfo } else { CameraFormat::OpenCv }))
 }
@@ -96,7 +111,8 @@ fn one_line(s: &str) -> String {
 /// map `{rows, cols, data}`, or a plain sequence; (rows, cols, row-major data).
 fn matrix(n: &FileNode, key: &str) -> Result<(usize, usize, Vec<f64>), String> {
     let err = |why: String| format!("key \"{key}\": {why}");
-    let data_node = if n.is_map().unwrap_or(false) { n.get("data").map_err(|e| err(one_line(&e.message)))? } else { n.clone() };
+    let data_node =
+        if n.is_map().unwrap_or(false) { n.get("data").map_err(|e| err(one_line(&e.message)))? } else { n.clone() };
     if !data_node.is_seq().unwrap_or(false) {
         return Err(err("expected a matrix (rows, cols, data)".into()));
     }
@@ -145,7 +161,16 @@ fn from_matrix(k: &[f64], width: u32, height: u32, distortion: Distortion) -> Re
         return Err(format!("key \"camera_matrix\": singular or not a camera (fx = {fu}, fy = {fy})"));
     }
     let phi = f64::atan2(1.0, -s / fu);
-    let cam = Intrinsics { fu_px: fu, fv_px: fy * phi.sin(), u0_px: u0, v0_px: v0, skew_angle_rad: phi, width_px: width, height_px: height, distortion };
+    let cam = Intrinsics {
+        fu_px: fu,
+        fv_px: fy * phi.sin(),
+        u0_px: u0,
+        v0_px: v0,
+        skew_angle_rad: phi,
+        width_px: width,
+        height_px: height,
+        distortion,
+    };
     cam.validate().map_err(|e| format!("key \"camera_matrix\": {e}"))?;
     Ok(cam)
 }

@@ -9,10 +9,10 @@ use nalgebra::{Isometry3, UnitQuaternion};
 use serde::Serialize;
 
 use crate::core::target::TagFamily;
-use crate::vision::detect::tag_bitmap;
+use crate::io::source::{write_gray, VideoSink};
 use crate::sim::render::{Background, RenderSettings, Renderer};
 use crate::sim::Scenario;
-use crate::io::source::{write_gray, VideoSink};
+use crate::vision::detect::tag_bitmap;
 
 /// What to generate.
 #[derive(Clone, Debug)]
@@ -44,7 +44,10 @@ fn rows(iso: &Isometry3<f64>) -> ([f64; 3], [[f64; 3]; 3]) {
     let r = iso.rotation.to_rotation_matrix();
     let m = r.matrix();
     let t = iso.translation.vector;
-    ([t.x, t.y, t.z], [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]])
+    (
+        [t.x, t.y, t.z],
+        [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]],
+    )
 }
 
 /// The current stream's path: from the initial pose toward the desired trajectory,
@@ -74,7 +77,9 @@ pub fn generate(out: &Path, spec: &DatasetSpec) -> anyhow::Result<()> {
     let (x, rot) = rows(&sc.reference);
     std::fs::write(
         out.join("reference.json"),
-        serde_json::to_string_pretty(&serde_json::json!({"image": "reference.png", "x_f_star": x, "r_star": rot, "tag": {"family": spec.family.name(), "id": spec.tag_id, "size_m": spec.tag_size_m}}))?,
+        serde_json::to_string_pretty(
+            &serde_json::json!({"image": "reference.png", "x_f_star": x, "r_star": rot, "tag": {"family": spec.family.name(), "id": spec.tag_id, "size_m": spec.tag_size_m}}),
+        )?,
     )?;
     let n = (spec.duration_secs * spec.fps).round() as usize;
     let mut truth = std::io::BufWriter::new(std::fs::File::create(out.join("desired/truth.jsonl"))?);
@@ -97,7 +102,10 @@ pub fn generate(out: &Path, spec: &DatasetSpec) -> anyhow::Result<()> {
         let pose = current_path(spec, t);
         video.write(&r.render(&pose))?;
         let (x, rot) = rows(&pose);
-        serde_json::to_writer(&mut truth, &TruthRow { frame: k, time_secs: t, image: "current.mp4", x_f: x, rotation: rot })?;
+        serde_json::to_writer(
+            &mut truth,
+            &TruthRow { frame: k, time_secs: t, image: "current.mp4", x_f: x, rotation: rot },
+        )?;
         writeln!(truth)?;
     }
     video.finish()?;

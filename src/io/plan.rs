@@ -14,11 +14,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::core::camera::Intrinsics;
 use crate::core::desired::{DesiredSample, DesiredTrajectory, Smoothing};
-use crate::core::target::TagFamily;
 use crate::core::geometry::homography::{Candidate, Choice, NormalFit, Prior};
 use crate::core::measure::measure;
 use crate::core::signals;
 use crate::core::spline::{CubicSpline, SmoothingReport};
+use crate::core::target::TagFamily;
 
 pub const FORMAT: &str = "vservo-plan";
 /// 2: smoothing splines (`smoothing`, `fit_report`), residuals against the fitted splines.
@@ -151,21 +151,53 @@ pub struct DesiredInput {
 /// projected exactly (`fps` per second over the scenario's duration, `seconds`), fitted as
 /// [`fit`] fits detected ones. For benchmarks, and for using the core without a camera.
 pub fn projected(sc: &crate::sim::Scenario, fps: f64, seconds: f64) -> Result<Plan, PlanError> {
-    let project = |pose| sc.project(&pose).ok_or_else(|| PlanError::Reference(format!("the desired trajectory leaves the view of the {}×{} camera", sc.camera.width_px, sc.camera.height_px)));
+    let project = |pose| {
+        sc.project(&pose).ok_or_else(|| {
+            PlanError::Reference(format!(
+                "the desired trajectory leaves the view of the {}×{} camera",
+                sc.camera.width_px, sc.camera.height_px
+            ))
+        })
+    };
     let r_star = sc.reference.rotation.to_rotation_matrix();
     let x = sc.reference.translation.vector;
     let n_star = crate::core::geometry::normal_from_r_star(&r_star, &x);
-    let reference = Reference { image: "reference (projected)".into(), corners: project(sc.reference)?, r_star, r_star_source: RStarSource::Given, x_f_star: Some(x), n_star };
+    let reference = Reference {
+        image: "reference (projected)".into(),
+        corners: project(sc.reference)?,
+        r_star,
+        r_star_source: RStarSource::Given,
+        x_f_star: Some(x),
+        n_star,
+    };
     let frames = (seconds * fps).round() as usize;
     let inputs = (0..=frames)
-        .map(|k| Ok(DesiredInput { time_secs: k as f64 / fps, image: format!("projected_{k:04}"), corners: Ok(project(sc.desired_pose(k as f64 / fps))?) }))
+        .map(|k| {
+            Ok(DesiredInput {
+                time_secs: k as f64 / fps,
+                image: format!("projected_{k:04}"),
+                corners: Ok(project(sc.desired_pose(k as f64 / fps))?),
+            })
+        })
         .collect::<Result<Vec<_>, PlanError>>()?;
-    fit(sc.camera.clone(), TagSpec { family: TagFamily::Tag36h11, id: 0, size_m: (sc.target.points[1] - sc.target.points[0]).norm() }, reference, inputs, Smoothing::Auto)
+    fit(
+        sc.camera.clone(),
+        TagSpec { family: TagFamily::Tag36h11, id: 0, size_m: (sc.target.points[1] - sc.target.points[0]).norm() },
+        reference,
+        inputs,
+        Smoothing::Auto,
+    )
 }
 
 /// Fits a plan: homography of each desired image against the reference, decomposition
 /// chosen by n* (and continuity), signals, splines.
-pub fn fit(camera: Intrinsics, tag: TagSpec, reference: Reference, inputs: Vec<DesiredInput>, smoothing: Smoothing) -> Result<Plan, PlanError> {
+pub fn fit(
+    camera: Intrinsics,
+    tag: TagSpec,
+    reference: Reference,
+    inputs: Vec<DesiredInput>,
+    smoothing: Smoothing,
+) -> Result<Plan, PlanError> {
     if reference.corners.len() < 4 {
         return Err(PlanError::Reference(format!("need 4 corners, got {}", reference.corners.len())));
     }
@@ -180,7 +212,12 @@ pub fn fit(camera: Intrinsics, tag: TagSpec, reference: Reference, inputs: Vec<D
                 continue;
             }
         };
-        let prior = Prior { normal: Some(reference.n_star), previous: prev.as_ref().map(|p| p.1.clone()), normal_fit: NormalFit::Pixels, starts: vec![] };
+        let prior = Prior {
+            normal: Some(reference.n_star),
+            previous: prev.as_ref().map(|p| p.1.clone()),
+            normal_fit: NormalFit::Pixels,
+            starts: vec![],
+        };
         match measure(&camera, &reference.corners, &corners, &prior, prev.as_ref().map(|p| &p.0)) {
             Ok((m, rec)) => {
                 prev = Some((m.theta, rec.best().clone()));
@@ -196,17 +233,25 @@ pub fn fit(camera: Intrinsics, tag: TagSpec, reference: Reference, inputs: Vec<D
                     theta_d: m.theta,
                 });
             }
-            Err(e) => skipped.push(Skipped { time_secs: inp.time_secs, image: inp.image, reason: format!("homography: {e}") }),
+            Err(e) => {
+                skipped.push(Skipped { time_secs: inp.time_secs, image: inp.image, reason: format!("homography: {e}") })
+            }
         }
     }
     if samples.len() < 2 {
         return Err(PlanError::TooFewSamples { used: samples.len(), skipped: skipped.len() });
     }
-    let ds: Vec<DesiredSample> = samples.iter().map(|s| DesiredSample { time_secs: s.time_secs, p_ed: s.p_ed, theta_d: s.theta_d }).collect();
+    let ds: Vec<DesiredSample> =
+        samples.iter().map(|s| DesiredSample { time_secs: s.time_secs, p_ed: s.p_ed, theta_d: s.theta_d }).collect();
     let times: Vec<f64> = samples.iter().map(|s| s.time_secs).collect();
-    let corner_vals: Vec<Vec<f64>> = samples.iter().map(|s| s.corners.iter().flat_map(|p| [p.x, p.y]).collect()).collect();
+    let corner_vals: Vec<Vec<f64>> =
+        samples.iter().map(|s| s.corners.iter().flat_map(|p| [p.x, p.y]).collect()).collect();
     let (trajectory, fit_report, corners_spline) = match smoothing {
-        Smoothing::Interpolate => (DesiredTrajectory::fit(&ds)?, crate::core::desired::noise_report(&ds), CubicSpline::fit(&times, &corner_vals)?),
+        Smoothing::Interpolate => (
+            DesiredTrajectory::fit(&ds)?,
+            crate::core::desired::noise_report(&ds),
+            CubicSpline::fit(&times, &corner_vals)?,
+        ),
         Smoothing::Auto => {
             let (tr, report) = DesiredTrajectory::fit_smoothing(&ds)?;
             (tr, report, CubicSpline::fit_smoothing(&times, &corner_vals)?.0)
@@ -243,7 +288,12 @@ fn residuals(ds: &[DesiredSample], tr: &DesiredTrajectory) -> FitResiduals {
         mt = mt.max(et);
     }
     let n = ds.len().max(1) as f64;
-    FitResiduals { p_ed_uv_rms_px: (su / n).sqrt(), p_ed_uv_max_px: mu, theta_d_rms_rad: (st / n).sqrt(), theta_d_max_rad: mt }
+    FitResiduals {
+        p_ed_uv_rms_px: (su / n).sqrt(),
+        p_ed_uv_max_px: mu,
+        theta_d_rms_rad: (st / n).sqrt(),
+        theta_d_max_rad: mt,
+    }
 }
 
 impl Plan {
@@ -258,7 +308,12 @@ impl Plan {
 
     /// The target's pose from one image's measurement, when the reference pose is known
     /// (R* and x_f* by planar PnP): R = R̄ R* (5), m̄_1 = (z_1*/α_1) m_1 (10), x_f = m̄_1 − R s_1 (3).
-    pub fn reconstruct_pose(&self, p1_px: &Point2<f64>, alpha1: f64, rotation_bar: &Rotation3<f64>) -> Option<PoseEstimate> {
+    pub fn reconstruct_pose(
+        &self,
+        p1_px: &Point2<f64>,
+        alpha1: f64,
+        rotation_bar: &Rotation3<f64>,
+    ) -> Option<PoseEstimate> {
         let x_star = self.reference.x_f_star?;
         let r_star = self.reference.r_star;
         let s1 = self.target().points[0];
@@ -282,10 +337,17 @@ impl Plan {
         for k in 0..=n {
             let t = t0 + (t1 - t0) * k as f64 / n as f64;
             let d = self.trajectory.at(t);
-            let pose = self.reconstruct_pose(&Point2::new(d.p_ed.x, d.p_ed.y), (-d.p_ed.z).exp(), &crate::core::geometry::so3::exp(&d.theta_d))?;
+            let pose = self.reconstruct_pose(
+                &Point2::new(d.p_ed.x, d.p_ed.y),
+                (-d.p_ed.z).exp(),
+                &crate::core::geometry::so3::exp(&d.theta_d),
+            )?;
             table.push((t, nalgebra::Isometry3::new(pose.x_f, pose.rotation_vector)));
         }
-        let reference = nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(x_star), nalgebra::UnitQuaternion::from_rotation_matrix(&self.reference.r_star));
+        let reference = nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::from(x_star),
+            nalgebra::UnitQuaternion::from_rotation_matrix(&self.reference.r_star),
+        );
         Some(crate::sim::Scenario {
             name: "plan".into(),
             camera: self.camera,
@@ -356,7 +418,9 @@ impl Plan {
             return Err("reference corners must be finite pixels".into());
         }
         let m = r.r_star.matrix();
-        if !((m * m.transpose() - nalgebra::Matrix3::identity()).abs().max() < 1e-6 && (m.determinant() - 1.0).abs() < 1e-6) {
+        if !((m * m.transpose() - nalgebra::Matrix3::identity()).abs().max() < 1e-6
+            && (m.determinant() - 1.0).abs() < 1e-6)
+        {
             return Err("reference r_star is not a rotation matrix".into());
         }
         if !((r.n_star.norm() - 1.0).abs() < 1e-6) {

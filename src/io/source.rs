@@ -9,9 +9,9 @@ use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc, videoio};
 
 use crate::core::control::Command;
-use crate::vision::image::GrayImage;
 use crate::sim::render::Renderer;
 use crate::sim::Plant;
+use crate::vision::image::GrayImage;
 
 /// One frame of any source.
 #[derive(Clone, Debug)]
@@ -119,7 +119,10 @@ pub const IMAGE_EXTENSIONS: [&str; 9] = ["png", "jpg", "jpeg", "pgm", "ppm", "pn
 
 /// Is this an image file by its extension?
 pub fn is_image_path(p: &Path) -> bool {
-    p.extension().and_then(|e| e.to_str()).map(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str())).unwrap_or(false)
+    p.extension()
+        .and_then(|e| e.to_str())
+        .map(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+        .unwrap_or(false)
 }
 
 /// Natural order: digit runs compare by value ("img2" < "img10").
@@ -164,8 +167,14 @@ pub fn list_images(dir: &Path) -> Result<Vec<PathBuf>, SourceError> {
         return Err(SourceError::Missing(dir.to_path_buf()));
     }
     let rd = std::fs::read_dir(dir).map_err(|e| SourceError::Io(dir.to_path_buf(), e))?;
-    let mut v: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_file() && is_image_path(p)).collect();
-    v.sort_by(|a, b| natural_cmp(&a.file_name().unwrap_or_default().to_string_lossy(), &b.file_name().unwrap_or_default().to_string_lossy()));
+    let mut v: Vec<PathBuf> =
+        rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_file() && is_image_path(p)).collect();
+    v.sort_by(|a, b| {
+        natural_cmp(
+            &a.file_name().unwrap_or_default().to_string_lossy(),
+            &b.file_name().unwrap_or_default().to_string_lossy(),
+        )
+    });
     Ok(v)
 }
 
@@ -191,7 +200,8 @@ pub fn gray_from_mat(m: &Mat) -> Result<GrayImage, SourceError> {
         gray
     };
     let (w, h) = (gray.cols() as u32, gray.rows() as u32);
-    let pixels = if gray.is_continuous() { gray.data_bytes()?.to_vec() } else { gray.try_clone()?.data_bytes()?.to_vec() };
+    let pixels =
+        if gray.is_continuous() { gray.data_bytes()?.to_vec() } else { gray.try_clone()?.data_bytes()?.to_vec() };
     Ok(GrayImage { width: w, height: h, pixels })
 }
 
@@ -237,7 +247,8 @@ pub fn read_gray(path: &Path) -> Result<GrayImage, SourceError> {
     if !path.exists() {
         return Err(SourceError::Missing(path.to_path_buf()));
     }
-    let m = imgcodecs::imread(path, imgcodecs::IMREAD_UNCHANGED).map_err(|_| SourceError::NotAnImage(path.to_path_buf()))?;
+    let m = imgcodecs::imread(path, imgcodecs::IMREAD_UNCHANGED)
+        .map_err(|_| SourceError::NotAnImage(path.to_path_buf()))?;
     if m.empty() {
         return Err(SourceError::NotAnImage(path.to_path_buf()));
     }
@@ -333,19 +344,30 @@ impl ImageFolder {
                 let ts = read_timestamps(p)?;
                 let named = ts.iter().any(|(n, _)| n.is_some());
                 if named {
-                    let map: std::collections::HashMap<String, f64> = ts.iter().filter_map(|(n, t)| n.clone().map(|n| (n, *t))).collect();
+                    let map: std::collections::HashMap<String, f64> =
+                        ts.iter().filter_map(|(n, t)| n.clone().map(|n| (n, *t))).collect();
                     let mut v = Vec::new();
                     for f in &files {
                         let name = f.file_name().unwrap_or_default().to_string_lossy().to_string();
                         match map.get(&name) {
                             Some(t) => v.push(*t),
-                            None => return Err(SourceError::Timestamps { path: p.clone(), line: 0, why: format!("no time for {name}") }),
+                            None => {
+                                return Err(SourceError::Timestamps {
+                                    path: p.clone(),
+                                    line: 0,
+                                    why: format!("no time for {name}"),
+                                })
+                            }
                         }
                     }
                     v
                 } else {
                     if ts.len() != files.len() {
-                        return Err(SourceError::Timestamps { path: p.clone(), line: ts.len(), why: format!("{} times for {} images", ts.len(), files.len()) });
+                        return Err(SourceError::Timestamps {
+                            path: p.clone(),
+                            line: ts.len(),
+                            why: format!("{} times for {} images", ts.len(), files.len()),
+                        });
                     }
                     ts.into_iter().map(|(_, t)| t).collect()
                 }
@@ -366,16 +388,36 @@ impl FrameSource for ImageFolder {
         self.next += 1;
         let label = path.file_name().unwrap_or_default().to_string_lossy().into_owned();
         // One unreadable or odd-sized image is one lost frame, not the end of the run.
-        let bad = |why: String| SourceError::BadFrame { index: k as u64, time_secs: self.times[k], label: label.clone(), why };
+        let bad = |why: String| SourceError::BadFrame {
+            index: k as u64,
+            time_secs: self.times[k],
+            label: label.clone(),
+            why,
+        };
         let img = read_gray(&path).map_err(|e| bad(e.to_string()))?;
         match self.size {
             None => self.size = Some((img.width, img.height)),
             Some((w, h)) if (w, h) != (img.width, img.height) => {
-                return Err(bad(SourceError::SizeMismatch { path, got_w: img.width, got_h: img.height, want_w: w, want_h: h }.to_string()));
+                return Err(bad(SourceError::SizeMismatch {
+                    path,
+                    got_w: img.width,
+                    got_h: img.height,
+                    want_w: w,
+                    want_h: h,
+                }
+                .to_string()));
             }
             _ => {}
         }
-        Ok(Some(Frame { index: k as u64, time_secs: self.times[k], image: img, label, sensor: None, decoded_at: std::time::Instant::now(), ideal: None }))
+        Ok(Some(Frame {
+            index: k as u64,
+            time_secs: self.times[k],
+            image: img,
+            label,
+            sensor: None,
+            decoded_at: std::time::Instant::now(),
+            ideal: None,
+        }))
     }
     fn len_hint(&self) -> Option<u64> {
         Some(self.files.len() as u64)
@@ -428,7 +470,18 @@ impl VideoFile {
         let fourcc = fourcc_text(cap.get(videoio::CAP_PROP_FOURCC).unwrap_or(0.0));
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
         let rerun_playable = ["mp4", "m4v", "mov"].contains(&ext.as_str()) && RERUN_CODECS.contains(&fourcc.as_str());
-        Ok(Self { path: path.to_path_buf(), cap, index: 0, fps, frames: (n > 0.0).then_some(n as u64), last_time: f64::NEG_INFINITY, rerun_playable, decoded: Mat::default(), spare: FramePool::default(), failures: 0 })
+        Ok(Self {
+            path: path.to_path_buf(),
+            cap,
+            index: 0,
+            fps,
+            frames: (n > 0.0).then_some(n as u64),
+            last_time: f64::NEG_INFINITY,
+            rerun_playable,
+            decoded: Mat::default(),
+            spare: FramePool::default(),
+            failures: 0,
+        })
     }
 
     fn nominal_time(&self, index: u64) -> f64 {
@@ -477,7 +530,15 @@ impl FrameSource for VideoFile {
         gray_into(&self.decoded, &mut img)?;
         let k = self.index;
         self.index += 1;
-        Ok(Some(Frame { index: k, time_secs: t, image: img, label: String::new(), sensor: None, decoded_at: std::time::Instant::now(), ideal: None }))
+        Ok(Some(Frame {
+            index: k,
+            time_secs: t,
+            image: img,
+            label: String::new(),
+            sensor: None,
+            decoded_at: std::time::Instant::now(),
+            ideal: None,
+        }))
     }
     fn recycle(&mut self, image: GrayImage) {
         self.spare.keep(image);
@@ -514,7 +575,14 @@ impl LiveCamera {
         if !cap.is_opened().unwrap_or(false) {
             return Err(SourceError::CameraOpen(spec.to_string()));
         }
-        Ok(Self { name: spec.to_string(), cap, start: std::time::Instant::now(), index: 0, decoded: Mat::default(), spare: FramePool::default() })
+        Ok(Self {
+            name: spec.to_string(),
+            cap,
+            start: std::time::Instant::now(),
+            index: 0,
+            decoded: Mat::default(),
+            spare: FramePool::default(),
+        })
     }
 }
 
@@ -528,7 +596,15 @@ impl FrameSource for LiveCamera {
         self.index += 1;
         let mut img = self.spare.take();
         gray_into(&self.decoded, &mut img)?;
-        Ok(Some(Frame { index: k, time_secs: t, image: img, label: String::new(), sensor: None, decoded_at: std::time::Instant::now(), ideal: None }))
+        Ok(Some(Frame {
+            index: k,
+            time_secs: t,
+            image: img,
+            label: String::new(),
+            sensor: None,
+            decoded_at: std::time::Instant::now(),
+            ideal: None,
+        }))
     }
     fn recycle(&mut self, image: GrayImage) {
         self.spare.keep(image);
@@ -635,18 +711,33 @@ impl FrameSource for Y4mStream {
         let y = frame.get_y_plane();
         if depth > 8 {
             // Little-endian samples of `depth` bits: keep the top eight.
-            img.pixels.extend(y.chunks_exact(2).map(|b| (u16::from_le_bytes([b[0], b[1]]) >> (depth - 8)).min(255) as u8));
+            img.pixels
+                .extend(y.chunks_exact(2).map(|b| (u16::from_le_bytes([b[0], b[1]]) >> (depth - 8)).min(255) as u8));
         } else {
             img.pixels.extend_from_slice(y);
         }
         self.index += 1;
-        Ok(Some(Frame { index: k, time_secs: t, image: img, label: String::new(), sensor: None, decoded_at: std::time::Instant::now(), ideal: None }))
+        Ok(Some(Frame {
+            index: k,
+            time_secs: t,
+            image: img,
+            label: String::new(),
+            sensor: None,
+            decoded_at: std::time::Instant::now(),
+            ideal: None,
+        }))
     }
     fn recycle(&mut self, image: GrayImage) {
         self.spare.keep(image);
     }
     fn describe(&self) -> String {
-        format!("YUV4MPEG2 stream on {} ({}×{}, {:.2} fps)", self.name, self.decoder.get_width(), self.decoder.get_height(), self.rate)
+        format!(
+            "YUV4MPEG2 stream on {} ({}×{}, {:.2} fps)",
+            self.name,
+            self.decoder.get_width(),
+            self.decoder.get_height(),
+            self.rate
+        )
     }
 }
 
@@ -695,7 +786,22 @@ impl Synthetic {
         let rendered_at = plant.cam_from_target;
         let view = (renderer.camera.width_px, renderer.camera.height_px);
         let target_points = crate::core::target::Target::square(renderer.tag_size_m).points;
-        Ok(Self { renderer, plant, fps, substeps: 10, frames, mounting: Default::default(), features: Features::Images, target_points, index: 0, rendered_at, margin_px: 0, view, spare: FramePool::default(), returned: std::sync::mpsc::channel() })
+        Ok(Self {
+            renderer,
+            plant,
+            fps,
+            substeps: 10,
+            frames,
+            mounting: Default::default(),
+            features: Features::Images,
+            target_points,
+            index: 0,
+            rendered_at,
+            margin_px: 0,
+            view,
+            spare: FramePool::default(),
+            returned: std::sync::mpsc::channel(),
+        })
     }
 
     /// Where other threads hand frame buffers back (see [`FrameSource::recycle`]).
@@ -732,7 +838,15 @@ impl FrameSource for Synthetic {
                 .iter()
                 .map(|s| cam.project(&(pose * nalgebra::Point3::from(*s)).coords).map(|p| cam.seen_from_ideal(&p)))
                 .collect();
-            return Ok(Some(Frame { index: k, time_secs: k as f64 / self.fps, image: GrayImage::new(0, 0, 0), label: String::new(), sensor: None, decoded_at: std::time::Instant::now(), ideal: Some(seen) }));
+            return Ok(Some(Frame {
+                index: k,
+                time_secs: k as f64 / self.fps,
+                image: GrayImage::new(0, 0, 0),
+                label: String::new(),
+                sensor: None,
+                decoded_at: std::time::Instant::now(),
+                ideal: Some(seen),
+            }));
         }
         while let Ok(img) = self.returned.1.try_recv() {
             self.recycle(img);
@@ -743,7 +857,15 @@ impl FrameSource for Synthetic {
             0 => (img, None),
             m => (img.crop(m, m, self.view.0, self.view.1), Some((img, m))),
         };
-        Ok(Some(Frame { index: k, time_secs: k as f64 / self.fps, image, label: String::new(), sensor, decoded_at: std::time::Instant::now(), ideal: None }))
+        Ok(Some(Frame {
+            index: k,
+            time_secs: k as f64 / self.fps,
+            image,
+            label: String::new(),
+            sensor,
+            decoded_at: std::time::Instant::now(),
+            ideal: None,
+        }))
     }
     fn recycle(&mut self, image: GrayImage) {
         if self.margin_px == 0 {
@@ -784,9 +906,19 @@ impl VideoSink {
             "avi" => videoio::VideoWriter::fourcc('M', 'J', 'P', 'G')?,
             _ => videoio::VideoWriter::fourcc('a', 'v', 'c', '1')?,
         };
-        let writer = videoio::VideoWriter::new_with_backend(path, videoio::CAP_FFMPEG, fourcc, fps, Size::new(width as i32, height as i32), false)?;
+        let writer = videoio::VideoWriter::new_with_backend(
+            path,
+            videoio::CAP_FFMPEG,
+            fourcc,
+            fps,
+            Size::new(width as i32, height as i32),
+            false,
+        )?;
         if !writer.is_opened()? {
-            return Err(SourceError::VideoOpen { path: path.to_path_buf(), why: "the FFmpeg backend cannot write this format".into() });
+            return Err(SourceError::VideoOpen {
+                path: path.to_path_buf(),
+                why: "the FFmpeg backend cannot write this format".into(),
+            });
         }
         Ok(Self { writer })
     }

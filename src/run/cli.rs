@@ -60,7 +60,10 @@ pub fn parse_camera(text: &str) -> Result<Intrinsics, String> {
 pub fn read_transform(flag: &str, arg: &str) -> Result<nalgebra::Isometry3<f64>, Failure> {
     let path = Path::new(arg);
     let (text, from) = if path.is_file() {
-        (std::fs::read_to_string(path).map_err(|e| bad(anyhow::anyhow!("{flag} {arg}: {e}")))?, format!("{flag} {}", path.display()))
+        (
+            std::fs::read_to_string(path).map_err(|e| bad(anyhow::anyhow!("{flag} {arg}: {e}")))?,
+            format!("{flag} {}", path.display()),
+        )
     } else {
         (arg.to_string(), format!("{flag} {arg:?}"))
     };
@@ -89,7 +92,11 @@ pub fn parse_tag(s: &str) -> Result<(TagFamily, u32), String> {
 
 /// Parses "a,b,c" into three numbers.
 pub fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
-    let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| format!("expected three numbers a,b,c, got {s:?}"))?;
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("expected three numbers a,b,c, got {s:?}"))?;
     if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
         return Err(format!("expected three finite numbers a,b,c, got {s:?}"));
     }
@@ -98,7 +105,11 @@ pub fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
 
 /// Parses nine comma-separated numbers (row-major) into a rotation, checking it is one.
 pub fn parse_rotation(s: &str) -> Result<nalgebra::Rotation3<f64>, String> {
-    let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| format!("expected 9 numbers (row-major), got {s:?}"))?;
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("expected 9 numbers (row-major), got {s:?}"))?;
     if v.len() != 9 {
         return Err(format!("expected 9 numbers (row-major), got {}", v.len()));
     }

@@ -17,11 +17,11 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::vision::detect::Detection;
-use crate::vision::image::GrayImage;
+use crate::io::source::{Frame, FrameSource, SourceError, Synthetic};
 use crate::run::step::{FrameRecord, Runner};
 use crate::sim::Scenario;
-use crate::io::source::{Frame, FrameSource, SourceError, Synthetic};
+use crate::vision::detect::Detection;
+use crate::vision::image::GrayImage;
 use crate::vision::track::{FoundBy, Tracker};
 
 /// How decoded frames reach the command's path.
@@ -47,7 +47,11 @@ impl Stage {
     }
     /// Mean in microseconds (0 when never run).
     pub fn mean_us(&self) -> f64 {
-        if self.count == 0 { 0.0 } else { self.total.as_secs_f64() * 1e6 / self.count as f64 }
+        if self.count == 0 {
+            0.0
+        } else {
+            self.total.as_secs_f64() * 1e6 / self.count as f64
+        }
     }
 }
 
@@ -255,7 +259,11 @@ impl JsonlSink {
                     let r = serde_json::to_writer(&mut line, &*rec).map_err(|e| e.to_string()).and_then(|_| {
                         line.push(b'\n');
                         out.write_all(&line).map_err(|e| e.to_string())?;
-                        if flush_each { out.flush().map_err(|e| e.to_string()) } else { Ok(()) }
+                        if flush_each {
+                            out.flush().map_err(|e| e.to_string())
+                        } else {
+                            Ok(())
+                        }
                     });
                     rep.busy.add(t0.elapsed());
                     rep.latency_us.push(decoded_at.elapsed().as_secs_f64() as f32 * 1e6);
@@ -312,7 +320,12 @@ impl VizSink {
     /// Logs on its own thread; pixel buffers go back through `recycle` once logged.
     /// `finish_within` bounds the wait for the end of the recording (a viewer over the
     /// network that went away); `what` names the destination in warnings.
-    pub fn spawn(mut logger: Box<dyn FrameLogger>, recycle: mpsc::Sender<GrayImage>, finish_within: Option<Duration>, what: &str) -> Self {
+    pub fn spawn(
+        mut logger: Box<dyn FrameLogger>,
+        recycle: mpsc::Sender<GrayImage>,
+        finish_within: Option<Duration>,
+        what: &str,
+    ) -> Self {
         let (tx, rx) = mpsc::channel::<VizFrame>();
         let queued = Arc::new(AtomicUsize::new(0));
         let logged = Arc::new(AtomicU64::new(0));
@@ -394,7 +407,9 @@ impl VizSink {
             }
         };
         if refused > 0 {
-            rep.error.get_or_insert(format!("{what}: {refused} frames not logged (the logger was {MAX_VIZ_QUEUE} frames behind)"));
+            rep.error.get_or_insert(format!(
+                "{what}: {refused} frames not logged (the logger was {MAX_VIZ_QUEUE} frames behind)"
+            ));
         }
         rep
     }
@@ -558,7 +573,13 @@ pub struct Pipeline {
 impl Pipeline {
     /// Runs until the input ends, `duration_secs` passes or `stop` is set. `on_frame` is
     /// called after each frame's command was handed to the sinks (e.g. a progress bar).
-    pub fn run(&mut self, mut input: Input, mut outputs: Outputs, stop: &AtomicBool, mut on_frame: impl FnMut(&FrameRecord)) -> Result<Summary, anyhow::Error> {
+    pub fn run(
+        &mut self,
+        mut input: Input,
+        mut outputs: Outputs,
+        stop: &AtomicBool,
+        mut on_frame: impl FnMut(&FrameRecord),
+    ) -> Result<Summary, anyhow::Error> {
         let start = Instant::now();
         let mut sum = Summary::default();
         let cap = input.len_hint().unwrap_or(1024).min(1 << 20) as usize;
@@ -581,7 +602,11 @@ impl Pipeline {
                         }
                         // A frame that did not decode is a lost frame: the command the
                         // lost-tag policy gives, a record that says why.
-                        let what = if label.is_empty() { format!("frame {index} unreadable: {why}") } else { format!("frame {index} ({label}) unreadable: {why}") };
+                        let what = if label.is_empty() {
+                            format!("frame {index} unreadable: {why}")
+                        } else {
+                            format!("frame {index} ({label}) unreadable: {why}")
+                        };
                         sum.unreadable += 1;
                         sum.first_unreadable.get_or_insert(what.clone());
                         let (record, _) = self.runner.step_unreadable(index, time_secs, what);
@@ -595,19 +620,17 @@ impl Pipeline {
                     }
                     None => break,
                 },
-                Input::Synthetic(s) => {
-                    match s.next_frame() {
-                        Ok(Some(f)) => {
-                            sum.profile.render.add(t0.elapsed());
-                            f
-                        }
-                        Ok(None) => break,
-                        Err(e) => {
-                            failure = Some(e.into());
-                            break;
-                        }
+                Input::Synthetic(s) => match s.next_frame() {
+                    Ok(Some(f)) => {
+                        sum.profile.render.add(t0.elapsed());
+                        f
                     }
-                }
+                    Ok(None) => break,
+                    Err(e) => {
+                        failure = Some(e.into());
+                        break;
+                    }
+                },
             };
             if fr.time_secs > self.duration_secs + 1e-9 {
                 let _ = recycler.send(fr.image);
@@ -651,7 +674,11 @@ impl Pipeline {
         }
         sum.wall = start.elapsed();
         if failure.is_none() && sum.frames > 0 && sum.unreadable == sum.frames {
-            return Err(anyhow::anyhow!("no frame could be read ({} unreadable; the first: {})", sum.unreadable, sum.first_unreadable.clone().unwrap_or_default()));
+            return Err(anyhow::anyhow!(
+                "no frame could be read ({} unreadable; the first: {})",
+                sum.unreadable,
+                sum.first_unreadable.clone().unwrap_or_default()
+            ));
         }
         match failure {
             Some(e) if sum.frames == 0 => Err(e),
@@ -661,7 +688,11 @@ impl Pipeline {
     }
 
     /// Detect and control one frame.
-    fn step(&mut self, fr: &Frame, sum: &mut Summary) -> Result<(FrameRecord, crate::core::control::Command), anyhow::Error> {
+    fn step(
+        &mut self,
+        fr: &Frame,
+        sum: &mut Summary,
+    ) -> Result<(FrameRecord, crate::core::control::Command), anyhow::Error> {
         if let Some(ideal) = &fr.ideal {
             // Ideal features: the exact projections are the detection.
             let t2 = Instant::now();
@@ -671,7 +702,12 @@ impl Pipeline {
         }
         let cam = &self.runner.plan.camera;
         if (fr.image.width, fr.image.height) != (cam.width_px, cam.height_px) {
-            return Err(FrameSizeMismatch { frame: fr.index, size: (fr.image.width, fr.image.height), camera: (cam.width_px, cam.height_px) }.into());
+            return Err(FrameSizeMismatch {
+                frame: fr.index,
+                size: (fr.image.width, fr.image.height),
+                camera: (cam.width_px, cam.height_px),
+            }
+            .into());
         }
         let t1 = Instant::now();
         let (img, shift) = match &fr.sensor {
@@ -693,7 +729,8 @@ impl Pipeline {
             let t2 = Instant::now();
             let (mut record, command) = self.runner.step_tags(fr.index, fr.time_secs, &tracked.tags);
             record.found_by = Some(tracked.found_by);
-            record.window = tracked.window.map(|r| [r.x0 as f64 - shift, r.y0 as f64 - shift, r.width as f64, r.height as f64]);
+            record.window =
+                tracked.window.map(|r| [r.x0 as f64 - shift, r.y0 as f64 - shift, r.width as f64, r.height as f64]);
             record.fallback = tracked.fallback;
             sum.profile.control.add(t2.elapsed());
             return Ok((record, command));
@@ -704,11 +741,13 @@ impl Pipeline {
             FoundBy::Window => sum.profile.detect_window.add(detect_time),
             FoundBy::Full => sum.profile.detect_full.add(detect_time),
         }
-        let detection: Detection = if shift != 0.0 { tracked.detection.shifted_back(shift, shift) } else { tracked.detection };
+        let detection: Detection =
+            if shift != 0.0 { tracked.detection.shifted_back(shift, shift) } else { tracked.detection };
         let t2 = Instant::now();
         let (mut record, command) = self.runner.step(fr.index, fr.time_secs, &detection);
         record.found_by = Some(tracked.found_by);
-        record.window = tracked.window.map(|r| [r.x0 as f64 - shift, r.y0 as f64 - shift, r.width as f64, r.height as f64]);
+        record.window =
+            tracked.window.map(|r| [r.x0 as f64 - shift, r.y0 as f64 - shift, r.width as f64, r.height as f64]);
         record.fallback = tracked.fallback;
         sum.profile.control.add(t2.elapsed());
         Ok((record, command))
@@ -727,7 +766,15 @@ pub struct FrameSizeMismatch {
 
 /// The rest of a frame after its command: to the sinks, into the sums, buffers back.
 /// `image`: the frame's pixels (None for a frame that could not be read).
-fn hand_off(sum: &mut Summary, record: FrameRecord, decoded_at: Instant, mut image: Option<GrayImage>, outputs: &Outputs, due: &mut Schedule, recycler: &mpsc::Sender<GrayImage>) -> Arc<FrameRecord> {
+fn hand_off(
+    sum: &mut Summary,
+    record: FrameRecord,
+    decoded_at: Instant,
+    mut image: Option<GrayImage>,
+    outputs: &Outputs,
+    due: &mut Schedule,
+    recycler: &mpsc::Sender<GrayImage>,
+) -> Arc<FrameRecord> {
     let t3 = Instant::now();
     let record = Arc::new(record);
     if let Some(j) = &outputs.jsonl {

@@ -5,16 +5,16 @@
 use nalgebra::{Point2, Rotation3, Vector3};
 use serde::Serialize;
 
+use crate::core::control::Configuration;
 use crate::core::control::{CameraInHand, Command, Estimates, FixedCamera, Gains};
-use crate::vision::detect::Detection;
 use crate::core::filter::Butterworth3;
 use crate::core::geometry::homography::{Candidate, NormalFit, Prior};
+use crate::core::geometry::normal_from_r_star;
 use crate::core::measure::measure;
-use crate::io::plan::Plan;
 use crate::core::rng::Rng;
 use crate::core::robot::{CommandFrame, Mounting, RobotTwist};
-use crate::core::geometry::normal_from_r_star;
-use crate::core::control::Configuration;
+use crate::io::plan::Plan;
+use crate::vision::detect::Detection;
 
 #[derive(Clone, Debug)]
 pub struct RunSettings {
@@ -168,21 +168,48 @@ pub struct Runner {
 
 fn clamp_norm(v: Vector3<f64>, max: f64) -> Vector3<f64> {
     let n = v.norm();
-    if max.is_finite() && n > max { v * (max / n) } else { v }
+    if max.is_finite() && n > max {
+        v * (max / n)
+    } else {
+        v
+    }
 }
 
 impl Runner {
     pub fn new(plan: Plan, settings: RunSettings) -> Self {
         let r_star = settings.r_star_override.unwrap_or(plan.reference.r_star);
         let x = plan.reference.x_f_star.unwrap_or(Vector3::new(0.0, 0.0, 1.0));
-        let prior_normal = if settings.r_star_override.is_some() { normal_from_r_star(&r_star, &x) } else { plan.reference.n_star };
+        let prior_normal =
+            if settings.r_star_override.is_some() { normal_from_r_star(&r_star, &x) } else { plan.reference.n_star };
         // A normal from an override is a guess (the paper's coarse R* is 10° off n*): a fit
         // in pixels would force the corners onto the wrong plane (9.9° RMS rotation error
         // in the coarse-R* noise case, 3.6° with the Frobenius fit).
-        let normal_fit = settings.normal_fit.unwrap_or(if settings.r_star_override.is_some() { NormalFit::Frobenius } else { NormalFit::Pixels });
+        let normal_fit = settings.normal_fit.unwrap_or(if settings.r_star_override.is_some() {
+            NormalFit::Frobenius
+        } else {
+            NormalFit::Pixels
+        });
         let fixed = FixedCamera { camera: plan.camera, gains: settings.gains, r_star };
         let in_hand = CameraInHand { camera: plan.camera, gains: settings.gains };
-        Self { estimates: settings.initial_estimates, rng: Rng::new(settings.seed), fixed, in_hand, prior_normal, normal_fit, prev_theta: None, prev_cand: None, filter: None, predicted: None, last_time: None, steps: std::collections::VecDeque::with_capacity(STEPS_KEPT + 1), last_command: None, lost_streak: 0, last_r: r_star, plan, settings }
+        Self {
+            estimates: settings.initial_estimates,
+            rng: Rng::new(settings.seed),
+            fixed,
+            in_hand,
+            prior_normal,
+            normal_fit,
+            prev_theta: None,
+            prev_cand: None,
+            filter: None,
+            predicted: None,
+            last_time: None,
+            steps: std::collections::VecDeque::with_capacity(STEPS_KEPT + 1),
+            last_command: None,
+            lost_streak: 0,
+            last_r: r_star,
+            plan,
+            settings,
+        }
     }
 
     /// The frame period: the median of the recent positive time steps (1/30 s before any).
@@ -207,7 +234,10 @@ impl Runner {
         let dt = t - p;
         let period = self.period();
         if !(dt > 0.0) {
-            return (period, Some(format!("time step {dt:.6} s is not positive: {period:.6} s (the frame period) used")));
+            return (
+                period,
+                Some(format!("time step {dt:.6} s is not positive: {period:.6} s (the frame period) used")),
+            );
         }
         if self.steps.len() == STEPS_KEPT {
             self.steps.pop_front();
@@ -215,7 +245,10 @@ impl Runner {
         self.steps.push_back(dt);
         let max = MAX_STEP_PERIODS * period;
         if dt > max && self.steps.len() > 1 {
-            return (max, Some(format!("time step {dt:.4} s is {:.1} frame periods: bounded to {max:.4} s", dt / period)));
+            return (
+                max,
+                Some(format!("time step {dt:.4} s is {:.1} frame periods: bounded to {max:.4} s", dt / period)),
+            );
         }
         (dt, None)
     }
@@ -225,16 +258,25 @@ impl Runner {
     /// plant's own model: T ← T Δ for the fixed camera, Δ⁻¹ T in hand). Only the motion is
     /// taken from the model, so the plan's own small errors in x_f*, R* and the tag's size
     /// (which put the model's corners ~0.5 px off the measured ones) do not enter.
-    fn predict_corners(&self, now: &[Point2<f64>], pose: &crate::io::plan::PoseEstimate, c: &Command) -> Option<Vec<Point2<f64>>> {
+    fn predict_corners(
+        &self,
+        now: &[Point2<f64>],
+        pose: &crate::io::plan::PoseEstimate,
+        c: &Command,
+    ) -> Option<Vec<Point2<f64>>> {
         let points = self.plan.target().points;
         let before = nalgebra::Isometry3::new(pose.x_f, pose.rotation_vector);
         let mut plant = crate::sim::Plant::new(before, self.settings.configuration);
         plant.step(&c.v, &c.omega, self.period());
         let cam = &self.plan.camera;
-        points.iter().zip(now).map(|(s, p)| {
-            let s = nalgebra::Point3::from(*s);
-            Some(p + (cam.project(&(plant.cam_from_target * s).coords)? - cam.project(&(before * s).coords)?))
-        }).collect()
+        points
+            .iter()
+            .zip(now)
+            .map(|(s, p)| {
+                let s = nalgebra::Point3::from(*s);
+                Some(p + (cam.project(&(plant.cam_from_target * s).coords)? - cam.project(&(before * s).coords)?))
+            })
+            .collect()
     }
 
     /// No measurement this frame: hold the last command for `hold_frames` frames, then zero.
@@ -242,7 +284,14 @@ impl Runner {
         self.lost_streak += 1;
         self.predicted = None;
         rec.reason = Some(reason);
-        let zero = Command { v: Vector3::zeros(), omega: Vector3::zeros(), e_v: Vector3::zeros(), e_omega: Vector3::zeros(), z1_star_rate: 0.0, s1_rate: Vector3::zeros() };
+        let zero = Command {
+            v: Vector3::zeros(),
+            omega: Vector3::zeros(),
+            e_v: Vector3::zeros(),
+            e_omega: Vector3::zeros(),
+            z1_star_rate: 0.0,
+            s1_rate: Vector3::zeros(),
+        };
         match self.last_command {
             Some(c) if self.lost_streak <= self.settings.hold_frames => {
                 rec.status = "holding";
@@ -262,16 +311,43 @@ impl Runner {
     /// The command in the robot frame of the settings (none for the paper's).
     fn in_robot_frame(&self, c: &Command) -> Option<RobotTwist> {
         let s = &self.settings;
-        (s.command_frame != CommandFrame::Paper).then(|| crate::core::robot::to_frame(s.configuration, s.command_frame, &s.mounting, &c.v, &c.omega, &self.last_r))
+        (s.command_frame != CommandFrame::Paper).then(|| {
+            crate::core::robot::to_frame(s.configuration, s.command_frame, &s.mounting, &c.v, &c.omega, &self.last_r)
+        })
     }
 
     /// A frame's record before its measurement: time step, desired corners, estimates.
     fn begin(&mut self, frame: u64, t: f64) -> FrameRecord {
         let (dt, dt_bounded) = self.time_step(t);
         FrameRecord {
-            time_secs: t, frame, status: "lost", reason: None, dt_secs: dt, dt_bounded, past_plan_end: t > self.plan.trajectory.end() + 1e-9, unreadable: false,
-            corners: None, corners_ideal: None, desired_corners: self.plan.desired_corners(t), tags_used: None, g: None, e_v: None, e_omega: None,
-            v: Vector3::zeros(), omega: Vector3::zeros(), command_in: None, z1_star_hat: self.estimates.z1_star, s1_hat: self.estimates.s1, candidates: Vec::new(), choice: None, measurement: None, pose_estimate: None, found_by: None, window: None, fallback: None, truth: None,
+            time_secs: t,
+            frame,
+            status: "lost",
+            reason: None,
+            dt_secs: dt,
+            dt_bounded,
+            past_plan_end: t > self.plan.trajectory.end() + 1e-9,
+            unreadable: false,
+            corners: None,
+            corners_ideal: None,
+            desired_corners: self.plan.desired_corners(t),
+            tags_used: None,
+            g: None,
+            e_v: None,
+            e_omega: None,
+            v: Vector3::zeros(),
+            omega: Vector3::zeros(),
+            command_in: None,
+            z1_star_hat: self.estimates.z1_star,
+            s1_hat: self.estimates.s1,
+            candidates: Vec::new(),
+            choice: None,
+            measurement: None,
+            pose_estimate: None,
+            found_by: None,
+            window: None,
+            fallback: None,
+            truth: None,
         }
     }
 
@@ -288,8 +364,12 @@ impl Runner {
         let rec = self.begin(frame, t);
         let corners = match detection {
             Detection::Found(tc) => tc.corners.iter().copied().enumerate().collect(),
-            Detection::NotFound { others } => return self.without_measurement(rec, format!("tag not found ({others} other tags)")),
-            Detection::Ambiguous { count } => return self.without_measurement(rec, format!("tag id seen {count} times")),
+            Detection::NotFound { others } => {
+                return self.without_measurement(rec, format!("tag not found ({others} other tags)"))
+            }
+            Detection::Ambiguous { count } => {
+                return self.without_measurement(rec, format!("tag id seen {count} times"))
+            }
         };
         self.step_points(rec, corners)
     }
@@ -307,14 +387,22 @@ impl Runner {
                 });
                 self.step_points(rec, p.iter().copied().enumerate().collect())
             }
-            Some(p) => self.without_measurement(rec, format!("{} exact points for the plan's {}", p.len(), self.plan.reference.corners.len())),
+            Some(p) => self.without_measurement(
+                rec,
+                format!("{} exact points for the plan's {}", p.len(), self.plan.reference.corners.len()),
+            ),
             None => self.without_measurement(rec, "a target point is behind the camera".into()),
         }
     }
 
     /// A board plan's frame: every detected tag of the board (others are ignored; a tag seen
     /// twice makes the frame ambiguous). At least one tag must be seen.
-    pub fn step_tags(&mut self, frame: u64, t: f64, tags: &[crate::vision::detect::TagCorners]) -> (FrameRecord, Command) {
+    pub fn step_tags(
+        &mut self,
+        frame: u64,
+        t: f64,
+        tags: &[crate::vision::detect::TagCorners],
+    ) -> (FrameRecord, Command) {
         let mut rec = self.begin(frame, t);
         let Some(board) = &self.plan.board else { return self.without_measurement(rec, "not a board plan".into()) };
         let mut used: Vec<u32> = Vec::new();
@@ -364,20 +452,32 @@ impl Runner {
         let ideal_seen: Vec<(usize, Point2<f64>)> = if !lens {
             seen.clone()
         } else {
-            match seen.iter().map(|(i, p)| self.plan.camera.ideal_from_seen(p).map(|q| (*i, q))).collect::<Option<Vec<_>>>() {
+            match seen
+                .iter()
+                .map(|(i, p)| self.plan.camera.ideal_from_seen(p).map(|q| (*i, q)))
+                .collect::<Option<Vec<_>>>()
+            {
                 Some(ideal) => ideal,
-                None => return self.without_measurement(rec, "a corner is beyond where the lens model can be inverted".into()),
+                None => {
+                    return self
+                        .without_measurement(rec, "a corner is beyond where the lens model can be inverted".into())
+                }
             }
         };
         // A board: the hidden tags' corners through the plane's homography (in ideal pixels,
         // where the plane maps to the image by a homography).
         let n = self.plan.reference.corners.len();
-        let mut pts: Vec<Point2<f64>> = if ideal_seen.len() == n && ideal_seen.iter().enumerate().all(|(k, (i, _))| k == *i) {
+        let mut pts: Vec<Point2<f64>> = if ideal_seen.len() == n
+            && ideal_seen.iter().enumerate().all(|(k, (i, _))| k == *i)
+        {
             ideal_seen.into_iter().map(|(_, p)| p).collect()
         } else {
             match self.plan.board.as_ref().and_then(|b| crate::core::board::complete(&b.plane_points(), &ideal_seen)) {
                 Some(all) => all,
-                None => return self.without_measurement(rec, "the seen corners do not determine the board's homography".into()),
+                None => {
+                    return self
+                        .without_measurement(rec, "the seen corners do not determine the board's homography".into())
+                }
             }
         };
         // As the lens images them: the measured ones as they were, the completed ones through
@@ -386,10 +486,16 @@ impl Runner {
         for (i, p) in seen {
             measured[i] = Some(p);
         }
-        let mut seen: Vec<Point2<f64>> = measured.iter().zip(&pts).map(|(m, p)| m.unwrap_or_else(|| if lens { self.plan.camera.seen_from_ideal(p) } else { *p })).collect();
+        let mut seen: Vec<Point2<f64>> = measured
+            .iter()
+            .zip(&pts)
+            .map(|(m, p)| m.unwrap_or_else(|| if lens { self.plan.camera.seen_from_ideal(p) } else { *p }))
+            .collect();
         // The filter on the image data (ideal pixels): the observer on the command, or the
         // Butterworth on the residual against the plan's desired corners or on the corners.
-        let observer = self.settings.filter_on == FilterOn::Command && self.settings.filter_cutoff_rad_s.is_some() && self.plan.reference.x_f_star.is_some();
+        let observer = self.settings.filter_on == FilterOn::Command
+            && self.settings.filter_cutoff_rad_s.is_some()
+            && self.plan.reference.x_f_star.is_some();
         if let (Some(fc), true) = (self.settings.filter_cutoff_rad_s, observer) {
             if let Some(pred) = self.predicted.take().filter(|p| p.len() == pts.len()) {
                 let gain = 1.0 - (-fc * dt).exp();
@@ -397,7 +503,11 @@ impl Runner {
             }
         } else if let Some(fc) = self.settings.filter_cutoff_rad_s {
             let residual = self.settings.filter_on != FilterOn::Image;
-            let mut flat: Vec<f64> = pts.iter().zip(&rec.desired_corners).flat_map(|(p, d)| if residual { [p.x - d.x, p.y - d.y] } else { [p.x, p.y] }).collect();
+            let mut flat: Vec<f64> = pts
+                .iter()
+                .zip(&rec.desired_corners)
+                .flat_map(|(p, d)| if residual { [p.x - d.x, p.y - d.y] } else { [p.x, p.y] })
+                .collect();
             // Designed for the frame period once one is measured (the first frame passes
             // unfiltered): designed for the 1/30 s default, it would be 33× too wide at 1 kHz.
             if self.filter.is_none() && !self.steps.is_empty() {
@@ -406,7 +516,11 @@ impl Runner {
             if let Some(f) = &mut self.filter {
                 flat = f.filter(&flat);
             }
-            pts = flat.chunks(2).zip(&rec.desired_corners).map(|(c, d)| if residual { Point2::new(c[0] + d.x, c[1] + d.y) } else { Point2::new(c[0], c[1]) }).collect();
+            pts = flat
+                .chunks(2)
+                .zip(&rec.desired_corners)
+                .map(|(c, d)| if residual { Point2::new(c[0] + d.x, c[1] + d.y) } else { Point2::new(c[0], c[1]) })
+                .collect();
         }
         if self.settings.filter_cutoff_rad_s.is_some() {
             // The filtered corners as the lens images them.
@@ -420,11 +534,17 @@ impl Runner {
         // tracking works, so the right one of a small target's two tilt minima is found
         // (images at 30 fps, 1 px noise, seeds 1–3: 1.6–2.4° true RMS instead of 3.0–5.4°).
         let starts = vec![crate::core::geometry::so3::exp(&desired.theta_d)];
-        let prior = Prior { normal: Some(self.prior_normal), previous: self.prev_cand.clone(), normal_fit: self.normal_fit, starts };
-        let (m, recon) = match measure(&self.plan.camera, &self.plan.reference.corners, &pts, &prior, self.prev_theta.as_ref()) {
-            Ok(x) => x,
-            Err(e) => return self.without_measurement(rec, format!("homography: {e}")),
+        let prior = Prior {
+            normal: Some(self.prior_normal),
+            previous: self.prev_cand.clone(),
+            normal_fit: self.normal_fit,
+            starts,
         };
+        let (m, recon) =
+            match measure(&self.plan.camera, &self.plan.reference.corners, &pts, &prior, self.prev_theta.as_ref()) {
+                Ok(x) => x,
+                Err(e) => return self.without_measurement(rec, format!("homography: {e}")),
+            };
         self.prev_theta = Some(m.theta);
         self.last_r = m.rotation_bar * self.fixed.r_star;
         self.prev_cand = Some(recon.best().clone());
@@ -445,7 +565,11 @@ impl Runner {
         rec.pose_estimate = self.plan.reconstruct_pose(&m.p1_px, m.alpha1, &m.rotation_bar);
         if observer {
             // Only once the frame period is measured (the first frame's is a guess).
-            self.predicted = if self.steps.is_empty() { None } else { rec.pose_estimate.as_ref().and_then(|pose| self.predict_corners(&pts, pose, &c)) };
+            self.predicted = if self.steps.is_empty() {
+                None
+            } else {
+                rec.pose_estimate.as_ref().and_then(|pose| self.predict_corners(&pts, pose, &c))
+            };
         }
         rec.g = Some(recon.g);
         rec.candidates = recon.candidates;

@@ -75,7 +75,12 @@ pub struct LoopSample {
 /// Samples the scenario's desired motion at `rate_hz` over [0, duration] (plus one sample
 /// beyond, so the spline covers the run), measures each ideal image against the reference
 /// and fits the splines of p_ed and Θ_d.
-pub fn desired_from_scenario(scenario: &Scenario, rate_hz: f64, duration_secs: f64, prior: &Prior) -> Result<DesiredTrajectory, LoopError> {
+pub fn desired_from_scenario(
+    scenario: &Scenario,
+    rate_hz: f64,
+    duration_secs: f64,
+    prior: &Prior,
+) -> Result<DesiredTrajectory, LoopError> {
     let reference_px = scenario.project(&scenario.reference).ok_or(LoopError::NotVisible(0.0))?;
     let n = (duration_secs * rate_hz).ceil() as usize + 1;
     let mut samples = Vec::with_capacity(n + 1);
@@ -83,7 +88,8 @@ pub fn desired_from_scenario(scenario: &Scenario, rate_hz: f64, duration_secs: f
     for k in 0..=n {
         let t = k as f64 / rate_hz;
         let px = scenario.project(&scenario.desired_pose(t)).ok_or(LoopError::NotVisible(t))?;
-        let (m, _) = measure(&scenario.camera, &reference_px, &px, prior, prev.as_ref()).map_err(|source| LoopError::Homography { t, source })?;
+        let (m, _) = measure(&scenario.camera, &reference_px, &px, prior, prev.as_ref())
+            .map_err(|source| LoopError::Homography { t, source })?;
         prev = Some(m.theta);
         samples.push(DesiredSample { time_secs: t, p_ed: signals::p_e(&m.p1_px, m.alpha1), theta_d: m.theta });
     }
@@ -93,7 +99,12 @@ pub fn desired_from_scenario(scenario: &Scenario, rate_hz: f64, duration_secs: f
 /// Runs the ideal-feature closed loop; one sample per control step.
 pub fn run(cfg: &IdealLoopConfig) -> Result<Vec<LoopSample>, LoopError> {
     let sc = &cfg.scenario;
-    let prior = Prior { normal: Some(crate::core::geometry::normal_from_r_star(&cfg.r_star_used, &sc.reference.translation.vector)), previous: None, normal_fit: NormalFit::None, starts: vec![] };
+    let prior = Prior {
+        normal: Some(crate::core::geometry::normal_from_r_star(&cfg.r_star_used, &sc.reference.translation.vector)),
+        previous: None,
+        normal_fit: NormalFit::None,
+        starts: vec![],
+    };
     let desired = desired_from_scenario(sc, cfg.desired_rate_hz, cfg.duration_secs, &prior)?;
     let reference_px = sc.project(&sc.reference).ok_or(LoopError::NotVisible(0.0))?;
     let mut plant = Plant::new(sc.initial, cfg.configuration);
@@ -108,7 +119,8 @@ pub fn run(cfg: &IdealLoopConfig) -> Result<Vec<LoopSample>, LoopError> {
     for k in 0..=steps {
         let t = k as f64 * cfg.dt_secs;
         let px = sc.project(&plant.cam_from_target).ok_or(LoopError::NotVisible(t))?;
-        let (m, _) = measure(&sc.camera, &reference_px, &px, &prior, prev_theta.as_ref()).map_err(|source| LoopError::Homography { t, source })?;
+        let (m, _) = measure(&sc.camera, &reference_px, &px, &prior, prev_theta.as_ref())
+            .map_err(|source| LoopError::Homography { t, source })?;
         prev_theta = Some(m.theta);
         let d = desired.at(t);
         let before = est;

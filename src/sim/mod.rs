@@ -5,8 +5,8 @@
 //! Never touches: OpenCV, AprilTag, Rerun, files.
 
 pub mod ideal;
-pub mod render;
 pub mod plant;
+pub mod render;
 pub mod scenario;
 
 pub use plant::Plant;

@@ -3,7 +3,6 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-
 use crate::core::control::Configuration;
 use crate::core::geometry::so3;
 use crate::core::robot::{CommandFrame, Mounting, RobotTwist};
@@ -12,7 +11,10 @@ use crate::core::robot::{CommandFrame, Mounting, RobotTwist};
 /// rotation exp(ω dt), displacement J(ω dt) v dt in the starting axes.
 fn body_motion(v: &Vector3<f64>, omega: &Vector3<f64>, dt: f64) -> Isometry3<f64> {
     let phi = omega * dt;
-    Isometry3::from_parts(Translation3::from(so3::left_jacobian(&phi) * v * dt), UnitQuaternion::from_rotation_matrix(&so3::exp(&phi)))
+    Isometry3::from_parts(
+        Translation3::from(so3::left_jacobian(&phi) * v * dt),
+        UnitQuaternion::from_rotation_matrix(&so3::exp(&phi)),
+    )
 }
 
 /// The relative pose `cam_from_target` (m̄ = R s + x) and how it evolves.
@@ -53,7 +55,9 @@ impl Plant {
         };
         let id = Isometry3::identity();
         match (self.configuration, twist.frame) {
-            (_, CommandFrame::Paper) | (Configuration::CameraInHand, CommandFrame::Camera) => self.step(&twist.v, &twist.omega, dt_secs),
+            (_, CommandFrame::Paper) | (Configuration::CameraInHand, CommandFrame::Camera) => {
+                self.step(&twist.v, &twist.omega, dt_secs)
+            }
             (Configuration::FixedCamera, frame) => {
                 let tool_from_target = if twist.point == "tool" { mounting.tool_from_target.unwrap_or(id) } else { id };
                 let cam_from_tool = self.cam_from_target * tool_from_target.inverse();
@@ -110,23 +114,40 @@ mod tests {
             tool_from_target: Some(Isometry3::new(Vector3::new(0.02, -0.05, 0.15), Vector3::new(0.1, 2.5, -0.2))),
             tool_from_camera: None,
         };
-        let in_hand = Mounting { base_from_camera: None, tool_from_target: None, tool_from_camera: Some(Isometry3::new(Vector3::new(0.03, 0.0, 0.1), Vector3::new(0.0, 0.0, 1.5))) };
+        let in_hand = Mounting {
+            base_from_camera: None,
+            tool_from_target: None,
+            tool_from_camera: Some(Isometry3::new(Vector3::new(0.03, 0.0, 0.1), Vector3::new(0.0, 0.0, 1.5))),
+        };
         let dt = 1e-6;
         for (cfg, m, frames) in [
             (Configuration::FixedCamera, m, &[CommandFrame::Camera, CommandFrame::Base, CommandFrame::Tool][..]),
-            (Configuration::FixedCamera, Mounting { tool_from_target: None, ..m }, &[CommandFrame::Camera, CommandFrame::Base][..]),
+            (
+                Configuration::FixedCamera,
+                Mounting { tool_from_target: None, ..m },
+                &[CommandFrame::Camera, CommandFrame::Base][..],
+            ),
             (Configuration::CameraInHand, in_hand, &[CommandFrame::Camera, CommandFrame::Tool][..]),
         ] {
             let mut paper = Plant::new(t0, cfg);
             paper.step(&v, &w, dt);
             for &f in frames {
                 let tw = to_frame(cfg, f, &m, &v, &w, &t0.rotation.to_rotation_matrix());
-                assert!((tw.v - v).norm() > 1e-3 || (tw.omega - w).norm() > 1e-3 || f == CommandFrame::Camera && cfg == Configuration::CameraInHand, "{f:?} is a different twist");
+                assert!(
+                    (tw.v - v).norm() > 1e-3
+                        || (tw.omega - w).norm() > 1e-3
+                        || f == CommandFrame::Camera && cfg == Configuration::CameraInHand,
+                    "{f:?} is a different twist"
+                );
                 let mut robot = Plant::new(t0, cfg);
                 robot.step_robot(&tw, &m, dt);
                 let (a, b) = (paper.cam_from_target, robot.cam_from_target);
                 // Rates agree to O(dt).
-                assert!((a.translation.vector - b.translation.vector).norm() / dt < 1e-5, "{cfg:?} {f:?}: {}", (a.translation.vector - b.translation.vector).norm() / dt);
+                assert!(
+                    (a.translation.vector - b.translation.vector).norm() / dt < 1e-5,
+                    "{cfg:?} {f:?}: {}",
+                    (a.translation.vector - b.translation.vector).norm() / dt
+                );
                 assert!(a.rotation.angle_to(&b.rotation) / dt < 1e-5, "{cfg:?} {f:?}");
             }
         }
@@ -138,10 +159,17 @@ mod tests {
         let mut fine = Isometry3::identity();
         let n = 20000;
         for _ in 0..n {
-            fine *= Isometry3::from_parts(Translation3::from(v * (0.7 / n as f64)), UnitQuaternion::from_scaled_axis(w * (0.7 / n as f64)));
+            fine *= Isometry3::from_parts(
+                Translation3::from(v * (0.7 / n as f64)),
+                UnitQuaternion::from_scaled_axis(w * (0.7 / n as f64)),
+            );
         }
         let exact = body_motion(&v, &w, 0.7);
-        assert!((fine.translation.vector - exact.translation.vector).norm() < 1e-5, "{}", (fine.translation.vector - exact.translation.vector).norm());
+        assert!(
+            (fine.translation.vector - exact.translation.vector).norm() < 1e-5,
+            "{}",
+            (fine.translation.vector - exact.translation.vector).norm()
+        );
         assert!(fine.rotation.angle_to(&exact.rotation) < 1e-9);
         // Tiny rotations: no cancellation.
         assert!((body_motion(&v, &(w * 1e-9), 1.0).translation.vector - v).norm() < 1e-9);

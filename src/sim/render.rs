@@ -11,8 +11,8 @@ use nalgebra::{Isometry3, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::core::camera::Intrinsics;
-use crate::vision::image::{GrayImage, TagBitmap};
 use crate::core::rng::Rng;
+use crate::vision::image::{GrayImage, TagBitmap};
 
 /// What lies around the tag's quiet zone.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -75,7 +75,15 @@ pub struct RenderSettings {
 
 impl Default for RenderSettings {
     fn default() -> Self {
-        Self { supersample: 8, background: Background::Texture, background_on_plane: false, quiet_zone_cells: 1.0, blur_sigma_px: 0.0, noise_sigma: 0.0, seed: 1 }
+        Self {
+            supersample: 8,
+            background: Background::Texture,
+            background_on_plane: false,
+            quiet_zone_cells: 1.0,
+            blur_sigma_px: 0.0,
+            noise_sigma: 0.0,
+            seed: 1,
+        }
     }
 }
 
@@ -128,7 +136,10 @@ fn ideal_from_map(map: &[[f32; 2]], w: usize, h: usize, u: f64, v: f64) -> Optio
     let (i, j, fx, fy) = (i as usize, j as usize, gx - i, gy - j);
     let at = |a: usize, b: usize| map[b * (w + 1) + a];
     let (p00, p10, p01, p11) = (at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1));
-    let mix = |k: usize| (1.0 - fy) * ((1.0 - fx) * p00[k] as f64 + fx * p10[k] as f64) + fy * ((1.0 - fx) * p01[k] as f64 + fx * p11[k] as f64);
+    let mix = |k: usize| {
+        (1.0 - fy) * ((1.0 - fx) * p00[k] as f64 + fx * p10[k] as f64)
+            + fy * ((1.0 - fx) * p01[k] as f64 + fx * p11[k] as f64)
+    };
     let (dx, dy) = (mix(0), mix(1));
     (dx.is_finite() && dy.is_finite()).then_some((u + dx, v + dy))
 }
@@ -141,7 +152,17 @@ fn texture(x: f64, y: f64) -> f64 {
 impl Renderer {
     pub fn new(camera: Intrinsics, bitmap: TagBitmap, tag_size_m: f64, settings: RenderSettings) -> Self {
         let rng = Rng::new(settings.seed);
-        Self { camera, bitmap, tag_size_m, settings, rng, background_cache: None, background_pixels: None, scratch: Vec::new(), lens_map: None }
+        Self {
+            camera,
+            bitmap,
+            tag_size_m,
+            settings,
+            rng,
+            background_cache: None,
+            background_pixels: None,
+            scratch: Vec::new(),
+            lens_map: None,
+        }
     }
 
     /// Cell edge in metres.
@@ -160,7 +181,9 @@ impl Renderer {
     /// background is fixed to the image, and no blur or pixel noise touches the rest.
     pub fn draws_box_only(&self) -> bool {
         let s = &self.settings;
-        s.blur_sigma_px == 0.0 && s.noise_sigma == 0.0 && !(s.background_on_plane && s.background == Background::Texture)
+        s.blur_sigma_px == 0.0
+            && s.noise_sigma == 0.0
+            && !(s.background_on_plane && s.background == Background::Texture)
     }
 
     /// Renders into `img`, reusing its buffer. When [`Self::draws_box_only`], only the
@@ -174,7 +197,8 @@ impl Renderer {
         let r = cam_from_target.rotation.to_rotation_matrix();
         let t = cam_from_target.translation.vector;
         // Plane → pixel homography: p ∝ A [r1 r2 t] (X, Y, 1).
-        let hp = self.camera.matrix() * Matrix3::from_columns(&[r.matrix().column(0).into_owned(), r.matrix().column(1).into_owned(), t]);
+        let hp = self.camera.matrix()
+            * Matrix3::from_columns(&[r.matrix().column(0).into_owned(), r.matrix().column(1).into_owned(), t]);
         let hinv = hp.try_inverse().unwrap_or_else(Matrix3::zeros);
         let a_inv = self.camera.inverse();
         let normal = r.matrix().column(2).into_owned();
@@ -247,7 +271,9 @@ impl Renderer {
         let region = |u: f64, v: f64| -> (i64, f64, f64) {
             // A pixel as the lens images it → the ideal pinhole pixel the plane maps to.
             let (u, v) = if lens {
-                match ideal_from_map(map, mw, mh, u, v).or_else(|| camera.ideal_from_seen(&nalgebra::Point2::new(u, v)).map(|p| (p.x, p.y))) {
+                match ideal_from_map(map, mw, mh, u, v)
+                    .or_else(|| camera.ideal_from_seen(&nalgebra::Point2::new(u, v)).map(|p| (p.x, p.y)))
+                {
                     Some(p) => p,
                     None => return (-2, f64::INFINITY, f64::INFINITY),
                 }
@@ -281,7 +307,10 @@ impl Renderer {
                 None if on_plane && x.is_finite() => texture(x / cell * 6.0, y / cell * 6.0),
                 // Clutter: the nearest pixel of the cached image.
                 None if clutter_seed.is_some() => match &clutter_cache {
-                    Some(b) => b[(v.round().clamp(0.0, h as f64 - 1.0) as usize) * w as usize + u.round().clamp(0.0, w as f64 - 1.0) as usize] as f64,
+                    Some(b) => {
+                        b[(v.round().clamp(0.0, h as f64 - 1.0) as usize) * w as usize
+                            + u.round().clamp(0.0, w as f64 - 1.0) as usize] as f64
+                    }
                     None => 128.0,
                 },
                 None => texture(u, v),
@@ -290,7 +319,11 @@ impl Renderer {
         // Gray level of one sample at pixel coordinates (u, v).
         let sample = |u: f64, v: f64| -> f64 {
             let (id, x, y) = region(u, v);
-            if id >= -1 { level(id) } else { background(u, v, x, y) }
+            if id >= -1 {
+                level(id)
+            } else {
+                background(u, v, x, y)
+            }
         };
         if box_only && self.background_pixels.as_ref().map(|b| b.len()) != Some(out.len()) {
             self.background_pixels = Some(match (&self.background_cache, bg_plain) {
@@ -328,7 +361,11 @@ impl Renderer {
         let mut corner_pixels = Vec::with_capacity(8);
         for half in [half_bitmap, half_quiet] {
             for (sx, sy) in corners {
-                if let Some(p) = self.camera.project(&(r * Vector3::new(sx * half, sy * half, 0.0) + t)).map(|p| camera.seen_from_ideal(&p)) {
+                if let Some(p) = self
+                    .camera
+                    .project(&(r * Vector3::new(sx * half, sy * half, 0.0) + t))
+                    .map(|p| camera.seen_from_ideal(&p))
+                {
                     corner_pixels.push(((p.x + 0.5).floor() as i64, (p.y + 0.5).floor() as i64));
                 }
             }
@@ -337,7 +374,8 @@ impl Renderer {
             for col in c0..c1 {
                 let g = (row - r0) as usize * gw + (col - c0) as usize;
                 let ids = [grid[g], grid[g + 1], grid[g + gw], grid[g + gw + 1]];
-                let uniform = ids.iter().all(|&x| x == ids[0]) && (ids[0] >= 0 || !corner_pixels.contains(&(col as i64, row as i64)));
+                let uniform = ids.iter().all(|&x| x == ids[0])
+                    && (ids[0] >= 0 || !corner_pixels.contains(&(col as i64, row as i64)));
                 let val = if uniform && ids[0] >= -1 {
                     level(ids[0])
                 } else if uniform && bg_plain.is_some() {
@@ -432,7 +470,12 @@ mod tests {
     fn black_square_area_matches_projection() {
         // Fronto-parallel: the black square's rendered area equals its projected area.
         let cam = Intrinsics::paper();
-        let mut r = Renderer::new(cam, checker(), 0.2, RenderSettings { background: Background::Plain(255), ..Default::default() });
+        let mut r = Renderer::new(
+            cam,
+            checker(),
+            0.2,
+            RenderSettings { background: Background::Plain(255), ..Default::default() },
+        );
         let pose = Isometry3::new(Vector3::new(0.0123, -0.0071, 4.0), Vector3::new(std::f64::consts::PI, 0.0, 0.0));
         let img = r.render(&pose);
         let dark: f64 = img.pixels.iter().map(|&p| (255.0 - p as f64) / 255.0).sum();
@@ -446,6 +489,11 @@ mod tests {
             cy += wgt * (i / 512) as f64;
         }
         let c = cam.project(&pose.translation.vector).unwrap();
-        assert!((cx / dark - c.x).abs() < 0.01 && (cy / dark - c.y).abs() < 0.01, "centroid ({}, {}) vs {c}", cx / dark, cy / dark);
+        assert!(
+            (cx / dark - c.x).abs() < 0.01 && (cy / dark - c.y).abs() < 0.01,
+            "centroid ({}, {}) vs {c}",
+            cx / dark,
+            cy / dark
+        );
     }
 }

@@ -30,7 +30,8 @@ impl SinusoidalMotion {
             self.v_amp * phi
         } else {
             let k = so3::skew(&(self.omega_amp / w));
-            (Matrix3::identity() * phi + (1.0 - (w * phi).cos()) / w * k + (phi - (w * phi).sin() / w) * (k * k)) * self.v_amp
+            (Matrix3::identity() * phi + (1.0 - (w * phi).cos()) / w * k + (phi - (w * phi).sin() / w) * (k * k))
+                * self.v_amp
         };
         let r0 = start.rotation.to_rotation_matrix();
         let r = r0 * so3::exp(&(self.omega_amp * phi));
@@ -144,7 +145,10 @@ impl Scenario {
                 }
                 let ((t0, a), (t1, b)) = (table[k - 1], table[k]);
                 let f = if t1 > t0 { (t - t0) / (t1 - t0) } else { 0.0 };
-                Isometry3::from_parts(Translation3::from(a.translation.vector.lerp(&b.translation.vector, f)), a.rotation.slerp(&b.rotation, f))
+                Isometry3::from_parts(
+                    Translation3::from(a.translation.vector.lerp(&b.translation.vector, f)),
+                    a.rotation.slerp(&b.rotation, f),
+                )
             }
             _ => self.desired_motion.pose_at(&self.desired_start, t),
         }
@@ -223,7 +227,11 @@ mod tests {
             }
         };
         close(&s.project(&s.initial).unwrap(), [(170., 182.), (110., 213.), (138., 257.), (199., 224.)], "p_i(0)");
-        close(&s.project(&s.desired_pose(0.0)).unwrap(), [(359., 307.), (343., 246.), (282., 263.), (298., 324.)], "p_di(0)");
+        close(
+            &s.project(&s.desired_pose(0.0)).unwrap(),
+            [(359., 307.), (343., 246.), (282., 263.), (298., 324.)],
+            "p_di(0)",
+        );
         close(&s.project(&s.reference).unwrap(), [(349., 319.), (355., 256.), (292., 251.), (286., 314.)], "p_i*");
     }
 
@@ -285,7 +293,8 @@ mod tests {
         let mut rng = crate::core::rng::Rng::new(3);
         let (mut f2, mut q2) = (0.0, 0.0);
         for _ in 0..2000 {
-            let noisy: Vec<Point2<f64>> = px.iter().map(|p| Point2::new(p.x + 0.04 * rng.normal(), p.y + 0.04 * rng.normal())).collect();
+            let noisy: Vec<Point2<f64>> =
+                px.iter().map(|p| Point2::new(p.x + 0.04 * rng.normal(), p.y + 0.04 * rng.normal())).collect();
             let (f, q) = fit(&noisy);
             f2 += f * f;
             q2 += q * q;
@@ -295,11 +304,17 @@ mod tests {
         // Extra starts (here a rotation near the truth, as the plan's R̄_d is when tracking
         // works): the kept fit is never worse in pixels, and at more noise, where the tilt's
         // two minima compete, it is nearer the truth.
-        let prior = |starts: Vec<Rotation3<f64>>| Prior { normal: Some(normal), previous: None, normal_fit: NormalFit::Pixels, starts };
+        let prior = |starts: Vec<Rotation3<f64>>| Prior {
+            normal: Some(normal),
+            previous: None,
+            normal_fit: NormalFit::Pixels,
+            starts,
+        };
         let near = so3::exp(&Vector3::new(0.01, -0.01, 0.0)) * truth;
         let (mut plain2, mut started2) = (0.0, 0.0);
         for _ in 0..2000 {
-            let noisy: Vec<Point2<f64>> = px.iter().map(|p| Point2::new(p.x + 0.3 * rng.normal(), p.y + 0.3 * rng.normal())).collect();
+            let noisy: Vec<Point2<f64>> =
+                px.iter().map(|p| Point2::new(p.x + 0.3 * rng.normal(), p.y + 0.3 * rng.normal())).collect();
             let a = reconstruct(&sc.camera, &reference_px, &noisy, &prior(vec![])).unwrap();
             let b = reconstruct(&sc.camera, &reference_px, &noisy, &prior(vec![near])).unwrap();
             let (a, b) = (a.best(), b.best());
@@ -307,6 +322,11 @@ mod tests {
             plain2 += so3::angle_between(&a.rotation, &truth).powi(2);
             started2 += so3::angle_between(&b.rotation, &truth).powi(2);
         }
-        assert!(started2 < 0.8 * plain2, "with a start near the truth {:.2}°, without {:.2}°", (started2 / 2000.0).sqrt().to_degrees(), (plain2 / 2000.0).sqrt().to_degrees());
+        assert!(
+            started2 < 0.8 * plain2,
+            "with a start near the truth {:.2}°, without {:.2}°",
+            (started2 / 2000.0).sqrt().to_degrees(),
+            (plain2 / 2000.0).sqrt().to_degrees()
+        );
     }
 }

@@ -52,7 +52,15 @@ pub struct EdgeRefineConfig {
 
 impl Default for EdgeRefineConfig {
     fn default() -> Self {
-        Self { search_fraction: 0.05, end_margin: 0.12, min_contrast: 30.0, max_shift_px: 1.5, window_fraction: 0.06, inner_dark: None, border_cells: 8.0 }
+        Self {
+            search_fraction: 0.05,
+            end_margin: 0.12,
+            min_contrast: 30.0,
+            max_shift_px: 1.5,
+            window_fraction: 0.06,
+            inner_dark: None,
+            border_cells: 8.0,
+        }
     }
 }
 
@@ -117,7 +125,10 @@ fn fit_line_grouped(pts: &[(Vector2<f64>, bool)]) -> Option<GroupedLine> {
     if nc < 3 || nl < 3 {
         return plain(pts);
     }
-    let mean = |want: bool| pts.iter().filter(|(_, c)| *c == want).fold(Vector2::zeros(), |a, (p, _)| a + p) / if want { nc } else { nl } as f64;
+    let mean = |want: bool| {
+        pts.iter().filter(|(_, c)| *c == want).fold(Vector2::zeros(), |a, (p, _)| a + p)
+            / if want { nc } else { nl } as f64
+    };
     let (mc, ml) = (mean(true), mean(false));
     let n = scatter_normal(pts.iter().map(|(p, clean)| p - if *clean { mc } else { ml }));
     let g = GroupedLine { line: Line { n, c: n.dot(&mc) }, offset: n.dot(&ml) - n.dot(&mc) };
@@ -128,7 +139,11 @@ fn fit_line_grouped(pts: &[(Vector2<f64>, bool)]) -> Option<GroupedLine> {
     // enough to cost more than the blur's bias they remove (tests/detection.rs). And at least
     // MIN_GROUP_OFFSET_PX: H.264's artefacts along the edges passed 3 standard errors with
     // smaller offsets (R̄ median 1.76° on a clip against 1.48° without the grouped fit).
-    if g.offset.abs() > (3.0 * se).max(MIN_GROUP_OFFSET_PX) { Some(g) } else { plain(pts) }
+    if g.offset.abs() > (3.0 * se).max(MIN_GROUP_OFFSET_PX) {
+        Some(g)
+    } else {
+        plain(pts)
+    }
 }
 
 fn intersect(a: &Line, b: &Line) -> Option<Vector2<f64>> {
@@ -152,7 +167,16 @@ fn intersect(a: &Line, b: &Line) -> Option<Vector2<f64>> {
 /// samples and the same refined corners.
 /// `curve`: where the edge is expected between `a` and `b` when it is not straight in the
 /// image (a lens bends it), as a polyline from a to b; profiles are centred on it.
-fn edge_points(img: &GrayImage, a: Vector2<f64>, b: Vector2<f64>, outward: Vector2<f64>, cfg: &EdgeRefineConfig, curve: Option<&[Vector2<f64>]>, inner_dark: Option<u16>, out: &mut Vec<(Vector2<f64>, bool)>) {
+fn edge_points(
+    img: &GrayImage,
+    a: Vector2<f64>,
+    b: Vector2<f64>,
+    outward: Vector2<f64>,
+    cfg: &EdgeRefineConfig,
+    curve: Option<&[Vector2<f64>]>,
+    inner_dark: Option<u16>,
+    out: &mut Vec<(Vector2<f64>, bool)>,
+) {
     let side = b - a;
     let len = side.norm();
     // rows: t = u along the profile, s = v indexes the profiles; columns: the other way.
@@ -188,7 +212,13 @@ fn edge_points(img: &GrayImage, a: Vector2<f64>, b: Vector2<f64>, outward: Vecto
                 .find_map(|w| {
                     let ((t0, s0), (t1, s1)) = (t_s(w[0]), t_s(w[1]));
                     let sv = sv as f64;
-                    ((s0 <= sv && sv <= s1) || (s1 <= sv && sv <= s0)).then(|| if s1 == s0 { t0 } else { t0 + (t1 - t0) * (sv - s0) / (s1 - s0) })
+                    ((s0 <= sv && sv <= s1) || (s1 <= sv && sv <= s0)).then(|| {
+                        if s1 == s0 {
+                            t0
+                        } else {
+                            t0 + (t1 - t0) * (sv - s0) / (s1 - s0)
+                        }
+                    })
                 })
                 .unwrap_or(f64::NAN),
         };
@@ -273,11 +303,20 @@ pub fn refine_quad(img: &GrayImage, corners: &[Point2<f64>; 4], cfg: &EdgeRefine
 /// ideal pinhole pixels, not in the image, so the edge points are taken along the curves the
 /// lens makes of them, mapped to ideal pixels, fitted with lines there and intersected; the
 /// corners are returned as seen (where the lens images the intersections).
-pub fn refine_quad_through(img: &GrayImage, corners: &[Point2<f64>; 4], cfg: &EdgeRefineConfig, camera: Option<&crate::core::camera::Intrinsics>) -> Option<[Point2<f64>; 4]> {
+pub fn refine_quad_through(
+    img: &GrayImage,
+    corners: &[Point2<f64>; 4],
+    cfg: &EdgeRefineConfig,
+    camera: Option<&crate::core::camera::Intrinsics>,
+) -> Option<[Point2<f64>; 4]> {
     let c: Vec<Vector2<f64>> = corners.iter().map(|p| p.coords).collect();
     // With a distorting lens: the camera and the corners in its ideal pixels.
-    let lens: Option<(&crate::core::camera::Intrinsics, Vec<Vector2<f64>>)> = match camera.filter(|c| !c.distortion.is_none()) {
-        Some(cam) => Some((cam, corners.iter().map(|p| cam.ideal_from_seen(p).map(|q| q.coords)).collect::<Option<Vec<_>>>()?)),
+    let lens: Option<(&crate::core::camera::Intrinsics, Vec<Vector2<f64>>)> = match camera
+        .filter(|c| !c.distortion.is_none())
+    {
+        Some(cam) => {
+            Some((cam, corners.iter().map(|p| cam.ideal_from_seen(p).map(|q| q.coords)).collect::<Option<Vec<_>>>()?))
+        }
         None => None,
     };
     let centroid = c.iter().fold(Vector2::zeros(), |a, p| a + p) / 4.0;
@@ -298,7 +337,10 @@ pub fn refine_quad_through(img: &GrayImage, corners: &[Point2<f64>; 4], cfg: &Ed
         edge_points(img, a, b, normal, cfg, curve.as_deref(), cfg.inner_dark.map(|m| m[i]), &mut pts);
         if let Some((cam, _)) = &lens {
             // Straight in ideal pixels: fit there.
-            pts = pts.iter().filter_map(|(p, clean)| cam.ideal_from_seen(&Point2::from(*p)).map(|q| (q.coords, *clean))).collect();
+            pts = pts
+                .iter()
+                .filter_map(|(p, clean)| cam.ideal_from_seen(&Point2::from(*p)).map(|q| (q.coords, *clean)))
+                .collect();
         }
         // Profiles are one per pixel row or column: |Δv| or |Δu| of them, whichever is larger.
         let spanned = (b - a).x.abs().max((b - a).y.abs());
@@ -362,7 +404,8 @@ mod tests {
 
     #[test]
     fn recovers_corners_of_a_rotated_square_from_perturbed_guesses() {
-        let quad = [Vector2::new(30.3, 20.7), Vector2::new(22.1, 70.2), Vector2::new(71.6, 78.45), Vector2::new(79.9, 28.9)];
+        let quad =
+            [Vector2::new(30.3, 20.7), Vector2::new(22.1, 70.2), Vector2::new(71.6, 78.45), Vector2::new(79.9, 28.9)];
         let img = square_image(100, &quad);
         let guess = [
             Point2::new(quad[0].x + 0.4, quad[0].y - 0.3),

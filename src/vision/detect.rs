@@ -6,7 +6,6 @@
 //! (pixel (c, r) spans [c, c+1]); vservo puts pixel centres at integers, so 0.5 px is
 //! subtracted here (measured: without it every corner is biased by +0.5 px on both axes).
 
-
 use std::ptr::NonNull;
 
 use apriltag::{Detector, DetectorBuilder, Family};
@@ -68,7 +67,18 @@ pub struct DetectorConfig {
 
 impl Default for DetectorConfig {
     fn default() -> Self {
-        Self { family: TagFamily::Tag36h11, tag_id: 0, decimation: 1.0, blur_sigma: 0.0, refine_edges: true, threads: 1, max_hamming: 1, min_decision_margin: 20.0, subpixel_edges: true, camera: None }
+        Self {
+            family: TagFamily::Tag36h11,
+            tag_id: 0,
+            decimation: 1.0,
+            blur_sigma: 0.0,
+            refine_edges: true,
+            threads: 1,
+            max_hamming: 1,
+            min_decision_margin: 20.0,
+            subpixel_edges: true,
+            camera: None,
+        }
     }
 }
 
@@ -101,9 +111,13 @@ impl TagCorners {
 pub enum Detection {
     Found(TagCorners),
     /// The tag was not seen; `others` tags of the family were (rejected or other ids).
-    NotFound { others: usize },
+    NotFound {
+        others: usize,
+    },
     /// The id was seen `count` times: which one is the target is unknown.
-    Ambiguous { count: usize },
+    Ambiguous {
+        count: usize,
+    },
 }
 
 impl Detection {
@@ -170,7 +184,11 @@ impl std::fmt::Debug for TagDetector {
 impl TagDetector {
     pub fn new(config: DetectorConfig) -> Result<Self, DetectError> {
         if config.tag_id >= config.family.count() {
-            return Err(DetectError::IdOutOfRange { family: config.family, id: config.tag_id, count: config.family.count() });
+            return Err(DetectError::IdOutOfRange {
+                family: config.family,
+                id: config.tag_id,
+                count: config.family.count(),
+            });
         }
         if config.max_hamming > 3 {
             return Err(DetectError::MaxHammingTooLarge(config.max_hamming));
@@ -187,7 +205,13 @@ impl TagDetector {
         inner.set_refine_edges(config.refine_edges);
         inner.set_thread_number(config.threads.max(1));
         let decimation = config.decimation;
-        Ok(Self { raw: RawDetector(inner.into_raw()), config, buf: Vec::new(), decimation, inner_dark: std::collections::HashMap::new() })
+        Ok(Self {
+            raw: RawDetector(inner.into_raw()),
+            config,
+            buf: Vec::new(),
+            decimation,
+            inner_dark: std::collections::HashMap::new(),
+        })
     }
 
     /// All accepted detections of the family (any id), corners in s_1..s_4 order, and the
@@ -206,7 +230,14 @@ impl TagDetector {
     /// keep the library's). Returns the number of raw detections. For results equal to a
     /// full-frame search, start the region at multiples of 4 pixels: the library's
     /// adaptive threshold works on 4 × 4 tiles counted from the image's origin.
-    pub fn detect_in(&mut self, img: &GrayImage, region: Region, decimation: f32, refine_only: Option<u32>, out: &mut Vec<TagCorners>) -> Result<usize, DetectError> {
+    pub fn detect_in(
+        &mut self,
+        img: &GrayImage,
+        region: Region,
+        decimation: f32,
+        refine_only: Option<u32>,
+        out: &mut Vec<TagCorners>,
+    ) -> Result<usize, DetectError> {
         if img.width == 0 || img.height == 0 {
             return Err(DetectError::EmptyImage { width: img.width, height: img.height });
         }
@@ -231,7 +262,8 @@ impl TagDetector {
             self.buf[r * stride..r * stride + w].copy_from_slice(&img.pixels[src..src + w]);
         }
         let first = out.len();
-        let mut im = sys::image_u8_t { width: w as i32, height: h as i32, stride: stride as i32, buf: self.buf.as_mut_ptr() };
+        let mut im =
+            sys::image_u8_t { width: w as i32, height: h as i32, stride: stride as i32, buf: self.buf.as_mut_ptr() };
         if decimation != self.decimation {
             // SAFETY: the detector is owned; quad_decimate is a plain field read per call.
             unsafe { (*self.raw.0.as_ptr()).quad_decimate = decimation };
@@ -256,7 +288,13 @@ impl TagDetector {
                 // bottom-left, bottom-right, top-right, top-left of the printed tag. s_1 is
                 // bottom-right. Window pixels → image pixels, pixel centres at integers.
                 let p = |k: usize| Point2::new(d.p[k][0] + dx, d.p[k][1] + dy);
-                out.push(TagCorners { id: d.id as u32, hamming: d.hamming as u32, decision_margin: d.decision_margin, corners: [p(1), p(2), p(3), p(0)], refined: false });
+                out.push(TagCorners {
+                    id: d.id as u32,
+                    hamming: d.hamming as u32,
+                    decision_margin: d.decision_margin,
+                    corners: [p(1), p(2), p(3), p(0)],
+                    refined: false,
+                });
             }
             sys::apriltag_detections_destroy(za);
             n
@@ -264,9 +302,18 @@ impl TagDetector {
         if self.config.subpixel_edges {
             let family = self.config.family;
             for t in out[first..].iter_mut().filter(|t| refine_only.is_none_or(|id| t.id == id)) {
-                let inner_dark = *self.inner_dark.entry(t.id).or_insert_with(|| tag_bitmap(family, t.id).ok().and_then(|b| inner_dark_cells(&b)));
-                let cfg = crate::vision::corners::EdgeRefineConfig { inner_dark, border_cells: family.border_cells(), ..Default::default() };
-                if let Some(r) = crate::vision::corners::refine_quad_through(img, &t.corners, &cfg, self.config.camera.as_ref()) {
+                let inner_dark = *self
+                    .inner_dark
+                    .entry(t.id)
+                    .or_insert_with(|| tag_bitmap(family, t.id).ok().and_then(|b| inner_dark_cells(&b)));
+                let cfg = crate::vision::corners::EdgeRefineConfig {
+                    inner_dark,
+                    border_cells: family.border_cells(),
+                    ..Default::default()
+                };
+                if let Some(r) =
+                    crate::vision::corners::refine_quad_through(img, &t.corners, &cfg, self.config.camera.as_ref())
+                {
                     t.corners = r;
                     t.refined = true;
                 }
@@ -346,17 +393,25 @@ pub fn board_bitmap(board: &crate::core::board::Board) -> Result<(TagBitmap, f64
     }
     let (nx, ny) = (((xmax - xmin) / cell).round() as usize, ((ymax - ymin) / cell).round() as usize);
     if nx % 2 != ny % 2 {
-        return Err("the board's width and height in cells differ in parity: it cannot be padded to a centred square".into());
+        return Err(
+            "the board's width and height in cells differ in parity: it cannot be padded to a centred square".into()
+        );
     }
     let side = nx.max(ny) + 2;
     let (ox, oy) = ((side - nx) / 2, (side - ny) / 2);
     let mut cells = vec![255u8; side * side];
     for t in &board.tags {
         let c = &t.corners;
-        let axis = (c[1][0] - c[0][0]).abs() < 1e-9 && (c[2][1] - c[1][1]).abs() < 1e-9 && c[0][1] < c[1][1] && c[2][0] < c[1][0];
+        let axis = (c[1][0] - c[0][0]).abs() < 1e-9
+            && (c[2][1] - c[1][1]).abs() < 1e-9
+            && c[0][1] < c[1][1]
+            && c[2][0] < c[1][0];
         let (x0, y1) = (c[2][0], c[2][1]);
         if !axis || ((c[1][1] - c[0][1]) - s).abs() > 1e-9 || !whole(x0 - xmin) || !whole(ymax - y1) {
-            return Err(format!("tag {}: the renderer draws axis-aligned tags of one size at whole cells ({cell} m) apart", t.id));
+            return Err(format!(
+                "tag {}: the renderer draws axis-aligned tags of one size at whole cells ({cell} m) apart",
+                t.id
+            ));
         }
         let bm = tag_bitmap(family, t.id).map_err(|e| e.to_string())?;
         let (tw, off) = (bm.total_width as usize, (bm.total_width as usize - w) / 2);

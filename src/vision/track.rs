@@ -92,13 +92,28 @@ pub struct Seen {
 
 /// The window to search at time `t`, with its decimation, from the last (and the one
 /// before) detection; or why the full frame must be searched.
-pub fn plan_window(last: Option<&Seen>, before: Option<&Seen>, t: f64, width: u32, height: u32, cfg: &TrackerConfig) -> Result<(Region, f32), &'static str> {
+pub fn plan_window(
+    last: Option<&Seen>,
+    before: Option<&Seen>,
+    t: f64,
+    width: u32,
+    height: u32,
+    cfg: &TrackerConfig,
+) -> Result<(Region, f32), &'static str> {
     plan_window_for(last, before, t, width, height, cfg, None)
 }
 
 /// [`plan_window`] for a quad that holds several tags (a board's seen tags' bounding box):
 /// the decimation is chosen for the smallest tag's side `tag_side`, not the quad's.
-pub fn plan_window_for(last: Option<&Seen>, before: Option<&Seen>, t: f64, width: u32, height: u32, cfg: &TrackerConfig, tag_side: Option<f64>) -> Result<(Region, f32), &'static str> {
+pub fn plan_window_for(
+    last: Option<&Seen>,
+    before: Option<&Seen>,
+    t: f64,
+    width: u32,
+    height: u32,
+    cfg: &TrackerConfig,
+    tag_side: Option<f64>,
+) -> Result<(Region, f32), &'static str> {
     if !cfg.enabled {
         return Err("tracking off");
     }
@@ -126,14 +141,16 @@ pub fn plan_window_for(last: Option<&Seen>, before: Option<&Seen>, t: f64, width
     let (w, h) = (width as f64, height as f64);
     let lo = predicted.iter().fold(Vector2::repeat(f64::INFINITY), |a, p| a.inf(&p.coords));
     let hi = predicted.iter().fold(Vector2::repeat(f64::NEG_INFINITY), |a, p| a.sup(&p.coords));
-    if lo.x < cfg.border_px || lo.y < cfg.border_px || hi.x > w - 1.0 - cfg.border_px || hi.y > h - 1.0 - cfg.border_px {
+    if lo.x < cfg.border_px || lo.y < cfg.border_px || hi.x > w - 1.0 - cfg.border_px || hi.y > h - 1.0 - cfg.border_px
+    {
         return Err("tag near the image border");
     }
     // The window holds the last and the predicted quad, a margin and the motion allowance.
     let lo = lo.inf(&last.corners.iter().fold(lo, |a, p| a.inf(&p.coords)));
     let hi = hi.sup(&last.corners.iter().fold(hi, |a, p| a.sup(&p.coords)));
     let pad = (cfg.margin_fraction * side).max(cfg.min_margin_px) + cfg.motion_allowance * motion;
-    let decimation = ((tag_side.unwrap_or(side) / cfg.decimated_side_px).floor() as u32).clamp(1, cfg.max_decimation.max(1));
+    let decimation =
+        ((tag_side.unwrap_or(side) / cfg.decimated_side_px).floor() as u32).clamp(1, cfg.max_decimation.max(1));
     let align = 4.0 * decimation as f64;
     let x0 = ((lo.x - pad) / align).floor().max(0.0) * align;
     let y0 = ((lo.y - pad) / align).floor().max(0.0) * align;
@@ -180,7 +197,10 @@ fn board_quad(tags: &[TagCorners], ids: &[u32]) -> Option<([Point2<f64>; 4], f64
     let pts = mine.iter().flat_map(|t| t.corners.iter());
     let lo = pts.clone().fold(Vector2::repeat(f64::INFINITY), |a, p| a.inf(&p.coords));
     let hi = pts.fold(Vector2::repeat(f64::NEG_INFINITY), |a, p| a.sup(&p.coords));
-    let side = mine.iter().map(|t| (0..4).map(|i| (t.corners[(i + 1) % 4] - t.corners[i]).norm()).fold(0.0, f64::max)).fold(f64::INFINITY, f64::min);
+    let side = mine
+        .iter()
+        .map(|t| (0..4).map(|i| (t.corners[(i + 1) % 4] - t.corners[i]).norm()).fold(0.0, f64::max))
+        .fold(f64::INFINITY, f64::min);
     Some(([Point2::new(hi.x, hi.y), Point2::new(hi.x, lo.y), Point2::new(lo.x, lo.y), Point2::new(lo.x, hi.y)], side))
 }
 
@@ -198,7 +218,15 @@ pub struct Tracker {
 
 impl Tracker {
     pub fn new(detector: TagDetector, config: TrackerConfig) -> Self {
-        Self { detector, config, last: None, before: None, margin_mean: 0.0, scratch: Vec::with_capacity(8), board_tag_side: None }
+        Self {
+            detector,
+            config,
+            last: None,
+            before: None,
+            margin_mean: 0.0,
+            scratch: Vec::with_capacity(8),
+            board_tag_side: None,
+        }
     }
 
     /// Forgets the tag (the next frame is searched in full).
@@ -211,7 +239,8 @@ impl Tracker {
     fn remember(&mut self, t: f64, tc: &TagCorners) {
         self.before = self.last.take();
         self.last = Some(Seen { time_secs: t, corners: tc.corners });
-        self.margin_mean = if self.before.is_none() { tc.decision_margin } else { 0.8 * self.margin_mean + 0.2 * tc.decision_margin };
+        self.margin_mean =
+            if self.before.is_none() { tc.decision_margin } else { 0.8 * self.margin_mean + 0.2 * tc.decision_margin };
     }
 
     /// A board's tags (ids `ids`) in `img` at time `t`: searched in a window around the box
@@ -221,7 +250,15 @@ impl Tracker {
     /// at the last detection and showing again outside the window are found by the next
     /// full-frame search only.
     pub fn detect_board(&mut self, img: &GrayImage, t: f64, ids: &[u32]) -> Result<TrackedTags, DetectError> {
-        let (window, decimation, fallback) = match plan_window_for(self.last.as_ref(), self.before.as_ref(), t, img.width, img.height, &self.config, self.board_tag_side) {
+        let (window, decimation, fallback) = match plan_window_for(
+            self.last.as_ref(),
+            self.before.as_ref(),
+            t,
+            img.width,
+            img.height,
+            &self.config,
+            self.board_tag_side,
+        ) {
             Ok((region, decimation)) => {
                 let mut found = Vec::new();
                 self.detector.detect_in(img, region, decimation, None, &mut found)?;
@@ -233,7 +270,13 @@ impl Tracker {
                     "corners did not refine in the window"
                 } else {
                     self.remember_board(t, &found, ids);
-                    return Ok(TrackedTags { tags: found, found_by: FoundBy::Window, window: Some(region), decimation, fallback: None });
+                    return Ok(TrackedTags {
+                        tags: found,
+                        found_by: FoundBy::Window,
+                        window: Some(region),
+                        decimation,
+                        fallback: None,
+                    });
                 };
                 (Some(region), decimation, why)
             }
@@ -258,27 +301,34 @@ impl Tracker {
     /// The configured tag in `img` at time `t` (seconds).
     pub fn detect(&mut self, img: &GrayImage, t: f64) -> Result<Tracked, DetectError> {
         let want = self.detector.config.tag_id;
-        let (window, decimation, fallback) = match plan_window(self.last.as_ref(), self.before.as_ref(), t, img.width, img.height, &self.config) {
-            Ok((region, decimation)) => {
-                self.scratch.clear();
-                self.detector.detect_in(img, region, decimation, Some(want), &mut self.scratch)?;
-                let must_refine = self.detector.config.subpixel_edges;
-                let why = match self.detector.select(&self.scratch) {
-                    // Decimated quads can be off by pixels; only corners that refined at full
-                    // resolution are taken from a window.
-                    Detection::Found(tc) if must_refine && !tc.refined => "corners did not refine in the window",
-                    Detection::Found(tc) if tc.decision_margin >= self.config.margin_drop * self.margin_mean => {
-                        self.remember(t, &tc);
-                        return Ok(Tracked { detection: Detection::Found(tc), found_by: FoundBy::Window, window: Some(region), decimation, fallback: None });
-                    }
-                    Detection::Found(_) => "decision margin dropped in the window",
-                    Detection::NotFound { .. } => "not found in the window",
-                    Detection::Ambiguous { .. } => "id seen twice in the window",
-                };
-                (Some(region), decimation, why)
-            }
-            Err(why) => (None, 1.0, why),
-        };
+        let (window, decimation, fallback) =
+            match plan_window(self.last.as_ref(), self.before.as_ref(), t, img.width, img.height, &self.config) {
+                Ok((region, decimation)) => {
+                    self.scratch.clear();
+                    self.detector.detect_in(img, region, decimation, Some(want), &mut self.scratch)?;
+                    let must_refine = self.detector.config.subpixel_edges;
+                    let why = match self.detector.select(&self.scratch) {
+                        // Decimated quads can be off by pixels; only corners that refined at full
+                        // resolution are taken from a window.
+                        Detection::Found(tc) if must_refine && !tc.refined => "corners did not refine in the window",
+                        Detection::Found(tc) if tc.decision_margin >= self.config.margin_drop * self.margin_mean => {
+                            self.remember(t, &tc);
+                            return Ok(Tracked {
+                                detection: Detection::Found(tc),
+                                found_by: FoundBy::Window,
+                                window: Some(region),
+                                decimation,
+                                fallback: None,
+                            });
+                        }
+                        Detection::Found(_) => "decision margin dropped in the window",
+                        Detection::NotFound { .. } => "not found in the window",
+                        Detection::Ambiguous { .. } => "id seen twice in the window",
+                    };
+                    (Some(region), decimation, why)
+                }
+                Err(why) => (None, 1.0, why),
+            };
         let detection = self.detector.detect(img)?;
         match &detection {
             Detection::Found(tc) => self.remember(t, tc),
@@ -294,7 +344,12 @@ mod tests {
 
     fn square(cx: f64, cy: f64, side: f64) -> [Point2<f64>; 4] {
         let h = side / 2.0;
-        [Point2::new(cx + h, cy + h), Point2::new(cx + h, cy - h), Point2::new(cx - h, cy - h), Point2::new(cx - h, cy + h)]
+        [
+            Point2::new(cx + h, cy + h),
+            Point2::new(cx + h, cy - h),
+            Point2::new(cx - h, cy - h),
+            Point2::new(cx - h, cy + h),
+        ]
     }
 
     #[test]
@@ -328,7 +383,13 @@ mod tests {
 
     #[test]
     fn a_board_window_holds_every_seen_tag_and_is_decimated_for_the_smallest() {
-        let tag = |id: u32, cx: f64, cy: f64, side: f64| TagCorners { id, hamming: 0, decision_margin: 50.0, corners: square(cx, cy, side), refined: true };
+        let tag = |id: u32, cx: f64, cy: f64, side: f64| TagCorners {
+            id,
+            hamming: 0,
+            decision_margin: 50.0,
+            corners: square(cx, cy, side),
+            refined: true,
+        };
         // Two 28 px tags 40 px apart, and a stranger far away.
         let tags = [tag(0, 200.0, 200.0, 28.0), tag(1, 240.0, 200.0, 28.0), tag(9, 450.0, 450.0, 60.0)];
         let (quad, side) = board_quad(&tags, &[0, 1]).unwrap();
@@ -342,7 +403,13 @@ mod tests {
         assert_eq!(plan_window(Some(&last), None, 0.03, 512, 512, &cfg).unwrap().1, 2.0);
         let (r, d) = plan_window_for(Some(&last), None, 0.03, 512, 512, &cfg, Some(side)).unwrap();
         assert_eq!(d, 1.0);
-        assert!(r.x0 as f64 <= 186.0 && (r.x0 + r.width) as f64 >= 254.0 && r.y0 as f64 <= 186.0 && (r.y0 + r.height) as f64 >= 214.0, "{r:?}");
+        assert!(
+            r.x0 as f64 <= 186.0
+                && (r.x0 + r.width) as f64 >= 254.0
+                && r.y0 as f64 <= 186.0
+                && (r.y0 + r.height) as f64 >= 214.0,
+            "{r:?}"
+        );
         assert!(board_quad(&tags, &[5]).is_none());
     }
 

@@ -16,8 +16,11 @@ use std::path::Path;
 
 use nalgebra::{Point2, UnitQuaternion, Vector3};
 
-use rerun::blueprint::{Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, Spatial3DView, TimePanel, TimeSeriesView, Vertical};
 use rerun::blueprint::components::{PanelState, PlayState};
+use rerun::blueprint::{
+    Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, Spatial3DView, TimePanel, TimeSeriesView,
+    Vertical,
+};
 use rerun::RecordingStream;
 
 use crate::core::camera::Intrinsics;
@@ -55,7 +58,8 @@ impl Sink {
         Ok(match (save, connect, spawn) {
             (Some(p), _, _) => Some(Sink::Save(p.to_path_buf())),
             (_, Some(u), _) => {
-                check_viewer(u, std::time::Duration::from_secs(1)).map_err(|why| NoViewer { url: u.to_string(), why })?;
+                check_viewer(u, std::time::Duration::from_secs(1))
+                    .map_err(|why| NoViewer { url: u.to_string(), why })?;
                 Some(Sink::Connect(u.to_string()))
             }
             (_, _, true) => Some(Sink::Spawn),
@@ -91,7 +95,12 @@ fn series(name: &str, contents: &[&str]) -> rerun::blueprint::ContainerLike {
 fn compact(bp: Blueprint) -> Blueprint {
     bp.with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
         .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
-        .with_time_panel(TimePanel::new().with_state(PanelState::Collapsed).with_timeline("time").with_play_state(PlayState::Following))
+        .with_time_panel(
+            TimePanel::new()
+                .with_state(PanelState::Collapsed)
+                .with_timeline("time")
+                .with_play_state(PlayState::Following),
+        )
 }
 
 /// A blueprint and where its 3D view's blueprint lives (its properties, such as the eye,
@@ -126,7 +135,11 @@ pub fn scene_eye(target: &Vector3<f64>) -> Option<(Vector3<f64>, Vector3<f64>, V
     // Up orthogonal to the line of sight; if the target lies straight up or down, any side.
     let up = {
         let u = up0 - forward * forward.dot(&up0);
-        if u.norm() > 1e-3 { u.normalize() } else { forward.cross(&Vector3::x()).normalize() }
+        if u.norm() > 1e-3 {
+            u.normalize()
+        } else {
+            forward.cross(&Vector3::x()).normalize()
+        }
     };
     let side = forward.cross(&up).normalize();
     let look = target / 2.0;
@@ -145,7 +158,8 @@ fn scene_target(plan: &Plan) -> Vector3<f64> {
     let n = p.len().max(1) as f64;
     let (su, sv) = p.iter().fold((0.0, 0.0), |(a, b), q| (a + q.x, b + q.y));
     let (mu, mv) = (su / n, sv / n);
-    let side = if p.len() >= 2 { (0..p.len()).map(|i| (p[(i + 1) % p.len()] - p[i]).norm()).sum::<f64>() / n } else { 0.0 };
+    let side =
+        if p.len() >= 2 { (0..p.len()).map(|i| (p[(i + 1) % p.len()] - p[i]).norm()).sum::<f64>() / n } else { 0.0 };
     let z = if side > 1e-6 { c.fu_px * plan.tag.size_m / side } else { 1.0 };
     Vector3::new((mu - c.u0_px) / c.fu_px * z, (mv - c.v0_px) / c.fv_px * z, z)
 }
@@ -178,13 +192,25 @@ fn blueprint_run(figures: Option<Figures>) -> Layout {
         Some(f) => format!("Fig. {f} {title}"),
         None => title.to_string(),
     };
-    let (views, scene) = camera_views("camera: current (green), desired (orange), reference (blue), true (gray) corners", "3D: camera frustum, target estimate (green), truth (gray), reference (blue)");
+    let (views, scene) = camera_views(
+        "camera: current (green), desired (orange), reference (blue), true (gray) corners",
+        "3D: camera frustum, target estimate (green), truth (gray), reference (blue)",
+    );
     let blueprint = compact(Blueprint::new(Horizontal::new([
         views,
         Vertical::new([
-            series(&t(0, "translation error e_v u, v (px) — measured; true lighter"), &["/signals/e_v/u", "/signals/e_v/v", "/truth/e_v/u", "/truth/e_v/v"]),
-            series(&t(0, "translation error e_v3 = −ln α_1 — measured; true lighter"), &["/signals/e_v/log_alpha", "/truth/e_v/log_alpha"]),
-            series(&t(1, "rotation error e_ω (rad) — measured; true lighter"), &["/signals/e_omega/**", "/truth/e_omega/**"]),
+            series(
+                &t(0, "translation error e_v u, v (px) — measured; true lighter"),
+                &["/signals/e_v/u", "/signals/e_v/v", "/truth/e_v/u", "/truth/e_v/v"],
+            ),
+            series(
+                &t(0, "translation error e_v3 = −ln α_1 — measured; true lighter"),
+                &["/signals/e_v/log_alpha", "/truth/e_v/log_alpha"],
+            ),
+            series(
+                &t(1, "rotation error e_ω (rad) — measured; true lighter"),
+                &["/signals/e_omega/**", "/truth/e_omega/**"],
+            ),
         ])
         .into(),
         Vertical::new([
@@ -199,7 +225,10 @@ fn blueprint_run(figures: Option<Figures>) -> Layout {
 }
 
 fn blueprint_plan() -> Layout {
-    let (views, scene) = camera_views("desired image: corners (orange), reference (blue)", "3D: camera, desired pose (orange), reference pose (blue)");
+    let (views, scene) = camera_views(
+        "desired image: corners (orange), reference (blue)",
+        "3D: camera, desired pose (orange), reference pose (blue)",
+    );
     let blueprint = compact(Blueprint::new(Horizontal::new([
         views,
         Vertical::new([
@@ -233,14 +262,33 @@ impl RecordView {
     pub fn open(sink: &Sink, image_fps: f64) -> anyhow::Result<Self> {
         let rec = start(rerun::RecordingStreamBuilder::new(APP).with_blueprint(blueprint_record()), sink)?;
         rec.log_static("record/found", &rerun::SeriesLines::new().with_names(["tag found"]).with_colors([GREEN]))?;
-        Ok(Self { rec, flush_within: sink.flush_bound(), image_every: if image_fps > 0.0 { 1.0 / image_fps } else { f64::INFINITY }, next_image: 0.0 })
+        Ok(Self {
+            rec,
+            flush_within: sink.flush_bound(),
+            image_every: if image_fps > 0.0 { 1.0 / image_fps } else { f64::INFINITY },
+            next_image: 0.0,
+        })
     }
 
-    pub fn frame(&mut self, frame: u64, t: f64, img: &crate::vision::image::GrayImage, tag: Option<&[Point2<f64>]>) -> anyhow::Result<()> {
+    pub fn frame(
+        &mut self,
+        frame: u64,
+        t: f64,
+        img: &crate::vision::image::GrayImage,
+        tag: Option<&[Point2<f64>]>,
+    ) -> anyhow::Result<()> {
         set_time(&self.rec, frame, t);
         if t + 1e-9 >= self.next_image {
-            self.rec.log("record/image", &rerun::EncodedImage::from_file_contents(crate::io::source::encode_jpeg(img, 85)?).with_media_type(rerun::MediaType::JPEG))?;
-            self.next_image = if self.next_image + self.image_every > t { self.next_image + self.image_every } else { t + self.image_every };
+            self.rec.log(
+                "record/image",
+                &rerun::EncodedImage::from_file_contents(crate::io::source::encode_jpeg(img, 85)?)
+                    .with_media_type(rerun::MediaType::JPEG),
+            )?;
+            self.next_image = if self.next_image + self.image_every > t {
+                self.next_image + self.image_every
+            } else {
+                t + self.image_every
+            };
         }
         match tag {
             Some(c) => corners(&self.rec, "record/image/tag", c, GREEN)?,
@@ -252,7 +300,9 @@ impl RecordView {
     /// Flushes (bounded for a viewer) and closes the recording.
     pub fn finish(self) -> anyhow::Result<()> {
         if let Some(d) = self.flush_within {
-            self.rec.flush_with_timeout(d).map_err(|e| anyhow::anyhow!("the viewer did not take the whole recording ({e})"))?;
+            self.rec
+                .flush_with_timeout(d)
+                .map_err(|e| anyhow::anyhow!("the viewer did not take the whole recording ({e})"))?;
         } else {
             self.rec.flush_blocking()?;
         }
@@ -338,7 +388,11 @@ fn open_with(sink: &Sink, layout: Layout, target: &Vector3<f64>) -> anyhow::Resu
 /// messages are made on a scratch stream, the `EyeControls3D` property is logged on a
 /// blueprint stream of the same id below the view's path (where the viewer looks for
 /// view properties), and both go out as one blueprint before its activation.
-fn send_blueprint(rec: &RecordingStream, bp: &Blueprint, eye: Option<(rerun::EntityPath, (Vector3<f64>, Vector3<f64>, Vector3<f64>))>) -> anyhow::Result<()> {
+fn send_blueprint(
+    rec: &RecordingStream,
+    bp: &Blueprint,
+    eye: Option<(rerun::EntityPath, (Vector3<f64>, Vector3<f64>, Vector3<f64>))>,
+) -> anyhow::Result<()> {
     use rerun::external::re_log_types::LogMsg;
     use rerun::external::re_sdk_types::blueprint::archetypes::EyeControls3D;
     let activation = rerun::blueprint::BlueprintActivation { make_active: true, make_default: true };
@@ -357,7 +411,10 @@ fn send_blueprint(rec: &RecordingStream, bp: &Blueprint, eye: Option<(rerun::Ent
     let command = command.ok_or_else(|| anyhow::anyhow!("the blueprint produced no activation"))?;
     if let Some((view, (position, look, up))) = eye {
         let f = |v: Vector3<f64>| [v.x as f32, v.y as f32, v.z as f32];
-        let (extra, storage) = rerun::RecordingStreamBuilder::new(APP).recording_id(command.blueprint_id.recording_id().clone()).blueprint().memory()?;
+        let (extra, storage) = rerun::RecordingStreamBuilder::new(APP)
+            .recording_id(command.blueprint_id.recording_id().clone())
+            .blueprint()
+            .memory()?;
         extra.set_time_sequence("blueprint", 0);
         extra.log(
             view.join(&rerun::EntityPath::from_single_string("EyeControls3D")),
@@ -375,9 +432,12 @@ pub fn log_camera(rec: &RecordingStream, cam: &Intrinsics) -> anyhow::Result<()>
     rec.log_static("world/camera", &rerun::ViewCoordinates::RDF())?;
     rec.log_static(
         "world/camera/image",
-        &rerun::Pinhole::from_focal_length_and_resolution([cam.fu_px as f32, cam.fv_px as f32], [cam.width_px as f32, cam.height_px as f32])
-            .with_principal_point([cam.u0_px as f32 + 0.5, cam.v0_px as f32 + 0.5])
-            .with_image_plane_distance(1.0),
+        &rerun::Pinhole::from_focal_length_and_resolution(
+            [cam.fu_px as f32, cam.fv_px as f32],
+            [cam.width_px as f32, cam.height_px as f32],
+        )
+        .with_principal_point([cam.u0_px as f32 + 0.5, cam.v0_px as f32 + 0.5])
+        .with_image_plane_distance(1.0),
     )?;
     Ok(())
 }
@@ -426,7 +486,10 @@ pub fn corners(rec: &RecordingStream, path: &str, p: &[Point2<f64>], color: [u8;
 
 /// The reference corners p_i*, static.
 pub fn reference(rec: &RecordingStream, p: &[Point2<f64>]) -> anyhow::Result<()> {
-    rec.log_static("world/camera/image/reference", &rerun::Points2D::new(pts(p)).with_colors([BLUE]).with_radii([2.0f32]))?;
+    rec.log_static(
+        "world/camera/image/reference",
+        &rerun::Points2D::new(pts(p)).with_colors([BLUE]).with_radii([2.0f32]),
+    )?;
     Ok(())
 }
 
@@ -447,14 +510,22 @@ pub fn video_asset(rec: &RecordingStream, path: &Path) -> anyhow::Result<()> {
 }
 
 /// A pose of F in the camera (= world) frame, with the tag's outline drawn in F.
-pub fn target_pose(rec: &RecordingStream, path: &str, x_f: &Vector3<f64>, rotation_vector: &Vector3<f64>) -> anyhow::Result<()> {
+pub fn target_pose(
+    rec: &RecordingStream,
+    path: &str,
+    x_f: &Vector3<f64>,
+    rotation_vector: &Vector3<f64>,
+) -> anyhow::Result<()> {
     rec.log(path, &transform(x_f, rotation_vector))?;
     Ok(())
 }
 
 fn transform(x_f: &Vector3<f64>, rotation_vector: &Vector3<f64>) -> rerun::Transform3D {
     let c = UnitQuaternion::from_scaled_axis(*rotation_vector).coords;
-    rerun::Transform3D::from_translation_rotation([x_f.x as f32, x_f.y as f32, x_f.z as f32], rerun::Quaternion::from_xyzw([c.x as f32, c.y as f32, c.z as f32, c.w as f32]))
+    rerun::Transform3D::from_translation_rotation(
+        [x_f.x as f32, x_f.y as f32, x_f.z as f32],
+        rerun::Quaternion::from_xyzw([c.x as f32, c.y as f32, c.z as f32, c.w as f32]),
+    )
 }
 
 /// The reference pose (x_f*, R*), static, when the plan knows it.
@@ -522,8 +593,12 @@ impl CornerTracks {
             None => self.history.clear(),
         }
         let n = self.history.front().map(|c| c.len()).unwrap_or(0);
-        let strips: Vec<Vec<[f32; 2]>> = (0..n).map(|i| self.history.iter().filter_map(|c| c.get(i)).map(px).collect()).collect();
-        rec.log("world/camera/image/track", &rerun::LineStrips2D::new(strips).with_colors([GREEN]).with_radii([0.5f32]))?;
+        let strips: Vec<Vec<[f32; 2]>> =
+            (0..n).map(|i| self.history.iter().filter_map(|c| c.get(i)).map(px).collect()).collect();
+        rec.log(
+            "world/camera/image/track",
+            &rerun::LineStrips2D::new(strips).with_colors([GREEN]).with_radii([0.5f32]),
+        )?;
         Ok(())
     }
 }
@@ -534,8 +609,16 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera:
     set_time(rec, r.frame, r.time_secs);
     match pixels {
         // +1 µs: the viewer shows the latest frame at or before the reference.
-        Pixels::VideoFrame { time_secs } => rec.log("world/camera/image", &rerun::VideoFrameReference::new(rerun::components::VideoTimestamp::from_nanos((time_secs * 1e9).round() as i64 + 1000)))?,
-        Pixels::Encoded(bytes) => rec.log("world/camera/image", &rerun::EncodedImage::from_file_contents(bytes).with_media_type(rerun::MediaType::JPEG))?,
+        Pixels::VideoFrame { time_secs } => rec.log(
+            "world/camera/image",
+            &rerun::VideoFrameReference::new(rerun::components::VideoTimestamp::from_nanos(
+                (time_secs * 1e9).round() as i64 + 1000,
+            )),
+        )?,
+        Pixels::Encoded(bytes) => rec.log(
+            "world/camera/image",
+            &rerun::EncodedImage::from_file_contents(bytes).with_media_type(rerun::MediaType::JPEG),
+        )?,
         Pixels::Skip => {}
     }
     if let Some(c) = &r.corners {
@@ -547,7 +630,13 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera:
     match &r.window {
         Some([u0, v0, w, h]) => rec.log(
             "world/camera/image/window",
-            &rerun::Boxes2D::from_mins_and_sizes([[*u0 as f32, *v0 as f32]], [[*w as f32, *h as f32]]).with_colors([WINDOW]).with_labels([if r.found_by == Some(crate::vision::track::FoundBy::Window) { "window" } else { "window (missed: full frame)" }]),
+            &rerun::Boxes2D::from_mins_and_sizes([[*u0 as f32, *v0 as f32]], [[*w as f32, *h as f32]])
+                .with_colors([WINDOW])
+                .with_labels([if r.found_by == Some(crate::vision::track::FoundBy::Window) {
+                    "window"
+                } else {
+                    "window (missed: full frame)"
+                }]),
         )?,
         None => rec.log("world/camera/image/window", &rerun::Clear::flat())?,
     }
@@ -556,7 +645,10 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera:
     }
     if let Some(t) = &r.truth {
         target_pose(rec, "world/target/truth", &t.x_f, &t.rotation_vector)?;
-        rec.log("world/camera/image/truth", &rerun::Points2D::new(pts(&t.corners)).with_colors([GRAY]).with_radii([1.5f32]))?;
+        rec.log(
+            "world/camera/image/truth",
+            &rerun::Points2D::new(pts(&t.corners)).with_colors([GRAY]).with_radii([1.5f32]),
+        )?;
     }
     Ok(())
 }
@@ -572,7 +664,12 @@ struct SeriesGroup {
 
 impl SeriesGroup {
     fn new(paths: &'static [&'static str], rows: usize) -> Self {
-        Self { paths, frames: Vec::with_capacity(rows), times: Vec::with_capacity(rows), values: vec![Vec::with_capacity(rows); paths.len()] }
+        Self {
+            paths,
+            frames: Vec::with_capacity(rows),
+            times: Vec::with_capacity(rows),
+            values: vec![Vec::with_capacity(rows); paths.len()],
+        }
     }
 
     fn push(&mut self, frame: u64, time_secs: f64, values: &[f64]) {
@@ -590,7 +687,11 @@ impl SeriesGroup {
         let frames = rerun::TimeColumn::new_sequence("frame", self.frames.drain(..));
         let times = rerun::TimeColumn::new_duration_secs("time", self.times.drain(..));
         for (path, col) in self.paths.iter().zip(self.values.iter_mut()) {
-            rec.send_columns(*path, [frames.clone(), times.clone()], rerun::Scalars::new(col.drain(..)).columns_of_unit_batches()?)?;
+            rec.send_columns(
+                *path,
+                [frames.clone(), times.clone()],
+                rerun::Scalars::new(col.drain(..)).columns_of_unit_batches()?,
+            )?;
         }
         Ok(())
     }
@@ -607,13 +708,25 @@ pub struct SeriesBatch {
 
 impl SeriesBatch {
     const TRACKED: [&'static str; 16] = [
-        "signals/e_v/u", "signals/e_v/v", "signals/e_v/log_alpha",
-        "signals/e_omega/x", "signals/e_omega/y", "signals/e_omega/z",
-        "command/v/x", "command/v/y", "command/v/z",
-        "command/omega/x", "command/omega/y", "command/omega/z",
-        "estimate/s1/x", "estimate/s1/y", "estimate/s1/z", "estimate/z1_star",
+        "signals/e_v/u",
+        "signals/e_v/v",
+        "signals/e_v/log_alpha",
+        "signals/e_omega/x",
+        "signals/e_omega/y",
+        "signals/e_omega/z",
+        "command/v/x",
+        "command/v/y",
+        "command/v/z",
+        "command/omega/x",
+        "command/omega/y",
+        "command/omega/z",
+        "estimate/s1/x",
+        "estimate/s1/y",
+        "estimate/s1/z",
+        "estimate/z1_star",
     ];
-    const TRUTH: [&'static str; 6] = ["truth/e_v/u", "truth/e_v/v", "truth/e_v/log_alpha", "truth/e_omega/x", "truth/e_omega/y", "truth/e_omega/z"];
+    const TRUTH: [&'static str; 6] =
+        ["truth/e_v/u", "truth/e_v/v", "truth/e_v/log_alpha", "truth/e_omega/x", "truth/e_omega/y", "truth/e_omega/z"];
 
     pub fn new(rows: usize) -> Self {
         let rows = rows.max(1);
@@ -622,10 +735,35 @@ impl SeriesBatch {
 
     pub fn add(&mut self, rec: &RecordingStream, r: &FrameRecord) -> anyhow::Result<()> {
         if let (Some(ev), Some(ew)) = (r.e_v, r.e_omega) {
-            self.tracked.push(r.frame, r.time_secs, &[ev[0], ev[1], ev[2], ew[0], ew[1], ew[2], r.v[0], r.v[1], r.v[2], r.omega[0], r.omega[1], r.omega[2], r.s1_hat[0], r.s1_hat[1], r.s1_hat[2], r.z1_star_hat]);
+            self.tracked.push(
+                r.frame,
+                r.time_secs,
+                &[
+                    ev[0],
+                    ev[1],
+                    ev[2],
+                    ew[0],
+                    ew[1],
+                    ew[2],
+                    r.v[0],
+                    r.v[1],
+                    r.v[2],
+                    r.omega[0],
+                    r.omega[1],
+                    r.omega[2],
+                    r.s1_hat[0],
+                    r.s1_hat[1],
+                    r.s1_hat[2],
+                    r.z1_star_hat,
+                ],
+            );
         }
         if let Some(t) = &r.truth {
-            self.truth.push(r.frame, r.time_secs, &[t.e_v[0], t.e_v[1], t.e_v[2], t.e_omega[0], t.e_omega[1], t.e_omega[2]]);
+            self.truth.push(
+                r.frame,
+                r.time_secs,
+                &[t.e_v[0], t.e_v[1], t.e_v[2], t.e_omega[0], t.e_omega[1], t.e_omega[2]],
+            );
         }
         if self.tracked.frames.len() >= self.rows || self.truth.frames.len() >= self.rows {
             self.flush(rec)?;
@@ -664,7 +802,15 @@ impl RunLogger {
     /// `video`: the source is the video asset already logged ([`video_asset`]); frames are
     /// then references to it. `track_frames`: length of the corner tracks.
     pub fn new(rec: RecordingStream, camera: Intrinsics, video: bool, track_frames: usize) -> Self {
-        Self { rec: Some(rec), camera, tracks: CornerTracks::new(track_frames), series: SeriesBatch::new(64), video, jpeg_quality: 90, flush_within: None }
+        Self {
+            rec: Some(rec),
+            camera,
+            tracks: CornerTracks::new(track_frames),
+            series: SeriesBatch::new(64),
+            video,
+            jpeg_quality: 90,
+            flush_within: None,
+        }
     }
 }
 
@@ -689,7 +835,9 @@ impl crate::run::pipeline::FrameLogger for RunLogger {
             self.series.flush(&rec)?;
             if let Some(d) = self.flush_within {
                 if let Err(e) = rec.flush_with_timeout(d) {
-                    return Err(anyhow::anyhow!("the viewer did not take the whole recording ({e}); the last frames may be missing there"));
+                    return Err(anyhow::anyhow!(
+                        "the viewer did not take the whole recording ({e}); the last frames may be missing there"
+                    ));
                 }
             }
             // The .rrd footer is written when the last clone of the stream is dropped.
@@ -705,12 +853,18 @@ pub fn log_plan(plan: &Plan, dir: &Path, rrd: &Path) -> anyhow::Result<()> {
     log_camera(&rec, &plan.camera)?;
     for (i, n) in ["u_d1", "v_d1", "−ln α_d1"].iter().enumerate() {
         style(&rec, &format!("plan/p_ed/{}/spline", ["u", "v", "log_alpha"][i]), &format!("{n} spline"), AXES[i])?;
-        rec.log_static(format!("plan/p_ed/{}/sample", ["u", "v", "log_alpha"][i]), &rerun::SeriesPoints::new().with_names([format!("{n} sample")]).with_colors([AXES[i]]))?;
+        rec.log_static(
+            format!("plan/p_ed/{}/sample", ["u", "v", "log_alpha"][i]),
+            &rerun::SeriesPoints::new().with_names([format!("{n} sample")]).with_colors([AXES[i]]),
+        )?;
     }
     for i in 0..3 {
         let a = ["x", "y", "z"][i];
         style(&rec, &format!("plan/theta_d/{a}/spline"), &format!("Θ_d{a} spline"), AXES[i])?;
-        rec.log_static(format!("plan/theta_d/{a}/sample"), &rerun::SeriesPoints::new().with_names([format!("Θ_d{a} sample")]).with_colors([AXES[i]]))?;
+        rec.log_static(
+            format!("plan/theta_d/{a}/sample"),
+            &rerun::SeriesPoints::new().with_names([format!("Θ_d{a} sample")]).with_colors([AXES[i]]),
+        )?;
     }
     reference(&rec, &plan.reference.corners)?;
     for (p, c) in [("world/target/desired", ORANGE), ("world/target/reference", BLUE)] {

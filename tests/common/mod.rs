@@ -26,7 +26,6 @@ pub fn to_vec3(m: &Mat) -> Vector3<f64> {
     Vector3::new(*m.at_2d::<f64>(0, 0).unwrap(), *m.at_2d::<f64>(1, 0).unwrap(), *m.at_2d::<f64>(2, 0).unwrap())
 }
 
-
 pub fn out_dir() -> PathBuf {
     let d = std::env::temp_dir().join(format!("vservo-cli-{}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
@@ -47,8 +46,14 @@ pub fn fit_plan() -> &'static Path {
         let plan = dir.join("plan.json");
         let rrd = dir.join("plan.rrd");
         let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
-            .args(["fit"]).arg(dataset().join("desired")).arg("-o").arg(&plan).arg("--save").arg(&rrd)
-            .output().unwrap();
+            .args(["fit"])
+            .arg(dataset().join("desired"))
+            .arg("-o")
+            .arg(&plan)
+            .arg("--save")
+            .arg(&rrd)
+            .output()
+            .unwrap();
         assert!(o.status.success(), "vsplan failed: {}", String::from_utf8_lossy(&o.stderr));
         println!("{}", String::from_utf8_lossy(&o.stdout));
         plan
@@ -72,8 +77,11 @@ pub fn rrd_rows(rrd: &Path) -> impl Fn(&str, &str) -> usize {
     let p = Command::new("rerun").args(["rrd", "print"]).arg(rrd).output().unwrap();
     let printed = String::from_utf8_lossy(&p.stdout).into_owned();
     move |entity: &str, column: &str| -> usize {
-        printed.lines().filter(|l| l.contains(&format!(" - {entity} - ")) && l.contains(column))
-            .filter_map(|l| l.split(" with ").nth(1)?.split(' ').next()?.parse::<usize>().ok()).sum()
+        printed
+            .lines()
+            .filter(|l| l.contains(&format!(" - {entity} - ")) && l.contains(column))
+            .filter_map(|l| l.split(" with ").nth(1)?.split(' ').next()?.parse::<usize>().ok())
+            .sum()
     }
 }
 
@@ -85,18 +93,33 @@ pub fn rrd_eye(rrd: &Path) -> ([f64; 3], [f64; 3], [f64; 3]) {
     assert!(p.status.success(), "rerun rrd print: {}", String::from_utf8_lossy(&p.stderr));
     let text = String::from_utf8_lossy(&p.stdout).into_owned();
     let lines: Vec<&str> = text.lines().collect();
-    let header = |suffix: &str| lines.iter().position(|l| l.starts_with("Chunk(") && l.trim_end().ends_with(&format!("{suffix} -")));
-    let eye_at = lines.iter().position(|l| l.starts_with("Chunk(") && l.contains("/EyeControls3D -")).expect("an EyeControls3D property in the blueprint");
+    let header = |suffix: &str| {
+        lines.iter().position(|l| l.starts_with("Chunk(") && l.trim_end().ends_with(&format!("{suffix} -")))
+    };
+    let eye_at = lines
+        .iter()
+        .position(|l| l.starts_with("Chunk(") && l.contains("/EyeControls3D -"))
+        .expect("an EyeControls3D property in the blueprint");
     let view = lines[eye_at].split(" - ").nth(1).unwrap().trim().trim_end_matches("/EyeControls3D").to_string();
     let view_at = header(&format!(" - {view}")).unwrap_or_else(|| panic!("no blueprint for {view}"));
     let row = |from: usize| *lines[from..].iter().find(|l| l.contains("│ │ row_")).unwrap();
     assert!(row(view_at).contains("[3D]"), "{view} is not a 3D view: {}", row(view_at));
     // Columns in the order printed: eye_up, look_target, position.
-    let nums: Vec<f64> = row(eye_at).split("[[").skip(1).flat_map(|c| c.split("]]").next().unwrap().split(", ").map(|x| x.trim().parse::<f64>().unwrap()).collect::<Vec<_>>()).collect();
+    let nums: Vec<f64> = row(eye_at)
+        .split("[[")
+        .skip(1)
+        .flat_map(|c| {
+            c.split("]]").next().unwrap().split(", ").map(|x| x.trim().parse::<f64>().unwrap()).collect::<Vec<_>>()
+        })
+        .collect();
     assert_eq!(nums.len(), 9, "{}", row(eye_at));
     let v = |k: usize| [nums[3 * k], nums[3 * k + 1], nums[3 * k + 2]];
-    let header_line = lines[eye_at..].iter().find(|l| l.contains("EyeControls3D:eye_up") && l.contains("RowId")).unwrap();
-    let order: Vec<usize> = ["EyeControls3D:eye_up", "EyeControls3D:look_target", "EyeControls3D:position"].iter().map(|c| header_line.find(c).unwrap()).collect();
+    let header_line =
+        lines[eye_at..].iter().find(|l| l.contains("EyeControls3D:eye_up") && l.contains("RowId")).unwrap();
+    let order: Vec<usize> = ["EyeControls3D:eye_up", "EyeControls3D:look_target", "EyeControls3D:position"]
+        .iter()
+        .map(|c| header_line.find(c).unwrap())
+        .collect();
     assert!(order[0] < order[1] && order[1] < order[2], "columns not in the expected order: {header_line}");
     (v(2), v(1), v(0))
 }

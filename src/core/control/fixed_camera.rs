@@ -26,7 +26,7 @@ impl FixedCamera {
         let rt = r.transpose();
         let e_v = signals::e_v(&signals::p_e(&m.p1_px, m.alpha1), &d.p_ed); // (16)
         let e_w = signals::e_omega(&m.theta, &d.theta_d); // (18)
-        // (28): ω_e = Rᵀ L_ω⁻¹ (Θ̇_d − K_ω e_ω)
+                                                          // (28): ω_e = Rᵀ L_ω⁻¹ (Θ̇_d − K_ω e_ω)
         let omega = rt * (l_omega_inverse(&m.theta) * (d.theta_d_dot - kw.component_mul(&e_w)));
         // (29): v_e = −(1/α_1) Rᵀ (A_e L_v)⁻¹ (K_v e_v − ẑ_1* ṗ_ed) − [ω_e]× ŝ_1
         let (ael, _) = ae_lv(&self.camera, &m.p1_px);
@@ -36,7 +36,8 @@ impl FixedCamera {
         // (30): dẑ_1*/dt = −γ_1 e_vᵀ ṗ_ed
         let z1_star_rate = -g.gamma1 * e_v.dot(&d.p_ed_dot);
         // (31): dŝ_1/dt = −α_1 Γ_2 [ω_e]× Rᵀ L_vᵀ A_eᵀ e_v   (A_e L_v)ᵀ = L_vᵀ A_eᵀ
-        let s1_rate: Vector3<f64> = -m.alpha1 * g.gamma2.component_mul(&(skew(&omega) * (rt * (ael.transpose() * e_v))));
+        let s1_rate: Vector3<f64> =
+            -m.alpha1 * g.gamma2.component_mul(&(skew(&omega) * (rt * (ael.transpose() * e_v))));
         Command { v, omega, e_v, e_omega: e_w, z1_star_rate, s1_rate }
     }
 

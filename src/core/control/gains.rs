@@ -63,10 +63,16 @@ impl Gains {
     /// All gains must be positive (Section V-B).
     pub fn validate(&self) -> Result<(), GainsError> {
         let named = [
-            ("k_v[0]", self.k_v.x), ("k_v[1]", self.k_v.y), ("k_v[2]", self.k_v.z),
-            ("k_omega[0]", self.k_omega.x), ("k_omega[1]", self.k_omega.y), ("k_omega[2]", self.k_omega.z),
+            ("k_v[0]", self.k_v.x),
+            ("k_v[1]", self.k_v.y),
+            ("k_v[2]", self.k_v.z),
+            ("k_omega[0]", self.k_omega.x),
+            ("k_omega[1]", self.k_omega.y),
+            ("k_omega[2]", self.k_omega.z),
             ("gamma1", self.gamma1),
-            ("gamma2[0]", self.gamma2.x), ("gamma2[1]", self.gamma2.y), ("gamma2[2]", self.gamma2.z),
+            ("gamma2[0]", self.gamma2.x),
+            ("gamma2[1]", self.gamma2.y),
+            ("gamma2[2]", self.gamma2.z),
         ];
         for (name, value) in named {
             if !(value.is_finite() && value > 0.0) {

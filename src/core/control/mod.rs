@@ -95,12 +95,18 @@ pub(crate) fn ae_lv(camera: &Intrinsics, p1: &Point2<f64>) -> (Matrix3<f64>, Vec
     (camera.matrix_e() * l_v(m.x, m.y), m)
 }
 
-
 /// The Lyapunov function (36):
 /// V = ½ e_ωᵀe_ω + (z_1*/2) e_vᵀe_v + z̃_1*²/(2γ_1) + ½ s̃_1ᵀ Γ_2⁻¹ s̃_1,
 /// with z̃ = z_1* − ẑ_1*, s̃ = s_1 − ŝ_1 (34). Pass `s1_true = None` for the camera-in-hand
 /// form (Section VII: the s̃_1 term removed).
-pub fn lyapunov(gains: &Gains, e_omega: &Vector3<f64>, e_v: &Vector3<f64>, z1_star_true: f64, s1_true: Option<&Vector3<f64>>, est: &Estimates) -> f64 {
+pub fn lyapunov(
+    gains: &Gains,
+    e_omega: &Vector3<f64>,
+    e_v: &Vector3<f64>,
+    z1_star_true: f64,
+    s1_true: Option<&Vector3<f64>>,
+    est: &Estimates,
+) -> f64 {
     let zt = z1_star_true - est.z1_star;
     let mut v = 0.5 * e_omega.dot(e_omega) + 0.5 * z1_star_true * e_v.dot(e_v) + zt * zt / (2.0 * gains.gamma1);
     if let Some(s1) = s1_true {

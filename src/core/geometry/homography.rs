@@ -103,7 +103,11 @@ pub fn estimate(reference: &[Point2<f64>], current: &[Point2<f64>]) -> Result<Ma
 /// The Euclidean homography H = A⁻¹ G A of (15), scaled so that its middle singular value
 /// is 1 (then H = R̄ + x̄_h n*ᵀ exactly, (10)) and signed so that the depth ratios
 /// α_i = z_i*/z_i are positive for the given reference points (normalized coordinates).
-pub fn euclidean(g: &Matrix3<f64>, camera: &Intrinsics, reference_normalized: &[Vector3<f64>]) -> Result<Matrix3<f64>, HomographyError> {
+pub fn euclidean(
+    g: &Matrix3<f64>,
+    camera: &Intrinsics,
+    reference_normalized: &[Vector3<f64>],
+) -> Result<Matrix3<f64>, HomographyError> {
     let h = camera.inverse() * g * camera.matrix();
     let sv = h.svd(false, false).singular_values;
     let mut s: Vec<f64> = sv.iter().copied().collect();
@@ -143,7 +147,11 @@ pub struct Candidate {
 /// when H is a pure rotation (then x̄_h = 0 and n* is not observable: `fallback_normal`
 /// is returned in its place), and that one too when noise leaves no split with every point
 /// in front (H within noise of a rotation).
-pub fn decompose(h: &Matrix3<f64>, reference_normalized: &[Vector3<f64>], fallback_normal: Unit<Vector3<f64>>) -> Vec<Candidate> {
+pub fn decompose(
+    h: &Matrix3<f64>,
+    reference_normalized: &[Vector3<f64>],
+    fallback_normal: Unit<Vector3<f64>>,
+) -> Vec<Candidate> {
     let hth = h.transpose() * h;
     let eig = hth.symmetric_eigen();
     let mut idx = [0usize, 1, 2];
@@ -185,7 +193,11 @@ pub fn decompose(h: &Matrix3<f64>, reference_normalized: &[Vector3<f64>], fallba
         // Neither split has every point in front: near the reference pose (x̄_h ≈ 0) noise
         // turns the normal of the split at random and it can cut through the points. H is
         // then within noise of a rotation: the same answer as the exact pure-rotation case.
-        out.push(Candidate { rotation: so3::nearest_rotation(h), translation_over_depth: Vector3::zeros(), normal: fallback_normal });
+        out.push(Candidate {
+            rotation: so3::nearest_rotation(h),
+            translation_over_depth: Vector3::zeros(),
+            normal: fallback_normal,
+        });
     }
     out
 }
@@ -243,16 +255,33 @@ pub fn decompose_with_normal(h: &Matrix3<f64>, normal: &Unit<Vector3<f64>>) -> C
 /// where the perspective terms that carry the plane's tilt weigh little; here they are
 /// removed where the noise is, in the pixels (the least-squares estimate for Gaussian
 /// corner noise), which is what a small target's tilt needs.
-pub fn refine_with_normal_in_pixels(start: &Candidate, camera: &Intrinsics, reference_normalized: &[Vector3<f64>], current_px: &[Point2<f64>]) -> Candidate {
+pub fn refine_with_normal_in_pixels(
+    start: &Candidate,
+    camera: &Intrinsics,
+    reference_normalized: &[Vector3<f64>],
+    current_px: &[Point2<f64>],
+) -> Candidate {
     fit_in_pixels(start, camera, reference_normalized, current_px).0
 }
 
 /// [`refine_with_normal_in_pixels`] and the fit's [`pixel_cost`].
-fn fit_in_pixels(start: &Candidate, camera: &Intrinsics, reference_normalized: &[Vector3<f64>], current_px: &[Point2<f64>]) -> (Candidate, f64) {
+fn fit_in_pixels(
+    start: &Candidate,
+    camera: &Intrinsics,
+    reference_normalized: &[Vector3<f64>],
+    current_px: &[Point2<f64>],
+) -> (Candidate, f64) {
     let k = camera.matrix();
     let n = start.normal.into_inner();
     let (mut r, mut x) = (start.rotation, start.translation_over_depth);
-    let cost_of = |r: &Rotation3<f64>, x: &Vector3<f64>| pixel_cost(&Candidate { rotation: *r, translation_over_depth: *x, normal: start.normal }, camera, reference_normalized, current_px);
+    let cost_of = |r: &Rotation3<f64>, x: &Vector3<f64>| {
+        pixel_cost(
+            &Candidate { rotation: *r, translation_over_depth: *x, normal: start.normal },
+            camera,
+            reference_normalized,
+            current_px,
+        )
+    };
     let mut cost = cost_of(&r, &x);
     if !cost.is_finite() {
         return (start.clone(), cost);
@@ -297,13 +326,26 @@ fn fit_in_pixels(start: &Candidate, camera: &Intrinsics, reference_normalized: &
 }
 
 /// Σ‖p_i − A (R̄ + x̄_h n*ᵀ) m_i*‖² in pixels (infinite when a point falls behind).
-pub fn pixel_cost(c: &Candidate, camera: &Intrinsics, reference_normalized: &[Vector3<f64>], current_px: &[Point2<f64>]) -> f64 {
+pub fn pixel_cost(
+    c: &Candidate,
+    camera: &Intrinsics,
+    reference_normalized: &[Vector3<f64>],
+    current_px: &[Point2<f64>],
+) -> f64 {
     let k = camera.matrix();
     let n = c.normal.into_inner();
-    reference_normalized.iter().zip(current_px).map(|(m, p)| {
-        let q = k * (c.rotation * m + c.translation_over_depth * n.dot(m));
-        if q.z > 0.0 { (q.x / q.z - p.x).powi(2) + (q.y / q.z - p.y).powi(2) } else { f64::INFINITY }
-    }).sum()
+    reference_normalized
+        .iter()
+        .zip(current_px)
+        .map(|(m, p)| {
+            let q = k * (c.rotation * m + c.translation_over_depth * n.dot(m));
+            if q.z > 0.0 {
+                (q.x / q.z - p.x).powi(2) + (q.y / q.z - p.y).powi(2)
+            } else {
+                f64::INFINITY
+            }
+        })
+        .sum()
 }
 
 /// Why a candidate was chosen.
@@ -381,7 +423,12 @@ impl Reconstruction {
 }
 
 /// G, H, α_i and the chosen decomposition from pixel correspondences.
-pub fn reconstruct(camera: &Intrinsics, reference_px: &[Point2<f64>], current_px: &[Point2<f64>], prior: &Prior) -> Result<Reconstruction, HomographyError> {
+pub fn reconstruct(
+    camera: &Intrinsics,
+    reference_px: &[Point2<f64>],
+    current_px: &[Point2<f64>],
+    prior: &Prior,
+) -> Result<Reconstruction, HomographyError> {
     let g = estimate(reference_px, current_px)?;
     let refn: Vec<Vector3<f64>> = reference_px.iter().map(|p| camera.ray_from_pixel(p)).collect();
     let h = euclidean(&g, camera, &refn)?;
@@ -401,7 +448,8 @@ pub fn reconstruct(camera: &Intrinsics, reference_px: &[Point2<f64>], current_px
             // put it there: 14.7° against 3.2° from the desired R̄_d(t), unfiltered 1 px noise.)
             let (mut best, mut best_cost) = fit_in_pixels(&decompose_with_normal(&h, &n), camera, &refn, current_px);
             for r in &prior.starts {
-                let start = Candidate { rotation: *r, translation_over_depth: (h - r.matrix()) * n.into_inner(), normal: n };
+                let start =
+                    Candidate { rotation: *r, translation_over_depth: (h - r.matrix()) * n.into_inner(), normal: n };
                 let (other, c) = fit_in_pixels(&start, camera, &refn, current_px);
                 if c < best_cost {
                     best = other;
@@ -423,10 +471,11 @@ mod tests {
     #[test]
     fn dlt_recovers_exact_homography_from_four_and_more_points() {
         let g_true = Matrix3::new(1.1, 0.05, 12.0, -0.03, 0.95, -7.0, 1e-4, -2e-4, 1.0);
-        let pts: Vec<Point2<f64>> = [(10.0, 20.0), (300.0, 25.0), (290.0, 310.0), (15.0, 280.0), (150.0, 140.0), (60.0, 200.0)]
-            .iter()
-            .map(|&(x, y)| Point2::new(x, y))
-            .collect();
+        let pts: Vec<Point2<f64>> =
+            [(10.0, 20.0), (300.0, 25.0), (290.0, 310.0), (15.0, 280.0), (150.0, 140.0), (60.0, 200.0)]
+                .iter()
+                .map(|&(x, y)| Point2::new(x, y))
+                .collect();
         for n in [4, 6] {
             let cur: Vec<Point2<f64>> = pts[..n].iter().map(|p| apply(&g_true, p)).collect();
             let g = estimate(&pts[..n], &cur).unwrap();
@@ -456,7 +505,12 @@ mod tests {
         let r = so3::exp(&Vector3::new(0.02, -0.01, 0.3));
         // A tiny translation along a normal at right angles to the points' mean ray.
         let h = r.matrix() + Vector3::new(1e-4, 0.0, 0.0) * Vector3::new(1.0, 0.0, 0.0).transpose();
-        let refn = vec![Vector3::new(-0.1, 0.0, 1.0), Vector3::new(0.1, 0.0, 1.0), Vector3::new(0.1, 0.1, 1.0), Vector3::new(-0.1, 0.1, 1.0)];
+        let refn = vec![
+            Vector3::new(-0.1, 0.0, 1.0),
+            Vector3::new(0.1, 0.0, 1.0),
+            Vector3::new(0.1, 0.1, 1.0),
+            Vector3::new(-0.1, 0.1, 1.0),
+        ];
         let h = h / h.svd(false, false).singular_values[1];
         let c = decompose(&h, &refn, Vector3::z_axis());
         assert!(!c.is_empty());
@@ -487,7 +541,11 @@ mod tests {
 /// Planar pose from one image (Zhang's homography method): the pose `cam_from_target`
 /// (m̄ = R s + x) of a plane z = 0 whose points `plane_xy` (metres, in F) are seen at
 /// `pixels`. Used to estimate R* (Remark 1) from the reference image and the tag size.
-pub fn planar_pose(camera: &Intrinsics, plane_xy: &[Point2<f64>], pixels: &[Point2<f64>]) -> Result<nalgebra::Isometry3<f64>, HomographyError> {
+pub fn planar_pose(
+    camera: &Intrinsics,
+    plane_xy: &[Point2<f64>],
+    pixels: &[Point2<f64>],
+) -> Result<nalgebra::Isometry3<f64>, HomographyError> {
     let g = estimate(plane_xy, pixels)?;
     let m = camera.inverse() * g; // ∝ [r1 r2 t]
     let (h1, h2, h3) = (m.column(0).into_owned(), m.column(1).into_owned(), m.column(2).into_owned());
@@ -495,7 +553,10 @@ pub fn planar_pose(camera: &Intrinsics, plane_xy: &[Point2<f64>], pixels: &[Poin
     let sign = if h3.z >= 0.0 { 1.0 } else { -1.0 };
     let (r1, r2, t) = (h1 * scale * sign, h2 * scale * sign, h3 * scale * sign);
     let r = so3::nearest_rotation(&Matrix3::from_columns(&[r1, r2, r1.cross(&r2)]));
-    Ok(nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(t), nalgebra::UnitQuaternion::from_rotation_matrix(&r)))
+    Ok(nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::from(t),
+        nalgebra::UnitQuaternion::from_rotation_matrix(&r),
+    ))
 }
 
 #[cfg(test)]
@@ -506,8 +567,10 @@ mod pose_tests {
     fn planar_pose_recovers_the_pose_from_exact_corners() {
         let cam = Intrinsics::paper();
         let pose = nalgebra::Isometry3::new(Vector3::new(0.2, 0.1, 4.0), Vector3::new(3.0, 0.1, -0.2));
-        let xy: Vec<Point2<f64>> = [(0.1, -0.1), (0.1, 0.1), (-0.1, 0.1), (-0.1, -0.1)].iter().map(|&(x, y)| Point2::new(x, y)).collect();
-        let px: Vec<Point2<f64>> = xy.iter().map(|p| cam.project(&(pose * nalgebra::Point3::new(p.x, p.y, 0.0)).coords).unwrap()).collect();
+        let xy: Vec<Point2<f64>> =
+            [(0.1, -0.1), (0.1, 0.1), (-0.1, 0.1), (-0.1, -0.1)].iter().map(|&(x, y)| Point2::new(x, y)).collect();
+        let px: Vec<Point2<f64>> =
+            xy.iter().map(|p| cam.project(&(pose * nalgebra::Point3::new(p.x, p.y, 0.0)).coords).unwrap()).collect();
         let est = planar_pose(&cam, &xy, &px).unwrap();
         assert!((est.translation.vector - pose.translation.vector).norm() < 1e-9);
         assert!(est.rotation.angle_to(&pose.rotation) < 1e-9);

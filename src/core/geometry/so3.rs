@@ -167,8 +167,8 @@ mod tests {
             for &theta in &[1e-9, 1e-4, 0.3, 1.0, 2.0, 3.0] {
                 let t = u * theta;
                 let k = skew(&u);
-                let lit = Matrix3::identity() - theta / 2.0 * k
-                    + (1.0 - sinc(theta) / sinc(theta / 2.0).powi(2)) * k * k;
+                let lit =
+                    Matrix3::identity() - theta / 2.0 * k + (1.0 - sinc(theta) / sinc(theta / 2.0).powi(2)) * k * k;
                 assert_relative_eq!(l_omega(&t), lit, epsilon = 1e-12);
                 assert_relative_eq!(l_omega(&t) * l_omega_inverse(&t), Matrix3::identity(), epsilon = 1e-12);
                 assert_relative_eq!(l_omega(&t).determinant(), l_omega_det(&t), epsilon = 1e-10, max_relative = 1e-12);
