@@ -148,8 +148,9 @@ def teach(sim, args, bins, workdir, q_path, qd_path):
     desired = os.path.join(workdir, "desired")
     with open(os.path.join(workdir, "camera.json"), "w") as f:
         json.dump(arm.intrinsics(), f, indent=2)
+    log = open(os.path.join(workdir, "record.log"), "w+")
     rec = subprocess.Popen([bins["vsplan"], "record", "-", desired, "--reference", "0"], stdin=subprocess.PIPE,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                           stdout=subprocess.DEVNULL, stderr=log)
     sim.reset(q_path(0.0))
     rec.stdin.write(y4m_header(args.fps))
     n = round(args.seconds * args.fps)
@@ -163,9 +164,10 @@ def teach(sim, args, bins, workdir, q_path, qd_path):
         t1 = (k + 1) / args.fps
         sim.step(qd_path(t1) + 5.0 * (q_path(t) - sim.d.qpos))
     rec.stdin.close()
-    err = rec.stderr.read().decode()
-    if rec.wait() != 0:
-        sys.exit(f"robot: vsplan record failed:\n{err}")
+    code = rec.wait()
+    log.seek(0)
+    if code != 0:
+        sys.exit(f"robot: vsplan record failed:\n{log.read()}")
     plan = os.path.join(workdir, "plan.json")
     fit = subprocess.run([bins["vsplan"], "fit", desired, "--tag-size", str(args.tag_size), "-o", plan],
                          capture_output=True, text=True)
@@ -207,7 +209,8 @@ def loop(sim, args, bins, workdir, plan_path, ref_pose, q_start):
         site = "tool"
     if args.gains:
         cmd += ["--gains", args.gains]
-    run = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0)
+    log = open(os.path.join(workdir, "vsrun.log"), "w+")
+    run = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, bufsize=0)
     out = run.stdout
     run.stdin.write(y4m_header(args.fps))
     n = round(args.loop_seconds * args.fps)
@@ -226,7 +229,9 @@ def loop(sim, args, bins, workdir, plan_path, ref_pose, q_start):
             line = b""
         latencies.append((time.perf_counter() - t0) * 1e3)
         if not line:
-            sys.exit(f"robot: vsrun ended early at frame {k}:\n{run.stderr.read().decode()}")
+            run.wait()
+            log.seek(0)
+            sys.exit(f"robot: vsrun ended early at frame {k}:\n{log.read()}")
         r = json.loads(line)
         if r["status"] != "tracking":
             lost += 1
@@ -257,8 +262,9 @@ def loop(sim, args, bins, workdir, plan_path, ref_pose, q_start):
         sim.step(qdot)
     run.stdin.close()
     rest = out.read()
-    summary = run.stderr.read().decode().strip().splitlines()
     code = run.wait()
+    log.seek(0)
+    summary = log.read().strip().splitlines()
     half = [x for x in rows if x[0] >= args.loop_seconds / 2]
     rms = lambda xs: math.sqrt(sum(x * x for x in xs) / len(xs)) if xs else float("nan")
     lat = sorted(latencies[1:])  # frame 0 includes vsrun's start-up

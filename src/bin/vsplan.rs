@@ -18,6 +18,7 @@ use vservo::vision::detect::{Detection, DetectorConfig, TagDetector};
 #[command(
     name = "vsplan",
     version,
+    allow_negative_numbers = true,
     about = "Fit a visual-servo tracking plan from prerecorded desired images",
     long_about = "Fit a visual-servo tracking plan from prerecorded desired images.\n\n\
 For each desired image the tag's four border corners p_di are detected, the projective homography G_d \
@@ -53,6 +54,22 @@ enum Command {
     /// a better homography). `vsplan fit --board FILE` uses it; O_1 is the first tag's s_1
     /// (its bottom-right border corner; the top-left tag's).
     Board(BoardArgs),
+    /// Write a tag as printed, its white margin included, to a PNG: to print (scale it so that
+    /// the black border is --tag-size across) or to texture a simulator's target with.
+    Tag(TagArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct TagArgs {
+    /// The tag, FAMILY:ID (e.g. tag36h11:0).
+    #[arg(value_parser = cli::parse_tag)]
+    tag: (vservo::core::target::TagFamily, u32),
+    /// Pixels per cell of the tag (tag36h11: 10 cells across with the margin, the black border
+    /// 8 of them).
+    #[arg(long, default_value_t = 32)]
+    cell_px: u32,
+    #[arg(short, long, default_value = "tag.png")]
+    output: PathBuf,
 }
 
 #[derive(clap::Args, Debug)]
@@ -155,10 +172,10 @@ struct FitArgs {
     #[arg(long)]
     timestamps: Option<PathBuf>,
     /// R* (57), row-major 9 numbers. Default: estimated from the reference image by planar PnP with --tag-size.
-    #[arg(long, value_parser = cli::parse_rotation, conflicts_with = "r_star_rotvec")]
+    #[arg(long, value_parser = cli::parse_rotation, conflicts_with = "r_star_rotvec", allow_hyphen_values = true)]
     r_star: Option<nalgebra::Rotation3<f64>>,
     /// R* as a rotation vector uθ (radians), "x,y,z".
-    #[arg(long, value_parser = cli::parse_vec3)]
+    #[arg(long, value_parser = cli::parse_vec3, allow_hyphen_values = true)]
     r_star_rotvec: Option<[f64; 3]>,
     /// Interpolate the samples (the paper's MATLAB `spline`) instead of smoothing them.
     /// Default: smoothing splines whose weight is set from the samples' own noise, so that
@@ -435,6 +452,29 @@ fn dataset(a: DatasetArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+fn tag(a: TagArgs) -> Result<(), Failure> {
+    let (family, id) = a.tag;
+    if !(1..=512).contains(&a.cell_px) {
+        return Err(bad(anyhow::anyhow!("--cell-px must be in 1..=512, got {}", a.cell_px)));
+    }
+    let bitmap = vservo::vision::detect::tag_bitmap(family, id).map_err(bad)?;
+    let (n, c) = (bitmap.total_width, a.cell_px);
+    let mut img = vservo::vision::image::GrayImage::new(n * c, n * c, 255);
+    for y in 0..n * c {
+        for x in 0..n * c {
+            img.pixels[(y * n * c + x) as usize] = bitmap.cells[((y / c) * n + x / c) as usize];
+        }
+    }
+    source::write_gray(&a.output, &img).map_err(runtime)?;
+    eprintln!(
+        "vsplan: {} — {family}:{id}, {n}×{n} cells of {c} px; the black border is {} cells ({} px) across",
+        a.output.display(),
+        bitmap.width_at_border,
+        bitmap.width_at_border * c
+    );
+    Ok(())
+}
+
 fn board(a: BoardArgs) -> Result<(), Failure> {
     let (r, c) = a
         .grid
@@ -673,6 +713,7 @@ fn main() {
         Command::Fit(a) => fit(a),
         Command::Dataset(a) => dataset(a),
         Command::Board(a) => board(a),
+        Command::Tag(a) => tag(a),
         Command::Record(a) => record(a),
         Command::Calibrate(a) => calibrate(a),
     };

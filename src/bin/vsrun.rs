@@ -32,6 +32,7 @@ enum Config {
 #[command(
     name = "vsrun",
     version,
+    allow_negative_numbers = true,
     about = "Track a prerecorded desired image trajectory with the adaptive homography-based visual servo controller",
     long_about = "Track a prerecorded desired image trajectory (a plan from `vsplan fit`) with the adaptive \
 homography-based visual servo controller of Chen, Dawson, Dixon and Behal (2005).\n\n\
@@ -79,12 +80,18 @@ struct Args {
     margin: u32,
     /// --synthetic: the start pose of F in the camera frame, "rx,ry,rz,x,y,z" (rotation
     /// vector in rad, position in m) or a file with that or a 4×4 matrix.
-    #[arg(long, value_name = "POSE", conflicts_with = "start_offset", requires = "synthetic")]
+    #[arg(
+        long,
+        value_name = "POSE",
+        conflicts_with = "start_offset",
+        requires = "synthetic",
+        allow_hyphen_values = true
+    )]
     start_pose: Option<String>,
     /// --synthetic: start this far from the plan's first desired pose, "rx,ry,rz,x,y,z" in the
     /// camera's axes (the rotation applied on the left, the translation added); e.g.
     /// 0,0,0.2,0.05,0,0 starts 0.2 rad about the optical axis and 5 cm to the right.
-    #[arg(long, value_name = "OFFSET", requires = "synthetic")]
+    #[arg(long, value_name = "OFFSET", requires = "synthetic", allow_hyphen_values = true)]
     start_offset: Option<String>,
     /// Who moves.
     #[arg(long, value_enum, default_value = "fixed-camera")]
@@ -163,14 +170,14 @@ struct Args {
     command_frame: FrameArg,
     /// The fixed camera's pose in the robot base: "rx,ry,rz,tx,ty,tz" (rotation vector, rad;
     /// translation, m) or a file with that or a 4×4 matrix (row-major, numpy/JSON style).
-    #[arg(long, value_name = "TRANSFORM")]
+    #[arg(long, value_name = "TRANSFORM", allow_hyphen_values = true)]
     base_from_camera: Option<String>,
     /// Fixed camera: the target frame F (its origin O_F, z along the tag's normal) in the tool
     /// frame, as --base-from-camera.
-    #[arg(long, value_name = "TRANSFORM")]
+    #[arg(long, value_name = "TRANSFORM", allow_hyphen_values = true)]
     tool_from_target: Option<String>,
     /// Camera-in-hand: the camera in the tool frame (the hand–eye transform), as --base-from-camera.
-    #[arg(long, value_name = "TRANSFORM")]
+    #[arg(long, value_name = "TRANSFORM", allow_hyphen_values = true)]
     tool_from_camera: Option<String>,
     /// Commands as JSON lines to this file ("-" for stdout).
     #[arg(long)]
@@ -587,7 +594,8 @@ fn summary_line(s: &Summary) -> String {
         (true, None) => " (interrupted)".to_string(),
         _ => String::new(),
     };
-    let mut out = format!("{} frames, {} lost{stopped}", s.frames, s.lost);
+    let gone = if s.reader_gone { " (ended: the reader of the JSON lines went away)" } else { "" };
+    let mut out = format!("{} frames, {} lost{stopped}{gone}", s.frames, s.lost);
     if s.unreadable > 0 {
         out += &format!(" ({} unreadable)", s.unreadable);
     }

@@ -554,6 +554,185 @@ impl FrameSource for VideoFile {
     }
 }
 
+/// A URL with its password (or token) hidden: `rtsp://user:secret@host/…` →
+/// `rtsp://user:***@host/…`, and `?password=…`-style query values too. What messages,
+/// records and recordings show of a network camera.
+pub fn redact_url(url: &str) -> String {
+    let mut out = url.to_string();
+    if let Some(scheme_end) = out.find("://") {
+        let rest = scheme_end + 3;
+        let authority_end = out[rest..].find(['/', '?', '#']).map_or(out.len(), |i| rest + i);
+        if let Some(at) = out[rest..authority_end].rfind('@') {
+            let userinfo = &out[rest..rest + at];
+            let shown = match userinfo.find(':') {
+                Some(c) => format!("{}:***", &userinfo[..c]),
+                None => "***".to_string(),
+            };
+            out.replace_range(rest..rest + at, &shown);
+        }
+    }
+    if let Some(q) = out.find('?') {
+        let (head, query) = out.split_at(q + 1);
+        let hidden: Vec<String> = query
+            .split('&')
+            .map(|kv| match kv.split_once('=') {
+                Some((k, _))
+                    if ["password", "passwd", "pass", "pwd", "token", "key", "secret", "auth"]
+                        .contains(&k.to_ascii_lowercase().as_str()) =>
+                {
+                    format!("{k}=***")
+                }
+                _ => kv.to_string(),
+            })
+            .collect();
+        out = format!("{head}{}", hidden.join("&"));
+    }
+    out
+}
+
+/// Whether a `--camera` argument is a network stream or a GStreamer pipeline rather than
+/// a V4L2 device: a URL with a scheme (rtsp://, http(s)://, udp://, tcp://, rtmp://, srt://)
+/// or a pipeline (elements joined by `!`).
+pub fn is_stream_spec(spec: &str) -> bool {
+    spec.contains("://") || spec.contains(" ! ")
+}
+
+/// How long a network stream may stay silent (opening, or between frames) before it is taken
+/// to have dropped.
+const STREAM_TIMEOUT_MS: i32 = 3000;
+/// Reconnection backoff: first retry after this, doubling up to `RECONNECT_MAX_S`.
+const RECONNECT_FIRST_S: f64 = 0.25;
+const RECONNECT_MAX_S: f64 = 2.0;
+
+/// A network camera through OpenCV's FFmpeg backend (rtsp://, http(s):// MJPEG, udp://,
+/// tcp://, …) or a GStreamer pipeline through OpenCV's GStreamer backend (where Debian's
+/// OpenCV has it); times from the wall clock since opening. A stream that drops (a read
+/// error, or no frame for 3 s) is reopened with backoff (0.25 s, doubling to 2 s); while it is
+/// down each attempt is reported as a lost frame with the reason, and the run goes on. The
+/// URL's credentials never appear in what it reports ([`redact_url`]).
+pub struct NetworkCamera {
+    url: String,
+    shown: String,
+    cap: Option<videoio::VideoCapture>,
+    start: std::time::Instant,
+    index: u64,
+    decoded: Mat,
+    spare: FramePool,
+    /// Failed reconnection attempts in a row, and when the next is due.
+    attempts: u32,
+    next_attempt: std::time::Instant,
+    /// Times the stream dropped and was opened again.
+    pub reconnects: u64,
+}
+
+impl NetworkCamera {
+    pub fn open(url: &str) -> Result<Self, SourceError> {
+        let shown = redact_url(url);
+        let cap = Self::connect(url).map_err(|why| SourceError::Stream { name: shown.clone(), why })?;
+        let now = std::time::Instant::now();
+        Ok(Self {
+            url: url.to_string(),
+            shown,
+            cap: Some(cap),
+            start: now,
+            index: 0,
+            decoded: Mat::default(),
+            spare: FramePool::default(),
+            attempts: 0,
+            next_attempt: now,
+            reconnects: 0,
+        })
+    }
+
+    fn connect(url: &str) -> Result<videoio::VideoCapture, String> {
+        let pipeline = url.contains(" ! ") && !url.contains("://");
+        let api = if pipeline { videoio::CAP_GSTREAMER } else { videoio::CAP_FFMPEG };
+        let params = Vector::<i32>::from_slice(&[
+            videoio::CAP_PROP_OPEN_TIMEOUT_MSEC,
+            STREAM_TIMEOUT_MS,
+            videoio::CAP_PROP_READ_TIMEOUT_MSEC,
+            STREAM_TIMEOUT_MS,
+        ]);
+        let cap = videoio::VideoCapture::from_file_with_params(url, api, &params).map_err(|e| hide(&e.message, url))?;
+        if !cap.is_opened().unwrap_or(false) {
+            let backend = if pipeline { "GStreamer" } else { "FFmpeg" };
+            return Err(format!("cannot open the stream through OpenCV's {backend} backend (nothing serving there, refused, or no decodable video within {} s)", STREAM_TIMEOUT_MS / 1000));
+        }
+        Ok(cap)
+    }
+
+    /// The next lost-frame report while the stream is down: waits for the next attempt, tries.
+    fn reconnect(&mut self) -> Result<Option<Frame>, SourceError> {
+        let wait = self.next_attempt.saturating_duration_since(std::time::Instant::now());
+        std::thread::sleep(wait);
+        match Self::connect(&self.url) {
+            Ok(cap) => {
+                self.cap = Some(cap);
+                self.attempts = 0;
+                self.reconnects += 1;
+                self.next_frame()
+            }
+            Err(why) => {
+                self.attempts += 1;
+                let delay = (RECONNECT_FIRST_S * 2f64.powi(self.attempts as i32 - 1)).min(RECONNECT_MAX_S);
+                self.next_attempt = std::time::Instant::now() + std::time::Duration::from_secs_f64(delay);
+                Err(self.lost(format!(
+                    "stream down: reconnection attempt {} failed ({why}); next in {delay:.2} s",
+                    self.attempts
+                )))
+            }
+        }
+    }
+
+    fn lost(&mut self, why: String) -> SourceError {
+        let k = self.index;
+        self.index += 1;
+        SourceError::BadFrame { index: k, time_secs: self.start.elapsed().as_secs_f64(), label: String::new(), why }
+    }
+}
+
+/// `message` with `url` (as OpenCV may quote it) replaced by its redacted form.
+fn hide(message: &str, url: &str) -> String {
+    message.replace(url, &redact_url(url))
+}
+
+impl FrameSource for NetworkCamera {
+    fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
+        let Some(cap) = self.cap.as_mut() else { return self.reconnect() };
+        let read = cap.read(&mut self.decoded);
+        let ok = matches!(read, Ok(true)) && !self.decoded.empty();
+        if !ok {
+            let why = match read {
+                Err(e) => hide(&e.message, &self.url),
+                _ => format!("no frame within {} s, or the stream ended", STREAM_TIMEOUT_MS / 1000),
+            };
+            self.cap = None;
+            self.next_attempt = std::time::Instant::now() + std::time::Duration::from_secs_f64(RECONNECT_FIRST_S);
+            return Err(self.lost(format!("stream dropped: {why}; reconnecting")));
+        }
+        let t = self.start.elapsed().as_secs_f64();
+        let k = self.index;
+        self.index += 1;
+        let mut img = self.spare.take();
+        gray_into(&self.decoded, &mut img)?;
+        Ok(Some(Frame {
+            index: k,
+            time_secs: t,
+            image: img,
+            label: String::new(),
+            sensor: None,
+            decoded_at: std::time::Instant::now(),
+            ideal: None,
+        }))
+    }
+    fn recycle(&mut self, image: GrayImage) {
+        self.spare.keep(image);
+    }
+    fn describe(&self) -> String {
+        format!("network camera {}", self.shown)
+    }
+}
+
 /// A live camera (V4L2) by index or device path; times from the wall clock since opening.
 pub struct LiveCamera {
     name: String,
@@ -629,6 +808,23 @@ pub struct Y4mStream {
     depth: usize,
     index: u64,
     spare: FramePool,
+    /// Bytes read from the stream so far (the y4m crate reports a frame cut short as a plain
+    /// end of input; a count that moved since the last frame tells the two apart).
+    read: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+/// A reader that counts what it hands on.
+struct Counted {
+    inner: Box<dyn std::io::Read + Send>,
+    read: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl std::io::Read for Counted {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.read.fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
+        Ok(n)
+    }
 }
 
 /// The largest frame a stream may declare (its luma and chroma planes), 256 MiB: a
@@ -640,6 +836,8 @@ impl Y4mStream {
     /// says where the stream comes from in messages ("standard input").
     pub fn open(reader: Box<dyn std::io::Read + Send>, name: &str) -> Result<Self, SourceError> {
         let bad = |why: String| SourceError::Stream { name: name.to_string(), why };
+        let read = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let reader: Box<dyn std::io::Read + Send> = Box::new(Counted { inner: reader, read: read.clone() });
         let decoder = y4m::Decoder::new_with_limits(reader, y4m::Limits { bytes: Y4M_MAX_FRAME_BYTES }).map_err(|e| {
             bad(match e {
                 y4m::Error::EOF => "no YUV4MPEG2 header: the stream is empty".to_string(),
@@ -659,7 +857,7 @@ impl Y4mStream {
             return Err(bad("the YUV4MPEG2 header's frame size is too large".into()));
         }
         let depth = decoder.get_bit_depth();
-        Ok(Self { name: name.to_string(), decoder, rate, depth, index: 0, spare: FramePool::default() })
+        Ok(Self { name: name.to_string(), decoder, rate, depth, index: 0, spare: FramePool::default(), read })
     }
 
     /// The header's frame rate, frames per second.
@@ -690,11 +888,13 @@ impl FrameSource for Y4mStream {
         let (w, h) = (self.decoder.get_width(), self.decoder.get_height());
         let depth = self.depth;
         let name = self.name.clone();
+        let before = self.read.load(std::sync::atomic::Ordering::Relaxed);
         let frame = match self.decoder.read_frame() {
             Ok(f) => f,
-            Err(y4m::Error::EOF) => return Ok(None),
-            Err(y4m::Error::IoError(e)) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
-                return Err(SourceError::Stream { name, why: format!("frame {k}: the stream ended inside the frame (a {w}×{h} frame is cut short)") });
+            // Nothing of a next frame: the end of the stream.
+            Err(y4m::Error::EOF) if self.read.load(std::sync::atomic::Ordering::Relaxed) == before => return Ok(None),
+            Err(y4m::Error::EOF) => {
+                return Err(SourceError::Stream { name, why: format!("frame {k}: the stream ended inside the frame (a {w}×{h} frame or its FRAME header is cut short)") });
             }
             Err(y4m::Error::IoError(e)) => return Err(SourceError::Stream { name, why: format!("frame {k}: {e}") }),
             Err(_) => return Err(SourceError::Stream { name, why: format!("frame {k}: malformed FRAME header (each frame must start with \"FRAME\", optional parameters and a newline)") }),

@@ -192,7 +192,22 @@ impl Decoder {
         }
         let h = self.handle.take();
         drop(self.channel);
-        h.and_then(|h| h.join().ok()).unwrap_or_default()
+        // A thread blocked reading (a pipe whose writer stays open, a stalled stream) is left
+        // behind after a second rather than holding up the end of the run.
+        let until = Instant::now() + Duration::from_secs(1);
+        match h {
+            Some(h) => {
+                while !h.is_finished() && Instant::now() < until {
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                if h.is_finished() {
+                    h.join().unwrap_or_default()
+                } else {
+                    Stage::default()
+                }
+            }
+            None => Stage::default(),
+        }
     }
 }
 
@@ -240,11 +255,15 @@ pub struct SinkReport {
 pub struct JsonlSink {
     tx: mpsc::Sender<(Arc<FrameRecord>, Instant)>,
     handle: JoinHandle<SinkReport>,
+    /// Set when the reader went away (a broken pipe: the plant reading standard output ended).
+    reader_gone: Arc<AtomicBool>,
 }
 
 impl JsonlSink {
     pub fn spawn(mut out: Box<dyn Write + Send>, flush_each: bool) -> Self {
         let (tx, rx) = mpsc::channel::<(Arc<FrameRecord>, Instant)>();
+        let reader_gone = Arc::new(AtomicBool::new(false));
+        let gone = reader_gone.clone();
         let handle = std::thread::Builder::new()
             .name("vservo-jsonl".into())
             .spawn(move || {
@@ -256,15 +275,19 @@ impl JsonlSink {
                     }
                     let t0 = Instant::now();
                     line.clear();
-                    let r = serde_json::to_writer(&mut line, &*rec).map_err(|e| e.to_string()).and_then(|_| {
+                    let r = serde_json::to_writer(&mut line, &*rec).map_err(std::io::Error::other).and_then(|_| {
                         line.push(b'\n');
-                        out.write_all(&line).map_err(|e| e.to_string())?;
+                        out.write_all(&line)?;
                         if flush_each {
-                            out.flush().map_err(|e| e.to_string())
+                            out.flush()
                         } else {
                             Ok(())
                         }
                     });
+                    if r.as_ref().is_err_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe) {
+                        gone.store(true, Ordering::SeqCst);
+                    }
+                    let r = r.map_err(|e| e.to_string());
                     rep.busy.add(t0.elapsed());
                     rep.latency_us.push(decoded_at.elapsed().as_secs_f64() as f32 * 1e6);
                     if let Err(e) = r {
@@ -277,7 +300,12 @@ impl JsonlSink {
                 rep
             })
             .expect("spawn the JSON-lines writer");
-        Self { tx, handle }
+        Self { tx, handle, reader_gone }
+    }
+
+    /// Whether the reader of these lines went away (its pipe broke).
+    pub fn reader_gone(&self) -> bool {
+        self.reader_gone.load(Ordering::SeqCst)
     }
 
     pub fn finish(self) -> SinkReport {
@@ -542,6 +570,8 @@ pub struct Summary {
     pub wall: Duration,
     pub profile: Profile,
     pub sink_errors: Vec<String>,
+    /// The run ended because the reader of the JSON lines went away (a broken pipe).
+    pub reader_gone: bool,
 }
 
 /// The `p`-quantile (0..1) of `v`, None when empty.
@@ -589,6 +619,11 @@ impl Pipeline {
         let recycler = input.recycler();
         let mut failure: Option<anyhow::Error> = None;
         while !stop.load(Ordering::SeqCst) {
+            if outputs.jsonl.as_ref().is_some_and(|j| j.reader_gone()) {
+                // The plant reading the commands went away: nobody to command.
+                sum.reader_gone = true;
+                break;
+            }
             let t0 = Instant::now();
             let fr = match &mut input {
                 Input::Decoded(d) => match d.next_unless(stop) {
@@ -768,7 +803,7 @@ pub struct FrameSizeMismatch {
 /// `image`: the frame's pixels (None for a frame that could not be read).
 fn hand_off(
     sum: &mut Summary,
-    record: FrameRecord,
+    mut record: FrameRecord,
     decoded_at: Instant,
     mut image: Option<GrayImage>,
     outputs: &Outputs,
@@ -776,6 +811,9 @@ fn hand_off(
     recycler: &mpsc::Sender<GrayImage>,
 ) -> Arc<FrameRecord> {
     let t3 = Instant::now();
+    record.issued_unix_s =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
+    record.frame_age_ms = decoded_at.elapsed().as_secs_f64() * 1e3;
     let record = Arc::new(record);
     if let Some(j) = &outputs.jsonl {
         let _ = j.tx.send((record.clone(), decoded_at));

@@ -75,8 +75,17 @@ const STEPS_KEPT: usize = 31;
 /// What one frame produced (also the JSON-lines record).
 #[derive(Clone, Debug, Serialize)]
 pub struct FrameRecord {
+    /// The frame's time on its source's clock, seconds: the container's timestamp, the
+    /// plant's `XTIME`, k / rate, or the wall clock since a live camera opened.
     pub time_secs: f64,
     pub frame: u64,
+    /// When this command was issued (handed to the outputs), seconds since the Unix epoch on
+    /// this machine's clock: a driver drops commands older than its timeout
+    /// (now − issued_unix_s).
+    pub issued_unix_s: f64,
+    /// From the frame received (decoded, read from the pipe, or rendered) to the command
+    /// issued, milliseconds.
+    pub frame_age_ms: f64,
     /// "tracking"; "holding" (no measurement — tag not found, frame unreadable or
     /// homography failed — and the last command held, `hold_frames`); "lost" (no
     /// measurement, zero command). The adaptive estimates do not move unless tracking.
@@ -322,6 +331,9 @@ impl Runner {
         FrameRecord {
             time_secs: t,
             frame,
+            // Stamped when the command is handed to the outputs.
+            issued_unix_s: 0.0,
+            frame_age_ms: 0.0,
             status: "lost",
             reason: None,
             dt_secs: dt,
