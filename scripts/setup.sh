@@ -3,13 +3,15 @@
 #   - apt: the C libraries the crates bind (OpenCV 4.6, AprilTag 3.3), clang for the
 #     OpenCV binding generator, pkg-config; ffmpeg, which the native Rerun viewer calls to
 #     decode the H.264 video assets vsrun logs;
-#   - the Rerun viewer/CLI at the rerun crate's exact version, in a virtual environment.
+#   - Mesa's EGL, for MuJoCo's off-screen rendering (scripts/robot.sh, tests/robot.rs);
+#   - the Rerun viewer/CLI at the rerun crate's exact version, in a virtual environment;
+#   - MuJoCo 3 (PyPI "mujoco<4", one self-contained wheel) and numpy in another.
 # Source it (". scripts/setup.sh") to get PATH and CARGO_TARGET_DIR set.
 set -euo pipefail
 
 VSERVO_CACHE="${VSERVO_CACHE:-$HOME/.cache/vservo}"
 RERUN_VERSION="0.36.3"   # must equal the rerun crate version pinned in Cargo.toml
-APT_PACKAGES=(libopencv-dev libapriltag-dev clang libclang-dev pkg-config python3-venv ffmpeg)
+APT_PACKAGES=(libopencv-dev libapriltag-dev clang libclang-dev pkg-config python3-venv ffmpeg libegl1 libegl-mesa0 libgl1-mesa-dri)
 
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
@@ -29,6 +31,15 @@ if ! "$VENV/bin/rerun" --version 2>/dev/null | grep -q "$RERUN_VERSION"; then
   python3 -m venv "$VENV"
   "$VENV/bin/pip" install -q --disable-pip-version-check "rerun-sdk==$RERUN_VERSION"
 fi
+
+ROBOT_VENV="$VSERVO_CACHE/robot-venv"
+if ! "$ROBOT_VENV/bin/python" -c "import mujoco, numpy" 2>/dev/null; then
+  echo "setup: installing MuJoCo into $ROBOT_VENV" >&2
+  rm -rf "$ROBOT_VENV"
+  python3 -m venv "$ROBOT_VENV"
+  "$ROBOT_VENV/bin/pip" install -q --disable-pip-version-check "mujoco<4" numpy
+fi
+export VSERVO_ROBOT_PYTHON="$ROBOT_VENV/bin/python"
 
 export PATH="$VENV/bin:$PATH"
 rerun analytics disable >/dev/null 2>&1 || true

@@ -72,7 +72,8 @@ def mjcf(scene, tag_png, tag_size):
                   f'<site name="tool" pos="0 0 0" size="0.005" rgba="0 0 0 0"/>'
                   f'{tag_geom("0 0 0.004", "1 0 0 0")}'
                   f'<site name="tag_centre" pos="0 0 0.006" size="0.004" rgba="0 0 0 0"/></body>')
-        camera = f'<camera name="cam" pos="1.15 0.0 0.55" xyaxes="{look_at((1.15, 0, 0.55), (0.45, 0.0, 0.45))}" fovy="{FOVY_DEG}"/>'
+        # On a stand 0.6 m in front of where the flange starts, looking at it.
+        camera = f'<camera name="cam" pos="1.2 0.13 0.5" xyaxes="{look_at((1.2, 0.13, 0.5), (0.63, 0.13, 0.34))}" fovy="{FOVY_DEG}"/>'
         table_tag = ""
     else:
         # The camera looks out of the flange along its normal (camera -z = flange z).
@@ -81,18 +82,22 @@ def mjcf(scene, tag_png, tag_size):
                   f'<geom type="box" pos="0 0 0.02" size="0.03 0.02 0.02" rgba="0.15 0.15 0.15 1" contype="0" conaffinity="0"/>'
                   f'<camera name="cam" pos="0 0.05 0.04" quat="0 1 0 0" fovy="{FOVY_DEG}"/></body>')
         camera = ""
-        table_tag = f'<body name="table_tag" pos="0.45 0.1 0.002">{tag_geom("0 0 0", "1 0 0 0")}</body>'
+        table_tag = f'<body name="table_tag" pos="0.45 0.18 0.002">{tag_geom("0 0 0", "1 0 0 0")}</body>'
     wrist3 = _link("wrist_3", "0 0 0.0997", "1 0 0 0", "0 1 0", 0.365, (0, 0.04, 0), 0.035, RANGES[5], flange)
     wrist2 = _link("wrist_2", "0 0.127 0", "1 0 0 0", "0 0 1", 1.3, (0, 0, 0.09), 0.04, RANGES[4], wrist3)
     wrist1 = _link("wrist_1", "0 0 0.3922", f"{r2} 0 {r2} 0", "0 1 0", 1.37, (0, 0.12, 0), 0.04, RANGES[3], wrist2)
     forearm = _link("elbow", "0 -0.131 0.425", "1 0 0 0", "0 1 0", 2.846, (0, 0, 0.39), 0.045, RANGES[2], wrist1)
     upper = _link("shoulder_lift", "0 0.138 0", f"{r2} 0 {r2} 0", "0 1 0", 8.058, (0, 0, 0.425), 0.06, RANGES[1], forearm)
     shoulder = _link("shoulder_pan", "0 0 0.1625", "1 0 0 0", "0 0 1", 3.761, (0, 0, 0.1), 0.06, RANGES[0], upper)
+    # Joint velocity servos (force = kv (q'_cmd - q'), within the joint's torque), as a robot
+    # controller's velocity interface; gravity is compensated on every link (gravcomp).
     actuators = "".join(
-        f'<intvelocity name="{j}_v" joint="{j}" kp="{kp}" actrange="{lo} {hi}" forcerange="{-t} {t}"/>'
-        for j, (lo, hi), t, kp in zip(JOINTS, RANGES, TORQUE, [3000, 3000, 2000, 500, 500, 300]))
+        f'<velocity name="{j}_v" joint="{j}" kv="{kv}" forcerange="{-t} {t}"/>'
+        for j, t, kv in zip(JOINTS, TORQUE, [400, 400, 300, 60, 60, 30]))
     return f"""<mujoco model="vservo-ur5e-{scene}">
   <compiler angle="radian"/>
+  <!-- No contacts: the links' capsules overlap at the joints, and the paths stay clear. -->
+  <default><geom contype="0" conaffinity="0"/></default>
   <option timestep="{1 / 960:.9f}" integrator="implicitfast"/>
   <visual><global offwidth="{WIDTH}" offheight="{HEIGHT}"/><quality shadowsize="0"/></visual>
   <asset>

@@ -77,7 +77,6 @@ class Sim:
     def reset(self, q):
         self.d.qpos[:] = q
         self.d.qvel[:] = 0
-        self.d.act[:] = q
         self.d.ctrl[:] = 0
         mujoco.mj_forward(self.m, self.d)
 
@@ -215,6 +214,7 @@ def loop(sim, args, bins, workdir, plan_path, ref_pose, q_start):
     run.stdin.write(y4m_header(args.fps))
     n = round(args.loop_seconds * args.fps)
     rows, latencies, lost = [], [], 0
+    lines = open(os.path.join(workdir, f"loop-{sim.scene}.jsonl"), "wb")
     for k in range(n + 1):
         t = k / args.fps
         img = sim.frame()
@@ -232,6 +232,7 @@ def loop(sim, args, bins, workdir, plan_path, ref_pose, q_start):
             run.wait()
             log.seek(0)
             sys.exit(f"robot: vsrun ended early at frame {k}:\n{log.read()}")
+        lines.write(line)
         r = json.loads(line)
         if r["status"] != "tracking":
             lost += 1
@@ -261,6 +262,7 @@ def loop(sim, args, bins, workdir, plan_path, ref_pose, q_start):
             qdot /= over
         sim.step(qdot)
     run.stdin.close()
+    lines.close()
     rest = out.read()
     code = run.wait()
     log.seek(0)
@@ -281,9 +283,9 @@ def loop(sim, args, bins, workdir, plan_path, ref_pose, q_start):
 
 SCENES = {
     # start of the teaching path, its amplitude (rad), the loop's start offset from the path's start
-    "fixed": (np.array([0.0, -1.2, 1.5, -0.3, 1.57, 0.0]), np.array([0.25, -0.15, 0.2, 0.25, -0.2, 0.5]),
+    "fixed": (np.array([0.0, -1.2, 1.5, -0.3, 1.57, 0.0]), np.array([0.12, -0.08, 0.1, 0.15, -0.12, 0.4]),
               np.array([0.04, 0.03, -0.04, 0.05, 0.05, -0.1])),
-    "in-hand": (np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0]), np.array([0.15, 0.12, -0.15, 0.15, 0.2, 0.5]),
+    "in-hand": (np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0]), np.array([0.12, 0.08, -0.1, 0.1, 0.12, 0.5]),
                 np.array([0.03, -0.03, 0.03, -0.04, 0.04, 0.1])),
 }
 
@@ -298,7 +300,9 @@ def main():
     ap.add_argument("--loop-seconds", type=float, default=None, help="length of the loop (default: the path's)")
     ap.add_argument("--tag-size", type=float, default=0.08, help="the tag's black border, metres")
     ap.add_argument("--damping", type=float, default=0.02, help="damped least squares lambda")
-    ap.add_argument("--gains", default=None, help="vsrun --gains (default: vsrun's for the configuration)")
+    ap.add_argument("--gains", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "gains.json"),
+                    help="vsrun --gains (default: gains.json beside this script, the paper's (59) scaled to this "
+                         "scene: K_v with z_1* = 0.5 m against the paper's 3.7 m, faster adaptation)")
     ap.add_argument("--json", default=None, help="also write the table's figures to this JSON file")
     args = ap.parse_args()
     args.loop_seconds = args.loop_seconds or args.seconds

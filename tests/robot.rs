@@ -1,0 +1,58 @@
+//! A short loop of each MuJoCo configuration (scripts/robot/vsrobot.py: the arm taught by
+//! showing through `vsplan record -`, the plan fitted, then driven by `vsrun --video -` in
+//! lockstep through damped least squares on MuJoCo's Jacobian). Needs the virtual
+//! environment scripts/setup.sh makes (`VSERVO_ROBOT_PYTHON`).
+#![cfg(all(feature = "vision", feature = "viz"))]
+
+mod common;
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn python() -> PathBuf {
+    let p = std::env::var_os("VSERVO_ROBOT_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(std::env::var("HOME").unwrap()).join(".cache/vservo/robot-venv/bin/python"));
+    assert!(p.is_file(), "{}: no MuJoCo environment; run scripts/setup.sh first", p.display());
+    p
+}
+
+#[test]
+fn both_configurations_converge_on_mujoco_through_the_pipe() {
+    let bin = PathBuf::from(env!("CARGO_BIN_EXE_vsrun")).parent().unwrap().to_path_buf();
+    let out = common::out_dir().join("robot");
+    let figures = out.join("figures.json");
+    let o = Command::new(python())
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scripts/robot/vsrobot.py"))
+        .arg("--bin")
+        .arg(&bin)
+        .arg("--out")
+        .arg(&out)
+        .args(["--scene", "both", "--seconds", "6", "--json"])
+        .arg(&figures)
+        .env("MUJOCO_GL", "egl")
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    println!("{text}");
+    assert!(o.status.success(), "{text}\n{}", String::from_utf8_lossy(&o.stderr));
+    let results: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(&figures).unwrap()).unwrap();
+    assert_eq!(results.len(), 2);
+    for r in &results {
+        let scene = r["scene"].as_str().unwrap();
+        let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
+        assert_eq!(r["exit"], 0, "{scene}: {r}");
+        assert_eq!(r["lost"], 0, "{scene}: {r}");
+        assert_eq!(r["limits"], 0, "{scene}: {r}");
+        // A real start error, removed: the truth over the second half (MuJoCo's pose of the tag
+        // against the plan's desired signals) is small and a fraction of where it started.
+        assert!(f("ev_start") > 10.0, "{scene}: {r}");
+        assert!(f("ev_rms") < 2.0 && f("ev_rms") < f("ev_start") / 5.0, "{scene}: {r}");
+        assert!(f("ew_rms") < 1.0 && f("ew_rms") < f("ew_start") / 3.0, "{scene}: {r}");
+        // The camera model from MuJoCo's field of view agrees with the renderer.
+        assert!(f("ref_offset_px") < 0.2, "{scene}: {r}");
+        let rrd = r["rrd"].as_str().unwrap();
+        let v = Command::new("rerun").args(["rrd", "verify", rrd]).output().unwrap();
+        assert!(v.status.success(), "{scene}: rrd verify {rrd}: {}", String::from_utf8_lossy(&v.stderr));
+    }
+}
