@@ -10,7 +10,7 @@ use vservo::core::control::{Estimates, Gains};
 use vservo::core::geometry::homography::NormalFit;
 use vservo::core::robot::{CommandFrame, Mounting};
 use vservo::io::plan::Plan;
-use vservo::io::source::{FrameSource, ImageFolder, LiveCamera, Synthetic, Timing, VideoFile};
+use vservo::io::source::{FrameSource, ImageFolder, LiveCamera, NetworkCamera, Synthetic, Timing, VideoFile};
 use vservo::run::cli::{self, bad, runtime, Failure};
 use vservo::run::pipeline::{percentile, Decoder, Feed, Input, JsonlSink, Outputs, Pipeline, Summary, VizSink};
 use vservo::run::step::{FilterOn, RunSettings, Runner};
@@ -65,7 +65,12 @@ struct Args {
     /// Current stream from an image folder (times from --fps).
     #[arg(long, group = "source")]
     images: Option<PathBuf>,
-    /// Live camera: index (0) or device (/dev/video0).
+    /// Live camera: index (0) or device (/dev/video0) through V4L2; or a network camera, a URL
+    /// through OpenCV's FFmpeg backend (rtsp://, http(s):// MJPEG, udp://, tcp://, rtmp://,
+    /// srt://), or a GStreamer pipeline ("… ! appsink") where OpenCV has GStreamer. Newest frame
+    /// only. A network stream that drops (a read error, or 3 s without a frame) is reopened
+    /// with backoff (0.25 s doubling to 2 s); the gap shows as lost frames with the reason and
+    /// the run goes on. Passwords in the URL are never printed or recorded.
     #[arg(long, group = "source")]
     camera: Option<String>,
     /// Synthetic closed loop: render the target at the plant's pose, move the plant with the
@@ -400,7 +405,11 @@ fn run(a: Args) -> Result<(), Failure> {
         };
         decoded(Box::new(ImageFolder::open(d, &timing).map_err(bad)?), Feed::Queue)
     } else if let Some(c) = &a.camera {
-        decoded(Box::new(LiveCamera::open(c).map_err(bad)?), Feed::Latest)
+        if vservo::io::source::is_stream_spec(c) {
+            decoded(Box::new(NetworkCamera::open(c).map_err(bad)?), Feed::Latest)
+        } else {
+            decoded(Box::new(LiveCamera::open(c).map_err(bad)?), Feed::Latest)
+        }
     } else if a.synthetic {
         let (bitmap, size_m) = match &plan.board {
             Some(b) => vservo::vision::detect::board_bitmap(b)

@@ -628,6 +628,14 @@ pub struct NetworkCamera {
 impl NetworkCamera {
     pub fn open(url: &str) -> Result<Self, SourceError> {
         let shown = redact_url(url);
+        if shown != url {
+            // FFmpeg's own messages quote the URL whole ("Connection to rtsp://user:secret@…
+            // failed"): with credentials in it, FFmpeg is kept quiet (OpenCV reads these when
+            // it first loads FFmpeg, which a run with a network camera has not done yet);
+            // vservo's own messages say what failed, with the URL redacted.
+            std::env::set_var("OPENCV_FFMPEG_DEBUG", "1");
+            std::env::set_var("OPENCV_FFMPEG_LOGLEVEL", "-8");
+        }
         let cap = Self::connect(url).map_err(|why| SourceError::Stream { name: shown.clone(), why })?;
         let now = std::time::Instant::now();
         Ok(Self {
