@@ -89,7 +89,7 @@ fn assert_finite_record(r: &vservo::run::step::FrameRecord) {
     for k in ["time_secs", "dt_secs", "v", "omega", "z1_star_hat", "s1_hat", "desired_corners"] {
         assert!(!v[k].is_null(), "{k} is null (not finite) in {v}");
     }
-    if r.status == "tracking" {
+    if r.status == vservo::run::step::Status::Tracking {
         for k in ["e_v", "e_omega", "g", "corners", "measurement"] {
             assert!(!v[k].is_null(), "{k} is null while tracking: {v}");
         }

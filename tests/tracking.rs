@@ -144,6 +144,6 @@ fn a_window_that_misses_falls_back_to_the_full_frame_in_the_same_frame() {
     let far = sc.project(&current_path(&sp, 4.0)).unwrap();
     let c = corners(&tr.detection).expect("found by the full-frame fallback");
     assert!((c[0] - far[0]).norm() < 1.0);
-    assert_eq!((tr.found_by, tr.fallback), (FoundBy::Full, Some("not found in the window")));
+    assert_eq!((tr.found_by, tr.fallback), (FoundBy::Full, Some(vservo::vision::track::Fallback::NotFound)));
     assert!(tr.window.is_some());
 }

@@ -406,7 +406,10 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         println!("  skipped {} (t = {:.3} s): {}", s.image, s.time_secs, s.reason);
     }
     if let Some(rrd) = &a.save {
-        vservo::viz::log_plan(&plan, dir, rrd).map_err(runtime)?;
+        let unread = vservo::viz::log_plan(&plan, dir, rrd).map_err(runtime)?;
+        if let Some(first) = unread.first() {
+            eprintln!("vsplan: warning: {} desired image(s) could not be read again for the recording, which lacks them (the first: {first})", unread.len());
+        }
         println!("vsplan: recorded {}", rrd.display());
     }
     Ok(())

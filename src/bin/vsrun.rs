@@ -547,6 +547,13 @@ fn run(a: Args) -> Result<(), Failure> {
                 }
             }
         }
+        if let Some(w) = &r.warning {
+            let m = format!("vsrun: warning: {w}");
+            match &progress {
+                Some(p) => p.println(m),
+                None => eprintln!("{m}"),
+            }
+        }
         if let Some(p) = &progress {
             p.inc(1);
         }

@@ -47,8 +47,8 @@ pub enum SourceError {
     VideoOpen { path: PathBuf, why: String },
     #[error("{name}: {why}")]
     Stream { name: String, why: String },
-    #[error("camera {0}: cannot open (no device, or busy)")]
-    CameraOpen(String),
+    #[error("camera {0}: cannot open ({1})")]
+    CameraOpen(String, String),
     #[error("timestamps {path}: line {line}: {why}")]
     Timestamps { path: PathBuf, line: usize, why: String },
     #[error("frame rate must be positive, got {0}")]
@@ -753,14 +753,31 @@ pub struct LiveCamera {
 
 impl LiveCamera {
     pub fn open(spec: &str) -> Result<Self, SourceError> {
+        let device = match spec.parse::<i32>() {
+            Ok(i) => PathBuf::from(format!("/dev/video{i}")),
+            Err(_) => PathBuf::from(spec),
+        };
+        if !device.exists() {
+            return Err(SourceError::CameraOpen(
+                spec.to_string(),
+                format!("{} does not exist: no such V4L2 device", device.display()),
+            ));
+        }
         let cap = if let Ok(i) = spec.parse::<i32>() {
             videoio::VideoCapture::new(i, videoio::CAP_V4L2)
         } else {
             videoio::VideoCapture::from_file(spec, videoio::CAP_V4L2)
         }
-        .map_err(|_| SourceError::CameraOpen(spec.to_string()))?;
+        .map_err(|e| SourceError::CameraOpen(spec.to_string(), format!("OpenCV: {}", e.message)))?;
         if !cap.is_opened().unwrap_or(false) {
-            return Err(SourceError::CameraOpen(spec.to_string()));
+            let why = match std::fs::OpenOptions::new().read(true).write(true).open(&device) {
+                Err(e) => format!("{}: {e}", device.display()),
+                Ok(_) => format!(
+                    "{} opens, but OpenCV's V4L2 backend found no capture stream on it (busy, or not a capture device)",
+                    device.display()
+                ),
+            };
+            return Err(SourceError::CameraOpen(spec.to_string(), why));
         }
         Ok(Self {
             name: spec.to_string(),

@@ -18,7 +18,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crate::io::source::{Frame, FrameSource, SourceError, Synthetic};
-use crate::run::step::{FrameRecord, Runner};
+use crate::run::step::{FrameRecord, Runner, Status};
 use crate::sim::Scenario;
 use crate::vision::detect::Detection;
 use crate::vision::image::GrayImage;
@@ -310,8 +310,23 @@ impl JsonlSink {
 
     pub fn finish(self) -> SinkReport {
         drop(self.tx);
-        self.handle.join().unwrap_or_default()
+        joined(self.handle)
     }
+}
+
+/// A sink thread's report; a thread that panicked reports that, not success.
+fn joined(handle: JoinHandle<SinkReport>) -> SinkReport {
+    handle.join().unwrap_or_else(|panic| {
+        let why = panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "no message".into());
+        SinkReport {
+            error: Some(format!("its thread panicked ({why}); what it was writing may be incomplete")),
+            ..Default::default()
+        }
+    })
 }
 
 /// One frame for the logger: the record, and the pixels when an image is due.
@@ -414,14 +429,14 @@ impl VizSink {
         drop(tx);
         let refused = refused.into_inner();
         let mut rep = match finish_within {
-            None => handle.join().unwrap_or_default(),
+            None => joined(handle),
             Some(limit) => {
                 let deadline = Instant::now() + limit;
                 while !handle.is_finished() && Instant::now() < deadline {
                     std::thread::sleep(Duration::from_millis(10));
                 }
                 if handle.is_finished() {
-                    handle.join().unwrap_or_default()
+                    joined(handle)
                 } else {
                     let (done, behind) = (logged.load(Ordering::Relaxed), queued.load(Ordering::Relaxed));
                     SinkReport {
@@ -860,10 +875,10 @@ fn hand_off(
         // An unreadable frame: nothing was searched.
         None => {}
     }
-    if record.status != "tracking" {
+    if record.status != Status::Tracking {
         sum.lost += 1;
     }
-    if record.status == "holding" {
+    if record.status == Status::Holding {
         sum.holding += 1;
     }
     if record.past_plan_end {
@@ -881,4 +896,22 @@ fn hand_off(
         sum.last_truth = Some((t.e_v.xy().norm(), t.e_omega.norm()));
     }
     record
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_sink_thread_that_panicked_reports_it() {
+        let h = std::thread::spawn(|| -> SinkReport { panic!("disk on fire") });
+        let rep = joined(h);
+        assert!(
+            rep.error.as_deref().is_some_and(|e| e.contains("panicked") && e.contains("disk on fire")),
+            "{:?}",
+            rep.error
+        );
+        let ok = joined(std::thread::spawn(SinkReport::default));
+        assert!(ok.error.is_none());
+    }
 }

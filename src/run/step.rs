@@ -72,6 +72,20 @@ pub const MAX_STEP_PERIODS: f64 = 5.0;
 /// Time steps whose median is the frame period.
 const STEPS_KEPT: usize = 31;
 
+/// What the controller did with a frame (the record's `status`, in JSON "tracking",
+/// "holding" or "lost"). The adaptive estimates do not move unless tracking.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    /// Measured and commanded.
+    Tracking,
+    /// No measurement (tag not found, frame unreadable or homography failed), the last
+    /// command held (`hold_frames`).
+    Holding,
+    /// No measurement, zero command.
+    Lost,
+}
+
 /// What one frame produced (also the JSON-lines record).
 #[derive(Clone, Debug, Serialize)]
 pub struct FrameRecord {
@@ -86,10 +100,7 @@ pub struct FrameRecord {
     /// From the frame received (decoded, read from the pipe, or rendered) to the command
     /// issued, milliseconds.
     pub frame_age_ms: f64,
-    /// "tracking"; "holding" (no measurement — tag not found, frame unreadable or
-    /// homography failed — and the last command held, `hold_frames`); "lost" (no
-    /// measurement, zero command). The adaptive estimates do not move unless tracking.
-    pub status: &'static str,
+    pub status: Status,
     pub reason: Option<String>,
     /// The time step the controller integrated over (s).
     pub dt_secs: f64,
@@ -144,7 +155,10 @@ pub struct FrameRecord {
     pub window: Option<[f64; 4]>,
     /// Why the full frame was searched.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub fallback: Option<&'static str>,
+    pub fallback: Option<crate::vision::track::Fallback>,
+    /// Something the run could not do as asked, said once on the frame where it happened.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub warning: Option<String>,
     /// Synthetic runs: the true pose and the true tracking errors.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub truth: Option<crate::sim::scenario::TrackingTruth>,
@@ -162,6 +176,9 @@ pub struct Runner {
     prev_theta: Option<Vector3<f64>>,
     prev_cand: Option<Candidate>,
     filter: Option<Butterworth3>,
+    /// Why the filter asked for could not be made (e.g. a cutoff above the stream's Nyquist
+    /// rate): said once, in that frame's record, and the run goes on unfiltered.
+    filter_refused: Option<String>,
     /// `FilterOn::Command`: the corners (ideal pixels) predicted for the next frame.
     predicted: Option<Vec<Point2<f64>>>,
     rng: Rng,
@@ -210,6 +227,7 @@ impl Runner {
             prev_theta: None,
             prev_cand: None,
             filter: None,
+            filter_refused: None,
             predicted: None,
             last_time: None,
             steps: std::collections::VecDeque::with_capacity(STEPS_KEPT + 1),
@@ -303,14 +321,14 @@ impl Runner {
         };
         match self.last_command {
             Some(c) if self.lost_streak <= self.settings.hold_frames => {
-                rec.status = "holding";
+                rec.status = Status::Holding;
                 rec.v = c.v;
                 rec.omega = c.omega;
                 rec.command_in = self.in_robot_frame(&c);
                 (rec, Command { z1_star_rate: 0.0, s1_rate: Vector3::zeros(), ..c })
             }
             _ => {
-                rec.status = "lost";
+                rec.status = Status::Lost;
                 rec.command_in = self.in_robot_frame(&zero);
                 (rec, zero)
             }
@@ -331,10 +349,11 @@ impl Runner {
         FrameRecord {
             time_secs: t,
             frame,
+            warning: None,
             // Stamped when the command is handed to the outputs.
             issued_unix_s: 0.0,
             frame_age_ms: 0.0,
-            status: "lost",
+            status: Status::Lost,
             reason: None,
             dt_secs: dt,
             dt_bounded,
@@ -522,8 +541,18 @@ impl Runner {
                 .collect();
             // Designed for the frame period once one is measured (the first frame passes
             // unfiltered): designed for the 1/30 s default, it would be 33× too wide at 1 kHz.
-            if self.filter.is_none() && !self.steps.is_empty() {
-                self.filter = Butterworth3::new(fc, self.period(), flat.len()).ok();
+            if self.filter.is_none() && self.filter_refused.is_none() && !self.steps.is_empty() {
+                match Butterworth3::new(fc, self.period(), flat.len()) {
+                    Ok(f) => self.filter = Some(f),
+                    Err(e) => {
+                        let why = format!(
+                            "--filter {fc} rad/s: {e} (this stream's frame period {:.4} s); running unfiltered",
+                            self.period()
+                        );
+                        rec.warning = Some(why.clone());
+                        self.filter_refused = Some(why);
+                    }
+                }
             }
             if let Some(f) = &mut self.filter {
                 flat = f.filter(&flat);
@@ -568,7 +597,7 @@ impl Runner {
         c.omega = clamp_norm(c.omega, self.settings.omega_max);
         self.lost_streak = 0;
         self.last_command = Some(c);
-        rec.status = "tracking";
+        rec.status = Status::Tracking;
         rec.e_v = Some(c.e_v);
         rec.e_omega = Some(c.e_omega);
         rec.v = c.v;

@@ -90,6 +90,70 @@ pub struct Seen {
     pub corners: [Point2<f64>; 4],
 }
 
+/// Why the full frame was searched instead of (or after) the window; in JSON the phrase
+/// itself (e.g. "not found in the window").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum Fallback {
+    /// the tracker is off (`--no-track`).
+    #[serde(rename = "tracking off")]
+    TrackingOff,
+    /// no detection to predict from (the first frame, or after a loss).
+    #[serde(rename = "no previous detection")]
+    NoPrevious,
+    /// the last detection is older than `max_gap_secs`.
+    #[serde(rename = "previous detection too old")]
+    TooOld,
+    /// the predicted quad is degenerate.
+    #[serde(rename = "degenerate prediction")]
+    DegeneratePrediction,
+    /// the predicted tag is near the image border.
+    #[serde(rename = "tag near the image border")]
+    NearBorder,
+    /// the window would cover most of the frame.
+    #[serde(rename = "window would cover most of the frame")]
+    WindowTooLarge,
+    /// no tag of the board was found in the window.
+    #[serde(rename = "no tag of the board in the window")]
+    NoBoardTag,
+    /// the corners found in the window did not refine.
+    #[serde(rename = "corners did not refine in the window")]
+    NotRefined,
+    /// the decision margin dropped in the window.
+    #[serde(rename = "decision margin dropped in the window")]
+    MarginDropped,
+    /// the tag was not found in the window.
+    #[serde(rename = "not found in the window")]
+    NotFound,
+    /// the id was seen twice in the window.
+    #[serde(rename = "id seen twice in the window")]
+    SeenTwice,
+}
+
+impl Fallback {
+    /// The phrase the JSON lines carry.
+    pub fn text(self) -> &'static str {
+        match self {
+            Fallback::TrackingOff => "tracking off",
+            Fallback::NoPrevious => "no previous detection",
+            Fallback::TooOld => "previous detection too old",
+            Fallback::DegeneratePrediction => "degenerate prediction",
+            Fallback::NearBorder => "tag near the image border",
+            Fallback::WindowTooLarge => "window would cover most of the frame",
+            Fallback::NoBoardTag => "no tag of the board in the window",
+            Fallback::NotRefined => "corners did not refine in the window",
+            Fallback::MarginDropped => "decision margin dropped in the window",
+            Fallback::NotFound => "not found in the window",
+            Fallback::SeenTwice => "id seen twice in the window",
+        }
+    }
+}
+
+impl std::fmt::Display for Fallback {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.text())
+    }
+}
+
 /// The window to search at time `t`, with its decimation, from the last (and the one
 /// before) detection; or why the full frame must be searched.
 pub fn plan_window(
@@ -99,7 +163,7 @@ pub fn plan_window(
     width: u32,
     height: u32,
     cfg: &TrackerConfig,
-) -> Result<(Region, f32), &'static str> {
+) -> Result<(Region, f32), Fallback> {
     plan_window_for(last, before, t, width, height, cfg, None)
 }
 
@@ -113,14 +177,14 @@ pub fn plan_window_for(
     height: u32,
     cfg: &TrackerConfig,
     tag_side: Option<f64>,
-) -> Result<(Region, f32), &'static str> {
+) -> Result<(Region, f32), Fallback> {
     if !cfg.enabled {
-        return Err("tracking off");
+        return Err(Fallback::TrackingOff);
     }
-    let last = last.ok_or("no previous detection")?;
+    let last = last.ok_or(Fallback::NoPrevious)?;
     let gap = t - last.time_secs;
     if !(gap >= 0.0 && gap <= cfg.max_gap_secs) {
-        return Err("previous detection too old");
+        return Err(Fallback::TooOld);
     }
     // Constant velocity in the image: q(t) = q_k + (q_k − q_{k−1}) (t − t_k) / (t_k − t_{k−1}).
     let mut predicted = last.corners;
@@ -136,14 +200,14 @@ pub fn plan_window_for(
     let motion = (0..4).map(|i| (predicted[i] - last.corners[i]).norm()).fold(0.0, f64::max);
     let side = (0..4).map(|i| (predicted[(i + 1) % 4] - predicted[i]).norm()).fold(0.0, f64::max);
     if !(side.is_finite() && motion.is_finite()) || side < 4.0 {
-        return Err("degenerate prediction");
+        return Err(Fallback::DegeneratePrediction);
     }
     let (w, h) = (width as f64, height as f64);
     let lo = predicted.iter().fold(Vector2::repeat(f64::INFINITY), |a, p| a.inf(&p.coords));
     let hi = predicted.iter().fold(Vector2::repeat(f64::NEG_INFINITY), |a, p| a.sup(&p.coords));
     if lo.x < cfg.border_px || lo.y < cfg.border_px || hi.x > w - 1.0 - cfg.border_px || hi.y > h - 1.0 - cfg.border_px
     {
-        return Err("tag near the image border");
+        return Err(Fallback::NearBorder);
     }
     // The window holds the last and the predicted quad, a margin and the motion allowance.
     let lo = lo.inf(&last.corners.iter().fold(lo, |a, p| a.inf(&p.coords)));
@@ -158,7 +222,7 @@ pub fn plan_window_for(
     let y1 = (((hi.y + pad) / align).ceil() * align).min(h);
     let region = Region { x0: x0 as u32, y0: y0 as u32, width: (x1 - x0) as u32, height: (y1 - y0) as u32 };
     if region.area() as f64 > cfg.max_window_fraction * w * h {
-        return Err("window would cover most of the frame");
+        return Err(Fallback::WindowTooLarge);
     }
     Ok((region, decimation as f32))
 }
@@ -173,7 +237,7 @@ pub struct Tracked {
     /// The window's decimation (1 when none).
     pub decimation: f32,
     /// Why the full frame was searched, if it was.
-    pub fallback: Option<&'static str>,
+    pub fallback: Option<Fallback>,
 }
 
 /// What the tracker found of a board in one frame: the board's tags seen (and any other
@@ -184,7 +248,7 @@ pub struct TrackedTags {
     pub found_by: FoundBy,
     pub window: Option<Region>,
     pub decimation: f32,
-    pub fallback: Option<&'static str>,
+    pub fallback: Option<Fallback>,
 }
 
 /// The axis-aligned box of the board's seen corners, as a quad (for [`plan_window_for`]),
@@ -265,9 +329,9 @@ impl Tracker {
                 let must_refine = self.detector.config.subpixel_edges;
                 let mine = found.iter().filter(|t| ids.contains(&t.id));
                 let why = if mine.clone().next().is_none() {
-                    "no tag of the board in the window"
+                    Fallback::NoBoardTag
                 } else if must_refine && mine.clone().any(|t| !t.refined) {
-                    "corners did not refine in the window"
+                    Fallback::NotRefined
                 } else {
                     self.remember_board(t, &found, ids);
                     return Ok(TrackedTags {
@@ -310,7 +374,7 @@ impl Tracker {
                     let why = match self.detector.select(&self.scratch) {
                         // Decimated quads can be off by pixels; only corners that refined at full
                         // resolution are taken from a window.
-                        Detection::Found(tc) if must_refine && !tc.refined => "corners did not refine in the window",
+                        Detection::Found(tc) if must_refine && !tc.refined => Fallback::NotRefined,
                         Detection::Found(tc) if tc.decision_margin >= self.config.margin_drop * self.margin_mean => {
                             self.remember(t, &tc);
                             return Ok(Tracked {
@@ -321,9 +385,9 @@ impl Tracker {
                                 fallback: None,
                             });
                         }
-                        Detection::Found(_) => "decision margin dropped in the window",
-                        Detection::NotFound { .. } => "not found in the window",
-                        Detection::Ambiguous { .. } => "id seen twice in the window",
+                        Detection::Found(_) => Fallback::MarginDropped,
+                        Detection::NotFound { .. } => Fallback::NotFound,
+                        Detection::Ambiguous { .. } => Fallback::SeenTwice,
                     };
                     (Some(region), decimation, why)
                 }
@@ -372,13 +436,13 @@ mod tests {
     fn falls_back_near_the_border_when_stale_or_without_history() {
         let cfg = TrackerConfig::default();
         let last = Seen { time_secs: 1.0, corners: square(30.0, 200.0, 60.0) };
-        assert_eq!(plan_window(Some(&last), None, 1.03, 512, 512, &cfg), Err("tag near the image border"));
+        assert_eq!(plan_window(Some(&last), None, 1.03, 512, 512, &cfg), Err(Fallback::NearBorder));
         let last = Seen { time_secs: 1.0, corners: square(200.0, 200.0, 60.0) };
         assert!(plan_window(Some(&last), None, 1.03, 512, 512, &cfg).is_ok());
-        assert_eq!(plan_window(Some(&last), None, 2.0, 512, 512, &cfg), Err("previous detection too old"));
-        assert_eq!(plan_window(None, None, 0.0, 512, 512, &cfg), Err("no previous detection"));
+        assert_eq!(plan_window(Some(&last), None, 2.0, 512, 512, &cfg), Err(Fallback::TooOld));
+        assert_eq!(plan_window(None, None, 0.0, 512, 512, &cfg), Err(Fallback::NoPrevious));
         let off = TrackerConfig { enabled: false, ..cfg };
-        assert_eq!(plan_window(Some(&last), None, 1.03, 512, 512, &off), Err("tracking off"));
+        assert_eq!(plan_window(Some(&last), None, 1.03, 512, 512, &off), Err(Fallback::TrackingOff));
     }
 
     #[test]

@@ -372,8 +372,15 @@ fn start(builder: rerun::RecordingStreamBuilder, sink: &Sink) -> anyhow::Result<
     Ok(match sink {
         Sink::Save(p) => builder.save(p)?,
         Sink::Connect(url) => builder.connect_grpc_opts(url.clone())?,
-        Sink::Spawn => builder.spawn()?,
+        Sink::Spawn => builder.spawn_opts(&spawn_options())?,
     })
+}
+
+/// How `--spawn` starts the viewer: listening on this machine alone. The Rerun CLI binds every
+/// interface by default, which would offer the camera's stream to the whole network; to share a
+/// viewer on purpose, start one yourself (`rerun --bind 0.0.0.0`) and `--connect` to it.
+pub fn spawn_options() -> rerun::SpawnOptions {
+    rerun::SpawnOptions { extra_args: vec!["--bind".into(), "127.0.0.1".into()], ..Default::default() }
 }
 
 fn open_with(sink: &Sink, layout: Layout, target: &Vector3<f64>) -> anyhow::Result<RecordingStream> {
@@ -848,7 +855,7 @@ impl crate::run::pipeline::FrameLogger for RunLogger {
 }
 
 /// Records a plan: each desired image with its corners, the samples and the fitted curves.
-pub fn log_plan(plan: &Plan, dir: &Path, rrd: &Path) -> anyhow::Result<()> {
+pub fn log_plan(plan: &Plan, dir: &Path, rrd: &Path) -> anyhow::Result<Vec<String>> {
     let rec = open_plan(&Sink::Save(rrd.to_path_buf()), plan)?;
     log_camera(&rec, &plan.camera)?;
     for (i, n) in ["u_d1", "v_d1", "−ln α_d1"].iter().enumerate() {
@@ -871,11 +878,14 @@ pub fn log_plan(plan: &Plan, dir: &Path, rrd: &Path) -> anyhow::Result<()> {
         target_outline(&rec, p, plan.tag.size_m, c)?;
     }
     reference_pose(&rec, plan)?;
+    // Desired images that could not be read again for the recording (the caller says so).
+    let mut unread = Vec::new();
     for (k, s) in plan.samples.iter().enumerate() {
         set_time(&rec, k as u64, s.time_secs);
         // The file's own bytes (PNG, JPEG, …): no decoding, no re-encoding.
-        if let Ok(bytes) = std::fs::read(dir.join(&s.image)) {
-            rec.log("world/camera/image", &rerun::EncodedImage::from_file_contents(bytes))?;
+        match std::fs::read(dir.join(&s.image)) {
+            Ok(bytes) => rec.log("world/camera/image", &rerun::EncodedImage::from_file_contents(bytes))?,
+            Err(e) => unread.push(format!("{}: {e}", dir.join(&s.image).display())),
         }
         corners(&rec, "world/camera/image/desired", &s.corners, ORANGE)?;
         // The desired pose reconstructed from the image (where the reference pose is known).
@@ -904,5 +914,5 @@ pub fn log_plan(plan: &Plan, dir: &Path, rrd: &Path) -> anyhow::Result<()> {
         }
     }
     rec.flush_blocking()?;
-    Ok(())
+    Ok(unread)
 }
