@@ -91,3 +91,39 @@ fn a_synthetic_loop_runs_on_a_plan_of_another_camera() {
     let x = &r["truth"]["x_f"];
     assert!((x[0].as_f64().unwrap() - 0.1).abs() < 1e-9 && (x[2].as_f64().unwrap() - 4.2).abs() < 1e-9, "{x}");
 }
+
+/// Numbers may be negative in every option, written the way a calibrated pose comes:
+/// `--start-pose -0.1,…`, `--start-offset -0.01,…`, `--base-from-camera -1.2,…`,
+/// `--z1-star0 -0.5` (clap took a leading '-' for a flag; only `--opt=value` worked).
+#[test]
+fn options_take_negative_numbers() {
+    let plan = common::fit_plan();
+    let runs: [&[&str]; 4] = [
+        &["--start-pose", "-0.05,0.02,-0.1,-0.3,-0.1,3.7"],
+        &["--start-offset", "-0.01,0,0,-0.02,0,0"],
+        &["--command-frame", "base", "--base-from-camera", "-1.2,0.3,-0.2,-0.5,0.1,0.2"],
+        &["--z1-star0", "-0.5"],
+    ];
+    for extra in runs {
+        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+            .args(["--plan"])
+            .arg(plan)
+            .args(["--synthetic", "--features", "ideal", "--duration", "0.2"])
+            .args(extra)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{extra:?}: {err}");
+        assert!(!err.contains("unexpected argument"), "{extra:?}: {err}");
+    }
+    // vsplan's rotations too.
+    let dir = common::out_dir().join("negative-r-star");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
+        .args(["fit"])
+        .arg(common::short_desired(&dir, 8, true))
+        .args(["--r-star-rotvec", "-3.0,0.1,-0.05", "-o"])
+        .arg(dir.join("plan.json"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
