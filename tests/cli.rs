@@ -192,7 +192,17 @@ fn vsrun_synthetic_records_jpeg_frames_and_the_truth() {
         assert!(v["truth"]["e_v"].as_array().map(|a| a.len() == 3).unwrap_or(false), "truth in every synthetic record");
     }
     let rows = rrd_rows(&rrd);
-    assert_eq!(rows("/world/camera/image", "EncodedImage:blob"), 31, "JPEG at 15 of the 30 frames/s");
+    // JPEG at 15 of the 30 frames/s; an image the logger was too far behind to take is
+    // counted in the summary instead (on a loaded machine), never silently missing.
+    let skipped = stderr.find(" images not logged (the Rerun logger was behind)").map_or(0, |end| {
+        let start = stderr[..end].rfind(' ').map_or(0, |i| i + 1);
+        stderr[start..end].parse::<usize>().unwrap()
+    });
+    assert_eq!(
+        rows("/world/camera/image", "EncodedImage:blob") + skipped,
+        31,
+        "JPEG at 15 of the 30 frames/s: {stderr}"
+    );
     assert_eq!(rows("/truth/e_v/u", "Scalars:scalars"), 61);
     assert_eq!(rows("/world/target/truth", "Transform3D:"), 61);
     assert_eq!(rows("/world/camera/image/truth", "Points2D:positions"), 61);

@@ -293,6 +293,76 @@ fn gains(spec: Option<&str>, config: Config) -> Result<Gains, Failure> {
 }
 
 fn run(a: Args) -> Result<(), Failure> {
+    check_flags(&a)?;
+    let (configuration, command_frame, mounting) = robot_frames(&a)?;
+    let plan = Plan::load(&a.plan).map_err(bad)?;
+    let g = gains(a.gains.as_deref(), a.config)?;
+    check_numbers(&a)?;
+    // A decoded stream runs to its end unless told; the synthetic loop runs the plan.
+    let duration = a.duration.unwrap_or(if a.synthetic { plan.trajectory.end() } else { f64::INFINITY });
+    let (plan_scenario, scenario) = start_scenario(&a, &plan)?;
+    let input = open_input(&a, &plan, &scenario, configuration, &mounting, duration)?;
+    let det = TagDetector::new(DetectorConfig {
+        family: plan.tag.family,
+        tag_id: plan.tag.id,
+        camera: Some(plan.camera),
+        ..Default::default()
+    })
+    .map_err(bad)?;
+    let tracker = Tracker::new(det, TrackerConfig { enabled: !a.no_track, ..Default::default() });
+    let settings = run_settings(&a, configuration, g, command_frame, mounting);
+    let outputs = open_outputs(&a, &plan, &input)?;
+    let stop = vservo::run::stop::install()
+        .map_err(|e| runtime(anyhow::anyhow!("cannot install the signal handlers: {e}")))?;
+    let truth = plan_scenario.map(|_| scenario);
+    let mut pipeline =
+        Pipeline { tracker, runner: Runner::new(plan, settings), scenario: truth, duration_secs: duration };
+    let progress = cli::progress(input.len_hint());
+    let mut warned = 0u32;
+    let sum = pipeline.run(input, outputs, stop, |r| {
+        if r.unreadable {
+            warned += 1;
+            let msg = match warned {
+                1..=5 => Some(format!(
+                    "vsrun: warning: {} (a lost frame)",
+                    r.reason.as_deref().unwrap_or("frame unreadable")
+                )),
+                6 => Some("vsrun: warning: more unreadable frames (counted in the summary)".to_string()),
+                _ => None,
+            };
+            if let Some(m) = msg {
+                match &progress {
+                    Some(p) => p.println(m),
+                    None => eprintln!("{m}"),
+                }
+            }
+        }
+        if let Some(w) = &r.warning {
+            let m = format!("vsrun: warning: {w}");
+            match &progress {
+                Some(p) => p.println(m),
+                None => eprintln!("{m}"),
+            }
+        }
+        if let Some(p) = &progress {
+            p.inc(1);
+        }
+    });
+    if let Some(p) = progress {
+        p.finish_and_clear();
+    }
+    let sum = sum.map_err(|e| {
+        if e.is::<vservo::run::pipeline::FrameSizeMismatch>() {
+            bad(e.context(format!("--plan {}", a.plan.display())))
+        } else {
+            runtime(e)
+        }
+    })?;
+    report(&a, sum)
+}
+
+/// The flags' own checks, before anything is read.
+fn check_flags(a: &Args) -> Result<(), Failure> {
     if a.margin > 0 && !a.synthetic {
         return Err(bad(anyhow::anyhow!("--margin applies to --synthetic only")));
     }
@@ -315,6 +385,11 @@ fn run(a: Args) -> Result<(), Failure> {
     if a.margin > 4096 {
         return Err(bad(anyhow::anyhow!("--margin {} px is too large (at most 4096)", a.margin)));
     }
+    Ok(())
+}
+
+/// Who moves, the frame commands are given in, and how the robot carries the target or camera.
+fn robot_frames(a: &Args) -> Result<(Configuration, CommandFrame, Mounting), Failure> {
     let transform = |flag: &str, s: &Option<String>| s.as_deref().map(|s| cli::read_transform(flag, s)).transpose();
     let mounting = Mounting {
         base_from_camera: transform("--base-from-camera", &a.base_from_camera)?,
@@ -332,8 +407,11 @@ fn run(a: Args) -> Result<(), Failure> {
         Config::CameraInHand => Configuration::CameraInHand,
     };
     vservo::core::robot::check(configuration, command_frame, &mounting).map_err(|e| bad(anyhow::anyhow!(e)))?;
-    let plan = Plan::load(&a.plan).map_err(bad)?;
-    let g = gains(a.gains.as_deref(), a.config)?;
+    Ok((configuration, command_frame, mounting))
+}
+
+/// The numbers that need no plan to be checked (after the plan and gains, as always).
+fn check_numbers(a: &Args) -> Result<(), Failure> {
     if !(a.noise >= 0.0 && a.noise.is_finite()) {
         return Err(bad(anyhow::anyhow!("--noise must be ≥ 0, got {}", a.noise)));
     }
@@ -346,8 +424,12 @@ fn run(a: Args) -> Result<(), Failure> {
     if !(a.image_fps >= 0.0 && a.image_fps.is_finite()) {
         return Err(bad(anyhow::anyhow!("--image-fps must be ≥ 0, got {}", a.image_fps)));
     }
-    // A decoded stream runs to its end unless told; the synthetic loop runs the plan.
-    let duration = a.duration.unwrap_or(if a.synthetic { plan.trajectory.end() } else { f64::INFINITY });
+    Ok(())
+}
+
+/// The synthetic loop's scenario: the plan's desired poses when it knows the reference pose
+/// (the first, the truth's), and the start pose from the flags (the second, always there).
+fn start_scenario(a: &Args, plan: &Plan) -> Result<(Option<Scenario>, Scenario), Failure> {
     // The synthetic loop's truth: the plan's own desired poses (reconstructed from its
     // trajectory, 100 per second), when the plan knows the reference pose.
     let plan_scenario = if a.synthetic { plan.scenario(0.01) } else { None };
@@ -385,6 +467,18 @@ fn run(a: Args) -> Result<(), Failure> {
             _ => {}
         }
     }
+    Ok((plan_scenario, scenario))
+}
+
+/// The source the flags name, decoding on its own thread (or the renderer on the command's path).
+fn open_input(
+    a: &Args,
+    plan: &Plan,
+    scenario: &Scenario,
+    configuration: Configuration,
+    mounting: &Mounting,
+    duration: f64,
+) -> Result<Input, Failure> {
     let decoded = |src: Box<dyn FrameSource + Send>, feed| Input::Decoded(Decoder::spawn(src, feed));
     if a.latest_only && a.video.as_deref() != Some(std::path::Path::new("-")) {
         return Err(bad(anyhow::anyhow!(
@@ -423,7 +517,7 @@ fn run(a: Args) -> Result<(), Failure> {
             .map_err(bad)?
             .with_margin(a.margin);
         s.target_points = plan.target().points;
-        s.mounting = mounting;
+        s.mounting = mounting.clone();
         if a.features == FeaturesArg::Ideal {
             s.features = vservo::io::source::Features::Ideal;
         }
@@ -431,15 +525,18 @@ fn run(a: Args) -> Result<(), Failure> {
     } else {
         return Err(bad(anyhow::anyhow!("no source: pass one of --video, --images, --camera, --synthetic")));
     };
-    let det = TagDetector::new(DetectorConfig {
-        family: plan.tag.family,
-        tag_id: plan.tag.id,
-        camera: Some(plan.camera),
-        ..Default::default()
-    })
-    .map_err(bad)?;
-    let tracker = Tracker::new(det, TrackerConfig { enabled: !a.no_track, ..Default::default() });
-    let settings = RunSettings {
+    Ok(input)
+}
+
+/// The runner's settings from the flags.
+fn run_settings(
+    a: &Args,
+    configuration: Configuration,
+    g: Gains,
+    command_frame: CommandFrame,
+    mounting: Mounting,
+) -> RunSettings {
+    RunSettings {
         configuration,
         gains: g,
         noise_sigma_px: a.noise,
@@ -468,12 +565,16 @@ fn run(a: Args) -> Result<(), Failure> {
             NormalFitArg::Frobenius => Some(NormalFit::Frobenius),
             NormalFitArg::Svd => Some(NormalFit::None),
         },
-    };
+    }
+}
+
+/// The JSON-lines writer and the Rerun logger the flags ask for, each on its own thread.
+fn open_outputs(a: &Args, plan: &Plan, input: &Input) -> Result<Outputs, Failure> {
     let jsonl = match &a.jsonl {
         Some(p) if p.as_os_str() == "-" => Some(JsonlSink::spawn(Box::new(std::io::stdout()), true)),
         Some(p) => {
             let f = std::fs::File::create(p).map_err(|e| bad(anyhow::anyhow!("{}: {e}", p.display())))?;
-            Some(JsonlSink::spawn(Box::new(f), false))
+            Some(JsonlSink::spawn_file(f, p))
         }
         None => None,
     };
@@ -521,53 +622,22 @@ fn run(a: Args) -> Result<(), Failure> {
         None => None,
     };
     let log_fps = a.log_fps.unwrap_or(if a.features == FeaturesArg::Ideal { 100.0 } else { f64::INFINITY });
-    let outputs = Outputs { jsonl, viz, image_fps: a.image_fps, max_backlog: 8, log_fps };
-    let stop = vservo::run::stop::install()
-        .map_err(|e| runtime(anyhow::anyhow!("cannot install the signal handlers: {e}")))?;
-    let truth = plan_scenario.map(|_| scenario);
-    let mut pipeline =
-        Pipeline { tracker, runner: Runner::new(plan, settings), scenario: truth, duration_secs: duration };
-    let progress = cli::progress(input.len_hint());
-    let mut warned = 0u32;
-    let sum = pipeline.run(input, outputs, stop, |r| {
-        if r.unreadable {
-            warned += 1;
-            let msg = match warned {
-                1..=5 => Some(format!(
-                    "vsrun: warning: {} (a lost frame)",
-                    r.reason.as_deref().unwrap_or("frame unreadable")
-                )),
-                6 => Some("vsrun: warning: more unreadable frames (counted in the summary)".to_string()),
-                _ => None,
-            };
-            if let Some(m) = msg {
-                match &progress {
-                    Some(p) => p.println(m),
-                    None => eprintln!("{m}"),
-                }
-            }
+    Ok(Outputs { jsonl, viz, image_fps: a.image_fps, max_backlog: 8, log_fps })
+}
+
+/// What the run did, on stderr (and --stats); a file cut short is a runtime failure.
+fn report(a: &Args, sum: Summary) -> Result<(), Failure> {
+    let mut sum = sum;
+    if let Some(p) = &a.save {
+        // The recording's writer does not report a full disk; a disk left full does.
+        if let Some(free) = cli::free_bytes(p).filter(|&f| f < 1 << 20) {
+            sum.sink_errors.push(format!(
+                "Rerun: {}: its filesystem is full ({free} bytes free): the recording is probably cut (`rerun rrd verify` tells)",
+                p.display()
+            ));
+            sum.files_cut.push(format!("the recording {}", p.display()));
         }
-        if let Some(w) = &r.warning {
-            let m = format!("vsrun: warning: {w}");
-            match &progress {
-                Some(p) => p.println(m),
-                None => eprintln!("{m}"),
-            }
-        }
-        if let Some(p) = &progress {
-            p.inc(1);
-        }
-    });
-    if let Some(p) = progress {
-        p.finish_and_clear();
     }
-    let sum = sum.map_err(|e| {
-        if e.is::<vservo::run::pipeline::FrameSizeMismatch>() {
-            bad(e.context(format!("--plan {}", a.plan.display())))
-        } else {
-            runtime(e)
-        }
-    })?;
     for e in &sum.sink_errors {
         eprintln!("vsrun: warning: {e}");
     }
@@ -578,6 +648,13 @@ fn run(a: Args) -> Result<(), Failure> {
     if let Some(p) = &a.stats {
         std::fs::write(p, serde_json::to_string_pretty(&stats_json(&sum)).map_err(runtime)?)
             .map_err(|e| runtime(anyhow::anyhow!("{}: {e}", p.display())))?;
+    }
+    if !sum.files_cut.is_empty() {
+        // Every command was issued; what was written stopped early: a runtime failure.
+        return Err(runtime(anyhow::anyhow!(
+            "{} stopped before the run's end (see the warnings above)",
+            sum.files_cut.join(" and ")
+        )));
     }
     Ok(())
 }
@@ -593,7 +670,7 @@ fn stats_json(s: &Summary) -> serde_json::Value {
     serde_json::json!({
         "frames": s.frames, "lost": s.lost, "dropped": s.dropped, "found_by_window": s.found_by_window, "found_full": s.found_full,
         "frames_per_sec": s.frames_per_sec(), "wall_secs": s.wall.as_secs_f64(), "interrupted": s.interrupted, "stopped_by": vservo::run::stop::signal_name(),
-        "unreadable": s.unreadable, "holding": s.holding, "past_plan_end": s.past_plan_end, "dt_bounded": s.dt_bounded,
+        "unreadable": s.unreadable, "images_skipped": s.images_skipped, "holding": s.holding, "past_plan_end": s.past_plan_end, "dt_bounded": s.dt_bounded,
         "latency_window": q(&s.latency_window_us), "latency_full": q(&s.latency_full_us), "latency_written": q(&s.latency_written_us),
         "profile": profile,
     })
@@ -620,6 +697,9 @@ fn summary_line(s: &Summary) -> String {
     }
     if s.dropped > 0 {
         out += &format!(", {} dropped (live: newer frame first)", s.dropped);
+    }
+    if s.images_skipped > 0 {
+        out += &format!(", {} images not logged (the Rerun logger was behind)", s.images_skipped);
     }
     if s.past_plan_end > 0 {
         out += &format!(", {} past the plan's end (desired held at its final value)", s.past_plan_end);

@@ -21,16 +21,57 @@ pub struct Frame {
     pub image: GrayImage,
     /// The image's file name (image folders; empty for other sources: `index` says it).
     pub label: String,
-    /// Synthetic runs with a margin: a larger rendering around `image` (the camera's view)
-    /// and the margin in pixels; the tag is detected on it, so that it is found beyond the
-    /// camera's bounds as in a simulation with ideal features.
-    pub sensor: Option<(GrayImage, u32)>,
+    /// Synthetic runs with a margin: a larger rendering around `image` (the camera's view);
+    /// the tag is detected on it, so that it is found beyond the camera's bounds as in a
+    /// simulation with ideal features.
+    pub sensor: Option<Sensor>,
     /// When the frame was decoded (or rendered): the start of its latency.
     pub decoded_at: std::time::Instant,
     /// Synthetic runs with ideal features: no image (`image` is empty), the target points'
-    /// exact projections as the lens images them instead (`Some(None)`: a point is behind
-    /// the camera). `None` for every frame that has pixels.
-    pub ideal: Option<Option<Vec<nalgebra::Point2<f64>>>>,
+    /// exact projections instead. `None` for every frame that has pixels.
+    pub ideal: Option<IdealPoints>,
+}
+
+/// The target points of a frame with ideal features (the paper's simulation).
+#[derive(Clone, Debug, PartialEq)]
+pub enum IdealPoints {
+    /// Their exact projections, as the lens images them.
+    Seen(Vec<nalgebra::Point2<f64>>),
+    /// A point is behind the camera: no projection.
+    Behind,
+}
+
+impl IdealPoints {
+    /// The projections, when there are.
+    pub fn points(&self) -> Option<&[nalgebra::Point2<f64>]> {
+        match self {
+            IdealPoints::Seen(p) => Some(p),
+            IdealPoints::Behind => None,
+        }
+    }
+}
+
+/// A rendering larger than the camera's view by `margin_px` on every side.
+#[derive(Clone, Debug)]
+pub struct Sensor {
+    pub image: GrayImage,
+    pub margin_px: u32,
+}
+
+impl Frame {
+    /// A frame of pixels just decoded (or read, or rendered): no label, no larger sensor
+    /// image, no ideal points.
+    pub fn decoded(index: u64, time_secs: f64, image: GrayImage) -> Self {
+        Self {
+            index,
+            time_secs,
+            image,
+            label: String::new(),
+            sensor: None,
+            decoded_at: std::time::Instant::now(),
+            ideal: None,
+        }
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -78,17 +119,9 @@ pub trait FrameSource {
     fn len_hint(&self) -> Option<u64> {
         None
     }
-    /// The command applied until the next frame (the synthetic source moves its plant).
-    /// `robot`: the same command in a robot frame, when one was asked for (the synthetic
-    /// plant then moves by it, through its own kinematics).
-    fn feedback(&mut self, _command: &Command, _robot: Option<&crate::core::robot::RobotTwist>) {}
     /// A video file the Rerun viewer can play itself (MP4 with H.264, H.265 or AV1): logged
     /// once as an asset, each frame then as a reference to its timestamp (`Frame::time_secs`).
     fn video_asset(&self) -> Option<&Path> {
-        None
-    }
-    /// The true pose of the target in the camera frame at the last frame, when known.
-    fn truth(&self) -> Option<nalgebra::Isometry3<f64>> {
         None
     }
     fn describe(&self) -> String;
@@ -409,15 +442,7 @@ impl FrameSource for ImageFolder {
             }
             _ => {}
         }
-        Ok(Some(Frame {
-            index: k as u64,
-            time_secs: self.times[k],
-            image: img,
-            label,
-            sensor: None,
-            decoded_at: std::time::Instant::now(),
-            ideal: None,
-        }))
+        Ok(Some(Frame { label, ..Frame::decoded(k as u64, self.times[k], img) }))
     }
     fn len_hint(&self) -> Option<u64> {
         Some(self.files.len() as u64)
@@ -530,15 +555,7 @@ impl FrameSource for VideoFile {
         gray_into(&self.decoded, &mut img)?;
         let k = self.index;
         self.index += 1;
-        Ok(Some(Frame {
-            index: k,
-            time_secs: t,
-            image: img,
-            label: String::new(),
-            sensor: None,
-            decoded_at: std::time::Instant::now(),
-            ideal: None,
-        }))
+        Ok(Some(Frame::decoded(k, t, img)))
     }
     fn recycle(&mut self, image: GrayImage) {
         self.spare.keep(image);
@@ -723,15 +740,7 @@ impl FrameSource for NetworkCamera {
         self.index += 1;
         let mut img = self.spare.take();
         gray_into(&self.decoded, &mut img)?;
-        Ok(Some(Frame {
-            index: k,
-            time_secs: t,
-            image: img,
-            label: String::new(),
-            sensor: None,
-            decoded_at: std::time::Instant::now(),
-            ideal: None,
-        }))
+        Ok(Some(Frame::decoded(k, t, img)))
     }
     fn recycle(&mut self, image: GrayImage) {
         self.spare.keep(image);
@@ -800,15 +809,7 @@ impl FrameSource for LiveCamera {
         self.index += 1;
         let mut img = self.spare.take();
         gray_into(&self.decoded, &mut img)?;
-        Ok(Some(Frame {
-            index: k,
-            time_secs: t,
-            image: img,
-            label: String::new(),
-            sensor: None,
-            decoded_at: std::time::Instant::now(),
-            ideal: None,
-        }))
+        Ok(Some(Frame::decoded(k, t, img)))
     }
     fn recycle(&mut self, image: GrayImage) {
         self.spare.keep(image);
@@ -942,15 +943,7 @@ impl FrameSource for Y4mStream {
             img.pixels.extend_from_slice(y);
         }
         self.index += 1;
-        Ok(Some(Frame {
-            index: k,
-            time_secs: t,
-            image: img,
-            label: String::new(),
-            sensor: None,
-            decoded_at: std::time::Instant::now(),
-            ideal: None,
-        }))
+        Ok(Some(Frame::decoded(k, t, img)))
     }
     fn recycle(&mut self, image: GrayImage) {
         self.spare.keep(image);
@@ -1063,14 +1056,10 @@ impl FrameSource for Synthetic {
                 .iter()
                 .map(|s| cam.project(&(pose * nalgebra::Point3::from(*s)).coords).map(|p| cam.seen_from_ideal(&p)))
                 .collect();
+            let ideal = seen.map_or(IdealPoints::Behind, IdealPoints::Seen);
             return Ok(Some(Frame {
-                index: k,
-                time_secs: k as f64 / self.fps,
-                image: GrayImage::new(0, 0, 0),
-                label: String::new(),
-                sensor: None,
-                decoded_at: std::time::Instant::now(),
-                ideal: Some(seen),
+                ideal: Some(ideal),
+                ..Frame::decoded(k, k as f64 / self.fps, GrayImage::new(0, 0, 0))
             }));
         }
         while let Ok(img) = self.returned.1.try_recv() {
@@ -1080,17 +1069,9 @@ impl FrameSource for Synthetic {
         self.renderer.render_into(&self.rendered_at, &mut img);
         let (image, sensor) = match self.margin_px {
             0 => (img, None),
-            m => (img.crop(m, m, self.view.0, self.view.1), Some((img, m))),
+            m => (img.crop(m, m, self.view.0, self.view.1), Some(Sensor { image: img, margin_px: m })),
         };
-        Ok(Some(Frame {
-            index: k,
-            time_secs: k as f64 / self.fps,
-            image,
-            label: String::new(),
-            sensor,
-            decoded_at: std::time::Instant::now(),
-            ideal: None,
-        }))
+        Ok(Some(Frame { sensor, ..Frame::decoded(k, k as f64 / self.fps, image) }))
     }
     fn recycle(&mut self, image: GrayImage) {
         if self.margin_px == 0 {
@@ -1100,7 +1081,16 @@ impl FrameSource for Synthetic {
     fn len_hint(&self) -> Option<u64> {
         Some(self.frames)
     }
-    fn feedback(&mut self, command: &Command, robot: Option<&crate::core::robot::RobotTwist>) {
+    fn describe(&self) -> String {
+        format!("synthetic render ({:.1} fps, {} frames)", self.fps, self.frames)
+    }
+}
+
+impl Synthetic {
+    /// The command applied until the next frame: the plant moves under it (a zero-order
+    /// hold). `robot`: the same command in a robot frame, when one was asked for (the plant
+    /// then moves by it, through its own kinematics).
+    pub fn feedback(&mut self, command: &Command, robot: Option<&crate::core::robot::RobotTwist>) {
         // Zero-order hold over one frame period.
         let n = self.substeps.max(1);
         let dt = 1.0 / (self.fps * n as f64);
@@ -1111,11 +1101,10 @@ impl FrameSource for Synthetic {
             }
         }
     }
-    fn truth(&self) -> Option<nalgebra::Isometry3<f64>> {
+
+    /// The true pose of the target in the camera frame at the last frame.
+    pub fn truth(&self) -> Option<nalgebra::Isometry3<f64>> {
         Some(self.rendered_at)
-    }
-    fn describe(&self) -> String {
-        format!("synthetic render ({:.1} fps, {} frames)", self.fps, self.frames)
     }
 }
 

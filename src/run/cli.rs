@@ -135,3 +135,16 @@ pub fn stdin_stream() -> Result<crate::io::source::Y4mStream, anyhow::Error> {
     }
     Ok(crate::io::source::Y4mStream::open(Box::new(std::io::stdin()), "standard input")?)
 }
+
+/// Bytes free to an unprivileged writer on the filesystem that holds `path` (or its folder).
+pub fn free_bytes(path: &Path) -> Option<u64> {
+    let dir = if path.is_dir() {
+        path
+    } else {
+        path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))
+    };
+    let c = std::ffi::CString::new(dir.as_os_str().as_encoded_bytes()).ok()?;
+    let mut s: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: `c` is a valid C string and `s` a writable statvfs.
+    (unsafe { libc::statvfs(c.as_ptr(), &mut s) } == 0).then(|| s.f_bavail as u64 * s.f_frsize as u64)
+}

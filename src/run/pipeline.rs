@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 use crate::io::source::{Frame, FrameSource, SourceError, Synthetic};
 use crate::run::step::{FrameRecord, Runner, Status};
 use crate::sim::Scenario;
-use crate::vision::detect::Detection;
+use crate::vision::detect::{Detection, TagCorners};
 use crate::vision::image::GrayImage;
 use crate::vision::track::{FoundBy, Tracker};
 
@@ -244,6 +244,9 @@ impl Input {
 /// What a JSON-lines writer or a logger returns when it ends.
 #[derive(Debug, Default)]
 pub struct SinkReport {
+    /// A file sink stopped early (its disk full, or another write error): the run's exit code
+    /// says so.
+    pub file_cut: bool,
     pub busy: Stage,
     /// Decoded → written, microseconds, per record.
     pub latency_us: Vec<f32>,
@@ -260,7 +263,23 @@ pub struct JsonlSink {
 }
 
 impl JsonlSink {
-    pub fn spawn(mut out: Box<dyn Write + Send>, flush_each: bool) -> Self {
+    /// Lines to any writer (standard output: `flush_each`, so a plant reads each at once).
+    pub fn spawn(out: Box<dyn Write + Send>, flush_each: bool) -> Self {
+        Self::spawn_with(out, flush_each, None)
+    }
+
+    /// Lines to a file. When a write fails (a full disk), the file is cut back to its last
+    /// whole record, the error says after which frame, and the sink stops; the run goes on.
+    pub fn spawn_file(file: std::fs::File, path: &std::path::Path) -> Self {
+        let keep = file.try_clone().ok().map(|f| (f, path.to_path_buf()));
+        Self::spawn_with(Box::new(file), false, keep)
+    }
+
+    fn spawn_with(
+        mut out: Box<dyn Write + Send>,
+        flush_each: bool,
+        keep: Option<(std::fs::File, std::path::PathBuf)>,
+    ) -> Self {
         let (tx, rx) = mpsc::channel::<(Arc<FrameRecord>, Instant)>();
         let reader_gone = Arc::new(AtomicBool::new(false));
         let gone = reader_gone.clone();
@@ -269,6 +288,8 @@ impl JsonlSink {
             .spawn(move || {
                 let mut rep = SinkReport::default();
                 let mut line = Vec::with_capacity(8192);
+                // Bytes of whole records written, and the last record's frame.
+                let (mut whole, mut last_frame) = (0u64, None::<u64>);
                 for (rec, decoded_at) in rx {
                     if rep.error.is_some() {
                         continue;
@@ -287,11 +308,29 @@ impl JsonlSink {
                     if r.as_ref().is_err_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe) {
                         gone.store(true, Ordering::SeqCst);
                     }
-                    let r = r.map_err(|e| e.to_string());
                     rep.busy.add(t0.elapsed());
                     rep.latency_us.push(decoded_at.elapsed().as_secs_f64() as f32 * 1e6);
-                    if let Err(e) = r {
-                        rep.error = Some(e);
+                    match r {
+                        Ok(()) => {
+                            whole += line.len() as u64;
+                            last_frame = Some(rec.frame);
+                        }
+                        Err(e) => {
+                            rep.error = Some(match &keep {
+                                Some((file, path)) => {
+                                    // Cut a half-written record off: the file ends on a whole line.
+                                    let cut = match file.set_len(whole) {
+                                        Ok(()) => "the file ends on the last whole record".to_string(),
+                                        Err(e2) => format!("and could not be cut back to its last whole record: {e2}"),
+                                    };
+                                    let after = last_frame
+                                        .map_or("before the first frame".to_string(), |f| format!("after frame {f}"));
+                                    format!("{}: {e}; stopped {after} ({cut})", path.display())
+                                }
+                                None => e.to_string(),
+                            });
+                            rep.file_cut = keep.is_some();
+                        }
                     }
                 }
                 if let Err(e) = out.flush() {
@@ -587,6 +626,47 @@ pub struct Summary {
     pub sink_errors: Vec<String>,
     /// The run ended because the reader of the JSON lines went away (a broken pipe).
     pub reader_gone: bool,
+    /// Output files that stopped before the run's end (each also in `sink_errors`).
+    pub files_cut: Vec<String>,
+}
+
+impl Summary {
+    /// Counts one frame's record into the sums (`latency`: decoded → command handed over, µs).
+    fn count(&mut self, record: &FrameRecord, latency: f32) {
+        self.frames += 1;
+        match record.found_by {
+            Some(FoundBy::Window) => {
+                self.found_by_window += 1;
+                self.latency_window_us.push(latency);
+            }
+            Some(FoundBy::Full) => {
+                self.found_full += 1;
+                self.latency_full_us.push(latency);
+            }
+            // An unreadable frame: nothing was searched.
+            None => {}
+        }
+        if record.status != Status::Tracking {
+            self.lost += 1;
+        }
+        if record.status == Status::Holding {
+            self.holding += 1;
+        }
+        if record.past_plan_end {
+            self.past_plan_end += 1;
+        }
+        if record.dt_bounded.is_some() {
+            self.dt_bounded += 1;
+        }
+        if let (Some(ev), Some(ew)) = (record.e_v, record.e_omega) {
+            self.measured.add(&ev, &ew);
+            self.last_tracked = Some((record.frame, ev.xy().norm(), ew.norm()));
+        }
+        if let Some(t) = &record.truth {
+            self.truth.add(&t.e_v, &t.e_omega);
+            self.last_truth = Some((t.e_v.xy().norm(), t.e_omega.norm()));
+        }
+    }
 }
 
 /// The `p`-quantile (0..1) of `v`, None when empty.
@@ -640,47 +720,26 @@ impl Pipeline {
                 break;
             }
             let t0 = Instant::now();
-            let fr = match &mut input {
-                Input::Decoded(d) => match d.next_unless(stop) {
-                    Some(Ok(f)) => {
-                        sum.profile.wait.add(t0.elapsed());
-                        f
-                    }
-                    Some(Err(SourceError::BadFrame { index, time_secs, label, why })) => {
-                        if time_secs > self.duration_secs + 1e-9 {
-                            break;
-                        }
-                        // A frame that did not decode is a lost frame: the command the
-                        // lost-tag policy gives, a record that says why.
-                        let what = if label.is_empty() {
-                            format!("frame {index} unreadable: {why}")
-                        } else {
-                            format!("frame {index} ({label}) unreadable: {why}")
-                        };
-                        sum.unreadable += 1;
-                        sum.first_unreadable.get_or_insert(what.clone());
-                        let (record, _) = self.runner.step_unreadable(index, time_secs, what);
-                        let record = hand_off(&mut sum, record, t0, None, &outputs, &mut schedule, &recycler);
-                        on_frame(&record);
-                        continue;
-                    }
-                    Some(Err(e)) => {
-                        failure = Some(e.into());
+            let fr = match next_input(&mut input, stop, &mut sum, t0) {
+                Next::Frame(f) => f,
+                Next::Unreadable { index, time_secs, what } => {
+                    if time_secs > self.duration_secs + 1e-9 {
                         break;
                     }
-                    None => break,
-                },
-                Input::Synthetic(s) => match s.next_frame() {
-                    Ok(Some(f)) => {
-                        sum.profile.render.add(t0.elapsed());
-                        f
-                    }
-                    Ok(None) => break,
-                    Err(e) => {
-                        failure = Some(e.into());
-                        break;
-                    }
-                },
+                    // A frame that did not decode is a lost frame: the command the
+                    // lost-tag policy gives, a record that says why.
+                    sum.unreadable += 1;
+                    sum.first_unreadable.get_or_insert(what.clone());
+                    let (record, _) = self.runner.step_unreadable(index, time_secs, what);
+                    let record = hand_off(&mut sum, record, t0, None, &outputs, &mut schedule, &recycler);
+                    on_frame(&record);
+                    continue;
+                }
+                Next::End => break,
+                Next::Failed(e) => {
+                    failure = Some(e);
+                    break;
+                }
             };
             if fr.time_secs > self.duration_secs + 1e-9 {
                 let _ = recycler.send(fr.image);
@@ -715,6 +774,9 @@ impl Pipeline {
             let rep = j.finish();
             sum.profile.jsonl = rep.busy;
             sum.latency_written_us = rep.latency_us;
+            if rep.file_cut {
+                sum.files_cut.push("the JSON lines".into());
+            }
             sum.sink_errors.extend(rep.error.map(|e| format!("JSON lines: {e}")));
         }
         if let Some(v) = outputs.viz.take() {
@@ -746,7 +808,7 @@ impl Pipeline {
         if let Some(ideal) = &fr.ideal {
             // Ideal features: the exact projections are the detection.
             let t2 = Instant::now();
-            let (record, command) = self.runner.step_exact(fr.index, fr.time_secs, ideal.as_deref());
+            let (record, command) = self.runner.step_exact(fr.index, fr.time_secs, ideal.points());
             sum.profile.control.add(t2.elapsed());
             return Ok((record, command));
         }
@@ -762,45 +824,89 @@ impl Pipeline {
         let t1 = Instant::now();
         let (img, shift) = match &fr.sensor {
             // Detected on the larger rendering: corners back into the camera's pixels.
-            Some((big, m)) => (big, *m as f64),
+            Some(s) => (&s.image, s.margin_px as f64),
             None => (&fr.image, 0.0),
         };
-        if let Some(board) = &self.runner.plan.board {
-            // A board: its tags in a window around where they were, else the full frame.
-            let ids: Vec<u32> = board.tags.iter().map(|t| t.id).collect();
-            let mut tracked = self.tracker.detect_board(img, fr.time_secs, &ids)?;
-            for t in &mut tracked.tags {
-                t.shift_back(shift, shift);
-            }
-            match tracked.found_by {
-                FoundBy::Window => sum.profile.detect_window.add(t1.elapsed()),
-                FoundBy::Full => sum.profile.detect_full.add(t1.elapsed()),
-            }
-            let t2 = Instant::now();
-            let (mut record, command) = self.runner.step_tags(fr.index, fr.time_secs, &tracked.tags);
-            record.found_by = Some(tracked.found_by);
-            record.window =
-                tracked.window.map(|r| [r.x0 as f64 - shift, r.y0 as f64 - shift, r.width as f64, r.height as f64]);
-            record.fallback = tracked.fallback;
-            sum.profile.control.add(t2.elapsed());
-            return Ok((record, command));
+        // One tag, or a board's tags: looked for in a window around where they were, else in
+        // the full frame; what was searched and why goes into the record either way.
+        enum Detected {
+            Tag(Detection),
+            Tags(Vec<TagCorners>),
         }
-        let tracked = self.tracker.detect(img, fr.time_secs)?;
-        let detect_time = t1.elapsed();
-        match tracked.found_by {
-            FoundBy::Window => sum.profile.detect_window.add(detect_time),
-            FoundBy::Full => sum.profile.detect_full.add(detect_time),
+        let (found_by, window, fallback, detected) = match &self.runner.plan.board {
+            Some(board) => {
+                let ids: Vec<u32> = board.tags.iter().map(|t| t.id).collect();
+                let mut tracked = self.tracker.detect_board(img, fr.time_secs, &ids)?;
+                for t in &mut tracked.detection {
+                    t.shift_back(shift, shift);
+                }
+                (tracked.found_by, tracked.window, tracked.fallback, Detected::Tags(tracked.detection))
+            }
+            None => {
+                let tracked = self.tracker.detect(img, fr.time_secs)?;
+                let detection =
+                    if shift != 0.0 { tracked.detection.shifted_back(shift, shift) } else { tracked.detection };
+                (tracked.found_by, tracked.window, tracked.fallback, Detected::Tag(detection))
+            }
+        };
+        match found_by {
+            FoundBy::Window => sum.profile.detect_window.add(t1.elapsed()),
+            FoundBy::Full => sum.profile.detect_full.add(t1.elapsed()),
         }
-        let detection: Detection =
-            if shift != 0.0 { tracked.detection.shifted_back(shift, shift) } else { tracked.detection };
         let t2 = Instant::now();
-        let (mut record, command) = self.runner.step(fr.index, fr.time_secs, &detection);
-        record.found_by = Some(tracked.found_by);
-        record.window =
-            tracked.window.map(|r| [r.x0 as f64 - shift, r.y0 as f64 - shift, r.width as f64, r.height as f64]);
-        record.fallback = tracked.fallback;
+        let (mut record, command) = match &detected {
+            Detected::Tag(d) => self.runner.step(fr.index, fr.time_secs, d),
+            Detected::Tags(tags) => self.runner.step_tags(fr.index, fr.time_secs, tags),
+        };
+        record.found_by = Some(found_by);
+        record.window = window.map(|r| [r.x0 as f64 - shift, r.y0 as f64 - shift, r.width as f64, r.height as f64]);
+        record.fallback = fallback;
         sum.profile.control.add(t2.elapsed());
         Ok((record, command))
+    }
+}
+
+/// What the input gave next.
+enum Next {
+    Frame(Frame),
+    /// A frame that could not be read or decoded (the stream goes on).
+    Unreadable {
+        index: u64,
+        time_secs: f64,
+        what: String,
+    },
+    End,
+    Failed(anyhow::Error),
+}
+
+/// The next frame of `input` (waiting for a decoded one, rendering a synthetic one), with the
+/// time it took in the profile.
+fn next_input(input: &mut Input, stop: &AtomicBool, sum: &mut Summary, t0: Instant) -> Next {
+    match input {
+        Input::Decoded(d) => match d.next_unless(stop) {
+            Some(Ok(f)) => {
+                sum.profile.wait.add(t0.elapsed());
+                Next::Frame(f)
+            }
+            Some(Err(SourceError::BadFrame { index, time_secs, label, why })) => {
+                let what = if label.is_empty() {
+                    format!("frame {index} unreadable: {why}")
+                } else {
+                    format!("frame {index} ({label}) unreadable: {why}")
+                };
+                Next::Unreadable { index, time_secs, what }
+            }
+            Some(Err(e)) => Next::Failed(e.into()),
+            None => Next::End,
+        },
+        Input::Synthetic(s) => match s.next_frame() {
+            Ok(Some(f)) => {
+                sum.profile.render.add(t0.elapsed());
+                Next::Frame(f)
+            }
+            Ok(None) => Next::End,
+            Err(e) => Next::Failed(e.into()),
+        },
     }
 }
 
@@ -862,39 +968,7 @@ fn hand_off(
         let _ = recycler.send(img);
     }
     sum.profile.handoff.add(t3.elapsed());
-    sum.frames += 1;
-    match record.found_by {
-        Some(FoundBy::Window) => {
-            sum.found_by_window += 1;
-            sum.latency_window_us.push(latency);
-        }
-        Some(FoundBy::Full) => {
-            sum.found_full += 1;
-            sum.latency_full_us.push(latency);
-        }
-        // An unreadable frame: nothing was searched.
-        None => {}
-    }
-    if record.status != Status::Tracking {
-        sum.lost += 1;
-    }
-    if record.status == Status::Holding {
-        sum.holding += 1;
-    }
-    if record.past_plan_end {
-        sum.past_plan_end += 1;
-    }
-    if record.dt_bounded.is_some() {
-        sum.dt_bounded += 1;
-    }
-    if let (Some(ev), Some(ew)) = (record.e_v, record.e_omega) {
-        sum.measured.add(&ev, &ew);
-        sum.last_tracked = Some((record.frame, ev.xy().norm(), ew.norm()));
-    }
-    if let Some(t) = &record.truth {
-        sum.truth.add(&t.e_v, &t.e_omega);
-        sum.last_truth = Some((t.e_v.xy().norm(), t.e_omega.norm()));
-    }
+    sum.count(&record, latency);
     record
 }
 

@@ -455,21 +455,77 @@ impl Runner {
         self.step_points(rec, seen)
     }
 
-    /// The measurement and command from target points seen at pixels (`(index, pixel)`;
-    /// indices into the plan's reference corners; for a board, the others are completed
-    /// through the homography of the seen ones).
-    fn step_points(&mut self, mut rec: FrameRecord, corners: Vec<(usize, Point2<f64>)>) -> (FrameRecord, Command) {
-        let t = rec.time_secs;
-        let dt = rec.dt_secs;
-        // The command is held for one frame period (zero-order hold): the feed-forward rates
-        // ṗ_ed, Θ̇_d are taken `feedforward_lead` periods ahead (½: their mean over the hold
-        // to second order), the errors e_v, e_ω at the frame's own time.
+    /// The desired signals for a frame at `t` whose command is held for `dt` (zero-order hold):
+    /// the feed-forward rates ṗ_ed, Θ̇_d taken `feedforward_lead` periods ahead (½: their mean
+    /// over the hold to second order), p_ed and Θ_d at the frame's own time (Remark 3).
+    fn desired_at(&self, t: f64, dt: f64) -> crate::core::control::Desired {
         let mut desired = self.plan.trajectory.at(t);
         if self.settings.feedforward_lead != 0.0 {
             let ahead = self.plan.trajectory.at(t + self.settings.feedforward_lead * dt);
             desired.p_ed_dot = ahead.p_ed_dot;
             desired.theta_d_dot = ahead.theta_d_dot;
         }
+        desired
+    }
+
+    /// Whether the filter is the observer on the command (`--filter-on command`, which needs the
+    /// plan's x_f* to predict from).
+    fn observing(&self) -> bool {
+        self.settings.filter_on == FilterOn::Command
+            && self.settings.filter_cutoff_rad_s.is_some()
+            && self.plan.reference.x_f_star.is_some()
+    }
+
+    /// The filter on the image data (ideal pixels): the observer on the command, or the
+    /// Butterworth on the residual against the plan's desired corners or on the corners.
+    fn filter_corners(&mut self, mut pts: Vec<Point2<f64>>, rec: &mut FrameRecord) -> Vec<Point2<f64>> {
+        let dt = rec.dt_secs;
+        if let (Some(fc), true) = (self.settings.filter_cutoff_rad_s, self.observing()) {
+            if let Some(pred) = self.predicted.take().filter(|p| p.len() == pts.len()) {
+                let gain = 1.0 - (-fc * dt).exp();
+                pts = pred.iter().zip(&pts).map(|(p, z)| p + (z - p) * gain).collect();
+            }
+        } else if let Some(fc) = self.settings.filter_cutoff_rad_s {
+            let residual = self.settings.filter_on != FilterOn::Image;
+            let mut flat: Vec<f64> = pts
+                .iter()
+                .zip(&rec.desired_corners)
+                .flat_map(|(p, d)| if residual { [p.x - d.x, p.y - d.y] } else { [p.x, p.y] })
+                .collect();
+            // Designed for the frame period once one is measured (the first frame passes
+            // unfiltered): designed for the 1/30 s default, it would be 33× too wide at 1 kHz.
+            if self.filter.is_none() && self.filter_refused.is_none() && !self.steps.is_empty() {
+                match Butterworth3::new(fc, self.period(), flat.len()) {
+                    Ok(f) => self.filter = Some(f),
+                    Err(e) => {
+                        let why = format!(
+                            "--filter {fc} rad/s: {e} (this stream's frame period {:.4} s); running unfiltered",
+                            self.period()
+                        );
+                        rec.warning = Some(why.clone());
+                        self.filter_refused = Some(why);
+                    }
+                }
+            }
+            if let Some(f) = &mut self.filter {
+                flat = f.filter(&flat);
+            }
+            pts = flat
+                .chunks(2)
+                .zip(&rec.desired_corners)
+                .map(|(c, d)| if residual { Point2::new(c[0] + d.x, c[1] + d.y) } else { Point2::new(c[0], c[1]) })
+                .collect();
+        }
+        pts
+    }
+
+    /// The measurement and command from target points seen at pixels (`(index, pixel)`;
+    /// indices into the plan's reference corners; for a board, the others are completed
+    /// through the homography of the seen ones).
+    fn step_points(&mut self, mut rec: FrameRecord, corners: Vec<(usize, Point2<f64>)>) -> (FrameRecord, Command) {
+        let t = rec.time_secs;
+        let dt = rec.dt_secs;
+        let desired = self.desired_at(t, dt);
         // Corner noise (the paper's noise case) and the Butterworth filter on the image data.
         let mut seen = corners;
         if self.settings.noise_sigma_px > 0.0 {
@@ -522,47 +578,7 @@ impl Runner {
             .zip(&pts)
             .map(|(m, p)| m.unwrap_or_else(|| if lens { self.plan.camera.seen_from_ideal(p) } else { *p }))
             .collect();
-        // The filter on the image data (ideal pixels): the observer on the command, or the
-        // Butterworth on the residual against the plan's desired corners or on the corners.
-        let observer = self.settings.filter_on == FilterOn::Command
-            && self.settings.filter_cutoff_rad_s.is_some()
-            && self.plan.reference.x_f_star.is_some();
-        if let (Some(fc), true) = (self.settings.filter_cutoff_rad_s, observer) {
-            if let Some(pred) = self.predicted.take().filter(|p| p.len() == pts.len()) {
-                let gain = 1.0 - (-fc * dt).exp();
-                pts = pred.iter().zip(&pts).map(|(p, z)| p + (z - p) * gain).collect();
-            }
-        } else if let Some(fc) = self.settings.filter_cutoff_rad_s {
-            let residual = self.settings.filter_on != FilterOn::Image;
-            let mut flat: Vec<f64> = pts
-                .iter()
-                .zip(&rec.desired_corners)
-                .flat_map(|(p, d)| if residual { [p.x - d.x, p.y - d.y] } else { [p.x, p.y] })
-                .collect();
-            // Designed for the frame period once one is measured (the first frame passes
-            // unfiltered): designed for the 1/30 s default, it would be 33× too wide at 1 kHz.
-            if self.filter.is_none() && self.filter_refused.is_none() && !self.steps.is_empty() {
-                match Butterworth3::new(fc, self.period(), flat.len()) {
-                    Ok(f) => self.filter = Some(f),
-                    Err(e) => {
-                        let why = format!(
-                            "--filter {fc} rad/s: {e} (this stream's frame period {:.4} s); running unfiltered",
-                            self.period()
-                        );
-                        rec.warning = Some(why.clone());
-                        self.filter_refused = Some(why);
-                    }
-                }
-            }
-            if let Some(f) = &mut self.filter {
-                flat = f.filter(&flat);
-            }
-            pts = flat
-                .chunks(2)
-                .zip(&rec.desired_corners)
-                .map(|(c, d)| if residual { Point2::new(c[0] + d.x, c[1] + d.y) } else { Point2::new(c[0], c[1]) })
-                .collect();
-        }
+        pts = self.filter_corners(pts, &mut rec);
         if self.settings.filter_cutoff_rad_s.is_some() {
             // The filtered corners as the lens images them.
             seen = if lens { pts.iter().map(|p| self.plan.camera.seen_from_ideal(p)).collect() } else { pts.clone() };
@@ -604,7 +620,7 @@ impl Runner {
         rec.omega = c.omega;
         rec.command_in = self.in_robot_frame(&c);
         rec.pose_estimate = self.plan.reconstruct_pose(&m.p1_px, m.alpha1, &m.rotation_bar);
-        if observer {
+        if self.observing() {
             // Only once the frame period is measured (the first frame's is a guess).
             self.predicted = if self.steps.is_empty() {
                 None

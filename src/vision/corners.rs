@@ -154,6 +154,19 @@ fn intersect(a: &Line, b: &Line) -> Option<Vector2<f64>> {
     Some(Vector2::new((a.c * b.n.y - b.c * a.n.y) / det, (a.n.x * b.c - b.n.x * a.c) / det))
 }
 
+/// One border edge of the quad, from corner `a` to corner `b`.
+#[derive(Clone, Copy)]
+struct Edge<'a> {
+    a: Vector2<f64>,
+    b: Vector2<f64>,
+    /// The unit normal pointing out of the tag.
+    outward: Vector2<f64>,
+    /// The edge's image through a lens (points along it), when there is one.
+    curve: Option<&'a [Vector2<f64>]>,
+    /// The tag's inner dark cells along this edge, as a mask, when known.
+    inner_dark: Option<u16>,
+}
+
 /// Edge points of the side from `a` to `b` of a dark quad on a bright surround; `outward`
 /// is the unit normal pointing away from the quad. Appended to `out`.
 ///
@@ -167,16 +180,8 @@ fn intersect(a: &Line, b: &Line) -> Option<Vector2<f64>> {
 /// samples and the same refined corners.
 /// `curve`: where the edge is expected between `a` and `b` when it is not straight in the
 /// image (a lens bends it), as a polyline from a to b; profiles are centred on it.
-fn edge_points(
-    img: &GrayImage,
-    a: Vector2<f64>,
-    b: Vector2<f64>,
-    outward: Vector2<f64>,
-    cfg: &EdgeRefineConfig,
-    curve: Option<&[Vector2<f64>]>,
-    inner_dark: Option<u16>,
-    out: &mut Vec<(Vector2<f64>, bool)>,
-) {
+fn edge_points(img: &GrayImage, edge: &Edge, cfg: &EdgeRefineConfig, out: &mut Vec<(Vector2<f64>, bool)>) {
+    let Edge { a, b, outward, curve, inner_dark } = *edge;
     let side = b - a;
     let len = side.norm();
     // rows: t = u along the profile, s = v indexes the profiles; columns: the other way.
@@ -334,7 +339,8 @@ pub fn refine_quad_through(
             let n = ((b - a).norm().ceil() as usize).clamp(2, 4096);
             (0..=n).map(|k| cam.seen_from_ideal(&Point2::from(qa + (qb - qa) * (k as f64 / n as f64))).coords).collect()
         });
-        edge_points(img, a, b, normal, cfg, curve.as_deref(), cfg.inner_dark.map(|m| m[i]), &mut pts);
+        let edge = Edge { a, b, outward: normal, curve: curve.as_deref(), inner_dark: cfg.inner_dark.map(|m| m[i]) };
+        edge_points(img, &edge, cfg, &mut pts);
         if let Some((cam, _)) = &lens {
             // Straight in ideal pixels: fit there.
             pts = pts

@@ -203,15 +203,13 @@ pub fn plan_window_for(
         return Err(Fallback::DegeneratePrediction);
     }
     let (w, h) = (width as f64, height as f64);
-    let lo = predicted.iter().fold(Vector2::repeat(f64::INFINITY), |a, p| a.inf(&p.coords));
-    let hi = predicted.iter().fold(Vector2::repeat(f64::NEG_INFINITY), |a, p| a.sup(&p.coords));
+    let (lo, hi) = bounds(predicted.iter());
     if lo.x < cfg.border_px || lo.y < cfg.border_px || hi.x > w - 1.0 - cfg.border_px || hi.y > h - 1.0 - cfg.border_px
     {
         return Err(Fallback::NearBorder);
     }
     // The window holds the last and the predicted quad, a margin and the motion allowance.
-    let lo = lo.inf(&last.corners.iter().fold(lo, |a, p| a.inf(&p.coords)));
-    let hi = hi.sup(&last.corners.iter().fold(hi, |a, p| a.sup(&p.coords)));
+    let (lo, hi) = bounds(predicted.iter().chain(last.corners.iter()));
     let pad = (cfg.margin_fraction * side).max(cfg.min_margin_px) + cfg.motion_allowance * motion;
     let decimation =
         ((tag_side.unwrap_or(side) / cfg.decimated_side_px).floor() as u32).clamp(1, cfg.max_decimation.max(1));
@@ -227,10 +225,18 @@ pub fn plan_window_for(
     Ok((region, decimation as f32))
 }
 
-/// What the tracker found in one frame.
+/// The axis-aligned box of `points`: its lowest and highest corner.
+fn bounds<'a>(points: impl Iterator<Item = &'a Point2<f64>>) -> (Vector2<f64>, Vector2<f64>) {
+    points.fold((Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY)), |(lo, hi), p| {
+        (lo.inf(&p.coords), hi.sup(&p.coords))
+    })
+}
+
+/// What the tracker found in one frame (`D`: the one tag's [`Detection`], or a board's
+/// tags) and where it looked.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Tracked {
-    pub detection: Detection,
+pub struct Tracked<D = Detection> {
+    pub detection: D,
     pub found_by: FoundBy,
     /// The window searched first, if any (also when the search then fell back).
     pub window: Option<Region>,
@@ -242,14 +248,7 @@ pub struct Tracked {
 
 /// What the tracker found of a board in one frame: the board's tags seen (and any other
 /// accepted tag in the searched area), and where they were looked for.
-#[derive(Clone, Debug, PartialEq)]
-pub struct TrackedTags {
-    pub tags: Vec<TagCorners>,
-    pub found_by: FoundBy,
-    pub window: Option<Region>,
-    pub decimation: f32,
-    pub fallback: Option<Fallback>,
-}
+pub type TrackedTags = Tracked<Vec<TagCorners>>;
 
 /// The axis-aligned box of the board's seen corners, as a quad (for [`plan_window_for`]),
 /// and the smallest seen tag's longest side.
@@ -259,8 +258,7 @@ fn board_quad(tags: &[TagCorners], ids: &[u32]) -> Option<([Point2<f64>; 4], f64
         return None;
     }
     let pts = mine.iter().flat_map(|t| t.corners.iter());
-    let lo = pts.clone().fold(Vector2::repeat(f64::INFINITY), |a, p| a.inf(&p.coords));
-    let hi = pts.fold(Vector2::repeat(f64::NEG_INFINITY), |a, p| a.sup(&p.coords));
+    let (lo, hi) = bounds(pts);
     let side = mine
         .iter()
         .map(|t| (0..4).map(|i| (t.corners[(i + 1) % 4] - t.corners[i]).norm()).fold(0.0, f64::max))
@@ -335,7 +333,7 @@ impl Tracker {
                 } else {
                     self.remember_board(t, &found, ids);
                     return Ok(TrackedTags {
-                        tags: found,
+                        detection: found,
                         found_by: FoundBy::Window,
                         window: Some(region),
                         decimation,
@@ -350,7 +348,7 @@ impl Tracker {
         if !self.remember_board(t, &tags, ids) {
             self.reset();
         }
-        Ok(TrackedTags { tags, found_by: FoundBy::Full, window, decimation, fallback: Some(fallback) })
+        Ok(TrackedTags { detection: tags, found_by: FoundBy::Full, window, decimation, fallback: Some(fallback) })
     }
 
     /// Remembers where the board's seen tags are; false when none of them is among `tags`.
@@ -458,8 +456,7 @@ mod tests {
         let tags = [tag(0, 200.0, 200.0, 28.0), tag(1, 240.0, 200.0, 28.0), tag(9, 450.0, 450.0, 60.0)];
         let (quad, side) = board_quad(&tags, &[0, 1]).unwrap();
         assert_eq!(side, 28.0);
-        let lo = quad.iter().fold(Vector2::repeat(f64::INFINITY), |a, p| a.inf(&p.coords));
-        let hi = quad.iter().fold(Vector2::repeat(f64::NEG_INFINITY), |a, p| a.sup(&p.coords));
+        let (lo, hi) = bounds(quad.iter());
         assert_eq!((lo.x, lo.y, hi.x, hi.y), (186.0, 186.0, 254.0, 214.0));
         let last = Seen { time_secs: 0.0, corners: quad };
         let cfg = TrackerConfig::default();

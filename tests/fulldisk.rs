@@ -1,0 +1,78 @@
+//! A full disk under the sinks (issue 20, item 2), on a 256 KiB tmpfs made for the test
+//! (root only: CI runs as root): the JSON lines end on a whole record, the reason is said once,
+//! no command is lost from the sinks that still work, and the exit code says a file was cut.
+#![cfg(all(feature = "vision", feature = "viz"))]
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// A small tmpfs, unmounted when dropped.
+struct Tiny(PathBuf);
+
+impl Tiny {
+    fn new(name: &str) -> Self {
+        let dir = common::out_dir().join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        let o = Command::new("mount").args(["-t", "tmpfs", "-o", "size=256k", "tmpfs"]).arg(&dir).output().unwrap();
+        assert!(o.status.success(), "mount a tmpfs (needs root): {}", String::from_utf8_lossy(&o.stderr));
+        Tiny(dir)
+    }
+}
+
+impl Drop for Tiny {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+fn run(jsonl: &Path, rrd: &Path) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .args(["--plan"])
+        .arg(common::fit_plan())
+        .args(["--synthetic", "--features", "ideal", "--fps", "1000", "--duration", "1", "--jsonl"])
+        .arg(jsonl)
+        .arg("--save")
+        .arg(rrd)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn a_full_disk_cuts_the_json_lines_at_a_whole_record_and_says_so() {
+    let tiny = Tiny::new("fulldisk-jsonl");
+    let elsewhere = common::out_dir().join("fulldisk-elsewhere.rrd");
+    let jsonl = tiny.0.join("run.jsonl");
+    let o = run(&jsonl, &elsewhere);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(err.matches("No space left on device").count(), 1, "{err}");
+    assert!(err.contains("stopped after frame") && err.contains("ends on the last whole record"), "{err}");
+    assert!(err.contains("1001 frames"), "the run went on: {err}");
+    let text = std::fs::read_to_string(&jsonl).unwrap();
+    assert!(!text.is_empty() && text.ends_with('\n'), "half a record at the end");
+    let n = text.lines().inspect(|l| drop(serde_json::from_str::<serde_json::Value>(l).unwrap())).count();
+    assert!(n > 10 && n < 1001, "{n} records");
+    // The recording on a disk with room is whole.
+    let v = Command::new("rerun").args(["rrd", "verify"]).arg(&elsewhere).output().unwrap();
+    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
+}
+
+#[test]
+fn a_full_disk_under_the_recording_loses_no_command_and_says_so() {
+    let tiny = Tiny::new("fulldisk-rrd");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .args(["--plan"])
+        .arg(common::fit_plan())
+        .args(["--synthetic", "--features", "ideal", "--fps", "1000", "--duration", "1", "--jsonl", "-", "--save"])
+        .arg(tiny.0.join("run.rrd"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("the recording is probably cut"), "{err}");
+    let lines = String::from_utf8(o.stdout).unwrap();
+    assert_eq!(lines.lines().count(), 1001, "every command reached standard output");
+}
