@@ -571,6 +571,32 @@ impl FrameSource for VideoFile {
     }
 }
 
+/// What a live source (a V4L2 or network camera) keeps between frames: its clock (frame
+/// times from the wall clock since opening), the next index, the decoded BGR frame and spare
+/// gray buffers.
+struct Live {
+    start: std::time::Instant,
+    index: u64,
+    decoded: Mat,
+    spare: FramePool,
+}
+
+impl Live {
+    fn new() -> Self {
+        Self { start: std::time::Instant::now(), index: 0, decoded: Mat::default(), spare: FramePool::default() }
+    }
+
+    /// The frame just read into `decoded`, in gray, stamped now.
+    fn frame(&mut self) -> Result<Frame, SourceError> {
+        let t = self.start.elapsed().as_secs_f64();
+        let k = self.index;
+        self.index += 1;
+        let mut img = self.spare.take();
+        gray_into(&self.decoded, &mut img)?;
+        Ok(Frame::decoded(k, t, img))
+    }
+}
+
 /// A URL with its password (or token) hidden: `rtsp://user:secret@host/…` →
 /// `rtsp://user:***@host/…`, and `?password=…`-style query values too. What messages,
 /// records and recordings show of a network camera.
@@ -631,10 +657,7 @@ pub struct NetworkCamera {
     url: String,
     shown: String,
     cap: Option<videoio::VideoCapture>,
-    start: std::time::Instant,
-    index: u64,
-    decoded: Mat,
-    spare: FramePool,
+    live: Live,
     /// Failed reconnection attempts in a row, and when the next is due.
     attempts: u32,
     next_attempt: std::time::Instant,
@@ -654,19 +677,9 @@ impl NetworkCamera {
             std::env::set_var("OPENCV_FFMPEG_LOGLEVEL", "-8");
         }
         let cap = Self::connect(url).map_err(|why| SourceError::Stream { name: shown.clone(), why })?;
-        let now = std::time::Instant::now();
-        Ok(Self {
-            url: url.to_string(),
-            shown,
-            cap: Some(cap),
-            start: now,
-            index: 0,
-            decoded: Mat::default(),
-            spare: FramePool::default(),
-            attempts: 0,
-            next_attempt: now,
-            reconnects: 0,
-        })
+        let live = Live::new();
+        let next_attempt = live.start;
+        Ok(Self { url: url.to_string(), shown, cap: Some(cap), live, attempts: 0, next_attempt, reconnects: 0 })
     }
 
     fn connect(url: &str) -> Result<videoio::VideoCapture, String> {
@@ -710,9 +723,14 @@ impl NetworkCamera {
     }
 
     fn lost(&mut self, why: String) -> SourceError {
-        let k = self.index;
-        self.index += 1;
-        SourceError::BadFrame { index: k, time_secs: self.start.elapsed().as_secs_f64(), label: String::new(), why }
+        let k = self.live.index;
+        self.live.index += 1;
+        SourceError::BadFrame {
+            index: k,
+            time_secs: self.live.start.elapsed().as_secs_f64(),
+            label: String::new(),
+            why,
+        }
     }
 }
 
@@ -724,8 +742,8 @@ fn hide(message: &str, url: &str) -> String {
 impl FrameSource for NetworkCamera {
     fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
         let Some(cap) = self.cap.as_mut() else { return self.reconnect() };
-        let read = cap.read(&mut self.decoded);
-        let ok = matches!(read, Ok(true)) && !self.decoded.empty();
+        let read = cap.read(&mut self.live.decoded);
+        let ok = matches!(read, Ok(true)) && !self.live.decoded.empty();
         if !ok {
             let why = match read {
                 Err(e) => hide(&e.message, &self.url),
@@ -735,15 +753,10 @@ impl FrameSource for NetworkCamera {
             self.next_attempt = std::time::Instant::now() + std::time::Duration::from_secs_f64(RECONNECT_FIRST_S);
             return Err(self.lost(format!("stream dropped: {why}; reconnecting")));
         }
-        let t = self.start.elapsed().as_secs_f64();
-        let k = self.index;
-        self.index += 1;
-        let mut img = self.spare.take();
-        gray_into(&self.decoded, &mut img)?;
-        Ok(Some(Frame::decoded(k, t, img)))
+        self.live.frame().map(Some)
     }
     fn recycle(&mut self, image: GrayImage) {
-        self.spare.keep(image);
+        self.live.spare.keep(image);
     }
     fn describe(&self) -> String {
         format!("network camera {}", self.shown)
@@ -754,10 +767,7 @@ impl FrameSource for NetworkCamera {
 pub struct LiveCamera {
     name: String,
     cap: videoio::VideoCapture,
-    start: std::time::Instant,
-    index: u64,
-    decoded: Mat,
-    spare: FramePool,
+    live: Live,
 }
 
 impl LiveCamera {
@@ -788,31 +798,19 @@ impl LiveCamera {
             };
             return Err(SourceError::CameraOpen(spec.to_string(), why));
         }
-        Ok(Self {
-            name: spec.to_string(),
-            cap,
-            start: std::time::Instant::now(),
-            index: 0,
-            decoded: Mat::default(),
-            spare: FramePool::default(),
-        })
+        Ok(Self { name: spec.to_string(), cap, live: Live::new() })
     }
 }
 
 impl FrameSource for LiveCamera {
     fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
-        if !self.cap.read(&mut self.decoded)? || self.decoded.empty() {
+        if !self.cap.read(&mut self.live.decoded)? || self.live.decoded.empty() {
             return Ok(None);
         }
-        let t = self.start.elapsed().as_secs_f64();
-        let k = self.index;
-        self.index += 1;
-        let mut img = self.spare.take();
-        gray_into(&self.decoded, &mut img)?;
-        Ok(Some(Frame::decoded(k, t, img)))
+        self.live.frame().map(Some)
     }
     fn recycle(&mut self, image: GrayImage) {
-        self.spare.keep(image);
+        self.live.spare.keep(image);
     }
     fn describe(&self) -> String {
         format!("camera {}", self.name)

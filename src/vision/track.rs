@@ -92,40 +92,29 @@ pub struct Seen {
 
 /// Why the full frame was searched instead of (or after) the window; in JSON the phrase
 /// itself (e.g. "not found in the window").
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Fallback {
-    /// the tracker is off (`--no-track`).
-    #[serde(rename = "tracking off")]
+    /// The tracker is off (`--no-track`).
     TrackingOff,
-    /// no detection to predict from (the first frame, or after a loss).
-    #[serde(rename = "no previous detection")]
+    /// No detection to predict from (the first frame, or after a loss).
     NoPrevious,
-    /// the last detection is older than `max_gap_secs`.
-    #[serde(rename = "previous detection too old")]
+    /// The last detection is older than `max_gap_secs`.
     TooOld,
-    /// the predicted quad is degenerate.
-    #[serde(rename = "degenerate prediction")]
+    /// The predicted quad is degenerate.
     DegeneratePrediction,
-    /// the predicted tag is near the image border.
-    #[serde(rename = "tag near the image border")]
+    /// The predicted tag is near the image border.
     NearBorder,
-    /// the window would cover most of the frame.
-    #[serde(rename = "window would cover most of the frame")]
+    /// The window would cover most of the frame.
     WindowTooLarge,
-    /// no tag of the board was found in the window.
-    #[serde(rename = "no tag of the board in the window")]
+    /// No tag of the board was found in the window.
     NoBoardTag,
-    /// the corners found in the window did not refine.
-    #[serde(rename = "corners did not refine in the window")]
+    /// The corners found in the window did not refine.
     NotRefined,
-    /// the decision margin dropped in the window.
-    #[serde(rename = "decision margin dropped in the window")]
+    /// The decision margin dropped in the window.
     MarginDropped,
-    /// the tag was not found in the window.
-    #[serde(rename = "not found in the window")]
+    /// The tag was not found in the window.
     NotFound,
-    /// the id was seen twice in the window.
-    #[serde(rename = "id seen twice in the window")]
+    /// The id was seen twice in the window.
     SeenTwice,
 }
 
@@ -145,6 +134,12 @@ impl Fallback {
             Fallback::NotFound => "not found in the window",
             Fallback::SeenTwice => "id seen twice in the window",
         }
+    }
+}
+
+impl Serialize for Fallback {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.text())
     }
 }
 
