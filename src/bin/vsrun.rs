@@ -10,7 +10,7 @@ use vservo::core::control::{Estimates, Gains};
 use vservo::core::geometry::homography::NormalFit;
 use vservo::core::robot::{CommandFrame, Mounting};
 use vservo::io::plan::Plan;
-use vservo::io::source::{FrameSource, ImageFolder, LiveCamera, NetworkCamera, Synthetic, Timing, VideoFile};
+use vservo::io::source::{Features, FrameSource, ImageFolder, LiveCamera, NetworkCamera, Synthetic, Timing, VideoFile};
 use vservo::run::cli::{self, bad, runtime, Failure};
 use vservo::run::pipeline::{percentile, Decoder, Feed, Input, JsonlSink, Outputs, Pipeline, Summary, VizSink};
 use vservo::run::step::{FilterOn, RunSettings, Runner};
@@ -19,14 +19,6 @@ use vservo::sim::{Plant, Scenario};
 use vservo::vision::detect::{tag_bitmap, DetectorConfig, TagDetector};
 use vservo::vision::track::{Tracker, TrackerConfig};
 use vservo::viz;
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum Config {
-    /// Fixed camera, the target on the end-effector moves: (28)–(31).
-    FixedCamera,
-    /// Camera on the end-effector, the target is fixed: (47)–(49).
-    CameraInHand,
-}
 
 #[derive(Parser, Debug)]
 #[command(
@@ -100,7 +92,7 @@ struct Args {
     start_offset: Option<String>,
     /// Who moves.
     #[arg(long, value_enum, default_value = "fixed-camera")]
-    config: Config,
+    config: Configuration,
     /// Gains: paper59 (noise-free), paper60 (noisy), in-hand, or a JSON file {k_v, k_omega, gamma1, gamma2}.
     #[arg(long)]
     gains: Option<String>,
@@ -117,12 +109,12 @@ struct Args {
     /// the command, corrected towards the measured ones at the cutoff; no lag for commanded
     /// motion either, the start's transient included; needs the plan's x_f*).
     #[arg(long, value_enum, default_value = "residual", requires = "filter")]
-    filter_on: FilterOnArg,
+    filter_on: FilterOn,
     /// --synthetic: what the loop measures: images (render, detect) or ideal (the target
     /// points projected exactly, as the paper's simulation: no rendering, no image boundary,
     /// any --fps, e.g. 1000).
     #[arg(long, value_enum, default_value = "images")]
-    features: FeaturesArg,
+    features: Features,
     /// Use the coarse R* = diag{1, −1, −1} in (5) instead of the plan's.
     #[arg(long)]
     coarse_r_star: bool,
@@ -172,7 +164,7 @@ struct Args {
     /// origin; without --tool-from-target the fixed camera's are of the target's origin O_F.
     /// With --synthetic the plant is moved by this twist, through its own kinematics.
     #[arg(long, value_enum, default_value = "paper")]
-    command_frame: FrameArg,
+    command_frame: CommandFrame,
     /// The fixed camera's pose in the robot base: "rx,ry,rz,tx,ty,tz" (rotation vector, rad;
     /// translation, m) or a file with that or a 4×4 matrix (row-major, numpy/JSON style).
     #[arg(long, value_name = "TRANSFORM", allow_hyphen_values = true)]
@@ -205,7 +197,7 @@ struct Args {
     /// Name the recording's plots after the paper's figures this run reproduces: noise-free
     /// (Figs 5–10), noise (11–16), coarse-r-star (17–18), e.g. "Fig. 11 translation error".
     #[arg(long, value_enum)]
-    figures: Option<FiguresArg>,
+    figures: Option<viz::Figures>,
     /// Rerun: frames of sources other than an MP4 video (H.264/H.265/AV1, logged as the video
     /// asset plus one frame reference per frame, never re-encoded) are logged as JPEG at most
     /// this often (per second of stream time; the default keeps every frame of a 30 fps
@@ -235,13 +227,6 @@ struct Args {
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
-enum FiguresArg {
-    NoiseFree,
-    Noise,
-    CoarseRStar,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
 enum NormalFitArg {
     Auto,
     Pixels,
@@ -249,32 +234,11 @@ enum NormalFitArg {
     Svd,
 }
 
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum FilterOnArg {
-    Residual,
-    Image,
-    Command,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
-enum FeaturesArg {
-    Images,
-    Ideal,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum FrameArg {
-    Paper,
-    Camera,
-    Base,
-    Tool,
-}
-
-fn gains(spec: Option<&str>, config: Config) -> Result<Gains, Failure> {
+fn gains(spec: Option<&str>, config: Configuration) -> Result<Gains, Failure> {
     let g = match spec {
         None => match config {
-            Config::FixedCamera => Gains::paper_noise_free(),
-            Config::CameraInHand => Gains::camera_in_hand(),
+            Configuration::FixedCamera => Gains::paper_noise_free(),
+            Configuration::CameraInHand => Gains::camera_in_hand(),
         },
         Some(s) => match Gains::preset(s) {
             Some(g) => g,
@@ -371,10 +335,10 @@ fn check_flags(a: &Args) -> Result<(), Failure> {
             return Err(bad(anyhow::anyhow!("--duration must be > 0 s, got {d}")));
         }
     }
-    if a.features == FeaturesArg::Ideal && !a.synthetic {
+    if a.features == Features::Ideal && !a.synthetic {
         return Err(bad(anyhow::anyhow!("--features ideal applies to --synthetic only")));
     }
-    if a.features == FeaturesArg::Ideal && a.margin > 0 {
+    if a.features == Features::Ideal && a.margin > 0 {
         return Err(bad(anyhow::anyhow!(
             "--margin has no meaning with --features ideal (ideal features have no image boundary)"
         )));
@@ -396,16 +360,8 @@ fn robot_frames(a: &Args) -> Result<(Configuration, CommandFrame, Mounting), Fai
         tool_from_target: transform("--tool-from-target", &a.tool_from_target)?,
         tool_from_camera: transform("--tool-from-camera", &a.tool_from_camera)?,
     };
-    let command_frame = match a.command_frame {
-        FrameArg::Paper => CommandFrame::Paper,
-        FrameArg::Camera => CommandFrame::Camera,
-        FrameArg::Base => CommandFrame::Base,
-        FrameArg::Tool => CommandFrame::Tool,
-    };
-    let configuration = match a.config {
-        Config::FixedCamera => Configuration::FixedCamera,
-        Config::CameraInHand => Configuration::CameraInHand,
-    };
+    let command_frame = a.command_frame;
+    let configuration = a.config;
     vservo::core::robot::check(configuration, command_frame, &mounting).map_err(|e| bad(anyhow::anyhow!(e)))?;
     Ok((configuration, command_frame, mounting))
 }
@@ -458,7 +414,7 @@ fn start_scenario(a: &Args, plan: &Plan) -> Result<(Option<Scenario>, Scenario),
         match seen {
             None => return Err(bad(anyhow::anyhow!("the start pose puts the target behind the camera"))),
             Some(p)
-                if a.features == FeaturesArg::Images
+                if a.features == Features::Images
                     && !p.iter().all(|q| q.x >= 0.0 && q.y >= 0.0 && q.x < w && q.y < h)
                     && a.margin == 0 =>
             {
@@ -518,9 +474,7 @@ fn open_input(
             .with_margin(a.margin);
         s.target_points = plan.target().points;
         s.mounting = mounting.clone();
-        if a.features == FeaturesArg::Ideal {
-            s.features = vservo::io::source::Features::Ideal;
-        }
+        s.features = a.features;
         Input::Synthetic(Box::new(s))
     } else {
         return Err(bad(anyhow::anyhow!("no source: pass one of --video, --images, --camera, --synthetic")));
@@ -541,11 +495,7 @@ fn run_settings(
         gains: g,
         noise_sigma_px: a.noise,
         filter_cutoff_rad_s: a.filter,
-        filter_on: match a.filter_on {
-            FilterOnArg::Residual => FilterOn::Residual,
-            FilterOnArg::Image => FilterOn::Image,
-            FilterOnArg::Command => FilterOn::Command,
-        },
+        filter_on: a.filter_on,
         r_star_override: a.coarse_r_star.then(|| {
             nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(
                 1.0, -1.0, -1.0,
@@ -597,11 +547,7 @@ fn open_outputs(a: &Args, plan: &Plan, input: &Input) -> Result<Outputs, Failure
     };
     let viz = match &sink {
         Some(s) => {
-            let figures = a.figures.map(|f| match f {
-                FiguresArg::NoiseFree => viz::Figures::NoiseFree,
-                FiguresArg::Noise => viz::Figures::Noise,
-                FiguresArg::CoarseRStar => viz::Figures::CoarseRStar,
-            });
+            let figures = a.figures;
             let rec = viz::open_run(s, figures, &plan).map_err(runtime)?;
             viz::setup_run(&rec, &plan).map_err(runtime)?;
             let video = input.video_asset().map(|p| p.to_path_buf());
@@ -621,7 +567,7 @@ fn open_outputs(a: &Args, plan: &Plan, input: &Input) -> Result<Outputs, Failure
         }
         None => None,
     };
-    let log_fps = a.log_fps.unwrap_or(if a.features == FeaturesArg::Ideal { 100.0 } else { f64::INFINITY });
+    let log_fps = a.log_fps.unwrap_or(if a.features == Features::Ideal { 100.0 } else { f64::INFINITY });
     Ok(Outputs { jsonl, viz, image_fps: a.image_fps, max_backlog: 8, log_fps })
 }
 

@@ -19,6 +19,7 @@ use crate::core::geometry::so3;
 
 /// The frame a command is given in.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum CommandFrame {
     /// The paper's: (v_e, ω_e) in F (fixed camera), (v_c, ω_c) in the camera frame (in hand).
     #[default]

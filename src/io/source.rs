@@ -959,6 +959,7 @@ impl FrameSource for Y4mStream {
 
 /// What the synthetic loop measures.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum Features {
     /// Render the target and detect it (the default).
     #[default]

@@ -48,6 +48,7 @@ pub struct RunSettings {
 
 /// Where the Butterworth filter acts.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum FilterOn {
     /// On p_i − p_di(t), the corners' departure from the plan's desired corners, which are
     /// added back after the filter: the planned motion is known, so only the unplanned part

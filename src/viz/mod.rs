@@ -166,6 +166,7 @@ fn scene_target(plan: &Plan) -> Vector3<f64> {
 
 /// Which of the paper's figures a run reproduces: its plots carry their numbers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum Figures {
     /// Figs 5–10, the noise-free case.
     NoiseFree,

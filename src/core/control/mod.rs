@@ -20,6 +20,7 @@ use crate::core::camera::Intrinsics;
 
 /// Who moves.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Configuration {
     /// Fixed camera, the target (end-effector) moves with (v_e, ω_e) expressed in F:
