@@ -163,23 +163,7 @@ fn tracking_goes_on_while_one_tag_is_seen() {
     let plan = Plan::load(&plan).unwrap();
     let board = plan.board.clone().unwrap();
     let sc = plan.scenario(0.01).unwrap();
-    let settings = RunSettings {
-        configuration: vservo::core::control::Configuration::FixedCamera,
-        gains: vservo::core::control::Gains::paper_noise_free(),
-        noise_sigma_px: 0.0,
-        filter_cutoff_rad_s: None,
-        filter_on: Default::default(),
-        r_star_override: None,
-        v_max: f64::INFINITY,
-        omega_max: f64::INFINITY,
-        seed: 1,
-        initial_estimates: Default::default(),
-        feedforward_lead: 0.5,
-        hold_frames: 0,
-        command_frame: Default::default(),
-        mounting: Default::default(),
-        normal_fit: None,
-    };
+    let settings = RunSettings::default();
     // The exact projections of every tag at a pose off the desired one.
     let t = 6.0;
     let pose = sc.desired_pose(t)

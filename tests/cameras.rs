@@ -156,23 +156,7 @@ fn the_runner_measures_on_undistorted_corners() {
     let mut plan = vservo::io::plan::Plan::load(&common::fit_plan()).unwrap();
     // A strong lens for this narrow camera (a wide-angle lens's bending at the image's edge).
     plan.camera.distortion = Distortion::from_coefficients(&[-3.0, 5.0, 0.001, -0.001]).unwrap();
-    let settings = vservo::run::step::RunSettings {
-        configuration: vservo::core::control::Configuration::FixedCamera,
-        gains: vservo::core::control::Gains::paper_noise_free(),
-        noise_sigma_px: 0.0,
-        filter_cutoff_rad_s: None,
-        filter_on: Default::default(),
-        r_star_override: None,
-        v_max: f64::INFINITY,
-        omega_max: f64::INFINITY,
-        seed: 1,
-        initial_estimates: Default::default(),
-        feedforward_lead: 0.5,
-        hold_frames: 0,
-        command_frame: Default::default(),
-        mounting: Default::default(),
-        normal_fit: None,
-    };
+    let settings = vservo::run::step::RunSettings::default();
     let mut pinhole = plan.clone();
     pinhole.camera.distortion = Distortion::default();
     let mut lens = vservo::run::step::Runner::new(plan.clone(), settings.clone());

@@ -54,23 +54,7 @@ fn plan() -> &'static Plan {
 }
 
 fn settings() -> RunSettings {
-    RunSettings {
-        configuration: vservo::core::control::Configuration::FixedCamera,
-        gains: vservo::core::control::Gains::paper_noise_free(),
-        noise_sigma_px: 0.0,
-        filter_cutoff_rad_s: None,
-        filter_on: Default::default(),
-        r_star_override: None,
-        v_max: f64::INFINITY,
-        omega_max: f64::INFINITY,
-        seed: 1,
-        initial_estimates: Default::default(),
-        feedforward_lead: 0.5,
-        hold_frames: 0,
-        command_frame: Default::default(),
-        mounting: Default::default(),
-        normal_fit: None,
-    }
+    RunSettings::default()
 }
 
 /// Every number of a record is finite, and a tracking record has what it should.

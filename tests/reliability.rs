@@ -345,23 +345,7 @@ fn the_runner_bounds_time_steps_no_source_produces() {
     use vservo::run::step::{RunSettings, Runner};
     use vservo::vision::detect::{Detection, TagCorners};
     let plan = vservo::io::plan::Plan::load(fit_plan()).unwrap();
-    let settings = RunSettings {
-        configuration: vservo::core::control::Configuration::FixedCamera,
-        gains: vservo::core::control::Gains::paper_noise_free(),
-        noise_sigma_px: 0.0,
-        filter_cutoff_rad_s: None,
-        filter_on: Default::default(),
-        r_star_override: None,
-        v_max: f64::INFINITY,
-        omega_max: f64::INFINITY,
-        seed: 1,
-        initial_estimates: Default::default(),
-        feedforward_lead: 0.5,
-        hold_frames: 0,
-        command_frame: Default::default(),
-        mounting: Default::default(),
-        normal_fit: None,
-    };
+    let settings = RunSettings::default();
     let mut runner = Runner::new(plan.clone(), settings);
     let period = 1.0 / 30.0;
     // Repeated, backwards and far-ahead clocks.

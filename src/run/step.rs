@@ -73,6 +73,31 @@ pub const MAX_STEP_PERIODS: f64 = 5.0;
 /// Time steps whose median is the frame period.
 const STEPS_KEPT: usize = 31;
 
+impl Default for RunSettings {
+    /// vsrun's defaults: the fixed camera with the noise-free gains (59), no noise, no filter,
+    /// no velocity limit, the feed-forward at the hold's midpoint, zero at once when lost,
+    /// commands in the paper's frame.
+    fn default() -> Self {
+        Self {
+            configuration: Configuration::FixedCamera,
+            gains: Gains::paper_noise_free(),
+            noise_sigma_px: 0.0,
+            filter_cutoff_rad_s: None,
+            filter_on: FilterOn::Residual,
+            r_star_override: None,
+            v_max: f64::INFINITY,
+            omega_max: f64::INFINITY,
+            seed: 1,
+            initial_estimates: Estimates::default(),
+            feedforward_lead: 0.5,
+            hold_frames: 0,
+            command_frame: CommandFrame::Paper,
+            mounting: Mounting::default(),
+            normal_fit: None,
+        }
+    }
+}
+
 /// What the controller did with a frame (the record's `status`, in JSON "tracking",
 /// "holding" or "lost"). The adaptive estimates do not move unless tracking.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
