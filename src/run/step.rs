@@ -545,14 +545,14 @@ impl Runner {
         pts
     }
 
-    /// The measurement and command from target points seen at pixels (`(index, pixel)`;
-    /// indices into the plan's reference corners; for a board, the others are completed
-    /// through the homography of the seen ones).
-    fn step_points(&mut self, mut rec: FrameRecord, corners: Vec<(usize, Point2<f64>)>) -> (FrameRecord, Command) {
-        let t = rec.time_secs;
-        let dt = rec.dt_secs;
-        let desired = self.desired_at(t, dt);
-        // Corner noise (the paper's noise case) and the Butterworth filter on the image data.
+    /// Every target point of a frame from the corners found (`(index, pixel)`, as the lens
+    /// images them): with the corner noise added, in ideal pinhole pixels (the paper's p_i
+    /// (14)), hidden ones of a board completed; and all of them as the lens images them.
+    fn all_corners(
+        &mut self,
+        corners: Vec<(usize, Point2<f64>)>,
+    ) -> Result<(Vec<Point2<f64>>, Vec<Point2<f64>>), String> {
+        // Corner noise (the paper's noise case).
         let mut seen = corners;
         if self.settings.noise_sigma_px > 0.0 {
             for (_, p) in &mut seen {
@@ -571,26 +571,19 @@ impl Runner {
                 .collect::<Option<Vec<_>>>()
             {
                 Some(ideal) => ideal,
-                None => {
-                    return self
-                        .without_measurement(rec, "a corner is beyond where the lens model can be inverted".into())
-                }
+                None => return Err("a corner is beyond where the lens model can be inverted".into()),
             }
         };
         // A board: the hidden tags' corners through the plane's homography (in ideal pixels,
         // where the plane maps to the image by a homography).
         let n = self.plan.reference.corners.len();
-        let mut pts: Vec<Point2<f64>> = if ideal_seen.len() == n
-            && ideal_seen.iter().enumerate().all(|(k, (i, _))| k == *i)
+        let pts: Vec<Point2<f64>> = if ideal_seen.len() == n && ideal_seen.iter().enumerate().all(|(k, (i, _))| k == *i)
         {
             ideal_seen.into_iter().map(|(_, p)| p).collect()
         } else {
             match self.plan.board.as_ref().and_then(|b| crate::core::board::complete(&b.plane_points(), &ideal_seen)) {
                 Some(all) => all,
-                None => {
-                    return self
-                        .without_measurement(rec, "the seen corners do not determine the board's homography".into())
-                }
+                None => return Err("the seen corners do not determine the board's homography".into()),
             }
         };
         // As the lens images them: the measured ones as they were, the completed ones through
@@ -599,11 +592,26 @@ impl Runner {
         for (i, p) in seen {
             measured[i] = Some(p);
         }
-        let mut seen: Vec<Point2<f64>> = measured
+        let seen: Vec<Point2<f64>> = measured
             .iter()
             .zip(&pts)
             .map(|(m, p)| m.unwrap_or_else(|| if lens { self.plan.camera.seen_from_ideal(p) } else { *p }))
             .collect();
+        Ok((pts, seen))
+    }
+
+    /// The measurement and command from target points seen at pixels (`(index, pixel)`;
+    /// indices into the plan's reference corners; for a board, the others are completed
+    /// through the homography of the seen ones).
+    fn step_points(&mut self, mut rec: FrameRecord, corners: Vec<(usize, Point2<f64>)>) -> (FrameRecord, Command) {
+        let t = rec.time_secs;
+        let dt = rec.dt_secs;
+        let desired = self.desired_at(t, dt);
+        let (mut pts, mut seen) = match self.all_corners(corners) {
+            Ok(x) => x,
+            Err(why) => return self.without_measurement(rec, why),
+        };
+        let lens = !self.plan.camera.distortion.is_none();
         pts = self.filter_corners(pts, &mut rec);
         if self.settings.filter_cutoff_rad_s.is_some() {
             // The filtered corners as the lens images them.
