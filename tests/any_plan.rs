@@ -1,6 +1,6 @@
 //! The synthetic loop for any plan: its truth comes from the plan's own desired poses, and
 //! it starts where it is told (`--start-pose`, `--start-offset`).
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 mod common;
 

@@ -1,7 +1,7 @@
 //! Boards of several tags (the paper's footnote 1): a 2×2 board of the single tag's overall
 //! size (0.2 m), rendered along the paper's trajectory, fitted with `vsplan fit --board`,
 //! run on its video and in the synthetic loop; tracking goes on while one tag is seen.
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 mod common;
 

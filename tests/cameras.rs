@@ -2,7 +2,7 @@
 //! by OpenCV itself, ROS camera_info, vservo JSON) read to the same camera; errors name the
 //! key; the lens model agrees with OpenCV's projectPoints; the runner measures on
 //! undistorted corners.
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 mod common;
 

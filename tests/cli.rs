@@ -3,7 +3,7 @@
 //! line per frame without NaN and an .rrd that the real `rerun` CLI verifies and prints
 //! with one row per frame; bad input exits 2 with a one-line reason (signals, viewers
 //! and bad frames: `reliability.rs`).
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 mod common;
 

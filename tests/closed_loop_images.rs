@@ -5,7 +5,7 @@
 //! same 30 Hz, and checked against the run's own ground truth.
 //!
 //! Prints the measured numbers (run with `--nocapture` to see them).
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -4,7 +4,7 @@
 //! and their error against the projected s_i is unbiased and small. Then the
 //! render → detect → homography → decomposition chain against truth, next to OpenCV's
 //! findHomography + decomposeHomographyMat on the same corners. Prints the numbers.
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 mod common;
 

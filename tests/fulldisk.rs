@@ -1,7 +1,7 @@
 //! A full disk under the sinks (issue 20, item 2), on a 256 KiB tmpfs made for the test
 //! (root only: CI runs as root): the JSON lines end on a whole record, the reason is said once,
 //! no command is lost from the sinks that still work, and the exit code says a file was cut.
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 mod common;
 

@@ -6,7 +6,7 @@
 //!
 //! Case counts are bounded for the suite; `PROPTEST_CASES=N` runs longer (README: how long
 //! it ran and what it found).
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 mod common;
 

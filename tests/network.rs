@@ -2,7 +2,7 @@
 //! over TCP whose server is killed for 2 s mid-run and started again (the run goes on, the gap
 //! is lost frames with the reason, nothing panics, the password in the URL appears nowhere),
 //! and an MJPEG stream over HTTP.
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 mod common;
 

@@ -2,7 +2,7 @@
 //! 30 frames/s, 1 px of corner noise, the third-order 10 rad/s Butterworth, gains (60). Where
 //! the filter acts decides it: on the image coordinates its lag trails the planned motion;
 //! on the residual against the plan's desired corners it does not. Truth RMS over 10–20 s.
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 mod common;
 

@@ -2,7 +2,7 @@
 //! into `vsrun --video -`, one JSON line out per frame. Lockstep (each line read before the
 //! next frame is written), the plant's own clock (`XTIME`), the 4:2:0 and 10-bit layouts, end
 //! of input, the plant gone mid-run, a malformed header and a short frame; `vsplan record -`.
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 mod common;
 

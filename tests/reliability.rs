@@ -2,7 +2,7 @@
 //! SIGHUP) mid-run, a viewer that is not there or is killed mid-run, a clip longer than the
 //! plan, unreadable and odd-sized images in a folder, damaged frames in a video, a lost tag
 //! with `--hold-frames`, a time gap; and the runner's time-step bounds on times no source produces.
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 mod common;
 

@@ -2,7 +2,7 @@
 //! showing through `vsplan record -`, the plan fitted, then driven by `vsrun --video -` in
 //! lockstep through damped least squares on MuJoCo's Jacobian). Needs the virtual
 //! environment scripts/setup.sh makes (`VSERVO_ROBOT_PYTHON`).
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 mod common;
 

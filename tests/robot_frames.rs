@@ -6,7 +6,7 @@
 //! axes, held for a frame period, move the tool's origin on a straight line where the body
 //! twist moves it on a helix: a real difference of the zero-order hold that shrinks with the
 //! frame period (checked: 4× the rate, under a third of the difference).
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 mod common;
 

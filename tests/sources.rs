@@ -1,7 +1,7 @@
 //! Frame sources on small generated inputs: a folder with mixed formats in natural order,
 //! times from --fps and from a timestamps file; .mp4 (H.264) and .avi (MJPG) written and
 //! read back with the container's times; bad inputs give clear errors, never panics.
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 use std::path::{Path, PathBuf};
 use vservo::io::source::{self, FrameSource, ImageFolder, SourceError, Timing, VideoFile, VideoSink};

@@ -4,7 +4,7 @@
 //! full-frame search to 0.01 px — at the paper's scale, on clutter, and for a large tag
 //! decimated in its window. A tag that appears, or comes back after being hidden, is found
 //! in the first frame it is fully visible.
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 use nalgebra::{Isometry3, Point2};
 use vservo::core::target::TagFamily;

@@ -1,6 +1,6 @@
 //! Errors that used to vanish: each is now said, with its real reason (issue 20, item 4), and
 //! a spawned viewer listens on this machine only (item 5).
-#![cfg(all(feature = "vision", feature = "viz"))]
+#![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 mod common;
 
