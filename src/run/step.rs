@@ -202,9 +202,9 @@ pub struct Runner {
     prev_theta: Option<Vector3<f64>>,
     prev_cand: Option<Candidate>,
     filter: Option<Butterworth3>,
-    /// Why the filter asked for could not be made (e.g. a cutoff above the stream's Nyquist
+    /// The filter asked for could not be made (e.g. a cutoff above the stream's Nyquist
     /// rate): said once, in that frame's record, and the run goes on unfiltered.
-    filter_refused: Option<String>,
+    filter_refused: bool,
     /// `FilterOn::Command`: the corners (ideal pixels) predicted for the next frame.
     predicted: Option<Vec<Point2<f64>>>,
     rng: Rng,
@@ -253,7 +253,7 @@ impl Runner {
             prev_theta: None,
             prev_cand: None,
             filter: None,
-            filter_refused: None,
+            filter_refused: false,
             predicted: None,
             last_time: None,
             steps: std::collections::VecDeque::with_capacity(STEPS_KEPT + 1),
@@ -520,7 +520,7 @@ impl Runner {
                 .collect();
             // Designed for the frame period once one is measured (the first frame passes
             // unfiltered): designed for the 1/30 s default, it would be 33× too wide at 1 kHz.
-            if self.filter.is_none() && self.filter_refused.is_none() && !self.steps.is_empty() {
+            if self.filter.is_none() && !self.filter_refused && !self.steps.is_empty() {
                 match Butterworth3::new(fc, self.period(), flat.len()) {
                     Ok(f) => self.filter = Some(f),
                     Err(e) => {
@@ -528,8 +528,8 @@ impl Runner {
                             "--filter {fc} rad/s: {e} (this stream's frame period {:.4} s); running unfiltered",
                             self.period()
                         );
-                        rec.warning = Some(why.clone());
-                        self.filter_refused = Some(why);
+                        rec.warning = Some(why);
+                        self.filter_refused = true;
                     }
                 }
             }
