@@ -661,8 +661,6 @@ pub struct NetworkCamera {
     /// Failed reconnection attempts in a row, and when the next is due.
     attempts: u32,
     next_attempt: std::time::Instant,
-    /// Times the stream dropped and was opened again.
-    pub reconnects: u64,
 }
 
 impl NetworkCamera {
@@ -679,11 +677,13 @@ impl NetworkCamera {
         let cap = Self::connect(url).map_err(|why| SourceError::Stream { name: shown.clone(), why })?;
         let live = Live::new();
         let next_attempt = live.start;
-        Ok(Self { url: url.to_string(), shown, cap: Some(cap), live, attempts: 0, next_attempt, reconnects: 0 })
+        Ok(Self { url: url.to_string(), shown, cap: Some(cap), live, attempts: 0, next_attempt })
     }
 
     fn connect(url: &str) -> Result<videoio::VideoCapture, String> {
-        let pipeline = url.contains(" ! ") && !url.contains("://");
+        // A pipeline's elements may hold URLs ("rtspsrc location=rtsp://… ! …"); a URL never
+        // holds " ! ".
+        let pipeline = url.contains(" ! ");
         let api = if pipeline { videoio::CAP_GSTREAMER } else { videoio::CAP_FFMPEG };
         let params = Vector::<i32>::from_slice(&[
             videoio::CAP_PROP_OPEN_TIMEOUT_MSEC,
@@ -707,7 +707,6 @@ impl NetworkCamera {
             Ok(cap) => {
                 self.cap = Some(cap);
                 self.attempts = 0;
-                self.reconnects += 1;
                 self.next_frame()
             }
             Err(why) => {
@@ -1037,6 +1036,26 @@ impl Synthetic {
         self.margin_px = margin_px;
         self
     }
+
+    /// The command applied until the next frame: the plant moves under it (a zero-order
+    /// hold). `robot`: the same command in a robot frame, when one was asked for (the plant
+    /// then moves by it, through its own kinematics).
+    pub fn feedback(&mut self, command: &Command, robot: Option<&crate::core::robot::RobotTwist>) {
+        // Zero-order hold over one frame period.
+        let n = self.substeps.max(1);
+        let dt = 1.0 / (self.fps * n as f64);
+        for _ in 0..n {
+            match robot {
+                Some(tw) => self.plant.step_robot(tw, &self.mounting, dt),
+                None => self.plant.step(&command.v, &command.omega, dt),
+            }
+        }
+    }
+
+    /// The true pose of the target in the camera frame at the last frame.
+    pub fn truth(&self) -> nalgebra::Isometry3<f64> {
+        self.rendered_at
+    }
 }
 
 impl FrameSource for Synthetic {
@@ -1082,28 +1101,6 @@ impl FrameSource for Synthetic {
     }
     fn describe(&self) -> String {
         format!("synthetic render ({:.1} fps, {} frames)", self.fps, self.frames)
-    }
-}
-
-impl Synthetic {
-    /// The command applied until the next frame: the plant moves under it (a zero-order
-    /// hold). `robot`: the same command in a robot frame, when one was asked for (the plant
-    /// then moves by it, through its own kinematics).
-    pub fn feedback(&mut self, command: &Command, robot: Option<&crate::core::robot::RobotTwist>) {
-        // Zero-order hold over one frame period.
-        let n = self.substeps.max(1);
-        let dt = 1.0 / (self.fps * n as f64);
-        for _ in 0..n {
-            match robot {
-                Some(tw) => self.plant.step_robot(tw, &self.mounting, dt),
-                None => self.plant.step(&command.v, &command.omega, dt),
-            }
-        }
-    }
-
-    /// The true pose of the target in the camera frame at the last frame.
-    pub fn truth(&self) -> Option<nalgebra::Isometry3<f64>> {
-        Some(self.rendered_at)
     }
 }
 

@@ -194,19 +194,9 @@ impl Decoder {
         drop(self.channel);
         // A thread blocked reading (a pipe whose writer stays open, a stalled stream) is left
         // behind after a second rather than holding up the end of the run.
-        let until = Instant::now() + Duration::from_secs(1);
         match h {
-            Some(h) => {
-                while !h.is_finished() && Instant::now() < until {
-                    std::thread::sleep(Duration::from_millis(5));
-                }
-                if h.is_finished() {
-                    h.join().unwrap_or_default()
-                } else {
-                    Stage::default()
-                }
-            }
-            None => Stage::default(),
+            Some(h) if finished_within(&h, Duration::from_secs(1)) => h.join().unwrap_or_default(),
+            _ => Stage::default(),
         }
     }
 }
@@ -353,6 +343,15 @@ impl JsonlSink {
     }
 }
 
+/// Waits at most `limit` for a thread to end; whether it did.
+fn finished_within<T>(handle: &JoinHandle<T>, limit: Duration) -> bool {
+    let deadline = Instant::now() + limit;
+    while !handle.is_finished() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    handle.is_finished()
+}
+
 /// A sink thread's report; a thread that panicked reports that, not success.
 fn joined(handle: JoinHandle<SinkReport>) -> SinkReport {
     handle.join().unwrap_or_else(|panic| {
@@ -470,11 +469,7 @@ impl VizSink {
         let mut rep = match finish_within {
             None => joined(handle),
             Some(limit) => {
-                let deadline = Instant::now() + limit;
-                while !handle.is_finished() && Instant::now() < deadline {
-                    std::thread::sleep(Duration::from_millis(10));
-                }
-                if handle.is_finished() {
+                if finished_within(&handle, limit) {
                     joined(handle)
                 } else {
                     let (done, behind) = (logged.load(Ordering::Relaxed), queued.load(Ordering::Relaxed));
@@ -754,8 +749,8 @@ impl Pipeline {
             };
             let t2 = Instant::now();
             if let Input::Synthetic(s) = &mut input {
-                if let (Some(pose), Some(sc)) = (s.truth(), &self.scenario) {
-                    record.truth = sc.tracking_truth(&pose, fr.time_secs);
+                if let Some(sc) = &self.scenario {
+                    record.truth = sc.tracking_truth(&s.truth(), fr.time_secs);
                 }
                 // Zero-order hold: the plant moves under this command until the next frame.
                 s.feedback(&command, record.command_in.as_ref());
