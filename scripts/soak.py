@@ -1,6 +1,7 @@
-"""A long run, watched: vsrun with JSON lines and a .rrd for many frames, twice — the synthetic
-loop, and the bundled video looped through the pipe (ffmpeg -stream_loop -1 … -f yuv4mpegpipe
-| vsrun --video -). Prints per run the peak memory at each tenth of the frames, the
+"""A long run, watched: vsrun with JSON lines and a .rrd for many frames, three times — the
+synthetic loop, the bundled video looped through the pipe (ffmpeg -stream_loop -1 … -f
+yuv4mpegpipe | vsrun --video -), and the synthetic loop streamed to a real Rerun gRPC server
+on 127.0.0.1 (`rerun --serve-grpc`, what a viewer connects through) with --connect. Prints per run the peak memory at each tenth of the frames, the
 frame→command latency p50/p99 of the first and the last 10 % of frames (from the records'
 frame_age_ms), the files' sizes, frames lost or unreadable, and whether the .rrd verifies.
 Run by scripts/soak.sh."""
@@ -8,8 +9,29 @@ Run by scripts/soak.sh."""
 import argparse
 import json
 import os
+import socket
 import subprocess
 import time
+
+RUNS = {"synthetic": "synthetic loop", "video": "video looped through the pipe",
+        "connect": "synthetic loop to a Rerun server (--connect)"}
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_port(port, seconds=20):
+    end = time.time() + seconds
+    while time.time() < end:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+            return True
+        except OSError:
+            time.sleep(0.2)
+    return False
 
 
 def rss_kb(pid):
@@ -79,14 +101,17 @@ def report(name, code, summary, peaks, jsonl, rrd, frames):
             unreadable += bool(r.get("unreadable"))
     tenth = max(1, n // 10)
     first, last = ages[:tenth], ages[-tenth:]
-    verify = subprocess.run(["rerun", "rrd", "verify", rrd], capture_output=True, text=True)
     mb = lambda kb: f"{kb / 1024:.0f}" if kb else "–"
     print(f"\n{name}: {n} of {frames} frames, vsrun exit {code}")
     print("  peak memory (MB) at each tenth: " + " ".join(mb(peaks.get(frames * k // 10)) for k in range(1, 11)))
     print(f"  frame→command p50 / p99 (ms): first 10 % {pct(first, 0.5):.2f} / {pct(first, 0.99):.2f}, "
           f"last 10 % {pct(last, 0.5):.2f} / {pct(last, 0.99):.2f}")
-    print(f"  files: {jsonl} {os.path.getsize(jsonl) / 1e6:.1f} MB, {rrd} {os.path.getsize(rrd) / 1e6:.1f} MB "
-          f"(rerun rrd verify: {'ok' if verify.returncode == 0 else 'FAILED ' + verify.stderr.strip()[-200:]})")
+    if rrd:
+        verify = subprocess.run(["rerun", "rrd", "verify", rrd], capture_output=True, text=True)
+        print(f"  files: {jsonl} {os.path.getsize(jsonl) / 1e6:.1f} MB, {rrd} {os.path.getsize(rrd) / 1e6:.1f} MB "
+              f"(rerun rrd verify: {'ok' if verify.returncode == 0 else 'FAILED ' + verify.stderr.strip()[-200:]})")
+    else:
+        print(f"  files: {jsonl} {os.path.getsize(jsonl) / 1e6:.1f} MB (the recording went to the server)")
     print(f"  lost {lost} (unreadable {unreadable}); {summary[:200]}")
 
 
@@ -97,22 +122,42 @@ def main():
     ap.add_argument("--video", required=True)
     ap.add_argument("--out", required=True)
     ap.add_argument("--frames", type=int, default=100_000, help="frames per run (a day at 30 frames/s: 2.6 million)")
+    ap.add_argument("--runs", default="synthetic,video,connect", help="which runs, comma-separated: " + ", ".join(RUNS))
     a = ap.parse_args()
+    runs = [r.strip() for r in a.runs.split(",") if r.strip()]
+    for r in runs:
+        if r not in RUNS:
+            ap.error(f"unknown run {r!r}; the runs are {', '.join(RUNS)}")
     os.makedirs(a.out, exist_ok=True)
     vsrun = os.path.join(a.bin, "vsrun")
     seconds = a.frames / 30.0
-    for name in ("synthetic loop", "video looped through the pipe"):
-        stem = os.path.join(a.out, "synthetic" if name.startswith("synthetic") else "video")
-        jsonl, rrd = stem + ".jsonl", stem + ".rrd"
-        cmd = [vsrun, "--plan", a.plan, "--duration", f"{seconds:.6f}", "--jsonl", jsonl, "--save", rrd]
-        source = None
-        if name.startswith("synthetic"):
-            cmd += ["--synthetic"]
+    for run in runs:
+        name, stem = RUNS[run], os.path.join(a.out, run)
+        jsonl, rrd = stem + ".jsonl", (stem + ".rrd" if run != "connect" else None)
+        cmd = [vsrun, "--plan", a.plan, "--duration", f"{seconds:.6f}", "--jsonl", jsonl]
+        source, server = None, None
+        if run == "connect":
+            # The server keeps what it is sent for viewers that join late, up to its limit.
+            port = free_port()
+            server = subprocess.Popen(["rerun", "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port),
+                                       "--server-memory-limit", "500MB"],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            if not wait_port(port):
+                server.kill()
+                print(f"\n{name}: the Rerun server did not start; skipped")
+                continue
+            cmd += ["--synthetic", "--connect", f"rerun+http://127.0.0.1:{port}/proxy"]
+        elif run == "synthetic":
+            cmd += ["--synthetic", "--save", rrd]
         else:
+            cmd += ["--save", rrd]
             cmd += ["--video", "-"]
             source = subprocess.Popen(["ffmpeg", "-v", "error", "-stream_loop", "-1", "-i", a.video, "-f", "yuv4mpegpipe",
                                        "-pix_fmt", "gray", "-"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
         code, summary, peaks = watch(cmd, jsonl, a.frames, source)
+        if server:
+            server.terminate()
+            server.wait()
         report(name, code, summary, peaks, jsonl, rrd, a.frames)
 
 

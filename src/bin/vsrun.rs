@@ -559,6 +559,7 @@ fn open_outputs(a: &Args, plan: &Plan, input: &Input) -> Result<Outputs, Failure
                 viz::RunLogger::new(rec, plan.camera, video.is_some(), (2.0 * a.fps.max(1.0)).round() as usize);
             // A viewer over the network may vanish: bound the wait for its final flush
             // (the logger's own flush gives up 0.5 s before the logger is left behind).
+            logger = logger.with_series_rows(s.series_rows());
             let (within, what) = (s.flush_bound(), s.describe());
             if let Some(w) = within {
                 logger = logger.with_flush_timeout(w - std::time::Duration::from_millis(500));

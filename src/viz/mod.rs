@@ -77,6 +77,15 @@ impl Sink {
         }
     }
 
+    /// How many frames of the time series go into one `send_columns`: for a viewer few, so
+    /// that its plots follow the run; for a file many (see [`FILE_BATCHING`]).
+    pub fn series_rows(&self) -> usize {
+        match self {
+            Sink::Save(_) => 1024,
+            Sink::Connect(_) | Sink::Spawn => 64,
+        }
+    }
+
     /// What the sink is, for messages.
     pub fn describe(&self) -> String {
         match self {
@@ -368,13 +377,33 @@ pub fn open_run(sink: &Sink, figures: Option<Figures>, plan: &Plan) -> anyhow::R
 
 const APP: &str = "vservo";
 
+/// How a recording to a file is cut into chunks. Rerun's file sink keeps, for the footer it
+/// writes at the end, a row per chunk with a column for every (timeline, component) of the
+/// recording: its memory grows by some kilobytes a chunk for as long as the run lasts. The
+/// SDK's default (a chunk per entity every 200 ms) makes several chunks a frame at 30 frames/s;
+/// nobody watches a file live, so here an entity's rows go out every 1024 rows or 1 MiB (some
+/// twenty JPEG frames) and at least every 10 s. What is held meanwhile is bounded by those
+/// (measured: a 10 000-frame synthetic run peaks at 123 MB, flat from 2 000 frames on, against
+/// 110 → 130 MB and growing with the SDK's default).
+pub const FILE_BATCHING: rerun::log::ChunkBatcherConfig = rerun::log::ChunkBatcherConfig {
+    flush_tick: std::time::Duration::from_secs(10),
+    flush_num_bytes: 1 << 20,
+    flush_num_rows: 1024,
+    ..rerun::log::ChunkBatcherConfig::DEFAULT
+};
+
 /// The recording `builder` makes for `sink`.
 fn start(builder: rerun::RecordingStreamBuilder, sink: &Sink) -> anyhow::Result<RecordingStream> {
-    Ok(match sink {
-        Sink::Save(p) => builder.save(p)?,
+    let rec = match sink {
+        // Rerun's RERUN_FLUSH_TICK_SECS, _NUM_BYTES and _NUM_ROWS still override it.
+        Sink::Save(p) => builder.batcher_config(FILE_BATCHING.apply_env().unwrap_or(FILE_BATCHING)).save(p)?,
         Sink::Connect(url) => builder.connect_grpc_opts(url.clone())?,
         Sink::Spawn => builder.spawn_opts(&spawn_options())?,
-    })
+    };
+    // The recording's clocks are `frame` and `time`; Rerun's wall-clock `log_time` would be a
+    // third timeline in every chunk (and in every row of a file's footer).
+    rec.set_log_time_enabled(false);
+    Ok(rec)
 }
 
 /// How `--spawn` starts the viewer: listening on this machine alone. The Rerun CLI binds every
@@ -482,13 +511,27 @@ fn pts(p: &[Point2<f64>]) -> Vec<[f32; 2]> {
 }
 
 pub fn corners(rec: &RecordingStream, path: &str, p: &[Point2<f64>], color: [u8; 3]) -> anyhow::Result<()> {
+    corners_style(rec, path, color)?;
+    corner_shapes(rec, path, p)
+}
+
+/// The colour and size of the corners at `path` (and of their outline), static: logged once,
+/// they need no column in every frame.
+fn corners_style(rec: &RecordingStream, path: &str, color: [u8; 3]) -> anyhow::Result<()> {
+    rec.log_static(path, &rerun::Points2D::update_fields().with_colors([color]).with_radii([2.0f32]))?;
+    rec.log_static(format!("{path}/outline"), &rerun::LineStrips2D::update_fields().with_colors([color]))?;
+    Ok(())
+}
+
+/// Corners numbered 1–4 and their outline, styled by [`corners_style`].
+fn corner_shapes(rec: &RecordingStream, path: &str, p: &[Point2<f64>]) -> anyhow::Result<()> {
     let labels: Vec<String> = (1..=p.len()).map(|i| format!("{i}")).collect();
     let mut strip = pts(p);
     if let Some(first) = strip.first().copied() {
         strip.push(first);
     }
-    rec.log(path, &rerun::Points2D::new(pts(p)).with_colors([color]).with_radii([2.0f32]).with_labels(labels))?;
-    rec.log(format!("{path}/outline"), &rerun::LineStrips2D::new([strip]).with_colors([color]))?;
+    rec.log(path, &rerun::Points2D::new(pts(p)).with_labels(labels))?;
+    rec.log(format!("{path}/outline"), &rerun::LineStrips2D::new([strip]))?;
     Ok(())
 }
 
@@ -563,6 +606,18 @@ pub fn setup_run(rec: &RecordingStream, plan: &Plan) -> anyhow::Result<()> {
         target_outline(rec, p, size, c)?;
     }
     reference_pose(rec, plan)?;
+    // Per-frame overlays carry their geometry alone; how they look is said once here.
+    corners_style(rec, "world/camera/image/corners", GREEN)?;
+    corners_style(rec, "world/camera/image/desired", ORANGE)?;
+    rec.log_static("world/camera/image/window", &rerun::Boxes2D::update_fields().with_colors([WINDOW]))?;
+    rec.log_static(
+        "world/camera/image/truth",
+        &rerun::Points2D::update_fields().with_colors([GRAY]).with_radii([1.5f32]),
+    )?;
+    rec.log_static(
+        "world/camera/image/track",
+        &rerun::LineStrips2D::update_fields().with_colors([GREEN]).with_radii([0.5f32]),
+    )?;
     for (i, (p, n)) in [("u", "e_v u (px)"), ("v", "e_v v (px)"), ("log_alpha", "e_v −ln α")].iter().enumerate() {
         style(rec, &format!("signals/e_v/{p}"), n, AXES[i])?;
         style_truth(rec, &format!("truth/e_v/{p}"), &format!("true {n}"), AXES[i])?;
@@ -603,10 +658,7 @@ impl CornerTracks {
         let n = self.history.front().map(|c| c.len()).unwrap_or(0);
         let strips: Vec<Vec<[f32; 2]>> =
             (0..n).map(|i| self.history.iter().filter_map(|c| c.get(i)).map(px).collect()).collect();
-        rec.log(
-            "world/camera/image/track",
-            &rerun::LineStrips2D::new(strips).with_colors([GREEN]).with_radii([0.5f32]),
-        )?;
+        rec.log("world/camera/image/track", &rerun::LineStrips2D::new(strips))?;
         Ok(())
     }
 }
@@ -630,17 +682,15 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera:
         Pixels::Skip => {}
     }
     if let Some(c) = &r.corners {
-        corners(rec, "world/camera/image/corners", c, GREEN)?;
+        corner_shapes(rec, "world/camera/image/corners", c)?;
     }
     // The plan's corners are ideal pinhole pixels: drawn where the lens images them.
     let desired: Vec<Point2<f64>> = r.desired_corners.iter().map(|p| camera.seen_from_ideal(p)).collect();
-    corners(rec, "world/camera/image/desired", &desired, ORANGE)?;
+    corner_shapes(rec, "world/camera/image/desired", &desired)?;
     match &r.window {
         Some([u0, v0, w, h]) => rec.log(
             "world/camera/image/window",
-            &rerun::Boxes2D::from_mins_and_sizes([[*u0 as f32, *v0 as f32]], [[*w as f32, *h as f32]])
-                .with_colors([WINDOW])
-                .with_labels([if r.found_by == Some(crate::vision::track::FoundBy::Window) {
+            &rerun::Boxes2D::from_mins_and_sizes([[*u0 as f32, *v0 as f32]], [[*w as f32, *h as f32]]).with_labels([if r.found_by == Some(crate::vision::track::FoundBy::Window) {
                     "window"
                 } else {
                     "window (missed: full frame)"
@@ -655,7 +705,7 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera:
         target_pose(rec, "world/target/truth", &t.x_f, &t.rotation_vector)?;
         rec.log(
             "world/camera/image/truth",
-            &rerun::Points2D::new(pts(&t.corners)).with_colors([GRAY]).with_radii([1.5f32]),
+            &rerun::Points2D::new(pts(&t.corners)),
         )?;
     }
     Ok(())
@@ -804,6 +854,12 @@ impl RunLogger {
     /// by then is reported as an error instead of waited for.
     pub fn with_flush_timeout(mut self, d: std::time::Duration) -> Self {
         self.flush_within = Some(d);
+        self
+    }
+
+    /// Frames of the time series per `send_columns` ([`Sink::series_rows`]).
+    pub fn with_series_rows(mut self, rows: usize) -> Self {
+        self.series = SeriesBatch::new(rows);
         self
     }
 
