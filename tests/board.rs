@@ -179,6 +179,7 @@ fn tracking_goes_on_while_one_tag_is_seen() {
             decision_margin: 100.0,
             corners: [c[0], c[1], c[2], c[3]],
             refined: true,
+            quality: None,
         })
         .collect();
     let (all, _) = Runner::new(plan.clone(), settings.clone()).step_tags(0, t, &tags);

@@ -173,6 +173,7 @@ fn the_runner_measures_on_undistorted_corners() {
             decision_margin: 80.0,
             corners: [q[0], q[1], q[2], q[3]],
             refined: true,
+            quality: None,
         })
     };
     let (rec, _) = lens.step(0, t, &det(&seen));

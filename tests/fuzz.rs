@@ -148,6 +148,7 @@ fn exercise(plan: Plan) {
                 decision_margin: 50.0,
                 corners: quad,
                 refined: true,
+                quality: None,
             }),
         );
         assert!(cmd.v.iter().chain(cmd.omega.iter()).all(|x| x.is_finite()));
@@ -302,7 +303,7 @@ proptest! {
         let plan = plan();
         let mut runner = Runner::new(plan.clone(), settings());
         for (k, q) in seq.into_iter().enumerate() {
-            let (rec, cmd) = runner.step(k as u64, k as f64 / 30.0, &Detection::Found(TagCorners { id: plan.tag.id, hamming: 0, decision_margin: 50.0, corners: q, refined: true }));
+            let (rec, cmd) = runner.step(k as u64, k as f64 / 30.0, &Detection::Found(TagCorners { id: plan.tag.id, hamming: 0, decision_margin: 50.0, corners: q, refined: true, quality: None }));
             prop_assert!(cmd.v.iter().chain(cmd.omega.iter()).all(|x| x.is_finite()), "{cmd:?}");
             assert_finite_record(&rec);
         }

@@ -359,6 +359,7 @@ fn the_runner_bounds_time_steps_no_source_produces() {
             decision_margin: 100.0,
             corners: [c[0], c[1], c[2], c[3]],
             refined: true,
+            quality: None,
         });
         let (rec, cmd) = runner.step(k as u64, t, &det);
         assert!(cmd.v.iter().chain(cmd.omega.iter()).all(|x| x.is_finite()));

@@ -58,6 +58,36 @@ enum Command {
     },
     /// Decode a video with OpenCV and nothing else; prints frames and frames/s.
     Decode { video: PathBuf },
+    /// Issue 18's study: tag36h11 renders degraded one way at a time (blur, a PSF off the
+    /// pixel, bilinear texture sampling, JPEG, a Bayer sensor, shot and read noise,
+    /// vignetting, ink spread, bent paper, a lit or dark surround, tags of 20–80 px), over
+    /// random poses; prints per case the corner RMS of libapriltag's corners, of the edge
+    /// fits, and of what vservo uses, against the printed corners' projections.
+    Study {
+        /// Poses per case.
+        #[arg(long, default_value_t = 24)]
+        poses: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Only the cases whose name contains this.
+        #[arg(long)]
+        only: Option<String>,
+        /// tag36h11 or tagStandard41h12.
+        #[arg(long, default_value = "tag36h11")]
+        family: TagFamily,
+    },
+    /// Every tag of a family in still images, one JSON line per tag: libapriltag's corners
+    /// (`library`), vservo's (`corners`) and which of them vservo used with the quality that
+    /// chose it (`quality`). Corners are s_1..s_4 (the printed tag's bottom-right, then
+    /// counter-clockwise as seen), pixel centres at integers. For scripts/corners_*.py.
+    Corners {
+        /// Image files (any format OpenCV reads; colour is converted to gray).
+        #[arg(required = true)]
+        images: Vec<PathBuf>,
+        /// tag36h11 or tagStandard41h12.
+        #[arg(long, default_value = "tag36h11")]
+        family: TagFamily,
+    },
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), Failure> {
@@ -144,12 +174,262 @@ fn decode(video: PathBuf) -> Result<(), Failure> {
     Ok(())
 }
 
+/// One way of forming the image (issue 18's study).
+#[derive(Clone, Copy)]
+struct Case {
+    name: &'static str,
+    /// The border square's side, px (about).
+    size_px: f64,
+    sampling: vservo::sim::degrade::Sampling,
+    psf: vservo::sim::degrade::Psf,
+    ink_spread: f64,
+    curvature: f64,
+    surround: f64,
+    vignette: f64,
+    bayer: bool,
+    /// Full well and read noise, electrons.
+    noise: Option<(f64, f64)>,
+    jpeg: Option<i32>,
+}
+
+const SHARP: Case = Case {
+    name: "sharp (area-sampled)",
+    size_px: 50.0,
+    sampling: vservo::sim::degrade::Sampling::Area(12),
+    psf: vservo::sim::degrade::Psf { sigma_px: 0.0, streak_px: 0.0 },
+    ink_spread: 0.0,
+    curvature: 0.0,
+    surround: 128.0,
+    vignette: 0.0,
+    bayer: false,
+    noise: None,
+    jpeg: None,
+};
+
+fn study_cases() -> Vec<Case> {
+    use vservo::sim::degrade::{Psf, Sampling};
+    let blur = |s: f64| Psf { sigma_px: s, streak_px: 0.0 };
+    let c = |name, f: &dyn Fn(&mut Case)| {
+        let mut k = Case { name, ..SHARP };
+        f(&mut k);
+        k
+    };
+    vec![
+        SHARP,
+        c("blur σ 0.5 px", &|k| k.psf = blur(0.5)),
+        c("blur σ 0.7 px", &|k| k.psf = blur(0.7)),
+        c("blur σ 1.0 px", &|k| k.psf = blur(1.0)),
+        c("blur σ 1.5 px", &|k| k.psf = blur(1.5)),
+        c("blur σ 2.5 px", &|k| k.psf = blur(2.5)),
+        c("PSF off the pixel (σ 0.7 + 1.5 px streak)", &|k| k.psf = Psf { sigma_px: 0.7, streak_px: 1.5 }),
+        c("bilinear texture (as ViSP renders)", &|k| k.sampling = Sampling::BilinearTexture),
+        c("bilinear texture + blur σ 0.7", &|k| {
+            k.sampling = Sampling::BilinearTexture;
+            k.psf = blur(0.7)
+        }),
+        c("JPEG 90", &|k| k.jpeg = Some(90)),
+        c("JPEG 75", &|k| k.jpeg = Some(75)),
+        c("JPEG 50", &|k| k.jpeg = Some(50)),
+        c("Bayer RGGB, bilinear demosaic", &|k| k.bayer = true),
+        c("shot + read noise (2000 e⁻, 5 e⁻)", &|k| k.noise = Some((2000.0, 5.0))),
+        c("low light (300 e⁻, 8 e⁻)", &|k| k.noise = Some((300.0, 8.0))),
+        c("vignetting 0.5", &|k| k.vignette = 0.5),
+        c("ink spread 0.1 cell", &|k| k.ink_spread = 0.1),
+        c("ink spread 0.25 cell", &|k| k.ink_spread = 0.25),
+        c("ink spread 0.25 cell + blur σ 0.7", &|k| {
+            k.ink_spread = 0.25;
+            k.psf = blur(0.7)
+        }),
+        c("paper bent (sag 1 mm over 0.2 m)", &|k| k.curvature = 0.2),
+        c("paper bent (sag 4 mm over 0.2 m)", &|k| k.curvature = 0.8),
+        c("lit surround (250)", &|k| k.surround = 250.0),
+        c("dark surround (25)", &|k| k.surround = 25.0),
+        c("tag 20 px", &|k| k.size_px = 20.0),
+        c("tag 30 px", &|k| k.size_px = 30.0),
+        c("tag 80 px", &|k| k.size_px = 80.0),
+        c("tag 20 px, blur σ 1.0", &|k| {
+            k.size_px = 20.0;
+            k.psf = blur(1.0)
+        }),
+        c("camera: blur 0.8, Bayer, noise, vignetting, JPEG 85", &|k| {
+            k.psf = blur(0.8);
+            k.bayer = true;
+            k.noise = Some((2000.0, 5.0));
+            k.vignette = 0.3;
+            k.jpeg = Some(85)
+        }),
+    ]
+}
+
+/// Through JPEG at quality `q` and back (OpenCV's codec).
+fn jpeg_round_trip(
+    img: &vservo::vision::image::GrayImage,
+    q: i32,
+) -> Result<vservo::vision::image::GrayImage, Failure> {
+    let bytes = vservo::io::source::encode_jpeg(img, q).map_err(runtime)?;
+    let m = opencv::imgcodecs::imdecode(
+        &opencv::core::Vector::<u8>::from_slice(&bytes),
+        opencv::imgcodecs::IMREAD_GRAYSCALE,
+    )
+    .map_err(runtime)?;
+    Ok(vservo::vision::image::GrayImage {
+        width: img.width,
+        height: img.height,
+        pixels: m.data_bytes().map_err(runtime)?.to_vec(),
+    })
+}
+
+fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Result<(), Failure> {
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+    use vservo::core::camera::Intrinsics;
+    use vservo::sim::degrade::{bayer, quantise, sensor_noise, vignette, Print};
+    use vservo::vision::detect::{Detection, DetectorConfig, TagDetector};
+    let camera = Intrinsics {
+        fu_px: 700.0,
+        fv_px: 700.0,
+        u0_px: 319.5,
+        v0_px: 239.5,
+        width_px: 640,
+        height_px: 480,
+        ..Intrinsics::paper()
+    };
+    let (w, h) = (640usize, 480usize);
+    let bitmap = tag_bitmap(family, 0).map_err(bad)?;
+    let config = DetectorConfig { family, ..Default::default() };
+    let mut lib = TagDetector::new(DetectorConfig { subpixel_edges: false, ..config.clone() }).map_err(bad)?;
+    let mut ours = TagDetector::new(config).map_err(bad)?;
+    // The printed tag's white margin: tag36h11's bitmap has it; the others get one cell.
+    let margin = if bitmap.cells.iter().take(bitmap.total_width as usize).all(|&c| c >= 128) { 0.0 } else { 1.0 };
+    println!(
+        "{:<52} | {:>9} | {:>9} | {:>9} | {:>5} | {:>5} | {:>6} | {:>6}",
+        format!("case ({family}, 640×480, f 700 px)"),
+        "library",
+        "edge fit",
+        "vservo",
+        "found",
+        "fits",
+        "blur",
+        "resid."
+    );
+    for case in study_cases().into_iter().filter(|c| only.is_none_or(|o| c.name.contains(o))) {
+        let print = Print {
+            bitmap: bitmap.clone(),
+            border_m: 0.2,
+            ink_spread_cells: case.ink_spread,
+            curvature_per_m: case.curvature,
+            margin_cells: margin,
+            paper: 235.0,
+            ink: 25.0,
+            surround: case.surround,
+        };
+        let mut rng = vservo::core::rng::Rng::new(seed);
+        let (mut se_lib, mut se_fit, mut se_ours, mut n, mut n_fit, mut found) =
+            (0.0, 0.0, 0.0, 0usize, 0usize, 0usize);
+        let (mut blurs, mut resid) = (Vec::new(), Vec::new());
+        for _ in 0..poses {
+            // A random tilt up to 40°, any turn in the plane, anywhere in the middle of the image.
+            let axis = Vector3::new(rng.normal(), rng.normal(), 0.0).normalize();
+            let tilt = UnitQuaternion::from_scaled_axis(axis * rng.range(0.0, 40f64.to_radians()));
+            let turn = UnitQuaternion::from_scaled_axis(Vector3::z() * rng.range(0.0, std::f64::consts::TAU));
+            let z = camera.fu_px * 0.2 / case.size_px;
+            let (u, v) = (rng.range(-150.0, 150.0), rng.range(-100.0, 100.0));
+            let pose = Isometry3::from_parts(
+                Translation3::new(u * z / camera.fu_px, v * z / camera.fv_px, z),
+                // Facing the camera: the target's z axis towards it (its y up in the image).
+                tilt * turn * UnitQuaternion::from_scaled_axis(Vector3::x() * std::f64::consts::PI),
+            );
+            let Some(truth) = print.corners_in_image(&camera, &pose) else { continue };
+            let shift = case.psf.centroid();
+            let mut buf = print.render(&camera, &pose, case.sampling);
+            case.psf.apply(&mut buf, w, h);
+            if case.vignette > 0.0 {
+                vignette(&mut buf, w, h, case.vignette);
+            }
+            if case.bayer {
+                bayer(&mut buf, w, h, [0.55, 1.0, 0.75]);
+            }
+            if let Some((well, read)) = case.noise {
+                sensor_noise(&mut buf, well, read, &mut rng);
+            }
+            let mut img = quantise(&buf, w, h);
+            if let Some(q) = case.jpeg {
+                img = jpeg_round_trip(&img, q)?;
+            }
+            let (Detection::Found(a), Detection::Found(b)) =
+                (lib.detect(&img).map_err(runtime)?, ours.detect(&img).map_err(runtime)?)
+            else {
+                continue;
+            };
+            found += 1;
+            let err = |p: &nalgebra::Point2<f64>| {
+                truth.iter().map(|t| (p - (t.coords + shift)).coords.norm_squared()).fold(f64::INFINITY, f64::min)
+            };
+            se_lib += a.corners.iter().map(err).sum::<f64>();
+            se_ours += b.corners.iter().map(err).sum::<f64>();
+            n += 4;
+            if let Some(q) = &b.quality {
+                blurs.push(q.fit.blur_px);
+                resid.push(q.fit.residual_px);
+                se_fit += q.fitted.iter().map(err).sum::<f64>();
+                n_fit += 4;
+            }
+        }
+        let med = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        };
+        let rms = |s: f64, n: usize| if n > 0 { format!("{:.4}", (s / n as f64).sqrt()) } else { "–".into() };
+        println!(
+            "{:<52} | {:>9} | {:>9} | {:>9} | {:>5} | {:>5} | {:>6.3} | {:>6.3}",
+            case.name,
+            rms(se_lib, n),
+            rms(se_fit, n_fit),
+            rms(se_ours, n),
+            found,
+            n_fit / 4,
+            med(&mut blurs),
+            med(&mut resid)
+        );
+    }
+    Ok(())
+}
+
+fn corners(images: &[PathBuf], family: TagFamily) -> Result<(), Failure> {
+    use vservo::vision::detect::{DetectorConfig, TagDetector};
+    let config = DetectorConfig { family, ..Default::default() };
+    let mut refined = TagDetector::new(config.clone()).map_err(bad)?;
+    let mut library = TagDetector::new(DetectorConfig { subpixel_edges: false, ..config }).map_err(bad)?;
+    let xy = |c: &[nalgebra::Point2<f64>; 4]| c.iter().map(|p| [p.x, p.y]).collect::<Vec<_>>();
+    for path in images {
+        let img = vservo::io::source::read_gray(path).map_err(bad)?;
+        let (ours, _) = refined.detect_all(&img).map_err(runtime)?;
+        let (theirs, _) = library.detect_all(&img).map_err(runtime)?;
+        for t in &ours {
+            let Some(lib) = theirs.iter().find(|l| l.id == t.id) else { continue };
+            let line = serde_json::json!({
+                "image": path.display().to_string(),
+                "family": family.name(),
+                "id": t.id,
+                "decision_margin": t.decision_margin,
+                "library": xy(&lib.corners),
+                "corners": xy(&t.corners),
+                "refined": t.refined,
+                "quality": t.quality,
+            });
+            println!("{line}");
+        }
+    }
+    Ok(())
+}
+
 fn main() {
     let a = Args::parse();
     let r = match a.command {
         Command::Clip { out, size, scene, seconds, fps } => clip(out, &size, scene, seconds, fps),
         Command::Decode { video } => decode(video),
         Command::Plan { out, size } => plan(out, &size),
+        Command::Corners { images, family } => corners(&images, family),
+        Command::Study { poses, seed, only, family } => study(poses, seed, only.as_deref(), family),
     };
     vservo::run::cli::exit_with("vsbench", r)
 }

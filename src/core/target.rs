@@ -65,6 +65,12 @@ impl TagFamily {
         }
     }
 
+    /// The quad the detector finds is light inside a dark ring (libapriltag's
+    /// `reversed_border`), not a dark square on light.
+    pub fn reversed_border(&self) -> bool {
+        matches!(self, TagFamily::TagStandard41h12)
+    }
+
     /// Cells across the black border square (width_at_border).
     pub fn border_cells(&self) -> f64 {
         match self {

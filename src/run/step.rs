@@ -112,6 +112,30 @@ pub enum Status {
     Lost,
 }
 
+/// One tag's corners in a frame: whose they are and what chose them (issue 18;
+/// [`crate::vision::detect::choose`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TagCornerSource {
+    pub id: u32,
+    /// "refined" (the edge fits'), "blend" or "library" (libapriltag's).
+    pub used: crate::vision::detect::CornerSource,
+    /// The edge fits' weight in the corners (1 refined, 0 libapriltag's).
+    pub weight: f64,
+    /// How the edge fits went (absent when they declined: too few clean edge points, or a
+    /// corner that would have moved over 1.5 px; or when refinement is off).
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub fit: Option<crate::vision::corners::EdgeFit>,
+}
+
+impl TagCornerSource {
+    pub fn of(tc: &crate::vision::detect::TagCorners) -> Self {
+        match &tc.quality {
+            Some(q) => Self { id: tc.id, used: q.used, weight: q.weight, fit: Some(q.fit) },
+            None => Self { id: tc.id, used: crate::vision::detect::CornerSource::Library, weight: 0.0, fit: None },
+        }
+    }
+}
+
 /// What one frame produced (also the JSON-lines record).
 #[derive(Clone, Debug, Serialize)]
 pub struct FrameRecord {
@@ -149,6 +173,10 @@ pub struct FrameRecord {
     /// A board plan: the ids of the tags seen (their corners measured; the others' completed).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tags_used: Option<Vec<u32>>,
+    /// Per tag measured, whose corners these are — the edge fits', libapriltag's or a blend —
+    /// and the quality of the fits that chose them (absent for exact points).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub corners_from: Option<Vec<TagCornerSource>>,
     /// G (15), the projective homography from the reference corners to these, with
     /// ‖G‖_F = 1 and g_33 ≥ 0 (when tracking).
     pub g: Option<nalgebra::Matrix3<f64>>,
@@ -389,6 +417,7 @@ impl Runner {
             corners_ideal: None,
             desired_corners: self.plan.desired_corners(t),
             tags_used: None,
+            corners_from: None,
             g: None,
             e_v: None,
             e_omega: None,
@@ -418,9 +447,12 @@ impl Runner {
 
     /// Processes one frame's detection at time `t` (seconds since the run started).
     pub fn step(&mut self, frame: u64, t: f64, detection: &Detection) -> (FrameRecord, Command) {
-        let rec = self.begin(frame, t);
+        let mut rec = self.begin(frame, t);
         let corners = match detection {
-            Detection::Found(tc) => tc.corners.iter().copied().enumerate().collect(),
+            Detection::Found(tc) => {
+                rec.corners_from = Some(vec![TagCornerSource::of(tc)]);
+                tc.corners.iter().copied().enumerate().collect()
+            }
             Detection::NotFound { others } => {
                 return self.without_measurement(rec, format!("tag not found ({others} other tags)"))
             }
@@ -464,12 +496,14 @@ impl Runner {
         let Some(board) = &self.plan.board else { return self.without_measurement(rec, "not a board plan".into()) };
         let mut used: Vec<u32> = Vec::new();
         let mut seen = Vec::new();
+        let mut sources = Vec::new();
         for tc in tags {
             if let Some(k) = board.index_of(tc.id) {
                 if used.contains(&tc.id) {
                     return self.without_measurement(rec, format!("tag {} seen twice", tc.id));
                 }
                 used.push(tc.id);
+                sources.push(TagCornerSource::of(tc));
                 seen.extend(tc.corners.iter().enumerate().map(|(i, p)| (k + i, *p)));
             }
         }
@@ -477,7 +511,9 @@ impl Runner {
             return self.without_measurement(rec, format!("no tag of the board seen ({} other tags)", tags.len()));
         }
         used.sort_unstable();
+        sources.sort_by_key(|s| s.id);
         rec.tags_used = Some(used);
+        rec.corners_from = Some(sources);
         self.step_points(rec, seen)
     }
 

@@ -4,6 +4,7 @@
 //!
 //! Never touches: OpenCV, AprilTag, Rerun, files.
 
+pub mod degrade;
 pub mod ideal;
 pub mod plant;
 pub mod render;

@@ -43,11 +43,15 @@ pub struct EdgeRefineConfig {
     pub window_fraction: f64,
     /// The side of the quad in cells (the tag's black border square: 8 for tag36h11).
     pub border_cells: f64,
-    /// Per side (from corner i to corner i + 1), bit k set when the k-th cell along it just
-    /// inside the border is dark. Under blur the edge of a light data cell one cell inside
-    /// pulls the border's edge outwards; profiles in front of light cells then get their
-    /// own offset in the line fit (see [`fit_line_grouped`]).
+    /// Per side (from corner i to corner i + 1), bit k set when the k-th cell along it is
+    /// "clean": the cell just inside the quad's ring is of the ring's shade, and the cell
+    /// beyond the ring outside it (when the bitmap has one there) of that ring's shade. Under
+    /// blur a data cell of the other shade one cell away pulls the edge towards it; profiles
+    /// in front of such cells get their own offset in the line fit (see [`fit_line_grouped`]).
     pub inner_dark: Option<[u16; 4]>,
+    /// The quad is light inside a dark ring (tagStandard41h12's "reversed border"), not dark
+    /// on a light surround.
+    pub reversed: bool,
 }
 
 impl Default for EdgeRefineConfig {
@@ -59,9 +63,30 @@ impl Default for EdgeRefineConfig {
             max_shift_px: 1.5,
             window_fraction: 0.06,
             inner_dark: None,
+            reversed: false,
             border_cells: 8.0,
         }
     }
+}
+
+/// How the edge fits of one quad went: what tells refined corners that can be trusted from
+/// ones that cannot ([`crate::vision::detect::CornerQuality`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EdgeFit {
+    /// RMS distance of the edge points kept from their sides' lines (px).
+    pub residual_px: f64,
+    /// The edges' spread: the median over profiles of the RMS width of the step's gray-level
+    /// differences about the edge (px). A sharp area-sampled step: under 0.5; a Gaussian
+    /// blur of σ px: about √(σ² + 1/12).
+    pub blur_px: f64,
+    /// Edge points kept, over the four sides.
+    pub points: usize,
+    /// The largest move of a corner from the detector's (px).
+    pub shift_px: f64,
+    /// The quad's shortest side (px).
+    pub side_px: f64,
+    /// The quad's cells (px): its mean side over its cells across.
+    pub cell_px: f64,
 }
 
 /// A line n·x = c with unit normal n.
@@ -180,7 +205,13 @@ struct Edge<'a> {
 /// samples and the same refined corners.
 /// `curve`: where the edge is expected between `a` and `b` when it is not straight in the
 /// image (a lens bends it), as a polyline from a to b; profiles are centred on it.
-fn edge_points(img: &GrayImage, edge: &Edge, cfg: &EdgeRefineConfig, out: &mut Vec<(Vector2<f64>, bool)>) {
+fn edge_points(
+    img: &GrayImage,
+    edge: &Edge,
+    cfg: &EdgeRefineConfig,
+    out: &mut Vec<(Vector2<f64>, bool)>,
+    widths: &mut Vec<f64>,
+) {
     let Edge { a, b, outward, curve, inner_dark } = *edge;
     let side = b - a;
     let len = side.norm();
@@ -189,7 +220,8 @@ fn edge_points(img: &GrayImage, edge: &Edge, cfg: &EdgeRefineConfig, out: &mut V
     let t_s = |p: Vector2<f64>| if rows { (p.x, p.y) } else { (p.y, p.x) };
     let ((ta, sa), (tb, sb)) = (t_s(a), t_s(b));
     let (n_t, n_s) = if rows { (img.width as i64, img.height as i64) } else { (img.height as i64, img.width as i64) };
-    let bright_up = if rows { outward.x > 0.0 } else { outward.y > 0.0 };
+    // The bright side: outside the quad, or inside it for a reversed border.
+    let bright_up = (if rows { outward.x > 0.0 } else { outward.y > 0.0 }) != cfg.reversed;
     let half = (cfg.search_fraction * len).round().clamp(2.0, 4.0) as i64;
     let (s0, s1) = (sa + cfg.end_margin * (sb - sa), sa + (1.0 - cfg.end_margin) * (sb - sa));
     let (s_lo, s_hi) = (s0.min(s1).ceil() as i64, s0.max(s1).floor() as i64);
@@ -261,6 +293,7 @@ fn edge_points(img: &GrayImage, edge: &Edge, cfg: &EdgeRefineConfig, out: &mut V
         }
         let bright_len = sum / (bright - dark);
         let mut t_edge = if bright_up { c1 as f64 + 0.5 - bright_len } else { c0 as f64 - 0.5 + bright_len };
+        let mut width = f64::NAN;
         if cfg.window_fraction > 0.0 {
             // Re-centred: the centroid of the step's differences in a window symmetric about
             // the edge. For an area-sampled step this is the same estimate (summation by
@@ -273,7 +306,7 @@ fn edge_points(img: &GrayImage, edge: &Edge, cfg: &EdgeRefineConfig, out: &mut V
                 if lo < 0 || hi + 1 >= n_t {
                     break;
                 }
-                let (mut sw, mut swx) = (0.0, 0.0);
+                let (mut sw, mut swx, mut swxx) = (0.0, 0.0, 0.0);
                 for k in lo..=hi {
                     let x = k as f64 + 0.5;
                     let wgt = (wv + 0.5 - (x - t_edge).abs()).clamp(0.0, 1.0);
@@ -281,12 +314,14 @@ fn edge_points(img: &GrayImage, edge: &Edge, cfg: &EdgeRefineConfig, out: &mut V
                         let d = sign * (px(k + 1, sv) - px(k, sv));
                         sw += wgt * d;
                         swx += wgt * d * x;
+                        swxx += wgt * d * x * x;
                     }
                 }
                 if sw < 0.5 * (bright - dark) {
                     break;
                 }
                 let next = swx / sw;
+                width = (swxx / sw - next * next).max(0.0).sqrt();
                 if (next - t_edge).abs() > 1.0 {
                     break;
                 }
@@ -294,6 +329,9 @@ fn edge_points(img: &GrayImage, edge: &Edge, cfg: &EdgeRefineConfig, out: &mut V
             }
         }
         out.push((if rows { Vector2::new(t_edge, sv as f64) } else { Vector2::new(sv as f64, t_edge) }, clean));
+        if width.is_finite() {
+            widths.push(width);
+        }
     }
 }
 
@@ -314,6 +352,16 @@ pub fn refine_quad_through(
     cfg: &EdgeRefineConfig,
     camera: Option<&crate::core::camera::Intrinsics>,
 ) -> Option<[Point2<f64>; 4]> {
+    refine_quad_fit(img, corners, cfg, camera).map(|(c, _)| c)
+}
+
+/// As [`refine_quad_through`], with how the fits went.
+pub fn refine_quad_fit(
+    img: &GrayImage,
+    corners: &[Point2<f64>; 4],
+    cfg: &EdgeRefineConfig,
+    camera: Option<&crate::core::camera::Intrinsics>,
+) -> Option<([Point2<f64>; 4], EdgeFit)> {
     let c: Vec<Vector2<f64>> = corners.iter().map(|p| p.coords).collect();
     // With a distorting lens: the camera and the corners in its ideal pixels.
     let lens: Option<(&crate::core::camera::Intrinsics, Vec<Vector2<f64>>)> = match camera
@@ -326,6 +374,7 @@ pub fn refine_quad_through(
     };
     let centroid = c.iter().fold(Vector2::zeros(), |a, p| a + p) / 4.0;
     let mut lines = Vec::with_capacity(4);
+    let (mut widths, mut ss, mut kept) = (Vec::with_capacity(256), 0.0, 0usize);
     for i in 0..4 {
         let (a, b) = (c[i], c[(i + 1) % 4]);
         let dir = (b - a).try_normalize(1e-9)?;
@@ -340,7 +389,7 @@ pub fn refine_quad_through(
             (0..=n).map(|k| cam.seen_from_ideal(&Point2::from(qa + (qb - qa) * (k as f64 / n as f64))).coords).collect()
         });
         let edge = Edge { a, b, outward: normal, curve: curve.as_deref(), inner_dark: cfg.inner_dark.map(|m| m[i]) };
-        edge_points(img, &edge, cfg, &mut pts);
+        edge_points(img, &edge, cfg, &mut pts, &mut widths);
         if let Some((cam, _)) = &lens {
             // Straight in ideal pixels: fit there.
             pts = pts
@@ -360,8 +409,21 @@ pub fn refine_quad_through(
         let cut = (3.0 * res[res.len() / 2]).max(0.1);
         pts.retain(|(p, clean)| line.residual(p, *clean).abs() <= cut);
         line = fit_line_grouped(&pts)?;
+        ss += pts.iter().map(|(p, clean)| line.residual(p, *clean).powi(2)).sum::<f64>();
+        kept += pts.len();
         lines.push(line.line);
     }
+    widths.sort_by(f64::total_cmp);
+    let mut fit = EdgeFit {
+        residual_px: (ss / kept.max(1) as f64).sqrt(),
+        blur_px: widths.get(widths.len() / 2).copied().unwrap_or(f64::NAN),
+        points: kept,
+        shift_px: 0.0,
+        side_px: 0.0,
+        cell_px: 0.0,
+    };
+    fit.side_px = (0..4).map(|i| (c[(i + 1) % 4] - c[i]).norm()).fold(f64::INFINITY, f64::min);
+    fit.cell_px = (0..4).map(|i| (c[(i + 1) % 4] - c[i]).norm()).sum::<f64>() / 4.0 / cfg.border_cells.max(1.0);
     let mut out = *corners;
     for i in 0..4 {
         // Corner i joins side i − 1 (from corner i − 1) and side i (to corner i + 1).
@@ -373,9 +435,10 @@ pub fn refine_quad_through(
         if (p - c[i]).norm() > cfg.max_shift_px || !p.iter().all(|x| x.is_finite()) {
             return None;
         }
+        fit.shift_px = fit.shift_px.max((p - c[i]).norm());
         out[i] = Point2::from(p);
     }
-    Some(out)
+    Some((out, fit))
 }
 
 #[cfg(test)]

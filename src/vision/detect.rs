@@ -93,6 +93,85 @@ pub struct TagCorners {
     /// The corners were refined by the edge fits (else they are the library's).
     #[serde(default)]
     pub refined: bool,
+    /// How the edge fits went, when they ran to the end, and which corners that chose.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quality: Option<CornerQuality>,
+}
+
+/// Whose corners a tag's are.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CornerSource {
+    /// The edge fits' ([`crate::vision::corners`]).
+    Refined,
+    /// A weighted mean of the edge fits' and libapriltag's.
+    Blend,
+    /// libapriltag's.
+    Library,
+}
+
+/// What the edge fits of one tag measured and what it chose.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CornerQuality {
+    pub used: CornerSource,
+    /// The edge fits' weight in the corners used (1: refined, 0: libapriltag's).
+    pub weight: f64,
+    #[serde(flatten)]
+    pub fit: crate::vision::corners::EdgeFit,
+    /// The edge fits' corners, whatever was used.
+    #[serde(skip, default = "no_corners")]
+    pub fitted: [Point2<f64>; 4],
+}
+
+fn no_corners() -> [Point2<f64>; 4] {
+    [Point2::origin(); 4]
+}
+
+/// libapriltag's corner error on clean images (px RMS; 0.07–0.1 over the study's renders): the
+/// least its σ is taken to be.
+pub const LIBRARY_SIGMA_PX: f64 = 0.07;
+
+/// The edge fits' corner error as their residuals predict it (px): 1.2 × the RMS residual of
+/// the edge points (the study's ratio of corner error to residual is 0.9–1.5 wherever noise,
+/// compression or demosaicking dominate).
+pub fn fit_sigma_px(fit: &crate::vision::corners::EdgeFit) -> f64 {
+    1.2 * fit.residual_px
+}
+
+/// Cells smaller than this (px) leave no room for the edge profiles (±2 px about the edge,
+/// re-centred in ±1.5 px) inside the border cell: the fits are not used (the study: tag36h11
+/// of 20 px, 2.5 px cells, 0.36 px RMS against libapriltag's 0.12; 30 px, 3.75 px cells, 0.01).
+pub const MIN_CELL_PX: f64 = 2.75;
+
+/// The corners to use from libapriltag's and the edge fits': their inverse-variance mean.
+/// The fits' variance is [`fit_sigma_px`]²; the library's is what is left of the two's
+/// squared disagreement once the fits' share is taken out (their errors are independent:
+/// quad fitting on a segmentation against line fits to gray levels), at least
+/// [`LIBRARY_SIGMA_PX`]². A weight within 5 % of 1 or 0 uses one of them alone; cells under
+/// [`MIN_CELL_PX`] use libapriltag's.
+pub fn choose(
+    library: &[Point2<f64>; 4],
+    fitted: &[Point2<f64>; 4],
+    fit: crate::vision::corners::EdgeFit,
+) -> ([Point2<f64>; 4], CornerQuality) {
+    let d2 = (0..4).map(|i| (fitted[i] - library[i]).norm_squared()).sum::<f64>() / 4.0;
+    let sf2 = fit_sigma_px(&fit).powi(2);
+    let sl2 = (d2 - sf2).max(LIBRARY_SIGMA_PX * LIBRARY_SIGMA_PX);
+    let mut weight = if fit.cell_px < MIN_CELL_PX { 0.0 } else { sl2 / (sl2 + sf2) };
+    let used = if weight >= 0.95 {
+        weight = 1.0;
+        CornerSource::Refined
+    } else if weight <= 0.05 {
+        weight = 0.0;
+        CornerSource::Library
+    } else {
+        CornerSource::Blend
+    };
+    let mut out = *library;
+    for i in 0..4 {
+        out[i] = library[i] + (fitted[i] - library[i]) * weight;
+    }
+    (out, CornerQuality { used, weight, fit, fitted: *fitted })
 }
 
 impl TagCorners {
@@ -171,8 +250,8 @@ pub struct TagDetector {
     /// (the C detector may blur its input in place, so it never sees the frame itself).
     buf: Vec<u8>,
     decimation: f32,
-    /// Per tag id, the dark cells inside its border ([`inner_dark_cells`]), looked up once.
-    inner_dark: std::collections::HashMap<u32, Option<[u16; 4]>>,
+    /// Per tag id, its quad's polarity and clean cells ([`quad_cells`]), looked up once.
+    inner_dark: std::collections::HashMap<u32, Option<QuadCells>>,
 }
 
 impl std::fmt::Debug for TagDetector {
@@ -294,6 +373,7 @@ impl TagDetector {
                     decision_margin: d.decision_margin,
                     corners: [p(1), p(2), p(3), p(0)],
                     refined: false,
+                    quality: None,
                 });
             }
             sys::apriltag_detections_destroy(za);
@@ -305,17 +385,20 @@ impl TagDetector {
                 let inner_dark = *self
                     .inner_dark
                     .entry(t.id)
-                    .or_insert_with(|| tag_bitmap(family, t.id).ok().and_then(|b| inner_dark_cells(&b)));
+                    .or_insert_with(|| tag_bitmap(family, t.id).ok().and_then(|b| quad_cells(&b)));
                 let cfg = crate::vision::corners::EdgeRefineConfig {
-                    inner_dark,
+                    inner_dark: inner_dark.map(|q| q.clean),
+                    reversed: inner_dark.is_some_and(|q| q.reversed) || family.reversed_border(),
                     border_cells: family.border_cells(),
                     ..Default::default()
                 };
-                if let Some(r) =
-                    crate::vision::corners::refine_quad_through(img, &t.corners, &cfg, self.config.camera.as_ref())
+                if let Some((r, fit)) =
+                    crate::vision::corners::refine_quad_fit(img, &t.corners, &cfg, self.config.camera.as_ref())
                 {
-                    t.corners = r;
-                    t.refined = true;
+                    let (corners, quality) = choose(&t.corners, &r, fit);
+                    t.corners = corners;
+                    t.refined = quality.used != CornerSource::Library;
+                    t.quality = Some(quality);
                 }
             }
         }
@@ -341,37 +424,77 @@ impl TagDetector {
     }
 }
 
-/// Per side of the quad s_1 → s_2 → s_3 → s_4 → s_1, which cells along it just inside the
-/// black border are dark (bit k: the k-th cell from the side's first corner), for
-/// [`crate::vision::corners::EdgeRefineConfig::inner_dark`]. `None` when the border is not a plain
-/// one-cell square (tagStandard41h12 frames it by data bits).
-pub fn inner_dark_cells(bitmap: &TagBitmap) -> Option<[u16; 4]> {
+/// Which cells along a tag's quad leave its edges clean (see
+/// [`crate::vision::corners::EdgeRefineConfig::inner_dark`]), and the quad's polarity.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct QuadCells {
+    /// Light inside a dark ring (tagStandard41h12), not dark on light (tag36h11).
+    pub reversed: bool,
+    /// Per side s_1 → s_2 → s_3 → s_4 → s_1, bit k for the k-th cell from the side's first
+    /// corner: the cell just inside the quad's ring is of the ring's shade and the cell beyond
+    /// the ring outside it (if the bitmap has one) of that ring's shade.
+    pub clean: [u16; 4],
+}
+
+/// The quad the detector finds in `bitmap` (its `width_at_border` cells, centred) and which
+/// cells along it are clean. `None` when the quad's ring or the ring outside it is not of one
+/// shade all round (then nothing is known about the edges' surroundings).
+pub fn quad_cells(bitmap: &TagBitmap) -> Option<QuadCells> {
     let (t, w) = (bitmap.total_width as usize, bitmap.width_at_border as usize);
     if w < 3 || w > t || w > 16 || (t - w) % 2 != 0 {
         return None;
     }
     let o = (t - w) / 2;
-    let dark = |row: usize, col: usize| bitmap.cells[row * t + col] < 128;
-    // The border itself must be dark all round.
-    if !(0..w).all(|k| dark(o, o + k) && dark(o + w - 1, o + k) && dark(o + k, o) && dark(o + k, o + w - 1)) {
-        return None;
-    }
-    // Rows run top to bottom of the printed tag; s_1 is its bottom-right corner.
-    let cell = |side: usize, k: usize| match side {
-        0 => dark(o + w - 1 - k, o + w - 2), // right side, bottom → top
-        1 => dark(o + 1, o + w - 1 - k),     // top side, right → left
-        2 => dark(o + k, o + 1),             // left side, top → bottom
-        _ => dark(o + w - 2, o + k),         // bottom side, left → right
+    let dark = |row: i64, col: i64| -> Option<bool> {
+        ((0..t as i64).contains(&row) && (0..t as i64).contains(&col))
+            .then(|| bitmap.cells[row as usize * t + col as usize] < 128)
     };
-    let mut out = [0u16; 4];
-    for (side, m) in out.iter_mut().enumerate() {
+    let (o, w) = (o as i64, w as i64);
+    let ring = |r: i64| -> Vec<Option<bool>> {
+        // The square ring r cells out from the quad's own (r = 0), all round.
+        let (lo, hi) = (o - r, o + w - 1 + r);
+        (lo..=hi).flat_map(|k| [dark(lo, k), dark(hi, k), dark(k, lo), dark(k, hi)]).collect()
+    };
+    let shade = |r: i64| -> Option<Option<bool>> {
+        let cells = ring(r);
+        let first = cells[0];
+        cells.iter().all(|c| *c == first).then_some(first)
+    };
+    // The quad's ring is dark (light outside: the margin or the image) or light in a dark ring.
+    let reversed = match (shade(0)?, shade(1)) {
+        (Some(true), _) => false,
+        (Some(false), Some(Some(true))) => true,
+        _ => return None,
+    };
+    let inner = !reversed;
+    let outer = reversed;
+    // Rows run top to bottom of the printed tag; s_1 is its bottom-right corner. Per side:
+    // the cell k along it, one inside the ring, and two outside it (beyond the outer ring).
+    let cells = |side: usize, k: i64| -> (Option<bool>, Option<bool>) {
+        match side {
+            0 => (dark(o + w - 1 - k, o + w - 2), dark(o + w - 1 - k, o + w + 1)), // right, bottom → top
+            1 => (dark(o + 1, o + w - 1 - k), dark(o - 2, o + w - 1 - k)),         // top, right → left
+            2 => (dark(o + k, o + 1), dark(o + k, o - 2)),                         // left, top → bottom
+            _ => (dark(o + w - 2, o + k), dark(o + w + 1, o + k)),                 // bottom, left → right
+        }
+    };
+    let mut clean = [0u16; 4];
+    for (side, m) in clean.iter_mut().enumerate() {
         for k in 0..w {
-            if cell(side, k) {
+            let (i, b) = cells(side, k);
+            if i == Some(inner) && b.is_none_or(|b| b == outer) {
                 *m |= 1 << k;
             }
         }
     }
-    Some(out)
+    Some(QuadCells { reversed, clean })
+}
+
+/// Per side of the quad s_1 → s_2 → s_3 → s_4 → s_1, which cells along it just inside the
+/// black border are dark (bit k: the k-th cell from the side's first corner), for a tag whose
+/// quad is a dark ring on light ([`quad_cells`]; `None` otherwise).
+pub fn inner_dark_cells(bitmap: &TagBitmap) -> Option<[u16; 4]> {
+    quad_cells(bitmap).filter(|q| !q.reversed).map(|q| q.clean)
 }
 
 /// A grid-aligned board ([`crate::core::board::Board`]) as one bitmap for the renderer: every tag's

@@ -446,6 +446,7 @@ mod tests {
             decision_margin: 50.0,
             corners: square(cx, cy, side),
             refined: true,
+            quality: None,
         };
         // Two 28 px tags 40 px apart, and a stranger far away.
         let tags = [tag(0, 200.0, 200.0, 28.0), tag(1, 240.0, 200.0, 28.0), tag(9, 450.0, 450.0, 60.0)];

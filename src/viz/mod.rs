@@ -228,6 +228,10 @@ fn blueprint_run(figures: Option<Figures>) -> Layout {
             series(&t(4, "angular velocity ω (rad/s)"), &["/command/omega/**"]),
             series(&t(2, "estimate ẑ_1* (m)"), &["/estimate/z1_star"]),
             series(&t(3, "estimates ŝ_1 (m)"), &["/estimate/s1/**"]),
+            series(
+                "corners: the edge fits' weight (1 refined, 0 libapriltag's), their residual (px)",
+                &["/corners/**"],
+            ),
         ])
         .into(),
     ])));
@@ -629,6 +633,8 @@ pub fn setup_run(rec: &RecordingStream, plan: &Plan) -> anyhow::Result<()> {
         style(rec, &format!("command/omega/{ax}"), &format!("ω {ax}"), AXES[i])?;
         style(rec, &format!("estimate/s1/{ax}"), &format!("ŝ_1 {ax}"), AXES[i])?;
     }
+    style(rec, "corners/fit_weight", "edge fits' weight in the corners", GREEN)?;
+    style(rec, "corners/edge_residual_px", "edge fit residual (px)", ORANGE)?;
     style(rec, "estimate/z1_star", "ẑ_1*", ORANGE)
 }
 
@@ -683,6 +689,9 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera:
     }
     if let Some(c) = &r.corners {
         corner_shapes(rec, "world/camera/image/corners", c)?;
+        if let Some(label) = corners_label(r) {
+            rec.log("world/camera/image/corners/outline", &rerun::LineStrips2D::update_fields().with_labels([label]))?;
+        }
     }
     // The plan's corners are ideal pinhole pixels: drawn where the lens images them.
     let desired: Vec<Point2<f64>> = r.desired_corners.iter().map(|p| camera.seen_from_ideal(p)).collect();
@@ -690,11 +699,13 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera:
     match &r.window {
         Some([u0, v0, w, h]) => rec.log(
             "world/camera/image/window",
-            &rerun::Boxes2D::from_mins_and_sizes([[*u0 as f32, *v0 as f32]], [[*w as f32, *h as f32]]).with_labels([if r.found_by == Some(crate::vision::track::FoundBy::Window) {
+            &rerun::Boxes2D::from_mins_and_sizes([[*u0 as f32, *v0 as f32]], [[*w as f32, *h as f32]]).with_labels([
+                if r.found_by == Some(crate::vision::track::FoundBy::Window) {
                     "window"
                 } else {
                     "window (missed: full frame)"
-                }]),
+                },
+            ]),
         )?,
         None => rec.log("world/camera/image/window", &rerun::Clear::flat())?,
     }
@@ -703,12 +714,34 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera:
     }
     if let Some(t) = &r.truth {
         target_pose(rec, "world/target/truth", &t.x_f, &t.rotation_vector)?;
-        rec.log(
-            "world/camera/image/truth",
-            &rerun::Points2D::new(pts(&t.corners)),
-        )?;
+        rec.log("world/camera/image/truth", &rerun::Points2D::new(pts(&t.corners)))?;
     }
     Ok(())
+}
+
+/// Whose the frame's corners are, for the outline's label: "refined", "blend 0.63",
+/// "libapriltag" (a board: how many tags each).
+fn corners_label(r: &FrameRecord) -> Option<String> {
+    use crate::vision::detect::CornerSource;
+    let from = r.corners_from.as_ref()?;
+    let name = |s: &crate::run::step::TagCornerSource| match s.used {
+        CornerSource::Refined => "refined".to_string(),
+        CornerSource::Blend => format!("blend {:.2}", s.weight),
+        CornerSource::Library => "libapriltag".to_string(),
+    };
+    match from.as_slice() {
+        [] => None,
+        [one] => Some(name(one)),
+        many => {
+            let count = |u: CornerSource| many.iter().filter(|s| s.used == u).count();
+            Some(format!(
+                "{} refined, {} blended, {} libapriltag",
+                count(CornerSource::Refined),
+                count(CornerSource::Blend),
+                count(CornerSource::Library)
+            ))
+        }
+    }
 }
 
 /// Series with values on the same rows (frames), buffered and sent as columns.
@@ -762,6 +795,7 @@ pub struct SeriesBatch {
     rows: usize,
     tracked: SeriesGroup,
     truth: SeriesGroup,
+    quality: SeriesGroup,
 }
 
 impl SeriesBatch {
@@ -783,12 +817,20 @@ impl SeriesBatch {
         "estimate/s1/z",
         "estimate/z1_star",
     ];
+    /// The edge fits' weight in the corners (the mean over tags) and their largest RMS
+    /// residual, on frames whose tags were fitted.
+    const QUALITY: [&'static str; 2] = ["corners/fit_weight", "corners/edge_residual_px"];
     const TRUTH: [&'static str; 6] =
         ["truth/e_v/u", "truth/e_v/v", "truth/e_v/log_alpha", "truth/e_omega/x", "truth/e_omega/y", "truth/e_omega/z"];
 
     pub fn new(rows: usize) -> Self {
         let rows = rows.max(1);
-        Self { rows, tracked: SeriesGroup::new(&Self::TRACKED, rows), truth: SeriesGroup::new(&Self::TRUTH, rows) }
+        Self {
+            rows,
+            tracked: SeriesGroup::new(&Self::TRACKED, rows),
+            truth: SeriesGroup::new(&Self::TRUTH, rows),
+            quality: SeriesGroup::new(&Self::QUALITY, rows),
+        }
     }
 
     pub fn add(&mut self, rec: &RecordingStream, r: &FrameRecord) -> anyhow::Result<()> {
@@ -823,7 +865,15 @@ impl SeriesBatch {
                 &[t.e_v[0], t.e_v[1], t.e_v[2], t.e_omega[0], t.e_omega[1], t.e_omega[2]],
             );
         }
-        if self.tracked.frames.len() >= self.rows || self.truth.frames.len() >= self.rows {
+        if let Some(from) = r.corners_from.as_ref().filter(|f| f.iter().any(|s| s.fit.is_some())) {
+            let weight = from.iter().map(|s| s.weight).sum::<f64>() / from.len() as f64;
+            let residual = from.iter().filter_map(|s| s.fit.map(|f| f.residual_px)).fold(0.0, f64::max);
+            self.quality.push(r.frame, r.time_secs, &[weight, residual]);
+        }
+        if self.tracked.frames.len() >= self.rows
+            || self.truth.frames.len() >= self.rows
+            || self.quality.frames.len() >= self.rows
+        {
             self.flush(rec)?;
         }
         Ok(())
@@ -831,7 +881,8 @@ impl SeriesBatch {
 
     pub fn flush(&mut self, rec: &RecordingStream) -> anyhow::Result<()> {
         self.tracked.send(rec)?;
-        self.truth.send(rec)
+        self.truth.send(rec)?;
+        self.quality.send(rec)
     }
 }
 
