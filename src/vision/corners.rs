@@ -87,6 +87,10 @@ pub struct EdgeFit {
     pub side_px: f64,
     /// The quad's cells (px): its mean side over its cells across.
     pub cell_px: f64,
+    /// Sides whose edge points bow off a straight line (paper that is not flat), followed to
+    /// the corners.
+    #[serde(default)]
+    pub bowed_sides: u8,
 }
 
 /// A line n·x = c with unit normal n.
@@ -169,6 +173,87 @@ fn fit_line_grouped(pts: &[(Vector2<f64>, bool)]) -> Option<GroupedLine> {
     } else {
         plain(pts)
     }
+}
+
+/// A side's edge points bowed off its line (paper that is not flat: a tag bent about one axis
+/// images its sides across the bend as conics): the residuals about the line as
+/// a + b·τ + k·τ², τ the distance along the line from the points' mean.
+#[derive(Clone, Copy, Debug, Default)]
+struct Bow {
+    mean_along: f64,
+    a: f64,
+    b: f64,
+    k: f64,
+}
+
+impl Bow {
+    /// The side's offset from its line at `p`.
+    fn offset_at(&self, line: &Line, p: &Vector2<f64>) -> f64 {
+        let t = Vector2::new(-line.n.y, line.n.x).dot(p) - self.mean_along;
+        self.a + self.b * t + self.k * t * t
+    }
+}
+
+/// The bow of a side's edge points about `line` when the data show one: a quadratic term over
+/// four standard errors whose sag over the points' span is at least 0.06 px and that takes at
+/// least half of the residuals' sum of squares (a flat tag's edges: within noise of 0; 1 mm of
+/// sag on a 0.2 m tag seen at 50 px: ~0.15 px). None when straight.
+fn bow(line: &GroupedLine, pts: &[(Vector2<f64>, bool)]) -> Option<Bow> {
+    if pts.len() < 12 {
+        return None;
+    }
+    let tangent = Vector2::new(-line.line.n.y, line.line.n.x);
+    let along: Vec<f64> = pts.iter().map(|(p, _)| tangent.dot(p)).collect();
+    let mean_along = along.iter().sum::<f64>() / along.len() as f64;
+    // Least squares for (a, b, k) on (1, τ, τ²).
+    let mut ata = nalgebra::Matrix3::<f64>::zeros();
+    let mut atr = nalgebra::Vector3::<f64>::zeros();
+    for ((p, clean), s) in pts.iter().zip(&along) {
+        let t = s - mean_along;
+        let row = nalgebra::Vector3::new(1.0, t, t * t);
+        ata += row * row.transpose();
+        atr += row * line.residual(p, *clean);
+    }
+    let inv = ata.try_inverse()?;
+    let x = inv * atr;
+    let ss: f64 = pts
+        .iter()
+        .zip(&along)
+        .map(|((p, clean), s)| {
+            let t = s - mean_along;
+            (line.residual(p, *clean) - x[0] - x[1] * t - x[2] * t * t).powi(2)
+        })
+        .sum();
+    let ss_line: f64 = pts.iter().map(|(p, clean)| line.residual(p, *clean).powi(2)).sum();
+    let sigma2 = ss / (pts.len() as f64 - 3.0);
+    let se_k = (sigma2 * inv[(2, 2)]).sqrt();
+    let half = along.iter().map(|s| (s - mean_along).abs()).fold(0.0, f64::max);
+    // A bow that is the residuals' main structure (noise, compression and aliasing leave
+    // residuals a parabola explains little of).
+    let explains = ss <= 0.5 * ss_line;
+    (explains && x[2].abs() > 4.0 * se_k && x[2].abs() * half * half >= 0.06).then_some(Bow {
+        mean_along,
+        a: x[0],
+        b: x[1],
+        k: x[2],
+    })
+}
+
+/// The largest edge spread ([`EdgeFit::blur_px`]) at which bowed sides are followed (px).
+const MAX_BOW_SPREAD_PX: f64 = 1.2;
+
+/// Where two sides meet, following their bows when they have them (a few fixed-point steps
+/// from the lines' intersection: each moves the lines by their sides' offsets there).
+fn meet(a: &Line, bow_a: Option<&Bow>, b: &Line, bow_b: Option<&Bow>) -> Option<Vector2<f64>> {
+    let mut p = intersect(a, b)?;
+    if bow_a.is_none() && bow_b.is_none() {
+        return Some(p);
+    }
+    for _ in 0..5 {
+        let shift = |l: &Line, w: Option<&Bow>| Line { n: l.n, c: l.c + w.map_or(0.0, |w| w.offset_at(l, &p)) };
+        p = intersect(&shift(a, bow_a), &shift(b, bow_b))?;
+    }
+    Some(p)
 }
 
 fn intersect(a: &Line, b: &Line) -> Option<Vector2<f64>> {
@@ -374,6 +459,7 @@ pub fn refine_quad_fit(
     };
     let centroid = c.iter().fold(Vector2::zeros(), |a, p| a + p) / 4.0;
     let mut lines = Vec::with_capacity(4);
+    let mut bows: Vec<Option<Bow>> = Vec::with_capacity(4);
     let (mut widths, mut ss, mut kept) = (Vec::with_capacity(256), 0.0, 0usize);
     for i in 0..4 {
         let (a, b) = (c[i], c[(i + 1) % 4]);
@@ -409,25 +495,39 @@ pub fn refine_quad_fit(
         let cut = (3.0 * res[res.len() / 2]).max(0.1);
         pts.retain(|(p, clean)| line.residual(p, *clean).abs() <= cut);
         line = fit_line_grouped(&pts)?;
-        ss += pts.iter().map(|(p, clean)| line.residual(p, *clean).powi(2)).sum::<f64>();
+        let bowed = bow(&line, &pts);
+        ss += pts
+            .iter()
+            .map(|(p, clean)| (line.residual(p, *clean) - bowed.map_or(0.0, |w| w.offset_at(&line.line, p))).powi(2))
+            .sum::<f64>();
         kept += pts.len();
         lines.push(line.line);
+        bows.push(bowed);
     }
     widths.sort_by(f64::total_cmp);
+    let spread = widths.get(widths.len() / 2).copied().unwrap_or(f64::NAN);
+    // Bows are followed on edges whose profiles stay within one edge: a spread over 1.2 px
+    // mixes in the next cells' edges, whose pattern a parabola half explains (the study:
+    // bilinear textures, σ 2.5 px blur).
+    if !(spread <= MAX_BOW_SPREAD_PX) {
+        bows.iter_mut().for_each(|b| *b = None);
+    }
     let mut fit = EdgeFit {
         residual_px: (ss / kept.max(1) as f64).sqrt(),
-        blur_px: widths.get(widths.len() / 2).copied().unwrap_or(f64::NAN),
+        blur_px: spread,
         points: kept,
         shift_px: 0.0,
         side_px: 0.0,
         cell_px: 0.0,
+        bowed_sides: bows.iter().filter(|b| b.is_some()).count() as u8,
     };
     fit.side_px = (0..4).map(|i| (c[(i + 1) % 4] - c[i]).norm()).fold(f64::INFINITY, f64::min);
     fit.cell_px = (0..4).map(|i| (c[(i + 1) % 4] - c[i]).norm()).sum::<f64>() / 4.0 / cfg.border_cells.max(1.0);
     let mut out = *corners;
     for i in 0..4 {
         // Corner i joins side i − 1 (from corner i − 1) and side i (to corner i + 1).
-        let p = intersect(&lines[(i + 3) % 4], &lines[i])?;
+        let (j, k) = ((i + 3) % 4, i);
+        let p = meet(&lines[j], bows[j].as_ref(), &lines[k], bows[k].as_ref())?;
         let p = match &lens {
             Some((cam, _)) => cam.seen_from_ideal(&Point2::from(p)).coords,
             None => p,

@@ -131,11 +131,11 @@ fn no_corners() -> [Point2<f64>; 4] {
 /// least its σ is taken to be.
 pub const LIBRARY_SIGMA_PX: f64 = 0.07;
 
-/// The edge fits' corner error as their residuals predict it (px): 1.2 × the RMS residual of
+/// The edge fits' corner error as their residuals predict it (px): 1.5 × the RMS residual of
 /// the edge points (the study's ratio of corner error to residual is 0.9–1.5 wherever noise,
-/// compression or demosaicking dominate).
+/// compression or demosaicking dominate; JPEG's blocks correlate the residuals most).
 pub fn fit_sigma_px(fit: &crate::vision::corners::EdgeFit) -> f64 {
-    1.2 * fit.residual_px
+    1.5 * fit.residual_px
 }
 
 /// Cells smaller than this (px) leave no room for the edge profiles (±2 px about the edge,
@@ -144,9 +144,10 @@ pub fn fit_sigma_px(fit: &crate::vision::corners::EdgeFit) -> f64 {
 pub const MIN_CELL_PX: f64 = 2.75;
 
 /// The corners to use from libapriltag's and the edge fits': their inverse-variance mean.
-/// The fits' variance is [`fit_sigma_px`]²; the library's is what is left of the two's
-/// squared disagreement once the fits' share is taken out (their errors are independent:
-/// quad fitting on a segmentation against line fits to gray levels), at least
+/// The fits' variance is [`fit_sigma_px`]²; the library's is what is left of the two's mean
+/// squared disagreement once twice the fits' variance is taken out (their errors are
+/// independent — quad fitting on a segmentation against line fits to gray levels — but a fit
+/// whose residuals are large is the likelier cause of a disagreement), at least
 /// [`LIBRARY_SIGMA_PX`]². A weight within 5 % of 1 or 0 uses one of them alone; cells under
 /// [`MIN_CELL_PX`] use libapriltag's.
 pub fn choose(
@@ -156,7 +157,7 @@ pub fn choose(
 ) -> ([Point2<f64>; 4], CornerQuality) {
     let d2 = (0..4).map(|i| (fitted[i] - library[i]).norm_squared()).sum::<f64>() / 4.0;
     let sf2 = fit_sigma_px(&fit).powi(2);
-    let sl2 = (d2 - sf2).max(LIBRARY_SIGMA_PX * LIBRARY_SIGMA_PX);
+    let sl2 = (d2 - 2.0 * sf2).max(LIBRARY_SIGMA_PX * LIBRARY_SIGMA_PX);
     let mut weight = if fit.cell_px < MIN_CELL_PX { 0.0 } else { sl2 / (sl2 + sf2) };
     let used = if weight >= 0.95 {
         weight = 1.0;
