@@ -406,6 +406,24 @@ fn corners(images: &[PathBuf], family: TagFamily) -> Result<(), Failure> {
         let (theirs, _) = library.detect_all(&img).map_err(runtime)?;
         for t in &ours {
             let Some(lib) = theirs.iter().find(|l| l.id == t.id) else { continue };
+            // Where each corner set puts the border's inner edges, against the image's.
+            let bitmap = tag_bitmap(family, t.id).map_err(bad)?;
+            let check = |c: &[nalgebra::Point2<f64>; 4]| {
+                let d = vservo::vision::corners::inner_edge_offsets(
+                    &img,
+                    c,
+                    &bitmap.cells,
+                    bitmap.total_width as usize,
+                    bitmap.width_at_border as usize,
+                );
+                let n = d.len().max(1) as f64;
+                let mean = d.iter().sum::<f64>() / n;
+                serde_json::json!({
+                    "points": d.len(),
+                    "rms_px": (d.iter().map(|x| x * x).sum::<f64>() / n).sqrt(),
+                    "mean_px": mean,
+                })
+            };
             let line = serde_json::json!({
                 "image": path.display().to_string(),
                 "family": family.name(),
@@ -415,6 +433,7 @@ fn corners(images: &[PathBuf], family: TagFamily) -> Result<(), Failure> {
                 "corners": xy(&t.corners),
                 "refined": t.refined,
                 "quality": t.quality,
+                "inner_edges": {"library": check(&lib.corners), "corners": check(&t.corners)},
             });
             println!("{line}");
         }

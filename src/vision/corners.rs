@@ -195,9 +195,8 @@ impl Bow {
 }
 
 /// The bow of a side's edge points about `line` when the data show one: a quadratic term over
-/// four standard errors whose sag over the points' span is at least 0.06 px and that takes at
-/// least half of the residuals' sum of squares (a flat tag's edges: within noise of 0; 1 mm of
-/// sag on a 0.2 m tag seen at 50 px: ~0.15 px). None when straight.
+/// four standard errors whose sag over the points' span is at least [`MIN_SAG_PX`] and that
+/// takes at least half of the residuals' sum of squares. None when straight.
 fn bow(line: &GroupedLine, pts: &[(Vector2<f64>, bool)]) -> Option<Bow> {
     if pts.len() < 12 {
         return None;
@@ -231,13 +230,18 @@ fn bow(line: &GroupedLine, pts: &[(Vector2<f64>, bool)]) -> Option<Bow> {
     // A bow that is the residuals' main structure (noise, compression and aliasing leave
     // residuals a parabola explains little of).
     let explains = ss <= 0.5 * ss_line;
-    (explains && x[2].abs() > 4.0 * se_k && x[2].abs() * half * half >= 0.06).then_some(Bow {
+    (explains && x[2].abs() > 4.0 * se_k && x[2].abs() * half * half >= MIN_SAG_PX).then_some(Bow {
         mean_along,
         a: x[0],
         b: x[1],
         k: x[2],
     })
 }
+
+/// The least sag over a side's points (px) taken for a bow: a flat tag's sides, fitted on
+/// renders and through a lens model, bow by up to ~0.1 px (area sampling's and the lens
+/// mapping's own patterns); 1 mm of sag on a 0.2 m tag seen at 50 px is ~0.15 px.
+const MIN_SAG_PX: f64 = 0.12;
 
 /// The largest edge spread ([`EdgeFit::blur_px`]) at which bowed sides are followed (px).
 const MAX_BOW_SPREAD_PX: f64 = 1.2;
@@ -539,6 +543,94 @@ pub fn refine_quad_fit(
         out[i] = Point2::from(p);
     }
     Some((out, fit))
+}
+
+/// A check of a tag's corners that needs no truth: where the homography of its four corners
+/// puts the inner edges of its border ring (the ring's boundary with every inner cell of the
+/// other shade), against where the image has them. Per such cell, the signed distance (px)
+/// along the edge's normal from the predicted edge to the image's mid-level crossing (the
+/// level half-way between the two cells' centres). `cells` is the tag's bitmap (`total`
+/// cells across, row-major, < 128 dark), the quad `quad` cells across centred in it, and
+/// `corners` s_1..s_4 (the quad's bottom-right, top-right, top-left, bottom-left in the
+/// printed tag). Errors in the corners show as offsets; a perfect set leaves the image's own
+/// noise and blur.
+pub fn inner_edge_offsets(
+    img: &GrayImage,
+    corners: &[Point2<f64>; 4],
+    cells: &[u8],
+    total: usize,
+    quad: usize,
+) -> Vec<f64> {
+    if quad < 4 || quad > total || (total - quad) % 2 != 0 || cells.len() != total * total {
+        return Vec::new();
+    }
+    let o = ((total - quad) / 2) as f64;
+    let w = quad as f64;
+    let plane = [Point2::new(o + w, o + w), Point2::new(o + w, o), Point2::new(o, o), Point2::new(o, o + w)];
+    let Ok(h) = crate::core::geometry::homography::estimate(&plane, corners) else { return Vec::new() };
+    let map = |x: f64, y: f64| crate::core::geometry::homography::apply(&h, &Point2::new(x, y)).coords;
+    let dark = |r: usize, c: usize| cells[r * total + c] < 128;
+    let sample = |p: Vector2<f64>| -> Option<f64> {
+        let (x, y) = (p.x, p.y);
+        if !(x >= 0.0 && y >= 0.0 && x < img.width as f64 - 1.0 && y < img.height as f64 - 1.0) {
+            return None;
+        }
+        let (c, r) = (x.floor() as u32, y.floor() as u32);
+        let (fx, fy) = (x - c as f64, y - r as f64);
+        let g = |c: u32, r: u32| img.get(c, r) as f64;
+        Some(
+            (1.0 - fy) * ((1.0 - fx) * g(c, r) + fx * g(c + 1, r))
+                + fy * ((1.0 - fx) * g(c, r + 1) + fx * g(c + 1, r + 1)),
+        )
+    };
+    let (q0, q1) = (o as usize, o as usize + quad - 1);
+    let mut out = Vec::new();
+    // (ring cell, inner cell, the boundary's point in cell coordinates, the normal's direction
+    // in cell coordinates from the ring into the inner cell).
+    let mut edges = Vec::new();
+    for k in q0 + 1..q1 {
+        let y = k as f64 + 0.5;
+        edges.push(((k, q1), (k, q1 - 1), (q1 as f64, y), (-1.0, 0.0)));
+        edges.push(((k, q0), (k, q0 + 1), (q0 as f64 + 1.0, y), (1.0, 0.0)));
+        edges.push(((q0, k), (q0 + 1, k), (y, q0 as f64 + 1.0), (0.0, 1.0)));
+        edges.push(((q1, k), (q1 - 1, k), (y, q1 as f64), (0.0, -1.0)));
+    }
+    for ((rr, rc), (ir, ic), (bx, by), (dx, dy)) in edges {
+        if dark(rr, rc) == dark(ir, ic) {
+            continue;
+        }
+        let p = map(bx, by);
+        let (ring, inner) = (map(bx - 0.5 * dx, by - 0.5 * dy), map(bx + 0.5 * dx, by + 0.5 * dy));
+        let across = inner - ring;
+        let Some(n) = across.try_normalize(1e-9) else { continue };
+        let reach = 0.5 * across.norm();
+        let (Some(a), Some(b)) = (sample(p - n * reach), sample(p + n * reach)) else { continue };
+        if (a - b).abs() < 20.0 {
+            continue;
+        }
+        let mid = 0.5 * (a + b);
+        // The crossing of the mid level nearest the prediction, by 0.05 px steps.
+        let steps = (reach / 0.05).ceil() as i64;
+        let mut best: Option<f64> = None;
+        let mut prev: Option<(f64, f64)> = None;
+        for s in -steps..=steps {
+            let t = s as f64 * reach / steps as f64;
+            let Some(v) = sample(p + n * t) else { continue };
+            if let Some((tp, vp)) = prev {
+                if (vp - mid) * (v - mid) <= 0.0 && vp != v {
+                    let tc = tp + (t - tp) * (mid - vp) / (v - vp);
+                    if best.is_none_or(|b| tc.abs() < b.abs()) {
+                        best = Some(tc);
+                    }
+                }
+            }
+            prev = Some((t, v));
+        }
+        if let Some(t) = best {
+            out.push(t);
+        }
+    }
+    out
 }
 
 #[cfg(test)]

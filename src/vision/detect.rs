@@ -135,8 +135,15 @@ pub const LIBRARY_SIGMA_PX: f64 = 0.07;
 /// the edge points (the study's ratio of corner error to residual is 0.9–1.5 wherever noise,
 /// compression or demosaicking dominate; JPEG's blocks correlate the residuals most).
 pub fn fit_sigma_px(fit: &crate::vision::corners::EdgeFit) -> f64 {
-    1.5 * fit.residual_px
+    // Residuals up to 0.02 px are a clean image's (sharp renders: 0.004–0.018 px, their
+    // corners good to 0.003–0.006 px whatever the residual): no error is read into them, and
+    // the full reading is reached at 0.04 px.
+    let r = fit.residual_px;
+    1.5 * r * ((r - CLEAN_RESIDUAL_PX) / CLEAN_RESIDUAL_PX).clamp(0.0, 1.0)
 }
+
+/// Edge-fit residuals (px RMS) up to which an image counts as clean ([`fit_sigma_px`]).
+pub const CLEAN_RESIDUAL_PX: f64 = 0.02;
 
 /// Cells smaller than this (px) leave no room for the edge profiles (±2 px about the edge,
 /// re-centred in ±1.5 px) inside the border cell: the fits are not used (the study: tag36h11
