@@ -191,7 +191,19 @@ fn vsrun_synthetic_records_jpeg_frames_and_the_truth() {
     for v in &lines {
         assert!(v["truth"]["e_v"].as_array().map(|a| a.len() == 3).unwrap_or(false), "truth in every synthetic record");
     }
+    // Whose corners each frame's are, and the fit quality that chose them (issue 18): sharp
+    // renders keep the edge fits alone.
+    let mut refined = 0;
+    for v in lines.iter().filter(|v| v["status"] == "tracking") {
+        let from = &v["corners_from"][0];
+        assert_eq!(from["id"], 0, "{v}");
+        assert!(from["residual_px"].as_f64().is_some_and(|r| r > 0.0 && r < 0.05), "{from}");
+        assert!(from["cell_px"].as_f64().is_some_and(|c| c > 4.0), "{from}");
+        refined += (from["used"] == "refined" && from["weight"] == 1.0) as usize;
+    }
+    assert!(refined >= 55, "{refined} of 61 frames on the edge fits' corners");
     let rows = rrd_rows(&rrd);
+    assert!(rows("/corners/fit_weight", "Scalars:scalars") >= 55, "the fits' weight plotted");
     // JPEG at 15 of the 30 frames/s; an image the logger was too far behind to take is
     // counted in the summary instead (on a loaded machine), never silently missing.
     let skipped = stderr.find(" images not logged (the Rerun logger was behind)").map_or(0, |end| {

@@ -370,3 +370,94 @@ fn inner_dark_cells_match_the_rendered_tag() {
         }
     }
 }
+
+/// Issue 18: on images formed other ways than area sampling (tests/../src/sim/degrade.rs),
+/// the corners vservo uses are never worse than libapriltag's, and the edge fits' gain on
+/// sharp renders stays; tagStandard41h12 is refined too. RMS over 10 random poses per case
+/// against the printed corners' projections (the full table: scripts/corners_study.sh).
+#[test]
+fn chosen_corners_are_never_worse_than_the_librarys_on_images_formed_other_ways() {
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+    use vservo::core::camera::Intrinsics;
+    use vservo::sim::degrade::{quantise, sensor_noise, Print, Psf, Sampling};
+    use vservo::vision::detect::CornerSource;
+    let camera = Intrinsics {
+        fu_px: 700.0,
+        fv_px: 700.0,
+        u0_px: 319.5,
+        v0_px: 239.5,
+        width_px: 640,
+        height_px: 480,
+        ..Intrinsics::paper()
+    };
+    // name, family, side (px), sampling, blur σ, curvature (1/m), sensor noise (full well, read e⁻), JPEG
+    let cases: [(&str, TagFamily, f64, Sampling, f64, f64, Option<(f64, f64)>, Option<i32>); 7] = [
+        ("sharp", TagFamily::Tag36h11, 50.0, Sampling::Area(12), 0.0, 0.0, None, None),
+        ("sharp 41h12", TagFamily::TagStandard41h12, 50.0, Sampling::Area(12), 0.0, 0.0, None, None),
+        ("bilinear texture", TagFamily::Tag36h11, 50.0, Sampling::BilinearTexture, 0.0, 0.0, None, None),
+        ("low light", TagFamily::Tag36h11, 50.0, Sampling::Area(8), 0.0, 0.0, Some((300.0, 8.0)), None),
+        ("JPEG 60", TagFamily::Tag36h11, 50.0, Sampling::Area(8), 0.0, 0.0, None, Some(60)),
+        ("bent paper", TagFamily::Tag36h11, 50.0, Sampling::Area(8), 0.0, 0.8, None, None),
+        ("tag of 20 px", TagFamily::Tag36h11, 20.0, Sampling::Area(12), 0.0, 0.0, None, None),
+    ];
+    for (name, family, side, sampling, blur, curvature, noise, q) in cases {
+        let bitmap = tag_bitmap(family, 0).unwrap();
+        let margin = if family == TagFamily::Tag36h11 { 0.0 } else { 1.0 };
+        let print = Print {
+            bitmap,
+            border_m: 0.2,
+            ink_spread_cells: 0.0,
+            curvature_per_m: curvature,
+            margin_cells: margin,
+            paper: 235.0,
+            ink: 25.0,
+            surround: 128.0,
+        };
+        let config = DetectorConfig { family, ..Default::default() };
+        let mut lib = TagDetector::new(DetectorConfig { subpixel_edges: false, ..config.clone() }).unwrap();
+        let mut ours = TagDetector::new(config).unwrap();
+        let mut rng = vservo::core::rng::Rng::new(7);
+        let (mut sl, mut so, mut n, mut refined) = (0.0, 0.0, 0, 0);
+        for _ in 0..10 {
+            let axis = Vector3::new(rng.normal(), rng.normal(), 0.0).normalize();
+            let z = 700.0 * 0.2 / side;
+            let pose = Isometry3::from_parts(
+                Translation3::new(rng.range(-0.2, 0.2) * z, rng.range(-0.15, 0.15) * z, z),
+                UnitQuaternion::from_scaled_axis(axis * rng.range(0.0, 0.6))
+                    * UnitQuaternion::from_scaled_axis(Vector3::z() * rng.range(0.0, 6.28))
+                    * UnitQuaternion::from_scaled_axis(Vector3::x() * std::f64::consts::PI),
+            );
+            let truth = print.corners_in_image(&camera, &pose).unwrap();
+            let mut buf = print.render(&camera, &pose, sampling);
+            Psf { sigma_px: blur, streak_px: 0.0 }.apply(&mut buf, 640, 480);
+            if let Some((well, read)) = noise {
+                sensor_noise(&mut buf, well, read, &mut rng);
+            }
+            let mut img = quantise(&buf, 640, 480);
+            if let Some(q) = q {
+                img = jpeg(&img, q);
+            }
+            let (Detection::Found(a), Detection::Found(b)) = (lib.detect(&img).unwrap(), ours.detect(&img).unwrap())
+            else {
+                continue;
+            };
+            let err =
+                |p: &nalgebra::Point2<f64>| truth.iter().map(|t| (p - t).norm_squared()).fold(f64::INFINITY, f64::min);
+            sl += a.corners.iter().map(err).sum::<f64>();
+            so += b.corners.iter().map(err).sum::<f64>();
+            n += 4;
+            refined += b.quality.is_some_and(|q| q.used == CornerSource::Refined) as usize;
+        }
+        assert!(n >= 32, "{name}: found in {} of 10", n / 4);
+        let (rl, ro) = ((sl / n as f64).sqrt(), (so / n as f64).sqrt());
+        println!("{name:<18} libapriltag {rl:.4} px, vservo {ro:.4} px, refined alone in {refined} of {}", n / 4);
+        assert!(ro <= 1.03 * rl, "{name}: vservo {ro:.4} px against libapriltag's {rl:.4}");
+        if name.starts_with("sharp") {
+            // The sharp-render gain: an order of magnitude, on the fits' corners alone.
+            assert!(ro < 0.2 * rl && refined == n / 4, "{name}: {ro:.4} px, {refined} refined");
+        }
+        if name == "bent paper" {
+            assert!(ro < 0.6 * rl, "bent paper: the bowed sides followed ({ro:.4} against {rl:.4})");
+        }
+    }
+}
