@@ -405,7 +405,14 @@ fn corners(images: &[PathBuf], family: TagFamily) -> Result<(), Failure> {
         let (ours, _) = refined.detect_all(&img).map_err(runtime)?;
         let (theirs, _) = library.detect_all(&img).map_err(runtime)?;
         for t in &ours {
-            let Some(lib) = theirs.iter().find(|l| l.id == t.id) else { continue };
+            // The same tag in libapriltag's list: of the same id (a photo may show one id many
+            // times), the nearest.
+            let apart = |l: &&vservo::vision::detect::TagCorners| {
+                l.corners.iter().zip(&t.corners).map(|(a, b)| (a - b).norm()).sum::<f64>()
+            };
+            let Some(lib) = theirs.iter().filter(|l| l.id == t.id).min_by(|a, b| apart(a).total_cmp(&apart(b))) else {
+                continue;
+            };
             // Where each corner set puts the border's inner edges, against the image's.
             let bitmap = tag_bitmap(family, t.id).map_err(bad)?;
             let check = |c: &[nalgebra::Point2<f64>; 4]| {
