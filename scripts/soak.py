@@ -9,6 +9,7 @@ Run by scripts/soak.sh."""
 import argparse
 import json
 import os
+import signal
 import socket
 import subprocess
 import time
@@ -139,11 +140,13 @@ def main():
         if run == "connect":
             # The server keeps what it is sent for viewers that join late, up to its limit.
             port = free_port()
+            # In a session of its own: `rerun` is a Python wrapper around the viewer binary,
+            # and both must go at the end.
             server = subprocess.Popen(["rerun", "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port),
                                        "--server-memory-limit", "500MB"],
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
             if not wait_port(port):
-                server.kill()
+                os.killpg(server.pid, signal.SIGKILL)
                 print(f"\n{name}: the Rerun server did not start; skipped")
                 continue
             cmd += ["--synthetic", "--connect", f"rerun+http://127.0.0.1:{port}/proxy"]
@@ -156,7 +159,7 @@ def main():
                                        "-pix_fmt", "gray", "-"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
         code, summary, peaks = watch(cmd, jsonl, a.frames, source)
         if server:
-            server.terminate()
+            os.killpg(server.pid, signal.SIGTERM)
             server.wait()
         report(name, code, summary, peaks, jsonl, rrd, a.frames)
 

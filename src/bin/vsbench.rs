@@ -301,7 +301,7 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
     // The printed tag's white margin: tag36h11's bitmap has it; the others get one cell.
     let margin = if bitmap.cells.iter().take(bitmap.total_width as usize).all(|&c| c >= 128) { 0.0 } else { 1.0 };
     println!(
-        "{:<52} | {:>9} | {:>9} | {:>9} | {:>5} | {:>5} | {:>6} | {:>6}",
+        "{:<52} | {:>9} | {:>9} | {:>9} | {:>5} | {:>5} | {:>6} | {:>6} | {:>15}",
         format!("case ({family}, 640×480, f 700 px)"),
         "library",
         "edge fit",
@@ -309,7 +309,8 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
         "found",
         "fits",
         "blur",
-        "resid."
+        "resid.",
+        "inner edges L/V"
     );
     for case in study_cases().into_iter().filter(|c| only.is_none_or(|o| c.name.contains(o))) {
         let print = Print {
@@ -326,6 +327,7 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
         let (mut se_lib, mut se_fit, mut se_ours, mut n, mut n_fit, mut found) =
             (0.0, 0.0, 0.0, 0usize, 0usize, 0usize);
         let (mut blurs, mut resid) = (Vec::new(), Vec::new());
+        let (mut inner_lib, mut inner_ours) = ((0.0, 0usize), (0.0, 0usize));
         for _ in 0..poses {
             // A random tilt up to 40°, any turn in the plane, anywhere in the middle of the image.
             let axis = Vector3::new(rng.normal(), rng.normal(), 0.0).normalize();
@@ -367,6 +369,19 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
             se_lib += a.corners.iter().map(err).sum::<f64>();
             se_ours += b.corners.iter().map(err).sum::<f64>();
             n += 4;
+            // The photos' truth-free check on the same images (scripts/corners_photos.sh): the
+            // RMS offset of the border's inner edges from each corner set's prediction.
+            for (c, acc) in [(&a.corners, &mut inner_lib), (&b.corners, &mut inner_ours)] {
+                let d = vservo::vision::corners::inner_edge_offsets(
+                    &img,
+                    c,
+                    &bitmap.cells,
+                    bitmap.total_width as usize,
+                    bitmap.width_at_border as usize,
+                );
+                acc.0 += d.iter().map(|x| x * x).sum::<f64>();
+                acc.1 += d.len();
+            }
             if let Some(q) = &b.quality {
                 blurs.push(q.fit.blur_px);
                 resid.push(q.fit.residual_px);
@@ -380,7 +395,7 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
         };
         let rms = |s: f64, n: usize| if n > 0 { format!("{:.4}", (s / n as f64).sqrt()) } else { "–".into() };
         println!(
-            "{:<52} | {:>9} | {:>9} | {:>9} | {:>5} | {:>5} | {:>6.3} | {:>6.3}",
+            "{:<52} | {:>9} | {:>9} | {:>9} | {:>5} | {:>5} | {:>6.3} | {:>6.3} | {:>15}",
             case.name,
             rms(se_lib, n),
             rms(se_fit, n_fit),
@@ -388,7 +403,8 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
             found,
             n_fit / 4,
             med(&mut blurs),
-            med(&mut resid)
+            med(&mut resid),
+            format!("{} / {}", rms(inner_lib.0, inner_lib.1), rms(inner_ours.0, inner_ours.1))
         );
     }
     Ok(())
