@@ -198,7 +198,7 @@ impl Bow {
 /// four standard errors whose sag over the points' span is at least [`MIN_SAG_PX`] and that
 /// takes at least half of the residuals' sum of squares. None when straight.
 fn bow(line: &GroupedLine, pts: &[(Vector2<f64>, bool)]) -> Option<Bow> {
-    if pts.len() < 12 {
+    if pts.len() < MIN_BOW_POINTS {
         return None;
     }
     let tangent = Vector2::new(-line.line.n.y, line.line.n.x);
@@ -237,6 +237,11 @@ fn bow(line: &GroupedLine, pts: &[(Vector2<f64>, bool)]) -> Option<Bow> {
         k: x[2],
     })
 }
+
+/// The least edge points on a side for a bow to be looked for: on shorter sides (tags under
+/// ~40 px) JPEG's ringing and a lens's own bending are as large as a sheet's, and following
+/// them made the photos' corners agree worse with their tags' inner edges.
+const MIN_BOW_POINTS: usize = 30;
 
 /// The least sag over a side's points (px) taken for a bow: a flat tag's sides, fitted on
 /// renders and through a lens model, bow by up to ~0.1 px (area sampling's and the lens
