@@ -397,7 +397,7 @@ fn chosen_corners_are_never_worse_than_the_librarys_on_images_formed_other_ways(
         ("bilinear texture", TagFamily::Tag36h11, 50.0, Sampling::BilinearTexture, 0.0, 0.0, None, None),
         ("low light", TagFamily::Tag36h11, 50.0, Sampling::Area(8), 0.0, 0.0, Some((300.0, 8.0)), None),
         ("JPEG 60", TagFamily::Tag36h11, 50.0, Sampling::Area(8), 0.0, 0.0, None, Some(60)),
-        ("bent paper", TagFamily::Tag36h11, 50.0, Sampling::Area(8), 0.0, 0.8, None, None),
+        ("bent paper", TagFamily::Tag36h11, 70.0, Sampling::Area(8), 0.0, 0.8, None, None),
         ("tag of 20 px", TagFamily::Tag36h11, 20.0, Sampling::Area(12), 0.0, 0.0, None, None),
     ];
     for (name, family, side, sampling, blur, curvature, noise, q) in cases {
@@ -457,6 +457,7 @@ fn chosen_corners_are_never_worse_than_the_librarys_on_images_formed_other_ways(
             assert!(ro < 0.2 * rl && refined == n / 4, "{name}: {ro:.4} px, {refined} refined");
         }
         if name == "bent paper" {
+            // 70 px: sides of 30 edge points or more, where bows are looked for.
             assert!(ro < 0.6 * rl, "bent paper: the bowed sides followed ({ro:.4} against {rl:.4})");
         }
     }
