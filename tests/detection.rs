@@ -377,19 +377,9 @@ fn inner_dark_cells_match_the_rendered_tag() {
 /// against the printed corners' projections (the full table: scripts/corners_study.sh).
 #[test]
 fn chosen_corners_are_never_worse_than_the_librarys_on_images_formed_other_ways() {
-    use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-    use vservo::core::camera::Intrinsics;
-    use vservo::sim::degrade::{quantise, sensor_noise, Print, Psf, Sampling};
+    use vservo::sim::degrade::{quantise, random_pose, sensor_noise, study_camera, Print, Psf, Sampling};
     use vservo::vision::detect::CornerSource;
-    let camera = Intrinsics {
-        fu_px: 700.0,
-        fv_px: 700.0,
-        u0_px: 319.5,
-        v0_px: 239.5,
-        width_px: 640,
-        height_px: 480,
-        ..Intrinsics::paper()
-    };
+    let camera = study_camera();
     // name, family, side (px), sampling, blur σ, curvature (1/m), sensor noise (full well, read e⁻), JPEG
     let cases: [(&str, TagFamily, f64, Sampling, f64, f64, Option<(f64, f64)>, Option<i32>); 7] = [
         ("sharp", TagFamily::Tag36h11, 50.0, Sampling::Area(12), 0.0, 0.0, None, None),
@@ -401,32 +391,14 @@ fn chosen_corners_are_never_worse_than_the_librarys_on_images_formed_other_ways(
         ("tag of 20 px", TagFamily::Tag36h11, 20.0, Sampling::Area(12), 0.0, 0.0, None, None),
     ];
     for (name, family, side, sampling, blur, curvature, noise, q) in cases {
-        let bitmap = tag_bitmap(family, 0).unwrap();
-        let margin = if family == TagFamily::Tag36h11 { 0.0 } else { 1.0 };
-        let print = Print {
-            bitmap,
-            border_m: 0.2,
-            ink_spread_cells: 0.0,
-            curvature_per_m: curvature,
-            margin_cells: margin,
-            paper: 235.0,
-            ink: 25.0,
-            surround: 128.0,
-        };
+        let print = Print { curvature_per_m: curvature, ..Print::tag(tag_bitmap(family, 0).unwrap(), 0.2) };
         let config = DetectorConfig { family, ..Default::default() };
         let mut lib = TagDetector::new(DetectorConfig { subpixel_edges: false, ..config.clone() }).unwrap();
         let mut ours = TagDetector::new(config).unwrap();
         let mut rng = vservo::core::rng::Rng::new(7);
         let (mut sl, mut so, mut n, mut refined) = (0.0, 0.0, 0, 0);
         for _ in 0..10 {
-            let axis = Vector3::new(rng.normal(), rng.normal(), 0.0).normalize();
-            let z = 700.0 * 0.2 / side;
-            let pose = Isometry3::from_parts(
-                Translation3::new(rng.range(-0.2, 0.2) * z, rng.range(-0.15, 0.15) * z, z),
-                UnitQuaternion::from_scaled_axis(axis * rng.range(0.0, 0.6))
-                    * UnitQuaternion::from_scaled_axis(Vector3::z() * rng.range(0.0, 6.28))
-                    * UnitQuaternion::from_scaled_axis(Vector3::x() * std::f64::consts::PI),
-            );
+            let pose = random_pose(&mut rng, &camera, 0.2, side, 0.6);
             let truth = print.corners_in_image(&camera, &pose).unwrap();
             let mut buf = print.render(&camera, &pose, sampling);
             Psf { sigma_px: blur, streak_px: 0.0 }.apply(&mut buf, 640, 480);

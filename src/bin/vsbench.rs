@@ -280,26 +280,14 @@ fn jpeg_round_trip(
 }
 
 fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Result<(), Failure> {
-    use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-    use vservo::core::camera::Intrinsics;
-    use vservo::sim::degrade::{bayer, quantise, sensor_noise, vignette, Print};
+    use vservo::sim::degrade::{bayer, quantise, random_pose, sensor_noise, study_camera, vignette, Print};
     use vservo::vision::detect::{Detection, DetectorConfig, TagDetector};
-    let camera = Intrinsics {
-        fu_px: 700.0,
-        fv_px: 700.0,
-        u0_px: 319.5,
-        v0_px: 239.5,
-        width_px: 640,
-        height_px: 480,
-        ..Intrinsics::paper()
-    };
+    let camera = study_camera();
     let (w, h) = (640usize, 480usize);
     let bitmap = tag_bitmap(family, 0).map_err(bad)?;
     let config = DetectorConfig { family, ..Default::default() };
     let mut lib = TagDetector::new(DetectorConfig { subpixel_edges: false, ..config.clone() }).map_err(bad)?;
     let mut ours = TagDetector::new(config).map_err(bad)?;
-    // The printed tag's white margin: tag36h11's bitmap has it; the others get one cell.
-    let margin = if bitmap.cells.iter().take(bitmap.total_width as usize).all(|&c| c >= 128) { 0.0 } else { 1.0 };
     println!(
         "{:<52} | {:>9} | {:>9} | {:>9} | {:>5} | {:>5} | {:>6} | {:>6} | {:>15}",
         format!("case ({family}, 640×480, f 700 px)"),
@@ -314,14 +302,10 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
     );
     for case in study_cases().into_iter().filter(|c| only.is_none_or(|o| c.name.contains(o))) {
         let print = Print {
-            bitmap: bitmap.clone(),
-            border_m: 0.2,
             ink_spread_cells: case.ink_spread,
             curvature_per_m: case.curvature,
-            margin_cells: margin,
-            paper: 235.0,
-            ink: 25.0,
             surround: case.surround,
+            ..Print::tag(bitmap.clone(), 0.2)
         };
         let mut rng = vservo::core::rng::Rng::new(seed);
         let (mut se_lib, mut se_fit, mut se_ours, mut n, mut n_fit, mut found) =
@@ -329,17 +313,7 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
         let (mut blurs, mut resid) = (Vec::new(), Vec::new());
         let (mut inner_lib, mut inner_ours) = ((0.0, 0usize), (0.0, 0usize));
         for _ in 0..poses {
-            // A random tilt up to 40°, any turn in the plane, anywhere in the middle of the image.
-            let axis = Vector3::new(rng.normal(), rng.normal(), 0.0).normalize();
-            let tilt = UnitQuaternion::from_scaled_axis(axis * rng.range(0.0, 40f64.to_radians()));
-            let turn = UnitQuaternion::from_scaled_axis(Vector3::z() * rng.range(0.0, std::f64::consts::TAU));
-            let z = camera.fu_px * 0.2 / case.size_px;
-            let (u, v) = (rng.range(-150.0, 150.0), rng.range(-100.0, 100.0));
-            let pose = Isometry3::from_parts(
-                Translation3::new(u * z / camera.fu_px, v * z / camera.fv_px, z),
-                // Facing the camera: the target's z axis towards it (its y up in the image).
-                tilt * turn * UnitQuaternion::from_scaled_axis(Vector3::x() * std::f64::consts::PI),
-            );
+            let pose = random_pose(&mut rng, &camera, 0.2, case.size_px, 40f64.to_radians());
             let Some(truth) = print.corners_in_image(&camera, &pose) else { continue };
             let shift = case.psf.centroid();
             let mut buf = print.render(&camera, &pose, case.sampling);

@@ -47,6 +47,24 @@ pub enum Sampling {
 }
 
 impl Print {
+    /// A flat print of `bitmap` with its border square `border_m` across: gray 235 paper, 25
+    /// ink, a one-cell white margin (tag36h11's bitmap has its own; others get one), a 128 gray
+    /// surround.
+    pub fn tag(bitmap: TagBitmap, border_m: f64) -> Self {
+        let n = bitmap.total_width as usize;
+        let margin = if bitmap.cells.iter().take(n).all(|&c| c >= 128) { 0.0 } else { 1.0 };
+        Print {
+            bitmap,
+            border_m,
+            ink_spread_cells: 0.0,
+            curvature_per_m: 0.0,
+            margin_cells: margin,
+            paper: 235.0,
+            ink: 25.0,
+            surround: 128.0,
+        }
+    }
+
     fn cell_m(&self) -> f64 {
         self.border_m / self.bitmap.width_at_border as f64
     }
@@ -226,6 +244,43 @@ impl Print {
         }
         out
     }
+}
+
+/// The study's camera: 640×480, f = 700 px (ViSP's AprilTag test camera), the principal
+/// point at the centre.
+pub fn study_camera() -> Intrinsics {
+    Intrinsics {
+        fu_px: 700.0,
+        fv_px: 700.0,
+        u0_px: 319.5,
+        v0_px: 239.5,
+        width_px: 640,
+        height_px: 480,
+        ..Intrinsics::paper()
+    }
+}
+
+/// A random pose of a tag whose border square, `border_m` across, is about `side_px` across in
+/// `camera`: tilted up to `max_tilt_rad` about an axis in its plane, turned anywhere about its
+/// normal, facing the camera, its centre within ±150 × ±100 px of the principal point.
+pub fn random_pose(
+    rng: &mut Rng,
+    camera: &Intrinsics,
+    border_m: f64,
+    side_px: f64,
+    max_tilt_rad: f64,
+) -> Isometry3<f64> {
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+    let axis = Vector3::new(rng.normal(), rng.normal(), 0.0).normalize();
+    let tilt = UnitQuaternion::from_scaled_axis(axis * rng.range(0.0, max_tilt_rad));
+    let turn = UnitQuaternion::from_scaled_axis(Vector3::z() * rng.range(0.0, std::f64::consts::TAU));
+    let z = camera.fu_px * border_m / side_px;
+    let (u, v) = (rng.range(-150.0, 150.0), rng.range(-100.0, 100.0));
+    Isometry3::from_parts(
+        Translation3::new(u * z / camera.fu_px, v * z / camera.fv_px, z),
+        // Facing the camera: the target's z axis towards it (its y up in the image).
+        tilt * turn * UnitQuaternion::from_scaled_axis(Vector3::x() * std::f64::consts::PI),
+    )
 }
 
 /// A point spread function: a Gaussian of σ px, smeared `streak_px` along +u (a one-sided
