@@ -240,6 +240,11 @@ fn study_cases() -> Vec<Case> {
             k.ink_spread = 0.25;
             k.psf = blur(0.7)
         }),
+        c("ink spread 0.25 cell + blur σ 0.7, surround as paper", &|k| {
+            k.ink_spread = 0.25;
+            k.psf = blur(0.7);
+            k.surround = 235.0
+        }),
         c("paper bent (sag 1 mm over 0.2 m)", &|k| k.curvature = 0.2),
         c("paper bent (sag 4 mm over 0.2 m)", &|k| k.curvature = 0.8),
         c("lit surround (250)", &|k| k.surround = 250.0),
@@ -289,7 +294,7 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
     let mut lib = TagDetector::new(DetectorConfig { subpixel_edges: false, ..config.clone() }).map_err(bad)?;
     let mut ours = TagDetector::new(config).map_err(bad)?;
     println!(
-        "{:<52} | {:>9} | {:>9} | {:>9} | {:>5} | {:>5} | {:>6} | {:>6} | {:>15}",
+        "{:<52} | {:>9} | {:>9} | {:>9} | {:>5} | {:>5} | {:>6} | {:>6} | {:>15} | {:>8}",
         format!("case ({family}, 640×480, f 700 px)"),
         "library",
         "edge fit",
@@ -298,7 +303,8 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
         "fits",
         "blur",
         "resid.",
-        "inner edges L/V"
+        "inner edges L/V",
+        "fit out."
     );
     for case in study_cases().into_iter().filter(|c| only.is_none_or(|o| c.name.contains(o))) {
         let print = Print {
@@ -312,6 +318,7 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
             (0.0, 0.0, 0.0, 0usize, 0usize, 0usize);
         let (mut blurs, mut resid) = (Vec::new(), Vec::new());
         let (mut inner_lib, mut inner_ours) = ((0.0, 0usize), (0.0, 0usize));
+        let mut out_fit = 0.0;
         for _ in 0..poses {
             let pose = random_pose(&mut rng, &camera, 0.2, case.size_px, 40f64.to_radians());
             let Some(truth) = print.corners_in_image(&camera, &pose) else { continue };
@@ -342,6 +349,15 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
             };
             se_lib += a.corners.iter().map(err).sum::<f64>();
             se_ours += b.corners.iter().map(err).sum::<f64>();
+            // The edge fits' error along the tag's diagonals (+: outwards), to tell a bias
+            // from scatter.
+            let centre = truth.iter().fold(nalgebra::Vector2::zeros(), |a, t| a + t.coords) / 4.0;
+            if let Some(q) = &b.quality {
+                for p in &q.fitted {
+                    let t = truth.iter().min_by(|x, y| (p - *x).norm().total_cmp(&(p - *y).norm())).unwrap();
+                    out_fit += (p.coords - (t.coords + shift)).dot(&(t.coords - centre).normalize());
+                }
+            }
             n += 4;
             // The photos' truth-free check on the same images (scripts/corners_photos.sh): the
             // RMS offset of the border's inner edges from each corner set's prediction.
@@ -369,7 +385,7 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
         };
         let rms = |s: f64, n: usize| if n > 0 { format!("{:.4}", (s / n as f64).sqrt()) } else { "–".into() };
         println!(
-            "{:<52} | {:>9} | {:>9} | {:>9} | {:>5} | {:>5} | {:>6.3} | {:>6.3} | {:>15}",
+            "{:<52} | {:>9} | {:>9} | {:>9} | {:>5} | {:>5} | {:>6.3} | {:>6.3} | {:>15} | {:>+8.4}",
             case.name,
             rms(se_lib, n),
             rms(se_fit, n_fit),
@@ -378,7 +394,8 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
             n_fit / 4,
             med(&mut blurs),
             med(&mut resid),
-            format!("{} / {}", rms(inner_lib.0, inner_lib.1), rms(inner_ours.0, inner_ours.1))
+            format!("{} / {}", rms(inner_lib.0, inner_lib.1), rms(inner_ours.0, inner_ours.1)),
+            out_fit / n_fit.max(1) as f64
         );
     }
     Ok(())

@@ -400,10 +400,22 @@ fn edge_points(
                 if lo < 0 || hi + 1 >= n_t {
                     break;
                 }
+                // The window stops short of the next edge of the other sign on either side (a
+                // narrow quiet zone's far edge under blur, a data cell's): symmetrically, so a
+                // symmetric step stays centred.
+                let opposite = -0.1 * (bright - dark);
+                let mut reach = wv;
+                for k in lo..=hi {
+                    let x = k as f64 + 0.5;
+                    if sign * (px(k + 1, sv) - px(k, sv)) < opposite {
+                        reach = reach.min((x - t_edge).abs() - 1.0);
+                    }
+                }
+                let reach = reach.max(1.0);
                 let (mut sw, mut swx, mut swxx) = (0.0, 0.0, 0.0);
                 for k in lo..=hi {
                     let x = k as f64 + 0.5;
-                    let wgt = (wv + 0.5 - (x - t_edge).abs()).clamp(0.0, 1.0);
+                    let wgt = (reach + 0.5 - (x - t_edge).abs()).clamp(0.0, 1.0);
                     if wgt > 0.0 {
                         let d = sign * (px(k + 1, sv) - px(k, sv));
                         sw += wgt * d;
