@@ -592,3 +592,49 @@ pub fn tag_bitmap(family: TagFamily, id: u32) -> Result<TagBitmap, DetectError> 
         result
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vision::corners::EdgeFit;
+
+    fn quad(d: f64) -> [Point2<f64>; 4] {
+        [
+            Point2::new(60.0 + d, 60.0),
+            Point2::new(60.0, 10.0 - d),
+            Point2::new(10.0 - d, 10.0),
+            Point2::new(10.0, 60.0 + d),
+        ]
+    }
+
+    fn fit(residual_px: f64, cell_px: f64) -> EdgeFit {
+        EdgeFit { residual_px, cell_px, side_px: 8.0 * cell_px, points: 120, ..Default::default() }
+    }
+
+    #[test]
+    fn clean_fits_are_used_alone_and_small_cells_not_at_all() {
+        let (lib, fitted) = (quad(0.1), quad(0.0));
+        let (c, q) = choose(&lib, &fitted, fit(0.01, 6.0));
+        assert_eq!((q.used, q.weight), (CornerSource::Refined, 1.0));
+        assert_eq!(c, fitted);
+        let (c, q) = choose(&lib, &fitted, fit(0.01, 2.5));
+        assert_eq!((q.used, q.weight), (CornerSource::Library, 0.0));
+        assert_eq!(c, lib);
+    }
+
+    #[test]
+    fn noisy_fits_are_blended_by_inverse_variance() {
+        // Residual 0.08 px: σ_fit 0.12 px; the sets 0.1 px apart, so libapriltag's σ is its floor.
+        let (lib, fitted) = (quad(0.1), quad(0.0));
+        let (c, q) = choose(&lib, &fitted, fit(0.08, 6.0));
+        let want = LIBRARY_SIGMA_PX.powi(2) / (LIBRARY_SIGMA_PX.powi(2) + 0.12f64.powi(2));
+        assert_eq!(q.used, CornerSource::Blend);
+        assert!((q.weight - want).abs() < 1e-12, "{} against {want}", q.weight);
+        for i in 0..4 {
+            assert!(((c[i] - lib[i]).norm() - want * (fitted[i] - lib[i]).norm()).abs() < 1e-12);
+        }
+        // Far apart with clean fits: libapriltag's is the one off, the fits are used.
+        let (_, q) = choose(&quad(1.0), &fitted, fit(0.03, 6.0));
+        assert_eq!(q.used, CornerSource::Refined);
+    }
+}
