@@ -204,29 +204,23 @@ fn bow(line: &GroupedLine, pts: &[(Vector2<f64>, bool)]) -> Option<Bow> {
     let tangent = Vector2::new(-line.line.n.y, line.line.n.x);
     let along: Vec<f64> = pts.iter().map(|(p, _)| tangent.dot(p)).collect();
     let mean_along = along.iter().sum::<f64>() / along.len() as f64;
-    // Least squares for (a, b, k) on (1, τ, τ²).
+    // (τ, residual about the line) per point; least squares for (a, b, k) on (1, τ, τ²).
+    let tr: Vec<(f64, f64)> =
+        pts.iter().zip(&along).map(|((p, clean), s)| (s - mean_along, line.residual(p, *clean))).collect();
     let mut ata = nalgebra::Matrix3::<f64>::zeros();
     let mut atr = nalgebra::Vector3::<f64>::zeros();
-    for ((p, clean), s) in pts.iter().zip(&along) {
-        let t = s - mean_along;
+    for &(t, r) in &tr {
         let row = nalgebra::Vector3::new(1.0, t, t * t);
         ata += row * row.transpose();
-        atr += row * line.residual(p, *clean);
+        atr += row * r;
     }
     let inv = ata.try_inverse()?;
     let x = inv * atr;
-    let ss: f64 = pts
-        .iter()
-        .zip(&along)
-        .map(|((p, clean), s)| {
-            let t = s - mean_along;
-            (line.residual(p, *clean) - x[0] - x[1] * t - x[2] * t * t).powi(2)
-        })
-        .sum();
-    let ss_line: f64 = pts.iter().map(|(p, clean)| line.residual(p, *clean).powi(2)).sum();
+    let ss: f64 = tr.iter().map(|&(t, r)| (r - x[0] - x[1] * t - x[2] * t * t).powi(2)).sum();
+    let ss_line: f64 = tr.iter().map(|&(_, r)| r * r).sum();
     let sigma2 = ss / (pts.len() as f64 - 3.0);
     let se_k = (sigma2 * inv[(2, 2)]).sqrt();
-    let half = along.iter().map(|s| (s - mean_along).abs()).fold(0.0, f64::max);
+    let half = tr.iter().map(|&(t, _)| t.abs()).fold(0.0, f64::max);
     // A bow that is the residuals' main structure (noise, compression and aliasing leave
     // residuals a parabola explains little of).
     let explains = ss <= 0.5 * ss_line;
@@ -481,7 +475,7 @@ pub fn refine_quad_fit(
     let centroid = c.iter().fold(Vector2::zeros(), |a, p| a + p) / 4.0;
     let mut lines = Vec::with_capacity(4);
     let mut bows: Vec<Option<Bow>> = Vec::with_capacity(4);
-    let (mut widths, mut ss, mut kept) = (Vec::with_capacity(256), 0.0, 0usize);
+    let (mut widths, mut ss, mut kept) = (Vec::with_capacity(256), Vec::with_capacity(4), 0usize);
     for i in 0..4 {
         let (a, b) = (c[i], c[(i + 1) % 4]);
         let dir = (b - a).try_normalize(1e-9)?;
@@ -517,10 +511,14 @@ pub fn refine_quad_fit(
         pts.retain(|(p, clean)| line.residual(p, *clean).abs() <= cut);
         line = fit_line_grouped(&pts)?;
         let bowed = bow(&line, &pts);
-        ss += pts
-            .iter()
-            .map(|(p, clean)| (line.residual(p, *clean) - bowed.map_or(0.0, |w| w.offset_at(&line.line, p))).powi(2))
-            .sum::<f64>();
+        // The side's residuals about its line, and about its bow when it has one: which of
+        // them counts is known once the bows' gate below has been passed.
+        let about = |w: Option<&Bow>| -> f64 {
+            pts.iter()
+                .map(|(p, clean)| (line.residual(p, *clean) - w.map_or(0.0, |w| w.offset_at(&line.line, p))).powi(2))
+                .sum()
+        };
+        ss.push((about(None), bowed.as_ref().map(|w| about(Some(w)))));
         kept += pts.len();
         lines.push(line.line);
         bows.push(bowed);
@@ -533,17 +531,19 @@ pub fn refine_quad_fit(
     if !(spread <= MAX_BOW_SPREAD_PX) {
         bows.iter_mut().for_each(|b| *b = None);
     }
+    // The residuals about what the corners are made of: the bow where it is followed.
+    let ss: f64 =
+        ss.iter().zip(&bows).map(|(&(line, bowed), b)| if b.is_some() { bowed.unwrap_or(line) } else { line }).sum();
+    let sides: Vec<f64> = (0..4).map(|i| (c[(i + 1) % 4] - c[i]).norm()).collect();
     let mut fit = EdgeFit {
         residual_px: (ss / kept.max(1) as f64).sqrt(),
         blur_px: spread,
         points: kept,
         shift_px: 0.0,
-        side_px: 0.0,
-        cell_px: 0.0,
+        side_px: sides.iter().copied().fold(f64::INFINITY, f64::min),
+        cell_px: sides.iter().sum::<f64>() / 4.0 / cfg.border_cells.max(1.0),
         bowed_sides: bows.iter().filter(|b| b.is_some()).count() as u8,
     };
-    fit.side_px = (0..4).map(|i| (c[(i + 1) % 4] - c[i]).norm()).fold(f64::INFINITY, f64::min);
-    fit.cell_px = (0..4).map(|i| (c[(i + 1) % 4] - c[i]).norm()).sum::<f64>() / 4.0 / cfg.border_cells.max(1.0);
     let mut out = *corners;
     for i in 0..4 {
         // Corner i joins side i − 1 (from corner i − 1) and side i (to corner i + 1).
