@@ -231,18 +231,7 @@ fn not_found_and_ambiguous_are_values() {
 
 /// The image through JPEG at quality `q` (OpenCV's encoder and decoder).
 fn jpeg(img: &GrayImage, q: i32) -> GrayImage {
-    use opencv::prelude::*;
-    let m = vservo::io::source::mat_from_gray(img).unwrap();
-    let mut buf = Vector::<u8>::new();
-    opencv::imgcodecs::imencode(
-        ".jpg",
-        &m,
-        &mut buf,
-        &Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, q]),
-    )
-    .unwrap();
-    let d = opencv::imgcodecs::imdecode(&buf, opencv::imgcodecs::IMREAD_GRAYSCALE).unwrap();
-    GrayImage { width: img.width, height: img.height, pixels: d.data_bytes().unwrap().to_vec() }
+    vservo::io::source::jpeg_round_trip(img, q).unwrap()
 }
 
 /// Vignetting: brightness falling off as 1 − strength·(r/r_max)² about (cx, cy).

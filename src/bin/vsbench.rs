@@ -266,24 +266,6 @@ fn study_cases() -> Vec<Case> {
     ]
 }
 
-/// Through JPEG at quality `q` and back (OpenCV's codec).
-fn jpeg_round_trip(
-    img: &vservo::vision::image::GrayImage,
-    q: i32,
-) -> Result<vservo::vision::image::GrayImage, Failure> {
-    let bytes = vservo::io::source::encode_jpeg(img, q).map_err(runtime)?;
-    let m = opencv::imgcodecs::imdecode(
-        &opencv::core::Vector::<u8>::from_slice(&bytes),
-        opencv::imgcodecs::IMREAD_GRAYSCALE,
-    )
-    .map_err(runtime)?;
-    Ok(vservo::vision::image::GrayImage {
-        width: img.width,
-        height: img.height,
-        pixels: m.data_bytes().map_err(runtime)?.to_vec(),
-    })
-}
-
 fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Result<(), Failure> {
     use vservo::sim::degrade::{bayer, quantise, random_pose, sensor_noise, study_camera, vignette, Print};
     use vservo::vision::detect::{Detection, DetectorConfig, TagDetector};
@@ -336,7 +318,7 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
             }
             let mut img = quantise(&buf, w, h);
             if let Some(q) = case.jpeg {
-                img = jpeg_round_trip(&img, q)?;
+                img = vservo::io::source::jpeg_round_trip(&img, q).map_err(runtime)?;
             }
             let (Detection::Found(a), Detection::Found(b)) =
                 (lib.detect(&img).map_err(runtime)?, ours.detect(&img).map_err(runtime)?)

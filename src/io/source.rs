@@ -298,6 +298,14 @@ pub fn encode_jpeg(img: &GrayImage, quality: i32) -> Result<Vec<u8>, SourceError
     Ok(buf.to_vec())
 }
 
+/// A gray image through JPEG at quality 1–100 and back (OpenCV's codec): what a camera's or a
+/// stream's compression does to it.
+pub fn jpeg_round_trip(img: &GrayImage, quality: i32) -> Result<GrayImage, SourceError> {
+    let bytes = encode_jpeg(img, quality)?;
+    let m = imgcodecs::imdecode(&Vector::<u8>::from_slice(&bytes), imgcodecs::IMREAD_GRAYSCALE)?;
+    gray_from_mat(&m)
+}
+
 pub fn write_gray(path: &Path, img: &GrayImage) -> Result<(), SourceError> {
     let m = mat_from_gray(img)?;
     let ok = imgcodecs::imwrite(path, &m, &Vector::new())?;
