@@ -988,6 +988,7 @@ pub fn log_plan(plan: &Plan, dir: &Path, rrd: &Path) -> anyhow::Result<Vec<Strin
     reference_pose(&rec, plan)?;
     // Desired images that could not be read again for the recording (the caller says so).
     let mut unread = Vec::new();
+    corners_style(&rec, "world/camera/image/desired", ORANGE)?;
     for (k, s) in plan.samples.iter().enumerate() {
         set_time(&rec, k as u64, s.time_secs);
         // The file's own bytes (PNG, JPEG, …): no decoding, no re-encoding.
@@ -995,7 +996,7 @@ pub fn log_plan(plan: &Plan, dir: &Path, rrd: &Path) -> anyhow::Result<Vec<Strin
             Ok(bytes) => rec.log("world/camera/image", &rerun::EncodedImage::from_file_contents(bytes))?,
             Err(e) => unread.push(format!("{}: {e}", dir.join(&s.image).display())),
         }
-        corners(&rec, "world/camera/image/desired", &s.corners, ORANGE)?;
+        corner_shapes(&rec, "world/camera/image/desired", &s.corners)?;
         // The desired pose reconstructed from the image (where the reference pose is known).
         if let (Some(c), Some(&alpha1)) = (s.candidates.get(s.choice.index), s.alphas.first()) {
             if let Some(p) = plan.reconstruct_pose(&s.corners[0], alpha1, &c.rotation) {
