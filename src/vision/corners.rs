@@ -39,7 +39,8 @@ pub struct EdgeRefineConfig {
     /// A refined corner further than this from the detector's is rejected (pixels).
     pub max_shift_px: f64,
     /// Half-width of the window the edge is re-centred in, as a fraction of the side length
-    /// (clamped to [1.5, 6] px); 0: no re-centring.
+    /// (clamped to [1.5, 6] px; widened up to half a cell where the step is a ramp that fills
+    /// it); 0: no re-centring.
     pub window_fraction: f64,
     /// The side of the quad in cells (the tag's black border square: 8 for tag36h11).
     pub border_cells: f64,
@@ -387,9 +388,21 @@ fn edge_points(
             // the edge. For an area-sampled step this is the same estimate (summation by
             // parts); for a blurred one the symmetric window keeps the blur's tails of
             // both sides, where the fixed profile cut one of them short.
-            let wv = (cfg.window_fraction * len).clamp(1.5, 6.0);
+            // The window widens (by half, up to three times, to at most half a cell) while
+            // the step fills it: its differences as large at the window's ends as in its
+            // middle and their spread over 0.45 of its reach — a ramp wider than the window,
+            // as a tag texture of one texel a cell magnified bilinearly gives. The centroid
+            // of a straight ramp cut by a window is the window's centre, wherever the edge
+            // is. A Gaussian blur's step tapers within the window and does not widen it,
+            // where neighbouring edges would enter.
+            let mut wv = (cfg.window_fraction * len).clamp(1.5, 6.0);
+            let wv_max = wv.max(0.5 * len / cfg.border_cells.max(1.0));
             let sign = if bright_up { 1.0 } else { -1.0 };
-            for _ in 0..3 {
+            // Three centroid steps at each window (as many as a step of the old fixed window
+            // took), at most three widenings.
+            let (mut steps, mut widenings) = (0, 0);
+            while steps < 3 {
+                steps += 1;
                 let (lo, hi) = ((t_edge - wv - 0.5).floor() as i64, (t_edge + wv + 0.5).ceil() as i64);
                 if lo < 0 || hi + 1 >= n_t {
                     break;
@@ -407,6 +420,8 @@ fn edge_points(
                 }
                 let reach = reach.max(1.0);
                 let (mut sw, mut swx, mut swxx) = (0.0, 0.0, 0.0);
+                // The differences' mean in the window's middle third and in its outer thirds.
+                let (mut mid_d, mut mid_n, mut out_d, mut out_n) = (0.0, 0.0, 0.0, 0.0);
                 for k in lo..=hi {
                     let x = k as f64 + 0.5;
                     let wgt = (reach + 0.5 - (x - t_edge).abs()).clamp(0.0, 1.0);
@@ -415,6 +430,12 @@ fn edge_points(
                         sw += wgt * d;
                         swx += wgt * d * x;
                         swxx += wgt * d * x * x;
+                        let r = (x - t_edge).abs() / reach;
+                        if r <= 1.0 / 3.0 {
+                            (mid_d, mid_n) = (mid_d + wgt * d, mid_n + wgt);
+                        } else if r >= 2.0 / 3.0 {
+                            (out_d, out_n) = (out_d + wgt * d, out_n + wgt);
+                        }
                     }
                 }
                 if sw < 0.5 * (bright - dark) {
@@ -426,6 +447,13 @@ fn edge_points(
                     break;
                 }
                 t_edge = next;
+                // Flat: the step rises at the window's ends at least 0.8 as fast as in its
+                // middle (a Gaussian the window cuts at ±1.2σ: 0.6 as fast).
+                let flat = mid_n > 0.0 && out_n > 0.0 && out_d / out_n > 0.8 * (mid_d / mid_n);
+                if reach >= wv && flat && width > 0.45 * reach && wv < wv_max && widenings < 3 {
+                    wv = (1.5 * wv).min(wv_max);
+                    (steps, widenings) = (0, widenings + 1);
+                }
             }
         }
         out.push((if rows { Vector2::new(t_edge, sv as f64) } else { Vector2::new(sv as f64, t_edge) }, clean));
@@ -695,6 +723,60 @@ mod tests {
         for i in 0..4 {
             let e = (out[i].coords - quad[i]).norm();
             assert!(e < 0.05, "corner {i} off by {e} px");
+        }
+    }
+
+    /// A dark square whose edges are linear ramps `ramp` px wide (a texture of one texel a
+    /// cell, magnified with bilinear interpolation), area-sampled.
+    fn ramp_square_image(w: u32, quad: &[Vector2<f64>; 4], ramp: f64) -> GrayImage {
+        // The signed distance inside the quad's nearest side (positive inside).
+        let depth = |x: f64, y: f64| {
+            (0..4)
+                .map(|i| {
+                    let (a, b) = (quad[i], quad[(i + 1) % 4]);
+                    let e = b - a;
+                    -(e.x * (y - a.y) - e.y * (x - a.x)) / e.norm()
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        let mut img = GrayImage::new(w, w, 0);
+        let n = 8;
+        for r in 0..w {
+            for col in 0..w {
+                let mut acc = 0.0;
+                for j in 0..n {
+                    for i in 0..n {
+                        let x = col as f64 - 0.5 + (i as f64 + 0.5) / n as f64;
+                        let y = r as f64 - 0.5 + (j as f64 + 0.5) / n as f64;
+                        let dark = (0.5 + depth(x, y) / ramp).clamp(0.0, 1.0);
+                        acc += 230.0 - 210.0 * dark;
+                    }
+                }
+                img.pixels[(r * w + col) as usize] = (acc / (n * n) as f64).round() as u8;
+            }
+        }
+        img
+    }
+
+    #[test]
+    fn finds_an_edge_that_ramps_wider_than_the_window() {
+        // A 5-cell quad (tagStandard41h12's) of ~50 px, its edges ramps of a cell (10 px):
+        // the first window (±3 px) sees a straight ramp, whose centroid is the window's
+        // centre wherever it is; widened to half a cell it sees the whole step.
+        let quad =
+            [Vector2::new(30.3, 25.7), Vector2::new(27.1, 75.2), Vector2::new(76.6, 78.45), Vector2::new(79.9, 28.9)];
+        let img = ramp_square_image(110, &quad, 10.0);
+        let guess = [
+            Point2::new(quad[0].x + 0.5, quad[0].y - 0.4),
+            Point2::new(quad[1].x - 0.45, quad[1].y + 0.3),
+            Point2::new(quad[2].x + 0.4, quad[2].y + 0.5),
+            Point2::new(quad[3].x - 0.3, quad[3].y - 0.5),
+        ];
+        let cfg = EdgeRefineConfig { border_cells: 5.0, ..Default::default() };
+        let out = refine_quad(&img, &guess, &cfg).expect("refined");
+        for i in 0..4 {
+            let e = (out[i].coords - quad[i]).norm();
+            assert!(e < 0.1, "corner {i} off by {e} px (guessed {} px off)", (guess[i].coords - quad[i]).norm());
         }
     }
 
