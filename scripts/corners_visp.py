@@ -9,10 +9,13 @@ and each detected corner is matched to the nearest.
 Pixel convention, checked on the images: with the projection as is, both detectors' corners
 sit (−0.62, −0.50) px off on average; shifted by −½ px (ViSP's pixel centres at +½ against
 vservo's integers) the mean is (−0.12, 0.00) px and the RMS halves, so −½ is used. What stays
-is mostly a per-tag translation that both detectors share to within a few hundredths of a
-pixel: the truth is not exact. The script therefore also prints the RMS once one common offset
-of the tags in their own plane (2 numbers per family, fitted to the mean of the two detectors)
-is removed — about 0.03 of a cell, as a texture sampled half a texel off would give.
+is mostly an error that both detectors share to within a few hundredths of a pixel: the
+stated geometry is not exact. The script therefore also prints the RMS once one common error of
+the tags' squares in their own plane (fitted per family to the mean of the two detectors) is
+removed: an offset (2 numbers), then an offset and a scale (3 numbers). The images themselves
+are sharp (edges ~1 px wide, a texture finer than the pixels), the fitted scale is 1.0022 for
+tag36h11 and 1.0146 for tagStandard41h12 and the offset ~0.005 of the tag's size, after which
+both detectors sit at ~0.13 px: the raw RMS measures ViSP's geometry more than the detectors.
 """
 
 import argparse
@@ -39,7 +42,8 @@ def main():
     ap.add_argument("--data", required=True)
     a = ap.parse_args()
     print(f"{'family':<18} | {'corners':>7} | {'libapriltag':>11} | {'vservo':>7} | "
-          f"{'libapriltag*':>12} | {'vservo*':>8} | used (refined/blend/library)")
+          f"{'libapriltag*':>12} | {'vservo*':>8} | {'libapriltag**':>13} | {'vservo**':>9} | "
+          f"scale, offset (tag sizes) | used (refined/blend/library)")
     for family, (stem, scale) in FAMILIES.items():
         out = subprocess.run([os.path.join(a.bin, "vsbench"), "corners", "--family", family,
                               os.path.join(a.data, f"{stem}_640x480.png")],
@@ -56,32 +60,58 @@ def main():
                 px, py = project(m, (x[0] + e * s, x[1], 0)), project(m, (x[0], x[1] + e * s, 0))
                 jac = [((px[i] - p0[i]) / e, (py[i] - p0[i]) / e) for i in range(2)]
                 near = lambda pts: min(pts, key=lambda q: (q[0] - p0[0]) ** 2 + (q[1] - p0[1]) ** 2)
-                rows.append((p0, jac, near(t["library"]), near(t["corners"])))
-        # The common in-plane offset (units of the tag's size) best explaining both detectors.
-        ata, atb = [[0.0, 0.0], [0.0, 0.0]], [0.0, 0.0]
-        for p0, jac, lib, ours in rows:
-            m = [(lib[i] + ours[i]) / 2 - p0[i] for i in range(2)]
-            for i in range(2):
-                for r in range(2):
-                    atb[r] += jac[i][r] * m[i]
-                    for c in range(2):
-                        ata[r][c] += jac[i][r] * jac[i][c]
-        det = ata[0][0] * ata[1][1] - ata[0][1] * ata[1][0]
-        d = ((ata[1][1] * atb[0] - ata[0][1] * atb[1]) / det, (ata[0][0] * atb[1] - ata[1][0] * atb[0]) / det)
+                rows.append((p0, jac, (sx / 2, sy / 2), near(t["library"]), near(t["corners"])))
+        # The common in-plane error of the stated geometry (units of the tag's size) best
+        # explaining both detectors: an offset (dx, dy), then also a scale k of the square.
+        def fit(cols):
+            n = len(cols)
+            ata, atb = [[0.0] * n for _ in range(n)], [0.0] * n
+            for p0, jac, xs, lib, ours in rows:
+                m = [(lib[i] + ours[i]) / 2 - p0[i] for i in range(2)]
+                for i in range(2):
+                    a = [f(jac[i], xs) for f in cols]
+                    for r in range(n):
+                        atb[r] += a[r] * m[i]
+                        for c in range(n):
+                            ata[r][c] += a[r] * a[c]
+            return [ata, atb]
 
-        def rms(k, shifted):
+        def solve(ata, atb):
+            n = len(atb)
+            m = [row[:] + [b] for row, b in zip(ata, atb)]
+            for c in range(n):
+                piv = max(range(c, n), key=lambda r: abs(m[r][c]))
+                m[c], m[piv] = m[piv], m[c]
+                for r in range(n):
+                    if r != c:
+                        f = m[r][c] / m[c][c]
+                        m[r] = [x - f * y for x, y in zip(m[r], m[c])]
+            return [m[r][n] / m[r][r] for r in range(n)]
+
+        offset = [lambda j, xs: j[0], lambda j, xs: j[1]]
+        scaled = offset + [lambda j, xs: j[0] * xs[0] + j[1] * xs[1]]
+        fits = {name: (cols, solve(*fit(cols))) for name, cols in (("offset", offset), ("scaled", scaled))}
+
+        def rms(k, model=None):
             se = 0.0
-            for p0, jac, *pts in rows:
+            for p0, jac, xs, *pts in rows:
                 q = pts[k]
-                c = [p0[i] + (jac[i][0] * d[0] + jac[i][1] * d[1] if shifted else 0.0) for i in range(2)]
+                c = list(p0)
+                if model:
+                    cols, beta = fits[model]
+                    c = [p0[i] + sum(b * f(jac[i], xs) for b, f in zip(beta, cols)) for i in range(2)]
                 se += (q[0] - c[0]) ** 2 + (q[1] - c[1]) ** 2
             return math.sqrt(se / len(rows))
 
         used = [t["quality"]["used"] if t.get("quality") else "library" for t in tags]
-        print(f"{family:<18} | {len(rows):>7} | {rms(0, False):>11.3f} | {rms(1, False):>7.3f} | "
-              f"{rms(0, True):>12.3f} | {rms(1, True):>8.3f} | "
+        dx, dy, k = fits["scaled"][1]
+        print(f"{family:<18} | {len(rows):>7} | {rms(0):>11.3f} | {rms(1):>7.3f} | "
+              f"{rms(0, 'offset'):>12.3f} | {rms(1, 'offset'):>8.3f} | "
+              f"{rms(0, 'scaled'):>13.3f} | {rms(1, 'scaled'):>9.3f} | "
+              f"{1 + k:.4f}, ({dx:+.4f}, {dy:+.4f}) | "
               f"{used.count('refined')}/{used.count('blend')}/{used.count('library')}")
-    print("RMS in px; * : after the common in-plane offset of the tags is removed (see the script's notes).")
+    print("RMS in px; * : after one in-plane offset of the tags per family is removed; ** : after an "
+          "offset and a scale of the square (fitted to the mean of the two detectors; see the notes).")
 
 
 if __name__ == "__main__":

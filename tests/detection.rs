@@ -370,10 +370,12 @@ fn chosen_corners_are_never_worse_than_the_librarys_on_images_formed_other_ways(
     use vservo::vision::detect::CornerSource;
     let camera = study_camera();
     // name, family, side (px), sampling, blur σ, curvature (1/m), sensor noise (full well, read e⁻), JPEG
-    let cases: [(&str, TagFamily, f64, Sampling, f64, f64, Option<(f64, f64)>, Option<i32>); 7] = [
+    let cases: [(&str, TagFamily, f64, Sampling, f64, f64, Option<(f64, f64)>, Option<i32>); 8] = [
         ("sharp", TagFamily::Tag36h11, 50.0, Sampling::Area(12), 0.0, 0.0, None, None),
         ("sharp 41h12", TagFamily::TagStandard41h12, 50.0, Sampling::Area(12), 0.0, 0.0, None, None),
         ("bilinear texture", TagFamily::Tag36h11, 50.0, Sampling::BilinearTexture, 0.0, 0.0, None, None),
+        // One texel a cell: tagStandard41h12's one-cell ring becomes a ramp a cell wide.
+        ("bilinear 41h12", TagFamily::TagStandard41h12, 50.0, Sampling::BilinearTexture, 0.0, 0.0, None, None),
         ("low light", TagFamily::Tag36h11, 50.0, Sampling::Area(8), 0.0, 0.0, Some((300.0, 8.0)), None),
         ("JPEG 60", TagFamily::Tag36h11, 50.0, Sampling::Area(8), 0.0, 0.0, None, Some(60)),
         ("bent paper", TagFamily::Tag36h11, 70.0, Sampling::Area(8), 0.0, 0.8, None, None),
@@ -416,6 +418,10 @@ fn chosen_corners_are_never_worse_than_the_librarys_on_images_formed_other_ways(
         if name.starts_with("sharp") {
             // The sharp-render gain: an order of magnitude, on the fits' corners alone.
             assert!(ro < 0.2 * rl && refined == n / 4, "{name}: {ro:.4} px, {refined} refined");
+        }
+        if name == "bilinear 41h12" {
+            // The re-centring window widened over the ramp (0.35 against 0.49 px in the study).
+            assert!(ro < 0.85 * rl, "bilinear 41h12: the ramps' window widened ({ro:.4} against {rl:.4})");
         }
         if name == "bent paper" {
             // 70 px: sides of 30 edge points or more, where bows are looked for.

@@ -222,8 +222,8 @@ fn study_cases() -> Vec<Case> {
         c("blur σ 1.5 px", &|k| k.psf = blur(1.5)),
         c("blur σ 2.5 px", &|k| k.psf = blur(2.5)),
         c("PSF off the pixel (σ 0.7 + 1.5 px streak)", &|k| k.psf = Psf { sigma_px: 0.7, streak_px: 1.5 }),
-        c("bilinear texture (as ViSP renders)", &|k| k.sampling = Sampling::BilinearTexture),
-        c("bilinear texture + blur σ 0.7", &|k| {
+        c("bilinear texture, one texel a cell", &|k| k.sampling = Sampling::BilinearTexture),
+        c("bilinear texture, one texel a cell, + blur σ 0.7", &|k| {
             k.sampling = Sampling::BilinearTexture;
             k.psf = blur(0.7)
         }),

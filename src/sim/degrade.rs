@@ -42,7 +42,9 @@ pub enum Sampling {
     /// The mean over n × n points of the pixel (a sensor's pixel).
     Area(u32),
     /// The scene at the pixel's centre, the bitmap looked up as a texture of one texel per
-    /// cell with bilinear interpolation (a renderer's texture lookup; ViSP's images).
+    /// cell with bilinear interpolation: a small tag image magnified by a renderer's texture
+    /// lookup, as simulators do with a tag PNG (ViSP's benchmark images are not this: their
+    /// texture is finer than the pixels and their edges sharp).
     BilinearTexture,
 }
 
