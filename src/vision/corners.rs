@@ -86,7 +86,9 @@ pub struct EdgeFit {
     pub shift_px: f64,
     /// The quad's shortest side (px).
     pub side_px: f64,
-    /// The quad's cells (px): its mean side over its cells across.
+    /// The quad's cells (px), where they are narrowest: its least width across a side (from
+    /// the side's line to the opposite side's midpoint) over its cells across. A tag seen
+    /// obliquely has cells narrow across its long sides, where the profiles run.
     pub cell_px: f64,
     /// Sides whose edge points bow off a straight line (paper that is not flat), followed to
     /// the corners.
@@ -245,6 +247,19 @@ const MIN_SAG_PX: f64 = 0.12;
 
 /// The largest edge spread ([`EdgeFit::blur_px`]) at which bowed sides are followed (px).
 const MAX_BOW_SPREAD_PX: f64 = 1.2;
+
+/// The cells of a quad where they are narrowest ([`EdgeFit::cell_px`]).
+fn narrowest_cell_px(c: &[Vector2<f64>], cells: f64) -> f64 {
+    (0..4)
+        .map(|i| {
+            let (a, b) = (c[i], c[(i + 1) % 4]);
+            let far = 0.5 * (c[(i + 2) % 4] + c[(i + 3) % 4]);
+            let e = b - a;
+            (e.x * (far.y - a.y) - e.y * (far.x - a.x)).abs() / e.norm().max(f64::MIN_POSITIVE)
+        })
+        .fold(f64::INFINITY, f64::min)
+        / cells.max(1.0)
+}
 
 /// Where two sides meet, following their bows when they have them (a few fixed-point steps
 /// from the lines' intersection: each moves the lines by their sides' offsets there).
@@ -569,7 +584,7 @@ pub fn refine_quad_fit(
         points: kept,
         shift_px: 0.0,
         side_px: sides.iter().copied().fold(f64::INFINITY, f64::min),
-        cell_px: sides.iter().sum::<f64>() / 4.0 / cfg.border_cells.max(1.0),
+        cell_px: narrowest_cell_px(&c, cfg.border_cells),
         bowed_sides: bows.iter().filter(|b| b.is_some()).count() as u8,
     };
     let mut out = *corners;
@@ -778,6 +793,20 @@ mod tests {
             let e = (out[i].coords - quad[i]).norm();
             assert!(e < 0.1, "corner {i} off by {e} px (guessed {} px off)", (guess[i].coords - quad[i]).norm());
         }
+    }
+
+    #[test]
+    fn cells_are_measured_where_the_tag_is_narrowest() {
+        // Seen obliquely: 45 px tall, 21 px wide, sheared — its cells are narrow across the
+        // long sides, whatever the mean side says.
+        let q = [Vector2::new(0.0, 0.0), Vector2::new(2.0, 45.0), Vector2::new(23.0, 47.0), Vector2::new(21.0, 2.0)];
+        // Across the long sides: 20.89 px (from the side (0, 0)–(2, 45) to (22, 24.5)), 8 cells;
+        // the mean side (33 px) would say 4.1 px.
+        let c = narrowest_cell_px(&q, 8.0);
+        assert!((c - 20.89 / 8.0).abs() < 0.002, "{c} px");
+        let square =
+            [Vector2::new(0.0, 0.0), Vector2::new(0.0, 40.0), Vector2::new(40.0, 40.0), Vector2::new(40.0, 0.0)];
+        assert!((narrowest_cell_px(&square, 8.0) - 5.0).abs() < 1e-12);
     }
 
     #[test]

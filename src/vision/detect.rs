@@ -145,9 +145,14 @@ pub fn fit_sigma_px(fit: &crate::vision::corners::EdgeFit) -> f64 {
 /// Edge-fit residuals (px RMS) up to which an image counts as clean ([`fit_sigma_px`]).
 pub const CLEAN_RESIDUAL_PX: f64 = 0.02;
 
-/// Cells smaller than this (px) leave no room for the edge profiles (±2 px about the edge,
-/// re-centred in ±1.5 px) inside the border cell: the fits are not used (the study: tag36h11
-/// of 20 px, 2.5 px cells, 0.36 px RMS against libapriltag's 0.12; 30 px, 3.75 px cells, 0.01).
+/// Cells narrower than this (px, [`EdgeFit::cell_px`]: across the side where the tag is
+/// narrowest) leave no room for the edge profiles (±2 px about the edge, re-centred in
+/// ±1.5 px) inside the border cell: the fits are not used (the study: tag36h11 of 20 px,
+/// 2.5 px cells, 0.35 px RMS against libapriltag's 0.12; 30 px, 3.75 px cells, 0.01; a photo's
+/// tag seen obliquely, 45 by 21 px, its cells 2.6 px across its long sides, beside a cube's
+/// edge: its fits moved a corner 1.1 px).
+///
+/// [`EdgeFit::cell_px`]: crate::vision::corners::EdgeFit::cell_px
 pub const MIN_CELL_PX: f64 = 2.75;
 
 /// The corners to use from libapriltag's and the edge fits': their inverse-variance mean.
