@@ -127,9 +127,12 @@ fn no_corners() -> [Point2<f64>; 4] {
     [Point2::origin(); 4]
 }
 
-/// libapriltag's corner error on clean images (px RMS; 0.07–0.1 over the study's renders): the
-/// least its σ is taken to be.
-pub const LIBRARY_SIGMA_PX: f64 = 0.07;
+/// The least libapriltag's corner σ is taken to be (px): its error where the fits are not
+/// clean — 0.09–0.10 px RMS under sensor noise, demosaicking and low light in the study, 0.089
+/// on the bundled H.264 clip (0.07 on sharp renders, where the fits stand alone anyway). At
+/// 0.07 the blend leaned on libapriltag more than its error earns: the clip's R̄ p90 0.567°
+/// against 0.496° with the fits alone, the study's Bayer case 0.080 px against the fits' 0.061.
+pub const LIBRARY_SIGMA_PX: f64 = 0.1;
 
 /// The edge fits' corner error as their residuals predict it (px): 1.5 × the RMS residual of
 /// the edge points (the study's ratio of corner error to residual is 0.9–1.5 wherever noise,
