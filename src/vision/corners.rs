@@ -697,6 +697,26 @@ pub fn inner_edge_offsets(
 mod tests {
     use super::*;
 
+    /// A w × w image of `shade` (gray level at a point), each pixel the mean over n × n
+    /// points of it (area sampling).
+    fn area_sampled(w: u32, n: u32, shade: impl Fn(f64, f64) -> f64) -> GrayImage {
+        let mut img = GrayImage::new(w, w, 0);
+        for r in 0..w {
+            for col in 0..w {
+                let mut acc = 0.0;
+                for j in 0..n {
+                    for i in 0..n {
+                        let x = col as f64 - 0.5 + (i as f64 + 0.5) / n as f64;
+                        let y = r as f64 - 0.5 + (j as f64 + 0.5) / n as f64;
+                        acc += shade(x, y);
+                    }
+                }
+                img.pixels[(r * w + col) as usize] = (acc / (n * n) as f64).round() as u8;
+            }
+        }
+        img
+    }
+
     /// An area-sampled dark square (corners given) on a bright background.
     fn square_image(w: u32, quad: &[Vector2<f64>; 4]) -> GrayImage {
         let inside = |x: f64, y: f64| {
@@ -705,22 +725,7 @@ mod tests {
                 (b.x - a.x) * (y - a.y) - (b.y - a.y) * (x - a.x) <= 0.0
             })
         };
-        let mut img = GrayImage::new(w, w, 0);
-        let n = 16;
-        for r in 0..w {
-            for col in 0..w {
-                let mut acc = 0.0;
-                for j in 0..n {
-                    for i in 0..n {
-                        let x = col as f64 - 0.5 + (i as f64 + 0.5) / n as f64;
-                        let y = r as f64 - 0.5 + (j as f64 + 0.5) / n as f64;
-                        acc += if inside(x, y) { 20.0 } else { 230.0 };
-                    }
-                }
-                img.pixels[(r * w + col) as usize] = (acc / (n * n) as f64).round() as u8;
-            }
-        }
-        img
+        area_sampled(w, 16, |x, y| if inside(x, y) { 20.0 } else { 230.0 })
     }
 
     #[test]
@@ -754,23 +759,7 @@ mod tests {
                 })
                 .fold(f64::INFINITY, f64::min)
         };
-        let mut img = GrayImage::new(w, w, 0);
-        let n = 8;
-        for r in 0..w {
-            for col in 0..w {
-                let mut acc = 0.0;
-                for j in 0..n {
-                    for i in 0..n {
-                        let x = col as f64 - 0.5 + (i as f64 + 0.5) / n as f64;
-                        let y = r as f64 - 0.5 + (j as f64 + 0.5) / n as f64;
-                        let dark = (0.5 + depth(x, y) / ramp).clamp(0.0, 1.0);
-                        acc += 230.0 - 210.0 * dark;
-                    }
-                }
-                img.pixels[(r * w + col) as usize] = (acc / (n * n) as f64).round() as u8;
-            }
-        }
-        img
+        area_sampled(w, 8, |x, y| 230.0 - 210.0 * (0.5 + depth(x, y) / ramp).clamp(0.0, 1.0))
     }
 
     #[test]
