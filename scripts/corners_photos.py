@@ -24,8 +24,13 @@ def main():
     a = ap.parse_args()
     print(f"{'photo':<34} | {'tags':>4} | {'points':>6} | {'libapriltag':>11} | {'vservo':>7} | "
           f"{'better':>6} | used (refined/blend/library) | bowed | {'flat: libapriltag':>17} | {'vservo':>7}")
-    total = {"n": 0, "lib": 0.0, "ours": 0.0, "tags": 0, "better": 0, "used": [], "bowed": 0,
-             "fn": 0, "flib": 0.0, "fours": 0.0}
+    def tally():
+        """Sums over tags: edge points and squared offsets (all; flat ones: f*), tags, how many
+        vservo's corners did at least as well, its choices, tags on followed bows."""
+        return {"n": 0, "lib": 0.0, "ours": 0.0, "tags": 0, "better": 0, "used": [], "bowed": 0,
+                "fn": 0, "flib": 0.0, "fours": 0.0}
+
+    total = tally()
 
     def row(name, t):
         if t["n"] == 0:
@@ -43,7 +48,7 @@ def main():
         out = subprocess.run([os.path.join(a.bin, "vsbench"), "corners", "--family", a.family, img],
                              capture_output=True, text=True, check=True).stdout
         tags = [json.loads(line) for line in out.splitlines()]
-        this = {k: (0.0 if isinstance(v, float) else [] if isinstance(v, list) else 0) for k, v in total.items()}
+        this = tally()
         for t in tags:
             e = t["inner_edges"]
             k = e["library"]["points"]

@@ -12,10 +12,10 @@ vservo's integers) the mean is (−0.12, 0.00) px and the RMS halves, so −½ i
 is mostly an error that both detectors share to within a few hundredths of a pixel: the
 stated geometry is not exact. The script therefore also prints the RMS once one common error of
 the tags' squares in their own plane (fitted per family to the mean of the two detectors) is
-removed: an offset (2 numbers), then an offset and a scale (3 numbers). The images themselves
-are sharp (edges ~1 px wide, a texture finer than the pixels), the fitted scale is 1.0022 for
-tag36h11 and 1.0146 for tagStandard41h12 and the offset ~0.005 of the tag's size, after which
-both detectors sit at ~0.13 px: the raw RMS measures ViSP's geometry more than the detectors.
+removed: an offset (2 numbers), then an offset and a scale (3 numbers), printed with the
+RMS. The images themselves are sharp (edges ~1 px wide, a texture finer than the pixels);
+what the fitted geometry leaves measures the detectors, the raw RMS mostly ViSP's geometry
+(figures: docs/corners.md).
 """
 
 import argparse

@@ -413,8 +413,7 @@ fn edge_points(
             let mut wv = (cfg.window_fraction * len).clamp(1.5, 6.0);
             let wv_max = wv.max(0.5 * len / cfg.border_cells.max(1.0));
             let sign = if bright_up { 1.0 } else { -1.0 };
-            // Three centroid steps at each window (as many as a step of the old fixed window
-            // took), at most three widenings.
+            // Three centroid steps at each window, at most three widenings.
             let (mut steps, mut widenings) = (0, 0);
             while steps < 3 {
                 steps += 1;
