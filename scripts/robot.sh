@@ -7,7 +7,10 @@
 # velocities by damped least squares -> MuJoCo steps one frame period). Prints a table per
 # configuration and saves a Rerun recording of each loop under out/robot/.
 #
-#   bash scripts/robot.sh [--scene fixed|in-hand|both] [--seconds 20] [--fps 30] [...]
+#   bash scripts/robot.sh [--scene fixed|in-hand|both] [--seconds 20] [--fps 30] [--ros2] [...]
+#
+# --ros2: the loop over ROS 2 (an rclpy node publishes Image + CameraInfo, vservo's node
+# answers with TwistStamped), inside a private network namespace; the same table.
 #
 # Installs what it needs on a fresh Debian 12 machine (scripts/setup.sh: Mesa's EGL for
 # off-screen rendering, MuJoCo 3 from PyPI in a virtual environment) and builds vservo.
@@ -16,4 +19,12 @@ cd "$(dirname "$0")/.."
 . scripts/setup.sh
 cargo build --release --locked --bins
 export MUJOCO_GL=egl
-exec "$VSERVO_ROBOT_PYTHON" scripts/robot/vsrobot.py --bin "$CARGO_TARGET_DIR/release" --out out/robot "$@"
+run=("$VSERVO_ROBOT_PYTHON" scripts/robot/vsrobot.py --bin "$CARGO_TARGET_DIR/release" --out out/robot "$@")
+for a in "$@"; do
+  if [ "$a" = "--ros2" ]; then
+    # DDS discovery multicasts on every interface: vservo's node and the arm's rclpy node meet
+    # in a private network namespace where only loopback exists.
+    exec unshare -n bash -c 'ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec "$@"' bash "${run[@]}"
+  fi
+done
+exec "${run[@]}"

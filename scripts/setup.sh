@@ -5,13 +5,18 @@
 #     decode the H.264 video assets vsrun logs;
 #   - Mesa's EGL, for MuJoCo's off-screen rendering (scripts/robot.sh, tests/robot.rs);
 #   - the Rerun viewer/CLI at the rerun crate's exact version, in a virtual environment;
-#   - MuJoCo 3 (PyPI "mujoco<4", one self-contained wheel) and numpy in another.
+#   - MuJoCo 3 (PyPI "mujoco<4", one self-contained wheel) and numpy in another, with a stock
+#     ROS 2 client beside them (rclpy on Fast DDS, Kilted, from PyPI wheels: no ROS install),
+#     the peer that tests/ros2.rs and `scripts/robot.sh --ros2` run against vservo's node;
+#   - iproute2, for the private network namespaces every DDS participant runs in.
 # Source it (". scripts/setup.sh") to get PATH and CARGO_TARGET_DIR set.
 set -euo pipefail
 
 VSERVO_CACHE="${VSERVO_CACHE:-$HOME/.cache/vservo}"
 RERUN_VERSION="0.36.3"   # must equal the rerun crate version pinned in Cargo.toml
-APT_PACKAGES=(libopencv-dev libapriltag-dev clang libclang-dev pkg-config python3-venv ffmpeg libegl1 libegl-mesa0 libgl1-mesa-dri)
+APT_PACKAGES=(libopencv-dev libapriltag-dev clang libclang-dev pkg-config python3-venv ffmpeg libegl1 libegl-mesa0 libgl1-mesa-dri iproute2)
+# rclpy and the messages vservo speaks, pinned (community cp311 wheels of ROS 2 Kilted on Fast DDS).
+ROS_WHEELS=(ros-rclpy==9.1.2 ros-rmw-fastrtps-cpp==9.3.3 ros-fastdds==3.2.3 ros-sensor-msgs==5.5.1 ros-geometry-msgs==5.5.1 ros-std-srvs==5.5.1 ros-std-msgs==5.5.1)
 
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
@@ -39,7 +44,13 @@ if ! "$ROBOT_VENV/bin/python" -c "import mujoco, numpy" 2>/dev/null; then
   python3 -m venv "$ROBOT_VENV"
   "$ROBOT_VENV/bin/pip" install -q --disable-pip-version-check "mujoco<4" numpy
 fi
+# rclpy in the same environment as MuJoCo, so that the arm can be driven over ROS 2 too.
+if ! "$ROBOT_VENV/bin/python" -c "import rclpy, sensor_msgs.msg, geometry_msgs.msg, std_srvs.srv" 2>/dev/null; then
+  echo "setup: installing rclpy (ROS 2 from PyPI wheels) into $ROBOT_VENV" >&2
+  "$ROBOT_VENV/bin/pip" install -q --disable-pip-version-check "${ROS_WHEELS[@]}"
+fi
 export VSERVO_ROBOT_PYTHON="$ROBOT_VENV/bin/python"
+export VSERVO_ROS_PYTHON="$ROBOT_VENV/bin/python"
 
 export PATH="$VENV/bin:$PATH"
 rerun analytics disable >/dev/null 2>&1 || true

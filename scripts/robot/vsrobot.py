@@ -13,6 +13,12 @@ the desired signals vsrun evaluated for that frame (p_ed = p_e - e_v and Theta_d
 Theta - e_omega from the record), so they are what the plan asked for, measured by the
 simulator instead of by the camera.
 
+With --ros2 the loop goes through ROS 2 instead of the pipe: an rclpy node publishes each
+frame as sensor_msgs/Image (+ CameraInfo) on /camera/image_raw, `vsrun --ros2-image` answers
+with a geometry_msgs/TwistStamped (base_link for the fixed camera, tool0 in hand) and its
+record on /vservo/record, and the arm moves by the twist as received. scripts/robot.sh runs
+that inside a private network namespace (DDS discovery multicasts on every interface).
+
 Run through scripts/robot.sh, which makes the virtual environment and builds vservo.
 """
 
@@ -134,6 +140,70 @@ def y4m_frame(gray, t):
     return f"FRAME XTIME={t:.6f}\n".encode() + gray.tobytes()
 
 
+class RosLink:
+    """The arm's camera and command ends over ROS 2 (rclpy): frame k out, its twist back."""
+
+    def __init__(self, camera, fps):
+        import rclpy
+        from rclpy.node import Node
+        from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, qos_profile_sensor_data
+        from sensor_msgs.msg import Image, CameraInfo
+        from geometry_msgs.msg import TwistStamped
+        from std_msgs.msg import String
+        self.rclpy, self.Image = rclpy, Image
+        rclpy.init()
+        self.node = Node("mujoco_camera")
+        self.image_pub = self.node.create_publisher(Image, "/camera/image_raw", qos_profile_sensor_data)
+        self.info_pub = self.node.create_publisher(CameraInfo, "/camera/camera_info", qos_profile_sensor_data)
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        self.twists, self.records = [], []
+        self.node.create_subscription(TwistStamped, "/servo_node/delta_twist_cmds",
+                                      lambda m: self.twists.append((time.perf_counter(), m)), reliable)
+        self.node.create_subscription(String, "/vservo/record", lambda m: self.records.append(m.data), reliable)
+        info = CameraInfo()
+        info.width, info.height, info.distortion_model = arm.WIDTH, arm.HEIGHT, "plumb_bob"
+        info.d = [0.0] * 5
+        info.k = [camera["fu_px"], 0.0, camera["u0_px"], 0.0, camera["fv_px"], camera["v0_px"], 0.0, 0.0, 1.0]
+        self.info, self.fps = info, fps
+        self.stamp0 = int(time.time())
+
+    def wait_for_vservo(self, limit=30.0):
+        end = time.monotonic() + limit
+        while time.monotonic() < end:
+            if self.image_pub.get_subscription_count() and self.node.count_publishers("/servo_node/delta_twist_cmds"):
+                end2 = time.monotonic() + 0.5
+                while time.monotonic() < end2:
+                    self.rclpy.spin_once(self.node, timeout_sec=0.05)
+                return True
+            self.rclpy.spin_once(self.node, timeout_sec=0.05)
+        return False
+
+    def exchange(self, k, gray):
+        """Publishes frame k; returns (its record line, its twist, image published -> twist received in s)."""
+        ns = self.stamp0 * 1_000_000_000 + round(k * 1e9 / self.fps)
+        m = self.Image()
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        m.header.frame_id = "camera_optical_frame"
+        m.height, m.width, m.encoding, m.is_bigendian, m.step = arm.HEIGHT, arm.WIDTH, "mono8", 0, arm.WIDTH
+        m.data = gray.tobytes()
+        self.info.header = m.header
+        n_rec, n_tw = len(self.records), len(self.twists)
+        self.info_pub.publish(self.info)
+        t0 = time.perf_counter()
+        self.image_pub.publish(m)
+        end = time.monotonic() + 5.0
+        while (len(self.records) == n_rec or len(self.twists) == n_tw) and time.monotonic() < end:
+            self.rclpy.spin_once(self.node, timeout_sec=0.002)
+        if len(self.records) == n_rec or len(self.twists) == n_tw:
+            return None, None, None
+        at, tw = self.twists[n_tw]
+        return self.records[n_rec].encode() + b"\n", tw, at - t0
+
+    def close(self):
+        self.node.destroy_node()
+        self.rclpy.shutdown()
+
+
 def teaching_path(q0, amp, seconds):
     """A smooth joint-space path that starts and ends at rest: q0 + amp (1 - cos(2 pi t / T)) / 2."""
     w = 2 * math.pi / seconds
@@ -193,7 +263,11 @@ def loop(sim, args, bins, workdir, plan_path, ref_pose, q_start):
 
     sim.reset(q_start)
     rrd = os.path.join(workdir, f"loop-{sim.scene}.rrd")
-    cmd = [bins["vsrun"], "--plan", plan_path, "--video", "-", "--jsonl", "-", "--save", rrd]
+    if args.ros2:
+        cmd = [bins["vsrun"], "--plan", plan_path, "--ros2-image", "/camera/image_raw", "--ros2-wait", "30",
+               "--jsonl", os.path.join(workdir, f"loop-{sim.scene}.vsrun.jsonl"), "--save", rrd]
+    else:
+        cmd = [bins["vsrun"], "--plan", plan_path, "--video", "-", "--jsonl", "-", "--save", rrd]
     if sim.scene == "fixed":
         rc, tc = sim.camera_pose()
         # Base = world here; the command is the twist of O_F (the tag's centre site) in base axes.
@@ -209,9 +283,17 @@ def loop(sim, args, bins, workdir, plan_path, ref_pose, q_start):
     if args.gains:
         cmd += ["--gains", args.gains]
     log = open(os.path.join(workdir, "vsrun.log"), "w+")
-    run = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, bufsize=0)
-    out = run.stdout
-    run.stdin.write(y4m_header(args.fps))
+    link = None
+    if args.ros2:
+        run = subprocess.Popen(cmd, stderr=log)
+        link = RosLink(camera, args.fps)
+        if not link.wait_for_vservo():
+            run.terminate()
+            sys.exit("robot: vsrun's ROS 2 node did not appear within 30 s")
+    else:
+        run = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, bufsize=0)
+        out = run.stdout
+        run.stdin.write(y4m_header(args.fps))
     n = round(args.loop_seconds * args.fps)
     rows, latencies, lost = [], [], 0
     lines = open(os.path.join(workdir, f"loop-{sim.scene}.jsonl"), "wb")
@@ -221,13 +303,20 @@ def loop(sim, args, bins, workdir, plan_path, ref_pose, q_start):
         # Truth at this frame: the tag's pose in the camera.
         p1, z1 = sim.project(sim.tag_corners_world()[o1], camera)
         rbar = sim.tag_rotation_in_camera() @ ref_rot.T
-        t0 = time.perf_counter()
-        try:
-            run.stdin.write(y4m_frame(img, t))
-            line = out.readline()
-        except BrokenPipeError:
-            line = b""
-        latencies.append((time.perf_counter() - t0) * 1e3)
+        twist = None
+        if link:
+            line, twist, dt = link.exchange(k, img)
+            line = line or b""
+            if dt is not None:
+                latencies.append(dt * 1e3)
+        else:
+            t0 = time.perf_counter()
+            try:
+                run.stdin.write(y4m_frame(img, t))
+                line = out.readline()
+            except BrokenPipeError:
+                line = b""
+            latencies.append((time.perf_counter() - t0) * 1e3)
         if not line:
             run.wait()
             log.seek(0)
@@ -250,8 +339,13 @@ def loop(sim, args, bins, workdir, plan_path, ref_pose, q_start):
             ev = np.array([p1[0], p1[1], -math.log(z1_star / z1)]) - ped
             ew = theta - theta_d
             rows.append((t, np.linalg.norm(ev[:2]), math.degrees(np.linalg.norm(ew))))
-        c = r.get("command_in") or {"v": r["v"], "omega": r["omega"]}
-        v, w = np.array(c["v"]), np.array(c["omega"])
+        if twist is not None:
+            # The arm moves by the twist as it arrived over ROS 2.
+            v = np.array([twist.twist.linear.x, twist.twist.linear.y, twist.twist.linear.z])
+            w = np.array([twist.twist.angular.x, twist.twist.angular.y, twist.twist.angular.z])
+        else:
+            c = r.get("command_in") or {"v": r["v"], "omega": r["omega"]}
+            v, w = np.array(c["v"]), np.array(c["omega"])
         if sim.scene != "fixed":
             # The tool's body twist (tool axes) -> world axes for the world-frame Jacobian.
             rt, _ = sim.site_pose("tool")
@@ -261,10 +355,16 @@ def loop(sim, args, bins, workdir, plan_path, ref_pose, q_start):
         if over > 1:
             qdot /= over
         sim.step(qdot)
-    run.stdin.close()
     lines.close()
-    rest = out.read()
-    code = run.wait()
+    if link:
+        link.close()
+        run.send_signal(__import__("signal").SIGTERM)
+        rest = b""
+        code = run.wait()
+    else:
+        run.stdin.close()
+        rest = out.read()
+        code = run.wait()
     log.seek(0)
     summary = log.read().strip().splitlines()
     half = [x for x in rows if x[0] >= args.loop_seconds / 2]
@@ -304,6 +404,9 @@ def main():
                     help="vsrun --gains (default: gains.json beside this script, the paper's (59) scaled to this "
                          "scene: K_v with z_1* = 0.5 m against the paper's 3.7 m, faster adaptation)")
     ap.add_argument("--json", default=None, help="also write the table's figures to this JSON file")
+    ap.add_argument("--ros2", action="store_true",
+                    help="the loop over ROS 2 (Image + CameraInfo out, TwistStamped back) instead of the pipe; "
+                         "run inside a private network namespace (scripts/robot.sh --ros2 does)")
     args = ap.parse_args()
     args.loop_seconds = args.loop_seconds or args.seconds
     bins = {b: os.path.join(args.bin, b) for b in ("vsplan", "vsrun", "vsbench")}
@@ -325,6 +428,8 @@ def main():
             results.append(loop(sim, args, bins, workdir, plan, ref_pose, q0 + offset))
         finally:
             sim.close()
+    print(f"transport: {'ROS 2 (rclpy on Fast DDS <-> vservo node)' if args.ros2 else 'pipe (YUV4MPEG2 in, JSON lines out)'}; "
+          f"latency: {'image published -> twist received' if args.ros2 else 'frame written -> line read'}")
     print(f"{'configuration':<14} {'truth e_v RMS / worst (px)':>27} {'truth e_w RMS / worst (deg)':>28} "
           f"{'lost':>9} {'latency p50 / p99 (ms)':>23} {'joint limits':>12}")
     for r in results:

@@ -10,9 +10,11 @@ use vservo::core::control::{Estimates, Gains};
 use vservo::core::geometry::homography::NormalFit;
 use vservo::core::robot::{CommandFrame, Mounting};
 use vservo::io::plan::Plan;
+use vservo::io::ros2::{ImageTopic, NodeSettings, Ros2Node};
 use vservo::io::source::{Features, FrameSource, ImageFolder, LiveCamera, NetworkCamera, Synthetic, Timing, VideoFile};
 use vservo::run::cli::{self, bad, runtime, Failure};
 use vservo::run::pipeline::{percentile, Decoder, Feed, Input, JsonlSink, Outputs, Pipeline, Summary, VizSink};
+use vservo::run::ros2::{Ros2OutputSettings, Ros2Outputs};
 use vservo::run::step::{FilterOn, RunSettings, Runner};
 use vservo::sim::render::{RenderSettings, Renderer};
 use vservo::sim::{Plant, Scenario};
@@ -31,15 +33,16 @@ homography-based visual servo controller of Chen, Dawson, Dixon and Behal (2005)
 Per frame: the tag's corners p_i, the homography G against the reference (15) and its decomposition, \
 the errors e_v = p_e − p_ed (16) and e_ω = Θ − Θ_d (18), the commanded velocities (fixed camera: ω_e (28), \
 v_e (29); camera-in-hand: ω_c (47), v_c (48)) and the adaptive estimates ẑ_1* (30)/(49), ŝ_1 (31).\n\n\
-Exactly one source: --video, --images, --camera or --synthetic (which renders the plant's pose and \
-closes the loop through images).\n\n\
+Exactly one source: --video, --images, --camera, --ros2-image or --synthetic (which renders the plant's \
+pose and closes the loop through images). With --ros2-image or --ros2-twist vsrun is a ROS 2 node (no ROS \
+installation needed): twists out to MoveIt Servo, records on ~/record, services ~/set_enabled and ~/restart.\n\n\
 Ctrl-C, SIGTERM and SIGHUP end the run after the frame in hand: the JSON lines end on a whole record and \
 the recording is complete (a second signal ends at once). Exit codes: 0 done (also when stopped by a \
 signal), 1 runtime failure (no frame readable, a sink failed to open, a required viewer absent), 2 bad input."
 )]
 struct Args {
     /// The plan (from `vsplan fit`).
-    #[arg(long)]
+    #[arg(long, help_heading = "Source")]
     plan: PathBuf,
     /// Current stream from a video file (times from the container), or "-": a YUV4MPEG2
     /// stream on standard input from another process (a simulator, `ffmpeg -f
@@ -47,15 +50,15 @@ struct Args {
     /// k's time is k / rate unless its FRAME header says `XTIME=<seconds>`. Each frame's JSON
     /// line is written and flushed as soon as its command exists, so a plant can run in
     /// lockstep (write a frame, read its line, move, render the next).
-    #[arg(long, group = "source")]
+    #[arg(long, group = "source", help_heading = "Source")]
     video: Option<PathBuf>,
     /// With --video -: keep only the newest frame when frames arrive faster than they are
     /// processed (a free-running plant or a live stream; the dropped ones are counted), instead
     /// of every frame in order (lockstep, or a recorded stream piped in).
-    #[arg(long)]
+    #[arg(long, help_heading = "Source")]
     latest_only: bool,
     /// Current stream from an image folder (times from --fps).
-    #[arg(long, group = "source")]
+    #[arg(long, group = "source", help_heading = "Source")]
     images: Option<PathBuf>,
     /// Live camera: index (0) or device (/dev/video0) through V4L2; or a network camera, a URL
     /// through OpenCV's FFmpeg backend (rtsp://, http(s):// MJPEG, udp://, tcp://, rtmp://,
@@ -63,17 +66,50 @@ struct Args {
     /// only. A network stream that drops (a read error, or 3 s without a frame) is reopened
     /// with backoff (0.25 s doubling to 2 s); the gap shows as lost frames with the reason and
     /// the run goes on. Passwords in the URL are never printed or recorded.
-    #[arg(long, group = "source")]
+    #[arg(long, group = "source", help_heading = "Source")]
     camera: Option<String>,
+    /// Current stream from a ROS 2 image topic (sensor_msgs/Image: mono8, mono16, rgb8, bgr8,
+    /// rgba8, bgra8, 8-bit Bayer), e.g. /camera/image_raw; newest frame only, best-effort QoS
+    /// (which matches sensor-data and reliable publishers). A frame's time is its
+    /// header.stamp. The camera's CameraInfo (the sibling camera_info topic) is checked
+    /// against the plan's camera. Twists go out on --ros2-twist's topic.
+    #[arg(long, group = "source", value_name = "TOPIC", help_heading = "ROS 2")]
+    ros2_image: Option<String>,
+    /// The CameraInfo topic; default: camera_info beside --ros2-image's topic
+    /// (/camera/image_raw → /camera/camera_info); "none" reads none.
+    #[arg(long, value_name = "TOPIC", requires = "ros2_image", help_heading = "ROS 2")]
+    ros2_camera_info: Option<String>,
+    /// Publish every command as geometry_msgs/TwistStamped on this topic (reliable, keep-last
+    /// 10), with any source; default with --ros2-image: /servo_node/delta_twist_cmds (MoveIt
+    /// Servo's). In the axes --command-frame names (camera unless given), stamped when issued;
+    /// zero when lost past --hold-frames, when disabled, and once at the end. Each record also
+    /// goes to ~/record (std_msgs/String); services ~/set_enabled (std_srvs/SetBool) and
+    /// ~/restart (std_srvs/Trigger).
+    #[arg(long, value_name = "TOPIC", help_heading = "ROS 2")]
+    ros2_twist: Option<String>,
+    /// header.frame_id of the twists. Default from --command-frame: base → base_link, tool →
+    /// tool0, camera → camera_optical_frame.
+    #[arg(long, value_name = "FRAME", help_heading = "ROS 2")]
+    ros2_frame_id: Option<String>,
+    /// The node's name.
+    #[arg(long, value_name = "NAME", default_value = "vservo", help_heading = "ROS 2")]
+    ros2_node: String,
+    /// The node's namespace (relative topic names resolve in it).
+    #[arg(long, value_name = "NS", default_value = "/", help_heading = "ROS 2")]
+    ros2_namespace: String,
+    /// Before the first frame, wait at most this long for a subscriber of the twists (0: do
+    /// not wait; the first twists may reach nobody while DDS discovery runs).
+    #[arg(long, value_name = "SECS", default_value_t = 0.0, help_heading = "ROS 2")]
+    ros2_wait: f64,
     /// Synthetic closed loop: render the target at the plant's pose, move the plant with the
     /// commands. Starts from the paper's initial pose (54)–(55, corrected) unless
     /// --start-pose or --start-offset; the truth is against the plan's desired poses.
-    #[arg(long, group = "source")]
+    #[arg(long, group = "source", help_heading = "Source")]
     synthetic: bool,
     /// Synthetic: also detect the tag up to this many pixels beyond the camera's bounds (a
     /// larger sensor with the same focal length; frames still show the camera's view). The
     /// paper's simulation has ideal features and no image boundary; 0 keeps the boundary.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, help_heading = "Source")]
     margin: u32,
     /// --synthetic: the start pose of F in the camera frame, "rx,ry,rz,x,y,z" (rotation
     /// vector in rad, position in m) or a file with that or a 4×4 matrix.
@@ -82,25 +118,26 @@ struct Args {
         value_name = "POSE",
         conflicts_with = "start_offset",
         requires = "synthetic",
-        allow_hyphen_values = true
+        allow_hyphen_values = true,
+        help_heading = "Source"
     )]
     start_pose: Option<String>,
     /// --synthetic: start this far from the plan's first desired pose, "rx,ry,rz,x,y,z" in the
     /// camera's axes (the rotation applied on the left, the translation added); e.g.
     /// 0,0,0.2,0.05,0,0 starts 0.2 rad about the optical axis and 5 cm to the right.
-    #[arg(long, value_name = "OFFSET", requires = "synthetic", allow_hyphen_values = true)]
+    #[arg(long, value_name = "OFFSET", requires = "synthetic", allow_hyphen_values = true, help_heading = "Source")]
     start_offset: Option<String>,
     /// Who moves.
-    #[arg(long, value_enum, default_value = "fixed-camera")]
+    #[arg(long, value_enum, default_value = "fixed-camera", help_heading = "Controller")]
     config: Configuration,
     /// Gains: paper59 (noise-free), paper60 (noisy), in-hand, or a JSON file {k_v, k_omega, gamma1, gamma2}.
-    #[arg(long)]
+    #[arg(long, help_heading = "Controller")]
     gains: Option<String>,
     /// Gaussian noise on each measured corner coordinate, σ in pixels (the paper: 1).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, help_heading = "Controller")]
     noise: f64,
     /// Third-order Butterworth low-pass on the image data, cutoff in rad/s (the paper: 10).
-    #[arg(long)]
+    #[arg(long, help_heading = "Controller")]
     filter: Option<f64>,
     /// What --filter acts on: residual (the corners' departure from the plan's desired
     /// corners p_di(t), which are added back: the planned motion is not delayed), image
@@ -108,53 +145,53 @@ struct Args {
     /// or command (an observer: the corners predicted from the last pose estimate moved by
     /// the command, corrected towards the measured ones at the cutoff; no lag for commanded
     /// motion either, the start's transient included; needs the plan's x_f*).
-    #[arg(long, value_enum, default_value = "residual", requires = "filter")]
+    #[arg(long, value_enum, default_value = "residual", requires = "filter", help_heading = "Controller")]
     filter_on: FilterOn,
     /// --synthetic: what the loop measures: images (render, detect) or ideal (the target
     /// points projected exactly, as the paper's simulation: no rendering, no image boundary,
     /// any --fps, e.g. 1000).
-    #[arg(long, value_enum, default_value = "images")]
+    #[arg(long, value_enum, default_value = "images", help_heading = "Source")]
     features: Features,
     /// Use the coarse R* = diag{1, −1, −1} in (5) instead of the plan's.
-    #[arg(long)]
+    #[arg(long, help_heading = "Controller")]
     coarse_r_star: bool,
     /// How R̄ is taken from the homography with n* known: pixels (least squares in the
     /// corners' pixels: the estimate for an accurate n*, several times less tilt noise on a
     /// small tag), frobenius (closest in H's Frobenius norm: forgiving of a rough n*), svd
     /// (the chosen candidate of the SVD decomposition, n* only choosing); auto: pixels, or
     /// frobenius with --coarse-r-star.
-    #[arg(long, value_enum, default_value = "auto")]
+    #[arg(long, value_enum, default_value = "auto", help_heading = "Controller")]
     normal_fit: NormalFitArg,
     /// Limit on ‖v‖ (m/s).
-    #[arg(long, default_value_t = f64::INFINITY)]
+    #[arg(long, default_value_t = f64::INFINITY, help_heading = "Controller")]
     v_max: f64,
     /// Limit on ‖ω‖ (rad/s).
-    #[arg(long, default_value_t = f64::INFINITY)]
+    #[arg(long, default_value_t = f64::INFINITY, help_heading = "Controller")]
     omega_max: f64,
     /// Stop after this much stream time, seconds. Default: a video, folder or camera runs
     /// to its end — past the plan's end the desired holds its final value with zero
     /// feed-forward, and records say `"past_plan_end": true`; --synthetic runs the plan's length.
-    #[arg(long)]
+    #[arg(long, help_heading = "Source")]
     duration: Option<f64>,
     /// When the tag is lost (or a frame unreadable, or the homography fails): hold the last
     /// command for this many frames, then command zero. 0 commands zero at once. The
     /// adaptive estimates do not move while there is no measurement.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, help_heading = "Controller")]
     hold_frames: u32,
     /// Frame rate of --synthetic, and of --images without timestamps.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, help_heading = "Source")]
     fps: f64,
     /// --images: a timestamps file, lines "t" or "name t" (seconds; the format vsplan fit
     /// reads). Default: timestamps.txt in the folder when there is one, else --fps.
-    #[arg(long, requires = "images")]
+    #[arg(long, requires = "images", help_heading = "Source")]
     timestamps: Option<PathBuf>,
     /// Evaluate the feed-forward rates ṗ_ed, Θ̇_d this many frame periods after the frame
     /// (the command is held until the next frame: ½ is the hold's midpoint; 0 is the
     /// continuous-time law evaluated at the frame time).
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, help_heading = "Controller")]
     ff_lead: f64,
     /// Initial estimate ẑ_1*(0) (the paper does not state it).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, help_heading = "Controller")]
     z1_star0: f64,
     /// Also give each command in a robot frame (the record's `command_in`, beside the paper's
     /// `v`, `omega`): paper (none); camera (the moving body's velocity in the camera's axes);
@@ -163,66 +200,67 @@ struct Args {
     /// --tool-from-target or, in hand, --tool-from-camera). Twists of the tool are of its
     /// origin; without --tool-from-target the fixed camera's are of the target's origin O_F.
     /// With --synthetic the plant is moved by this twist, through its own kinematics.
-    #[arg(long, value_enum, default_value = "paper")]
-    command_frame: CommandFrame,
+    /// Default: paper; camera when twists go to ROS 2.
+    #[arg(long, value_enum, help_heading = "Robot frames")]
+    command_frame: Option<CommandFrame>,
     /// The fixed camera's pose in the robot base: "rx,ry,rz,tx,ty,tz" (rotation vector, rad;
     /// translation, m) or a file with that or a 4×4 matrix (row-major, numpy/JSON style).
-    #[arg(long, value_name = "TRANSFORM", allow_hyphen_values = true)]
+    #[arg(long, value_name = "TRANSFORM", allow_hyphen_values = true, help_heading = "Robot frames")]
     base_from_camera: Option<String>,
     /// Fixed camera: the target frame F (its origin O_F, z along the tag's normal) in the tool
     /// frame, as --base-from-camera.
-    #[arg(long, value_name = "TRANSFORM", allow_hyphen_values = true)]
+    #[arg(long, value_name = "TRANSFORM", allow_hyphen_values = true, help_heading = "Robot frames")]
     tool_from_target: Option<String>,
     /// Camera-in-hand: the camera in the tool frame (the hand–eye transform), as --base-from-camera.
-    #[arg(long, value_name = "TRANSFORM", allow_hyphen_values = true)]
+    #[arg(long, value_name = "TRANSFORM", allow_hyphen_values = true, help_heading = "Robot frames")]
     tool_from_camera: Option<String>,
     /// Commands as JSON lines to this file ("-" for stdout).
-    #[arg(long)]
+    #[arg(long, help_heading = "Outputs")]
     jsonl: Option<PathBuf>,
     /// Save the Rerun recording to this .rrd file.
-    #[arg(long, conflicts_with_all = ["connect", "spawn"])]
+    #[arg(long, conflicts_with_all = ["connect", "spawn"], help_heading = "Rerun viewer")]
     save: Option<PathBuf>,
     /// Stream to a running Rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy). Checked at
     /// the start: when nothing listens there the run goes on without it (a warning), unless
     /// --require-viewer. A viewer never delays a command; at the end vsrun waits at most
     /// 2 s for it to take the rest of the recording.
-    #[arg(long)]
+    #[arg(long, help_heading = "Rerun viewer")]
     connect: Option<String>,
     /// With --connect: fail (exit 1) when the viewer cannot be reached at the start.
-    #[arg(long, requires = "connect")]
+    #[arg(long, requires = "connect", help_heading = "Rerun viewer")]
     require_viewer: bool,
     /// Spawn a Rerun viewer.
-    #[arg(long)]
+    #[arg(long, help_heading = "Rerun viewer")]
     spawn: bool,
     /// Name the recording's plots after the paper's figures this run reproduces: noise-free
     /// (Figs 5–10), noise (11–16), coarse-r-star (17–18), e.g. "Fig. 11 translation error".
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, help_heading = "Rerun viewer")]
     figures: Option<viz::Figures>,
     /// Rerun: frames of sources other than an MP4 video (H.264/H.265/AV1, logged as the video
     /// asset plus one frame reference per frame, never re-encoded) are logged as JPEG at most
     /// this often (per second of stream time; the default keeps every frame of a 30 fps
     /// stream); 0 logs no images. Overlays and signals are logged every frame regardless.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, help_heading = "Rerun viewer")]
     image_fps: f64,
     /// Rerun: frames logged per second of stream time (the JSON lines keep every frame).
     /// Default: every frame, or 100 a second with --features ideal (a 1 kHz loop outruns the
     /// logger).
-    #[arg(long)]
+    #[arg(long, help_heading = "Rerun viewer")]
     log_fps: Option<f64>,
     /// Seed for the corner noise.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, help_heading = "Controller")]
     seed: u64,
     /// Search every frame in full instead of a window around the tag's predicted quad
     /// (the tracker falls back to the full frame by itself when the window misses).
-    #[arg(long)]
+    #[arg(long, help_heading = "Diagnostics")]
     no_track: bool,
     /// Print what each stage of the per-frame path costs and the latency from frame decoded
     /// to command (tracking and full-frame frames apart).
-    #[arg(long)]
+    #[arg(long, help_heading = "Diagnostics")]
     profile: bool,
     /// Write the run's figures (frames, frames/s, latency percentiles, stage costs) to this
     /// JSON file (what scripts/bench.sh reads).
-    #[arg(long)]
+    #[arg(long, help_heading = "Outputs")]
     stats: Option<PathBuf>,
 }
 
@@ -265,7 +303,8 @@ fn run(a: Args) -> Result<(), Failure> {
     // A decoded stream runs to its end unless told; the synthetic loop runs the plan.
     let duration = a.duration.unwrap_or(if a.synthetic { plan.trajectory.end() } else { f64::INFINITY });
     let (plan_scenario, scenario) = start_scenario(&a, &plan)?;
-    let input = open_input(&a, &plan, &scenario, configuration, &mounting, duration)?;
+    let mut node = open_ros2_node(&a)?;
+    let input = open_input(&a, &plan, &scenario, configuration, &mounting, duration, node.as_mut())?;
     let det = TagDetector::new(DetectorConfig {
         family: plan.tag.family,
         tag_id: plan.tag.id,
@@ -275,12 +314,21 @@ fn run(a: Args) -> Result<(), Failure> {
     .map_err(bad)?;
     let tracker = Tracker::new(det, TrackerConfig { enabled: !a.no_track, ..Default::default() });
     let settings = run_settings(&a, configuration, g, command_frame, mounting);
-    let outputs = open_outputs(&a, &plan, &input)?;
+    let mut outputs = open_outputs(&a, &plan, &input)?;
+    let remote = std::sync::Arc::new(vservo::run::pipeline::Remote::default());
+    if let Some(node) = node {
+        outputs.commands.push(open_ros2_outputs(&a, node, command_frame, remote.clone())?);
+    }
     let stop = vservo::run::stop::install()
         .map_err(|e| runtime(anyhow::anyhow!("cannot install the signal handlers: {e}")))?;
     let truth = plan_scenario.map(|_| scenario);
-    let mut pipeline =
-        Pipeline { tracker, runner: Runner::new(plan, settings), scenario: truth, duration_secs: duration };
+    let mut pipeline = Pipeline {
+        tracker,
+        runner: Runner::new(plan, settings),
+        scenario: truth,
+        duration_secs: duration,
+        remote: Some(remote),
+    };
     let progress = cli::progress(input.len_hint());
     let mut warned = 0u32;
     let sum = pipeline.run(input, outputs, stop, |r| {
@@ -360,7 +408,17 @@ fn robot_frames(a: &Args) -> Result<(Configuration, CommandFrame, Mounting), Fai
         tool_from_target: transform("--tool-from-target", &a.tool_from_target)?,
         tool_from_camera: transform("--tool-from-camera", &a.tool_from_camera)?,
     };
-    let command_frame = a.command_frame;
+    let ros2_twists = a.ros2_twist.is_some() || a.ros2_image.is_some();
+    let command_frame = match a.command_frame {
+        Some(CommandFrame::Paper) if ros2_twists => {
+            return Err(bad(anyhow::anyhow!(
+                "--command-frame paper has no ROS frame for the twists: give camera, base (with --base-from-camera) or tool"
+            )))
+        }
+        Some(f) => f,
+        None if ros2_twists => CommandFrame::Camera,
+        None => CommandFrame::Paper,
+    };
     let configuration = a.config;
     vservo::core::robot::check(configuration, command_frame, &mounting).map_err(|e| bad(anyhow::anyhow!(e)))?;
     Ok((configuration, command_frame, mounting))
@@ -426,6 +484,56 @@ fn start_scenario(a: &Args, plan: &Plan) -> Result<(Option<Scenario>, Scenario),
     Ok((plan_scenario, scenario))
 }
 
+/// The ROS 2 node, when images come from or twists go to ROS 2.
+fn open_ros2_node(a: &Args) -> Result<Option<Ros2Node>, Failure> {
+    if a.ros2_twist.is_none() && a.ros2_image.is_none() {
+        if a.ros2_frame_id.is_some() || a.ros2_wait != 0.0 {
+            return Err(bad(anyhow::anyhow!("--ros2-frame-id and --ros2-wait need --ros2-twist or --ros2-image")));
+        }
+        return Ok(None);
+    }
+    if !(a.ros2_wait.is_finite() && (0.0..=3600.0).contains(&a.ros2_wait)) {
+        return Err(bad(anyhow::anyhow!("--ros2-wait must be in [0, 3600] s, got {}", a.ros2_wait)));
+    }
+    let settings = NodeSettings::from_env(&a.ros2_node, &a.ros2_namespace).map_err(bad)?;
+    Ros2Node::open(settings).map(Some).map_err(runtime)
+}
+
+/// The twist and record publishers and the services, on the node.
+fn open_ros2_outputs(
+    a: &Args,
+    node: Ros2Node,
+    frame: CommandFrame,
+    remote: std::sync::Arc<vservo::run::pipeline::Remote>,
+) -> Result<Box<dyn vservo::run::pipeline::CommandSink>, Failure> {
+    let frame_id = a.ros2_frame_id.clone().unwrap_or_else(|| {
+        match frame {
+            CommandFrame::Base => "base_link",
+            CommandFrame::Tool => "tool0",
+            CommandFrame::Camera | CommandFrame::Paper => "camera_optical_frame",
+        }
+        .to_string()
+    });
+    if frame_id.trim().is_empty() {
+        return Err(bad(anyhow::anyhow!("--ros2-frame-id must not be empty")));
+    }
+    let settings = Ros2OutputSettings {
+        twist_topic: a.ros2_twist.clone().unwrap_or_else(|| "/servo_node/delta_twist_cmds".to_string()),
+        frame_id,
+    };
+    let out = Ros2Outputs::open(node, &settings, remote).map_err(|e| match e {
+        vservo::io::ros2::Ros2Error::BadName { .. } => bad(e),
+        e => runtime(e),
+    })?;
+    if a.ros2_wait > 0.0 && !out.wait_for_subscriber(std::time::Duration::from_secs_f64(a.ros2_wait)) {
+        eprintln!(
+            "vsrun: warning: no subscriber of {} within --ros2-wait {} s; going on",
+            settings.twist_topic, a.ros2_wait
+        );
+    }
+    Ok(Box::new(out))
+}
+
 /// The source the flags name, decoding on its own thread (or the renderer on the command's path).
 fn open_input(
     a: &Args,
@@ -434,6 +542,7 @@ fn open_input(
     configuration: Configuration,
     mounting: &Mounting,
     duration: f64,
+    node: Option<&mut Ros2Node>,
 ) -> Result<Input, Failure> {
     let decoded = |src: Box<dyn FrameSource + Send>, feed| Input::Decoded(Decoder::spawn(src, feed));
     if a.latest_only && a.video.as_deref() != Some(std::path::Path::new("-")) {
@@ -460,6 +569,17 @@ fn open_input(
         } else {
             decoded(Box::new(LiveCamera::open(c).map_err(bad)?), Feed::Latest)
         }
+    } else if let (Some(topic), Some(node)) = (&a.ros2_image, node) {
+        let info = match a.ros2_camera_info.as_deref() {
+            Some("none") => None,
+            Some(t) => Some(t.to_string()),
+            None => Some(vservo::io::ros2::camera_info_topic(topic)),
+        };
+        let src = ImageTopic::open(node, topic, info.as_deref(), plan.camera).map_err(|e| match e {
+            vservo::io::ros2::Ros2Error::BadName { .. } => bad(e),
+            e => runtime(e),
+        })?;
+        decoded(Box::new(src), Feed::Latest)
     } else if a.synthetic {
         let (bitmap, size_m) = match &plan.board {
             Some(b) => vservo::vision::detect::board_bitmap(b)
@@ -477,7 +597,9 @@ fn open_input(
         s.features = a.features;
         Input::Synthetic(Box::new(s))
     } else {
-        return Err(bad(anyhow::anyhow!("no source: pass one of --video, --images, --camera, --synthetic")));
+        return Err(bad(anyhow::anyhow!(
+            "no source: pass one of --video, --images, --camera, --ros2-image, --synthetic"
+        )));
     };
     Ok(input)
 }
@@ -569,7 +691,7 @@ fn open_outputs(a: &Args, plan: &Plan, input: &Input) -> Result<Outputs, Failure
         None => None,
     };
     let log_fps = a.log_fps.unwrap_or(if a.features == Features::Ideal { 100.0 } else { f64::INFINITY });
-    Ok(Outputs { jsonl, viz, image_fps: a.image_fps, max_backlog: 8, log_fps })
+    Ok(Outputs { jsonl, viz, commands: Vec::new(), image_fps: a.image_fps, max_backlog: 8, log_fps })
 }
 
 /// What the run did, on stderr (and --stats); a file cut short is a runtime failure.
@@ -617,7 +739,7 @@ fn stats_json(s: &Summary) -> serde_json::Value {
     serde_json::json!({
         "frames": s.frames, "lost": s.lost, "dropped": s.dropped, "found_by_window": s.found_by_window, "found_full": s.found_full,
         "frames_per_sec": s.frames_per_sec(), "wall_secs": s.wall.as_secs_f64(), "interrupted": s.interrupted, "stopped_by": vservo::run::stop::signal_name(),
-        "unreadable": s.unreadable, "images_skipped": s.images_skipped, "holding": s.holding, "past_plan_end": s.past_plan_end, "dt_bounded": s.dt_bounded,
+        "unreadable": s.unreadable, "paused": s.paused, "restarts": s.restarts, "images_skipped": s.images_skipped, "holding": s.holding, "past_plan_end": s.past_plan_end, "dt_bounded": s.dt_bounded,
         "latency_window": q(&s.latency_window_us), "latency_full": q(&s.latency_full_us), "latency_written": q(&s.latency_written_us),
         "profile": profile,
     })
@@ -638,6 +760,12 @@ fn summary_line(s: &Summary) -> String {
     let mut out = format!("{} frames, {} lost{stopped}{gone}", s.frames, s.lost);
     if s.unreadable > 0 {
         out += &format!(" ({} unreadable)", s.unreadable);
+    }
+    if s.paused > 0 {
+        out += &format!(", {} paused (disabled from outside)", s.paused);
+    }
+    if s.restarts > 0 {
+        out += &format!(", {} restarts", s.restarts);
     }
     if s.holding > 0 {
         out += &format!(", last command held on {} lost frames", s.holding);

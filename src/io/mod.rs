@@ -1,5 +1,5 @@
 //! Files and devices: the plan file, camera files, frame sources (image folders, videos,
-//! live and network cameras, pipes), calibration, generated datasets.
+//! live and network cameras, pipes, ROS 2 image topics), calibration, generated datasets.
 //!
 //! `plan` is plain Rust (serde_json) and always built; the rest needs the `vision` feature
 //! (OpenCV's imgcodecs, videoio and calib3d, libapriltag). Imports `core`, `vision`, `sim`.
@@ -11,5 +11,7 @@ pub mod camera_file;
 #[cfg(feature = "vision")]
 pub mod dataset;
 pub mod plan;
+#[cfg(feature = "ros2")]
+pub mod ros2;
 #[cfg(feature = "vision")]
 pub mod source;

@@ -128,6 +128,9 @@ pub trait FrameSource {
     /// Hands back a frame's pixel buffer for reuse (sources that decode or render into
     /// buffers keep a few spare, so that steady-state decoding allocates nothing).
     fn recycle(&mut self, _image: GrayImage) {}
+    /// The flag the decoder sets when the run ends: a source that waits for frames by
+    /// itself (a subscription) checks it and returns `Ok(None)`.
+    fn stop_flag(&mut self, _stop: std::sync::Arc<std::sync::atomic::AtomicBool>) {}
 }
 
 /// Frame buffers handed back for reuse: enough for the frames in flight (the queue of two,

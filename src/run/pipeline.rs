@@ -93,6 +93,7 @@ impl Decoder {
                 (Channel::Latest(s.clone()), None, Some(s))
             }
         };
+        source.stop_flag(stop.clone());
         let (d, st) = (dropped.clone(), stop.clone());
         let handle = std::thread::Builder::new()
             .name("vservo-decode".into())
@@ -507,11 +508,32 @@ fn lower_priority(nice: i32) {
     let _ = nice;
 }
 
+/// A sink that carries commands to a robot on the command's path (a ROS 2 twist
+/// publisher): each record is handed over as soon as its command exists, and a sink that
+/// cannot deliver ends the run (commands must never stop silently).
+pub trait CommandSink: Send {
+    /// One frame's command (its record, with `command_in` in the run's command frame).
+    fn command(&mut self, record: &FrameRecord) -> Result<(), String>;
+    /// The run ends: a last zero command, and whatever the sink says of itself.
+    fn finish(&mut self) -> Result<(), String>;
+}
+
+/// Switches set from outside the run (ROS 2 services), read once a frame.
+#[derive(Debug, Default)]
+pub struct Remote {
+    /// Cleared: zero commands, estimates held, the plan's clock stopped.
+    pub disabled: AtomicBool,
+    /// Set: the next frame starts the plan from t = 0 with the initial estimates.
+    pub restart: AtomicBool,
+}
+
 /// The sinks of a run.
 #[derive(Default)]
 pub struct Outputs {
     pub jsonl: Option<JsonlSink>,
     pub viz: Option<VizSink>,
+    /// Sinks on the command's path, in order.
+    pub commands: Vec<Box<dyn CommandSink>>,
     /// Images to the logger at most this often (per second of stream time); 0: none.
     /// (Video assets need none: the logger refers to the file's frames.)
     pub image_fps: f64,
@@ -601,6 +623,10 @@ pub struct Summary {
     pub first_unreadable: Option<String>,
     /// Lost frames on which the last command was held (`--hold-frames`).
     pub holding: u64,
+    /// Frames while disabled from outside (zero commands; not counted as lost).
+    pub paused: u64,
+    /// Restarts asked for from outside.
+    pub restarts: u64,
     /// Frames after the plan's end (the desired held at its final value).
     pub past_plan_end: u64,
     /// Frames whose time step was bounded (non-positive, or a gap of many periods).
@@ -641,7 +667,9 @@ impl Summary {
             // An unreadable frame: nothing was searched.
             None => {}
         }
-        if record.status != Status::Tracking {
+        if record.status == Status::Paused {
+            self.paused += 1;
+        } else if record.status != Status::Tracking {
             self.lost += 1;
         }
         if record.status == Status::Holding {
@@ -688,6 +716,30 @@ pub struct Pipeline {
     pub scenario: Option<Scenario>,
     /// Frames after this stream time are not processed.
     pub duration_secs: f64,
+    /// Switches from outside (None: none).
+    pub remote: Option<Arc<Remote>>,
+}
+
+/// The plan's clock against the stream's: the plan's time is the stream's less `offset`,
+/// which grows while the run is paused (the plan waits) and jumps on a restart.
+#[derive(Clone, Copy, Debug, Default)]
+struct PlanClock {
+    offset: f64,
+    last_stream: Option<f64>,
+}
+
+impl PlanClock {
+    /// The plan's time of a frame at stream time `t`; `paused`: the plan does not advance
+    /// since the previous frame; `restart`: this frame is the plan's t = 0.
+    fn at(&mut self, t: f64, paused: bool, restart: bool) -> f64 {
+        if restart {
+            self.offset = t;
+        } else if let (true, Some(prev)) = (paused, self.last_stream) {
+            self.offset += (t - prev).max(0.0);
+        }
+        self.last_stream = Some(t);
+        t - self.offset
+    }
 }
 
 impl Pipeline {
@@ -708,6 +760,7 @@ impl Pipeline {
         // Frame buffers go back to the source from the command's path and the logger.
         let recycler = input.recycler();
         let mut failure: Option<anyhow::Error> = None;
+        let mut clock = PlanClock::default();
         while !stop.load(Ordering::SeqCst) {
             if outputs.jsonl.as_ref().is_some_and(|j| j.reader_gone()) {
                 // The plant reading the commands went away: nobody to command.
@@ -715,7 +768,7 @@ impl Pipeline {
                 break;
             }
             let t0 = Instant::now();
-            let fr = match next_input(&mut input, stop, &mut sum, t0) {
+            let mut fr = match next_input(&mut input, stop, &mut sum, t0) {
                 Next::Frame(f) => f,
                 Next::Unreadable { index, time_secs, what } => {
                     if time_secs > self.duration_secs + 1e-9 {
@@ -725,9 +778,15 @@ impl Pipeline {
                     // lost-tag policy gives, a record that says why.
                     sum.unreadable += 1;
                     sum.first_unreadable.get_or_insert(what.clone());
-                    let (record, _) = self.runner.step_unreadable(index, time_secs, what);
-                    let record = hand_off(&mut sum, record, t0, None, &outputs, &mut schedule, &recycler);
+                    let t = clock.at(time_secs, self.paused(), false);
+                    let (record, _) = self.runner.step_unreadable(index, t, what);
+                    let (record, undelivered) =
+                        hand_off(&mut sum, record, t0, None, &mut outputs, &mut schedule, &recycler);
                     on_frame(&record);
+                    if let Some(e) = undelivered {
+                        failure = Some(anyhow::anyhow!(e));
+                        break;
+                    }
                     continue;
                 }
                 Next::End => break,
@@ -740,7 +799,16 @@ impl Pipeline {
                 let _ = recycler.send(fr.image);
                 break;
             }
-            let (mut record, command) = match self.step(&fr, &mut sum) {
+            let paused = self.paused();
+            let restart = self.remote.as_ref().is_some_and(|r| r.restart.swap(false, Ordering::SeqCst));
+            if restart {
+                self.runner = Runner::new(self.runner.plan.clone(), self.runner.settings.clone());
+                sum.restarts += 1;
+            }
+            fr.time_secs = clock.at(fr.time_secs, paused, restart);
+            let stepped =
+                if paused { Ok(self.runner.step_paused(fr.index, fr.time_secs)) } else { self.step(&fr, &mut sum) };
+            let (mut record, command) = match stepped {
                 Ok(x) => x,
                 Err(e) => {
                     failure = Some(e);
@@ -757,8 +825,13 @@ impl Pipeline {
             }
             sum.profile.control.total += t2.elapsed();
             let image = fr.ideal.is_none().then_some(fr.image);
-            let record = hand_off(&mut sum, record, fr.decoded_at, image, &outputs, &mut schedule, &recycler);
+            let (record, undelivered) =
+                hand_off(&mut sum, record, fr.decoded_at, image, &mut outputs, &mut schedule, &recycler);
             on_frame(&record);
+            if let Some(e) = undelivered {
+                failure = Some(anyhow::anyhow!(e));
+                break;
+            }
         }
         sum.interrupted = stop.load(Ordering::SeqCst);
         if let Input::Decoded(d) = input {
@@ -773,6 +846,11 @@ impl Pipeline {
                 sum.files_cut.push("the JSON lines".into());
             }
             sum.sink_errors.extend(rep.error.map(|e| format!("JSON lines: {e}")));
+        }
+        for c in &mut outputs.commands {
+            if let Err(e) = c.finish() {
+                sum.sink_errors.push(e);
+            }
         }
         if let Some(v) = outputs.viz.take() {
             let rep = v.finish();
@@ -792,6 +870,11 @@ impl Pipeline {
             Some(e) => Err(e.context(format!("after {} frames", sum.frames))),
             None => Ok(sum),
         }
+    }
+
+    /// Whether the run is disabled from outside now.
+    fn paused(&self) -> bool {
+        self.remote.as_ref().is_some_and(|r| r.disabled.load(Ordering::SeqCst))
     }
 
     /// Detect and control one frame.
@@ -916,21 +999,28 @@ pub struct FrameSizeMismatch {
 }
 
 /// The rest of a frame after its command: to the sinks, into the sums, buffers back.
-/// `image`: the frame's pixels (None for a frame that could not be read).
+/// `image`: the frame's pixels (None for a frame that could not be read). Also returns why
+/// a command sink could not deliver the command, if one could not (the run then ends).
 fn hand_off(
     sum: &mut Summary,
     mut record: FrameRecord,
     decoded_at: Instant,
     mut image: Option<GrayImage>,
-    outputs: &Outputs,
+    outputs: &mut Outputs,
     due: &mut Schedule,
     recycler: &mpsc::Sender<GrayImage>,
-) -> Arc<FrameRecord> {
+) -> (Arc<FrameRecord>, Option<String>) {
     let t3 = Instant::now();
     record.issued_unix_s =
         std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
     record.frame_age_ms = decoded_at.elapsed().as_secs_f64() * 1e3;
     let record = Arc::new(record);
+    let mut undelivered = None;
+    for c in &mut outputs.commands {
+        if let Err(e) = c.command(&record) {
+            undelivered.get_or_insert(format!("the command for frame {} was not delivered: {e}", record.frame));
+        }
+    }
     if let Some(j) = &outputs.jsonl {
         let _ = j.tx.send((record.clone(), decoded_at));
     }
@@ -964,12 +1054,25 @@ fn hand_off(
     }
     sum.profile.handoff.add(t3.elapsed());
     sum.count(&record, latency);
-    record
+    (record, undelivered)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_plan_clock_waits_while_paused_and_restarts_at_zero() {
+        let mut c = PlanClock::default();
+        assert_eq!(c.at(10.0, false, false), 10.0);
+        assert_eq!(c.at(11.0, false, false), 11.0);
+        // Paused for two seconds: the plan stays where it was.
+        assert_eq!(c.at(12.0, true, false), 11.0);
+        assert_eq!(c.at(13.0, true, false), 11.0);
+        assert_eq!(c.at(14.0, false, false), 12.0);
+        assert_eq!(c.at(20.0, false, true), 0.0);
+        assert_eq!(c.at(20.5, false, false), 0.5);
+    }
 
     #[test]
     fn a_sink_thread_that_panicked_reports_it() {

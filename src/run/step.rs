@@ -110,6 +110,9 @@ pub enum Status {
     Holding,
     /// No measurement, zero command.
     Lost,
+    /// Disabled from outside (ROS 2's `set_enabled` false): zero command, the estimates
+    /// held, the plan's clock stopped.
+    Paused,
 }
 
 /// One tag's corners in a frame: whose they are and what chose them (issue 18;
@@ -443,6 +446,26 @@ impl Runner {
         let mut rec = self.begin(frame, t);
         rec.unreadable = true;
         self.without_measurement(rec, why)
+    }
+
+    /// A frame while the controller is disabled: zero command, the estimates held, and no
+    /// command to hold afterwards (a resumed run starts from its next measurement).
+    pub fn step_paused(&mut self, frame: u64, t: f64) -> (FrameRecord, Command) {
+        let mut rec = self.begin(frame, t);
+        rec.status = Status::Paused;
+        rec.reason = Some("paused (disabled from outside)".into());
+        self.last_command = None;
+        self.predicted = None;
+        let zero = Command {
+            v: Vector3::zeros(),
+            omega: Vector3::zeros(),
+            e_v: Vector3::zeros(),
+            e_omega: Vector3::zeros(),
+            z1_star_rate: 0.0,
+            s1_rate: Vector3::zeros(),
+        };
+        rec.command_in = self.in_robot_frame(&zero);
+        (rec, zero)
     }
 
     /// Processes one frame's detection at time `t` (seconds since the run started).
