@@ -75,8 +75,8 @@ fn run_in_netns(name: &str, vsrun_args: &[&str], peer_args: &[&str]) -> Run {
     let script = format!(
         "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo || exit 90\n\
          {vsrun_bin} --plan {plan} --jsonl {jsonl} --ros2-wait 30 {vsrun} 2> {err} & pid=$!\n\
-         {py} {peer_py} --camera {plan} --out {peer_out} {peer}; peer=$?\n\
-         kill -TERM $pid; wait $pid; echo \"vsrun_exit=$?\"; exit $peer",
+         {py} {peer_py} --camera {plan} --out {peer_out} --stop-pid $pid {peer}; peer=$?\n\
+         kill -TERM $pid 2>/dev/null; wait $pid; echo \"vsrun_exit=$?\"; exit $peer",
         vsrun_bin = q(env!("CARGO_BIN_EXE_vsrun")),
         plan = q(common::fit_plan().to_str().unwrap()),
         jsonl = q(jsonl.to_str().unwrap()),

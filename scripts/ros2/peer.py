@@ -12,6 +12,8 @@ Run it only inside a private network namespace (DDS discovery multicasts on ever
 """
 import argparse
 import json
+import os
+import signal
 import sys
 import time
 
@@ -62,6 +64,8 @@ def main():
     ap.add_argument("--restart-at", type=int, default=-1, help="call restart before frame K")
     ap.add_argument("--stamp0", type=float, default=1.7e9, help="stamp of frame 0 (s)")
     ap.add_argument("--discovery", type=float, default=20.0, help="wait this long for vservo's endpoints")
+    ap.add_argument("--stop-pid", type=int, default=0,
+                    help="after the last frame, send this process (vsrun) SIGTERM and collect its final twists")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
 
@@ -109,7 +113,7 @@ def main():
     while time.monotonic() < t_end:
         rclpy.spin_once(node, timeout_sec=0.05)
     graph = [{"node": i.node_name, "namespace": i.node_namespace,
-              "reliability": str(i.qos_profile.reliability), "type": i.topic_type}
+              "reliability": i.qos_profile.reliability.name, "type": i.topic_type}
              for i in node.get_publishers_info_by_topic(a.twist_topic)]
 
     def call(client, req):
@@ -169,6 +173,8 @@ def main():
             while time.monotonic() < t_end:
                 rclpy.spin_once(node, timeout_sec=0.05)
             next_at = time.monotonic()
+    if a.stop_pid:
+        os.kill(a.stop_pid, signal.SIGTERM)
     # The last twists (and the zero at vservo's end) may still be on their way.
     t_end = time.monotonic() + 1.0
     while time.monotonic() < t_end:

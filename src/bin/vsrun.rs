@@ -739,7 +739,7 @@ fn stats_json(s: &Summary) -> serde_json::Value {
     serde_json::json!({
         "frames": s.frames, "lost": s.lost, "dropped": s.dropped, "found_by_window": s.found_by_window, "found_full": s.found_full,
         "frames_per_sec": s.frames_per_sec(), "wall_secs": s.wall.as_secs_f64(), "interrupted": s.interrupted, "stopped_by": vservo::run::stop::signal_name(),
-        "unreadable": s.unreadable, "paused": s.paused, "restarts": s.restarts, "images_skipped": s.images_skipped, "holding": s.holding, "past_plan_end": s.past_plan_end, "dt_bounded": s.dt_bounded,
+        "unreadable": s.unreadable, "paused": s.paused, "stalls": s.stalls, "restarts": s.restarts, "images_skipped": s.images_skipped, "holding": s.holding, "past_plan_end": s.past_plan_end, "dt_bounded": s.dt_bounded,
         "latency_window": q(&s.latency_window_us), "latency_full": q(&s.latency_full_us), "latency_written": q(&s.latency_written_us),
         "profile": profile,
     })
@@ -760,6 +760,9 @@ fn summary_line(s: &Summary) -> String {
     let mut out = format!("{} frames, {} lost{stopped}{gone}", s.frames, s.lost);
     if s.unreadable > 0 {
         out += &format!(" ({} unreadable)", s.unreadable);
+    }
+    if s.stalls > 0 {
+        out += &format!(", {} stalls of the source (zero commands meanwhile)", s.stalls);
     }
     if s.paused > 0 {
         out += &format!(", {} paused (disabled from outside)", s.paused);

@@ -102,12 +102,16 @@ pub enum SourceError {
     /// it as a lost frame).
     #[error("frame {index} ({label}) unreadable: {why}")]
     BadFrame { index: u64, time_secs: f64, label: String, why: String },
+    /// A live source gave no frame for `secs` (said once per stall, by the source, when it
+    /// starts; the run commands zero and goes on waiting).
+    #[error("{label}: stalled, no frame for {secs:.2} s")]
+    Stalled { time_secs: f64, label: String, secs: f64 },
 }
 
 impl SourceError {
     /// Whether the stream goes on after this error (one bad frame, not a broken source).
     pub fn is_bad_frame(&self) -> bool {
-        matches!(self, SourceError::BadFrame { .. })
+        matches!(self, SourceError::BadFrame { .. } | SourceError::Stalled { .. })
     }
 }
 

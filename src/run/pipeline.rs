@@ -625,6 +625,8 @@ pub struct Summary {
     pub holding: u64,
     /// Frames while disabled from outside (zero commands; not counted as lost).
     pub paused: u64,
+    /// Stalls of a live source (each one record, counted as lost).
+    pub stalls: u64,
     /// Restarts asked for from outside.
     pub restarts: u64,
     /// Frames after the plan's end (the desired held at its final value).
@@ -761,6 +763,8 @@ impl Pipeline {
         let recycler = input.recycler();
         let mut failure: Option<anyhow::Error> = None;
         let mut clock = PlanClock::default();
+        // The index the source's next frame will have (a stall's record borrows it).
+        let mut next_index = 0u64;
         while !stop.load(Ordering::SeqCst) {
             if outputs.jsonl.as_ref().is_some_and(|j| j.reader_gone()) {
                 // The plant reading the commands went away: nobody to command.
@@ -789,6 +793,23 @@ impl Pipeline {
                     }
                     continue;
                 }
+                Next::Stalled { time_secs, what } => {
+                    // No frame: the lost-tag policy's command (zero past the hold), one record
+                    // that says so; the frame after it is the next one the source gives.
+                    sum.stalls += 1;
+                    let t = clock.at(time_secs, self.paused(), false);
+                    let (mut record, _) = self.runner.step_unreadable(next_index, t, what);
+                    record.unreadable = false;
+                    record.stalled = true;
+                    let (record, undelivered) =
+                        hand_off(&mut sum, record, t0, None, &mut outputs, &mut schedule, &recycler);
+                    on_frame(&record);
+                    if let Some(e) = undelivered {
+                        failure = Some(anyhow::anyhow!(e));
+                        break;
+                    }
+                    continue;
+                }
                 Next::End => break,
                 Next::Failed(e) => {
                     failure = Some(e);
@@ -799,6 +820,7 @@ impl Pipeline {
                 let _ = recycler.send(fr.image);
                 break;
             }
+            next_index = fr.index + 1;
             let paused = self.paused();
             let restart = self.remote.as_ref().is_some_and(|r| r.restart.swap(false, Ordering::SeqCst));
             if restart {
@@ -953,6 +975,11 @@ enum Next {
         time_secs: f64,
         what: String,
     },
+    /// A live source stalled: no frame for a while (the stream goes on).
+    Stalled {
+        time_secs: f64,
+        what: String,
+    },
     End,
     Failed(anyhow::Error),
 }
@@ -973,6 +1000,9 @@ fn next_input(input: &mut Input, stop: &AtomicBool, sum: &mut Summary, t0: Insta
                     format!("frame {index} ({label}) unreadable: {why}")
                 };
                 Next::Unreadable { index, time_secs, what }
+            }
+            Some(Err(SourceError::Stalled { time_secs, label, secs })) => {
+                Next::Stalled { time_secs, what: format!("stalled: no frame from {label} for {secs:.2} s") }
             }
             Some(Err(e)) => Next::Failed(e.into()),
             None => Next::End,

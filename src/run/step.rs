@@ -165,6 +165,10 @@ pub struct FrameRecord {
     /// The frame could not be read or decoded (a lost frame; `reason` says why).
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub unreadable: bool,
+    /// No frame: the live source stalled (`reason` says for how long so far); this record
+    /// carries the zero command sent meanwhile. Its `frame` is the source's next index.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub stalled: bool,
     /// Measured corners after noise and filter, as the lens images them (serialized as
     /// [u, v] pairs, like all vectors here).
     pub corners: Option<Vec<Point2<f64>>>,
@@ -416,6 +420,7 @@ impl Runner {
             dt_bounded,
             past_plan_end: t > self.plan.trajectory.end() + 1e-9,
             unreadable: false,
+            stalled: false,
             corners: None,
             corners_ideal: None,
             desired_corners: self.plan.desired_corners(t),

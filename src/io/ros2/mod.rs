@@ -419,13 +419,10 @@ impl FrameSource for ImageTopic {
                             self.topic,
                             limit.as_secs_f64()
                         );
-                        let k = self.index;
-                        self.index += 1;
-                        return Err(SourceError::BadFrame {
-                            index: k,
+                        return Err(SourceError::Stalled {
                             time_secs: t + now.duration_since(at).as_secs_f64(),
                             label: self.topic.clone(),
-                            why: format!("stalled: no image on {} for {:.2} s", self.topic, limit.as_secs_f64()),
+                            secs: limit.as_secs_f64(),
                         });
                     }
                 }
