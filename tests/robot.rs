@@ -56,3 +56,55 @@ fn both_configurations_converge_on_mujoco_through_the_pipe() {
         assert!(v.status.success(), "{scene}: rrd verify {rrd}: {}", String::from_utf8_lossy(&v.stderr));
     }
 }
+
+/// The same arm through ROS 2 (`vsrobot.py --ros2`: an rclpy node publishes Image +
+/// CameraInfo, vsrun's node answers with TwistStamped and the arm moves by the twist as
+/// received), in a private network namespace: the same truth as over the pipe, within 10 %.
+#[test]
+fn both_configurations_converge_on_mujoco_over_ros2_as_over_the_pipe() {
+    let bin = PathBuf::from(env!("CARGO_BIN_EXE_vsrun")).parent().unwrap().to_path_buf();
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scripts/robot/vsrobot.py");
+    let run = |ros2: bool| -> Vec<serde_json::Value> {
+        let out = common::out_dir().join(if ros2 { "robot-ros2" } else { "robot-pipe" });
+        let figures = out.join("figures.json");
+        let mut c = Command::new("unshare");
+        c.args([
+            "-n",
+            "bash",
+            "-c",
+            "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec \"$@\"",
+            "bash",
+        ])
+        .arg(python())
+        .arg(&script)
+        .arg("--bin")
+        .arg(&bin)
+        .arg("--out")
+        .arg(&out)
+        .args(["--scene", "both", "--seconds", "6", "--json"])
+        .arg(&figures)
+        .env("MUJOCO_GL", "egl");
+        if ros2 {
+            c.arg("--ros2");
+        }
+        let o = c.output().unwrap();
+        let text = String::from_utf8_lossy(&o.stdout);
+        println!("{text}");
+        assert!(o.status.success(), "{text}\n{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_str(&std::fs::read_to_string(&figures).unwrap()).unwrap()
+    };
+    let (pipe, ros) = (run(false), run(true));
+    assert_eq!(ros.len(), 2);
+    for (p, r) in pipe.iter().zip(&ros) {
+        let scene = r["scene"].as_str().unwrap();
+        let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+        assert_eq!(r["exit"], 0, "{scene}: {r}");
+        assert_eq!(r["lost"], 0, "{scene}: {r}");
+        assert_eq!(r["limits"], 0, "{scene}: {r}");
+        for k in ["ev_rms", "ew_rms"] {
+            let (a, b) = (f(r, k), f(p, k));
+            assert!((a - b).abs() <= 0.1 * b + 1e-3, "{scene} {k}: ROS 2 {a} against the pipe's {b}");
+        }
+        assert!(r["summary"].as_str().unwrap().contains("0 lost"), "{scene}: {r}");
+    }
+}

@@ -57,6 +57,7 @@ def main():
     ap.add_argument("--twist-topic", default="/servo_node/delta_twist_cmds")
     ap.add_argument("--record-topic", default="/vservo/record")
     ap.add_argument("--frames", type=int, default=0, help="publish this many frames (0: all)")
+    ap.add_argument("--loops", type=int, default=1, help="publish the file's frames this many times over")
     ap.add_argument("--rate", type=float, default=0.0, help="free-run at this rate (Hz) instead of lockstep")
     ap.add_argument("--stall", default="", help="K:SECS: stop publishing for SECS seconds after frame K")
     ap.add_argument("--disable-at", type=int, default=-1, help="call set_enabled false before frame K")
@@ -72,6 +73,7 @@ def main():
     w, h, frames = y4m_frames(a.y4m)
     if a.frames:
         frames = frames[:a.frames]
+    frames = frames * max(1, a.loops)
     with open(a.camera) as f:
         cam = json.load(f)
     cam = cam.get("camera", cam)
