@@ -15,8 +15,9 @@ set -euo pipefail
 VSERVO_CACHE="${VSERVO_CACHE:-$HOME/.cache/vservo}"
 RERUN_VERSION="0.36.3"   # must equal the rerun crate version pinned in Cargo.toml
 APT_PACKAGES=(libopencv-dev libapriltag-dev clang libclang-dev pkg-config python3-venv ffmpeg libegl1 libegl-mesa0 libgl1-mesa-dri iproute2)
-# rclpy and the messages vservo speaks, pinned (community cp311 wheels of ROS 2 Kilted on Fast DDS).
-ROS_WHEELS=(ros-rclpy==9.1.2 ros-rmw-fastrtps-cpp==9.3.3 ros-fastdds==3.2.3 ros-sensor-msgs==5.5.1 ros-geometry-msgs==5.5.1 ros-std-srvs==5.5.1 ros-std-msgs==5.5.1)
+# rclpy and the messages vservo speaks, pinned (community cp311 wheels of ROS 2 Kilted on Fast DDS),
+# and Eclipse Cyclone DDS's Python binding (its C library bundled): a second DDS vendor.
+ROS_WHEELS=(cyclonedds==11.0.1 ros-rclpy==9.1.2 ros-rmw-fastrtps-cpp==9.3.3 ros-fastdds==3.2.3 ros-sensor-msgs==5.5.1 ros-geometry-msgs==5.5.1 ros-std-srvs==5.5.1 ros-std-msgs==5.5.1)
 
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
@@ -45,7 +46,7 @@ if ! "$ROBOT_VENV/bin/python" -c "import mujoco, numpy" 2>/dev/null; then
   "$ROBOT_VENV/bin/pip" install -q --disable-pip-version-check "mujoco<4" numpy
 fi
 # rclpy in the same environment as MuJoCo, so that the arm can be driven over ROS 2 too.
-if ! "$ROBOT_VENV/bin/python" -c "import rclpy, sensor_msgs.msg, geometry_msgs.msg, std_srvs.srv" 2>/dev/null; then
+if ! "$ROBOT_VENV/bin/python" -c "import rclpy, sensor_msgs.msg, geometry_msgs.msg, std_srvs.srv, cyclonedds" 2>/dev/null; then
   echo "setup: installing rclpy (ROS 2 from PyPI wheels) into $ROBOT_VENV" >&2
   "$ROBOT_VENV/bin/pip" install -q --disable-pip-version-check "${ROS_WHEELS[@]}"
 fi

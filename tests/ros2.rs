@@ -277,3 +277,39 @@ fn ros2_flags_that_cannot_work_are_bad_input() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn a_second_dds_vendor_cyclonedds_reads_the_twists_of_a_synthetic_run() {
+    let dir = common::out_dir().join("ros2").join("cyclone");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (jsonl, got) = (dir.join("run.jsonl"), dir.join("cyclone.json"));
+    let q = |p: &Path| format!("'{}'", p.display());
+    let script = format!(
+        "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo || exit 90\n\
+         {py} {listener} --seconds 8 --out {got} & l=$!\n\
+         {vsrun} --plan {plan} --synthetic --duration 3 --ros2-twist /servo_node/delta_twist_cmds \
+           --command-frame camera --ros2-wait 6 --jsonl {jsonl} || exit 91\n\
+         wait $l",
+        py = python(),
+        listener = q(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/ros2/cyclone_listener.py")),
+        got = q(&got),
+        vsrun = q(Path::new(env!("CARGO_BIN_EXE_vsrun"))),
+        plan = q(common::fit_plan()),
+        jsonl = q(&jsonl),
+    );
+    let o = Command::new("unshare").args(["-n", "bash", "-c", &script]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!stderr.contains("no subscriber"), "CycloneDDS's reader was not matched: {stderr}");
+    let twists: Value = serde_json::from_str(&std::fs::read_to_string(&got).unwrap()).unwrap();
+    let twists = twists["twists"].as_array().unwrap();
+    let records: Vec<Value> =
+        std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(twists.len(), records.len() + 1, "one twist a frame and the final zero");
+    for (t, r) in twists.iter().zip(&records) {
+        assert_eq!(t["frame_id"], "camera_optical_frame");
+        assert_eq!(vec3(&t["v"]), vec3(&r["command_in"]["v"]));
+        assert_eq!(vec3(&t["omega"]), vec3(&r["command_in"]["omega"]));
+    }
+    assert_eq!(vec3(&twists.last().unwrap()["v"]), [0.0; 3]);
+}
