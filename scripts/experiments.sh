@@ -51,7 +51,8 @@ row() {  # name, mode, then vsrun options: one table row from the runs' JSON lin
     local f="$O/$slug-seed$seed"
     local extra=()
     [[ $SAVE == 1 && $seed == 1 ]] && extra=(--save "$O/$slug.rrd")
-    "$B/vsrun" --plan "$PLAN" --synthetic "${mode_args[@]}" "$@" --seed "$seed" --jsonl "$f.jsonl" "${extra[@]}" 2>"$f.log" || true
+    # ẑ_1*(0) = 0 as the paper's simulation starts (vsrun's default is the plan's depth).
+    "$B/vsrun" --plan "$PLAN" --synthetic "${mode_args[@]}" --z1-star0 0 "$@" --seed "$seed" --jsonl "$f.jsonl" "${extra[@]}" 2>"$f.log" || true
     files+=("$f.jsonl")
   done
   python3 - "$name" "$mode" "$*" "${files[@]}" <<'PY'

@@ -19,7 +19,7 @@ if cargo fmt --check >/dev/null 2>&1; then
   echo "test result: ok. 1 passed; 0 failed; (cargo fmt --check)" | tee -a "$LOG"
 else
   echo "cargo fmt --check: these files are not formatted:" >&2
-  cargo fmt --check -l >&2 || true
+  cargo fmt --check -- -l >&2 || true
   echo "test result: FAILED. 0 passed; 1 failed; (cargo fmt --check)" | tee -a "$LOG"
   ((status)) || status=1
 fi

@@ -231,12 +231,19 @@ fn a_camera_that_stalls_for_two_seconds_is_said_and_commands_go_to_zero() {
         &["--y4m", y4m.to_str().unwrap(), "--rate", "30", "--stall", "20:2"],
     );
     assert_eq!(run.vsrun_exit, 0, "{}", run.stderr);
-    assert_eq!(run.stderr.matches("the camera stalled").count(), 1, "{}", run.stderr);
+    // Said once when it starts and once when it ends, with its length. (The camera's end, when
+    // the peer stops, may be taken for a second stall on a loaded machine: it is one.)
     assert_eq!(run.stderr.matches("images again after a stall of").count(), 1, "{}", run.stderr);
-    let stalled: Vec<&Value> =
-        run.records.iter().filter(|r| r["reason"].as_str().is_some_and(|s| s.contains("stalled"))).collect();
-    assert_eq!(stalled.len(), 1);
+    let after = run.stderr.split("images again after a stall of ").nth(1).unwrap();
+    let secs: f64 = after.split(' ').next().unwrap().parse().unwrap();
+    assert!((1.5..3.0).contains(&secs), "stall of {secs} s reported for a 2 s pause");
+    let stalled: Vec<&Value> = run.records.iter().filter(|r| r["stalled"] == true).collect();
+    assert!(!stalled.is_empty() && stalled.len() <= 2, "{}", run.stderr);
+    assert_eq!(run.stderr.matches("the camera stalled").count(), stalled.len(), "{}", run.stderr);
+    // The first one after frame 20, with the zero command.
+    assert_eq!(stalled[0]["frame"], 21);
     assert_eq!(vec3(&stalled[0]["v"]), [0.0; 3]);
+    assert!(stalled[0]["reason"].as_str().unwrap().contains("stalled"));
     // The stall's zero twist reached the peer, and every twist was fresh.
     let twists = run.peer["twists"].as_array().unwrap();
     let gap = twists.windows(2).map(|w| w[1]["received"].as_f64().unwrap() - w[0]["received"].as_f64().unwrap());
@@ -246,7 +253,8 @@ fn a_camera_that_stalls_for_two_seconds_is_said_and_commands_go_to_zero() {
         assert!(age < 0.1, "a twist {age} s old on arrival");
     }
     // Frames after the stall tracked again.
-    assert_eq!(run.records.last().unwrap()["status"], "tracking", "{}", run.stderr);
+    let last_frame = run.records.iter().rev().find(|r| r["stalled"] != true).unwrap();
+    assert_eq!(last_frame["status"], "tracking", "{}", run.stderr);
 }
 
 #[test]

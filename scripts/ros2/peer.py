@@ -175,6 +175,12 @@ def main():
             while time.monotonic() < t_end:
                 rclpy.spin_once(node, timeout_sec=0.05)
             next_at = time.monotonic()
+    if a.rate > 0:
+        # Free-running: the last frames may still be on their way through vservo (briefer
+        # than vservo's stall limit, 0.25 s, so that the end is not taken for a stall).
+        t_end = time.monotonic() + 0.15
+        while time.monotonic() < t_end:
+            rclpy.spin_once(node, timeout_sec=0.05)
     if a.stop_pid:
         os.kill(a.stop_pid, signal.SIGTERM)
     # The last twists (and the zero at vservo's end) may still be on their way.

@@ -168,6 +168,17 @@ struct Args {
     /// Limit on ‖ω‖ (rad/s).
     #[arg(long, default_value_t = f64::INFINITY, help_heading = "Controller")]
     omega_max: f64,
+    /// Limit on how fast the commanded v may change, m/s² (between frames: ‖Δv‖ ≤ a_max·dt).
+    /// A lost tag still commands zero at once.
+    #[arg(long, default_value_t = f64::INFINITY, help_heading = "Controller")]
+    a_max: f64,
+    /// Limit on how fast the commanded ω may change, rad/s².
+    #[arg(long, default_value_t = f64::INFINITY, help_heading = "Controller")]
+    alpha_max: f64,
+    /// Ramp the command from zero to the law's over this many seconds after the start and
+    /// after a restart (0: none), so the first frames do not command a step to full speed.
+    #[arg(long, value_name = "SECS", default_value_t = 0.0, help_heading = "Controller")]
+    soft_start: f64,
     /// Stop after this much stream time, seconds. Default: a video, folder or camera runs
     /// to its end — past the plan's end the desired holds its final value with zero
     /// feed-forward, and records say `"past_plan_end": true`; --synthetic runs the plan's length.
@@ -190,9 +201,12 @@ struct Args {
     /// continuous-time law evaluated at the frame time).
     #[arg(long, default_value_t = 0.5, help_heading = "Controller")]
     ff_lead: f64,
-    /// Initial estimate ẑ_1*(0) (the paper does not state it).
-    #[arg(long, default_value_t = 0.0, help_heading = "Controller")]
-    z1_star0: f64,
+    /// Initial estimate ẑ_1*(0), metres. Default: the plan's reference depth z_1* (known when
+    /// the plan has x_f*, from planar PnP with the tag's size), which the estimate converges
+    /// to anyway; 0 where the plan does not know it. `--z1-star0 0` is the paper's start
+    /// (it states none; its simulation starts from zero), as scripts/experiments.sh runs it.
+    #[arg(long, help_heading = "Controller")]
+    z1_star0: Option<f64>,
     /// Also give each command in a robot frame (the record's `command_in`, beside the paper's
     /// `v`, `omega`): paper (none); camera (the moving body's velocity in the camera's axes);
     /// base (the tool's velocity and angular velocity in the robot base's axes: fixed
@@ -313,7 +327,15 @@ fn run(a: Args) -> Result<(), Failure> {
     })
     .map_err(bad)?;
     let tracker = Tracker::new(det, TrackerConfig { enabled: !a.no_track, ..Default::default() });
-    let settings = run_settings(&a, configuration, g, command_frame, mounting);
+    let z1_star0 = match a.z1_star0 {
+        Some(z) => (z, format!("--z1-star0 {z}")),
+        None => match plan.reference_depth() {
+            Some(z) => (z, format!("the plan's reference depth z_1* = {z:.4} m")),
+            None => (0.0, "0: the plan does not know its reference depth (no x_f*)".to_string()),
+        },
+    };
+    eprintln!("vsrun: ẑ_1*(0) = {:.4} m ({})", z1_star0.0, z1_star0.1);
+    let settings = run_settings(&a, configuration, g, command_frame, mounting, z1_star0);
     let mut outputs = open_outputs(&a, &plan, &input)?;
     let remote = std::sync::Arc::new(vservo::run::pipeline::Remote::default());
     if let Some(node) = node {
@@ -426,6 +448,20 @@ fn robot_frames(a: &Args) -> Result<(Configuration, CommandFrame, Mounting), Fai
 
 /// The numbers that need no plan to be checked (after the plan and gains, as always).
 fn check_numbers(a: &Args) -> Result<(), Failure> {
+    for (flag, v) in
+        [("--v-max", a.v_max), ("--omega-max", a.omega_max), ("--a-max", a.a_max), ("--alpha-max", a.alpha_max)]
+    {
+        // A negative limit would reverse the command; NaN would let anything through.
+        if !(v > 0.0) {
+            return Err(bad(anyhow::anyhow!("{flag} must be > 0 (or inf for no limit), got {v}")));
+        }
+    }
+    if !(a.soft_start.is_finite() && a.soft_start >= 0.0) {
+        return Err(bad(anyhow::anyhow!("--soft-start must be ≥ 0 s, got {}", a.soft_start)));
+    }
+    if a.z1_star0.is_some_and(|z| !(z.is_finite() && z.abs() <= 1e6)) {
+        return Err(bad(anyhow::anyhow!("--z1-star0 must be a finite depth in metres")));
+    }
     if !(a.noise >= 0.0 && a.noise.is_finite()) {
         return Err(bad(anyhow::anyhow!("--noise must be ≥ 0, got {}", a.noise)));
     }
@@ -611,6 +647,7 @@ fn run_settings(
     g: Gains,
     command_frame: CommandFrame,
     mounting: Mounting,
+    z1_star0: (f64, String),
 ) -> RunSettings {
     RunSettings {
         configuration,
@@ -625,8 +662,12 @@ fn run_settings(
         }),
         v_max: a.v_max,
         omega_max: a.omega_max,
+        a_max: a.a_max,
+        alpha_max: a.alpha_max,
+        soft_start_secs: a.soft_start,
         seed: a.seed,
-        initial_estimates: Estimates { z1_star: a.z1_star0, ..Default::default() },
+        initial_estimates: Estimates { z1_star: z1_star0.0, ..Default::default() },
+        initial_from: z1_star0.1,
         feedforward_lead: a.ff_lead,
         hold_frames: a.hold_frames,
         command_frame,

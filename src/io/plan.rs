@@ -306,6 +306,15 @@ impl Plan {
         }
     }
 
+    /// z_1*, the depth of the target's first point O_1 in the reference camera frame
+    /// ((R* s_1 + x_f*)_z, (3) at the reference), when the plan knows x_f* (planar PnP with
+    /// the tag's size): what the adaptive estimate ẑ_1* (30)/(49) converges to.
+    pub fn reference_depth(&self) -> Option<f64> {
+        let x_star = self.reference.x_f_star?;
+        let z = (self.reference.r_star * self.target().points[0] + x_star).z;
+        (z.is_finite() && z > 0.0).then_some(z)
+    }
+
     /// The target's pose from one image's measurement, when the reference pose is known
     /// (R* and x_f* by planar PnP): R = R̄ R* (5), m̄_1 = (z_1*/α_1) m_1 (10), x_f = m̄_1 − R s_1 (3).
     pub fn reconstruct_pose(

@@ -30,8 +30,17 @@ pub struct RunSettings {
     pub r_star_override: Option<Rotation3<f64>>,
     pub v_max: f64,
     pub omega_max: f64,
+    /// Limits on how fast the commanded ‖v‖ (m/s²) and ‖ω‖ (rad/s²) change from one frame
+    /// to the next (infinite: none). A lost tag still commands zero at once.
+    pub a_max: f64,
+    pub alpha_max: f64,
+    /// The command ramps from zero to the law's over this long after the start (and after a
+    /// restart), seconds (0: none).
+    pub soft_start_secs: f64,
     pub seed: u64,
     pub initial_estimates: Estimates,
+    /// Where `initial_estimates` came from (in the summary and the first record).
+    pub initial_from: String,
     /// Where in the hold interval the feed-forward rates are evaluated, in frame periods
     /// (0: at the frame time, as a continuous-time law; 0.5: mid-hold).
     pub feedforward_lead: f64,
@@ -87,8 +96,12 @@ impl Default for RunSettings {
             r_star_override: None,
             v_max: f64::INFINITY,
             omega_max: f64::INFINITY,
+            a_max: f64::INFINITY,
+            alpha_max: f64::INFINITY,
+            soft_start_secs: 0.0,
             seed: 1,
             initial_estimates: Estimates::default(),
+            initial_from: "the paper's ẑ_1*(0) = 0".into(),
             feedforward_lead: 0.5,
             hold_frames: 0,
             command_frame: CommandFrame::Paper,
@@ -113,6 +126,14 @@ pub enum Status {
     /// Disabled from outside (ROS 2's `set_enabled` false): zero command, the estimates
     /// held, the plan's clock stopped.
     Paused,
+}
+
+/// The estimates a run starts from, and why those.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct InitialEstimates {
+    pub z1_star: f64,
+    pub s1: Vector3<f64>,
+    pub from: String,
 }
 
 /// One tag's corners in a frame: whose they are and what chose them (issue 18;
@@ -196,6 +217,10 @@ pub struct FrameRecord {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub command_in: Option<RobotTwist>,
     pub z1_star_hat: f64,
+    /// The first record of a run (and after a restart): the initial estimates and where they
+    /// came from.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub initial_estimates: Option<InitialEstimates>,
     pub s1_hat: Vector3<f64>,
     /// Every physically valid decomposition of G (R̄, x̄_h, n*) and which one was chosen, why.
     pub candidates: Vec<Candidate>,
@@ -251,6 +276,23 @@ pub struct Runner {
     lost_streak: u32,
     /// R = R̄ R* (5) of the last measurement (converts commands to the robot's frames).
     last_r: Rotation3<f64>,
+    /// The command last sent (v, ω), for the rate limits; zero before the first.
+    sent: (Vector3<f64>, Vector3<f64>),
+    /// The frame in hand is the runner's first.
+    last_time_was_none: bool,
+    /// The time of the runner's first frame (the soft start counts from it).
+    first_time: Option<f64>,
+}
+
+/// `v` moved towards `target` by at most `max_step` (the whole way when it is infinite).
+fn rate_limited(from: Vector3<f64>, target: Vector3<f64>, max_step: f64) -> Vector3<f64> {
+    let d = target - from;
+    let n = d.norm();
+    if max_step.is_finite() && n > max_step {
+        from + d * (max_step / n)
+    } else {
+        target
+    }
 }
 
 fn clamp_norm(v: Vector3<f64>, max: f64) -> Vector3<f64> {
@@ -295,6 +337,9 @@ impl Runner {
             last_command: None,
             lost_streak: 0,
             last_r: r_star,
+            sent: (Vector3::zeros(), Vector3::zeros()),
+            last_time_was_none: true,
+            first_time: None,
             plan,
             settings,
         }
@@ -367,6 +412,20 @@ impl Runner {
             .collect()
     }
 
+    /// The law's command within the limits: the soft start's ramp, the speed limits, then
+    /// the rate limits against the command last sent.
+    fn limited(&mut self, v: Vector3<f64>, omega: Vector3<f64>, t: f64, dt: f64) -> (Vector3<f64>, Vector3<f64>) {
+        let s = &self.settings;
+        let t0 = *self.first_time.get_or_insert(t);
+        let ramp = if s.soft_start_secs > 0.0 { ((t - t0) / s.soft_start_secs).clamp(0.0, 1.0) } else { 1.0 };
+        let v = clamp_norm(v * ramp, s.v_max);
+        let omega = clamp_norm(omega * ramp, s.omega_max);
+        let v = rate_limited(self.sent.0, v, s.a_max * dt);
+        let omega = rate_limited(self.sent.1, omega, s.alpha_max * dt);
+        self.sent = (v, omega);
+        (v, omega)
+    }
+
     /// No measurement this frame: hold the last command for `hold_frames` frames, then zero.
     fn without_measurement(&mut self, mut rec: FrameRecord, reason: String) -> (FrameRecord, Command) {
         self.lost_streak += 1;
@@ -382,6 +441,7 @@ impl Runner {
         };
         match self.last_command {
             Some(c) if self.lost_streak <= self.settings.hold_frames => {
+                self.sent = (c.v, c.omega);
                 rec.status = Status::Holding;
                 rec.v = c.v;
                 rec.omega = c.omega;
@@ -389,6 +449,7 @@ impl Runner {
                 (rec, Command { z1_star_rate: 0.0, s1_rate: Vector3::zeros(), ..c })
             }
             _ => {
+                self.sent = (Vector3::zeros(), Vector3::zeros());
                 rec.status = Status::Lost;
                 rec.command_in = self.in_robot_frame(&zero);
                 (rec, zero)
@@ -406,6 +467,7 @@ impl Runner {
 
     /// A frame's record before its measurement: time step, desired corners, estimates.
     fn begin(&mut self, frame: u64, t: f64) -> FrameRecord {
+        self.last_time_was_none = self.last_time.is_none();
         let (dt, dt_bounded) = self.time_step(t);
         FrameRecord {
             time_secs: t,
@@ -433,6 +495,11 @@ impl Runner {
             omega: Vector3::zeros(),
             command_in: None,
             z1_star_hat: self.estimates.z1_star,
+            initial_estimates: self.last_time_was_none.then(|| InitialEstimates {
+                z1_star: self.settings.initial_estimates.z1_star,
+                s1: self.settings.initial_estimates.s1,
+                from: self.settings.initial_from.clone(),
+            }),
             s1_hat: self.estimates.s1,
             candidates: Vec::new(),
             choice: None,
@@ -460,6 +527,7 @@ impl Runner {
         rec.status = Status::Paused;
         rec.reason = Some("paused (disabled from outside)".into());
         self.last_command = None;
+        self.sent = (Vector3::zeros(), Vector3::zeros());
         self.predicted = None;
         let zero = Command {
             v: Vector3::zeros(),
@@ -707,8 +775,9 @@ impl Runner {
             Configuration::FixedCamera => self.fixed.step(&mut self.estimates, &m, &desired, dt),
             Configuration::CameraInHand => self.in_hand.step(&mut self.estimates, &m, &desired, dt),
         };
-        c.v = clamp_norm(c.v, self.settings.v_max);
-        c.omega = clamp_norm(c.omega, self.settings.omega_max);
+        let (v, omega) = self.limited(c.v, c.omega, t, dt);
+        c.v = v;
+        c.omega = omega;
         self.lost_streak = 0;
         self.last_command = Some(c);
         rec.status = Status::Tracking;
