@@ -1,0 +1,101 @@
+//! Command limits a robot can take (issue 26): speed, acceleration, a soft start, each
+//! validated; and the initial estimate ẑ_1*(0) from the plan's reference depth.
+
+mod common;
+
+use std::process::Command;
+
+fn run(extra: &[&str]) -> (Vec<serde_json::Value>, String) {
+    let dir = common::out_dir().join("limits");
+    std::fs::create_dir_all(&dir).unwrap();
+    let jsonl = dir.join(format!("{}.jsonl", extra.join("_").replace(['-', '.'], "")));
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan")
+        .arg(common::fit_plan())
+        .args(["--synthetic", "--duration", "3", "--jsonl"])
+        .arg(&jsonl)
+        .args(extra)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    assert!(o.status.success(), "{err}");
+    (std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect(), err)
+}
+
+fn vec3(v: &serde_json::Value) -> nalgebra::Vector3<f64> {
+    let a = v.as_array().unwrap();
+    nalgebra::Vector3::new(a[0].as_f64().unwrap(), a[1].as_f64().unwrap(), a[2].as_f64().unwrap())
+}
+
+/// The largest change of v and ω between tracked frames, per unit time (a lost tag commands
+/// zero at once, by design).
+fn worst_rates(recs: &[serde_json::Value]) -> (f64, f64) {
+    let mut w = (0.0f64, 0.0f64);
+    for p in recs.windows(2).filter(|p| p[1]["status"] == "tracking") {
+        let dt = p[1]["dt_secs"].as_f64().unwrap();
+        w.0 = w.0.max((vec3(&p[1]["v"]) - vec3(&p[0]["v"])).norm() / dt);
+        w.1 = w.1.max((vec3(&p[1]["omega"]) - vec3(&p[0]["omega"])).norm() / dt);
+    }
+    w
+}
+
+#[test]
+fn acceleration_limits_and_the_soft_start_bound_the_command() {
+    let (free, _) = run(&[]);
+    let (a_free, alpha_free) = worst_rates(&free);
+    // The paper's start is a step: far above what the limits below allow.
+    assert!(a_free > 2.0 && alpha_free > 1.0, "{a_free} {alpha_free}");
+    let (lim, _) = run(&["--a-max", "1.5", "--alpha-max", "0.5"]);
+    let (a, alpha) = worst_rates(&lim);
+    // From rest: the first command is also within a_max · dt of zero.
+    let dt0 = lim[0]["dt_secs"].as_f64().unwrap();
+    assert!(vec3(&lim[0]["v"]).norm() <= 1.5 * dt0 + 1e-12);
+    assert!(a <= 1.5 + 1e-9 && alpha <= 0.5 + 1e-9, "{a} {alpha}");
+    assert!(lim.iter().filter(|r| r["status"] == "tracking").count() > 20, "too few tracked frames to judge");
+    let (soft, _) = run(&["--soft-start", "1"]);
+    assert_eq!(vec3(&soft[0]["v"]).norm(), 0.0, "the ramp starts at zero");
+    // One frame in (the plant has barely moved either way): a thirtieth of the law's command.
+    let n0 = vec3(&free[1]["v"]).norm();
+    let n = vec3(&soft[1]["v"]).norm();
+    assert!(n > 0.0 && n < 0.1 * n0, "one frame up the ramp: {n} against {n0}");
+}
+
+#[test]
+fn limits_that_make_no_sense_are_bad_input() {
+    for (flag, v) in [
+        ("--v-max", "-0.01"),
+        ("--omega-max", "nan"),
+        ("--a-max", "0"),
+        ("--alpha-max", "-1"),
+        ("--soft-start", "-1"),
+        ("--z1-star0", "inf"),
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+            .arg("--plan")
+            .arg(common::fit_plan())
+            .args(["--synthetic", flag, v])
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{flag} {v}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(flag) && err.lines().count() == 1, "{flag} {v}: {err}");
+    }
+}
+
+#[test]
+fn the_initial_depth_estimate_comes_from_the_plan_and_says_so() {
+    let plan: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(common::fit_plan()).unwrap()).unwrap();
+    let plan: vservo::io::plan::Plan = serde_json::from_value(plan).unwrap();
+    let z = plan.reference_depth().unwrap();
+    // The paper's scene: the tag some 4 m away.
+    assert!((3.0..5.0).contains(&z), "{z}");
+    let (recs, err) = run(&[]);
+    let first = &recs[0]["initial_estimates"];
+    assert!((first["z1_star"].as_f64().unwrap() - z).abs() < 1e-12);
+    assert!(first["from"].as_str().unwrap().contains("reference depth"));
+    assert!(recs[1].get("initial_estimates").is_none());
+    assert!(err.contains("ẑ_1*(0) = ") && err.contains("the plan's reference depth"), "{err}");
+    let (recs, err) = run(&["--z1-star0", "0"]);
+    assert_eq!(recs[0]["initial_estimates"]["z1_star"], 0.0);
+    assert!(err.contains("--z1-star0 0"), "{err}");
+}
