@@ -51,8 +51,8 @@ row() {  # name, mode, then vsrun options: one table row from the runs' JSON lin
     local f="$O/$slug-seed$seed"
     local extra=()
     [[ $SAVE == 1 && $seed == 1 ]] && extra=(--save "$O/$slug.rrd")
-    # ẑ_1*(0) = 0 as the paper's simulation starts (vsrun's default is the plan's depth).
-    "$B/vsrun" --plan "$PLAN" --synthetic "${mode_args[@]}" --z1-star0 0 "$@" --seed "$seed" --jsonl "$f.jsonl" "${extra[@]}" 2>"$f.log" || true
+    # ẑ_1*(0) = 0, ŝ_1(0) = 0 as the paper's simulation starts (vsrun's defaults: the plan's).
+    "$B/vsrun" --plan "$PLAN" --synthetic "${mode_args[@]}" --z1-star0 0 --s1-hat0 0,0,0 "$@" --seed "$seed" --jsonl "$f.jsonl" "${extra[@]}" 2>"$f.log" || true
     files+=("$f.jsonl")
   done
   python3 - "$name" "$mode" "$*" "${files[@]}" <<'PY'
@@ -98,7 +98,7 @@ for mode in ideal images; do
   row "1 px noise, coarse R* = diag{1,−1,−1}, residual filter (Figs 17–18)" $mode --gains paper60 --noise 1 --filter 10 --coarse-r-star --figures coarse-r-star
   row "the same, observer on the command" $mode --gains paper60 --noise 1 --filter 10 --coarse-r-star --filter-on command
   row "noise-free, coarse R*" $mode --gains paper59 --coarse-r-star
-  row "camera-in-hand (Section VII)" $mode --config camera-in-hand
+  row "camera-in-hand (Section VII)" $mode --config camera-in-hand --gains in-hand
   PLAN="$BOARD/plan.json"
   row "2×2 board (footnote 1), noise-free, gains (59)" $mode --gains paper59
   row "2×2 board, 1 px noise, residual filter, gains (60)" $mode --gains paper60 --noise 1 --filter 10

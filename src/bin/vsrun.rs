@@ -130,9 +130,26 @@ struct Args {
     /// Who moves.
     #[arg(long, value_enum, default_value = "fixed-camera", help_heading = "Controller")]
     config: Configuration,
-    /// Gains: paper59 (noise-free), paper60 (noisy), in-hand, or a JSON file {k_v, k_omega, gamma1, gamma2}.
+    /// Gains: auto (the default: from the time constants below, for this plan's camera, depth
+    /// and motion, and the configuration; printed at the start), paper59 (the paper's
+    /// noise-free (59)), paper60 (noisy (60)), in-hand, or a JSON file {k_v, k_omega, gamma1,
+    /// gamma2}.
     #[arg(long, help_heading = "Controller")]
     gains: Option<String>,
+    /// --gains auto: the time constant of e_v, seconds (K_v = z_1*/τ_v).
+    #[arg(long, value_name = "SECS", default_value_t = 0.3, help_heading = "Controller")]
+    tau_v: f64,
+    /// --gains auto: the time constant of e_ω, seconds (K_ω = 1/τ_ω).
+    #[arg(long, value_name = "SECS", default_value_t = 1.5, help_heading = "Controller")]
+    tau_omega: f64,
+    /// --gains auto: the time constant of the adaptation of ẑ_1* and ŝ_1, seconds.
+    #[arg(long, value_name = "SECS", default_value_t = 2.0, help_heading = "Controller")]
+    tau_adapt: f64,
+    /// Initial estimate ŝ_1(0) (fixed camera), "x,y,z" in metres. Default: the plan's s_1 (the
+    /// tag's first corner in F, from its size), which the estimate converges to anyway;
+    /// "0,0,0" is the paper's start, as scripts/experiments.sh runs it.
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true, help_heading = "Controller")]
+    s1_hat0: Option<String>,
     /// Gaussian noise on each measured corner coordinate, σ in pixels (the paper: 1).
     #[arg(long, default_value_t = 0.0, help_heading = "Controller")]
     noise: f64,
@@ -286,34 +303,77 @@ enum NormalFitArg {
     Svd,
 }
 
-fn gains(spec: Option<&str>, config: Configuration) -> Result<Gains, Failure> {
-    let g = match spec {
-        None => match config {
-            Configuration::FixedCamera => Gains::paper_noise_free(),
-            Configuration::CameraInHand => Gains::camera_in_hand(),
+/// The gains: from time constants for this plan's scene (the default, or `--gains auto`),
+/// a paper preset, or a JSON file; and a line saying which and what they are.
+fn gains(a: &Args, plan: &Plan) -> Result<(Gains, String), Failure> {
+    let config = a.config;
+    let tc = vservo::core::control::TimeConstants {
+        tau_v: a.tau_v,
+        tau_omega: a.tau_omega,
+        tau_z: a.tau_adapt,
+        tau_s: a.tau_adapt,
+    };
+    tc.validate().map_err(|e| bad(anyhow::anyhow!("--tau-v, --tau-omega, --tau-adapt: {e}")))?;
+    let scale = plan.task_scale();
+    let auto = matches!(a.gains.as_deref(), None | Some("auto"));
+    let (g, from) = match a.gains.as_deref() {
+        None | Some("auto") => match &scale {
+            Some(s) => (
+                tc.gains(s, config),
+                format!(
+                    "from time constants τ_v {} s, τ_ω {} s, adaptation {} s for this scene (z_1* {:.3} m, f {:.0} px, |ṗ_ed| {:.1} px/s, |Θ̇_d| {:.3} rad/s)",
+                    tc.tau_v, tc.tau_omega, tc.tau_z, s.z1_star_m, s.focal_px, s.p_dot_rms, s.theta_dot_rms
+                ),
+            ),
+            None => {
+                let g = match config {
+                    Configuration::FixedCamera => Gains::paper_noise_free(),
+                    Configuration::CameraInHand => Gains::camera_in_hand(),
+                };
+                (g, "the paper's preset: the plan does not know its reference depth (no x_f*), so no gains can be derived for its scene".to_string())
+            }
         },
         Some(s) => match Gains::preset(s) {
-            Some(g) => g,
+            Some(g) => (g, format!("preset {s}")),
             None => {
                 let text = std::fs::read_to_string(s).map_err(|e| {
                     bad(anyhow::anyhow!(
-                        "--gains {s:?}: not a preset (paper59, paper60, in-hand) nor a readable file: {e}"
+                        "--gains {s:?}: not a preset (auto, paper59, paper60, in-hand) nor a readable file: {e}"
                     ))
                 })?;
-                serde_json::from_str(&text).map_err(|e| bad(anyhow::anyhow!("--gains {s}: {e}")))?
+                let g = serde_json::from_str(&text).map_err(|e| bad(anyhow::anyhow!("--gains {s}: {e}")))?;
+                (g, format!("file {s}"))
             }
         },
     };
     g.validate().map_err(bad)?;
-    Ok(g)
+    let round = |v: &nalgebra::Vector3<f64>| v.iter().map(|k| (k * 1000.0).round() / 1000.0).collect::<Vec<_>>();
+    let mut line = format!(
+        "gains {from}: K_v {:?}, K_ω {:?}, γ_1 {:.3e}, Γ_2 [{:.3e}, {:.3e}, {:.3e}]",
+        round(&g.k_v),
+        round(&g.k_omega),
+        g.gamma1,
+        g.gamma2.x,
+        g.gamma2.y,
+        g.gamma2.z
+    );
+    if let (Some(s), false) = (&scale, auto) {
+        let t = g.time_constants(s, config);
+        line += &format!(
+            " (on this scene: τ_v {:.2} s, τ_ω {:.2} s, τ_z {:.3e} s, τ_s {:.3e} s)",
+            t.tau_v, t.tau_omega, t.tau_z, t.tau_s
+        );
+    }
+    Ok((g, line))
 }
 
 fn run(a: Args) -> Result<(), Failure> {
     check_flags(&a)?;
     let (configuration, command_frame, mounting) = robot_frames(&a)?;
     let plan = Plan::load(&a.plan).map_err(bad)?;
-    let g = gains(a.gains.as_deref(), a.config)?;
+    let (g, gains_line) = gains(&a, &plan)?;
     check_numbers(&a)?;
+    eprintln!("vsrun: {gains_line}");
     // A decoded stream runs to its end unless told; the synthetic loop runs the plan.
     let duration = a.duration.unwrap_or(if a.synthetic { plan.trajectory.end() } else { f64::INFINITY });
     let (plan_scenario, scenario) = start_scenario(&a, &plan)?;
@@ -334,7 +394,27 @@ fn run(a: Args) -> Result<(), Failure> {
             None => (0.0, "0: the plan does not know its reference depth (no x_f*)".to_string()),
         },
     };
-    eprintln!("vsrun: ẑ_1*(0) = {:.4} m ({})", z1_star0.0, z1_star0.1);
+    let s1 = match &a.s1_hat0 {
+        Some(text) => {
+            let v: Vec<f64> = text
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .map_err(|_| bad(anyhow::anyhow!("--s1-hat0 {text:?}: not three numbers x,y,z (metres)")))?;
+            if v.len() != 3 || v.iter().any(|x| !(x.is_finite() && x.abs() <= 1e6)) {
+                return Err(bad(anyhow::anyhow!("--s1-hat0 {text:?}: not three finite numbers x,y,z (metres)")));
+            }
+            (nalgebra::Vector3::new(v[0], v[1], v[2]), format!("--s1-hat0 {text}"))
+        }
+        None => match configuration {
+            Configuration::FixedCamera => {
+                (plan.target().points[0], "ŝ_1(0) the plan's s_1 (the tag's first corner in F)".to_string())
+            }
+            Configuration::CameraInHand => (nalgebra::Vector3::zeros(), "ŝ_1 unused in hand".to_string()),
+        },
+    };
+    let z1_star0 = (z1_star0.0, s1.0, format!("ẑ_1*(0) = {:.4} m: {}; {}", z1_star0.0, z1_star0.1, s1.1));
+    eprintln!("vsrun: initial estimates {}", z1_star0.2);
     let settings = run_settings(&a, configuration, g, command_frame, mounting, z1_star0);
     let mut outputs = open_outputs(&a, &plan, &input)?;
     let remote = std::sync::Arc::new(vservo::run::pipeline::Remote::default());
@@ -647,7 +727,7 @@ fn run_settings(
     g: Gains,
     command_frame: CommandFrame,
     mounting: Mounting,
-    z1_star0: (f64, String),
+    initial: (f64, nalgebra::Vector3<f64>, String),
 ) -> RunSettings {
     RunSettings {
         configuration,
@@ -666,8 +746,8 @@ fn run_settings(
         alpha_max: a.alpha_max,
         soft_start_secs: a.soft_start,
         seed: a.seed,
-        initial_estimates: Estimates { z1_star: z1_star0.0, ..Default::default() },
-        initial_from: z1_star0.1,
+        initial_estimates: Estimates { z1_star: initial.0, s1: initial.1 },
+        initial_from: initial.2,
         feedforward_lead: a.ff_lead,
         hold_frames: a.hold_frames,
         command_frame,

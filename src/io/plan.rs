@@ -315,6 +315,12 @@ impl Plan {
         (z.is_finite() && z > 0.0).then_some(z)
     }
 
+    /// The scene's scale for gains in the task's units ([`crate::core::control::TimeConstants`]),
+    /// when the plan knows its reference depth.
+    pub fn task_scale(&self) -> Option<crate::core::control::TaskScale> {
+        Some(crate::core::control::TaskScale::of(&self.trajectory, &self.camera, self.reference_depth()?))
+    }
+
     /// The target's pose from one image's measurement, when the reference pose is known
     /// (R* and x_f* by planar PnP): R = R̄ R* (5), m̄_1 = (z_1*/α_1) m_1 (10), x_f = m̄_1 − R s_1 (3).
     pub fn reconstruct_pose(

@@ -83,9 +83,164 @@ impl Gains {
     }
 }
 
+/// What a plan's scene is like, in the units the gains act on: the depth z_1* of O_1 at the
+/// reference (m), the focal length (px), and the RMS rates of the desired signals over the
+/// plan, |ṗ_ed| (px/s, the log-depth component with them, as the laws take it) and |Θ̇_d|
+/// (rad/s). docs/equations.md derives how the gains follow from them.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TaskScale {
+    pub z1_star_m: f64,
+    pub focal_px: f64,
+    pub p_dot_rms: f64,
+    pub theta_dot_rms: f64,
+    /// RMS distance of the desired p_1 from the principal point, px.
+    pub offset_px: f64,
+}
+
+impl TaskScale {
+    /// The scale of a trajectory seen by `camera` with the target's first point at depth
+    /// `z1_star_m` at the reference (200 samples of the rates over the plan).
+    pub fn of(
+        trajectory: &crate::core::desired::DesiredTrajectory,
+        camera: &crate::core::camera::Intrinsics,
+        z1_star_m: f64,
+    ) -> Self {
+        let (t0, t1) = (trajectory.start(), trajectory.end());
+        let n = 200;
+        let (mut p2, mut w2, mut o2) = (0.0, 0.0, 0.0);
+        for k in 0..n {
+            // Midpoints: the rates are zero outside [t0, t1].
+            let d = trajectory.at(t0 + (t1 - t0) * (k as f64 + 0.5) / n as f64);
+            p2 += d.p_ed_dot.norm_squared();
+            w2 += d.theta_d_dot.norm_squared();
+            o2 += (d.p_ed.x - camera.u0_px).powi(2) + (d.p_ed.y - camera.v0_px).powi(2);
+        }
+        Self {
+            z1_star_m,
+            focal_px: (camera.fu_px * camera.fv_px).sqrt(),
+            p_dot_rms: (p2 / n as f64).sqrt(),
+            theta_dot_rms: (w2 / n as f64).sqrt(),
+            offset_px: (o2 / n as f64).sqrt(),
+        }
+    }
+}
+
+/// Gains as closed-loop time constants, seconds: of e_v (τ_v) and e_ω (τ_ω), and of the
+/// adaptation of ẑ_1* (τ_z) and ŝ_1 (τ_s). [`TimeConstants::gains`] turns them into K_v, K_ω,
+/// γ_1, Γ_2 for a scene, so that the same time constants behave the same whatever the
+/// camera's pixel scale, the target's depth and the configuration.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TimeConstants {
+    pub tau_v: f64,
+    pub tau_omega: f64,
+    pub tau_z: f64,
+    pub tau_s: f64,
+}
+
+impl Default for TimeConstants {
+    /// τ_v 0.3 s (nine frame periods at 30 frames/s), τ_ω 1.5 s (the paper's K_ω (59) is
+    /// 1.25–1.67 s: a faster rotation loop swings ω, and with it the ŝ_1 update (31), far in a
+    /// start as far off as the paper's), 2 s for the adaptation. Chosen on the paper's scene
+    /// and the MuJoCo arm's (docs/experiments.md).
+    fn default() -> Self {
+        Self { tau_v: 0.3, tau_omega: 1.5, tau_z: 2.0, tau_s: 2.0 }
+    }
+}
+
+impl TimeConstants {
+    /// The gains for `scale` and `configuration` (docs/equations.md, "Gains from time
+    /// constants"): K_v = z_1*/τ_v from z_1* ė_v = −K_v e_v (33); K_ω = 1/τ_ω from
+    /// ė_ω = −K_ω e_ω; γ_1 = K_v/(τ_z Y²) with Y the RMS regressor of (30)/(49) (|ṗ_ed|, and
+    /// in hand also f |Θ̇_d| from A_e L_v [m_1]× ω); Γ_2 = K_v/(τ_s f² |Θ̇_d|²) for (31).
+    /// Rates below 1 % of the focal length per second (px/s) or 0.02 rad/s count as those
+    /// floors (a plan that hardly moves: adaptation then has little to learn from anyway).
+    pub fn gains(&self, scale: &TaskScale, configuration: super::Configuration) -> Gains {
+        let f = scale.focal_px.max(1.0);
+        let p = scale.p_dot_rms.max(0.01 * f);
+        let w = scale.theta_dot_rms.max(0.02);
+        let k_v = scale.z1_star_m.max(1e-3) / self.tau_v;
+        let y2 = regressor2(scale, configuration, p, w);
+        let gamma2 = k_v / (self.tau_s * f * f * w * w);
+        Gains {
+            k_v: Vector3::repeat(k_v),
+            k_omega: Vector3::repeat(1.0 / self.tau_omega),
+            gamma1: k_v / (self.tau_z * y2),
+            gamma2: Vector3::repeat(gamma2),
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), GainsError> {
+        for (name, value) in
+            [("tau_v", self.tau_v), ("tau_omega", self.tau_omega), ("tau_z", self.tau_z), ("tau_s", self.tau_s)]
+        {
+            if !(value.is_finite() && value > 0.0 && value <= 1e6) {
+                return Err(GainsError::NotPositive { name, value });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The mean square of the regressor that multiplies e_v in the ẑ_1* update: ṗ_ed in (30);
+/// A_e L_v [m_1]× ω_c − ṗ_ed in (49), where A_e L_v [m_1]× ω is about |Θ̇_d| times O_1's
+/// distance from the principal point in pixels (m_1 × ω for m_1 = (x/z, y/z, 1)).
+fn regressor2(scale: &TaskScale, configuration: super::Configuration, p: f64, w: f64) -> f64 {
+    match configuration {
+        super::Configuration::FixedCamera => p * p,
+        super::Configuration::CameraInHand => p * p + (w * scale.offset_px) * (w * scale.offset_px),
+    }
+}
+
+impl Gains {
+    /// The time constants these gains give on `scale` (the inverse of [`TimeConstants::gains`],
+    /// per axis the slowest).
+    pub fn time_constants(&self, scale: &TaskScale, configuration: super::Configuration) -> TimeConstants {
+        let f = scale.focal_px.max(1.0);
+        let p = scale.p_dot_rms.max(0.01 * f);
+        let w = scale.theta_dot_rms.max(0.02);
+        let k_v = self.k_v.min();
+        let y2 = regressor2(scale, configuration, p, w);
+        TimeConstants {
+            tau_v: scale.z1_star_m / k_v,
+            tau_omega: 1.0 / self.k_omega.min(),
+            tau_z: k_v / (self.gamma1 * y2),
+            tau_s: k_v / (self.gamma2.min() * f * f * w * w),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn time_constants_scale_with_depth_and_pixels_as_the_laws_do() {
+        let tc = TimeConstants::default();
+        let cfg = super::super::Configuration::FixedCamera;
+        let s = TaskScale { z1_star_m: 3.7, focal_px: 1267.5, p_dot_rms: 60.0, theta_dot_rms: 0.3, offset_px: 90.0 };
+        let g = tc.gains(&s, cfg);
+        // A scene k times larger (depths and motions): K_v, γ_1, Γ_2 k times larger, K_ω the same.
+        let big = tc.gains(&TaskScale { z1_star_m: 3.7 * 4.0, ..s }, cfg);
+        assert!((big.k_v.x / g.k_v.x - 4.0).abs() < 1e-12 && big.k_omega == g.k_omega);
+        assert!((big.gamma1 / g.gamma1 - 4.0).abs() < 1e-12 && (big.gamma2.x / g.gamma2.x - 4.0).abs() < 1e-12);
+        // A camera c times finer (pixels and pixel rates c times larger): K the same, γ 1/c².
+        let fine = tc.gains(&TaskScale { focal_px: 1267.5 * 3.0, p_dot_rms: 180.0, offset_px: 270.0, ..s }, cfg);
+        assert_eq!(fine.k_v, g.k_v);
+        assert!(
+            (fine.gamma1 * 9.0 / g.gamma1 - 1.0).abs() < 1e-12
+                && (fine.gamma2.x * 9.0 / g.gamma2.x - 1.0).abs() < 1e-12
+        );
+        // And back: the time constants asked for.
+        let back = g.time_constants(&s, cfg);
+        for (a, b) in
+            [(back.tau_v, tc.tau_v), (back.tau_omega, tc.tau_omega), (back.tau_z, tc.tau_z), (back.tau_s, tc.tau_s)]
+        {
+            assert!((a - b).abs() < 1e-9, "{a} {b}");
+        }
+        assert!(g.validate().is_ok());
+        assert!(TimeConstants { tau_v: -1.0, ..tc }.validate().is_err());
+        assert!(TimeConstants { tau_z: f64::NAN, ..tc }.validate().is_err());
+    }
 
     #[test]
     fn presets_are_valid_and_distinct() {
