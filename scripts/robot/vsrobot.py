@@ -282,6 +282,7 @@ def loop(sim, args, bins, workdir, plan_path, ref_pose, q_start):
         site = "tool"
     if args.gains:
         cmd += ["--gains", args.gains]
+    cmd += args.vsrun_args.split()
     log = open(os.path.join(workdir, "vsrun.log"), "w+")
     link = None
     if args.ros2:
@@ -404,6 +405,7 @@ def main():
                     help="vsrun --gains (default: gains.json beside this script, the paper's (59) scaled to this "
                          "scene: K_v with z_1* = 0.5 m against the paper's 3.7 m, faster adaptation)")
     ap.add_argument("--json", default=None, help="also write the table's figures to this JSON file")
+    ap.add_argument("--vsrun-args", default="", help="more vsrun options for the loop, e.g. \"--tau-omega 0.7\"")
     ap.add_argument("--ros2", action="store_true",
                     help="the loop over ROS 2 (Image + CameraInfo out, TwistStamped back) instead of the pipe; "
                          "run inside a private network namespace (scripts/robot.sh --ros2 does)")

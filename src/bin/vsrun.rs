@@ -140,7 +140,7 @@ struct Args {
     #[arg(long, value_name = "SECS", default_value_t = 0.3, help_heading = "Controller")]
     tau_v: f64,
     /// --gains auto: the time constant of e_ω, seconds (K_ω = 1/τ_ω).
-    #[arg(long, value_name = "SECS", default_value_t = 1.5, help_heading = "Controller")]
+    #[arg(long, value_name = "SECS", default_value_t = 0.7, help_heading = "Controller")]
     tau_omega: f64,
     /// --gains auto: the time constant of the adaptation of ẑ_1* and ŝ_1, seconds.
     #[arg(long, value_name = "SECS", default_value_t = 2.0, help_heading = "Controller")]

@@ -138,12 +138,12 @@ pub struct TimeConstants {
 }
 
 impl Default for TimeConstants {
-    /// τ_v 0.3 s (nine frame periods at 30 frames/s), τ_ω 1.5 s (the paper's K_ω (59) is
-    /// 1.25–1.67 s: a faster rotation loop swings ω, and with it the ŝ_1 update (31), far in a
-    /// start as far off as the paper's), 2 s for the adaptation. Chosen on the paper's scene
-    /// and the MuJoCo arm's (docs/experiments.md).
+    /// τ_v 0.3 s (nine frame periods at 30 frames/s), τ_ω 0.7 s (the paper's K_ω (59) is
+    /// 1.25–1.67 s; 0.5 s loses the tag from the paper's start: a fast rotation loop swings
+    /// ω, and with it the ŝ_1 update (31), far in a start that far off), 2 s for the
+    /// adaptation. Chosen on the paper's scene and the MuJoCo arm's (docs/experiments.md).
     fn default() -> Self {
-        Self { tau_v: 0.3, tau_omega: 1.5, tau_z: 2.0, tau_s: 2.0 }
+        Self { tau_v: 0.3, tau_omega: 0.7, tau_z: 2.0, tau_s: 2.0 }
     }
 }
 
