@@ -99,3 +99,50 @@ fn the_initial_depth_estimate_comes_from_the_plan_and_says_so() {
     assert_eq!(recs[0]["initial_estimates"]["z1_star"], 0.0);
     assert!(err.contains("--z1-star0 0"), "{err}");
 }
+
+/// A scene and its copy scaled by ½ (every position, velocity and the tag) look the same to
+/// the camera; with the gains from time constants and the estimates from the plan, the loop
+/// runs the same in pixels and commands half the velocity (docs/equations.md).
+#[test]
+fn a_scene_and_its_scaled_copy_give_the_same_error_history() {
+    let dir = common::out_dir().join("scaled");
+    let run = |depth: &str, tag: &str, features: &str| -> Vec<serde_json::Value> {
+        let d = dir.join(format!("{depth}-{tag}"));
+        let o = Command::new(env!("CARGO_BIN_EXE_vsbench"))
+            .args(["scene"])
+            .arg(&d)
+            .args(["--size", "640x480", "--depth", depth, "--tag", tag])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let start = std::fs::read_to_string(d.join("start.txt")).unwrap();
+        let jsonl = d.join(format!("{features}.jsonl"));
+        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+            .arg("--plan")
+            .arg(d.join("plan.json"))
+            .args(["--synthetic", "--duration", "6", "--features", features, "--start-pose", start.trim(), "--jsonl"])
+            .arg(&jsonl)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+    };
+    for features in ["ideal", "images"] {
+        let (a, b) = (run("3.7", "0.2", features), run("1.85", "0.1", features));
+        assert_eq!(a.len(), b.len());
+        let (mut ev, mut v) = (0.0f64, 0.0f64);
+        for (x, y) in a.iter().zip(&b) {
+            assert_eq!(x["status"], y["status"]);
+            if x["status"] != "tracking" {
+                continue;
+            }
+            ev = ev.max((vec3(&x["e_v"]) - vec3(&y["e_v"])).norm());
+            v = v.max((vec3(&x["v"]) * 0.5 - vec3(&y["v"])).norm() / vec3(&x["v"]).norm().max(1e-3));
+        }
+        // Ideal features: the same to rounding; images: the renders' rounding moves a corner
+        // by a few thousandths of a pixel.
+        let (ev_tol, v_tol) = if features == "ideal" { (1e-6, 1e-6) } else { (0.05, 0.05) };
+        assert!(ev <= ev_tol && v <= v_tol, "{features}: e_v differs by {ev} px, v (relative, halved) by {v}");
+        println!("scaled copy, {features}: e_v within {ev:e} px, v/2 within {v:e} (relative)");
+    }
+}

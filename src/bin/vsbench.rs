@@ -56,6 +56,22 @@ enum Command {
         #[arg(long, default_value_t = 30.0)]
         fps: f64,
     },
+    /// A scene scaled from the paper's for issue 26's study: the paper's camera scaled to the
+    /// frame height, every position scaled by DEPTH / 3.7 m, a tag TAG metres wide. Writes
+    /// OUT/plan.json (the desired corners projected exactly, 30 per second over 20 s) and
+    /// OUT/start.txt (the paper's start pose scaled, for `vsrun --synthetic --start-pose`).
+    Scene {
+        out: PathBuf,
+        /// Frame size, WIDTHxHEIGHT.
+        #[arg(long, default_value = "512x512")]
+        size: String,
+        /// The start's distance, metres (the paper: 3.7).
+        #[arg(long, default_value_t = 3.7)]
+        depth: f64,
+        /// The tag's border, metres (the paper: 0.2).
+        #[arg(long, default_value_t = 0.2)]
+        tag: f64,
+    },
     /// Decode a video with OpenCV and nothing else; prints frames and frames/s.
     Decode { video: PathBuf },
     /// Issue 18's study: tag36h11 renders degraded one way at a time (blur, a PSF off the
@@ -155,6 +171,24 @@ fn plan(out: PathBuf, size: &str) -> Result<(), Failure> {
     let plan = vservo::io::plan::projected(&clip_scenario(w, h), 30.0, 20.0).map_err(runtime)?;
     plan.save(&out).map_err(runtime)?;
     eprintln!("vsbench: {} — a plan for {w}×{h} clips", out.display());
+    Ok(())
+}
+
+/// A scaled scene's plan and start pose (see `Command::Scene`).
+fn scene(out: PathBuf, size: &str, depth: f64, tag: f64) -> Result<(), Failure> {
+    let (w, h) = parse_size(size)?;
+    if !(depth.is_finite() && (0.01..=1000.0).contains(&depth) && tag.is_finite() && (0.001..=100.0).contains(&tag)) {
+        return Err(bad(anyhow::anyhow!("--depth must be 0.01–1000 m and --tag 0.001–100 m")));
+    }
+    let sc = clip_scenario(w, h).scaled_scene(depth, tag);
+    std::fs::create_dir_all(&out).map_err(|e| bad(anyhow::anyhow!("{}: {e}", out.display())))?;
+    let plan = vservo::io::plan::projected(&sc, 30.0, 20.0).map_err(bad)?;
+    plan.save(&out.join("plan.json")).map_err(runtime)?;
+    let r = sc.initial.rotation.scaled_axis();
+    let x = sc.initial.translation.vector;
+    std::fs::write(out.join("start.txt"), format!("{},{},{},{},{},{}\n", r.x, r.y, r.z, x.x, x.y, x.z))
+        .map_err(|e| runtime(anyhow::anyhow!("{}: {e}", out.display())))?;
+    eprintln!("vsbench: {} — a {w}×{h} scene, tag {tag} m, start {depth} m away", out.display());
     Ok(())
 }
 
@@ -443,6 +477,7 @@ fn main() {
         Command::Clip { out, size, scene, seconds, fps } => clip(out, &size, scene, seconds, fps),
         Command::Decode { video } => decode(video),
         Command::Plan { out, size } => plan(out, &size),
+        Command::Scene { out, size, depth, tag } => scene(out, &size, depth, tag),
         Command::Corners { images, family } => corners(&images, family),
         Command::Study { poses, seed, only, family } => study(poses, seed, only.as_deref(), family),
     };

@@ -104,6 +104,26 @@ impl Scenario {
 
     /// The same geometry scaled so the target spans `factor` times as many pixels
     /// (focal length × factor, image size × factor, principal point scaled).
+    /// The paper's scene scaled to another size: every position and the desired motion's
+    /// velocities scaled by `depth_m / 3.7` (the paper's start is 3.7 m away; the reference
+    /// and the desired poses keep their place in the image), the tag's border `tag_m` wide
+    /// (the paper's 0.2 m), rotations as they are. With `tag_m = 0.2 · depth_m / 3.7` every
+    /// image is the paper's; another tag size shows it larger or smaller.
+    pub fn scaled_scene(mut self, depth_m: f64, tag_m: f64) -> Self {
+        let k = depth_m / 3.7;
+        let scale = |p: &mut Isometry3<f64>| p.translation.vector *= k;
+        scale(&mut self.initial);
+        scale(&mut self.reference);
+        scale(&mut self.desired_start);
+        self.desired_motion.v_amp *= k;
+        if let Some(t) = &mut self.desired_table {
+            t.iter_mut().for_each(|(_, p)| scale(p));
+        }
+        self.target = Target::square(tag_m);
+        self.name = format!("{}-{depth_m}m-{tag_m}m", self.name);
+        self
+    }
+
     pub fn scaled_camera(mut self, factor: f64) -> Self {
         let c = &mut self.camera;
         c.fu_px *= factor;
