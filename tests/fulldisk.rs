@@ -76,3 +76,28 @@ fn a_full_disk_under_the_recording_loses_no_command_and_says_so() {
     let lines = String::from_utf8(o.stdout).unwrap();
     assert_eq!(lines.lines().count(), 1001, "every command reached standard output");
 }
+
+/// Issue 27, item 1: the JSON lines on standard output, redirected to a full disk. The plant
+/// that reads them would see commands stop: the run ends there (exit 1, one line saying so,
+/// the summary and the recording closed) rather than go on commanding nobody.
+#[test]
+fn stdout_on_a_full_disk_ends_the_run_with_exit_1() {
+    let tiny = Tiny::new("fulldisk-stdout");
+    let out = tiny.0.join("stdout.jsonl");
+    let rrd = common::out_dir().join("fulldisk-stdout.rrd");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .args(["--plan"])
+        .arg(common::fit_plan())
+        .args(["--synthetic", "--features", "ideal", "--fps", "1000", "--duration", "1", "--jsonl", "-", "--save"])
+        .arg(&rrd)
+        .stdout(std::fs::File::create(&out).unwrap())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(err.contains("standard output") && err.contains("No space left on device"), "{err}");
+    assert!(!err.contains("1001 frames"), "the run went on commanding nobody: {err}");
+    let v = Command::new("rerun").args(["rrd", "verify"]).arg(&rrd).output().unwrap();
+    assert!(v.status.success(), "the recording is closed: {}", String::from_utf8_lossy(&v.stderr));
+}

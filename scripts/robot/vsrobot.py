@@ -401,9 +401,9 @@ def main():
     ap.add_argument("--loop-seconds", type=float, default=None, help="length of the loop (default: the path's)")
     ap.add_argument("--tag-size", type=float, default=0.08, help="the tag's black border, metres")
     ap.add_argument("--damping", type=float, default=0.02, help="damped least squares lambda")
-    ap.add_argument("--gains", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "gains.json"),
-                    help="vsrun --gains (default: gains.json beside this script, the paper's (59) scaled to this "
-                         "scene: K_v with z_1* = 0.5 m against the paper's 3.7 m, faster adaptation)")
+    ap.add_argument("--gains", default="",
+                    help="vsrun --gains (default: none, vsrun's own: gains from time constants for the plan's scene; "
+                         "gains.json beside this script holds the gains once tuned by hand for this arm)")
     ap.add_argument("--json", default=None, help="also write the table's figures to this JSON file")
     ap.add_argument("--vsrun-args", default="", help="more vsrun options for the loop, e.g. \"--tau-omega 0.7\"")
     ap.add_argument("--ros2", action="store_true",

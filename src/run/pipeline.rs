@@ -251,6 +251,9 @@ pub struct JsonlSink {
     handle: JoinHandle<SinkReport>,
     /// Set when the reader went away (a broken pipe: the plant reading standard output ended).
     reader_gone: Arc<AtomicBool>,
+    /// Set when a stream that carries commands (not a file, which is cut back and the run
+    /// goes on) failed otherwise: the run ends, since its reader gets no more commands.
+    failed: Arc<Mutex<Option<String>>>,
 }
 
 impl JsonlSink {
@@ -274,6 +277,8 @@ impl JsonlSink {
         let (tx, rx) = mpsc::channel::<(Arc<FrameRecord>, Instant)>();
         let reader_gone = Arc::new(AtomicBool::new(false));
         let gone = reader_gone.clone();
+        let failed = Arc::new(Mutex::new(None::<String>));
+        let fail = failed.clone();
         let handle = std::thread::Builder::new()
             .name("vservo-jsonl".into())
             .spawn(move || {
@@ -318,7 +323,15 @@ impl JsonlSink {
                                         .map_or("before the first frame".to_string(), |f| format!("after frame {f}"));
                                     format!("{}: {e}; stopped {after} ({cut})", path.display())
                                 }
-                                None => e.to_string(),
+                                None => {
+                                    let after = last_frame
+                                        .map_or("before the first frame".to_string(), |f| format!("after frame {f}"));
+                                    let why = format!("{e}; commands stopped {after}");
+                                    if e.kind() != std::io::ErrorKind::BrokenPipe {
+                                        *fail.lock().unwrap_or_else(|p| p.into_inner()) = Some(why.clone());
+                                    }
+                                    why
+                                }
                             });
                             rep.file_cut = keep.is_some();
                         }
@@ -330,7 +343,12 @@ impl JsonlSink {
                 rep
             })
             .expect("spawn the JSON-lines writer");
-        Self { tx, handle, reader_gone }
+        Self { tx, handle, reader_gone, failed }
+    }
+
+    /// Why the stream of commands failed (not a broken pipe, not a file), if it did.
+    pub fn failed(&self) -> Option<String> {
+        self.failed.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
 
     /// Whether the reader of these lines went away (its pipe broke).
@@ -769,6 +787,11 @@ impl Pipeline {
             if outputs.jsonl.as_ref().is_some_and(|j| j.reader_gone()) {
                 // The plant reading the commands went away: nobody to command.
                 sum.reader_gone = true;
+                break;
+            }
+            if let Some(why) = outputs.jsonl.as_ref().and_then(|j| j.failed()) {
+                // Commands no longer reach their reader, and it cannot tell: end the run.
+                failure = Some(anyhow::anyhow!("the JSON lines to standard output failed: {why}"));
                 break;
             }
             let t0 = Instant::now();
