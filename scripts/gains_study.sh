@@ -8,7 +8,8 @@
 # the command between frames (m/s², rad/s²). Tags larger in the image than the paper's leave
 # a bounded image during a start that far off, whatever the gains (the paper's (59) too), and
 # the paper's simulation has no image boundary: the tag is detected up to one image height
-# beyond the camera's bounds (vsrun --margin), as a larger sensor would see it.
+# beyond the camera's bounds (vsrun --margin), as a larger sensor would see it. Takes about
+# an hour on 2 cores: the 1080p in-hand renders are 4020×3240 with the textured table.
 # Usage: bash scripts/gains_study.sh [extra vsrun options, e.g. --tau-omega 1]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -22,10 +23,12 @@ for scene in "0.3 0.05" "3.7 0.2" "5 0.5"; do
   set -- $scene
   for size in 640x480 1920x1080; do
     d="$T/$1-$2-$size"
+    # One image height: the tag's excursion from the paper's start is the same in image terms.
+    margin="${size#*x}"
     "$B/vsbench" scene "$d" --size "$size" --depth "$1" --tag "$2" 2>/dev/null
     for config in fixed-camera camera-in-hand; do
       shift 0
-      if ! "$B/vsrun" --plan "$d/plan.json" --synthetic --start-pose "$(cat "$d/start.txt")" --config "$config" --margin "${size#*x}" \
+      if ! "$B/vsrun" --plan "$d/plan.json" --synthetic --start-pose "$(cat "$d/start.txt")" --config "$config" --margin "$margin" \
            --jsonl "$d/$config.jsonl" "${@:3}" 2> "$d/$config.log"; then
         echo "gains_study: vsrun failed on $d ($config):" >&2; tail -3 "$d/$config.log" >&2; exit 1
       fi

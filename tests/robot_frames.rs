@@ -17,11 +17,15 @@ const BASE_FROM_CAMERA: &str = "2.0,-0.3,0.4,1.0,0.5,0.8";
 const TOOL_FROM_TARGET: &str = "0.1,2.5,-0.2,0.02,-0.05,0.15";
 const TOOL_FROM_CAMERA: &str = "0,0,1.5,0.03,0,0.1";
 
+/// The paper's gains and zero initial estimates: the bounds below are on the hold's effect
+/// with the paper's (slower) loop.
 fn run(plan: &Path, out: &Path, args: &[&str]) -> Vec<serde_json::Value> {
+    let in_hand = args.contains(&"camera-in-hand");
     let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
         .arg("--plan")
         .arg(plan)
-        .args(["--synthetic", "--duration", "3"])
+        .args(["--synthetic", "--duration", "3", "--z1-star0", "0", "--s1-hat0", "0,0,0", "--gains"])
+        .arg(if in_hand { "in-hand" } else { "paper59" })
         .arg("--jsonl")
         .arg(out)
         .args(args)

@@ -373,7 +373,6 @@ fn run(a: Args) -> Result<(), Failure> {
     let plan = Plan::load(&a.plan).map_err(bad)?;
     let (g, gains_line) = gains(&a, &plan)?;
     check_numbers(&a)?;
-    eprintln!("vsrun: {gains_line}");
     // A decoded stream runs to its end unless told; the synthetic loop runs the plan.
     let duration = a.duration.unwrap_or(if a.synthetic { plan.trajectory.end() } else { f64::INFINITY });
     let (plan_scenario, scenario) = start_scenario(&a, &plan)?;
@@ -414,7 +413,8 @@ fn run(a: Args) -> Result<(), Failure> {
         },
     };
     let z1_star0 = (z1_star0.0, s1.0, format!("ẑ_1*(0) = {:.4} m: {}; {}", z1_star0.0, z1_star0.1, s1.1));
-    eprintln!("vsrun: initial estimates {}", z1_star0.2);
+    // Said once the first frame is in (a run that fails before it says only why).
+    let mut intro = Some(format!("vsrun: {gains_line}\nvsrun: initial estimates {}", z1_star0.2));
     let settings = run_settings(&a, configuration, g, command_frame, mounting, z1_star0);
     let mut outputs = open_outputs(&a, &plan, &input)?;
     let remote = std::sync::Arc::new(vservo::run::pipeline::Remote::default());
@@ -434,6 +434,12 @@ fn run(a: Args) -> Result<(), Failure> {
     let progress = cli::progress(input.len_hint());
     let mut warned = 0u32;
     let sum = pipeline.run(input, outputs, stop, |r| {
+        if let Some(m) = intro.take() {
+            match &progress {
+                Some(p) => p.println(m),
+                None => eprintln!("{m}"),
+            }
+        }
         if r.unreadable {
             warned += 1;
             let msg = match warned {
