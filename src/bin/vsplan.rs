@@ -405,6 +405,22 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
     for s in plan.skipped.iter().take(10) {
         println!("  skipped {} (t = {:.3} s): {}", s.image, s.time_secs, s.reason);
     }
+    // What `vsrun --gains auto` (its default) will use on this plan.
+    match plan.task_scale() {
+        Some(sc) => {
+            let tc = vservo::core::control::TimeConstants::default();
+            let fixed = tc.gains(&sc, vservo::core::control::Configuration::FixedCamera);
+            let hand = tc.gains(&sc, vservo::core::control::Configuration::CameraInHand);
+            println!(
+                "vsplan: vsrun's default gains here (τ_v {} s, τ_ω {} s, adaptation {} s; z_1* {:.3} m, f {:.0} px, |ṗ_ed| {:.1} px/s, |Θ̇_d| {:.3} rad/s): K_v {:.3}, K_ω {:.3}, γ_1 {:.3e} (fixed camera) / {:.3e} (in hand), Γ_2 {:.3e}; ẑ_1*(0) = {:.3} m",
+                tc.tau_v, tc.tau_omega, tc.tau_z, sc.z1_star_m, sc.focal_px, sc.p_dot_rms, sc.theta_dot_rms,
+                fixed.k_v.x, fixed.k_omega.x, fixed.gamma1, hand.gamma1, fixed.gamma2.x, sc.z1_star_m
+            );
+        }
+        None => println!(
+            "vsplan: no reference depth (R* given, no x_f*): vsrun will use the paper's gains and zero estimates"
+        ),
+    }
     if let Some(rrd) = &a.save {
         let unread = vservo::viz::log_plan(&plan, dir, rrd).map_err(runtime)?;
         if let Some(first) = unread.first() {
