@@ -822,16 +822,17 @@ impl Pipeline {
                     sum.stalls += 1;
                     let t = clock.at(time_secs, self.paused(), false);
                     let (mut record, _) = self.runner.step_unreadable(next_index, t, what);
-                    record.unreadable = false;
-                    record.stalled = true;
+                    (record.unreadable, record.stalled) = (false, true);
                     let (record, undelivered) =
                         hand_off(&mut sum, record, t0, None, &mut outputs, &mut schedule, &recycler);
                     on_frame(&record);
-                    if let Some(e) = undelivered {
-                        failure = Some(anyhow::anyhow!(e));
-                        break;
+                    match undelivered {
+                        Some(e) => {
+                            failure = Some(anyhow::anyhow!(e));
+                            break;
+                        }
+                        None => continue,
                     }
-                    continue;
                 }
                 Next::End => break,
                 Next::Failed(e) => {

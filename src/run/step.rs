@@ -295,6 +295,20 @@ fn rate_limited(from: Vector3<f64>, target: Vector3<f64>, max_step: f64) -> Vect
     }
 }
 
+impl Command {
+    /// No motion, no adaptation.
+    fn zero() -> Self {
+        Self {
+            v: Vector3::zeros(),
+            omega: Vector3::zeros(),
+            e_v: Vector3::zeros(),
+            e_omega: Vector3::zeros(),
+            z1_star_rate: 0.0,
+            s1_rate: Vector3::zeros(),
+        }
+    }
+}
+
 fn clamp_norm(v: Vector3<f64>, max: f64) -> Vector3<f64> {
     let n = v.norm();
     if max.is_finite() && n > max {
@@ -431,14 +445,7 @@ impl Runner {
         self.lost_streak += 1;
         self.predicted = None;
         rec.reason = Some(reason);
-        let zero = Command {
-            v: Vector3::zeros(),
-            omega: Vector3::zeros(),
-            e_v: Vector3::zeros(),
-            e_omega: Vector3::zeros(),
-            z1_star_rate: 0.0,
-            s1_rate: Vector3::zeros(),
-        };
+        let zero = Command::zero();
         match self.last_command {
             Some(c) if self.lost_streak <= self.settings.hold_frames => {
                 self.sent = (c.v, c.omega);
@@ -529,14 +536,7 @@ impl Runner {
         self.last_command = None;
         self.sent = (Vector3::zeros(), Vector3::zeros());
         self.predicted = None;
-        let zero = Command {
-            v: Vector3::zeros(),
-            omega: Vector3::zeros(),
-            e_v: Vector3::zeros(),
-            e_omega: Vector3::zeros(),
-            z1_star_rate: 0.0,
-            s1_rate: Vector3::zeros(),
-        };
+        let zero = Command::zero();
         rec.command_in = self.in_robot_frame(&zero);
         (rec, zero)
     }

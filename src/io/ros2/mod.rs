@@ -171,18 +171,24 @@ impl Ros2Node {
         Ok(Self { node, settings, _context: context })
     }
 
+    /// The DDS topic of message type `M` at a ROS name.
+    fn topic<M: RosType>(
+        &mut self,
+        topic: &str,
+        qos: &QosProfile,
+    ) -> Result<ros2_client::dds::rustdds::Topic, Ros2Error> {
+        let n = name("topic", topic, &self.settings)?;
+        let (pkg, ty) = M::TYPE;
+        self.node.create_topic(&n, MessageTypeName::new(pkg, ty), qos).map_err(dds(format!("create topic {topic}")))
+    }
+
     /// A publisher of `M` on `topic` with `qos`.
     pub fn publisher<M: RosType + serde::Serialize + 'static>(
         &mut self,
         topic: &str,
         qos: QosProfile,
     ) -> Result<Publisher<M>, Ros2Error> {
-        let n = name("topic", topic, &self.settings)?;
-        let (pkg, ty) = M::TYPE;
-        let t = self
-            .node
-            .create_topic(&n, MessageTypeName::new(pkg, ty), &qos)
-            .map_err(dds(format!("create topic {topic}")))?;
+        let t = self.topic::<M>(topic, &qos)?;
         self.node.create_publisher(&t, Some(qos)).map_err(dds(format!("publish on {topic}")))
     }
 
@@ -192,12 +198,7 @@ impl Ros2Node {
         topic: &str,
         qos: QosProfile,
     ) -> Result<Subscription<M>, Ros2Error> {
-        let n = name("topic", topic, &self.settings)?;
-        let (pkg, ty) = M::TYPE;
-        let t = self
-            .node
-            .create_topic(&n, MessageTypeName::new(pkg, ty), &qos)
-            .map_err(dds(format!("create topic {topic}")))?;
+        let t = self.topic::<M>(topic, &qos)?;
         self.node.create_subscription(&t, Some(qos)).map_err(dds(format!("subscribe to {topic}")))
     }
 
