@@ -10,7 +10,9 @@
 # the paper's simulation has no image boundary: the tag is detected up to one image height
 # beyond the camera's bounds (vsrun --margin), as a larger sensor would see it. Takes about
 # an hour on 2 cores: the 1080p in-hand renders are 4020×3240 with the textured table.
-# Usage: bash scripts/gains_study.sh [extra vsrun options, e.g. --tau-omega 1]
+# Usage: bash scripts/gains_study.sh [SIZES [CONFIGS [extra vsrun options]]]
+#   SIZES default "640x480 1920x1080", CONFIGS default "fixed-camera camera-in-hand"; e.g.
+#   bash scripts/gains_study.sh 640x480 fixed-camera --tau-omega 1
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/setup.sh
@@ -19,17 +21,19 @@ B="$CARGO_TARGET_DIR/release"
 T="$(mktemp -d)"
 trap 'rm -rf "$T"' EXIT
 printf '%-26s %-15s %24s %24s %6s %20s\n' scene configuration "e_v RMS / worst (px)" "e_ω RMS / worst (°)" lost "max accel (m/s², rad/s²)"
+SIZES="${1:-640x480 1920x1080}"
+CONFIGS="${2:-fixed-camera camera-in-hand}"
+EXTRA=("${@:3}")
 for scene in "0.3 0.05" "3.7 0.2" "5 0.5"; do
   set -- $scene
-  for size in 640x480 1920x1080; do
+  for size in $SIZES; do
     d="$T/$1-$2-$size"
     # One image height: the tag's excursion from the paper's start is the same in image terms.
     margin="${size#*x}"
     "$B/vsbench" scene "$d" --size "$size" --depth "$1" --tag "$2" 2>/dev/null
-    for config in fixed-camera camera-in-hand; do
-      shift 0
+    for config in $CONFIGS; do
       if ! "$B/vsrun" --plan "$d/plan.json" --synthetic --start-pose "$(cat "$d/start.txt")" --config "$config" --margin "$margin" \
-           --jsonl "$d/$config.jsonl" "${@:3}" 2> "$d/$config.log"; then
+           --jsonl "$d/$config.jsonl" "${EXTRA[@]}" 2> "$d/$config.log"; then
         echo "gains_study: vsrun failed on $d ($config):" >&2; tail -3 "$d/$config.log" >&2; exit 1
       fi
       python3 - "$d/$config.jsonl" "tag $2 m at $1 m, $size" "$config" <<'PY'
