@@ -321,3 +321,30 @@ fn a_second_dds_vendor_cyclonedds_reads_the_twists_of_a_synthetic_run() {
     }
     assert_eq!(vec3(&twists.last().unwrap()["v"]), [0.0; 3]);
 }
+
+#[test]
+fn a_camera_info_of_another_camera_or_an_unknown_encoding_ends_the_run_saying_why() {
+    let y4m = frames_y4m(90);
+    let y = y4m.to_str().unwrap();
+    let run = run_in_netns(
+        "other-camera",
+        &["--ros2-image", "/camera/image_raw"],
+        &["--y4m", y, "--frames", "3", "--focal-scale", "1.5"],
+    );
+    assert_eq!(run.vsrun_exit, 1, "{}", run.stderr);
+    assert!(run.stderr.contains("/camera/camera_info") && run.stderr.contains("50 %"), "{}", run.stderr);
+    let near = run_in_netns(
+        "near-camera",
+        &["--ros2-image", "/camera/image_raw"],
+        &["--y4m", y, "--frames", "20", "--focal-scale", "1.03"],
+    );
+    assert_eq!(near.vsrun_exit, 0, "{}", near.stderr);
+    assert_eq!(near.stderr.matches("3.0 % off").count(), 1, "said once: {}", near.stderr);
+    let yuv = run_in_netns(
+        "yuv422",
+        &["--ros2-image", "/camera/image_raw"],
+        &["--y4m", y, "--frames", "3", "--encoding", "yuv422"],
+    );
+    assert_eq!(yuv.vsrun_exit, 1, "{}", yuv.stderr);
+    assert!(yuv.stderr.contains("\"yuv422\"") && yuv.stderr.contains("mono8"), "{}", yuv.stderr);
+}

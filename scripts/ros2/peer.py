@@ -51,7 +51,9 @@ def main():
     ap.add_argument("--y4m", required=True)
     ap.add_argument("--camera", required=True, help="vservo camera JSON (a plan's 'camera')")
     ap.add_argument("--fps", type=float, default=30.0)
-    ap.add_argument("--encoding", choices=["mono8", "rgb8", "bgr8"], default="mono8")
+    ap.add_argument("--encoding", choices=["mono8", "rgb8", "bgr8", "yuv422"], default="mono8",
+                    help="yuv422: an encoding vservo does not read, to see it said")
+    ap.add_argument("--focal-scale", type=float, default=1.0, help="CameraInfo's K with the focal lengths scaled")
     ap.add_argument("--qos", choices=["sensor", "reliable"], default="sensor")
     ap.add_argument("--image-topic", default="/camera/image_raw")
     ap.add_argument("--twist-topic", default="/servo_node/delta_twist_cmds")
@@ -132,7 +134,8 @@ def main():
     info.width, info.height = w, h
     info.distortion_model = "plumb_bob"
     info.d = [0.0] * 5
-    info.k = [cam["fu_px"], 0.0, cam["u0_px"], 0.0, cam["fv_px"], cam["v0_px"], 0.0, 0.0, 1.0]
+    fu, fv = cam["fu_px"] * a.focal_scale, cam["fv_px"] * a.focal_scale
+    info.k = [fu, 0.0, cam["u0_px"], 0.0, fv, cam["v0_px"], 0.0, 0.0, 1.0]
     info.p = [cam["fu_px"], 0.0, cam["u0_px"], 0.0, 0.0, cam["fv_px"], cam["v0_px"], 0.0, 0.0, 0.0, 1.0, 0.0]
     latency = []
     next_at = time.monotonic()
@@ -152,6 +155,9 @@ def main():
         m.height, m.width, m.is_bigendian = h, w, 0
         if a.encoding == "mono8":
             m.encoding, m.step, m.data = "mono8", w, luma
+        elif a.encoding == "yuv422":
+            m.encoding, m.step = "yuv422", 2 * w
+            m.data = bytes(b for p in luma for b in (128, p))
         else:
             m.encoding, m.step = a.encoding, 3 * w
             m.data = bytes(b for p in luma for b in (p, p, p))
@@ -182,7 +188,10 @@ def main():
         while time.monotonic() < t_end:
             rclpy.spin_once(node, timeout_sec=0.05)
     if a.stop_pid:
-        os.kill(a.stop_pid, signal.SIGTERM)
+        try:
+            os.kill(a.stop_pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass  # vservo ended by itself (a fault it reported)
     # The last twists (and the zero at vservo's end) may still be on their way.
     t_end = time.monotonic() + 1.0
     while time.monotonic() < t_end:
