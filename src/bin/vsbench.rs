@@ -204,7 +204,7 @@ fn decode(video: PathBuf) -> Result<(), Failure> {
         n += 1;
     }
     let s = t0.elapsed().as_secs_f64();
-    println!("{{\"frames\": {n}, \"seconds\": {s:.6}, \"frames_per_sec\": {:.2}}}", n as f64 / s);
+    vservo::say!("{{\"frames\": {n}, \"seconds\": {s:.6}, \"frames_per_sec\": {:.2}}}", n as f64 / s);
     Ok(())
 }
 
@@ -309,7 +309,7 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
     let config = DetectorConfig { family, ..Default::default() };
     let mut lib = TagDetector::new(DetectorConfig { subpixel_edges: false, ..config.clone() }).map_err(bad)?;
     let mut ours = TagDetector::new(config).map_err(bad)?;
-    println!(
+    vservo::say!(
         "{:<52} | {:>9} | {:>9} | {:>9} | {:>5} | {:>5} | {:>6} | {:>6} | {:>15} | {:>8}",
         format!("case ({family}, 640×480, f 700 px)"),
         "library",
@@ -400,7 +400,7 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
             v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
         };
         let rms = |s: f64, n: usize| if n > 0 { format!("{:.4}", (s / n as f64).sqrt()) } else { "–".into() };
-        println!(
+        vservo::say!(
             "{:<52} | {:>9} | {:>9} | {:>9} | {:>5} | {:>5} | {:>6.3} | {:>6.3} | {:>15} | {:>+8.4}",
             case.name,
             rms(se_lib, n),
@@ -465,7 +465,7 @@ fn corners(images: &[PathBuf], family: TagFamily) -> Result<(), Failure> {
                 "quality": t.quality,
                 "inner_edges": {"library": check(&lib.corners), "corners": check(&t.corners)},
             });
-            println!("{line}");
+            vservo::say!("{line}");
         }
     }
     Ok(())

@@ -394,7 +394,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
     } else {
         format!("noise σ not estimated ({} samples; 4 needed), the samples interpolated", plan.samples.len())
     };
-    println!(
+    vservo::say!(
         "vsplan: {} desired images used, {} skipped; {:.2} s of trajectory; R* from {}; {}; {sigma}; residuals against the splines: p_ed {:.3} px RMS ({:.3} max), Θ_d {:.3}° RMS ({:.3}° max); wrote {} in {:.2} s",
         plan.samples.len(), plan.skipped.len(), plan.trajectory.end() - plan.trajectory.start(),
         match plan.reference.r_star_source { RStarSource::Given => "--r-star", RStarSource::PlanarPnp => "planar PnP on the reference image" },
@@ -403,7 +403,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         a.output.display(), start.elapsed().as_secs_f64()
     );
     for s in plan.skipped.iter().take(10) {
-        println!("  skipped {} (t = {:.3} s): {}", s.image, s.time_secs, s.reason);
+        vservo::say!("  skipped {} (t = {:.3} s): {}", s.image, s.time_secs, s.reason);
     }
     // What `vsrun --gains auto` (its default) will use on this plan.
     match plan.task_scale() {
@@ -411,13 +411,13 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
             let tc = vservo::core::control::TimeConstants::default();
             let fixed = tc.gains(&sc, vservo::core::control::Configuration::FixedCamera);
             let hand = tc.gains(&sc, vservo::core::control::Configuration::CameraInHand);
-            println!(
+            vservo::say!(
                 "vsplan: vsrun's default gains here (τ_v {} s, τ_ω {} s, adaptation {} s; z_1* {:.3} m, f {:.0} px, |ṗ_ed| {:.1} px/s, |Θ̇_d| {:.3} rad/s): K_v {:.3}, K_ω {:.3}, γ_1 {:.3e} (fixed camera) / {:.3e} (in hand), Γ_2 {:.3e}; ẑ_1*(0) = {:.3} m",
                 tc.tau_v, tc.tau_omega, tc.tau_z, sc.z1_star_m, sc.focal_px, sc.p_dot_rms, sc.theta_dot_rms,
                 fixed.k_v.x, fixed.k_omega.x, fixed.gamma1, hand.gamma1, fixed.gamma2.x, sc.z1_star_m
             );
         }
-        None => println!(
+        None => vservo::say!(
             "vsplan: no reference depth (R* given, no x_f*): vsrun will use the paper's gains and zero estimates"
         ),
     }
@@ -426,7 +426,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         if let Some(first) = unread.first() {
             eprintln!("vsplan: warning: {} desired image(s) could not be read again for the recording, which lacks them (the first: {first})", unread.len());
         }
-        println!("vsplan: recorded {}", rrd.display());
+        vservo::say!("vsplan: recorded {}", rrd.display());
     }
     Ok(())
 }
@@ -467,7 +467,7 @@ fn dataset(a: DatasetArgs) -> Result<(), Failure> {
         board,
     };
     vservo::io::dataset::generate(&a.out, &spec).map_err(runtime)?;
-    println!("vsplan: wrote dataset to {}", a.out.display());
+    vservo::say!("vsplan: wrote dataset to {}", a.out.display());
     Ok(())
 }
 
@@ -499,8 +499,10 @@ fn board(a: BoardArgs) -> Result<(), Failure> {
         .grid
         .split_once(['x', 'X'])
         .and_then(|(r, c)| Some((r.trim().parse::<u32>().ok()?, c.trim().parse::<u32>().ok()?)))
-        .filter(|&(r, c)| r >= 1 && c >= 1 && r * c <= 1000)
-        .ok_or_else(|| bad(anyhow::anyhow!("grid: expected ROWSxCOLS (e.g. 2x2), got {:?}", a.grid)))?;
+        .filter(|&(r, c)| r >= 1 && c >= 1 && r.checked_mul(c).is_some_and(|n| n <= 1000))
+        .ok_or_else(|| {
+            bad(anyhow::anyhow!("grid: expected ROWSxCOLS of at most 1000 tags (e.g. 2x2), got {:?}", a.grid))
+        })?;
     if !(a.tag_size.is_finite() && a.tag_size > 0.0) {
         return Err(bad(anyhow::anyhow!("--tag-size must be positive metres, got {}", a.tag_size)));
     }
@@ -508,11 +510,19 @@ fn board(a: BoardArgs) -> Result<(), Failure> {
     if !(gap.is_finite() && gap >= 0.0) {
         return Err(bad(anyhow::anyhow!("--gap must be ≥ 0 metres, got {gap}")));
     }
+    if a.first_id.checked_add(r * c - 1).is_none() {
+        return Err(bad(anyhow::anyhow!(
+            "--first-id {}: the board's {} ids would pass {}",
+            a.first_id,
+            r * c,
+            u32::MAX
+        )));
+    }
     let b = vservo::core::board::Board::grid(a.family, r, c, a.tag_size, gap, a.first_id);
     b.validate().map_err(|e| bad(anyhow::anyhow!(e)))?;
     std::fs::write(&a.output, serde_json::to_string_pretty(&b).map_err(runtime)?)
         .map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.output.display())))?;
-    println!(
+    vservo::say!(
         "vsplan: wrote {} ({r}×{c} tags {}–{}, {} m, {gap} m apart)",
         a.output.display(),
         a.first_id,
@@ -651,7 +661,7 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
         n += 1;
         // What the user needs while moving the tag: is it seen? Once a second.
         if t >= next_report {
-            println!(
+            vservo::say!(
                 "vsplan: t = {t:6.2} s: tag {family}:{id} {} ({window_found}/{window_n} frames this second)",
                 if seen { "found" } else { "NOT FOUND" }
             );
@@ -678,7 +688,7 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
             a.reference.unwrap_or(0)
         );
     }
-    println!(
+    vservo::say!(
         "vsplan: recorded {n} frames to {} (tag found in {found}){}{}{}",
         a.out_dir.display(),
         if unreadable > 0 { format!(", {unreadable} unreadable skipped") } else { String::new() },
@@ -708,8 +718,8 @@ fn calibrate(a: CalibrateArgs) -> Result<(), Failure> {
         .map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.images_dir.display())))?;
     for v in &cal.views {
         match v.rms_px {
-            Some(e) => println!("  {:<32} {e:.3} px", v.name),
-            None => println!("  {:<32} board not found (left out)", v.name),
+            Some(e) => vservo::say!("  {:<32} {e:.3} px", v.name),
+            None => vservo::say!("  {:<32} board not found (left out)", v.name),
         }
     }
     let used = cal.views.iter().filter(|v| v.rms_px.is_some()).count();
@@ -719,7 +729,7 @@ fn calibrate(a: CalibrateArgs) -> Result<(), Failure> {
     vservo::io::camera_file::write_opencv(&a.output, &cal.camera, &[("avg_reprojection_error", cal.rms_px)])
         .map_err(|e| runtime(anyhow::anyhow!(e)))?;
     let c = &cal.camera;
-    println!(
+    vservo::say!(
         "vsplan: calibrated from {used} of {} views: RMS reprojection {:.3} px; fx {:.2}, fy {:.2}, cx {:.2}, cy {:.2} px; distortion {:?}; coverage {:.0} %; wrote {}",
         cal.views.len(), cal.rms_px, c.fu_px, c.fv_px, c.u0_px, c.v0_px, c.distortion.coefficients(), 100.0 * cal.coverage, a.output.display()
     );

@@ -34,6 +34,27 @@ pub fn runtime(e: impl Into<anyhow::Error>) -> Failure {
     Failure::Runtime(e.into())
 }
 
+/// Writes a line to standard output. When the reader has gone (`| head`), the process ends
+/// quietly with 0, as Unix tools do; another write error (a full disk) ends it with 1 and says
+/// so — never a panic.
+pub fn say(args: std::fmt::Arguments) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = out.write_fmt(args).and_then(|_| out.write_all(b"\n")) {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            std::process::exit(0);
+        }
+        eprintln!("standard output: {e}");
+        std::process::exit(1);
+    }
+}
+
+/// `println!` through [`say`]: a closed or full standard output is no panic.
+#[macro_export]
+macro_rules! say {
+    ($($t:tt)*) => { $crate::run::cli::say(format_args!($($t)*)) };
+}
+
 /// Prints `prog: reason` on one line and exits with the failure's code.
 pub fn exit_with(prog: &str, r: Result<(), Failure>) -> ! {
     match r {
