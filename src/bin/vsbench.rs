@@ -5,6 +5,11 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+/// `println!` through `cli::say`: a closed or full standard output is no panic.
+macro_rules! say {
+    ($($t:tt)*) => { vservo::run::cli::say(format_args!($($t)*)) };
+}
+
 use clap::{Parser, Subcommand, ValueEnum};
 use opencv::prelude::*;
 use opencv::videoio;
@@ -204,7 +209,7 @@ fn decode(video: PathBuf) -> Result<(), Failure> {
         n += 1;
     }
     let s = t0.elapsed().as_secs_f64();
-    vservo::say!("{{\"frames\": {n}, \"seconds\": {s:.6}, \"frames_per_sec\": {:.2}}}", n as f64 / s);
+    say!("{{\"frames\": {n}, \"seconds\": {s:.6}, \"frames_per_sec\": {:.2}}}", n as f64 / s);
     Ok(())
 }
 
@@ -309,7 +314,7 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
     let config = DetectorConfig { family, ..Default::default() };
     let mut lib = TagDetector::new(DetectorConfig { subpixel_edges: false, ..config.clone() }).map_err(bad)?;
     let mut ours = TagDetector::new(config).map_err(bad)?;
-    vservo::say!(
+    say!(
         "{:<52} | {:>9} | {:>9} | {:>9} | {:>5} | {:>5} | {:>6} | {:>6} | {:>15} | {:>8}",
         format!("case ({family}, 640×480, f 700 px)"),
         "library",
@@ -400,7 +405,7 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
             v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
         };
         let rms = |s: f64, n: usize| if n > 0 { format!("{:.4}", (s / n as f64).sqrt()) } else { "–".into() };
-        vservo::say!(
+        say!(
             "{:<52} | {:>9} | {:>9} | {:>9} | {:>5} | {:>5} | {:>6.3} | {:>6.3} | {:>15} | {:>+8.4}",
             case.name,
             rms(se_lib, n),
@@ -465,7 +470,7 @@ fn corners(images: &[PathBuf], family: TagFamily) -> Result<(), Failure> {
                 "quality": t.quality,
                 "inner_edges": {"library": check(&lib.corners), "corners": check(&t.corners)},
             });
-            vservo::say!("{line}");
+            say!("{line}");
         }
     }
     Ok(())

@@ -4,6 +4,11 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// `println!` through `cli::say`: a closed or full standard output is no panic.
+macro_rules! say {
+    ($($t:tt)*) => { vservo::run::cli::say(format_args!($($t)*)) };
+}
+
 use clap::{Parser, Subcommand};
 use nalgebra::{Point2, Vector3};
 use vservo::core::desired::Smoothing;
@@ -394,7 +399,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
     } else {
         format!("noise σ not estimated ({} samples; 4 needed), the samples interpolated", plan.samples.len())
     };
-    vservo::say!(
+    say!(
         "vsplan: {} desired images used, {} skipped; {:.2} s of trajectory; R* from {}; {}; {sigma}; residuals against the splines: p_ed {:.3} px RMS ({:.3} max), Θ_d {:.3}° RMS ({:.3}° max); wrote {} in {:.2} s",
         plan.samples.len(), plan.skipped.len(), plan.trajectory.end() - plan.trajectory.start(),
         match plan.reference.r_star_source { RStarSource::Given => "--r-star", RStarSource::PlanarPnp => "planar PnP on the reference image" },
@@ -403,7 +408,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         a.output.display(), start.elapsed().as_secs_f64()
     );
     for s in plan.skipped.iter().take(10) {
-        vservo::say!("  skipped {} (t = {:.3} s): {}", s.image, s.time_secs, s.reason);
+        say!("  skipped {} (t = {:.3} s): {}", s.image, s.time_secs, s.reason);
     }
     // What `vsrun --gains auto` (its default) will use on this plan.
     match plan.task_scale() {
@@ -411,22 +416,22 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
             let tc = vservo::core::control::TimeConstants::default();
             let fixed = tc.gains(&sc, vservo::core::control::Configuration::FixedCamera);
             let hand = tc.gains(&sc, vservo::core::control::Configuration::CameraInHand);
-            vservo::say!(
+            say!(
                 "vsplan: vsrun's default gains here (τ_v {} s, τ_ω {} s, adaptation {} s; z_1* {:.3} m, f {:.0} px, |ṗ_ed| {:.1} px/s, |Θ̇_d| {:.3} rad/s): K_v {:.3}, K_ω {:.3}, γ_1 {:.3e} (fixed camera) / {:.3e} (in hand), Γ_2 {:.3e}; ẑ_1*(0) = {:.3} m",
                 tc.tau_v, tc.tau_omega, tc.tau_z, sc.z1_star_m, sc.focal_px, sc.p_dot_rms, sc.theta_dot_rms,
                 fixed.k_v.x, fixed.k_omega.x, fixed.gamma1, hand.gamma1, fixed.gamma2.x, sc.z1_star_m
             );
         }
-        None => vservo::say!(
-            "vsplan: no reference depth (R* given, no x_f*): vsrun will use the paper's gains and zero estimates"
-        ),
+        None => {
+            say!("vsplan: no reference depth (R* given, no x_f*): vsrun will use the paper's gains and zero estimates")
+        }
     }
     if let Some(rrd) = &a.save {
         let unread = vservo::viz::log_plan(&plan, dir, rrd).map_err(runtime)?;
         if let Some(first) = unread.first() {
             eprintln!("vsplan: warning: {} desired image(s) could not be read again for the recording, which lacks them (the first: {first})", unread.len());
         }
-        vservo::say!("vsplan: recorded {}", rrd.display());
+        say!("vsplan: recorded {}", rrd.display());
     }
     Ok(())
 }
@@ -467,7 +472,7 @@ fn dataset(a: DatasetArgs) -> Result<(), Failure> {
         board,
     };
     vservo::io::dataset::generate(&a.out, &spec).map_err(runtime)?;
-    vservo::say!("vsplan: wrote dataset to {}", a.out.display());
+    say!("vsplan: wrote dataset to {}", a.out.display());
     Ok(())
 }
 
@@ -522,7 +527,7 @@ fn board(a: BoardArgs) -> Result<(), Failure> {
     b.validate().map_err(|e| bad(anyhow::anyhow!(e)))?;
     std::fs::write(&a.output, serde_json::to_string_pretty(&b).map_err(runtime)?)
         .map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.output.display())))?;
-    vservo::say!(
+    say!(
         "vsplan: wrote {} ({r}×{c} tags {}–{}, {} m, {gap} m apart)",
         a.output.display(),
         a.first_id,
@@ -661,7 +666,7 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
         n += 1;
         // What the user needs while moving the tag: is it seen? Once a second.
         if t >= next_report {
-            vservo::say!(
+            say!(
                 "vsplan: t = {t:6.2} s: tag {family}:{id} {} ({window_found}/{window_n} frames this second)",
                 if seen { "found" } else { "NOT FOUND" }
             );
@@ -688,7 +693,7 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
             a.reference.unwrap_or(0)
         );
     }
-    vservo::say!(
+    say!(
         "vsplan: recorded {n} frames to {} (tag found in {found}){}{}{}",
         a.out_dir.display(),
         if unreadable > 0 { format!(", {unreadable} unreadable skipped") } else { String::new() },
@@ -718,8 +723,8 @@ fn calibrate(a: CalibrateArgs) -> Result<(), Failure> {
         .map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.images_dir.display())))?;
     for v in &cal.views {
         match v.rms_px {
-            Some(e) => vservo::say!("  {:<32} {e:.3} px", v.name),
-            None => vservo::say!("  {:<32} board not found (left out)", v.name),
+            Some(e) => say!("  {:<32} {e:.3} px", v.name),
+            None => say!("  {:<32} board not found (left out)", v.name),
         }
     }
     let used = cal.views.iter().filter(|v| v.rms_px.is_some()).count();
@@ -729,7 +734,7 @@ fn calibrate(a: CalibrateArgs) -> Result<(), Failure> {
     vservo::io::camera_file::write_opencv(&a.output, &cal.camera, &[("avg_reprojection_error", cal.rms_px)])
         .map_err(|e| runtime(anyhow::anyhow!(e)))?;
     let c = &cal.camera;
-    vservo::say!(
+    say!(
         "vsplan: calibrated from {used} of {} views: RMS reprojection {:.3} px; fx {:.2}, fy {:.2}, cx {:.2}, cy {:.2} px; distortion {:?}; coverage {:.0} %; wrote {}",
         cal.views.len(), cal.rms_px, c.fu_px, c.fv_px, c.u0_px, c.v0_px, c.distortion.coefficients(), 100.0 * cal.coverage, a.output.display()
     );

@@ -49,12 +49,6 @@ pub fn say(args: std::fmt::Arguments) {
     }
 }
 
-/// `println!` through [`say`]: a closed or full standard output is no panic.
-#[macro_export]
-macro_rules! say {
-    ($($t:tt)*) => { $crate::run::cli::say(format_args!($($t)*)) };
-}
-
 /// Prints `prog: reason` on one line and exits with the failure's code.
 pub fn exit_with(prog: &str, r: Result<(), Failure>) -> ! {
     match r {
