@@ -131,7 +131,7 @@ struct Args {
     #[arg(long, value_enum, default_value = "fixed-camera", help_heading = "Controller")]
     config: Configuration,
     /// Gains: auto (the default: from the time constants below, for this plan's camera, depth
-    /// and motion, and the configuration; printed at the start), paper59 (the paper's
+    /// and motion, and the configuration; said once the first frame is in), paper59 (the paper's
     /// noise-free (59)), paper60 (noisy (60)), in-hand, or a JSON file {k_v, k_omega, gamma1,
     /// gamma2}.
     #[arg(long, help_heading = "Controller")]
@@ -386,36 +386,10 @@ fn run(a: Args) -> Result<(), Failure> {
     })
     .map_err(bad)?;
     let tracker = Tracker::new(det, TrackerConfig { enabled: !a.no_track, ..Default::default() });
-    let z1_star0 = match a.z1_star0 {
-        Some(z) => (z, format!("--z1-star0 {z}")),
-        None => match plan.reference_depth() {
-            Some(z) => (z, format!("the plan's reference depth z_1* = {z:.4} m")),
-            None => (0.0, "0: the plan does not know its reference depth (no x_f*)".to_string()),
-        },
-    };
-    let s1 = match &a.s1_hat0 {
-        Some(text) => {
-            let v: Vec<f64> = text
-                .split(',')
-                .map(|x| x.trim().parse::<f64>())
-                .collect::<Result<_, _>>()
-                .map_err(|_| bad(anyhow::anyhow!("--s1-hat0 {text:?}: not three numbers x,y,z (metres)")))?;
-            if v.len() != 3 || v.iter().any(|x| !(x.is_finite() && x.abs() <= 1e6)) {
-                return Err(bad(anyhow::anyhow!("--s1-hat0 {text:?}: not three finite numbers x,y,z (metres)")));
-            }
-            (nalgebra::Vector3::new(v[0], v[1], v[2]), format!("--s1-hat0 {text}"))
-        }
-        None => match configuration {
-            Configuration::FixedCamera => {
-                (plan.target().points[0], "ŝ_1(0) the plan's s_1 (the tag's first corner in F)".to_string())
-            }
-            Configuration::CameraInHand => (nalgebra::Vector3::zeros(), "ŝ_1 unused in hand".to_string()),
-        },
-    };
-    let z1_star0 = (z1_star0.0, s1.0, format!("ẑ_1*(0) = {:.4} m: {}; {}", z1_star0.0, z1_star0.1, s1.1));
+    let (estimates, from) = initial_estimates(&a, &plan, configuration)?;
     // Said once the first frame is in (a run that fails before it says only why).
-    let mut intro = Some(format!("vsrun: {gains_line}\nvsrun: initial estimates {}", z1_star0.2));
-    let settings = run_settings(&a, configuration, g, command_frame, mounting, z1_star0);
+    let mut intro = Some(format!("vsrun: {gains_line}\nvsrun: initial estimates {from}"));
+    let settings = run_settings(&a, configuration, g, command_frame, mounting, (estimates, from));
     let mut outputs = open_outputs(&a, &plan, &input)?;
     let remote = std::sync::Arc::new(vservo::run::pipeline::Remote::default());
     if let Some(node) = node {
@@ -606,6 +580,46 @@ fn start_scenario(a: &Args, plan: &Plan) -> Result<(Option<Scenario>, Scenario),
     Ok((plan_scenario, scenario))
 }
 
+/// ẑ_1*(0) and ŝ_1(0): from the flags, else what the plan knows (its reference depth, the
+/// tag's first corner), else the paper's zeros; and a line saying which.
+fn initial_estimates(a: &Args, plan: &Plan, configuration: Configuration) -> Result<(Estimates, String), Failure> {
+    let (z1_star, z_from) = match a.z1_star0 {
+        Some(z) => (z, format!("--z1-star0 {z}")),
+        None => match plan.reference_depth() {
+            Some(z) => (z, format!("the plan's reference depth z_1* = {z:.4} m")),
+            None => (0.0, "0: the plan does not know its reference depth (no x_f*)".to_string()),
+        },
+    };
+    let (s1, s_from) = match &a.s1_hat0 {
+        Some(text) => {
+            let v: Vec<f64> = text
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .map_err(|_| bad(anyhow::anyhow!("--s1-hat0 {text:?}: not three numbers x,y,z (metres)")))?;
+            if v.len() != 3 || v.iter().any(|x| !(x.is_finite() && x.abs() <= 1e6)) {
+                return Err(bad(anyhow::anyhow!("--s1-hat0 {text:?}: not three finite numbers x,y,z (metres)")));
+            }
+            (nalgebra::Vector3::new(v[0], v[1], v[2]), format!("--s1-hat0 {text}"))
+        }
+        None => match configuration {
+            Configuration::FixedCamera => {
+                (plan.target().points[0], "ŝ_1(0) the plan's s_1 (the tag's first corner in F)".to_string())
+            }
+            Configuration::CameraInHand => (nalgebra::Vector3::zeros(), "ŝ_1 unused in hand".to_string()),
+        },
+    };
+    Ok((Estimates { z1_star, s1 }, format!("ẑ_1*(0) = {z1_star:.4} m: {z_from}; {s_from}")))
+}
+
+/// A ROS 2 failure: a name that is not valid is bad input, the rest a runtime failure.
+fn ros2_failure(e: vservo::io::ros2::Ros2Error) -> Failure {
+    match e {
+        vservo::io::ros2::Ros2Error::BadName { .. } => bad(e),
+        e => runtime(e),
+    }
+}
+
 /// The ROS 2 node, when images come from or twists go to ROS 2.
 fn open_ros2_node(a: &Args) -> Result<Option<Ros2Node>, Failure> {
     if a.ros2_twist.is_none() && a.ros2_image.is_none() {
@@ -643,10 +657,7 @@ fn open_ros2_outputs(
         twist_topic: a.ros2_twist.clone().unwrap_or_else(|| "/servo_node/delta_twist_cmds".to_string()),
         frame_id,
     };
-    let out = Ros2Outputs::open(node, &settings, remote).map_err(|e| match e {
-        vservo::io::ros2::Ros2Error::BadName { .. } => bad(e),
-        e => runtime(e),
-    })?;
+    let out = Ros2Outputs::open(node, &settings, remote).map_err(ros2_failure)?;
     if a.ros2_wait > 0.0 && !out.wait_for_subscriber(std::time::Duration::from_secs_f64(a.ros2_wait)) {
         eprintln!(
             "vsrun: warning: no subscriber of {} within --ros2-wait {} s; going on",
@@ -697,10 +708,7 @@ fn open_input(
             Some(t) => Some(t.to_string()),
             None => Some(vservo::io::ros2::camera_info_topic(topic)),
         };
-        let src = ImageTopic::open(node, topic, info.as_deref(), plan.camera).map_err(|e| match e {
-            vservo::io::ros2::Ros2Error::BadName { .. } => bad(e),
-            e => runtime(e),
-        })?;
+        let src = ImageTopic::open(node, topic, info.as_deref(), plan.camera).map_err(ros2_failure)?;
         decoded(Box::new(src), Feed::Latest)
     } else if a.synthetic {
         let (bitmap, size_m) = match &plan.board {
@@ -733,7 +741,7 @@ fn run_settings(
     g: Gains,
     command_frame: CommandFrame,
     mounting: Mounting,
-    initial: (f64, nalgebra::Vector3<f64>, String),
+    (initial_estimates, initial_from): (Estimates, String),
 ) -> RunSettings {
     RunSettings {
         configuration,
@@ -752,8 +760,8 @@ fn run_settings(
         alpha_max: a.alpha_max,
         soft_start_secs: a.soft_start,
         seed: a.seed,
-        initial_estimates: Estimates { z1_star: initial.0, s1: initial.1 },
-        initial_from: initial.2,
+        initial_estimates,
+        initial_from,
         feedforward_lead: a.ff_lead,
         hold_frames: a.hold_frames,
         command_frame,

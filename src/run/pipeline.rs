@@ -312,6 +312,8 @@ impl JsonlSink {
                             last_frame = Some(rec.frame);
                         }
                         Err(e) => {
+                            let after =
+                                last_frame.map_or("before the first frame".to_string(), |f| format!("after frame {f}"));
                             rep.error = Some(match &keep {
                                 Some((file, path)) => {
                                     // Cut a half-written record off: the file ends on a whole line.
@@ -319,13 +321,9 @@ impl JsonlSink {
                                         Ok(()) => "the file ends on the last whole record".to_string(),
                                         Err(e2) => format!("and could not be cut back to its last whole record: {e2}"),
                                     };
-                                    let after = last_frame
-                                        .map_or("before the first frame".to_string(), |f| format!("after frame {f}"));
                                     format!("{}: {e}; stopped {after} ({cut})", path.display())
                                 }
                                 None => {
-                                    let after = last_frame
-                                        .map_or("before the first frame".to_string(), |f| format!("after frame {f}"));
                                     let why = format!("{e}; commands stopped {after}");
                                     if e.kind() != std::io::ErrorKind::BrokenPipe {
                                         *fail.lock().unwrap_or_else(|p| p.into_inner()) = Some(why.clone());
@@ -797,16 +795,23 @@ impl Pipeline {
             let t0 = Instant::now();
             let mut fr = match next_input(&mut input, stop, &mut sum, t0) {
                 Next::Frame(f) => f,
-                Next::Unreadable { index, time_secs, what } => {
-                    if time_secs > self.duration_secs + 1e-9 {
+                Next::NoFrame { index, time_secs, what } => {
+                    // A frame that did not decode (`index` its own), or none for a while from a
+                    // stalled live source (no index: the source's next one is borrowed): a lost
+                    // frame, the command the lost-tag policy gives, a record that says why.
+                    let stalled = index.is_none();
+                    if !stalled && time_secs > self.duration_secs + 1e-9 {
                         break;
                     }
-                    // A frame that did not decode is a lost frame: the command the
-                    // lost-tag policy gives, a record that says why.
-                    sum.unreadable += 1;
-                    sum.first_unreadable.get_or_insert(what.clone());
+                    if stalled {
+                        sum.stalls += 1;
+                    } else {
+                        sum.unreadable += 1;
+                        sum.first_unreadable.get_or_insert(what.clone());
+                    }
                     let t = clock.at(time_secs, self.paused(), false);
-                    let (record, _) = self.runner.step_unreadable(index, t, what);
+                    let (mut record, _) = self.runner.step_unreadable(index.unwrap_or(next_index), t, what);
+                    (record.unreadable, record.stalled) = (!stalled, stalled);
                     let (record, undelivered) =
                         hand_off(&mut sum, record, t0, None, &mut outputs, &mut schedule, &recycler);
                     on_frame(&record);
@@ -815,24 +820,6 @@ impl Pipeline {
                         break;
                     }
                     continue;
-                }
-                Next::Stalled { time_secs, what } => {
-                    // No frame: the lost-tag policy's command (zero past the hold), one record
-                    // that says so; the frame after it is the next one the source gives.
-                    sum.stalls += 1;
-                    let t = clock.at(time_secs, self.paused(), false);
-                    let (mut record, _) = self.runner.step_unreadable(next_index, t, what);
-                    (record.unreadable, record.stalled) = (false, true);
-                    let (record, undelivered) =
-                        hand_off(&mut sum, record, t0, None, &mut outputs, &mut schedule, &recycler);
-                    on_frame(&record);
-                    match undelivered {
-                        Some(e) => {
-                            failure = Some(anyhow::anyhow!(e));
-                            break;
-                        }
-                        None => continue,
-                    }
                 }
                 Next::End => break,
                 Next::Failed(e) => {
@@ -993,14 +980,10 @@ impl Pipeline {
 /// What the input gave next.
 enum Next {
     Frame(Frame),
-    /// A frame that could not be read or decoded (the stream goes on).
-    Unreadable {
-        index: u64,
-        time_secs: f64,
-        what: String,
-    },
-    /// A live source stalled: no frame for a while (the stream goes on).
-    Stalled {
+    /// A frame that could not be read or decoded (`index` its index), or a live source that
+    /// stalled, giving no frame for a while (`index` None); the stream goes on either way.
+    NoFrame {
+        index: Option<u64>,
         time_secs: f64,
         what: String,
     },
@@ -1023,11 +1006,13 @@ fn next_input(input: &mut Input, stop: &AtomicBool, sum: &mut Summary, t0: Insta
                 } else {
                     format!("frame {index} ({label}) unreadable: {why}")
                 };
-                Next::Unreadable { index, time_secs, what }
+                Next::NoFrame { index: Some(index), time_secs, what }
             }
-            Some(Err(SourceError::Stalled { time_secs, label, secs })) => {
-                Next::Stalled { time_secs, what: format!("stalled: no frame from {label} for {secs:.2} s") }
-            }
+            Some(Err(SourceError::Stalled { time_secs, label, secs })) => Next::NoFrame {
+                index: None,
+                time_secs,
+                what: format!("stalled: no frame from {label} for {secs:.2} s"),
+            },
             Some(Err(e)) => Next::Failed(e.into()),
             None => Next::End,
         },

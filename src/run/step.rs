@@ -278,9 +278,7 @@ pub struct Runner {
     last_r: Rotation3<f64>,
     /// The command last sent (v, ω), for the rate limits; zero before the first.
     sent: (Vector3<f64>, Vector3<f64>),
-    /// The frame in hand is the runner's first.
-    last_time_was_none: bool,
-    /// The time of the runner's first frame (the soft start counts from it).
+    /// The time of the runner's first command (the soft start counts from it).
     first_time: Option<f64>,
 }
 
@@ -352,7 +350,6 @@ impl Runner {
             lost_streak: 0,
             last_r: r_star,
             sent: (Vector3::zeros(), Vector3::zeros()),
-            last_time_was_none: true,
             first_time: None,
             plan,
             settings,
@@ -474,7 +471,7 @@ impl Runner {
 
     /// A frame's record before its measurement: time step, desired corners, estimates.
     fn begin(&mut self, frame: u64, t: f64) -> FrameRecord {
-        self.last_time_was_none = self.last_time.is_none();
+        let first = self.last_time.is_none();
         let (dt, dt_bounded) = self.time_step(t);
         FrameRecord {
             time_secs: t,
@@ -502,7 +499,7 @@ impl Runner {
             omega: Vector3::zeros(),
             command_in: None,
             z1_star_hat: self.estimates.z1_star,
-            initial_estimates: self.last_time_was_none.then(|| InitialEstimates {
+            initial_estimates: first.then(|| InitialEstimates {
                 z1_star: self.settings.initial_estimates.z1_star,
                 s1: self.settings.initial_estimates.s1,
                 from: self.settings.initial_from.clone(),

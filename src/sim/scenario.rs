@@ -102,8 +102,6 @@ impl Scenario {
         }
     }
 
-    /// The same geometry scaled so the target spans `factor` times as many pixels
-    /// (focal length × factor, image size × factor, principal point scaled).
     /// The paper's scene scaled to another size: every position and the desired motion's
     /// velocities scaled by `depth_m / 3.7` (the paper's start is 3.7 m away; the reference
     /// and the desired poses keep their place in the image), the tag's border `tag_m` wide
@@ -124,6 +122,8 @@ impl Scenario {
         self
     }
 
+    /// The same geometry scaled so the target spans `factor` times as many pixels
+    /// (focal length × factor, image size × factor, principal point scaled).
     pub fn scaled_camera(mut self, factor: f64) -> Self {
         let c = &mut self.camera;
         c.fu_px *= factor;

@@ -221,11 +221,6 @@ impl Ros2Node {
     pub fn subscribers_of<M: serde::Serialize>(&self, p: &Publisher<M>) -> usize {
         p.get_subscription_count(&self.node)
     }
-
-    /// Publishers matched to a subscription of this node.
-    pub fn publishers_of<M: 'static>(&self, s: &Subscription<M>) -> usize {
-        s.get_publisher_count(&self.node)
-    }
 }
 
 /// How long without an image is a stall: this many frame periods …
@@ -251,12 +246,11 @@ pub struct ImageTopic {
     opened: Instant,
     last_frame: Option<(Instant, f64)>,
     period: f64,
-    stalled_since: Option<Instant>,
+    /// Said that images stopped, not yet that they came back.
+    stalled: bool,
     waiting_said: bool,
     info_said: bool,
     stop: Option<Arc<AtomicBool>>,
-    /// Messages replaced by a newer one before they were taken.
-    pub superseded: u64,
 }
 
 impl ImageTopic {
@@ -295,11 +289,10 @@ impl ImageTopic {
             opened: Instant::now(),
             last_frame: None,
             period: 1.0 / 30.0,
-            stalled_since: None,
+            stalled: false,
             waiting_said: false,
             info_said: false,
             stop: None,
-            superseded: 0,
         })
     }
 
@@ -346,15 +339,11 @@ impl FrameSource for ImageTopic {
                 return Ok(None);
             }
             self.take_info()?;
-            // The newest image that arrived; older ones are superseded (a live camera).
+            // The newest image that arrived; older ones are passed over (a live camera).
             let mut newest = None;
             loop {
                 match self.images.take() {
-                    Ok(Some((m, info))) => {
-                        if newest.replace((m, info)).is_some() {
-                            self.superseded += 1;
-                        }
-                    }
+                    Ok(Some((m, _))) => newest = Some(m),
                     Ok(None) => break,
                     Err(e) => {
                         let k = self.index;
@@ -369,7 +358,7 @@ impl FrameSource for ImageTopic {
                 }
             }
             let now = Instant::now();
-            if let Some((msg, _)) = newest {
+            if let Some(msg) = newest {
                 let stamp_ns = if msg.header.stamp.is_zero() {
                     let d = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
                     d.as_nanos() as i128
@@ -378,11 +367,12 @@ impl FrameSource for ImageTopic {
                 };
                 let origin = *self.origin_ns.get_or_insert(stamp_ns);
                 let t = (stamp_ns - origin) as f64 / 1e9;
-                if let Some(since) = self.stalled_since.take() {
+                if let (true, Some((at, _))) = (std::mem::take(&mut self.stalled), self.last_frame) {
+                    // The stall's length: since the last image before it.
                     eprintln!(
                         "vsrun: {}: images again after a stall of {:.2} s",
                         self.topic,
-                        since.elapsed().as_secs_f64() + STALL_PERIODS * self.period
+                        now.duration_since(at).as_secs_f64()
                     );
                 }
                 if let Some((at, _)) = self.last_frame {
@@ -411,10 +401,10 @@ impl FrameSource for ImageTopic {
             // Nothing yet: a stall (said once, and a lost frame so that the command goes to
             // zero), or still waiting for the first image.
             match self.last_frame {
-                Some((at, t)) if self.stalled_since.is_none() => {
+                Some((at, t)) if !self.stalled => {
                     let limit = STALL_MIN.max(Duration::from_secs_f64(STALL_PERIODS * self.period));
                     if now.duration_since(at) > limit {
-                        self.stalled_since = Some(now);
+                        self.stalled = true;
                         eprintln!(
                             "vsrun: warning: {}: no image for {:.2} s (the camera stalled); commands are zero until images come back",
                             self.topic,
