@@ -24,7 +24,8 @@ for a in "$@"; do
   if [ "$a" = "--ros2" ]; then
     # DDS discovery multicasts on every interface: vservo's node and the arm's rclpy node meet
     # in a private network namespace where only loopback exists.
-    exec unshare -n bash -c 'ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec "$@"' bash "${run[@]}"
+    in_netns "${run[@]}"
+    exit
   fi
 done
 exec "${run[@]}"

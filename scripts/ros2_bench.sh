@@ -26,8 +26,7 @@ for size in 640x480 1920x1080; do
   ffmpeg -v error -y -i "$f" -pix_fmt gray -f yuv4mpegpipe -strict -1 "$T/frames.y4m"
   loops=$(( (SECONDS_RUN + 19) / 20 ))
   frames=$(( SECONDS_RUN * 30 ))
-  unshare -n bash -c 'ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo || exit 90
-    "$1" --plan "$2" --ros2-image /camera/image_raw --ros2-wait 30 --stats "$3/stats.json" 2> "$3/vsrun.err" & pid=$!
+  in_netns bash -c '"$1" --plan "$2" --ros2-image /camera/image_raw --ros2-wait 30 --stats "$3/stats.json" 2> "$3/vsrun.err" & pid=$!
     "$4" scripts/ros2/peer.py --y4m "$3/frames.y4m" --camera "$2" --rate 30 --loops "$5" --frames 0 --out "$3/peer.json" --stop-pid $pid
     wait $pid' bash "$B/vsrun" "$C/plan-$size.json" "$T" "$VSERVO_ROS_PYTHON" "$loops"
   python3 - "$T" "$size" "$frames" <<'PY'

@@ -56,3 +56,11 @@ export VSERVO_ROS_PYTHON="$ROBOT_VENV/bin/python"
 export PATH="$VENV/bin:$PATH"
 rerun analytics disable >/dev/null 2>&1 || true
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/vservo-target}"
+
+# Runs a command in a new network namespace where only loopback exists (multicast on, so DDS
+# discovery works there): DDS discovery multicasts on every interface, so every participant
+# the scripts start (rclpy, Cyclone DDS, vservo's node) runs in one of these.
+in_netns() {
+  unshare -n bash -c 'ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo || exit 90
+exec "$@"' bash "$@"
+}

@@ -17,28 +17,48 @@ fn python() -> PathBuf {
     p
 }
 
-#[test]
-fn both_configurations_converge_on_mujoco_through_the_pipe() {
+/// scripts/robot/vsrobot.py's figures for both configurations over 6 s, over ROS 2 (in a
+/// private network namespace) or the pipe.
+fn arm(ros2: bool) -> Vec<serde_json::Value> {
     let bin = PathBuf::from(env!("CARGO_BIN_EXE_vsrun")).parent().unwrap().to_path_buf();
-    let out = common::out_dir().join("robot");
+    let out = common::out_dir().join(if ros2 { "robot-ros2" } else { "robot" });
     let figures = out.join("figures.json");
-    let o = Command::new(python())
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scripts/robot/vsrobot.py"))
+    let mut c = if ros2 {
+        let mut c = common::in_netns("exec \"$@\"");
+        c.arg("bash").arg(python());
+        c
+    } else {
+        Command::new(python())
+    };
+    c.arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scripts/robot/vsrobot.py"))
         .arg("--bin")
         .arg(&bin)
         .arg("--out")
         .arg(&out)
         .args(["--scene", "both", "--seconds", "6", "--json"])
         .arg(&figures)
-        .env("MUJOCO_GL", "egl")
-        .output()
-        .unwrap();
+        .env("MUJOCO_GL", "egl");
+    if ros2 {
+        c.arg("--ros2");
+    }
+    let o = c.output().unwrap();
     let text = String::from_utf8_lossy(&o.stdout);
     println!("{text}");
     assert!(o.status.success(), "{text}\n{}", String::from_utf8_lossy(&o.stderr));
-    let results: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(&figures).unwrap()).unwrap();
+    serde_json::from_str(&std::fs::read_to_string(&figures).unwrap()).unwrap()
+}
+
+/// The pipe's figures, run once for both tests that read them.
+fn arm_over_the_pipe() -> &'static [serde_json::Value] {
+    static PIPE: std::sync::OnceLock<Vec<serde_json::Value>> = std::sync::OnceLock::new();
+    PIPE.get_or_init(|| arm(false))
+}
+
+#[test]
+fn both_configurations_converge_on_mujoco_through_the_pipe() {
+    let results = arm_over_the_pipe();
     assert_eq!(results.len(), 2);
-    for r in &results {
+    for r in results {
         let scene = r["scene"].as_str().unwrap();
         let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
         assert_eq!(r["exit"], 0, "{scene}: {r}");
@@ -62,38 +82,7 @@ fn both_configurations_converge_on_mujoco_through_the_pipe() {
 /// received), in a private network namespace: the same truth as over the pipe, within 10 %.
 #[test]
 fn both_configurations_converge_on_mujoco_over_ros2_as_over_the_pipe() {
-    let bin = PathBuf::from(env!("CARGO_BIN_EXE_vsrun")).parent().unwrap().to_path_buf();
-    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scripts/robot/vsrobot.py");
-    let run = |ros2: bool| -> Vec<serde_json::Value> {
-        let out = common::out_dir().join(if ros2 { "robot-ros2" } else { "robot-pipe" });
-        let figures = out.join("figures.json");
-        let mut c = Command::new("unshare");
-        c.args([
-            "-n",
-            "bash",
-            "-c",
-            "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec \"$@\"",
-            "bash",
-        ])
-        .arg(python())
-        .arg(&script)
-        .arg("--bin")
-        .arg(&bin)
-        .arg("--out")
-        .arg(&out)
-        .args(["--scene", "both", "--seconds", "6", "--json"])
-        .arg(&figures)
-        .env("MUJOCO_GL", "egl");
-        if ros2 {
-            c.arg("--ros2");
-        }
-        let o = c.output().unwrap();
-        let text = String::from_utf8_lossy(&o.stdout);
-        println!("{text}");
-        assert!(o.status.success(), "{text}\n{}", String::from_utf8_lossy(&o.stderr));
-        serde_json::from_str(&std::fs::read_to_string(&figures).unwrap()).unwrap()
-    };
-    let (pipe, ros) = (run(false), run(true));
+    let (pipe, ros) = (arm_over_the_pipe(), arm(true));
     assert_eq!(ros.len(), 2);
     for (p, r) in pipe.iter().zip(&ros) {
         let scene = r["scene"].as_str().unwrap();

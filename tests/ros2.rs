@@ -69,12 +69,11 @@ fn run_in_netns(name: &str, vsrun_args: &[&str], peer_args: &[&str]) -> Run {
     let dir = common::out_dir().join("ros2").join(name);
     std::fs::create_dir_all(&dir).unwrap();
     let (jsonl, err, peer_out) = (dir.join("run.jsonl"), dir.join("vsrun.err"), dir.join("peer.json"));
-    let q = |s: &str| format!("'{}'", s.replace('\'', r"'\''"));
+    let q = common::sh_quote;
     let vsrun: Vec<String> = vsrun_args.iter().map(|s| q(s)).collect();
     let peer: Vec<String> = peer_args.iter().map(|s| q(s)).collect();
     let script = format!(
-        "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo || exit 90\n\
-         {vsrun_bin} --plan {plan} --jsonl {jsonl} --ros2-wait 30 {vsrun} 2> {err} & pid=$!\n\
+        "{vsrun_bin} --plan {plan} --jsonl {jsonl} --ros2-wait 30 {vsrun} 2> {err} & pid=$!\n\
          {py} {peer_py} --camera {plan} --out {peer_out} --stop-pid $pid {peer}; peer=$?\n\
          kill -TERM $pid 2>/dev/null; wait $pid; echo \"vsrun_exit=$?\"; exit $peer",
         vsrun_bin = q(env!("CARGO_BIN_EXE_vsrun")),
@@ -87,7 +86,7 @@ fn run_in_netns(name: &str, vsrun_args: &[&str], peer_args: &[&str]) -> Run {
         vsrun = vsrun.join(" "),
         peer = peer.join(" "),
     );
-    let o = Command::new("unshare").args(["-n", "bash", "-c", &script]).output().unwrap();
+    let o = common::in_netns(&script).output().unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout).to_string();
     let stderr = std::fs::read_to_string(&err).unwrap_or_default();
     assert!(
@@ -291,21 +290,20 @@ fn a_second_dds_vendor_cyclonedds_reads_the_twists_of_a_synthetic_run() {
     let dir = common::out_dir().join("ros2").join("cyclone");
     std::fs::create_dir_all(&dir).unwrap();
     let (jsonl, got) = (dir.join("run.jsonl"), dir.join("cyclone.json"));
-    let q = |p: &Path| format!("'{}'", p.display());
+    let q = |p: &Path| common::sh_quote(p.to_str().unwrap());
     let script = format!(
-        "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo || exit 90\n\
-         {py} {listener} --seconds 8 --out {got} & l=$!\n\
+        "{py} {listener} --seconds 8 --out {got} & l=$!\n\
          {vsrun} --plan {plan} --synthetic --duration 3 --ros2-twist /servo_node/delta_twist_cmds \
            --command-frame camera --ros2-wait 6 --jsonl {jsonl} || exit 91\n\
          wait $l",
-        py = python(),
+        py = common::sh_quote(&python()),
         listener = q(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/ros2/cyclone_listener.py")),
         got = q(&got),
         vsrun = q(Path::new(env!("CARGO_BIN_EXE_vsrun"))),
         plan = q(common::fit_plan()),
         jsonl = q(&jsonl),
     );
-    let o = Command::new("unshare").args(["-n", "bash", "-c", &script]).output().unwrap();
+    let o = common::in_netns(&script).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(!stderr.contains("no subscriber"), "CycloneDDS's reader was not matched: {stderr}");

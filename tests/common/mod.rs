@@ -1,6 +1,7 @@
 //! Helpers shared by the integration tests: OpenCV matrix conversions (for the tests that
 //! compare with OpenCV), scratch folders, the bundled dataset, a fitted plan, the vsrun
-//! command line, and .rrd checks with the real `rerun` CLI.
+//! command line, .rrd checks with the real `rerun` CLI, and the private network namespace
+//! every DDS participant of the tests runs in.
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
@@ -139,4 +140,26 @@ pub fn short_desired(dir: &Path, n: usize, with_camera: bool) -> PathBuf {
         std::fs::copy(dataset().join("camera.json"), dir.join("camera.json")).unwrap();
     }
     desired
+}
+
+/// `bash -c SCRIPT` in a new network namespace where only loopback exists (multicast on, so
+/// DDS discovery works there, and nowhere else): every DDS participant of the tests (rclpy,
+/// Cyclone DDS, vservo's node) runs in one. Arguments added to the command are the script's
+/// `$0`, `$1`, …; the namespace failing to come up is exit 90.
+pub fn in_netns(script: &str) -> Command {
+    let mut c = Command::new("unshare");
+    c.args([
+        "-n",
+        "bash",
+        "-c",
+        &format!(
+            "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo || exit 90\n{script}"
+        ),
+    ]);
+    c
+}
+
+/// `s` as one single-quoted shell word.
+pub fn sh_quote(s: &str) -> String {
+    format!("'{}'", s.replace('\'', r"'\''"))
 }
