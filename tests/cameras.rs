@@ -335,11 +335,11 @@ fn vsplan_calibrate_recovers_a_known_camera_from_rendered_chessboards() {
         if !inside {
             continue;
         }
-        vservo::io::source::write_gray(&dir.join(format!("view_{views:02}.png")), &renderer.render(&pose)).unwrap();
+        vservo::io::image::write_gray(&dir.join(format!("view_{views:02}.png")), &renderer.render(&pose)).unwrap();
         views += 1;
     }
     // One image without the board: reported and left out.
-    vservo::io::source::write_gray(&dir.join("view_99.png"), &vservo::vision::image::GrayImage::new(640, 480, 180))
+    vservo::io::image::write_gray(&dir.join("view_99.png"), &vservo::vision::image::GrayImage::new(640, 480, 180))
         .unwrap();
     let out = common::out_dir().join("calibrated.yml");
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan"))

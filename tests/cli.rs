@@ -285,8 +285,8 @@ fn vsplan_record_from_a_video_makes_a_sequence_vsplan_fit_reads() {
     assert_eq!(pngs, 46);
     // The reference beside the folder is frame 3's pixels.
     let (r, f3) = (
-        vservo::io::source::read_gray(&dir.join("reference.png")).unwrap(),
-        vservo::io::source::read_gray(&desired.join("frame_00003.png")).unwrap(),
+        vservo::io::image::read_gray(&dir.join("reference.png")).unwrap(),
+        vservo::io::image::read_gray(&desired.join("frame_00003.png")).unwrap(),
     );
     assert_eq!(r, f3);
     // vsplan fit takes the folder as it is (with the camera beside it).

@@ -231,7 +231,7 @@ fn not_found_and_ambiguous_are_values() {
 
 /// The image through JPEG at quality `q` (OpenCV's encoder and decoder).
 fn jpeg(img: &GrayImage, q: i32) -> GrayImage {
-    vservo::io::source::jpeg_round_trip(img, q).unwrap()
+    vservo::io::image::jpeg_round_trip(img, q).unwrap()
 }
 
 /// Vignetting: brightness falling off as 1 − strength·(r/r_max)² about (cx, cy).

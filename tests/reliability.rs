@@ -248,7 +248,7 @@ fn unreadable_images_are_lost_frames_and_only_an_unreadable_folder_fails() {
     std::fs::write(dir.join("frame_0010.png"), b"this is not a PNG").unwrap();
     let png = std::fs::read(dir.join("frame_0011.png")).unwrap();
     std::fs::write(dir.join("frame_0011.png"), &png[..png.len() / 3]).unwrap();
-    vservo::io::source::write_gray(&dir.join("frame_0020.png"), &vservo::vision::image::GrayImage::new(100, 80, 0))
+    vservo::io::image::write_gray(&dir.join("frame_0020.png"), &vservo::vision::image::GrayImage::new(100, 80, 0))
         .unwrap();
     let (jsonl, rrd) = (dir.join("../bad-frames.jsonl"), dir.join("../bad-frames.rrd"));
     let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--images").arg(&dir).output().unwrap();
@@ -290,10 +290,10 @@ fn unreadable_images_are_lost_frames_and_only_an_unreadable_folder_fails() {
 fn hold_frames_holds_the_last_command_then_zero_with_the_estimates_frozen() {
     let dir = image_folder("hold", 30);
     // The tag leaves the view for frames 12–16 (a blank frame of the same size).
-    let img = vservo::io::source::read_gray(&dir.join("frame_0000.png")).unwrap();
+    let img = vservo::io::image::read_gray(&dir.join("frame_0000.png")).unwrap();
     for k in 12..17 {
         let blank = vservo::vision::image::GrayImage::new(img.width, img.height, 128);
-        vservo::io::source::write_gray(&dir.join(format!("frame_{k:04}.png")), &blank).unwrap();
+        vservo::io::image::write_gray(&dir.join(format!("frame_{k:04}.png")), &blank).unwrap();
     }
     let (jsonl, rrd) = (dir.join("../hold.jsonl"), dir.join("../hold.rrd"));
     let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--images").arg(&dir).args(["--hold-frames", "3"]).output().unwrap();
@@ -380,10 +380,10 @@ fn a_video_with_damaged_frames_runs_on_past_them() {
     let dir = out_dir().join("damaged-video");
     std::fs::create_dir_all(&dir).unwrap();
     let video = dir.join("clip.avi");
-    let first = vservo::io::source::read_gray(&dataset().join("desired/desired_0000.png")).unwrap();
-    let mut w = vservo::io::source::VideoSink::create(&video, 30.0, first.width, first.height).unwrap();
+    let first = vservo::io::image::read_gray(&dataset().join("desired/desired_0000.png")).unwrap();
+    let mut w = vservo::io::video_writer::VideoSink::create(&video, 30.0, first.width, first.height).unwrap();
     for k in 0..60 {
-        w.write(&vservo::io::source::read_gray(&dataset().join(format!("desired/desired_{k:04}.png"))).unwrap())
+        w.write(&vservo::io::image::read_gray(&dataset().join(format!("desired/desired_{k:04}.png"))).unwrap())
             .unwrap();
     }
     w.finish().unwrap();

@@ -4,7 +4,9 @@
 #![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
 use std::path::{Path, PathBuf};
-use vservo::io::source::{self, FrameSource, ImageFolder, SourceError, Timing, VideoFile, VideoSink};
+use vservo::io::image;
+use vservo::io::source::{FrameSource, ImageFolder, SourceError, Timing, VideoFile};
+use vservo::io::video_writer::VideoSink;
 use vservo::vision::image::GrayImage;
 
 fn tmpdir(name: &str) -> PathBuf {
@@ -34,7 +36,7 @@ fn folder_mixed_formats_natural_order_and_times() {
     let d = tmpdir("folder");
     let names = ["img1.png", "img2.pgm", "img10.bmp", "img3.tiff", "img4.jpg"];
     for (name, k) in names.iter().zip([0u32, 1, 4, 2, 3]) {
-        source::write_gray(&d.join(name), &frame(k, 64, 48)).unwrap();
+        image::write_gray(&d.join(name), &frame(k, 64, 48)).unwrap();
     }
     std::fs::write(d.join("notes.txt"), "not an image").unwrap();
     let mut f = ImageFolder::open(&d, &Timing::Fps(10.0)).unwrap();
@@ -79,7 +81,7 @@ fn bad_folders_are_clear_errors() {
 
     // A corrupt file with an image extension.
     let d = tmpdir("corrupt");
-    source::write_gray(&d.join("a1.png"), &frame(0, 32, 32)).unwrap();
+    image::write_gray(&d.join("a1.png"), &frame(0, 32, 32)).unwrap();
     std::fs::write(d.join("a2.png"), b"definitely not a PNG").unwrap();
     let mut f = ImageFolder::open(&d, &Timing::Fps(30.0)).unwrap();
     assert!(f.next_frame().unwrap().is_some());
@@ -91,8 +93,8 @@ fn bad_folders_are_clear_errors() {
 
     // Images of different sizes.
     let d = tmpdir("sizes");
-    source::write_gray(&d.join("a1.png"), &frame(0, 32, 32)).unwrap();
-    source::write_gray(&d.join("a2.png"), &frame(0, 40, 32)).unwrap();
+    image::write_gray(&d.join("a1.png"), &frame(0, 32, 32)).unwrap();
+    image::write_gray(&d.join("a2.png"), &frame(0, 40, 32)).unwrap();
     let mut f = ImageFolder::open(&d, &Timing::Fps(30.0)).unwrap();
     f.next_frame().unwrap();
     let e = f.next_frame().err().unwrap();
@@ -142,7 +144,7 @@ fn decoder_thread_queues_files_and_keeps_only_the_newest_live_frame() {
     use vservo::run::pipeline::{Decoder, Feed};
     let dir = tmpdir("decoder");
     for k in 0..40 {
-        source::write_gray(&dir.join(format!("f{k:02}.png")), &frame(k % 10, 64, 48)).unwrap();
+        image::write_gray(&dir.join(format!("f{k:02}.png")), &frame(k % 10, 64, 48)).unwrap();
     }
     let mut d = Decoder::spawn(Box::new(ImageFolder::open(&dir, &Timing::Fps(30.0)).unwrap()), Feed::Queue);
     let recycle = d.recycler();

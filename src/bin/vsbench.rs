@@ -15,7 +15,7 @@ use opencv::prelude::*;
 use opencv::videoio;
 use vservo::core::target::TagFamily;
 use vservo::io::dataset::{current_path, DatasetSpec};
-use vservo::io::source::VideoSink;
+use vservo::io::video_writer::VideoSink;
 use vservo::run::cli::{bad, runtime, Failure};
 use vservo::sim::render::{Background, RenderSettings, Renderer};
 use vservo::sim::Scenario;
@@ -357,7 +357,7 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
             }
             let mut img = quantise(&buf, w, h);
             if let Some(q) = case.jpeg {
-                img = vservo::io::source::jpeg_round_trip(&img, q).map_err(runtime)?;
+                img = vservo::io::image::jpeg_round_trip(&img, q).map_err(runtime)?;
             }
             let (Detection::Found(a), Detection::Found(b)) =
                 (lib.detect(&img).map_err(runtime)?, ours.detect(&img).map_err(runtime)?)
@@ -429,7 +429,7 @@ fn corners(images: &[PathBuf], family: TagFamily) -> Result<(), Failure> {
     let mut library = TagDetector::new(DetectorConfig { subpixel_edges: false, ..config }).map_err(bad)?;
     let xy = |c: &[nalgebra::Point2<f64>; 4]| c.iter().map(|p| [p.x, p.y]).collect::<Vec<_>>();
     for path in images {
-        let img = vservo::io::source::read_gray(path).map_err(bad)?;
+        let img = vservo::io::image::read_gray(path).map_err(bad)?;
         let (ours, _) = refined.detect_all(&img).map_err(runtime)?;
         let (theirs, _) = library.detect_all(&img).map_err(runtime)?;
         for t in &ours {

@@ -14,6 +14,7 @@ use nalgebra::{Point2, Vector3};
 use vservo::core::desired::Smoothing;
 use vservo::core::geometry::homography;
 use vservo::core::geometry::normal_from_r_star;
+use vservo::io::image;
 use vservo::io::plan::{self, DesiredInput, RStarSource, Reference, TagSpec};
 use vservo::io::source::{self, FrameSource, ImageFolder, Timing};
 use vservo::run::cli::{self, bad, runtime, Failure};
@@ -234,7 +235,7 @@ fn find_default(dir: &Path, stem: &str) -> Option<PathBuf> {
                         .is_some_and(|e| ["json", "yml", "yaml", "xml"].iter().any(|x| e.eq_ignore_ascii_case(x)))
                 });
             } else {
-                v.retain(|p| source::is_image_path(p));
+                v.retain(|p| image::is_image_path(p));
             }
             if let Some(p) = v.into_iter().next() {
                 return Some(p);
@@ -314,7 +315,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
     };
 
     // Reference: p_i*, R* and n*.
-    let ref_img = source::read_gray(&reference_path).map_err(bad)?;
+    let ref_img = image::read_gray(&reference_path).map_err(bad)?;
     if (ref_img.width, ref_img.height) != (camera.width_px, camera.height_px) {
         return Err(bad(anyhow::anyhow!(
             "reference {} is {}×{} but the camera is {}×{}",
@@ -489,7 +490,7 @@ fn tag(a: TagArgs) -> Result<(), Failure> {
             img.pixels[(y * n * c + x) as usize] = bitmap.cells[((y / c) * n + x / c) as usize];
         }
     }
-    source::write_gray(&a.output, &img).map_err(runtime)?;
+    image::write_gray(&a.output, &img).map_err(runtime)?;
     eprintln!(
         "vsplan: {} — {family}:{id}, {n}×{n} cells of {c} px; the black border is {} cells ({} px) across",
         a.output.display(),
@@ -594,7 +595,7 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
         )));
     };
     std::fs::create_dir_all(&a.out_dir).map_err(|e| bad(anyhow::anyhow!("{}: {e}", a.out_dir.display())))?;
-    if !source::list_images(&a.out_dir).map_err(bad)?.is_empty() {
+    if !image::list_images(&a.out_dir).map_err(bad)?.is_empty() {
         return Err(bad(anyhow::anyhow!("{}: already holds images; record into an empty folder", a.out_dir.display())));
     }
     let abs_out = std::fs::canonicalize(&a.out_dir).unwrap_or_else(|_| a.out_dir.clone());
@@ -643,10 +644,10 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
             break;
         }
         let name = format!("frame_{n:05}.png");
-        source::write_gray(&a.out_dir.join(&name), &fr.image).map_err(runtime)?;
+        image::write_gray(&a.out_dir.join(&name), &fr.image).map_err(runtime)?;
         times += &format!("{name} {t:.6}\n");
         if a.reference == Some(n) {
-            source::write_gray(&reference_path, &fr.image).map_err(runtime)?;
+            image::write_gray(&reference_path, &fr.image).map_err(runtime)?;
             reference_saved = true;
         }
         let tag = match det.detect(&fr.image) {
@@ -707,14 +708,14 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
 }
 
 fn calibrate(a: CalibrateArgs) -> Result<(), Failure> {
-    let files = source::list_images(&a.images_dir).map_err(bad)?;
+    let files = image::list_images(&a.images_dir).map_err(bad)?;
     if files.is_empty() {
         return Err(bad(source::SourceError::EmptyFolder(a.images_dir.clone())));
     }
     let mut images = Vec::new();
     for f in &files {
         let name = f.file_name().unwrap_or_default().to_string_lossy().into_owned();
-        match source::read_gray(f) {
+        match image::read_gray(f) {
             Ok(img) => images.push((name, img)),
             Err(e) => eprintln!("vsplan: warning: {e} (left out)"),
         }

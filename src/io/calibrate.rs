@@ -148,7 +148,7 @@ pub fn calibrate(images: &[(String, GrayImage)], board: &Board) -> Result<Calibr
         if (img.width, img.height) != (w, h) {
             return Err(format!("{name} is {}×{}, the first image {w}×{h}", img.width, img.height));
         }
-        let mat = crate::io::source::mat_from_gray(img).map_err(|e| e.to_string())?;
+        let mat = crate::io::image::mat_from_gray(img).map_err(|e| e.to_string())?;
         if let Some(pts) = board.find(&mat).map_err(cv)? {
             for p in pts.iter() {
                 let (cx, cy) = (

@@ -9,7 +9,8 @@ use nalgebra::{Isometry3, UnitQuaternion};
 use serde::Serialize;
 
 use crate::core::target::TagFamily;
-use crate::io::source::{write_gray, VideoSink};
+use crate::io::image::write_gray;
+use crate::io::video_writer::VideoSink;
 use crate::sim::render::{Background, RenderSettings, Renderer};
 use crate::sim::Scenario;
 use crate::vision::detect::tag_bitmap;

@@ -10,8 +10,12 @@ pub mod calibrate;
 pub mod camera_file;
 #[cfg(feature = "vision")]
 pub mod dataset;
+#[cfg(feature = "vision")]
+pub mod image;
 pub mod plan;
 #[cfg(feature = "ros2")]
 pub mod ros2;
 #[cfg(feature = "vision")]
 pub mod source;
+#[cfg(feature = "vision")]
+pub mod video_writer;

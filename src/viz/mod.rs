@@ -295,7 +295,7 @@ impl RecordView {
         if t + 1e-9 >= self.next_image {
             self.rec.log(
                 "record/image",
-                &rerun::EncodedImage::from_file_contents(crate::io::source::encode_jpeg(img, 85)?)
+                &rerun::EncodedImage::from_file_contents(crate::io::image::encode_jpeg(img, 85)?)
                     .with_media_type(rerun::MediaType::JPEG),
             )?;
             self.next_image = if self.next_image + self.image_every > t {
@@ -936,7 +936,7 @@ impl crate::run::pipeline::FrameLogger for RunLogger {
         let pixels = if self.video {
             Pixels::VideoFrame { time_secs: r.time_secs }
         } else if let Some(img) = &f.image {
-            Pixels::Encoded(crate::io::source::encode_jpeg(img, self.jpeg_quality)?)
+            Pixels::Encoded(crate::io::image::encode_jpeg(img, self.jpeg_quality)?)
         } else {
             Pixels::Skip
         };

@@ -1,0 +1,258 @@
+//! Live cameras: a V4L2 device and a network stream (URL or GStreamer pipeline) through
+//! OpenCV's videoio, stamped by the wall clock; the network camera's reconnection with
+//! backoff and its URL redaction (credentials never appear in what vservo says).
+
+use std::path::PathBuf;
+
+use opencv::core::{Mat, Vector};
+use opencv::prelude::*;
+use opencv::videoio;
+
+use super::{Frame, FramePool, FrameSource, SourceError};
+use crate::io::image::gray_into;
+use crate::vision::image::GrayImage;
+
+/// What a live source (a V4L2 or network camera) keeps between frames: its clock (frame
+/// times from the wall clock since opening), the next index, the decoded BGR frame and spare
+/// gray buffers.
+struct Live {
+    start: std::time::Instant,
+    index: u64,
+    decoded: Mat,
+    spare: FramePool,
+}
+
+impl Live {
+    fn new() -> Self {
+        Self { start: std::time::Instant::now(), index: 0, decoded: Mat::default(), spare: FramePool::default() }
+    }
+
+    /// The frame just read into `decoded`, in gray, stamped now.
+    fn frame(&mut self) -> Result<Frame, SourceError> {
+        let t = self.start.elapsed().as_secs_f64();
+        let k = self.index;
+        self.index += 1;
+        let mut img = self.spare.take();
+        gray_into(&self.decoded, &mut img)?;
+        Ok(Frame::decoded(k, t, img))
+    }
+}
+
+/// A URL with its password (or token) hidden: `rtsp://user:secret@host/…` →
+/// `rtsp://user:***@host/…`, and `?password=…`-style query values too. What messages,
+/// records and recordings show of a network camera.
+pub fn redact_url(url: &str) -> String {
+    let mut out = url.to_string();
+    if let Some(scheme_end) = out.find("://") {
+        let rest = scheme_end + 3;
+        let authority_end = out[rest..].find(['/', '?', '#']).map_or(out.len(), |i| rest + i);
+        if let Some(at) = out[rest..authority_end].rfind('@') {
+            let userinfo = &out[rest..rest + at];
+            let shown = match userinfo.find(':') {
+                Some(c) => format!("{}:***", &userinfo[..c]),
+                None => "***".to_string(),
+            };
+            out.replace_range(rest..rest + at, &shown);
+        }
+    }
+    if let Some(q) = out.find('?') {
+        let (head, query) = out.split_at(q + 1);
+        let hidden: Vec<String> = query
+            .split('&')
+            .map(|kv| match kv.split_once('=') {
+                Some((k, _))
+                    if ["password", "passwd", "pass", "pwd", "token", "key", "secret", "auth"]
+                        .contains(&k.to_ascii_lowercase().as_str()) =>
+                {
+                    format!("{k}=***")
+                }
+                _ => kv.to_string(),
+            })
+            .collect();
+        out = format!("{head}{}", hidden.join("&"));
+    }
+    out
+}
+
+/// Whether a `--camera` argument is a network stream or a GStreamer pipeline rather than
+/// a V4L2 device: a URL with a scheme (rtsp://, http(s)://, udp://, tcp://, rtmp://, srt://)
+/// or a pipeline (elements joined by `!`).
+pub fn is_stream_spec(spec: &str) -> bool {
+    spec.contains("://") || spec.contains(" ! ")
+}
+
+/// How long a network stream may stay silent (opening, or between frames) before it is taken
+/// to have dropped.
+const STREAM_TIMEOUT_MS: i32 = 3000;
+/// Reconnection backoff: first retry after this, doubling up to `RECONNECT_MAX_S`.
+const RECONNECT_FIRST_S: f64 = 0.25;
+const RECONNECT_MAX_S: f64 = 2.0;
+
+/// A network camera through OpenCV's FFmpeg backend (rtsp://, http(s):// MJPEG, udp://,
+/// tcp://, …) or a GStreamer pipeline through OpenCV's GStreamer backend (where Debian's
+/// OpenCV has it); times from the wall clock since opening. A stream that drops (a read
+/// error, or no frame for 3 s) is reopened with backoff (0.25 s, doubling to 2 s); while it is
+/// down each attempt is reported as a lost frame with the reason, and the run goes on. The
+/// URL's credentials never appear in what it reports ([`redact_url`]).
+pub struct NetworkCamera {
+    url: String,
+    shown: String,
+    cap: Option<videoio::VideoCapture>,
+    live: Live,
+    /// Failed reconnection attempts in a row, and when the next is due.
+    attempts: u32,
+    next_attempt: std::time::Instant,
+}
+
+impl NetworkCamera {
+    pub fn open(url: &str) -> Result<Self, SourceError> {
+        let shown = redact_url(url);
+        if shown != url {
+            // FFmpeg's own messages quote the URL whole ("Connection to rtsp://user:secret@…
+            // failed"): with credentials in it, FFmpeg is kept quiet (OpenCV reads these when
+            // it first loads FFmpeg, which a run with a network camera has not done yet);
+            // vservo's own messages say what failed, with the URL redacted.
+            std::env::set_var("OPENCV_FFMPEG_DEBUG", "1");
+            std::env::set_var("OPENCV_FFMPEG_LOGLEVEL", "-8");
+        }
+        let cap = Self::connect(url).map_err(|why| SourceError::Stream { name: shown.clone(), why })?;
+        let live = Live::new();
+        let next_attempt = live.start;
+        Ok(Self { url: url.to_string(), shown, cap: Some(cap), live, attempts: 0, next_attempt })
+    }
+
+    fn connect(url: &str) -> Result<videoio::VideoCapture, String> {
+        // A pipeline's elements may hold URLs ("rtspsrc location=rtsp://… ! …"); a URL never
+        // holds " ! ".
+        let pipeline = url.contains(" ! ");
+        let api = if pipeline { videoio::CAP_GSTREAMER } else { videoio::CAP_FFMPEG };
+        let params = Vector::<i32>::from_slice(&[
+            videoio::CAP_PROP_OPEN_TIMEOUT_MSEC,
+            STREAM_TIMEOUT_MS,
+            videoio::CAP_PROP_READ_TIMEOUT_MSEC,
+            STREAM_TIMEOUT_MS,
+        ]);
+        let cap = videoio::VideoCapture::from_file_with_params(url, api, &params).map_err(|e| hide(&e.message, url))?;
+        if !cap.is_opened().unwrap_or(false) {
+            let backend = if pipeline { "GStreamer" } else { "FFmpeg" };
+            return Err(format!("cannot open the stream through OpenCV's {backend} backend (nothing serving there, refused, or no decodable video within {} s)", STREAM_TIMEOUT_MS / 1000));
+        }
+        Ok(cap)
+    }
+
+    /// The next lost-frame report while the stream is down: waits for the next attempt, tries.
+    fn reconnect(&mut self) -> Result<Option<Frame>, SourceError> {
+        let wait = self.next_attempt.saturating_duration_since(std::time::Instant::now());
+        std::thread::sleep(wait);
+        match Self::connect(&self.url) {
+            Ok(cap) => {
+                self.cap = Some(cap);
+                self.attempts = 0;
+                self.next_frame()
+            }
+            Err(why) => {
+                self.attempts += 1;
+                let delay = (RECONNECT_FIRST_S * 2f64.powi(self.attempts as i32 - 1)).min(RECONNECT_MAX_S);
+                self.next_attempt = std::time::Instant::now() + std::time::Duration::from_secs_f64(delay);
+                Err(self.lost(format!(
+                    "stream down: reconnection attempt {} failed ({why}); next in {delay:.2} s",
+                    self.attempts
+                )))
+            }
+        }
+    }
+
+    fn lost(&mut self, why: String) -> SourceError {
+        let k = self.live.index;
+        self.live.index += 1;
+        SourceError::BadFrame {
+            index: k,
+            time_secs: self.live.start.elapsed().as_secs_f64(),
+            label: String::new(),
+            why,
+        }
+    }
+}
+
+/// `message` with `url` (as OpenCV may quote it) replaced by its redacted form.
+fn hide(message: &str, url: &str) -> String {
+    message.replace(url, &redact_url(url))
+}
+
+impl FrameSource for NetworkCamera {
+    fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
+        let Some(cap) = self.cap.as_mut() else { return self.reconnect() };
+        let read = cap.read(&mut self.live.decoded);
+        let ok = matches!(read, Ok(true)) && !self.live.decoded.empty();
+        if !ok {
+            let why = match read {
+                Err(e) => hide(&e.message, &self.url),
+                _ => format!("no frame within {} s, or the stream ended", STREAM_TIMEOUT_MS / 1000),
+            };
+            self.cap = None;
+            self.next_attempt = std::time::Instant::now() + std::time::Duration::from_secs_f64(RECONNECT_FIRST_S);
+            return Err(self.lost(format!("stream dropped: {why}; reconnecting")));
+        }
+        self.live.frame().map(Some)
+    }
+    fn recycle(&mut self, image: GrayImage) {
+        self.live.spare.keep(image);
+    }
+    fn describe(&self) -> String {
+        format!("network camera {}", self.shown)
+    }
+}
+
+/// A live camera (V4L2) by index or device path; times from the wall clock since opening.
+pub struct LiveCamera {
+    name: String,
+    cap: videoio::VideoCapture,
+    live: Live,
+}
+
+impl LiveCamera {
+    pub fn open(spec: &str) -> Result<Self, SourceError> {
+        let device = match spec.parse::<i32>() {
+            Ok(i) => PathBuf::from(format!("/dev/video{i}")),
+            Err(_) => PathBuf::from(spec),
+        };
+        if !device.exists() {
+            return Err(SourceError::CameraOpen(
+                spec.to_string(),
+                format!("{} does not exist: no such V4L2 device", device.display()),
+            ));
+        }
+        let cap = if let Ok(i) = spec.parse::<i32>() {
+            videoio::VideoCapture::new(i, videoio::CAP_V4L2)
+        } else {
+            videoio::VideoCapture::from_file(spec, videoio::CAP_V4L2)
+        }
+        .map_err(|e| SourceError::CameraOpen(spec.to_string(), format!("OpenCV: {}", e.message)))?;
+        if !cap.is_opened().unwrap_or(false) {
+            let why = match std::fs::OpenOptions::new().read(true).write(true).open(&device) {
+                Err(e) => format!("{}: {e}", device.display()),
+                Ok(_) => format!(
+                    "{} opens, but OpenCV's V4L2 backend found no capture stream on it (busy, or not a capture device)",
+                    device.display()
+                ),
+            };
+            return Err(SourceError::CameraOpen(spec.to_string(), why));
+        }
+        Ok(Self { name: spec.to_string(), cap, live: Live::new() })
+    }
+}
+
+impl FrameSource for LiveCamera {
+    fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
+        if !self.cap.read(&mut self.live.decoded)? || self.live.decoded.empty() {
+            return Ok(None);
+        }
+        self.live.frame().map(Some)
+    }
+    fn recycle(&mut self, image: GrayImage) {
+        self.live.spare.keep(image);
+    }
+    fn describe(&self) -> String {
+        format!("camera {}", self.name)
+    }
+}

@@ -1,0 +1,165 @@
+//! Frame sources behind one interface yielding (time, frame index, gray image): this file
+//! owns the interface (`Frame`, `FrameSource`, `SourceError`) and the frame-buffer pool; each
+//! source is a file of its own: an image folder (`folder`), a video file (`video`), a live
+//! V4L2 or network camera (`camera`), a YUV4MPEG2 stream (`y4m`), and the synthetic renderer
+//! driven by the plant (`synthetic`), closing the loop through images.
+
+use std::path::{Path, PathBuf};
+
+use crate::vision::image::GrayImage;
+
+mod camera;
+mod folder;
+mod synthetic;
+mod video;
+mod y4m;
+
+pub use camera::{is_stream_spec, redact_url, LiveCamera, NetworkCamera};
+pub use folder::{parse_timestamps, read_timestamps, ImageFolder, Timing};
+pub use synthetic::{Features, Synthetic};
+pub use video::VideoFile;
+pub use y4m::Y4mStream;
+
+use crate::io::image::IMAGE_EXTENSIONS;
+
+/// One frame of any source.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    pub index: u64,
+    pub time_secs: f64,
+    pub image: GrayImage,
+    /// The image's file name (image folders; empty for other sources: `index` says it).
+    pub label: String,
+    /// Synthetic runs with a margin: a larger rendering around `image` (the camera's view);
+    /// the tag is detected on it, so that it is found beyond the camera's bounds as in a
+    /// simulation with ideal features.
+    pub sensor: Option<Sensor>,
+    /// When the frame was decoded (or rendered): the start of its latency.
+    pub decoded_at: std::time::Instant,
+    /// Synthetic runs with ideal features: no image (`image` is empty), the target points'
+    /// exact projections instead. `None` for every frame that has pixels.
+    pub ideal: Option<IdealPoints>,
+}
+
+/// The target points of a frame with ideal features (the paper's simulation).
+#[derive(Clone, Debug, PartialEq)]
+pub enum IdealPoints {
+    /// Their exact projections, as the lens images them.
+    Seen(Vec<nalgebra::Point2<f64>>),
+    /// A point is behind the camera: no projection.
+    Behind,
+}
+
+impl IdealPoints {
+    /// The projections, when there are.
+    pub fn points(&self) -> Option<&[nalgebra::Point2<f64>]> {
+        match self {
+            IdealPoints::Seen(p) => Some(p),
+            IdealPoints::Behind => None,
+        }
+    }
+}
+
+/// A rendering larger than the camera's view by `margin_px` on every side.
+#[derive(Clone, Debug)]
+pub struct Sensor {
+    pub image: GrayImage,
+    pub margin_px: u32,
+}
+
+impl Frame {
+    /// A frame of pixels just decoded (or read, or rendered): no label, no larger sensor
+    /// image, no ideal points.
+    pub fn decoded(index: u64, time_secs: f64, image: GrayImage) -> Self {
+        Self {
+            index,
+            time_secs,
+            image,
+            label: String::new(),
+            sensor: None,
+            decoded_at: std::time::Instant::now(),
+            ideal: None,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    #[error("{0}: no such file or folder")]
+    Missing(PathBuf),
+    #[error("{0}: the folder holds no images (looked for {exts})", exts = IMAGE_EXTENSIONS.join(", "))]
+    EmptyFolder(PathBuf),
+    #[error("{0}: not a readable image")]
+    NotAnImage(PathBuf),
+    #[error("{path}: is {got_w}×{got_h}, but the sequence is {want_w}×{want_h}")]
+    SizeMismatch { path: PathBuf, got_w: u32, got_h: u32, want_w: u32, want_h: u32 },
+    #[error("{path}: cannot open as video ({why})")]
+    VideoOpen { path: PathBuf, why: String },
+    #[error("{name}: {why}")]
+    Stream { name: String, why: String },
+    #[error("camera {0}: cannot open ({1})")]
+    CameraOpen(String, String),
+    #[error("timestamps {path}: line {line}: {why}")]
+    Timestamps { path: PathBuf, line: usize, why: String },
+    #[error("frame rate must be positive, got {0}")]
+    BadFps(f64),
+    #[error("OpenCV: {0}")]
+    OpenCv(#[from] opencv::Error),
+    #[error("{0}: {1}")]
+    Io(PathBuf, std::io::Error),
+    /// One frame could not be read or decoded; the stream goes on after it (the run counts
+    /// it as a lost frame).
+    #[error("frame {index} ({label}) unreadable: {why}")]
+    BadFrame { index: u64, time_secs: f64, label: String, why: String },
+    /// A live source gave no frame for `secs` (said once per stall, by the source, when it
+    /// starts; the run commands zero and goes on waiting).
+    #[error("{label}: stalled, no frame for {secs:.2} s")]
+    Stalled { time_secs: f64, label: String, secs: f64 },
+}
+
+impl SourceError {
+    /// Whether the stream goes on after this error (one bad frame, not a broken source).
+    pub fn is_bad_frame(&self) -> bool {
+        matches!(self, SourceError::BadFrame { .. } | SourceError::Stalled { .. })
+    }
+}
+
+/// Anything that yields frames in order.
+pub trait FrameSource {
+    /// The next frame, or `None` at the end.
+    fn next_frame(&mut self) -> Result<Option<Frame>, SourceError>;
+    /// Number of frames, when known.
+    fn len_hint(&self) -> Option<u64> {
+        None
+    }
+    /// A video file the Rerun viewer can play itself (MP4 with H.264, H.265 or AV1): logged
+    /// once as an asset, each frame then as a reference to its timestamp (`Frame::time_secs`).
+    fn video_asset(&self) -> Option<&Path> {
+        None
+    }
+    fn describe(&self) -> String;
+    /// Hands back a frame's pixel buffer for reuse (sources that decode or render into
+    /// buffers keep a few spare, so that steady-state decoding allocates nothing).
+    fn recycle(&mut self, _image: GrayImage) {}
+    /// The flag the decoder sets when the run ends: a source that waits for frames by
+    /// itself (a subscription) checks it and returns `Ok(None)`.
+    fn stop_flag(&mut self, _stop: std::sync::Arc<std::sync::atomic::AtomicBool>) {}
+}
+
+/// Frame buffers handed back for reuse: enough for the frames in flight (the queue of two,
+/// the one being processed, one being logged), so that steady-state decoding neither
+/// allocates nor frees (large buffers are mapped and unmapped by the allocator each time).
+#[derive(Default)]
+struct FramePool(Vec<GrayImage>);
+
+impl FramePool {
+    /// A buffer to decode into (empty when none is spare).
+    fn take(&mut self) -> GrayImage {
+        self.0.pop().unwrap_or_else(|| GrayImage::new(0, 0, 0))
+    }
+    fn keep(&mut self, image: GrayImage) {
+        if self.0.len() < 6 {
+            self.0.push(image);
+        }
+    }
+}
