@@ -1,0 +1,392 @@
+//! A `vsrun` recording: its static setup, each frame's pixels and overlays, the time series
+//! in columns, and the logger the pipeline's logger thread drives.
+
+use std::path::Path;
+
+use nalgebra::Point2;
+use rerun::RecordingStream;
+
+use super::style::{corner_shapes, corners_style, pts, px, reference_pose, style_truth, target_outline};
+use super::style::{log_camera, reference, set_time, style, target_pose, AXES, BLUE, GRAY, GREEN, ORANGE, WINDOW};
+use crate::core::camera::Intrinsics;
+use crate::io::plan::Plan;
+use crate::run::step::FrameRecord;
+
+/// What to show as the frame's pixels.
+pub enum Pixels {
+    /// A frame of the video asset logged by [`video_asset`], at this presentation time.
+    VideoFrame { time_secs: f64 },
+    /// An encoded (JPEG) image, handed over to the recording.
+    Encoded(Vec<u8>),
+    /// Nothing this frame (image rate limit).
+    Skip,
+}
+
+/// Logs an MP4 video once as an asset; frames then refer to it ([`Pixels::VideoFrame`]).
+pub fn video_asset(rec: &RecordingStream, path: &Path) -> anyhow::Result<()> {
+    rec.log_static("world/camera/image", &rerun::AssetVideo::from_file_path(path)?)?;
+    Ok(())
+}
+
+/// Static setup of a `vsrun` recording: the camera, the reference corners (and the
+/// reference pose when known), the series styles, the target outlines.
+pub fn setup_run(rec: &RecordingStream, plan: &Plan) -> anyhow::Result<()> {
+    log_camera(rec, &plan.camera)?;
+    let seen: Vec<Point2<f64>> = plan.reference.corners.iter().map(|p| plan.camera.seen_from_ideal(p)).collect();
+    reference(rec, &seen)?;
+    let size = plan.tag.size_m;
+    for (p, c) in [("world/target/estimate", GREEN), ("world/target/truth", GRAY), ("world/target/reference", BLUE)] {
+        target_outline(rec, p, size, c)?;
+    }
+    reference_pose(rec, plan)?;
+    // Per-frame overlays carry their geometry alone; how they look is said once here.
+    corners_style(rec, "world/camera/image/corners", GREEN)?;
+    corners_style(rec, "world/camera/image/desired", ORANGE)?;
+    rec.log_static("world/camera/image/window", &rerun::Boxes2D::update_fields().with_colors([WINDOW]))?;
+    rec.log_static(
+        "world/camera/image/truth",
+        &rerun::Points2D::update_fields().with_colors([GRAY]).with_radii([1.5f32]),
+    )?;
+    rec.log_static(
+        "world/camera/image/track",
+        &rerun::LineStrips2D::update_fields().with_colors([GREEN]).with_radii([0.5f32]),
+    )?;
+    for (i, (p, n)) in [("u", "e_v u (px)"), ("v", "e_v v (px)"), ("log_alpha", "e_v −ln α")].iter().enumerate() {
+        style(rec, &format!("signals/e_v/{p}"), n, AXES[i])?;
+        style_truth(rec, &format!("truth/e_v/{p}"), &format!("true {n}"), AXES[i])?;
+    }
+    for (i, ax) in ["x", "y", "z"].iter().enumerate() {
+        style(rec, &format!("signals/e_omega/{ax}"), &format!("e_ω {ax}"), AXES[i])?;
+        style_truth(rec, &format!("truth/e_omega/{ax}"), &format!("true e_ω {ax} (rad)"), AXES[i])?;
+        style(rec, &format!("command/v/{ax}"), &format!("v {ax}"), AXES[i])?;
+        style(rec, &format!("command/omega/{ax}"), &format!("ω {ax}"), AXES[i])?;
+        style(rec, &format!("estimate/s1/{ax}"), &format!("ŝ_1 {ax}"), AXES[i])?;
+    }
+    style(rec, "corners/fit_weight", "edge fits' weight in the corners", GREEN)?;
+    style(rec, "corners/edge_residual_px", "edge fit residual (px)", ORANGE)?;
+    style(rec, "estimate/z1_star", "ẑ_1*", ORANGE)
+}
+
+/// The recent path of each current corner in the image (`world/camera/image/track`).
+pub struct CornerTracks {
+    history: std::collections::VecDeque<Vec<Point2<f64>>>,
+    length: usize,
+}
+
+impl CornerTracks {
+    /// Keeps the last `length` frames.
+    pub fn new(length: usize) -> Self {
+        Self { history: std::collections::VecDeque::with_capacity(length + 1), length }
+    }
+
+    /// Adds this frame's corners (or forgets the track when the tag is lost) and logs it.
+    pub fn log(&mut self, rec: &RecordingStream, corners: Option<&[Point2<f64>]>) -> anyhow::Result<()> {
+        match corners {
+            Some(c) => {
+                self.history.push_back(c.to_vec());
+                if self.history.len() > self.length {
+                    self.history.pop_front();
+                }
+            }
+            None => self.history.clear(),
+        }
+        let n = self.history.front().map(|c| c.len()).unwrap_or(0);
+        let strips: Vec<Vec<[f32; 2]>> =
+            (0..n).map(|i| self.history.iter().filter_map(|c| c.get(i)).map(px).collect()).collect();
+        rec.log("world/camera/image/track", &rerun::LineStrips2D::new(strips))?;
+        Ok(())
+    }
+}
+
+/// One `vsrun` frame's pixels, overlays (current and desired corners, the searched window,
+/// the true corners) and poses. The series go through [`SeriesBatch`].
+pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera: &Intrinsics) -> anyhow::Result<()> {
+    set_time(rec, r.frame, r.time_secs);
+    match pixels {
+        // +1 µs: the viewer shows the latest frame at or before the reference.
+        Pixels::VideoFrame { time_secs } => rec.log(
+            "world/camera/image",
+            &rerun::VideoFrameReference::new(rerun::components::VideoTimestamp::from_nanos(
+                (time_secs * 1e9).round() as i64 + 1000,
+            )),
+        )?,
+        Pixels::Encoded(bytes) => rec.log(
+            "world/camera/image",
+            &rerun::EncodedImage::from_file_contents(bytes).with_media_type(rerun::MediaType::JPEG),
+        )?,
+        Pixels::Skip => {}
+    }
+    if let Some(c) = &r.corners {
+        corner_shapes(rec, "world/camera/image/corners", c)?;
+        if let Some(label) = corners_label(r) {
+            rec.log("world/camera/image/corners/outline", &rerun::LineStrips2D::update_fields().with_labels([label]))?;
+        }
+    }
+    // The plan's corners are ideal pinhole pixels: drawn where the lens images them.
+    let desired: Vec<Point2<f64>> = r.desired_corners.iter().map(|p| camera.seen_from_ideal(p)).collect();
+    corner_shapes(rec, "world/camera/image/desired", &desired)?;
+    match &r.window {
+        Some([u0, v0, w, h]) => rec.log(
+            "world/camera/image/window",
+            &rerun::Boxes2D::from_mins_and_sizes([[*u0 as f32, *v0 as f32]], [[*w as f32, *h as f32]]).with_labels([
+                if r.found_by == Some(crate::vision::track::FoundBy::Window) {
+                    "window"
+                } else {
+                    "window (missed: full frame)"
+                },
+            ]),
+        )?,
+        None => rec.log("world/camera/image/window", &rerun::Clear::flat())?,
+    }
+    if let Some(p) = &r.pose_estimate {
+        target_pose(rec, "world/target/estimate", &p.x_f, &p.rotation_vector)?;
+    }
+    if let Some(t) = &r.truth {
+        target_pose(rec, "world/target/truth", &t.x_f, &t.rotation_vector)?;
+        rec.log("world/camera/image/truth", &rerun::Points2D::new(pts(&t.corners)))?;
+    }
+    Ok(())
+}
+
+/// Whose the frame's corners are, for the outline's label: "refined", "blend 0.63",
+/// "libapriltag" (a board: how many tags each).
+pub(super) fn corners_label(r: &FrameRecord) -> Option<String> {
+    use crate::vision::detect::CornerSource;
+    let from = r.corners_from.as_ref()?;
+    let name = |s: &crate::run::step::TagCornerSource| match s.used {
+        CornerSource::Refined => "refined".to_string(),
+        CornerSource::Blend => format!("blend {:.2}", s.weight),
+        CornerSource::Library => "libapriltag".to_string(),
+    };
+    match from.as_slice() {
+        [] => None,
+        [one] => Some(name(one)),
+        many => {
+            let count = |u: CornerSource| many.iter().filter(|s| s.used == u).count();
+            Some(format!(
+                "{} refined, {} blended, {} libapriltag",
+                count(CornerSource::Refined),
+                count(CornerSource::Blend),
+                count(CornerSource::Library)
+            ))
+        }
+    }
+}
+
+/// Series with values on the same rows (frames), buffered and sent as columns.
+struct SeriesGroup {
+    paths: &'static [&'static str],
+    frames: Vec<i64>,
+    times: Vec<f64>,
+    /// One column per path.
+    values: Vec<Vec<f64>>,
+}
+
+impl SeriesGroup {
+    fn new(paths: &'static [&'static str], rows: usize) -> Self {
+        Self {
+            paths,
+            frames: Vec::with_capacity(rows),
+            times: Vec::with_capacity(rows),
+            values: vec![Vec::with_capacity(rows); paths.len()],
+        }
+    }
+
+    fn push(&mut self, frame: u64, time_secs: f64, values: &[f64]) {
+        self.frames.push(frame as i64);
+        self.times.push(time_secs);
+        for (col, &v) in self.values.iter_mut().zip(values) {
+            col.push(v);
+        }
+    }
+
+    fn send(&mut self, rec: &RecordingStream) -> anyhow::Result<()> {
+        if self.frames.is_empty() {
+            return Ok(());
+        }
+        let frames = rerun::TimeColumn::new_sequence("frame", self.frames.drain(..));
+        let times = rerun::TimeColumn::new_duration_secs("time", self.times.drain(..));
+        for (path, col) in self.paths.iter().zip(self.values.iter_mut()) {
+            rec.send_columns(
+                *path,
+                [frames.clone(), times.clone()],
+                rerun::Scalars::new(col.drain(..)).columns_of_unit_batches()?,
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// The run's time series, sent as columns (`send_columns`, ~20× cheaper than a row per
+/// value) every `rows` frames and at the end: the measured signals, commands and estimates
+/// of tracked frames, and the truth of synthetic frames.
+pub struct SeriesBatch {
+    rows: usize,
+    tracked: SeriesGroup,
+    truth: SeriesGroup,
+    quality: SeriesGroup,
+}
+
+impl SeriesBatch {
+    const TRACKED: [&'static str; 16] = [
+        "signals/e_v/u",
+        "signals/e_v/v",
+        "signals/e_v/log_alpha",
+        "signals/e_omega/x",
+        "signals/e_omega/y",
+        "signals/e_omega/z",
+        "command/v/x",
+        "command/v/y",
+        "command/v/z",
+        "command/omega/x",
+        "command/omega/y",
+        "command/omega/z",
+        "estimate/s1/x",
+        "estimate/s1/y",
+        "estimate/s1/z",
+        "estimate/z1_star",
+    ];
+    /// The edge fits' weight in the corners (the mean over tags) and their largest RMS
+    /// residual, on frames whose tags were fitted.
+    const QUALITY: [&'static str; 2] = ["corners/fit_weight", "corners/edge_residual_px"];
+    const TRUTH: [&'static str; 6] =
+        ["truth/e_v/u", "truth/e_v/v", "truth/e_v/log_alpha", "truth/e_omega/x", "truth/e_omega/y", "truth/e_omega/z"];
+
+    pub fn new(rows: usize) -> Self {
+        let rows = rows.max(1);
+        Self {
+            rows,
+            tracked: SeriesGroup::new(&Self::TRACKED, rows),
+            truth: SeriesGroup::new(&Self::TRUTH, rows),
+            quality: SeriesGroup::new(&Self::QUALITY, rows),
+        }
+    }
+
+    pub fn add(&mut self, rec: &RecordingStream, r: &FrameRecord) -> anyhow::Result<()> {
+        if let (Some(ev), Some(ew)) = (r.e_v, r.e_omega) {
+            self.tracked.push(
+                r.frame,
+                r.time_secs,
+                &[
+                    ev[0],
+                    ev[1],
+                    ev[2],
+                    ew[0],
+                    ew[1],
+                    ew[2],
+                    r.v[0],
+                    r.v[1],
+                    r.v[2],
+                    r.omega[0],
+                    r.omega[1],
+                    r.omega[2],
+                    r.s1_hat[0],
+                    r.s1_hat[1],
+                    r.s1_hat[2],
+                    r.z1_star_hat,
+                ],
+            );
+        }
+        if let Some(t) = &r.truth {
+            self.truth.push(
+                r.frame,
+                r.time_secs,
+                &[t.e_v[0], t.e_v[1], t.e_v[2], t.e_omega[0], t.e_omega[1], t.e_omega[2]],
+            );
+        }
+        if let Some(from) = r.corners_from.as_ref().filter(|f| f.iter().any(|s| s.fit.is_some())) {
+            let weight = from.iter().map(|s| s.weight).sum::<f64>() / from.len() as f64;
+            let residual = from.iter().filter_map(|s| s.fit.map(|f| f.residual_px)).fold(0.0, f64::max);
+            self.quality.push(r.frame, r.time_secs, &[weight, residual]);
+        }
+        if self.tracked.frames.len() >= self.rows
+            || self.truth.frames.len() >= self.rows
+            || self.quality.frames.len() >= self.rows
+        {
+            self.flush(rec)?;
+        }
+        Ok(())
+    }
+
+    pub fn flush(&mut self, rec: &RecordingStream) -> anyhow::Result<()> {
+        self.tracked.send(rec)?;
+        self.truth.send(rec)?;
+        self.quality.send(rec)
+    }
+}
+
+/// The Rerun side of a `vsrun`: the recording, the corner tracks, the series batch. Runs on
+/// the logger thread ([`crate::run::pipeline::VizSink`]).
+pub struct RunLogger {
+    rec: Option<RecordingStream>,
+    /// Where overlays of ideal pixels are drawn (through the lens's distortion).
+    camera: Intrinsics,
+    tracks: CornerTracks,
+    series: SeriesBatch,
+    video: bool,
+    jpeg_quality: i32,
+    /// Streams to a viewer: how long the final flush may wait for it.
+    flush_within: Option<std::time::Duration>,
+}
+
+impl RunLogger {
+    /// Bounds the final flush (a viewer over the network): what has not reached the viewer
+    /// by then is reported as an error instead of waited for.
+    pub fn with_flush_timeout(mut self, d: std::time::Duration) -> Self {
+        self.flush_within = Some(d);
+        self
+    }
+
+    /// Frames of the time series per `send_columns` ([`Sink::series_rows`]).
+    pub fn with_series_rows(mut self, rows: usize) -> Self {
+        self.series = SeriesBatch::new(rows);
+        self
+    }
+
+    /// `video`: the source is the video asset already logged ([`video_asset`]); frames are
+    /// then references to it. `track_frames`: length of the corner tracks.
+    pub fn new(rec: RecordingStream, camera: Intrinsics, video: bool, track_frames: usize) -> Self {
+        Self {
+            rec: Some(rec),
+            camera,
+            tracks: CornerTracks::new(track_frames),
+            series: SeriesBatch::new(64),
+            video,
+            jpeg_quality: 90,
+            flush_within: None,
+        }
+    }
+}
+
+impl crate::run::pipeline::FrameLogger for RunLogger {
+    fn log(&mut self, f: &crate::run::pipeline::VizFrame) -> anyhow::Result<()> {
+        let Some(rec) = &self.rec else { return Ok(()) };
+        let r = &f.record;
+        let pixels = if self.video {
+            Pixels::VideoFrame { time_secs: r.time_secs }
+        } else if let Some(img) = &f.image {
+            Pixels::Encoded(crate::io::image::encode_jpeg(img, self.jpeg_quality)?)
+        } else {
+            Pixels::Skip
+        };
+        log_frame(rec, pixels, r, &self.camera)?;
+        self.tracks.log(rec, r.corners.as_deref())?;
+        self.series.add(rec, r)
+    }
+
+    fn finish(mut self: Box<Self>) -> anyhow::Result<()> {
+        if let Some(rec) = self.rec.take() {
+            self.series.flush(&rec)?;
+            if let Some(d) = self.flush_within {
+                if let Err(e) = rec.flush_with_timeout(d) {
+                    return Err(anyhow::anyhow!(
+                        "the viewer did not take the whole recording ({e}); the last frames may be missing there"
+                    ));
+                }
+            }
+            // The .rrd footer is written when the last clone of the stream is dropped.
+            drop(rec);
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,171 @@
+//! Where a recording goes (a file, a viewer at a URL, a spawned viewer), checked before the
+//! run; the recording stream opened with the batching a file wants.
+
+use std::path::Path;
+
+use nalgebra::Vector3;
+use rerun::RecordingStream;
+
+use super::blueprint::{blueprint_plan, blueprint_run, scene_target, send_blueprint, Layout};
+use super::blueprint::{scene_eye, Figures};
+use crate::io::plan::Plan;
+
+/// Where the recording goes.
+#[derive(Clone, Debug)]
+pub enum Sink {
+    Save(std::path::PathBuf),
+    Connect(String),
+    Spawn,
+}
+
+/// A `--connect` URL at which no viewer answered.
+#[derive(Clone, Debug)]
+pub struct NoViewer {
+    pub url: String,
+    pub why: String,
+}
+
+impl Sink {
+    /// The sink the command line asks for (`--save` before `--connect` before `--spawn`),
+    /// with a `--connect` URL checked first (a TCP connection within 1 s): a viewer that is
+    /// not there is an error the caller may refuse on or go on without.
+    pub fn from_args(save: Option<&Path>, connect: Option<&str>, spawn: bool) -> Result<Option<Sink>, NoViewer> {
+        Ok(match (save, connect, spawn) {
+            (Some(p), _, _) => Some(Sink::Save(p.to_path_buf())),
+            (_, Some(u), _) => {
+                check_viewer(u, std::time::Duration::from_secs(1))
+                    .map_err(|why| NoViewer { url: u.to_string(), why })?;
+                Some(Sink::Connect(u.to_string()))
+            }
+            (_, _, true) => Some(Sink::Spawn),
+            _ => None,
+        })
+    }
+
+    /// How long the final flush may wait: as long as it takes for a file, 2 s for a viewer
+    /// (one over the network may vanish, and Rerun 0.36's gRPC sink never finishes its
+    /// flush when nobody listens).
+    pub fn flush_bound(&self) -> Option<std::time::Duration> {
+        match self {
+            Sink::Save(_) => None,
+            Sink::Connect(_) | Sink::Spawn => Some(std::time::Duration::from_secs(2)),
+        }
+    }
+
+    /// How many frames of the time series go into one `send_columns`: for a viewer few, so
+    /// that its plots follow the run; for a file many (see [`FILE_BATCHING`]).
+    pub fn series_rows(&self) -> usize {
+        match self {
+            Sink::Save(_) => 1024,
+            Sink::Connect(_) | Sink::Spawn => 64,
+        }
+    }
+
+    /// What the sink is, for messages.
+    pub fn describe(&self) -> String {
+        match self {
+            Sink::Save(p) => format!("recording {}", p.display()),
+            Sink::Connect(u) => format!("the Rerun viewer at {u}"),
+            Sink::Spawn => "the spawned Rerun viewer".to_string(),
+        }
+    }
+}
+
+/// Where a `--connect` URL (`rerun+http://host:port/proxy`, `rerun://…`, `rerun+https://…`)
+/// listens: host and port (9876 when the URL names none).
+pub fn viewer_address(url: &str) -> Result<(String, u16), String> {
+    let rest = ["rerun+http://", "rerun+https://", "rerun://", "http://", "https://"]
+        .iter()
+        .find_map(|s| url.strip_prefix(s))
+        .ok_or_else(|| format!("{url:?}: a viewer URL starts with rerun+http://, rerun+https:// or rerun:// (e.g. rerun+http://127.0.0.1:9876/proxy)"))?;
+    let authority = rest.split('/').next().unwrap_or("");
+    if authority.is_empty() {
+        return Err(format!("{url:?}: no host"));
+    }
+    // [v6 address]:port, or host:port.
+    let (host, port) = match authority.strip_prefix('[') {
+        Some(v6) => {
+            let (h, after) = v6.split_once(']').ok_or_else(|| format!("{url:?}: unclosed '['"))?;
+            (h, after.strip_prefix(':'))
+        }
+        None => match authority.rsplit_once(':') {
+            Some((h, p)) => (h, Some(p)),
+            None => (authority, None),
+        },
+    };
+    let port = match port {
+        None => 9876,
+        Some(p) => p.parse::<u16>().map_err(|_| format!("{url:?}: port {p:?} is not a number"))?,
+    };
+    Ok((host.to_string(), port))
+}
+
+/// Whether something listens at the viewer URL: a TCP connection within `timeout`.
+pub fn check_viewer(url: &str, timeout: std::time::Duration) -> Result<(), String> {
+    use std::net::ToSocketAddrs;
+    let (host, port) = viewer_address(url)?;
+    let addrs: Vec<_> = (host.as_str(), port).to_socket_addrs().map_err(|e| format!("{host}:{port}: {e}"))?.collect();
+    let mut last = format!("{host}:{port}: no address");
+    for a in addrs {
+        match std::net::TcpStream::connect_timeout(&a, timeout) {
+            Ok(_) => return Ok(()),
+            Err(e) => last = format!("{a}: {e}"),
+        }
+    }
+    Err(last)
+}
+
+/// Opens a plan's recording, its 3D view framed on the camera and the plan's target.
+pub fn open_plan(sink: &Sink, plan: &Plan) -> anyhow::Result<RecordingStream> {
+    open_with(sink, blueprint_plan(), &scene_target(plan))
+}
+
+/// A run's recording whose plots carry the numbers of the paper's `figures`, its 3D view
+/// framed on the camera and the plan's target.
+pub fn open_run(sink: &Sink, figures: Option<Figures>, plan: &Plan) -> anyhow::Result<RecordingStream> {
+    open_with(sink, blueprint_run(figures), &scene_target(plan))
+}
+
+pub(super) const APP: &str = "vservo";
+
+/// How a recording to a file is cut into chunks. Rerun's file sink keeps, for the footer it
+/// writes at the end, a row per chunk with a column for every (timeline, component) of the
+/// recording: its memory grows by some kilobytes a chunk for as long as the run lasts. The
+/// SDK's default (a chunk per entity every 200 ms) makes several chunks a frame at 30 frames/s;
+/// nobody watches a file live, so here an entity's rows go out every 1024 rows or 1 MiB (some
+/// twenty JPEG frames) and at least every 10 s. What is held meanwhile is bounded by those
+/// (measured: a 10 000-frame synthetic run peaks at 123 MB, flat from 2 000 frames on, against
+/// 110 → 130 MB and growing with the SDK's default).
+pub const FILE_BATCHING: rerun::log::ChunkBatcherConfig = rerun::log::ChunkBatcherConfig {
+    flush_tick: std::time::Duration::from_secs(10),
+    flush_num_bytes: 1 << 20,
+    flush_num_rows: 1024,
+    ..rerun::log::ChunkBatcherConfig::DEFAULT
+};
+
+/// The recording `builder` makes for `sink`.
+pub(super) fn start(builder: rerun::RecordingStreamBuilder, sink: &Sink) -> anyhow::Result<RecordingStream> {
+    let rec = match sink {
+        // Rerun's RERUN_FLUSH_TICK_SECS, _NUM_BYTES and _NUM_ROWS still override it.
+        Sink::Save(p) => builder.batcher_config(FILE_BATCHING.apply_env().unwrap_or(FILE_BATCHING)).save(p)?,
+        Sink::Connect(url) => builder.connect_grpc_opts(url.clone())?,
+        Sink::Spawn => builder.spawn_opts(&spawn_options())?,
+    };
+    // The recording's clocks are `frame` and `time`; Rerun's wall-clock `log_time` would be a
+    // third timeline in every chunk (and in every row of a file's footer).
+    rec.set_log_time_enabled(false);
+    Ok(rec)
+}
+
+/// How `--spawn` starts the viewer: listening on this machine alone. The Rerun CLI binds every
+/// interface by default, which would offer the camera's stream to the whole network; to share a
+/// viewer on purpose, start one yourself (`rerun --bind 0.0.0.0`) and `--connect` to it.
+pub fn spawn_options() -> rerun::SpawnOptions {
+    rerun::SpawnOptions { extra_args: vec!["--bind".into(), "127.0.0.1".into()], ..Default::default() }
+}
+
+pub(super) fn open_with(sink: &Sink, layout: Layout, target: &Vector3<f64>) -> anyhow::Result<RecordingStream> {
+    let rec = start(rerun::RecordingStreamBuilder::new(APP), sink)?;
+    send_blueprint(&rec, &layout.blueprint, scene_eye(target).map(|e| (layout.scene, e)))?;
+    Ok(rec)
+}
