@@ -1,0 +1,221 @@
+//! The decoding thread: a source decoded and converted to gray into recycled buffers, fed to
+//! a bounded queue of two frames or, for a live source, a slot that keeps only the newest.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc;
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crate::io::source::{Frame, FrameSource, SourceError, Synthetic};
+use crate::vision::image::GrayImage;
+
+use super::sinks::finished_within;
+
+/// How decoded frames reach the command's path.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Feed {
+    /// Every frame, in order, through a bounded queue of two (files: nothing is lost).
+    Queue,
+    /// Only the newest frame (live cameras: an old frame is worth less than a new one).
+    Latest,
+}
+
+/// Time spent, and how often.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Stage {
+    pub total: Duration,
+    pub count: u64,
+}
+
+impl Stage {
+    pub fn add(&mut self, d: Duration) {
+        self.total += d;
+        self.count += 1;
+    }
+    /// Mean in microseconds (0 when never run).
+    pub fn mean_us(&self) -> f64 {
+        if self.count == 0 {
+            0.0
+        } else {
+            self.total.as_secs_f64() * 1e6 / self.count as f64
+        }
+    }
+}
+
+struct Slot {
+    frame: Option<Result<Frame, SourceError>>,
+    ended: bool,
+}
+
+enum Channel {
+    Queue(mpsc::Receiver<Result<Frame, SourceError>>),
+    Latest(Arc<(Mutex<Slot>, Condvar)>),
+}
+
+/// A source decoding on its own thread.
+pub struct Decoder {
+    channel: Channel,
+    recycle: mpsc::Sender<GrayImage>,
+    dropped: Arc<AtomicU64>,
+    stop: Arc<AtomicBool>,
+    handle: Option<JoinHandle<Stage>>,
+    len_hint: Option<u64>,
+    video_asset: Option<std::path::PathBuf>,
+}
+
+impl Decoder {
+    pub fn spawn(mut source: Box<dyn FrameSource + Send>, feed: Feed) -> Self {
+        let (recycle, recycled) = mpsc::channel::<GrayImage>();
+        let dropped = Arc::new(AtomicU64::new(0));
+        let stop = Arc::new(AtomicBool::new(false));
+        let len_hint = source.len_hint();
+        let video_asset = source.video_asset().map(|p| p.to_path_buf());
+        let (channel, tx_queue, slot) = match feed {
+            Feed::Queue => {
+                let (tx, rx) = mpsc::sync_channel(2);
+                (Channel::Queue(rx), Some(tx), None)
+            }
+            Feed::Latest => {
+                let s = Arc::new((Mutex::new(Slot { frame: None, ended: false }), Condvar::new()));
+                (Channel::Latest(s.clone()), None, Some(s))
+            }
+        };
+        source.stop_flag(stop.clone());
+        let (d, st) = (dropped.clone(), stop.clone());
+        let handle = std::thread::Builder::new()
+            .name("vservo-decode".into())
+            .spawn(move || {
+                let mut decode = Stage::default();
+                while !st.load(Ordering::Relaxed) {
+                    while let Ok(img) = recycled.try_recv() {
+                        source.recycle(img);
+                    }
+                    let t0 = Instant::now();
+                    let next = source.next_frame();
+                    decode.add(t0.elapsed());
+                    let (item, last) = match next {
+                        Ok(Some(f)) => (Ok(f), false),
+                        Ok(None) => break,
+                        // One bad frame: the stream goes on.
+                        Err(e) => {
+                            let last = !e.is_bad_frame();
+                            (Err(e), last)
+                        }
+                    };
+                    if let Some(tx) = &tx_queue {
+                        if tx.send(item).is_err() {
+                            break;
+                        }
+                    } else if let Some(s) = &slot {
+                        let mut g = s.0.lock().unwrap_or_else(|e| e.into_inner());
+                        if let Some(Ok(old)) = g.frame.replace(item) {
+                            d.fetch_add(1, Ordering::Relaxed);
+                            source.recycle(old.image);
+                        }
+                        s.1.notify_one();
+                    }
+                    if last {
+                        break;
+                    }
+                }
+                if let Some(s) = &slot {
+                    s.0.lock().unwrap_or_else(|e| e.into_inner()).ended = true;
+                    s.1.notify_one();
+                }
+                decode
+            })
+            .expect("spawn the decode thread");
+        Self { channel, recycle, dropped, stop, handle: Some(handle), len_hint, video_asset }
+    }
+
+    /// The next frame (blocking), an error, or None at the end.
+    pub fn next(&mut self) -> Option<Result<Frame, SourceError>> {
+        self.next_unless(&AtomicBool::new(false))
+    }
+
+    /// The next frame, an error, or None at the end or once `stop` is set (checked every
+    /// 50 ms while waiting: a stalled camera does not keep a stop waiting).
+    pub fn next_unless(&mut self, stop: &AtomicBool) -> Option<Result<Frame, SourceError>> {
+        const POLL: Duration = Duration::from_millis(50);
+        match &self.channel {
+            Channel::Queue(rx) => loop {
+                match rx.recv_timeout(POLL) {
+                    Ok(f) => return Some(f),
+                    Err(mpsc::RecvTimeoutError::Disconnected) => return None,
+                    Err(mpsc::RecvTimeoutError::Timeout) if stop.load(Ordering::SeqCst) => return None,
+                    Err(mpsc::RecvTimeoutError::Timeout) => {}
+                }
+            },
+            Channel::Latest(s) => {
+                let mut g = s.0.lock().unwrap_or_else(|e| e.into_inner());
+                loop {
+                    if let Some(f) = g.frame.take() {
+                        return Some(f);
+                    }
+                    if g.ended || stop.load(Ordering::SeqCst) {
+                        return None;
+                    }
+                    g = s.1.wait_timeout(g, POLL).unwrap_or_else(|e| e.into_inner()).0;
+                }
+            }
+        }
+    }
+
+    /// A recycler for frame buffers (any thread may hand buffers back).
+    pub fn recycler(&self) -> mpsc::Sender<GrayImage> {
+        self.recycle.clone()
+    }
+
+    /// Frames the live feed dropped because a newer one arrived first.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Stops the thread and returns the decoding time.
+    pub fn finish(mut self) -> Stage {
+        self.stop.store(true, Ordering::Relaxed);
+        // Unblock a thread waiting to queue a frame.
+        if let Channel::Queue(rx) = &self.channel {
+            while rx.try_recv().is_ok() {}
+        }
+        let h = self.handle.take();
+        drop(self.channel);
+        // A thread blocked reading (a pipe whose writer stays open, a stalled stream) is left
+        // behind after a second rather than holding up the end of the run.
+        match h {
+            Some(h) if finished_within(&h, Duration::from_secs(1)) => h.join().unwrap_or_default(),
+            _ => Stage::default(),
+        }
+    }
+}
+
+/// Where frames come from.
+pub enum Input {
+    Decoded(Decoder),
+    /// The renderer closing the loop (on the command's path).
+    Synthetic(Box<Synthetic>),
+}
+
+impl Input {
+    pub fn len_hint(&self) -> Option<u64> {
+        match self {
+            Input::Decoded(d) => d.len_hint,
+            Input::Synthetic(s) => s.len_hint(),
+        }
+    }
+    /// Where frame buffers go back for reuse.
+    pub fn recycler(&self) -> mpsc::Sender<GrayImage> {
+        match self {
+            Input::Decoded(d) => d.recycler(),
+            Input::Synthetic(s) => s.recycler(),
+        }
+    }
+    /// An MP4 the viewer plays itself (logged as an asset, frames as references).
+    pub fn video_asset(&self) -> Option<&std::path::Path> {
+        match self {
+            Input::Decoded(d) => d.video_asset.as_deref(),
+            Input::Synthetic(_) => None,
+        }
+    }
+}

@@ -1,0 +1,316 @@
+//! The sinks' threads: JSON lines (a file or standard output) and the Rerun logger, each
+//! off the command's path; and the interface of sinks on it (a robot's command topic).
+
+use std::io::Write;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crate::run::step::FrameRecord;
+use crate::vision::image::GrayImage;
+
+use super::Stage;
+
+/// What a JSON-lines writer or a logger returns when it ends.
+#[derive(Debug, Default)]
+pub struct SinkReport {
+    /// A file sink stopped early (its disk full, or another write error): the run's exit code
+    /// says so.
+    pub file_cut: bool,
+    pub busy: Stage,
+    /// Decoded → written, microseconds, per record.
+    pub latency_us: Vec<f32>,
+    pub error: Option<String>,
+}
+
+/// The JSON-lines writer: one record a line, each written with one write (whole lines even
+/// when the process is killed), flushed per record when `flush_each`.
+pub struct JsonlSink {
+    pub(super) tx: mpsc::Sender<(Arc<FrameRecord>, Instant)>,
+    handle: JoinHandle<SinkReport>,
+    /// Set when the reader went away (a broken pipe: the plant reading standard output ended).
+    reader_gone: Arc<AtomicBool>,
+    /// Set when a stream that carries commands (not a file, which is cut back and the run
+    /// goes on) failed otherwise: the run ends, since its reader gets no more commands.
+    failed: Arc<Mutex<Option<String>>>,
+}
+
+impl JsonlSink {
+    /// Lines to any writer (standard output: `flush_each`, so a plant reads each at once).
+    pub fn spawn(out: Box<dyn Write + Send>, flush_each: bool) -> Self {
+        Self::spawn_with(out, flush_each, None)
+    }
+
+    /// Lines to a file. When a write fails (a full disk), the file is cut back to its last
+    /// whole record, the error says after which frame, and the sink stops; the run goes on.
+    pub fn spawn_file(file: std::fs::File, path: &std::path::Path) -> Self {
+        let keep = file.try_clone().ok().map(|f| (f, path.to_path_buf()));
+        Self::spawn_with(Box::new(file), false, keep)
+    }
+
+    fn spawn_with(
+        mut out: Box<dyn Write + Send>,
+        flush_each: bool,
+        keep: Option<(std::fs::File, std::path::PathBuf)>,
+    ) -> Self {
+        let (tx, rx) = mpsc::channel::<(Arc<FrameRecord>, Instant)>();
+        let reader_gone = Arc::new(AtomicBool::new(false));
+        let gone = reader_gone.clone();
+        let failed = Arc::new(Mutex::new(None::<String>));
+        let fail = failed.clone();
+        let handle = std::thread::Builder::new()
+            .name("vservo-jsonl".into())
+            .spawn(move || {
+                let mut rep = SinkReport::default();
+                let mut line = Vec::with_capacity(8192);
+                // Bytes of whole records written, and the last record's frame.
+                let (mut whole, mut last_frame) = (0u64, None::<u64>);
+                for (rec, decoded_at) in rx {
+                    if rep.error.is_some() {
+                        continue;
+                    }
+                    let t0 = Instant::now();
+                    line.clear();
+                    let r = serde_json::to_writer(&mut line, &*rec).map_err(std::io::Error::other).and_then(|_| {
+                        line.push(b'\n');
+                        out.write_all(&line)?;
+                        if flush_each {
+                            out.flush()
+                        } else {
+                            Ok(())
+                        }
+                    });
+                    if r.as_ref().is_err_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe) {
+                        gone.store(true, Ordering::SeqCst);
+                    }
+                    rep.busy.add(t0.elapsed());
+                    rep.latency_us.push(decoded_at.elapsed().as_secs_f64() as f32 * 1e6);
+                    match r {
+                        Ok(()) => {
+                            whole += line.len() as u64;
+                            last_frame = Some(rec.frame);
+                        }
+                        Err(e) => {
+                            let after =
+                                last_frame.map_or("before the first frame".to_string(), |f| format!("after frame {f}"));
+                            rep.error = Some(match &keep {
+                                Some((file, path)) => {
+                                    // Cut a half-written record off: the file ends on a whole line.
+                                    let cut = match file.set_len(whole) {
+                                        Ok(()) => "the file ends on the last whole record".to_string(),
+                                        Err(e2) => format!("and could not be cut back to its last whole record: {e2}"),
+                                    };
+                                    format!("{}: {e}; stopped {after} ({cut})", path.display())
+                                }
+                                None => {
+                                    let why = format!("{e}; commands stopped {after}");
+                                    if e.kind() != std::io::ErrorKind::BrokenPipe {
+                                        *fail.lock().unwrap_or_else(|p| p.into_inner()) = Some(why.clone());
+                                    }
+                                    why
+                                }
+                            });
+                            rep.file_cut = keep.is_some();
+                        }
+                    }
+                }
+                if let Err(e) = out.flush() {
+                    rep.error.get_or_insert(e.to_string());
+                }
+                rep
+            })
+            .expect("spawn the JSON-lines writer");
+        Self { tx, handle, reader_gone, failed }
+    }
+
+    /// Why the stream of commands failed (not a broken pipe, not a file), if it did.
+    pub fn failed(&self) -> Option<String> {
+        self.failed.lock().unwrap_or_else(|p| p.into_inner()).clone()
+    }
+
+    /// Whether the reader of these lines went away (its pipe broke).
+    pub fn reader_gone(&self) -> bool {
+        self.reader_gone.load(Ordering::SeqCst)
+    }
+
+    pub fn finish(self) -> SinkReport {
+        drop(self.tx);
+        joined(self.handle)
+    }
+}
+
+/// Waits at most `limit` for a thread to end; whether it did.
+pub(super) fn finished_within<T>(handle: &JoinHandle<T>, limit: Duration) -> bool {
+    let deadline = Instant::now() + limit;
+    while !handle.is_finished() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    handle.is_finished()
+}
+
+/// A sink thread's report; a thread that panicked reports that, not success.
+pub(super) fn joined(handle: JoinHandle<SinkReport>) -> SinkReport {
+    handle.join().unwrap_or_else(|panic| {
+        let why = panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "no message".into());
+        SinkReport {
+            error: Some(format!("its thread panicked ({why}); what it was writing may be incomplete")),
+            ..Default::default()
+        }
+    })
+}
+
+/// One frame for the logger: the record, and the pixels when an image is due.
+pub struct VizFrame {
+    pub record: Arc<FrameRecord>,
+    pub image: Option<GrayImage>,
+}
+
+/// Anything that logs frames on the logger thread (the Rerun recording, in `viz`).
+pub trait FrameLogger: Send {
+    fn log(&mut self, frame: &VizFrame) -> anyhow::Result<()>;
+    /// Ends the recording (complete file / flushed stream).
+    fn finish(self: Box<Self>) -> anyhow::Result<()>;
+}
+
+/// The logger thread.
+pub struct VizSink {
+    pub(super) tx: mpsc::Sender<VizFrame>,
+    queued: Arc<AtomicUsize>,
+    logged: Arc<AtomicU64>,
+    /// Frames not handed over because the logger was `MAX_VIZ_QUEUE` frames behind.
+    refused: AtomicU64,
+    handle: JoinHandle<SinkReport>,
+    /// How long `finish` waits for the recording's end (None: as long as it takes).
+    finish_within: Option<Duration>,
+    what: String,
+}
+
+/// Frames the logger may be behind before new ones are not logged (a viewer that stalls
+/// must not grow the process without bound).
+pub const MAX_VIZ_QUEUE: usize = 4096;
+
+impl VizSink {
+    /// Logs on its own thread; pixel buffers go back through `recycle` once logged.
+    /// `finish_within` bounds the wait for the end of the recording (a viewer over the
+    /// network that went away); `what` names the destination in warnings.
+    pub fn spawn(
+        mut logger: Box<dyn FrameLogger>,
+        recycle: mpsc::Sender<GrayImage>,
+        finish_within: Option<Duration>,
+        what: &str,
+    ) -> Self {
+        let (tx, rx) = mpsc::channel::<VizFrame>();
+        let queued = Arc::new(AtomicUsize::new(0));
+        let logged = Arc::new(AtomicU64::new(0));
+        let (q, n) = (queued.clone(), logged.clone());
+        let handle = std::thread::Builder::new()
+            .name("vservo-viz".into())
+            .spawn(move || {
+                lower_priority(10);
+                let mut rep = SinkReport::default();
+                for mut f in rx {
+                    q.fetch_sub(1, Ordering::Relaxed);
+                    if rep.error.is_none() {
+                        let t0 = Instant::now();
+                        if let Err(e) = logger.log(&f) {
+                            rep.error = Some(format!("{e:#}"));
+                        }
+                        rep.busy.add(t0.elapsed());
+                        n.fetch_add(1, Ordering::Relaxed);
+                    }
+                    if let Some(img) = f.image.take() {
+                        let _ = recycle.send(img);
+                    }
+                }
+                if let Err(e) = logger.finish() {
+                    rep.error.get_or_insert(format!("{e:#}"));
+                }
+                rep
+            })
+            .expect("spawn the logger");
+        Self { tx, queued, logged, refused: AtomicU64::new(0), handle, finish_within, what: what.to_string() }
+    }
+
+    /// Frames handed over and not yet logged.
+    pub fn backlog(&self) -> usize {
+        self.queued.load(Ordering::Relaxed)
+    }
+
+    /// Hands a frame over; returns it (for its buffer) when the logger is too far behind.
+    pub fn send(&self, f: VizFrame) -> Option<VizFrame> {
+        if self.backlog() >= MAX_VIZ_QUEUE {
+            self.refused.fetch_add(1, Ordering::Relaxed);
+            return Some(f);
+        }
+        self.queued.fetch_add(1, Ordering::Relaxed);
+        match self.tx.send(f) {
+            Ok(()) => None,
+            Err(mpsc::SendError(f)) => {
+                self.queued.fetch_sub(1, Ordering::Relaxed);
+                Some(f)
+            }
+        }
+    }
+
+    /// Ends the recording: waits for the logger (at most `finish_within`, then leaves it
+    /// behind with an error saying what may not have arrived).
+    pub fn finish(self) -> SinkReport {
+        let Self { tx, queued, logged, refused, handle, finish_within, what } = self;
+        drop(tx);
+        let refused = refused.into_inner();
+        let mut rep = match finish_within {
+            None => joined(handle),
+            Some(limit) => {
+                if finished_within(&handle, limit) {
+                    joined(handle)
+                } else {
+                    let (done, behind) = (logged.load(Ordering::Relaxed), queued.load(Ordering::Relaxed));
+                    SinkReport {
+                        error: Some(format!(
+                            "{what} did not take the end of the recording within {:.1} s ({done} frames logged, {behind} not yet); left behind, it may lack the last frames",
+                            limit.as_secs_f64()
+                        )),
+                        ..Default::default()
+                    }
+                }
+            }
+        };
+        if refused > 0 {
+            rep.error.get_or_insert(format!(
+                "{what}: {refused} frames not logged (the logger was {MAX_VIZ_QUEUE} frames behind)"
+            ));
+        }
+        rep
+    }
+}
+
+/// Lowers the calling thread's scheduling priority by `nice` (Linux threads each have
+/// their own): on a machine with fewer cores than busy threads the logger then yields to
+/// the decoder and the command's path instead of preempting them when woken. Best effort.
+pub(super) fn lower_priority(nice: i32) {
+    #[cfg(target_os = "linux")]
+    // SAFETY: plain syscalls on the calling thread's own id.
+    unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        let now = libc::getpriority(libc::PRIO_PROCESS, tid);
+        libc::setpriority(libc::PRIO_PROCESS, tid, now + nice);
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = nice;
+}
+
+/// A sink that carries commands to a robot on the command's path (a ROS 2 twist
+/// publisher): each record is handed over as soon as its command exists, and a sink that
+/// cannot deliver ends the run (commands must never stop silently).
+pub trait CommandSink: Send {
+    /// One frame's command (its record, with `command_in` in the run's command frame).
+    fn command(&mut self, record: &FrameRecord) -> Result<(), String>;
+    /// The run ends: a last zero command, and whatever the sink says of itself.
+    fn finish(&mut self) -> Result<(), String>;
+}

@@ -1,0 +1,169 @@
+//! What a run measured: counts, the error RMS, latency and stage profiles, the summary
+//! printed and written at its end.
+
+use std::time::Duration;
+
+use crate::run::step::{FrameRecord, Status};
+use crate::vision::track::FoundBy;
+
+use super::Stage;
+
+/// Running sums for an RMS of ‖e_v(u,v)‖ (px) and ‖e_ω‖ (°).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ErrorRms {
+    pub px2: f64,
+    pub w2: f64,
+    pub n: u64,
+}
+
+impl ErrorRms {
+    pub fn add(&mut self, e_v: &nalgebra::Vector3<f64>, e_omega: &nalgebra::Vector3<f64>) {
+        self.px2 += e_v.xy().norm_squared();
+        self.w2 += e_omega.norm_squared();
+        self.n += 1;
+    }
+    /// (px, °), None without samples.
+    pub fn rms(&self) -> Option<(f64, f64)> {
+        (self.n > 0).then(|| ((self.px2 / self.n as f64).sqrt(), (self.w2 / self.n as f64).sqrt().to_degrees()))
+    }
+}
+
+/// Per-stage cost of a run.
+#[derive(Clone, Debug, Default)]
+pub struct Profile {
+    /// Waiting for the next frame (decoder slower than the command's path).
+    pub wait: Stage,
+    /// Rendering (synthetic) — on the command's path.
+    pub render: Stage,
+    pub detect_window: Stage,
+    pub detect_full: Stage,
+    /// Measure + control + the plant step (synthetic).
+    pub control: Stage,
+    /// Handing the record to the sinks.
+    pub handoff: Stage,
+    /// Decoding + gray conversion, on the decoder's thread.
+    pub decode: Stage,
+    pub jsonl: Stage,
+    pub viz: Stage,
+}
+
+impl Profile {
+    /// Every stage: its key (in `--stats`), what it is, its times.
+    pub fn stages(&self) -> [(&'static str, &'static str, &Stage); 9] {
+        [
+            ("decode", "decode + gray (decoder thread)", &self.decode),
+            ("wait", "wait for a frame", &self.wait),
+            ("render", "render (synthetic)", &self.render),
+            ("detect_window", "detect, window", &self.detect_window),
+            ("detect_full", "detect, full frame", &self.detect_full),
+            ("control", "measure + control (+ plant)", &self.control),
+            ("handoff", "hand-off to the sinks", &self.handoff),
+            ("jsonl", "JSON lines (writer thread)", &self.jsonl),
+            ("viz", "Rerun (logger thread)", &self.viz),
+        ]
+    }
+}
+
+/// What a run did.
+#[derive(Clone, Debug, Default)]
+pub struct Summary {
+    pub frames: u64,
+    pub lost: u64,
+    pub found_by_window: u64,
+    pub found_full: u64,
+    /// Frames the live feed dropped (a newer one was there first).
+    pub dropped: u64,
+    /// Images not logged because the logger was behind.
+    pub images_skipped: u64,
+    pub interrupted: bool,
+    /// Frames that could not be read or decoded (each also counted as lost).
+    pub unreadable: u64,
+    pub first_unreadable: Option<String>,
+    /// Lost frames on which the last command was held (`--hold-frames`).
+    pub holding: u64,
+    /// Frames while disabled from outside (zero commands; not counted as lost).
+    pub paused: u64,
+    /// Stalls of a live source (each one record, counted as lost).
+    pub stalls: u64,
+    /// Restarts asked for from outside.
+    pub restarts: u64,
+    /// Frames after the plan's end (the desired held at its final value).
+    pub past_plan_end: u64,
+    /// Frames whose time step was bounded (non-positive, or a gap of many periods).
+    pub dt_bounded: u64,
+    pub measured: ErrorRms,
+    pub truth: ErrorRms,
+    /// Final ‖e_v(u,v)‖ (px), ‖e_ω‖ (rad) of the last tracked frame, and its frame.
+    pub last_tracked: Option<(u64, f64, f64)>,
+    pub last_truth: Option<(f64, f64)>,
+    /// Decoded → command handed to the sinks, µs: frames found in the window, and the others.
+    pub latency_window_us: Vec<f32>,
+    pub latency_full_us: Vec<f32>,
+    /// Decoded → JSON line written, µs.
+    pub latency_written_us: Vec<f32>,
+    /// First frame requested → sinks finished.
+    pub wall: Duration,
+    pub profile: Profile,
+    pub sink_errors: Vec<String>,
+    /// The run ended because the reader of the JSON lines went away (a broken pipe).
+    pub reader_gone: bool,
+    /// Output files that stopped before the run's end (each also in `sink_errors`).
+    pub files_cut: Vec<String>,
+}
+
+impl Summary {
+    /// Counts one frame's record into the sums (`latency`: decoded → command handed over, µs).
+    pub(super) fn count(&mut self, record: &FrameRecord, latency: f32) {
+        self.frames += 1;
+        match record.found_by {
+            Some(FoundBy::Window) => {
+                self.found_by_window += 1;
+                self.latency_window_us.push(latency);
+            }
+            Some(FoundBy::Full) => {
+                self.found_full += 1;
+                self.latency_full_us.push(latency);
+            }
+            // An unreadable frame: nothing was searched.
+            None => {}
+        }
+        if record.status == Status::Paused {
+            self.paused += 1;
+        } else if record.status != Status::Tracking {
+            self.lost += 1;
+        }
+        if record.status == Status::Holding {
+            self.holding += 1;
+        }
+        if record.past_plan_end {
+            self.past_plan_end += 1;
+        }
+        if record.dt_bounded.is_some() {
+            self.dt_bounded += 1;
+        }
+        if let (Some(ev), Some(ew)) = (record.e_v, record.e_omega) {
+            self.measured.add(&ev, &ew);
+            self.last_tracked = Some((record.frame, ev.xy().norm(), ew.norm()));
+        }
+        if let Some(t) = &record.truth {
+            self.truth.add(&t.e_v, &t.e_omega);
+            self.last_truth = Some((t.e_v.xy().norm(), t.e_omega.norm()));
+        }
+    }
+}
+
+/// The `p`-quantile (0..1) of `v`, None when empty.
+pub fn percentile(v: &[f32], p: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f32::total_cmp);
+    Some(s[((s.len() - 1) as f64 * p).round() as usize] as f64)
+}
+
+impl Summary {
+    pub fn frames_per_sec(&self) -> f64 {
+        self.frames as f64 / self.wall.as_secs_f64().max(1e-9)
+    }
+}
