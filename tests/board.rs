@@ -11,7 +11,7 @@ use std::process::Command;
 use nalgebra::Point2;
 use vservo::io::plan::Plan;
 use vservo::run::step::{RunSettings, Runner};
-use vservo::vision::detect::TagCorners;
+use vservo::vision::tag::TagCorners;
 
 fn ok(o: std::process::Output) -> std::process::Output {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -210,13 +210,13 @@ fn tracking_goes_on_while_one_tag_is_seen() {
 fn boards_the_renderer_cannot_draw_are_refused() {
     use vservo::core::board::Board;
     use vservo::core::target::TagFamily;
-    use vservo::vision::detect::board_bitmap;
+    use vservo::vision::bitmap::board_bitmap;
     let ok = Board::grid(TagFamily::Tag36h11, 2, 3, 0.08, 0.02, 0);
     let (bm, size) = board_bitmap(&ok).unwrap();
     assert_eq!(bm.total_width, bm.width_at_border + 2);
     assert!((size - 0.01 * bm.width_at_border as f64).abs() < 1e-12);
     // Tag 0 (top left) as the bitmap holds it: its own border square, cell for cell.
-    let tag0 = vservo::vision::detect::tag_bitmap(TagFamily::Tag36h11, 0).unwrap();
+    let tag0 = vservo::vision::bitmap::tag_bitmap(TagFamily::Tag36h11, 0).unwrap();
     let w = bm.total_width as usize;
     let row0 = (w - 2 - 18) / 2 + 1; // 2 rows of 8 cells, a gap of 2: 18 cells, centred
     for r in 0..8 {

@@ -150,7 +150,7 @@ fn the_lens_model_agrees_with_opencv_project_points() {
 
 #[test]
 fn the_runner_measures_on_undistorted_corners() {
-    use vservo::vision::detect::{Detection, TagCorners};
+    use vservo::vision::tag::{Detection, TagCorners};
     let dir = common::out_dir().join("lens-plan");
     std::fs::create_dir_all(&dir).unwrap();
     let mut plan = vservo::io::plan::Plan::load(&common::fit_plan()).unwrap();
@@ -235,7 +235,9 @@ fn vsplan_takes_an_opencv_yaml_camera_beside_the_images() {
 fn corner_rms(lens: Distortion, scale: f64) -> (f64, f64) {
     use vservo::core::target::TagFamily;
     use vservo::sim::render::{RenderSettings, Renderer};
-    use vservo::vision::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector};
+    use vservo::vision::bitmap::tag_bitmap;
+    use vservo::vision::detect::{DetectorConfig, TagDetector};
+    use vservo::vision::tag::Detection;
     let mut sc = vservo::sim::Scenario::paper().scaled_camera(scale);
     sc.camera.distortion = lens;
     let mut renderer =

@@ -17,8 +17,10 @@ use vservo::core::rng::Rng;
 use vservo::core::target::TagFamily;
 use vservo::sim::render::{Background, RenderSettings, Renderer};
 use vservo::sim::Scenario;
-use vservo::vision::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector};
+use vservo::vision::bitmap::tag_bitmap;
+use vservo::vision::detect::{DetectorConfig, TagDetector};
 use vservo::vision::image::GrayImage;
+use vservo::vision::tag::Detection;
 
 /// A random pose of the target over the paper's workspace: around the reference pose,
 /// shifted and tilted (up to ~35°) and turned about its normal.
@@ -332,7 +334,7 @@ fn inner_dark_cells_match_the_rendered_tag() {
     let sc = Scenario::paper().scaled_camera(4.0);
     for id in [0u32, 7, 123] {
         let bitmap = tag_bitmap(TagFamily::Tag36h11, id).unwrap();
-        let mask = vservo::vision::detect::inner_dark_cells(&bitmap).expect("a plain one-cell border");
+        let mask = vservo::vision::bitmap::inner_dark_cells(&bitmap).expect("a plain one-cell border");
         let mut r = Renderer::new(
             sc.camera,
             bitmap.clone(),
@@ -367,7 +369,7 @@ fn inner_dark_cells_match_the_rendered_tag() {
 #[test]
 fn chosen_corners_are_never_worse_than_the_librarys_on_images_formed_other_ways() {
     use vservo::sim::degrade::{quantise, random_pose, sensor_noise, study_camera, Print, Psf, Sampling};
-    use vservo::vision::detect::CornerSource;
+    use vservo::vision::tag::CornerSource;
     let camera = study_camera();
     // name, family, side (px), sampling, blur σ, curvature (1/m), sensor noise (full well, read e⁻), JPEG
     let cases: [(&str, TagFamily, f64, Sampling, f64, f64, Option<(f64, f64)>, Option<i32>); 8] = [

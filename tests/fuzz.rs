@@ -21,7 +21,7 @@ use serde_json::Value;
 use vservo::core::geometry::homography::{NormalFit, Prior};
 use vservo::io::plan::Plan;
 use vservo::run::step::{RunSettings, Runner};
-use vservo::vision::detect::{Detection, TagCorners};
+use vservo::vision::tag::{Detection, TagCorners};
 
 /// The suite's case count, or `PROPTEST_CASES` when set.
 fn cases(default: u32) -> Config {

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use vservo::io::plan::Plan;
 use vservo::sim::render::{RenderSettings, Renderer};
-use vservo::vision::detect::tag_bitmap;
+use vservo::vision::bitmap::tag_bitmap;
 use vservo::vision::image::GrayImage;
 
 /// The plan's desired image at time t, rendered: what a plant following the plan shows.

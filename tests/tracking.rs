@@ -11,9 +11,12 @@ use vservo::core::target::TagFamily;
 use vservo::io::dataset::{current_path, DatasetSpec};
 use vservo::sim::render::{Background, RenderSettings, Renderer};
 use vservo::sim::Scenario;
-use vservo::vision::detect::{tag_bitmap, Detection, DetectorConfig, TagDetector};
+use vservo::vision::bitmap::tag_bitmap;
+use vservo::vision::detect::{DetectorConfig, TagDetector};
 use vservo::vision::image::GrayImage;
-use vservo::vision::track::{FoundBy, Tracker, TrackerConfig};
+use vservo::vision::tag::Detection;
+use vservo::vision::tag::FoundBy;
+use vservo::vision::track::{Tracker, TrackerConfig};
 
 fn spec(sc: Scenario) -> DatasetSpec {
     DatasetSpec {
@@ -144,6 +147,6 @@ fn a_window_that_misses_falls_back_to_the_full_frame_in_the_same_frame() {
     let far = sc.project(&current_path(&sp, 4.0)).unwrap();
     let c = corners(&tr.detection).expect("found by the full-frame fallback");
     assert!((c[0] - far[0]).norm() < 1.0);
-    assert_eq!((tr.found_by, tr.fallback), (FoundBy::Full, Some(vservo::vision::track::Fallback::NotFound)));
+    assert_eq!((tr.found_by, tr.fallback), (FoundBy::Full, Some(vservo::vision::tag::Fallback::NotFound)));
     assert!(tr.window.is_some());
 }

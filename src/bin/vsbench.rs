@@ -19,7 +19,7 @@ use vservo::io::video_writer::VideoSink;
 use vservo::run::cli::{bad, runtime, Failure};
 use vservo::sim::render::{Background, RenderSettings, Renderer};
 use vservo::sim::Scenario;
-use vservo::vision::detect::tag_bitmap;
+use vservo::vision::bitmap::tag_bitmap;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum Scene {
@@ -307,7 +307,8 @@ fn study_cases() -> Vec<Case> {
 
 fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Result<(), Failure> {
     use vservo::sim::degrade::{bayer, quantise, random_pose, sensor_noise, study_camera, vignette, Print};
-    use vservo::vision::detect::{Detection, DetectorConfig, TagDetector};
+    use vservo::vision::detect::{DetectorConfig, TagDetector};
+    use vservo::vision::tag::Detection;
     let camera = study_camera();
     let (w, h) = (640usize, 480usize);
     let bitmap = tag_bitmap(family, 0).map_err(bad)?;
@@ -435,7 +436,7 @@ fn corners(images: &[PathBuf], family: TagFamily) -> Result<(), Failure> {
         for t in &ours {
             // The same tag in libapriltag's list: of the same id (a photo may show one id many
             // times), the nearest.
-            let apart = |l: &&vservo::vision::detect::TagCorners| {
+            let apart = |l: &&vservo::vision::tag::TagCorners| {
                 l.corners.iter().zip(&t.corners).map(|(a, b)| (a - b).norm()).sum::<f64>()
             };
             let Some(lib) = theirs.iter().filter(|l| l.id == t.id).min_by(|a, b| apart(a).total_cmp(&apart(b))) else {

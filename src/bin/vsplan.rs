@@ -18,7 +18,8 @@ use vservo::io::image;
 use vservo::io::plan::{self, DesiredInput, RStarSource, Reference, TagSpec};
 use vservo::io::source::{self, FrameSource, ImageFolder, Timing};
 use vservo::run::cli::{self, bad, runtime, Failure};
-use vservo::vision::detect::{Detection, DetectorConfig, TagDetector};
+use vservo::vision::detect::{DetectorConfig, TagDetector};
+use vservo::vision::tag::Detection;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -482,7 +483,7 @@ fn tag(a: TagArgs) -> Result<(), Failure> {
     if !(1..=512).contains(&a.cell_px) {
         return Err(bad(anyhow::anyhow!("--cell-px must be in 1..=512, got {}", a.cell_px)));
     }
-    let bitmap = vservo::vision::detect::tag_bitmap(family, id).map_err(bad)?;
+    let bitmap = vservo::vision::bitmap::tag_bitmap(family, id).map_err(bad)?;
     let (n, c) = (bitmap.total_width, a.cell_px);
     let mut img = vservo::vision::image::GrayImage::new(n * c, n * c, 255);
     for y in 0..n * c {

@@ -18,7 +18,8 @@ use vservo::run::ros2::{Ros2OutputSettings, Ros2Outputs};
 use vservo::run::step::{FilterOn, RunSettings, Runner};
 use vservo::sim::render::{RenderSettings, Renderer};
 use vservo::sim::{Plant, Scenario};
-use vservo::vision::detect::{tag_bitmap, DetectorConfig, TagDetector};
+use vservo::vision::bitmap::tag_bitmap;
+use vservo::vision::detect::{DetectorConfig, TagDetector};
 use vservo::vision::track::{Tracker, TrackerConfig};
 use vservo::viz;
 
@@ -712,7 +713,7 @@ fn open_input(
         decoded(Box::new(src), Feed::Latest)
     } else if a.synthetic {
         let (bitmap, size_m) = match &plan.board {
-            Some(b) => vservo::vision::detect::board_bitmap(b)
+            Some(b) => vservo::vision::bitmap::board_bitmap(b)
                 .map_err(|e| bad(anyhow::anyhow!("--synthetic with this board: {e}")))?,
             None => (tag_bitmap(plan.tag.family, plan.tag.id).map_err(bad)?, plan.tag.size_m),
         };

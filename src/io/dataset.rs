@@ -13,7 +13,7 @@ use crate::io::image::write_gray;
 use crate::io::video_writer::VideoSink;
 use crate::sim::render::{Background, RenderSettings, Renderer};
 use crate::sim::Scenario;
-use crate::vision::detect::tag_bitmap;
+use crate::vision::bitmap::tag_bitmap;
 
 /// What to generate.
 #[derive(Clone, Debug)]
@@ -68,7 +68,7 @@ pub fn generate(out: &Path, spec: &DatasetSpec) -> anyhow::Result<()> {
     let sc = &spec.scenario;
     std::fs::create_dir_all(out.join("desired"))?;
     let (bitmap, size_m) = match &spec.board {
-        Some(b) => crate::vision::detect::board_bitmap(b).map_err(|e| anyhow::anyhow!(e))?,
+        Some(b) => crate::vision::bitmap::board_bitmap(b).map_err(|e| anyhow::anyhow!(e))?,
         None => (tag_bitmap(spec.family, spec.tag_id)?, spec.tag_size_m),
     };
     let settings = RenderSettings { background: Background::Plain(150), ..Default::default() };

@@ -14,7 +14,7 @@ use crate::core::measure::measure;
 use crate::core::rng::Rng;
 use crate::core::robot::{CommandFrame, Mounting, RobotTwist};
 use crate::io::plan::Plan;
-use crate::vision::detect::Detection;
+use crate::vision::tag::Detection;
 
 #[derive(Clone, Debug)]
 pub struct RunSettings {
@@ -137,12 +137,12 @@ pub struct InitialEstimates {
 }
 
 /// One tag's corners in a frame: whose they are and what chose them (issue 18;
-/// [`crate::vision::detect::choose`]).
+/// [`crate::vision::tag::choose`]).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TagCornerSource {
     pub id: u32,
     /// "refined" (the edge fits'), "blend" or "library" (libapriltag's).
-    pub used: crate::vision::detect::CornerSource,
+    pub used: crate::vision::tag::CornerSource,
     /// The edge fits' weight in the corners (1 refined, 0 libapriltag's).
     pub weight: f64,
     /// How the edge fits went (absent when they declined: too few clean edge points, or a
@@ -152,10 +152,10 @@ pub struct TagCornerSource {
 }
 
 impl TagCornerSource {
-    pub fn of(tc: &crate::vision::detect::TagCorners) -> Self {
+    pub fn of(tc: &crate::vision::tag::TagCorners) -> Self {
         match &tc.quality {
             Some(q) => Self { id: tc.id, used: q.used, weight: q.weight, fit: Some(q.fit) },
-            None => Self { id: tc.id, used: crate::vision::detect::CornerSource::Library, weight: 0.0, fit: None },
+            None => Self { id: tc.id, used: crate::vision::tag::CornerSource::Library, weight: 0.0, fit: None },
         }
     }
 }
@@ -234,14 +234,14 @@ pub struct FrameRecord {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub pose_estimate: Option<crate::io::plan::PoseEstimate>,
     /// How the tag was looked for: "window" (around the predicted quad) or "full" (frame).
-    pub found_by: Option<crate::vision::track::FoundBy>,
+    pub found_by: Option<crate::vision::tag::FoundBy>,
     /// The window searched first, `[u0, v0, width, height]` in pixels (its top-left pixel's
     /// outer corner at (u0 − ½, v0 − ½)), when there was one.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub window: Option<[f64; 4]>,
     /// Why the full frame was searched.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub fallback: Option<crate::vision::track::Fallback>,
+    pub fallback: Option<crate::vision::tag::Fallback>,
     /// Something the run could not do as asked, said once on the frame where it happened.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub warning: Option<String>,
@@ -579,12 +579,7 @@ impl Runner {
 
     /// A board plan's frame: every detected tag of the board (others are ignored; a tag seen
     /// twice makes the frame ambiguous). At least one tag must be seen.
-    pub fn step_tags(
-        &mut self,
-        frame: u64,
-        t: f64,
-        tags: &[crate::vision::detect::TagCorners],
-    ) -> (FrameRecord, Command) {
+    pub fn step_tags(&mut self, frame: u64, t: f64, tags: &[crate::vision::tag::TagCorners]) -> (FrameRecord, Command) {
         let mut rec = self.begin(frame, t);
         let Some(board) = &self.plan.board else { return self.without_measurement(rec, "not a board plan".into()) };
         let mut used: Vec<u32> = Vec::new();

@@ -71,7 +71,7 @@ impl Default for EdgeRefineConfig {
 }
 
 /// How the edge fits of one quad went: what tells refined corners that can be trusted from
-/// ones that cannot ([`crate::vision::detect::CornerQuality`]).
+/// ones that cannot ([`crate::vision::tag::CornerQuality`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EdgeFit {
     /// RMS distance of the edge points kept from their sides' lines (px).

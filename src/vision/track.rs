@@ -24,20 +24,10 @@
 //! the detector.
 
 use nalgebra::{Point2, Vector2};
-use serde::Serialize;
 
-use crate::vision::detect::{DetectError, Detection, Region, TagCorners, TagDetector};
+use crate::vision::detect::{DetectError, Region, TagDetector};
 use crate::vision::image::GrayImage;
-
-/// How the tag of a frame was found (or looked for).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum FoundBy {
-    /// In the predicted window.
-    Window,
-    /// In the whole frame.
-    Full,
-}
+use crate::vision::tag::{Detection, Fallback, FoundBy, TagCorners};
 
 /// Tracker settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -88,59 +78,6 @@ impl Default for TrackerConfig {
 pub struct Seen {
     pub time_secs: f64,
     pub corners: [Point2<f64>; 4],
-}
-
-/// Why the full frame was searched instead of (or after) the window; in JSON the phrase
-/// itself (e.g. "not found in the window").
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Fallback {
-    /// The tracker is off (`--no-track`).
-    TrackingOff,
-    /// No detection to predict from (the first frame, or after a loss).
-    NoPrevious,
-    /// The last detection is older than `max_gap_secs`.
-    TooOld,
-    /// The predicted quad is degenerate.
-    DegeneratePrediction,
-    /// The predicted tag is near the image border.
-    NearBorder,
-    /// The window would cover most of the frame.
-    WindowTooLarge,
-    /// No tag of the board was found in the window.
-    NoBoardTag,
-    /// The corners found in the window did not refine.
-    NotRefined,
-    /// The decision margin dropped in the window.
-    MarginDropped,
-    /// The tag was not found in the window.
-    NotFound,
-    /// The id was seen twice in the window.
-    SeenTwice,
-}
-
-impl Fallback {
-    /// The phrase the JSON lines carry.
-    pub fn text(self) -> &'static str {
-        match self {
-            Fallback::TrackingOff => "tracking off",
-            Fallback::NoPrevious => "no previous detection",
-            Fallback::TooOld => "previous detection too old",
-            Fallback::DegeneratePrediction => "degenerate prediction",
-            Fallback::NearBorder => "tag near the image border",
-            Fallback::WindowTooLarge => "window would cover most of the frame",
-            Fallback::NoBoardTag => "no tag of the board in the window",
-            Fallback::NotRefined => "corners did not refine in the window",
-            Fallback::MarginDropped => "decision margin dropped in the window",
-            Fallback::NotFound => "not found in the window",
-            Fallback::SeenTwice => "id seen twice in the window",
-        }
-    }
-}
-
-impl Serialize for Fallback {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        s.serialize_str(self.text())
-    }
 }
 
 impl std::fmt::Display for Fallback {

@@ -129,7 +129,7 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera:
         Some([u0, v0, w, h]) => rec.log(
             "world/camera/image/window",
             &rerun::Boxes2D::from_mins_and_sizes([[*u0 as f32, *v0 as f32]], [[*w as f32, *h as f32]]).with_labels([
-                if r.found_by == Some(crate::vision::track::FoundBy::Window) {
+                if r.found_by == Some(crate::vision::tag::FoundBy::Window) {
                     "window"
                 } else {
                     "window (missed: full frame)"
@@ -151,7 +151,7 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera:
 /// Whose the frame's corners are, for the outline's label: "refined", "blend 0.63",
 /// "libapriltag" (a board: how many tags each).
 pub(super) fn corners_label(r: &FrameRecord) -> Option<String> {
-    use crate::vision::detect::CornerSource;
+    use crate::vision::tag::CornerSource;
     let from = r.corners_from.as_ref()?;
     let name = |s: &crate::run::step::TagCornerSource| match s.used {
         CornerSource::Refined => "refined".to_string(),

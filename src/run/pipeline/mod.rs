@@ -22,9 +22,10 @@ use std::time::Instant;
 use crate::io::source::{Frame, FrameSource, SourceError};
 use crate::run::step::{FrameRecord, Runner};
 use crate::sim::Scenario;
-use crate::vision::detect::{Detection, TagCorners};
 use crate::vision::image::GrayImage;
-use crate::vision::track::{FoundBy, Tracker};
+use crate::vision::tag::FoundBy;
+use crate::vision::tag::{Detection, TagCorners};
+use crate::vision::track::Tracker;
 
 mod decoder;
 mod sinks;

@@ -4,7 +4,7 @@
 use std::time::Duration;
 
 use crate::run::step::{FrameRecord, Status};
-use crate::vision::track::FoundBy;
+use crate::vision::tag::FoundBy;
 
 use super::Stage;
 
