@@ -8,19 +8,20 @@
 //! | layer    | what                                                                    | needs |
 //! |----------|-------------------------------------------------------------------------|-------|
 //! | `viz`    | Rerun: entities, blueprint, sinks                                       | feature `viz` (rerun) |
-//! | `run`    | the one-frame step, the pipeline's threads and sinks, stop, CLI helpers | feature `vision` |
+//! | `run`    | the one-frame step (`Runner`), the pipeline's threads and sinks, stop, CLI helpers | step: nothing; the rest: `vision` |
 //! | `io`     | plan file; camera files, frame sources, calibration, datasets           | plan: nothing; the rest: `vision` (OpenCV) |
 //! | `sim`    | the paper's scenario, the plant, ideal features, the renderer           | nothing |
 //! | `vision` | gray images, corner refinement; AprilTag detection, tracking window     | detect, track: `vision` (libapriltag) |
 //! | `core`   | camera + lens, SO(3), homography, signals, control laws, splines, filters, boards, robot frames | nalgebra, serde |
 //!
-//! `cargo build --no-default-features` builds `core`, `sim`, `vision::{image, corners}` and
-//! `io::plan` without OpenCV, AprilTag or Rerun: the control laws, the homography and its
-//! decomposition, the plan file, the splines and the synthetic plant.
+//! `cargo build --no-default-features` builds `core`, `sim`, `vision::{image, tag, corners}`,
+//! `io::plan` and `run::step` without OpenCV, AprilTag or Rerun: the control laws, the
+//! homography and its decomposition, the plan file, the splines, the synthetic plant and the
+//! runner that turns detections into commands (lost-tag hold, time-step bounding, filters,
+//! boards).
 
 pub mod core;
 pub mod io;
-#[cfg(feature = "vision")]
 pub mod run;
 pub mod sim;
 pub mod vision;

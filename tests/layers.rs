@@ -8,8 +8,15 @@ use std::path::{Path, PathBuf};
 const LAYERS: [&str; 8] = ["core", "vision", "sim", "io", "run", "viz", "lib", "bin"];
 
 /// Modules that build without the default features: no foreign crate of the heavy three.
-const LIGHT: [&str; 6] =
-    ["src/core/", "src/sim/", "src/vision/image.rs", "src/vision/tag.rs", "src/vision/corners.rs", "src/io/plan.rs"];
+const LIGHT: [&str; 7] = [
+    "src/core/",
+    "src/sim/",
+    "src/vision/image.rs",
+    "src/vision/tag.rs",
+    "src/vision/corners.rs",
+    "src/io/plan.rs",
+    "src/run/step.rs",
+];
 
 fn rank(layer: &str) -> usize {
     LAYERS.iter().position(|l| *l == layer).unwrap_or_else(|| panic!("unknown layer {layer:?}"))
