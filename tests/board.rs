@@ -10,7 +10,8 @@ use std::process::Command;
 
 use nalgebra::Point2;
 use vservo::io::plan::Plan;
-use vservo::run::step::{RunSettings, Runner};
+use vservo::run::settings::RunSettings;
+use vservo::run::step::Runner;
 use vservo::vision::tag::TagCorners;
 
 fn ok(o: std::process::Output) -> std::process::Output {

@@ -156,7 +156,7 @@ fn the_runner_measures_on_undistorted_corners() {
     let mut plan = vservo::io::plan::Plan::load(&common::fit_plan()).unwrap();
     // A strong lens for this narrow camera (a wide-angle lens's bending at the image's edge).
     plan.camera.distortion = Distortion::from_coefficients(&[-3.0, 5.0, 0.001, -0.001]).unwrap();
-    let settings = vservo::run::step::RunSettings::default();
+    let settings = vservo::run::settings::RunSettings::default();
     let mut pinhole = plan.clone();
     pinhole.camera.distortion = Distortion::default();
     let mut lens = vservo::run::step::Runner::new(plan.clone(), settings.clone());

@@ -1,13 +1,58 @@
-//! README's "The core in your own code", run: the plan file, the measurement and the
-//! fixed-camera law (28)–(31) from the core alone. The suite runs it with the default
-//! features off (`cargo test --no-default-features`), so it proves the core builds and works
-//! without OpenCV, AprilTag or Rerun.
+//! README's "The core in your own code", run: the plan file and vsrun's runner (its defaults
+//! for the plan, lost-tag hold, time-step bounding) on corners from one's own detector, and
+//! underneath it the measurement and the fixed-camera law (28)–(31) alone. The suite runs it
+//! with the default features off (`cargo test --no-default-features`), so it proves the core
+//! builds and works without OpenCV, AprilTag or Rerun.
 
 use vservo::core::control::{Configuration, Estimates, FixedCamera, Gains};
 use vservo::core::geometry::homography::Prior;
 use vservo::core::measure::measure;
 use vservo::io::plan::Plan;
+use vservo::run::settings::RunSettings;
+use vservo::run::step::{Runner, Status};
 use vservo::sim::{Plant, Scenario};
+use vservo::vision::tag::{Detection, TagCorners};
+
+#[test]
+fn the_readme_runner_tracks_at_30_fps_with_the_core_alone() {
+    let sc = Scenario::paper();
+    let path = std::env::temp_dir().join(format!("vservo-core-runner-{}.json", std::process::id()));
+    vservo::io::plan::projected(&sc, 30.0, 20.0).unwrap().save(&path).unwrap();
+
+    // The README's example: a plan, vsrun's defaults for it, one step a frame.
+    let plan = Plan::load(&path).unwrap();
+    let settings = RunSettings::for_plan(&plan, Configuration::FixedCamera);
+    let mut runner = Runner::new(plan, settings);
+
+    // The robot: the paper's plant, a camera at 30 frames/s whose corners come from "another
+    // detector" (exact projections), with frames 100–102 missing (the tag hidden).
+    let mut plant = Plant::new(sc.initial, Configuration::FixedCamera);
+    let fps = 30.0;
+    let (mut first, mut last, mut lost) = (f64::NAN, 0.0, 0);
+    for frame in 0..=(20.0 * fps) as u64 {
+        let t = frame as f64 / fps;
+        let detection = match sc.project(&plant.cam_from_target) {
+            Some(p) if !(100..103).contains(&frame) => Detection::Found(TagCorners::new(0, [p[0], p[1], p[2], p[3]])),
+            _ => Detection::NotFound { others: 0 },
+        };
+        let (record, command) = runner.step(frame, t, &detection);
+        lost += (record.status == Status::Lost) as u32;
+        for _ in 0..10 {
+            plant.step(&command.v, &command.omega, 1.0 / (10.0 * fps));
+        }
+        let e = command.e_v.fixed_rows::<2>(0).norm();
+        if frame == 0 {
+            first = e;
+        }
+        last = e;
+    }
+    let _ = std::fs::remove_file(&path);
+    assert_eq!(lost, 3, "the three hidden frames are lost, no other");
+    assert!(first > 50.0, "e_v(0) = {first} px");
+    // Measured 0.50 px at 20 s (the 30 fps hold; 1 kHz gets under 0.5 px, below).
+    assert!(last < 1.0, "‖e_v(u,v)‖ at 20 s = {last} px");
+    assert!(runner.estimates.z1_star > 0.0);
+}
 
 #[test]
 fn the_readme_loop_converges_with_the_core_alone() {

@@ -20,7 +20,8 @@ use serde_json::Value;
 
 use vservo::core::geometry::homography::{NormalFit, Prior};
 use vservo::io::plan::Plan;
-use vservo::run::step::{RunSettings, Runner};
+use vservo::run::settings::RunSettings;
+use vservo::run::step::Runner;
 use vservo::vision::tag::{Detection, TagCorners};
 
 /// The suite's case count, or `PROPTEST_CASES` when set.

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 const LAYERS: [&str; 8] = ["core", "vision", "sim", "io", "run", "viz", "lib", "bin"];
 
 /// Modules that build without the default features: no foreign crate of the heavy three.
-const LIGHT: [&str; 7] = [
+const LIGHT: &[&str] = &[
     "src/core/",
     "src/sim/",
     "src/vision/image.rs",
@@ -16,6 +16,7 @@ const LIGHT: [&str; 7] = [
     "src/vision/corners.rs",
     "src/io/plan.rs",
     "src/run/step.rs",
+    "src/run/settings.rs",
 ];
 
 fn rank(layer: &str) -> usize {

@@ -342,7 +342,8 @@ fn a_gap_in_the_timestamps_is_bounded_and_reported() {
 
 #[test]
 fn the_runner_bounds_time_steps_no_source_produces() {
-    use vservo::run::step::{RunSettings, Runner};
+    use vservo::run::settings::RunSettings;
+    use vservo::run::step::Runner;
     use vservo::vision::tag::{Detection, TagCorners};
     let plan = vservo::io::plan::Plan::load(fit_plan()).unwrap();
     let settings = RunSettings::default();

@@ -15,7 +15,9 @@ use vservo::io::source::{Features, FrameSource, ImageFolder, LiveCamera, Network
 use vservo::run::cli::{self, bad, runtime, Failure};
 use vservo::run::pipeline::{percentile, Decoder, Feed, Input, JsonlSink, Outputs, Pipeline, Summary, VizSink};
 use vservo::run::ros2::{Ros2OutputSettings, Ros2Outputs};
-use vservo::run::step::{FilterOn, RunSettings, Runner};
+use vservo::run::settings::{choose_gains, GainsFrom};
+use vservo::run::settings::{FilterOn, RunSettings};
+use vservo::run::step::Runner;
 use vservo::sim::render::{RenderSettings, Renderer};
 use vservo::sim::{Plant, Scenario};
 use vservo::vision::bitmap::tag_bitmap;
@@ -307,7 +309,6 @@ enum NormalFitArg {
 /// The gains: from time constants for this plan's scene (the default, or `--gains auto`),
 /// a paper preset, or a JSON file; and a line saying which and what they are.
 fn gains(a: &Args, plan: &Plan) -> Result<(Gains, String), Failure> {
-    let config = a.config;
     let tc = vservo::core::control::TimeConstants {
         tau_v: a.tau_v,
         tau_omega: a.tau_omega,
@@ -315,57 +316,22 @@ fn gains(a: &Args, plan: &Plan) -> Result<(Gains, String), Failure> {
         tau_s: a.tau_adapt,
     };
     tc.validate().map_err(|e| bad(anyhow::anyhow!("--tau-v, --tau-omega, --tau-adapt: {e}")))?;
-    let scale = plan.task_scale();
-    let auto = matches!(a.gains.as_deref(), None | Some("auto"));
-    let (g, from) = match a.gains.as_deref() {
-        None | Some("auto") => match &scale {
-            Some(s) => (
-                tc.gains(s, config),
-                format!(
-                    "from time constants τ_v {} s, τ_ω {} s, adaptation {} s for this scene (z_1* {:.3} m, f {:.0} px, |ṗ_ed| {:.1} px/s, |Θ̇_d| {:.3} rad/s)",
-                    tc.tau_v, tc.tau_omega, tc.tau_z, s.z1_star_m, s.focal_px, s.p_dot_rms, s.theta_dot_rms
-                ),
-            ),
-            None => {
-                let g = match config {
-                    Configuration::FixedCamera => Gains::paper_noise_free(),
-                    Configuration::CameraInHand => Gains::camera_in_hand(),
-                };
-                (g, "the paper's preset: the plan does not know its reference depth (no x_f*), so no gains can be derived for its scene".to_string())
-            }
-        },
+    let from = match a.gains.as_deref() {
+        None | Some("auto") => GainsFrom::Auto(tc),
         Some(s) => match Gains::preset(s) {
-            Some(g) => (g, format!("preset {s}")),
+            Some(gains) => GainsFrom::Given { gains, from: format!("preset {s}") },
             None => {
                 let text = std::fs::read_to_string(s).map_err(|e| {
                     bad(anyhow::anyhow!(
                         "--gains {s:?}: not a preset (auto, paper59, paper60, in-hand) nor a readable file: {e}"
                     ))
                 })?;
-                let g = serde_json::from_str(&text).map_err(|e| bad(anyhow::anyhow!("--gains {s}: {e}")))?;
-                (g, format!("file {s}"))
+                let gains = serde_json::from_str(&text).map_err(|e| bad(anyhow::anyhow!("--gains {s}: {e}")))?;
+                GainsFrom::Given { gains, from: format!("file {s}") }
             }
         },
     };
-    g.validate().map_err(bad)?;
-    let round = |v: &nalgebra::Vector3<f64>| v.iter().map(|k| (k * 1000.0).round() / 1000.0).collect::<Vec<_>>();
-    let mut line = format!(
-        "gains {from}: K_v {:?}, K_ω {:?}, γ_1 {:.3e}, Γ_2 [{:.3e}, {:.3e}, {:.3e}]",
-        round(&g.k_v),
-        round(&g.k_omega),
-        g.gamma1,
-        g.gamma2.x,
-        g.gamma2.y,
-        g.gamma2.z
-    );
-    if let (Some(s), false) = (&scale, auto) {
-        let t = g.time_constants(s, config);
-        line += &format!(
-            " (on this scene: τ_v {:.2} s, τ_ω {:.2} s, τ_z {:.3e} s, τ_s {:.3e} s)",
-            t.tau_v, t.tau_omega, t.tau_z, t.tau_s
-        );
-    }
-    Ok((g, line))
+    choose_gains(plan, a.config, &from).map_err(bad)
 }
 
 fn run(a: Args) -> Result<(), Failure> {
@@ -584,14 +550,7 @@ fn start_scenario(a: &Args, plan: &Plan) -> Result<(Option<Scenario>, Scenario),
 /// ẑ_1*(0) and ŝ_1(0): from the flags, else what the plan knows (its reference depth, the
 /// tag's first corner), else the paper's zeros; and a line saying which.
 fn initial_estimates(a: &Args, plan: &Plan, configuration: Configuration) -> Result<(Estimates, String), Failure> {
-    let (z1_star, z_from) = match a.z1_star0 {
-        Some(z) => (z, format!("--z1-star0 {z}")),
-        None => match plan.reference_depth() {
-            Some(z) => (z, format!("the plan's reference depth z_1* = {z:.4} m")),
-            None => (0.0, "0: the plan does not know its reference depth (no x_f*)".to_string()),
-        },
-    };
-    let (s1, s_from) = match &a.s1_hat0 {
+    let s1 = match &a.s1_hat0 {
         Some(text) => {
             let v: Vec<f64> = text
                 .split(',')
@@ -601,16 +560,17 @@ fn initial_estimates(a: &Args, plan: &Plan, configuration: Configuration) -> Res
             if v.len() != 3 || v.iter().any(|x| !(x.is_finite() && x.abs() <= 1e6)) {
                 return Err(bad(anyhow::anyhow!("--s1-hat0 {text:?}: not three finite numbers x,y,z (metres)")));
             }
-            (nalgebra::Vector3::new(v[0], v[1], v[2]), format!("--s1-hat0 {text}"))
+            Some((nalgebra::Vector3::new(v[0], v[1], v[2]), format!("--s1-hat0 {text}")))
         }
-        None => match configuration {
-            Configuration::FixedCamera => {
-                (plan.target().points[0], "ŝ_1(0) the plan's s_1 (the tag's first corner in F)".to_string())
-            }
-            Configuration::CameraInHand => (nalgebra::Vector3::zeros(), "ŝ_1 unused in hand".to_string()),
-        },
+        None => None,
     };
-    Ok((Estimates { z1_star, s1 }, format!("ẑ_1*(0) = {z1_star:.4} m: {z_from}; {s_from}")))
+    let z1 = a.z1_star0.map(|z| (z, format!("--z1-star0 {z}")));
+    Ok(vservo::run::settings::initial_estimates(
+        plan,
+        configuration,
+        z1.as_ref().map(|(z, by)| (*z, by.as_str())),
+        s1.as_ref().map(|(v, by)| (*v, by.as_str())),
+    ))
 }
 
 /// A ROS 2 failure: a name that is not valid is bad input, the rest a runtime failure.

@@ -10,6 +10,7 @@ pub mod cli;
 pub mod pipeline;
 #[cfg(feature = "ros2")]
 pub mod ros2;
+pub mod settings;
 pub mod step;
 #[cfg(feature = "vision")]
 pub mod stop;

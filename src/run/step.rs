@@ -6,74 +6,16 @@ use nalgebra::{Point2, Rotation3, Vector3};
 use serde::Serialize;
 
 use crate::core::control::Configuration;
-use crate::core::control::{CameraInHand, Command, Estimates, FixedCamera, Gains};
+use crate::core::control::{CameraInHand, Command, Estimates, FixedCamera};
 use crate::core::filter::Butterworth3;
 use crate::core::geometry::homography::{Candidate, NormalFit, Prior};
 use crate::core::geometry::normal_from_r_star;
 use crate::core::measure::measure;
 use crate::core::rng::Rng;
-use crate::core::robot::{CommandFrame, Mounting, RobotTwist};
+use crate::core::robot::{CommandFrame, RobotTwist};
 use crate::io::plan::Plan;
+use crate::run::settings::{FilterOn, RunSettings};
 use crate::vision::tag::Detection;
-
-#[derive(Clone, Debug)]
-pub struct RunSettings {
-    pub configuration: Configuration,
-    pub gains: Gains,
-    /// Gaussian noise added to each measured corner coordinate, σ in pixels.
-    pub noise_sigma_px: f64,
-    /// Third-order Butterworth on the image data, cutoff in rad/s.
-    pub filter_cutoff_rad_s: Option<f64>,
-    /// What the filter acts on.
-    pub filter_on: FilterOn,
-    /// R* used in (5) instead of the plan's (e.g. the coarse diag{1, −1, −1}).
-    pub r_star_override: Option<Rotation3<f64>>,
-    pub v_max: f64,
-    pub omega_max: f64,
-    /// Limits on how fast the commanded ‖v‖ (m/s²) and ‖ω‖ (rad/s²) change from one frame
-    /// to the next (infinite: none). A lost tag still commands zero at once.
-    pub a_max: f64,
-    pub alpha_max: f64,
-    /// The command ramps from zero to the law's over this long after the start (and after a
-    /// restart), seconds (0: none).
-    pub soft_start_secs: f64,
-    pub seed: u64,
-    pub initial_estimates: Estimates,
-    /// Where `initial_estimates` came from (in the summary and the first record).
-    pub initial_from: String,
-    /// Where in the hold interval the feed-forward rates are evaluated, in frame periods
-    /// (0: at the frame time, as a continuous-time law; 0.5: mid-hold).
-    pub feedforward_lead: f64,
-    /// Frames for which the last command is held when the tag is lost (then zero).
-    pub hold_frames: u32,
-    /// The frame the command is also given in (`command_in` of the records), and the
-    /// transforms that takes.
-    pub command_frame: CommandFrame,
-    pub mounting: Mounting,
-    /// How R̄ is taken from H with n* known; `None`: in pixels for the plan's n*, in the
-    /// Frobenius norm for a normal from `r_star_override` (a guess).
-    pub normal_fit: Option<NormalFit>,
-}
-
-/// Where the Butterworth filter acts.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
-pub enum FilterOn {
-    /// On p_i − p_di(t), the corners' departure from the plan's desired corners, which are
-    /// added back after the filter: the planned motion is known, so only the unplanned part
-    /// (slow when tracking works) is filtered and the filter's lag does not trail the plan.
-    #[default]
-    Residual,
-    /// On the corner coordinates themselves, as the paper's Section VIII says (its lag
-    /// trails the planned motion by ~0.2 s at 10 rad/s).
-    Image,
-    /// An observer whose model is the command: the corners predicted from the last
-    /// estimate's pose (R = R̄ R* (5), O_1 from p_1, α_1 and z_1* (10)) moved by the command
-    /// held over one frame period, corrected towards the measured ones by a first-order
-    /// gain 1 − exp(−ω_c T). Neither the planned nor the commanded motion is delayed (the
-    /// start's transient included); needs the plan's x_f* (else as `Residual`).
-    Command,
-}
 
 /// A time step longer than this many frame periods (dropped frames, a camera clock that
 /// jumped) is bounded to it before it enters the adaptive update laws (30), (31), (49).
@@ -81,35 +23,6 @@ pub const MAX_STEP_PERIODS: f64 = 5.0;
 
 /// Time steps whose median is the frame period.
 const STEPS_KEPT: usize = 31;
-
-impl Default for RunSettings {
-    /// vsrun's defaults: the fixed camera with the noise-free gains (59), no noise, no filter,
-    /// no velocity limit, the feed-forward at the hold's midpoint, zero at once when lost,
-    /// commands in the paper's frame.
-    fn default() -> Self {
-        Self {
-            configuration: Configuration::FixedCamera,
-            gains: Gains::paper_noise_free(),
-            noise_sigma_px: 0.0,
-            filter_cutoff_rad_s: None,
-            filter_on: FilterOn::Residual,
-            r_star_override: None,
-            v_max: f64::INFINITY,
-            omega_max: f64::INFINITY,
-            a_max: f64::INFINITY,
-            alpha_max: f64::INFINITY,
-            soft_start_secs: 0.0,
-            seed: 1,
-            initial_estimates: Estimates::default(),
-            initial_from: "the paper's ẑ_1*(0) = 0".into(),
-            feedforward_lead: 0.5,
-            hold_frames: 0,
-            command_frame: CommandFrame::Paper,
-            mounting: Mounting::default(),
-            normal_fit: None,
-        }
-    }
-}
 
 /// What the controller did with a frame (the record's `status`, in JSON "tracking",
 /// "holding" or "lost"). The adaptive estimates do not move unless tracking.

@@ -116,6 +116,13 @@ pub fn choose(
 }
 
 impl TagCorners {
+    /// Tag `id`'s corners from another detector (or any source of four corners, `corners[i]`
+    /// the image of s_{i+1}, pixel centres at integers): no Hamming distance or margin, not
+    /// refined.
+    pub fn new(id: u32, corners: [Point2<f64>; 4]) -> Self {
+        Self { id, hamming: 0, decision_margin: 0.0, corners, refined: false, quality: None }
+    }
+
     /// Moves the corners by (−du, −dv) (see [`Detection::shifted_back`]).
     pub fn shift_back(&mut self, du: f64, dv: f64) {
         for p in &mut self.corners {
