@@ -8,7 +8,7 @@
 //! | layer    | what                                                                    | needs |
 //! |----------|-------------------------------------------------------------------------|-------|
 //! | `viz`    | Rerun: entities, blueprint, sinks                                       | feature `viz` (rerun) |
-//! | `run`    | the one-frame step (`Runner`), the pipeline's threads and sinks, stop, CLI helpers | step: nothing; the rest: `vision` |
+//! | `run`    | the settings and the one-frame step (`Runner`), the pipeline's threads and sinks, ROS 2 out, stop | settings, step: nothing; the rest: `vision` |
 //! | `io`     | plan file; camera files, frame sources, calibration, datasets           | plan: nothing; the rest: `vision` (OpenCV) |
 //! | `sim`    | the paper's scenario, the plant, ideal features, the renderer           | nothing |
 //! | `vision` | gray images, corner refinement; AprilTag detection, tracking window     | detect, track: `vision` (libapriltag) |

@@ -218,7 +218,7 @@ proptest! {
                 o.insert(k.to_string(), v);
             }
         }
-        if let Ok(cam) = vservo::run::cli::parse_camera(&Value::Object(o).to_string()) {
+        if let Ok(cam) = vservo::io::camera_file::parse(&Value::Object(o).to_string()).map(|(c, _)| c) {
             let (a, ai) = (cam.matrix(), cam.inverse());
             prop_assert!(a.iter().chain(ai.iter()).all(|x| x.is_finite()));
             prop_assert!(((a * ai) - nalgebra::Matrix3::identity()).abs().max() < 1e-6);
@@ -333,7 +333,7 @@ fn fuzz_findings_are_refused() {
     assert!(e.contains("values"), "{e}");
     let e = edit("/camera/fv_px", serde_json::json!(1e-300)).unwrap_err();
     assert!(e.contains("camera: focal lengths"), "{e}");
-    let e = vservo::run::cli::parse_camera(
+    let e = vservo::io::camera_file::parse(
         r#"{"fu_px": 1, "fv_px": 1e-300, "u0_px": 0, "v0_px": 0, "width_px": 1, "height_px": 1}"#,
     )
     .unwrap_err();

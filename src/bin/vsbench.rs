@@ -2,21 +2,23 @@
 //! renderer, and the decode-only baseline (an OpenCV read loop) that vsrun is measured
 //! against.
 
+mod common;
+
 use std::path::PathBuf;
 use std::time::Instant;
 
-/// `println!` through `cli::say`: a closed or full standard output is no panic.
+/// `println!` through `common::say`: a closed or full standard output is no panic.
 macro_rules! say {
-    ($($t:tt)*) => { vservo::run::cli::say(format_args!($($t)*)) };
+    ($($t:tt)*) => { common::say(format_args!($($t)*)) };
 }
 
 use clap::{Parser, Subcommand, ValueEnum};
+use common::{bad, runtime, Failure};
 use opencv::prelude::*;
 use opencv::videoio;
 use vservo::core::target::TagFamily;
 use vservo::io::dataset::{current_path, DatasetSpec};
 use vservo::io::video_writer::VideoSink;
-use vservo::run::cli::{bad, runtime, Failure};
 use vservo::sim::render::{Background, RenderSettings, Renderer};
 use vservo::sim::Scenario;
 use vservo::vision::bitmap::tag_bitmap;
@@ -487,5 +489,5 @@ fn main() {
         Command::Corners { images, family } => corners(&images, family),
         Command::Study { poses, seed, only, family } => study(poses, seed, only.as_deref(), family),
     };
-    vservo::run::cli::exit_with("vsbench", r)
+    common::exit_with("vsbench", r)
 }

@@ -1,15 +1,18 @@
 //! vsplan — turn a folder of prerecorded desired images into a plan for `vsrun`
 //! (the desired trajectory of Chen et al. 2005, Remark 3), or generate a dataset.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// `println!` through `cli::say`: a closed or full standard output is no panic.
+/// `println!` through `common::say`: a closed or full standard output is no panic.
 macro_rules! say {
-    ($($t:tt)*) => { vservo::run::cli::say(format_args!($($t)*)) };
+    ($($t:tt)*) => { common::say(format_args!($($t)*)) };
 }
 
 use clap::{Parser, Subcommand};
+use common::{bad, runtime, Failure};
 use nalgebra::{Point2, Vector3};
 use vservo::core::desired::Smoothing;
 use vservo::core::geometry::homography;
@@ -17,7 +20,6 @@ use vservo::core::geometry::normal_from_r_star;
 use vservo::io::image;
 use vservo::io::plan::{self, DesiredInput, RStarSource, Reference, TagSpec};
 use vservo::io::source::{self, FrameSource, ImageFolder, Timing};
-use vservo::run::cli::{self, bad, runtime, Failure};
 use vservo::vision::detect::{DetectorConfig, TagDetector};
 use vservo::vision::tag::Detection;
 
@@ -69,7 +71,7 @@ enum Command {
 #[derive(clap::Args, Debug)]
 struct TagArgs {
     /// The tag, FAMILY:ID (e.g. tag36h11:0).
-    #[arg(value_parser = cli::parse_tag)]
+    #[arg(value_parser = common::parse_tag)]
     tag: (vservo::core::target::TagFamily, u32),
     /// Pixels per cell of the tag (tag36h11: 10 cells across with the margin, the black border
     /// 8 of them).
@@ -121,7 +123,7 @@ struct RecordArgs {
     /// Output folder (created; must not hold images already).
     out_dir: PathBuf,
     /// The tag to look for, FAMILY:ID.
-    #[arg(long, default_value = "tag36h11:0", value_parser = cli::parse_tag)]
+    #[arg(long, default_value = "tag36h11:0", value_parser = common::parse_tag)]
     tag: (vservo::core::target::TagFamily, u32),
     /// Stop after this many seconds of stream time.
     #[arg(long)]
@@ -163,7 +165,7 @@ struct FitArgs {
     #[arg(long)]
     camera: Option<PathBuf>,
     /// Tag as FAMILY:ID (families: tag36h11, tagStandard41h12).
-    #[arg(long, default_value = "tag36h11:0", value_parser = cli::parse_tag)]
+    #[arg(long, default_value = "tag36h11:0", value_parser = common::parse_tag)]
     tag: (vservo::core::target::TagFamily, u32),
     /// A board of several tags (a file from `vsplan board`, or written by hand): every tag of
     /// it seen in an image enters the homography; --tag and --tag-size are then the board's.
@@ -179,10 +181,10 @@ struct FitArgs {
     #[arg(long)]
     timestamps: Option<PathBuf>,
     /// R* (57), row-major 9 numbers. Default: estimated from the reference image by planar PnP with --tag-size.
-    #[arg(long, value_parser = cli::parse_rotation, conflicts_with = "r_star_rotvec", allow_hyphen_values = true)]
+    #[arg(long, value_parser = common::parse_rotation, conflicts_with = "r_star_rotvec", allow_hyphen_values = true)]
     r_star: Option<nalgebra::Rotation3<f64>>,
     /// R* as a rotation vector uθ (radians), "x,y,z".
-    #[arg(long, value_parser = cli::parse_vec3, allow_hyphen_values = true)]
+    #[arg(long, value_parser = common::parse_vec3, allow_hyphen_values = true)]
     r_star_rotvec: Option<[f64; 3]>,
     /// Interpolate the samples (the paper's MATLAB `spline`) instead of smoothing them.
     /// Default: smoothing splines whose weight is set from the samples' own noise, so that
@@ -205,7 +207,7 @@ struct DatasetArgs {
     /// length (the 0.2 m tag spans ~250 px).
     #[arg(long, default_value_t = 1.0)]
     scale: f64,
-    #[arg(long, default_value = "tag36h11:0", value_parser = cli::parse_tag)]
+    #[arg(long, default_value = "tag36h11:0", value_parser = common::parse_tag)]
     tag: (vservo::core::target::TagFamily, u32),
     #[arg(long, default_value_t = 30.0)]
     fps: f64,
@@ -283,7 +285,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
             dir.display()
         ))
     })?;
-    let camera = cli::read_camera(&camera_path)?;
+    let camera = common::read_camera(&camera_path)?;
     let timing = match (&a.fps, &a.timestamps) {
         (Some(f), _) => Timing::Fps(*f),
         (None, Some(p)) => Timing::File(p.clone()),
@@ -298,7 +300,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         .or_else(|| folder.files().first().cloned())
         .ok_or_else(|| bad(anyhow::anyhow!("{}: no images", dir.display())))?;
     let board = match &a.board {
-        Some(p) => Some(cli::read_board(p)?),
+        Some(p) => Some(common::read_board(p)?),
         None => None,
     };
     let (family, id) = match &board {
@@ -353,7 +355,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
 
     let exclude = reference_path.canonicalize().ok();
     let mut inputs = Vec::new();
-    let progress = cli::progress(folder.len_hint());
+    let progress = common::progress(folder.len_hint());
     loop {
         let fr = match folder.next_frame() {
             Ok(Some(f)) => f,
@@ -460,7 +462,7 @@ fn dataset(a: DatasetArgs) -> Result<(), Failure> {
         scenario.camera.validate().map_err(|e| bad(anyhow::anyhow!("--distortion {d:?}: {e}")))?;
     }
     let board = match &a.board {
-        Some(p) => Some(cli::read_board(p)?),
+        Some(p) => Some(common::read_board(p)?),
         None => None,
     };
     let spec = vservo::io::dataset::DatasetSpec {
@@ -584,7 +586,7 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
     }
     let path = Path::new(&a.source);
     let mut src: Box<dyn FrameSource> = if a.source == "-" {
-        Box::new(cli::stdin_stream().map_err(bad)?)
+        Box::new(common::stdin_stream().map_err(bad)?)
     } else if path.is_file() {
         Box::new(VideoFile::open(path).map_err(bad)?)
     } else if a.source.parse::<i32>().is_ok() || a.source.starts_with("/dev/") {
@@ -753,5 +755,5 @@ fn main() {
         Command::Record(a) => record(a),
         Command::Calibrate(a) => calibrate(a),
     };
-    cli::exit_with("vsplan", r)
+    common::exit_with("vsplan", r)
 }

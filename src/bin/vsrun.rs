@@ -2,9 +2,12 @@
 //! current image stream against a plan, streaming everything to Rerun and the commands as
 //! JSON lines.
 
+mod common;
+
 use std::path::PathBuf;
 
 use clap::{Parser, ValueEnum};
+use common::{bad, runtime, Failure};
 use vservo::core::control::Configuration;
 use vservo::core::control::{Estimates, Gains};
 use vservo::core::geometry::homography::NormalFit;
@@ -12,7 +15,6 @@ use vservo::core::robot::{CommandFrame, Mounting};
 use vservo::io::plan::Plan;
 use vservo::io::ros2::{ImageTopic, NodeSettings, Ros2Node};
 use vservo::io::source::{Features, FrameSource, ImageFolder, LiveCamera, NetworkCamera, Synthetic, Timing, VideoFile};
-use vservo::run::cli::{self, bad, runtime, Failure};
 use vservo::run::pipeline::{percentile, Decoder, Feed, Input, JsonlSink, Outputs, Pipeline, Summary, VizSink};
 use vservo::run::ros2::{Ros2OutputSettings, Ros2Outputs};
 use vservo::run::settings::{choose_gains, GainsFrom};
@@ -372,7 +374,7 @@ fn run(a: Args) -> Result<(), Failure> {
         duration_secs: duration,
         remote: Some(remote),
     };
-    let progress = cli::progress(input.len_hint());
+    let progress = common::progress(input.len_hint());
     let mut warned = 0u32;
     let sum = pipeline.run(input, outputs, stop, |r| {
         if let Some(m) = intro.take() {
@@ -451,7 +453,7 @@ fn check_flags(a: &Args) -> Result<(), Failure> {
 
 /// Who moves, the frame commands are given in, and how the robot carries the target or camera.
 fn robot_frames(a: &Args) -> Result<(Configuration, CommandFrame, Mounting), Failure> {
-    let transform = |flag: &str, s: &Option<String>| s.as_deref().map(|s| cli::read_transform(flag, s)).transpose();
+    let transform = |flag: &str, s: &Option<String>| s.as_deref().map(|s| common::read_transform(flag, s)).transpose();
     let mounting = Mounting {
         base_from_camera: transform("--base-from-camera", &a.base_from_camera)?,
         tool_from_target: transform("--tool-from-target", &a.tool_from_target)?,
@@ -515,13 +517,13 @@ fn start_scenario(a: &Args, plan: &Plan) -> Result<(Option<Scenario>, Scenario),
     }
     let mut scenario = plan_scenario.clone().unwrap_or(Scenario { camera: plan.camera, ..Scenario::paper() });
     if let Some(s) = &a.start_pose {
-        scenario.initial = cli::read_transform("--start-pose", s)?;
+        scenario.initial = common::read_transform("--start-pose", s)?;
     }
     if let Some(s) = &a.start_offset {
         if plan_scenario.is_none() {
             return Err(bad(anyhow::anyhow!("--start-offset needs the plan's desired poses, and this plan does not know the reference pose (x_f*); give --start-pose")));
         }
-        let off = cli::read_transform("--start-offset", s)?;
+        let off = common::read_transform("--start-offset", s)?;
         let d0 = scenario.desired_pose(plan.trajectory.start());
         scenario.initial = nalgebra::Isometry3::from_parts(
             nalgebra::Translation3::from(d0.translation.vector + off.translation.vector),
@@ -646,7 +648,7 @@ fn open_input(
     }
     let input = if a.video.as_deref().is_some_and(|v| v.as_os_str() == "-") {
         let feed = if a.latest_only { Feed::Latest } else { Feed::Queue };
-        decoded(Box::new(cli::stdin_stream().map_err(bad)?), feed)
+        decoded(Box::new(common::stdin_stream().map_err(bad)?), feed)
     } else if let Some(v) = &a.video {
         decoded(Box::new(VideoFile::open(v).map_err(bad)?), Feed::Queue)
     } else if let Some(d) = &a.images {
@@ -795,7 +797,7 @@ fn report(a: &Args, sum: Summary) -> Result<(), Failure> {
     let mut sum = sum;
     if let Some(p) = &a.save {
         // The recording's writer does not report a full disk; a disk left full does.
-        if let Some(free) = cli::free_bytes(p).filter(|&f| f < 1 << 20) {
+        if let Some(free) = common::free_bytes(p).filter(|&f| f < 1 << 20) {
             sum.sink_errors.push(format!(
                 "Rerun: {}: its filesystem is full ({free} bytes free): the recording is probably cut (`rerun rrd verify` tells)",
                 p.display()
@@ -934,5 +936,5 @@ fn profile_text(s: &Summary) -> String {
 }
 
 fn main() {
-    cli::exit_with("vsrun", run(Args::parse()))
+    common::exit_with("vsrun", run(Args::parse()))
 }

@@ -1,11 +1,9 @@
 //! The run: the one-frame step (measure → control → record), the pipeline's threads and
-//! sinks, ROS 2 twists out and services in, ending on a signal, and the pieces the command-line front ends share.
+//! sinks, ROS 2 twists out and services in, ending on a signal.
 //!
 //! `step` (the [`step::Runner`]) is plain Rust and always built; the rest needs the `vision`
 //! feature. Imports `core`, `vision`, `sim`, `io`.
 
-#[cfg(feature = "vision")]
-pub mod cli;
 #[cfg(feature = "vision")]
 pub mod pipeline;
 #[cfg(feature = "ros2")]

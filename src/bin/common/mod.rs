@@ -1,9 +1,12 @@
-//! Shared pieces of the two front ends: exit codes, camera files, tag specs.
+//! What the three binaries share, process-level: exit codes and the one-line failure, printing
+//! to a standard output that may close, the progress bar, argument parsers for clap, the
+//! terminal check on standard input, free disk space. (Each binary uses a part of it.)
+#![allow(dead_code)]
 
 use std::path::Path;
 
-use crate::core::camera::Intrinsics;
-use crate::core::target::TagFamily;
+use vservo::core::camera::Intrinsics;
+use vservo::core::target::TagFamily;
 
 /// A failure with the exit code it deserves: 2 for bad input, 1 for a runtime failure.
 #[derive(Debug)]
@@ -62,16 +65,16 @@ pub fn exit_with(prog: &str, r: Result<(), Failure>) -> ! {
 
 /// Reads a camera file: vservo JSON, OpenCV FileStorage (YAML/XML/JSON) or ROS camera_info.
 pub fn read_camera(path: &Path) -> Result<Intrinsics, Failure> {
-    crate::io::camera_file::read(path).map(|(c, _)| c).map_err(|e| bad(anyhow::anyhow!(e)))
+    vservo::io::camera_file::read(path).map(|(c, _)| c).map_err(|e| bad(anyhow::anyhow!(e)))
 }
 
-/// Parses and checks a camera file's text (any format [`crate::io::camera_file`] reads).
+/// Parses and checks a camera file's text (any format [`vservo::io::camera_file`] reads).
 pub fn parse_camera(text: &str) -> Result<Intrinsics, String> {
-    crate::io::camera_file::parse(text).map(|(c, _)| c)
+    vservo::io::camera_file::parse(text).map(|(c, _)| c)
 }
 
 /// A rigid transform from a flag: inline "rx,ry,rz,tx,ty,tz" or a file holding that or a
-/// 4×4 matrix (see [`crate::core::robot::parse_transform`]).
+/// 4×4 matrix (see [`vservo::core::robot::parse_transform`]).
 pub fn read_transform(flag: &str, arg: &str) -> Result<nalgebra::Isometry3<f64>, Failure> {
     let path = Path::new(arg);
     let (text, from) = if path.is_file() {
@@ -82,22 +85,22 @@ pub fn read_transform(flag: &str, arg: &str) -> Result<nalgebra::Isometry3<f64>,
     } else {
         (arg.to_string(), format!("{flag} {arg:?}"))
     };
-    crate::core::robot::parse_transform(&text).map_err(|e| {
+    vservo::core::robot::parse_transform(&text).map_err(|e| {
         let hint = if path.is_file() || arg.contains(',') { "" } else { " (nor a readable file)" };
         bad(anyhow::anyhow!("{from}: {e}{hint}"))
     })
 }
 
-/// Reads and checks a board file ([`crate::core::board::Board`]).
-pub fn read_board(path: &Path) -> Result<crate::core::board::Board, Failure> {
+/// Reads and checks a board file ([`vservo::core::board::Board`]).
+pub fn read_board(path: &Path) -> Result<vservo::core::board::Board, Failure> {
     let text = std::fs::read_to_string(path).map_err(|e| bad(anyhow::anyhow!("{}: {e}", path.display())))?;
-    crate::core::board::Board::from_json(&text).map_err(|e| bad(anyhow::anyhow!("{}: {e}", path.display())))
+    vservo::core::board::Board::from_json(&text).map_err(|e| bad(anyhow::anyhow!("{}: {e}", path.display())))
 }
 
 /// Parses "family:id", e.g. "tag36h11:0".
 pub fn parse_tag(s: &str) -> Result<(TagFamily, u32), String> {
     let (f, id) = s.split_once(':').ok_or_else(|| format!("expected FAMILY:ID (e.g. tag36h11:0), got {s:?}"))?;
-    let family: TagFamily = f.parse().map_err(|e: crate::core::target::UnknownFamily| e.to_string())?;
+    let family: TagFamily = f.parse().map_err(|e: vservo::core::target::UnknownFamily| e.to_string())?;
     let id: u32 = id.parse().map_err(|_| format!("tag id {id:?} is not a number"))?;
     if id >= family.count() {
         return Err(format!("tag id {id} is out of range for {family} (0..{})", family.count()));
@@ -132,7 +135,7 @@ pub fn parse_rotation(s: &str) -> Result<nalgebra::Rotation3<f64>, String> {
     if (m * m.transpose() - nalgebra::Matrix3::identity()).abs().max() > 1e-2 || m.determinant() < 0.9 {
         return Err(format!("not a rotation matrix (RRᵀ ≠ I or det ≠ 1): {s}"));
     }
-    Ok(crate::core::geometry::so3::nearest_rotation(&m))
+    Ok(vservo::core::geometry::so3::nearest_rotation(&m))
 }
 
 /// A progress bar on stderr when it is a terminal; nothing otherwise (quiet in pipes and CI).
@@ -143,12 +146,12 @@ pub fn progress(len: Option<u64>) -> Option<indicatif::ProgressBar> {
 /// The YUV4MPEG2 stream on standard input (`--video -`, `vsplan record -`). Refuses a
 /// terminal: frames come from another process, e.g. `ffmpeg -i in.mp4 -f yuv4mpegpipe -pix_fmt
 /// gray - | vsrun --video - …`.
-pub fn stdin_stream() -> Result<crate::io::source::Y4mStream, anyhow::Error> {
+pub fn stdin_stream() -> Result<vservo::io::source::Y4mStream, anyhow::Error> {
     // SAFETY: isatty only reads the descriptor's state.
     if unsafe { libc::isatty(0) } == 1 {
         anyhow::bail!("-: standard input is a terminal; pipe a YUV4MPEG2 stream into it (e.g. ffmpeg -i in.mp4 -f yuv4mpegpipe -pix_fmt gray - | …)");
     }
-    Ok(crate::io::source::Y4mStream::open(Box::new(std::io::stdin()), "standard input")?)
+    Ok(vservo::io::source::Y4mStream::open(Box::new(std::io::stdin()), "standard input")?)
 }
 
 /// Bytes free to an unprivileged writer on the filesystem that holds `path` (or its folder).
