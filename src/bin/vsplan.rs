@@ -550,31 +550,20 @@ fn detect_board(
     camera: &vservo::core::camera::Intrinsics,
 ) -> Result<(Vec<Point2<f64>>, Vec<u32>), String> {
     let (tags, _) = det.detect_all(img).map_err(|e| e.to_string())?;
-    let mut seen = Vec::new();
-    let mut ids = Vec::new();
-    for t in &tags {
-        if let Some(k) = board.index_of(t.id) {
-            if ids.contains(&t.id) {
-                return Err(format!("tag {} seen twice (ambiguous)", t.id));
-            }
-            ids.push(t.id);
-            for (i, p) in t.corners.iter().enumerate() {
-                seen.push((
-                    k + i,
-                    camera.ideal_from_seen(p).ok_or_else(|| {
-                        format!("corner ({:.1}, {:.1}) is beyond where the lens model can be inverted", p.x, p.y)
-                    })?,
-                ));
-            }
-        }
-    }
-    if ids.is_empty() {
-        return Err(format!("no tag of the board seen ({} other tags)", tags.len()));
-    }
-    ids.sort_unstable();
+    let found: Vec<(u32, [Point2<f64>; 4])> = tags.iter().map(|t| (t.id, t.corners)).collect();
+    let view = board.match_tags(&found).map_err(|e| e.to_string())?;
+    let seen = view
+        .seen
+        .iter()
+        .map(|&(k, p)| {
+            camera.ideal_from_seen(&p).map(|q| (k, q)).ok_or_else(|| {
+                format!("corner ({:.1}, {:.1}) is beyond where the lens model can be inverted", p.x, p.y)
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     let all = vservo::core::board::complete(&board.plane_points(), &seen)
         .ok_or("the seen corners do not determine the board's homography")?;
-    Ok((all, ids))
+    Ok((all, view.ids))
 }
 
 fn record(a: RecordArgs) -> Result<(), Failure> {

@@ -85,6 +85,28 @@ impl Board {
         self.tags.iter().position(|t| t.id == id).map(|k| 4 * k)
     }
 
+    /// The board among a frame's tags (id and corners each, in any order; tags of other ids are
+    /// ignored): its points seen, as (index into [`Board::points`], pixel), the ids used
+    /// (sorted) and which of `tags` they are. The one rule vsplan and the runner share.
+    pub fn match_tags(&self, tags: &[(u32, [Point2<f64>; 4])]) -> Result<BoardView, BoardMatch> {
+        let mut view = BoardView::default();
+        for (n, (id, corners)) in tags.iter().enumerate() {
+            if let Some(k) = self.index_of(*id) {
+                if view.ids.contains(id) {
+                    return Err(BoardMatch::SeenTwice(*id));
+                }
+                view.ids.push(*id);
+                view.used.push(n);
+                view.seen.extend(corners.iter().enumerate().map(|(i, p)| (k + i, *p)));
+            }
+        }
+        if view.ids.is_empty() {
+            return Err(BoardMatch::NoneSeen { others: tags.len() });
+        }
+        view.ids.sort_unstable();
+        Ok(view)
+    }
+
     /// Edge of the first tag (its s_1 → s_2), metres.
     pub fn first_tag_size(&self) -> f64 {
         let c = &self.tags[0].corners;
@@ -97,6 +119,26 @@ impl Board {
         b.validate()?;
         Ok(b)
     }
+}
+
+/// A board's tags found in one frame ([`Board::match_tags`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BoardView {
+    /// (index into the board's points, pixel) of every corner of every board tag seen.
+    pub seen: Vec<(usize, Point2<f64>)>,
+    /// The ids of the board's tags seen, sorted.
+    pub ids: Vec<u32>,
+    /// Which of the frame's tags those are (indices into what was matched).
+    pub used: Vec<usize>,
+}
+
+/// Why a frame's tags do not measure a board.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum BoardMatch {
+    #[error("tag {0} seen twice")]
+    SeenTwice(u32),
+    #[error("no tag of the board seen ({others} other tags)")]
+    NoneSeen { others: usize },
 }
 
 /// Every point of a plane seen at `pixels[i]` for the points `seen[i]` (indices into

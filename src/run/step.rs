@@ -495,26 +495,16 @@ impl Runner {
     pub fn step_tags(&mut self, frame: u64, t: f64, tags: &[crate::vision::tag::TagCorners]) -> (FrameRecord, Command) {
         let mut rec = self.begin(frame, t);
         let Some(board) = &self.plan.board else { return self.without_measurement(rec, "not a board plan".into()) };
-        let mut used: Vec<u32> = Vec::new();
-        let mut seen = Vec::new();
-        let mut sources = Vec::new();
-        for tc in tags {
-            if let Some(k) = board.index_of(tc.id) {
-                if used.contains(&tc.id) {
-                    return self.without_measurement(rec, format!("tag {} seen twice", tc.id));
-                }
-                used.push(tc.id);
-                sources.push(TagCornerSource::of(tc));
-                seen.extend(tc.corners.iter().enumerate().map(|(i, p)| (k + i, *p)));
-            }
-        }
-        if used.is_empty() {
-            return self.without_measurement(rec, format!("no tag of the board seen ({} other tags)", tags.len()));
-        }
-        used.sort_unstable();
+        let found: Vec<(u32, [Point2<f64>; 4])> = tags.iter().map(|t| (t.id, t.corners)).collect();
+        let view = match board.match_tags(&found) {
+            Ok(v) => v,
+            Err(e) => return self.without_measurement(rec, e.to_string()),
+        };
+        let mut sources: Vec<TagCornerSource> = view.used.iter().map(|&n| TagCornerSource::of(&tags[n])).collect();
         sources.sort_by_key(|s| s.id);
-        rec.tags_used = Some(used);
+        rec.tags_used = Some(view.ids);
         rec.corners_from = Some(sources);
+        let seen = view.seen;
         self.step_points(rec, seen)
     }
 
