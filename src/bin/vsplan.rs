@@ -13,15 +13,12 @@ macro_rules! say {
 
 use clap::{Parser, Subcommand};
 use common::{bad, runtime, Failure};
-use nalgebra::{Point2, Vector3};
+use nalgebra::Vector3;
 use vservo::core::desired::Smoothing;
-use vservo::core::geometry::homography;
-use vservo::core::geometry::normal_from_r_star;
 use vservo::io::image;
-use vservo::io::plan::{self, DesiredInput, RStarSource, Reference, TagSpec};
+use vservo::io::plan::RStarSource;
 use vservo::io::source::{self, FrameSource, ImageFolder, Timing};
-use vservo::vision::detect::{DetectorConfig, TagDetector};
-use vservo::vision::tag::Detection;
+use vservo::run::desired::{find_default, DesiredError, FolderFit, Recording};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -222,54 +219,6 @@ struct DatasetArgs {
     board: Option<PathBuf>,
 }
 
-fn find_default(dir: &Path, stem: &str) -> Option<PathBuf> {
-    // "desired" given from its parent folder has the parent "": look in the absolute path.
-    let abs = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf());
-    for d in [Some(abs.as_path()), abs.parent()].into_iter().flatten() {
-        if let Ok(rd) = std::fs::read_dir(d) {
-            let mut v: Vec<PathBuf> = rd
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.file_stem().map(|s| s == stem).unwrap_or(false) && p.is_file())
-                .collect();
-            v.sort();
-            if stem == "camera" {
-                v.retain(|p| {
-                    p.extension()
-                        .is_some_and(|e| ["json", "yml", "yaml", "xml"].iter().any(|x| e.eq_ignore_ascii_case(x)))
-                });
-            } else {
-                v.retain(|p| image::is_image_path(p));
-            }
-            if let Some(p) = v.into_iter().next() {
-                return Some(p);
-            }
-        }
-    }
-    None
-}
-
-/// The tag's corners as ideal pinhole pixels (the lens's distortion removed, (14)).
-fn detect_corners(
-    det: &mut TagDetector,
-    img: &vservo::vision::image::GrayImage,
-    camera: &vservo::core::camera::Intrinsics,
-) -> Result<Vec<Point2<f64>>, String> {
-    match det.detect(img) {
-        Ok(Detection::Found(t)) => t
-            .corners
-            .iter()
-            .map(|p| {
-                camera.ideal_from_seen(p).ok_or_else(|| {
-                    format!("corner ({:.1}, {:.1}) is beyond where the lens model can be inverted", p.x, p.y)
-                })
-            })
-            .collect(),
-        Ok(Detection::NotFound { others }) => Err(format!("tag not found ({others} other tags seen)")),
-        Ok(Detection::Ambiguous { count }) => Err(format!("tag id seen {count} times (ambiguous)")),
-        Err(e) => Err(e.to_string()),
-    }
-}
-
 fn fit(a: FitArgs) -> Result<(), Failure> {
     let start = Instant::now();
     let dir = &a.desired_dir;
@@ -292,105 +241,47 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         (None, None) if dir.join("timestamps.txt").is_file() => Timing::File(dir.join("timestamps.txt")),
         _ => Timing::Fps(30.0),
     };
-    let mut folder = ImageFolder::open(dir, &timing).map_err(bad)?;
-    let reference_path = a
-        .reference
-        .clone()
-        .or_else(|| find_default(dir, "reference"))
-        .or_else(|| folder.files().first().cloned())
-        .ok_or_else(|| bad(anyhow::anyhow!("{}: no images", dir.display())))?;
+    let reference = match a.reference.clone().or_else(|| find_default(dir, "reference")) {
+        Some(r) => r,
+        None => ImageFolder::open(dir, &timing)
+            .map_err(bad)?
+            .files()
+            .first()
+            .cloned()
+            .ok_or_else(|| bad(anyhow::anyhow!("{}: no images", dir.display())))?,
+    };
     let board = match &a.board {
         Some(p) => Some(common::read_board(p)?),
         None => None,
     };
-    let (family, id) = match &board {
-        Some(b) => (b.family, b.tags[0].id),
-        None => a.tag,
+    let job = FolderFit {
+        dir: dir.clone(),
+        camera,
+        tag: a.tag,
+        tag_size_m: a.tag_size,
+        board,
+        reference,
+        timing,
+        r_star: a.r_star.or(a.r_star_rotvec.map(|v| vservo::core::geometry::so3::exp(&Vector3::from(v)))),
+        smoothing: if a.interpolate { Smoothing::Interpolate } else { Smoothing::Auto },
     };
-    let tag_size = board.as_ref().map_or(a.tag_size, |b| b.first_tag_size());
-    let mut det = TagDetector::new(DetectorConfig { family, tag_id: id, camera: Some(camera), ..Default::default() })
-        .map_err(bad)?;
-    let detect = |det: &mut TagDetector, img: &vservo::vision::image::GrayImage| -> Result<Vec<Point2<f64>>, String> {
-        match &board {
-            Some(b) => detect_board(det, b, img, &camera).map(|(p, _)| p),
-            None => detect_corners(det, img, &camera),
-        }
-    };
-
-    // Reference: p_i*, R* and n*.
-    let ref_img = image::read_gray(&reference_path).map_err(bad)?;
-    if (ref_img.width, ref_img.height) != (camera.width_px, camera.height_px) {
-        return Err(bad(anyhow::anyhow!(
-            "reference {} is {}×{} but the camera is {}×{}",
-            reference_path.display(),
-            ref_img.width,
-            ref_img.height,
-            camera.width_px,
-            camera.height_px
-        )));
-    }
-    let ref_corners =
-        detect(&mut det, &ref_img).map_err(|e| bad(anyhow::anyhow!("reference {}: {e}", reference_path.display())))?;
-    let h = tag_size / 2.0;
-    let plane: Vec<Point2<f64>> = match &board {
-        Some(b) => b.plane_points(),
-        None => [(h, -h), (h, h), (-h, h), (-h, -h)].iter().map(|&(x, y)| Point2::new(x, y)).collect(),
-    };
-    let pnp = homography::planar_pose(&camera, &plane, &ref_corners)
-        .map_err(|e| bad(anyhow::anyhow!("reference pose: {e}")))?;
-    let given = a.r_star.or(a.r_star_rotvec.map(|v| vservo::core::geometry::so3::exp(&Vector3::from(v))));
-    let (r_star, src, x_f_star) = match given {
-        Some(r) => (r, RStarSource::Given, None),
-        None => (pnp.rotation.to_rotation_matrix(), RStarSource::PlanarPnp, Some(pnp.translation.vector)),
-    };
-    let n_star = normal_from_r_star(&r_star, &pnp.translation.vector);
-    let reference = Reference {
-        image: reference_path.file_name().unwrap_or_default().to_string_lossy().into(),
-        corners: ref_corners,
-        r_star,
-        r_star_source: src,
-        x_f_star,
-        n_star,
-    };
-
-    let exclude = reference_path.canonicalize().ok();
-    let mut inputs = Vec::new();
-    let progress = common::progress(folder.len_hint());
-    loop {
-        let fr = match folder.next_frame() {
-            Ok(Some(f)) => f,
-            Ok(None) => break,
-            // An unreadable image is a skipped sample, reported with the others.
-            Err(source::SourceError::BadFrame { time_secs, label, why, .. }) => {
-                inputs.push(DesiredInput { time_secs, image: label, corners: Err(why) });
-                continue;
+    let mut progress = None;
+    let plan = job
+        .run(|n| match n {
+            Some(n) => progress = common::progress(Some(n)),
+            None => {
+                if let Some(p) = &progress {
+                    p.inc(1)
+                }
             }
-            Err(e) => return Err(bad(e)),
-        };
-        if let Some(p) = &progress {
-            p.inc(1);
-        }
-        let path = dir.join(&fr.label);
-        if exclude.is_some() && path.canonicalize().ok() == exclude {
-            continue;
-        }
-        let corners = if (fr.image.width, fr.image.height) != (camera.width_px, camera.height_px) {
-            Err(format!(
-                "image is {}×{}, camera is {}×{}",
-                fr.image.width, fr.image.height, camera.width_px, camera.height_px
-            ))
-        } else {
-            detect(&mut det, &fr.image)
-        };
-        inputs.push(DesiredInput { time_secs: fr.time_secs, image: fr.label, corners });
-    }
+        })
+        .map_err(|e| match e {
+            DesiredError::Plan(_) => runtime(e),
+            e => bad(e),
+        })?;
     if let Some(p) = progress {
         p.finish_and_clear();
     }
-    let smoothing = if a.interpolate { Smoothing::Interpolate } else { Smoothing::Auto };
-    let mut plan =
-        plan::fit(camera, TagSpec { family, id, size_m: tag_size }, reference, inputs, smoothing).map_err(runtime)?;
-    plan.board = board;
     plan.save(&a.output).map_err(runtime)?;
     let r = &plan.residuals;
     // The noise σ comes from third differences: it needs 4 samples.
@@ -541,31 +432,6 @@ fn board(a: BoardArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// A board's points in one image as ideal pixels, every tag's (those not seen completed
-/// through the homography of the seen ones), and the ids seen.
-fn detect_board(
-    det: &mut TagDetector,
-    board: &vservo::core::board::Board,
-    img: &vservo::vision::image::GrayImage,
-    camera: &vservo::core::camera::Intrinsics,
-) -> Result<(Vec<Point2<f64>>, Vec<u32>), String> {
-    let (tags, _) = det.detect_all(img).map_err(|e| e.to_string())?;
-    let found: Vec<(u32, [Point2<f64>; 4])> = tags.iter().map(|t| (t.id, t.corners)).collect();
-    let view = board.match_tags(&found).map_err(|e| e.to_string())?;
-    let seen = view
-        .seen
-        .iter()
-        .map(|&(k, p)| {
-            camera.ideal_from_seen(&p).map(|q| (k, q)).ok_or_else(|| {
-                format!("corner ({:.1}, {:.1}) is beyond where the lens model can be inverted", p.x, p.y)
-            })
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    let all = vservo::core::board::complete(&board.plane_points(), &seen)
-        .ok_or("the seen corners do not determine the board's homography")?;
-    Ok((all, view.ids))
-}
-
 fn record(a: RecordArgs) -> Result<(), Failure> {
     use vservo::io::source::{LiveCamera, VideoFile};
     if let Some(d) = a.duration {
@@ -586,18 +452,8 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
             a.source
         )));
     };
-    std::fs::create_dir_all(&a.out_dir).map_err(|e| bad(anyhow::anyhow!("{}: {e}", a.out_dir.display())))?;
-    if !image::list_images(&a.out_dir).map_err(bad)?.is_empty() {
-        return Err(bad(anyhow::anyhow!("{}: already holds images; record into an empty folder", a.out_dir.display())));
-    }
-    let abs_out = std::fs::canonicalize(&a.out_dir).unwrap_or_else(|_| a.out_dir.clone());
-    let reference_path = abs_out.parent().unwrap_or(Path::new(".")).join("reference.png");
-    if a.reference.is_some() && reference_path.exists() {
-        return Err(bad(anyhow::anyhow!(
-            "{} exists; not overwriting it (remove it, or leave out --reference)",
-            reference_path.display()
-        )));
-    }
+    let job = Recording { out_dir: a.out_dir.clone(), tag: a.tag, duration_secs: a.duration, reference: a.reference };
+    job.prepare().map_err(bad)?;
     if !(a.view_fps >= 0.0 && a.view_fps.is_finite()) {
         return Err(bad(anyhow::anyhow!("--view-fps must be ≥ 0, got {}", a.view_fps)));
     }
@@ -614,83 +470,55 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
     };
     let stop = vservo::run::stop::install().map_err(|e| runtime(anyhow::anyhow!("signal handlers: {e}")))?;
     let (family, id) = a.tag;
-    let mut det = TagDetector::new(DetectorConfig { family, tag_id: id, ..Default::default() }).map_err(bad)?;
-    let mut times = String::new();
-    let (mut n, mut found, mut unreadable, mut t0) = (0u64, 0u64, 0u64, None::<f64>);
     let (mut window_found, mut window_n, mut next_report) = (0u64, 0u64, 0.0);
-    let mut reference_saved = false;
-    while !stop.load(std::sync::atomic::Ordering::SeqCst) {
-        let fr = match src.next_frame() {
-            Ok(Some(f)) => f,
-            Ok(None) => break,
-            Err(e) if e.is_bad_frame() => {
-                unreadable += 1;
-                eprintln!("vsplan: warning: {e} (not recorded)");
-                continue;
+    let sum = job.run(
+        src.as_mut(),
+        &stop,
+        |f| {
+            if let Some(v) = &mut view {
+                if let Err(e) = v.frame(f.n, f.time_secs, f.image, f.tag.as_ref().map(|c| &c[..])) {
+                    eprintln!("vsplan: warning: the live view failed ({e:#}); recording goes on without it");
+                    view = None;
+                }
             }
-            Err(e) => return Err(runtime(e)),
-        };
-        let start = *t0.get_or_insert(fr.time_secs);
-        let t = fr.time_secs - start;
-        if a.duration.is_some_and(|d| t > d + 1e-9) {
-            break;
-        }
-        let name = format!("frame_{n:05}.png");
-        image::write_gray(&a.out_dir.join(&name), &fr.image).map_err(runtime)?;
-        times += &format!("{name} {t:.6}\n");
-        if a.reference == Some(n) {
-            image::write_gray(&reference_path, &fr.image).map_err(runtime)?;
-            reference_saved = true;
-        }
-        let tag = match det.detect(&fr.image) {
-            Ok(Detection::Found(t)) => Some(t.corners),
-            _ => None,
-        };
-        let seen = tag.is_some();
-        if let Some(v) = &mut view {
-            if let Err(e) = v.frame(n, t, &fr.image, tag.as_ref().map(|c| &c[..])) {
-                eprintln!("vsplan: warning: the live view failed ({e:#}); recording goes on without it");
-                view = None;
+            window_found += f.tag.is_some() as u64;
+            window_n += 1;
+            // What the user needs while moving the tag: is it seen? Once a second.
+            if f.time_secs >= next_report {
+                say!(
+                    "vsplan: t = {:6.2} s: tag {family}:{id} {} ({window_found}/{window_n} frames this second)",
+                    f.time_secs,
+                    if f.tag.is_some() { "found" } else { "NOT FOUND" }
+                );
+                (window_found, window_n, next_report) = (0, 0, next_report + 1.0);
             }
-        }
-        found += seen as u64;
-        window_found += seen as u64;
-        window_n += 1;
-        n += 1;
-        // What the user needs while moving the tag: is it seen? Once a second.
-        if t >= next_report {
-            say!(
-                "vsplan: t = {t:6.2} s: tag {family}:{id} {} ({window_found}/{window_n} frames this second)",
-                if seen { "found" } else { "NOT FOUND" }
-            );
-            (window_found, window_n, next_report) = (0, 0, next_report + 1.0);
-        }
-        src.recycle(fr.image);
-    }
-    // Atomically, so a half-written file never looks like a sequence's times.
-    let tmp = a.out_dir.join("timestamps.txt.partial");
-    std::fs::write(&tmp, &times)
-        .and_then(|_| std::fs::rename(&tmp, a.out_dir.join("timestamps.txt")))
-        .map_err(|e| runtime(anyhow::anyhow!("{}: {e}", a.out_dir.display())))?;
+        },
+        |e| eprintln!("vsplan: warning: {e} (not recorded)"),
+        &a.source,
+    );
     if let Some(v) = view {
         if let Err(e) = v.finish() {
             eprintln!("vsplan: warning: {e:#}; the last frames may be missing from the view");
         }
     }
-    if n == 0 {
-        return Err(runtime(anyhow::anyhow!("{}: no frame recorded ({unreadable} unreadable)", a.source)));
-    }
-    if a.reference.is_some() && !reference_saved {
+    let sum = sum.map_err(runtime)?;
+    if a.reference.is_some() && sum.reference.is_none() {
         eprintln!(
-            "vsplan: warning: --reference {} is beyond the {n} frames recorded; no reference.png",
-            a.reference.unwrap_or(0)
+            "vsplan: warning: --reference {} is beyond the {} frames recorded; no reference.png",
+            a.reference.unwrap_or(0),
+            sum.frames
         );
     }
     say!(
-        "vsplan: recorded {n} frames to {} (tag found in {found}){}{}{}",
+        "vsplan: recorded {} frames to {} (tag found in {}){}{}{}",
+        sum.frames,
         a.out_dir.display(),
-        if unreadable > 0 { format!(", {unreadable} unreadable skipped") } else { String::new() },
-        if reference_saved { format!(", reference {}", reference_path.display()) } else { String::new() },
+        sum.found,
+        if sum.unreadable > 0 { format!(", {} unreadable skipped", sum.unreadable) } else { String::new() },
+        match &sum.reference {
+            Some(r) => format!(", reference {}", r.display()),
+            None => String::new(),
+        },
         match vservo::run::stop::signal_name() {
             Some(s) => format!(" (stopped by {s})"),
             None => String::new(),

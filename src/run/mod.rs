@@ -5,6 +5,8 @@
 //! feature. Imports `core`, `vision`, `sim`, `io`.
 
 #[cfg(feature = "vision")]
+pub mod desired;
+#[cfg(feature = "vision")]
 pub mod pipeline;
 #[cfg(feature = "ros2")]
 pub mod ros2;

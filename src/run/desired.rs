@@ -1,0 +1,330 @@
+//! vsplan's work on desired images, as a library: a folder of them fitted into a plan (each
+//! image's corners detected and undistorted, the reference's pose by planar PnP, then
+//! [`crate::io::plan::fit`]), and a source recorded into such a folder (frames, their times,
+//! optionally the reference) with the tag looked for in each. The binary parses and reports.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use nalgebra::{Point2, Rotation3};
+
+use crate::core::board::Board;
+use crate::core::camera::Intrinsics;
+use crate::core::desired::Smoothing;
+use crate::core::geometry::homography::{self, HomographyError};
+use crate::core::geometry::normal_from_r_star;
+use crate::core::target::TagFamily;
+use crate::io::image::{is_image_path, list_images, read_gray, write_gray};
+use crate::io::plan::{self, DesiredInput, Plan, PlanError, RStarSource, Reference, TagSpec};
+use crate::io::source::{Frame, FrameSource, ImageFolder, SourceError, Timing};
+use crate::vision::detect::{DetectError, DetectorConfig, TagDetector};
+use crate::vision::image::GrayImage;
+use crate::vision::tag::Detection;
+
+/// What fitting or recording desired images can fail on.
+#[derive(Debug, thiserror::Error)]
+pub enum DesiredError {
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    #[error(transparent)]
+    Detect(#[from] DetectError),
+    #[error("reference {path}: is {got_w}×{got_h} but the camera is {want_w}×{want_h}")]
+    ReferenceSize { path: PathBuf, got_w: u32, got_h: u32, want_w: u32, want_h: u32 },
+    #[error("reference {path}: {why}")]
+    Reference { path: PathBuf, why: String },
+    #[error("reference pose: {0}")]
+    ReferencePose(#[from] HomographyError),
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+    #[error("{path}: {why}")]
+    Folder { path: PathBuf, why: String },
+    #[error("{0}: no frame recorded ({1} unreadable)")]
+    NothingRecorded(String, u64),
+}
+
+/// A file named `stem` (with a camera file's or an image's extension) in `dir` or its parent:
+/// where `vsplan fit` finds `camera.*` and `reference.*` unless told.
+pub fn find_default(dir: &Path, stem: &str) -> Option<PathBuf> {
+    // "desired" given from its parent folder has the parent "": look in the absolute path.
+    let abs = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf());
+    for d in [Some(abs.as_path()), abs.parent()].into_iter().flatten() {
+        let Ok(rd) = std::fs::read_dir(d) else { continue };
+        let mut v: Vec<PathBuf> = rd
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.file_stem().is_some_and(|s| s == stem) && p.is_file())
+            .collect();
+        v.sort();
+        if stem == "camera" {
+            v.retain(|p| {
+                p.extension().is_some_and(|e| ["json", "yml", "yaml", "xml"].iter().any(|x| e.eq_ignore_ascii_case(x)))
+            });
+        } else {
+            v.retain(|p| is_image_path(p));
+        }
+        if let Some(p) = v.into_iter().next() {
+            return Some(p);
+        }
+    }
+    None
+}
+
+/// The tag's (or the board's) corners in one image as ideal pinhole pixels (the lens's
+/// distortion removed, (14)), in the order of the target points.
+pub struct CornerFinder {
+    detector: TagDetector,
+    camera: Intrinsics,
+    board: Option<Board>,
+}
+
+impl CornerFinder {
+    pub fn new(camera: Intrinsics, tag: (TagFamily, u32), board: Option<Board>) -> Result<Self, DetectError> {
+        let (family, tag_id) = match &board {
+            Some(b) => (b.family, b.tags[0].id),
+            None => tag,
+        };
+        let detector = TagDetector::new(DetectorConfig { family, tag_id, camera: Some(camera), ..Default::default() })?;
+        Ok(Self { detector, camera, board })
+    }
+
+    fn ideal(&self, p: &Point2<f64>) -> Result<Point2<f64>, String> {
+        self.camera
+            .ideal_from_seen(p)
+            .ok_or_else(|| format!("corner ({:.1}, {:.1}) is beyond where the lens model can be inverted", p.x, p.y))
+    }
+
+    /// The corners, or why there are none. A board's points are every tag's (those not seen
+    /// completed through the homography of the seen ones, [`crate::core::board::complete`]).
+    pub fn corners(&mut self, img: &GrayImage) -> Result<Vec<Point2<f64>>, String> {
+        let Some(board) = &self.board else {
+            return match self.detector.detect(img).map_err(|e| e.to_string())? {
+                Detection::Found(t) => t.corners.iter().map(|p| self.ideal(p)).collect(),
+                Detection::NotFound { others } => Err(format!("tag not found ({others} other tags seen)")),
+                Detection::Ambiguous { count } => Err(format!("tag id seen {count} times (ambiguous)")),
+            };
+        };
+        let (tags, _) = self.detector.detect_all(img).map_err(|e| e.to_string())?;
+        let found: Vec<(u32, [Point2<f64>; 4])> = tags.iter().map(|t| (t.id, t.corners)).collect();
+        let view = board.match_tags(&found).map_err(|e| e.to_string())?;
+        let seen = view.seen.iter().map(|&(k, p)| self.ideal(&p).map(|q| (k, q))).collect::<Result<Vec<_>, _>>()?;
+        crate::core::board::complete(&board.plane_points(), &seen)
+            .ok_or_else(|| "the seen corners do not determine the board's homography".to_string())
+    }
+}
+
+/// A folder of desired images to fit into a plan.
+pub struct FolderFit {
+    pub dir: PathBuf,
+    pub camera: Intrinsics,
+    /// FAMILY:ID of the tag (a board's own when there is one).
+    pub tag: (TagFamily, u32),
+    pub tag_size_m: f64,
+    pub board: Option<Board>,
+    /// The reference image (p_i*, F*); it is not a sample even when it is in the folder.
+    pub reference: PathBuf,
+    pub timing: Timing,
+    /// R* given (no x_f* then); `None`: by planar PnP on the reference image.
+    pub r_star: Option<Rotation3<f64>>,
+    pub smoothing: Smoothing,
+}
+
+impl FolderFit {
+    /// The plan: the reference's corners and pose, then every image's corners (an image that
+    /// cannot be read, is of another size or shows no tag is a skipped sample, reported in
+    /// the plan), fitted. `progress` is told the number of images, then called once each.
+    pub fn run(&self, mut progress: impl FnMut(Option<u64>)) -> Result<Plan, DesiredError> {
+        let camera = self.camera;
+        let mut folder = ImageFolder::open(&self.dir, &self.timing)?;
+        let mut finder = CornerFinder::new(camera, self.tag, self.board.clone())?;
+        let reference = self.reference(&mut finder)?;
+        let exclude = self.reference.canonicalize().ok();
+        let mut inputs = Vec::new();
+        progress(folder.len_hint());
+        loop {
+            let fr = match folder.next_frame() {
+                Ok(Some(f)) => f,
+                Ok(None) => break,
+                // An unreadable image is a skipped sample, reported with the others.
+                Err(SourceError::BadFrame { time_secs, label, why, .. }) => {
+                    inputs.push(DesiredInput { time_secs, image: label, corners: Err(why) });
+                    continue;
+                }
+                Err(e) => return Err(e.into()),
+            };
+            progress(None);
+            if exclude.is_some() && self.dir.join(&fr.label).canonicalize().ok() == exclude {
+                continue;
+            }
+            let corners = if (fr.image.width, fr.image.height) != (camera.width_px, camera.height_px) {
+                Err(format!(
+                    "image is {}×{}, camera is {}×{}",
+                    fr.image.width, fr.image.height, camera.width_px, camera.height_px
+                ))
+            } else {
+                finder.corners(&fr.image)
+            };
+            inputs.push(DesiredInput { time_secs: fr.time_secs, image: fr.label, corners });
+        }
+        let (family, id) = match &self.board {
+            Some(b) => (b.family, b.tags[0].id),
+            None => self.tag,
+        };
+        let size_m = self.board.as_ref().map_or(self.tag_size_m, |b| b.first_tag_size());
+        let mut plan = plan::fit(camera, TagSpec { family, id, size_m }, reference, inputs, self.smoothing)?;
+        plan.board = self.board.clone();
+        Ok(plan)
+    }
+
+    /// The reference: its corners p_i*, R* (given, or by planar PnP with x_f*) and n*.
+    fn reference(&self, finder: &mut CornerFinder) -> Result<Reference, DesiredError> {
+        let path = &self.reference;
+        let img = read_gray(path)?;
+        let cam = &self.camera;
+        if (img.width, img.height) != (cam.width_px, cam.height_px) {
+            return Err(DesiredError::ReferenceSize {
+                path: path.clone(),
+                got_w: img.width,
+                got_h: img.height,
+                want_w: cam.width_px,
+                want_h: cam.height_px,
+            });
+        }
+        let corners = finder.corners(&img).map_err(|why| DesiredError::Reference { path: path.clone(), why })?;
+        let plane: Vec<Point2<f64>> = match &self.board {
+            Some(b) => b.plane_points(),
+            None => {
+                let h = self.tag_size_m / 2.0;
+                [(h, -h), (h, h), (-h, h), (-h, -h)].iter().map(|&(x, y)| Point2::new(x, y)).collect()
+            }
+        };
+        let pnp = homography::planar_pose(cam, &plane, &corners)?;
+        let (r_star, r_star_source, x_f_star) = match self.r_star {
+            Some(r) => (r, RStarSource::Given, None),
+            None => (pnp.rotation.to_rotation_matrix(), RStarSource::PlanarPnp, Some(pnp.translation.vector)),
+        };
+        Ok(Reference {
+            image: path.file_name().unwrap_or_default().to_string_lossy().into(),
+            corners,
+            r_star,
+            r_star_source,
+            x_f_star,
+            n_star: normal_from_r_star(&r_star, &pnp.translation.vector),
+        })
+    }
+}
+
+/// A source recorded into a folder of desired images (`vsplan record`).
+pub struct Recording {
+    pub out_dir: PathBuf,
+    pub tag: (TagFamily, u32),
+    /// Stop after this many seconds of stream time.
+    pub duration_secs: Option<f64>,
+    /// Frame N also saved as reference.png in the folder's parent (never overwritten).
+    pub reference: Option<u64>,
+}
+
+/// One recorded frame, for whoever watches: its number, stream time since the first frame,
+/// image and the tag's corners when found.
+pub struct Recorded<'a> {
+    pub n: u64,
+    pub time_secs: f64,
+    pub image: &'a GrayImage,
+    pub tag: Option<[Point2<f64>; 4]>,
+}
+
+/// What a recording wrote.
+#[derive(Debug, Default)]
+pub struct RecordSummary {
+    pub frames: u64,
+    pub found: u64,
+    pub unreadable: u64,
+    /// Where the reference went, when it was saved.
+    pub reference: Option<PathBuf>,
+}
+
+impl Recording {
+    /// Where the reference frame goes: reference.png beside the output folder.
+    pub fn reference_path(&self) -> PathBuf {
+        let abs = std::fs::canonicalize(&self.out_dir).unwrap_or_else(|_| self.out_dir.clone());
+        abs.parent().unwrap_or(Path::new(".")).join("reference.png")
+    }
+
+    /// Creates the folder and checks that nothing is overwritten: it holds no images, and no
+    /// reference.png is in the way when one is asked for.
+    pub fn prepare(&self) -> Result<(), DesiredError> {
+        let folder = |why: String| DesiredError::Folder { path: self.out_dir.clone(), why };
+        std::fs::create_dir_all(&self.out_dir).map_err(|e| folder(e.to_string()))?;
+        if !list_images(&self.out_dir)?.is_empty() {
+            return Err(folder("already holds images; record into an empty folder".into()));
+        }
+        let r = self.reference_path();
+        if self.reference.is_some() && r.exists() {
+            return Err(DesiredError::Folder {
+                path: r,
+                why: "exists; not overwriting it (remove it, or leave out --reference)".into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Records `src` until it ends, `stop` is set or the duration is reached: each frame a
+    /// PNG, their times in timestamps.txt (written whole at the end, atomically), the tag
+    /// looked for in each. An unreadable frame is skipped and said through `warn`;
+    /// `each` sees every frame recorded.
+    pub fn run(
+        &self,
+        src: &mut dyn FrameSource,
+        stop: &AtomicBool,
+        mut each: impl FnMut(&Recorded),
+        mut warn: impl FnMut(&SourceError),
+        name: &str,
+    ) -> Result<RecordSummary, DesiredError> {
+        let (family, tag_id) = self.tag;
+        let mut det = TagDetector::new(DetectorConfig { family, tag_id, ..Default::default() })?;
+        let reference_path = self.reference_path();
+        let mut times = String::new();
+        let mut sum = RecordSummary::default();
+        let mut t0 = None::<f64>;
+        let write = |path: &Path, img: &GrayImage| write_gray(path, img);
+        while !stop.load(Ordering::SeqCst) {
+            let fr: Frame = match src.next_frame() {
+                Ok(Some(f)) => f,
+                Ok(None) => break,
+                Err(e) if e.is_bad_frame() => {
+                    sum.unreadable += 1;
+                    warn(&e);
+                    continue;
+                }
+                Err(e) => return Err(e.into()),
+            };
+            let t = fr.time_secs - *t0.get_or_insert(fr.time_secs);
+            if self.duration_secs.is_some_and(|d| t > d + 1e-9) {
+                break;
+            }
+            let n = sum.frames;
+            let file = format!("frame_{n:05}.png");
+            write(&self.out_dir.join(&file), &fr.image)?;
+            times += &format!("{file} {t:.6}\n");
+            if self.reference == Some(n) {
+                write(&reference_path, &fr.image)?;
+                sum.reference = Some(reference_path.clone());
+            }
+            let tag = match det.detect(&fr.image) {
+                Ok(Detection::Found(t)) => Some(t.corners),
+                _ => None,
+            };
+            sum.found += tag.is_some() as u64;
+            sum.frames += 1;
+            each(&Recorded { n, time_secs: t, image: &fr.image, tag });
+            src.recycle(fr.image);
+        }
+        // Atomically, so a half-written file never looks like a sequence's times.
+        let tmp = self.out_dir.join("timestamps.txt.partial");
+        std::fs::write(&tmp, &times)
+            .and_then(|_| std::fs::rename(&tmp, self.out_dir.join("timestamps.txt")))
+            .map_err(|e| DesiredError::Folder { path: self.out_dir.clone(), why: e.to_string() })?;
+        if sum.frames == 0 {
+            return Err(DesiredError::NothingRecorded(name.to_string(), sum.unreadable));
+        }
+        Ok(sum)
+    }
+}
