@@ -167,3 +167,120 @@ impl Summary {
         self.frames as f64 / self.wall.as_secs_f64().max(1e-9)
     }
 }
+
+/// The summary in words and numbers.
+impl Summary {
+    /// The summary as the `--stats` file holds it.
+    pub fn to_json(&self) -> serde_json::Value {
+        let s = self;
+        let q = |v: &[f32]| serde_json::json!({"p50_us": percentile(v, 0.5), "p99_us": percentile(v, 0.99), "max_us": percentile(v, 1.0), "frames": v.len()});
+        let profile: serde_json::Map<String, serde_json::Value> = s
+            .profile
+            .stages()
+            .into_iter()
+            .map(|(key, _, st)| (key.to_string(), serde_json::json!({"mean_us": st.mean_us(), "count": st.count})))
+            .collect();
+        serde_json::json!({
+            "frames": s.frames, "lost": s.lost, "dropped": s.dropped, "found_by_window": s.found_by_window, "found_full": s.found_full,
+            "frames_per_sec": s.frames_per_sec(), "wall_secs": s.wall.as_secs_f64(), "interrupted": s.interrupted, "stopped_by": crate::run::stop::signal_name(),
+            "unreadable": s.unreadable, "paused": s.paused, "stalls": s.stalls, "restarts": s.restarts, "images_skipped": s.images_skipped, "holding": s.holding, "past_plan_end": s.past_plan_end, "dt_bounded": s.dt_bounded,
+            "latency_window": q(&s.latency_window_us), "latency_full": q(&s.latency_full_us), "latency_written": q(&s.latency_written_us),
+            "profile": profile,
+        })
+    }
+
+    /// The one-line summary: frames, errors (measured and true), speed, latency.
+    pub fn line(&self) -> String {
+        let s = self;
+        let stopped = match (s.interrupted, crate::run::stop::signal_name()) {
+            (true, Some(sig)) => format!(" (interrupted by {sig})"),
+            (true, None) => " (interrupted)".to_string(),
+            _ => String::new(),
+        };
+        let gone = if s.reader_gone { " (ended: the reader of the JSON lines went away)" } else { "" };
+        let mut out = format!("{} frames, {} lost{stopped}{gone}", s.frames, s.lost);
+        if s.unreadable > 0 {
+            out += &format!(" ({} unreadable)", s.unreadable);
+        }
+        if s.stalls > 0 {
+            out += &format!(", {} stalls of the source (zero commands meanwhile)", s.stalls);
+        }
+        if s.paused > 0 {
+            out += &format!(", {} paused (disabled from outside)", s.paused);
+        }
+        if s.restarts > 0 {
+            out += &format!(", {} restarts", s.restarts);
+        }
+        if s.holding > 0 {
+            out += &format!(", last command held on {} lost frames", s.holding);
+        }
+        if s.dropped > 0 {
+            out += &format!(", {} dropped (live: newer frame first)", s.dropped);
+        }
+        if s.images_skipped > 0 {
+            out += &format!(", {} images not logged (the Rerun logger was behind)", s.images_skipped);
+        }
+        if s.past_plan_end > 0 {
+            out += &format!(", {} past the plan's end (desired held at its final value)", s.past_plan_end);
+        }
+        if s.dt_bounded > 0 {
+            out += &format!(", time step bounded on {} frames (see dt_bounded)", s.dt_bounded);
+        }
+        match (s.last_tracked, s.measured.rms()) {
+            (Some((frame, px, w)), Some((rms_px, rms_w))) => {
+                out += &format!("; final |e_v(u,v)| = {px:.3} px, |e_ω| = {:.3}° (frame {frame}); RMS |e_v(u,v)| = {rms_px:.3} px, RMS |e_ω| = {rms_w:.3}°", w.to_degrees());
+            }
+            _ => out += "; no frame tracked (no error to report)",
+        }
+        if let (Some((px, w)), Some((r_px, r_w))) = (s.last_truth, s.truth.rms()) {
+            out += &format!(
+                "; truth: final |e_v(u,v)| = {px:.3} px, |e_ω| = {:.3}°, RMS {r_px:.3} px, {r_w:.3}°",
+                w.to_degrees()
+            );
+        }
+        out += &format!("; {:.1} frames/s", s.frames_per_sec());
+        if s.found_by_window + s.found_full > 0 {
+            out += &format!("; tag found in the window in {} of {} frames", s.found_by_window, s.frames);
+        }
+        out += &format!(
+            "; decoded→command p50/p99 {}/{} ms (window)",
+            ms(percentile(&s.latency_window_us, 0.5)),
+            ms(percentile(&s.latency_window_us, 0.99))
+        );
+        if !s.latency_full_us.is_empty() {
+            out += &format!(
+                ", {}/{} ms (full frame)",
+                ms(percentile(&s.latency_full_us, 0.5)),
+                ms(percentile(&s.latency_full_us, 0.99))
+            );
+        }
+        out
+    }
+
+    /// Mean cost per frame of each stage, and the latencies (`--profile`).
+    pub fn profile_text(&self) -> String {
+        let s = self;
+        let mut out = String::from("vsrun: profile (mean per call × calls)\n");
+        for (_, name, st) in s.profile.stages() {
+            out += &format!("  {name:<34} {:>9.1} µs × {}\n", st.mean_us(), st.count);
+        }
+        let q = |v: &[f32]| {
+            format!(
+                "p50 {} ms, p99 {} ms, max {} ms ({} frames)",
+                ms(percentile(v, 0.5)),
+                ms(percentile(v, 0.99)),
+                ms(percentile(v, 1.0)),
+                v.len()
+            )
+        };
+        out += &format!("  decoded → command, window:     {}\n", q(&s.latency_window_us));
+        out += &format!("  decoded → command, full frame: {}\n", q(&s.latency_full_us));
+        out += &format!("  decoded → JSON line written:   {}", q(&s.latency_written_us));
+        out
+    }
+}
+
+/// Microseconds as milliseconds with three decimals, "–" for none.
+fn ms(us: Option<f64>) -> String {
+    us.map(|u| format!("{:.3}", u / 1000.0)).unwrap_or_else(|| "–".into())
+}
