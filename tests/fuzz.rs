@@ -172,7 +172,10 @@ proptest! {
         }
         match Plan::from_json(&v.to_string()) {
             Ok(p) => exercise(p),
-            Err(e) => prop_assert!(!e.is_empty() && !e.contains('\n') || e.starts_with("malformed"), "{e}"),
+            Err(e) => {
+                let e = e.to_string();
+                prop_assert!(!e.is_empty() && !e.contains('\n') || e.starts_with("malformed"), "{e}")
+            }
         }
     }
 
@@ -321,7 +324,7 @@ fn fuzz_findings_are_refused() {
     let edit = |ptr: &str, new: Value| {
         let mut v = base.clone();
         *v.pointer_mut(ptr).unwrap_or_else(|| panic!("{ptr}")) = new;
-        Plan::from_json(&v.to_string())
+        Plan::from_json(&v.to_string()).map_err(|e| e.to_string())
     };
     let n = base["corners_spline"]["knots"].as_array().unwrap().len();
     let e = edit(&format!("/corners_spline/knots/{}", n - 1), serde_json::json!(1e300)).unwrap_err();
@@ -336,6 +339,7 @@ fn fuzz_findings_are_refused() {
     let e = vservo::io::camera_file::parse(
         r#"{"fu_px": 1, "fv_px": 1e-300, "u0_px": 0, "v0_px": 0, "width_px": 1, "height_px": 1}"#,
     )
-    .unwrap_err();
+    .unwrap_err()
+    .0;
     assert!(e.contains("focal"), "{e}");
 }

@@ -45,26 +45,26 @@ impl Board {
     }
 
     /// Checks ids (in the family, unique), corners (finite, a non-degenerate quad each).
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), BoardError> {
         if self.tags.is_empty() {
-            return Err("the board has no tags".into());
+            return Err(BoardError("the board has no tags".into()));
         }
         let mut ids: Vec<u32> = self.tags.iter().map(|t| t.id).collect();
         ids.sort_unstable();
         if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
-            return Err(format!("tag id {} appears twice", w[0]));
+            return Err(BoardError(format!("tag id {} appears twice", w[0])));
         }
         for t in &self.tags {
             if t.id >= self.family.count() {
-                return Err(format!("tag id {} is not in {} (0..{})", t.id, self.family, self.family.count()));
+                return Err(BoardError(format!("tag id {} is not in {} (0..{})", t.id, self.family, self.family.count())));
             }
             if t.corners.iter().flatten().any(|v| !v.is_finite() || v.abs() > 1e3) {
-                return Err(format!("tag {}: corners must be finite metres", t.id));
+                return Err(BoardError(format!("tag {}: corners must be finite metres", t.id)));
             }
             let p: Vec<Point2<f64>> = t.corners.iter().map(|c| Point2::new(c[0], c[1])).collect();
             let area = 0.5 * (0..4).map(|i| p[i].x * p[(i + 1) % 4].y - p[(i + 1) % 4].x * p[i].y).sum::<f64>();
             if !(area.abs() > 1e-8) {
-                return Err(format!("tag {}: its corners enclose no area", t.id));
+                return Err(BoardError(format!("tag {}: its corners enclose no area", t.id)));
             }
         }
         Ok(())
@@ -114,12 +114,17 @@ impl Board {
     }
 
     /// Parses and checks a board file's text.
-    pub fn from_json(text: &str) -> Result<Self, String> {
-        let b: Board = serde_json::from_str(text).map_err(|e| e.to_string())?;
+    pub fn from_json(text: &str) -> Result<Self, BoardError> {
+        let b: Board = serde_json::from_str(text).map_err(|e| BoardError(e.to_string()))?;
         b.validate()?;
         Ok(b)
     }
 }
+
+/// A board file that is not one (its JSON, or what it says).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct BoardError(pub String);
 
 /// A board's tags found in one frame ([`Board::match_tags`]).
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -186,13 +191,13 @@ mod tests {
     fn bad_boards_are_refused() {
         let mut b = Board::grid(TagFamily::Tag36h11, 1, 2, 0.1, 0.02, 0);
         b.tags[1].id = 0;
-        assert!(b.validate().unwrap_err().contains("twice"));
+        assert!(b.validate().unwrap_err().to_string().contains("twice"));
         b.tags[1].id = 9999;
-        assert!(b.validate().unwrap_err().contains("not in"));
+        assert!(b.validate().unwrap_err().to_string().contains("not in"));
         b.tags[1].id = 1;
         b.tags[1].corners = [[0.0, 0.0]; 4];
-        assert!(b.validate().unwrap_err().contains("no area"));
-        assert!(Board::from_json("{\"family\": \"tag36h11\", \"tags\": []}").unwrap_err().contains("no tags"));
+        assert!(b.validate().unwrap_err().to_string().contains("no area"));
+        assert!(Board::from_json("{\"family\": \"tag36h11\", \"tags\": []}").unwrap_err().to_string().contains("no tags"));
     }
 
     #[test]

@@ -22,9 +22,14 @@ pub struct Distortion {
     pub k6: f64,
 }
 
+/// Distortion coefficients OpenCV's model does not take.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct DistortionError(pub String);
+
 impl TryFrom<Vec<f64>> for Distortion {
-    type Error = String;
-    fn try_from(v: Vec<f64>) -> Result<Self, String> {
+    type Error = DistortionError;
+    fn try_from(v: Vec<f64>) -> Result<Self, DistortionError> {
         Self::from_coefficients(&v)
     }
 }
@@ -38,21 +43,21 @@ impl From<Distortion> for Vec<f64> {
 impl Distortion {
     /// From OpenCV's list: 0, 4, 5 or 8 finite numbers (|c| ≤ 1e4); trailing zeros beyond 8
     /// (thin-prism and tilt terms left at zero) are accepted.
-    pub fn from_coefficients(c: &[f64]) -> Result<Self, String> {
+    pub fn from_coefficients(c: &[f64]) -> Result<Self, DistortionError> {
         if let Some(x) = c.iter().find(|x| !(x.abs() <= 1e4)) {
-            return Err(format!("distortion coefficient {x} is not finite or beyond 1e4"));
+            return Err(DistortionError(format!("distortion coefficient {x} is not finite or beyond 1e4")));
         }
         if c.len() > 8 && c[8..].iter().any(|&x| x != 0.0) {
-            return Err(format!(
+            return Err(DistortionError(format!(
                 "{} distortion coefficients: thin-prism and tilt terms (beyond k6) are not supported",
                 c.len()
-            ));
+            )));
         }
         if !matches!(c.len(), 0 | 4 | 5 | 8 | 12 | 14) {
-            return Err(format!(
+            return Err(DistortionError(format!(
                 "{} distortion coefficients: expected 4, 5 or 8 (k1, k2, p1, p2[, k3[, k4, k5, k6]])",
                 c.len()
-            ));
+            )));
         }
         let g = |i: usize| c.get(i).copied().unwrap_or(0.0);
         Ok(Self { k1: g(0), k2: g(1), p1: g(2), p2: g(3), k3: g(4), k4: g(5), k5: g(6), k6: g(7) })

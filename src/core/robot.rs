@@ -72,37 +72,42 @@ pub struct RobotTwist {
     pub omega: Vector3<f64>,
 }
 
+/// A robot frame that cannot be formed, or a transform that is not one.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct RobotError(pub String);
+
 /// Whether `frame` can be formed for `configuration` from `mounting`, and no transform is
 /// given that the configuration cannot use.
-pub fn check(configuration: Configuration, frame: CommandFrame, m: &Mounting) -> Result<(), String> {
+pub fn check(configuration: Configuration, frame: CommandFrame, m: &Mounting) -> Result<(), RobotError> {
     match configuration {
         Configuration::FixedCamera => {
             if m.tool_from_camera.is_some() {
-                return Err("--tool-from-camera is the hand–eye transform of --config camera-in-hand; with a fixed camera give --tool-from-target".into());
+                return Err(RobotError("--tool-from-camera is the hand–eye transform of --config camera-in-hand; with a fixed camera give --tool-from-target".into()));
             }
             match frame {
                 CommandFrame::Base if m.base_from_camera.is_none() => {
-                    Err("--command-frame base needs --base-from-camera (the fixed camera's pose in the robot base)"
-                        .into())
+                    Err(RobotError("--command-frame base needs --base-from-camera (the fixed camera's pose in the robot base)"
+                        .into()))
                 }
                 CommandFrame::Tool if m.tool_from_target.is_none() => {
-                    Err("--command-frame tool needs --tool-from-target (the target's pose in the tool frame)".into())
+                    Err(RobotError("--command-frame tool needs --tool-from-target (the target's pose in the tool frame)".into()))
                 }
                 _ => Ok(()),
             }
         }
         Configuration::CameraInHand => {
             if m.tool_from_target.is_some() {
-                return Err("--tool-from-target is for --config fixed-camera (the target on the end-effector); in hand give --tool-from-camera".into());
+                return Err(RobotError("--tool-from-target is for --config fixed-camera (the target on the end-effector); in hand give --tool-from-camera".into()));
             }
             if m.base_from_camera.is_some() {
-                return Err(
+                return Err(RobotError(
                     "--base-from-camera is the fixed camera's extrinsics; with the camera in hand it moves".into()
-                );
+                ));
             }
             match frame {
-                CommandFrame::Base => Err("--command-frame base with the camera in hand needs the tool's pose in the base (the robot's forward kinematics), which vservo does not have: use --command-frame tool with --tool-from-camera".into()),
-                CommandFrame::Tool if m.tool_from_camera.is_none() => Err("--command-frame tool needs --tool-from-camera (the camera's pose in the tool frame, the hand–eye transform)".into()),
+                CommandFrame::Base => Err(RobotError("--command-frame base with the camera in hand needs the tool's pose in the base (the robot's forward kinematics), which vservo does not have: use --command-frame tool with --tool-from-camera".into())),
+                CommandFrame::Tool if m.tool_from_camera.is_none() => Err(RobotError("--command-frame tool needs --tool-from-camera (the camera's pose in the tool frame, the hand–eye transform)".into())),
                 _ => Ok(()),
             }
         }
@@ -167,21 +172,21 @@ pub fn to_frame(
 /// Parses a rigid transform: "rx,ry,rz,tx,ty,tz" (rotation vector in rad, translation in m),
 /// or the text of a 4×4 homogeneous matrix (16 numbers, row-major, separated by spaces,
 /// commas, semicolons or brackets — as numpy.savetxt or a JSON [[…], …] array writes it).
-pub fn parse_transform(text: &str) -> Result<Isometry3<f64>, String> {
+pub fn parse_transform(text: &str) -> Result<Isometry3<f64>, RobotError> {
     let nums: Result<Vec<f64>, _> = text
         .split(|c: char| c.is_whitespace() || ",;[]".contains(c))
         .filter(|s| !s.is_empty())
         .map(|s| s.parse::<f64>())
         .collect();
-    let nums = nums.map_err(|e| format!("not a list of numbers ({e})"))?;
+    let nums = nums.map_err(|e| RobotError(format!("not a list of numbers ({e})")))?;
     if nums.iter().any(|x| !x.is_finite()) {
-        return Err("a number is not finite".into());
+        return Err(RobotError("a number is not finite".into()));
     }
     match nums.len() {
         6 => {
             let rv = Vector3::new(nums[0], nums[1], nums[2]);
             if rv.norm() > 2.0 * std::f64::consts::PI {
-                return Err(format!("rotation vector of {:.3} rad: more than a full turn (radians expected)", rv.norm()));
+                return Err(RobotError(format!("rotation vector of {:.3} rad: more than a full turn (radians expected)", rv.norm())));
             }
             Ok(Isometry3::from_parts(Translation3::new(nums[3], nums[4], nums[5]), UnitQuaternion::from_rotation_matrix(&so3::exp(&rv))))
         }
@@ -189,17 +194,17 @@ pub fn parse_transform(text: &str) -> Result<Isometry3<f64>, String> {
             let t = Matrix4::from_row_slice(&nums);
             let last = t.fixed_view::<1, 4>(3, 0);
             if (last[0].abs() + last[1].abs() + last[2].abs() + (last[3] - 1.0).abs()) > 1e-9 {
-                return Err(format!("the 4×4 matrix's last row is {:?}, not [0, 0, 0, 1]", [last[0], last[1], last[2], last[3]]));
+                return Err(RobotError(format!("the 4×4 matrix's last row is {:?}, not [0, 0, 0, 1]", [last[0], last[1], last[2], last[3]])));
             }
             let r = t.fixed_view::<3, 3>(0, 0).into_owned();
             let off = (r.transpose() * r - nalgebra::Matrix3::identity()).abs().max();
             if off > 1e-4 || r.determinant() < 0.0 {
-                return Err(format!("the 4×4 matrix's upper-left 3×3 is not a rotation (‖RᵀR − I‖_max = {off:.2e}, det {:.4})", r.determinant()));
+                return Err(RobotError(format!("the 4×4 matrix's upper-left 3×3 is not a rotation (‖RᵀR − I‖_max = {off:.2e}, det {:.4})", r.determinant())));
             }
             let rot = so3::nearest_rotation(&r);
             Ok(Isometry3::from_parts(Translation3::new(t[(0, 3)], t[(1, 3)], t[(2, 3)]), UnitQuaternion::from_rotation_matrix(&rot)))
         }
-        n => Err(format!("{n} numbers: expected 6 (rx,ry,rz,tx,ty,tz: rotation vector in rad, translation in m) or 16 (a 4×4 matrix)")),
+        n => Err(RobotError(format!("{n} numbers: expected 6 (rx,ry,rz,tx,ty,tz: rotation vector in rad, translation in m) or 16 (a 4×4 matrix)"))),
     }
 }
 
@@ -235,10 +240,10 @@ mod tests {
             .unwrap()
             .to_homogeneous()
             .is_identity(0.0));
-        assert!(parse_transform("1 2 3").unwrap_err().contains("3 numbers"));
-        assert!(parse_transform("[[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]").unwrap_err().contains("not a rotation"));
-        assert!(parse_transform("[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,1,1]]").unwrap_err().contains("last row"));
-        assert!(parse_transform("0,0,90,0,0,0").unwrap_err().contains("radians"));
+        assert!(parse_transform("1 2 3").unwrap_err().to_string().contains("3 numbers"));
+        assert!(parse_transform("[[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]").unwrap_err().to_string().contains("not a rotation"));
+        assert!(parse_transform("[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,1,1]]").unwrap_err().to_string().contains("last row"));
+        assert!(parse_transform("0,0,90,0,0,0").unwrap_err().to_string().contains("radians"));
         assert!(parse_transform("a,b").is_err());
     }
 }

@@ -8,6 +8,9 @@ use serde::{Deserialize, Serialize};
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum SplineError {
+    /// A spline read from a file that is not one.
+    #[error("{0}")]
+    Invalid(String),
     #[error("a spline needs at least 2 samples, got {0}")]
     TooFewSamples(usize),
     #[error("sample times must be finite and strictly increasing (at index {0})")]
@@ -116,32 +119,32 @@ impl CubicSpline {
     /// extended (as MATLAB's `ppval`); callers that must not extrapolate clamp `t`.
     /// Checks a spline read from a file: knots finite and strictly increasing (at least
     /// two), values and second derivatives `dim` per knot, all finite.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SplineError> {
         let n = self.knots.len();
         if self.dim == 0 || n < 2 {
-            return Err(format!("needs at least 2 knots and 1 component, has {n} knots of {} components", self.dim));
+            return Err(SplineError::Invalid(format!("needs at least 2 knots and 1 component, has {n} knots of {} components", self.dim)));
         }
         if self.values.len() != n * self.dim || self.moments.len() != n * self.dim {
-            return Err(format!(
+            return Err(SplineError::Invalid(format!(
                 "{n} knots of {} components need {} values and second derivatives, got {} and {}",
                 self.dim,
                 n * self.dim,
                 self.values.len(),
                 self.moments.len()
-            ));
+            )));
         }
         // Times within 1e9 s, at least 1 µs apart: the segment lengths h divide in `eval`.
         if let Some(w) =
             self.knots.windows(2).find(|w| !(w[1] - w[0] >= 1e-6) || !(w[0].abs() <= 1e9 && w[1].abs() <= 1e9))
         {
-            return Err(format!(
+            return Err(SplineError::Invalid(format!(
                 "knots must be times within 1e9 s, increasing by at least 1 µs ({} then {})",
                 w[0], w[1]
-            ));
+            )));
         }
         // Bounded so that evaluation cannot overflow.
         if let Some(x) = self.values.iter().chain(&self.moments).find(|x| !(x.abs() <= 1e12)) {
-            return Err(format!("value {x} is not finite or beyond 1e12"));
+            return Err(SplineError::Invalid(format!("value {x} is not finite or beyond 1e12")));
         }
         Ok(())
     }

@@ -20,6 +20,11 @@ pub enum Board {
     Circles { cols: u32, rows: u32, spacing_m: f64 },
 }
 
+/// A calibration that could not be made (too few views, OpenCV refused, a camera that is not one).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct CalibrateError(pub String);
+
 impl std::str::FromStr for Board {
     type Err = String;
     /// "chessboard:9x6:0.025" or "circles:7x5:0.03".
@@ -136,7 +141,11 @@ fn cv(e: opencv::Error) -> String {
 }
 
 /// Calibrates from named gray images of one size.
-pub fn calibrate(images: &[(String, GrayImage)], board: &Board) -> Result<Calibration, String> {
+pub fn calibrate(images: &[(String, GrayImage)], board: &Board) -> Result<Calibration, CalibrateError> {
+    calibrate_text(images, board).map_err(CalibrateError)
+}
+
+fn calibrate_text(images: &[(String, GrayImage)], board: &Board) -> Result<Calibration, String> {
     let Some((_, first)) = images.first() else { return Err("no images".into()) };
     let (w, h) = (first.width, first.height);
     let object = board.object_points();
@@ -219,7 +228,7 @@ pub fn calibrate(images: &[(String, GrayImage)], board: &Board) -> Result<Calibr
         skew_angle_rad: std::f64::consts::FRAC_PI_2,
         width_px: w,
         height_px: h,
-        distortion: Distortion::from_coefficients(&coeffs)?,
+        distortion: Distortion::from_coefficients(&coeffs).map_err(|e| e.to_string())?,
     };
     camera.validate().map_err(|e| format!("the calibration is not a usable camera: {e}"))?;
     Ok(Calibration { camera, rms_px: rms, views, coverage: cells.iter().filter(|&&c| c).count() as f64 / 16.0 })

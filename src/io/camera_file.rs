@@ -22,14 +22,27 @@ pub enum CameraFormat {
     RosCameraInfo,
 }
 
+/// A camera file that cannot be read or is not a camera: one line naming the file and the key at fault.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct CameraFileError(pub String);
+
 /// Reads a camera file; errors are one line naming the file and, when one is at fault, the key.
-pub fn read(path: &Path) -> Result<(Intrinsics, CameraFormat), String> {
+pub fn read(path: &Path) -> Result<(Intrinsics, CameraFormat), CameraFileError> {
+    read_text(path).map_err(CameraFileError)
+}
+
+fn read_text(path: &Path) -> Result<(Intrinsics, CameraFormat), String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("camera file {}: {e}", path.display()))?;
     parse(&text).map_err(|e| format!("camera file {}: {e}", path.display()))
 }
 
 /// Parses a camera file's text (any of the formats).
-pub fn parse(text: &str) -> Result<(Intrinsics, CameraFormat), String> {
+pub fn parse(text: &str) -> Result<(Intrinsics, CameraFormat), CameraFileError> {
+    parse_text(text).map_err(CameraFileError)
+}
+
+fn parse_text(text: &str) -> Result<(Intrinsics, CameraFormat), String> {
     let t = text.trim_start();
     if t.starts_with('{') {
         if let Ok(v) = serde_json::from_str::<serde_json::Value>(t) {
@@ -178,7 +191,11 @@ fn from_matrix(k: &[f64], width: u32, height: u32, distortion: Distortion) -> Re
 /// Writes an OpenCV FileStorage file (YAML, XML or JSON by the extension) with
 /// `camera_matrix`, `distortion_coefficients` (k1, k2, p1, p2, k3[, k4, k5, k6]),
 /// `image_width`, `image_height`, and any further numbers (e.g. the RMS reprojection error).
-pub fn write_opencv(path: &Path, cam: &Intrinsics, extra: &[(&str, f64)]) -> Result<(), String> {
+pub fn write_opencv(path: &Path, cam: &Intrinsics, extra: &[(&str, f64)]) -> Result<(), CameraFileError> {
+    write_opencv_text(path, cam, extra).map_err(CameraFileError)
+}
+
+fn write_opencv_text(path: &Path, cam: &Intrinsics, extra: &[(&str, f64)]) -> Result<(), String> {
     let err = |e: opencv::Error| format!("{}: {}", path.display(), one_line(&e.message));
     let mut fs = FileStorage::new(path.to_string_lossy().as_ref(), opencv::core::FileStorage_WRITE, "").map_err(err)?;
     if !fs.is_opened().map_err(err)? {

@@ -129,6 +129,9 @@ pub struct Plan {
 
 #[derive(Debug, thiserror::Error)]
 pub enum PlanError {
+    /// A plan file that is not one, or not one vsrun can follow.
+    #[error("{0}")]
+    Invalid(String),
     #[error("need at least 2 usable desired images, got {used} ({skipped} skipped)")]
     TooFewSamples { used: usize, skipped: usize },
     #[error("reference corners: {0}")]
@@ -395,13 +398,17 @@ impl Plan {
     pub fn load(path: &Path) -> Result<Self, PlanError> {
         let err = |why: String| PlanError::File { path: path.display().to_string(), why };
         let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
-        Self::from_json(&text).map_err(err)
+        Self::from_json(&text).map_err(|e| err(e.to_string()))
     }
 
     /// Parses and checks a plan: format and version, then everything vsrun relies on —
     /// the camera, the tag, the reference (corners, R* a rotation, n* a unit vector), and
     /// the splines' shapes, knots and values.
-    pub fn from_json(text: &str) -> Result<Self, String> {
+    pub fn from_json(text: &str) -> Result<Self, PlanError> {
+        Self::from_json_text(text).map_err(PlanError::Invalid)
+    }
+
+    fn from_json_text(text: &str) -> Result<Self, String> {
         let v: serde_json::Value = serde_json::from_str(text).map_err(|e| format!("not JSON: {e}"))?;
         if v.get("format").and_then(|f| f.as_str()) != Some(FORMAT) {
             return Err(format!("not a vservo plan (\"format\" is not \"{FORMAT}\")"));

@@ -86,7 +86,11 @@ pub fn inner_dark_cells(bitmap: &TagBitmap) -> Option<[u16; 4]> {
 /// board's centre; and the edge (metres) the renderer is to give its border square. Needs
 /// axis-aligned tags of one size at whole cells from each other, the board centred on F's
 /// origin (as `Board::grid` makes them).
-pub fn board_bitmap(board: &crate::core::board::Board) -> Result<(TagBitmap, f64), String> {
+pub fn board_bitmap(board: &crate::core::board::Board) -> Result<(TagBitmap, f64), DetectError> {
+    board_bitmap_text(board).map_err(DetectError::Board)
+}
+
+fn board_bitmap_text(board: &crate::core::board::Board) -> Result<(TagBitmap, f64), String> {
     let family = board.family;
     let w = family.border_cells() as usize;
     let s = board.first_tag_size();

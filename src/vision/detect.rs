@@ -29,6 +29,9 @@ fn library(family: TagFamily) -> Family {
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum DetectError {
+    /// A board that cannot be drawn as one bitmap (not a grid of equal tags).
+    #[error("{0}")]
+    Board(String),
     #[error(transparent)]
     UnknownFamily(#[from] UnknownFamily),
     #[error("tag id {id} is out of range for {family} (0..{count})")]

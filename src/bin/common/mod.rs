@@ -65,13 +65,9 @@ pub fn exit_with(prog: &str, r: Result<(), Failure>) -> ! {
 
 /// Reads a camera file: vservo JSON, OpenCV FileStorage (YAML/XML/JSON) or ROS camera_info.
 pub fn read_camera(path: &Path) -> Result<Intrinsics, Failure> {
-    vservo::io::camera_file::read(path).map(|(c, _)| c).map_err(|e| bad(anyhow::anyhow!(e)))
+    vservo::io::camera_file::read(path).map(|(c, _)| c).map_err(bad)
 }
 
-/// Parses and checks a camera file's text (any format [`vservo::io::camera_file`] reads).
-pub fn parse_camera(text: &str) -> Result<Intrinsics, String> {
-    vservo::io::camera_file::parse(text).map(|(c, _)| c)
-}
 
 /// A rigid transform from a flag: inline "rx,ry,rz,tx,ty,tz" or a file holding that or a
 /// 4×4 matrix (see [`vservo::core::robot::parse_transform`]).

@@ -30,9 +30,18 @@ fn bytes_per_pixel(encoding: &str) -> Option<usize> {
     })
 }
 
+/// An Image or CameraInfo message vservo cannot use (its encoding, sizes, or camera).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct ImageError(pub String);
+
 /// Converts one image message to gray into `out` (its buffer reused). Errors are one line
 /// naming what is wrong with the message.
-pub fn gray_from_image(msg: &Image, out: &mut GrayImage) -> Result<(), String> {
+pub fn gray_from_image(msg: &Image, out: &mut GrayImage) -> Result<(), ImageError> {
+    gray_from_image_text(msg, out).map_err(ImageError)
+}
+
+fn gray_from_image_text(msg: &Image, out: &mut GrayImage) -> Result<(), String> {
     let Some(bpp) = bytes_per_pixel(&msg.encoding) else {
         return Err(format!("image encoding {:?} is not one vservo reads ({})", msg.encoding, ENCODINGS.join(", ")));
     };
@@ -125,11 +134,15 @@ pub enum CameraCheck {
 
 /// The intrinsics a `CameraInfo` carries: K, and D for `plumb_bob` / `rational_polynomial`
 /// (another model: none, and said by the check).
-pub fn intrinsics_from_info(info: &CameraInfo) -> Result<Intrinsics, String> {
+pub fn intrinsics_from_info(info: &CameraInfo) -> Result<Intrinsics, ImageError> {
+    intrinsics_from_info_text(info).map_err(ImageError)
+}
+
+fn intrinsics_from_info_text(info: &CameraInfo) -> Result<Intrinsics, String> {
     let k = &info.k;
     let distortion = match info.distortion_model.as_str() {
         "plumb_bob" | "rational_polynomial" if info.d.iter().any(|&c| c != 0.0) => {
-            Distortion::from_coefficients(&info.d)?
+            Distortion::from_coefficients(&info.d).map_err(|e| e.to_string())?
         }
         _ => Distortion::default(),
     };
@@ -165,7 +178,7 @@ pub fn check_camera_info(info: &CameraInfo, plan: &Intrinsics) -> CameraCheck {
     }
     let cam = match intrinsics_from_info(info) {
         Ok(c) => c,
-        Err(e) => return CameraCheck::Conflicts(e),
+        Err(e) => return CameraCheck::Conflicts(e.0),
     };
     let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-9);
     let size = plan.width_px.max(plan.height_px) as f64;
@@ -267,15 +280,15 @@ mod tests {
     #[test]
     fn bad_messages_are_one_line_errors_naming_the_fault() {
         let mut g = GrayImage::new(0, 0, 0);
-        let e = gray_from_image(&image("yuv422", 2, 2, 4, vec![0; 8]), &mut g).unwrap_err();
+        let e = gray_from_image(&image("yuv422", 2, 2, 4, vec![0; 8]), &mut g).unwrap_err().0;
         assert!(e.contains("\"yuv422\"") && e.contains("mono8"), "{e}");
-        let e = gray_from_image(&image("mono8", 4, 4, 4, vec![0; 15]), &mut g).unwrap_err();
+        let e = gray_from_image(&image("mono8", 4, 4, 4, vec![0; 15]), &mut g).unwrap_err().0;
         assert!(e.contains("15 bytes") && e.contains("needs 16"), "{e}");
-        let e = gray_from_image(&image("rgb8", 4, 4, 8, vec![0; 64]), &mut g).unwrap_err();
+        let e = gray_from_image(&image("rgb8", 4, 4, 8, vec![0; 64]), &mut g).unwrap_err().0;
         assert!(e.contains("shorter than a row"), "{e}");
-        let e = gray_from_image(&image("mono8", 0, 4, 0, vec![]), &mut g).unwrap_err();
+        let e = gray_from_image(&image("mono8", 0, 4, 0, vec![]), &mut g).unwrap_err().0;
         assert!(e.contains("0×4"), "{e}");
-        let e = gray_from_image(&image("mono8", 1 << 16, 1 << 16, u32::MAX, vec![]), &mut g).unwrap_err();
+        let e = gray_from_image(&image("mono8", 1 << 16, 1 << 16, u32::MAX, vec![]), &mut g).unwrap_err().0;
         assert!(e.contains("needs") || e.contains("overflows"), "{e}");
     }
 

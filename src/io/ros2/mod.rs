@@ -387,7 +387,7 @@ impl FrameSource for ImageTopic {
                 let mut img = self.spare.pop().unwrap_or_else(|| GrayImage::new(0, 0, 0));
                 return match image::gray_from_image(&msg, &mut img) {
                     Ok(()) => Ok(Some(Frame::decoded(k, t, img))),
-                    Err(why) => {
+                    Err(image::ImageError(why)) => {
                         self.spare.push(img);
                         if why.contains("encoding") {
                             // Every frame of this topic will be the same: the run cannot go on.
