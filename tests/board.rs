@@ -226,7 +226,10 @@ fn boards_the_renderer_cannot_draw_are_refused() {
         }
     }
     // A gap that is not whole cells, or a rotated tag: refused.
-    assert!(board_bitmap(&Board::grid(TagFamily::Tag36h11, 2, 2, 0.08, 0.015, 0)).unwrap_err().to_string().contains("whole cells"));
+    assert!(board_bitmap(&Board::grid(TagFamily::Tag36h11, 2, 2, 0.08, 0.015, 0))
+        .unwrap_err()
+        .to_string()
+        .contains("whole cells"));
     let mut turned = ok.clone();
     turned.tags[0].corners.rotate_left(1);
     assert!(board_bitmap(&turned).is_err());

@@ -239,7 +239,7 @@ proptest! {
                 prop_assert!(ts.iter().all(|(_, t)| t.is_finite()));
                 prop_assert!(ts.windows(2).all(|w| w[1].1 > w[0].1));
             }
-            Err((line, why)) => {
+            Err(vservo::io::source::TimestampError { line, why }) => {
                 prop_assert!(line >= 1 && line <= text.lines().count(), "line {line} of {text:?}");
                 prop_assert!(!why.is_empty());
             }

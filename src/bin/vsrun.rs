@@ -415,8 +415,8 @@ fn run(a: Args) -> Result<(), Failure> {
         p.finish_and_clear();
     }
     let sum = sum.map_err(|e| {
-        if e.is::<vservo::run::pipeline::FrameSizeMismatch>() {
-            bad(e.context(format!("--plan {}", a.plan.display())))
+        if e.is_bad_input() {
+            bad(anyhow::Error::new(e).context(format!("--plan {}", a.plan.display())))
         } else {
             runtime(e)
         }

@@ -56,7 +56,12 @@ impl Board {
         }
         for t in &self.tags {
             if t.id >= self.family.count() {
-                return Err(BoardError(format!("tag id {} is not in {} (0..{})", t.id, self.family, self.family.count())));
+                return Err(BoardError(format!(
+                    "tag id {} is not in {} (0..{})",
+                    t.id,
+                    self.family,
+                    self.family.count()
+                )));
             }
             if t.corners.iter().flatten().any(|v| !v.is_finite() || v.abs() > 1e3) {
                 return Err(BoardError(format!("tag {}: corners must be finite metres", t.id)));
@@ -197,7 +202,10 @@ mod tests {
         b.tags[1].id = 1;
         b.tags[1].corners = [[0.0, 0.0]; 4];
         assert!(b.validate().unwrap_err().to_string().contains("no area"));
-        assert!(Board::from_json("{\"family\": \"tag36h11\", \"tags\": []}").unwrap_err().to_string().contains("no tags"));
+        assert!(Board::from_json("{\"family\": \"tag36h11\", \"tags\": []}")
+            .unwrap_err()
+            .to_string()
+            .contains("no tags"));
     }
 
     #[test]

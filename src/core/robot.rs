@@ -86,13 +86,12 @@ pub fn check(configuration: Configuration, frame: CommandFrame, m: &Mounting) ->
                 return Err(RobotError("--tool-from-camera is the hand–eye transform of --config camera-in-hand; with a fixed camera give --tool-from-target".into()));
             }
             match frame {
-                CommandFrame::Base if m.base_from_camera.is_none() => {
-                    Err(RobotError("--command-frame base needs --base-from-camera (the fixed camera's pose in the robot base)"
-                        .into()))
-                }
-                CommandFrame::Tool if m.tool_from_target.is_none() => {
-                    Err(RobotError("--command-frame tool needs --tool-from-target (the target's pose in the tool frame)".into()))
-                }
+                CommandFrame::Base if m.base_from_camera.is_none() => Err(RobotError(
+                    "--command-frame base needs --base-from-camera (the fixed camera's pose in the robot base)".into(),
+                )),
+                CommandFrame::Tool if m.tool_from_target.is_none() => Err(RobotError(
+                    "--command-frame tool needs --tool-from-target (the target's pose in the tool frame)".into(),
+                )),
                 _ => Ok(()),
             }
         }
@@ -102,7 +101,7 @@ pub fn check(configuration: Configuration, frame: CommandFrame, m: &Mounting) ->
             }
             if m.base_from_camera.is_some() {
                 return Err(RobotError(
-                    "--base-from-camera is the fixed camera's extrinsics; with the camera in hand it moves".into()
+                    "--base-from-camera is the fixed camera's extrinsics; with the camera in hand it moves".into(),
                 ));
             }
             match frame {
@@ -241,8 +240,14 @@ mod tests {
             .to_homogeneous()
             .is_identity(0.0));
         assert!(parse_transform("1 2 3").unwrap_err().to_string().contains("3 numbers"));
-        assert!(parse_transform("[[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]").unwrap_err().to_string().contains("not a rotation"));
-        assert!(parse_transform("[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,1,1]]").unwrap_err().to_string().contains("last row"));
+        assert!(parse_transform("[[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]")
+            .unwrap_err()
+            .to_string()
+            .contains("not a rotation"));
+        assert!(parse_transform("[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,1,1]]")
+            .unwrap_err()
+            .to_string()
+            .contains("last row"));
         assert!(parse_transform("0,0,90,0,0,0").unwrap_err().to_string().contains("radians"));
         assert!(parse_transform("a,b").is_err());
     }

@@ -122,7 +122,10 @@ impl CubicSpline {
     pub fn validate(&self) -> Result<(), SplineError> {
         let n = self.knots.len();
         if self.dim == 0 || n < 2 {
-            return Err(SplineError::Invalid(format!("needs at least 2 knots and 1 component, has {n} knots of {} components", self.dim)));
+            return Err(SplineError::Invalid(format!(
+                "needs at least 2 knots and 1 component, has {n} knots of {} components",
+                self.dim
+            )));
         }
         if self.values.len() != n * self.dim || self.moments.len() != n * self.dim {
             return Err(SplineError::Invalid(format!(

@@ -26,9 +26,15 @@ pub enum Board {
 pub struct CalibrateError(pub String);
 
 impl std::str::FromStr for Board {
-    type Err = String;
+    type Err = CalibrateError;
     /// "chessboard:9x6:0.025" or "circles:7x5:0.03".
-    fn from_str(s: &str) -> Result<Self, String> {
+    fn from_str(s: &str) -> Result<Self, CalibrateError> {
+        Self::parse(s).map_err(CalibrateError)
+    }
+}
+
+impl Board {
+    fn parse(s: &str) -> Result<Self, String> {
         let usage = || {
             format!("{s:?}: expected chessboard:COLSxROWS:SQUARE_M or circles:COLSxROWS:SPACING_M (e.g. chessboard:9x6:0.025)")
         };

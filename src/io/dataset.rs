@@ -62,13 +62,30 @@ pub fn current_path(spec: &DatasetSpec, t: f64) -> Isometry3<f64> {
     Isometry3::from_parts(nalgebra::Translation3::from(x), q)
 }
 
+/// Why a dataset could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    #[error(transparent)]
+    Detect(#[from] crate::vision::detect::DetectError),
+    #[error(transparent)]
+    Source(#[from] crate::io::source::SourceError),
+    #[error(transparent)]
+    Plan(#[from] crate::io::plan::PlanError),
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
+    #[error(transparent)]
+    OpenCv(#[from] opencv::Error),
+}
+
 /// Writes `out/{camera.json, reference.png, reference.json, desired/*.png,
 /// desired/truth.jsonl, desired/timestamps.txt, current.mp4, current_truth.jsonl}`.
-pub fn generate(out: &Path, spec: &DatasetSpec) -> anyhow::Result<()> {
+pub fn generate(out: &Path, spec: &DatasetSpec) -> Result<(), DatasetError> {
     let sc = &spec.scenario;
     std::fs::create_dir_all(out.join("desired"))?;
     let (bitmap, size_m) = match &spec.board {
-        Some(b) => crate::vision::bitmap::board_bitmap(b).map_err(|e| anyhow::anyhow!(e))?,
+        Some(b) => crate::vision::bitmap::board_bitmap(b)?,
         None => (tag_bitmap(spec.family, spec.tag_id)?, spec.tag_size_m),
     };
     let settings = RenderSettings { background: Background::Plain(150), ..Default::default() };

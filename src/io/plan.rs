@@ -147,8 +147,13 @@ pub struct DesiredInput {
     pub time_secs: f64,
     pub image: String,
     /// Corners in s_1..s_4 order, or why there are none.
-    pub corners: Result<Vec<Point2<f64>>, String>,
+    pub corners: Result<Vec<Point2<f64>>, NoCorners>,
 }
+
+/// Why a desired image has no corners (the sample is skipped, with this reason).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct NoCorners(pub String);
 
 /// A plan of a simulated scenario without images: the reference and the desired corners
 /// projected exactly (`fps` per second over the scenario's duration, `seconds`), fitted as
@@ -210,7 +215,7 @@ pub fn fit(
     for inp in inputs {
         let corners = match inp.corners {
             Ok(c) => c,
-            Err(reason) => {
+            Err(NoCorners(reason)) => {
                 skipped.push(Skipped { time_secs: inp.time_secs, image: inp.image, reason });
                 continue;
             }

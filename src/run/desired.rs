@@ -15,7 +15,7 @@ use crate::core::geometry::homography::{self, HomographyError};
 use crate::core::geometry::normal_from_r_star;
 use crate::core::target::TagFamily;
 use crate::io::image::{is_image_path, list_images, read_gray, write_gray};
-use crate::io::plan::{self, DesiredInput, Plan, PlanError, RStarSource, Reference, TagSpec};
+use crate::io::plan::{self, DesiredInput, NoCorners, Plan, PlanError, RStarSource, Reference, TagSpec};
 use crate::io::source::{Frame, FrameSource, ImageFolder, SourceError, Timing};
 use crate::vision::detect::{DetectError, DetectorConfig, TagDetector};
 use crate::vision::image::GrayImage;
@@ -86,28 +86,29 @@ impl CornerFinder {
         Ok(Self { detector, camera, board })
     }
 
-    fn ideal(&self, p: &Point2<f64>) -> Result<Point2<f64>, String> {
-        self.camera
-            .ideal_from_seen(p)
-            .ok_or_else(|| format!("corner ({:.1}, {:.1}) is beyond where the lens model can be inverted", p.x, p.y))
+    fn ideal(&self, p: &Point2<f64>) -> Result<Point2<f64>, NoCorners> {
+        self.camera.ideal_from_seen(p).ok_or_else(|| {
+            NoCorners(format!("corner ({:.1}, {:.1}) is beyond where the lens model can be inverted", p.x, p.y))
+        })
     }
 
     /// The corners, or why there are none. A board's points are every tag's (those not seen
     /// completed through the homography of the seen ones, [`crate::core::board::complete`]).
-    pub fn corners(&mut self, img: &GrayImage) -> Result<Vec<Point2<f64>>, String> {
+    pub fn corners(&mut self, img: &GrayImage) -> Result<Vec<Point2<f64>>, NoCorners> {
+        let why = |e: &dyn std::fmt::Display| NoCorners(e.to_string());
         let Some(board) = &self.board else {
-            return match self.detector.detect(img).map_err(|e| e.to_string())? {
+            return match self.detector.detect(img).map_err(|e| why(&e))? {
                 Detection::Found(t) => t.corners.iter().map(|p| self.ideal(p)).collect(),
-                Detection::NotFound { others } => Err(format!("tag not found ({others} other tags seen)")),
-                Detection::Ambiguous { count } => Err(format!("tag id seen {count} times (ambiguous)")),
+                Detection::NotFound { others } => Err(NoCorners(format!("tag not found ({others} other tags seen)"))),
+                Detection::Ambiguous { count } => Err(NoCorners(format!("tag id seen {count} times (ambiguous)"))),
             };
         };
-        let (tags, _) = self.detector.detect_all(img).map_err(|e| e.to_string())?;
+        let (tags, _) = self.detector.detect_all(img).map_err(|e| why(&e))?;
         let found: Vec<(u32, [Point2<f64>; 4])> = tags.iter().map(|t| (t.id, t.corners)).collect();
-        let view = board.match_tags(&found).map_err(|e| e.to_string())?;
+        let view = board.match_tags(&found).map_err(|e| why(&e))?;
         let seen = view.seen.iter().map(|&(k, p)| self.ideal(&p).map(|q| (k, q))).collect::<Result<Vec<_>, _>>()?;
         crate::core::board::complete(&board.plane_points(), &seen)
-            .ok_or_else(|| "the seen corners do not determine the board's homography".to_string())
+            .ok_or_else(|| NoCorners("the seen corners do not determine the board's homography".into()))
     }
 }
 
@@ -145,7 +146,7 @@ impl FolderFit {
                 Ok(None) => break,
                 // An unreadable image is a skipped sample, reported with the others.
                 Err(SourceError::BadFrame { time_secs, label, why, .. }) => {
-                    inputs.push(DesiredInput { time_secs, image: label, corners: Err(why) });
+                    inputs.push(DesiredInput { time_secs, image: label, corners: Err(NoCorners(why)) });
                     continue;
                 }
                 Err(e) => return Err(e.into()),
@@ -155,10 +156,10 @@ impl FolderFit {
                 continue;
             }
             let corners = if (fr.image.width, fr.image.height) != (camera.width_px, camera.height_px) {
-                Err(format!(
+                Err(NoCorners(format!(
                     "image is {}×{}, camera is {}×{}",
                     fr.image.width, fr.image.height, camera.width_px, camera.height_px
-                ))
+                )))
             } else {
                 finder.corners(&fr.image)
             };
@@ -188,7 +189,8 @@ impl FolderFit {
                 want_h: cam.height_px,
             });
         }
-        let corners = finder.corners(&img).map_err(|why| DesiredError::Reference { path: path.clone(), why })?;
+        let corners =
+            finder.corners(&img).map_err(|NoCorners(why)| DesiredError::Reference { path: path.clone(), why })?;
         let plane: Vec<Point2<f64>> = match &self.board {
             Some(b) => b.plane_points(),
             None => {

@@ -20,7 +20,7 @@ use crate::io::ros2::msg::{
     Header, SetBoolRequest, StringMsg, SuccessResponse, Time, TriggerRequest, Twist, TwistStamped, Vector3,
 };
 use crate::io::ros2::{command_qos, Ros2Error, Ros2Node};
-use crate::run::pipeline::{CommandSink, Remote};
+use crate::run::pipeline::{CommandSink, Remote, SinkError};
 use crate::run::step::FrameRecord;
 
 /// Commands and records out, services in; the node lives as long as this does.
@@ -94,7 +94,7 @@ impl Ros2Outputs {
         true
     }
 
-    fn publish_twist(&mut self, v: [f64; 3], w: [f64; 3]) -> Result<(), String> {
+    fn publish_twist(&mut self, v: [f64; 3], w: [f64; 3]) -> Result<(), SinkError> {
         let msg = TwistStamped {
             header: Header { stamp: Time::now(), frame_id: self.frame_id.clone() },
             twist: Twist {
@@ -111,13 +111,13 @@ impl Ros2Outputs {
                 self.refused += 1;
                 Ok(())
             }
-            Err(e) => Err(format!("ROS 2 twist on {}: {e}", self.twist_topic)),
+            Err(e) => Err(SinkError(format!("ROS 2 twist on {}: {e}", self.twist_topic))),
         }
     }
 }
 
 impl CommandSink for Ros2Outputs {
-    fn command(&mut self, record: &FrameRecord) -> Result<(), String> {
+    fn command(&mut self, record: &FrameRecord) -> Result<(), SinkError> {
         let (v, w) = match &record.command_in {
             Some(c) => (c.v, c.omega),
             None => (record.v, record.omega),
@@ -130,7 +130,7 @@ impl CommandSink for Ros2Outputs {
         Ok(())
     }
 
-    fn finish(&mut self) -> Result<(), String> {
+    fn finish(&mut self) -> Result<(), SinkError> {
         self.services_stop.store(true, Ordering::SeqCst);
         if let Some(h) = self.services.take() {
             let _ = h.join();
@@ -140,12 +140,12 @@ impl CommandSink for Ros2Outputs {
         std::thread::sleep(Duration::from_millis(100));
         zero?;
         if self.refused > 0 {
-            return Err(format!(
+            return Err(SinkError(format!(
                 "ROS 2: {} of {} twists on {} not sent (the subscriber's window was full: it took nothing for 10 commands)",
                 self.refused,
                 self.refused + self.published,
                 self.twist_topic
-            ));
+            )));
         }
         Ok(())
     }

@@ -1,6 +1,7 @@
 //! The viewer's layouts: a run's (the paper's figures), a plan's, `vsplan record`'s, and
 //! the 3D view's opening eye.
 
+use super::VizError;
 use nalgebra::Vector3;
 use rerun::blueprint::components::{PanelState, PlayState};
 use rerun::blueprint::{
@@ -190,7 +191,7 @@ pub(super) fn send_blueprint(
     rec: &RecordingStream,
     bp: &Blueprint,
     eye: Option<(rerun::EntityPath, (Vector3<f64>, Vector3<f64>, Vector3<f64>))>,
-) -> anyhow::Result<()> {
+) -> Result<(), VizError> {
     use rerun::external::re_log_types::LogMsg;
     use rerun::external::re_sdk_types::blueprint::archetypes::EyeControls3D;
     let activation = rerun::blueprint::BlueprintActivation { make_active: true, make_default: true };
@@ -206,7 +207,7 @@ pub(super) fn send_blueprint(
         }
     }
     drop(scratch);
-    let command = command.ok_or_else(|| anyhow::anyhow!("the blueprint produced no activation"))?;
+    let command = command.ok_or_else(|| viz_error!("the blueprint produced no activation"))?;
     if let Some((view, (position, look, up))) = eye {
         let f = |v: Vector3<f64>| [v.x as f32, v.y as f32, v.z as f32];
         let (extra, storage) = rerun::RecordingStreamBuilder::new(APP)

@@ -16,6 +16,34 @@
 //! (colours and the shapes drawn), `run` (a vsrun recording and its logger), `plan` (a
 //! plan's recording), `record` (`vsplan record`'s live view).
 
+/// Why a recording or a viewer failed.
+#[derive(Debug, thiserror::Error)]
+pub enum VizError {
+    /// A `--connect` URL that is not a viewer's.
+    #[error("{0}")]
+    Url(String),
+    /// Nothing answers at a viewer's address.
+    #[error("{0}")]
+    Unreachable(String),
+    #[error(transparent)]
+    Stream(#[from] rerun::RecordingStreamError),
+    #[error(transparent)]
+    Serialize(#[from] rerun::SerializationError),
+    #[error(transparent)]
+    Image(#[from] crate::io::source::SourceError),
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    #[error(transparent)]
+    Flush(#[from] rerun::sink::SinkFlushError),
+    #[error("{0}")]
+    Other(String),
+}
+
+/// A [`VizError::Other`] from a format string.
+macro_rules! viz_error {
+    ($($t:tt)*) => { $crate::viz::VizError::Other(format!($($t)*)) };
+}
+
 mod blueprint;
 mod plan;
 mod record;

@@ -1,6 +1,7 @@
 //! A plan's recording (`vsplan fit --save`): the desired images, corners and poses, p_ed and
 //! Θ_d with their splines.
 
+use super::VizError;
 use std::path::Path;
 
 use super::sink::{open_plan, Sink};
@@ -9,7 +10,7 @@ use super::style::{log_camera, reference, scalar, set_time, style, target_pose, 
 use crate::io::plan::Plan;
 
 /// Records a plan: each desired image with its corners, the samples and the fitted curves.
-pub fn log_plan(plan: &Plan, dir: &Path, rrd: &Path) -> anyhow::Result<Vec<String>> {
+pub fn log_plan(plan: &Plan, dir: &Path, rrd: &Path) -> Result<Vec<String>, VizError> {
     let rec = open_plan(&Sink::Save(rrd.to_path_buf()), plan)?;
     log_camera(&rec, &plan.camera)?;
     for (i, n) in ["u_d1", "v_d1", "−ln α_d1"].iter().enumerate() {

@@ -1,5 +1,6 @@
 //! The live view of `vsplan record`.
 
+use super::VizError;
 use nalgebra::Point2;
 use rerun::RecordingStream;
 
@@ -20,7 +21,7 @@ pub struct RecordView {
 
 impl RecordView {
     /// The final flush waits as long as the sink allows ([`Sink::flush_bound`]).
-    pub fn open(sink: &Sink, image_fps: f64) -> anyhow::Result<Self> {
+    pub fn open(sink: &Sink, image_fps: f64) -> Result<Self, VizError> {
         let rec = start(rerun::RecordingStreamBuilder::new(APP).with_blueprint(blueprint_record()), sink)?;
         rec.log_static("record/found", &rerun::SeriesLines::new().with_names(["tag found"]).with_colors([GREEN]))?;
         Ok(Self {
@@ -37,7 +38,7 @@ impl RecordView {
         t: f64,
         img: &crate::vision::image::GrayImage,
         tag: Option<&[Point2<f64>]>,
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), VizError> {
         set_time(&self.rec, frame, t);
         if t + 1e-9 >= self.next_image {
             self.rec.log(
@@ -59,11 +60,11 @@ impl RecordView {
     }
 
     /// Flushes (bounded for a viewer) and closes the recording.
-    pub fn finish(self) -> anyhow::Result<()> {
+    pub fn finish(self) -> Result<(), VizError> {
         if let Some(d) = self.flush_within {
             self.rec
                 .flush_with_timeout(d)
-                .map_err(|e| anyhow::anyhow!("the viewer did not take the whole recording ({e})"))?;
+                .map_err(|e| viz_error!("the viewer did not take the whole recording ({e})"))?;
         } else {
             self.rec.flush_blocking()?;
         }

@@ -1,6 +1,7 @@
 //! A `vsrun` recording: its static setup, each frame's pixels and overlays, the time series
 //! in columns, and the logger the pipeline's logger thread drives.
 
+use super::VizError;
 use std::path::Path;
 
 use nalgebra::Point2;
@@ -23,14 +24,14 @@ pub enum Pixels {
 }
 
 /// Logs an MP4 video once as an asset; frames then refer to it ([`Pixels::VideoFrame`]).
-pub fn video_asset(rec: &RecordingStream, path: &Path) -> anyhow::Result<()> {
+pub fn video_asset(rec: &RecordingStream, path: &Path) -> Result<(), VizError> {
     rec.log_static("world/camera/image", &rerun::AssetVideo::from_file_path(path)?)?;
     Ok(())
 }
 
 /// Static setup of a `vsrun` recording: the camera, the reference corners (and the
 /// reference pose when known), the series styles, the target outlines.
-pub fn setup_run(rec: &RecordingStream, plan: &Plan) -> anyhow::Result<()> {
+pub fn setup_run(rec: &RecordingStream, plan: &Plan) -> Result<(), VizError> {
     log_camera(rec, &plan.camera)?;
     let seen: Vec<Point2<f64>> = plan.reference.corners.iter().map(|p| plan.camera.seen_from_ideal(p)).collect();
     reference(rec, &seen)?;
@@ -80,7 +81,7 @@ impl CornerTracks {
     }
 
     /// Adds this frame's corners (or forgets the track when the tag is lost) and logs it.
-    pub fn log(&mut self, rec: &RecordingStream, corners: Option<&[Point2<f64>]>) -> anyhow::Result<()> {
+    pub fn log(&mut self, rec: &RecordingStream, corners: Option<&[Point2<f64>]>) -> Result<(), VizError> {
         match corners {
             Some(c) => {
                 self.history.push_back(c.to_vec());
@@ -100,7 +101,7 @@ impl CornerTracks {
 
 /// One `vsrun` frame's pixels, overlays (current and desired corners, the searched window,
 /// the true corners) and poses. The series go through [`SeriesBatch`].
-pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera: &Intrinsics) -> anyhow::Result<()> {
+pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera: &Intrinsics) -> Result<(), VizError> {
     set_time(rec, r.frame, r.time_secs);
     match pixels {
         // +1 µs: the viewer shows the latest frame at or before the reference.
@@ -200,7 +201,7 @@ impl SeriesGroup {
         }
     }
 
-    fn send(&mut self, rec: &RecordingStream) -> anyhow::Result<()> {
+    fn send(&mut self, rec: &RecordingStream) -> Result<(), VizError> {
         if self.frames.is_empty() {
             return Ok(());
         }
@@ -262,7 +263,7 @@ impl SeriesBatch {
         }
     }
 
-    pub fn add(&mut self, rec: &RecordingStream, r: &FrameRecord) -> anyhow::Result<()> {
+    pub fn add(&mut self, rec: &RecordingStream, r: &FrameRecord) -> Result<(), VizError> {
         if let (Some(ev), Some(ew)) = (r.e_v, r.e_omega) {
             self.tracked.push(
                 r.frame,
@@ -308,7 +309,7 @@ impl SeriesBatch {
         Ok(())
     }
 
-    pub fn flush(&mut self, rec: &RecordingStream) -> anyhow::Result<()> {
+    pub fn flush(&mut self, rec: &RecordingStream) -> Result<(), VizError> {
         self.tracked.send(rec)?;
         self.truth.send(rec)?;
         self.quality.send(rec)
@@ -359,7 +360,17 @@ impl RunLogger {
 }
 
 impl crate::run::pipeline::FrameLogger for RunLogger {
-    fn log(&mut self, f: &crate::run::pipeline::VizFrame) -> anyhow::Result<()> {
+    fn log(&mut self, f: &crate::run::pipeline::VizFrame) -> Result<(), crate::run::pipeline::LogError> {
+        Ok(self.log_frame(f)?)
+    }
+
+    fn finish(self: Box<Self>) -> Result<(), crate::run::pipeline::LogError> {
+        Ok(self.close()?)
+    }
+}
+
+impl RunLogger {
+    fn log_frame(&mut self, f: &crate::run::pipeline::VizFrame) -> Result<(), VizError> {
         let Some(rec) = &self.rec else { return Ok(()) };
         let r = &f.record;
         let pixels = if self.video {
@@ -374,12 +385,12 @@ impl crate::run::pipeline::FrameLogger for RunLogger {
         self.series.add(rec, r)
     }
 
-    fn finish(mut self: Box<Self>) -> anyhow::Result<()> {
+    fn close(mut self: Box<Self>) -> Result<(), VizError> {
         if let Some(rec) = self.rec.take() {
             self.series.flush(&rec)?;
             if let Some(d) = self.flush_within {
                 if let Err(e) = rec.flush_with_timeout(d) {
-                    return Err(anyhow::anyhow!(
+                    return Err(viz_error!(
                         "the viewer did not take the whole recording ({e}); the last frames may be missing there"
                     ));
                 }

@@ -1,6 +1,7 @@
 //! Where a recording goes (a file, a viewer at a URL, a spawned viewer), checked before the
 //! run; the recording stream opened with the batching a file wants.
 
+use super::VizError;
 use std::path::Path;
 
 use nalgebra::Vector3;
@@ -34,7 +35,7 @@ impl Sink {
             (Some(p), _, _) => Some(Sink::Save(p.to_path_buf())),
             (_, Some(u), _) => {
                 check_viewer(u, std::time::Duration::from_secs(1))
-                    .map_err(|why| NoViewer { url: u.to_string(), why })?;
+                    .map_err(|e| NoViewer { url: u.to_string(), why: e.to_string() })?;
                 Some(Sink::Connect(u.to_string()))
             }
             (_, _, true) => Some(Sink::Spawn),
@@ -73,19 +74,19 @@ impl Sink {
 
 /// Where a `--connect` URL (`rerun+http://host:port/proxy`, `rerun://…`, `rerun+https://…`)
 /// listens: host and port (9876 when the URL names none).
-pub fn viewer_address(url: &str) -> Result<(String, u16), String> {
+pub fn viewer_address(url: &str) -> Result<(String, u16), VizError> {
     let rest = ["rerun+http://", "rerun+https://", "rerun://", "http://", "https://"]
         .iter()
         .find_map(|s| url.strip_prefix(s))
-        .ok_or_else(|| format!("{url:?}: a viewer URL starts with rerun+http://, rerun+https:// or rerun:// (e.g. rerun+http://127.0.0.1:9876/proxy)"))?;
+        .ok_or_else(|| VizError::Url(format!("{url:?}: a viewer URL starts with rerun+http://, rerun+https:// or rerun:// (e.g. rerun+http://127.0.0.1:9876/proxy)")))?;
     let authority = rest.split('/').next().unwrap_or("");
     if authority.is_empty() {
-        return Err(format!("{url:?}: no host"));
+        return Err(VizError::Url(format!("{url:?}: no host")));
     }
     // [v6 address]:port, or host:port.
     let (host, port) = match authority.strip_prefix('[') {
         Some(v6) => {
-            let (h, after) = v6.split_once(']').ok_or_else(|| format!("{url:?}: unclosed '['"))?;
+            let (h, after) = v6.split_once(']').ok_or_else(|| VizError::Url(format!("{url:?}: unclosed '['")))?;
             (h, after.strip_prefix(':'))
         }
         None => match authority.rsplit_once(':') {
@@ -95,16 +96,19 @@ pub fn viewer_address(url: &str) -> Result<(String, u16), String> {
     };
     let port = match port {
         None => 9876,
-        Some(p) => p.parse::<u16>().map_err(|_| format!("{url:?}: port {p:?} is not a number"))?,
+        Some(p) => p.parse::<u16>().map_err(|_| VizError::Url(format!("{url:?}: port {p:?} is not a number")))?,
     };
     Ok((host.to_string(), port))
 }
 
 /// Whether something listens at the viewer URL: a TCP connection within `timeout`.
-pub fn check_viewer(url: &str, timeout: std::time::Duration) -> Result<(), String> {
+pub fn check_viewer(url: &str, timeout: std::time::Duration) -> Result<(), VizError> {
     use std::net::ToSocketAddrs;
     let (host, port) = viewer_address(url)?;
-    let addrs: Vec<_> = (host.as_str(), port).to_socket_addrs().map_err(|e| format!("{host}:{port}: {e}"))?.collect();
+    let addrs: Vec<_> = (host.as_str(), port)
+        .to_socket_addrs()
+        .map_err(|e| VizError::Unreachable(format!("{host}:{port}: {e}")))?
+        .collect();
     let mut last = format!("{host}:{port}: no address");
     for a in addrs {
         match std::net::TcpStream::connect_timeout(&a, timeout) {
@@ -112,17 +116,17 @@ pub fn check_viewer(url: &str, timeout: std::time::Duration) -> Result<(), Strin
             Err(e) => last = format!("{a}: {e}"),
         }
     }
-    Err(last)
+    Err(VizError::Unreachable(last))
 }
 
 /// Opens a plan's recording, its 3D view framed on the camera and the plan's target.
-pub fn open_plan(sink: &Sink, plan: &Plan) -> anyhow::Result<RecordingStream> {
+pub fn open_plan(sink: &Sink, plan: &Plan) -> Result<RecordingStream, VizError> {
     open_with(sink, blueprint_plan(), &scene_target(plan))
 }
 
 /// A run's recording whose plots carry the numbers of the paper's `figures`, its 3D view
 /// framed on the camera and the plan's target.
-pub fn open_run(sink: &Sink, figures: Option<Figures>, plan: &Plan) -> anyhow::Result<RecordingStream> {
+pub fn open_run(sink: &Sink, figures: Option<Figures>, plan: &Plan) -> Result<RecordingStream, VizError> {
     open_with(sink, blueprint_run(figures), &scene_target(plan))
 }
 
@@ -144,7 +148,7 @@ pub const FILE_BATCHING: rerun::log::ChunkBatcherConfig = rerun::log::ChunkBatch
 };
 
 /// The recording `builder` makes for `sink`.
-pub(super) fn start(builder: rerun::RecordingStreamBuilder, sink: &Sink) -> anyhow::Result<RecordingStream> {
+pub(super) fn start(builder: rerun::RecordingStreamBuilder, sink: &Sink) -> Result<RecordingStream, VizError> {
     let rec = match sink {
         // Rerun's RERUN_FLUSH_TICK_SECS, _NUM_BYTES and _NUM_ROWS still override it.
         Sink::Save(p) => builder.batcher_config(FILE_BATCHING.apply_env().unwrap_or(FILE_BATCHING)).save(p)?,
@@ -164,7 +168,7 @@ pub fn spawn_options() -> rerun::SpawnOptions {
     rerun::SpawnOptions { extra_args: vec!["--bind".into(), "127.0.0.1".into()], ..Default::default() }
 }
 
-pub(super) fn open_with(sink: &Sink, layout: Layout, target: &Vector3<f64>) -> anyhow::Result<RecordingStream> {
+pub(super) fn open_with(sink: &Sink, layout: Layout, target: &Vector3<f64>) -> Result<RecordingStream, VizError> {
     let rec = start(rerun::RecordingStreamBuilder::new(APP), sink)?;
     send_blueprint(&rec, &layout.blueprint, scene_eye(target).map(|e| (layout.scene, e)))?;
     Ok(rec)

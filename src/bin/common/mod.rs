@@ -68,7 +68,6 @@ pub fn read_camera(path: &Path) -> Result<Intrinsics, Failure> {
     vservo::io::camera_file::read(path).map(|(c, _)| c).map_err(bad)
 }
 
-
 /// A rigid transform from a flag: inline "rx,ry,rz,tx,ty,tz" or a file holding that or a
 /// 4×4 matrix (see [`vservo::core::robot::parse_transform`]).
 pub fn read_transform(flag: &str, arg: &str) -> Result<nalgebra::Isometry3<f64>, Failure> {

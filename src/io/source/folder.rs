@@ -16,12 +16,24 @@ pub enum Timing {
 /// Reads a timestamps file: for each line "t" or "name t".
 pub fn read_timestamps(path: &Path) -> Result<Vec<(Option<String>, f64)>, SourceError> {
     let text = std::fs::read_to_string(path).map_err(|e| SourceError::Io(path.to_path_buf(), e))?;
-    parse_timestamps(&text).map_err(|(line, why)| SourceError::Timestamps { path: path.to_path_buf(), line, why })
+    parse_timestamps(&text).map_err(|TimestampError { line, why }| SourceError::Timestamps {
+        path: path.to_path_buf(),
+        line,
+        why,
+    })
+}
+
+/// A timestamps file's line that is not a time, or a time that does not increase.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("line {line}: {why}")]
+pub struct TimestampError {
+    pub line: usize,
+    pub why: String,
 }
 
 /// Parses timestamps: per line "t" or "name t" (seconds; whitespace or a comma between;
 /// `#` starts a comment), strictly increasing and finite. Errors carry the line number.
-pub fn parse_timestamps(text: &str) -> Result<Vec<(Option<String>, f64)>, (usize, String)> {
+pub fn parse_timestamps(text: &str) -> Result<Vec<(Option<String>, f64)>, TimestampError> {
     let mut out: Vec<(Option<String>, f64)> = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line = line.split('#').next().unwrap_or("").trim();
@@ -32,15 +44,20 @@ pub fn parse_timestamps(text: &str) -> Result<Vec<(Option<String>, f64)>, (usize
         let (name, t) = match parts.as_slice() {
             [t] => (None, *t),
             [n, t] => (Some(n.to_string()), *t),
-            _ => return Err((i + 1, format!("expected \"t\" or \"name t\", got {line:?}"))),
+            _ => {
+                return Err(TimestampError { line: i + 1, why: format!("expected \"t\" or \"name t\", got {line:?}") })
+            }
         };
-        let t: f64 = t.parse().map_err(|_| (i + 1, format!("{t:?} is not a number")))?;
+        let t: f64 = t.parse().map_err(|_| TimestampError { line: i + 1, why: format!("{t:?} is not a number") })?;
         if !t.is_finite() {
-            return Err((i + 1, "time is not finite".into()));
+            return Err(TimestampError { line: i + 1, why: "time is not finite".into() });
         }
         if let Some(&(_, prev)) = out.last() {
             if t <= prev {
-                return Err((i + 1, format!("time {t} does not increase (previous {prev})")));
+                return Err(TimestampError {
+                    line: i + 1,
+                    why: format!("time {t} does not increase (previous {prev})"),
+                });
             }
         }
         out.push((name, t));

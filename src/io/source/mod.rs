@@ -15,7 +15,7 @@ mod video;
 mod y4m;
 
 pub use camera::{is_stream_spec, redact_url, LiveCamera, NetworkCamera};
-pub use folder::{parse_timestamps, read_timestamps, ImageFolder, Timing};
+pub use folder::{parse_timestamps, read_timestamps, ImageFolder, TimestampError, Timing};
 pub use synthetic::{Features, Synthetic};
 pub use video::VideoFile;
 pub use y4m::Y4mStream;

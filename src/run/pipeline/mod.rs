@@ -32,7 +32,9 @@ mod sinks;
 mod summary;
 
 pub use decoder::{Decoder, Feed, Input, Stage};
-pub use sinks::{CommandSink, FrameLogger, JsonlSink, SinkReport, VizFrame, VizSink, MAX_VIZ_QUEUE};
+pub use sinks::{
+    CommandSink, FrameLogger, JsonlSink, LogError, SinkError, SinkReport, VizFrame, VizSink, MAX_VIZ_QUEUE,
+};
 pub use summary::{percentile, ErrorRms, Profile, Summary};
 
 /// Switches set from outside the run (ROS 2 services), read once a frame.
@@ -110,7 +112,7 @@ impl Pipeline {
         mut outputs: Outputs,
         stop: &AtomicBool,
         mut on_frame: impl FnMut(&FrameRecord),
-    ) -> Result<Summary, anyhow::Error> {
+    ) -> Result<Summary, RunError> {
         let start = Instant::now();
         let mut sum = Summary::default();
         let cap = input.len_hint().unwrap_or(1024).min(1 << 20) as usize;
@@ -118,7 +120,7 @@ impl Pipeline {
         let mut schedule = Schedule { image: f64::NEG_INFINITY, log: f64::NEG_INFINITY };
         // Frame buffers go back to the source from the command's path and the logger.
         let recycler = input.recycler();
-        let mut failure: Option<anyhow::Error> = None;
+        let mut failure: Option<RunError> = None;
         let mut clock = PlanClock::default();
         // The index the source's next frame will have (a stall's record borrows it).
         let mut next_index = 0u64;
@@ -130,7 +132,7 @@ impl Pipeline {
             }
             if let Some(why) = outputs.jsonl.as_ref().and_then(|j| j.failed()) {
                 // Commands no longer reach their reader, and it cannot tell: end the run.
-                failure = Some(anyhow::anyhow!("the JSON lines to standard output failed: {why}"));
+                failure = Some(RunError::Jsonl(why));
                 break;
             }
             let t0 = Instant::now();
@@ -157,7 +159,7 @@ impl Pipeline {
                         hand_off(&mut sum, record, t0, None, &mut outputs, &mut schedule, &recycler);
                     on_frame(&record);
                     if let Some(e) = undelivered {
-                        failure = Some(anyhow::anyhow!(e));
+                        failure = Some(e);
                         break;
                     }
                     continue;
@@ -203,7 +205,7 @@ impl Pipeline {
                 hand_off(&mut sum, record, fr.decoded_at, image, &mut outputs, &mut schedule, &recycler);
             on_frame(&record);
             if let Some(e) = undelivered {
-                failure = Some(anyhow::anyhow!(e));
+                failure = Some(e);
                 break;
             }
         }
@@ -223,7 +225,7 @@ impl Pipeline {
         }
         for c in &mut outputs.commands {
             if let Err(e) = c.finish() {
-                sum.sink_errors.push(e);
+                sum.sink_errors.push(e.to_string());
             }
         }
         if let Some(v) = outputs.viz.take() {
@@ -233,15 +235,14 @@ impl Pipeline {
         }
         sum.wall = start.elapsed();
         if failure.is_none() && sum.frames > 0 && sum.unreadable == sum.frames {
-            return Err(anyhow::anyhow!(
-                "no frame could be read ({} unreadable; the first: {})",
-                sum.unreadable,
-                sum.first_unreadable.clone().unwrap_or_default()
-            ));
+            return Err(RunError::NothingReadable {
+                count: sum.unreadable,
+                first: sum.first_unreadable.clone().unwrap_or_default(),
+            });
         }
         match failure {
             Some(e) if sum.frames == 0 => Err(e),
-            Some(e) => Err(e.context(format!("after {} frames", sum.frames))),
+            Some(e) => Err(RunError::After { frames: sum.frames, error: Box::new(e) }),
             None => Ok(sum),
         }
     }
@@ -256,7 +257,7 @@ impl Pipeline {
         &mut self,
         fr: &Frame,
         sum: &mut Summary,
-    ) -> Result<(FrameRecord, crate::core::control::Command), anyhow::Error> {
+    ) -> Result<(FrameRecord, crate::core::control::Command), RunError> {
         if let Some(ideal) = &fr.ideal {
             // Ideal features: the exact projections are the detection.
             let t2 = Instant::now();
@@ -329,7 +330,7 @@ enum Next {
         what: String,
     },
     End,
-    Failed(anyhow::Error),
+    Failed(RunError),
 }
 
 /// The next frame of `input` (waiting for a decoded one, rendering a synthetic one), with the
@@ -368,6 +369,39 @@ fn next_input(input: &mut Input, stop: &AtomicBool, sum: &mut Summary, t0: Insta
     }
 }
 
+/// Why a run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    FrameSize(#[from] FrameSizeMismatch),
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    #[error(transparent)]
+    Detect(#[from] crate::vision::detect::DetectError),
+    /// Commands no longer reach the reader of the JSON lines on standard output.
+    #[error("the JSON lines to standard output failed: {0}")]
+    Jsonl(String),
+    /// A command sink (ROS 2) could not deliver a command.
+    #[error("the command for frame {frame} was not delivered: {error}")]
+    Undelivered { frame: u64, error: SinkError },
+    #[error("no frame could be read ({count} unreadable; the first: {first})")]
+    NothingReadable { count: u64, first: String },
+    /// A failure after some frames were commanded.
+    #[error("after {frames} frames: {error}")]
+    After { frames: u64, error: Box<RunError> },
+}
+
+impl RunError {
+    /// Whether the input is at fault (frames of another camera) rather than the run.
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            RunError::FrameSize(_) => true,
+            RunError::After { error, .. } => error.is_bad_input(),
+            _ => false,
+        }
+    }
+}
+
 /// The frames are not from the plan's camera: its pixels would be read with another camera's
 /// intrinsics (bad input, not a failure of the run).
 #[derive(Debug, thiserror::Error)]
@@ -389,7 +423,7 @@ fn hand_off(
     outputs: &mut Outputs,
     due: &mut Schedule,
     recycler: &mpsc::Sender<GrayImage>,
-) -> (Arc<FrameRecord>, Option<String>) {
+) -> (Arc<FrameRecord>, Option<RunError>) {
     let t3 = Instant::now();
     record.issued_unix_s =
         std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
@@ -398,7 +432,7 @@ fn hand_off(
     let mut undelivered = None;
     for c in &mut outputs.commands {
         if let Err(e) = c.command(&record) {
-            undelivered.get_or_insert(format!("the command for frame {} was not delivered: {e}", record.frame));
+            undelivered.get_or_insert(RunError::Undelivered { frame: record.frame, error: e });
         }
     }
     if let Some(j) = &outputs.jsonl {

@@ -171,11 +171,15 @@ pub struct VizFrame {
     pub image: Option<GrayImage>,
 }
 
+/// What a logger says went wrong: its own error, whatever its type (the Rerun recording's
+/// in `viz`, a layer above this one).
+pub type LogError = Box<dyn std::error::Error + Send + Sync>;
+
 /// Anything that logs frames on the logger thread (the Rerun recording, in `viz`).
 pub trait FrameLogger: Send {
-    fn log(&mut self, frame: &VizFrame) -> anyhow::Result<()>;
+    fn log(&mut self, frame: &VizFrame) -> Result<(), LogError>;
     /// Ends the recording (complete file / flushed stream).
-    fn finish(self: Box<Self>) -> anyhow::Result<()>;
+    fn finish(self: Box<Self>) -> Result<(), LogError>;
 }
 
 /// The logger thread.
@@ -310,7 +314,12 @@ pub(super) fn lower_priority(nice: i32) {
 /// cannot deliver ends the run (commands must never stop silently).
 pub trait CommandSink: Send {
     /// One frame's command (its record, with `command_in` in the run's command frame).
-    fn command(&mut self, record: &FrameRecord) -> Result<(), String>;
+    fn command(&mut self, record: &FrameRecord) -> Result<(), SinkError>;
     /// The run ends: a last zero command, and whatever the sink says of itself.
-    fn finish(&mut self) -> Result<(), String>;
+    fn finish(&mut self) -> Result<(), SinkError>;
 }
+
+/// A command sink that could not deliver, in its own words.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct SinkError(pub String);
