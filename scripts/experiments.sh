@@ -40,6 +40,7 @@ fi
 "$B/vsplan" fit "$BOARD/ds/desired" --board "$BOARD/board.json" -o "$BOARD/plan.json" >&2
 PLAN="$O/plan.json"
 
+failed=0
 row() {  # name, mode, then vsrun options: one table row from the runs' JSON lines
   local name=$1 mode=$2; shift 2
   local slug; slug="$(echo "$name-$mode" | tr ' ,()*/' '------' | tr -s '-')"
@@ -52,7 +53,14 @@ row() {  # name, mode, then vsrun options: one table row from the runs' JSON lin
     local extra=()
     [[ $SAVE == 1 && $seed == 1 ]] && extra=(--save "$O/$slug.rrd")
     # ẑ_1*(0) = 0, ŝ_1(0) = 0 as the paper's simulation starts (vsrun's defaults: the plan's).
-    "$B/vsrun" --plan "$PLAN" --synthetic "${mode_args[@]}" --z1-star0 0 --s1-hat0 0,0,0 "$@" --seed "$seed" --jsonl "$f.jsonl" "${extra[@]}" 2>"$f.log" || true
+    local code=0
+    "$B/vsrun" --plan "$PLAN" --synthetic "${mode_args[@]}" --z1-star0 0 --s1-hat0 0,0,0 "$@" --seed "$seed" --jsonl "$f.jsonl" "${extra[@]}" 2>"$f.log" || code=$?
+    if ((code)); then
+      # A run that failed is said, and its row says so; the table goes on with the others.
+      echo "experiments: $name ($mode, seed $seed): vsrun exited $code: $(tail -n 1 "$f.log")" >&2
+      failed=$((failed + 1))
+      rm -f "$f.jsonl"
+    fi
     files+=("$f.jsonl")
   done
   python3 - "$name" "$mode" "$*" "${files[@]}" <<'PY'
@@ -63,8 +71,11 @@ runs, lost, frames = [], 0, 0
 for path in sys.argv[4:]:
     try:
         rs = [json.loads(l) for l in open(path)]
-    except FileNotFoundError:
-        rs = []
+    except FileNotFoundError:  # the run failed (said on stderr): its row shows "failed"
+        rs = None
+    if rs is None:
+        runs.append("failed")
+        continue
     w = [r for r in rs if r["time_secs"] >= 10 and r["status"] == "tracking"]
     lost += sum(r["status"] != "tracking" for r in rs)
     frames += len(rs)
@@ -74,6 +85,8 @@ for path in sys.argv[4:]:
     else:
         runs.append(None)
 def cell(k, unit):
+    if "failed" in runs:
+        return "failed"
     xs = [r[k] for r in runs if r is not None]
     if not xs:
         return "–"
@@ -105,3 +118,7 @@ for mode in ideal images; do
   row "2×2 board, 1 px noise, coarse R*, residual filter" $mode --gains paper60 --noise 1 --filter 10 --coarse-r-star
   PLAN="$O/plan.json"
 done
+if ((failed)); then
+  echo "experiments: $failed run(s) failed (their rows say \"failed\"; the reasons are above)" >&2
+  exit 1
+fi

@@ -21,8 +21,7 @@ def log(r):
     if th < 1e-9: return [x / 2 for x in w]
     s = th / (2 * math.sin(th))
     return [x * s for x in w]
-def q(xs, p):
-    xs = sorted(xs); return xs[min(len(xs) - 1, int(p * len(xs)))] if xs else float("nan")
+from vstools import percentile as q
 
 ds, plan_path, run_path = sys.argv[1:4]
 cam = json.load(open(f"{ds}/camera.json"))

@@ -9,6 +9,8 @@ import subprocess
 import sys
 import time
 
+from vstools import percentile, y4m_frame, y4m_header
+
 vsrun, plan, video = sys.argv[1:4]
 probe = subprocess.run(["ffprobe", "-v", "error", "-select_streams", "v:0", "-show_entries", "stream=width,height",
                         "-of", "csv=p=0", video], capture_output=True, text=True, check=True)
@@ -18,10 +20,10 @@ raw = subprocess.run(["ffmpeg", "-v", "error", "-i", video, "-f", "rawvideo", "-
 n = len(raw) // (w * h)
 run = subprocess.Popen([vsrun, "--plan", plan, "--video", "-", "--jsonl", "-"], stdin=subprocess.PIPE,
                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0)
-run.stdin.write(f"YUV4MPEG2 W{w} H{h} F30:1 Ip A1:1 Cmono\n".encode())
+run.stdin.write(y4m_header(w, h, 30))
 lat, tracked = [], 0
 for k in range(n):
-    frame = b"FRAME\n" + raw[k * w * h:(k + 1) * w * h]
+    frame = y4m_frame(raw[k * w * h:(k + 1) * w * h])
     t0 = time.perf_counter()
     run.stdin.write(frame)
     line = run.stdout.readline()
@@ -30,6 +32,6 @@ for k in range(n):
 run.stdin.close()
 run.wait()
 s = sorted(lat[1:])
-pct = lambda p: s[min(len(s) - 1, int(p * len(s)))]
+pct = lambda p: percentile(s, p)
 print(f"lockstep over the pipe, {w}x{h} mono, {n} frames ({tracked} tracked): frame written -> command read "
       f"p50 {pct(0.5):.2f} ms, p90 {pct(0.9):.2f} ms, p99 {pct(0.99):.2f} ms, max {s[-1]:.2f} ms")

@@ -38,7 +38,8 @@ pub = peer["published"]
 processed = stats["frames"] - stats.get("stalls", 0)
 dropped = stats["dropped"]
 ages = sorted((x["received"] - x["stamp"]) * 1e3 for x in peer["twists"])
-pct = lambda v, p: v[min(len(v) - 1, round((len(v) - 1) * p))] if v else float("nan")
+sys.path.insert(0, "scripts")
+from vstools import percentile as pct
 print(f"{size:<10} {pub:>9} {processed:>9} {dropped:>8} {pub - processed - dropped:>9} "
       f"{pct(ages, 0.5):>10.2f} / {pct(ages, 1.0):<9.2f} {stats['latency_window']['p50_us'] / 1e3:>11.2f} / {stats['latency_window']['p99_us'] / 1e3:<8.2f}")
 PY

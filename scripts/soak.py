@@ -14,6 +14,8 @@ import socket
 import subprocess
 import time
 
+from vstools import percentile
+
 RUNS = {"synthetic": "synthetic loop", "video": "video looped through the pipe",
         "connect": "synthetic loop to a Rerun server (--connect)"}
 
@@ -86,9 +88,7 @@ def watch(cmd, jsonl, frames, source=None):
     return run.returncode, err.strip().splitlines()[-1] if err.strip() else "", peaks
 
 
-def pct(v, p):
-    s = sorted(v)
-    return s[min(len(s) - 1, int(p * len(s)))] if s else float("nan")
+pct = percentile
 
 
 def report(name, code, summary, peaks, jsonl, rrd, frames):
@@ -114,6 +114,8 @@ def report(name, code, summary, peaks, jsonl, rrd, frames):
     else:
         print(f"  files: {jsonl} {os.path.getsize(jsonl) / 1e6:.1f} MB (the recording went to the server)")
     print(f"  lost {lost} (unreadable {unreadable}); {summary[:200]}")
+    ok = code == 0 and n == frames and (not rrd or verify.returncode == 0)
+    return ok
 
 
 def main():
@@ -132,6 +134,7 @@ def main():
     os.makedirs(a.out, exist_ok=True)
     vsrun = os.path.join(a.bin, "vsrun")
     seconds = a.frames / 30.0
+    failed, skipped = [], []
     for run in runs:
         name, stem = RUNS[run], os.path.join(a.out, run)
         jsonl, rrd = stem + ".jsonl", (stem + ".rrd" if run != "connect" else None)
@@ -147,7 +150,8 @@ def main():
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
             if not wait_port(port):
                 os.killpg(server.pid, signal.SIGKILL)
-                print(f"\n{name}: the Rerun server did not start; skipped")
+                print(f"\n{name}: the Rerun server did not start; SKIPPED (not a pass)")
+                skipped.append(name)
                 continue
             cmd += ["--synthetic", "--connect", f"rerun+http://127.0.0.1:{port}/proxy"]
         elif run == "synthetic":
@@ -161,8 +165,15 @@ def main():
         if server:
             os.killpg(server.pid, signal.SIGTERM)
             server.wait()
-        report(name, code, summary, peaks, jsonl, rrd, a.frames)
+        if not report(name, code, summary, peaks, jsonl, rrd, a.frames):
+            failed.append(name)
+    # A skip is not a pass: both end the soak with a non-zero status, named.
+    if failed:
+        print(f"\nsoak: FAILED: {', '.join(failed)}")
+    if skipped:
+        print(f"soak: skipped: {', '.join(skipped)}")
+    return 1 if failed else 3 if skipped else 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -30,6 +30,9 @@ import subprocess
 import sys
 import time
 import zlib
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+import vstools  # noqa: E402  (scripts/vstools.py: one percentile, the Y4M stream)
 import struct
 
 import numpy as np
@@ -132,12 +135,11 @@ class Sim:
 
 
 def y4m_header(fps):
-    return f"YUV4MPEG2 W{arm.WIDTH} H{arm.HEIGHT} F{round(fps * 1000)}:1000 Ip A1:1 Cmono\n".encode()
+    return vstools.y4m_header(arm.WIDTH, arm.HEIGHT, fps)
 
 
 def y4m_frame(gray, t):
-    # XTIME: the frame's source time in seconds (vservo's FRAME parameter; else k / rate).
-    return f"FRAME XTIME={t:.6f}\n".encode() + gray.tobytes()
+    return vstools.y4m_frame(gray.tobytes(), t)
 
 
 class RosLink:
@@ -371,7 +373,7 @@ def loop(sim, args, bins, workdir, plan_path, ref_pose, q_start):
     half = [x for x in rows if x[0] >= args.loop_seconds / 2]
     rms = lambda xs: math.sqrt(sum(x * x for x in xs) / len(xs)) if xs else float("nan")
     lat = sorted(latencies[1:])  # frame 0 includes vsrun's start-up
-    pct = lambda p: lat[min(len(lat) - 1, int(p * len(lat)))] if lat else float("nan")
+    pct = lambda p: vstools.percentile(lat, p)
     return {
         "scene": sim.scene, "frames": n + 1, "lost": lost,
         "ev_rms": rms([x[1] for x in half]), "ev_max": max((x[1] for x in half), default=float("nan")),
