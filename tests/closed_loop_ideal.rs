@@ -113,6 +113,14 @@ fn fixed_camera_coarse_r_star_stays_bounded() {
         p = p.max(pixel_err(s));
     }
     println!("fixed camera, coarse R*: max over 15-20 s: |e_w| = {w:.3} deg, |e_v(u,v)| = {p:.3} px");
-    assert!(w < 10.0, "rotation error bounded: {w} deg");
-    assert!(p < 10.0, "pixel error bounded: {p} px");
+    // Within 2× of what docs/experiments.md shows (‖e_v‖ 1.9 px at 20 s, ‖e_ω‖ 2.0° at 10 s;
+    // over 15–20 s at most 2.9 px and 4.6°).
+    let at =
+        |t: f64| samples.iter().min_by(|a, b| (a.time_secs - t).abs().total_cmp(&(b.time_secs - t).abs())).unwrap();
+    let (p20, w10) = (pixel_err(at(20.0)), at(10.0).command.e_omega.norm().to_degrees());
+    println!("fixed camera, coarse R*: |e_v(u,v)| at 20 s = {p20:.3} px, |e_w| at 10 s = {w10:.3} deg");
+    assert!(p20 < 3.8, "pixel error at 20 s: {p20} px (documented 1.9)");
+    assert!(w10 < 4.0, "rotation error at 10 s: {w10} deg (documented 2.0)");
+    assert!(w < 9.2, "rotation error over 15-20 s: {w} deg (measured 4.6)");
+    assert!(p < 5.8, "pixel error over 15-20 s: {p} px (measured 2.9)");
 }

@@ -118,10 +118,11 @@ fn corners_are_unbiased_and_accurate_at_paper_scale_and_large_scale() {
             println!("detection {family} x{scale}: library corners alone RMS {:.4} px", lib.rms());
             assert!(rms < 0.5 * lib.rms(), "edge refinement RMS {rms} vs library {}", lib.rms());
         }
-        assert!(bx.abs() <= 0.05 && by.abs() <= 0.05, "bias ({bx}, {by})");
-        if scale == 1.0 {
-            assert!(rms <= 0.3, "RMS {rms}");
-        }
+        assert!(bx.abs() <= 0.002 && by.abs() <= 0.002, "bias ({bx}, {by})");
+        // Within 2× of the figures README and docs/experiments.md cite (0.0043 px at paper
+        // scale, 0.0019 px at ×4).
+        let documented = if scale == 1.0 { 0.0043 } else { 0.0019 };
+        assert!(rms <= 2.0 * documented, "RMS {rms} px against the documented {documented} px");
     }
 }
 

@@ -43,26 +43,78 @@ fn layer_of(rel: &str) -> &str {
     }
 }
 
-/// Every `crate::X` (or `vservo::X`) a file names, X a top-level module, with its line.
-fn references(text: &str) -> Vec<(usize, String)> {
+/// Every top-level module a file names, with its line: `crate::X` and `vservo::X`, each name
+/// of a grouped import (`use crate::{X::…, Y::{…}}`), and `super::` paths that climb to the
+/// crate root (`super::super::X` from a file two modules deep). `module_depth`: how many
+/// modules down the file is (`src/viz/run.rs`: 2, viz and run; `src/viz/mod.rs`: 1).
+fn references(text: &str, module_depth: usize) -> Vec<(usize, String)> {
+    let ident = |s: &str| -> String { s.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect() };
     let mut out = Vec::new();
     for (n, line) in text.lines().enumerate() {
-        for prefix in ["crate::", "vservo::"] {
+        let mut at = |name: String| {
+            if !name.is_empty() {
+                out.push((n + 1, name))
+            }
+        };
+        for prefix in ["crate::", "vservo::", "super::"] {
             let mut rest = line;
             while let Some(i) = rest.find(prefix) {
                 let before = rest[..i].chars().last();
-                rest = &rest[i + prefix.len()..];
-                if before.is_some_and(|c| c.is_alphanumeric() || c == '_' || c == '$') {
+                let after = &rest[i + prefix.len()..];
+                rest = after;
+                if before
+                    .is_some_and(|c| c.is_alphanumeric() || c == '_' || c == '$' || (prefix == "super::" && c == ':'))
+                {
                     continue;
                 }
-                let name: String = rest.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
-                if !name.is_empty() {
-                    out.push((n + 1, name));
+                let mut path = after;
+                if prefix == "super::" {
+                    // Climb: one module per `super::`; below the root it names no layer.
+                    let mut ups = 1;
+                    while let Some(p) = path.strip_prefix("super::") {
+                        ups += 1;
+                        path = p;
+                    }
+                    if ups < module_depth {
+                        continue;
+                    }
+                }
+                match path.strip_prefix('{') {
+                    // A group: the first name of each comma-separated item at its top level.
+                    Some(group) => {
+                        let mut depth = 0;
+                        let mut item_start = true;
+                        for (k, c) in group.char_indices() {
+                            match c {
+                                '{' => depth += 1,
+                                '}' if depth == 0 => break,
+                                '}' => depth -= 1,
+                                ',' if depth == 0 => item_start = true,
+                                c if item_start && !c.is_whitespace() => {
+                                    item_start = false;
+                                    at(ident(&group[k..]));
+                                }
+                                _ => {}
+                            }
+                        }
+                    }
+                    None => at(ident(path)),
                 }
             }
         }
     }
     out
+}
+
+/// How many modules down a source file is (`src/lib.rs` 0, `src/io/plan.rs` 2,
+/// `src/io/source/mod.rs` 2).
+fn module_depth(rel: &str) -> usize {
+    let parts: Vec<&str> = rel.split('/').skip(1).collect();
+    match parts.last() {
+        Some(&"lib.rs") => 0,
+        Some(&"mod.rs") => parts.len() - 1,
+        _ => parts.len(),
+    }
 }
 
 fn all_sources() -> Vec<(String, String)> {
@@ -84,7 +136,7 @@ fn every_layer_imports_only_the_layers_below_it() {
     let mut crossings = Vec::new();
     for (rel, text) in all_sources() {
         let own = layer_of(&rel);
-        for (line, name) in references(&text) {
+        for (line, name) in references(&text, module_depth(&rel)) {
             if !LAYERS.contains(&name.as_str()) {
                 crossings.push(format!("{rel}:{line}: names crate::{name}, which is not a layer"));
             } else if rank(&name) > rank(own) {
@@ -117,9 +169,19 @@ fn the_light_layers_name_no_opencv_apriltag_or_rerun() {
 #[test]
 fn the_checker_sees_a_crossing() {
     // The reference scan itself: a use of a higher layer is seen, a lookalike is not.
-    let refs = references("use crate::viz::Sink; let x = my_crate::run; // vservo::io::plan");
+    let refs = references("use crate::viz::Sink; let x = my_crate::run; // vservo::io::plan", 1);
     let names: Vec<&str> = refs.iter().map(|(_, n)| n.as_str()).collect();
     assert_eq!(names, ["viz", "io"]);
+    // Grouped imports, nested groups, and `super::` climbing to the root.
+    let refs = references("use crate::{viz::{Sink, style}, run::step::Runner, io};", 2);
+    let names: Vec<&str> = refs.iter().map(|(_, n)| n.as_str()).collect();
+    assert_eq!(names, ["viz", "run", "io"]);
+    let names = |text: &str, depth| references(text, depth).into_iter().map(|(_, n)| n).collect::<Vec<_>>();
+    assert_eq!(names("use super::super::viz::Sink;", 2), ["viz"]);
+    assert_eq!(names("use super::{run::x, viz};", 1), ["run", "viz"]);
+    assert!(names("use super::sinks::joined;", 2).is_empty(), "super:: within a layer names no layer");
+    assert_eq!(module_depth("src/io/source/mod.rs"), 2);
+    assert_eq!(module_depth("src/viz/run.rs"), 2);
     assert!(rank("viz") > rank("core"));
     assert_eq!(layer_of("src/core/control/mod.rs"), "core");
     assert_eq!(layer_of("src/lib.rs"), "lib");

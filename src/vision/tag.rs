@@ -1,7 +1,7 @@
 //! What a detection is, apart from how it is made: the chosen tag's corners in the order of
 //! s_1..s_4 with id, Hamming distance and decision margin; whose corners they are (the edge
 //! fits', libapriltag's or a blend) and the rule that chooses; how the tag was found (a window
-//! or the full frame) and why a window fell back. Plain Rust: the runner ([`crate::run::step`])
+//! or the full frame) and why a window fell back. Plain Rust: the runner (`run::step`)
 //! takes these without libapriltag, so the light build has it too.
 
 use nalgebra::Point2;
