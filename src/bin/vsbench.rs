@@ -114,13 +114,7 @@ enum Command {
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), Failure> {
-    let (w, h) =
-        s.split_once(['x', 'X']).ok_or_else(|| bad(anyhow::anyhow!("--size: expected WIDTHxHEIGHT, got {s:?}")))?;
-    let p = |v: &str| v.trim().parse::<u32>().ok().filter(|&n| (16..=8192).contains(&n));
-    match (p(w), p(h)) {
-        (Some(w), Some(h)) => Ok((w, h)),
-        _ => Err(bad(anyhow::anyhow!("--size: each side must be 16..8192 pixels, got {s:?}"))),
-    }
+    common::parse_pair(s, 16..=8192, "WIDTHxHEIGHT in pixels").map_err(|e| bad(anyhow::anyhow!("--size: {e}")))
 }
 
 fn clip(out: PathBuf, size: &str, scene: Scene, seconds: f64, fps: f64) -> Result<(), Failure> {

@@ -120,29 +120,29 @@ struct RecordArgs {
     /// Output folder (created; must not hold images already).
     out_dir: PathBuf,
     /// The tag to look for, FAMILY:ID.
-    #[arg(long, default_value = "tag36h11:0", value_parser = common::parse_tag)]
+    #[arg(help_heading = "Recording", long, default_value = "tag36h11:0", value_parser = common::parse_tag)]
     tag: (vservo::core::target::TagFamily, u32),
     /// Stop after this many seconds of stream time.
-    #[arg(long)]
+    #[arg(help_heading = "Recording", long)]
     duration: Option<f64>,
     /// Also save frame N (0: the first) as reference.png beside the output folder (in its
     /// parent, where `vsplan fit` looks for it, as in datasets/paper). Never overwrites.
-    #[arg(long)]
+    #[arg(help_heading = "Recording", long)]
     reference: Option<u64>,
     /// Show the recording live in a running Rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy;
     /// start one with `rerun`): the frames, the tag's outline when found, found or not over
     /// time. Checked at the start: when nothing listens there, a warning and no view.
-    #[arg(long, conflicts_with_all = ["save", "spawn"])]
+    #[arg(help_heading = "Live view (Rerun)", long, conflicts_with_all = ["save", "spawn"])]
     connect: Option<String>,
     /// Spawn a Rerun viewer for the live view.
-    #[arg(long, conflicts_with = "save")]
+    #[arg(help_heading = "Live view (Rerun)", long, conflicts_with = "save")]
     spawn: bool,
     /// Save the same view to an .rrd file.
-    #[arg(long)]
+    #[arg(help_heading = "Live view (Rerun)", long)]
     save: Option<PathBuf>,
     /// Frames shown per second of stream time in the view (the outline and the found series
     /// are logged every frame).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(help_heading = "Live view (Rerun)", long, default_value_t = 10.0)]
     view_fps: f64,
 }
 
@@ -152,47 +152,47 @@ struct FitArgs {
     desired_dir: PathBuf,
     /// The reference image (p_i*, the pose F*). Default: a `reference.*` in the folder or its
     /// parent, else the first image.
-    #[arg(long)]
+    #[arg(help_heading = "Inputs", long)]
     reference: Option<PathBuf>,
     /// Camera file, told apart by content: vservo JSON (fu_px, fv_px, u0_px, v0_px,
     /// skew_angle_rad, width_px, height_px[, distortion_coefficients]), OpenCV FileStorage
     /// YAML/XML/JSON (camera_matrix, distortion_coefficients, image_width, image_height) or
     /// ROS camera_info YAML. Corners are undistorted with its coefficients. Default:
     /// camera.{json,yml,yaml,xml} in the folder or its parent.
-    #[arg(long)]
+    #[arg(help_heading = "Inputs", long)]
     camera: Option<PathBuf>,
     /// Tag as FAMILY:ID (families: tag36h11, tagStandard41h12).
-    #[arg(long, default_value = "tag36h11:0", value_parser = common::parse_tag)]
+    #[arg(help_heading = "Target", long, default_value = "tag36h11:0", value_parser = common::parse_tag)]
     tag: (vservo::core::target::TagFamily, u32),
     /// A board of several tags (a file from `vsplan board`, or written by hand): every tag of
     /// it seen in an image enters the homography; --tag and --tag-size are then the board's.
-    #[arg(long, conflicts_with_all = ["tag", "tag_size"])]
+    #[arg(help_heading = "Target", long, conflicts_with_all = ["tag", "tag_size"])]
     board: Option<PathBuf>,
     /// Edge of the tag's outer black border, metres (the paper's target: 0.2).
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(help_heading = "Target", long, default_value_t = 0.2)]
     tag_size: f64,
     /// Frame rate of the desired images (times t_k = k / fps).
-    #[arg(long, conflicts_with = "timestamps")]
+    #[arg(help_heading = "Inputs", long, conflicts_with = "timestamps")]
     fps: Option<f64>,
     /// Timestamps file: lines "t" or "name t" (seconds). Default: timestamps.txt in the folder if present, else --fps 30.
-    #[arg(long)]
+    #[arg(help_heading = "Inputs", long)]
     timestamps: Option<PathBuf>,
     /// R* (57), row-major 9 numbers. Default: estimated from the reference image by planar PnP with --tag-size.
-    #[arg(long, value_parser = common::parse_rotation, conflicts_with = "r_star_rotvec", allow_hyphen_values = true)]
+    #[arg(help_heading = "Reference pose", long, value_parser = common::parse_rotation, conflicts_with = "r_star_rotvec", allow_hyphen_values = true)]
     r_star: Option<nalgebra::Rotation3<f64>>,
     /// R* as a rotation vector uθ (radians), "x,y,z".
-    #[arg(long, value_parser = common::parse_vec3, allow_hyphen_values = true)]
+    #[arg(help_heading = "Reference pose", long, value_parser = common::parse_vec3, allow_hyphen_values = true)]
     r_star_rotvec: Option<[f64; 3]>,
     /// Interpolate the samples (the paper's MATLAB `spline`) instead of smoothing them.
     /// Default: smoothing splines whose weight is set from the samples' own noise, so that
     /// the feed-forward derivatives ṗ_ed, Θ̇_d do not differentiate measurement noise.
-    #[arg(long)]
+    #[arg(help_heading = "Splines", long)]
     interpolate: bool,
     /// Output plan file.
-    #[arg(short, long, default_value = "plan.json")]
+    #[arg(help_heading = "Output", short, long, default_value = "plan.json")]
     output: PathBuf,
     /// Also record the plan to a Rerun .rrd file (images, corners, samples and splines).
-    #[arg(long)]
+    #[arg(help_heading = "Output", long)]
     save: Option<PathBuf>,
 }
 
@@ -202,20 +202,20 @@ struct DatasetArgs {
     out: PathBuf,
     /// Camera scale: 1 = the paper's 512×512 camera (52); 4 = a 2048×2048 camera with 4× focal
     /// length (the 0.2 m tag spans ~250 px).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(help_heading = "Camera", long, default_value_t = 1.0)]
     scale: f64,
-    #[arg(long, default_value = "tag36h11:0", value_parser = common::parse_tag)]
+    #[arg(help_heading = "Target", long, default_value = "tag36h11:0", value_parser = common::parse_tag)]
     tag: (vservo::core::target::TagFamily, u32),
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(help_heading = "Trajectory", long, default_value_t = 30.0)]
     fps: f64,
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(help_heading = "Trajectory", long, default_value_t = 20.0)]
     duration: f64,
     /// Render through a lens: OpenCV's distortion coefficients k1,k2,p1,p2[,k3[,k4,k5,k6]]
     /// (e.g. -0.3,0.12,0,0), written into camera.json. Ground truth stays in ideal pinhole terms.
-    #[arg(long, value_name = "K1,K2,P1,P2[,...]")]
+    #[arg(help_heading = "Camera", long, value_name = "K1,K2,P1,P2[,...]")]
     distortion: Option<String>,
     /// Render a board of several tags (a `vsplan board` file) instead of the one tag.
-    #[arg(long, conflicts_with = "tag")]
+    #[arg(help_heading = "Target", long, conflicts_with = "tag")]
     board: Option<PathBuf>,
 }
 
@@ -395,11 +395,9 @@ fn tag(a: TagArgs) -> Result<(), Failure> {
 }
 
 fn board(a: BoardArgs) -> Result<(), Failure> {
-    let (r, c) = a
-        .grid
-        .split_once(['x', 'X'])
-        .and_then(|(r, c)| Some((r.trim().parse::<u32>().ok()?, c.trim().parse::<u32>().ok()?)))
-        .filter(|&(r, c)| r >= 1 && c >= 1 && r.checked_mul(c).is_some_and(|n| n <= 1000))
+    let (r, c) = common::parse_pair(&a.grid, 1..=1000, "ROWSxCOLS")
+        .ok()
+        .filter(|&(r, c)| r.checked_mul(c).is_some_and(|n| n <= 1000))
         .ok_or_else(|| {
             bad(anyhow::anyhow!("grid: expected ROWSxCOLS of at most 1000 tags (e.g. 2x2), got {:?}", a.grid))
         })?;

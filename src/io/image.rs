@@ -21,43 +21,7 @@ pub fn is_image_path(p: &Path) -> bool {
         .unwrap_or(false)
 }
 
-/// Natural order: digit runs compare by value ("img2" < "img10").
-pub fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
-    let (mut ai, mut bi) = (a.chars().peekable(), b.chars().peekable());
-    loop {
-        match (ai.peek().copied(), bi.peek().copied()) {
-            (None, None) => return std::cmp::Ordering::Equal,
-            (None, _) => return std::cmp::Ordering::Less,
-            (_, None) => return std::cmp::Ordering::Greater,
-            (Some(x), Some(y)) if x.is_ascii_digit() && y.is_ascii_digit() => {
-                let mut na = String::new();
-                while let Some(c) = ai.peek().copied().filter(char::is_ascii_digit) {
-                    na.push(c);
-                    ai.next();
-                }
-                let mut nb = String::new();
-                while let Some(c) = bi.peek().copied().filter(char::is_ascii_digit) {
-                    nb.push(c);
-                    bi.next();
-                }
-                let (ta, tb) = (na.trim_start_matches('0'), nb.trim_start_matches('0'));
-                let ord = ta.len().cmp(&tb.len()).then_with(|| ta.cmp(tb)).then_with(|| na.len().cmp(&nb.len()));
-                if ord != std::cmp::Ordering::Equal {
-                    return ord;
-                }
-            }
-            (Some(x), Some(y)) => {
-                if x != y {
-                    return x.cmp(&y);
-                }
-                ai.next();
-                bi.next();
-            }
-        }
-    }
-}
-
-/// Lists the images of a folder in natural order.
+/// Lists the images of a folder in natural order (digit runs by value: "img2" < "img10").
 pub fn list_images(dir: &Path) -> Result<Vec<PathBuf>, SourceError> {
     if !dir.exists() {
         return Err(SourceError::Missing(dir.to_path_buf()));
@@ -66,7 +30,7 @@ pub fn list_images(dir: &Path) -> Result<Vec<PathBuf>, SourceError> {
     let mut v: Vec<PathBuf> =
         rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_file() && is_image_path(p)).collect();
     v.sort_by(|a, b| {
-        natural_cmp(
+        natord::compare(
             &a.file_name().unwrap_or_default().to_string_lossy(),
             &b.file_name().unwrap_or_default().to_string_lossy(),
         )

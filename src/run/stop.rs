@@ -4,7 +4,9 @@
 //! second signal while stopping ends the process at once (exit 128 + signal).
 //!
 //! The handler only stores the signal's number in an atomic (async-signal-safe); the run
-//! polls the flag [`install`] returns between frames.
+//! polls the flag [`install`] returns between frames. Kept on `sigaction` rather than
+//! signal-hook: ten lines over two atomics, where the crate would add a dependency and a
+//! thread-free registry for the same three handlers.
 
 use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 

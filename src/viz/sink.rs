@@ -75,30 +75,28 @@ impl Sink {
 /// Where a `--connect` URL (`rerun+http://host:port/proxy`, `rerun://…`, `rerun+https://…`)
 /// listens: host and port (9876 when the URL names none).
 pub fn viewer_address(url: &str) -> Result<(String, u16), VizError> {
-    let rest = ["rerun+http://", "rerun+https://", "rerun://", "http://", "https://"]
-        .iter()
-        .find_map(|s| url.strip_prefix(s))
-        .ok_or_else(|| VizError::Url(format!("{url:?}: a viewer URL starts with rerun+http://, rerun+https:// or rerun:// (e.g. rerun+http://127.0.0.1:9876/proxy)")))?;
-    let authority = rest.split('/').next().unwrap_or("");
-    if authority.is_empty() {
-        return Err(VizError::Url(format!("{url:?}: no host")));
+    const SCHEMES: [&str; 5] = ["rerun+http", "rerun+https", "rerun", "http", "https"];
+    let bad = |why: &str| VizError::Url(format!("{url:?}: {why}"));
+    let parsed = url::Url::parse(url).map_err(|e| match e {
+        url::ParseError::RelativeUrlWithoutBase => bad("a viewer URL starts with rerun+http://, rerun+https:// or rerun:// (e.g. rerun+http://127.0.0.1:9876/proxy)"),
+        url::ParseError::InvalidPort => bad("its port is not a number of 0–65535"),
+        url::ParseError::EmptyHost => bad("no host"),
+        e => bad(&e.to_string()),
+    })?;
+    if !SCHEMES.contains(&parsed.scheme()) {
+        return Err(bad("a viewer URL starts with rerun+http://, rerun+https:// or rerun:// (e.g. rerun+http://127.0.0.1:9876/proxy)"));
     }
-    // [v6 address]:port, or host:port.
-    let (host, port) = match authority.strip_prefix('[') {
-        Some(v6) => {
-            let (h, after) = v6.split_once(']').ok_or_else(|| VizError::Url(format!("{url:?}: unclosed '['")))?;
-            (h, after.strip_prefix(':'))
-        }
-        None => match authority.rsplit_once(':') {
-            Some((h, p)) => (h, Some(p)),
-            None => (authority, None),
-        },
+    let host = match parsed.host() {
+        Some(url::Host::Ipv6(a)) => a.to_string(),
+        Some(h) => h.to_string(),
+        None => return Err(bad("no host")),
     };
-    let port = match port {
-        None => 9876,
-        Some(p) => p.parse::<u16>().map_err(|_| VizError::Url(format!("{url:?}: port {p:?} is not a number")))?,
-    };
-    Ok((host.to_string(), port))
+    if host.is_empty() {
+        return Err(bad("no host"));
+    }
+    // Rerun's own schemes have no default port in the url crate; http(s) have 80/443, but a
+    // viewer listens on 9876 unless told.
+    Ok((host, parsed.port().unwrap_or(9876)))
 }
 
 /// Whether something listens at the viewer URL: a TCP connection within `timeout`.
@@ -172,4 +170,21 @@ pub(super) fn open_with(sink: &Sink, layout: Layout, target: &Vector3<f64>) -> R
     let rec = start(rerun::RecordingStreamBuilder::new(APP), sink)?;
     send_blueprint(&rec, &layout.blueprint, scene_eye(target).map(|e| (layout.scene, e)))?;
     Ok(rec)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::viewer_address;
+
+    #[test]
+    fn viewer_urls_give_host_and_port() {
+        let ok = |u: &str| viewer_address(u).unwrap();
+        assert_eq!(ok("rerun+http://127.0.0.1:9876/proxy"), ("127.0.0.1".into(), 9876));
+        assert_eq!(ok("rerun+http://viewer.lab:9000/proxy"), ("viewer.lab".into(), 9000));
+        assert_eq!(ok("rerun://10.0.0.2/proxy"), ("10.0.0.2".into(), 9876));
+        assert_eq!(ok("rerun+http://[::1]:9877/proxy"), ("::1".into(), 9877));
+        for bad in ["localhost:9876", "rerun+http://127.0.0.1:99999/proxy", "rerun+http:///proxy", "ftp://h/x", "x"] {
+            assert!(viewer_address(bad).is_err(), "{bad}");
+        }
+    }
 }

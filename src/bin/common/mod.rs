@@ -133,6 +133,17 @@ pub fn parse_rotation(s: &str) -> Result<nalgebra::Rotation3<f64>, String> {
     Ok(vservo::core::geometry::so3::nearest_rotation(&m))
 }
 
+/// "AxB" (or "AXB"): two counts, each within `range`, for a grid's ROWSxCOLS or a size's
+/// WIDTHxHEIGHT; `what` names the form in the error.
+pub fn parse_pair(s: &str, range: std::ops::RangeInclusive<u32>, what: &str) -> Result<(u32, u32), String> {
+    let p = |v: &str| v.trim().parse::<u32>().ok().filter(|n| range.contains(n));
+    match s.split_once(['x', 'X']).map(|(a, b)| (p(a), p(b))) {
+        Some((Some(a), Some(b))) => Ok((a, b)),
+        Some(_) => Err(format!("expected {what}, each {}..={}, got {s:?}", range.start(), range.end())),
+        None => Err(format!("expected {what} (e.g. 2x2), got {s:?}")),
+    }
+}
+
 /// A progress bar on stderr when it is a terminal; nothing otherwise (quiet in pipes and CI).
 pub fn progress(len: Option<u64>) -> Option<indicatif::ProgressBar> {
     std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| indicatif::ProgressBar::new(len.unwrap_or(0)))

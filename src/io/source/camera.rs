@@ -41,6 +41,8 @@ impl Live {
 /// A URL with its password (or token) hidden: `rtsp://user:secret@host/…` →
 /// `rtsp://user:***@host/…`, and `?password=…`-style query values too. What messages,
 /// records and recordings show of a network camera.
+/// (Hand-written rather than on the url crate: it also hides credentials in URLs inside
+/// GStreamer pipelines, which are not URLs, and in strings the url crate refuses to parse.)
 pub fn redact_url(url: &str) -> String {
     let mut out = url.to_string();
     if let Some(scheme_end) = out.find("://") {
