@@ -87,6 +87,47 @@ fn a_tcp_stream_killed_for_two_seconds_is_reconnected_and_the_run_goes_on() {
     assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
 }
 
+/// A camera sending H.264 over UDP to 127.0.0.1 (vsrun binds the port), paused for 2 s with
+/// SIGSTOP and resumed: the stall is an event — said when it starts and when it ends with its
+/// length, a record with "stalled" and the zero command, counted in the summary.
+#[test]
+fn a_udp_stream_paused_for_two_seconds_is_a_stall_said_with_its_length() {
+    let plan = common::fit_plan();
+    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let dir = common::out_dir().join("network-udp");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (jsonl, rrd) = (dir.join("run.jsonl"), dir.join("run.rrd"));
+    let x264 = ["-c:v", "libx264", "-preset", "ultrafast", "-tune", "zerolatency", "-g", "15"];
+    let args: Vec<&str> = x264.into_iter().chain(["-x264-params", "repeat-headers=1", "-f", "mpegts"]).collect();
+    let mut server = serve(&args, &format!("udp://127.0.0.1:{port}?pkt_size=1316"));
+    let run = common::vsrun(plan, &jsonl, &rrd)
+        .args(["--camera", &format!("udp://127.0.0.1:{port}?overrun_nonfatal=1&fifo_size=1000000"), "--duration", "8"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    let pid = server.id().to_string();
+    assert!(Command::new("kill").args(["-STOP", &pid]).status().unwrap().success());
+    std::thread::sleep(Duration::from_secs(2));
+    assert!(Command::new("kill").args(["-CONT", &pid]).status().unwrap().success());
+    let o = run.wait_with_output().unwrap();
+    server.kill().unwrap();
+    let _ = server.wait();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let rs = records(&jsonl);
+    let stalled: Vec<&serde_json::Value> = rs.iter().filter(|r| r["stalled"] == true).collect();
+    // One pause, one stall (a second, brief one while the decoder catches up is tolerated).
+    assert!((1..=2).contains(&stalled.len()), "{} stalls: {err}", stalled.len());
+    assert_eq!(err.matches("the camera stalled").count(), stalled.len(), "{err}");
+    assert!(stalled.iter().all(|r| r["v"] == serde_json::json!([0.0, 0.0, 0.0]) && r["status"] != "tracking"));
+    let ended: Vec<f64> = rs.iter().filter_map(|r| r["after_stall_secs"].as_f64()).collect();
+    assert_eq!(ended.len(), stalled.len(), "every stall ends in a record: {err}");
+    assert!(ended.iter().any(|s| (1.5..3.5).contains(s)), "stall lengths {ended:?} for a 2 s pause");
+    assert_eq!(err.matches("frames again after a stall of").count(), stalled.len(), "{err}");
+    assert!(err.contains(&format!("{} stalls of the source", stalled.len())), "{err}");
+}
+
 #[test]
 fn an_mjpeg_stream_over_http_is_tracked() {
     let plan = common::fit_plan();

@@ -232,8 +232,8 @@ fn a_camera_that_stalls_for_two_seconds_is_said_and_commands_go_to_zero() {
     assert_eq!(run.vsrun_exit, 0, "{}", run.stderr);
     // Said once when it starts and once when it ends, with its length. (The camera's end, when
     // the peer stops, may be taken for a second stall on a loaded machine: it is one.)
-    assert_eq!(run.stderr.matches("images again after a stall of").count(), 1, "{}", run.stderr);
-    let after = run.stderr.split("images again after a stall of ").nth(1).unwrap();
+    assert_eq!(run.stderr.matches("frames again after a stall of").count(), 1, "{}", run.stderr);
+    let after = run.stderr.split("frames again after a stall of ").nth(1).unwrap();
     let secs: f64 = after.split(' ').next().unwrap().parse().unwrap();
     assert!((1.5..3.0).contains(&secs), "stall of {secs} s reported for a 2 s pause");
     let stalled: Vec<&Value> = run.records.iter().filter(|r| r["stalled"] == true).collect();

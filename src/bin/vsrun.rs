@@ -68,11 +68,17 @@ struct Args {
     /// Live camera: index (0) or device (/dev/video0) through V4L2; or a network camera, a URL
     /// through OpenCV's FFmpeg backend (rtsp://, http(s):// MJPEG, udp://, tcp://, rtmp://,
     /// srt://), or a GStreamer pipeline ("… ! appsink") where OpenCV has GStreamer. Newest frame
-    /// only. A network stream that drops (a read error, or 3 s without a frame) is reopened
+    /// only. A camera that drops (a read error, or --stall-timeout without a frame) is reopened
     /// with backoff (0.25 s doubling to 2 s); the gap shows as lost frames with the reason and
     /// the run goes on. Passwords in the URL are never printed or recorded.
     #[arg(long, group = "source", help_heading = "Source")]
     camera: Option<String>,
+    /// Live sources (a camera, --latest-only on a pipe, a ROS 2 topic): no frame for 5 frame
+    /// periods (at least 0.25 s) is a stall, said on stderr when it starts and when it ends, a
+    /// record with "stalled": true and the zero command, and counted in the summary; a camera
+    /// silent for this many seconds is taken to have dropped and is reopened.
+    #[arg(long, default_value_t = 3.0, value_name = "SECS", help_heading = "Source")]
+    stall_timeout: f64,
     /// Current stream from a ROS 2 image topic (sensor_msgs/Image: mono8, mono16, rgb8, bgr8,
     /// rgba8, bgra8, 8-bit Bayer), e.g. /camera/image_raw; newest frame only, best-effort QoS
     /// (which matches sensor-data and reliable publishers). A frame's time is its
@@ -400,6 +406,20 @@ fn run(a: Args) -> Result<(), Failure> {
                 }
             }
         }
+        let stall = if r.stalled {
+            Some(format!(
+                "vsrun: warning: {}; the camera stalled: commands are zero until frames come back",
+                r.reason.as_deref().unwrap_or("no frame")
+            ))
+        } else {
+            r.after_stall_secs.map(|s| format!("vsrun: frames again after a stall of {s:.2} s (frame {})", r.frame))
+        };
+        if let Some(m) = stall {
+            match &progress {
+                Some(p) => p.println(m),
+                None => eprintln!("{m}"),
+            }
+        }
         if let Some(w) = &r.warning {
             let m = format!("vsrun: warning: {w}");
             match &progress {
@@ -660,10 +680,14 @@ fn open_input(
         };
         decoded(Box::new(ImageFolder::open(d, &timing).map_err(bad)?), Feed::Queue)
     } else if let Some(c) = &a.camera {
+        if !(a.stall_timeout.is_finite() && (0.1..=3600.0).contains(&a.stall_timeout)) {
+            return Err(bad(anyhow::anyhow!("--stall-timeout must be in [0.1, 3600] s, got {}", a.stall_timeout)));
+        }
+        let timeout = std::time::Duration::from_secs_f64(a.stall_timeout);
         if vservo::io::source::is_stream_spec(c) {
-            decoded(Box::new(NetworkCamera::open(c).map_err(bad)?), Feed::Latest)
+            decoded(Box::new(NetworkCamera::open_with(c, timeout).map_err(bad)?), Feed::Latest)
         } else {
-            decoded(Box::new(LiveCamera::open(c).map_err(bad)?), Feed::Latest)
+            decoded(Box::new(LiveCamera::open_with(c, timeout).map_err(bad)?), Feed::Latest)
         }
     } else if let (Some(topic), Some(node)) = (&a.ros2_image, node) {
         let info = match a.ros2_camera_info.as_deref() {

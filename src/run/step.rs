@@ -103,6 +103,10 @@ pub struct FrameRecord {
     /// carries the zero command sent meanwhile. Its `frame` is the source's next index.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub stalled: bool,
+    /// The first frame after a stall: how long the stall lasted (from the frame before it to
+    /// this one), seconds.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub after_stall_secs: Option<f64>,
     /// Measured corners after noise and filter, as the lens images them (serialized as
     /// [u, v] pairs, like all vectors here).
     pub corners: Option<Vec<Point2<f64>>>,
@@ -400,6 +404,7 @@ impl Runner {
             past_plan_end: t > self.plan.trajectory.end() + 1e-9,
             unreadable: false,
             stalled: false,
+            after_stall_secs: None,
             corners: None,
             corners_ideal: None,
             desired_corners: self.plan.desired_corners(t),

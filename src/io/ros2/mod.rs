@@ -223,11 +223,6 @@ impl Ros2Node {
     }
 }
 
-/// How long without an image is a stall: this many frame periods …
-const STALL_PERIODS: f64 = 5.0;
-/// … and at least this long.
-const STALL_MIN: Duration = Duration::from_millis(250);
-
 /// Camera images from a `sensor_msgs/Image` topic, the newest first; the camera's
 /// `CameraInfo` checked against the plan's camera when it arrives. A frame's time is its
 /// `header.stamp` (the receipt time when a driver leaves it zero), from the first frame's.
@@ -244,10 +239,9 @@ pub struct ImageTopic {
     index: u64,
     spare: Vec<GrayImage>,
     opened: Instant,
-    last_frame: Option<(Instant, f64)>,
-    period: f64,
-    /// Said that images stopped, not yet that they came back.
-    stalled: bool,
+    /// An image came (the wait for the first is said once, after 2 s), and the last one's time.
+    received: bool,
+    last_time: f64,
     waiting_said: bool,
     info_said: bool,
     stop: Option<Arc<AtomicBool>>,
@@ -287,9 +281,8 @@ impl ImageTopic {
             index: 0,
             spare: Vec::new(),
             opened: Instant::now(),
-            last_frame: None,
-            period: 1.0 / 30.0,
-            stalled: false,
+            received: false,
+            last_time: 0.0,
             waiting_said: false,
             info_said: false,
             stop: None,
@@ -350,14 +343,13 @@ impl FrameSource for ImageTopic {
                         self.index += 1;
                         return Err(SourceError::BadFrame {
                             index: k,
-                            time_secs: self.last_frame.map_or(0.0, |(_, t)| t),
+                            time_secs: self.last_time,
                             label: self.topic.clone(),
                             why: format!("a message that does not decode as sensor_msgs/Image: {e:?}"),
                         });
                     }
                 }
             }
-            let now = Instant::now();
             if let Some(msg) = newest {
                 let stamp_ns = if msg.header.stamp.is_zero() {
                     let d = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
@@ -367,21 +359,7 @@ impl FrameSource for ImageTopic {
                 };
                 let origin = *self.origin_ns.get_or_insert(stamp_ns);
                 let t = (stamp_ns - origin) as f64 / 1e9;
-                if let (true, Some((at, _))) = (std::mem::take(&mut self.stalled), self.last_frame) {
-                    // The stall's length: since the last image before it.
-                    eprintln!(
-                        "vsrun: {}: images again after a stall of {:.2} s",
-                        self.topic,
-                        now.duration_since(at).as_secs_f64()
-                    );
-                }
-                if let Some((at, _)) = self.last_frame {
-                    let dt = now.duration_since(at).as_secs_f64();
-                    if dt > 0.0 && dt < 1.0 {
-                        self.period += 0.1 * (dt - self.period);
-                    }
-                }
-                self.last_frame = Some((now, t));
+                (self.received, self.last_time) = (true, t);
                 let k = self.index;
                 self.index += 1;
                 let mut img = self.spare.pop().unwrap_or_else(|| GrayImage::new(0, 0, 0));
@@ -398,30 +376,10 @@ impl FrameSource for ImageTopic {
                     }
                 };
             }
-            // Nothing yet: a stall (said once, and a lost frame so that the command goes to
-            // zero), or still waiting for the first image.
-            match self.last_frame {
-                Some((at, t)) if !self.stalled => {
-                    let limit = STALL_MIN.max(Duration::from_secs_f64(STALL_PERIODS * self.period));
-                    if now.duration_since(at) > limit {
-                        self.stalled = true;
-                        eprintln!(
-                            "vsrun: warning: {}: no image for {:.2} s (the camera stalled); commands are zero until images come back",
-                            self.topic,
-                            limit.as_secs_f64()
-                        );
-                        return Err(SourceError::Stalled {
-                            time_secs: t + now.duration_since(at).as_secs_f64(),
-                            label: self.topic.clone(),
-                            secs: limit.as_secs_f64(),
-                        });
-                    }
-                }
-                None if !self.waiting_said && self.opened.elapsed() > Duration::from_secs(2) => {
-                    self.waiting_said = true;
-                    eprintln!("vsrun: waiting for images on {} (nothing received in 2 s)", self.topic);
-                }
-                _ => {}
+            // Nothing yet (a stall is the decoder's to see: it watches every live source).
+            if !self.received && !self.waiting_said && self.opened.elapsed() > Duration::from_secs(2) {
+                self.waiting_said = true;
+                eprintln!("vsrun: waiting for images on {} (nothing received in 2 s)", self.topic);
             }
             let _ = self.poll.poll(&mut self.events, Some(Duration::from_millis(20)));
         }

@@ -27,6 +27,13 @@ impl Live {
         Self { start: std::time::Instant::now(), index: 0, decoded: Mat::default(), spare: FramePool::default() }
     }
 
+    /// A lost frame while the camera is down, with why.
+    fn lost(&mut self, why: String) -> SourceError {
+        let k = self.index;
+        self.index += 1;
+        SourceError::BadFrame { index: k, time_secs: self.start.elapsed().as_secs_f64(), label: String::new(), why }
+    }
+
     /// The frame just read into `decoded`, in gray, stamped now.
     fn frame(&mut self) -> Result<Frame, SourceError> {
         let t = self.start.elapsed().as_secs_f64();
@@ -83,31 +90,64 @@ pub fn is_stream_spec(spec: &str) -> bool {
     spec.contains("://") || spec.contains(" ! ")
 }
 
-/// How long a network stream may stay silent (opening, or between frames) before it is taken
-/// to have dropped.
-const STREAM_TIMEOUT_MS: i32 = 3000;
+/// How long a live camera may stay silent (opening, or between frames) before it is taken to
+/// have dropped and is reopened, unless told otherwise (vsrun's `--stall-timeout`).
+pub const STALL_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(3);
 /// Reconnection backoff: first retry after this, doubling up to `RECONNECT_MAX_S`.
 const RECONNECT_FIRST_S: f64 = 0.25;
 const RECONNECT_MAX_S: f64 = 2.0;
 
+/// Reopening a live camera that dropped: attempts with backoff (0.25 s, doubling to 2 s).
+struct Backoff {
+    /// Failed attempts in a row, and when the next is due.
+    attempts: u32,
+    next_attempt: std::time::Instant,
+}
+
+impl Backoff {
+    fn new() -> Self {
+        Self { attempts: 0, next_attempt: std::time::Instant::now() }
+    }
+    /// The camera just dropped: the first attempt after the first delay.
+    fn dropped(&mut self) {
+        self.attempts = 0;
+        self.next_attempt = std::time::Instant::now() + std::time::Duration::from_secs_f64(RECONNECT_FIRST_S);
+    }
+    fn wait(&self) {
+        std::thread::sleep(self.next_attempt.saturating_duration_since(std::time::Instant::now()));
+    }
+    /// An attempt failed: the delay to the next.
+    fn failed(&mut self) -> f64 {
+        self.attempts += 1;
+        let delay = (RECONNECT_FIRST_S * 2f64.powi(self.attempts as i32 - 1)).min(RECONNECT_MAX_S);
+        self.next_attempt = std::time::Instant::now() + std::time::Duration::from_secs_f64(delay);
+        delay
+    }
+}
+
 /// A network camera through OpenCV's FFmpeg backend (rtsp://, http(s):// MJPEG, udp://,
 /// tcp://, …) or a GStreamer pipeline through OpenCV's GStreamer backend (where Debian's
 /// OpenCV has it); times from the wall clock since opening. A stream that drops (a read
-/// error, or no frame for 3 s) is reopened with backoff (0.25 s, doubling to 2 s); while it is
-/// down each attempt is reported as a lost frame with the reason, and the run goes on. The
-/// URL's credentials never appear in what it reports ([`redact_url`]).
+/// error, or no frame for the stall timeout, 3 s unless told) is reopened with backoff (0.25 s,
+/// doubling to 2 s); while it is down each attempt is reported as a lost frame with the reason,
+/// and the run goes on. The URL's credentials never appear in what it reports ([`redact_url`]).
 pub struct NetworkCamera {
     url: String,
     shown: String,
     cap: Option<videoio::VideoCapture>,
     live: Live,
-    /// Failed reconnection attempts in a row, and when the next is due.
-    attempts: u32,
-    next_attempt: std::time::Instant,
+    backoff: Backoff,
+    timeout_ms: i32,
 }
 
 impl NetworkCamera {
     pub fn open(url: &str) -> Result<Self, SourceError> {
+        Self::open_with(url, STALL_TIMEOUT)
+    }
+
+    /// Opens `url`; a stream silent for `stall_timeout` (opening, or between frames) is
+    /// taken to have dropped and reopened.
+    pub fn open_with(url: &str, stall_timeout: std::time::Duration) -> Result<Self, SourceError> {
         let shown = redact_url(url);
         if shown != url {
             // FFmpeg's own messages quote the URL whole ("Connection to rtsp://user:secret@…
@@ -117,61 +157,46 @@ impl NetworkCamera {
             std::env::set_var("OPENCV_FFMPEG_DEBUG", "1");
             std::env::set_var("OPENCV_FFMPEG_LOGLEVEL", "-8");
         }
-        let cap = Self::connect(url).map_err(|why| SourceError::Stream { name: shown.clone(), why })?;
-        let live = Live::new();
-        let next_attempt = live.start;
-        Ok(Self { url: url.to_string(), shown, cap: Some(cap), live, attempts: 0, next_attempt })
+        let timeout_ms = stall_timeout.as_millis().clamp(100, i32::MAX as u128) as i32;
+        let cap = Self::connect(url, timeout_ms).map_err(|why| SourceError::Stream { name: shown.clone(), why })?;
+        Ok(Self { url: url.to_string(), shown, cap: Some(cap), live: Live::new(), backoff: Backoff::new(), timeout_ms })
     }
 
-    fn connect(url: &str) -> Result<videoio::VideoCapture, String> {
+    fn connect(url: &str, timeout_ms: i32) -> Result<videoio::VideoCapture, String> {
         // A pipeline's elements may hold URLs ("rtspsrc location=rtsp://… ! …"); a URL never
         // holds " ! ".
         let pipeline = url.contains(" ! ");
         let api = if pipeline { videoio::CAP_GSTREAMER } else { videoio::CAP_FFMPEG };
         let params = Vector::<i32>::from_slice(&[
             videoio::CAP_PROP_OPEN_TIMEOUT_MSEC,
-            STREAM_TIMEOUT_MS,
+            timeout_ms,
             videoio::CAP_PROP_READ_TIMEOUT_MSEC,
-            STREAM_TIMEOUT_MS,
+            timeout_ms,
         ]);
         let cap = videoio::VideoCapture::from_file_with_params(url, api, &params).map_err(|e| hide(&e.message, url))?;
         if !cap.is_opened().unwrap_or(false) {
             let backend = if pipeline { "GStreamer" } else { "FFmpeg" };
-            return Err(format!("cannot open the stream through OpenCV's {backend} backend (nothing serving there, refused, or no decodable video within {} s)", STREAM_TIMEOUT_MS / 1000));
+            return Err(format!("cannot open the stream through OpenCV's {backend} backend (nothing serving there, refused, or no decodable video within {:.1} s)", timeout_ms as f64 / 1000.0));
         }
         Ok(cap)
     }
 
     /// The next lost-frame report while the stream is down: waits for the next attempt, tries.
     fn reconnect(&mut self) -> Result<Option<Frame>, SourceError> {
-        let wait = self.next_attempt.saturating_duration_since(std::time::Instant::now());
-        std::thread::sleep(wait);
-        match Self::connect(&self.url) {
+        self.backoff.wait();
+        match Self::connect(&self.url, self.timeout_ms) {
             Ok(cap) => {
                 self.cap = Some(cap);
-                self.attempts = 0;
+                self.backoff.attempts = 0;
                 self.next_frame()
             }
             Err(why) => {
-                self.attempts += 1;
-                let delay = (RECONNECT_FIRST_S * 2f64.powi(self.attempts as i32 - 1)).min(RECONNECT_MAX_S);
-                self.next_attempt = std::time::Instant::now() + std::time::Duration::from_secs_f64(delay);
-                Err(self.lost(format!(
+                let delay = self.backoff.failed();
+                Err(self.live.lost(format!(
                     "stream down: reconnection attempt {} failed ({why}); next in {delay:.2} s",
-                    self.attempts
+                    self.backoff.attempts
                 )))
             }
-        }
-    }
-
-    fn lost(&mut self, why: String) -> SourceError {
-        let k = self.live.index;
-        self.live.index += 1;
-        SourceError::BadFrame {
-            index: k,
-            time_secs: self.live.start.elapsed().as_secs_f64(),
-            label: String::new(),
-            why,
         }
     }
 }
@@ -189,11 +214,11 @@ impl FrameSource for NetworkCamera {
         if !ok {
             let why = match read {
                 Err(e) => hide(&e.message, &self.url),
-                _ => format!("no frame within {} s, or the stream ended", STREAM_TIMEOUT_MS / 1000),
+                _ => format!("no frame within {:.1} s, or the stream ended", self.timeout_ms as f64 / 1000.0),
             };
             self.cap = None;
-            self.next_attempt = std::time::Instant::now() + std::time::Duration::from_secs_f64(RECONNECT_FIRST_S);
-            return Err(self.lost(format!("stream dropped: {why}; reconnecting")));
+            self.backoff.dropped();
+            return Err(self.live.lost(format!("stream dropped: {why}; reconnecting")));
         }
         self.live.frame().map(Some)
     }
@@ -205,49 +230,87 @@ impl FrameSource for NetworkCamera {
     }
 }
 
-/// A live camera (V4L2) by index or device path; times from the wall clock since opening.
+/// A live camera (V4L2) by index or device path; times from the wall clock since opening. A
+/// camera that fails a read (unplugged, a driver reset) is reopened with backoff as a network
+/// camera is, each attempt a lost frame with the reason; the run goes on.
 pub struct LiveCamera {
     name: String,
-    cap: videoio::VideoCapture,
+    cap: Option<videoio::VideoCapture>,
     live: Live,
+    backoff: Backoff,
+    timeout_ms: i32,
 }
 
 impl LiveCamera {
     pub fn open(spec: &str) -> Result<Self, SourceError> {
+        Self::open_with(spec, STALL_TIMEOUT)
+    }
+
+    /// Opens the device; a read that gives nothing within `stall_timeout` (where the backend
+    /// takes a read timeout) or fails drops it, and it is reopened.
+    pub fn open_with(spec: &str, stall_timeout: std::time::Duration) -> Result<Self, SourceError> {
+        let timeout_ms = stall_timeout.as_millis().clamp(100, i32::MAX as u128) as i32;
+        let cap = Self::capture(spec, timeout_ms).map_err(|why| SourceError::CameraOpen(spec.to_string(), why))?;
+        Ok(Self { name: spec.to_string(), cap: Some(cap), live: Live::new(), backoff: Backoff::new(), timeout_ms })
+    }
+
+    fn capture(spec: &str, timeout_ms: i32) -> Result<videoio::VideoCapture, String> {
         let device = match spec.parse::<i32>() {
             Ok(i) => PathBuf::from(format!("/dev/video{i}")),
             Err(_) => PathBuf::from(spec),
         };
         if !device.exists() {
-            return Err(SourceError::CameraOpen(
-                spec.to_string(),
-                format!("{} does not exist: no such V4L2 device", device.display()),
-            ));
+            return Err(format!("{} does not exist: no such V4L2 device", device.display()));
         }
-        let cap = if let Ok(i) = spec.parse::<i32>() {
+        let mut cap = if let Ok(i) = spec.parse::<i32>() {
             videoio::VideoCapture::new(i, videoio::CAP_V4L2)
         } else {
             videoio::VideoCapture::from_file(spec, videoio::CAP_V4L2)
         }
-        .map_err(|e| SourceError::CameraOpen(spec.to_string(), format!("OpenCV: {}", e.message)))?;
+        .map_err(|e| format!("OpenCV: {}", e.message))?;
         if !cap.is_opened().unwrap_or(false) {
-            let why = match std::fs::OpenOptions::new().read(true).write(true).open(&device) {
+            return Err(match std::fs::OpenOptions::new().read(true).write(true).open(&device) {
                 Err(e) => format!("{}: {e}", device.display()),
                 Ok(_) => format!(
                     "{} opens, but OpenCV's V4L2 backend found no capture stream on it (busy, or not a capture device)",
                     device.display()
                 ),
-            };
-            return Err(SourceError::CameraOpen(spec.to_string(), why));
+            });
         }
-        Ok(Self { name: spec.to_string(), cap, live: Live::new() })
+        // Where the backend takes a read timeout; where not, its own (V4L2's select) holds.
+        let _ = cap.set(videoio::CAP_PROP_READ_TIMEOUT_MSEC, timeout_ms as f64);
+        Ok(cap)
     }
 }
 
 impl FrameSource for LiveCamera {
     fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
-        if !self.cap.read(&mut self.live.decoded)? || self.live.decoded.empty() {
-            return Ok(None);
+        let Some(cap) = self.cap.as_mut() else {
+            self.backoff.wait();
+            return match Self::capture(&self.name, self.timeout_ms) {
+                Ok(cap) => {
+                    self.cap = Some(cap);
+                    self.backoff.attempts = 0;
+                    self.next_frame()
+                }
+                Err(why) => {
+                    let delay = self.backoff.failed();
+                    Err(self.live.lost(format!(
+                        "camera down: reopening attempt {} failed ({why}); next in {delay:.2} s",
+                        self.backoff.attempts
+                    )))
+                }
+            };
+        };
+        let read = cap.read(&mut self.live.decoded);
+        if !matches!(read, Ok(true)) || self.live.decoded.empty() {
+            let why = match read {
+                Err(e) => e.message,
+                _ => "the device gave no frame".to_string(),
+            };
+            self.cap = None;
+            self.backoff.dropped();
+            return Err(self.live.lost(format!("camera dropped: {why}; reopening")));
         }
         self.live.frame().map(Some)
     }

@@ -62,6 +62,72 @@ pub struct Decoder {
     handle: Option<JoinHandle<Stage>>,
     len_hint: Option<u64>,
     video_asset: Option<std::path::PathBuf>,
+    /// What the source is, for stall reports.
+    label: String,
+    watch: StallWatch,
+}
+
+/// Stalls of a live feed, seen from the command's path: no frame for [`STALL_PERIODS`] frame
+/// periods (at least [`STALL_MIN`]) is one stall, reported once when it starts and once when
+/// frames come back, with its length.
+#[derive(Debug)]
+struct StallWatch {
+    /// Live feeds only (a queued file waits for the decoder, not for the world).
+    enabled: bool,
+    /// When the last frame arrived, and its time.
+    last: Option<(Instant, f64)>,
+    /// The inter-arrival time, smoothed.
+    period: f64,
+    /// A stall was reported and frames have not come back yet.
+    stalled: bool,
+    /// A stall that just ended: its length, for the next frame's record.
+    ended: Option<f64>,
+}
+
+/// A stall is this many frame periods without a frame …
+pub const STALL_PERIODS: f64 = 5.0;
+/// … and at least this long.
+pub const STALL_MIN: Duration = Duration::from_millis(250);
+
+impl StallWatch {
+    fn limit(&self) -> Duration {
+        STALL_MIN.max(Duration::from_secs_f64(STALL_PERIODS * self.period))
+    }
+
+    /// A frame arrived now.
+    fn frame(&mut self, time_secs: f64) {
+        let now = Instant::now();
+        if let Some((at, _)) = self.last {
+            let dt = now.duration_since(at).as_secs_f64();
+            if std::mem::take(&mut self.stalled) {
+                self.ended = Some(dt);
+            } else if dt > 0.0 && dt < 1.0 {
+                self.period += 0.1 * (dt - self.period);
+            }
+        }
+        self.last = Some((now, time_secs));
+    }
+
+    /// Whether the wait since the last frame is now a stall (once per stall): its start's
+    /// time on the source's clock and the limit passed.
+    fn check(&mut self) -> Option<(f64, f64)> {
+        let (at, t) = self.last?;
+        let waited = at.elapsed();
+        if !self.enabled || self.stalled || waited <= self.limit() {
+            return None;
+        }
+        self.stalled = true;
+        Some((t + waited.as_secs_f64(), self.limit().as_secs_f64()))
+    }
+}
+
+/// A panic's message, whatever its payload.
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    match (payload.downcast_ref::<&str>(), payload.downcast_ref::<String>()) {
+        (Some(s), _) => s.to_string(),
+        (_, Some(s)) => s.clone(),
+        _ => "a panic without a message".to_string(),
+    }
 }
 
 impl Decoder {
@@ -82,18 +148,28 @@ impl Decoder {
             }
         };
         source.stop_flag(stop.clone());
-        let (d, st) = (dropped.clone(), stop.clone());
+        let label = source.describe();
+        let (d, st, thread_label) = (dropped.clone(), stop.clone(), label.clone());
         let handle = std::thread::Builder::new()
             .name("vservo-decode".into())
             .spawn(move || {
                 let mut decode = Stage::default();
                 while !st.load(Ordering::Relaxed) {
-                    while let Ok(img) = recycled.try_recv() {
-                        source.recycle(img);
-                    }
-                    let t0 = Instant::now();
-                    let next = source.next_frame();
-                    decode.add(t0.elapsed());
+                    // A panic in the source's code (a bug) is caught here and becomes the
+                    // stream's last item, an error: the run ends with its message, exit 1,
+                    // instead of taking the thread's end for the video's.
+                    let next = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                        while let Ok(img) = recycled.try_recv() {
+                            source.recycle(img);
+                        }
+                        let t0 = Instant::now();
+                        let next = source.next_frame();
+                        decode.add(t0.elapsed());
+                        next
+                    }))
+                    .unwrap_or_else(|p| {
+                        Err(SourceError::Panicked { label: thread_label.clone(), message: panic_message(p.as_ref()) })
+                    });
                     let (item, last) = match next {
                         Ok(Some(f)) => (Ok(f), false),
                         Ok(None) => break,
@@ -126,7 +202,14 @@ impl Decoder {
                 decode
             })
             .expect("spawn the decode thread");
-        Self { channel, recycle, dropped, stop, handle: Some(handle), len_hint, video_asset }
+        let watch =
+            StallWatch { enabled: feed == Feed::Latest, last: None, period: 1.0 / 30.0, stalled: false, ended: None };
+        Self { channel, recycle, dropped, stop, handle: Some(handle), len_hint, video_asset, label, watch }
+    }
+
+    /// The length of a stall that ended with the frame just returned (once), seconds.
+    pub fn take_stall_end(&mut self) -> Option<f64> {
+        self.watch.ended.take()
     }
 
     /// The next frame (blocking), an error, or None at the end.
@@ -135,15 +218,16 @@ impl Decoder {
     }
 
     /// The next frame, an error, or None at the end or once `stop` is set (checked every
-    /// 50 ms while waiting: a stalled camera does not keep a stop waiting).
+    /// 50 ms while waiting: a stalled camera does not keep a stop waiting). A live feed that
+    /// gives no frame for a while returns one [`SourceError::Stalled`] per stall.
     pub fn next_unless(&mut self, stop: &AtomicBool) -> Option<Result<Frame, SourceError>> {
-        const POLL: Duration = Duration::from_millis(50);
-        match &self.channel {
+        const POLL: Duration = Duration::from_millis(20);
+        let next = match &self.channel {
             Channel::Queue(rx) => loop {
                 match rx.recv_timeout(POLL) {
-                    Ok(f) => return Some(f),
-                    Err(mpsc::RecvTimeoutError::Disconnected) => return None,
-                    Err(mpsc::RecvTimeoutError::Timeout) if stop.load(Ordering::SeqCst) => return None,
+                    Ok(f) => break Some(f),
+                    Err(mpsc::RecvTimeoutError::Disconnected) => break None,
+                    Err(mpsc::RecvTimeoutError::Timeout) if stop.load(Ordering::SeqCst) => break None,
                     Err(mpsc::RecvTimeoutError::Timeout) => {}
                 }
             },
@@ -151,15 +235,22 @@ impl Decoder {
                 let mut g = s.0.lock().unwrap_or_else(|e| e.into_inner());
                 loop {
                     if let Some(f) = g.frame.take() {
-                        return Some(f);
+                        break Some(f);
                     }
                     if g.ended || stop.load(Ordering::SeqCst) {
-                        return None;
+                        break None;
+                    }
+                    if let Some((time_secs, secs)) = self.watch.check() {
+                        break Some(Err(SourceError::Stalled { time_secs, label: self.label.clone(), secs }));
                     }
                     g = s.1.wait_timeout(g, POLL).unwrap_or_else(|e| e.into_inner()).0;
                 }
             }
+        };
+        if let Some(Ok(f)) = &next {
+            self.watch.frame(f.time_secs);
         }
+        next
     }
 
     /// A recycler for frame buffers (any thread may hand buffers back).

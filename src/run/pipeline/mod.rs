@@ -191,6 +191,9 @@ impl Pipeline {
                     break;
                 }
             };
+            if let Input::Decoded(d) = &mut input {
+                record.after_stall_secs = d.take_stall_end();
+            }
             let t2 = Instant::now();
             if let Input::Synthetic(s) = &mut input {
                 if let Some(sc) = &self.scenario {
