@@ -72,9 +72,50 @@ fn a_full_disk_under_the_recording_loses_no_command_and_says_so() {
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.contains("the recording is probably cut"), "{err}");
+    // Issue 27, item 3: closed while there was room, not cut.
+    assert_eq!(err.matches("the recording was closed at frame").count(), 1, "{err}");
+    assert!(!err.contains("probably cut") && !err.contains("panicked"), "{err}");
     let lines = String::from_utf8(o.stdout).unwrap();
     assert_eq!(lines.lines().count(), 1001, "every command reached standard output");
+    let v = Command::new("rerun").args(["rrd", "verify"]).arg(tiny.0.join("run.rrd")).output().unwrap();
+    assert!(v.status.success(), "the recording verifies: {}", String::from_utf8_lossy(&v.stderr));
+}
+
+/// Issue 27, item 3: a disk that fills while the run records images. The recording is closed
+/// before the disk is full — it verifies, and holds the frames up to its close — the reason is
+/// said once with the frame, and every command is still issued (exit 1: the recording stopped
+/// before the run's end).
+#[test]
+fn a_recording_whose_disk_fills_mid_run_is_closed_whole_and_the_run_goes_on() {
+    let dir = common::out_dir().join("fulldisk-midrun");
+    std::fs::create_dir_all(&dir).unwrap();
+    let o = Command::new("mount").args(["-t", "tmpfs", "-o", "size=8m", "tmpfs"]).arg(&dir).output().unwrap();
+    assert!(o.status.success(), "mount a tmpfs (needs root): {}", String::from_utf8_lossy(&o.stderr));
+    let tiny = Tiny(dir);
+    let rrd = tiny.0.join("run.rrd");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .args(["--plan"])
+        .arg(common::fit_plan())
+        .args(["--synthetic", "--duration", "20", "--image-fps", "30", "--jsonl", "-", "--save"])
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(!err.contains("panicked") && !err.contains("probably cut"), "{err}");
+    assert_eq!(err.matches("the recording was closed at frame").count(), 1, "{err}");
+    let records: Vec<serde_json::Value> =
+        String::from_utf8(o.stdout).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(records.len(), 601, "every command was issued");
+    let said: Vec<&serde_json::Value> =
+        records.iter().filter(|r| r["warning"].as_str().is_some_and(|w| w.contains("recording was closed"))).collect();
+    assert_eq!(said.len(), 1, "said once, in a record too");
+    let closed_at: u64 = err.split("closed at frame ").nth(1).unwrap().split(',').next().unwrap().parse().unwrap();
+    assert!(closed_at > 30 && closed_at < 600, "closed at frame {closed_at}: mid-run");
+    let v = Command::new("rerun").args(["rrd", "verify"]).arg(&rrd).output().unwrap();
+    assert!(v.status.success(), "the recording verifies: {}", String::from_utf8_lossy(&v.stderr));
+    let free = vservo::io::disk::free_bytes(&rrd).unwrap();
+    assert!(free > 1 << 20, "room was kept: {free} bytes free");
 }
 
 /// Issue 27, item 1: the JSON lines on standard output, redirected to a full disk. The plant

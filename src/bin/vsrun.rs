@@ -808,6 +808,9 @@ fn open_outputs(a: &Args, plan: &Plan, input: &Input) -> Result<Outputs, Failure
             if let Some(w) = within {
                 logger = logger.with_flush_timeout(w - std::time::Duration::from_millis(500));
             }
+            if let viz::Sink::Save(p) = s {
+                logger = logger.with_disk_watch(p);
+            }
             Some(VizSink::spawn(Box::new(logger), recycle, within, &what))
         }
         None => None,
@@ -821,7 +824,10 @@ fn report(a: &Args, sum: Summary) -> Result<(), Failure> {
     let mut sum = sum;
     if let Some(p) = &a.save {
         // The recording's writer does not report a full disk; a disk left full does.
-        if let Some(free) = common::free_bytes(p).filter(|&f| f < 1 << 20) {
+        // The logger closes the recording itself before the disk fills; a disk that filled
+        // faster than it looks (another writer) is caught here.
+        let closed_early = sum.files_cut.iter().any(|f| f.contains(&p.display().to_string()));
+        if let Some(free) = vservo::io::disk::free_bytes(p).filter(|&f| f < 1 << 20 && !closed_early) {
             sum.sink_errors.push(format!(
                 "Rerun: {}: its filesystem is full ({free} bytes free): the recording is probably cut (`rerun rrd verify` tells)",
                 p.display()

@@ -10,6 +10,7 @@ pub mod calibrate;
 pub mod camera_file;
 #[cfg(feature = "vision")]
 pub mod dataset;
+pub mod disk;
 #[cfg(feature = "vision")]
 pub mod image;
 pub mod plan;

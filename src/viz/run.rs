@@ -328,13 +328,38 @@ pub struct RunLogger {
     jpeg_quality: i32,
     /// Streams to a viewer: how long the final flush may wait for it.
     flush_within: Option<std::time::Duration>,
+    /// A recording to a file: its path, watched for the free space on its disk.
+    disk: Option<DiskWatch>,
 }
+
+/// The free space under a recording, looked at every few frames: below [`DISK_MARGIN`] the
+/// recording is closed (its last chunks and footer written while there is room), so that it
+/// verifies, and the run goes on without it.
+struct DiskWatch {
+    path: std::path::PathBuf,
+    frames: u32,
+    /// Why the recording was closed, not yet said.
+    closed: Option<String>,
+}
+
+/// The room kept on a recording's disk: what the batcher may hold (1 MiB, [`FILE_BATCHING`]
+/// and the series kept for columns), the footer (a row per chunk) and a few frames in flight.
+///
+/// [`FILE_BATCHING`]: super::FILE_BATCHING
+pub const DISK_MARGIN: u64 = 4 << 20;
 
 impl RunLogger {
     /// Bounds the final flush (a viewer over the network): what has not reached the viewer
     /// by then is reported as an error instead of waited for.
     pub fn with_flush_timeout(mut self, d: std::time::Duration) -> Self {
         self.flush_within = Some(d);
+        self
+    }
+
+    /// Watches the free space on the disk holding `path` (the recording's file): the
+    /// recording is closed whole before the disk fills.
+    pub fn with_disk_watch(mut self, path: &std::path::Path) -> Self {
+        self.disk = Some(DiskWatch { path: path.to_path_buf(), frames: 0, closed: None });
         self
     }
 
@@ -355,6 +380,7 @@ impl RunLogger {
             video,
             jpeg_quality: 90,
             flush_within: None,
+            disk: None,
         }
     }
 }
@@ -367,10 +393,39 @@ impl crate::run::pipeline::FrameLogger for RunLogger {
     fn finish(self: Box<Self>) -> Result<(), crate::run::pipeline::LogError> {
         Ok(self.close()?)
     }
+
+    fn closed_early(&mut self) -> Option<String> {
+        self.disk.as_mut().and_then(|d| d.closed.take())
+    }
 }
 
 impl RunLogger {
+    /// Closes the recording while its disk has room, when that room is running out.
+    fn watch_disk(&mut self, frame: u64) -> Result<(), VizError> {
+        let Some(d) = &mut self.disk else { return Ok(()) };
+        d.frames += 1;
+        if self.rec.is_none() || d.frames % 4 != 1 {
+            return Ok(());
+        }
+        let Some(free) = crate::io::disk::free_bytes(&d.path) else { return Ok(()) };
+        if free >= DISK_MARGIN {
+            return Ok(());
+        }
+        d.closed = Some(format!(
+            "the disk holding {} has {:.1} MB left: the recording was closed at frame {frame}, whole (`rerun rrd verify` passes); the run goes on without it",
+            d.path.display(),
+            free as f64 / 1e6
+        ));
+        if let Some(rec) = self.rec.take() {
+            self.series.flush(&rec)?;
+            // The footer is written when the last clone of the stream goes.
+            drop(rec);
+        }
+        Ok(())
+    }
+
     fn log_frame(&mut self, f: &crate::run::pipeline::VizFrame) -> Result<(), VizError> {
+        self.watch_disk(f.record.frame)?;
         let Some(rec) = &self.rec else { return Ok(()) };
         let r = &f.record;
         let pixels = if self.video {

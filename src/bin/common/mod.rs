@@ -1,6 +1,6 @@
 //! What the three binaries share, process-level: exit codes and the one-line failure, printing
 //! to a standard output that may close, the progress bar, argument parsers for clap, the
-//! terminal check on standard input, free disk space. (Each binary uses a part of it.)
+//! terminal check on standard input. (Each binary uses a part of it.)
 #![allow(dead_code)]
 
 use std::path::Path;
@@ -158,17 +158,4 @@ pub fn stdin_stream() -> Result<vservo::io::source::Y4mStream, anyhow::Error> {
         anyhow::bail!("-: standard input is a terminal; pipe a YUV4MPEG2 stream into it (e.g. ffmpeg -i in.mp4 -f yuv4mpegpipe -pix_fmt gray - | …)");
     }
     Ok(vservo::io::source::Y4mStream::open(Box::new(std::io::stdin()), "standard input")?)
-}
-
-/// Bytes free to an unprivileged writer on the filesystem that holds `path` (or its folder).
-pub fn free_bytes(path: &Path) -> Option<u64> {
-    let dir = if path.is_dir() {
-        path
-    } else {
-        path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))
-    };
-    let c = std::ffi::CString::new(dir.as_os_str().as_encoded_bytes()).ok()?;
-    let mut s: libc::statvfs = unsafe { std::mem::zeroed() };
-    // SAFETY: `c` is a valid C string and `s` a writable statvfs.
-    (unsafe { libc::statvfs(c.as_ptr(), &mut s) } == 0).then(|| s.f_bavail as u64 * s.f_frsize as u64)
 }

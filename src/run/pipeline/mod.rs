@@ -194,6 +194,13 @@ impl Pipeline {
             if let Input::Decoded(d) = &mut input {
                 record.after_stall_secs = d.take_stall_end();
             }
+            // The logger closed the recording (its disk about to fill): said with this frame.
+            for m in outputs.viz.as_ref().map(|v| v.take_notices()).unwrap_or_default() {
+                record.warning = Some(match record.warning.take() {
+                    Some(w) => format!("{w}; {m}"),
+                    None => m,
+                });
+            }
             let t2 = Instant::now();
             if let Input::Synthetic(s) = &mut input {
                 if let Some(sc) = &self.scenario {
@@ -232,7 +239,12 @@ impl Pipeline {
             }
         }
         if let Some(v) = outputs.viz.take() {
+            let what = v.what().to_string();
             let rep = v.finish();
+            if rep.file_cut {
+                sum.files_cut.push(what);
+            }
+            sum.sink_errors.extend(rep.notes);
             sum.profile.viz = rep.busy;
             sum.sink_errors.extend(rep.error.map(|e| format!("Rerun: {e}")));
         }

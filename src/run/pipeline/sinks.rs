@@ -23,6 +23,8 @@ pub struct SinkReport {
     /// Decoded → written, microseconds, per record.
     pub latency_us: Vec<f32>,
     pub error: Option<String>,
+    /// What the sink said of itself that was not yet taken when it ended.
+    pub notes: Vec<String>,
 }
 
 /// The JSON-lines writer: one record a line, each written with one write (whole lines even
@@ -180,6 +182,11 @@ pub trait FrameLogger: Send {
     fn log(&mut self, frame: &VizFrame) -> Result<(), LogError>;
     /// Ends the recording (complete file / flushed stream).
     fn finish(self: Box<Self>) -> Result<(), LogError>;
+    /// The recording was closed before the run's end (its disk about to fill), once: why,
+    /// to be said with the frame in hand; the run goes on without it.
+    fn closed_early(&mut self) -> Option<String> {
+        None
+    }
 }
 
 /// The logger thread.
@@ -193,6 +200,8 @@ pub struct VizSink {
     /// How long `finish` waits for the recording's end (None: as long as it takes).
     finish_within: Option<Duration>,
     what: String,
+    /// What the logger said of itself meanwhile (the recording closed early), not yet taken.
+    notices: Arc<Mutex<Vec<String>>>,
 }
 
 /// Frames the logger may be behind before new ones are not logged (a viewer that stalls
@@ -213,6 +222,8 @@ impl VizSink {
         let queued = Arc::new(AtomicUsize::new(0));
         let logged = Arc::new(AtomicU64::new(0));
         let (q, n) = (queued.clone(), logged.clone());
+        let notices = Arc::new(Mutex::new(Vec::new()));
+        let said = notices.clone();
         let handle = std::thread::Builder::new()
             .name("vservo-viz".into())
             .spawn(move || {
@@ -224,6 +235,10 @@ impl VizSink {
                         let t0 = Instant::now();
                         if let Err(e) = logger.log(&f) {
                             rep.error = Some(format!("{e:#}"));
+                        }
+                        if let Some(m) = logger.closed_early() {
+                            rep.file_cut = true;
+                            said.lock().unwrap_or_else(|e| e.into_inner()).push(m);
                         }
                         rep.busy.add(t0.elapsed());
                         n.fetch_add(1, Ordering::Relaxed);
@@ -238,7 +253,17 @@ impl VizSink {
                 rep
             })
             .expect("spawn the logger");
-        Self { tx, queued, logged, refused: AtomicU64::new(0), handle, finish_within, what: what.to_string() }
+        Self { tx, queued, logged, refused: AtomicU64::new(0), handle, finish_within, what: what.to_string(), notices }
+    }
+
+    /// What the logger said of itself since last asked (the recording closed early).
+    pub fn take_notices(&self) -> Vec<String> {
+        std::mem::take(&mut *self.notices.lock().unwrap_or_else(|e| e.into_inner()))
+    }
+
+    /// What the recording goes to, for messages.
+    pub fn what(&self) -> &str {
+        &self.what
     }
 
     /// Frames handed over and not yet logged.
@@ -265,7 +290,7 @@ impl VizSink {
     /// Ends the recording: waits for the logger (at most `finish_within`, then leaves it
     /// behind with an error saying what may not have arrived).
     pub fn finish(self) -> SinkReport {
-        let Self { tx, queued, logged, refused, handle, finish_within, what } = self;
+        let Self { tx, queued, logged, refused, handle, finish_within, what, notices } = self;
         drop(tx);
         let refused = refused.into_inner();
         let mut rep = match finish_within {
@@ -285,6 +310,7 @@ impl VizSink {
                 }
             }
         };
+        rep.notes = std::mem::take(&mut *notices.lock().unwrap_or_else(|e| e.into_inner()));
         if refused > 0 {
             rep.error.get_or_insert(format!(
                 "{what}: {refused} frames not logged (the logger was {MAX_VIZ_QUEUE} frames behind)"
