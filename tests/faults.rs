@@ -85,38 +85,120 @@ impl vservo::io::source::FrameSource for PanicsAtFrame3 {
     }
 }
 
+/// A pipeline on the bundled plan over `source`, run on a thread of its own with `outputs`:
+/// its result (frames, or the error's words), or None when it does not end within 20 s.
+fn run_pipeline(
+    source: Box<dyn vservo::io::source::FrameSource + Send>,
+    feed: vservo::run::pipeline::Feed,
+    outputs: impl FnOnce(&vservo::run::pipeline::Input) -> vservo::run::pipeline::Outputs + Send + 'static,
+) -> Option<Result<u64, String>> {
+    use vservo::run::pipeline::{Decoder, Input, Pipeline};
+    let plan = vservo::io::plan::Plan::load(common::fit_plan()).unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let det = vservo::vision::detect::TagDetector::new(vservo::vision::detect::DetectorConfig {
+            family: plan.tag.family,
+            tag_id: plan.tag.id,
+            camera: Some(plan.camera),
+            ..Default::default()
+        })
+        .unwrap();
+        let settings =
+            vservo::run::settings::RunSettings::for_plan(&plan, vservo::core::control::Configuration::FixedCamera);
+        let mut p = Pipeline {
+            tracker: vservo::vision::track::Tracker::new(det, Default::default()),
+            runner: vservo::run::step::Runner::new(plan.clone(), settings),
+            scenario: None,
+            duration_secs: f64::INFINITY,
+            remote: None,
+        };
+        let input = Input::Decoded(Decoder::spawn(source, feed));
+        let outputs = outputs(&input);
+        let stop = std::sync::atomic::AtomicBool::new(false);
+        let _ = tx.send(p.run(input, outputs, &stop, |_| {}).map(|s| s.frames).map_err(|e| e.to_string()));
+    });
+    rx.recv_timeout(Duration::from_secs(20)).ok()
+}
+
+fn camera_size() -> (u32, u32) {
+    let plan = vservo::io::plan::Plan::load(common::fit_plan()).unwrap();
+    (plan.camera.width_px, plan.camera.height_px)
+}
+
 #[test]
 fn a_decoder_thread_that_panics_ends_the_run_with_its_message() {
-    use vservo::core::control::Configuration;
-    use vservo::run::pipeline::{Decoder, Feed, Input, Outputs, Pipeline};
-    let plan = vservo::io::plan::Plan::load(common::fit_plan()).unwrap();
+    use vservo::run::pipeline::{Feed, Outputs};
     for feed in [Feed::Queue, Feed::Latest] {
-        let (tx, rx) = std::sync::mpsc::channel();
-        let plan = plan.clone();
-        std::thread::spawn(move || {
-            let det = vservo::vision::detect::TagDetector::new(vservo::vision::detect::DetectorConfig {
-                family: plan.tag.family,
-                tag_id: plan.tag.id,
-                camera: Some(plan.camera),
-                ..Default::default()
-            })
-            .unwrap();
-            let settings = vservo::run::settings::RunSettings::for_plan(&plan, Configuration::FixedCamera);
-            let mut p = Pipeline {
-                tracker: vservo::vision::track::Tracker::new(det, Default::default()),
-                runner: vservo::run::step::Runner::new(plan.clone(), settings),
-                scenario: None,
-                duration_secs: f64::INFINITY,
-                remote: None,
-            };
-            let src = PanicsAtFrame3 { k: 0, size: (plan.camera.width_px, plan.camera.height_px) };
-            let input = Input::Decoded(Decoder::spawn(Box::new(src), feed));
-            let stop = std::sync::atomic::AtomicBool::new(false);
-            let _ =
-                tx.send(p.run(input, Outputs::default(), &stop, |_| {}).map(|s| s.frames).map_err(|e| e.to_string()));
-        });
-        let r = rx.recv_timeout(Duration::from_secs(20)).unwrap_or_else(|_| panic!("{feed:?}: the run hangs"));
+        let src = PanicsAtFrame3 { k: 0, size: camera_size() };
+        let r = run_pipeline(Box::new(src), feed, |_| Outputs::default())
+            .unwrap_or_else(|| panic!("{feed:?}: the run hangs"));
         let e = r.expect_err("a panicked source is not the end of a video");
         assert!(e.contains("panicked") && e.contains("the test source's bug at frame 3"), "{feed:?}: {e}");
     }
+}
+
+/// Frames of the camera's size, blank (the tag lost: commands are zero, records still go out).
+struct Blank {
+    k: u64,
+    size: (u32, u32),
+}
+
+impl vservo::io::source::FrameSource for Blank {
+    fn next_frame(&mut self) -> Result<Option<vservo::io::source::Frame>, vservo::io::source::SourceError> {
+        self.k += 1;
+        std::thread::sleep(Duration::from_millis(5));
+        let img = vservo::vision::image::GrayImage::new(self.size.0, self.size.1, 128);
+        Ok((self.k < 10_000).then(|| vservo::io::source::Frame::decoded(self.k - 1, self.k as f64 / 30.0, img)))
+    }
+    fn describe(&self) -> String {
+        "blank frames".into()
+    }
+}
+
+/// A writer whose code panics at its fifth write (a bug under the JSON-lines sink).
+struct PanicsAtWrite5(u32);
+
+impl std::io::Write for PanicsAtWrite5 {
+    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        self.0 += 1;
+        assert!(self.0 < 5, "the test writer's bug at write 5");
+        Ok(b.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// A logger whose code panics at its fifth frame (a bug in the Rerun logger).
+struct PanicsAtLog5(u32);
+
+impl vservo::run::pipeline::FrameLogger for PanicsAtLog5 {
+    fn log(&mut self, _: &vservo::run::pipeline::VizFrame) -> Result<(), vservo::run::pipeline::LogError> {
+        self.0 += 1;
+        assert!(self.0 < 5, "the test logger's bug at frame 5");
+        Ok(())
+    }
+    fn finish(self: Box<Self>) -> Result<(), vservo::run::pipeline::LogError> {
+        Ok(())
+    }
+}
+
+#[test]
+fn a_sink_thread_that_panics_ends_the_run_with_its_message() {
+    use vservo::run::pipeline::{Feed, JsonlSink, Outputs, VizSink};
+    let r = run_pipeline(Box::new(Blank { k: 0, size: camera_size() }), Feed::Queue, |_| Outputs {
+        jsonl: Some(JsonlSink::spawn(Box::new(PanicsAtWrite5(0)), true)),
+        ..Default::default()
+    })
+    .expect("the run hangs");
+    let e = r.expect_err("commands that stopped reaching their reader end the run");
+    assert!(e.contains("JSON-lines writer's thread panicked") && e.contains("bug at write 5"), "{e}");
+    let r = run_pipeline(Box::new(Blank { k: 0, size: camera_size() }), Feed::Queue, |input| Outputs {
+        viz: Some(VizSink::spawn(Box::new(PanicsAtLog5(0)), input.recycler(), None, "the test logger")),
+        log_fps: f64::INFINITY,
+        ..Default::default()
+    })
+    .expect("the run hangs");
+    let e = r.expect_err("a logger that died ends the run");
+    assert!(e.contains("Rerun logger's thread panicked") && e.contains("bug at frame 5"), "{e}");
 }

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use crate::io::source::{Frame, FrameSource, SourceError, Synthetic};
 use crate::vision::image::GrayImage;
 
-use super::sinks::finished_within;
+use super::sinks::{finished_within, panic_text};
 
 /// How decoded frames reach the command's path.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -121,15 +121,6 @@ impl StallWatch {
     }
 }
 
-/// A panic's message, whatever its payload.
-fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
-    match (payload.downcast_ref::<&str>(), payload.downcast_ref::<String>()) {
-        (Some(s), _) => s.to_string(),
-        (_, Some(s)) => s.clone(),
-        _ => "a panic without a message".to_string(),
-    }
-}
-
 impl Decoder {
     pub fn spawn(mut source: Box<dyn FrameSource + Send>, feed: Feed) -> Self {
         let (recycle, recycled) = mpsc::channel::<GrayImage>();
@@ -168,7 +159,7 @@ impl Decoder {
                         next
                     }))
                     .unwrap_or_else(|p| {
-                        Err(SourceError::Panicked { label: thread_label.clone(), message: panic_message(p.as_ref()) })
+                        Err(SourceError::Panicked { label: thread_label.clone(), message: panic_text(p.as_ref()) })
                     });
                     let (item, last) = match next {
                         Ok(Some(f)) => (Ok(f), false),

@@ -130,6 +130,10 @@ impl Pipeline {
                 sum.reader_gone = true;
                 break;
             }
+            if let Some(why) = outputs.viz.as_ref().and_then(|v| v.failed()) {
+                failure = Some(RunError::SinkDied(why));
+                break;
+            }
             if let Some(why) = outputs.jsonl.as_ref().and_then(|j| j.failed()) {
                 // Commands no longer reach their reader, and it cannot tell: end the run.
                 failure = Some(RunError::Jsonl(why));
@@ -393,9 +397,13 @@ pub enum RunError {
     Source(#[from] SourceError),
     #[error(transparent)]
     Detect(#[from] crate::vision::detect::DetectError),
-    /// Commands no longer reach the reader of the JSON lines on standard output.
-    #[error("the JSON lines to standard output failed: {0}")]
+    /// Commands no longer reach the reader of the JSON lines (standard output failed, or the
+    /// writer's thread died).
+    #[error("{0}")]
     Jsonl(String),
+    /// A sink's thread died (a panic: a bug).
+    #[error("{0}")]
+    SinkDied(String),
     /// A command sink (ROS 2) could not deliver a command.
     #[error("the command for frame {frame} was not delivered: {error}")]
     Undelivered { frame: u64, error: SinkError },

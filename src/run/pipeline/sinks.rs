@@ -62,66 +62,72 @@ impl JsonlSink {
         let gone = reader_gone.clone();
         let failed = Arc::new(Mutex::new(None::<String>));
         let fail = failed.clone();
+        let panicked = failed.clone();
         let handle = std::thread::Builder::new()
             .name("vservo-jsonl".into())
             .spawn(move || {
-                let mut rep = SinkReport::default();
-                let mut line = Vec::with_capacity(8192);
-                // Bytes of whole records written, and the last record's frame.
-                let (mut whole, mut last_frame) = (0u64, None::<u64>);
-                for (rec, decoded_at) in rx {
-                    if rep.error.is_some() {
-                        continue;
-                    }
-                    let t0 = Instant::now();
-                    line.clear();
-                    let r = serde_json::to_writer(&mut line, &*rec).map_err(std::io::Error::other).and_then(|_| {
-                        line.push(b'\n');
-                        out.write_all(&line)?;
-                        if flush_each {
-                            out.flush()
-                        } else {
-                            Ok(())
+                caught(&panicked, "the JSON-lines writer", move || {
+                    let mut rep = SinkReport::default();
+                    let mut line = Vec::with_capacity(8192);
+                    // Bytes of whole records written, and the last record's frame.
+                    let (mut whole, mut last_frame) = (0u64, None::<u64>);
+                    for (rec, decoded_at) in rx {
+                        if rep.error.is_some() {
+                            continue;
                         }
-                    });
-                    if r.as_ref().is_err_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe) {
-                        gone.store(true, Ordering::SeqCst);
-                    }
-                    rep.busy.add(t0.elapsed());
-                    rep.latency_us.push(decoded_at.elapsed().as_secs_f64() as f32 * 1e6);
-                    match r {
-                        Ok(()) => {
-                            whole += line.len() as u64;
-                            last_frame = Some(rec.frame);
+                        let t0 = Instant::now();
+                        line.clear();
+                        let r = serde_json::to_writer(&mut line, &*rec).map_err(std::io::Error::other).and_then(|_| {
+                            line.push(b'\n');
+                            out.write_all(&line)?;
+                            if flush_each {
+                                out.flush()
+                            } else {
+                                Ok(())
+                            }
+                        });
+                        if r.as_ref().is_err_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe) {
+                            gone.store(true, Ordering::SeqCst);
                         }
-                        Err(e) => {
-                            let after =
-                                last_frame.map_or("before the first frame".to_string(), |f| format!("after frame {f}"));
-                            rep.error = Some(match &keep {
-                                Some((file, path)) => {
-                                    // Cut a half-written record off: the file ends on a whole line.
-                                    let cut = match file.set_len(whole) {
-                                        Ok(()) => "the file ends on the last whole record".to_string(),
-                                        Err(e2) => format!("and could not be cut back to its last whole record: {e2}"),
-                                    };
-                                    format!("{}: {e}; stopped {after} ({cut})", path.display())
-                                }
-                                None => {
-                                    let why = format!("{e}; commands stopped {after}");
-                                    if e.kind() != std::io::ErrorKind::BrokenPipe {
-                                        *fail.lock().unwrap_or_else(|p| p.into_inner()) = Some(why.clone());
+                        rep.busy.add(t0.elapsed());
+                        rep.latency_us.push(decoded_at.elapsed().as_secs_f64() as f32 * 1e6);
+                        match r {
+                            Ok(()) => {
+                                whole += line.len() as u64;
+                                last_frame = Some(rec.frame);
+                            }
+                            Err(e) => {
+                                let after = last_frame
+                                    .map_or("before the first frame".to_string(), |f| format!("after frame {f}"));
+                                rep.error = Some(match &keep {
+                                    Some((file, path)) => {
+                                        // Cut a half-written record off: the file ends on a whole line.
+                                        let cut = match file.set_len(whole) {
+                                            Ok(()) => "the file ends on the last whole record".to_string(),
+                                            Err(e2) => {
+                                                format!("and could not be cut back to its last whole record: {e2}")
+                                            }
+                                        };
+                                        format!("{}: {e}; stopped {after} ({cut})", path.display())
                                     }
-                                    why
-                                }
-                            });
-                            rep.file_cut = keep.is_some();
+                                    None => {
+                                        let why = format!("{e}; commands stopped {after}");
+                                        if e.kind() != std::io::ErrorKind::BrokenPipe {
+                                            *fail.lock().unwrap_or_else(|p| p.into_inner()) =
+                                                Some(format!("the JSON lines to standard output failed: {why}"));
+                                        }
+                                        why
+                                    }
+                                });
+                                rep.file_cut = keep.is_some();
+                            }
                         }
                     }
-                }
-                if let Err(e) = out.flush() {
-                    rep.error.get_or_insert(e.to_string());
-                }
-                rep
+                    if let Err(e) = out.flush() {
+                        rep.error.get_or_insert(e.to_string());
+                    }
+                    rep
+                })
             })
             .expect("spawn the JSON-lines writer");
         Self { tx, handle, reader_gone, failed }
@@ -143,6 +149,25 @@ impl JsonlSink {
     }
 }
 
+/// A sink thread's body, its panic (a bug) caught: said in `failed` at once (the command's
+/// path sees it and ends the run) and in the report, never a thread that dies unseen.
+fn caught(failed: &Mutex<Option<String>>, what: &str, body: impl FnOnce() -> SinkReport) -> SinkReport {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(body)).unwrap_or_else(|p| {
+        let why = format!("{what}'s thread panicked: {}", panic_text(p.as_ref()));
+        *failed.lock().unwrap_or_else(|e| e.into_inner()) = Some(why.clone());
+        SinkReport { error: Some(why), ..Default::default() }
+    })
+}
+
+/// A panic's message, whatever its payload.
+pub(super) fn panic_text(payload: &(dyn std::any::Any + Send)) -> String {
+    match (payload.downcast_ref::<&str>(), payload.downcast_ref::<String>()) {
+        (Some(s), _) => s.to_string(),
+        (_, Some(s)) => s.clone(),
+        _ => "a panic without a message".to_string(),
+    }
+}
+
 /// Waits at most `limit` for a thread to end; whether it did.
 pub(super) fn finished_within<T>(handle: &JoinHandle<T>, limit: Duration) -> bool {
     let deadline = Instant::now() + limit;
@@ -155,11 +180,7 @@ pub(super) fn finished_within<T>(handle: &JoinHandle<T>, limit: Duration) -> boo
 /// A sink thread's report; a thread that panicked reports that, not success.
 pub(super) fn joined(handle: JoinHandle<SinkReport>) -> SinkReport {
     handle.join().unwrap_or_else(|panic| {
-        let why = panic
-            .downcast_ref::<&str>()
-            .map(|s| s.to_string())
-            .or_else(|| panic.downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "no message".into());
+        let why = panic_text(panic.as_ref());
         SinkReport {
             error: Some(format!("its thread panicked ({why}); what it was writing may be incomplete")),
             ..Default::default()
@@ -202,6 +223,8 @@ pub struct VizSink {
     what: String,
     /// What the logger said of itself meanwhile (the recording closed early), not yet taken.
     notices: Arc<Mutex<Vec<String>>>,
+    /// Set when the logger's thread panicked.
+    failed: Arc<Mutex<Option<String>>>,
 }
 
 /// Frames the logger may be behind before new ones are not logged (a viewer that stalls
@@ -224,36 +247,55 @@ impl VizSink {
         let (q, n) = (queued.clone(), logged.clone());
         let notices = Arc::new(Mutex::new(Vec::new()));
         let said = notices.clone();
+        let failed = Arc::new(Mutex::new(None::<String>));
+        let panicked = failed.clone();
         let handle = std::thread::Builder::new()
             .name("vservo-viz".into())
             .spawn(move || {
-                lower_priority(10);
-                let mut rep = SinkReport::default();
-                for mut f in rx {
-                    q.fetch_sub(1, Ordering::Relaxed);
-                    if rep.error.is_none() {
-                        let t0 = Instant::now();
-                        if let Err(e) = logger.log(&f) {
-                            rep.error = Some(format!("{e:#}"));
+                caught(&panicked, "the Rerun logger", move || {
+                    lower_priority(10);
+                    let mut rep = SinkReport::default();
+                    for mut f in rx {
+                        q.fetch_sub(1, Ordering::Relaxed);
+                        if rep.error.is_none() {
+                            let t0 = Instant::now();
+                            if let Err(e) = logger.log(&f) {
+                                rep.error = Some(format!("{e:#}"));
+                            }
+                            if let Some(m) = logger.closed_early() {
+                                rep.file_cut = true;
+                                said.lock().unwrap_or_else(|e| e.into_inner()).push(m);
+                            }
+                            rep.busy.add(t0.elapsed());
+                            n.fetch_add(1, Ordering::Relaxed);
                         }
-                        if let Some(m) = logger.closed_early() {
-                            rep.file_cut = true;
-                            said.lock().unwrap_or_else(|e| e.into_inner()).push(m);
+                        if let Some(img) = f.image.take() {
+                            let _ = recycle.send(img);
                         }
-                        rep.busy.add(t0.elapsed());
-                        n.fetch_add(1, Ordering::Relaxed);
                     }
-                    if let Some(img) = f.image.take() {
-                        let _ = recycle.send(img);
+                    if let Err(e) = logger.finish() {
+                        rep.error.get_or_insert(format!("{e:#}"));
                     }
-                }
-                if let Err(e) = logger.finish() {
-                    rep.error.get_or_insert(format!("{e:#}"));
-                }
-                rep
+                    rep
+                })
             })
             .expect("spawn the logger");
-        Self { tx, queued, logged, refused: AtomicU64::new(0), handle, finish_within, what: what.to_string(), notices }
+        Self {
+            tx,
+            queued,
+            logged,
+            refused: AtomicU64::new(0),
+            handle,
+            finish_within,
+            what: what.to_string(),
+            notices,
+            failed,
+        }
+    }
+
+    /// Why the logger's thread died (a panic: a bug), if it did: the run ends.
+    pub fn failed(&self) -> Option<String> {
+        self.failed.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
 
     /// What the logger said of itself since last asked (the recording closed early).
@@ -290,7 +332,7 @@ impl VizSink {
     /// Ends the recording: waits for the logger (at most `finish_within`, then leaves it
     /// behind with an error saying what may not have arrived).
     pub fn finish(self) -> SinkReport {
-        let Self { tx, queued, logged, refused, handle, finish_within, what, notices } = self;
+        let Self { tx, queued, logged, refused, handle, finish_within, what, notices, .. } = self;
         drop(tx);
         let refused = refused.into_inner();
         let mut rep = match finish_within {
