@@ -17,7 +17,23 @@ import time
 from vstools import percentile
 
 RUNS = {"synthetic": "synthetic loop", "video": "video looped through the pipe",
+        "mp4": "an MP4 file as long as the run (the video asset and a frame reference per frame)",
         "connect": "synthetic loop to a Rerun server (--connect)"}
+
+
+def long_mp4(video, frames, out):
+    """The bundled clip looped into one MP4 of at least `frames` frames (stream copy: no
+    re-encoding), made once per length."""
+    path = os.path.join(out, f"long-{frames}.mp4")
+    if not os.path.exists(path):
+        probe = subprocess.run(["ffprobe", "-v", "error", "-select_streams", "v:0", "-count_packets",
+                                "-show_entries", "stream=nb_read_packets", "-of", "csv=p=0", video],
+                               capture_output=True, text=True, check=True)
+        n = int(probe.stdout.strip())
+        loops = -(-frames // n)
+        subprocess.run(["ffmpeg", "-v", "error", "-y", "-stream_loop", str(loops - 1), "-i", video, "-c", "copy",
+                        "-frames:v", str(frames + 1), path], check=True)
+    return path
 
 
 def free_port():
@@ -114,7 +130,7 @@ def report(name, code, summary, peaks, jsonl, rrd, frames):
     else:
         print(f"  files: {jsonl} {os.path.getsize(jsonl) / 1e6:.1f} MB (the recording went to the server)")
     print(f"  lost {lost} (unreadable {unreadable}); {summary[:200]}")
-    ok = code == 0 and n == frames and (not rrd or verify.returncode == 0)
+    ok = code == 0 and n >= frames and (not rrd or verify.returncode == 0)
     return ok
 
 
@@ -125,7 +141,7 @@ def main():
     ap.add_argument("--video", required=True)
     ap.add_argument("--out", required=True)
     ap.add_argument("--frames", type=int, default=100_000, help="frames per run (a day at 30 frames/s: 2.6 million)")
-    ap.add_argument("--runs", default="synthetic,video,connect", help="which runs, comma-separated: " + ", ".join(RUNS))
+    ap.add_argument("--runs", default="synthetic,video,mp4,connect", help="which runs, comma-separated: " + ", ".join(RUNS))
     a = ap.parse_args()
     runs = [r.strip() for r in a.runs.split(",") if r.strip()]
     for r in runs:
@@ -156,6 +172,8 @@ def main():
             cmd += ["--synthetic", "--connect", f"rerun+http://127.0.0.1:{port}/proxy"]
         elif run == "synthetic":
             cmd += ["--synthetic", "--save", rrd]
+        elif run == "mp4":
+            cmd += ["--save", rrd, "--video", long_mp4(a.video, a.frames, a.out)]
         else:
             cmd += ["--save", rrd]
             cmd += ["--video", "-"]

@@ -4,7 +4,9 @@
 # real Rerun gRPC server on 127.0.0.1, for --frames frames (default 100 000; a day at 30
 # frames/s is 2.6 million). Prints peak memory at each tenth, the latency p50/p99 of the first
 # and last 10 % of frames, file sizes, lost frames, and whether the .rrd verifies.
-#   bash scripts/soak.sh [--frames N] [--runs synthetic,video,connect]
+# An MP4 as long as the run (the bundled clip looped, stream copy) runs too: the path that logs
+# the video asset and a frame reference per frame.
+#   bash scripts/soak.sh [--frames N] [--runs synthetic,video,mp4,connect]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/setup.sh
