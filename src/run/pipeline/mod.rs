@@ -125,19 +125,17 @@ impl Pipeline {
         // The index the source's next frame will have (a stall's record borrows it).
         let mut next_index = 0u64;
         while !stop.load(Ordering::SeqCst) {
-            if outputs.jsonl.as_ref().is_some_and(|j| j.reader_gone()) {
-                // The plant reading the commands went away: nobody to command.
-                sum.reader_gone = true;
-                break;
-            }
-            if let Some(why) = outputs.viz.as_ref().and_then(|v| v.failed()) {
-                failure = Some(RunError::SinkDied(why));
-                break;
-            }
-            if let Some(why) = outputs.jsonl.as_ref().and_then(|j| j.failed()) {
-                // Commands no longer reach their reader, and it cannot tell: end the run.
-                failure = Some(RunError::Jsonl(why));
-                break;
+            match sinks_health(&outputs) {
+                Health::Good => {}
+                Health::ReaderGone => {
+                    // The plant reading the commands went away: nobody to command.
+                    sum.reader_gone = true;
+                    break;
+                }
+                Health::Failed(e) => {
+                    failure = Some(e);
+                    break;
+                }
             }
             let t0 = Instant::now();
             let mut fr = match next_input(&mut input, stop, &mut sum, t0) {
@@ -224,34 +222,7 @@ impl Pipeline {
             }
         }
         sum.interrupted = stop.load(Ordering::SeqCst);
-        if let Input::Decoded(d) = input {
-            sum.dropped = d.dropped();
-            sum.profile.decode = d.finish();
-        }
-        if let Some(j) = outputs.jsonl.take() {
-            let rep = j.finish();
-            sum.profile.jsonl = rep.busy;
-            sum.latency_written_us = rep.latency_us;
-            if rep.file_cut {
-                sum.files_cut.push("the JSON lines".into());
-            }
-            sum.sink_errors.extend(rep.error.map(|e| format!("JSON lines: {e}")));
-        }
-        for c in &mut outputs.commands {
-            if let Err(e) = c.finish() {
-                sum.sink_errors.push(e.to_string());
-            }
-        }
-        if let Some(v) = outputs.viz.take() {
-            let what = v.what().to_string();
-            let rep = v.finish();
-            if rep.file_cut {
-                sum.files_cut.push(what);
-            }
-            sum.sink_errors.extend(rep.notes);
-            sum.profile.viz = rep.busy;
-            sum.sink_errors.extend(rep.error.map(|e| format!("Rerun: {e}")));
-        }
+        close(input, outputs, &mut sum);
         sum.wall = start.elapsed();
         if failure.is_none() && sum.frames > 0 && sum.unreadable == sum.frames {
             return Err(RunError::NothingReadable {
@@ -335,6 +306,61 @@ impl Pipeline {
         record.fallback = fallback;
         sum.profile.control.add(t2.elapsed());
         Ok((record, command))
+    }
+}
+
+/// What the sinks say of themselves before a frame: go on, or end the run.
+enum Health {
+    Good,
+    /// The reader of the JSON lines on standard output went away (a broken pipe).
+    ReaderGone,
+    Failed(RunError),
+}
+
+fn sinks_health(outputs: &Outputs) -> Health {
+    if outputs.jsonl.as_ref().is_some_and(|j| j.reader_gone()) {
+        return Health::ReaderGone;
+    }
+    if let Some(why) = outputs.viz.as_ref().and_then(|v| v.failed()) {
+        return Health::Failed(RunError::SinkDied(why));
+    }
+    // Commands no longer reach their reader, and it cannot tell: end the run.
+    match outputs.jsonl.as_ref().and_then(|j| j.failed()) {
+        Some(why) => Health::Failed(RunError::Jsonl(why)),
+        None => Health::Good,
+    }
+}
+
+/// The end of a run: the decoder stopped, every sink finished (the command sinks' last zero
+/// twist, the JSON lines and the recording closed), what they report into the summary.
+fn close(input: Input, mut outputs: Outputs, sum: &mut Summary) {
+    if let Input::Decoded(d) = input {
+        sum.dropped = d.dropped();
+        sum.profile.decode = d.finish();
+    }
+    if let Some(j) = outputs.jsonl.take() {
+        let rep = j.finish();
+        sum.profile.jsonl = rep.busy;
+        sum.latency_written_us = rep.latency_us;
+        if rep.file_cut {
+            sum.files_cut.push("the JSON lines".into());
+        }
+        sum.sink_errors.extend(rep.error.map(|e| format!("JSON lines: {e}")));
+    }
+    for c in &mut outputs.commands {
+        if let Err(e) = c.finish() {
+            sum.sink_errors.push(e.to_string());
+        }
+    }
+    if let Some(v) = outputs.viz.take() {
+        let what = v.what().to_string();
+        let rep = v.finish();
+        if rep.file_cut {
+            sum.files_cut.push(what);
+        }
+        sum.sink_errors.extend(rep.notes);
+        sum.profile.viz = rep.busy;
+        sum.sink_errors.extend(rep.error.map(|e| format!("Rerun: {e}")));
     }
 }
 
