@@ -149,6 +149,50 @@ fn texture(x: f64, y: f64) -> f64 {
     130.0 + 35.0 * (0.043 * x + 0.5).sin() * (0.031 * y - 0.2).cos() + 25.0 * (0.017 * (x + 2.0 * y)).sin()
 }
 
+/// The pixels the target's quiet-zone square (half-side `half` m, at pose (r, t)) covers in the
+/// camera's image, (c0, r0, c1, r1) with a 2–3 px border, clamped to the image: its edges'
+/// points as the lens images them (with no lens, the corners decide); the whole image when
+/// part of the square is behind the camera. Where `render_into` supersamples.
+fn image_box(
+    camera: &Intrinsics,
+    r: &nalgebra::Rotation3<f64>,
+    t: &Vector3<f64>,
+    half_quiet: f64,
+    lens: bool,
+) -> (u32, u32, u32, u32) {
+    let (w, h) = (camera.width_px, camera.height_px);
+    let corners = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)];
+    let mut bb = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+    let mut all_front = true;
+    let steps = if lens { 32 } else { 1 };
+    for (k, &(sx, sy)) in corners.iter().enumerate() {
+        let (ex, ey) = corners[(k + 1) % 4];
+        for j in 0..steps {
+            let f = j as f64 / steps as f64;
+            let (x, y) = (sx + f * (ex - sx), sy + f * (ey - sy));
+            let pc = r * Vector3::new(x * half_quiet, y * half_quiet, 0.0) + t;
+            match camera.project(&pc) {
+                Some(p) => {
+                    let p = camera.seen_from_ideal(&p);
+                    bb = (bb.0.min(p.x), bb.1.min(p.y), bb.2.max(p.x), bb.3.max(p.y));
+                }
+                None => all_front = false,
+            }
+        }
+    }
+    if !(bb.0.is_finite() && bb.1.is_finite() && bb.2.is_finite() && bb.3.is_finite()) {
+        all_front = false;
+    }
+    if !all_front {
+        bb = (0.0, 0.0, w as f64, h as f64);
+    }
+    let c0 = (bb.0.floor() as i64 - 2).clamp(0, w as i64) as u32;
+    let r0 = (bb.1.floor() as i64 - 2).clamp(0, h as i64) as u32;
+    let c1 = (bb.2.ceil() as i64 + 3).clamp(0, w as i64) as u32;
+    let r1 = (bb.3.ceil() as i64 + 3).clamp(0, h as i64) as u32;
+    (c0, r0, c1, r1)
+}
+
 impl Renderer {
     pub fn new(camera: Intrinsics, bitmap: TagBitmap, tag_size_m: f64, settings: RenderSettings) -> Self {
         let rng = Rng::new(settings.seed);
@@ -207,8 +251,7 @@ impl Renderer {
         let half_bitmap = cell * self.bitmap.total_width as f64 / 2.0;
         let half_quiet = half_bitmap + cell * self.settings.quiet_zone_cells;
 
-        // Bounding box of the quiet-zone square in the image (supersampled region): its
-        // edges' points as the lens images them (with no lens, the corners decide).
+        // The quiet-zone square's corners, in units of its half-side.
         let corners = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)];
         let lens = !self.camera.distortion.is_none();
         let camera = self.camera;
@@ -217,34 +260,7 @@ impl Renderer {
         }
         let map: &[[f32; 2]] = self.lens_map.as_ref().map(|(_, m)| m.as_slice()).unwrap_or(&[]);
         let (mw, mh) = (w as usize, h as usize);
-        let mut bb = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
-        let mut all_front = true;
-        let steps = if lens { 32 } else { 1 };
-        for (k, &(sx, sy)) in corners.iter().enumerate() {
-            let (ex, ey) = corners[(k + 1) % 4];
-            for j in 0..steps {
-                let f = j as f64 / steps as f64;
-                let (x, y) = (sx + f * (ex - sx), sy + f * (ey - sy));
-                let pc = r * Vector3::new(x * half_quiet, y * half_quiet, 0.0) + t;
-                match camera.project(&pc) {
-                    Some(p) => {
-                        let p = camera.seen_from_ideal(&p);
-                        bb = (bb.0.min(p.x), bb.1.min(p.y), bb.2.max(p.x), bb.3.max(p.y));
-                    }
-                    None => all_front = false,
-                }
-            }
-        }
-        if !(bb.0.is_finite() && bb.1.is_finite() && bb.2.is_finite() && bb.3.is_finite()) {
-            all_front = false;
-        }
-        if !all_front {
-            bb = (0.0, 0.0, w as f64, h as f64);
-        }
-        let c0 = (bb.0.floor() as i64 - 2).clamp(0, w as i64) as u32;
-        let r0 = (bb.1.floor() as i64 - 2).clamp(0, h as i64) as u32;
-        let c1 = (bb.2.ceil() as i64 + 3).clamp(0, w as i64) as u32;
-        let r1 = (bb.3.ceil() as i64 + 3).clamp(0, h as i64) as u32;
+        let (c0, r0, c1, r1) = image_box(&camera, &r, &t, half_quiet, lens);
 
         let bg_plain = match self.settings.background {
             Background::Plain(v) => Some(v as f64),
