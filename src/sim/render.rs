@@ -149,6 +149,28 @@ fn texture(x: f64, y: f64) -> f64 {
     130.0 + 35.0 * (0.043 * x + 0.5).sin() * (0.031 * y - 0.2).cos() + 25.0 * (0.017 * (x + 2.0 * y)).sin()
 }
 
+/// The pixels holding the corners of the squares of half-sides `halves` (m) on the target at
+/// pose (r, t), as the lens images them.
+fn corner_pixels(
+    camera: &Intrinsics,
+    r: &nalgebra::Rotation3<f64>,
+    t: &Vector3<f64>,
+    halves: &[f64],
+) -> Vec<(i64, i64)> {
+    let corners = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)];
+    let mut out = Vec::with_capacity(4 * halves.len());
+    for &half in halves {
+        for (sx, sy) in corners {
+            if let Some(p) =
+                camera.project(&(r * Vector3::new(sx * half, sy * half, 0.0) + t)).map(|p| camera.seen_from_ideal(&p))
+            {
+                out.push(((p.x + 0.5).floor() as i64, (p.y + 0.5).floor() as i64));
+            }
+        }
+    }
+    out
+}
+
 /// The pixels the target's quiet-zone square (half-side `half` m, at pose (r, t)) covers in the
 /// camera's image, (c0, r0, c1, r1) with a 2–3 px border, clamped to the image: its edges'
 /// points as the lens images them (with no lens, the corners decide); the whole image when
@@ -251,8 +273,6 @@ impl Renderer {
         let half_bitmap = cell * self.bitmap.total_width as f64 / 2.0;
         let half_quiet = half_bitmap + cell * self.settings.quiet_zone_cells;
 
-        // The quiet-zone square's corners, in units of its half-side.
-        let corners = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)];
         let lens = !self.camera.distortion.is_none();
         let camera = self.camera;
         if lens && self.lens_map.as_ref().is_none_or(|(c, _)| *c != camera) {
@@ -374,18 +394,7 @@ impl Renderer {
         }
         // The quiet zone and the outside are not convex: a pixel holding a corner of the
         // bitmap or quiet-zone square is always supersampled.
-        let mut corner_pixels = Vec::with_capacity(8);
-        for half in [half_bitmap, half_quiet] {
-            for (sx, sy) in corners {
-                if let Some(p) = self
-                    .camera
-                    .project(&(r * Vector3::new(sx * half, sy * half, 0.0) + t))
-                    .map(|p| camera.seen_from_ideal(&p))
-                {
-                    corner_pixels.push(((p.x + 0.5).floor() as i64, (p.y + 0.5).floor() as i64));
-                }
-            }
-        }
+        let corner_pixels = corner_pixels(&camera, &r, &t, &[half_bitmap, half_quiet]);
         for row in r0..r1 {
             for col in c0..c1 {
                 let g = (row - r0) as usize * gw + (col - c0) as usize;
@@ -416,27 +425,35 @@ impl Renderer {
         if self.settings.blur_sigma_px > 0.0 {
             gaussian_blur(&mut out, w as usize, h as usize, self.settings.blur_sigma_px);
         }
+        self.write_image(&out, box_only.then_some((c0, r0, c1, r1)), img);
+        self.scratch = out;
+    }
+
+    /// The rendered gray levels `out` into `img` as 8-bit pixels: only the target's box over
+    /// the cached background (`within`), or the whole image with the sensor noise added.
+    fn write_image(&mut self, out: &[f32], within: Option<(u32, u32, u32, u32)>, img: &mut GrayImage) {
+        let (w, h) = (self.camera.width_px, self.camera.height_px);
         img.width = w;
         img.height = h;
-        if box_only {
-            let bg = self.background_pixels.as_deref().unwrap_or(&[]);
-            img.pixels.clear();
-            img.pixels.extend_from_slice(bg);
-            for row in r0..r1 {
-                let a = row as usize * w as usize;
-                for i in a + c0 as usize..a + c1 as usize {
-                    img.pixels[i] = out[i].round().clamp(0.0, 255.0) as u8;
+        img.pixels.clear();
+        match within {
+            Some((c0, r0, c1, r1)) => {
+                img.pixels.extend_from_slice(self.background_pixels.as_deref().unwrap_or(&[]));
+                for row in r0..r1 {
+                    let a = row as usize * w as usize;
+                    for i in a + c0 as usize..a + c1 as usize {
+                        img.pixels[i] = out[i].round().clamp(0.0, 255.0) as u8;
+                    }
                 }
             }
-        } else {
-            let noise = self.settings.noise_sigma;
-            img.pixels.clear();
-            img.pixels.extend(out.iter().map(|&v| {
-                let v = if noise > 0.0 { v as f64 + noise * self.rng.normal() } else { v as f64 };
-                v.round().clamp(0.0, 255.0) as u8
-            }));
+            None => {
+                let noise = self.settings.noise_sigma;
+                img.pixels.extend(out.iter().map(|&v| {
+                    let v = if noise > 0.0 { v as f64 + noise * self.rng.normal() } else { v as f64 };
+                    v.round().clamp(0.0, 255.0) as u8
+                }));
+            }
         }
-        self.scratch = out;
     }
 }
 
