@@ -296,6 +296,94 @@ struct Edge<'a> {
     inner_dark: Option<u16>,
 }
 
+/// Re-centred: the centroid of the step's differences in a window symmetric about
+/// the edge. For an area-sampled step this is the same estimate (summation by
+/// parts); for a blurred one the symmetric window keeps the blur's tails of
+/// both sides, where the fixed profile cut one of them short.
+/// The window widens (by half, up to three times, to at most half a cell) while
+/// the step fills it: its differences as large at the window's ends as in its
+/// middle and their spread over 0.45 of its reach — a ramp wider than the window,
+/// as a tag texture of one texel a cell magnified bilinearly gives. The centroid
+/// of a straight ramp cut by a window is the window's centre, wherever the edge
+/// is. A Gaussian blur's step tapers within the window and does not widen it,
+/// where neighbouring edges would enter.
+///
+/// `p(k)`: the profile's pixel k; `t_edge`: the first estimate; (dark, bright): the step's
+/// levels; `bright_up`: whether the bright side is at larger k; `len`: the side's length;
+/// `n_t`: the profile's length. Returns the edge and the step's width (its differences'
+/// spread; NaN when no window was measured).
+fn recentre(
+    p: impl Fn(i64) -> f64,
+    mut t_edge: f64,
+    (dark, bright): (f64, f64),
+    bright_up: bool,
+    len: f64,
+    n_t: i64,
+    cfg: &EdgeRefineConfig,
+) -> (f64, f64) {
+    let mut width = f64::NAN;
+    let mut wv = (cfg.window_fraction * len).clamp(1.5, 6.0);
+    let wv_max = wv.max(0.5 * len / cfg.border_cells.max(1.0));
+    let sign = if bright_up { 1.0 } else { -1.0 };
+    // Three centroid steps at each window, at most three widenings.
+    let (mut steps, mut widenings) = (0, 0);
+    while steps < 3 {
+        steps += 1;
+        let (lo, hi) = ((t_edge - wv - 0.5).floor() as i64, (t_edge + wv + 0.5).ceil() as i64);
+        if lo < 0 || hi + 1 >= n_t {
+            break;
+        }
+        // The window stops short of the next edge of the other sign on either side (a
+        // narrow quiet zone's far edge under blur, a data cell's): symmetrically, so a
+        // symmetric step stays centred.
+        let opposite = -0.1 * (bright - dark);
+        let mut reach = wv;
+        for k in lo..=hi {
+            let x = k as f64 + 0.5;
+            if sign * (p(k + 1) - p(k)) < opposite {
+                reach = reach.min((x - t_edge).abs() - 1.0);
+            }
+        }
+        let reach = reach.max(1.0);
+        let (mut sw, mut swx, mut swxx) = (0.0, 0.0, 0.0);
+        // The differences' mean in the window's middle third and in its outer thirds.
+        let (mut mid_d, mut mid_n, mut out_d, mut out_n) = (0.0, 0.0, 0.0, 0.0);
+        for k in lo..=hi {
+            let x = k as f64 + 0.5;
+            let wgt = (reach + 0.5 - (x - t_edge).abs()).clamp(0.0, 1.0);
+            if wgt > 0.0 {
+                let d = sign * (p(k + 1) - p(k));
+                sw += wgt * d;
+                swx += wgt * d * x;
+                swxx += wgt * d * x * x;
+                let r = (x - t_edge).abs() / reach;
+                if r <= 1.0 / 3.0 {
+                    (mid_d, mid_n) = (mid_d + wgt * d, mid_n + wgt);
+                } else if r >= 2.0 / 3.0 {
+                    (out_d, out_n) = (out_d + wgt * d, out_n + wgt);
+                }
+            }
+        }
+        if sw < 0.5 * (bright - dark) {
+            break;
+        }
+        let next = swx / sw;
+        width = (swxx / sw - next * next).max(0.0).sqrt();
+        if (next - t_edge).abs() > 1.0 {
+            break;
+        }
+        t_edge = next;
+        // Flat: the step rises at the window's ends at least 0.8 as fast as in its
+        // middle (a Gaussian the window cuts at ±1.2σ: 0.6 as fast).
+        let flat = mid_n > 0.0 && out_n > 0.0 && out_d / out_n > 0.8 * (mid_d / mid_n);
+        if reach >= wv && flat && width > 0.45 * reach && wv < wv_max && widenings < 3 {
+            wv = (1.5 * wv).min(wv_max);
+            (steps, widenings) = (0, widenings + 1);
+        }
+    }
+    (t_edge, width)
+}
+
 /// Edge points of the side from `a` to `b` of a dark quad on a bright surround; `outward`
 /// is the unit normal pointing away from the quad. Appended to `out`.
 ///
@@ -399,76 +487,7 @@ fn edge_points(
         let mut t_edge = if bright_up { c1 as f64 + 0.5 - bright_len } else { c0 as f64 - 0.5 + bright_len };
         let mut width = f64::NAN;
         if cfg.window_fraction > 0.0 {
-            // Re-centred: the centroid of the step's differences in a window symmetric about
-            // the edge. For an area-sampled step this is the same estimate (summation by
-            // parts); for a blurred one the symmetric window keeps the blur's tails of
-            // both sides, where the fixed profile cut one of them short.
-            // The window widens (by half, up to three times, to at most half a cell) while
-            // the step fills it: its differences as large at the window's ends as in its
-            // middle and their spread over 0.45 of its reach — a ramp wider than the window,
-            // as a tag texture of one texel a cell magnified bilinearly gives. The centroid
-            // of a straight ramp cut by a window is the window's centre, wherever the edge
-            // is. A Gaussian blur's step tapers within the window and does not widen it,
-            // where neighbouring edges would enter.
-            let mut wv = (cfg.window_fraction * len).clamp(1.5, 6.0);
-            let wv_max = wv.max(0.5 * len / cfg.border_cells.max(1.0));
-            let sign = if bright_up { 1.0 } else { -1.0 };
-            // Three centroid steps at each window, at most three widenings.
-            let (mut steps, mut widenings) = (0, 0);
-            while steps < 3 {
-                steps += 1;
-                let (lo, hi) = ((t_edge - wv - 0.5).floor() as i64, (t_edge + wv + 0.5).ceil() as i64);
-                if lo < 0 || hi + 1 >= n_t {
-                    break;
-                }
-                // The window stops short of the next edge of the other sign on either side (a
-                // narrow quiet zone's far edge under blur, a data cell's): symmetrically, so a
-                // symmetric step stays centred.
-                let opposite = -0.1 * (bright - dark);
-                let mut reach = wv;
-                for k in lo..=hi {
-                    let x = k as f64 + 0.5;
-                    if sign * (px(k + 1, sv) - px(k, sv)) < opposite {
-                        reach = reach.min((x - t_edge).abs() - 1.0);
-                    }
-                }
-                let reach = reach.max(1.0);
-                let (mut sw, mut swx, mut swxx) = (0.0, 0.0, 0.0);
-                // The differences' mean in the window's middle third and in its outer thirds.
-                let (mut mid_d, mut mid_n, mut out_d, mut out_n) = (0.0, 0.0, 0.0, 0.0);
-                for k in lo..=hi {
-                    let x = k as f64 + 0.5;
-                    let wgt = (reach + 0.5 - (x - t_edge).abs()).clamp(0.0, 1.0);
-                    if wgt > 0.0 {
-                        let d = sign * (px(k + 1, sv) - px(k, sv));
-                        sw += wgt * d;
-                        swx += wgt * d * x;
-                        swxx += wgt * d * x * x;
-                        let r = (x - t_edge).abs() / reach;
-                        if r <= 1.0 / 3.0 {
-                            (mid_d, mid_n) = (mid_d + wgt * d, mid_n + wgt);
-                        } else if r >= 2.0 / 3.0 {
-                            (out_d, out_n) = (out_d + wgt * d, out_n + wgt);
-                        }
-                    }
-                }
-                if sw < 0.5 * (bright - dark) {
-                    break;
-                }
-                let next = swx / sw;
-                width = (swxx / sw - next * next).max(0.0).sqrt();
-                if (next - t_edge).abs() > 1.0 {
-                    break;
-                }
-                t_edge = next;
-                // Flat: the step rises at the window's ends at least 0.8 as fast as in its
-                // middle (a Gaussian the window cuts at ±1.2σ: 0.6 as fast).
-                let flat = mid_n > 0.0 && out_n > 0.0 && out_d / out_n > 0.8 * (mid_d / mid_n);
-                if reach >= wv && flat && width > 0.45 * reach && wv < wv_max && widenings < 3 {
-                    wv = (1.5 * wv).min(wv_max);
-                    (steps, widenings) = (0, widenings + 1);
-                }
-            }
+            (t_edge, width) = recentre(|k| px(k, sv), t_edge, (dark, bright), bright_up, len, n_t, cfg);
         }
         out.push((if rows { Vector2::new(t_edge, sv as f64) } else { Vector2::new(sv as f64, t_edge) }, clean));
         if width.is_finite() {
