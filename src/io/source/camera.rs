@@ -125,6 +125,56 @@ impl Backoff {
     }
 }
 
+/// A live capture that is reopened when it drops (a failed read, or nothing within the stall
+/// timeout): while it is down each attempt is a lost frame with the reason, with backoff.
+struct Reopened {
+    cap: Option<videoio::VideoCapture>,
+    backoff: Backoff,
+    /// What it is, in the lost frames' reasons ("stream", "camera").
+    noun: &'static str,
+}
+
+impl Reopened {
+    fn new(cap: videoio::VideoCapture, noun: &'static str) -> Self {
+        Self { cap: Some(cap), backoff: Backoff::new(), noun }
+    }
+
+    /// The next frame into `live`; `open` reopens the capture, `why` says why a read gave
+    /// nothing (the read's error, if it had one).
+    fn next_frame(
+        &mut self,
+        live: &mut Live,
+        open: impl FnOnce() -> Result<videoio::VideoCapture, String>,
+        why: impl FnOnce(Option<opencv::Error>) -> String,
+    ) -> Result<Option<Frame>, SourceError> {
+        if self.cap.is_none() {
+            self.backoff.wait();
+            match open() {
+                Ok(cap) => {
+                    self.cap = Some(cap);
+                    self.backoff.attempts = 0;
+                }
+                Err(e) => {
+                    let delay = self.backoff.failed();
+                    return Err(live.lost(format!(
+                        "{} down: reopening attempt {} failed ({e}); next in {delay:.2} s",
+                        self.noun, self.backoff.attempts
+                    )));
+                }
+            }
+        }
+        let Some(cap) = self.cap.as_mut() else { unreachable!("opened above") };
+        let read = cap.read(&mut live.decoded);
+        if !matches!(read, Ok(true)) || live.decoded.empty() {
+            let why = why(read.err());
+            self.cap = None;
+            self.backoff.dropped();
+            return Err(live.lost(format!("{} dropped: {why}; reopening", self.noun)));
+        }
+        live.frame().map(Some)
+    }
+}
+
 /// A network camera through OpenCV's FFmpeg backend (rtsp://, http(s):// MJPEG, udp://,
 /// tcp://, …) or a GStreamer pipeline through OpenCV's GStreamer backend (where Debian's
 /// OpenCV has it); times from the wall clock since opening. A stream that drops (a read
@@ -134,9 +184,8 @@ impl Backoff {
 pub struct NetworkCamera {
     url: String,
     shown: String,
-    cap: Option<videoio::VideoCapture>,
+    capture: Reopened,
     live: Live,
-    backoff: Backoff,
     timeout_ms: i32,
 }
 
@@ -159,7 +208,7 @@ impl NetworkCamera {
         }
         let timeout_ms = stall_timeout.as_millis().clamp(100, i32::MAX as u128) as i32;
         let cap = Self::connect(url, timeout_ms).map_err(|why| SourceError::Stream { name: shown.clone(), why })?;
-        Ok(Self { url: url.to_string(), shown, cap: Some(cap), live: Live::new(), backoff: Backoff::new(), timeout_ms })
+        Ok(Self { url: url.to_string(), shown, capture: Reopened::new(cap, "stream"), live: Live::new(), timeout_ms })
     }
 
     fn connect(url: &str, timeout_ms: i32) -> Result<videoio::VideoCapture, String> {
@@ -180,25 +229,6 @@ impl NetworkCamera {
         }
         Ok(cap)
     }
-
-    /// The next lost-frame report while the stream is down: waits for the next attempt, tries.
-    fn reconnect(&mut self) -> Result<Option<Frame>, SourceError> {
-        self.backoff.wait();
-        match Self::connect(&self.url, self.timeout_ms) {
-            Ok(cap) => {
-                self.cap = Some(cap);
-                self.backoff.attempts = 0;
-                self.next_frame()
-            }
-            Err(why) => {
-                let delay = self.backoff.failed();
-                Err(self.live.lost(format!(
-                    "stream down: reconnection attempt {} failed ({why}); next in {delay:.2} s",
-                    self.backoff.attempts
-                )))
-            }
-        }
-    }
 }
 
 /// `message` with `url` (as OpenCV may quote it) replaced by its redacted form.
@@ -208,19 +238,15 @@ fn hide(message: &str, url: &str) -> String {
 
 impl FrameSource for NetworkCamera {
     fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
-        let Some(cap) = self.cap.as_mut() else { return self.reconnect() };
-        let read = cap.read(&mut self.live.decoded);
-        let ok = matches!(read, Ok(true)) && !self.live.decoded.empty();
-        if !ok {
-            let why = match read {
-                Err(e) => hide(&e.message, &self.url),
-                _ => format!("no frame within {:.1} s, or the stream ended", self.timeout_ms as f64 / 1000.0),
-            };
-            self.cap = None;
-            self.backoff.dropped();
-            return Err(self.live.lost(format!("stream dropped: {why}; reconnecting")));
-        }
-        self.live.frame().map(Some)
+        let (url, timeout_ms) = (&self.url, self.timeout_ms);
+        self.capture.next_frame(
+            &mut self.live,
+            || Self::connect(url, timeout_ms),
+            |e| match e {
+                Some(e) => hide(&e.message, url),
+                None => format!("no frame within {:.1} s, or the stream ended", timeout_ms as f64 / 1000.0),
+            },
+        )
     }
     fn recycle(&mut self, image: GrayImage) {
         self.live.spare.keep(image);
@@ -235,9 +261,8 @@ impl FrameSource for NetworkCamera {
 /// camera is, each attempt a lost frame with the reason; the run goes on.
 pub struct LiveCamera {
     name: String,
-    cap: Option<videoio::VideoCapture>,
+    capture: Reopened,
     live: Live,
-    backoff: Backoff,
     timeout_ms: i32,
 }
 
@@ -251,7 +276,7 @@ impl LiveCamera {
     pub fn open_with(spec: &str, stall_timeout: std::time::Duration) -> Result<Self, SourceError> {
         let timeout_ms = stall_timeout.as_millis().clamp(100, i32::MAX as u128) as i32;
         let cap = Self::capture(spec, timeout_ms).map_err(|why| SourceError::CameraOpen(spec.to_string(), why))?;
-        Ok(Self { name: spec.to_string(), cap: Some(cap), live: Live::new(), backoff: Backoff::new(), timeout_ms })
+        Ok(Self { name: spec.to_string(), capture: Reopened::new(cap, "camera"), live: Live::new(), timeout_ms })
     }
 
     fn capture(spec: &str, timeout_ms: i32) -> Result<videoio::VideoCapture, String> {
@@ -285,34 +310,12 @@ impl LiveCamera {
 
 impl FrameSource for LiveCamera {
     fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
-        let Some(cap) = self.cap.as_mut() else {
-            self.backoff.wait();
-            return match Self::capture(&self.name, self.timeout_ms) {
-                Ok(cap) => {
-                    self.cap = Some(cap);
-                    self.backoff.attempts = 0;
-                    self.next_frame()
-                }
-                Err(why) => {
-                    let delay = self.backoff.failed();
-                    Err(self.live.lost(format!(
-                        "camera down: reopening attempt {} failed ({why}); next in {delay:.2} s",
-                        self.backoff.attempts
-                    )))
-                }
-            };
-        };
-        let read = cap.read(&mut self.live.decoded);
-        if !matches!(read, Ok(true)) || self.live.decoded.empty() {
-            let why = match read {
-                Err(e) => e.message,
-                _ => "the device gave no frame".to_string(),
-            };
-            self.cap = None;
-            self.backoff.dropped();
-            return Err(self.live.lost(format!("camera dropped: {why}; reopening")));
-        }
-        self.live.frame().map(Some)
+        let (name, timeout_ms) = (&self.name, self.timeout_ms);
+        self.capture.next_frame(
+            &mut self.live,
+            || Self::capture(name, timeout_ms),
+            |e| e.map_or_else(|| "the device gave no frame".to_string(), |e| e.message),
+        )
     }
     fn recycle(&mut self, image: GrayImage) {
         self.live.spare.keep(image);
