@@ -260,3 +260,42 @@ fn vsplan_records_a_piped_stream_with_its_times() {
     assert!(times.iter().enumerate().all(|(k, t)| (t - 0.05 * k as f64).abs() < 1e-5), "{times:?}");
     assert!(dir.join("reference.png").is_file());
 }
+
+/// Issue 27, item 2: a free-running plant (`--latest-only`) that stops writing for 1.5 s is a
+/// stall — one record "stalled" with the zero command, said when it starts and when it ends
+/// with its length — and the run goes on; a queued pipe (lockstep) never calls a pause one.
+#[test]
+fn a_free_running_plant_that_pauses_is_a_stall_with_its_length() {
+    let plan_path = common::fit_plan();
+    let plan = Plan::load(plan_path).unwrap();
+    let mut frames = Frames::new(&plan);
+    let mut child = vsrun(plan_path, &["--latest-only"]);
+    let mut stdin = child.stdin.take().unwrap();
+    let img = frames.at(1.0);
+    stdin.write_all(header(&img, "Cmono").as_bytes()).unwrap();
+    let frame = frame_bytes(&img, "Cmono", None);
+    let paced = |stdin: &mut ChildStdin, n: usize| {
+        for _ in 0..n {
+            stdin.write_all(&frame).unwrap();
+            stdin.flush().unwrap();
+            std::thread::sleep(Duration::from_millis(33));
+        }
+    };
+    paced(&mut stdin, 30);
+    std::thread::sleep(Duration::from_millis(1500));
+    paced(&mut stdin, 30);
+    drop(stdin);
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let rs: Vec<serde_json::Value> =
+        String::from_utf8(o.stdout).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let stalled: Vec<&serde_json::Value> = rs.iter().filter(|r| r["stalled"] == true).collect();
+    assert_eq!(stalled.len(), 1, "{err}");
+    assert_eq!(stalled[0]["v"], serde_json::json!([0.0, 0.0, 0.0]));
+    let ended: Vec<f64> = rs.iter().filter_map(|r| r["after_stall_secs"].as_f64()).collect();
+    assert!(ended.len() == 1 && (1.3..2.2).contains(&ended[0]), "{ended:?}: {err}");
+    assert_eq!(err.matches("the camera stalled").count(), 1, "{err}");
+    assert_eq!(err.matches("frames again after a stall of").count(), 1, "{err}");
+    assert!(err.contains("1 stalls of the source"), "{err}");
+}
