@@ -2,7 +2,7 @@
 
 For each tag, `vsbench corners` reports, per corner set (libapriltag's, vservo's), the offsets
 between the inner edges of the border ring as the corners' homography predicts them and as the
-image has them (vservo::vision::corners::inner_edge_offsets). A corner set that is off moves
+image has them (vservo::vision::edge_check::inner_edge_offsets). A corner set that is off moves
 the predictions; the image's own blur and noise are common to both. Prints per photo and
 overall: tags, edge points, the offsets' RMS for each set, and vservo's choices; then the same
 RMS over the tags whose corners do not follow bowed sides (the check's homography cannot place

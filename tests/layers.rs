@@ -14,6 +14,7 @@ const LIGHT: &[&str] = &[
     "src/vision/image.rs",
     "src/vision/tag.rs",
     "src/vision/corners.rs",
+    "src/vision/edge_check.rs",
     "src/io/plan.rs",
     "src/run/step.rs",
     "src/run/settings.rs",

@@ -380,7 +380,7 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
             // The photos' truth-free check on the same images (scripts/corners_photos.sh): the
             // RMS offset of the border's inner edges from each corner set's prediction.
             for (c, acc) in [(&a.corners, &mut inner_lib), (&b.corners, &mut inner_ours)] {
-                let d = vservo::vision::corners::inner_edge_offsets(
+                let d = vservo::vision::edge_check::inner_edge_offsets(
                     &img,
                     c,
                     &bitmap.cells,
@@ -441,7 +441,7 @@ fn corners(images: &[PathBuf], family: TagFamily) -> Result<(), Failure> {
             // Where each corner set puts the border's inner edges, against the image's.
             let bitmap = tag_bitmap(family, t.id).map_err(bad)?;
             let check = |c: &[nalgebra::Point2<f64>; 4]| {
-                let d = vservo::vision::corners::inner_edge_offsets(
+                let d = vservo::vision::edge_check::inner_edge_offsets(
                     &img,
                     c,
                     &bitmap.cells,
