@@ -20,9 +20,7 @@ use vservo::run::ros2::{Ros2OutputSettings, Ros2Outputs};
 use vservo::run::settings::{choose_gains, GainsFrom};
 use vservo::run::settings::{FilterOn, RunSettings};
 use vservo::run::step::Runner;
-use vservo::sim::render::{RenderSettings, Renderer};
-use vservo::sim::{Plant, Scenario};
-use vservo::vision::bitmap::tag_bitmap;
+use vservo::sim::Scenario;
 use vservo::vision::detect::{DetectorConfig, TagDetector};
 use vservo::vision::track::{Tracker, TrackerConfig};
 use vservo::viz;
@@ -698,18 +696,9 @@ fn open_input(
         let src = ImageTopic::open(node, topic, info.as_deref(), plan.camera).map_err(ros2_failure)?;
         decoded(Box::new(src), Feed::Latest)
     } else if a.synthetic {
-        let (bitmap, size_m) = match &plan.board {
-            Some(b) => vservo::vision::bitmap::board_bitmap(b)
-                .map_err(|e| bad(anyhow::anyhow!("--synthetic with this board: {e}")))?,
-            None => (tag_bitmap(plan.tag.family, plan.tag.id).map_err(bad)?, plan.tag.size_m),
-        };
-        let settings =
-            RenderSettings { background_on_plane: configuration == Configuration::CameraInHand, ..Default::default() };
-        let renderer = Renderer::new(plan.camera, bitmap, size_m, settings);
-        let mut s = Synthetic::new(renderer, Plant::new(scenario.initial, configuration), a.fps, duration)
-            .map_err(bad)?
+        let mut s = Synthetic::for_plan(plan, scenario.initial, configuration, a.fps, duration)
+            .map_err(|e| bad(anyhow::Error::new(e).context("--synthetic")))?
             .with_margin(a.margin);
-        s.target_points = plan.target().points;
         s.mounting = mounting.clone();
         s.features = a.features;
         Input::Synthetic(Box::new(s))

@@ -115,6 +115,9 @@ pub enum SourceError {
     /// starts; the run commands zero and goes on waiting).
     #[error("{label}: stalled, no frame for {secs:.2} s")]
     Stalled { time_secs: f64, label: String, secs: f64 },
+    /// The plan's target cannot be drawn for a synthetic run.
+    #[error("the target cannot be drawn: {0}")]
+    Target(String),
     /// The source's own code panicked (a bug): the run ends with its message.
     #[error("the frame source ({label}) panicked: {message}")]
     Panicked { label: String, message: String },

@@ -71,6 +71,35 @@ impl Synthetic {
         })
     }
 
+    /// The plan's target (its tag, or its board) rendered by the plan's camera, the plant
+    /// starting at `start` (camera from target) in `configuration`: what `vsrun --synthetic`
+    /// runs. The target's background moves with it in hand (the camera sees the scene around
+    /// the target move), and is fixed to the image for the fixed camera.
+    pub fn for_plan(
+        plan: &crate::io::plan::Plan,
+        start: nalgebra::Isometry3<f64>,
+        configuration: crate::core::control::Configuration,
+        fps: f64,
+        duration_secs: f64,
+    ) -> Result<Self, SourceError> {
+        let (bitmap, size_m) = match &plan.board {
+            Some(b) => crate::vision::bitmap::board_bitmap(b).map_err(|e| SourceError::Target(e.to_string()))?,
+            None => (
+                crate::vision::bitmap::tag_bitmap(plan.tag.family, plan.tag.id)
+                    .map_err(|e| SourceError::Target(e.to_string()))?,
+                plan.tag.size_m,
+            ),
+        };
+        let settings = crate::sim::render::RenderSettings {
+            background_on_plane: configuration == crate::core::control::Configuration::CameraInHand,
+            ..Default::default()
+        };
+        let renderer = Renderer::new(plan.camera, bitmap, size_m, settings);
+        let mut s = Self::new(renderer, Plant::new(start, configuration), fps, duration_secs)?;
+        s.target_points = plan.target().points;
+        Ok(s)
+    }
+
     /// Where other threads hand frame buffers back (see [`FrameSource::recycle`]).
     pub fn recycler(&self) -> std::sync::mpsc::Sender<GrayImage> {
         self.returned.0.clone()
