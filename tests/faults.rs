@@ -38,15 +38,17 @@ fn closed_early(mut c: Command) -> (Option<i32>, String) {
 
 #[test]
 fn the_tools_survive_a_standard_output_closed_early() {
-    let photos = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/photos");
-    let mut images: Vec<_> = std::fs::read_dir(&photos)
-        .unwrap_or_else(|e| panic!("{}: {e} (AprilTag's test photographs, in ../shared)", photos.display()))
+    // Real pixels from the repository itself (the bundled desired images), so that the test
+    // needs nothing beside it.
+    let mut images: Vec<_> = std::fs::read_dir(common::dataset().join("desired"))
+        .unwrap()
         .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "jpg"))
+        .filter(|p| p.extension().is_some_and(|x| x == "png"))
         .collect();
     images.sort();
+    images.truncate(40);
     assert!(!images.is_empty());
-    // Many lines: the photographs several times over.
+    // Many lines: the images several times over.
     let mut c = Command::new(env!("CARGO_BIN_EXE_vsbench"));
     c.arg("corners");
     for _ in 0..4 {
