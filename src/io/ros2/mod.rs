@@ -239,6 +239,8 @@ pub struct ImageTopic {
     index: u64,
     spare: Vec<GrayImage>,
     opened: Instant,
+    /// Images passed over for a newer one in the same wait (dropped frames).
+    superseded: u64,
     /// An image came (the wait for the first is said once, after 2 s), and the last one's time.
     received: bool,
     last_time: f64,
@@ -281,6 +283,7 @@ impl ImageTopic {
             index: 0,
             spare: Vec::new(),
             opened: Instant::now(),
+            superseded: 0,
             received: false,
             last_time: 0.0,
             waiting_said: false,
@@ -336,7 +339,10 @@ impl FrameSource for ImageTopic {
             let mut newest = None;
             loop {
                 match self.images.take() {
-                    Ok(Some((m, _))) => newest = Some(m),
+                    Ok(Some((m, _))) => {
+                        // An older image passed over for this newer one: a dropped frame.
+                        self.superseded += newest.replace(m).is_some() as u64;
+                    }
                     Ok(None) => break,
                     Err(e) => {
                         let k = self.index;
@@ -383,6 +389,10 @@ impl FrameSource for ImageTopic {
             }
             let _ = self.poll.poll(&mut self.events, Some(Duration::from_millis(20)));
         }
+    }
+
+    fn dropped(&self) -> u64 {
+        self.superseded
     }
 
     fn describe(&self) -> String {

@@ -147,6 +147,11 @@ pub trait FrameSource {
     /// Hands back a frame's pixel buffer for reuse (sources that decode or render into
     /// buffers keep a few spare, so that steady-state decoding allocates nothing).
     fn recycle(&mut self, _image: GrayImage) {}
+    /// Frames the source itself passed over for newer ones before decoding them (a
+    /// subscription that keeps only the newest); counted with the feed's own drops.
+    fn dropped(&self) -> u64 {
+        0
+    }
     /// The flag the decoder sets when the run ends: a source that waits for frames by
     /// itself (a subscription) checks it and returns `Ok(None)`.
     fn stop_flag(&mut self, _stop: std::sync::Arc<std::sync::atomic::AtomicBool>) {}

@@ -145,6 +145,7 @@ impl Decoder {
             .name("vservo-decode".into())
             .spawn(move || {
                 let mut decode = Stage::default();
+                let mut own_dropped = 0u64;
                 while !st.load(Ordering::Relaxed) {
                     // A panic in the source's code (a bug) is caught here and becomes the
                     // stream's last item, an error: the run ends with its message, exit 1,
@@ -156,6 +157,10 @@ impl Decoder {
                         let t0 = Instant::now();
                         let next = source.next_frame();
                         decode.add(t0.elapsed());
+                        // Frames the source passed over itself count with the feed's drops.
+                        let own = source.dropped();
+                        d.fetch_add(own.saturating_sub(own_dropped), Ordering::Relaxed);
+                        own_dropped = own;
                         next
                     }))
                     .unwrap_or_else(|p| {
