@@ -87,15 +87,17 @@ impl vservo::io::source::FrameSource for PanicsAtFrame3 {
     }
 }
 
-/// A pipeline on the bundled plan over `source`, run on a thread of its own with `outputs`:
-/// its result (frames, or the error's words), or None when it does not end within 20 s.
+/// A pipeline on the bundled plan over the source `source` makes for the plan camera's image
+/// size, run on a thread of its own with `outputs`: its result (frames, or the error's words),
+/// or None when it does not end within 20 s.
 fn run_pipeline(
-    source: Box<dyn vservo::io::source::FrameSource + Send>,
+    source: impl FnOnce((u32, u32)) -> Box<dyn vservo::io::source::FrameSource + Send>,
     feed: vservo::run::pipeline::Feed,
     outputs: impl FnOnce(&vservo::run::pipeline::Input) -> vservo::run::pipeline::Outputs + Send + 'static,
 ) -> Option<Result<u64, String>> {
     use vservo::run::pipeline::{Decoder, Input, Pipeline};
     let plan = vservo::io::plan::Plan::load(common::fit_plan()).unwrap();
+    let source = source((plan.camera.width_px, plan.camera.height_px));
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         let det = vservo::vision::detect::TagDetector::new(vservo::vision::detect::DetectorConfig {
@@ -122,17 +124,11 @@ fn run_pipeline(
     rx.recv_timeout(Duration::from_secs(20)).ok()
 }
 
-fn camera_size() -> (u32, u32) {
-    let plan = vservo::io::plan::Plan::load(common::fit_plan()).unwrap();
-    (plan.camera.width_px, plan.camera.height_px)
-}
-
 #[test]
 fn a_decoder_thread_that_panics_ends_the_run_with_its_message() {
     use vservo::run::pipeline::{Feed, Outputs};
     for feed in [Feed::Queue, Feed::Latest] {
-        let src = PanicsAtFrame3 { k: 0, size: camera_size() };
-        let r = run_pipeline(Box::new(src), feed, |_| Outputs::default())
+        let r = run_pipeline(|size| Box::new(PanicsAtFrame3 { k: 0, size }), feed, |_| Outputs::default())
             .unwrap_or_else(|| panic!("{feed:?}: the run hangs"));
         let e = r.expect_err("a panicked source is not the end of a video");
         assert!(e.contains("panicked") && e.contains("the test source's bug at frame 3"), "{feed:?}: {e}");
@@ -188,14 +184,15 @@ impl vservo::run::pipeline::FrameLogger for PanicsAtLog5 {
 #[test]
 fn a_sink_thread_that_panics_ends_the_run_with_its_message() {
     use vservo::run::pipeline::{Feed, JsonlSink, Outputs, VizSink};
-    let r = run_pipeline(Box::new(Blank { k: 0, size: camera_size() }), Feed::Queue, |_| Outputs {
+    let blank = |size| -> Box<dyn vservo::io::source::FrameSource + Send> { Box::new(Blank { k: 0, size }) };
+    let r = run_pipeline(blank, Feed::Queue, |_| Outputs {
         jsonl: Some(JsonlSink::spawn(Box::new(PanicsAtWrite5(0)), true)),
         ..Default::default()
     })
     .expect("the run hangs");
     let e = r.expect_err("commands that stopped reaching their reader end the run");
     assert!(e.contains("JSON-lines writer's thread panicked") && e.contains("bug at write 5"), "{e}");
-    let r = run_pipeline(Box::new(Blank { k: 0, size: camera_size() }), Feed::Queue, |input| Outputs {
+    let r = run_pipeline(blank, Feed::Queue, |input| Outputs {
         viz: Some(VizSink::spawn(Box::new(PanicsAtLog5(0)), input.recycler(), None, "the test logger")),
         log_fps: f64::INFINITY,
         ..Default::default()

@@ -69,6 +69,8 @@ fn limits_that_make_no_sense_are_bad_input() {
         ("--alpha-max", "-1"),
         ("--soft-start", "-1"),
         ("--z1-star0", "inf"),
+        ("--stall-timeout", "0"),
+        ("--stall-timeout", "nan"),
     ] {
         let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
             .arg("--plan")

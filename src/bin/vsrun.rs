@@ -381,49 +381,35 @@ fn run(a: Args) -> Result<(), Failure> {
     let progress = common::progress(input.len_hint());
     let mut warned = 0u32;
     let sum = pipeline.run(input, outputs, stop, |r| {
+        // A line on stderr, above the progress bar when there is one.
+        let tell = |m: String| match &progress {
+            Some(p) => p.println(m),
+            None => eprintln!("{m}"),
+        };
         if let Some(m) = intro.take() {
-            match &progress {
-                Some(p) => p.println(m),
-                None => eprintln!("{m}"),
-            }
+            tell(m);
         }
         if r.unreadable {
             warned += 1;
-            let msg = match warned {
-                1..=5 => Some(format!(
+            match warned {
+                1..=5 => tell(format!(
                     "vsrun: warning: {} (a lost frame)",
                     r.reason.as_deref().unwrap_or("frame unreadable")
                 )),
-                6 => Some("vsrun: warning: more unreadable frames (counted in the summary)".to_string()),
-                _ => None,
-            };
-            if let Some(m) = msg {
-                match &progress {
-                    Some(p) => p.println(m),
-                    None => eprintln!("{m}"),
-                }
+                6 => tell("vsrun: warning: more unreadable frames (counted in the summary)".to_string()),
+                _ => {}
             }
         }
-        let stall = if r.stalled {
-            Some(format!(
+        if r.stalled {
+            tell(format!(
                 "vsrun: warning: {}; the camera stalled: commands are zero until frames come back",
                 r.reason.as_deref().unwrap_or("no frame")
-            ))
-        } else {
-            r.after_stall_secs.map(|s| format!("vsrun: frames again after a stall of {s:.2} s (frame {})", r.frame))
-        };
-        if let Some(m) = stall {
-            match &progress {
-                Some(p) => p.println(m),
-                None => eprintln!("{m}"),
-            }
+            ));
+        } else if let Some(s) = r.after_stall_secs {
+            tell(format!("vsrun: frames again after a stall of {s:.2} s (frame {})", r.frame));
         }
         if let Some(w) = &r.warning {
-            let m = format!("vsrun: warning: {w}");
-            match &progress {
-                Some(p) => p.println(m),
-                None => eprintln!("{m}"),
-            }
+            tell(format!("vsrun: warning: {w}"));
         }
         if let Some(p) = &progress {
             p.inc(1);
@@ -520,6 +506,9 @@ fn check_numbers(a: &Args) -> Result<(), Failure> {
     }
     if !(a.image_fps >= 0.0 && a.image_fps.is_finite()) {
         return Err(bad(anyhow::anyhow!("--image-fps must be ≥ 0, got {}", a.image_fps)));
+    }
+    if !(a.stall_timeout.is_finite() && (0.1..=3600.0).contains(&a.stall_timeout)) {
+        return Err(bad(anyhow::anyhow!("--stall-timeout must be in [0.1, 3600] s, got {}", a.stall_timeout)));
     }
     Ok(())
 }
@@ -678,9 +667,6 @@ fn open_input(
         };
         decoded(Box::new(ImageFolder::open(d, &timing).map_err(bad)?), Feed::Queue)
     } else if let Some(c) = &a.camera {
-        if !(a.stall_timeout.is_finite() && (0.1..=3600.0).contains(&a.stall_timeout)) {
-            return Err(bad(anyhow::anyhow!("--stall-timeout must be in [0.1, 3600] s, got {}", a.stall_timeout)));
-        }
         let timeout = std::time::Duration::from_secs_f64(a.stall_timeout);
         if vservo::io::source::is_stream_spec(c) {
             decoded(Box::new(NetworkCamera::open_with(c, timeout).map_err(bad)?), Feed::Latest)
@@ -812,11 +798,10 @@ fn open_outputs(a: &Args, plan: &Plan, input: &Input) -> Result<Outputs, Failure
 fn report(a: &Args, sum: Summary) -> Result<(), Failure> {
     let mut sum = sum;
     if let Some(p) = &a.save {
-        // The recording's writer does not report a full disk; a disk left full does.
-        // The logger closes the recording itself before the disk fills; a disk that filled
-        // faster than it looks (another writer) is caught here.
-        let closed_early = sum.files_cut.iter().any(|f| f.contains(&p.display().to_string()));
-        if let Some(free) = vservo::io::disk::free_bytes(p).filter(|&f| f < 1 << 20 && !closed_early) {
+        // The recording's writer does not report a full disk; a disk left full does. The
+        // logger closes the recording itself before the disk fills; a disk that filled faster
+        // than it looks (another writer) is caught here.
+        if let Some(free) = vservo::io::disk::free_bytes(p).filter(|&f| f < 1 << 20 && !sum.recording_closed) {
             sum.sink_errors.push(format!(
                 "Rerun: {}: its filesystem is full ({free} bytes free): the recording is probably cut (`rerun rrd verify` tells)",
                 p.display()

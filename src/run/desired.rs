@@ -13,7 +13,7 @@ use crate::core::camera::Intrinsics;
 use crate::core::desired::Smoothing;
 use crate::core::geometry::homography::{self, HomographyError};
 use crate::core::geometry::normal_from_r_star;
-use crate::core::target::TagFamily;
+use crate::core::target::{TagFamily, Target};
 use crate::io::image::{is_image_path, list_images, read_gray, write_gray};
 use crate::io::plan::{self, DesiredInput, NoCorners, Plan, PlanError, RStarSource, Reference, TagSpec};
 use crate::io::source::{Frame, FrameSource, ImageFolder, SourceError, Timing};
@@ -76,12 +76,14 @@ pub struct CornerFinder {
     board: Option<Board>,
 }
 
+/// The tag looked for: a board's first one, else `tag`.
+fn looked_for(tag: (TagFamily, u32), board: Option<&Board>) -> (TagFamily, u32) {
+    board.map_or(tag, |b| (b.family, b.tags[0].id))
+}
+
 impl CornerFinder {
     pub fn new(camera: Intrinsics, tag: (TagFamily, u32), board: Option<Board>) -> Result<Self, DetectError> {
-        let (family, tag_id) = match &board {
-            Some(b) => (b.family, b.tags[0].id),
-            None => tag,
-        };
+        let (family, tag_id) = looked_for(tag, board.as_ref());
         let detector = TagDetector::new(DetectorConfig { family, tag_id, camera: Some(camera), ..Default::default() })?;
         Ok(Self { detector, camera, board })
     }
@@ -165,10 +167,7 @@ impl FolderFit {
             };
             inputs.push(DesiredInput { time_secs: fr.time_secs, image: fr.label, corners });
         }
-        let (family, id) = match &self.board {
-            Some(b) => (b.family, b.tags[0].id),
-            None => self.tag,
-        };
+        let (family, id) = looked_for(self.tag, self.board.as_ref());
         let size_m = self.board.as_ref().map_or(self.tag_size_m, |b| b.first_tag_size());
         let mut plan = plan::fit(camera, TagSpec { family, id, size_m }, reference, inputs, self.smoothing)?;
         plan.board = self.board.clone();
@@ -193,10 +192,7 @@ impl FolderFit {
             finder.corners(&img).map_err(|NoCorners(why)| DesiredError::Reference { path: path.clone(), why })?;
         let plane: Vec<Point2<f64>> = match &self.board {
             Some(b) => b.plane_points(),
-            None => {
-                let h = self.tag_size_m / 2.0;
-                [(h, -h), (h, h), (-h, h), (-h, -h)].iter().map(|&(x, y)| Point2::new(x, y)).collect()
-            }
+            None => Target::square(self.tag_size_m).points.iter().map(|p| Point2::new(p.x, p.y)).collect(),
         };
         let pnp = homography::planar_pose(cam, &plane, &corners)?;
         let (r_star, r_star_source, x_f_star) = match self.r_star {

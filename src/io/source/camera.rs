@@ -147,23 +147,25 @@ impl Reopened {
         open: impl FnOnce() -> Result<videoio::VideoCapture, String>,
         why: impl FnOnce(Option<opencv::Error>) -> String,
     ) -> Result<Option<Frame>, SourceError> {
-        if self.cap.is_none() {
-            self.backoff.wait();
-            match open() {
-                Ok(cap) => {
-                    self.cap = Some(cap);
-                    self.backoff.attempts = 0;
-                }
-                Err(e) => {
-                    let delay = self.backoff.failed();
-                    return Err(live.lost(format!(
-                        "{} down: reopening attempt {} failed ({e}); next in {delay:.2} s",
-                        self.noun, self.backoff.attempts
-                    )));
+        let cap = match &mut self.cap {
+            Some(cap) => cap,
+            None => {
+                self.backoff.wait();
+                match open() {
+                    Ok(cap) => {
+                        self.backoff.attempts = 0;
+                        self.cap.insert(cap)
+                    }
+                    Err(e) => {
+                        let delay = self.backoff.failed();
+                        return Err(live.lost(format!(
+                            "{} down: reopening attempt {} failed ({e}); next in {delay:.2} s",
+                            self.noun, self.backoff.attempts
+                        )));
+                    }
                 }
             }
-        }
-        let Some(cap) = self.cap.as_mut() else { unreachable!("opened above") };
+        };
         let read = cap.read(&mut live.decoded);
         if !matches!(read, Ok(true)) || live.decoded.empty() {
             let why = why(read.err());

@@ -67,13 +67,12 @@ pub struct Decoder {
     watch: StallWatch,
 }
 
-/// Stalls of a live feed, seen from the command's path: no frame for [`STALL_PERIODS`] frame
+/// Stalls of a live feed (the newest-frame one; a queued file waits for the decoder, not for
+/// the world), seen from the command's path: no frame for [`STALL_PERIODS`] frame
 /// periods (at least [`STALL_MIN`]) is one stall, reported once when it starts and once when
 /// frames come back, with its length.
 #[derive(Debug)]
 struct StallWatch {
-    /// Live feeds only (a queued file waits for the decoder, not for the world).
-    enabled: bool,
     /// When the last frame arrived, and its time.
     last: Option<(Instant, f64)>,
     /// The inter-arrival time, smoothed.
@@ -113,7 +112,7 @@ impl StallWatch {
     fn check(&mut self) -> Option<(f64, f64)> {
         let (at, t) = self.last?;
         let waited = at.elapsed();
-        if !self.enabled || self.stalled || waited <= self.limit() {
+        if self.stalled || waited <= self.limit() {
             return None;
         }
         self.stalled = true;
@@ -198,8 +197,7 @@ impl Decoder {
                 decode
             })
             .expect("spawn the decode thread");
-        let watch =
-            StallWatch { enabled: feed == Feed::Latest, last: None, period: 1.0 / 30.0, stalled: false, ended: None };
+        let watch = StallWatch { last: None, period: 1.0 / 30.0, stalled: false, ended: None };
         Self { channel, recycle, dropped, stop, handle: Some(handle), len_hint, video_asset, label, watch }
     }
 

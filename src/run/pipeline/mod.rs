@@ -357,6 +357,7 @@ fn close(input: Input, mut outputs: Outputs, sum: &mut Summary) {
         let rep = v.finish();
         if rep.file_cut {
             sum.files_cut.push(what);
+            sum.recording_closed = true;
         }
         sum.sink_errors.extend(rep.notes);
         sum.profile.viz = rep.busy;

@@ -109,6 +109,8 @@ pub struct Summary {
     pub reader_gone: bool,
     /// Output files that stopped before the run's end (each also in `sink_errors`).
     pub files_cut: Vec<String>,
+    /// The recording was closed before the run's end, whole (its disk about to fill).
+    pub recording_closed: bool,
 }
 
 impl Summary {
