@@ -52,9 +52,11 @@ row() {  # name, mode, then vsrun options: one table row from the runs' JSON lin
     local f="$O/$slug-seed$seed"
     local extra=()
     [[ $SAVE == 1 && $seed == 1 ]] && extra=(--save "$O/$slug.rrd")
-    # ẑ_1*(0) = 0, ŝ_1(0) = 0 as the paper's simulation starts (vsrun's defaults: the plan's).
+    # ẑ_1*(0) = 0, ŝ_1(0) = 0 as the paper's simulation starts (vsrun's defaults: the plan's),
+    # and its continuous-time law uncorrected for the hold between frames (vsrun's default
+    # corrects it, core::hold).
     local code=0
-    "$B/vsrun" --plan "$PLAN" --synthetic "${mode_args[@]}" --z1-star0 0 --s1-hat0 0,0,0 "$@" --seed "$seed" --jsonl "$f.jsonl" "${extra[@]}" 2>"$f.log" || code=$?
+    "$B/vsrun" --plan "$PLAN" --synthetic "${mode_args[@]}" --z1-star0 0 --s1-hat0 0,0,0 --hold none "$@" --seed "$seed" --jsonl "$f.jsonl" "${extra[@]}" 2>"$f.log" || code=$?
     if ((code)); then
       # A run that failed is said, and its row says so; the table goes on with the others.
       echo "experiments: $name ($mode, seed $seed): vsrun exited $code: $(tail -n 1 "$f.log")" >&2

@@ -11,6 +11,7 @@ use common::{bad, runtime, Failure};
 use vservo::core::control::Configuration;
 use vservo::core::control::{Estimates, Gains};
 use vservo::core::geometry::homography::NormalFit;
+use vservo::core::hold::Hold;
 use vservo::core::robot::{CommandFrame, Mounting};
 use vservo::io::plan::Plan;
 use vservo::io::ros2::{ImageTopic, NodeSettings, Ros2Node};
@@ -227,6 +228,16 @@ struct Args {
     /// continuous-time law evaluated at the frame time).
     #[arg(long, default_value_t = 0.5, help_heading = "Controller")]
     ff_lead: f64,
+    /// How the robot keeps a command until the next frame, which the command is corrected
+    /// for: over a frame the moving body turns by ω·T, and a twist held in its own axes turns
+    /// with it (on the paper's scene at 30 frames/s that alone is 0.3 px of e_v).
+    /// body: the twist is kept in the moving body's axes (the paper's and the tool frame's
+    /// commands, a tool-frame twist servoed by the robot; the camera in hand). spatial: kept
+    /// in fixed outer axes (a fixed camera's camera or base frame: a Cartesian velocity
+    /// interface, MoveIt Servo with a static command frame). none: the continuous-time law
+    /// as the paper writes it. auto: body, or spatial for a fixed camera's camera and base frames.
+    #[arg(long, value_enum, default_value_t = Hold::Auto, help_heading = "Controller")]
+    hold: Hold,
     /// Initial estimate ẑ_1*(0), metres. Default: the plan's reference depth z_1* (known when
     /// the plan has x_f*, from planar PnP with the tag's size), which the estimate converges
     /// to anyway; 0 where the plan does not know it. `--z1-star0 0` is the paper's start
@@ -342,7 +353,7 @@ fn gains(a: &Args, plan: &Plan) -> Result<(Gains, String), Failure> {
 
 fn run(a: Args) -> Result<(), Failure> {
     check_flags(&a)?;
-    let (configuration, command_frame, mounting) = robot_frames(&a)?;
+    let (configuration, command_frame, mounting, hold) = robot_frames(&a)?;
     let plan = Plan::load(&a.plan).map_err(bad)?;
     let (g, gains_line) = gains(&a, &plan)?;
     check_numbers(&a)?;
@@ -361,7 +372,12 @@ fn run(a: Args) -> Result<(), Failure> {
     let tracker = Tracker::new(det, TrackerConfig { enabled: !a.no_track, ..Default::default() });
     let (estimates, from) = initial_estimates(&a, &plan, configuration)?;
     // Said once the first frame is in (a run that fails before it says only why).
-    let mut intro = Some(format!("vsrun: {gains_line}\nvsrun: initial estimates {from}"));
+    let hold = match hold {
+        Hold::Spatial => "spatial: the command corrected for a twist kept in fixed outer axes until the next frame",
+        Hold::None => "none: the continuous-time law as written, uncorrected for the hold",
+        _ => "body: the command corrected for a twist kept in the moving body's axes until the next frame",
+    };
+    let mut intro = Some(format!("vsrun: {gains_line}\nvsrun: initial estimates {from}\nvsrun: hold {hold}"));
     let settings = run_settings(&a, configuration, g, command_frame, mounting, (estimates, from));
     let mut outputs = open_outputs(&a, &plan, &input)?;
     let remote = std::sync::Arc::new(vservo::run::pipeline::Remote::default());
@@ -456,7 +472,8 @@ fn check_flags(a: &Args) -> Result<(), Failure> {
 }
 
 /// Who moves, the frame commands are given in, and how the robot carries the target or camera.
-fn robot_frames(a: &Args) -> Result<(Configuration, CommandFrame, Mounting), Failure> {
+/// And the hold the robot gives the command (`--hold` made definite for the frame).
+fn robot_frames(a: &Args) -> Result<(Configuration, CommandFrame, Mounting, Hold), Failure> {
     let transform = |flag: &str, s: &Option<String>| s.as_deref().map(|s| common::read_transform(flag, s)).transpose();
     let mounting = Mounting {
         base_from_camera: transform("--base-from-camera", &a.base_from_camera)?,
@@ -476,7 +493,8 @@ fn robot_frames(a: &Args) -> Result<(Configuration, CommandFrame, Mounting), Fai
     };
     let configuration = a.config;
     vservo::core::robot::check(configuration, command_frame, &mounting).map_err(|e| bad(anyhow::anyhow!(e)))?;
-    Ok((configuration, command_frame, mounting))
+    let hold = a.hold.resolve(configuration, command_frame).map_err(|e| bad(anyhow::anyhow!(e)))?;
+    Ok((configuration, command_frame, mounting, hold))
 }
 
 /// The numbers that need no plan to be checked (after the plan and gains, as always).
@@ -725,6 +743,7 @@ fn run_settings(
         initial_estimates,
         initial_from,
         feedforward_lead: a.ff_lead,
+        hold: a.hold,
         hold_frames: a.hold_frames,
         command_frame,
         mounting,

@@ -11,6 +11,7 @@ pub mod desired;
 pub mod distortion;
 pub mod filter;
 pub mod geometry;
+pub mod hold;
 pub mod measure;
 pub mod rng;
 pub mod robot;

@@ -6,6 +6,7 @@ use nalgebra::{Rotation3, Vector3};
 
 use crate::core::control::{Configuration, Estimates, Gains, GainsError, TimeConstants};
 use crate::core::geometry::homography::NormalFit;
+use crate::core::hold::Hold;
 use crate::core::robot::{CommandFrame, Mounting};
 use crate::io::plan::Plan;
 
@@ -37,6 +38,9 @@ pub struct RunSettings {
     /// Where in the hold interval the feed-forward rates are evaluated, in frame periods
     /// (0: at the frame time, as a continuous-time law; 0.5: mid-hold).
     pub feedforward_lead: f64,
+    /// How the robot keeps the command until the next frame, which the command is corrected
+    /// for ([`crate::core::hold`]); `Auto` follows the command frame.
+    pub hold: Hold,
     /// Frames for which the last command is held when the tag is lost (then zero).
     pub hold_frames: u32,
     /// The frame the command is also given in (`command_in` of the records), and the
@@ -70,8 +74,8 @@ pub enum FilterOn {
 
 impl Default for RunSettings {
     /// The paper's settings: the fixed camera with the noise-free gains (59) and ẑ_1*(0) = 0,
-    /// no noise, no filter, no velocity limit, the feed-forward at the hold's midpoint, zero at
-    /// once when lost, commands in the paper's frame. vsrun's defaults, which follow the plan's
+    /// no noise, no filter, no velocity limit, the feed-forward at the hold's midpoint and the
+    /// command corrected for the hold, zero at once when lost, commands in the paper's frame. vsrun's defaults, which follow the plan's
     /// scene, are [`RunSettings::for_plan`].
     fn default() -> Self {
         Self {
@@ -90,6 +94,7 @@ impl Default for RunSettings {
             initial_estimates: Estimates::default(),
             initial_from: "the paper's ẑ_1*(0) = 0".into(),
             feedforward_lead: 0.5,
+            hold: Hold::Auto,
             hold_frames: 0,
             command_frame: CommandFrame::Paper,
             mounting: Mounting::default(),

@@ -10,6 +10,7 @@ use crate::core::control::{CameraInHand, Command, Estimates, FixedCamera};
 use crate::core::filter::Butterworth3;
 use crate::core::geometry::homography::{Candidate, NormalFit, Prior};
 use crate::core::geometry::normal_from_r_star;
+use crate::core::hold::{self, Hold};
 use crate::core::measure::measure;
 use crate::core::rng::Rng;
 use crate::core::robot::{CommandFrame, RobotTwist};
@@ -197,6 +198,8 @@ pub struct Runner {
     sent: (Vector3<f64>, Vector3<f64>),
     /// The time of the runner's first command (the soft start counts from it).
     first_time: Option<f64>,
+    /// The settings' hold made definite for the command frame.
+    hold: Hold,
 }
 
 /// `v` moved towards `target` by at most `max_step` (the whole way when it is infinite).
@@ -249,7 +252,10 @@ impl Runner {
         });
         let fixed = FixedCamera { camera: plan.camera, gains: settings.gains, r_star };
         let in_hand = CameraInHand { camera: plan.camera, gains: settings.gains };
+        // vsrun refuses a hold the command frame cannot have before it gets here.
+        let hold = settings.hold.resolve(settings.configuration, settings.command_frame).unwrap_or(Hold::Body);
         Self {
+            hold,
             estimates: settings.initial_estimates,
             rng: Rng::new(settings.seed),
             fixed,
@@ -382,7 +388,18 @@ impl Runner {
     fn in_robot_frame(&self, c: &Command) -> Option<RobotTwist> {
         let s = &self.settings;
         (s.command_frame != CommandFrame::Paper).then(|| {
-            crate::core::robot::to_frame(s.configuration, s.command_frame, &s.mounting, &c.v, &c.omega, &self.last_r)
+            let twist = crate::core::robot::to_frame(
+                s.configuration,
+                s.command_frame,
+                &s.mounting,
+                &c.v,
+                &c.omega,
+                &self.last_r,
+            );
+            match self.hold {
+                Hold::Spatial => hold::spatial(&twist, &s.mounting, &self.last_r, &self.estimates, self.period()),
+                _ => twist,
+            }
         })
     }
 
@@ -675,6 +692,14 @@ impl Runner {
             Configuration::FixedCamera => self.fixed.step(&mut self.estimates, &m, &desired, dt),
             Configuration::CameraInHand => self.in_hand.step(&mut self.estimates, &m, &desired, dt),
         };
+        if self.hold == Hold::Body {
+            // Held over the next frame period in the moving body's axes (core::hold).
+            let h = self.period();
+            c.v = match self.settings.configuration {
+                Configuration::FixedCamera => hold::body_fixed_camera(&c, &self.estimates, h),
+                Configuration::CameraInHand => hold::body_in_hand(&c, &self.plan.camera, &m, &self.estimates, h),
+            };
+        }
         let (v, omega) = self.limited(c.v, c.omega, t, dt);
         c.v = v;
         c.omega = omega;
