@@ -77,17 +77,25 @@ fn converted_commands_drive_the_plant_along_the_same_trajectory() {
     assert_eq!(r["command_in"]["point"], "tool");
     assert!((v3(&r["command_in"]["v"]) - v3(&r["v"])).norm() > 0.01, "a different twist: {r}");
 
-    // Base axes: the same trajectory up to the hold, which shrinks with the frame period.
+    // Base axes, uncorrected for the hold (--hold none): the same trajectory up to the hold
+    // (a body twist and a twist in the base's axes, each kept over a frame, move the target
+    // differently), which shrinks with the frame period.
     let base_args =
         ["--command-frame", "base", "--base-from-camera", BASE_FROM_CAMERA, "--tool-from-target", TOOL_FROM_TARGET];
-    let base = run(&plan, &j("base"), &base_args);
+    let none = |n: &str, a: &[&str]| run(&plan, &j(n), &[&["--hold", "none"], a].concat());
+    let base = none("base", &base_args);
     assert_eq!(base[30]["command_in"]["frame"], "base");
-    let gap30 = max_corner_gap(&paper, &base);
-    let fast = |n: &str, a: &[&str]| run(&plan, &j(n), &[&["--fps", "120"], a].concat());
+    let gap30 = max_corner_gap(&none("paper-none", &[]), &base);
+    let fast = |n: &str, a: &[&str]| none(n, &[&["--fps", "120"], a].concat());
     let gap120 = max_corner_gap(&fast("paper120", &[]), &fast("base120", &base_args));
-    println!("fixed camera, base frame: largest true-corner gap {gap30:.3} px at 30 fps, {gap120:.3} px at 120 fps");
+    println!("fixed camera, base frame, --hold none: largest true-corner gap {gap30:.3} px at 30 fps, {gap120:.3} px at 120 fps");
     assert!(gap30 < 6.0 && gap120 < 1.5, "{gap30} {gap120}");
     assert!(gap120 < gap30 / 3.0, "the gap is the hold's: {gap30} → {gap120}");
+    // Each corrected for its own hold (the default: body for the paper's frame, spatial for
+    // the base's), both move the target as the continuous law asks: the gap all but closes.
+    let corrected = max_corner_gap(&paper, &run(&plan, &j("base-held"), &base_args));
+    println!("fixed camera, base frame, each command corrected for its hold: {corrected:.3} px at 30 fps");
+    assert!(corrected < gap30 / 10.0 && corrected < 0.2, "{corrected} against {gap30} uncorrected");
 
     // Camera-in-hand, the tool carrying the camera.
     let hpaper = run(&plan, &j("hpaper"), &["--config", "camera-in-hand"]);

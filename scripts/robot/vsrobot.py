@@ -96,9 +96,10 @@ class Sim:
         return np.clip(rgb @ np.array([0.299, 0.587, 0.114], np.float32) + 0.5, 0, 255).astype(np.uint8)
 
     def step(self, qdot):
-        """Holds the joint-velocity command for one frame period."""
-        self.d.ctrl[:] = qdot
+        """One frame period: `qdot()` (the joint velocities for the state now) is asked again
+        at every physics step, as a robot's Cartesian servo loop re-solves a held twist."""
         for _ in range(self.substeps):
+            self.d.ctrl[:] = qdot()
             mujoco.mj_step(self.m, self.d)
         near = (self.d.qpos < self.lo + 1e-3) | (self.d.qpos > self.hi - 1e-3)
         self.limit_hits += int(near.any())
@@ -233,7 +234,8 @@ def teach(sim, args, bins, workdir, q_path, qd_path):
         rec.stdin.write(y4m_frame(sim.frame(), t))
         # The teacher's hand: the path's velocity plus a correction towards it.
         t1 = (k + 1) / args.fps
-        sim.step(qd_path(t1) + 5.0 * (q_path(t) - sim.d.qpos))
+        qd = qd_path(t1) + 5.0 * (q_path(t) - sim.d.qpos)
+        sim.step(lambda: qd)  # joint velocities held for the frame
     rec.stdin.close()
     code = rec.wait()
     log.seek(0)
@@ -349,14 +351,16 @@ def loop(sim, args, bins, workdir, plan_path, ref_pose, q_start):
         else:
             c = r.get("command_in") or {"v": r["v"], "omega": r["omega"]}
             v, w = np.array(c["v"]), np.array(c["omega"])
-        if sim.scene != "fixed":
-            # The tool's body twist (tool axes) -> world axes for the world-frame Jacobian.
-            rt, _ = sim.site_pose("tool")
-            v, w = rt @ v, rt @ w
-        qdot = dls(sim.jacobian(site), np.concatenate([v, w]), args.damping)
-        over = np.max(np.abs(qdot) / arm.SPEED_LIMIT)
-        if over > 1:
-            qdot /= over
+        def qdot(v=v, w=w):
+            # The twist held until the next frame as a robot's servo loop holds it (at the
+            # physics rate, 960 Hz; UR's speedl runs at 500 Hz): in the base's axes (fixed
+            # camera), or in the tool's own axes, turning with the tool (in hand).
+            if sim.scene != "fixed":
+                rt, _ = sim.site_pose("tool")
+                v, w = rt @ v, rt @ w
+            q = dls(sim.jacobian(site), np.concatenate([v, w]), args.damping)
+            over = np.max(np.abs(q) / arm.SPEED_LIMIT)
+            return q / over if over > 1 else q
         sim.step(qdot)
     lines.close()
     if link:
