@@ -23,6 +23,9 @@ RANGES = [(-2 * math.pi, 2 * math.pi)] * 2 + [(-math.pi, math.pi)] + [(-2 * math
 TORQUE = [150, 150, 150, 28, 28, 28]
 
 WIDTH, HEIGHT, FOVY_DEG = 640, 480, 45.0
+# The joints' servo: "intvelocity" (a position loop on the integrated velocity command, as a
+# robot's controller) or "velocity" (force proportional to the velocity error).
+SERVO = "intvelocity"
 
 
 def look_at(eye, target, up=(0.0, 0.0, 1.0)):
@@ -89,11 +92,21 @@ def mjcf(scene, tag_png, tag_size):
     forearm = _link("elbow", "0 -0.131 0.425", "1 0 0 0", "0 1 0", 2.846, (0, 0, 0.39), 0.045, RANGES[2], wrist1)
     upper = _link("shoulder_lift", "0 0.138 0", f"{r2} 0 {r2} 0", "0 1 0", 8.058, (0, 0, 0.425), 0.06, RANGES[1], forearm)
     shoulder = _link("shoulder_pan", "0 0 0.1625", "1 0 0 0", "0 0 1", 3.761, (0, 0, 0.1), 0.06, RANGES[0], upper)
-    # Joint velocity servos (force = kv (q'_cmd - q'), within the joint's torque), as a robot
-    # controller's velocity interface; gravity is compensated on every link (gravcomp).
-    actuators = "".join(
-        f'<velocity name="{j}_v" joint="{j}" kv="{kv}" forcerange="{-t} {t}"/>'
-        for j, t, kv in zip(JOINTS, TORQUE, [400, 400, 300, 60, 60, 30]))
+    # Integrated-velocity servos, as a robot controller's velocity interface works: the
+    # commanded joint velocity is integrated into a position setpoint that a stiff PD loop
+    # follows (force = kp (q_set - q) - kv q', within the joint's torque), so the joint moves
+    # at the commanded velocity with a small lag and no steady deficit. (A bare velocity
+    # servo, force = kv (q'_cmd - q'), falls 3-6 % short on the wrists against the joints'
+    # damping: SERVO=velocity, docs/known-issues.md.) Gravity is compensated on every link.
+    if SERVO == "velocity":
+        actuators = "".join(
+            f'<velocity name="{j}_v" joint="{j}" kv="{kv}" forcerange="{-t} {t}"/>'
+            for j, t, kv in zip(JOINTS, TORQUE, [400, 400, 300, 60, 60, 30]))
+    else:
+        actuators = "".join(
+            f'<intvelocity name="{j}_v" joint="{j}" kp="{kp}" kv="{kv}" actrange="{lo} {hi}" forcerange="{-t} {t}"/>'
+            for j, t, kp, kv, (lo, hi) in zip(JOINTS, TORQUE, [8000, 8000, 5000, 800, 800, 400],
+                                             [400, 400, 300, 60, 60, 30], RANGES))
     return f"""<mujoco model="vservo-ur5e-{scene}">
   <compiler angle="radian"/>
   <!-- No contacts: the links' capsules overlap at the joints, and the paths stay clear. -->

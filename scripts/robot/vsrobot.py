@@ -87,6 +87,8 @@ class Sim:
         self.d.qpos[:] = q
         self.d.qvel[:] = 0
         self.d.ctrl[:] = 0
+        if self.m.na:
+            self.d.act[:] = q  # the integrated-velocity servos' setpoints start where the joints are
         mujoco.mj_forward(self.m, self.d)
 
     def frame(self):
@@ -407,6 +409,9 @@ def main():
     ap.add_argument("--loop-seconds", type=float, default=None, help="length of the loop (default: the path's)")
     ap.add_argument("--tag-size", type=float, default=0.08, help="the tag's black border, metres")
     ap.add_argument("--damping", type=float, default=0.02, help="damped least squares lambda")
+    ap.add_argument("--servo", choices=["intvelocity", "velocity"], default="intvelocity",
+                    help="the joints' servo: a position loop on the integrated velocity command (as a robot's "
+                         "controller), or force proportional to the velocity error (falls short against joint damping)")
     ap.add_argument("--gains", default="",
                     help="vsrun --gains (default: none, vsrun's own: gains from time constants for the plan's scene; "
                          "gains.json beside this script holds the gains once tuned by hand for this arm)")
@@ -416,6 +421,7 @@ def main():
                     help="the loop over ROS 2 (Image + CameraInfo out, TwistStamped back) instead of the pipe; "
                          "run inside a private network namespace (scripts/robot.sh --ros2 does)")
     args = ap.parse_args()
+    arm.SERVO = args.servo
     args.loop_seconds = args.loop_seconds or args.seconds
     bins = {b: os.path.join(args.bin, b) for b in ("vsplan", "vsrun", "vsbench")}
     os.makedirs(args.out, exist_ok=True)
