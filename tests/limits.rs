@@ -148,3 +148,57 @@ fn a_scene_and_its_scaled_copy_give_the_same_error_history() {
         println!("scaled copy, {features}: e_v within {ev:e} px, v/2 within {v:e} (relative)");
     }
 }
+
+/// The hold between frames (core::hold): at 30 frames/s the command corrected for the twist
+/// it is held as tracks several times closer than the continuous-time law as written
+/// (`--hold none`), in both configurations and for a twist in the camera's axes (spatial).
+#[test]
+fn the_command_corrected_for_the_hold_tracks_closer_at_30_fps() {
+    let d = common::out_dir().join("hold-scene");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsbench"))
+        .args(["scene"])
+        .arg(&d)
+        .args(["--size", "640x480", "--depth", "3.7", "--tag", "0.2"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let start = std::fs::read_to_string(d.join("start.txt")).unwrap();
+    // Truth RMS of |e_v(u,v)| over 10–16 s (after the paper's far start has settled), px.
+    let rms = |name: &str, args: &[&str]| -> f64 {
+        let jsonl = d.join(format!("{name}.jsonl"));
+        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+            .arg("--plan")
+            .arg(d.join("plan.json"))
+            .args(["--synthetic", "--duration", "16", "--start-pose", start.trim(), "--jsonl"])
+            .arg(&jsonl)
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{err}");
+        let said = if args.contains(&"none") { "hold none" } else { "hold " };
+        assert!(err.contains(said), "vsrun says its hold: {err}");
+        let e: Vec<f64> = std::fs::read_to_string(&jsonl)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+            .filter(|r| r["time_secs"].as_f64().unwrap() >= 10.0)
+            .map(|r| {
+                assert_eq!(r["status"], "tracking", "{name}: {r}");
+                let e = vec3(&r["truth"]["e_v"]);
+                e.x.hypot(e.y)
+            })
+            .collect();
+        (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt()
+    };
+    for (name, args) in [
+        ("fixed", &[][..]),
+        ("in-hand", &["--config", "camera-in-hand"][..]),
+        ("camera-frame", &["--command-frame", "camera"][..]),
+    ] {
+        let held = rms(name, args);
+        let plain = rms(&format!("{name}-none"), &[args, &["--hold", "none"]].concat());
+        println!("{name}: truth e_v RMS over 10–16 s {held:.3} px corrected for the hold, {plain:.3} px as written");
+        assert!(held < 0.3 * plain && held < 0.15, "{name}: {held} px against {plain} px uncorrected");
+    }
+}
