@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use clap::{Parser, ValueEnum};
 use common::{bad, runtime, Failure};
 use vservo::core::control::Configuration;
-use vservo::core::control::{Estimates, Gains};
+use vservo::core::control::{AdaptationGate, Estimates, Gains};
 use vservo::core::geometry::homography::NormalFit;
 use vservo::core::hold::Hold;
 use vservo::core::robot::{CommandFrame, Mounting};
@@ -18,7 +18,7 @@ use vservo::io::ros2::{ImageTopic, NodeSettings, Ros2Node};
 use vservo::io::source::{Features, FrameSource, ImageFolder, LiveCamera, NetworkCamera, Synthetic, Timing, VideoFile};
 use vservo::run::pipeline::{Decoder, Feed, Input, JsonlSink, Outputs, Pipeline, Summary, VizSink};
 use vservo::run::ros2::{Ros2OutputSettings, Ros2Outputs};
-use vservo::run::settings::{choose_gains, GainsFrom};
+use vservo::run::settings::{auto_gate, choose_gains, GainsFrom};
 use vservo::run::settings::{FilterOn, RunSettings};
 use vservo::run::step::Runner;
 use vservo::sim::Scenario;
@@ -238,6 +238,13 @@ struct Args {
     /// as the paper writes it. auto: body, or spatial for a fixed camera's camera and base frames.
     #[arg(long, value_enum, default_value_t = Hold::Auto, help_heading = "Controller")]
     hold: Hold,
+    /// Scale the adaptation (30), (31), (49) down while the error is large:
+    /// 1/(1 + (|e_v|/(2 % of f))² + (|e_ω|/0.05 rad)²), so a far start's transient does not
+    /// drive the estimates the plan gave away from it (the laws' premise is an error made by
+    /// the estimates, not a start 200 px off). auto: with --gains auto; none: the paper's
+    /// rates (with given gains auto is none too).
+    #[arg(long, value_enum, default_value_t = GateArg::Auto, help_heading = "Controller")]
+    adapt_gate: GateArg,
     /// Initial estimate ẑ_1*(0), metres. Default: the plan's reference depth z_1* (known when
     /// the plan has x_f*, from planar PnP with the tag's size), which the estimate converges
     /// to anyway; 0 where the plan does not know it. `--z1-star0 0` is the paper's start
@@ -325,7 +332,8 @@ enum NormalFitArg {
 
 /// The gains: from time constants for this plan's scene (the default, or `--gains auto`),
 /// a paper preset, or a JSON file; and a line saying which and what they are.
-fn gains(a: &Args, plan: &Plan) -> Result<(Gains, String), Failure> {
+/// And the adaptation gate that goes with them (`--adapt-gate`).
+fn gains(a: &Args, plan: &Plan) -> Result<(Gains, String, Option<AdaptationGate>), Failure> {
     let tc = vservo::core::control::TimeConstants {
         tau_v: a.tau_v,
         tau_omega: a.tau_omega,
@@ -348,14 +356,25 @@ fn gains(a: &Args, plan: &Plan) -> Result<(Gains, String), Failure> {
             }
         },
     };
-    choose_gains(plan, a.config, &from).map_err(bad)
+    let (g, line) = choose_gains(plan, a.config, &from).map_err(bad)?;
+    let gate = match a.adapt_gate {
+        GateArg::Auto => auto_gate(plan, &from),
+        GateArg::None => None,
+    };
+    Ok((g, line, gate))
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum GateArg {
+    Auto,
+    None,
 }
 
 fn run(a: Args) -> Result<(), Failure> {
     check_flags(&a)?;
     let (configuration, command_frame, mounting, hold) = robot_frames(&a)?;
     let plan = Plan::load(&a.plan).map_err(bad)?;
-    let (g, gains_line) = gains(&a, &plan)?;
+    let (g, gains_line, gate) = gains(&a, &plan)?;
     check_numbers(&a)?;
     // A decoded stream runs to its end unless told; the synthetic loop runs the plan.
     let duration = a.duration.unwrap_or(if a.synthetic { plan.trajectory.end() } else { f64::INFINITY });
@@ -378,7 +397,17 @@ fn run(a: Args) -> Result<(), Failure> {
         _ => "body: the command corrected for a twist kept in the moving body's axes until the next frame",
     };
     let mut intro = Some(format!("vsrun: {gains_line}\nvsrun: initial estimates {from}\nvsrun: hold {hold}"));
-    let settings = run_settings(&a, configuration, g, command_frame, mounting, (estimates, from));
+    let mut settings = run_settings(&a, configuration, g, command_frame, mounting, (estimates, from));
+    settings.adaptation_gate = gate;
+    if let Some(i) = intro.as_mut() {
+        *i += &match gate {
+            Some(g) => format!(
+                "\nvsrun: adaptation gated by the error (|e_v| {:.1} px, |e_ω| {} rad: rates ×½ there)",
+                g.e_v_px, g.e_omega_rad
+            ),
+            None => "\nvsrun: adaptation at the laws' own rates (no gate)".to_string(),
+        };
+    }
     let mut outputs = open_outputs(&a, &plan, &input)?;
     let remote = std::sync::Arc::new(vservo::run::pipeline::Remote::default());
     if let Some(node) = node {
@@ -744,6 +773,7 @@ fn run_settings(
         initial_from,
         feedforward_lead: a.ff_lead,
         hold: a.hold,
+        adaptation_gate: None,
         hold_frames: a.hold_frames,
         command_frame,
         mounting,

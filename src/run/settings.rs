@@ -4,7 +4,7 @@
 
 use nalgebra::{Rotation3, Vector3};
 
-use crate::core::control::{Configuration, Estimates, Gains, GainsError, TimeConstants};
+use crate::core::control::{AdaptationGate, Configuration, Estimates, Gains, GainsError, TimeConstants};
 use crate::core::geometry::homography::NormalFit;
 use crate::core::hold::Hold;
 use crate::core::robot::{CommandFrame, Mounting};
@@ -41,6 +41,9 @@ pub struct RunSettings {
     /// How the robot keeps the command until the next frame, which the command is corrected
     /// for ([`crate::core::hold`]); `Auto` follows the command frame.
     pub hold: Hold,
+    /// The adaptation scaled down while the error is large ([`AdaptationGate`]); `None`: the
+    /// paper's rates.
+    pub adaptation_gate: Option<AdaptationGate>,
     /// Frames for which the last command is held when the tag is lost (then zero).
     pub hold_frames: u32,
     /// The frame the command is also given in (`command_in` of the records), and the
@@ -95,6 +98,7 @@ impl Default for RunSettings {
             initial_from: "the paper's ẑ_1*(0) = 0".into(),
             feedforward_lead: 0.5,
             hold: Hold::Auto,
+            adaptation_gate: None,
             hold_frames: 0,
             command_frame: CommandFrame::Paper,
             mounting: Mounting::default(),
@@ -163,6 +167,16 @@ pub fn choose_gains(
     Ok((g, line))
 }
 
+/// The adaptation gate that goes with `from`: for gains from time constants, for the plan's
+/// focal length ([`AdaptationGate::for_focal`]) when the plan knows its scene; none for given
+/// gains (the paper's rates).
+pub fn auto_gate(plan: &Plan, from: &GainsFrom) -> Option<AdaptationGate> {
+    match from {
+        GainsFrom::Auto(_) => plan.task_scale().map(|s| AdaptationGate::for_focal(s.focal_px)),
+        GainsFrom::Given { .. } => None,
+    }
+}
+
 /// ẑ_1*(0) and ŝ_1(0): those given (each with who gave it, for the line), else what the plan
 /// knows (its reference depth; the tag's first corner s_1 for the fixed camera), else the
 /// paper's zeros; and a line saying which.
@@ -198,6 +212,7 @@ impl RunSettings {
             .map(|(g, _)| g)
             .unwrap_or_else(|_| Gains::paper_noise_free());
         let (initial_estimates, initial_from) = initial_estimates(plan, configuration, None, None);
-        Self { configuration, gains, initial_estimates, initial_from, ..Self::default() }
+        let adaptation_gate = auto_gate(plan, &GainsFrom::Auto(TimeConstants::default()));
+        Self { configuration, gains, initial_estimates, initial_from, adaptation_gate, ..Self::default() }
     }
 }

@@ -85,6 +85,35 @@ pub struct Command {
     pub s1_rate: Vector3<f64>,
 }
 
+/// Adaptation gated by the error (ours, not the paper's): the rates (30), (31), (49) scaled by
+/// g = 1 / (1 + (|e_v(u,v)| / e_v_px)² + (|e_ω| / e_omega_rad)²). The updates are gradients
+/// whose premise is tracking — an error made by the estimates' own error, e_v ≈ z̃_1 Y / K_v —
+/// and a far start's error is not that: with ω large and e_v hundreds of pixels, (31) and (49)
+/// drive estimates that the plan gave almost exactly (ẑ_1*(0), ŝ_1(0)) far off, and the second
+/// half of a run is spent winning them back (0.3 m scene: 0.088 px with the plain rates, 0.017
+/// without adaptation). Near the plan (errors of a few pixels) g ≈ 1 and the laws are the
+/// paper's. The price: the Lyapunov function (36) no longer has V̇ ≤ 0 while g < 1 (the
+/// cross term (1 − g) z̃_1 e_vᵀ Y remains); the feedback alone decays that transient.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AdaptationGate {
+    pub e_v_px: f64,
+    pub e_omega_rad: f64,
+}
+
+impl AdaptationGate {
+    /// For a camera of focal length `focal_px`: 2 % of it (12 px at f = 580 px) and 0.05 rad (2.9°).
+    pub fn for_focal(focal_px: f64) -> Self {
+        Self { e_v_px: 0.02 * focal_px.max(1.0), e_omega_rad: 0.05 }
+    }
+
+    /// g for the errors (16), (18).
+    pub fn factor(&self, e_v: &Vector3<f64>, e_omega: &Vector3<f64>) -> f64 {
+        let v = e_v.x.hypot(e_v.y) / self.e_v_px;
+        let w = e_omega.norm() / self.e_omega_rad;
+        1.0 / (1.0 + v * v + w * w)
+    }
+}
+
 /// L_v of (27) from the normalized coordinates of O_1 (m_1 = A⁻¹ p_1).
 pub fn l_v(m1x: f64, m1y: f64) -> Matrix3<f64> {
     Matrix3::new(1.0, 0.0, -m1x, 0.0, 1.0, -m1y, 0.0, 0.0, 1.0)
