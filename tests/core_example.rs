@@ -49,8 +49,9 @@ fn the_readme_runner_tracks_at_30_fps_with_the_core_alone() {
     let _ = std::fs::remove_file(&path);
     assert_eq!(lost, 3, "the three hidden frames are lost, no other");
     assert!(first > 50.0, "e_v(0) = {first} px");
-    // Measured 0.50 px at 20 s (the 30 fps hold; 1 kHz gets under 0.5 px, below).
-    assert!(last < 1.0, "‖e_v(u,v)‖ at 20 s = {last} px");
+    println!("the runner at 30 fps: ‖e_v(u,v)‖ {first:.1} px at 0 s, {last:.3} px at 20 s");
+    // Measured 0.012 px at 20 s (0.50 px before the hold correction and the adaptation gate).
+    assert!(last < 0.05, "‖e_v(u,v)‖ at 20 s = {last} px");
     assert!(runner.estimates.z1_star > 0.0);
 }
 
