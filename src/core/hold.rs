@@ -35,7 +35,7 @@ use crate::core::robot::{CommandFrame, Mounting, RobotTwist};
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Hold {
-    /// As the command frame implies ([`Hold::resolve`]): body for the paper's and the tool
+    /// As the command frame implies: body for the paper's and the tool
     /// frame's twists and with the camera in hand, spatial for a fixed camera's camera and
     /// base frames.
     #[default]
