@@ -23,9 +23,6 @@ RANGES = [(-2 * math.pi, 2 * math.pi)] * 2 + [(-math.pi, math.pi)] + [(-2 * math
 TORQUE = [150, 150, 150, 28, 28, 28]
 
 WIDTH, HEIGHT, FOVY_DEG = 640, 480, 45.0
-# The joints' servo: "intvelocity" (a position loop on the integrated velocity command, as a
-# robot's controller) or "velocity" (force proportional to the velocity error).
-SERVO = "intvelocity"
 
 
 def look_at(eye, target, up=(0.0, 0.0, 1.0)):
@@ -58,9 +55,10 @@ def _link(name, pos, quat, axis, mass, length, radius, joint_range, inner, dampi
             f'{geoms}{inner}</body>')
 
 
-def mjcf(scene, tag_png, tag_size):
-    """The MJCF text of one scene. The tag plate is `tag_size` across its black border; the
-    texture is the tag as printed with its white margin, so the plate is the whole bitmap."""
+def mjcf(scene, tag_png, tag_size, servo="intvelocity"):
+    """The MJCF text of one scene, its joints driven by `servo` ("intvelocity" or "velocity",
+    below). The tag plate is `tag_size` across its black border; the texture is the tag as
+    printed with its white margin, so the plate is the whole bitmap."""
     if scene not in ("fixed", "in-hand"):
         raise ValueError(scene)
     # The bitmap of tag36h11 is 10 cells with the border square 8 cells across.
@@ -97,8 +95,8 @@ def mjcf(scene, tag_png, tag_size):
     # follows (force = kp (q_set - q) - kv q', within the joint's torque), so the joint moves
     # at the commanded velocity with a small lag and no steady deficit. (A bare velocity
     # servo, force = kv (q'_cmd - q'), falls 3-6 % short on the wrists against the joints'
-    # damping: SERVO=velocity, docs/known-issues.md.) Gravity is compensated on every link.
-    if SERVO == "velocity":
+    # damping: servo="velocity", docs/known-issues.md.) Gravity is compensated on every link.
+    if servo == "velocity":
         actuators = "".join(
             f'<velocity name="{j}_v" joint="{j}" kv="{kv}" forcerange="{-t} {t}"/>'
             for j, t, kv in zip(JOINTS, TORQUE, [400, 400, 300, 60, 60, 30]))

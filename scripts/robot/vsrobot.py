@@ -70,9 +70,9 @@ def transform_arg(r, t):
 
 
 class Sim:
-    def __init__(self, scene, tag_png, tag_size, fps):
+    def __init__(self, scene, tag_png, tag_size, fps, servo):
         self.scene, self.tag_size, self.fps = scene, tag_size, fps
-        self.m = mujoco.MjModel.from_xml_string(arm.mjcf(scene, tag_png, tag_size))
+        self.m = mujoco.MjModel.from_xml_string(arm.mjcf(scene, tag_png, tag_size, servo))
         self.d = mujoco.MjData(self.m)
         self.renderer = mujoco.Renderer(self.m, arm.HEIGHT, arm.WIDTH)
         self.substeps = max(1, round(1 / (fps * self.m.opt.timestep)))
@@ -421,7 +421,6 @@ def main():
                     help="the loop over ROS 2 (Image + CameraInfo out, TwistStamped back) instead of the pipe; "
                          "run inside a private network namespace (scripts/robot.sh --ros2 does)")
     args = ap.parse_args()
-    arm.SERVO = args.servo
     args.loop_seconds = args.loop_seconds or args.seconds
     bins = {b: os.path.join(args.bin, b) for b in ("vsplan", "vsrun", "vsbench")}
     os.makedirs(args.out, exist_ok=True)
@@ -436,7 +435,7 @@ def main():
         os.makedirs(workdir)
         q0, amp, offset = SCENES[scene]
         q_path, qd_path = teaching_path(q0, amp, args.seconds)
-        sim = Sim(scene, tag_png, args.tag_size, args.fps)
+        sim = Sim(scene, tag_png, args.tag_size, args.fps, args.servo)
         try:
             plan, ref_pose = teach(sim, args, bins, workdir, q_path, qd_path)
             results.append(loop(sim, args, bins, workdir, plan, ref_pose, q0 + offset))

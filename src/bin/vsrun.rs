@@ -391,23 +391,21 @@ fn run(a: Args) -> Result<(), Failure> {
     let tracker = Tracker::new(det, TrackerConfig { enabled: !a.no_track, ..Default::default() });
     let (estimates, from) = initial_estimates(&a, &plan, configuration)?;
     // Said once the first frame is in (a run that fails before it says only why).
-    let hold = match hold {
+    let hold_line = match hold {
         Hold::Spatial => "spatial: the command corrected for a twist kept in fixed outer axes until the next frame",
         Hold::None => "none: the continuous-time law as written, uncorrected for the hold",
         _ => "body: the command corrected for a twist kept in the moving body's axes until the next frame",
     };
-    let mut intro = Some(format!("vsrun: {gains_line}\nvsrun: initial estimates {from}\nvsrun: hold {hold}"));
-    let mut settings = run_settings(&a, configuration, g, command_frame, mounting, (estimates, from));
-    settings.adaptation_gate = gate;
-    if let Some(i) = intro.as_mut() {
-        *i += &match gate {
-            Some(g) => format!(
-                "\nvsrun: adaptation gated by the error (|e_v| {:.1} px, |e_ω| {} rad: rates ×½ there)",
-                g.e_v_px, g.e_omega_rad
-            ),
-            None => "\nvsrun: adaptation at the laws' own rates (no gate)".to_string(),
-        };
-    }
+    let gate_line = match gate {
+        Some(g) => {
+            format!("gated by the error (|e_v| {:.1} px, |e_ω| {} rad: rates ×½ there)", g.e_v_px, g.e_omega_rad)
+        }
+        None => "at the laws' own rates (no gate)".to_string(),
+    };
+    let mut intro = Some(format!(
+        "vsrun: {gains_line}\nvsrun: initial estimates {from}\nvsrun: hold {hold_line}\nvsrun: adaptation {gate_line}"
+    ));
+    let settings = run_settings(&a, configuration, (g, gate), (command_frame, mounting, hold), (estimates, from));
     let mut outputs = open_outputs(&a, &plan, &input)?;
     let remote = std::sync::Arc::new(vservo::run::pipeline::Remote::default());
     if let Some(node) = node {
@@ -747,9 +745,8 @@ fn open_input(
 fn run_settings(
     a: &Args,
     configuration: Configuration,
-    g: Gains,
-    command_frame: CommandFrame,
-    mounting: Mounting,
+    (g, adaptation_gate): (Gains, Option<AdaptationGate>),
+    (command_frame, mounting, hold): (CommandFrame, Mounting, Hold),
     (initial_estimates, initial_from): (Estimates, String),
 ) -> RunSettings {
     RunSettings {
@@ -772,8 +769,8 @@ fn run_settings(
         initial_estimates,
         initial_from,
         feedforward_lead: a.ff_lead,
-        hold: a.hold,
-        adaptation_gate: None,
+        hold,
+        adaptation_gate,
         hold_frames: a.hold_frames,
         command_frame,
         mounting,

@@ -22,13 +22,13 @@
 //! the paper's scene at 30 frames/s it takes the truth RMS of e_v from 0.34 to 0.03 px
 //! (docs/experiments.md). Never touches: I/O.
 
-use nalgebra::{Isometry3, Rotation3, Vector3};
+use nalgebra::{Rotation3, Vector3};
 use serde::Serialize;
 
 use crate::core::camera::Intrinsics;
 use crate::core::control::{Command, Configuration, Estimates, Measurement};
 use crate::core::geometry::so3;
-use crate::core::robot::{CommandFrame, Mounting, RobotTwist};
+use crate::core::robot::{outer_from_camera, CommandFrame, Mounting, RobotTwist};
 
 /// How the robot keeps a command between two frames.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
@@ -55,15 +55,6 @@ pub enum Hold {
 pub struct HoldError(pub String);
 
 impl Hold {
-    pub fn name(self) -> &'static str {
-        match self {
-            Hold::Auto => "auto",
-            Hold::Body => "body",
-            Hold::Spatial => "spatial",
-            Hold::None => "none",
-        }
-    }
-
     /// The hold a robot gives a command in `frame`: [`Hold::Auto`] made definite; a spatial
     /// hold only where the twist is in fixed outer axes.
     pub fn resolve(self, configuration: Configuration, frame: CommandFrame) -> Result<Hold, HoldError> {
@@ -118,13 +109,7 @@ pub fn spatial(
         ("tool", Some(tt)) => tt.inverse().translation.vector,
         _ => Vector3::zeros(),
     };
-    let outer_from_camera = match twist.frame {
-        CommandFrame::Base => {
-            mounting.base_from_camera.unwrap_or_else(Isometry3::identity).rotation.to_rotation_matrix()
-        }
-        _ => Rotation3::identity(),
-    };
-    let r = outer_from_camera * (cam_from_target * (est.s1 - p_in_f));
+    let r = outer_from_camera(twist.frame, mounting) * (cam_from_target * (est.s1 - p_in_f));
     let turned = so3::exp(&(twist.omega * (hold_secs / 2.0))) * r;
     RobotTwist { v: twist.v - twist.omega.cross(&(turned - r)), ..*twist }
 }
@@ -132,7 +117,7 @@ pub fn spatial(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Point3, UnitQuaternion};
+    use nalgebra::{Isometry3, Point3, UnitQuaternion};
 
     /// O_1's displacement over a hold of `h`, from exp of the body twist on SE(3) (fine Euler
     /// steps): fixed camera, m̄_1 = T s_1 with T ← T Δ.

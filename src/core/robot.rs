@@ -124,6 +124,15 @@ pub fn body_twist_of_attached(
     (r * v_a - omega_b.cross(&b_from_a.translation.vector), omega_b)
 }
 
+/// The rotation from the fixed camera's axes to those of a twist in `frame` (camera or base):
+/// the base's extrinsics for the base frame, identity for the camera's.
+pub fn outer_from_camera(frame: CommandFrame, m: &Mounting) -> Rotation3<f64> {
+    match (frame, &m.base_from_camera) {
+        (CommandFrame::Base, Some(b)) => b.rotation.to_rotation_matrix(),
+        _ => Rotation3::identity(),
+    }
+}
+
 /// Converts the paper's command (v, ω) to `frame` (which [`check`] accepted). `cam_from_target`
 /// is R of (5) (the target's orientation in the camera, R = R̄ R*), used by the fixed camera's
 /// camera and base frames.
@@ -151,12 +160,8 @@ pub fn to_frame(
             };
             match frame {
                 CommandFrame::Tool => twist(point, (vt, wt)),
-                CommandFrame::Camera => twist(point, (cam_from_tool * vt, cam_from_tool * wt)),
-                CommandFrame::Base | CommandFrame::Paper => {
-                    let r = m
-                        .base_from_camera
-                        .map(|b| b.rotation.to_rotation_matrix() * cam_from_tool)
-                        .unwrap_or(cam_from_tool);
+                CommandFrame::Camera | CommandFrame::Base | CommandFrame::Paper => {
+                    let r = outer_from_camera(frame, m) * cam_from_tool;
                     twist(point, (r * vt, r * wt))
                 }
             }

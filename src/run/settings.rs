@@ -78,8 +78,8 @@ pub enum FilterOn {
 impl Default for RunSettings {
     /// The paper's settings: the fixed camera with the noise-free gains (59) and ẑ_1*(0) = 0,
     /// no noise, no filter, no velocity limit, the feed-forward at the hold's midpoint and the
-    /// command corrected for the hold, zero at once when lost, commands in the paper's frame. vsrun's defaults, which follow the plan's
-    /// scene, are [`RunSettings::for_plan`].
+    /// command corrected for the hold, zero at once when lost, commands in the paper's frame.
+    /// vsrun's defaults, which follow the plan's scene, are [`RunSettings::for_plan`].
     fn default() -> Self {
         Self {
             configuration: Configuration::FixedCamera,

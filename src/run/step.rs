@@ -692,11 +692,10 @@ impl Runner {
             Configuration::FixedCamera => self.fixed.command(&self.estimates, &m, &desired),
             Configuration::CameraInHand => self.in_hand.command(&self.estimates, &m, &desired),
         };
-        // The estimates integrated over the step (explicit Euler, as the laws' `step`), the
-        // rates gated by the error where the settings ask (control::AdaptationGate).
+        // The estimates over the step as the laws' `step` moves them, the rates gated by the
+        // error where the settings ask (control::AdaptationGate).
         let g = self.settings.adaptation_gate.map_or(1.0, |gate| gate.factor(&c.e_v, &c.e_omega));
-        self.estimates.z1_star += g * c.z1_star_rate * dt;
-        self.estimates.s1 += g * c.s1_rate * dt;
+        self.estimates.advance(&c, g * dt);
         if self.hold == Hold::Body {
             // Held over the next frame period in the moving body's axes (core::hold).
             let h = self.period();

@@ -35,7 +35,7 @@ impl CameraInHand {
     /// One step: the command, then ẑ_1* integrated over `dt_secs` (explicit Euler).
     pub fn step(&self, est: &mut Estimates, m: &Measurement, d: &Desired, dt_secs: f64) -> Command {
         let c = self.command(est, m, d);
-        est.z1_star += c.z1_star_rate * dt_secs;
+        est.advance(&c, dt_secs);
         c
     }
 }

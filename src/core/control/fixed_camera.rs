@@ -44,8 +44,7 @@ impl FixedCamera {
     /// One step: the command, then the estimates integrated over `dt_secs` (explicit Euler).
     pub fn step(&self, est: &mut Estimates, m: &Measurement, d: &Desired, dt_secs: f64) -> Command {
         let c = self.command(est, m, d);
-        est.z1_star += c.z1_star_rate * dt_secs;
-        est.s1 += c.s1_rate * dt_secs;
+        est.advance(&c, dt_secs);
         c
     }
 }

@@ -61,6 +61,15 @@ pub struct Estimates {
     pub s1: Vector3<f64>,
 }
 
+impl Estimates {
+    /// The estimates moved by a command's rates, (30)–(31) or (49), over `dt_secs` (explicit
+    /// Euler; the camera-in-hand command's ŝ_1 rate is zero).
+    pub fn advance(&mut self, c: &Command, dt_secs: f64) {
+        self.z1_star += c.z1_star_rate * dt_secs;
+        self.s1 += c.s1_rate * dt_secs;
+    }
+}
+
 impl Default for Estimates {
     /// ẑ_1*(0) = 0, ŝ_1(0) = 0: the paper states no initial estimates; zero assumes nothing.
     fn default() -> Self {
