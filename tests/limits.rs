@@ -39,9 +39,44 @@ fn worst_rates(recs: &[serde_json::Value]) -> (f64, f64) {
     w
 }
 
+/// The limit vsrun's opening line says for `what` ("‖v̇‖" or "‖ω̇‖"), if any.
+fn said_limit(err: &str, what: &str) -> Option<f64> {
+    let line = err.lines().find(|l| l.contains("command's acceleration limited to"))?;
+    line.split(what).nth(1)?.split_whitespace().next()?.parse().ok()
+}
+
+#[test]
+fn the_default_limits_follow_the_scene_and_bound_the_command() {
+    let (free, _) = run(&["--a-max", "inf", "--alpha-max", "inf"]);
+    let (auto, err) = run(&[]);
+    let (a_max, alpha_max) = (said_limit(&err, "‖v̇‖").unwrap(), said_limit(&err, "‖ω̇‖").unwrap());
+    // The paper's scene: z_1* ≈ 4 m, 640×480 at f 1188 px (the image's corner at 0.34 f): z reach/τ_v², π/τ_ω².
+    assert!((10.0..20.0).contains(&a_max) && (alpha_max - std::f64::consts::PI / 0.49).abs() < 1e-3, "{err}");
+    // (The line says them to 3 decimals.)
+    let (a, alpha) = worst_rates(&auto);
+    assert!(a <= a_max + 1e-3 && alpha <= alpha_max + 1e-3, "{a} {alpha} against {a_max} {alpha_max}");
+    // From rest the first command is within a_max·dt of zero; without the limits it is a step far above.
+    let dt0 = auto[0]["dt_secs"].as_f64().unwrap();
+    let (v0, w0) = (vec3(&free[0]["v"]).norm(), vec3(&free[0]["omega"]).norm());
+    assert!(v0 > 2.0 * a_max * dt0 && w0 > 2.0 * alpha_max * dt0, "free start {v0} m/s, {w0} rad/s");
+    assert!(vec3(&auto[0]["v"]).norm() <= (a_max + 1e-3) * dt0);
+    assert!(vec3(&auto[0]["omega"]).norm() <= (alpha_max + 1e-3) * dt0);
+    // Ramped over a few frames, the start converges as fast: within 1 % of the free run's error at 3 s.
+    let last = |r: &[serde_json::Value]| vec3(&r.last().unwrap()["e_v"]).xy().norm();
+    assert!(
+        last(&auto) < 1.0 && (last(&auto) - last(&free)).abs() < 0.01 * last(&free) + 0.05,
+        "{} {}",
+        last(&auto),
+        last(&free)
+    );
+    // Given gains: the paper's law as written, no limits unless asked.
+    let (_, err) = run(&["--gains", "paper59"]);
+    assert!(said_limit(&err, "‖v̇‖").is_none() && err.contains("‖v̇‖ none"), "{err}");
+}
+
 #[test]
 fn acceleration_limits_and_the_soft_start_bound_the_command() {
-    let (free, _) = run(&[]);
+    let (free, _) = run(&["--a-max", "inf", "--alpha-max", "inf"]);
     let (a_free, alpha_free) = worst_rates(&free);
     // The paper's start is a step: far above what the limits below allow.
     assert!(a_free > 2.0 && alpha_free > 1.0, "{a_free} {alpha_free}");

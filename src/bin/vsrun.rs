@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use clap::{Parser, ValueEnum};
 use common::{bad, runtime, Failure};
 use vservo::core::control::Configuration;
-use vservo::core::control::{AdaptationGate, Estimates, Gains};
+use vservo::core::control::{AccelLimits, AdaptationGate, Estimates, Gains};
 use vservo::core::geometry::homography::NormalFit;
 use vservo::core::hold::Hold;
 use vservo::core::robot::{CommandFrame, Mounting};
@@ -18,7 +18,7 @@ use vservo::io::ros2::{ImageTopic, NodeSettings, Ros2Node};
 use vservo::io::source::{Features, FrameSource, ImageFolder, LiveCamera, NetworkCamera, Synthetic, Timing, VideoFile};
 use vservo::run::pipeline::{Decoder, Feed, Input, JsonlSink, Outputs, Pipeline, Summary, VizSink};
 use vservo::run::ros2::{Ros2OutputSettings, Ros2Outputs};
-use vservo::run::settings::{auto_gate, choose_gains, GainsFrom};
+use vservo::run::settings::{auto_gate, auto_limits, choose_gains, GainsFrom};
 use vservo::run::settings::{FilterOn, RunSettings};
 use vservo::run::step::Runner;
 use vservo::sim::Scenario;
@@ -195,13 +195,17 @@ struct Args {
     /// Limit on ‖ω‖ (rad/s).
     #[arg(long, default_value_t = f64::INFINITY, help_heading = "Controller")]
     omega_max: f64,
-    /// Limit on how fast the commanded v may change, m/s² (between frames: ‖Δv‖ ≤ a_max·dt).
-    /// A lost tag still commands zero at once.
-    #[arg(long, default_value_t = f64::INFINITY, help_heading = "Controller")]
-    a_max: f64,
-    /// Limit on how fast the commanded ω may change, rad/s².
-    #[arg(long, default_value_t = f64::INFINITY, help_heading = "Controller")]
-    alpha_max: f64,
+    /// Limit on how fast the commanded v may change, m/s² (between frames: ‖Δv‖ ≤ a_max·dt),
+    /// or inf. auto: with --gains auto, z_1*·reach/τ_v² for this plan's scene (the largest
+    /// command the law gives, for O_1 at the image's farthest corner, reached from rest in
+    /// τ_v: it ramps the first frames' step from rest and the stop at the plan's end over a
+    /// few frames); none with given gains. A lost tag still commands zero at once.
+    #[arg(long, value_name = "M/S²", default_value = "auto", value_parser = parse_limit, help_heading = "Controller")]
+    a_max: Limit,
+    /// Limit on how fast the commanded ω may change, rad/s², or inf. auto: with --gains
+    /// auto, π/τ_ω² (a half turn's command reached from rest in τ_ω); none with given gains.
+    #[arg(long, value_name = "RAD/S²", default_value = "auto", value_parser = parse_limit, help_heading = "Controller")]
+    alpha_max: Limit,
     /// Ramp the command from zero to the law's over this many seconds after the start and
     /// after a restart (0: none), so the first frames do not command a step to full speed.
     #[arg(long, value_name = "SECS", default_value_t = 0.0, help_heading = "Controller")]
@@ -332,8 +336,9 @@ enum NormalFitArg {
 
 /// The gains: from time constants for this plan's scene (the default, or `--gains auto`),
 /// a paper preset, or a JSON file; and a line saying which and what they are.
-/// And the adaptation gate that goes with them (`--adapt-gate`).
-fn gains(a: &Args, plan: &Plan) -> Result<(Gains, String, Option<AdaptationGate>), Failure> {
+/// And the adaptation gate and the acceleration limits that go with them (`--adapt-gate`,
+/// `--a-max`, `--alpha-max`).
+fn gains(a: &Args, plan: &Plan) -> Result<(Gains, String, Option<AdaptationGate>, Option<AccelLimits>), Failure> {
     let tc = vservo::core::control::TimeConstants {
         tau_v: a.tau_v,
         tau_omega: a.tau_omega,
@@ -361,7 +366,31 @@ fn gains(a: &Args, plan: &Plan) -> Result<(Gains, String, Option<AdaptationGate>
         GateArg::Auto => auto_gate(plan, &from),
         GateArg::None => None,
     };
-    Ok((g, line, gate))
+    Ok((g, line, gate, auto_limits(plan, &from)))
+}
+
+/// An acceleration limit: `auto` (what goes with the gains) or a number (`inf`: none).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Limit {
+    Auto,
+    Value(f64),
+}
+
+fn parse_limit(s: &str) -> Result<Limit, String> {
+    match s {
+        "auto" => Ok(Limit::Auto),
+        _ => s.parse().map(Limit::Value).map_err(|_| format!("not auto nor a number: {s:?}")),
+    }
+}
+
+impl Limit {
+    /// The limit, `auto` taken from the derived one (infinite where none goes with the gains).
+    fn or(self, auto: Option<f64>) -> f64 {
+        match self {
+            Limit::Auto => auto.unwrap_or(f64::INFINITY),
+            Limit::Value(v) => v,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -374,7 +403,11 @@ fn run(a: Args) -> Result<(), Failure> {
     check_flags(&a)?;
     let (configuration, command_frame, mounting, hold) = robot_frames(&a)?;
     let plan = Plan::load(&a.plan).map_err(bad)?;
-    let (g, gains_line, gate) = gains(&a, &plan)?;
+    let (g, gains_line, gate, auto_limits) = gains(&a, &plan)?;
+    let limits = AccelLimits {
+        a_max: a.a_max.or(auto_limits.map(|l| l.a_max)),
+        alpha_max: a.alpha_max.or(auto_limits.map(|l| l.alpha_max)),
+    };
     check_numbers(&a)?;
     // A decoded stream runs to its end unless told; the synthetic loop runs the plan.
     let duration = a.duration.unwrap_or(if a.synthetic { plan.trajectory.end() } else { f64::INFINITY });
@@ -402,10 +435,12 @@ fn run(a: Args) -> Result<(), Failure> {
         }
         None => "at the laws' own rates (no gate)".to_string(),
     };
+    let limits_line = limits_line(&a, &limits);
     let mut intro = Some(format!(
-        "vsrun: {gains_line}\nvsrun: initial estimates {from}\nvsrun: hold {hold_line}\nvsrun: adaptation {gate_line}"
+        "vsrun: {gains_line}\nvsrun: initial estimates {from}\nvsrun: hold {hold_line}\nvsrun: adaptation {gate_line}\nvsrun: {limits_line}"
     ));
-    let settings = run_settings(&a, configuration, (g, gate), (command_frame, mounting, hold), (estimates, from));
+    let settings =
+        run_settings(&a, configuration, (g, gate, limits), (command_frame, mounting, hold), (estimates, from));
     let mut outputs = open_outputs(&a, &plan, &input)?;
     let remote = std::sync::Arc::new(vservo::run::pipeline::Remote::default());
     if let Some(node) = node {
@@ -524,11 +559,31 @@ fn robot_frames(a: &Args) -> Result<(Configuration, CommandFrame, Mounting, Hold
     Ok((configuration, command_frame, mounting, hold))
 }
 
+/// The opening line on the acceleration limits: each value and where it came from.
+fn limits_line(a: &Args, l: &AccelLimits) -> String {
+    let one = |value: f64, arg: Limit, unit: &str, auto_why: &str| match (arg, value.is_finite()) {
+        (_, false) => "none".to_string(),
+        (Limit::Auto, true) => format!("{value:.3} {unit} (auto: {auto_why})"),
+        (Limit::Value(_), true) => format!("{value:.3} {unit} (given)"),
+    };
+    let v = one(l.a_max, a.a_max, "m/s²", "z_1*·reach/τ_v², the largest command from rest in τ_v");
+    let w = one(l.alpha_max, a.alpha_max, "rad/s²", "π/τ_ω², a half turn's command from rest in τ_ω");
+    let none_why = if l.a_max.is_finite() || l.alpha_max.is_finite() {
+        ""
+    } else {
+        " (auto limits go with --gains auto and a plan that knows its depth)"
+    };
+    format!("command's acceleration limited to ‖v̇‖ {v}, ‖ω̇‖ {w}{none_why}")
+}
+
 /// The numbers that need no plan to be checked (after the plan and gains, as always).
 fn check_numbers(a: &Args) -> Result<(), Failure> {
-    for (flag, v) in
-        [("--v-max", a.v_max), ("--omega-max", a.omega_max), ("--a-max", a.a_max), ("--alpha-max", a.alpha_max)]
-    {
+    for (flag, v) in [
+        ("--v-max", a.v_max),
+        ("--omega-max", a.omega_max),
+        ("--a-max", a.a_max.or(None)),
+        ("--alpha-max", a.alpha_max.or(None)),
+    ] {
         // A negative limit would reverse the command; NaN would let anything through.
         if !(v > 0.0) {
             return Err(bad(anyhow::anyhow!("{flag} must be > 0 (or inf for no limit), got {v}")));
@@ -745,7 +800,7 @@ fn open_input(
 fn run_settings(
     a: &Args,
     configuration: Configuration,
-    (g, adaptation_gate): (Gains, Option<AdaptationGate>),
+    (g, adaptation_gate, limits): (Gains, Option<AdaptationGate>, AccelLimits),
     (command_frame, mounting, hold): (CommandFrame, Mounting, Hold),
     (initial_estimates, initial_from): (Estimates, String),
 ) -> RunSettings {
@@ -762,8 +817,8 @@ fn run_settings(
         }),
         v_max: a.v_max,
         omega_max: a.omega_max,
-        a_max: a.a_max,
-        alpha_max: a.alpha_max,
+        a_max: limits.a_max,
+        alpha_max: limits.alpha_max,
         soft_start_secs: a.soft_start,
         seed: a.seed,
         initial_estimates,

@@ -4,7 +4,7 @@
 
 use nalgebra::{Rotation3, Vector3};
 
-use crate::core::control::{AdaptationGate, Configuration, Estimates, Gains, GainsError, TimeConstants};
+use crate::core::control::{AccelLimits, AdaptationGate, Configuration, Estimates, Gains, GainsError, TimeConstants};
 use crate::core::geometry::homography::NormalFit;
 use crate::core::hold::Hold;
 use crate::core::robot::{CommandFrame, Mounting};
@@ -177,6 +177,16 @@ pub fn auto_gate(plan: &Plan, from: &GainsFrom) -> Option<AdaptationGate> {
     }
 }
 
+/// The acceleration limits that go with `from`: for gains from time constants, those of
+/// [`TimeConstants::limits`] for the plan's scene; none for given gains (the paper's law as
+/// written) or a plan that does not know its scene.
+pub fn auto_limits(plan: &Plan, from: &GainsFrom) -> Option<AccelLimits> {
+    match from {
+        GainsFrom::Auto(tc) => plan.task_scale().map(|s| tc.limits(&s)),
+        GainsFrom::Given { .. } => None,
+    }
+}
+
 /// ẑ_1*(0) and ŝ_1(0): those given (each with who gave it, for the line), else what the plan
 /// knows (its reference depth; the tag's first corner s_1 for the fixed camera), else the
 /// paper's zeros; and a line saying which.
@@ -205,14 +215,26 @@ pub fn initial_estimates(
 
 impl RunSettings {
     /// vsrun's defaults for `plan`: gains from the default time constants for its scene
-    /// ([`choose_gains`]), the initial estimates from what it knows ([`initial_estimates`]),
-    /// the rest as [`RunSettings::default`].
+    /// ([`choose_gains`]) with the adaptation gate and the acceleration limits that go with
+    /// them ([`auto_gate`], [`auto_limits`]), the initial estimates from what it knows
+    /// ([`initial_estimates`]), the rest as [`RunSettings::default`].
     pub fn for_plan(plan: &Plan, configuration: Configuration) -> Self {
         let gains = choose_gains(plan, configuration, &GainsFrom::Auto(TimeConstants::default()))
             .map(|(g, _)| g)
             .unwrap_or_else(|_| Gains::paper_noise_free());
         let (initial_estimates, initial_from) = initial_estimates(plan, configuration, None, None);
-        let adaptation_gate = auto_gate(plan, &GainsFrom::Auto(TimeConstants::default()));
-        Self { configuration, gains, initial_estimates, initial_from, adaptation_gate, ..Self::default() }
+        let from = GainsFrom::Auto(TimeConstants::default());
+        let adaptation_gate = auto_gate(plan, &from);
+        let limits = auto_limits(plan, &from).unwrap_or(AccelLimits { a_max: f64::INFINITY, alpha_max: f64::INFINITY });
+        Self {
+            configuration,
+            gains,
+            initial_estimates,
+            initial_from,
+            adaptation_gate,
+            a_max: limits.a_max,
+            alpha_max: limits.alpha_max,
+            ..Self::default()
+        }
     }
 }

@@ -95,6 +95,9 @@ pub struct TaskScale {
     pub theta_dot_rms: f64,
     /// RMS distance of the desired p_1 from the principal point, px.
     pub offset_px: f64,
+    /// How far off the image lets a point be seen: the farthest image corner from the
+    /// principal point over the focal length (the tangent of that ray's angle to the axis).
+    pub reach: f64,
 }
 
 impl TaskScale {
@@ -121,8 +124,25 @@ impl TaskScale {
             p_dot_rms: (p2 / n as f64).sqrt(),
             theta_dot_rms: (w2 / n as f64).sqrt(),
             offset_px: (o2 / n as f64).sqrt(),
+            reach: image_reach(camera),
         }
     }
+}
+
+/// The farthest corner of `camera`'s image from its principal point, over the focal length.
+fn image_reach(camera: &crate::core::camera::Intrinsics) -> f64 {
+    let (w, h) = (camera.width_px as f64, camera.height_px as f64);
+    let du = camera.u0_px.abs().max((w - camera.u0_px).abs()) / camera.fu_px;
+    let dv = camera.v0_px.abs().max((h - camera.v0_px).abs()) / camera.fv_px;
+    du.hypot(dv)
+}
+
+/// Limits on how fast the command may change between frames: ‖Δv‖ ≤ a_max·Δt (m/s²) and
+/// ‖Δω‖ ≤ α_max·Δt (rad/s²).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AccelLimits {
+    pub a_max: f64,
+    pub alpha_max: f64,
 }
 
 /// Gains as closed-loop time constants, seconds: of e_v (τ_v) and e_ω (τ_ω), and of the
@@ -166,6 +186,22 @@ impl TimeConstants {
             k_omega: Vector3::repeat(1.0 / self.tau_omega),
             gamma1: k_v / (self.tau_z * y2),
             gamma2: Vector3::repeat(gamma2),
+        }
+    }
+
+    /// The acceleration limits that go with these time constants on `scale` (docs/equations.md,
+    /// "Acceleration limits"): the command may reach the largest the laws give from rest in
+    /// one time constant. The largest e_v the camera can see is O_1 at the image's farthest
+    /// corner, |m_1 − m_1d| ≈ reach, which K_v = z_1*/τ_v turns into ‖v‖ ≈ z_1* reach/τ_v;
+    /// the largest e_ω a half turn, ‖ω‖ ≈ π/τ_ω. So a_max = z_1* reach/τ_v², α_max = π/τ_ω².
+    /// The laws' own exponential decay changes the command at 1/τ of its size per second, so
+    /// within these limits; what they bound is the step from rest at the first frame (the
+    /// paper's start: 2 m/s and 2.8 rad/s in one frame period on its scene) and the stop at
+    /// the plan's end, which they ramp over a few frames.
+    pub fn limits(&self, scale: &TaskScale) -> AccelLimits {
+        AccelLimits {
+            a_max: scale.z1_star_m.max(1e-3) * scale.reach.max(1e-3) / (self.tau_v * self.tau_v),
+            alpha_max: std::f64::consts::PI / (self.tau_omega * self.tau_omega),
         }
     }
 
@@ -217,7 +253,14 @@ mod tests {
     fn time_constants_scale_with_depth_and_pixels_as_the_laws_do() {
         let tc = TimeConstants::default();
         let cfg = super::super::Configuration::FixedCamera;
-        let s = TaskScale { z1_star_m: 3.7, focal_px: 1267.5, p_dot_rms: 60.0, theta_dot_rms: 0.3, offset_px: 90.0 };
+        let s = TaskScale {
+            z1_star_m: 3.7,
+            focal_px: 1267.5,
+            p_dot_rms: 60.0,
+            theta_dot_rms: 0.3,
+            offset_px: 90.0,
+            reach: 0.3,
+        };
         let g = tc.gains(&s, cfg);
         // A scene k times larger (depths and motions): K_v, γ_1, Γ_2 k times larger, K_ω the same.
         let big = tc.gains(&TaskScale { z1_star_m: 3.7 * 4.0, ..s }, cfg);
@@ -238,6 +281,10 @@ mod tests {
             assert!((a - b).abs() < 1e-9, "{a} {b}");
         }
         assert!(g.validate().is_ok());
+        // The limits: a_max with depth, nothing with pixels (the reach is a ratio), α_max with neither.
+        let (l, l_big) = (tc.limits(&s), tc.limits(&TaskScale { z1_star_m: 3.7 * 4.0, ..s }));
+        assert!((l_big.a_max / l.a_max - 4.0).abs() < 1e-12 && l_big.alpha_max == l.alpha_max);
+        assert!((l.a_max - 3.7 * 0.3 / 0.09).abs() < 1e-9 && (l.alpha_max - std::f64::consts::PI / 0.49).abs() < 1e-9);
         assert!(TimeConstants { tau_v: -1.0, ..tc }.validate().is_err());
         assert!(TimeConstants { tau_z: f64::NAN, ..tc }.validate().is_err());
     }

@@ -11,7 +11,7 @@ mod gains;
 
 pub use camera_in_hand::CameraInHand;
 pub use fixed_camera::FixedCamera;
-pub use gains::{Gains, GainsError, TaskScale, TimeConstants};
+pub use gains::{AccelLimits, Gains, GainsError, TaskScale, TimeConstants};
 
 use nalgebra::{Matrix3, Point2, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
