@@ -56,7 +56,7 @@ said = next((l for l in open(sys.argv[4]) if "acceleration limited to" in l), ""
 lim = [l.split()[0] if l.split() and l.split()[0] != "none" else "none" for l in (said.split("‖v̇‖ ")[1:2] + said.split("‖ω̇‖ ")[1:2])]
 lim = (lim + ["?", "?"])[:2]
 print(f"{sys.argv[2]:<26} {sys.argv[3]:<15} {rms(ev):>11.3f} / {max(ev, default=float('nan')):<10.3f} "
-      f"{rms(ew):>11.3f} / {max(ew, default=float('nan')):<10.3f} {lost:>6}  {acc[0]:.2f} / {lim[0]}, {acc[1]:.2f} / {lim[1]}")
+      f"{rms(ew):>11.3f} / {max(ew, default=float('nan')):<10.3f} {lost:>6}  {acc[0]:.3f} / {lim[0]}, {acc[1]:.3f} / {lim[1]}")
 PY
     done
   done
