@@ -49,7 +49,13 @@ pub fn noise_report(samples: &[DesiredSample]) -> Vec<SmoothingReport> {
     (0..6)
         .map(|c| {
             let y: Vec<f64> = values.iter().map(|v| v[c]).collect();
-            SmoothingReport { noise_sigma: noise_sigma(&y), lambda: 0.0, residual_rms: 0.0 }
+            SmoothingReport {
+                noise_sigma: noise_sigma(&y),
+                lambda: 0.0,
+                residual_rms: 0.0,
+                noisier_fraction: 0.0,
+                noise_max_ratio: 1.0,
+            }
         })
         .collect()
 }

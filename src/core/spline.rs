@@ -40,6 +40,13 @@ pub struct SmoothingReport {
     pub lambda: f64,
     /// RMS of sample − spline.
     pub residual_rms: f64,
+    /// The fraction of the samples whose local noise ([`local_noise_weights`]) is over twice
+    /// σ, which were weighted down by (σ/σ_local)².
+    #[serde(default)]
+    pub noisier_fraction: f64,
+    /// The largest local noise over σ.
+    #[serde(default)]
+    pub noise_max_ratio: f64,
 }
 
 /// Value and derivatives at one time.
@@ -70,9 +77,13 @@ impl CubicSpline {
     }
 
     /// Fits a cubic *smoothing* spline per component: the natural cubic g minimizing
-    /// Σ_k (y_k − g(t_k))² + λ ∫ g''(t)² dt (Reinsch), with λ chosen per component so that
-    /// the RMS residual equals the noise σ estimated from the samples themselves
-    /// ([`noise_sigma`], Morozov's discrepancy principle). A component whose σ is zero
+    /// Σ_k w_k (y_k − g(t_k))² + λ ∫ g''(t)² dt (Reinsch), with λ chosen per component so that
+    /// the weighted RMS residual equals the noise σ estimated from the samples themselves
+    /// ([`noise_sigma`], Morozov's discrepancy principle). The weights w_k = (σ/σ_k)² follow
+    /// the noise where it is locally over twice σ ([`local_noise_weights`]; 1 elsewhere): the
+    /// noise of Θ_d from a homography is not the same along a path (measured: ten times σ
+    /// near a fronto-parallel reference, where the tilt is least determined), and one λ
+    /// for the whole path left that stretch's noise in Θ̇_d. A component whose σ is zero
     /// (exact samples) is interpolated with not-a-knot ends, as [`CubicSpline::fit`].
     ///
     /// Why: the feed-forward terms ṗ_ed and Θ̇_d of (28)–(31) are derivatives of the fit; an
@@ -89,10 +100,12 @@ impl CubicSpline {
             let y: Vec<f64> = samples.iter().map(|s| s[c]).collect();
             let sigma = noise_sigma(&y);
             let scale = y.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
-            let (g, gamma, lambda) = if n < 4 || sigma <= 1e-12 * scale {
+            let exact = n < 4 || sigma <= 1e-12 * scale;
+            let w = if exact { vec![1.0; n] } else { local_noise_weights(&y, sigma) };
+            let (g, gamma, lambda) = if exact {
                 (y.clone(), moments_not_a_knot(times, &y), 0.0)
             } else {
-                let (g, gamma, lambda) = smooth_to_residual(times, &y, sigma);
+                let (g, gamma, lambda) = smooth_to_residual(times, &y, sigma, &w);
                 let mut full = vec![0.0; n];
                 full[1..n - 1].copy_from_slice(&gamma);
                 (g, full, lambda)
@@ -102,7 +115,13 @@ impl CubicSpline {
                 values[k * dim + c] = g[k];
                 moments[k * dim + c] = gamma[k];
             }
-            reports.push(SmoothingReport { noise_sigma: sigma, lambda, residual_rms: rms });
+            reports.push(SmoothingReport {
+                noise_sigma: sigma,
+                lambda,
+                residual_rms: rms,
+                noisier_fraction: w.iter().filter(|&&w| w < 1.0).count() as f64 / n as f64,
+                noise_max_ratio: w.iter().fold(1.0f64, |m, &w| m.max(w.sqrt().recip())),
+            });
         }
         Ok((Self { dim, knots: times.to_vec(), values, moments }, reports))
     }
@@ -215,6 +234,42 @@ pub fn noise_sigma(y: &[f64]) -> f64 {
     med / 0.6745 / 20f64.sqrt()
 }
 
+/// Half the window over which [`local_noise_weights`] takes the local noise, samples.
+const LOCAL_HALF_WINDOW: usize = 15;
+
+/// Weights for samples whose noise varies along the signal: the local σ_k is [`noise_sigma`]'s
+/// estimate over the 30 third differences centred within ±15 samples of k (a second at 30
+/// frames/s); where σ_k > 2σ (σ the whole signal's), w_k = (σ/σ_k)², else 1. For noise the
+/// same everywhere, the 30-sample median is within 2σ almost always (its spread is ~20 %),
+/// so the weights are all 1 and the fit is the plain one.
+pub fn local_noise_weights(y: &[f64], sigma: f64) -> Vec<f64> {
+    let n = y.len();
+    if n < 4 || !(sigma > 0.0) {
+        return vec![1.0; n];
+    }
+    let d: Vec<f64> = y.windows(4).map(|w| (w[3] - 3.0 * w[2] + 3.0 * w[1] - w[0]).abs()).collect();
+    let mut window = Vec::with_capacity(2 * LOCAL_HALF_WINDOW + 1);
+    (0..n)
+        .map(|k| {
+            // Third difference j spans samples j..j+3 (centre j + 1.5): the 2·15 whose centres
+            // are within 15 of k, the window shifted inwards at the ends to keep its length.
+            let len = (2 * LOCAL_HALF_WINDOW).min(d.len());
+            let start = (k as isize - LOCAL_HALF_WINDOW as isize - 1).clamp(0, (d.len() - len) as isize) as usize;
+            window.clear();
+            window.extend_from_slice(&d[start..start + len]);
+            window.sort_by(f64::total_cmp);
+            let m = window.len();
+            let med = if m % 2 == 1 { window[m / 2] } else { 0.5 * (window[m / 2 - 1] + window[m / 2]) };
+            let local = med / 0.6745 / 20f64.sqrt();
+            if local > 2.0 * sigma {
+                (sigma / local).powi(2)
+            } else {
+                1.0
+            }
+        })
+        .collect()
+}
+
 /// The Reinsch smoothing spline for one λ and sample weights w (minimizing
 /// Σ w_k (y_k − g_k)² + λ ∫ g''²): solves (R + λ QᵀW⁻¹Q) γ = Qᵀy (banded, width 2) for the
 /// second derivatives γ at the interior knots and returns g = y − λ W⁻¹Q γ.
@@ -284,13 +339,13 @@ fn smooth_once(t: &[f64], y: &[f64], w: &[f64], lambda: f64) -> (Vec<f64>, Vec<f
     (g, gamma)
 }
 
-/// Bisects log λ so that the RMS residual of [`smooth_once`] equals `sigma` (it grows
-/// monotonically with λ, towards the least-squares line's).
-fn smooth_to_residual(t: &[f64], y: &[f64], sigma: f64) -> (Vec<f64>, Vec<f64>, f64) {
+/// Bisects log λ so that the RMS residual of [`smooth_once`], weighted by the noise weights
+/// `noise_w`, equals `sigma` (it grows monotonically with λ, towards the least-squares line's).
+fn smooth_to_residual(t: &[f64], y: &[f64], sigma: f64, noise_w: &[f64]) -> (Vec<f64>, Vec<f64>, f64) {
     let n = t.len() as f64;
     let hbar = (t[t.len() - 1] - t[0]) / (n - 1.0);
-    let ones = vec![1.0; t.len()];
-    let rms = |g: &[f64]| (y.iter().zip(g).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / n).sqrt();
+    let ones = noise_w.to_vec();
+    let rms = |g: &[f64]| (y.iter().zip(g).zip(noise_w).map(|((a, b), w)| w * (a - b).powi(2)).sum::<f64>() / n).sqrt();
     // λ ~ h³ smooths over a few samples; search 10 decades below to 16 above.
     let (mut lo, mut hi) = ((hbar.powi(3)).ln() - 23.0, (hbar.powi(3)).ln() + 37.0);
     for _ in 0..60 {
@@ -309,8 +364,9 @@ fn smooth_to_residual(t: &[f64], y: &[f64], sigma: f64) -> (Vec<f64>, Vec<f64>, 
     let (mut g, mut gamma) = smooth_once(t, y, &w, lambda);
     for _ in 0..3 {
         for k in 0..t.len() {
-            let r = (y[k] - g[k]).abs();
-            w[k] = if r <= 2.5 * sigma { 1.0 } else { 2.5 * sigma / r };
+            // Against the sample's own noise, σ/√w_k.
+            let r = (y[k] - g[k]).abs() * noise_w[k].sqrt();
+            w[k] = noise_w[k] * if r <= 2.5 * sigma { 1.0 } else { 2.5 * sigma / r };
         }
         (g, gamma) = smooth_once(t, y, &w, lambda);
     }
@@ -451,6 +507,40 @@ mod tests {
             let (l, r) = (s.eval(t - 1e-9), s.eval(t + 1e-9));
             assert!((l.value[0] - r.value[0]).abs() < 1e-7 && (l.d1[0] - r.d1[0]).abs() < 1e-5, "kink at {t}");
         }
+    }
+
+    #[test]
+    fn noise_that_varies_along_the_signal_is_smoothed_where_it_is() {
+        // sin t at 30 Hz, σ = 0.002 but ten times that over the last three seconds (as Θ_d near
+        // a fronto-parallel reference): the weighted fit's derivative there is far closer to
+        // cos t than one λ for the whole signal gives, and no worse elsewhere.
+        let times: Vec<f64> = (0..=600).map(|k| k as f64 / 30.0).collect();
+        let mut rng = crate::core::rng::Rng::new(11);
+        let sigma = |t: f64| if t >= 17.0 { 0.02 } else { 0.002 };
+        let y: Vec<f64> = times.iter().map(|&t| t.sin() + sigma(t) * rng.normal()).collect();
+        let samples: Vec<Vec<f64>> = y.iter().map(|&v| vec![v]).collect();
+        let (s, rep) = CubicSpline::fit_smoothing(&times, &samples).unwrap();
+        let w = local_noise_weights(&y, rep[0].noise_sigma);
+        let noisy = (510..=600).filter(|&k| w[k] < 1.0).count();
+        assert!(noisy > 80 && w[..480].iter().all(|&w| w == 1.0), "{noisy} weighted down");
+        assert!((5.0..20.0).contains(&rep[0].noise_max_ratio), "{rep:?}");
+        assert!((rep[0].noisier_fraction - 90.0 / 601.0).abs() < 0.03, "{rep:?}");
+        let (g, gamma, _) = smooth_to_residual(&times, &y, rep[0].noise_sigma, &vec![1.0; y.len()]);
+        let mut moments = vec![0.0; y.len()];
+        moments[1..y.len() - 1].copy_from_slice(&gamma);
+        let plain = CubicSpline { dim: 1, knots: times.clone(), values: g, moments };
+        let err = |sp: &CubicSpline, lo: f64, hi: f64| {
+            let ts: Vec<f64> = (0..200).map(|i| lo + (hi - lo) * i as f64 / 199.0).collect();
+            (ts.iter().map(|&t| (sp.eval(t).d1[0] - t.cos()).powi(2)).sum::<f64>() / ts.len() as f64).sqrt()
+        };
+        let (noisy_w, noisy_p) = (err(&s, 17.5, 19.5), err(&plain, 17.5, 19.5));
+        let (quiet_w, quiet_p) = (err(&s, 2.0, 15.0), err(&plain, 2.0, 15.0));
+        eprintln!("varying noise: Θ̇ RMS error {noisy_w:.4} (weighted) / {noisy_p:.4} (one λ) where noisy, {quiet_w:.4} / {quiet_p:.4} elsewhere");
+        assert!(noisy_w < 0.4 * noisy_p, "derivative RMS error where noisy: {noisy_w} weighted, {noisy_p} plain");
+        assert!(quiet_w < 1.2 * quiet_p + 1e-3, "where quiet: {quiet_w} weighted, {quiet_p} plain");
+        // Noise the same everywhere: every weight 1, the plain fit.
+        let even: Vec<f64> = times.iter().map(|&t| t.sin() + 0.002 * rng.normal()).collect();
+        assert!(local_noise_weights(&even, noise_sigma(&even)).iter().all(|&w| w == 1.0));
     }
 
     #[test]
