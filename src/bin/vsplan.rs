@@ -287,11 +287,11 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
     // The noise σ comes from third differences: it needs 4 samples.
     let sigma = if plan.samples.len() >= 4 {
         // Where the noise varies along the path (core::spline::local_noise_weights).
-        let varying = |r: &[vservo::core::spline::SmoothingReport], what: &str| {
+        let varying = |r: &[vservo::core::spline::SmoothingReport]| {
             let worst = r.iter().max_by(|a, b| a.noise_max_ratio.total_cmp(&b.noise_max_ratio))?;
             (worst.noisier_fraction > 0.0).then(|| {
                 format!(
-                    ", {what} up to {:.1}× that over {:.0} % of the samples (weighted down)",
+                    " (up to {:.1}× that in places: {:.0} % of the samples weighted down)",
                     worst.noise_max_ratio,
                     100.0 * worst.noisier_fraction
                 )
@@ -300,9 +300,9 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         format!(
             "noise σ of the samples: p_ed {:.3} px{}, Θ_d {:.3}°{}",
             rms3(&plan.fit_report[0..2]),
-            varying(&plan.fit_report[0..2], "p_ed").unwrap_or_default(),
+            varying(&plan.fit_report[0..2]).unwrap_or_default(),
             rms3(&plan.fit_report[3..6]).to_degrees(),
-            varying(&plan.fit_report[3..6], "Θ_d").unwrap_or_default()
+            varying(&plan.fit_report[3..6]).unwrap_or_default()
         )
     } else {
         format!("noise σ not estimated ({} samples; 4 needed), the samples interpolated", plan.samples.len())
