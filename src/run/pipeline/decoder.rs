@@ -259,18 +259,35 @@ impl Decoder {
 
     /// Stops the thread and returns the decoding time.
     pub fn finish(mut self) -> Stage {
+        self.stop_thread()
+    }
+
+    fn stop_thread(&mut self) -> Stage {
         self.stop.store(true, Ordering::Relaxed);
         // Unblock a thread waiting to queue a frame.
         if let Channel::Queue(rx) = &self.channel {
             while rx.try_recv().is_ok() {}
         }
         let h = self.handle.take();
-        drop(self.channel);
+        // Our end of the channel dropped: a thread that queues again gets an error and ends.
+        self.channel = Channel::Queue(mpsc::sync_channel(0).1);
         // A thread blocked reading (a pipe whose writer stays open, a stalled stream) is left
         // behind after a second rather than holding up the end of the run.
         match h {
             Some(h) if finished_within(&h, Duration::from_secs(1)) => h.join().unwrap_or_default(),
             _ => Stage::default(),
+        }
+    }
+}
+
+impl Drop for Decoder {
+    /// A run that fails after its input opened (a viewer that must be there is not, an output
+    /// that cannot be created) stops the decoding thread too: left running inside OpenCV while
+    /// the process exits, it met the C++ runtime's teardown ("pure virtual method called", an
+    /// abort instead of exit 1, seen under load in tests/reliability.rs).
+    fn drop(&mut self) {
+        if self.handle.is_some() {
+            self.stop_thread();
         }
     }
 }
