@@ -324,11 +324,12 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
             let tc = vservo::core::control::TimeConstants::default();
             let fixed = tc.gains(&sc, vservo::core::control::Configuration::FixedCamera);
             let hand = tc.gains(&sc, vservo::core::control::Configuration::CameraInHand);
+            let limits = tc.limits(&sc);
             say!(
                 "vsplan: vsrun's default gains here (τ_v {} s, τ_ω {} s, adaptation {} s; z_1* {:.3} m, f {:.0} px, |ṗ_ed| {:.1} px/s, |Θ̇_d| {:.3} rad/s): K_v {:.3}, K_ω {:.3}, γ_1 {:.3e} (fixed camera) / {:.3e} (in hand), Γ_2 {:.3e}; ẑ_1*(0) = {:.3} m; acceleration limits {:.3} m/s², {:.3} rad/s²",
                 tc.tau_v, tc.tau_omega, tc.tau_z, sc.z1_star_m, sc.focal_px, sc.p_dot_rms, sc.theta_dot_rms,
                 fixed.k_v.x, fixed.k_omega.x, fixed.gamma1, hand.gamma1, fixed.gamma2.x, sc.z1_star_m,
-                tc.limits(&sc).a_max, tc.limits(&sc).alpha_max
+                limits.a_max, limits.alpha_max
             );
         }
         None => {

@@ -228,9 +228,19 @@ pub fn noise_sigma(y: &[f64]) -> f64 {
     if y.len() < 4 {
         return 0.0;
     }
-    let mut d: Vec<f64> = y.windows(4).map(|w| (w[3] - 3.0 * w[2] + 3.0 * w[1] - w[0]).abs()).collect();
+    sigma_of_third_differences(&mut third_differences(y))
+}
+
+/// |y_{k+3} − 3y_{k+2} + 3y_{k+1} − y_k| for every k.
+fn third_differences(y: &[f64]) -> Vec<f64> {
+    y.windows(4).map(|w| (w[3] - 3.0 * w[2] + 3.0 * w[1] - w[0]).abs()).collect()
+}
+
+/// The white-noise σ that third differences `d` (sorted here) give: median / 0.6745 / √20.
+fn sigma_of_third_differences(d: &mut [f64]) -> f64 {
     d.sort_by(f64::total_cmp);
-    let med = if d.len() % 2 == 1 { d[d.len() / 2] } else { 0.5 * (d[d.len() / 2 - 1] + d[d.len() / 2]) };
+    let m = d.len();
+    let med = if m % 2 == 1 { d[m / 2] } else { 0.5 * (d[m / 2 - 1] + d[m / 2]) };
     med / 0.6745 / 20f64.sqrt()
 }
 
@@ -247,8 +257,8 @@ pub fn local_noise_weights(y: &[f64], sigma: f64) -> Vec<f64> {
     if n < 4 || !(sigma > 0.0) {
         return vec![1.0; n];
     }
-    let d: Vec<f64> = y.windows(4).map(|w| (w[3] - 3.0 * w[2] + 3.0 * w[1] - w[0]).abs()).collect();
-    let mut window = Vec::with_capacity(2 * LOCAL_HALF_WINDOW + 1);
+    let d = third_differences(y);
+    let mut window = Vec::with_capacity(2 * LOCAL_HALF_WINDOW);
     (0..n)
         .map(|k| {
             // Third difference j spans samples j..j+3 (centre j + 1.5): the 2·15 whose centres
@@ -257,10 +267,7 @@ pub fn local_noise_weights(y: &[f64], sigma: f64) -> Vec<f64> {
             let start = (k as isize - LOCAL_HALF_WINDOW as isize - 1).clamp(0, (d.len() - len) as isize) as usize;
             window.clear();
             window.extend_from_slice(&d[start..start + len]);
-            window.sort_by(f64::total_cmp);
-            let m = window.len();
-            let med = if m % 2 == 1 { window[m / 2] } else { 0.5 * (window[m / 2 - 1] + window[m / 2]) };
-            let local = med / 0.6745 / 20f64.sqrt();
+            let local = sigma_of_third_differences(&mut window);
             if local > 2.0 * sigma {
                 (sigma / local).powi(2)
             } else {
@@ -344,13 +351,12 @@ fn smooth_once(t: &[f64], y: &[f64], w: &[f64], lambda: f64) -> (Vec<f64>, Vec<f
 fn smooth_to_residual(t: &[f64], y: &[f64], sigma: f64, noise_w: &[f64]) -> (Vec<f64>, Vec<f64>, f64) {
     let n = t.len() as f64;
     let hbar = (t[t.len() - 1] - t[0]) / (n - 1.0);
-    let ones = noise_w.to_vec();
     let rms = |g: &[f64]| (y.iter().zip(g).zip(noise_w).map(|((a, b), w)| w * (a - b).powi(2)).sum::<f64>() / n).sqrt();
     // λ ~ h³ smooths over a few samples; search 10 decades below to 16 above.
     let (mut lo, mut hi) = ((hbar.powi(3)).ln() - 23.0, (hbar.powi(3)).ln() + 37.0);
     for _ in 0..60 {
         let mid = 0.5 * (lo + hi);
-        let (g, _) = smooth_once(t, y, &ones, mid.exp());
+        let (g, _) = smooth_once(t, y, noise_w, mid.exp());
         if rms(&g) > sigma {
             hi = mid
         } else {
@@ -360,7 +366,7 @@ fn smooth_to_residual(t: &[f64], y: &[f64], sigma: f64, noise_w: &[f64]) -> (Vec
     let lambda = lo.exp();
     // Robustness: a few reweighting passes (Huber weights at 2.5σ) so that the odd wrong
     // sample (a decomposition picked badly) pulls the curve less than its neighbours do.
-    let mut w = ones.clone();
+    let mut w = noise_w.to_vec();
     let (mut g, mut gamma) = smooth_once(t, y, &w, lambda);
     for _ in 0..3 {
         for k in 0..t.len() {
