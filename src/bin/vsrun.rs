@@ -568,11 +568,10 @@ fn limits_line(a: &Args, l: &AccelLimits) -> String {
     };
     let v = one(l.a_max, a.a_max, "m/s²", "z_1*·reach/τ_v², the largest command from rest in τ_v");
     let w = one(l.alpha_max, a.alpha_max, "rad/s²", "π/τ_ω², a half turn's command from rest in τ_ω");
-    let none_why = if l.a_max.is_finite() || l.alpha_max.is_finite() {
-        ""
-    } else {
-        " (auto limits go with --gains auto and a plan that knows its depth)"
-    };
+    // Why auto gave none (not said when both were given as inf).
+    let auto_none =
+        a.a_max == Limit::Auto && !l.a_max.is_finite() || a.alpha_max == Limit::Auto && !l.alpha_max.is_finite();
+    let none_why = if auto_none { " (auto limits go with --gains auto and a plan that knows its depth)" } else { "" };
     format!("command's acceleration limited to ‖v̇‖ {v}, ‖ω̇‖ {w}{none_why}")
 }
 
