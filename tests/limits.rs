@@ -50,7 +50,7 @@ fn the_default_limits_follow_the_scene_and_bound_the_command() {
     let (free, _) = run(&["--a-max", "inf", "--alpha-max", "inf"]);
     let (auto, err) = run(&[]);
     let (a_max, alpha_max) = (said_limit(&err, "‖v̇‖").unwrap(), said_limit(&err, "‖ω̇‖").unwrap());
-    // The paper's scene: z_1* ≈ 4 m, 640×480 at f 1188 px (the image's corner at 0.34 f): z reach/τ_v², π/τ_ω².
+    // The bundled plan: z_1* ≈ 4 m, 512² at f 1268 px (the image's corner at 0.29 f): z reach/τ_v², π/τ_ω².
     assert!((10.0..20.0).contains(&a_max) && (alpha_max - std::f64::consts::PI / 0.49).abs() < 1e-3, "{err}");
     // (The line says them to 3 decimals.)
     let (a, alpha) = worst_rates(&auto);

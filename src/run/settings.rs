@@ -219,11 +219,10 @@ impl RunSettings {
     /// them ([`auto_gate`], [`auto_limits`]), the initial estimates from what it knows
     /// ([`initial_estimates`]), the rest as [`RunSettings::default`].
     pub fn for_plan(plan: &Plan, configuration: Configuration) -> Self {
-        let gains = choose_gains(plan, configuration, &GainsFrom::Auto(TimeConstants::default()))
-            .map(|(g, _)| g)
-            .unwrap_or_else(|_| Gains::paper_noise_free());
-        let (initial_estimates, initial_from) = initial_estimates(plan, configuration, None, None);
         let from = GainsFrom::Auto(TimeConstants::default());
+        let gains =
+            choose_gains(plan, configuration, &from).map(|(g, _)| g).unwrap_or_else(|_| Gains::paper_noise_free());
+        let (initial_estimates, initial_from) = initial_estimates(plan, configuration, None, None);
         let adaptation_gate = auto_gate(plan, &from);
         let limits = auto_limits(plan, &from).unwrap_or(AccelLimits { a_max: f64::INFINITY, alpha_max: f64::INFINITY });
         Self {
