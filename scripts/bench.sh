@@ -6,7 +6,10 @@
 #   2. per clip: frames/s of decoding only (vsbench decode: an OpenCV read loop in Rust), of
 #      vsrun with no outputs and of vsrun with JSON lines + .rrd, their ratios to decoding,
 #      and vsrun's p50/p99 latency from frame decoded to command (tracking frames and
-#      full-frame frames apart), best of REPEAT runs (default 3) for each figure.
+#      full-frame frames apart), best of REPEAT runs (default 3) for each figure;
+#   3. a 1080p rosbag2 (MCAP, mono8 Image + CameraInfo; written once by `vsrun --record-bag
+#      --record-bag-images` from the 1080p clip, cached): frames/s of reading the bag alone
+#      (vsbench decode BAG: storage, CDR, gray) and of `vsrun --bag` with JSON lines + .rrd.
 # Speed only: each clip size gets its plan from `vsbench plan` (its camera, the desired corners
 # projected exactly).
 # Usage: bash scripts/bench.sh [REPEAT]
@@ -39,6 +42,17 @@ for spec in "${CLIPS[@]}"; do
   done
 done
 
+# The 1080p clip as a bag (vservo writes it here: a benchmark input, not a test of the reader).
+BAG="$C/1920x1080-clutter-bag"
+if [ ! -s "$BAG/metadata.yaml" ]; then
+  rm -rf "$BAG"
+  "$B/vsrun" --plan "$C/plan-1920x1080.json" --video "$C/1920x1080-clutter.mp4" --record-bag "$BAG" --record-bag-images 2>/dev/null
+fi
+for r in $(seq "$REPEAT"); do
+  "$B/vsbench" decode "$BAG" > "$T/bag.decode.$r.json"
+  "$B/vsrun" --plan "$C/plan-1920x1080.json" --bag "$BAG" --jsonl "$T/cmd.jsonl" --save "$T/run.rrd" --stats "$T/bag.full.$r.json" 2>/dev/null || { echo "bench: vsrun --bag failed on $BAG" >&2; exit 1; }
+done
+
 python3 - "$T" "$REPEAT" "${CLIPS[@]}" <<'PY'
 import json, sys, os, platform
 d, rep, clips = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
@@ -61,6 +75,10 @@ for c in clips:
     lf = best["latency_full"]
     print(f"| {size.replace('x', '×')} {scene} | {dec:.0f} fps | {fb:.0f} fps | {ff:.0f} fps | {fb / dec:.2f}× / {ff / dec:.2f}× | {best['found_by_window']} / {best['frames']} "
           f"| {ms(lw['p50_us'])} / {ms(lw['p99_us'])} | {ms(lf['p50_us'])} / {ms(lf['p99_us'])} ({lf['frames']} frames) |")
+bd = max(load(f"bag.decode.{r}.json")["frames_per_sec"] for r in range(1, rep + 1))
+bf = max(load(f"bag.full.{r}.json")["frames_per_sec"] for r in range(1, rep + 1))
+print()
+print(f"1920×1080 rosbag2 (MCAP, mono8): reading the bag alone {bd:.0f} fps; vsrun --bag with JSONL + .rrd {bf:.0f} fps ({bf / bd:.2f}×)")
 print()
 print("per-frame cost of each stage, µs (vsrun with JSONL + .rrd, best run):")
 for c in clips:

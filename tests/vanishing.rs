@@ -49,7 +49,11 @@ fn a_desired_image_gone_before_the_recording_is_reported() {
     plan.samples.truncate(5);
     plan.samples[2].image = "no-such-image.png".into();
     let rrd = common::out_dir().join("vanishing-plan.rrd");
-    let unread = vservo::viz::log_plan(&plan, &common::dataset().join("desired"), &rrd).unwrap();
+    let frames = vservo::run::desired::DesiredFrames::Folder {
+        dir: common::dataset().join("desired"),
+        timing: vservo::io::source::Timing::Fps(30.0),
+    };
+    let unread = vservo::viz::log_plan(&plan, &frames, &rrd).unwrap();
     assert_eq!(unread.len(), 1, "{unread:?}");
     assert!(unread[0].contains("no-such-image.png"), "{unread:?}");
 }

@@ -195,6 +195,19 @@ fn scene(out: PathBuf, size: &str, depth: f64, tag: f64) -> Result<(), Failure> 
 
 fn decode(video: PathBuf) -> Result<(), Failure> {
     let t0 = Instant::now();
+    if video.exists() && vservo::io::bag::looks_like_bag(&video) {
+        // A bag's decoding: its storage read, CDR decoded, the image converted to gray.
+        use vservo::io::source::FrameSource;
+        let mut src = vservo::io::bag::BagSource::open(&video, None, false).map_err(bad)?;
+        let mut n = 0u64;
+        while let Some(f) = src.next_frame().map_err(runtime)? {
+            src.recycle(f.image);
+            n += 1;
+        }
+        let s = t0.elapsed().as_secs_f64();
+        say!("{{\"frames\": {n}, \"seconds\": {s:.6}, \"frames_per_sec\": {:.2}}}", n as f64 / s);
+        return Ok(());
+    }
     let mut cap = videoio::VideoCapture::from_file(&video, videoio::CAP_FFMPEG).map_err(runtime)?;
     if !cap.is_opened().unwrap_or(false) {
         return Err(bad(anyhow::anyhow!("{}: cannot open as video", video.display())));

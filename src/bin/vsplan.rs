@@ -18,7 +18,7 @@ use vservo::core::desired::Smoothing;
 use vservo::io::image;
 use vservo::io::plan::RStarSource;
 use vservo::io::source::{self, FrameSource, ImageFolder, Timing};
-use vservo::run::desired::{find_default, DesiredError, FolderFit, Recording};
+use vservo::run::desired::{find_default, DesiredError, DesiredFrames, FolderFit, Recording, ReferenceImage};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -113,10 +113,14 @@ struct CalibrateArgs {
 
 #[derive(clap::Args, Debug)]
 struct RecordArgs {
-    /// A camera (index, e.g. 0, or a device, e.g. /dev/video0), a video file, or "-": a
-    /// YUV4MPEG2 stream on standard input (a simulator, `ffmpeg -f yuv4mpegpipe`), frame k at
-    /// k / rate unless its FRAME header says `XTIME=<seconds>`.
+    /// A camera (index, e.g. 0, or a device, e.g. /dev/video0), a video file, a rosbag2 (a bag
+    /// folder with metadata.yaml, or one .mcap or .db3 file: its image topic, timed by the
+    /// stamps), or "-": a YUV4MPEG2 stream on standard input (a simulator, `ffmpeg -f
+    /// yuv4mpegpipe`), frame k at k / rate unless its FRAME header says `XTIME=<seconds>`.
     source: String,
+    /// A bag's image topic; default: its only sensor_msgs/Image or CompressedImage topic.
+    #[arg(help_heading = "Recording", long, value_name = "TOPIC")]
+    bag_topic: Option<String>,
     /// Output folder (created; must not hold images already).
     out_dir: PathBuf,
     /// The tag to look for, FAMILY:ID.
@@ -148,8 +152,14 @@ struct RecordArgs {
 
 #[derive(clap::Args, Debug)]
 struct FitArgs {
-    /// Folder of desired images (PNG, JPEG, PGM, BMP, TIFF), in natural name order.
+    /// Folder of desired images (PNG, JPEG, PGM, BMP, TIFF), in natural name order; or a
+    /// rosbag2 recording (a bag folder with metadata.yaml, or one .mcap or .db3 file): its
+    /// image topic's frames, timed by their stamps, the camera from its CameraInfo unless
+    /// --camera is given (then checked against it).
     desired_dir: PathBuf,
+    /// A bag's image topic; default: its only sensor_msgs/Image or CompressedImage topic.
+    #[arg(help_heading = "Inputs", long, value_name = "TOPIC")]
+    bag_topic: Option<String>,
     /// The reference image (p_i*, the pose F*). Default: a `reference.*` in the folder or its
     /// parent, else the first image.
     #[arg(help_heading = "Inputs", long)]
@@ -221,47 +231,106 @@ struct DatasetArgs {
 
 fn fit(a: FitArgs) -> Result<(), Failure> {
     let start = Instant::now();
-    let dir = &a.desired_dir;
-    if !dir.is_dir() {
-        return Err(bad(anyhow::anyhow!("{}: not a folder", dir.display())));
+    let input = &a.desired_dir;
+    let is_bag = input.exists() && vservo::io::bag::looks_like_bag(input);
+    if !is_bag && !input.is_dir() {
+        return Err(bad(anyhow::anyhow!(
+            "{}: neither a folder of images nor a rosbag2 (a folder with metadata.yaml, or an .mcap or .db3 file)",
+            input.display()
+        )));
     }
+    if !is_bag && a.bag_topic.is_some() {
+        return Err(bad(anyhow::anyhow!(
+            "--bag-topic applies to a rosbag2; {} is a folder of images",
+            input.display()
+        )));
+    }
+    if is_bag && (a.fps.is_some() || a.timestamps.is_some()) {
+        return Err(bad(anyhow::anyhow!(
+            "--fps and --timestamps apply to a folder of images; a bag's frames are timed by their stamps"
+        )));
+    }
+    // Where camera.* and reference.* are looked for: the folder, or the bag's folder.
+    let dir = if input.is_file() {
+        input.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))
+    } else {
+        input.as_path()
+    };
     if !(a.tag_size.is_finite() && a.tag_size > 0.0) {
         return Err(bad(anyhow::anyhow!("--tag-size must be positive, got {}", a.tag_size)));
     }
-    let camera_path = a.camera.clone().or_else(|| find_default(dir, "camera")).ok_or_else(|| {
-        bad(anyhow::anyhow!(
-            "no camera file: pass --camera (no camera.json/.yml/.yaml/.xml in {} or its parent)",
-            dir.display()
-        ))
-    })?;
-    let camera = common::read_camera(&camera_path)?;
-    let timing = match (&a.fps, &a.timestamps) {
-        (Some(f), _) => Timing::Fps(*f),
-        (None, Some(p)) => Timing::File(p.clone()),
-        (None, None) if dir.join("timestamps.txt").is_file() => Timing::File(dir.join("timestamps.txt")),
-        _ => Timing::Fps(30.0),
+    let bag = if is_bag {
+        Some(vservo::io::bag::BagSource::open(input, a.bag_topic.as_deref(), false).map_err(bad)?)
+    } else {
+        None
     };
+    let info = bag.as_ref().and_then(|b| b.camera_info().cloned());
+    let camera = match (&a.camera, &info) {
+        (Some(p), _) => common::read_camera(p)?,
+        (None, Some(i)) => {
+            let c = vservo::io::ros2::image::intrinsics_from_info(i)
+                .map_err(|e| bad(anyhow::anyhow!("{}: its CameraInfo: {e}", input.display())))?;
+            say!(
+                "vsplan: the camera from the bag's CameraInfo ({}×{} px, f {:.1}, {:.1} px); --camera overrides",
+                c.width_px,
+                c.height_px,
+                c.fu_px,
+                c.fv_px
+            );
+            c
+        }
+        (None, None) => {
+            let p = find_default(dir, "camera").ok_or_else(|| {
+                bad(anyhow::anyhow!(
+                    "no camera: pass --camera (no camera.json/.yml/.yaml/.xml in {} or its parent{})",
+                    dir.display(),
+                    if is_bag { ", and the bag has no CameraInfo beside its images" } else { "" }
+                ))
+            })?;
+            common::read_camera(&p)?
+        }
+    };
+    if let (Some(i), Some(_)) = (&info, &a.camera) {
+        use vservo::io::ros2::image::{check_camera_info, CameraCheck};
+        match check_camera_info(i, &camera) {
+            CameraCheck::Agrees => {}
+            CameraCheck::Differs(m) => eprintln!("vsplan: warning: the bag's {m}"),
+            CameraCheck::Conflicts(m) => return Err(bad(anyhow::anyhow!("{}: {m}", input.display()))),
+        }
+    }
+    let frames = match &bag {
+        Some(b) => DesiredFrames::Bag { path: input.clone(), topic: Some(b.topic().to_string()) },
+        None => DesiredFrames::Folder {
+            dir: input.clone(),
+            timing: Timing::for_folder(input, a.fps, a.timestamps.as_deref()),
+        },
+    };
+    drop(bag);
     let reference = match a.reference.clone().or_else(|| find_default(dir, "reference")) {
-        Some(r) => r,
-        None => ImageFolder::open(dir, &timing)
-            .map_err(bad)?
-            .files()
-            .first()
-            .cloned()
-            .ok_or_else(|| bad(anyhow::anyhow!("{}: no images", dir.display())))?,
+        Some(r) => ReferenceImage::File(r),
+        None => match &frames {
+            DesiredFrames::Folder { dir, timing } => ReferenceImage::File(
+                ImageFolder::open(dir, timing)
+                    .map_err(bad)?
+                    .files()
+                    .first()
+                    .cloned()
+                    .ok_or_else(|| bad(anyhow::anyhow!("{}: no images", dir.display())))?,
+            ),
+            DesiredFrames::Bag { .. } => ReferenceImage::FirstFrame,
+        },
     };
     let board = match &a.board {
         Some(p) => Some(common::read_board(p)?),
         None => None,
     };
     let job = FolderFit {
-        dir: dir.clone(),
+        frames,
         camera,
         tag: a.tag,
         tag_size_m: a.tag_size,
         board,
         reference,
-        timing,
         r_star: a.r_star.or(a.r_star_rotvec.map(|v| vservo::core::geometry::so3::exp(&Vector3::from(v)))),
         smoothing: if a.interpolate { Smoothing::Interpolate } else { Smoothing::Auto },
     };
@@ -337,7 +406,7 @@ fn fit(a: FitArgs) -> Result<(), Failure> {
         }
     }
     if let Some(rrd) = &a.save {
-        let unread = vservo::viz::log_plan(&plan, dir, rrd).map_err(runtime)?;
+        let unread = vservo::viz::log_plan(&plan, &job.frames, rrd).map_err(runtime)?;
         if let Some(first) = unread.first() {
             eprintln!("vsplan: warning: {} desired image(s) could not be read again for the recording, which lacks them (the first: {first})", unread.len());
         }
@@ -455,13 +524,15 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
     let path = Path::new(&a.source);
     let mut src: Box<dyn FrameSource> = if a.source == "-" {
         Box::new(common::stdin_stream().map_err(bad)?)
+    } else if path.exists() && vservo::io::bag::looks_like_bag(path) {
+        Box::new(vservo::io::bag::BagSource::open(path, a.bag_topic.as_deref(), false).map_err(bad)?)
     } else if path.is_file() {
         Box::new(VideoFile::open(path).map_err(bad)?)
     } else if a.source.parse::<i32>().is_ok() || a.source.starts_with("/dev/") {
         Box::new(LiveCamera::open(&a.source).map_err(bad)?)
     } else {
         return Err(bad(anyhow::anyhow!(
-            "{}: neither a video file nor a camera (an index such as 0, or /dev/videoN)",
+            "{}: neither a video file, a rosbag2 nor a camera (an index such as 0, or /dev/videoN)",
             a.source
         )));
     };

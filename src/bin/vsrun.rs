@@ -13,9 +13,11 @@ use vservo::core::control::{AccelLimits, AdaptationGate, Estimates, Gains};
 use vservo::core::geometry::homography::NormalFit;
 use vservo::core::hold::Hold;
 use vservo::core::robot::{CommandFrame, Mounting};
+use vservo::io::bag::BagSource;
 use vservo::io::plan::Plan;
 use vservo::io::ros2::{ImageTopic, NodeSettings, Ros2Node};
 use vservo::io::source::{Features, FrameSource, ImageFolder, LiveCamera, NetworkCamera, Synthetic, Timing, VideoFile};
+use vservo::run::pipeline::{BagImages, BagRecordSettings, BagSink};
 use vservo::run::pipeline::{Decoder, Feed, Input, JsonlSink, Outputs, Pipeline, Summary, VizSink};
 use vservo::run::ros2::{Ros2OutputSettings, Ros2Outputs};
 use vservo::run::settings::{auto_gate, auto_limits, choose_gains, GainsFrom};
@@ -37,7 +39,7 @@ homography-based visual servo controller of Chen, Dawson, Dixon and Behal (2005)
 Per frame: the tag's corners p_i, the homography G against the reference (15) and its decomposition, \
 the errors e_v = p_e − p_ed (16) and e_ω = Θ − Θ_d (18), the commanded velocities (fixed camera: ω_e (28), \
 v_e (29); camera-in-hand: ω_c (47), v_c (48)) and the adaptive estimates ẑ_1* (30)/(49), ŝ_1 (31).\n\n\
-Exactly one source: --video, --images, --camera, --ros2-image or --synthetic (which renders the plant's \
+Exactly one source: --video, --images, --bag (a rosbag2), --camera, --ros2-image or --synthetic (which renders the plant's \
 pose and closes the loop through images). With --ros2-image or --ros2-twist vsrun is a ROS 2 node (no ROS \
 installation needed): twists out to MoveIt Servo, records on ~/record, services ~/set_enabled and ~/restart.\n\n\
 Ctrl-C, SIGTERM and SIGHUP end the run after the frame in hand: the JSON lines end on a whole record and \
@@ -61,6 +63,21 @@ struct Args {
     /// of every frame in order (lockstep, or a recorded stream piped in).
     #[arg(long, help_heading = "Source")]
     latest_only: bool,
+    /// Current stream from a rosbag2 recording: a bag folder (metadata.yaml beside its .mcap
+    /// or .db3 files, split bags too) or one .mcap or .db3 file. Every image in order, none
+    /// dropped, as fast as vsrun goes (--realtime: at the bag's clock); sensor_msgs/Image (the
+    /// encodings --ros2-image reads) or CompressedImage (jpeg, png); a frame's time is its
+    /// header.stamp (the log time where that is zero), from the first image's. The topic's
+    /// sibling camera_info (/camera/image_raw → /camera/camera_info) is checked against the
+    /// plan's camera: another camera is exit 2.
+    #[arg(long, group = "source", value_name = "BAG", help_heading = "Source")]
+    bag: Option<PathBuf>,
+    /// --bag: the image topic; default: the bag's only sensor_msgs/Image or CompressedImage topic.
+    #[arg(long, value_name = "TOPIC", requires = "bag", help_heading = "Source")]
+    bag_topic: Option<String>,
+    /// --bag: frames at the bag's own pace (its stamps) instead of as fast as vsrun goes.
+    #[arg(long, requires = "bag", help_heading = "Source")]
+    realtime: bool,
     /// Current stream from an image folder (times from --fps).
     #[arg(long, group = "source", help_heading = "Source")]
     images: Option<PathBuf>,
@@ -279,6 +296,18 @@ struct Args {
     /// Commands as JSON lines to this file ("-" for stdout).
     #[arg(long, help_heading = "Outputs")]
     jsonl: Option<PathBuf>,
+    /// Also write the run as a rosbag2 (MCAP, with its metadata.yaml) into this new folder:
+    /// each twist as the node would publish it (geometry_msgs/TwistStamped on --ros2-twist's
+    /// topic, default /servo_node/delta_twist_cmds; frame id as --ros2-frame-id; stamped when
+    /// issued; a zero twist last) and each record (std_msgs/String on /vservo/record, the
+    /// node's ~/record). `ros2 bag info` and `ros2 bag play` read it.
+    #[arg(long, value_name = "DIR", help_heading = "Outputs")]
+    record_bag: Option<PathBuf>,
+    /// --record-bag: also each frame's gray image (sensor_msgs/Image mono8 on
+    /// /camera/image_raw) and the plan's camera (CameraInfo on /camera/camera_info), stamped
+    /// when the frame was decoded.
+    #[arg(long, requires = "record_bag", help_heading = "Outputs")]
+    record_bag_images: bool,
     /// Save the Rerun recording to this .rrd file.
     #[arg(long, conflicts_with_all = ["connect", "spawn"], help_heading = "Rerun viewer")]
     save: Option<PathBuf>,
@@ -442,6 +471,7 @@ fn run(a: Args) -> Result<(), Failure> {
     let settings =
         run_settings(&a, configuration, (g, gate, limits), (command_frame, mounting, hold), (estimates, from));
     let mut outputs = open_outputs(&a, &plan, &input)?;
+    outputs.bag = open_bag_output(&a, &plan, command_frame, &input)?;
     let remote = std::sync::Arc::new(vservo::run::pipeline::Remote::default());
     if let Some(node) = node {
         outputs.commands.push(open_ros2_outputs(&a, node, command_frame, remote.clone())?);
@@ -497,8 +527,10 @@ fn run(a: Args) -> Result<(), Failure> {
         p.finish_and_clear();
     }
     let sum = sum.map_err(|e| {
-        if e.is_bad_input() {
+        if e.is_other_camera() {
             bad(anyhow::Error::new(e).context(format!("--plan {}", a.plan.display())))
+        } else if e.is_bad_input() {
+            bad(e)
         } else {
             runtime(e)
         }
@@ -704,13 +736,13 @@ fn open_ros2_node(a: &Args) -> Result<Option<Ros2Node>, Failure> {
     Ros2Node::open(settings).map(Some).map_err(runtime)
 }
 
-/// The twist and record publishers and the services, on the node.
-fn open_ros2_outputs(
-    a: &Args,
-    node: Ros2Node,
-    frame: CommandFrame,
-    remote: std::sync::Arc<vservo::run::pipeline::Remote>,
-) -> Result<Box<dyn vservo::run::pipeline::CommandSink>, Failure> {
+/// The twists' topic: --ros2-twist's, else MoveIt Servo's.
+fn twist_topic(a: &Args) -> String {
+    a.ros2_twist.clone().unwrap_or_else(|| "/servo_node/delta_twist_cmds".to_string())
+}
+
+/// header.frame_id of the twists: --ros2-frame-id, else the command frame's usual name.
+fn twist_frame_id(a: &Args, frame: CommandFrame) -> Result<String, Failure> {
     let frame_id = a.ros2_frame_id.clone().unwrap_or_else(|| {
         match frame {
             CommandFrame::Base => "base_link",
@@ -722,10 +754,36 @@ fn open_ros2_outputs(
     if frame_id.trim().is_empty() {
         return Err(bad(anyhow::anyhow!("--ros2-frame-id must not be empty")));
     }
-    let settings = Ros2OutputSettings {
-        twist_topic: a.ros2_twist.clone().unwrap_or_else(|| "/servo_node/delta_twist_cmds".to_string()),
-        frame_id,
+    Ok(frame_id)
+}
+
+/// The rosbag2 the run is written into (`--record-bag`).
+fn open_bag_output(a: &Args, plan: &Plan, frame: CommandFrame, input: &Input) -> Result<Option<BagSink>, Failure> {
+    let Some(dir) = &a.record_bag else { return Ok(None) };
+    let ns = a.ros2_namespace.trim_end_matches('/');
+    let settings = BagRecordSettings {
+        dir: dir.clone(),
+        twist_topic: twist_topic(a),
+        twist_frame_id: twist_frame_id(a, frame)?,
+        record_topic: format!("{ns}/{}/record", a.ros2_node),
+        images: a.record_bag_images.then(|| BagImages {
+            image_topic: "/camera/image_raw".into(),
+            info_topic: "/camera/camera_info".into(),
+            frame_id: "camera_optical_frame".into(),
+            camera: plan.camera,
+        }),
     };
+    BagSink::spawn(settings, Some(input.recycler())).map(Some).map_err(bad)
+}
+
+/// The twist and record publishers and the services, on the node.
+fn open_ros2_outputs(
+    a: &Args,
+    node: Ros2Node,
+    frame: CommandFrame,
+    remote: std::sync::Arc<vservo::run::pipeline::Remote>,
+) -> Result<Box<dyn vservo::run::pipeline::CommandSink>, Failure> {
+    let settings = Ros2OutputSettings { twist_topic: twist_topic(a), frame_id: twist_frame_id(a, frame)? };
     let out = Ros2Outputs::open(node, &settings, remote).map_err(ros2_failure)?;
     if a.ros2_wait > 0.0 && !out.wait_for_subscriber(std::time::Duration::from_secs_f64(a.ros2_wait)) {
         eprintln!(
@@ -757,6 +815,17 @@ fn open_input(
         decoded(Box::new(common::stdin_stream().map_err(bad)?), feed)
     } else if let Some(v) = &a.video {
         decoded(Box::new(VideoFile::open(v).map_err(bad)?), Feed::Queue)
+    } else if let Some(b) = &a.bag {
+        let src = BagSource::open(b, a.bag_topic.as_deref(), a.realtime).map_err(bad)?;
+        if let Some(info) = src.camera_info() {
+            use vservo::io::ros2::image::{check_camera_info, CameraCheck};
+            match check_camera_info(info, &plan.camera) {
+                CameraCheck::Agrees => eprintln!("vsrun: {}: its CameraInfo agrees with the plan's camera", src.describe()),
+                CameraCheck::Differs(m) => eprintln!("vsrun: warning: {}: {m}", src.describe()),
+                CameraCheck::Conflicts(m) => return Err(bad(anyhow::anyhow!("{}: {m}", src.describe()))),
+            }
+        }
+        decoded(Box::new(src), Feed::Queue)
     } else if let Some(d) = &a.images {
         let beside = d.join("timestamps.txt");
         let timing = match &a.timestamps {
@@ -789,7 +858,7 @@ fn open_input(
         Input::Synthetic(Box::new(s))
     } else {
         return Err(bad(anyhow::anyhow!(
-            "no source: pass one of --video, --images, --camera, --ros2-image, --synthetic"
+            "no source: pass one of --video, --images, --bag, --camera, --ros2-image, --synthetic"
         )));
     };
     Ok(input)
@@ -840,7 +909,7 @@ fn run_settings(
 /// The JSON-lines writer and the Rerun logger the flags ask for, each on its own thread.
 fn open_outputs(a: &Args, plan: &Plan, input: &Input) -> Result<Outputs, Failure> {
     let jsonl = match &a.jsonl {
-        Some(p) if p.as_os_str() == "-" => Some(JsonlSink::spawn(Box::new(std::io::stdout()), true)),
+        Some(p) if p.as_os_str() == "-" => Some(JsonlSink::spawn_stdout()),
         Some(p) => {
             let f = std::fs::File::create(p).map_err(|e| bad(anyhow::anyhow!("{}: {e}", p.display())))?;
             Some(JsonlSink::spawn_file(f, p))
@@ -869,7 +938,12 @@ fn open_outputs(a: &Args, plan: &Plan, input: &Input) -> Result<Outputs, Failure
             let figures = a.figures;
             let rec = viz::open_run(s, figures, &plan).map_err(runtime)?;
             viz::setup_run(&rec, &plan).map_err(runtime)?;
-            let video = input.video_asset().map(|p| p.to_path_buf());
+            let mut video = input.video_asset().map(|p| p.to_path_buf());
+            // A disk without room for the asset (written first): the frames go in as images.
+            if let Some(Err(why)) = video.as_deref().map(|p| viz::room_for_video_asset(s, p)) {
+                eprintln!("vsrun: warning: {why}");
+                video = None;
+            }
             if let Some(p) = &video {
                 viz::video_asset(&rec, p).map_err(runtime)?;
             }
@@ -891,7 +965,7 @@ fn open_outputs(a: &Args, plan: &Plan, input: &Input) -> Result<Outputs, Failure
         None => None,
     };
     let log_fps = a.log_fps.unwrap_or(if a.features == Features::Ideal { 100.0 } else { f64::INFINITY });
-    Ok(Outputs { jsonl, viz, commands: Vec::new(), image_fps: a.image_fps, max_backlog: 8, log_fps })
+    Ok(Outputs { jsonl, viz, bag: None, commands: Vec::new(), image_fps: a.image_fps, max_backlog: 8, log_fps })
 }
 
 /// What the run did, on stderr (and --stats); a file cut short is a runtime failure.

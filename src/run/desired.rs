@@ -1,4 +1,4 @@
-//! vsplan's work on desired images, as a library: a folder of them fitted into a plan (each
+//! vsplan's work on desired images, as a library: a folder or a bag of them fitted into a plan (each
 //! image's corners detected and undistorted, the reference's pose by planar PnP, then
 //! [`crate::io::plan::fit`]), and a source recorded into such a folder (frames, their times,
 //! optionally the reference) with the tag looked for in each. The binary parses and reports.
@@ -40,6 +40,50 @@ pub enum DesiredError {
     Folder { path: PathBuf, why: String },
     #[error("{0}: no frame recorded ({1} unreadable)")]
     NothingRecorded(String, u64),
+    #[cfg(feature = "ros2")]
+    #[error(transparent)]
+    Bag(#[from] crate::io::bag::BagError),
+}
+
+/// Where the desired images come from.
+#[derive(Clone, Debug)]
+pub enum DesiredFrames {
+    /// A folder of image files, in natural name order, timed by `timing`.
+    Folder { dir: PathBuf, timing: Timing },
+    /// A rosbag2's image topic (`None`: its only one), timed by the images' stamps.
+    #[cfg(feature = "ros2")]
+    Bag { path: PathBuf, topic: Option<String> },
+}
+
+impl DesiredFrames {
+    /// The frames, from the first.
+    pub fn open(&self) -> Result<Box<dyn FrameSource + Send>, DesiredError> {
+        Ok(match self {
+            DesiredFrames::Folder { dir, timing } => Box::new(ImageFolder::open(dir, timing)?),
+            #[cfg(feature = "ros2")]
+            DesiredFrames::Bag { path, topic } => {
+                Box::new(crate::io::bag::BagSource::open(path, topic.as_deref(), false)?)
+            }
+        })
+    }
+
+    /// The folder the images are in, or the bag's path.
+    pub fn path(&self) -> &Path {
+        match self {
+            DesiredFrames::Folder { dir, .. } => dir,
+            #[cfg(feature = "ros2")]
+            DesiredFrames::Bag { path, .. } => path,
+        }
+    }
+}
+
+/// The reference image (p_i*, F*).
+#[derive(Clone, Debug)]
+pub enum ReferenceImage {
+    /// An image file (not a sample even when it is among the desired images).
+    File(PathBuf),
+    /// The first desired frame (then not a sample).
+    FirstFrame,
 }
 
 /// A file named `stem` (with a camera file's or an image's extension) in `dir` or its parent:
@@ -114,17 +158,16 @@ impl CornerFinder {
     }
 }
 
-/// A folder of desired images to fit into a plan.
+/// Desired images to fit into a plan.
 pub struct FolderFit {
-    pub dir: PathBuf,
+    pub frames: DesiredFrames,
     pub camera: Intrinsics,
     /// FAMILY:ID of the tag (a board's own when there is one).
     pub tag: (TagFamily, u32),
     pub tag_size_m: f64,
     pub board: Option<Board>,
     /// The reference image (p_i*, F*); it is not a sample even when it is in the folder.
-    pub reference: PathBuf,
-    pub timing: Timing,
+    pub reference: ReferenceImage,
     /// R* given (no x_f* then); `None`: by planar PnP on the reference image.
     pub r_star: Option<Rotation3<f64>>,
     pub smoothing: Smoothing,
@@ -136,10 +179,35 @@ impl FolderFit {
     /// the plan), fitted. `progress` is told the number of images, then called once each.
     pub fn run(&self, mut progress: impl FnMut(Option<u64>)) -> Result<Plan, DesiredError> {
         let camera = self.camera;
-        let mut folder = ImageFolder::open(&self.dir, &self.timing)?;
+        let mut folder = self.frames.open()?;
         let mut finder = CornerFinder::new(camera, self.tag, self.board.clone())?;
-        let reference = self.reference(&mut finder)?;
-        let exclude = self.reference.canonicalize().ok();
+        let (reference, exclude) = match &self.reference {
+            ReferenceImage::File(path) => {
+                (self.reference(&mut finder, path, read_gray(path)?)?, path.canonicalize().ok())
+            }
+            ReferenceImage::FirstFrame => {
+                let first = loop {
+                    match folder.next_frame() {
+                        Ok(Some(f)) => break f,
+                        Ok(None) => {
+                            return Err(DesiredError::Folder {
+                                path: self.frames.path().to_path_buf(),
+                                why: "holds no images".into(),
+                            })
+                        }
+                        Err(e) if e.is_bad_frame() => continue,
+                        Err(e) => return Err(e.into()),
+                    }
+                };
+                let name = if first.label.is_empty() { "frame 0".to_string() } else { first.label.clone() };
+                (self.reference(&mut finder, Path::new(&name), first.image)?, None)
+            }
+        };
+        let dir = match &self.frames {
+            DesiredFrames::Folder { dir, .. } => Some(dir.clone()),
+            #[cfg(feature = "ros2")]
+            DesiredFrames::Bag { .. } => None,
+        };
         let mut inputs = Vec::new();
         progress(folder.len_hint());
         loop {
@@ -154,8 +222,10 @@ impl FolderFit {
                 Err(e) => return Err(e.into()),
             };
             progress(None);
-            if exclude.is_some() && self.dir.join(&fr.label).canonicalize().ok() == exclude {
-                continue;
+            if let (Some(_), Some(dir)) = (&exclude, &dir) {
+                if dir.join(&fr.label).canonicalize().ok() == exclude {
+                    continue;
+                }
             }
             let corners = if (fr.image.width, fr.image.height) != (camera.width_px, camera.height_px) {
                 Err(NoCorners(format!(
@@ -175,9 +245,8 @@ impl FolderFit {
     }
 
     /// The reference: its corners p_i*, R* (given, or by planar PnP with x_f*) and n*.
-    fn reference(&self, finder: &mut CornerFinder) -> Result<Reference, DesiredError> {
-        let path = &self.reference;
-        let img = read_gray(path)?;
+    fn reference(&self, finder: &mut CornerFinder, path: &Path, img: GrayImage) -> Result<Reference, DesiredError> {
+        let path = &path.to_path_buf();
         let cam = &self.camera;
         if (img.width, img.height) != (cam.width_px, cam.height_px) {
             return Err(DesiredError::ReferenceSize {

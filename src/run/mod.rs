@@ -1,5 +1,5 @@
 //! The run: the one-frame step (measure → control → record), the pipeline's threads and
-//! sinks, ROS 2 twists out and services in, ending on a signal.
+//! sinks, ROS 2 twists out and services in, rosbag2 out, ending on a signal.
 //!
 //! `step` (the [`step::Runner`]) is plain Rust and always built; the rest needs the `vision`
 //! feature. Imports `core`, `vision`, `sim`, `io`.

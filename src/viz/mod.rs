@@ -54,8 +54,11 @@ mod style;
 pub use blueprint::{scene_eye, Figures};
 pub use plan::log_plan;
 pub use record::RecordView;
-pub use run::{log_frame, setup_run, video_asset, CornerTracks, Pixels, RunLogger, SeriesBatch};
-pub use sink::{check_viewer, open_plan, open_run, spawn_options, viewer_address, NoViewer, Sink, FILE_BATCHING};
+pub use run::{log_frame, room_for_video_asset, setup_run, video_asset, CornerTracks, Pixels, RunLogger, SeriesBatch};
+pub use sink::{
+    check_viewer, ends_with_rrd_footer, open_plan, open_run, spawn_options, viewer_address, NoViewer, Sink,
+    FILE_BATCHING,
+};
 pub use style::{
     corners, log_camera, reference, scalar, set_time, style, target_pose, AXES, BLUE, GRAY, GREEN, ORANGE, WINDOW,
 };

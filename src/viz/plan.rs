@@ -8,9 +8,10 @@ use super::sink::{open_plan, Sink};
 use super::style::{corner_shapes, corners_style, reference_pose, target_outline};
 use super::style::{log_camera, reference, scalar, set_time, style, target_pose, AXES, BLUE, ORANGE};
 use crate::io::plan::Plan;
+use crate::run::desired::DesiredFrames;
 
 /// Records a plan: each desired image with its corners, the samples and the fitted curves.
-pub fn log_plan(plan: &Plan, dir: &Path, rrd: &Path) -> Result<Vec<String>, VizError> {
+pub fn log_plan(plan: &Plan, frames: &DesiredFrames, rrd: &Path) -> Result<Vec<String>, VizError> {
     let rec = open_plan(&Sink::Save(rrd.to_path_buf()), plan)?;
     log_camera(&rec, &plan.camera)?;
     for (i, n) in ["u_d1", "v_d1", "−ln α_d1"].iter().enumerate() {
@@ -35,13 +36,45 @@ pub fn log_plan(plan: &Plan, dir: &Path, rrd: &Path) -> Result<Vec<String>, VizE
     reference_pose(&rec, plan)?;
     // Desired images that could not be read again for the recording (the caller says so).
     let mut unread = Vec::new();
+    // A bag's frames are read again in order, each matched to its sample by its label.
+    let mut bag = match frames {
+        DesiredFrames::Folder { .. } => None,
+        #[cfg(feature = "ros2")]
+        DesiredFrames::Bag { .. } => match frames.open() {
+            Ok(src) => Some(src),
+            Err(e) => {
+                unread.push(e.to_string());
+                None
+            }
+        },
+    };
     corners_style(&rec, "world/camera/image/desired", ORANGE)?;
     for (k, s) in plan.samples.iter().enumerate() {
         set_time(&rec, k as u64, s.time_secs);
-        // The file's own bytes (PNG, JPEG, …): no decoding, no re-encoding.
-        match std::fs::read(dir.join(&s.image)) {
-            Ok(bytes) => rec.log("world/camera/image", &rerun::EncodedImage::from_file_contents(bytes))?,
-            Err(e) => unread.push(format!("{}: {e}", dir.join(&s.image).display())),
+        match (frames, &mut bag) {
+            // The file's own bytes (PNG, JPEG, …): no decoding, no re-encoding.
+            (DesiredFrames::Folder { dir, .. }, _) => match std::fs::read(dir.join(&s.image)) {
+                Ok(bytes) => rec.log("world/camera/image", &rerun::EncodedImage::from_file_contents(bytes))?,
+                Err(e) => unread.push(format!("{}: {e}", dir.join(&s.image).display())),
+            },
+            (_, Some(src)) => loop {
+                match src.next_frame() {
+                    Ok(Some(f)) if f.label == s.image => {
+                        rec.log(
+                            "world/camera/image",
+                            &rerun::Image::from_l8(f.image.pixels, [f.image.width, f.image.height]),
+                        )?;
+                        break;
+                    }
+                    Ok(Some(f)) => src.recycle(f.image),
+                    Err(e) if e.is_bad_frame() => {}
+                    Ok(None) | Err(_) => {
+                        unread.push(format!("{} in {}", s.image, frames.path().display()));
+                        break;
+                    }
+                }
+            },
+            _ => unread.push(format!("{} in {}", s.image, frames.path().display())),
         }
         corner_shapes(&rec, "world/camera/image/desired", &s.corners)?;
         // The desired pose reconstructed from the image (where the reference pose is known).

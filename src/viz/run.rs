@@ -23,7 +23,31 @@ pub enum Pixels {
     Skip,
 }
 
+/// Whether a recording to `sink` has room for the video asset at `asset`, which is written
+/// first: on a file's disk, the asset's size and [`DISK_MARGIN`] free. When not, why, in
+/// one line: the recording is then made without the asset, its frames logged as JPEG images
+/// as from any other source (and closed whole if even their room runs out). A viewer, or a
+/// disk whose free space cannot be told, has room.
+pub fn room_for_video_asset(sink: &super::Sink, asset: &Path) -> Result<(), String> {
+    let super::Sink::Save(rrd) = sink else { return Ok(()) };
+    let (Some(free), Ok(size)) = (crate::io::disk::free_bytes(rrd), std::fs::metadata(asset).map(|m| m.len())) else {
+        return Ok(());
+    };
+    if free >= size.saturating_add(DISK_MARGIN) {
+        return Ok(());
+    }
+    Err(format!(
+        "the disk holding {} has {:.2} MB free, too little for the video {} ({:.2} MB) with {:.1} MB to spare: the recording holds the frames as JPEG images instead of the video",
+        rrd.display(),
+        free as f64 / 1e6,
+        asset.display(),
+        size as f64 / 1e6,
+        DISK_MARGIN as f64 / 1e6
+    ))
+}
+
 /// Logs an MP4 video once as an asset; frames then refer to it ([`Pixels::VideoFrame`]).
+/// On a recording to a file, see [`room_for_video_asset`] first.
 pub fn video_asset(rec: &RecordingStream, path: &Path) -> Result<(), VizError> {
     rec.log_static("world/camera/image", &rerun::AssetVideo::from_file_path(path)?)?;
     Ok(())
@@ -333,8 +357,8 @@ pub struct RunLogger {
 }
 
 /// The free space under a recording, looked at every few frames: below [`DISK_MARGIN`] the
-/// recording is closed (its last chunks and footer written while there is room), so that it
-/// verifies, and the run goes on without it.
+/// recording is closed (its last chunks and footer written while there is room, and the
+/// file's end read back for the footer), and the run goes on without it.
 struct DiskWatch {
     path: std::path::PathBuf,
     frames: u32,
@@ -411,17 +435,28 @@ impl RunLogger {
         if free >= DISK_MARGIN {
             return Ok(());
         }
-        d.closed = Some(format!(
-            "the disk holding {} has {:.1} MB left: the recording was closed at frame {frame}, whole (`rerun rrd verify` passes); the run goes on without it",
+        let closed = format!(
+            "the disk holding {} has {:.1} MB left: the recording was closed at frame {frame}",
             d.path.display(),
             free as f64 / 1e6
-        ));
-        if let Some(rec) = self.rec.take() {
-            self.series.flush(&rec)?;
-            // The footer is written when the last clone of the stream goes.
-            drop(rec);
-        }
-        Ok(())
+        );
+        let flushed = match self.rec.take() {
+            Some(rec) => {
+                let flushed = self.series.flush(&rec);
+                // The footer is written when the last clone of the stream goes (its writer
+                // thread joined): the file is complete, or cut, once this returns.
+                drop(rec);
+                flushed
+            }
+            None => Ok(()),
+        };
+        // What reached the disk, read back: a file whose writes failed lacks the footer.
+        d.closed = Some(match super::sink::ends_with_rrd_footer(&d.path) {
+            Ok(true) => format!("{closed}, its last chunks and footer written while there was room (the file ends with the RRD footer); the run goes on without it"),
+            Ok(false) => format!("{closed}, but its end did not reach the disk: the file lacks the RRD footer (it is cut); the run goes on without it"),
+            Err(e) => format!("{closed}; its end could not be read back ({e}), it may be cut; the run goes on without it"),
+        });
+        flushed
     }
 
     fn log_frame(&mut self, f: &crate::run::pipeline::VizFrame) -> Result<(), VizError> {

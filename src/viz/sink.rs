@@ -159,6 +159,31 @@ pub(super) fn start(builder: rerun::RecordingStreamBuilder, sink: &Sink) -> Resu
     Ok(rec)
 }
 
+/// Whether the file at `path` ends as a finished .rrd does: with Rerun's stream footer (the
+/// last 32 bytes: one entry, the span of the RRD footer before it, then "RRF2", "FOOT" and
+/// the entry count, 1). The writer puts it there last, when the recording is closed; a file
+/// whose writes failed (a full disk) or that is still being written lacks it. This reads
+/// the end only; `rerun rrd verify` checks the whole file.
+pub fn ends_with_rrd_footer(path: &Path) -> std::io::Result<bool> {
+    use std::io::{Read, Seek, SeekFrom};
+    const SIZE: u64 = 32;
+    let mut f = std::fs::File::open(path)?;
+    let len = f.metadata()?.len();
+    if len < SIZE {
+        return Ok(false);
+    }
+    f.seek(SeekFrom::Start(len - SIZE))?;
+    let mut b = [0u8; SIZE as usize];
+    f.read_exact(&mut b)?;
+    let u64_at = |i: usize| u64::from_le_bytes(b[i..i + 8].try_into().expect("8 bytes"));
+    let (start, span) = (u64_at(0), u64_at(8));
+    let entries = u32::from_le_bytes(b[28..32].try_into().expect("4 bytes"));
+    Ok(&b[20..24] == b"RRF2"
+        && &b[24..28] == b"FOOT"
+        && entries == 1
+        && start.checked_add(span).is_some_and(|end| end <= len - SIZE))
+}
+
 /// How `--spawn` starts the viewer: listening on this machine alone. The Rerun CLI binds every
 /// interface by default, which would offer the camera's stream to the whole network; to share a
 /// viewer on purpose, start one yourself (`rerun --bind 0.0.0.0`) and `--connect` to it.
@@ -175,6 +200,25 @@ pub(super) fn open_with(sink: &Sink, layout: Layout, target: &Vector3<f64>) -> R
 #[cfg(test)]
 mod tests {
     use super::viewer_address;
+
+    #[test]
+    fn a_closed_recording_ends_with_its_footer_and_a_cut_one_does_not() {
+        let dir = std::env::temp_dir().join(format!("vservo-footer-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let rrd = dir.join("run.rrd");
+        let sink = super::Sink::Save(rrd.clone());
+        let rec = super::start(rerun::RecordingStreamBuilder::new(super::APP), &sink).unwrap();
+        rec.log("x", &rerun::Scalars::single(1.0)).unwrap();
+        drop(rec);
+        assert!(super::ends_with_rrd_footer(&rrd).unwrap(), "closed: the footer is there");
+        let len = std::fs::metadata(&rrd).unwrap().len();
+        std::fs::OpenOptions::new().write(true).open(&rrd).unwrap().set_len(len - 1).unwrap();
+        assert!(!super::ends_with_rrd_footer(&rrd).unwrap(), "cut by a byte");
+        std::fs::write(&rrd, b"RRF2").unwrap();
+        assert!(!super::ends_with_rrd_footer(&rrd).unwrap(), "too short");
+        assert!(super::ends_with_rrd_footer(&dir.join("none.rrd")).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn viewer_urls_give_host_and_port() {

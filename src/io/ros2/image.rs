@@ -10,7 +10,7 @@ use opencv::core::Mat;
 use opencv::imgproc;
 use opencv::prelude::*;
 
-use super::msg::{CameraInfo, Image};
+use super::msg::{CameraInfo, CompressedImage, Image};
 use crate::core::camera::Intrinsics;
 use crate::core::distortion::Distortion;
 use crate::vision::image::GrayImage;
@@ -87,6 +87,33 @@ fn gray_from_image_text(msg: &Image, out: &mut GrayImage) -> Result<(), String> 
         _ => convert_with_opencv(msg, bpp, out)
             .map_err(|e| format!("converting {} to gray: {}", msg.encoding, e.message)),
     }
+}
+
+/// Decodes a `sensor_msgs/CompressedImage` (JPEG or PNG, whatever its `format` says of the
+/// pixels inside) to gray with OpenCV's `imdecode`, then the conversion an image file of the
+/// same bytes gets (`io::image::read_gray`): a bag of JPEGs gives what a folder of them gives.
+pub fn gray_from_compressed(msg: &CompressedImage) -> Result<GrayImage, ImageError> {
+    let lower = msg.format.to_ascii_lowercase();
+    if lower.contains("compresseddepth") || lower.contains("32fc1") || lower.contains("16uc1") {
+        return Err(ImageError(format!(
+            "compressed image format {:?} is a depth image, not one vservo reads (jpeg, png of mono or colour)",
+            msg.format
+        )));
+    }
+    if msg.data.is_empty() {
+        return Err(ImageError("compressed image holds no data".into()));
+    }
+    let bytes = opencv::core::Vector::<u8>::from_slice(&msg.data);
+    let m = opencv::imgcodecs::imdecode(&bytes, opencv::imgcodecs::IMREAD_UNCHANGED)
+        .map_err(|e| ImageError(format!("compressed image ({:?}) does not decode: {}", msg.format, e.message)))?;
+    if m.empty() {
+        return Err(ImageError(format!(
+            "compressed image ({:?}, {} bytes) is not a JPEG or PNG OpenCV decodes",
+            msg.format,
+            msg.data.len()
+        )));
+    }
+    crate::io::image::gray_from_mat(&m).map_err(|e| ImageError(format!("compressed image: {e}")))
 }
 
 /// Colour and Bayer frames through `cvtColor` (the rows copied out when padded).

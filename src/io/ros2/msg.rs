@@ -9,17 +9,46 @@
 
 use serde::{Deserialize, Serialize};
 
-/// A message's ROS package and type name ("sensor_msgs", "Image").
+/// A message's ROS package and type name ("sensor_msgs", "Image"), and its definition as
+/// rosbag2 stores it beside the messages (MCAP schema encoding `ros2msg`: the `.msg` text,
+/// then each type it uses after a line of 80 `=` and `MSG: pkg/Name`).
 pub trait RosType {
     const TYPE: (&'static str, &'static str);
+    const DEFINITION: &'static str;
+    /// "pkg/msg/Name", as rosbag2 and `ros2 topic` write a type.
+    fn type_name() -> String {
+        format!("{}/msg/{}", Self::TYPE.0, Self::TYPE.1)
+    }
 }
 
 macro_rules! ros_message {
-    ($t:ty, $pkg:literal, $name:literal) => {
+    ($t:ty, $pkg:literal, $name:literal, $def:expr) => {
         impl RosType for $t {
             const TYPE: (&'static str, &'static str) = ($pkg, $name);
+            const DEFINITION: &'static str = $def;
         }
         impl ros2_client::Message for $t {}
+    };
+}
+
+/// The definitions of the types the messages below are made of, from their published
+/// `.msg` files (comments left out: they are not part of the type).
+macro_rules! dependency {
+    ($name:literal, $body:literal) => {
+        concat!(
+            "================================================================================\nMSG: ",
+            $name,
+            "\n",
+            $body
+        )
+    };
+}
+macro_rules! header_deps {
+    () => {
+        concat!(
+            dependency!("std_msgs/Header", "builtin_interfaces/Time stamp\nstring frame_id\n"),
+            dependency!("builtin_interfaces/Time", "int32 sec\nuint32 nanosec\n")
+        )
     };
 }
 
@@ -66,7 +95,31 @@ pub struct Image {
     #[serde(with = "serde_bytes")]
     pub data: Vec<u8>,
 }
-ros_message!(Image, "sensor_msgs", "Image");
+ros_message!(
+    Image,
+    "sensor_msgs",
+    "Image",
+    concat!(
+        "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data\n",
+        header_deps!()
+    )
+);
+
+/// sensor_msgs/CompressedImage (image_transport's `…/compressed`: `format` "jpeg", "png", or
+/// "mono8; jpeg compressed mono8" and the like).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CompressedImage {
+    pub header: Header,
+    pub format: String,
+    #[serde(with = "serde_bytes")]
+    pub data: Vec<u8>,
+}
+ros_message!(
+    CompressedImage,
+    "sensor_msgs",
+    "CompressedImage",
+    concat!("std_msgs/Header header\nstring format\nuint8[] data\n", header_deps!())
+);
 
 /// sensor_msgs/RegionOfInterest.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -94,7 +147,19 @@ pub struct CameraInfo {
     pub binning_y: u32,
     pub roi: RegionOfInterest,
 }
-ros_message!(CameraInfo, "sensor_msgs", "CameraInfo");
+ros_message!(
+    CameraInfo,
+    "sensor_msgs",
+    "CameraInfo",
+    concat!(
+        "std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\nfloat64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\nuint32 binning_y\nRegionOfInterest roi\n",
+        header_deps!(),
+        dependency!(
+            "sensor_msgs/RegionOfInterest",
+            "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n"
+        )
+    )
+);
 
 /// geometry_msgs/Vector3.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -123,14 +188,24 @@ pub struct TwistStamped {
     pub header: Header,
     pub twist: Twist,
 }
-ros_message!(TwistStamped, "geometry_msgs", "TwistStamped");
+ros_message!(
+    TwistStamped,
+    "geometry_msgs",
+    "TwistStamped",
+    concat!(
+        "std_msgs/Header header\nTwist twist\n",
+        header_deps!(),
+        dependency!("geometry_msgs/Twist", "Vector3 linear\nVector3 angular\n"),
+        dependency!("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z\n")
+    )
+);
 
 /// std_msgs/String.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StringMsg {
     pub data: String,
 }
-ros_message!(StringMsg, "std_msgs", "String");
+ros_message!(StringMsg, "std_msgs", "String", "string data\n");
 
 /// std_srvs/SetBool request.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -153,3 +228,65 @@ pub struct TriggerRequest {
     pub structure_needs_at_least_one_member: u8,
 }
 impl ros2_client::Message for TriggerRequest {}
+
+/// A message as rosbag2 stores it (and DDS carries it): the 4-byte CDR encapsulation header
+/// (little-endian plain CDR, `00 01 00 00`), then the fields in order.
+pub fn to_cdr<T: Serialize>(msg: &T) -> Vec<u8> {
+    let mut out = vec![0u8, 1, 0, 0];
+    // Writing into a Vec cannot fail; a type serde cannot encode as CDR is a bug here.
+    cdr_encoding::to_writer::<T, byteorder::LittleEndian, _>(&mut out, msg)
+        .expect("the message types here all encode as CDR");
+    out
+}
+
+/// A message from CDR with its encapsulation header (either byte order), or why not.
+pub fn from_cdr<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
+    let (Some(head), Some(body)) = (bytes.get(..4), bytes.get(4..)) else {
+        return Err(format!("{} bytes: shorter than CDR's 4-byte header", bytes.len()));
+    };
+    let decoded = match (head[0], head[1]) {
+        (0, 0) => cdr_encoding::from_bytes::<T, byteorder::BigEndian>(body),
+        (0, 1) => cdr_encoding::from_bytes::<T, byteorder::LittleEndian>(body),
+        _ => return Err(format!("encapsulation {:02x} {:02x} is not plain CDR", head[0], head[1])),
+    };
+    decoded.map(|(m, _)| m).map_err(|e| format!("does not decode: {e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cdr_round_trips_and_lays_out_fields_as_the_wire_does() {
+        let t = TwistStamped {
+            header: Header { stamp: Time { sec: 7, nanosec: 9 }, frame_id: "ab".into() },
+            twist: Twist { linear: Vector3 { x: 1.0, y: 2.0, z: 3.0 }, angular: Vector3 { x: -1.0, y: 0.5, z: 0.0 } },
+        };
+        let b = to_cdr(&t);
+        // header, sec, nanosec, string length 3 ("ab\0"), then padding to 8 for the doubles.
+        assert_eq!(&b[..4], &[0, 1, 0, 0]);
+        assert_eq!(&b[4..16], &[7, 0, 0, 0, 9, 0, 0, 0, 3, 0, 0, 0]);
+        assert_eq!(&b[16..19], b"ab\0");
+        assert_eq!(b.len(), 4 + 24 + 48);
+        assert_eq!(from_cdr::<TwistStamped>(&b).unwrap(), t);
+        assert!(from_cdr::<TwistStamped>(&b[..20]).is_err());
+        assert!(from_cdr::<TwistStamped>(&[0, 1]).unwrap_err().contains("4-byte"));
+    }
+
+    #[test]
+    fn definitions_name_every_type_they_use() {
+        for (def, uses) in [
+            (
+                TwistStamped::DEFINITION,
+                &["MSG: std_msgs/Header", "MSG: geometry_msgs/Vector3", "MSG: builtin_interfaces/Time"][..],
+            ),
+            (CameraInfo::DEFINITION, &["MSG: sensor_msgs/RegionOfInterest", "float64[12] p"][..]),
+            (Image::DEFINITION, &["uint8[] data", "MSG: std_msgs/Header"][..]),
+        ] {
+            for u in uses {
+                assert!(def.contains(u), "{u} missing from {def}");
+            }
+        }
+        assert_eq!(Image::type_name(), "sensor_msgs/msg/Image");
+    }
+}

@@ -256,6 +256,9 @@ impl FrameSource for NetworkCamera {
     fn describe(&self) -> String {
         format!("network camera {}", self.shown)
     }
+    fn is_live(&self) -> bool {
+        true
+    }
 }
 
 /// A live camera (V4L2) by index or device path; times from the wall clock since opening. A
@@ -324,5 +327,8 @@ impl FrameSource for LiveCamera {
     }
     fn describe(&self) -> String {
         format!("camera {}", self.name)
+    }
+    fn is_live(&self) -> bool {
+        true
     }
 }

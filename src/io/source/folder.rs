@@ -13,6 +13,19 @@ pub enum Timing {
     File(PathBuf),
 }
 
+impl Timing {
+    /// The one rule for a folder's frame times, for every tool: a timestamps file given, else a
+    /// rate given, else `timestamps.txt` in the folder, else 30 frames/s.
+    pub fn for_folder(dir: &Path, fps: Option<f64>, timestamps: Option<&Path>) -> Self {
+        match (timestamps, fps) {
+            (Some(p), _) => Timing::File(p.to_path_buf()),
+            (None, Some(f)) => Timing::Fps(f),
+            (None, None) if dir.join("timestamps.txt").is_file() => Timing::File(dir.join("timestamps.txt")),
+            (None, None) => Timing::Fps(30.0),
+        }
+    }
+}
+
 /// Reads a timestamps file: for each line "t" or "name t".
 pub fn read_timestamps(path: &Path) -> Result<Vec<(Option<String>, f64)>, SourceError> {
     let text = std::fs::read_to_string(path).map_err(|e| SourceError::Io(path.to_path_buf(), e))?;
@@ -164,5 +177,24 @@ impl FrameSource for ImageFolder {
     }
     fn describe(&self) -> String {
         format!("image folder {} ({} images)", self.dir.display(), self.files.len())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_timing_rule_for_every_tool() {
+        let dir = std::env::temp_dir().join(format!("vservo-timing-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let given = Path::new("/elsewhere/times.txt");
+        assert!(matches!(Timing::for_folder(&dir, Some(10.0), Some(given)), Timing::File(p) if p == given));
+        assert!(matches!(Timing::for_folder(&dir, None, None), Timing::Fps(f) if f == 30.0));
+        std::fs::write(dir.join("timestamps.txt"), "0\n").unwrap();
+        assert!(matches!(Timing::for_folder(&dir, None, None), Timing::File(p) if p == dir.join("timestamps.txt")));
+        // A rate given wins over the folder's own file.
+        assert!(matches!(Timing::for_folder(&dir, Some(12.0), None), Timing::Fps(f) if f == 12.0));
+        let _ = std::fs::remove_dir_all(dir);
     }
 }

@@ -97,6 +97,10 @@ pub enum SourceError {
     VideoOpen { path: PathBuf, why: String },
     #[error("{name}: {why}")]
     Stream { name: String, why: String },
+    /// A recording that is damaged past some frame (a corrupt chunk, a file cut short): bad
+    /// input, not a failure of the run.
+    #[error("{name}: {why}")]
+    Damaged { name: String, why: String },
     #[error("camera {0}: cannot open ({1})")]
     CameraOpen(String, String),
     #[error("timestamps {path}: line {line}: {why}")]
@@ -144,6 +148,14 @@ pub trait FrameSource {
         None
     }
     fn describe(&self) -> String;
+    /// Whether frames come from the world as it happens (a camera, a network stream, a
+    /// topic): a run keeps up with it by dropping, counted, what it cannot take (frames for
+    /// newer ones, images the logger is too far behind for). A recorded source (a file, a
+    /// folder, a lockstep pipe, a bag, the synthetic loop) has no deadline: the run waits for
+    /// its slowest output instead, and its recording holds every frame.
+    fn is_live(&self) -> bool {
+        false
+    }
     /// Hands back a frame's pixel buffer for reuse (sources that decode or render into
     /// buffers keep a few spare, so that steady-state decoding allocates nothing).
     fn recycle(&mut self, _image: GrayImage) {}

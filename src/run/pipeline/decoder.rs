@@ -62,6 +62,9 @@ pub struct Decoder {
     handle: Option<JoinHandle<Stage>>,
     len_hint: Option<u64>,
     video_asset: Option<std::path::PathBuf>,
+    /// A live source ([`FrameSource::is_live`], or one fed newest-only): what the run cannot
+    /// take is dropped, counted; otherwise the run waits for its outputs.
+    live: bool,
     /// What the source is, for stall reports.
     label: String,
     watch: StallWatch,
@@ -127,6 +130,8 @@ impl Decoder {
         let stop = Arc::new(AtomicBool::new(false));
         let len_hint = source.len_hint();
         let video_asset = source.video_asset().map(|p| p.to_path_buf());
+        // Newest-only is a live feed whatever the source (a pipe with --latest-only).
+        let live = source.is_live() || feed == Feed::Latest;
         let (channel, tx_queue, slot) = match feed {
             Feed::Queue => {
                 let (tx, rx) = mpsc::sync_channel(2);
@@ -198,7 +203,7 @@ impl Decoder {
             })
             .expect("spawn the decode thread");
         let watch = StallWatch { last: None, period: 1.0 / 30.0, stalled: false, ended: None };
-        Self { channel, recycle, dropped, stop, handle: Some(handle), len_hint, video_asset, label, watch }
+        Self { channel, recycle, dropped, stop, handle: Some(handle), len_hint, video_asset, live, label, watch }
     }
 
     /// The length of a stall that ended with the frame just returned (once), seconds.
@@ -311,6 +316,16 @@ impl Input {
         match self {
             Input::Decoded(d) => d.recycler(),
             Input::Synthetic(s) => s.recycler(),
+        }
+    }
+    /// Whether the frames come live (a camera, a stream, a topic, a newest-only pipe): the run
+    /// then drops what it cannot take, counted. Otherwise (a file, a folder, a lockstep pipe,
+    /// the synthetic loop) nothing has a deadline and the run waits for its outputs: the
+    /// recording holds every frame.
+    pub fn is_live(&self) -> bool {
+        match self {
+            Input::Decoded(d) => d.live,
+            Input::Synthetic(_) => false,
         }
     }
     /// An MP4 the viewer plays itself (logged as an asset, frames as references).

@@ -8,7 +8,10 @@
 //! on the command's path, since its next frame depends on the command. The JSON-lines
 //! writer and the Rerun logger each run on their own thread ([`Outputs`]): the command for
 //! frame k is handed to them before frame k + 1 is detected, and neither a slow disk nor a
-//! slow viewer delays a command.
+//! slow viewer delays a command. A recorded source ([`Input::is_live`] false: a file, a
+//! folder, a lockstep pipe, the synthetic loop) has no deadline, so before its next frame the
+//! run waits for a logger that is behind rather than leave a frame or an image out of the
+//! recording; a live one drops images instead, counted.
 //!
 //! Rooms: `decoder` (the source's thread and its queue or newest-frame slot), `sinks` (the
 //! JSON-lines and Rerun threads, the command sinks' interface), `summary` (what a run
@@ -27,9 +30,14 @@ use crate::vision::tag::FoundBy;
 use crate::vision::tag::{Detection, TagCorners};
 use crate::vision::track::Tracker;
 
+#[cfg(feature = "ros2")]
+mod bag;
 mod decoder;
 mod sinks;
 mod summary;
+
+#[cfg(feature = "ros2")]
+pub use bag::{camera_info_of, BagImages, BagRecordSettings, BagSink};
 
 pub use decoder::{Decoder, Feed, Input, Stage};
 pub use sinks::{
@@ -51,12 +59,17 @@ pub struct Remote {
 pub struct Outputs {
     pub jsonl: Option<JsonlSink>,
     pub viz: Option<VizSink>,
+    /// The run as a rosbag2 (`--record-bag`).
+    #[cfg(feature = "ros2")]
+    pub bag: Option<BagSink>,
     /// Sinks on the command's path, in order.
     pub commands: Vec<Box<dyn CommandSink>>,
     /// Images to the logger at most this often (per second of stream time); 0: none.
     /// (Video assets need none: the logger refers to the file's frames.)
     pub image_fps: f64,
-    /// Images are skipped while the logger is this many frames behind.
+    /// Images in flight to the logger at most: from a live source, images are skipped
+    /// (counted) while the logger is this many frames behind; from a recorded one the run
+    /// waits for it instead.
     pub max_backlog: usize,
     /// Frames to the logger at most this often (per second of stream time; infinite: every
     /// frame). A 1 kHz ideal-feature loop outruns the logger by ten times.
@@ -124,6 +137,9 @@ impl Pipeline {
         let mut clock = PlanClock::default();
         // The index the source's next frame will have (a stall's record borrows it).
         let mut next_index = 0u64;
+        // A recorded source has no deadline: the run waits for the logger rather than leave a
+        // frame or an image out of the recording (a live one drops them, counted).
+        let wait_for_logger = (!input.is_live()).then_some(stop);
         while !stop.load(Ordering::SeqCst) {
             match sinks_health(&outputs) {
                 Health::Good => {}
@@ -158,7 +174,7 @@ impl Pipeline {
                     let (mut record, _) = self.runner.step_unreadable(index.unwrap_or(next_index), t, what);
                     (record.unreadable, record.stalled) = (!stalled, stalled);
                     let (record, undelivered) =
-                        hand_off(&mut sum, record, t0, None, &mut outputs, &mut schedule, &recycler);
+                        hand_off(&mut sum, record, t0, None, &mut outputs, &mut schedule, &recycler, wait_for_logger);
                     on_frame(&record);
                     if let Some(e) = undelivered {
                         failure = Some(e);
@@ -213,8 +229,16 @@ impl Pipeline {
             }
             sum.profile.control.total += t2.elapsed();
             let image = fr.ideal.is_none().then_some(fr.image);
-            let (record, undelivered) =
-                hand_off(&mut sum, record, fr.decoded_at, image, &mut outputs, &mut schedule, &recycler);
+            let (record, undelivered) = hand_off(
+                &mut sum,
+                record,
+                fr.decoded_at,
+                image,
+                &mut outputs,
+                &mut schedule,
+                &recycler,
+                wait_for_logger,
+            );
             on_frame(&record);
             if let Some(e) = undelivered {
                 failure = Some(e);
@@ -352,6 +376,15 @@ fn close(input: Input, mut outputs: Outputs, sum: &mut Summary) {
             sum.sink_errors.push(e.to_string());
         }
     }
+    #[cfg(feature = "ros2")]
+    if let Some(b) = outputs.bag.take() {
+        let rep = b.finish();
+        if rep.file_cut {
+            sum.files_cut.push("the bag".into());
+        }
+        sum.profile.bag = rep.busy;
+        sum.sink_errors.extend(rep.error.map(|e| format!("rosbag2: {e}")));
+    }
     if let Some(v) = outputs.viz.take() {
         let what = v.what().to_string();
         let rep = v.finish();
@@ -442,10 +475,20 @@ pub enum RunError {
 }
 
 impl RunError {
-    /// Whether the input is at fault (frames of another camera) rather than the run.
-    pub fn is_bad_input(&self) -> bool {
+    /// Whether the frames are of another camera than the plan's (the plan is the question).
+    pub fn is_other_camera(&self) -> bool {
         match self {
             RunError::FrameSize(_) => true,
+            RunError::After { error, .. } => error.is_other_camera(),
+            _ => false,
+        }
+    }
+
+    /// Whether the input is at fault (frames of another camera, a damaged recording) rather
+    /// than the run.
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            RunError::FrameSize(_) | RunError::Source(SourceError::Damaged { .. }) => true,
             RunError::After { error, .. } => error.is_bad_input(),
             _ => false,
         }
@@ -465,6 +508,10 @@ pub struct FrameSizeMismatch {
 /// The rest of a frame after its command: to the sinks, into the sums, buffers back.
 /// `image`: the frame's pixels (None for a frame that could not be read). Also returns why
 /// a command sink could not deliver the command, if one could not (the run then ends).
+/// `wait_for_logger`: a recorded source (the run's stop flag): every due frame and image is
+/// handed to the logger, waiting for room; None (live): what the logger is too far behind
+/// for is left out, counted.
+#[allow(clippy::too_many_arguments)]
 fn hand_off(
     sum: &mut Summary,
     mut record: FrameRecord,
@@ -473,6 +520,7 @@ fn hand_off(
     outputs: &mut Outputs,
     due: &mut Schedule,
     recycler: &mpsc::Sender<GrayImage>,
+    wait_for_logger: Option<&AtomicBool>,
 ) -> (Arc<FrameRecord>, Option<RunError>) {
     let t3 = Instant::now();
     record.issued_unix_s =
@@ -488,6 +536,11 @@ fn hand_off(
     if let Some(j) = &outputs.jsonl {
         let _ = j.tx.send((record.clone(), decoded_at));
     }
+    #[cfg(feature = "ros2")]
+    if let Some(b) = &outputs.bag {
+        let copy = if b.wants_images() { image.clone() } else { None };
+        b.send(record.clone(), copy);
+    }
     let latency = decoded_at.elapsed().as_secs_f64() as f32 * 1e6;
     let time_secs = record.time_secs;
     let log_due = time_secs >= due.log - 1e-9;
@@ -498,7 +551,7 @@ fn hand_off(
         let image_due = image.is_some() && outputs.image_fps > 0.0 && time_secs >= due.image - 1e-9;
         let img = if image_due {
             due.image = time_secs.max(due.image) + 1.0 / outputs.image_fps;
-            if v.backlog() < outputs.max_backlog.max(1) {
+            if wait_for_logger.is_some() || v.backlog() < outputs.max_backlog.max(1) {
                 image.take()
             } else {
                 sum.images_skipped += 1;
@@ -507,10 +560,21 @@ fn hand_off(
         } else {
             None
         };
-        if let Some(back) = v.send(VizFrame { record: record.clone(), image: img }) {
-            if let Some(img) = back.image {
-                let _ = recycler.send(img);
+        let frame = VizFrame { record: record.clone(), image: img };
+        let back = match wait_for_logger {
+            Some(stop) => {
+                // Images in flight stay as few as a live run's; records alone up to the queue's bound.
+                let bound = if frame.image.is_some() { outputs.max_backlog } else { MAX_VIZ_QUEUE };
+                let (back, waited) = v.send_waiting(frame, bound, stop);
+                if !waited.is_zero() {
+                    sum.profile.viz_wait.add(waited);
+                }
+                back
             }
+            None => v.send(frame),
+        };
+        if let Some(img) = back.and_then(|b| b.image) {
+            let _ = recycler.send(img);
         }
     }
     if let Some(img) = image {

@@ -4,7 +4,7 @@
 use std::io::Write;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc;
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -39,6 +39,34 @@ pub struct JsonlSink {
     failed: Arc<Mutex<Option<String>>>,
 }
 
+/// The file under a JSON-lines sink, kept to cut a half-written record off.
+struct Kept {
+    file: std::fs::File,
+    /// For messages: its path, or "standard output".
+    name: String,
+    /// A failed write ends the run (standard output: whoever reads it gets no more commands).
+    ends_run: bool,
+    /// Opened for appending (`>>`): each write lands at the file's end, wherever the offset is.
+    append: bool,
+}
+
+impl Kept {
+    fn new(file: std::fs::File, name: String, ends_run: bool) -> Self {
+        use std::os::fd::AsRawFd;
+        // SAFETY: F_GETFL on a descriptor this value owns.
+        let flags = unsafe { libc::fcntl(file.as_raw_fd(), libc::F_GETFL) };
+        Self { file, name, ends_run, append: flags >= 0 && flags & libc::O_APPEND != 0 }
+    }
+
+    /// Where the next write lands: the offset (shared with whoever else holds the
+    /// descriptor), or the file's end when appending; `otherwise` when it cannot be told.
+    fn end(&self, otherwise: u64) -> u64 {
+        use std::io::Seek;
+        let at = if self.append { self.file.metadata().map(|m| m.len()) } else { (&self.file).stream_position() };
+        at.unwrap_or(otherwise)
+    }
+}
+
 impl JsonlSink {
     /// Lines to any writer (standard output: `flush_each`, so a plant reads each at once).
     pub fn spawn(out: Box<dyn Write + Send>, flush_each: bool) -> Self {
@@ -48,15 +76,28 @@ impl JsonlSink {
     /// Lines to a file. When a write fails (a full disk), the file is cut back to its last
     /// whole record, the error says after which frame, and the sink stops; the run goes on.
     pub fn spawn_file(file: std::fs::File, path: &std::path::Path) -> Self {
-        let keep = file.try_clone().ok().map(|f| (f, path.to_path_buf()));
+        let keep = file.try_clone().ok().map(|f| Kept::new(f, path.display().to_string(), false));
         Self::spawn_with(Box::new(file), false, keep)
     }
 
-    fn spawn_with(
-        mut out: Box<dyn Write + Send>,
-        flush_each: bool,
-        keep: Option<(std::fs::File, std::path::PathBuf)>,
-    ) -> Self {
+    /// Lines to standard output, each written at once (a plant reads each as it comes). When
+    /// standard output is a regular file (a redirect), a write that fails (a full disk) cuts
+    /// it back to where its last whole record ended, as a `--jsonl` file is cut, whatever the
+    /// file held before and wherever it was opened (`>>`); the run still ends there, as on any
+    /// standard output that fails.
+    pub fn spawn_stdout() -> Self {
+        use std::os::fd::AsFd;
+        let file = std::io::stdout().as_fd().try_clone_to_owned().map(std::fs::File::from);
+        match file {
+            Ok(f) if f.metadata().is_ok_and(|m| m.file_type().is_file()) => match f.try_clone() {
+                Ok(k) => Self::spawn_with(Box::new(f), false, Some(Kept::new(k, "standard output".into(), true))),
+                Err(_) => Self::spawn(Box::new(f), false),
+            },
+            _ => Self::spawn(Box::new(std::io::stdout()), true),
+        }
+    }
+
+    fn spawn_with(mut out: Box<dyn Write + Send>, flush_each: bool, keep: Option<Kept>) -> Self {
         let (tx, rx) = mpsc::channel::<(Arc<FrameRecord>, Instant)>();
         let reader_gone = Arc::new(AtomicBool::new(false));
         let gone = reader_gone.clone();
@@ -69,8 +110,9 @@ impl JsonlSink {
                 caught(&panicked, "the JSON-lines writer", move || {
                     let mut rep = SinkReport::default();
                     let mut line = Vec::with_capacity(8192);
-                    // Bytes of whole records written, and the last record's frame.
-                    let (mut whole, mut last_frame) = (0u64, None::<u64>);
+                    // Where the file's last whole record ends, and the last record's frame.
+                    let mut whole = keep.as_ref().map(|k| k.end(0));
+                    let mut last_frame = None::<u64>;
                     for (rec, decoded_at) in rx {
                         if rep.error.is_some() {
                             continue;
@@ -93,24 +135,31 @@ impl JsonlSink {
                         rep.latency_us.push(decoded_at.elapsed().as_secs_f64() as f32 * 1e6);
                         match r {
                             Ok(()) => {
-                                whole += line.len() as u64;
+                                if let (Some(k), Some(w)) = (&keep, whole.as_mut()) {
+                                    *w = k.end(*w + line.len() as u64);
+                                }
                                 last_frame = Some(rec.frame);
                             }
                             Err(e) => {
                                 let after = last_frame
                                     .map_or("before the first frame".to_string(), |f| format!("after frame {f}"));
-                                rep.error = Some(match &keep {
-                                    Some((file, path)) => {
+                                rep.error = Some(match (&keep, whole) {
+                                    (Some(k), Some(whole)) => {
                                         // Cut a half-written record off: the file ends on a whole line.
-                                        let cut = match file.set_len(whole) {
+                                        let cut = match k.file.set_len(whole) {
                                             Ok(()) => "the file ends on the last whole record".to_string(),
                                             Err(e2) => {
                                                 format!("and could not be cut back to its last whole record: {e2}")
                                             }
                                         };
-                                        format!("{}: {e}; stopped {after} ({cut})", path.display())
+                                        let why = format!("{}: {e}; stopped {after} ({cut})", k.name);
+                                        if k.ends_run {
+                                            *fail.lock().unwrap_or_else(|p| p.into_inner()) =
+                                                Some(format!("the JSON lines to {why}"));
+                                        }
+                                        why
                                     }
-                                    None => {
+                                    _ => {
                                         let why = format!("{e}; commands stopped {after}");
                                         if e.kind() != std::io::ErrorKind::BrokenPipe {
                                             *fail.lock().unwrap_or_else(|p| p.into_inner()) =
@@ -214,8 +263,11 @@ pub trait FrameLogger: Send {
 pub struct VizSink {
     pub(super) tx: mpsc::Sender<VizFrame>,
     queued: Arc<AtomicUsize>,
+    /// Notified each time the logger takes a frame off the queue (a run waiting for room).
+    taken: Arc<(Mutex<()>, Condvar)>,
     logged: Arc<AtomicU64>,
-    /// Frames not handed over because the logger was `MAX_VIZ_QUEUE` frames behind.
+    /// Frames not handed over because the logger was `MAX_VIZ_QUEUE` frames behind (live
+    /// sources only: a recorded one waits instead, [`VizSink::send_waiting`]).
     refused: AtomicU64,
     handle: JoinHandle<SinkReport>,
     /// How long `finish` waits for the recording's end (None: as long as it takes).
@@ -227,8 +279,9 @@ pub struct VizSink {
     failed: Arc<Mutex<Option<String>>>,
 }
 
-/// Frames the logger may be behind before new ones are not logged (a viewer that stalls
-/// must not grow the process without bound).
+/// Frames the logger may be behind before new ones are not logged, or, from a recorded
+/// source, before the run waits for it (a viewer that stalls must not grow the process
+/// without bound).
 pub const MAX_VIZ_QUEUE: usize = 4096;
 
 impl VizSink {
@@ -243,8 +296,9 @@ impl VizSink {
     ) -> Self {
         let (tx, rx) = mpsc::channel::<VizFrame>();
         let queued = Arc::new(AtomicUsize::new(0));
+        let taken = Arc::new((Mutex::new(()), Condvar::new()));
         let logged = Arc::new(AtomicU64::new(0));
-        let (q, n) = (queued.clone(), logged.clone());
+        let (q, n, took) = (queued.clone(), logged.clone(), taken.clone());
         let notices = Arc::new(Mutex::new(Vec::new()));
         let said = notices.clone();
         let failed = Arc::new(Mutex::new(None::<String>));
@@ -257,6 +311,10 @@ impl VizSink {
                     let mut rep = SinkReport::default();
                     for mut f in rx {
                         q.fetch_sub(1, Ordering::Relaxed);
+                        {
+                            let _g = took.0.lock().unwrap_or_else(|e| e.into_inner());
+                            took.1.notify_all();
+                        }
                         if rep.error.is_none() {
                             let t0 = Instant::now();
                             if let Err(e) = logger.log(&f) {
@@ -283,6 +341,7 @@ impl VizSink {
         Self {
             tx,
             queued,
+            taken,
             logged,
             refused: AtomicU64::new(0),
             handle,
@@ -325,6 +384,31 @@ impl VizSink {
             Err(mpsc::SendError(f)) => {
                 self.queued.fetch_sub(1, Ordering::Relaxed);
                 Some(f)
+            }
+        }
+    }
+
+    /// Hands a frame over once the logger is fewer than `bound` frames behind, waiting for it
+    /// meanwhile (a recorded source has no deadline: every frame goes into the recording,
+    /// and what waits for the logger stays bounded). The wait ends early when `stop` is set or
+    /// the logger's thread has ended. Returns the frame (for its buffer) when the logger is
+    /// gone, and how long the wait was.
+    pub fn send_waiting(&self, f: VizFrame, bound: usize, stop: &AtomicBool) -> (Option<VizFrame>, Duration) {
+        let t0 = Instant::now();
+        let bound = bound.clamp(1, MAX_VIZ_QUEUE);
+        if self.backlog() >= bound {
+            let mut g = self.taken.0.lock().unwrap_or_else(|e| e.into_inner());
+            while self.backlog() >= bound && !stop.load(Ordering::SeqCst) && !self.handle.is_finished() {
+                g = self.taken.1.wait_timeout(g, Duration::from_millis(20)).unwrap_or_else(|e| e.into_inner()).0;
+            }
+        }
+        let waited = t0.elapsed();
+        self.queued.fetch_add(1, Ordering::Relaxed);
+        match self.tx.send(f) {
+            Ok(()) => (None, waited),
+            Err(mpsc::SendError(f)) => {
+                self.queued.fetch_sub(1, Ordering::Relaxed);
+                (Some(f), waited)
             }
         }
     }

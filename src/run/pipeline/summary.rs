@@ -39,17 +39,22 @@ pub struct Profile {
     pub detect_full: Stage,
     /// Measure + control + the plant step (synthetic).
     pub control: Stage,
-    /// Handing the record to the sinks.
+    /// Handing the record to the sinks (with any wait for the logger).
     pub handoff: Stage,
+    /// Waiting for the Rerun logger to take a frame (a recorded source, whose recording
+    /// holds every frame: the run goes at the logger's pace), on the frames that waited.
+    pub viz_wait: Stage,
     /// Decoding + gray conversion, on the decoder's thread.
     pub decode: Stage,
     pub jsonl: Stage,
     pub viz: Stage,
+    /// The rosbag2 writer (its thread).
+    pub bag: Stage,
 }
 
 impl Profile {
     /// Every stage: its key (in `--stats`), what it is, its times.
-    pub fn stages(&self) -> [(&'static str, &'static str, &Stage); 9] {
+    pub fn stages(&self) -> [(&'static str, &'static str, &Stage); 11] {
         [
             ("decode", "decode + gray (decoder thread)", &self.decode),
             ("wait", "wait for a frame", &self.wait),
@@ -58,8 +63,10 @@ impl Profile {
             ("detect_full", "detect, full frame", &self.detect_full),
             ("control", "measure + control (+ plant)", &self.control),
             ("handoff", "hand-off to the sinks", &self.handoff),
+            ("viz_wait", "  of it, wait for the Rerun logger", &self.viz_wait),
             ("jsonl", "JSON lines (writer thread)", &self.jsonl),
             ("viz", "Rerun (logger thread)", &self.viz),
+            ("bag", "rosbag2 (writer thread)", &self.bag),
         ]
     }
 }
@@ -73,7 +80,7 @@ pub struct Summary {
     pub found_full: u64,
     /// Frames the live feed dropped (a newer one was there first).
     pub dropped: u64,
-    /// Images not logged because the logger was behind.
+    /// Images not logged because the logger was behind (live sources only).
     pub images_skipped: u64,
     pub interrupted: bool,
     /// Frames that could not be read or decoded (each also counted as lost).
