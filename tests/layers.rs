@@ -187,3 +187,114 @@ fn the_checker_sees_a_crossing() {
     assert_eq!(layer_of("src/core/control/mod.rs"), "core");
     assert_eq!(layer_of("src/lib.rs"), "lib");
 }
+
+/// The rooms of a layer one file names: `crate::L::R` (with `crate::L::{R, S::…}` groups)
+/// and, from a room's own files, `super::R` (from `src/L/x.rs`) or `super::super::R` (from
+/// `src/L/x/y.rs`). The layer's root (`mod.rs`, which re-exports its rooms) is no room.
+fn rooms_named(rel: &str, text: &str) -> Vec<String> {
+    let layer = layer_of(rel);
+    let ident = |s: &str| -> String { s.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect() };
+    let depth = module_depth(rel);
+    let mut prefixes = vec![format!("crate::{layer}::"), format!("vservo::{layer}::")];
+    match depth {
+        2 if !rel.ends_with("/mod.rs") => prefixes.push("super::".into()),
+        3 if !rel.ends_with("/mod.rs") => prefixes.push("super::super::".into()),
+        3 => prefixes.push("super::".into()),
+        _ => {}
+    }
+    let mut out = Vec::new();
+    for line in text.lines() {
+        let code = line.split("//").next().unwrap_or("");
+        for prefix in &prefixes {
+            let mut rest = code;
+            while let Some(i) = rest.find(prefix.as_str()) {
+                let before = rest[..i].chars().last();
+                let after = &rest[i + prefix.len()..];
+                rest = after;
+                if before.is_some_and(|c| c.is_alphanumeric() || c == '_' || c == ':') || after.starts_with("super::") {
+                    continue;
+                }
+                match after.strip_prefix('{') {
+                    Some(group) => {
+                        let mut depth = 0;
+                        let mut start = true;
+                        for (k, c) in group.char_indices() {
+                            match c {
+                                '{' => depth += 1,
+                                '}' if depth == 0 => break,
+                                '}' => depth -= 1,
+                                ',' if depth == 0 => start = true,
+                                c if start && !c.is_whitespace() => {
+                                    start = false;
+                                    out.push(ident(&group[k..]));
+                                }
+                                _ => {}
+                            }
+                        }
+                    }
+                    None => out.push(ident(after)),
+                }
+            }
+        }
+    }
+    out.retain(|r| !r.is_empty() && r != "self");
+    out
+}
+
+/// A file's room: `io/source` for src/io/source/video.rs, `io/image` for src/io/image.rs;
+/// None for a layer's root.
+fn room_of(rel: &str) -> Option<String> {
+    let parts: Vec<&str> = rel.split('/').skip(1).collect();
+    match parts[..] {
+        [_] | [_, "mod.rs"] => None,
+        [layer, room, ..] => Some(format!("{layer}/{}", room.trim_end_matches(".rs"))),
+        _ => None,
+    }
+}
+
+#[test]
+fn no_two_rooms_of_a_layer_import_each_other() {
+    use std::collections::{BTreeMap, BTreeSet};
+    let files = all_sources();
+    let rooms: BTreeSet<String> = files.iter().filter_map(|(rel, _)| room_of(rel)).collect();
+    let mut edges: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for (rel, text) in &files {
+        let Some(from) = room_of(rel) else { continue };
+        let layer = layer_of(rel);
+        for r in rooms_named(rel, text) {
+            let to = format!("{layer}/{r}");
+            if to != from && rooms.contains(&to) {
+                edges.entry(from.clone()).or_default().insert(to);
+            }
+        }
+    }
+    // A circle: a room that reaches itself.
+    let mut circles = Vec::new();
+    for start in &rooms {
+        let (mut seen, mut todo) = (BTreeSet::new(), vec![start.clone()]);
+        while let Some(r) = todo.pop() {
+            for n in edges.get(&r).into_iter().flatten() {
+                if n == start {
+                    circles.push(format!("{start} → {r} → {start}"));
+                }
+                if seen.insert(n.clone()) {
+                    todo.push(n.clone());
+                }
+            }
+        }
+    }
+    assert!(edges.values().map(|e| e.len()).sum::<usize>() > 10, "the scan found too few imports: {edges:?}");
+    assert!(circles.is_empty(), "rooms that import each other:\n{}", circles.join("\n"));
+}
+
+#[test]
+fn the_room_scan_sees_a_circle() {
+    assert_eq!(
+        rooms_named("src/viz/blueprint.rs", "use super::sink::APP; use super::{style, run::x};"),
+        ["sink", "style", "run"]
+    );
+    assert_eq!(rooms_named("src/io/source/video.rs", "use crate::io::image::gray_into; use super::Frame;"), ["image"]);
+    assert_eq!(rooms_named("src/io/source/video.rs", "use super::super::plan::Plan;"), ["plan"]);
+    assert_eq!(room_of("src/io/source/video.rs").as_deref(), Some("io/source"));
+    assert_eq!(room_of("src/viz/mod.rs"), None);
+}

@@ -85,6 +85,19 @@ impl DesiredTrajectory {
     }
 
     /// p_ed, ṗ_ed, Θ_d, Θ̇_d at `t` (held outside the sampled interval).
+    /// The task's scale for the gains (`control::TaskScale`): the rates at 200 midpoints
+    /// over the trajectory (they are zero outside it), seen by `camera`, the target's first
+    /// point at depth `z1_star_m` at the reference.
+    pub fn task_scale(
+        &self,
+        camera: &crate::core::camera::Intrinsics,
+        z1_star_m: f64,
+    ) -> crate::core::control::TaskScale {
+        let (t0, t1, n) = (self.start(), self.end(), 200);
+        let samples = (0..n).map(|k| self.at(t0 + (t1 - t0) * (k as f64 + 0.5) / n as f64));
+        crate::core::control::TaskScale::of(samples, camera, z1_star_m)
+    }
+
     pub fn at(&self, t: f64) -> Desired {
         let inside = t >= self.start() && t <= self.end();
         let p = self.spline.eval(t.clamp(self.start(), self.end()));

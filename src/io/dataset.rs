@@ -70,6 +70,10 @@ pub enum DatasetError {
     #[error(transparent)]
     Detect(#[from] crate::vision::detect::DetectError),
     #[error(transparent)]
+    Image(#[from] crate::io::image::ImageError),
+    #[error(transparent)]
+    Bitmap(#[from] crate::vision::bitmap::BitmapError),
+    #[error(transparent)]
     Source(#[from] crate::io::source::SourceError),
     #[error(transparent)]
     Plan(#[from] crate::io::plan::PlanError),

@@ -8,8 +8,21 @@ use opencv::core::{Mat, Vector};
 use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc};
 
-use crate::io::source::SourceError;
 use crate::vision::image::GrayImage;
+
+/// What reading, writing or converting an image can fail on (the sources wrap it, case by
+/// case, into their own `ImageError`).
+#[derive(Debug, thiserror::Error)]
+pub enum ImageError {
+    #[error("{0}: no such file or folder")]
+    Missing(PathBuf),
+    #[error("{0}: not a readable image")]
+    NotAnImage(PathBuf),
+    #[error("{0}: {1}")]
+    Io(PathBuf, std::io::Error),
+    #[error("OpenCV: {0}")]
+    OpenCv(#[from] opencv::Error),
+}
 
 pub const IMAGE_EXTENSIONS: [&str; 9] = ["png", "jpg", "jpeg", "pgm", "ppm", "pnm", "bmp", "tif", "tiff"];
 
@@ -22,11 +35,11 @@ pub fn is_image_path(p: &Path) -> bool {
 }
 
 /// Lists the images of a folder in natural order (digit runs by value: "img2" < "img10").
-pub fn list_images(dir: &Path) -> Result<Vec<PathBuf>, SourceError> {
+pub fn list_images(dir: &Path) -> Result<Vec<PathBuf>, ImageError> {
     if !dir.exists() {
-        return Err(SourceError::Missing(dir.to_path_buf()));
+        return Err(ImageError::Missing(dir.to_path_buf()));
     }
-    let rd = std::fs::read_dir(dir).map_err(|e| SourceError::Io(dir.to_path_buf(), e))?;
+    let rd = std::fs::read_dir(dir).map_err(|e| ImageError::Io(dir.to_path_buf(), e))?;
     let mut v: Vec<PathBuf> =
         rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_file() && is_image_path(p)).collect();
     v.sort_by(|a, b| {
@@ -39,7 +52,7 @@ pub fn list_images(dir: &Path) -> Result<Vec<PathBuf>, SourceError> {
 }
 
 /// Converts an OpenCV Mat (gray, BGR or BGRA, 8-bit) to a [`GrayImage`].
-pub fn gray_from_mat(m: &Mat) -> Result<GrayImage, SourceError> {
+pub fn gray_from_mat(m: &Mat) -> Result<GrayImage, ImageError> {
     // Convert only what needs converting; a continuous 8-bit gray Mat is copied once.
     let mut converted = Mat::default();
     let gray: &Mat = match m.channels() {
@@ -49,7 +62,7 @@ pub fn gray_from_mat(m: &Mat) -> Result<GrayImage, SourceError> {
             imgproc::cvt_color(m, &mut converted, code, 0)?;
             &converted
         }
-        _ => return Err(SourceError::OpenCv(opencv::Error::new(opencv::core::StsBadArg, "unsupported channel count"))),
+        _ => return Err(ImageError::OpenCv(opencv::Error::new(opencv::core::StsBadArg, "unsupported channel count"))),
     };
     let mut g8 = Mat::default();
     let gray: &Mat = if gray.depth() != opencv::core::CV_8U {
@@ -67,7 +80,7 @@ pub fn gray_from_mat(m: &Mat) -> Result<GrayImage, SourceError> {
 
 /// Converts an 8-bit gray, BGR or BGRA Mat into `out`, reusing its buffer: the colour
 /// conversion writes straight into it (one pass over the pixels, no intermediate copy).
-pub fn gray_into(m: &Mat, out: &mut GrayImage) -> Result<(), SourceError> {
+pub fn gray_into(m: &Mat, out: &mut GrayImage) -> Result<(), ImageError> {
     let (w, h) = (m.cols().max(0) as u32, m.rows().max(0) as u32);
     let code = match (m.channels(), m.depth()) {
         (1, opencv::core::CV_8U) => None,
@@ -97,26 +110,26 @@ pub fn gray_into(m: &Mat, out: &mut GrayImage) -> Result<(), SourceError> {
 }
 
 /// An OpenCV Mat view of a gray image (copied).
-pub fn mat_from_gray(img: &GrayImage) -> Result<Mat, SourceError> {
+pub fn mat_from_gray(img: &GrayImage) -> Result<Mat, ImageError> {
     let m = Mat::new_rows_cols_with_data(img.height as i32, img.width as i32, &img.pixels)?;
     Ok(m.try_clone()?)
 }
 
 /// Reads one image file as gray.
-pub fn read_gray(path: &Path) -> Result<GrayImage, SourceError> {
+pub fn read_gray(path: &Path) -> Result<GrayImage, ImageError> {
     if !path.exists() {
-        return Err(SourceError::Missing(path.to_path_buf()));
+        return Err(ImageError::Missing(path.to_path_buf()));
     }
-    let m = imgcodecs::imread(path, imgcodecs::IMREAD_UNCHANGED)
-        .map_err(|_| SourceError::NotAnImage(path.to_path_buf()))?;
+    let m =
+        imgcodecs::imread(path, imgcodecs::IMREAD_UNCHANGED).map_err(|_| ImageError::NotAnImage(path.to_path_buf()))?;
     if m.empty() {
-        return Err(SourceError::NotAnImage(path.to_path_buf()));
+        return Err(ImageError::NotAnImage(path.to_path_buf()));
     }
     gray_from_mat(&m)
 }
 
 /// JPEG bytes of a gray image (quality 1–100), for compact image logging.
-pub fn encode_jpeg(img: &GrayImage, quality: i32) -> Result<Vec<u8>, SourceError> {
+pub fn encode_jpeg(img: &GrayImage, quality: i32) -> Result<Vec<u8>, ImageError> {
     let m = mat_from_gray(img)?;
     let mut buf = Vector::<u8>::new();
     let params = Vector::<i32>::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, quality.clamp(1, 100)]);
@@ -126,18 +139,18 @@ pub fn encode_jpeg(img: &GrayImage, quality: i32) -> Result<Vec<u8>, SourceError
 
 /// A gray image through JPEG at quality 1–100 and back (OpenCV's codec): what a camera's or a
 /// stream's compression does to it.
-pub fn jpeg_round_trip(img: &GrayImage, quality: i32) -> Result<GrayImage, SourceError> {
+pub fn jpeg_round_trip(img: &GrayImage, quality: i32) -> Result<GrayImage, ImageError> {
     let bytes = encode_jpeg(img, quality)?;
     let m = imgcodecs::imdecode(&Vector::<u8>::from_slice(&bytes), imgcodecs::IMREAD_GRAYSCALE)?;
     gray_from_mat(&m)
 }
 
 /// Writes a gray image (format by extension).
-pub fn write_gray(path: &Path, img: &GrayImage) -> Result<(), SourceError> {
+pub fn write_gray(path: &Path, img: &GrayImage) -> Result<(), ImageError> {
     let m = mat_from_gray(img)?;
     let ok = imgcodecs::imwrite(path, &m, &Vector::new())?;
     if !ok {
-        return Err(SourceError::NotAnImage(path.to_path_buf()));
+        return Err(ImageError::NotAnImage(path.to_path_buf()));
     }
     Ok(())
 }

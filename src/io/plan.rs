@@ -326,7 +326,7 @@ impl Plan {
     /// The scene's scale for gains in the task's units ([`crate::core::control::TimeConstants`]),
     /// when the plan knows its reference depth.
     pub fn task_scale(&self) -> Option<crate::core::control::TaskScale> {
-        Some(crate::core::control::TaskScale::of(&self.trajectory, &self.camera, self.reference_depth()?))
+        Some(self.trajectory.task_scale(&self.camera, self.reference_depth()?))
     }
 
     /// The target's pose from one image's measurement, when the reference pose is known

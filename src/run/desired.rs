@@ -27,6 +27,8 @@ pub enum DesiredError {
     #[error(transparent)]
     Source(#[from] SourceError),
     #[error(transparent)]
+    Image(#[from] crate::io::image::ImageError),
+    #[error(transparent)]
     Detect(#[from] DetectError),
     #[error("reference {path}: is {got_w}×{got_h} but the camera is {want_w}×{want_h}")]
     ReferenceSize { path: PathBuf, got_w: u32, got_h: u32, want_w: u32, want_h: u32 },

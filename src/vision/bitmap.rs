@@ -5,8 +5,20 @@
 use apriltag_sys as sys;
 
 use crate::core::target::TagFamily;
-use crate::vision::detect::DetectError;
 use crate::vision::image::TagBitmap;
+
+/// Why a tag's or a board's cells cannot be had.
+#[derive(Debug, thiserror::Error)]
+pub enum BitmapError {
+    /// A board that cannot be drawn as one bitmap (not a grid of equal tags).
+    #[error("{0}")]
+    Board(String),
+    #[error("tag id {id} is out of range for {family} (0..{count})")]
+    IdOutOfRange { family: TagFamily, id: u32, count: u32 },
+    /// libapriltag failed (a family or an image it could not create).
+    #[error("the AprilTag library: {0}")]
+    Library(String),
+}
 
 /// Which cells along a tag's quad leave its edges clean (see
 /// [`crate::vision::corners::EdgeRefineConfig::inner_dark`]), and the quad's polarity.
@@ -86,8 +98,8 @@ pub fn inner_dark_cells(bitmap: &TagBitmap) -> Option<[u16; 4]> {
 /// board's centre; and the edge (metres) the renderer is to give its border square. Needs
 /// axis-aligned tags of one size at whole cells from each other, the board centred on F's
 /// origin (as `Board::grid` makes them).
-pub fn board_bitmap(board: &crate::core::board::Board) -> Result<(TagBitmap, f64), DetectError> {
-    board_bitmap_text(board).map_err(DetectError::Board)
+pub fn board_bitmap(board: &crate::core::board::Board) -> Result<(TagBitmap, f64), BitmapError> {
+    board_bitmap_text(board).map_err(BitmapError::Board)
 }
 
 fn board_bitmap_text(board: &crate::core::board::Board) -> Result<(TagBitmap, f64), String> {
@@ -137,9 +149,9 @@ fn board_bitmap_text(board: &crate::core::board::Board) -> Result<(TagBitmap, f6
 }
 
 /// The printed cells of tag `id` of `family` (from the library's `apriltag_to_image`).
-pub fn tag_bitmap(family: TagFamily, id: u32) -> Result<TagBitmap, DetectError> {
+pub fn tag_bitmap(family: TagFamily, id: u32) -> Result<TagBitmap, BitmapError> {
     if id >= family.count() {
-        return Err(DetectError::IdOutOfRange { family, id, count: family.count() });
+        return Err(BitmapError::IdOutOfRange { family, id, count: family.count() });
     }
     // SAFETY: the family is created and destroyed here; apriltag_to_image returns a new
     // image_u8 that we copy and destroy.
@@ -149,12 +161,12 @@ pub fn tag_bitmap(family: TagFamily, id: u32) -> Result<TagBitmap, DetectError> 
             TagFamily::TagStandard41h12 => sys::tagStandard41h12_create(),
         };
         if fam.is_null() {
-            return Err(DetectError::Library("family create failed".into()));
+            return Err(BitmapError::Library("family create failed".into()));
         }
         let width_at_border = (*fam).width_at_border as u32;
         let im = sys::apriltag_to_image(fam, id as i32);
         let result = if im.is_null() {
-            Err(DetectError::Library("apriltag_to_image failed".into()))
+            Err(BitmapError::Library("apriltag_to_image failed".into()))
         } else {
             let (w, h, stride) = ((*im).width as usize, (*im).height as usize, (*im).stride as usize);
             let mut cells = Vec::with_capacity(w * h);

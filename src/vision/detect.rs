@@ -46,6 +46,17 @@ pub enum DetectError {
     EmptyImage { width: u32, height: u32 },
 }
 
+impl From<crate::vision::bitmap::BitmapError> for DetectError {
+    fn from(e: crate::vision::bitmap::BitmapError) -> Self {
+        use crate::vision::bitmap::BitmapError;
+        match e {
+            BitmapError::Board(why) => DetectError::Board(why),
+            BitmapError::IdOutOfRange { family, id, count } => DetectError::IdOutOfRange { family, id, count },
+            BitmapError::Library(why) => DetectError::Library(why),
+        }
+    }
+}
+
 /// Detector settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DetectorConfig {

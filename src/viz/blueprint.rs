@@ -10,7 +10,7 @@ use rerun::blueprint::{
 };
 use rerun::RecordingStream;
 
-use super::sink::APP;
+use super::APP;
 use crate::io::plan::Plan;
 
 pub(super) fn series(name: &str, contents: &[&str]) -> rerun::blueprint::ContainerLike {

@@ -30,7 +30,7 @@ pub enum VizError {
     #[error(transparent)]
     Serialize(#[from] rerun::SerializationError),
     #[error(transparent)]
-    Image(#[from] crate::io::source::SourceError),
+    Image(#[from] crate::io::image::ImageError),
     #[error(transparent)]
     Io(#[from] std::io::Error),
     #[error(transparent)]
@@ -43,6 +43,9 @@ pub enum VizError {
 macro_rules! viz_error {
     ($($t:tt)*) => { $crate::viz::VizError::Other(format!($($t)*)) };
 }
+
+/// The application id of every recording vservo writes.
+const APP: &str = "vservo";
 
 mod blueprint;
 mod plan;

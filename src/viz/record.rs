@@ -5,9 +5,10 @@ use nalgebra::Point2;
 use rerun::RecordingStream;
 
 use super::blueprint::blueprint_record;
+use super::sink::start;
 use super::sink::Sink;
-use super::sink::{start, APP};
 use super::style::{corners, scalar, set_time, GREEN};
+use super::APP;
 
 /// The live view of `vsplan record`: the frames (as JPEG, at most `image_fps` a second of
 /// stream time), the tag's outline where it is found, and a found/not-found series, so that

@@ -128,7 +128,7 @@ pub fn open_run(sink: &Sink, figures: Option<Figures>, plan: &Plan) -> Result<Re
     open_with(sink, blueprint_run(figures), &scene_target(plan))
 }
 
-pub(super) const APP: &str = "vservo";
+use super::APP;
 
 /// How a recording to a file is cut into chunks. Rerun's file sink keeps, for the footer it
 /// writes at the end, a row per chunk with a column for every (timeline, component) of the

@@ -101,19 +101,17 @@ pub struct TaskScale {
 }
 
 impl TaskScale {
-    /// The scale of a trajectory seen by `camera` with the target's first point at depth
-    /// `z1_star_m` at the reference (200 samples of the rates over the plan).
+    /// The scale of a desired trajectory, given by samples of it (e.g. at 200 midpoints over
+    /// the plan: [`crate::core::desired::DesiredTrajectory::task_scale`]), seen by `camera`
+    /// with the target's first point at depth `z1_star_m` at the reference.
     pub fn of(
-        trajectory: &crate::core::desired::DesiredTrajectory,
+        samples: impl ExactSizeIterator<Item = super::Desired>,
         camera: &crate::core::camera::Intrinsics,
         z1_star_m: f64,
     ) -> Self {
-        let (t0, t1) = (trajectory.start(), trajectory.end());
-        let n = 200;
+        let n = samples.len().max(1);
         let (mut p2, mut w2, mut o2) = (0.0, 0.0, 0.0);
-        for k in 0..n {
-            // Midpoints: the rates are zero outside [t0, t1].
-            let d = trajectory.at(t0 + (t1 - t0) * (k as f64 + 0.5) / n as f64);
+        for d in samples {
             p2 += d.p_ed_dot.norm_squared();
             w2 += d.theta_d_dot.norm_squared();
             o2 += (d.p_ed.x - camera.u0_px).powi(2) + (d.p_ed.y - camera.v0_px).powi(2);

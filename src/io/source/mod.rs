@@ -127,6 +127,18 @@ pub enum SourceError {
     Panicked { label: String, message: String },
 }
 
+impl From<crate::io::image::ImageError> for SourceError {
+    fn from(e: crate::io::image::ImageError) -> Self {
+        use crate::io::image::ImageError;
+        match e {
+            ImageError::Missing(p) => SourceError::Missing(p),
+            ImageError::NotAnImage(p) => SourceError::NotAnImage(p),
+            ImageError::Io(p, e) => SourceError::Io(p, e),
+            ImageError::OpenCv(e) => SourceError::OpenCv(e),
+        }
+    }
+}
+
 impl SourceError {
     /// Whether the stream goes on after this error (one bad frame, not a broken source).
     pub fn is_bad_frame(&self) -> bool {
