@@ -523,7 +523,7 @@ fn record(a: RecordArgs) -> Result<(), Failure> {
     }
     let path = Path::new(&a.source);
     let mut src: Box<dyn FrameSource> = if a.source == "-" {
-        Box::new(common::stdin_stream().map_err(bad)?)
+        Box::new(vservo::run::config::stdin_stream().map_err(bad)?)
     } else if path.exists() && vservo::io::bag::looks_like_bag(path) {
         Box::new(vservo::io::bag::BagSource::open(path, a.bag_topic.as_deref(), false).map_err(bad)?)
     } else if path.is_file() {

@@ -4,6 +4,8 @@
 //! `step` (the [`step::Runner`]) is plain Rust and always built; the rest needs the `vision`
 //! feature. Imports `core`, `vision`, `sim`, `io`.
 
+#[cfg(feature = "ros2")]
+pub mod config;
 #[cfg(feature = "vision")]
 pub mod desired;
 #[cfg(feature = "vision")]

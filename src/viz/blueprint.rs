@@ -93,17 +93,7 @@ pub(super) fn scene_target(plan: &Plan) -> Vector3<f64> {
     Vector3::new((mu - c.u0_px) / c.fu_px * z, (mv - c.v0_px) / c.fv_px * z, z)
 }
 
-/// Which of the paper's figures a run reproduces: its plots carry their numbers.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
-pub enum Figures {
-    /// Figs 5–10, the noise-free case.
-    NoiseFree,
-    /// Figs 11–16, the noise-injected case.
-    Noise,
-    /// Figs 17–18, noise with the coarse R*.
-    CoarseRStar,
-}
+pub use crate::run::config::Figures;
 
 impl Figures {
     /// Figure numbers of: translation error, rotation error, ẑ_1*, ŝ_1, ω, v.

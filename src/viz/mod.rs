@@ -48,6 +48,7 @@ macro_rules! viz_error {
 const APP: &str = "vservo";
 
 mod blueprint;
+mod outputs;
 mod plan;
 mod record;
 mod run;
@@ -55,6 +56,7 @@ mod sink;
 mod style;
 
 pub use blueprint::{scene_eye, Figures};
+pub use outputs::{run_logger, ViewerError};
 pub use plan::log_plan;
 pub use record::RecordView;
 pub use run::{log_frame, room_for_video_asset, setup_run, video_asset, CornerTracks, Pixels, RunLogger, SeriesBatch};

@@ -1,6 +1,6 @@
 //! What the three binaries share, process-level: exit codes and the one-line failure, printing
 //! to a standard output that may close, the progress bar, argument parsers for clap, the
-//! terminal check on standard input. (Each binary uses a part of it.)
+//! (Each binary uses a part of it.)
 #![allow(dead_code)]
 
 use std::path::Path;
@@ -68,24 +68,6 @@ pub fn read_camera(path: &Path) -> Result<Intrinsics, Failure> {
     vservo::io::camera_file::read(path).map(|(c, _)| c).map_err(bad)
 }
 
-/// A rigid transform from a flag: inline "rx,ry,rz,tx,ty,tz" or a file holding that or a
-/// 4×4 matrix (see [`vservo::core::robot::parse_transform`]).
-pub fn read_transform(flag: &str, arg: &str) -> Result<nalgebra::Isometry3<f64>, Failure> {
-    let path = Path::new(arg);
-    let (text, from) = if path.is_file() {
-        (
-            std::fs::read_to_string(path).map_err(|e| bad(anyhow::anyhow!("{flag} {arg}: {e}")))?,
-            format!("{flag} {}", path.display()),
-        )
-    } else {
-        (arg.to_string(), format!("{flag} {arg:?}"))
-    };
-    vservo::core::robot::parse_transform(&text).map_err(|e| {
-        let hint = if path.is_file() || arg.contains(',') { "" } else { " (nor a readable file)" };
-        bad(anyhow::anyhow!("{from}: {e}{hint}"))
-    })
-}
-
 /// Reads and checks a board file ([`vservo::core::board::Board`]).
 pub fn read_board(path: &Path) -> Result<vservo::core::board::Board, Failure> {
     let text = std::fs::read_to_string(path).map_err(|e| bad(anyhow::anyhow!("{}: {e}", path.display())))?;
@@ -147,15 +129,4 @@ pub fn parse_pair(s: &str, range: std::ops::RangeInclusive<u32>, what: &str) -> 
 /// A progress bar on stderr when it is a terminal; nothing otherwise (quiet in pipes and CI).
 pub fn progress(len: Option<u64>) -> Option<indicatif::ProgressBar> {
     std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| indicatif::ProgressBar::new(len.unwrap_or(0)))
-}
-
-/// The YUV4MPEG2 stream on standard input (`--video -`, `vsplan record -`). Refuses a
-/// terminal: frames come from another process, e.g. `ffmpeg -i in.mp4 -f yuv4mpegpipe -pix_fmt
-/// gray - | vsrun --video - …`.
-pub fn stdin_stream() -> Result<vservo::io::source::Y4mStream, anyhow::Error> {
-    // SAFETY: isatty only reads the descriptor's state.
-    if unsafe { libc::isatty(0) } == 1 {
-        anyhow::bail!("-: standard input is a terminal; pipe a YUV4MPEG2 stream into it (e.g. ffmpeg -i in.mp4 -f yuv4mpegpipe -pix_fmt gray - | …)");
-    }
-    Ok(vservo::io::source::Y4mStream::open(Box::new(std::io::stdin()), "standard input")?)
 }

@@ -263,11 +263,12 @@ mod tests {
             twist: Twist { linear: Vector3 { x: 1.0, y: 2.0, z: 3.0 }, angular: Vector3 { x: -1.0, y: 0.5, z: 0.0 } },
         };
         let b = to_cdr(&t);
-        // header, sec, nanosec, string length 3 ("ab\0"), then padding to 8 for the doubles.
+        // header; sec, nanosec, string length 3, "ab\0" (15 bytes), one byte to align the six
+        // doubles at 8 (counted from the end of the header).
         assert_eq!(&b[..4], &[0, 1, 0, 0]);
         assert_eq!(&b[4..16], &[7, 0, 0, 0, 9, 0, 0, 0, 3, 0, 0, 0]);
         assert_eq!(&b[16..19], b"ab\0");
-        assert_eq!(b.len(), 4 + 24 + 48);
+        assert_eq!(b.len(), 4 + 16 + 48);
         assert_eq!(from_cdr::<TwistStamped>(&b).unwrap(), t);
         assert!(from_cdr::<TwistStamped>(&b[..20]).is_err());
         assert!(from_cdr::<TwistStamped>(&[0, 1]).unwrap_err().contains("4-byte"));
