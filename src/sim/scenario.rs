@@ -1,4 +1,5 @@
-//! The paper's Section VIII scenario, with the documented corrections of NOTES.md.
+//! The paper's Section VIII scenario, with its R(0) corrected (docs/equations.md, "The paper's
+//! scenario, corrected").
 
 use nalgebra::{Isometry3, Matrix3, Point2, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
@@ -71,7 +72,7 @@ fn iso(x: Vector3<f64>, r: Rotation3<f64>) -> Isometry3<f64> {
 }
 
 /// R(0) of (55) with its first row replaced by row2 × row3 (the printed first row makes
-/// the matrix singular-ish, det 0.42: a typo; see NOTES.md), then orthonormalized.
+/// the matrix singular-ish, det 0.42: a typo; see docs/equations.md), then orthonormalized.
 pub fn paper_r0_corrected() -> Rotation3<f64> {
     let r2 = Vector3::new(-0.6477, 0.4698, -0.5997);
     let r3 = Vector3::new(0.5997, -0.1710, -0.7817);

@@ -8,7 +8,7 @@
 //! area-sampled or symmetrically blurred straight step, whatever its phase on the grid),
 //! fitting a line by total least squares and intersecting neighbouring lines averages the
 //! localization noise of some 40 samples per side at the paper's scale. Rotation from the
-//! homography of a small target is very sensitive to corner noise (NOTES.md), so this matters.
+//! homography of a small target is very sensitive to corner noise (docs/equations.md), so this matters.
 //!
 //! Real images blur. Each edge location is then re-centred in a window symmetric about it
 //! (the centroid of the step's differences: the same estimate for a sharp step, and one that

@@ -236,7 +236,7 @@ pub enum NormalFit {
 /// For any R̄ the best x̄_h is (H − R̄) n*, leaving ‖(H − R̄)(I − n*n*ᵀ)‖², which is
 /// smallest for the rotation closest to H (I − n*n*ᵀ) (orthogonal Procrustes). Exact on
 /// noise-free H; with noisy corners it spends no degrees of freedom on n*, which is where
-/// the SVD decomposition's out-of-plane error comes from (NOTES.md).
+/// the SVD decomposition's out-of-plane error comes from (docs/equations.md).
 pub fn decompose_with_normal(h: &Matrix3<f64>, normal: &Unit<Vector3<f64>>) -> Candidate {
     let n = normal.into_inner();
     let p = Matrix3::identity() - n * n.transpose();
