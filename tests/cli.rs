@@ -204,17 +204,11 @@ fn vsrun_synthetic_records_jpeg_frames_and_the_truth() {
     assert!(refined >= 55, "{refined} of 61 frames on the edge fits' corners");
     let rows = rrd_rows(&rrd);
     assert!(rows("/corners/fit_weight", "Scalars:scalars") >= 55, "the fits' weight plotted");
-    // JPEG at 15 of the 30 frames/s; an image the logger was too far behind to take is
-    // counted in the summary instead (on a loaded machine), never silently missing.
-    let skipped = stderr.find(" images not logged (the Rerun logger was behind)").map_or(0, |end| {
-        let start = stderr[..end].rfind(' ').map_or(0, |i| i + 1);
-        stderr[start..end].parse::<usize>().unwrap()
-    });
-    assert_eq!(
-        rows("/world/camera/image", "EncodedImage:blob") + skipped,
-        31,
-        "JPEG at 15 of the 30 frames/s: {stderr}"
-    );
+    // JPEG at 15 of the 30 frames/s, every one of them: the synthetic loop has no deadline,
+    // so the run waits for a logger that is behind (issue 34, item 3; a live source would
+    // leave such an image out, counted as "images not logged").
+    assert!(!stderr.contains("not logged"), "{stderr}");
+    assert_eq!(rows("/world/camera/image", "EncodedImage:blob"), 31, "JPEG at 15 of the 30 frames/s: {stderr}");
     assert_eq!(rows("/truth/e_v/u", "Scalars:scalars"), 61);
     assert_eq!(rows("/world/target/truth", "Transform3D:"), 61);
     assert_eq!(rows("/world/camera/image/truth", "Points2D:positions"), 61);

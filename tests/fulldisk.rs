@@ -13,12 +13,46 @@ struct Tiny(PathBuf);
 
 impl Tiny {
     fn new(name: &str) -> Self {
+        Self::of_size(name, "256k")
+    }
+
+    /// A tmpfs of `size` (mount's size=, e.g. "1m").
+    fn of_size(name: &str, size: &str) -> Self {
         let dir = common::out_dir().join(name);
         std::fs::create_dir_all(&dir).unwrap();
-        let o = Command::new("mount").args(["-t", "tmpfs", "-o", "size=256k", "tmpfs"]).arg(&dir).output().unwrap();
+        let o = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(&dir)
+            .output()
+            .unwrap();
         assert!(o.status.success(), "mount a tmpfs (needs root): {}", String::from_utf8_lossy(&o.stderr));
         Tiny(dir)
     }
+}
+
+/// `rerun rrd verify` on `rrd`: whether it passed, and what it said.
+fn verify(rrd: &Path) -> (bool, String) {
+    let v = Command::new("rerun").args(["rrd", "verify"]).arg(rrd).output().expect("the rerun CLI on PATH");
+    (v.status.success(), format!("{}{}", String::from_utf8_lossy(&v.stdout), String::from_utf8_lossy(&v.stderr)))
+}
+
+/// The bundled clip re-encoded as an MP4 (H.264, which Rerun plays: vsrun logs it as the
+/// recording's video asset) of about 1.3 MB, larger than a 1 MiB disk.
+fn large_mp4() -> PathBuf {
+    let out = common::out_dir().join("large-asset.mp4");
+    if !out.exists() {
+        let o = Command::new("ffmpeg")
+            .args(["-v", "error", "-y", "-i"])
+            .arg(common::dataset().join("current.mp4"))
+            .args(["-c:v", "libx264", "-b:v", "600k", "-pix_fmt", "yuv420p"])
+            .arg(&out)
+            .output()
+            .expect("ffmpeg");
+        assert!(o.status.success(), "ffmpeg: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    let size = std::fs::metadata(&out).unwrap().len();
+    assert!(size > 1 << 20, "the clip is larger than the disk: {size} bytes");
+    out
 }
 
 impl Drop for Tiny {
@@ -141,4 +175,130 @@ fn stdout_on_a_full_disk_ends_the_run_with_exit_1() {
     assert!(!err.contains("1001 frames"), "the run went on commanding nobody: {err}");
     let v = Command::new("rerun").args(["rrd", "verify"]).arg(&rrd).output().unwrap();
     assert!(v.status.success(), "the recording is closed: {}", String::from_utf8_lossy(&v.stderr));
+    // Issue 34, item 3: a regular file under standard output is cut back to its last whole
+    // record, as a --jsonl file is.
+    let bytes = std::fs::read(&out).unwrap();
+    assert!(
+        !bytes.is_empty() && bytes.ends_with(b"\n"),
+        "half a record at the end: {:?}",
+        String::from_utf8_lossy(&bytes[bytes.len().saturating_sub(80)..])
+    );
+    let n = std::str::from_utf8(&bytes)
+        .unwrap()
+        .lines()
+        .inspect(|l| drop(serde_json::from_str::<serde_json::Value>(l).unwrap()))
+        .count();
+    assert!(n > 10 && n < 1001, "{n} records");
+    assert!(err.contains("the file ends on the last whole record"), "{err}");
+}
+
+/// Issue 34, item 3: standard output appended to (`>>`) or opened at a non-zero offset, on a
+/// disk that fills: what the file held before stays, and it ends on a whole record (cut back to
+/// where the last whole record ended, not to the count of bytes vsrun wrote).
+#[test]
+fn stdout_appended_to_on_a_full_disk_keeps_what_was_there_and_ends_on_a_whole_record() {
+    use std::io::{Seek, Write};
+    let tiny = Tiny::new("fulldisk-stdout-append");
+    let before: String = (0..200).map(|k| format!("{{\"before\": {k}, \"pad\": \"{}\"}}\n", "x".repeat(100))).collect();
+    for append in [true, false] {
+        let out = tiny.0.join(format!("stdout-{append}.jsonl"));
+        std::fs::write(&out, &before).unwrap();
+        let mut f = std::fs::OpenOptions::new().append(append).write(true).open(&out).unwrap();
+        if !append {
+            // Where a shell's `1<>file` after a first writer leaves it: at the end, not appending.
+            f.seek(std::io::SeekFrom::End(0)).unwrap();
+        }
+        f.flush().unwrap();
+        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+            .args(["--plan"])
+            .arg(common::fit_plan())
+            .args(["--synthetic", "--features", "ideal", "--fps", "1000", "--duration", "1", "--jsonl", "-"])
+            .stdout(f)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "append {append}: {err}");
+        let bytes = std::fs::read(&out).unwrap();
+        assert!(bytes.starts_with(before.as_bytes()), "append {append}: what the file held before was cut");
+        let ours = &bytes[before.len()..];
+        assert!(
+            ours.is_empty() || ours.ends_with(b"\n"),
+            "append {append}: half a record at the end: {:?}",
+            String::from_utf8_lossy(&ours[ours.len().saturating_sub(80)..])
+        );
+        let n = std::str::from_utf8(ours)
+            .unwrap()
+            .lines()
+            .inspect(|l| assert!(serde_json::from_str::<serde_json::Value>(l).unwrap()["frame"].is_u64(), "{l}"))
+            .count();
+        assert!(n > 10 && n < 1001, "append {append}: {n} records");
+        assert!(
+            err.contains("No space left on device") && err.contains("the file ends on the last whole record"),
+            "{err}"
+        );
+        // Room again for the next case.
+        std::fs::remove_file(&out).unwrap();
+    }
+}
+
+/// Issue 34, item 3: a disk smaller than the video asset (an MP4 the recording holds as its
+/// video, written first). Found before writing: the recording is made without the asset (its
+/// frames as images, said in one line) and, the disk's margin gone, closed at its first frame
+/// with its footer: the real `rerun rrd verify` passes, and no message claims a check it did
+/// not make. Every command is issued.
+#[test]
+fn a_disk_smaller_than_the_video_asset_gets_a_recording_that_verifies() {
+    let video = large_mp4();
+    let tiny = Tiny::of_size("fulldisk-asset", "1m");
+    let rrd = tiny.0.join("run.rrd");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .args(["--plan"])
+        .arg(common::fit_plan())
+        .arg("--video")
+        .arg(&video)
+        .args(["--jsonl", "-", "--save"])
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    let (ok, said) = verify(&rrd);
+    assert!(ok, "the recording verifies: {said}\n{err}");
+    assert!(!err.contains("verify` passes") && !err.contains("verify passes"), "a check claimed, not made: {err}");
+    assert_eq!(err.matches("too little for the video").count(), 1, "said once: {err}");
+    assert!(err.contains("as JPEG images instead of the video"), "{err}");
+    assert_eq!(err.matches("the recording was closed at frame 0,").count(), 1, "{err}");
+    assert!(err.contains("footer written"), "{err}");
+    // The recording stopped before the run's end: exit 1, and every command was issued.
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert_eq!(String::from_utf8(o.stdout).unwrap().lines().count(), 601, "{err}");
+}
+
+/// Issue 34, item 3: a disk with room for some frames but not for the video asset and the
+/// margin: the recording is made without the asset, its frames as JPEG images, until the
+/// margin is reached; closed with its footer there, it verifies and holds images.
+#[test]
+fn without_room_for_the_video_asset_the_recording_holds_images_and_verifies() {
+    let video = large_mp4();
+    let size = std::fs::metadata(&video).unwrap().len();
+    // The asset and 4 MiB would not fit; 4 MiB and some frames do.
+    let tiny = Tiny::of_size("fulldisk-asset-images", &format!("{}k", (4 << 10) + (size >> 10) / 2));
+    let rrd = tiny.0.join("run.rrd");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .args(["--plan"])
+        .arg(common::fit_plan())
+        .arg("--video")
+        .arg(&video)
+        .args(["--jsonl", "-", "--save"])
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("panicked") && !err.contains("verify` passes"), "{err}");
+    assert_eq!(err.matches("too little for the video").count(), 1, "said once: {err}");
+    let rows = common::rrd_rows(&rrd);
+    let images = rows("/world/camera/image", "EncodedImage:blob");
+    assert!(images > 0, "frames logged as images: {err}");
+    assert_eq!(rows("/world/camera/image", "VideoFrameReference"), 0, "no video references without the video");
+    assert_eq!(String::from_utf8(o.stdout).unwrap().lines().count(), 601, "{err}");
 }

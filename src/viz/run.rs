@@ -421,6 +421,11 @@ impl crate::run::pipeline::FrameLogger for RunLogger {
     fn closed_early(&mut self) -> Option<String> {
         self.disk.as_mut().and_then(|d| d.closed.take())
     }
+
+    fn wants_images(&self) -> bool {
+        // Frames of the video asset are references to its own frames.
+        !self.video
+    }
 }
 
 impl RunLogger {

@@ -548,7 +548,7 @@ fn hand_off(
         due.log = time_secs.max(due.log) + 1.0 / outputs.log_fps;
     }
     if let (Some(v), true) = (&outputs.viz, log_due) {
-        let image_due = image.is_some() && outputs.image_fps > 0.0 && time_secs >= due.image - 1e-9;
+        let image_due = image.is_some() && v.wants_images() && outputs.image_fps > 0.0 && time_secs >= due.image - 1e-9;
         let img = if image_due {
             due.image = time_secs.max(due.image) + 1.0 / outputs.image_fps;
             if wait_for_logger.is_some() || v.backlog() < outputs.max_backlog.max(1) {

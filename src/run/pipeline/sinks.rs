@@ -257,6 +257,11 @@ pub trait FrameLogger: Send {
     fn closed_early(&mut self) -> Option<String> {
         None
     }
+    /// Whether frames' pixels are of use to it (not when it refers to a video file's own
+    /// frames): images are then not handed over at all.
+    fn wants_images(&self) -> bool {
+        true
+    }
 }
 
 /// The logger thread.
@@ -275,6 +280,8 @@ pub struct VizSink {
     what: String,
     /// What the logger said of itself meanwhile (the recording closed early), not yet taken.
     notices: Arc<Mutex<Vec<String>>>,
+    /// [`FrameLogger::wants_images`].
+    wants_images: bool,
     /// Set when the logger's thread panicked.
     failed: Arc<Mutex<Option<String>>>,
 }
@@ -295,6 +302,7 @@ impl VizSink {
         what: &str,
     ) -> Self {
         let (tx, rx) = mpsc::channel::<VizFrame>();
+        let wants_images = logger.wants_images();
         let queued = Arc::new(AtomicUsize::new(0));
         let taken = Arc::new((Mutex::new(()), Condvar::new()));
         let logged = Arc::new(AtomicU64::new(0));
@@ -348,8 +356,14 @@ impl VizSink {
             finish_within,
             what: what.to_string(),
             notices,
+            wants_images,
             failed,
         }
+    }
+
+    /// Whether the logger uses frames' pixels ([`FrameLogger::wants_images`]).
+    pub fn wants_images(&self) -> bool {
+        self.wants_images
     }
 
     /// Why the logger's thread died (a panic: a bug), if it did: the run ends.
