@@ -47,29 +47,24 @@ impl Board {
     /// Checks ids (in the family, unique), corners (finite, a non-degenerate quad each).
     pub fn validate(&self) -> Result<(), BoardError> {
         if self.tags.is_empty() {
-            return Err(BoardError("the board has no tags".into()));
+            return Err(BoardError::NoTags);
         }
         let mut ids: Vec<u32> = self.tags.iter().map(|t| t.id).collect();
         ids.sort_unstable();
         if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
-            return Err(BoardError(format!("tag id {} appears twice", w[0])));
+            return Err(BoardError::DuplicateId(w[0]));
         }
         for t in &self.tags {
             if t.id >= self.family.count() {
-                return Err(BoardError(format!(
-                    "tag id {} is not in {} (0..{})",
-                    t.id,
-                    self.family,
-                    self.family.count()
-                )));
+                return Err(BoardError::IdNotInFamily { id: t.id, family: self.family });
             }
             if t.corners.iter().flatten().any(|v| !v.is_finite() || v.abs() > 1e3) {
-                return Err(BoardError(format!("tag {}: corners must be finite metres", t.id)));
+                return Err(BoardError::BadCorners(t.id));
             }
             let p: Vec<Point2<f64>> = t.corners.iter().map(|c| Point2::new(c[0], c[1])).collect();
             let area = 0.5 * (0..4).map(|i| p[i].x * p[(i + 1) % 4].y - p[(i + 1) % 4].x * p[i].y).sum::<f64>();
             if !(area.abs() > 1e-8) {
-                return Err(BoardError(format!("tag {}: its corners enclose no area", t.id)));
+                return Err(BoardError::NoArea(t.id));
             }
         }
         Ok(())
@@ -120,7 +115,7 @@ impl Board {
 
     /// Parses and checks a board file's text.
     pub fn from_json(text: &str) -> Result<Self, BoardError> {
-        let b: Board = serde_json::from_str(text).map_err(|e| BoardError(e.to_string()))?;
+        let b: Board = serde_json::from_str(text).map_err(|e| BoardError::Json(e.to_string()))?;
         b.validate()?;
         Ok(b)
     }
@@ -128,8 +123,21 @@ impl Board {
 
 /// A board file that is not one (its JSON, or what it says).
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{0}")]
-pub struct BoardError(pub String);
+pub enum BoardError {
+    /// Not a board's JSON (serde's words).
+    #[error("{0}")]
+    Json(String),
+    #[error("the board has no tags")]
+    NoTags,
+    #[error("tag id {0} appears twice")]
+    DuplicateId(u32),
+    #[error("tag id {id} is not in {family} (0..{})", family.count())]
+    IdNotInFamily { id: u32, family: crate::core::target::TagFamily },
+    #[error("tag {0}: corners must be finite metres")]
+    BadCorners(u32),
+    #[error("tag {0}: its corners enclose no area")]
+    NoArea(u32),
+}
 
 /// A board's tags found in one frame ([`Board::match_tags`]).
 #[derive(Clone, Debug, Default, PartialEq)]

@@ -23,9 +23,15 @@ pub struct Distortion {
 }
 
 /// Distortion coefficients OpenCV's model does not take.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{0}")]
-pub struct DistortionError(pub String);
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum DistortionError {
+    #[error("distortion coefficient {0} is not finite or beyond 1e4")]
+    NotFinite(f64),
+    #[error("{0} distortion coefficients: thin-prism and tilt terms (beyond k6) are not supported")]
+    ThinPrismOrTilt(usize),
+    #[error("{0} distortion coefficients: expected 4, 5 or 8 (k1, k2, p1, p2[, k3[, k4, k5, k6]])")]
+    Count(usize),
+}
 
 impl TryFrom<Vec<f64>> for Distortion {
     type Error = DistortionError;
@@ -45,19 +51,13 @@ impl Distortion {
     /// (thin-prism and tilt terms left at zero) are accepted.
     pub fn from_coefficients(c: &[f64]) -> Result<Self, DistortionError> {
         if let Some(x) = c.iter().find(|x| !(x.abs() <= 1e4)) {
-            return Err(DistortionError(format!("distortion coefficient {x} is not finite or beyond 1e4")));
+            return Err(DistortionError::NotFinite(*x));
         }
         if c.len() > 8 && c[8..].iter().any(|&x| x != 0.0) {
-            return Err(DistortionError(format!(
-                "{} distortion coefficients: thin-prism and tilt terms (beyond k6) are not supported",
-                c.len()
-            )));
+            return Err(DistortionError::ThinPrismOrTilt(c.len()));
         }
         if !matches!(c.len(), 0 | 4 | 5 | 8 | 12 | 14) {
-            return Err(DistortionError(format!(
-                "{} distortion coefficients: expected 4, 5 or 8 (k1, k2, p1, p2[, k3[, k4, k5, k6]])",
-                c.len()
-            )));
+            return Err(DistortionError::Count(c.len()));
         }
         let g = |i: usize| c.get(i).copied().unwrap_or(0.0);
         Ok(Self { k1: g(0), k2: g(1), p1: g(2), p2: g(3), k3: g(4), k4: g(5), k5: g(6), k6: g(7) })
