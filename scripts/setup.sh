@@ -8,7 +8,8 @@
 #   - MuJoCo 3 (PyPI "mujoco<4", one self-contained wheel) and numpy in another, with a stock
 #     ROS 2 client beside them (rclpy on Fast DDS, Kilted, from PyPI wheels: no ROS install),
 #     the peer that tests/ros2.rs and `scripts/robot.sh --ros2` run against vservo's node;
-#   - rosbags (pure Python, same environment), the independent rosbag2 reader/writer of the bag tests;
+#   - rosbags (pure Python, same environment), the independent rosbag2 reader/writer of the bag tests,
+#     and Foxglove's mcap + mcap-ros2-support, which decode a bag by the definitions it carries;
 #   - iproute2, for the private network namespaces every DDS participant runs in.
 # Source it (". scripts/setup.sh") to get PATH and CARGO_TARGET_DIR set: the installing runs
 # in a subshell with `set -euo pipefail`, so a shell that sources it keeps its own options
@@ -60,6 +61,12 @@ fi
 if [[ "$("$ROBOT_VENV/bin/python" -c "import importlib.metadata as m; print(m.version('rosbags'))" 2>/dev/null || true)" != "$ROSBAGS_VERSION" ]]; then
   echo "setup: installing rosbags $ROSBAGS_VERSION into $ROBOT_VENV" >&2
   "$ROBOT_VENV/bin/pip" install -q --disable-pip-version-check "rosbags==$ROSBAGS_VERSION"
+fi
+# Foxglove's MCAP reader with its ROS 2 decoder: a second reader of vservo's bags, decoding each
+# message through the .msg definitions the bag carries (as `ros2 bag play` and Foxglove do).
+if ! "$ROBOT_VENV/bin/python" -c "import mcap_ros2.decoder" 2>/dev/null; then
+  echo "setup: installing mcap-ros2-support into $ROBOT_VENV" >&2
+  "$ROBOT_VENV/bin/pip" install -q --disable-pip-version-check "mcap==1.6.0" "mcap-ros2-support==0.6.0"
 fi
 )
 # Not in an `if`: bash ignores `set -e` inside anything whose status a condition tests.

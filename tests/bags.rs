@@ -298,6 +298,15 @@ fn vsrun_writes_a_bag_that_rosbags_reads_whole_with_the_commands_of_its_json_lin
         .map(|m| serde_json::from_str(m["data"].as_str().unwrap()).unwrap())
         .collect();
     assert_eq!(records, recs, "the records in the bag are the JSON lines");
+    // A second reader, Foxglove's, decodes every message by the definitions the bag carries
+    // (no type store of its own): the schemas vservo writes are whole and right.
+    let o = Command::new(python()).arg(script("decode_mcap.py")).arg(out.join("recorded_0.mcap")).output().unwrap();
+    assert!(o.status.success(), "mcap-ros2-support could not decode vservo's bag: {}", stderr(&o));
+    let fox: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(fox["profile"], "ros2");
+    assert_eq!(fox["counts"]["/servo_node/delta_twist_cmds"], n + 1);
+    assert_eq!(fox["counts"]["/camera/camera_info"], n);
+    assert_eq!(fox["first_twist"]["linear"], twists[0]["linear"]);
     let image = msgs.iter().find(|m| m["topic"] == "/camera/image_raw").unwrap();
     assert_eq!(
         (&image["width"], &image["height"], &image["encoding"]),
