@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 18's study: what breaks sub-pixel corners on images that are not area-sampled renders.
+# The corner study: what breaks sub-pixel corners on images that are not area-sampled renders.
 # tag36h11 and tagStandard41h12 rendered at random poses (tilt up to 40°, 640×480, f 700 px)
 # and degraded one way at a time — blur, a PSF off the pixel, bilinear texture sampling (a tag
 # PNG magnified), JPEG, a Bayer sensor, shot/read noise, vignetting, ink spread, bent paper, a

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 26's study: one set of defaults (vsrun's --gains auto, the initial estimates from the
+# The any-scene study: one set of defaults (vsrun's --gains auto, the initial estimates from the
 # plan) on scenes nobody tuned it for. The synthetic loop, images in the loop at 30 frames/s,
 # on the paper's scene scaled (tag 0.05 m at 0.3 m, 0.2 m at 3.7 m — the paper — and 0.5 m at
 # 5 m) and seen by a 640×480 and a 1920×1080 camera, both configurations, each from the

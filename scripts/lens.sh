@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 9's lens figures: Θ_d (vsplan fit's samples), R̄ and e_v(u, v) (vsrun on the H.264
+# The lens figures: Θ_d (vsplan fit's samples), R̄ and e_v(u, v) (vsrun on the H.264
 # current clip) against ground truth, for the paper's scenario rendered (1) with no lens,
 # (2) through the paper camera with k1 = −0.3, k2 = 0.12 and the lens given to vservo,
 # (3) the same images with the lens ignored (a pinhole camera file). Medians and 90th

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Lockstep over the pipe (issue 17's target: p50 <= 2 ms at 512², the transfer included):
+# Lockstep over the pipe (the target: p50 <= 2 ms at 512², the transfer included):
 # the bundled 512² clip decoded to gray frames, then written to `vsrun --video -` one frame
 # at a time, each line read before the next frame. Prints p50/p90/p99.
 set -euo pipefail

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# A long run, watched (issue 20): the synthetic loop and the bundled video looped through the
+# A long run, watched: the synthetic loop and the bundled video looped through the
 # pipe, each with JSON lines and a .rrd, and the synthetic loop streamed with --connect to a
 # real Rerun gRPC server on 127.0.0.1, for --frames frames (default 100 000; a day at 30
 # frames/s is 2.6 million). Prints peak memory at each tenth, the latency p50/p99 of the first

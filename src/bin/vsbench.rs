@@ -63,7 +63,7 @@ enum Command {
         #[arg(long, default_value_t = 30.0)]
         fps: f64,
     },
-    /// A scene scaled from the paper's for issue 26's study: the paper's camera scaled to the
+    /// A scene scaled from the paper's for the any-scene study (scripts/gains_study.sh): the paper's camera scaled to the
     /// frame height, every position scaled by DEPTH / 3.7 m, a tag TAG metres wide. Writes
     /// OUT/plan.json (the desired corners projected exactly, 30 per second over 20 s) and
     /// OUT/start.txt (the paper's start pose scaled, for `vsrun --synthetic --start-pose`).
@@ -81,7 +81,7 @@ enum Command {
     },
     /// Decode a video with OpenCV and nothing else; prints frames and frames/s.
     Decode { video: PathBuf },
-    /// Issue 18's study: tag36h11 renders degraded one way at a time (blur, a PSF off the
+    /// The corner study (docs/corners.md): tag36h11 renders degraded one way at a time (blur, a PSF off the
     /// pixel, bilinear texture sampling, JPEG, a Bayer sensor, shot and read noise,
     /// vignetting, ink spread, bent paper, a lit or dark surround, tags of 20–80 px), over
     /// random poses; prints per case the corner RMS of libapriltag's corners, of the edge
@@ -222,7 +222,7 @@ fn decode(video: PathBuf) -> Result<(), Failure> {
     Ok(())
 }
 
-/// One way of forming the image (issue 18's study).
+/// One way of forming the image (the corner study).
 #[derive(Clone, Copy)]
 struct Case {
     name: &'static str,

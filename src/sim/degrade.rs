@@ -1,4 +1,4 @@
-//! Images formed the ways real ones are (issue 18's study): a printed tag (ink spread, paper
+//! Images formed the ways real ones are (the corner study, docs/corners.md): a printed tag (ink spread, paper
 //! that is not flat) seen by a pinhole camera, sampled by area (a sensor's pixels) or by a
 //! renderer's bilinear texture lookup, then the optics (a Gaussian PSF, optionally smeared to
 //! one side), the sensor (vignetting, a Bayer mosaic demosaicked bilinearly, shot and read
