@@ -81,27 +81,31 @@ fn references(text: &str, module_depth: usize) -> Vec<(usize, String)> {
                     }
                 }
                 match path.strip_prefix('{') {
-                    // A group: the first name of each comma-separated item at its top level.
-                    Some(group) => {
-                        let mut depth = 0;
-                        let mut item_start = true;
-                        for (k, c) in group.char_indices() {
-                            match c {
-                                '{' => depth += 1,
-                                '}' if depth == 0 => break,
-                                '}' => depth -= 1,
-                                ',' if depth == 0 => item_start = true,
-                                c if item_start && !c.is_whitespace() => {
-                                    item_start = false;
-                                    at(ident(&group[k..]));
-                                }
-                                _ => {}
-                            }
-                        }
-                    }
+                    Some(group) => group_heads(group).into_iter().for_each(&mut at),
                     None => at(ident(path)),
                 }
             }
+        }
+    }
+    out
+}
+
+/// The first name of each comma-separated item at a `{…}` group's top level (the text after
+/// its opening brace).
+fn group_heads(group: &str) -> Vec<String> {
+    let ident = |s: &str| -> String { s.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect() };
+    let (mut out, mut depth, mut item_start) = (Vec::new(), 0, true);
+    for (k, c) in group.char_indices() {
+        match c {
+            '{' => depth += 1,
+            '}' if depth == 0 => break,
+            '}' => depth -= 1,
+            ',' if depth == 0 => item_start = true,
+            c if item_start && !c.is_whitespace() => {
+                item_start = false;
+                out.push(ident(&group[k..]));
+            }
+            _ => {}
         }
     }
     out
@@ -215,23 +219,7 @@ fn rooms_named(rel: &str, text: &str) -> Vec<String> {
                     continue;
                 }
                 match after.strip_prefix('{') {
-                    Some(group) => {
-                        let mut depth = 0;
-                        let mut start = true;
-                        for (k, c) in group.char_indices() {
-                            match c {
-                                '{' => depth += 1,
-                                '}' if depth == 0 => break,
-                                '}' => depth -= 1,
-                                ',' if depth == 0 => start = true,
-                                c if start && !c.is_whitespace() => {
-                                    start = false;
-                                    out.push(ident(&group[k..]));
-                                }
-                                _ => {}
-                            }
-                        }
-                    }
+                    Some(group) => out.extend(group_heads(group)),
                     None => out.push(ident(after)),
                 }
             }
