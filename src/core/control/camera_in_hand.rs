@@ -39,3 +39,102 @@ impl CameraInHand {
         c
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! One step of (47)–(49) against the equations written out here from the paper, on
+    //! inputs chosen so that every term counts (a skewed camera, O_1 off the principal
+    //! point, a rotation of about a radian, non-zero feed-forward and ẑ_1*).
+    use super::*;
+    use crate::core::control::{Desired, Measurement};
+    use nalgebra::{Matrix3, Point2, Rotation3};
+
+    /// [x]× written out.
+    fn cross(x: &Vector3<f64>) -> Matrix3<f64> {
+        Matrix3::new(0.0, -x.z, x.y, x.z, 0.0, -x.x, -x.y, x.x, 0.0)
+    }
+
+    /// L_ω of (23) for Θ = u θ.
+    fn l_omega_23(theta: &Vector3<f64>) -> Matrix3<f64> {
+        let th = theta.norm();
+        let ux = cross(&(theta / th));
+        let sinc = |x: f64| x.sin() / x;
+        Matrix3::identity() - ux * (th / 2.0) + ux * ux * (1.0 - sinc(th) / sinc(th / 2.0).powi(2))
+    }
+
+    fn close(a: &Vector3<f64>, b: &Vector3<f64>, what: &str) {
+        assert!((a - b).norm() <= 1e-12 * b.norm().max(1e-300), "{what}: {a:?} against (hand) {b:?}");
+    }
+
+    #[test]
+    fn one_step_is_the_papers_47_to_49() {
+        let (fu, fv, u0, v0, phi) = (1210.0, 1190.0, 301.0, 247.0, 1.45);
+        let camera = Intrinsics {
+            fu_px: fu,
+            fv_px: fv,
+            u0_px: u0,
+            v0_px: v0,
+            skew_angle_rad: phi,
+            width_px: 640,
+            height_px: 480,
+            distortion: Default::default(),
+        };
+        let gains = Gains {
+            k_v: Vector3::new(6.0, 8.0, 5.0),
+            k_omega: Vector3::new(0.6, 0.8, 0.7),
+            gamma1: 1e-3,
+            gamma2: Vector3::new(4.2e-5, 5.6e-5, 2.8e-5),
+        };
+        let law = CameraInHand { camera, gains };
+        let theta = Vector3::new(-0.4, 0.6, 0.7);
+        let m =
+            Measurement { p1_px: Point2::new(352.5, 198.25), alpha1: 1.08, theta, rotation_bar: Rotation3::new(theta) };
+        let d = Desired {
+            p_ed: Vector3::new(340.0, 221.0, -0.05),
+            p_ed_dot: Vector3::new(12.0, -7.0, 0.02),
+            theta_d: Vector3::new(-0.35, 0.5, 0.75),
+            theta_d_dot: Vector3::new(0.05, 0.02, -0.1),
+        };
+        // ŝ_1 is not part of (47)–(49): a non-zero one must change nothing.
+        let est0 = Estimates { z1_star: 0.45, s1: Vector3::new(0.3, -0.2, 0.1) };
+        let dt = 0.01;
+        let mut est = est0;
+        let c = law.step(&mut est, &m, &d, dt);
+
+        // The paper's signals and matrices, by hand.
+        let a = Matrix3::new(fu, -fu * phi.cos() / phi.sin(), u0, 0.0, fv / phi.sin(), v0, 0.0, 0.0, 1.0); // (52)
+        let a_e = a - Matrix3::new(0.0, 0.0, u0, 0.0, 0.0, v0, 0.0, 0.0, 0.0); // (26)
+        let m1 = a.try_inverse().unwrap() * Vector3::new(m.p1_px.x, m.p1_px.y, 1.0); // (14)
+        let l_v = Matrix3::new(1.0, 0.0, -m1.x / m1.z, 0.0, 1.0, -m1.y / m1.z, 0.0, 0.0, 1.0); // (27)
+        let p_e = Vector3::new(m.p1_px.x, m.p1_px.y, -m.alpha1.ln()); // (17)
+        let e_v = p_e - d.p_ed; // (16)
+        let e_w = theta - d.theta_d; // (18)
+        let k_v = Matrix3::from_diagonal(&gains.k_v);
+        let k_w = Matrix3::from_diagonal(&gains.k_omega);
+        let omega = l_omega_23(&theta).try_inverse().unwrap() * (k_w * e_w - d.theta_d_dot); // (47)
+        let ael = a_e * l_v;
+        let v = (1.0 / m.alpha1) * ael.try_inverse().unwrap() * (k_v * e_v - est0.z1_star * d.p_ed_dot)
+            + (1.0 / m.alpha1) * cross(&m1) * omega * est0.z1_star; // (48)
+        let z_rate = gains.gamma1 * e_v.dot(&(ael * cross(&m1) * omega - d.p_ed_dot)); // (49)
+
+        close(&c.e_v, &e_v, "e_v (16)");
+        close(&c.e_omega, &e_w, "e_ω (18)");
+        close(&c.omega, &omega, "ω_c (47)");
+        close(&c.v, &v, "v_c (48)");
+        assert!((c.z1_star_rate - z_rate).abs() <= 1e-12 * z_rate.abs(), "(49): {} against {z_rate}", c.z1_star_rate);
+        assert_eq!(c.s1_rate, Vector3::zeros(), "no ŝ_1 in hand");
+        assert!((est.z1_star - (est0.z1_star + z_rate * dt)).abs() < 1e-15);
+        assert_eq!(est.s1, est0.s1);
+        // Every term is in play.
+        assert!(z_rate.abs() > 1e-3 && (cross(&m1) * omega * est0.z1_star).norm() > 1e-3);
+
+        // The closed loops: (43) with (47) gives (50), ė_ω = −K_ω e_ω; (46) with (48) gives (51),
+        // z_1* ė_v = −K_v e_v + (A_e L_v [m_1]× ω_c − ṗ_ed) z̃_1*, for a true z_1* other than ẑ_1*.
+        let e_w_dot = -l_omega_23(&theta) * omega - d.theta_d_dot; // (43)
+        close(&e_w_dot, &(-(k_w * e_w)), "(50)");
+        let z1 = 0.5;
+        let z_e_v_dot = -m.alpha1 * ael * v + (ael * cross(&m1) * omega - d.p_ed_dot) * z1; // (46)
+        let want = -(k_v * e_v) + (ael * cross(&m1) * omega - d.p_ed_dot) * (z1 - est0.z1_star);
+        close(&z_e_v_dot, &want, "(51)");
+    }
+}

@@ -48,3 +48,114 @@ impl FixedCamera {
         c
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! One step of (28)–(31) against the equations written out here from the paper, on
+    //! inputs chosen so that every term counts (a skewed camera, O_1 off the principal
+    //! point, a rotation of about a radian, non-zero feed-forward and estimates).
+    use super::*;
+    use nalgebra::{Matrix3, Point2};
+
+    /// [x]× written out.
+    fn cross(x: &Vector3<f64>) -> Matrix3<f64> {
+        Matrix3::new(0.0, -x.z, x.y, x.z, 0.0, -x.x, -x.y, x.x, 0.0)
+    }
+
+    /// L_ω of (23) for Θ = u θ.
+    fn l_omega_23(theta: &Vector3<f64>) -> Matrix3<f64> {
+        let th = theta.norm();
+        let ux = cross(&(theta / th));
+        let sinc = |x: f64| x.sin() / x;
+        Matrix3::identity() - ux * (th / 2.0) + ux * ux * (1.0 - sinc(th) / sinc(th / 2.0).powi(2))
+    }
+
+    fn close(a: &Vector3<f64>, b: &Vector3<f64>, what: &str) {
+        assert!((a - b).norm() <= 1e-12 * b.norm().max(1e-300), "{what}: {a:?} against (hand) {b:?}");
+    }
+
+    #[test]
+    fn one_step_is_the_papers_28_to_31() {
+        let (fu, fv, u0, v0, phi) = (1210.0, 1190.0, 301.0, 247.0, 1.45);
+        let camera = Intrinsics {
+            fu_px: fu,
+            fv_px: fv,
+            u0_px: u0,
+            v0_px: v0,
+            skew_angle_rad: phi,
+            width_px: 640,
+            height_px: 480,
+            distortion: Default::default(),
+        };
+        let gains = Gains {
+            k_v: Vector3::new(6.0, 8.0, 5.0),
+            k_omega: Vector3::new(0.6, 0.8, 0.7),
+            gamma1: 2e-4,
+            gamma2: Vector3::new(4.2e-3, 5.6e-3, 2.8e-3),
+        };
+        let r_star = Rotation3::from_euler_angles(2.9, 0.12, -0.3);
+        let law = FixedCamera { camera, gains, r_star };
+        let theta = Vector3::new(0.3, -0.5, 0.9);
+        let m =
+            Measurement { p1_px: Point2::new(352.5, 198.25), alpha1: 0.93, theta, rotation_bar: Rotation3::new(theta) };
+        let d = Desired {
+            p_ed: Vector3::new(340.0, 221.0, 0.05),
+            p_ed_dot: Vector3::new(12.0, -7.0, 0.02),
+            theta_d: Vector3::new(0.25, -0.45, 0.8),
+            theta_d_dot: Vector3::new(0.05, 0.02, -0.1),
+        };
+        let est0 = Estimates { z1_star: 3.9, s1: Vector3::new(0.1, -0.1, 0.02) };
+        let dt = 0.01;
+        let mut est = est0;
+        let c = law.step(&mut est, &m, &d, dt);
+
+        // The paper's signals and matrices, by hand.
+        let a = Matrix3::new(fu, -fu * phi.cos() / phi.sin(), u0, 0.0, fv / phi.sin(), v0, 0.0, 0.0, 1.0); // (52)
+        let a_e = a - Matrix3::new(0.0, 0.0, u0, 0.0, 0.0, v0, 0.0, 0.0, 0.0); // (26)
+        let m1 = a.try_inverse().unwrap() * Vector3::new(m.p1_px.x, m.p1_px.y, 1.0); // (14)
+        let l_v = Matrix3::new(1.0, 0.0, -m1.x / m1.z, 0.0, 1.0, -m1.y / m1.z, 0.0, 0.0, 1.0); // (27)
+        let p_e = Vector3::new(m.p1_px.x, m.p1_px.y, -m.alpha1.ln()); // (17)
+        let e_v = p_e - d.p_ed; // (16)
+        let e_w = theta - d.theta_d; // (18)
+        let r = (Rotation3::new(theta) * r_star).into_inner(); // (5)
+        let k_v = Matrix3::from_diagonal(&gains.k_v);
+        let k_w = Matrix3::from_diagonal(&gains.k_omega);
+        let omega = r.transpose() * l_omega_23(&theta).try_inverse().unwrap() * (d.theta_d_dot - k_w * e_w); // (28)
+        let v = -(1.0 / m.alpha1)
+            * r.transpose()
+            * (a_e * l_v).try_inverse().unwrap()
+            * (k_v * e_v - est0.z1_star * d.p_ed_dot)
+            - cross(&omega) * est0.s1; // (29)
+        let z_rate = -gains.gamma1 * e_v.dot(&d.p_ed_dot); // (30)
+        let s_rate = -m.alpha1
+            * Matrix3::from_diagonal(&gains.gamma2)
+            * cross(&omega)
+            * r.transpose()
+            * l_v.transpose()
+            * a_e.transpose()
+            * e_v; // (31)
+
+        close(&c.e_v, &e_v, "e_v (16)");
+        close(&c.e_omega, &e_w, "e_ω (18)");
+        close(&c.omega, &omega, "ω_e (28)");
+        close(&c.v, &v, "v_e (29)");
+        assert!((c.z1_star_rate - z_rate).abs() <= 1e-12 * z_rate.abs(), "(30): {} against {z_rate}", c.z1_star_rate);
+        close(&c.s1_rate, &s_rate, "dŝ_1/dt (31)");
+        // The step integrates the estimates over dt (explicit Euler).
+        assert!((est.z1_star - (est0.z1_star + z_rate * dt)).abs() < 1e-15);
+        close(&est.s1, &(est0.s1 + s_rate * dt), "ŝ_1 after the step");
+        // Every term is in play: none of the rates or velocities is negligible.
+        assert!(z_rate.abs() > 1e-3 && s_rate.norm() > 1e-4 && (cross(&omega) * est0.s1).norm() > 1e-3);
+
+        // And the closed loops the laws are designed for: (22) with (28) gives (32),
+        // ė_ω = −K_ω e_ω; (25) with (29) gives (33), z_1* ė_v = −K_v e_v + α_1 A_e L_v R [ω_e]× s̃_1
+        // − z̃_1* ṗ_ed, for a true z_1* and s_1 other than the estimates.
+        let e_w_dot = l_omega_23(&theta) * r * omega - d.theta_d_dot; // (22)
+        close(&e_w_dot, &(-(k_w * e_w)), "(32)");
+        let (z1, s1) = (4.2, Vector3::new(0.1, -0.08, 0.0));
+        let z_e_v_dot = m.alpha1 * a_e * l_v * r * (v + cross(&omega) * s1) - z1 * d.p_ed_dot; // (25)
+        let want =
+            -(k_v * e_v) + m.alpha1 * a_e * l_v * r * cross(&omega) * (s1 - est0.s1) - (z1 - est0.z1_star) * d.p_ed_dot;
+        close(&z_e_v_dot, &want, "(33)");
+    }
+}
