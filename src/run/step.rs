@@ -731,3 +731,171 @@ impl Runner {
         (rec, c)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::control::Configuration;
+    use crate::sim::Scenario;
+    use crate::vision::tag::TagCorners;
+
+    /// The paper's scenario as a plan (exact desired corners, 30 per second for 20 s), made once.
+    fn plan() -> Plan {
+        static PLAN: std::sync::OnceLock<Plan> = std::sync::OnceLock::new();
+        PLAN.get_or_init(|| crate::io::plan::projected(&Scenario::paper(), 30.0, 20.0).unwrap()).clone()
+    }
+
+    /// The tag seen exactly from the paper's initial pose (54)–(55): ~200 px from the plan.
+    fn seen() -> Detection {
+        let p = Scenario::paper().project(&Scenario::paper().initial).unwrap();
+        Detection::Found(TagCorners::new(0, [p[0], p[1], p[2], p[3]]))
+    }
+
+    const MISSING: Detection = Detection::NotFound { others: 0 };
+
+    #[test]
+    fn a_lost_tag_holds_the_last_command_for_hold_frames_then_commands_zero() {
+        let settings = RunSettings { hold_frames: 2, ..RunSettings::for_plan(&plan(), Configuration::FixedCamera) };
+        let (a_max, dt) = (settings.a_max, 1.0 / 30.0);
+        assert!(a_max.is_finite(), "the plan's defaults limit the acceleration");
+        let mut r = Runner::new(plan(), settings);
+        let (first, _) = r.step(0, 0.0, &seen());
+        let (last, _) = r.step(1, dt, &seen());
+        assert_eq!((first.status, last.status), (Status::Tracking, Status::Tracking));
+        assert!(last.v.norm() > 0.0 && last.omega.norm() > 0.0);
+        let est = r.estimates;
+        for k in 2..4 {
+            let (rec, c) = r.step(k, k as f64 * dt, &MISSING);
+            assert_eq!(rec.status, Status::Holding, "frame {k}");
+            assert_eq!(rec.reason.as_deref(), Some("tag not found (0 other tags)"));
+            assert_eq!((rec.v, rec.omega, c.v, c.omega), (last.v, last.omega, last.v, last.omega), "frame {k}");
+            // Held, not adapted: the estimates stay where the last measurement left them.
+            assert_eq!((c.z1_star_rate, c.s1_rate), (0.0, Vector3::zeros()));
+            assert_eq!(r.estimates, est);
+            assert!(rec.e_v.is_none() && rec.measurement.is_none());
+        }
+        // The third frame without the tag: zero at once (no acceleration limit on a stop).
+        let (rec, c) = r.step(4, 4.0 * dt, &Detection::Ambiguous { count: 2 });
+        assert_eq!(rec.status, Status::Lost);
+        assert_eq!(rec.reason.as_deref(), Some("tag id seen 2 times"));
+        assert_eq!(
+            (rec.v, rec.omega, c.v, c.omega),
+            (Vector3::zeros(), Vector3::zeros(), Vector3::zeros(), Vector3::zeros())
+        );
+        assert_eq!(r.estimates, est);
+        // Found again: tracking, and the command starts from rest within the limit.
+        let (rec, _) = r.step(5, 5.0 * dt, &seen());
+        assert_eq!(rec.status, Status::Tracking);
+        assert!(rec.v.norm() <= a_max * dt * (1.0 + 1e-12), "{} after a stop", rec.v.norm());
+        // A frame that cannot be read is lost like a missing tag: held, then zero.
+        let (rec, c) = r.step_unreadable(6, 6.0 * dt, "decode failed".into());
+        assert!(rec.unreadable && rec.status == Status::Holding && c.v == rec.v);
+        assert_eq!(rec.reason.as_deref(), Some("decode failed"));
+        // With no hold, zero at the first missing frame.
+        let mut r = Runner::new(plan(), RunSettings::default());
+        r.step(0, 0.0, &seen());
+        let (rec, c) = r.step(1, dt, &MISSING);
+        assert_eq!((rec.status, c.v, c.omega), (Status::Lost, Vector3::zeros(), Vector3::zeros()));
+    }
+
+    #[test]
+    fn time_steps_are_bounded_before_they_enter_the_adaptation() {
+        let mut r = Runner::new(plan(), RunSettings::default());
+        // The first frame: the default period, nothing to bound.
+        let (rec, _) = r.step(0, 0.0, &seen());
+        assert_eq!((rec.dt_secs, rec.dt_bounded.is_none()), (1.0 / 30.0, true));
+        for k in 1..=3 {
+            let (rec, _) = r.step(k, 0.1 * k as f64, &seen());
+            assert!((rec.dt_secs - 0.1).abs() < 1e-12 && rec.dt_bounded.is_none(), "{rec:?}");
+        }
+        assert!((r.period() - 0.1).abs() < 1e-12);
+        // The same time again, then one before it: not positive, the frame period used.
+        for (k, t) in [(4, 0.3), (5, 0.25)] {
+            let (rec, _) = r.step(k, t, &seen());
+            assert!((rec.dt_secs - 0.1).abs() < 1e-12, "{rec:?}");
+            assert!(rec.dt_bounded.as_deref().is_some_and(|w| w.contains("is not positive")), "{:?}", rec.dt_bounded);
+        }
+        // A gap of 20 frame periods is bounded to MAX_STEP_PERIODS of them, and the estimates
+        // move by the bounded step only.
+        let before = r.estimates;
+        let (rec, c) = r.step(6, 2.25, &seen());
+        assert!((rec.dt_secs - MAX_STEP_PERIODS * 0.1).abs() < 1e-12, "{rec:?}");
+        assert_eq!(rec.dt_bounded.as_deref(), Some("time step 2.0000 s is 20.0 frame periods: bounded to 0.5000 s"));
+        assert!(c.z1_star_rate != 0.0 && c.s1_rate != Vector3::zeros());
+        assert!((r.estimates.z1_star - (before.z1_star + c.z1_star_rate * 0.5)).abs() < 1e-15);
+        assert!((r.estimates.s1 - (before.s1 + c.s1_rate * 0.5)).norm() < 1e-15);
+        // The median of the steps is robust to that gap.
+        assert!((r.period() - 0.1).abs() < 1e-12);
+        // The first measured step is the period itself: not bounded however long.
+        let mut r = Runner::new(plan(), RunSettings::default());
+        r.step(0, 0.0, &seen());
+        let (rec, _) = r.step(1, 1.0, &seen());
+        assert_eq!((rec.dt_secs, rec.dt_bounded), (1.0, None));
+    }
+
+    #[test]
+    fn the_first_record_carries_the_initial_estimates() {
+        let plan = plan();
+        let settings = RunSettings::for_plan(&plan, Configuration::FixedCamera);
+        let z = plan.reference_depth().unwrap();
+        assert!((settings.initial_estimates.z1_star - z).abs() < 1e-15 && z > 3.0);
+        assert_eq!(settings.initial_estimates.s1, plan.target().points[0]);
+        let want = InitialEstimates {
+            z1_star: settings.initial_estimates.z1_star,
+            s1: settings.initial_estimates.s1,
+            from: settings.initial_from.clone(),
+        };
+        assert!(want.from.contains("the plan's reference depth") && want.from.contains("the tag's first corner"));
+        // Whatever the first frame brings (a missing tag too), it says where the run starts from.
+        for first in [seen(), MISSING] {
+            let mut r = Runner::new(plan.clone(), settings.clone());
+            let (rec, _) = r.step(0, 0.0, &first);
+            assert_eq!(rec.initial_estimates.as_ref(), Some(&want));
+            assert_eq!((rec.z1_star_hat, rec.s1_hat), (want.z1_star, want.s1));
+            let (rec, _) = r.step(1, 1.0 / 30.0, &seen());
+            assert_eq!(rec.initial_estimates, None, "only the first record");
+        }
+        // The paper's: zeros, said so.
+        let mut r = Runner::new(plan, RunSettings::default());
+        let rec = r.step(0, 0.0, &seen()).0.initial_estimates.unwrap();
+        assert_eq!((rec.z1_star, rec.s1, rec.from.as_str()), (0.0, Vector3::zeros(), "the paper's ẑ_1*(0) = 0"));
+    }
+
+    #[test]
+    fn limits_bound_speed_and_acceleration_and_the_soft_start_ramps() {
+        let dt = 1.0 / 30.0;
+        let free = |settings: RunSettings| {
+            let mut r = Runner::new(plan(), settings);
+            (0..4).map(|k| r.step(k, k as f64 * dt, &seen()).0).collect::<Vec<_>>()
+        };
+        let base = free(RunSettings::default());
+        let (v0, w0) = (base[0].v, base[0].omega);
+        assert!(v0.norm() > 1.0 && w0.norm() > 1.0, "the paper's start is a step: {v0:?} {w0:?}");
+        // Speed limits: the norm clamped, the direction kept.
+        let capped = free(RunSettings { v_max: 0.1, omega_max: 0.2, ..RunSettings::default() });
+        for (c, b) in capped.iter().zip(&base) {
+            assert!((c.v.norm() - 0.1).abs() < 1e-12 && (c.omega.norm() - 0.2).abs() < 1e-12);
+            assert!(
+                (c.v.normalize() - b.v.normalize()).norm() < 1e-9
+                    && (c.omega.normalize() - b.omega.normalize()).norm() < 1e-9
+            );
+        }
+        // Acceleration limits: from rest, then each frame within a_max dt of the last one sent.
+        let (a_max, alpha_max) = (3.0, 2.0);
+        let limited = free(RunSettings { a_max, alpha_max, ..RunSettings::default() });
+        let mut sent = (Vector3::zeros(), Vector3::zeros());
+        for (k, rec) in limited.iter().enumerate() {
+            let (dv, dw) = ((rec.v - sent.0).norm(), (rec.omega - sent.1).norm());
+            // Binding: the law asks for far more than the limit allows in a frame.
+            assert!((dv - a_max * rec.dt_secs).abs() < 1e-9, "frame {k}: ‖Δv‖ {dv}");
+            assert!((dw - alpha_max * rec.dt_secs).abs() < 1e-9, "frame {k}: ‖Δω‖ {dw}");
+            sent = (rec.v, rec.omega);
+        }
+        // The soft start: the law's command scaled by (t − t_0) / T, zero at the first frame.
+        let soft = free(RunSettings { soft_start_secs: 4.0 * dt, ..RunSettings::default() });
+        for (k, (s, b)) in soft.iter().zip(&base).enumerate() {
+            let ramp = k as f64 / 4.0;
+            assert!((s.v - b.v * ramp).norm() < 1e-12 && (s.omega - b.omega * ramp).norm() < 1e-12, "frame {k}");
+        }
+    }
+}
