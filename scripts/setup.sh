@@ -20,7 +20,7 @@ set -euo pipefail
 VSERVO_CACHE="${VSERVO_CACHE:-$HOME/.cache/vservo}"
 RERUN_VERSION="0.36.3"   # must equal the rerun crate version pinned in Cargo.toml
 ROSBAGS_VERSION="0.11.9" # rosbags, the bag tests' independent rosbag2 peer (scripts/bags/)
-APT_PACKAGES=(libopencv-dev libapriltag-dev libsqlite3-dev clang libclang-dev pkg-config python3-venv ffmpeg libegl1 libegl-mesa0 libgl1-mesa-dri iproute2)
+APT_PACKAGES=(libopencv-dev libapriltag-dev libsqlite3-dev libavcodec-dev libavformat-dev libavutil-dev libswscale-dev clang libclang-dev pkg-config python3-venv ffmpeg libegl1 libegl-mesa0 libgl1-mesa-dri iproute2)
 # rclpy and the messages vservo speaks, pinned (community cp311 wheels of ROS 2 Kilted on Fast DDS),
 # and Eclipse Cyclone DDS's Python binding (its C library bundled): a second DDS vendor.
 ROS_WHEELS=(cyclonedds==11.0.1 ros-rclpy==9.1.2 ros-rmw-fastrtps-cpp==9.3.3 ros-fastdds==3.2.3 ros-sensor-msgs==5.5.1 ros-geometry-msgs==5.5.1 ros-std-srvs==5.5.1 ros-std-msgs==5.5.1)
