@@ -237,3 +237,130 @@ impl RunSettings {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::control::GainsError;
+    use crate::sim::Scenario;
+
+    /// The paper's scenario as a plan (its camera: f 1267.5 px, 512², principal point (257, 253)).
+    fn plan() -> Plan {
+        static PLAN: std::sync::OnceLock<Plan> = std::sync::OnceLock::new();
+        PLAN.get_or_init(|| crate::io::plan::projected(&Scenario::paper(), 30.0, 20.0).unwrap()).clone()
+    }
+
+    #[test]
+    fn the_default_settings_are_the_papers_law_as_written() {
+        let s = RunSettings::default();
+        assert_eq!((s.configuration, s.gains), (Configuration::FixedCamera, Gains::paper_noise_free()));
+        assert_eq!(s.initial_estimates, Estimates { z1_star: 0.0, s1: Vector3::zeros() });
+        assert!(
+            s.v_max.is_infinite() && s.omega_max.is_infinite() && s.a_max.is_infinite() && s.alpha_max.is_infinite()
+        );
+        assert!(s.adaptation_gate.is_none() && s.filter_cutoff_rad_s.is_none() && s.r_star_override.is_none());
+        assert_eq!((s.noise_sigma_px, s.soft_start_secs, s.feedforward_lead, s.hold_frames), (0.0, 0.0, 0.5, 0));
+        assert_eq!(
+            (s.hold, s.command_frame, s.filter_on, s.normal_fit),
+            (Hold::Auto, CommandFrame::Paper, FilterOn::Residual, None)
+        );
+    }
+
+    #[test]
+    fn for_plan_takes_gains_gate_limits_and_estimates_from_the_scene() {
+        let plan = plan();
+        let z = plan.reference_depth().unwrap();
+        // z_1* = (R* s_1 + x_f*)_z on the paper's scene: about 4 m.
+        assert!((z - 4.0).abs() < 0.1, "z_1* {z}");
+        let f = 12.5 * 101.4;
+        // The farthest image corner of the 512² image from (257, 253), over f.
+        let reach = (257.0f64 / f).hypot(259.0 / f);
+        for cfg in [Configuration::FixedCamera, Configuration::CameraInHand] {
+            let s = RunSettings::for_plan(&plan, cfg);
+            // The default time constants τ_v 0.3 s, τ_ω 0.7 s: K_v = z_1*/τ_v, K_ω = 1/τ_ω.
+            assert!((s.gains.k_v - Vector3::repeat(z / 0.3)).norm() < 1e-12, "{cfg:?}: {:?}", s.gains.k_v);
+            assert!((s.gains.k_omega - Vector3::repeat(1.0 / 0.7)).norm() < 1e-12);
+            assert!(s.gains.validate().is_ok());
+            // The gate at 2 % of f and 0.05 rad; a_max = z_1* reach/τ_v², α_max = π/τ_ω².
+            assert_eq!(s.adaptation_gate, Some(AdaptationGate { e_v_px: 0.02 * f, e_omega_rad: 0.05 }));
+            assert!(
+                (s.a_max - z * reach / 0.09).abs() < 1e-9 && (s.alpha_max - std::f64::consts::PI / 0.49).abs() < 1e-12
+            );
+            assert_eq!(s.initial_estimates.z1_star, z);
+            assert!(s.initial_from.contains("the plan's reference depth"), "{}", s.initial_from);
+            // The rest as the paper's.
+            assert_eq!((s.configuration, s.hold_frames, s.v_max), (cfg, 0, f64::INFINITY));
+        }
+        let fixed = RunSettings::for_plan(&plan, Configuration::FixedCamera);
+        assert_eq!(fixed.initial_estimates.s1, Vector3::new(0.1, -0.1, 0.0), "ŝ_1(0) = s_1 (53)");
+        let in_hand = RunSettings::for_plan(&plan, Configuration::CameraInHand);
+        assert_eq!(in_hand.initial_estimates.s1, Vector3::zeros());
+        assert!(in_hand.initial_from.ends_with("ŝ_1 unused in hand"));
+        // In hand the ẑ_1* regressor (49) also carries f |Θ̇_d| times O_1's offset: a smaller γ_1.
+        assert!(in_hand.gains.gamma1 < fixed.gains.gamma1);
+    }
+
+    #[test]
+    fn a_plan_that_does_not_know_its_depth_gets_the_papers_presets() {
+        let mut plan = plan();
+        plan.reference.x_f_star = None;
+        assert!(plan.reference_depth().is_none() && plan.task_scale().is_none());
+        for (cfg, gains) in [
+            (Configuration::FixedCamera, Gains::paper_noise_free()),
+            (Configuration::CameraInHand, Gains::camera_in_hand()),
+        ] {
+            let s = RunSettings::for_plan(&plan, cfg);
+            assert_eq!(s.gains, gains);
+            assert_eq!(s.initial_estimates.z1_star, 0.0);
+            assert!(s.initial_from.starts_with("ẑ_1*(0) = 0.0000 m: 0: the plan does not know its reference depth"));
+            assert!(s.adaptation_gate.is_none() && s.a_max.is_infinite() && s.alpha_max.is_infinite());
+            let (_, line) = choose_gains(&plan, cfg, &GainsFrom::Auto(TimeConstants::default())).unwrap();
+            assert!(line.contains("the paper's preset: the plan does not know its reference depth"), "{line}");
+        }
+    }
+
+    #[test]
+    fn given_gains_are_kept_checked_and_come_without_gate_or_limits() {
+        let plan = plan();
+        let given = GainsFrom::Given { gains: Gains::paper_noisy(), from: "the preset paper60".into() };
+        let (g, line) = choose_gains(&plan, Configuration::FixedCamera, &given).unwrap();
+        assert_eq!(g, Gains::paper_noisy());
+        assert!(line.starts_with("gains the preset paper60: K_v [17.0, 11.0, 9.0], K_ω [0.4, 0.4, 0.4]"), "{line}");
+        // What they make on this scene: τ_v = z_1*/min K_v, τ_ω = 1/min K_ω.
+        let tau_v = plan.reference_depth().unwrap() / 9.0;
+        assert!(line.contains(&format!("(on this scene: τ_v {tau_v:.2} s, τ_ω 2.50 s")), "{line}");
+        assert!(auto_gate(&plan, &given).is_none() && auto_limits(&plan, &given).is_none());
+        // Refused, naming the gain: a non-positive given gain, a non-positive time constant.
+        let bad = GainsFrom::Given { gains: Gains { gamma1: 0.0, ..Gains::paper_noise_free() }, from: "a file".into() };
+        assert_eq!(
+            choose_gains(&plan, Configuration::FixedCamera, &bad).unwrap_err(),
+            GainsError::NotPositive { name: "gamma1", value: 0.0 }
+        );
+        let bad = GainsFrom::Auto(TimeConstants { tau_omega: -1.0, ..TimeConstants::default() });
+        assert_eq!(
+            choose_gains(&plan, Configuration::FixedCamera, &bad).unwrap_err(),
+            GainsError::NotPositive { name: "tau_omega", value: -1.0 }
+        );
+        // Auto gains say the time constants and the scene they were derived for.
+        let (_, line) =
+            choose_gains(&plan, Configuration::FixedCamera, &GainsFrom::Auto(TimeConstants::default())).unwrap();
+        assert!(
+            line.starts_with("gains from time constants τ_v 0.3 s, τ_ω 0.7 s, adaptation 2 s for this scene (z_1* 3.977 m, f 1268 px,"),
+            "{line}"
+        );
+    }
+
+    #[test]
+    fn initial_estimates_given_override_the_plans_and_say_who_gave_them() {
+        let plan = plan();
+        let s1 = Vector3::new(0.1, 0.2, 0.3);
+        let (e, line) =
+            initial_estimates(&plan, Configuration::FixedCamera, Some((2.5, "--z1-star0")), Some((s1, "--s1-hat0")));
+        assert_eq!(e, Estimates { z1_star: 2.5, s1 });
+        assert_eq!(line, "ẑ_1*(0) = 2.5000 m: --z1-star0; --s1-hat0");
+        // One given, the other from the plan.
+        let (e, line) = initial_estimates(&plan, Configuration::FixedCamera, None, Some((s1, "--s1-hat0")));
+        assert_eq!((e.z1_star, e.s1), (plan.reference_depth().unwrap(), s1));
+        assert!(line.contains(&format!("the plan's reference depth z_1* = {:.4} m; --s1-hat0", e.z1_star)), "{line}");
+    }
+}
