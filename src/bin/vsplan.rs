@@ -17,8 +17,8 @@ use nalgebra::Vector3;
 use vservo::core::desired::Smoothing;
 use vservo::io::image;
 use vservo::io::plan::RStarSource;
-use vservo::io::source::{self, FrameSource, ImageFolder, Timing};
-use vservo::run::desired::{find_default, DesiredError, DesiredFrames, FolderFit, Recording, ReferenceImage};
+use vservo::io::source::{self, FrameSource};
+use vservo::run::desired::{DesiredError, FitInputs, FolderFit, Recording, ResolvedInputs};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -231,95 +231,24 @@ struct DatasetArgs {
 
 fn fit(a: FitArgs) -> Result<(), Failure> {
     let start = Instant::now();
-    let input = &a.desired_dir;
-    let is_bag = input.exists() && vservo::io::bag::looks_like_bag(input);
-    if !is_bag && !input.is_dir() {
-        return Err(bad(anyhow::anyhow!(
-            "{}: neither a folder of images nor a rosbag2 (a folder with metadata.yaml, or an .mcap or .db3 file)",
-            input.display()
-        )));
-    }
-    if !is_bag && a.bag_topic.is_some() {
-        return Err(bad(anyhow::anyhow!(
-            "--bag-topic applies to a rosbag2; {} is a folder of images",
-            input.display()
-        )));
-    }
-    if is_bag && (a.fps.is_some() || a.timestamps.is_some()) {
-        return Err(bad(anyhow::anyhow!(
-            "--fps and --timestamps apply to a folder of images; a bag's frames are timed by their stamps"
-        )));
-    }
-    // Where camera.* and reference.* are looked for: the folder, or the bag's folder.
-    let dir = if input.is_file() {
-        input.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))
-    } else {
-        input.as_path()
-    };
     if !(a.tag_size.is_finite() && a.tag_size > 0.0) {
         return Err(bad(anyhow::anyhow!("--tag-size must be positive, got {}", a.tag_size)));
     }
-    let bag = if is_bag {
-        Some(vservo::io::bag::BagSource::open(input, a.bag_topic.as_deref(), false).map_err(bad)?)
-    } else {
-        None
+    let inputs = FitInputs {
+        input: a.desired_dir.clone(),
+        bag_topic: a.bag_topic.clone(),
+        fps: a.fps,
+        timestamps: a.timestamps.clone(),
+        camera: a.camera.clone(),
+        reference: a.reference.clone(),
     };
-    let info = bag.as_ref().and_then(|b| b.camera_info().cloned());
-    let camera = match (&a.camera, &info) {
-        (Some(p), _) => common::read_camera(p)?,
-        (None, Some(i)) => {
-            let c = vservo::io::ros2::image::intrinsics_from_info(i)
-                .map_err(|e| bad(anyhow::anyhow!("{}: its CameraInfo: {e}", input.display())))?;
-            say!(
-                "vsplan: the camera from the bag's CameraInfo ({}×{} px, f {:.1}, {:.1} px); --camera overrides",
-                c.width_px,
-                c.height_px,
-                c.fu_px,
-                c.fv_px
-            );
-            c
-        }
-        (None, None) => {
-            let p = find_default(dir, "camera").ok_or_else(|| {
-                bad(anyhow::anyhow!(
-                    "no camera: pass --camera (no camera.json/.yml/.yaml/.xml in {} or its parent{})",
-                    dir.display(),
-                    if is_bag { ", and the bag has no CameraInfo beside its images" } else { "" }
-                ))
-            })?;
-            common::read_camera(&p)?
-        }
-    };
-    if let (Some(i), Some(_)) = (&info, &a.camera) {
-        use vservo::io::ros2::image::{check_camera_info, CameraCheck};
-        match check_camera_info(i, &camera) {
-            CameraCheck::Agrees => {}
-            CameraCheck::Differs(m) => eprintln!("vsplan: warning: the bag's {m}"),
-            CameraCheck::Conflicts(m) => return Err(bad(anyhow::anyhow!("{}: {m}", input.display()))),
+    let ResolvedInputs { frames, camera, reference, notes } = inputs.resolve().map_err(bad)?;
+    for n in notes {
+        match n.strip_prefix("warning: ") {
+            Some(w) => eprintln!("vsplan: warning: {w}"),
+            None => say!("vsplan: {n}"),
         }
     }
-    let frames = match &bag {
-        Some(b) => DesiredFrames::Bag { path: input.clone(), topic: Some(b.topic().to_string()) },
-        None => DesiredFrames::Folder {
-            dir: input.clone(),
-            timing: Timing::for_folder(input, a.fps, a.timestamps.as_deref()),
-        },
-    };
-    drop(bag);
-    let reference = match a.reference.clone().or_else(|| find_default(dir, "reference")) {
-        Some(r) => ReferenceImage::File(r),
-        None => match &frames {
-            DesiredFrames::Folder { dir, timing } => ReferenceImage::File(
-                ImageFolder::open(dir, timing)
-                    .map_err(bad)?
-                    .files()
-                    .first()
-                    .cloned()
-                    .ok_or_else(|| bad(anyhow::anyhow!("{}: no images", dir.display())))?,
-            ),
-            DesiredFrames::Bag { .. } => ReferenceImage::FirstFrame,
-        },
-    };
     let board = match &a.board {
         Some(p) => Some(common::read_board(p)?),
         None => None,

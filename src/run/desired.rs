@@ -45,6 +45,121 @@ pub enum DesiredError {
     #[cfg(feature = "ros2")]
     #[error(transparent)]
     Bag(#[from] crate::io::bag::BagError),
+    #[error(transparent)]
+    Camera(#[from] crate::io::camera_file::CameraFileError),
+    /// What was asked of the desired images does not go with them.
+    #[error("{0}")]
+    Input(String),
+}
+
+/// What `vsplan fit` is given of its desired images, before anything is read: a folder or a
+/// bag, and what the options say of its topic, times, camera and reference.
+#[derive(Clone, Debug, Default)]
+pub struct FitInputs {
+    /// A folder of images, or a rosbag2 (a folder with metadata.yaml, or an .mcap or .db3 file).
+    pub input: PathBuf,
+    pub bag_topic: Option<String>,
+    pub fps: Option<f64>,
+    pub timestamps: Option<PathBuf>,
+    /// A camera file; else a bag's CameraInfo, else `camera.*` beside the images.
+    pub camera: Option<PathBuf>,
+    /// A reference image; else `reference.*` beside the images, else the first image.
+    pub reference: Option<PathBuf>,
+}
+
+/// The desired images resolved: where they come from, the camera, the reference; and what to
+/// say (the camera taken from a bag, a bag's CameraInfo that differs a little from --camera).
+pub struct ResolvedInputs {
+    pub frames: DesiredFrames,
+    pub camera: Intrinsics,
+    pub reference: ReferenceImage,
+    pub notes: Vec<String>,
+}
+
+#[cfg(feature = "ros2")]
+impl FitInputs {
+    /// Finds out what the input is and what goes with it, by the one rule both tools use.
+    pub fn resolve(&self) -> Result<ResolvedInputs, DesiredError> {
+        let input = &self.input;
+        let bad = |why: String| DesiredError::Input(why);
+        let is_bag = input.exists() && crate::io::bag::looks_like_bag(input);
+        if !is_bag && !input.is_dir() {
+            return Err(bad(format!(
+                "{}: neither a folder of images nor a rosbag2 (a folder with metadata.yaml, or an .mcap or .db3 file)",
+                input.display()
+            )));
+        }
+        if !is_bag && self.bag_topic.is_some() {
+            return Err(bad(format!("--bag-topic applies to a rosbag2; {} is a folder of images", input.display())));
+        }
+        if is_bag && (self.fps.is_some() || self.timestamps.is_some()) {
+            return Err(bad(
+                "--fps and --timestamps apply to a folder of images; a bag's frames are timed by their stamps".into(),
+            ));
+        }
+        // Where camera.* and reference.* are looked for: the folder, or the bag's folder.
+        let dir = if input.is_file() {
+            input.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))
+        } else {
+            input.as_path()
+        };
+        let bag =
+            if is_bag { Some(crate::io::bag::BagSource::open(input, self.bag_topic.as_deref(), false)?) } else { None };
+        let info = bag.as_ref().and_then(|b| b.camera_info().cloned());
+        let mut notes = Vec::new();
+        let read_camera = |p: &Path| crate::io::camera_file::read(p).map(|(c, _)| c);
+        let camera = match (&self.camera, &info) {
+            (Some(p), _) => read_camera(p)?,
+            (None, Some(i)) => {
+                let c = crate::io::ros2::image::intrinsics_from_info(i)
+                    .map_err(|e| bad(format!("{}: its CameraInfo: {e}", input.display())))?;
+                notes.push(format!(
+                    "the camera from the bag's CameraInfo ({}×{} px, f {:.1}, {:.1} px); --camera overrides",
+                    c.width_px, c.height_px, c.fu_px, c.fv_px
+                ));
+                c
+            }
+            (None, None) => {
+                let p = find_default(dir, "camera").ok_or_else(|| {
+                    bad(format!(
+                        "no camera: pass --camera (no camera.json/.yml/.yaml/.xml in {} or its parent{})",
+                        dir.display(),
+                        if is_bag { ", and the bag has no CameraInfo beside its images" } else { "" }
+                    ))
+                })?;
+                read_camera(&p)?
+            }
+        };
+        if let (Some(i), Some(_)) = (&info, &self.camera) {
+            use crate::io::ros2::image::{check_camera_info, CameraCheck};
+            match check_camera_info(i, &camera) {
+                CameraCheck::Agrees => {}
+                CameraCheck::Differs(m) => notes.push(format!("warning: the bag's {m}")),
+                CameraCheck::Conflicts(m) => return Err(bad(format!("{}: {m}", input.display()))),
+            }
+        }
+        let frames = match &bag {
+            Some(b) => DesiredFrames::Bag { path: input.clone(), topic: Some(b.topic().to_string()) },
+            None => DesiredFrames::Folder {
+                dir: input.clone(),
+                timing: Timing::for_folder(input, self.fps, self.timestamps.as_deref()),
+            },
+        };
+        let reference = match self.reference.clone().or_else(|| find_default(dir, "reference")) {
+            Some(r) => ReferenceImage::File(r),
+            None => match &frames {
+                DesiredFrames::Folder { dir, timing } => ReferenceImage::File(
+                    ImageFolder::open(dir, timing)?
+                        .files()
+                        .first()
+                        .cloned()
+                        .ok_or_else(|| bad(format!("{}: no images", dir.display())))?,
+                ),
+                DesiredFrames::Bag { .. } => ReferenceImage::FirstFrame,
+            },
+        };
+        Ok(ResolvedInputs { frames, camera, reference, notes })
+    }
 }
 
 /// Where the desired images come from.
