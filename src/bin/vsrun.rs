@@ -112,8 +112,8 @@ fn run(a: RunConfig) -> Result<(), Failure> {
     outputs.bag = a.bag_output(&plan, frames.command_frame, &input).map_err(failed)?;
     let remote = std::sync::Arc::new(Remote::default());
     if let Some(node) = node {
-        let (sink, note) = a.ros2_outputs(node, frames.command_frame, remote.clone()).map_err(failed)?;
-        say(note.map(|n| format!("warning: {n}")));
+        let (sink, notes) = a.ros2_outputs(node, &frames, remote.clone()).map_err(failed)?;
+        say(notes);
         outputs.commands.push(sink);
     }
     let stop = vservo::run::stop::install()

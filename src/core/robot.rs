@@ -54,7 +54,9 @@ impl Serialize for CommandFrame {
 /// Where things are mounted (each optional; [`check`] says which a frame needs).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Mounting {
-    /// The fixed camera's pose in the robot base (its extrinsics).
+    /// The fixed camera's pose in the robot base (its extrinsics). With the camera in hand:
+    /// the camera's pose in the base at this frame, as the arm has moved it (from TF: no flag
+    /// gives it), for commands in the base's axes.
     pub base_from_camera: Option<Isometry3<f64>>,
     /// Fixed camera: the target frame F in the tool frame (the target is on the end-effector).
     pub tool_from_target: Option<Isometry3<f64>>,
@@ -99,13 +101,13 @@ pub fn check(configuration: Configuration, frame: CommandFrame, m: &Mounting) ->
             if m.tool_from_target.is_some() {
                 return Err(RobotError("--tool-from-target is for --config fixed-camera (the target on the end-effector); in hand give --tool-from-camera".into()));
             }
-            if m.base_from_camera.is_some() {
+            if m.base_from_camera.is_some() && frame != CommandFrame::Base {
                 return Err(RobotError(
                     "--base-from-camera is the fixed camera's extrinsics; with the camera in hand it moves".into(),
                 ));
             }
             match frame {
-                CommandFrame::Base => Err(RobotError("--command-frame base with the camera in hand needs the tool's pose in the base (the robot's forward kinematics), which vservo does not have: use --command-frame tool with --tool-from-camera".into())),
+                CommandFrame::Base if m.base_from_camera.is_none() || m.tool_from_camera.is_none() => Err(RobotError("--command-frame base with the camera in hand needs the tool's pose in the base as the arm moves (the robot's forward kinematics) and the hand–eye transform: vservo reads both from TF with --ros2-image (the images' frame, --ros2-tool-frame, --ros2-base-frame); without TF use --command-frame tool with --tool-from-camera".into())),
                 CommandFrame::Tool if m.tool_from_camera.is_none() => Err(RobotError("--command-frame tool needs --tool-from-camera (the camera's pose in the tool frame, the hand–eye transform)".into())),
                 _ => Ok(()),
             }
@@ -168,6 +170,14 @@ pub fn to_frame(
         }
         Configuration::CameraInHand => match (frame, &m.tool_from_camera) {
             (CommandFrame::Tool, Some(tc)) => twist("tool", body_twist_of_attached(tc, v, omega)),
+            // The tool's body twist turned into the base's axes by the tool's orientation in
+            // the base now (R_BT = R_BC R_TC⁻¹): the velocity of the tool's origin.
+            (CommandFrame::Base, Some(tc)) if m.base_from_camera.is_some() => {
+                let (vt, wt) = body_twist_of_attached(tc, v, omega);
+                let bc = m.base_from_camera.unwrap_or_else(Isometry3::identity);
+                let r = bc.rotation * tc.rotation.inverse();
+                twist("tool", (r * vt, r * wt))
+            }
             _ => twist("camera", (*v, *omega)),
         },
     }
@@ -230,6 +240,38 @@ mod tests {
         let b1_direct = step(&b0, &vb, &wb);
         assert!((b1.translation.vector - b1_direct.translation.vector).norm() < 1e-12);
         assert!(b1.rotation.angle_to(&b1_direct.rotation) < 1e-12);
+    }
+
+    #[test]
+    fn in_hand_base_twist_is_the_tools_twist_in_the_base_axes_as_the_arm_stands() {
+        // The tool moved by its base-axes twist (v, ω of its origin) and the camera moved by
+        // its own body twist end where the hand–eye transform says.
+        let base_from_tool = Isometry3::new(Vector3::new(0.4, 0.1, 0.6), Vector3::new(0.3, -1.2, 0.4));
+        let tool_from_camera = Isometry3::new(Vector3::new(0.0, 0.05, 0.1), Vector3::new(0.0, 0.0, 1.57));
+        let m = Mounting {
+            base_from_camera: Some(base_from_tool * tool_from_camera),
+            tool_from_camera: Some(tool_from_camera),
+            ..Default::default()
+        };
+        check(Configuration::CameraInHand, CommandFrame::Base, &m).unwrap();
+        let (v, w) = (Vector3::new(0.02, -0.01, 0.03), Vector3::new(0.1, 0.2, -0.3));
+        let t = to_frame(Configuration::CameraInHand, CommandFrame::Base, &m, &v, &w, &Rotation3::identity());
+        assert_eq!(t.point, "tool");
+        let dt = 1e-7;
+        let cam1 = base_from_tool * tool_from_camera * Isometry3::new(v * dt, w * dt);
+        let tool1 = Isometry3::from_parts(
+            Translation3::from(base_from_tool.translation.vector + t.v * dt),
+            UnitQuaternion::from_scaled_axis(t.omega * dt) * base_from_tool.rotation,
+        );
+        let cam1_via_tool = tool1 * tool_from_camera;
+        assert!((cam1.translation.vector - cam1_via_tool.translation.vector).norm() < 1e-12);
+        assert!(cam1.rotation.angle_to(&cam1_via_tool.rotation) < 1e-12);
+        // Without the tool's pose in the base (no TF) it cannot be formed.
+        let no_tf = Mounting { tool_from_camera: Some(tool_from_camera), ..Default::default() };
+        let e = check(Configuration::CameraInHand, CommandFrame::Base, &no_tf).unwrap_err();
+        assert!(e.0.contains("forward kinematics") && e.0.contains("TF"), "{e}");
+        // A base pose in hand is for the base frame only.
+        assert!(check(Configuration::CameraInHand, CommandFrame::Tool, &m).is_err());
     }
 
     #[test]

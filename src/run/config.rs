@@ -15,14 +15,14 @@ use crate::core::hold::Hold;
 use crate::core::robot::{CommandFrame, Mounting};
 use crate::io::bag::{BagError, BagSource};
 use crate::io::plan::{Plan, PlanError};
-use crate::io::ros2::{ImageTopic, NodeSettings, Ros2Error, Ros2Node};
+use crate::io::ros2::{Distro, ImageTopic, ImageType, NodeSettings, Ros2Error, Ros2Node};
 use crate::io::source::{
     Features, FrameSource, ImageFolder, LiveCamera, NetworkCamera, SourceError, Synthetic, Timing, VideoFile, Y4mStream,
 };
 use crate::run::pipeline::{
     BagImages, BagRecordSettings, BagSink, CommandSink, Decoder, Feed, Input, JsonlSink, Remote,
 };
-use crate::run::ros2::{Ros2OutputSettings, Ros2Outputs};
+use crate::run::ros2::{Ros2OutputSettings, Ros2Outputs, TfNeeds};
 use crate::run::settings::{auto_gate, auto_limits, choose_gains, FilterOn, GainsFrom, RunSettings};
 use crate::sim::Scenario;
 
@@ -155,13 +155,25 @@ pub struct SourceConfig {
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "cli", derive(clap::Args))]
 pub struct Ros2Config {
-    /// Current stream from a ROS 2 image topic (sensor_msgs/Image: mono8, mono16, rgb8, bgr8,
-    /// rgba8, bgra8, 8-bit Bayer), e.g. /camera/image_raw; newest frame only, best-effort QoS
-    /// (which matches sensor-data and reliable publishers). A frame's time is its
-    /// header.stamp. The camera's CameraInfo (the sibling camera_info topic) is checked
-    /// against the plan's camera. Twists go out on --ros2-twist's topic.
+    /// Current stream from a ROS 2 image topic: sensor_msgs/Image (mono8, mono16, rgb8, bgr8,
+    /// rgba8, bgra8, 8-bit Bayer), e.g. /camera/image_raw, or sensor_msgs/CompressedImage (jpeg,
+    /// png; a topic ending in /compressed, as image_transport names it, e.g.
+    /// /camera/image_raw/compressed); newest frame only, best-effort QoS (which matches
+    /// sensor-data and reliable publishers). A frame's time is its header.stamp. The camera's
+    /// CameraInfo (the sibling camera_info topic) is checked against the plan's camera: another
+    /// camera ends the run. An image vservo cannot read (its encoding, size, step, data) is a
+    /// lost frame, each kind said once and counted; a topic with nothing readable for
+    /// --stall-timeout is said to be, and the twists are zero as in a stall. Twists go out on
+    /// --ros2-twist's topic.
     #[cfg_attr(feature = "cli", arg(long, group = "source", value_name = "TOPIC", help_heading = "ROS 2"))]
     pub ros2_image: Option<String>,
+    /// The message type of --ros2-image's topic; default: compressed when its name ends in
+    /// /compressed, else raw.
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, value_enum, value_name = "TYPE", requires = "ros2_image", help_heading = "ROS 2")
+    )]
+    pub ros2_image_type: Option<ImageType>,
     /// The CameraInfo topic; default: camera_info beside --ros2-image's topic
     /// (/camera/image_raw → /camera/camera_info); "none" reads none.
     #[cfg_attr(feature = "cli", arg(long, value_name = "TOPIC", requires = "ros2_image", help_heading = "ROS 2"))]
@@ -174,10 +186,38 @@ pub struct Ros2Config {
     /// ~/restart (std_srvs/Trigger).
     #[cfg_attr(feature = "cli", arg(long, value_name = "TOPIC", help_heading = "ROS 2"))]
     pub ros2_twist: Option<String>,
-    /// header.frame_id of the twists. Default from --command-frame: base → base_link, tool →
-    /// tool0, camera → camera_optical_frame.
+    /// header.frame_id of the twists. Default from --command-frame: base → --ros2-base-frame,
+    /// tool → --ros2-tool-frame, camera → camera_optical_frame.
     #[cfg_attr(feature = "cli", arg(long, value_name = "FRAME", help_heading = "ROS 2"))]
     pub ros2_frame_id: Option<String>,
+    /// The robot's base frame in TF (the twists' frame with --command-frame base). With
+    /// --ros2-image and --command-frame base but no --base-from-camera, the camera's pose in
+    /// it is read from TF (/tf_static, /tf): the transform from the images' header.frame_id,
+    /// said once when found; the twists are zero until it is there. With the camera in hand
+    /// (--config camera-in-hand) it is followed as the arm moves.
+    #[cfg_attr(feature = "cli", arg(long, value_name = "FRAME", default_value = "base_link", help_heading = "ROS 2"))]
+    pub ros2_base_frame: String,
+    /// The tool frame in TF (the twists' frame with --command-frame tool). With --ros2-image,
+    /// the camera in hand and no --tool-from-camera, the hand–eye transform is read from TF:
+    /// this frame ← the images' header.frame_id.
+    #[cfg_attr(feature = "cli", arg(long, value_name = "FRAME", default_value = "tool0", help_heading = "ROS 2"))]
+    pub ros2_tool_frame: String,
+    /// MoveIt Servo's node, e.g. /servo_node; "none": no Servo. Default: the node whose
+    /// delta_twist_cmds the twists go to (/servo_node for /servo_node/delta_twist_cmds), else
+    /// none. At the start: Jazzy and later, NODE/switch_command_type TWIST (Servo ignores
+    /// twists until then), the answer checked; Humble, NODE/start_servo. Said in one line, or
+    /// that the service is not there within --ros2-wait. ~/set_enabled false also pauses Servo
+    /// (NODE/pause_servo). NODE/status is followed: each change said with MoveIt's name for the
+    /// code; while Servo reports a halt (a singularity, a collision, a joint bound) vservo holds
+    /// its estimates and the plan's clock as when disabled, and resumes when it clears.
+    #[cfg_attr(feature = "cli", arg(long, value_name = "NODE", help_heading = "ROS 2"))]
+    pub ros2_servo: Option<String>,
+    /// The ROS 2 distribution whose wire to speak where they differ: humble (24-byte GIDs in
+    /// ros_discovery_info, so that Humble's graph tools name the node; Humble's MoveIt Servo
+    /// interface), jazzy, kilted (16-byte GIDs; Jazzy's Servo). Default: ROS_DISTRO as a ROS
+    /// installation sets it, else jazzy.
+    #[cfg_attr(feature = "cli", arg(long, value_enum, value_name = "DISTRO", help_heading = "ROS 2"))]
+    pub ros2_distro: Option<Distro>,
     /// The node's name.
     #[cfg_attr(feature = "cli", arg(long, value_name = "NAME", default_value = "vservo", help_heading = "ROS 2"))]
     pub ros2_node: String,
@@ -185,7 +225,9 @@ pub struct Ros2Config {
     #[cfg_attr(feature = "cli", arg(long, value_name = "NS", default_value = "/", help_heading = "ROS 2"))]
     pub ros2_namespace: String,
     /// Before the first frame, wait at most this long for a subscriber of the twists (0: do
-    /// not wait; the first twists may reach nobody while DDS discovery runs).
+    /// not wait; the first twists may reach nobody while DDS discovery runs). Also how long
+    /// MoveIt Servo's services and the mount's transforms may take to appear before their
+    /// absence is said (at least 5 s: discovery takes a moment).
     #[cfg_attr(feature = "cli", arg(long, value_name = "SECS", default_value_t = 0.0, help_heading = "ROS 2"))]
     pub ros2_wait: f64,
 }
@@ -507,9 +549,14 @@ impl RunConfig {
             },
             ros2: Ros2Config {
                 ros2_image: None,
+                ros2_image_type: None,
                 ros2_camera_info: None,
                 ros2_twist: None,
                 ros2_frame_id: None,
+                ros2_base_frame: "base_link".into(),
+                ros2_tool_frame: "tool0".into(),
+                ros2_servo: None,
+                ros2_distro: None,
                 ros2_node: "vservo".into(),
                 ros2_namespace: "/".into(),
                 ros2_wait: 0.0,
@@ -589,10 +636,12 @@ pub enum ConfigError {
 
 impl ConfigError {
     /// Bad input (exit 2) rather than a runtime failure (exit 1): everything but a ROS 2 node
-    /// that cannot start (a name that is not valid is bad input).
+    /// that cannot start (a name, ROS_DOMAIN_ID or ROS_DISTRO that is not valid is bad input).
     pub fn is_bad_input(&self) -> bool {
         match self {
-            ConfigError::Ros2(e) => matches!(e, Ros2Error::BadName { .. }),
+            ConfigError::Ros2(e) => {
+                matches!(e, Ros2Error::BadName { .. } | Ros2Error::BadDomain(_) | Ros2Error::BadDistro(_))
+            }
             _ => true,
         }
     }
@@ -610,6 +659,8 @@ pub struct RobotFrames {
     pub command_frame: CommandFrame,
     pub mounting: Mounting,
     pub hold: Hold,
+    /// What the mounting still needs from TF (with --ros2-image and no mounting flag for it).
+    pub tf: Option<TfNeeds>,
 }
 
 /// The gains and what goes with them.
@@ -766,9 +817,43 @@ impl RunConfig {
             None => CommandFrame::Paper,
         };
         let configuration = self.controller.config;
-        crate::core::robot::check(configuration, command_frame, &mounting).map_err(|e| flag(e.to_string()))?;
+        if configuration == Configuration::CameraInHand && mounting.base_from_camera.is_some() {
+            return Err(flag("--base-from-camera is the fixed camera's extrinsics; with the camera in hand it moves"));
+        }
+        let tf = self.tf_needs(configuration, command_frame, &mounting);
+        // What TF will give stands in for the check (the run holds until it is there).
+        let mut checked = mounting;
+        if let Some(t) = &tf {
+            if t.base_from_camera {
+                checked.base_from_camera.get_or_insert_with(nalgebra::Isometry3::identity);
+            }
+            if t.tool_from_camera {
+                checked.tool_from_camera.get_or_insert_with(nalgebra::Isometry3::identity);
+            }
+        }
+        crate::core::robot::check(configuration, command_frame, &checked).map_err(|e| flag(e.to_string()))?;
         let hold = self.controller.hold.resolve(configuration, command_frame).map_err(|e| flag(e.to_string()))?;
-        Ok(RobotFrames { configuration, command_frame, mounting, hold })
+        Ok(RobotFrames { configuration, command_frame, mounting, hold, tf })
+    }
+
+    /// What TF is to give: with --ros2-image (whose images name the camera's frame), the
+    /// transforms the command frame needs that no flag gave.
+    fn tf_needs(&self, configuration: Configuration, frame: CommandFrame, m: &Mounting) -> Option<TfNeeds> {
+        self.ros2.ros2_image.as_ref()?;
+        let (base_from_camera, tool_from_camera) = match (configuration, frame) {
+            (Configuration::FixedCamera, CommandFrame::Base) => (m.base_from_camera.is_none(), false),
+            (Configuration::CameraInHand, CommandFrame::Tool) => (false, m.tool_from_camera.is_none()),
+            (Configuration::CameraInHand, CommandFrame::Base) => (true, m.tool_from_camera.is_none()),
+            _ => (false, false),
+        };
+        (base_from_camera || tool_from_camera).then(|| TfNeeds {
+            configuration,
+            base_frame: self.ros2.ros2_base_frame.clone(),
+            tool_frame: self.ros2.ros2_tool_frame.clone(),
+            given: *m,
+            base_from_camera,
+            tool_from_camera,
+        })
     }
 
     /// The gains: from time constants for this plan's scene (the default, or `--gains auto`),
@@ -958,15 +1043,22 @@ impl RunConfig {
     pub fn ros2_node(&self) -> Result<Option<Ros2Node>, ConfigError> {
         let r = &self.ros2;
         if !self.ros2_twists() {
-            if r.ros2_frame_id.is_some() || r.ros2_wait != 0.0 {
-                return Err(flag("--ros2-frame-id and --ros2-wait need --ros2-twist or --ros2-image"));
+            if r.ros2_frame_id.is_some() || r.ros2_wait != 0.0 || r.ros2_servo.is_some() || r.ros2_distro.is_some() {
+                return Err(flag(
+                    "--ros2-frame-id, --ros2-wait, --ros2-servo and --ros2-distro need --ros2-twist or --ros2-image",
+                ));
             }
             return Ok(None);
         }
         if !(r.ros2_wait.is_finite() && (0.0..=3600.0).contains(&r.ros2_wait)) {
             return Err(flag(format!("--ros2-wait must be in [0, 3600] s, got {}", r.ros2_wait)));
         }
-        let settings = NodeSettings::from_env(&r.ros2_node, &r.ros2_namespace)?;
+        for (name, f) in [("--ros2-base-frame", &r.ros2_base_frame), ("--ros2-tool-frame", &r.ros2_tool_frame)] {
+            if f.trim().is_empty() {
+                return Err(flag(format!("{name} must not be empty")));
+            }
+        }
+        let settings = NodeSettings::from_env(&r.ros2_node, &r.ros2_namespace)?.with_distro(r.ros2_distro);
         Ok(Some(Ros2Node::open(settings)?))
     }
 
@@ -975,15 +1067,12 @@ impl RunConfig {
         self.ros2.ros2_twist.clone().unwrap_or_else(|| "/servo_node/delta_twist_cmds".to_string())
     }
 
-    /// header.frame_id of the twists: --ros2-frame-id, else the command frame's usual name.
+    /// header.frame_id of the twists: --ros2-frame-id, else the command frame's name in TF.
     pub fn twist_frame_id(&self, frame: CommandFrame) -> Result<String, ConfigError> {
-        let frame_id = self.ros2.ros2_frame_id.clone().unwrap_or_else(|| {
-            match frame {
-                CommandFrame::Base => "base_link",
-                CommandFrame::Tool => "tool0",
-                CommandFrame::Camera | CommandFrame::Paper => "camera_optical_frame",
-            }
-            .to_string()
+        let frame_id = self.ros2.ros2_frame_id.clone().unwrap_or_else(|| match frame {
+            CommandFrame::Base => self.ros2.ros2_base_frame.clone(),
+            CommandFrame::Tool => self.ros2.ros2_tool_frame.clone(),
+            CommandFrame::Camera | CommandFrame::Paper => "camera_optical_frame".to_string(),
         });
         if frame_id.trim().is_empty() {
             return Err(flag("--ros2-frame-id must not be empty"));
@@ -991,20 +1080,51 @@ impl RunConfig {
         Ok(frame_id)
     }
 
-    /// The twist and record publishers and the services, on the node; and what to say (no
+    /// MoveIt Servo's node: --ros2-servo (none: no Servo), else the one whose
+    /// delta_twist_cmds the twists go to.
+    pub fn servo_node(&self) -> Option<String> {
+        match self.ros2.ros2_servo.as_deref() {
+            Some("none") => None,
+            Some(n) => Some(n.to_string()),
+            None => crate::io::ros2::servo::servo_of_twist_topic(&self.twist_topic()),
+        }
+    }
+
+    /// The twist and record publishers, the services, MoveIt Servo's handshake and status and
+    /// the mount from TF, on the node; and what to say ("warning: …" ones as warnings: no
     /// subscriber within --ros2-wait).
     pub fn ros2_outputs(
         &self,
         node: Ros2Node,
-        frame: CommandFrame,
+        frames: &RobotFrames,
         remote: Arc<Remote>,
-    ) -> Result<(Box<dyn CommandSink>, Option<String>), ConfigError> {
-        let settings = Ros2OutputSettings { twist_topic: self.twist_topic(), frame_id: self.twist_frame_id(frame)? };
-        let out = Ros2Outputs::open(node, &settings, remote)?;
+    ) -> Result<(Box<dyn CommandSink>, Vec<String>), ConfigError> {
+        let mut notes = Vec::new();
+        let s = &node.settings;
+        if s.distro_from != "default" {
+            let wire = if s.distro.gids_of_24_bytes() {
+                "24-byte GIDs in ros_discovery_info beside the 16-byte ones; Humble's MoveIt Servo interface"
+            } else {
+                "16-byte GIDs in ros_discovery_info; Jazzy's MoveIt Servo interface"
+            };
+            notes.push(format!("ROS 2 wire: {} ({}): {wire}", s.distro.name(), s.distro_from));
+        }
         let wait = self.ros2.ros2_wait;
-        let note = (wait > 0.0 && !out.wait_for_subscriber(std::time::Duration::from_secs_f64(wait)))
-            .then(|| format!("no subscriber of {} within --ros2-wait {wait} s; going on", settings.twist_topic));
-        Ok((Box::new(out), note))
+        let settings = Ros2OutputSettings {
+            twist_topic: self.twist_topic(),
+            frame_id: self.twist_frame_id(frames.command_frame)?,
+            servo: self.servo_node(),
+            tf: frames.tf.clone(),
+            discovery_wait: std::time::Duration::from_secs_f64(wait.max(5.0)),
+        };
+        let out = Ros2Outputs::open(node, &settings, remote)?;
+        if wait > 0.0 && !out.wait_for_subscriber(std::time::Duration::from_secs_f64(wait)) {
+            notes.push(format!(
+                "warning: no subscriber of {} within --ros2-wait {wait} s; going on",
+                settings.twist_topic
+            ));
+        }
+        Ok((Box::new(out), notes))
     }
 
     /// The rosbag2 the run is written into (`--record-bag`).
@@ -1089,12 +1209,21 @@ impl RunConfig {
                 decoded(Box::new(LiveCamera::open_with(c, timeout)?), Feed::Latest)
             }
         } else if let (Some(topic), Some(node)) = (&self.ros2.ros2_image, node) {
+            let kind = self.ros2.ros2_image_type.unwrap_or_else(|| ImageType::of_topic(topic));
+            // image_transport's …/compressed is a transport of the base topic, whose sibling
+            // the camera_info is: /camera/image_raw/compressed → /camera/camera_info.
+            let base = match kind {
+                ImageType::Compressed => topic.trim_end_matches('/').strip_suffix("/compressed").unwrap_or(topic),
+                ImageType::Raw => topic.as_str(),
+            };
             let info = match self.ros2.ros2_camera_info.as_deref() {
                 Some("none") => None,
                 Some(t) => Some(t.to_string()),
-                None => Some(crate::io::ros2::camera_info_topic(topic)),
+                None => Some(crate::io::ros2::camera_info_topic(base)),
             };
-            let src = ImageTopic::open(node, topic, info.as_deref(), plan.camera)?;
+            let timeout = std::time::Duration::from_secs_f64(s.stall_timeout);
+            let src = ImageTopic::open(node, topic, kind, info.as_deref(), plan.camera, timeout)?;
+            notes.push(format!("images from {}", src.describe()));
             decoded(Box::new(src), Feed::Latest)
         } else if s.synthetic {
             let mut syn = Synthetic::for_plan(plan, start.scenario.initial, frames.configuration, self.fps(), duration)
@@ -1133,6 +1262,43 @@ mod tests {
             Cli::try_parse_from(["vsrun", "--plan", "p.json", "--synthetic", "--a-max", "2", "--adapt-gate", "none"])
                 .unwrap();
         assert_eq!(parsed.config, c);
+    }
+
+    #[test]
+    fn moveit_servo_and_the_mount_from_tf_are_found_without_flags() {
+        let mut c = RunConfig::new("p.json");
+        c.ros2.ros2_image = Some("/camera/image_raw".into());
+        assert_eq!(c.servo_node().as_deref(), Some("/servo_node"));
+        c.ros2.ros2_twist = Some("/arm/servo_node/delta_twist_cmds".into());
+        assert_eq!(c.servo_node().as_deref(), Some("/arm/servo_node"));
+        c.ros2.ros2_twist = Some("/cmd".into());
+        assert_eq!(c.servo_node(), None);
+        c.ros2.ros2_servo = Some("/my_servo".into());
+        assert_eq!(c.servo_node().as_deref(), Some("/my_servo"));
+        c.ros2.ros2_servo = Some("none".into());
+        assert_eq!(c.servo_node(), None);
+        // Base frame, no --base-from-camera: from TF, and the twists in --ros2-base-frame.
+        c.robot.command_frame = Some(CommandFrame::Base);
+        c.ros2.ros2_base_frame = "world".into();
+        let f = c.robot_frames().unwrap();
+        let tf = f.tf.unwrap();
+        assert!(tf.base_from_camera && !tf.tool_from_camera && f.mounting.base_from_camera.is_none());
+        assert_eq!(tf.names("cam"), vec!["world ← cam".to_string()]);
+        assert_eq!(c.twist_frame_id(CommandFrame::Base).unwrap(), "world");
+        // Given by hand: no TF.
+        c.robot.base_from_camera = Some("0,0,0,1,0,0".into());
+        assert!(c.robot_frames().unwrap().tf.is_none());
+        // In hand, base frame: the tool's pose as the arm moves and the hand–eye transform.
+        let mut h = RunConfig::new("p.json");
+        h.ros2.ros2_image = Some("/camera/image_raw".into());
+        h.controller.config = Configuration::CameraInHand;
+        h.robot.command_frame = Some(CommandFrame::Base);
+        let tf = h.robot_frames().unwrap().tf.unwrap();
+        assert!(tf.base_from_camera && tf.tool_from_camera);
+        // Without ROS 2 images there is no TF to read.
+        h.ros2.ros2_image = None;
+        h.ros2.ros2_twist = Some("/t".into());
+        assert!(h.robot_frames().unwrap_err().to_string().contains("forward kinematics"));
     }
 
     #[test]

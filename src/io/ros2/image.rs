@@ -35,6 +35,32 @@ fn bytes_per_pixel(encoding: &str) -> Option<usize> {
 #[error("{0}")]
 pub struct ImageError(pub String);
 
+impl ImageError {
+    /// What kind of fault it is, for counting alike messages together: the encoding (with its
+    /// name: `encoding "32FC1"`), the size, the step, the data, a compressed image that does
+    /// not decode; "other" for the rest.
+    pub fn kind(&self) -> String {
+        let m = self.0.as_str();
+        if let Some(rest) = m.strip_prefix("image encoding ") {
+            return format!("encoding {}", rest.split(" is not").next().unwrap_or(rest));
+        }
+        for (prefix, kind) in [
+            ("image size", "size"),
+            ("image step", "step"),
+            ("image row size", "size"),
+            ("image data", "data"),
+            ("compressed image format", "compressed format"),
+            ("compressed image", "compressed data"),
+            ("converting", "conversion"),
+        ] {
+            if m.starts_with(prefix) {
+                return kind.to_string();
+            }
+        }
+        "other".to_string()
+    }
+}
+
 /// Converts one image message to gray into `out` (its buffer reused). Errors are one line
 /// naming what is wrong with the message.
 pub fn gray_from_image(msg: &Image, out: &mut GrayImage) -> Result<(), ImageError> {
@@ -317,6 +343,16 @@ mod tests {
         assert!(e.contains("0×4"), "{e}");
         let e = gray_from_image(&image("mono8", 1 << 16, 1 << 16, u32::MAX, vec![]), &mut g).unwrap_err().0;
         assert!(e.contains("needs") || e.contains("overflows"), "{e}");
+        // Kinds, for counting alike faults together.
+        let mut kind =
+            |enc: &str, w, h, step, n| gray_from_image(&image(enc, w, h, step, vec![0; n]), &mut g).unwrap_err().kind();
+        assert_eq!(kind("32FC1", 2, 2, 8, 16), "encoding \"32FC1\"");
+        assert_eq!(kind("yuv422_yuy2", 2, 2, 4, 8), "encoding \"yuv422_yuy2\"");
+        assert_eq!(kind("mono8", 4, 0, 4, 0), "size");
+        assert_eq!(kind("mono8", 4, 4, 2, 16), "step");
+        assert_eq!(kind("mono8", 60000, 60000, 60000, 10), "data");
+        let c = CompressedImage { format: "jpeg".into(), data: vec![1, 2, 3], ..Default::default() };
+        assert_eq!(gray_from_compressed(&c).unwrap_err().kind(), "compressed data");
     }
 
     fn info_of(cam: &Intrinsics) -> CameraInfo {

@@ -7,36 +7,43 @@
 //! Environment, as rcl reads it: `ROS_DOMAIN_ID` (0–232), `ROS_AUTOMATIC_DISCOVERY_RANGE`
 //! (`LOCALHOST`: discovery on loopback only; `SUBNET`/unset: every interface) and, where that
 //! is unset, Humble's `ROS_LOCALHOST_ONLY=1`; `RMW_IMPLEMENTATION=rmw_cyclonedds_cpp` selects
-//! CycloneDDS's mapping of services (Fast DDS's otherwise). Built for Jazzy's wire format
-//! (16-byte GIDs in `ros_discovery_info`, the same from Iron on); topics and services are the
-//! same on Humble, whose graph tools may not list the node's name.
+//! CycloneDDS's mapping of services (Fast DDS's otherwise); `ROS_DISTRO` (or
+//! `--ros2-distro`) the distribution's wire where they differ ([`Distro`]): Humble's 24-byte
+//! GIDs in `ros_discovery_info` beside the 16-byte ones of Iron and later (see
+//! [`discovery`]), and which generation of MoveIt Servo's interface ([`servo`]).
 
+pub mod discovery;
 pub mod image;
 pub mod msg;
+pub mod servo;
+pub mod tf;
 
+use std::collections::BTreeMap;
 use std::net::{IpAddr, Ipv4Addr};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
-use ros2_client::dds::rustdds::DomainParticipantBuilder;
+use ros2_client::dds::rustdds::{DomainParticipant, DomainParticipantBuilder};
 use ros2_client::qos::{Durability, History, WhenFull};
 use ros2_client::{
-    Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Server, ServiceMapping,
+    Client, Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Server, ServiceMapping,
     ServiceTypeName, Subscription,
 };
 
 use crate::core::camera::Intrinsics;
 use crate::io::source::{Frame, FrameSource, SourceError};
 use crate::vision::image::GrayImage;
-use msg::{CameraInfo, Image, RosType};
+use msg::{CameraInfo, CompressedImage, Header, Image, RosType};
 
 /// Why the node or one of its endpoints could not be made.
 #[derive(Debug, thiserror::Error)]
 pub enum Ros2Error {
     #[error("ROS_DOMAIN_ID={0:?}: not a domain id (an integer 0–232)")]
     BadDomain(String),
+    #[error("ROS_DISTRO={0:?}: not a ROS 2 distribution vservo knows (humble, jazzy, kilted, and foxy, galactic, iron, lyrical, rolling as the nearest of them); give --ros2-distro")]
+    BadDistro(String),
     #[error("{what} {name:?}: not a valid ROS 2 name ({why})")]
     BadName { what: &'static str, name: String, why: String },
     #[error("ROS 2: cannot {what}: {why}")]
@@ -57,6 +64,47 @@ pub enum DiscoveryRange {
     Subnet,
 }
 
+/// The ROS 2 distribution whose wire the node speaks where distributions differ: the GIDs in
+/// `ros_discovery_info` (Humble's 24 bytes, 16 from Iron on) and MoveIt Servo's interface
+/// (Humble's `start_servo` and an `std_msgs/Int8` status; Jazzy's `switch_command_type` and
+/// `moveit_msgs/ServoStatus`). Messages, topics and services are the same on all three.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+pub enum Distro {
+    /// Humble Hawksbill (2022 LTS).
+    Humble,
+    /// Jazzy Jalisco (2024 LTS).
+    Jazzy,
+    /// Kilted Kaiju (2025).
+    Kilted,
+}
+
+impl Distro {
+    pub fn name(self) -> &'static str {
+        match self {
+            Distro::Humble => "humble",
+            Distro::Jazzy => "jazzy",
+            Distro::Kilted => "kilted",
+        }
+    }
+
+    /// The distribution a `ROS_DISTRO` value names, older and newer ones as the nearest whose
+    /// wire is theirs (foxy, galactic: Humble's; iron: Jazzy's; lyrical, rolling: Kilted's).
+    pub fn from_ros_distro(v: &str) -> Option<Self> {
+        Some(match v.trim().to_ascii_lowercase().as_str() {
+            "foxy" | "galactic" | "humble" => Distro::Humble,
+            "iron" | "jazzy" => Distro::Jazzy,
+            "kilted" | "lyrical" | "rolling" => Distro::Kilted,
+            _ => return None,
+        })
+    }
+
+    /// Whether `ros_discovery_info` carries 24-byte GIDs (rmw_dds_common's Gid.msg before Iron).
+    pub fn gids_of_24_bytes(self) -> bool {
+        self == Distro::Humble
+    }
+}
+
 /// The node's settings: its name and namespace, and what the environment says.
 #[derive(Clone, Debug)]
 pub struct NodeSettings {
@@ -65,6 +113,10 @@ pub struct NodeSettings {
     pub domain_id: u16,
     pub range: DiscoveryRange,
     pub service_mapping: ServiceMapping,
+    /// The distribution's wire (from `ROS_DISTRO`, Jazzy's where it is unset).
+    pub distro: Distro,
+    /// Where [`Self::distro`] came from: "ROS_DISTRO=humble", "--ros2-distro", "default".
+    pub distro_from: String,
 }
 
 impl NodeSettings {
@@ -92,13 +144,37 @@ impl NodeSettings {
             Some(r) if r.contains("cyclone") => ServiceMapping::Cyclone,
             _ => ServiceMapping::Enhanced,
         };
+        let (distro, distro_from) = match var("ROS_DISTRO").filter(|v| !v.trim().is_empty()) {
+            None => (Distro::Jazzy, "default".to_string()),
+            Some(v) => match Distro::from_ros_distro(&v) {
+                Some(d) => (d, format!("ROS_DISTRO={}", v.trim())),
+                None => return Err(Ros2Error::BadDistro(v)),
+            },
+        };
         let namespace = if namespace.starts_with('/') { namespace.to_string() } else { format!("/{namespace}") };
         NodeName::new(&namespace, name).map_err(|e| Ros2Error::BadName {
             what: "node",
             name: format!("{}/{name}", namespace.trim_end_matches('/')),
             why: format!("{e:?}"),
         })?;
-        Ok(Self { name: name.to_string(), namespace, domain_id, range, service_mapping })
+        Ok(Self { name: name.to_string(), namespace, domain_id, range, service_mapping, distro, distro_from })
+    }
+
+    /// The distribution given on the command line (`--ros2-distro`), over `ROS_DISTRO`.
+    pub fn with_distro(mut self, distro: Option<Distro>) -> Self {
+        if let Some(d) = distro {
+            (self.distro, self.distro_from) = (d, "--ros2-distro".to_string());
+        }
+        self
+    }
+
+    /// A topic or service name made absolute (a relative one in the node's namespace).
+    pub fn resolve(&self, name: &str) -> String {
+        if name.starts_with('/') {
+            name.to_string()
+        } else {
+            format!("{}/{name}", self.namespace.trim_end_matches('/'))
+        }
     }
 
     /// The node's own namespace for its private names (`~/record` → `/vservo/record`).
@@ -111,7 +187,12 @@ impl NodeSettings {
 pub struct Ros2Node {
     node: Node,
     pub settings: NodeSettings,
-    _context: Context,
+    context: Context,
+    /// The camera's frame as the images name it (`header.frame_id`), once one does: what the
+    /// mount from TF is looked up from.
+    pub camera_frame: Arc<Mutex<Option<String>>>,
+    /// Humble's 24-byte `ros_discovery_info` beside ros2-client's own (with `--ros2-distro humble`).
+    _humble: Option<discovery::HumbleAnnouncer>,
 }
 
 /// The QoS of a camera subscription: best effort, which matches both sensor-data (best
@@ -168,7 +249,14 @@ impl Ros2Node {
                 let _ = futures::executor::block_on(spinner.spin());
             })
             .map_err(|e| Ros2Error::Dds { what: "start the spinner thread".into(), why: e.to_string() })?;
-        Ok(Self { node, settings, _context: context })
+        let humble =
+            settings.distro.gids_of_24_bytes().then(|| discovery::HumbleAnnouncer::start(&context)).transpose()?;
+        Ok(Self { node, settings, context, camera_frame: Arc::new(Mutex::new(None)), _humble: humble })
+    }
+
+    /// The node's DDS participant (a handle: what it discovered, its GUID).
+    pub fn participant(&self) -> DomainParticipant {
+        self.context.domain_participant()
     }
 
     /// The DDS topic of message type `M` at a ROS name.
@@ -217,19 +305,133 @@ impl Ros2Node {
             .map_err(dds(format!("offer service {service}")))
     }
 
+    /// A service client of type `pkg/ty` for `service`.
+    pub fn client<Req, Resp>(&mut self, service: &str, (pkg, ty): (&str, &str)) -> Result<Client<Req, Resp>, Ros2Error>
+    where
+        Req: ros2_client::Message + Clone + 'static,
+        Resp: ros2_client::Message + 'static,
+    {
+        let n = name("service", service, &self.settings)?;
+        let qos = QosProfile::publisher_default()
+            .reliability_reliable(WhenFull::DEFAULT)
+            .history(History::KeepLast { depth: 10 });
+        self.node
+            .create_client(self.settings.service_mapping, &n, &ServiceTypeName::new(pkg, ty), qos.clone(), qos)
+            .map_err(dds(format!("call service {service}")))
+    }
+
     /// Subscriptions matched to `topic`'s publisher on this node.
     pub fn subscribers_of<M: serde::Serialize>(&self, p: &Publisher<M>) -> usize {
         p.get_subscription_count(&self.node)
     }
 }
 
-/// Camera images from a `sensor_msgs/Image` topic, the newest first; the camera's
-/// `CameraInfo` checked against the plan's camera when it arrives. A frame's time is its
-/// `header.stamp` (the receipt time when a driver leaves it zero), from the first frame's.
+/// Whether a DDS participant has discovered a server of `service` (an absolute ROS name): a
+/// reader of its requests and a writer of its replies (`rq/…Request`, `rr/…Reply`).
+pub fn service_offered(participant: &DomainParticipant, service: &str) -> bool {
+    let base = service.trim_start_matches('/');
+    let (rq, rr) = (format!("rq/{base}Request"), format!("rr/{base}Reply"));
+    participant.discovered_readers().iter().any(|r| r.subscription_topic_data.topic_name == rq)
+        && participant.discovered_writers().iter().any(|w| w.publication_topic_data.topic_name == rr)
+}
+
+/// Which message type an image topic carries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+pub enum ImageType {
+    /// sensor_msgs/Image.
+    Raw,
+    /// sensor_msgs/CompressedImage (image_transport's `…/compressed`: jpeg, png).
+    Compressed,
+}
+
+impl ImageType {
+    /// image_transport's convention: a topic whose name ends in `/compressed` carries
+    /// CompressedImage, any other Image.
+    pub fn of_topic(topic: &str) -> Self {
+        if topic.trim_end_matches('/').ends_with("/compressed") || topic == "compressed" {
+            ImageType::Compressed
+        } else {
+            ImageType::Raw
+        }
+    }
+
+    pub fn type_name(self) -> &'static str {
+        match self {
+            ImageType::Raw => "sensor_msgs/msg/Image",
+            ImageType::Compressed => "sensor_msgs/msg/CompressedImage",
+        }
+    }
+}
+
+/// The subscription of an image topic, of either type.
+enum Images {
+    Raw(Subscription<Image>),
+    Compressed(Subscription<CompressedImage>),
+}
+
+/// One message taken from an image topic.
+enum ImageMsg {
+    Raw(Image),
+    Compressed(CompressedImage),
+}
+
+impl ImageMsg {
+    fn header(&self) -> &Header {
+        match self {
+            ImageMsg::Raw(m) => &m.header,
+            ImageMsg::Compressed(m) => &m.header,
+        }
+    }
+
+    /// The encoding (raw) or format (compressed), as the message says it.
+    fn encoding(&self) -> &str {
+        match self {
+            ImageMsg::Raw(m) => &m.encoding,
+            ImageMsg::Compressed(m) => &m.format,
+        }
+    }
+}
+
+impl Images {
+    /// The next message, or why it did not decode as the topic's type.
+    fn take(&self) -> Result<Option<ImageMsg>, String> {
+        match self {
+            Images::Raw(s) => s.take().map(|m| m.map(|(m, _)| ImageMsg::Raw(m))).map_err(|e| format!("{e:?}")),
+            Images::Compressed(s) => {
+                s.take().map(|m| m.map(|(m, _)| ImageMsg::Compressed(m))).map_err(|e| format!("{e:?}"))
+            }
+        }
+    }
+}
+
+/// Images that could not be read, by kind (counted, each kind said once).
+#[derive(Debug, Default)]
+struct Unreadable {
+    /// Kind → (count, the first one's reason).
+    kinds: BTreeMap<String, (u64, String)>,
+    /// Since when only unreadable images came (none readable in between).
+    since: Option<Instant>,
+    /// The encoding of the last unreadable image.
+    encoding: String,
+    /// All images for --stall-timeout were unreadable: said, and further ones held back
+    /// (the source's stall watch sees no frames, as for a silent camera).
+    stalled: bool,
+    total: u64,
+}
+
+/// Camera images from a `sensor_msgs/Image` or `sensor_msgs/CompressedImage` topic, the
+/// newest first; the camera's `CameraInfo` checked against the plan's camera when it arrives.
+/// A frame's time is its `header.stamp` (the receipt time when a driver leaves it zero), from
+/// the first frame's. An image that cannot be read (its encoding, size, step or data, a
+/// compressed image that does not decode, a message that is not of the topic's type) is a lost
+/// frame, never the run's end; each kind is said once and counted at the end; a topic whose
+/// every image is unreadable for the stall timeout is said to be, and then held back as a
+/// stalled camera is (the commands zero) until a readable image comes.
 pub struct ImageTopic {
     topic: String,
     info_topic: String,
-    images: Subscription<Image>,
+    images: Images,
     info: Option<Subscription<CameraInfo>>,
     plan_camera: Intrinsics,
     poll: Poll,
@@ -247,32 +449,45 @@ pub struct ImageTopic {
     waiting_said: bool,
     info_said: bool,
     stop: Option<Arc<AtomicBool>>,
+    stall_timeout: Duration,
+    unreadable: Unreadable,
+    /// The images' `header.frame_id` (the camera's optical frame in TF), once one says it.
+    camera_frame: Arc<Mutex<Option<String>>>,
 }
 
 impl ImageTopic {
-    /// Subscribes to `topic` and to `info_topic` (None: no CameraInfo is read).
+    /// Subscribes to `topic` (of `kind`) and to `info_topic` (None: no CameraInfo is read).
+    /// `stall_timeout`: how long only unreadable images may come before the topic is said to
+    /// carry nothing vservo reads.
     pub fn open(
         node: &mut Ros2Node,
         topic: &str,
+        kind: ImageType,
         info_topic: Option<&str>,
         plan_camera: Intrinsics,
+        stall_timeout: Duration,
     ) -> Result<Self, Ros2Error> {
-        let mut images = node.subscription::<Image>(topic, camera_qos())?;
+        let mut images = match kind {
+            ImageType::Raw => Images::Raw(node.subscription::<Image>(topic, camera_qos())?),
+            ImageType::Compressed => Images::Compressed(node.subscription::<CompressedImage>(topic, camera_qos())?),
+        };
         let mut info = match info_topic {
             Some(t) => Some(node.subscription::<CameraInfo>(t, camera_qos_for_info())?),
             None => None,
         };
         let poll = Poll::new().map_err(|e| Ros2Error::Dds { what: "poll".into(), why: e.to_string() })?;
-        poll.registry()
-            .register(&mut images, Token(0), Interest::READABLE)
-            .map_err(|e| Ros2Error::Dds { what: format!("wait on {topic}"), why: e.to_string() })?;
+        let registered = match &mut images {
+            Images::Raw(s) => poll.registry().register(s, Token(0), Interest::READABLE),
+            Images::Compressed(s) => poll.registry().register(s, Token(0), Interest::READABLE),
+        };
+        registered.map_err(|e| Ros2Error::Dds { what: format!("wait on {topic}"), why: e.to_string() })?;
         if let Some(i) = info.as_mut() {
             poll.registry()
                 .register(i, Token(1), Interest::READABLE)
                 .map_err(|e| Ros2Error::Dds { what: "wait on camera_info".into(), why: e.to_string() })?;
         }
         Ok(Self {
-            topic: topic.to_string(),
+            topic: node.settings.resolve(topic),
             info_topic: info_topic.unwrap_or_default().to_string(),
             images,
             info,
@@ -289,7 +504,15 @@ impl ImageTopic {
             waiting_said: false,
             info_said: false,
             stop: None,
+            stall_timeout,
+            unreadable: Unreadable::default(),
+            camera_frame: node.camera_frame.clone(),
         })
+    }
+
+    /// Where the images' `header.frame_id` is kept (None until an image names its frame).
+    pub fn camera_frame(&self) -> Arc<Mutex<Option<String>>> {
+        self.camera_frame.clone()
     }
 
     /// The CameraInfo messages that arrived: the first checked (a conflict ends the run).
@@ -320,6 +543,70 @@ impl ImageTopic {
     fn stopped(&self) -> bool {
         self.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed))
     }
+
+    /// An image that cannot be read, of `kind`: counted, said the first time of its kind; the
+    /// lost frame to hand on, or None once only unreadable images came for the stall timeout.
+    fn unreadable(&mut self, kind: String, why: String, encoding: &str, t: f64) -> Option<SourceError> {
+        let u = &mut self.unreadable;
+        u.total += 1;
+        u.encoding = encoding.to_string();
+        let since = *u.since.get_or_insert_with(Instant::now);
+        let entry = u.kinds.entry(kind).or_insert((0, why.clone()));
+        entry.0 += 1;
+        if entry.0 == 1 {
+            eprintln!(
+                "vsrun: warning: {}: {why}: a lost frame; images like it are lost frames too, counted at the end",
+                self.topic
+            );
+        }
+        if !u.stalled && since.elapsed() >= self.stall_timeout {
+            u.stalled = true;
+            eprintln!(
+                "vsrun: warning: {}: every image for {:.1} s (--stall-timeout) was unreadable (encoding {:?}: {why}): \
+                 nothing vservo reads comes on this topic; commands are zero, as in a stall, until a readable image comes",
+                self.topic,
+                since.elapsed().as_secs_f64(),
+                u.encoding
+            );
+        }
+        if u.stalled {
+            return None;
+        }
+        let k = self.index;
+        self.index += 1;
+        Some(SourceError::BadFrame { index: k, time_secs: t, label: self.topic.clone(), why })
+    }
+
+    /// A readable image came: the run of unreadable ones (if any) ended.
+    fn readable(&mut self) {
+        let u = &mut self.unreadable;
+        if u.since.take().is_some() && std::mem::take(&mut u.stalled) {
+            eprintln!("vsrun: {}: readable images again", self.topic);
+        }
+    }
+
+    /// The stream time of a message: its stamp (or now where it is zero) from the first one's.
+    fn time_of(&mut self, header: &Header) -> f64 {
+        let stamp_ns = if header.stamp.is_zero() {
+            let d = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
+            d.as_nanos() as i128
+        } else {
+            header.stamp.sec as i128 * 1_000_000_000 + header.stamp.nanosec as i128
+        };
+        let origin = *self.origin_ns.get_or_insert(stamp_ns);
+        (stamp_ns - origin) as f64 / 1e9
+    }
+}
+
+impl Drop for ImageTopic {
+    /// The unreadable images by kind, said once at the end.
+    fn drop(&mut self) {
+        let u = &self.unreadable;
+        if u.total > 0 {
+            let kinds: Vec<String> = u.kinds.iter().map(|(k, (n, _))| format!("{n} × {k}")).collect();
+            eprintln!("vsrun: {}: {} unreadable images (lost frames): {}", self.topic, u.total, kinds.join(", "));
+        }
+    }
 }
 
 /// CameraInfo: reliable and transient-local publishers (latched, as some drivers publish
@@ -339,48 +626,58 @@ impl FrameSource for ImageTopic {
             let mut newest = None;
             loop {
                 match self.images.take() {
-                    Ok(Some((m, _))) => {
+                    Ok(Some(m)) => {
                         // An older image passed over for this newer one: a dropped frame.
                         self.superseded += newest.replace(m).is_some() as u64;
                     }
                     Ok(None) => break,
                     Err(e) => {
-                        let k = self.index;
-                        self.index += 1;
-                        return Err(SourceError::BadFrame {
-                            index: k,
-                            time_secs: self.last_time,
-                            label: self.topic.clone(),
-                            why: format!("a message that does not decode as sensor_msgs/Image: {e:?}"),
-                        });
+                        let (t, what) = (self.last_time, self.images_type());
+                        let why = format!("a message that does not decode as {what}: {e}");
+                        match self.unreadable("undecodable message".into(), why, "", t) {
+                            Some(err) => return Err(err),
+                            None => continue,
+                        }
                     }
                 }
             }
             if let Some(msg) = newest {
-                let stamp_ns = if msg.header.stamp.is_zero() {
-                    let d = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
-                    d.as_nanos() as i128
-                } else {
-                    msg.header.stamp.sec as i128 * 1_000_000_000 + msg.header.stamp.nanosec as i128
-                };
-                let origin = *self.origin_ns.get_or_insert(stamp_ns);
-                let t = (stamp_ns - origin) as f64 / 1e9;
+                let t = self.time_of(msg.header());
                 (self.received, self.last_time) = (true, t);
-                let k = self.index;
-                self.index += 1;
-                let mut img = self.spare.pop().unwrap_or_else(|| GrayImage::new(0, 0, 0));
-                return match image::gray_from_image(&msg, &mut img) {
-                    Ok(()) => Ok(Some(Frame::decoded(k, t, img))),
-                    Err(image::ImageError(why)) => {
-                        self.spare.push(img);
-                        if why.contains("encoding") {
-                            // Every frame of this topic will be the same: the run cannot go on.
-                            Err(SourceError::Stream { name: self.topic.clone(), why })
-                        } else {
-                            Err(SourceError::BadFrame { index: k, time_secs: t, label: self.topic.clone(), why })
+                if !msg.header().frame_id.is_empty() {
+                    let mut f = self.camera_frame.lock().unwrap_or_else(|e| e.into_inner());
+                    if f.as_deref() != Some(msg.header().frame_id.as_str()) {
+                        *f = Some(msg.header().frame_id.clone());
+                    }
+                }
+                let decoded = match &msg {
+                    ImageMsg::Raw(m) => {
+                        let mut img = self.spare.pop().unwrap_or_else(|| GrayImage::new(0, 0, 0));
+                        match image::gray_from_image(m, &mut img) {
+                            Ok(()) => Ok(img),
+                            Err(e) => {
+                                self.spare.push(img);
+                                Err(e)
+                            }
                         }
                     }
+                    ImageMsg::Compressed(m) => image::gray_from_compressed(m),
                 };
+                match decoded {
+                    Ok(img) => {
+                        self.readable();
+                        let k = self.index;
+                        self.index += 1;
+                        return Ok(Some(Frame::decoded(k, t, img)));
+                    }
+                    Err(e) => {
+                        let encoding = msg.encoding().to_string();
+                        if let Some(err) = self.unreadable(e.kind(), e.0, &encoding, t) {
+                            return Err(err);
+                        }
+                        continue;
+                    }
+                }
             }
             // Nothing yet (a stall is the decoder's to see: it watches every live source).
             if !self.received && !self.waiting_said && self.opened.elapsed() > Duration::from_secs(2) {
@@ -396,7 +693,7 @@ impl FrameSource for ImageTopic {
     }
 
     fn describe(&self) -> String {
-        format!("ROS 2 topic {}", self.topic)
+        format!("ROS 2 topic {} ({})", self.topic, self.images_type())
     }
 
     fn recycle(&mut self, image: GrayImage) {
@@ -407,6 +704,15 @@ impl FrameSource for ImageTopic {
 
     fn stop_flag(&mut self, stop: Arc<AtomicBool>) {
         self.stop = Some(stop);
+    }
+}
+
+impl ImageTopic {
+    fn images_type(&self) -> &'static str {
+        match self.images {
+            Images::Raw(_) => ImageType::Raw.type_name(),
+            Images::Compressed(_) => ImageType::Compressed.type_name(),
+        }
     }
 }
 
@@ -452,6 +758,25 @@ mod tests {
             assert!(e.to_string().contains(bad), "{e}");
         }
         assert!(NodeSettings::from_vars("bad name", "/", vars(&[])).is_err());
+        // The distribution's wire: ROS_DISTRO as a ROS installation sets it, the flag over it.
+        let s = NodeSettings::from_vars("vservo", "/", vars(&[])).unwrap();
+        assert_eq!((s.distro, s.distro_from.as_str()), (Distro::Jazzy, "default"));
+        let s = NodeSettings::from_vars("vservo", "/", vars(&[("ROS_DISTRO", "humble")])).unwrap();
+        assert_eq!((s.distro, s.distro_from.as_str()), (Distro::Humble, "ROS_DISTRO=humble"));
+        assert!(s.distro.gids_of_24_bytes());
+        let s = s.with_distro(Some(Distro::Kilted));
+        assert_eq!((s.distro, s.distro_from.as_str()), (Distro::Kilted, "--ros2-distro"));
+        assert_eq!(Distro::from_ros_distro("rolling"), Some(Distro::Kilted));
+        assert_eq!(Distro::from_ros_distro("iron"), Some(Distro::Jazzy));
+        let e = NodeSettings::from_vars("vservo", "/", vars(&[("ROS_DISTRO", "melodic")])).unwrap_err();
+        assert!(e.to_string().contains("melodic") && e.to_string().contains("--ros2-distro"), "{e}");
+    }
+
+    #[test]
+    fn compressed_topics_are_known_by_their_name() {
+        assert_eq!(ImageType::of_topic("/camera/image_raw/compressed"), ImageType::Compressed);
+        assert_eq!(ImageType::of_topic("/camera/image_raw"), ImageType::Raw);
+        assert_eq!(ImageType::of_topic("/camera/compressed_image"), ImageType::Raw);
     }
 
     #[test]

@@ -229,6 +229,116 @@ pub struct TriggerRequest {
 }
 impl ros2_client::Message for TriggerRequest {}
 
+/// std_msgs/Int8 (Humble's MoveIt Servo publishes its status code as one on `~/status`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Int8Msg {
+    pub data: i8,
+}
+ros_message!(Int8Msg, "std_msgs", "Int8", "int8 data\n");
+
+/// moveit_msgs/ServoStatus (Jazzy's and later MoveIt Servo on `~/status`): the status code
+/// (`moveit_servo::StatusCode`) and its text.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ServoStatus {
+    pub code: i8,
+    pub message: String,
+}
+ros_message!(ServoStatus, "moveit_msgs", "ServoStatus", "int8 code\nstring message\n");
+
+/// moveit_msgs/ServoCommandType request: `command_type` JOINT_JOG 0, TWIST 1, POSE 2.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ServoCommandTypeRequest {
+    pub command_type: i8,
+}
+impl ros2_client::Message for ServoCommandTypeRequest {}
+
+impl ServoCommandTypeRequest {
+    pub const JOINT_JOG: i8 = 0;
+    pub const TWIST: i8 = 1;
+    pub const POSE: i8 = 2;
+}
+
+/// moveit_msgs/ServoCommandType response.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ServoCommandTypeResponse {
+    pub success: bool,
+}
+impl ros2_client::Message for ServoCommandTypeResponse {}
+
+/// geometry_msgs/Quaternion (x, y, z, w).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Quaternion {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub w: f64,
+}
+
+impl Default for Quaternion {
+    fn default() -> Self {
+        Self { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }
+    }
+}
+
+/// geometry_msgs/Transform: the child frame's origin and orientation in the parent frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Transform {
+    pub translation: Vector3,
+    pub rotation: Quaternion,
+}
+
+impl Transform {
+    /// parent_from_child as an isometry (the quaternion normalised; None if it is zero or
+    /// not finite).
+    pub fn isometry(&self) -> Option<nalgebra::Isometry3<f64>> {
+        let (t, q) = (self.translation, self.rotation);
+        let q = nalgebra::Quaternion::new(q.w, q.x, q.y, q.z);
+        let n = q.norm();
+        if !(n.is_finite() && n > 1e-9) || ![t.x, t.y, t.z].iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        Some(nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(t.x, t.y, t.z),
+            nalgebra::UnitQuaternion::from_quaternion(q),
+        ))
+    }
+
+    pub fn from_isometry(iso: &nalgebra::Isometry3<f64>) -> Self {
+        let q = iso.rotation.quaternion();
+        Self { translation: iso.translation.vector.into(), rotation: Quaternion { x: q.i, y: q.j, z: q.k, w: q.w } }
+    }
+}
+
+/// geometry_msgs/TransformStamped: `child_frame_id`'s pose in `header.frame_id`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TransformStamped {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub transform: Transform,
+}
+
+/// tf2_msgs/TFMessage (`/tf`, `/tf_static`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TfMessage {
+    pub transforms: Vec<TransformStamped>,
+}
+ros_message!(
+    TfMessage,
+    "tf2_msgs",
+    "TFMessage",
+    concat!(
+        "geometry_msgs/TransformStamped[] transforms\n",
+        dependency!(
+            "geometry_msgs/TransformStamped",
+            "std_msgs/Header header\nstring child_frame_id\nTransform transform\n"
+        ),
+        header_deps!(),
+        dependency!("geometry_msgs/Transform", "Vector3 translation\nQuaternion rotation\n"),
+        dependency!("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z\n"),
+        dependency!("geometry_msgs/Quaternion", "float64 x\nfloat64 y\nfloat64 z\nfloat64 w\n")
+    )
+);
+
 /// A message as rosbag2 stores it (and DDS carries it): the 4-byte CDR encapsulation header
 /// (little-endian plain CDR, `00 01 00 00`), then the fields in order.
 pub fn to_cdr<T: Serialize>(msg: &T) -> Vec<u8> {

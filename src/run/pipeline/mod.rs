@@ -19,8 +19,10 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
+
+use crate::core::robot::Mounting;
 
 use crate::io::source::{Frame, FrameSource, SourceError};
 use crate::run::step::{FrameRecord, Runner};
@@ -45,13 +47,46 @@ pub use sinks::{
 };
 pub use summary::{percentile, ErrorRms, Profile, Summary};
 
-/// Switches set from outside the run (ROS 2 services), read once a frame.
+/// Switches set from outside the run (ROS 2 services, MoveIt Servo's status, TF), read once
+/// a frame.
 #[derive(Debug, Default)]
 pub struct Remote {
     /// Cleared: zero commands, estimates held, the plan's clock stopped.
     pub disabled: AtomicBool,
     /// Set: the next frame starts the plan from t = 0 with the initial estimates.
     pub restart: AtomicBool,
+    /// Set while the run holds as when disabled for the robot's reason (MoveIt Servo reports
+    /// a halt; the camera's mount is not yet in TF): zero commands, estimates and the plan's
+    /// clock held, the reason in each such frame's record; cleared, the run resumes.
+    pub hold: Mutex<Option<Held>>,
+    /// A new mounting (from TF, as the arm moves), taken for the next frame's command.
+    pub mounting: Mutex<Option<Mounting>>,
+}
+
+/// Why the run holds without being disabled.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Held {
+    /// MoveIt Servo reports a halt (a singularity, a collision, a joint bound): its words.
+    ServoHalt(String),
+    /// The transform the command frame needs is not yet in TF: which one.
+    AwaitingMount(String),
+}
+
+impl Held {
+    /// The record's reason.
+    pub fn reason(&self) -> String {
+        match self {
+            Held::ServoHalt(why) => format!("held: MoveIt Servo halted ({why})"),
+            Held::AwaitingMount(which) => format!("held: waiting for the transform {which} from TF"),
+        }
+    }
+}
+
+impl Remote {
+    /// Holds for `why` (None: resumes).
+    pub fn set_hold(&self, why: Option<Held>) {
+        *self.hold.lock().unwrap_or_else(|e| e.into_inner()) = why;
+    }
 }
 
 /// The sinks of a run.
@@ -140,6 +175,9 @@ impl Pipeline {
         // A recorded source has no deadline: the run waits for the logger rather than leave a
         // frame or an image out of the recording (a live one drops them, counted).
         let wait_for_logger = (!input.is_live()).then_some(stop);
+        // Frames held for MoveIt Servo's halts and for the mount from TF (counted as paused
+        // by the summary's count, moved to their own counts at the end).
+        let (mut servo_halted, mut mount_awaited) = (0u64, 0u64);
         while !stop.load(Ordering::SeqCst) {
             match sinks_health(&outputs) {
                 Health::Good => {}
@@ -193,15 +231,34 @@ impl Pipeline {
                 break;
             }
             next_index = fr.index + 1;
-            let paused = self.paused();
+            let held = self.held();
+            let paused = held.is_some() || self.remote.as_ref().is_some_and(|r| r.disabled.load(Ordering::SeqCst));
+            if let Some(m) =
+                self.remote.as_ref().and_then(|r| r.mounting.lock().unwrap_or_else(|e| e.into_inner()).take())
+            {
+                self.runner.settings.mounting = m;
+            }
             let restart = self.remote.as_ref().is_some_and(|r| r.restart.swap(false, Ordering::SeqCst));
             if restart {
                 self.runner = Runner::new(self.runner.plan.clone(), self.runner.settings.clone());
                 sum.restarts += 1;
             }
             fr.time_secs = clock.at(fr.time_secs, paused, restart);
-            let stepped =
-                if paused { Ok(self.runner.step_paused(fr.index, fr.time_secs)) } else { self.step(&fr, &mut sum) };
+            let stepped = if paused {
+                let (mut record, command) = self.runner.step_paused(fr.index, fr.time_secs);
+                match &held {
+                    Some(h @ Held::ServoHalt(_)) => {
+                        (record.reason, servo_halted) = (Some(h.reason()), servo_halted + 1)
+                    }
+                    Some(h @ Held::AwaitingMount(_)) => {
+                        (record.reason, mount_awaited) = (Some(h.reason()), mount_awaited + 1)
+                    }
+                    None => {}
+                }
+                Ok((record, command))
+            } else {
+                self.step(&fr, &mut sum)
+            };
             let (mut record, command) = match stepped {
                 Ok(x) => x,
                 Err(e) => {
@@ -246,6 +303,8 @@ impl Pipeline {
             }
         }
         sum.interrupted = stop.load(Ordering::SeqCst);
+        sum.paused = sum.paused.saturating_sub(servo_halted + mount_awaited);
+        (sum.servo_halted, sum.mount_awaited) = (servo_halted, mount_awaited);
         close(input, outputs, &mut sum);
         sum.wall = start.elapsed();
         if failure.is_none() && sum.frames > 0 && sum.unreadable == sum.frames {
@@ -261,9 +320,20 @@ impl Pipeline {
         }
     }
 
-    /// Whether the run is disabled from outside now.
+    /// Whether the run is disabled from outside now, or holds for the robot's reason.
     fn paused(&self) -> bool {
-        self.remote.as_ref().is_some_and(|r| r.disabled.load(Ordering::SeqCst))
+        self.remote.as_ref().is_some_and(|r| {
+            r.disabled.load(Ordering::SeqCst) || r.hold.lock().unwrap_or_else(|e| e.into_inner()).is_some()
+        })
+    }
+
+    /// Why the run holds when it is not disabled (MoveIt Servo's halt, the mount awaited).
+    fn held(&self) -> Option<Held> {
+        let r = self.remote.as_ref()?;
+        if r.disabled.load(Ordering::SeqCst) {
+            return None;
+        }
+        r.hold.lock().unwrap_or_else(|e| e.into_inner()).clone()
     }
 
     /// Detect and control one frame.

@@ -90,6 +90,10 @@ pub struct Summary {
     pub holding: u64,
     /// Frames while disabled from outside (zero commands; not counted as lost).
     pub paused: u64,
+    /// Frames held (as when disabled) while MoveIt Servo reported a halt.
+    pub servo_halted: u64,
+    /// Frames held (as when disabled) while the transform the command frame needs was not in TF.
+    pub mount_awaited: u64,
     /// Stalls of a live source (each one record, counted as lost).
     pub stalls: u64,
     /// Restarts asked for from outside.
@@ -192,7 +196,7 @@ impl Summary {
         serde_json::json!({
             "frames": s.frames, "lost": s.lost, "dropped": s.dropped, "found_by_window": s.found_by_window, "found_full": s.found_full,
             "frames_per_sec": s.frames_per_sec(), "wall_secs": s.wall.as_secs_f64(), "interrupted": s.interrupted, "stopped_by": crate::run::stop::signal_name(),
-            "unreadable": s.unreadable, "paused": s.paused, "stalls": s.stalls, "restarts": s.restarts, "images_skipped": s.images_skipped, "holding": s.holding, "past_plan_end": s.past_plan_end, "dt_bounded": s.dt_bounded,
+            "unreadable": s.unreadable, "paused": s.paused, "servo_halted": s.servo_halted, "mount_awaited": s.mount_awaited, "stalls": s.stalls, "restarts": s.restarts, "images_skipped": s.images_skipped, "holding": s.holding, "past_plan_end": s.past_plan_end, "dt_bounded": s.dt_bounded,
             "latency_window": q(&s.latency_window_us), "latency_full": q(&s.latency_full_us), "latency_written": q(&s.latency_written_us),
             "profile": profile,
         })
@@ -216,6 +220,12 @@ impl Summary {
         }
         if s.paused > 0 {
             out += &format!(", {} paused (disabled from outside)", s.paused);
+        }
+        if s.servo_halted > 0 {
+            out += &format!(", {} held while MoveIt Servo halted", s.servo_halted);
+        }
+        if s.mount_awaited > 0 {
+            out += &format!(", {} held waiting for the mount from TF", s.mount_awaited);
         }
         if s.restarts > 0 {
             out += &format!(", {} restarts", s.restarts);
