@@ -464,3 +464,154 @@ impl Plan {
         Ok(plan)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::{json, Value};
+
+    /// The paper's scenario as a plan, made once.
+    fn plan() -> Plan {
+        static PLAN: std::sync::OnceLock<Plan> = std::sync::OnceLock::new();
+        PLAN.get_or_init(|| projected(&crate::sim::Scenario::paper(), 30.0, 20.0).unwrap()).clone()
+    }
+
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("vservo-plan-unit-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d.join(name)
+    }
+
+    /// The largest relative difference between two JSON values' numbers (their shapes, keys
+    /// and strings equal).
+    fn differ(a: &Value, b: &Value, at: &str) -> f64 {
+        match (a, b) {
+            (Value::Number(x), Value::Number(y)) => {
+                let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+                if x == y {
+                    0.0
+                } else {
+                    (x - y).abs() / x.abs().max(y.abs())
+                }
+            }
+            (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
+                x.iter().zip(y).enumerate().map(|(i, (x, y))| differ(x, y, &format!("{at}[{i}]"))).fold(0.0, f64::max)
+            }
+            (Value::Object(x), Value::Object(y)) if x.len() == y.len() => x
+                .iter()
+                .map(|(k, x)| differ(x, y.get(k).unwrap_or_else(|| panic!("{at}.{k} missing")), &format!("{at}.{k}")))
+                .fold(0.0, f64::max),
+            _ => {
+                assert_eq!(a, b, "{at}");
+                0.0
+            }
+        }
+    }
+
+    #[test]
+    fn a_saved_plan_loads_back_equal() {
+        let plan = plan();
+        assert_eq!((plan.format.as_str(), plan.version, plan.samples.len()), (FORMAT, VERSION, 601));
+        let path = scratch("round-trip.json");
+        plan.save(&path).unwrap();
+        // Written whole by a rename: no partial file left beside it.
+        assert!(!path.with_extension("json.partial").exists());
+        let back = Plan::load(&path).unwrap();
+        // serde_json reads a number back to within an ulp of what it wrote.
+        let worst = differ(&serde_json::to_value(&back).unwrap(), &serde_json::to_value(&plan).unwrap(), "plan");
+        println!("largest relative difference after a round trip: {worst:e}");
+        assert!(worst <= 4.0 * f64::EPSILON, "{worst:e}");
+        // The same signals at any time, between the knots too.
+        for t in [0.0, 0.0123, 7.77, 19.99] {
+            let (a, b) = (back.trajectory.at(t), plan.trajectory.at(t));
+            assert!((a.p_ed - b.p_ed).norm() < 1e-12 && (a.theta_d_dot - b.theta_d_dot).norm() < 1e-12, "t = {t}");
+        }
+        // Saved over: replaced, and still the same plan.
+        Plan::load(&path).unwrap().save(&path).unwrap();
+        let again = Plan::load(&path).unwrap();
+        assert!(
+            differ(&serde_json::to_value(&again).unwrap(), &serde_json::to_value(&plan).unwrap(), "plan")
+                <= 4.0 * f64::EPSILON
+        );
+        std::fs::remove_file(&path).unwrap();
+        // A file that is not there: the path and why.
+        let missing = scratch("missing.json");
+        let e = Plan::load(&missing).unwrap_err();
+        assert!(matches!(&e, PlanError::File { path, .. } if *path == missing.display().to_string()), "{e}");
+    }
+
+    /// The loader's reason for the bundled plan's JSON as `edit` leaves it.
+    fn refused(edit: impl FnOnce(&mut Value)) -> String {
+        let mut v = serde_json::to_value(plan()).unwrap();
+        edit(&mut v);
+        match Plan::from_json(&v.to_string()) {
+            Err(PlanError::Invalid(why)) => why,
+            Err(e) => panic!("not refused as invalid: {e}"),
+            Ok(_) => panic!("accepted: {v:.200}"),
+        }
+    }
+
+    /// Every number in `v` times `k`.
+    fn scale(v: &mut Value, k: f64) {
+        match v {
+            Value::Number(n) => *v = json!(n.as_f64().unwrap() * k),
+            Value::Array(a) => a.iter_mut().for_each(|x| scale(x, k)),
+            _ => panic!("not numbers: {v}"),
+        }
+    }
+
+    #[test]
+    fn the_loader_refuses_each_kind_of_bad_plan_saying_why() {
+        assert!(Plan::from_json(&serde_json::to_string(&plan()).unwrap()).is_ok());
+        let why = match Plan::from_json("{\"format\": ") {
+            Err(PlanError::Invalid(w)) => w,
+            other => panic!("{other:?}"),
+        };
+        assert!(why.starts_with("not JSON: "), "{why}");
+        let cases: Vec<(Box<dyn FnOnce(&mut Value)>, &str)> = vec![
+            (
+                Box::new(|v| v["format"] = json!("something-else")),
+                "not a vservo plan (\"format\" is not \"vservo-plan\")",
+            ),
+            (Box::new(|v| v["version"] = json!(1)), "plan version 1 is not supported (this vsrun reads version 2)"),
+            (Box::new(|v| v["version"] = json!("2")), "plan version 0 is not supported (this vsrun reads version 2)"),
+            (Box::new(|v| drop(v.as_object_mut().unwrap().remove("camera"))), "malformed plan: missing field `camera`"),
+            (
+                Box::new(|v| v["camera"]["fu_px"] = json!(0.5)),
+                "camera: focal lengths must lie in [1, 1e7] px, got fu = 0.5, fv = 1267.5",
+            ),
+            (Box::new(|v| v["tag"]["id"] = json!(587)), "tag id 587 is out of range for tag36h11"),
+            (Box::new(|v| v["tag"]["size_m"] = json!(0.0)), "tag size 0 m must lie in (0, 1000]"),
+            (
+                Box::new(|v| drop(v["reference"]["corners"].as_array_mut().unwrap().pop())),
+                "the reference needs 4 corners (4 per tag), has 3",
+            ),
+            (Box::new(|v| v["reference"]["corners"][2][0] = json!(1e300)), "reference corners must be finite pixels"),
+            (Box::new(|v| scale(&mut v["reference"]["r_star"], 1.01)), "reference r_star is not a rotation matrix"),
+            (Box::new(|v| scale(&mut v["reference"]["n_star"], 1.01)), "reference n_star is not a unit vector"),
+            (Box::new(|v| v["reference"]["x_f_star"][2] = json!(1e300)), "reference x_f_star must be finite"),
+            (
+                Box::new(|v| drop(v["trajectory"]["spline"]["values"].as_array_mut().unwrap().pop())),
+                "trajectory spline: ",
+            ),
+            (Box::new(|v| v["corners_spline"]["knots"][1] = json!(-5.0)), "corners spline: "),
+            (
+                Box::new(|v| v["corners_spline"] = v["trajectory"]["spline"].clone()),
+                "spline dimensions do not match (6 signals; 2 per corner)",
+            ),
+            (Box::new(|v| v["board"] = json!({"family": "tag36h11", "tags": []})), "board: the board has no tags"),
+        ];
+        for (edit, want) in cases {
+            let why = refused(edit);
+            assert!(why.starts_with(want) && (want.ends_with(": ") || why == want), "{why:?}, wanted {want:?}");
+        }
+        // Through a file: its path, then the same reason.
+        let path = scratch("version-1.json");
+        let mut v = serde_json::to_value(plan()).unwrap();
+        v["version"] = json!(1);
+        std::fs::write(&path, v.to_string()).unwrap();
+        let e = Plan::load(&path).unwrap_err().to_string();
+        assert_eq!(e, format!("{}: plan version 1 is not supported (this vsrun reads version 2)", path.display()));
+        std::fs::remove_file(&path).unwrap();
+    }
+}
