@@ -186,11 +186,16 @@ fn report(a: &RunConfig, sum: Summary) -> Result<(), Failure> {
         // logger closes the recording itself before the disk fills; a disk that filled faster
         // than it looks (another writer) is caught here.
         if let Some(free) = vservo::io::disk::free_bytes(p).filter(|&f| f < 1 << 20 && !sum.recording_closed) {
+            // Looked at, not guessed: a recording that ends with its footer is whole.
+            let whole = viz::ends_with_rrd_footer(p).unwrap_or(false);
+            let state = if whole { "it ends with its footer" } else { "it lacks its footer: cut" };
             sum.sink_errors.push(format!(
-                "Rerun: {}: its filesystem is full ({free} bytes free): the recording is probably cut (`rerun rrd verify` tells)",
+                "Rerun: {}: its filesystem is full ({free} bytes free): {state}",
                 p.display()
             ));
-            sum.files_cut.push(format!("the recording {}", p.display()));
+            if !whole {
+                sum.files_cut.push(format!("the recording {}", p.display()));
+            }
         }
     }
     for e in &sum.sink_errors {
