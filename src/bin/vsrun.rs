@@ -189,10 +189,8 @@ fn report(a: &RunConfig, sum: Summary) -> Result<(), Failure> {
             // Looked at, not guessed: a recording that ends with its footer is whole.
             let whole = viz::ends_with_rrd_footer(p).unwrap_or(false);
             let state = if whole { "it ends with its footer" } else { "it lacks its footer: cut" };
-            sum.sink_errors.push(format!(
-                "Rerun: {}: its filesystem is full ({free} bytes free): {state}",
-                p.display()
-            ));
+            sum.sink_errors
+                .push(format!("Rerun: {}: its filesystem is full ({free} bytes free): {state}", p.display()));
             if !whole {
                 sum.files_cut.push(format!("the recording {}", p.display()));
             }
