@@ -27,7 +27,26 @@ fn report(name: &str, samples: &[LoopSample]) {
     }
 }
 
-fn check_common(name: &str, cfg: &IdealLoopConfig, samples: &[LoopSample]) {
+/// `value` within 5 % of the figure `doc` docs/experiments.md gives for it (the loop is
+/// exact arithmetic, the same every run: 5 % is the figures' rounding and a little more).
+fn holds(what: &str, value: f64, doc: f64) {
+    println!("{what}: {value:.4} (documented {doc})");
+    assert!((value / doc - 1.0).abs() <= 0.05, "{what}: {value:.4}, documented {doc}");
+}
+
+/// docs/experiments.md's row for a case: ‖e_v(u,v)‖ (px) at 5, 10, 20 s, ‖e_ω‖ (°) at 5, 10 s.
+fn holds_row(name: &str, samples: &[LoopSample], doc: [f64; 5]) {
+    for (k, t) in [5.0, 10.0, 20.0].into_iter().enumerate() {
+        holds(&format!("{name}: ‖e_v(u,v)‖ at {t} s, px"), pixel_err(at(samples, t)), doc[k]);
+    }
+    for (k, t) in [5.0, 10.0].into_iter().enumerate() {
+        holds(&format!("{name}: ‖e_ω‖ at {t} s, °"), at(samples, t).command.e_omega.norm().to_degrees(), doc[3 + k]);
+    }
+}
+
+/// What both configurations share: e_ω's exponential (32)/(50), the documented row, the
+/// Lyapunov function (36) never rising by more than `max_rise_allowed` in a step, bounded estimates.
+fn check_common(name: &str, cfg: &IdealLoopConfig, samples: &[LoopSample], doc: [f64; 5], max_rise_allowed: f64) {
     report(name, samples);
     let e0 = samples[0].command.e_omega;
     let kw = cfg.gains.k_omega;
@@ -44,12 +63,9 @@ fn check_common(name: &str, cfg: &IdealLoopConfig, samples: &[LoopSample]) {
         worst,
         worst / e0.norm()
     );
-    assert!(worst < 0.01 * e0.norm(), "{name}: e_omega leaves the exponential envelope by {worst}");
-
-    let e10 = pixel_err(at(samples, 10.0));
-    let e20 = pixel_err(at(samples, 20.0));
-    assert!(e10 < 0.5, "{name}: pixel error at 10 s is {e10}");
-    assert!(e20 < 0.05, "{name}: pixel error at 20 s is {e20}");
+    // docs/experiments.md: within 3.7·10⁻⁴ rad (0.02 % of ‖e_ω(0)‖), the explicit Euler step's.
+    assert!(worst < 4.1e-4 && worst < 2.1e-4 * e0.norm(), "{name}: e_omega leaves the exponential envelope by {worst}");
+    holds_row(name, samples, doc);
 
     // (38): V̇ = −e_ωᵀK_ωe_ω − e_vᵀK_ve_v ≤ 0. Allow the Euler step's O(dt²) growth.
     let mut max_rise: f64 = 0.0;
@@ -62,7 +78,7 @@ fn check_common(name: &str, cfg: &IdealLoopConfig, samples: &[LoopSample]) {
         samples.last().unwrap().lyapunov,
         max_rise
     );
-    assert!(max_rise < 5e-3, "{name}: V rose by a relative {max_rise} in one step");
+    assert!(max_rise < max_rise_allowed, "{name}: V rose by a relative {max_rise} in one step");
     assert!(samples.last().unwrap().lyapunov < samples[0].lyapunov);
 
     for s in samples {
@@ -76,7 +92,9 @@ fn check_common(name: &str, cfg: &IdealLoopConfig, samples: &[LoopSample]) {
 fn fixed_camera_paper_gains_59() {
     let cfg = IdealLoopConfig::paper(Configuration::FixedCamera);
     let samples = ideal::run(&cfg).expect("loop runs");
-    check_common("fixed camera (59)", &cfg, &samples);
+    // docs/experiments.md: 9.61 px, 0.178 px, 0.019 px; 3.50°, 0.133°; V never rises by more
+    // than 9.2·10⁻¹³ (relative, one step: rounding, V ≈ 2.6·10⁶ dominated by z̃_1*²/2γ_1), held within 2×.
+    check_common("fixed camera (59)", &cfg, &samples, [9.61, 0.178, 0.019, 3.50, 0.133], 1.8e-12);
     // Against the independent reference simulation (Euler, 1 ms, 30 Hz splined desired):
     // |e_v(u,v)| ≈ 9.6 px at 5 s, 0.18 px at 10 s, 0.014 px at 20 s; |e_w| ≈ 3.5° at 5 s, 0.13° at 10 s.
     let e5 = pixel_err(at(&samples, 5.0));
@@ -91,7 +109,14 @@ fn fixed_camera_paper_gains_59() {
 fn camera_in_hand_same_scale() {
     let cfg = IdealLoopConfig::paper(Configuration::CameraInHand);
     let samples = ideal::run(&cfg).expect("loop runs");
-    check_common("camera in hand (59)", &cfg, &samples);
+    // docs/experiments.md: 0.20 px, 0.033 px, 0.013 px; 3.50°, 0.133°. V of (36) without the
+    // s̃_1 term rises by at most 2.3·10⁻³ in a step here (measured 2026-12-20; held within 2×).
+    check_common("camera in hand (59)", &cfg, &samples, [0.20, 0.033, 0.013, 3.50, 0.133], 4.6e-3);
+    // With the fixed camera's γ_1 = 3·10⁻⁶ in hand, ẑ_1* is learnt too slowly: 45 px at 20 s
+    // (docs/experiments.md, `Gains::camera_in_hand`).
+    let slow = IdealLoopConfig { gains: Gains::paper_noise_free(), ..cfg };
+    let samples = ideal::run(&slow).expect("loop runs");
+    holds("camera in hand, γ_1 = 3·10⁻⁶: ‖e_v(u,v)‖ at 20 s, px", pixel_err(at(&samples, 20.0)), 45.0);
 }
 
 #[test]
@@ -113,14 +138,9 @@ fn fixed_camera_coarse_r_star_stays_bounded() {
         p = p.max(pixel_err(s));
     }
     println!("fixed camera, coarse R*: max over 15-20 s: |e_w| = {w:.3} deg, |e_v(u,v)| = {p:.3} px");
-    // Within 2× of what docs/experiments.md shows (‖e_v‖ 1.9 px at 20 s, ‖e_ω‖ 2.0° at 10 s;
-    // over 15–20 s at most 2.9 px and 4.6°).
-    let at =
-        |t: f64| samples.iter().min_by(|a, b| (a.time_secs - t).abs().total_cmp(&(b.time_secs - t).abs())).unwrap();
-    let (p20, w10) = (pixel_err(at(20.0)), at(10.0).command.e_omega.norm().to_degrees());
-    println!("fixed camera, coarse R*: |e_v(u,v)| at 20 s = {p20:.3} px, |e_w| at 10 s = {w10:.3} deg");
-    assert!(p20 < 3.8, "pixel error at 20 s: {p20} px (documented 1.9)");
-    assert!(w10 < 4.0, "rotation error at 10 s: {w10} deg (documented 2.0)");
-    assert!(w < 9.2, "rotation error over 15-20 s: {w} deg (measured 4.6)");
-    assert!(p < 5.8, "pixel error over 15-20 s: {p} px (measured 2.9)");
+    // docs/experiments.md's row: 11.8 px, 2.6 px, 1.8 px; 5.5°, 2.0°; and over 15–20 s at
+    // most 2.86 px and 4.61° (measured 2026-12-20, the same every run).
+    holds_row("fixed camera, coarse R*", &samples, [11.8, 2.6, 1.8, 5.5, 2.0]);
+    holds("fixed camera, coarse R*: largest ‖e_ω‖ over 15-20 s, °", w, 4.61);
+    holds("fixed camera, coarse R*: largest ‖e_v(u,v)‖ over 15-20 s, px", p, 2.86);
 }
