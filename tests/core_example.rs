@@ -49,9 +49,12 @@ fn the_readme_runner_tracks_at_30_fps_with_the_core_alone() {
     let _ = std::fs::remove_file(&path);
     assert_eq!(lost, 3, "the three hidden frames are lost, no other");
     assert!(first > 50.0, "e_v(0) = {first} px");
-    println!("the runner at 30 fps: ‖e_v(u,v)‖ {first:.1} px at 0 s, {last:.3} px at 20 s");
-    // Measured 0.012 px at 20 s (0.50 px before the hold correction and the adaptation gate).
-    assert!(last < 0.05, "‖e_v(u,v)‖ at 20 s = {last} px");
+    println!("the runner at 30 fps: ‖e_v(u,v)‖ {first:.2} px at 0 s, {last:.5} px at 20 s");
+    // docs/architecture.md: from 227 px to 0.012 px in 20 s (0.50 px before the hold correction
+    // and the adaptation gate). Exact arithmetic on exact corners, the same every run: held to
+    // the figures' rounding.
+    assert!((first - 227.0).abs() < 0.5, "‖e_v(u,v)‖ at 0 s = {first} px");
+    assert!((last - 0.012).abs() < 0.0006, "‖e_v(u,v)‖ at 20 s = {last} px");
     assert!(runner.estimates.z1_star > 0.0);
 }
 
@@ -85,8 +88,10 @@ fn the_readme_loop_converges_with_the_core_alone() {
         last = e;
     }
     let _ = std::fs::remove_file(&path);
-    // The paper's loop: ~200 px at the start, well under a pixel after 20 s.
-    assert!(first > 50.0, "e_v(0) = {first} px");
-    assert!(last < 0.5, "‖e_v(u,v)‖ at 20 s = {last} px");
+    // The paper's loop: docs/architecture.md, 227 px at the start, 0.092 px after 20 s (on the
+    // plan's splines fitted to desired corners at 30 Hz; held to the figure's rounding).
+    println!("the bare law at 1 kHz: ‖e_v(u,v)‖ {first:.2} px at 0 s, {last:.5} px at 20 s");
+    assert!((first - 227.0).abs() < 0.5, "e_v(0) = {first} px");
+    assert!((last - 0.092).abs() < 0.001, "‖e_v(u,v)‖ at 20 s = {last} px");
     assert!(estimates.z1_star > 0.0, "ẑ_1* learnt nothing: {}", estimates.z1_star);
 }
