@@ -93,6 +93,8 @@ fn true_solution_is_a_candidate_and_the_known_normal_picks_it() {
         done += 1;
     }
     println!("1000 random poses: worst error of the true candidate {worst:.2e}; {two} with two valid solutions");
+    // docs/experiments.md: the true solution within 3.5·10⁻¹⁰ (the same poses every run).
+    assert!(worst < 4e-10, "worst error of the true candidate {worst:.2e}");
 }
 
 #[test]
@@ -144,6 +146,9 @@ fn candidates_agree_with_opencv_decompose_homography_mat() {
         let mut ns = Vector::<Mat>::new();
         let solutions = opencv::calib3d::decompose_homography_mat(&mat3(&g), &k, &mut rs, &mut ts, &mut ns).unwrap();
         assert!(solutions >= 1);
+        // One or two physically valid candidates always (the true one among them: the test
+        // above); none would pass the loop below unchecked.
+        assert!((1..=2).contains(&ours.len()), "case {done}: {} candidates", ours.len());
         for cand in &ours {
             // Each of our physically valid candidates is one of OpenCV's (all 4 unfiltered).
             let mut best = f64::INFINITY;
@@ -164,4 +169,6 @@ fn candidates_agree_with_opencv_decompose_homography_mat() {
         done += 1;
     }
     println!("1000 random poses: worst difference to OpenCV decomposeHomographyMat {worst:.2e}");
+    // docs/experiments.md: identical to OpenCV's within 1.4·10⁻⁸ (the same poses every run).
+    assert!(worst < 1.6e-8, "worst difference to OpenCV {worst:.2e}");
 }
