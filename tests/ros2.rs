@@ -66,16 +66,38 @@ struct Run {
 /// vsrun with `vsrun_args` and peer.py with `peer_args` in one private network namespace;
 /// vsrun is stopped by SIGTERM once the peer is done.
 fn run_in_netns(name: &str, vsrun_args: &[&str], peer_args: &[&str]) -> Run {
+    run_lab(name, "", vsrun_args, peer_args, &[])
+}
+
+/// A peer script of scripts/ros2 with the robot venv's Python, as one shell word each.
+fn side(script: &str, args: &[&str]) -> String {
+    let q = common::sh_quote;
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/ros2").join(script);
+    let args: Vec<String> = args.iter().map(|s| q(s)).collect();
+    format!("{} {} {}", q(&python()), q(path.to_str().unwrap()), args.join(" "))
+}
+
+/// The scratch folder of a lab run.
+fn lab_dir(name: &str) -> PathBuf {
+    let dir = common::out_dir().join("ros2").join(name);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// As [`run_in_netns`], with `env` before vsrun (e.g. `RMW_IMPLEMENTATION=…`) and `sides`
+/// (shell commands of other peers) started in the background first and waited for at the end.
+fn run_lab(name: &str, env: &str, vsrun_args: &[&str], peer_args: &[&str], sides: &[String]) -> Run {
     let dir = common::out_dir().join("ros2").join(name);
     std::fs::create_dir_all(&dir).unwrap();
     let (jsonl, err, peer_out) = (dir.join("run.jsonl"), dir.join("vsrun.err"), dir.join("peer.json"));
     let q = common::sh_quote;
     let vsrun: Vec<String> = vsrun_args.iter().map(|s| q(s)).collect();
     let peer: Vec<String> = peer_args.iter().map(|s| q(s)).collect();
+    let sides: String = sides.iter().map(|c| format!("{c} & sides=\"$sides $!\"\n")).collect();
     let script = format!(
-        "{vsrun_bin} --plan {plan} --jsonl {jsonl} --ros2-wait 30 {vsrun} 2> {err} & pid=$!\n\
+        "{sides}{env} {vsrun_bin} --plan {plan} --jsonl {jsonl} {wait} {vsrun} 2> {err} & pid=$!\n\
          {py} {peer_py} --camera {plan} --out {peer_out} --stop-pid $pid {peer}; peer=$?\n\
-         kill -TERM $pid 2>/dev/null; wait $pid; echo \"vsrun_exit=$?\"; exit $peer",
+         kill -TERM $pid 2>/dev/null; wait $pid; echo \"vsrun_exit=$?\"; for s in $sides; do wait $s; done; exit $peer",
         vsrun_bin = q(env!("CARGO_BIN_EXE_vsrun")),
         plan = q(common::fit_plan().to_str().unwrap()),
         jsonl = q(jsonl.to_str().unwrap()),
@@ -85,6 +107,7 @@ fn run_in_netns(name: &str, vsrun_args: &[&str], peer_args: &[&str]) -> Run {
         peer_out = q(peer_out.to_str().unwrap()),
         vsrun = vsrun.join(" "),
         peer = peer.join(" "),
+        wait = if vsrun_args.contains(&"--ros2-wait") { "" } else { "--ros2-wait 30" },
     );
     let o = common::in_netns(&script).output().unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout).to_string();
@@ -321,7 +344,7 @@ fn a_second_dds_vendor_cyclonedds_reads_the_twists_of_a_synthetic_run() {
 }
 
 #[test]
-fn a_camera_info_of_another_camera_or_an_unknown_encoding_ends_the_run_saying_why() {
+fn a_camera_info_of_another_camera_ends_the_run_and_a_topic_of_nothing_readable_is_exit_1() {
     let y4m = frames_y4m(90);
     let y = y4m.to_str().unwrap();
     let run = run_in_netns(
@@ -345,4 +368,430 @@ fn a_camera_info_of_another_camera_or_an_unknown_encoding_ends_the_run_saying_wh
     );
     assert_eq!(yuv.vsrun_exit, 1, "{}", yuv.stderr);
     assert!(yuv.stderr.contains("\"yuv422\"") && yuv.stderr.contains("mono8"), "{}", yuv.stderr);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Issue 35: MoveIt Servo's handshake and status, Humble's graph, the mount from TF, compressed
+// images and messages that never end the run. The peers of the types no wheel here has
+// (moveit_msgs, tf2_msgs, rmw_dds_common's Humble layout) are written with the cyclonedds
+// binding from the messages' published definitions (scripts/ros2/fake_servo.py, tf_pub.py);
+// the camera is rclpy on Fast DDS (peer.py).
+
+fn json_of(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
+}
+
+/// The records held for MoveIt Servo's halt: (first, last) index, checked contiguous, zero,
+/// with the estimates held.
+fn held_for_servo(run: &Run, name: &str) -> (usize, usize) {
+    let held: Vec<usize> = (0..run.records.len())
+        .filter(|&k| run.records[k]["reason"].as_str().is_some_and(|r| r.starts_with("held: MoveIt Servo halted")))
+        .collect();
+    assert!(held.len() >= 2, "held frames {held:?}: {}", run.stderr);
+    let (a, b) = (held[0], *held.last().unwrap());
+    assert_eq!(b - a + 1, held.len(), "one halt, held throughout: {held:?}");
+    for &k in &held {
+        let r = &run.records[k];
+        assert_eq!(r["status"], "paused");
+        assert!(r["reason"].as_str().unwrap().contains(name), "{}", r["reason"]);
+        assert_eq!(vec3(&r["v"]), [0.0; 3]);
+        assert_eq!(r["z1_star_hat"], run.records[a]["z1_star_hat"], "estimates held");
+    }
+    assert!(b + 1 < run.records.len(), "the halt cleared and tracking resumed");
+    assert_eq!(run.records[b + 1]["status"], "tracking", "{}", run.stderr);
+    assert!(
+        run.stderr.contains(&format!("{} held while MoveIt Servo halted", held.len())),
+        "counted in the summary: {}",
+        run.stderr
+    );
+    (a, b)
+}
+
+#[test]
+fn moveit_servo_jazzy_is_switched_to_twist_paused_with_set_enabled_and_its_halt_holds_the_run() {
+    let y4m = frames_y4m(120);
+    let dir = lab_dir("servo-jazzy");
+    let out = dir.join("servo.json");
+    let servo = side(
+        "fake_servo.py",
+        &["--generation", "jazzy", "--seconds", "25", "--halt", "2", "--halt-from", "30", "--halt-for", "20"]
+            .iter()
+            .copied()
+            .chain(["--disable-at", "75", "--enable-at", "76", "--out", out.to_str().unwrap()])
+            .collect::<Vec<_>>(),
+    );
+    let run = run_lab(
+        "servo-jazzy",
+        "RMW_IMPLEMENTATION=rmw_cyclonedds_cpp",
+        &["--ros2-image", "/camera/image_raw"],
+        &["--y4m", y4m.to_str().unwrap()],
+        &[servo],
+    );
+    assert_eq!(run.vsrun_exit, 0, "{}", run.stderr);
+    let servo = json_of(&out);
+    let events = servo["events"].as_array().unwrap();
+    let first_call = events.iter().find(|e| e["what"] != "status").unwrap();
+    assert_eq!(first_call["what"], "switch_command_type", "{events:?}");
+    assert_eq!((first_call["command_type"].as_i64(), first_call["success"].as_bool()), (Some(1), Some(true)));
+    assert!(
+        run.stderr.contains("MoveIt Servo /servo_node/switch_command_type: command type TWIST (answered success)"),
+        "{}",
+        run.stderr
+    );
+    assert!(servo["accepted"].as_array().unwrap().len() > 100, "Servo took the twists once switched");
+    // Each change of code said once, with MoveIt's name.
+    assert_eq!(run.stderr.matches("MoveIt Servo status HALT_FOR_SINGULARITY (2)").count(), 1, "{}", run.stderr);
+    assert_eq!(run.stderr.matches("the halt cleared; tracking resumes").count(), 1, "{}", run.stderr);
+    let (a, b) = held_for_servo(&run, "HALT_FOR_SINGULARITY");
+    // The plan's clock waited: the frame after the halt is one period after the one before.
+    let t = |k: usize| run.records[k]["time_secs"].as_f64().unwrap();
+    assert!((t(b + 1) - t(a - 1) - 1.0 / 30.0).abs() < 1e-6, "{} {}", t(a - 1), t(b + 1));
+    // set_enabled false paused Servo too, true resumed it (the calls came from this peer).
+    let pauses: Vec<bool> =
+        events.iter().filter(|e| e["what"] == "pause_servo").map(|e| e["data"].as_bool().unwrap()).collect();
+    assert_eq!(pauses, vec![true, false], "{events:?}");
+    assert!(events.iter().any(|e| e["what"] == "set_enabled false" && e["success"] == true), "{events:?}");
+    assert!(run.stderr.contains("/servo_node/pause_servo: Servo paused"), "{}", run.stderr);
+    println!(
+        "servo jazzy: switched to TWIST, {} twists accepted, {} ignored before; halt held {} frames",
+        servo["accepted"].as_array().unwrap().len(),
+        servo["ignored"],
+        b - a + 1
+    );
+}
+
+#[test]
+fn moveit_servo_humble_is_started_and_humbles_graph_reads_the_node_with_24_byte_gids() {
+    let y4m = frames_y4m(90);
+    let dir = lab_dir("servo-humble");
+    let out = dir.join("servo.json");
+    let servo = side(
+        "fake_servo.py",
+        &[
+            "--generation",
+            "humble",
+            "--seconds",
+            "25",
+            "--halt",
+            "4",
+            "--halt-from",
+            "25",
+            "--halt-for",
+            "15",
+            "--discovery",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    let run = run_lab(
+        "servo-humble",
+        "RMW_IMPLEMENTATION=rmw_cyclonedds_cpp",
+        &["--ros2-image", "/camera/image_raw", "--ros2-distro", "humble"],
+        &["--y4m", y4m.to_str().unwrap()],
+        &[servo],
+    );
+    assert_eq!(run.vsrun_exit, 0, "{}", run.stderr);
+    assert!(run.stderr.contains("ROS 2 wire: humble (--ros2-distro)"), "{}", run.stderr);
+    let servo = json_of(&out);
+    let events = servo["events"].as_array().unwrap();
+    assert_eq!(events.iter().find(|e| e["what"] != "status").unwrap()["what"], "start_servo", "{events:?}");
+    assert!(run.stderr.contains("/servo_node/start_servo: started"), "{}", run.stderr);
+    // Humble numbers its codes its own way: 4 is HALT_FOR_COLLISION there.
+    assert_eq!(run.stderr.matches("MoveIt Servo status HALT_FOR_COLLISION (4)").count(), 1, "{}", run.stderr);
+    held_for_servo(&run, "HALT_FOR_COLLISION");
+    // Humble's graph: ros_discovery_info in Humble's layout names node vservo, its GIDs the DDS
+    // GUIDs of its endpoints then 8 zero bytes; the twists' writer among them.
+    let graph = servo["graph"].as_array().unwrap();
+    // The newest sample (each change of the node's endpoints is a new one).
+    let entry = graph
+        .iter()
+        .rev()
+        .find(|g| g["nodes"].as_array().is_some_and(|n| n.iter().any(|n| n["name"] == "vservo")))
+        .unwrap_or_else(|| panic!("no Humble-layout sample names vservo: {graph:?}"));
+    let gid = entry["gid"].as_str().unwrap();
+    assert_eq!(gid.len(), 48, "24 bytes");
+    assert!(gid.ends_with(&"0".repeat(16)), "{gid}");
+    let node = entry["nodes"].as_array().unwrap().iter().find(|n| n["name"] == "vservo").unwrap();
+    assert_eq!(node["namespace"], "/");
+    // Every writer GID of the node is the GUID of a writer DDS discovery announced (Cyclone's
+    // DCPSPublication), then 8 zeros; the participant's GUID prefix in front.
+    let pubs = servo["publications"].as_object().unwrap();
+    let writers: Vec<&str> = node["writers"].as_array().unwrap().iter().map(|w| w.as_str().unwrap()).collect();
+    assert!(writers.len() >= 3, "the twists, the records, the services' replies: {writers:?}");
+    for w in &writers {
+        assert_eq!(w.len(), 48, "{w}");
+        assert!(w.ends_with(&"0".repeat(16)) && pubs.contains_key(&w[..32]), "{w} not a discovered writer: {pubs:?}");
+        assert_eq!(&w[..24], &gid[..24], "the participant's GUID prefix");
+    }
+    println!("servo humble: started, halt held; Humble's graph: node /vservo with {} writers", writers.len());
+}
+
+#[test]
+fn a_servo_that_is_not_there_is_said_after_the_wait_and_the_run_goes_on() {
+    let y4m = frames_y4m(60);
+    let run = run_in_netns(
+        "servo-absent",
+        &["--ros2-image", "/camera/image_raw", "--ros2-wait", "1"],
+        &["--y4m", y4m.to_str().unwrap(), "--rate", "30", "--loops", "4"],
+    );
+    assert_eq!(run.vsrun_exit, 0, "{}", run.stderr);
+    assert!(
+        run.stderr.contains("/servo_node/switch_command_type: no such service within 5.0 s (--ros2-wait)"),
+        "{}",
+        run.stderr
+    );
+    assert!(run.records.iter().filter(|r| r["status"] == "tracking").count() > 150, "{}", run.stderr);
+}
+
+/// The bundled camera fixed 1.2 m in front of the base, looking back at it (the paper's
+/// fixed camera), as "rx,ry,rz,x,y,z".
+const BASE_FROM_CAMERA: &str = "0.3,-2.1,0.2,1.2,0.05,0.5";
+
+#[test]
+fn the_mount_from_tf_static_gives_the_base_link_twists_the_flag_gives() {
+    let y4m = frames_y4m(60);
+    let pipe = pipe_records(&y4m, &["--command-frame", "base", "--base-from-camera", BASE_FROM_CAMERA]);
+    let tf = side(
+        "tf_pub.py",
+        &["--static", &format!("base_link:camera_optical_frame:{BASE_FROM_CAMERA}"), "--seconds", "20"],
+    );
+    let run = run_lab(
+        "tf-static",
+        "",
+        &["--ros2-image", "/camera/image_raw", "--command-frame", "base", "--ros2-servo", "none"],
+        &["--y4m", y4m.to_str().unwrap()],
+        &[tf],
+    );
+    assert_eq!(run.vsrun_exit, 0, "{}", run.stderr);
+    assert_eq!(
+        run.stderr.matches("vsrun: mount from TF (from /tf_static): base_link ← camera_optical_frame").count(),
+        1,
+        "{}",
+        run.stderr
+    );
+    assert!(
+        !run.records.iter().any(|r| r["status"] == "paused"),
+        "TF was there before the first frame: {}",
+        run.stderr
+    );
+    let worst = assert_twists_equal_pipe(&run, &pipe, "base_link");
+    println!("tf static: twists in base_link equal the pipe's with --base-from-camera (worst {worst:e})");
+}
+
+#[test]
+fn a_mount_absent_from_tf_is_said_and_the_twists_stay_zero_until_it_comes() {
+    let y4m = frames_y4m(90);
+    let tf = side(
+        "tf_pub.py",
+        &[
+            "--static",
+            &format!("base_link:camera_optical_frame:{BASE_FROM_CAMERA}"),
+            "--delay",
+            "6.5",
+            "--seconds",
+            "20",
+        ],
+    );
+    let run = run_lab(
+        "tf-late",
+        "",
+        &["--ros2-image", "/camera/image_raw", "--command-frame", "base", "--ros2-wait", "1", "--ros2-servo", "none"],
+        &["--y4m", y4m.to_str().unwrap(), "--rate", "30", "--loops", "3"],
+        &[tf],
+    );
+    assert_eq!(run.vsrun_exit, 0, "{}", run.stderr);
+    let absent = "mount from TF: no transform base_link ← camera_optical_frame on /tf_static or /tf within 5.0 s";
+    assert_eq!(run.stderr.matches(absent).count(), 1, "{}", run.stderr);
+    assert_eq!(run.stderr.matches("vsrun: mount from TF (from /tf_static)").count(), 1, "{}", run.stderr);
+    let held: Vec<&Value> = run
+        .records
+        .iter()
+        .filter(|r| r["reason"].as_str().is_some_and(|s| s.starts_with("held: waiting for the transform")))
+        .collect();
+    assert!(held.len() > 100, "held until TF came: {}", held.len());
+    assert!(held.iter().all(|r| vec3(&r["command_in"]["v"]) == [0.0; 3]));
+    assert!(run.stderr.contains(&format!("{} held waiting for the mount from TF", held.len())), "{}", run.stderr);
+    let after = run.records.iter().skip_while(|r| r["status"] == "paused").collect::<Vec<_>>();
+    assert!(after.len() > 30 && after.iter().filter(|r| r["status"] == "tracking").count() > 30, "{}", run.stderr);
+    assert_eq!(after[0]["command_in"]["frame"], "base");
+}
+
+#[test]
+fn a_camera_in_hand_follows_the_tool_frame_from_tf_as_the_arm_moves() {
+    use nalgebra::{Isometry3, Rotation3, Vector3};
+    let y4m = frames_y4m(90);
+    let (tc, pa, pb) = ("0,0,1.5708,0,0.05,0.1", "0.2,-0.3,0.1,0.4,0.1,0.6", "-0.4,0.5,0.9,0.5,0.0,0.5");
+    let tf = side(
+        "tf_pub.py",
+        &[
+            "--static",
+            &format!("tool0:camera_optical_frame:{tc}"),
+            "--moving",
+            &format!("base_link:tool0:{pa}:{pb}:4.0"),
+            "--seconds",
+            "20",
+        ],
+    );
+    let run = run_lab(
+        "tf-in-hand",
+        "",
+        &[
+            "--ros2-image",
+            "/camera/image_raw",
+            "--config",
+            "camera-in-hand",
+            "--command-frame",
+            "base",
+            "--ros2-servo",
+            "none",
+        ],
+        &["--y4m", y4m.to_str().unwrap(), "--rate", "30", "--loops", "3"],
+        &[tf],
+    );
+    assert_eq!(run.vsrun_exit, 0, "{}", run.stderr);
+    assert!(run.stderr.contains("mount from TF (from /tf, followed as the robot moves)"), "{}", run.stderr);
+    let iso = |s: &str| vservo::core::robot::parse_transform(s).unwrap();
+    let tool_cam = iso(tc);
+    let expect = |base_tool: &Isometry3<f64>, r: &Value| {
+        let m = vservo::core::robot::Mounting {
+            base_from_camera: Some(base_tool * tool_cam),
+            tool_from_camera: Some(tool_cam),
+            ..Default::default()
+        };
+        let (v, w) = (Vector3::from(vec3(&r["v"])), Vector3::from(vec3(&r["omega"])));
+        vservo::core::robot::to_frame(
+            vservo::core::control::Configuration::CameraInHand,
+            vservo::core::robot::CommandFrame::Base,
+            &m,
+            &v,
+            &w,
+            &Rotation3::identity(),
+        )
+    };
+    let (a, b) = (iso(pa), iso(pb));
+    let mut seen = Vec::new();
+    for r in run.records.iter().filter(|r| r["status"] == "tracking") {
+        let got = (Vector3::from(vec3(&r["command_in"]["v"])), Vector3::from(vec3(&r["command_in"]["omega"])));
+        let close = |t: vservo::core::robot::RobotTwist| (t.v - got.0).norm() + (t.omega - got.1).norm() < 1e-9;
+        match (close(expect(&a, r)), close(expect(&b, r))) {
+            (true, false) => seen.push('A'),
+            (false, true) => seen.push('B'),
+            other => panic!("frame {}: command_in {got:?} is neither pose's ({other:?})", r["frame"]),
+        }
+    }
+    let text: String = seen.iter().collect();
+    assert!(text.contains('A') && text.contains('B') && !text.contains("BA"), "the tool's poses in turn: {text}");
+    println!(
+        "tf in hand: {} frames under the first pose, {} under the second",
+        text.matches('A').count(),
+        text.matches('B').count()
+    );
+}
+
+#[test]
+fn compressed_images_jpeg_and_png_give_the_twists_a_folder_of_those_files_gives() {
+    for (fmt, ext) in [("jpeg", "jpg"), ("png", "png")] {
+        let dir = lab_dir(&format!("compressed-{fmt}"));
+        let files = dir.join("files");
+        let _ = std::fs::remove_dir_all(&files);
+        std::fs::create_dir_all(&files).unwrap();
+        let o = Command::new("ffmpeg")
+            .args(["-v", "error", "-y", "-i"])
+            .arg(common::dataset().join("current.mp4"))
+            .args(["-frames:v", "60", "-q:v", "3"])
+            .arg(files.join(format!("f%03d.{ext}")))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        // The times peer.py stamps (integer nanoseconds of k/30 s), for the folder run.
+        let names: Vec<String> = {
+            let mut v: Vec<String> =
+                std::fs::read_dir(&files).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+            v.sort();
+            v
+        };
+        let ts: String = names
+            .iter()
+            .enumerate()
+            .map(|(k, n)| {
+                let ns = (k as f64 * 1e9 / 30.0).round() as u64;
+                format!("{n} {}.{:09}\n", ns / 1_000_000_000, ns % 1_000_000_000)
+            })
+            .collect();
+        let ts_path = dir.join("timestamps.txt");
+        std::fs::write(&ts_path, ts).unwrap();
+        let jsonl = dir.join("folder.jsonl");
+        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+            .arg("--plan")
+            .arg(common::fit_plan())
+            .arg("--images")
+            .arg(&files)
+            .arg("--timestamps")
+            .arg(&ts_path)
+            .args(["--command-frame", "camera", "--jsonl"])
+            .arg(&jsonl)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let folder: Vec<Value> =
+            std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        let y4m = frames_y4m(60);
+        let run = run_in_netns(
+            &format!("compressed-{fmt}-ros"),
+            &["--ros2-image", "/camera/image_raw/compressed", "--ros2-servo", "none"],
+            &["--y4m", y4m.to_str().unwrap(), "--compressed", files.to_str().unwrap(), "--format", fmt],
+        );
+        assert_eq!(run.vsrun_exit, 0, "{fmt}: {}", run.stderr);
+        assert!(run.stderr.contains("(sensor_msgs/msg/CompressedImage)"), "{}", run.stderr);
+        let worst = assert_twists_equal_pipe(&run, &folder, "camera_optical_frame");
+        let lat: Vec<f64> = run.peer["latency_ms"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        let mut s = lat.clone();
+        s.sort_by(f64::total_cmp);
+        println!(
+            "ros2 compressed {fmt}: {} twists equal the folder's (worst {worst:e}); image → twist p50 {:.2} ms",
+            lat.len(),
+            s[s.len() / 2]
+        );
+    }
+}
+
+#[test]
+fn bad_images_between_good_frames_are_lost_frames_said_once_per_kind_and_the_run_goes_on() {
+    let y4m = frames_y4m(90);
+    let kinds =
+        ["32FC1@10", "yuv422_yuy2@20", "short_step@30", "short_data@40", "zero_height@50", "huge@60", "32FC1@70"];
+    let mut peer = vec!["--y4m", y4m.to_str().unwrap()];
+    for k in &kinds {
+        peer.extend(["--bad", k]);
+    }
+    let run = run_in_netns("bad-between", &["--ros2-image", "/camera/image_raw", "--ros2-servo", "none"], &peer);
+    assert_eq!(run.vsrun_exit, 0, "the node stays: {}", run.stderr);
+    assert_eq!(run.records.len(), 90, "{}", run.stderr);
+    for k in [10, 20, 30, 40, 50, 60, 70] {
+        assert_eq!(run.records[k]["unreadable"], true, "frame {k}");
+        assert_eq!(run.records[k + 1]["status"], "tracking", "frame {}", k + 1);
+    }
+    assert_eq!(run.stderr.matches("the first unreadable image of its kind").count(), 6, "{}", run.stderr);
+    for said in ["\"32FC1\"", "\"yuv422_yuy2\"", "shorter than a row", "claims 60000×60000 px", "512×0 px"] {
+        assert!(run.stderr.contains(said), "{said}: {}", run.stderr);
+    }
+    assert!(run.stderr.contains("7 unreadable images (lost frames): "), "{}", run.stderr);
+    assert!(run.stderr.contains("2 × encoding \"32FC1\""), "{}", run.stderr);
+    assert!(run.stderr.contains("interrupted by SIGTERM"), "{}", run.stderr);
+
+    // A topic with nothing readable for --stall-timeout: said with its encoding, then the
+    // readable images that follow are tracked.
+    let run = run_in_netns(
+        "bad-topic",
+        &["--ros2-image", "/camera/image_raw", "--stall-timeout", "1", "--ros2-servo", "none"],
+        &["--y4m", y4m.to_str().unwrap(), "--rate", "30", "--bad", "32FC1@0-59"],
+    );
+    assert_eq!(run.vsrun_exit, 0, "{}", run.stderr);
+    assert_eq!(run.stderr.matches("was unreadable (encoding \"32FC1\"").count(), 1, "{}", run.stderr);
+    assert!(run.stderr.contains("every image for 1.0 s (--stall-timeout)"), "{}", run.stderr);
+    assert!(run.stderr.contains("readable images again"), "{}", run.stderr);
+    let unreadable = run.records.iter().filter(|r| r["unreadable"] == true).count();
+    assert!((20..=45).contains(&unreadable), "lost frames until the stall timeout, then held back: {unreadable}");
+    assert!(run.records.iter().filter(|r| r["status"] == "tracking").count() > 15, "{}", run.stderr);
+    assert!(run.peer["twists"].as_array().unwrap().iter().take(5).all(|t| vec3(&t["v"]) == [0.0; 3]));
 }

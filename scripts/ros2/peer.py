@@ -20,7 +20,7 @@ import time
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import Image, CameraInfo
+from sensor_msgs.msg import Image, CameraInfo, CompressedImage
 from geometry_msgs.msg import TwistStamped
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
@@ -51,8 +51,15 @@ def main():
     ap.add_argument("--y4m", required=True)
     ap.add_argument("--camera", required=True, help="vservo camera JSON (a plan's 'camera')")
     ap.add_argument("--fps", type=float, default=30.0)
-    ap.add_argument("--encoding", choices=["mono8", "rgb8", "bgr8", "yuv422"], default="mono8",
-                    help="yuv422: an encoding vservo does not read, to see it said")
+    ap.add_argument("--encoding", choices=["mono8", "rgb8", "bgr8", "yuv422", "32FC1"], default="mono8",
+                    help="yuv422, 32FC1: encodings vservo does not read, to see it said")
+    ap.add_argument("--bad", action="append", default=[],
+                    help="KIND@K: frame K replaced by a message vservo cannot read: 32FC1, yuv422_yuy2, "
+                         "short_step, short_data, zero_height, huge (a claimed 60000x60000 frame)")
+    ap.add_argument("--compressed", default="", help="publish the image files of this folder (sorted) as "
+                    "sensor_msgs/CompressedImage instead (their format from --format)")
+    ap.add_argument("--format", default="jpeg", help="CompressedImage.format with --compressed")
+    ap.add_argument("--frame-id", default="camera_optical_frame")
     ap.add_argument("--focal-scale", type=float, default=1.0, help="CameraInfo's K with the focal lengths scaled")
     ap.add_argument("--qos", choices=["sensor", "reliable"], default="sensor")
     ap.add_argument("--image-topic", default="/camera/image_raw")
@@ -73,6 +80,17 @@ def main():
     a = ap.parse_args()
 
     w, h, frames = y4m_frames(a.y4m)
+    if a.compressed:
+        names = sorted(os.listdir(a.compressed))
+        frames = [open(os.path.join(a.compressed, n), "rb").read() for n in names]
+        if a.image_topic == "/camera/image_raw":
+            a.image_topic = "/camera/image_raw/compressed"
+    bad = {}
+    for b in a.bad:
+        kind, at = b.split("@")
+        first, _, last = at.partition("-")
+        for k in range(int(first), int(last or first) + 1):
+            bad[k] = kind
     if a.frames:
         frames = frames[:a.frames]
     frames = frames * max(1, a.loops)
@@ -85,8 +103,9 @@ def main():
     qos = qos_profile_sensor_data if a.qos == "sensor" else QoSProfile(
         depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
         durability=DurabilityPolicy.VOLATILE)
-    image_pub = node.create_publisher(Image, a.image_topic, qos)
-    info_topic = a.image_topic.rsplit("/", 1)[0] + "/camera_info"
+    image_pub = node.create_publisher(CompressedImage if a.compressed else Image, a.image_topic, qos)
+    base_topic = a.image_topic[:-len("/compressed")] if a.compressed else a.image_topic
+    info_topic = base_topic.rsplit("/", 1)[0] + "/camera_info"
     info_pub = node.create_publisher(CameraInfo, info_topic, qos)
     twists, records = [], []
     sent_at = {}
@@ -149,11 +168,33 @@ def main():
         # Integer nanoseconds: a float of 1.7e9 s has only 0.24 us of resolution.
         ns = int(a.stamp0) * 1_000_000_000 + round(k * 1e9 / a.fps)
         sec, nsec = divmod(ns, 1_000_000_000)
-        m = Image()
+        m = CompressedImage() if a.compressed else Image()
         m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
-        m.header.frame_id = "camera_optical_frame"
-        m.height, m.width, m.is_bigendian = h, w, 0
-        if a.encoding == "mono8":
+        m.header.frame_id = a.frame_id
+        if a.compressed:
+            m.format, m.data = a.format, luma
+        else:
+            m.height, m.width, m.is_bigendian = h, w, 0
+        kind = bad.get(k)
+        if a.compressed:
+            pass
+        elif kind == "32FC1":
+            m.encoding, m.step, m.data = "32FC1", 4 * w, bytes(4 * w * h)
+        elif kind == "yuv422_yuy2":
+            m.encoding, m.step, m.data = "yuv422_yuy2", 2 * w, bytes(2 * w * h)
+        elif kind == "short_step":
+            m.encoding, m.step, m.data = "mono8", w // 2, luma
+        elif kind == "short_data":
+            m.encoding, m.step, m.data = "mono8", w, luma[: len(luma) // 2]
+        elif kind == "zero_height":
+            m.encoding, m.step, m.height, m.data = "mono8", w, 0, b""
+        elif kind == "huge":
+            m.encoding, m.step, m.width, m.height, m.data = "mono8", 60000, 60000, 60000, luma[:1000]
+        elif kind:
+            sys.exit(f"peer: unknown --bad kind {kind}")
+        elif a.encoding == "32FC1":
+            m.encoding, m.step, m.data = "32FC1", 4 * w, bytes(4 * w * h)
+        elif a.encoding == "mono8":
             m.encoding, m.step, m.data = "mono8", w, luma
         elif a.encoding == "yuv422":
             m.encoding, m.step = "yuv422", 2 * w

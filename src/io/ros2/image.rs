@@ -49,6 +49,7 @@ impl ImageError {
             ("image step", "step"),
             ("image row size", "size"),
             ("image data", "data"),
+            ("image claims", "claimed size"),
             ("compressed image format", "compressed format"),
             ("compressed image", "compressed data"),
             ("converting", "conversion"),
@@ -81,6 +82,14 @@ fn gray_from_image_text(msg: &Image, out: &mut GrayImage) -> Result<(), String> 
         return Err(format!("image step {step} bytes is shorter than a row of {w} px × {bpp} bytes"));
     }
     let need = step.checked_mul(h - 1).and_then(|n| n.checked_add(row)).ok_or("image size overflows")?;
+    if msg.data.len() < need && need > 1 << 28 {
+        // A header that claims a frame far larger than what came: another fault than a short one.
+        return Err(format!(
+            "image claims {w}×{h} px of {} ({need} bytes) but holds {} bytes",
+            msg.encoding,
+            msg.data.len()
+        ));
+    }
     if msg.data.len() < need {
         return Err(format!(
             "image data holds {} bytes, {w}×{h} px of {} with step {step} needs {need}",
@@ -342,7 +351,7 @@ mod tests {
         let e = gray_from_image(&image("mono8", 0, 4, 0, vec![]), &mut g).unwrap_err().0;
         assert!(e.contains("0×4"), "{e}");
         let e = gray_from_image(&image("mono8", 1 << 16, 1 << 16, u32::MAX, vec![]), &mut g).unwrap_err().0;
-        assert!(e.contains("needs") || e.contains("overflows"), "{e}");
+        assert!(e.contains("claims") || e.contains("overflows"), "{e}");
         // Kinds, for counting alike faults together.
         let mut kind =
             |enc: &str, w, h, step, n| gray_from_image(&image(enc, w, h, step, vec![0; n]), &mut g).unwrap_err().kind();
@@ -350,7 +359,8 @@ mod tests {
         assert_eq!(kind("yuv422_yuy2", 2, 2, 4, 8), "encoding \"yuv422_yuy2\"");
         assert_eq!(kind("mono8", 4, 0, 4, 0), "size");
         assert_eq!(kind("mono8", 4, 4, 2, 16), "step");
-        assert_eq!(kind("mono8", 60000, 60000, 60000, 10), "data");
+        assert_eq!(kind("mono8", 60000, 60000, 60000, 10), "claimed size");
+        assert_eq!(kind("mono8", 4, 4, 4, 10), "data");
         let c = CompressedImage { format: "jpeg".into(), data: vec![1, 2, 3], ..Default::default() };
         assert_eq!(gray_from_compressed(&c).unwrap_err().kind(), "compressed data");
     }

@@ -551,11 +551,11 @@ impl ImageTopic {
         u.total += 1;
         u.encoding = encoding.to_string();
         let since = *u.since.get_or_insert_with(Instant::now);
-        let entry = u.kinds.entry(kind).or_insert((0, why.clone()));
+        let entry = u.kinds.entry(kind.clone()).or_insert((0, why.clone()));
         entry.0 += 1;
         if entry.0 == 1 {
             eprintln!(
-                "vsrun: warning: {}: {why}: a lost frame; images like it are lost frames too, counted at the end",
+                "vsrun: warning: {}: the first unreadable image of its kind ({kind}): {why}; images like it are lost frames too, counted at the end",
                 self.topic
             );
         }

@@ -178,6 +178,7 @@ impl Pipeline {
         // Frames held for MoveIt Servo's halts and for the mount from TF (counted as paused
         // by the summary's count, moved to their own counts at the end).
         let (mut servo_halted, mut mount_awaited) = (0u64, 0u64);
+        let mut mount_grace = true;
         while !stop.load(Ordering::SeqCst) {
             match sinks_health(&outputs) {
                 Health::Good => {}
@@ -231,7 +232,20 @@ impl Pipeline {
                 break;
             }
             next_index = fr.index + 1;
-            let held = self.held();
+            let mut held = self.held();
+            if let (Some(Held::AwaitingMount(_)), Some(r), true) =
+                (&held, &self.remote, std::mem::take(&mut mount_grace))
+            {
+                // The first image names the camera's frame: its transform is looked up now, a
+                // moment's wait (once) rather than a first frame held for want of it.
+                let until = Instant::now() + std::time::Duration::from_millis(250);
+                while Instant::now() < until
+                    && matches!(*r.hold.lock().unwrap_or_else(|e| e.into_inner()), Some(Held::AwaitingMount(_)))
+                {
+                    std::thread::sleep(std::time::Duration::from_millis(5));
+                }
+                held = self.held();
+            }
             let paused = held.is_some() || self.remote.as_ref().is_some_and(|r| r.disabled.load(Ordering::SeqCst));
             if let Some(m) =
                 self.remote.as_ref().and_then(|r| r.mounting.lock().unwrap_or_else(|e| e.into_inner()).take())
