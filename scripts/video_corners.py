@@ -1,4 +1,4 @@
-"""Corners measured on a rendered video against its ground truth (issue 36 item 2: the gray
+"""Corners measured on a rendered video against its ground truth (the gray
 read from the decoder must keep the corners' accuracy): each tracked frame's four corners from
 vsrun's JSON lines against the tag's true corners projected from the dataset's poses (the
 nearest true corner for each, so no order is assumed). Prints the RMS and the largest error.

@@ -261,7 +261,7 @@ fn corner_rms(lens: Distortion, scale: f64) -> (f64, f64) {
 
 #[test]
 fn corners_through_a_lens_are_undistorted_to_the_true_ideal_pixels() {
-    // The lens of issue 9 (k1 = −0.3, k2 = 0.12) on the paper's camera. (A wide-angle lens,
+    // The study's lens (k1 = −0.3, k2 = 0.12) on the paper's camera. (A wide-angle lens,
     // k1 = −3, k2 = 5 on the ×4 camera, measured once — 50 s of rendering: 0.0014 px
     // undistorted, 18.6 px ignored, 0.0022 px without a lens; 0.57 px when the edges were
     // still fitted as straight lines in the image.)
@@ -391,7 +391,7 @@ fn vsplan_calibrate_recovers_a_known_camera_from_rendered_chessboards() {
         }
     }
     println!("undistortion: worst difference {worst_map:.4} px over the image; the ray through a pixel: worst {worst_ray:.4} px");
-    // Issue 9: the undistortion within 0.3 px anywhere in the image.
+    // The undistortion within 0.3 px anywhere in the image.
     assert!(worst_map < 0.3, "undistortion differs by {worst_map} px");
     // (Measured: 0.18 px and 0.42 px; before the corners' saddle-point refinement 3.1 px of
     // ray error from focal lengths 0.2 % long; with views that left the image's corners
@@ -399,7 +399,7 @@ fn vsplan_calibrate_recovers_a_known_camera_from_rendered_chessboards() {
     assert!(worst_ray < 1.0, "rays differ by {worst_ray} px");
 }
 
-/// Θ_d, R̄, e_v through a lens (issue 9's figures): a dataset rendered with no lens and one
+/// Θ_d, R̄, e_v through a lens (the lens figures): a dataset rendered with no lens and one
 /// through the paper camera with k1 = −0.3, k2 = 0.12, each fitted and run (vsplan fit on
 /// the desired images, vsrun on the H.264 current clip), measured against ground truth by
 /// scripts/lens_figures.py. At 5 fps here; scripts/lens.sh gives the 30 fps figures.
@@ -462,7 +462,7 @@ fn theta_d_rotation_bar_and_e_v_through_a_lens_are_as_good_as_without() {
         figures("ignored", "lens", &["--camera".as_ref(), pinhole.as_os_str()]),
     );
     let median = |f: &serde_json::Value, k: &str| f[k][0].as_f64().unwrap();
-    // Issue 9: with the lens handled, each figure within 1.3× of the lens-free one (plus a
+    // With the lens handled, each figure within 1.3× of the lens-free one (plus a
     // hair for 101 samples' scatter); ignoring the lens costs several times that in Θ_d.
     for (k, floor) in [("theta_d_deg", 0.01), ("rotation_bar_deg", 0.05), ("e_v_px", 0.003)] {
         assert!(

@@ -191,7 +191,7 @@ fn vsrun_synthetic_records_jpeg_frames_and_the_truth() {
     for v in &lines {
         assert!(v["truth"]["e_v"].as_array().map(|a| a.len() == 3).unwrap_or(false), "truth in every synthetic record");
     }
-    // Whose corners each frame's are, and the fit quality that chose them (issue 18): sharp
+    // Whose corners each frame's are, and the fit quality that chose them: sharp
     // renders keep the edge fits alone.
     let mut refined = 0;
     for v in lines.iter().filter(|v| v["status"] == "tracking") {
@@ -205,7 +205,7 @@ fn vsrun_synthetic_records_jpeg_frames_and_the_truth() {
     let rows = rrd_rows(&rrd);
     assert!(rows("/corners/fit_weight", "Scalars:scalars") >= 55, "the fits' weight plotted");
     // JPEG at 15 of the 30 frames/s, every one of them: the synthetic loop has no deadline,
-    // so the run waits for a logger that is behind (issue 34, item 3; a live source would
+    // so the run waits for a logger that is behind (a live source would
     // leave such an image out, counted as "images not logged").
     assert!(!stderr.contains("not logged"), "{stderr}");
     assert_eq!(rows("/world/camera/image", "EncodedImage:blob"), 31, "JPEG at 15 of the 30 frames/s: {stderr}");

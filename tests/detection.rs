@@ -250,7 +250,7 @@ fn vignette(img: &mut GrayImage, strength: f64, cx: f64, cy: f64) {
     }
 }
 
-/// Issue 9: on realistically degraded images (blur, noise, vignetting, JPEG, and all of them
+/// On realistically degraded images (blur, noise, vignetting, JPEG, and all of them
 /// together) the refined corners are at least as accurate as libapriltag's own, at the
 /// paper's scale (tag ≈ 63 px, cell ≈ 8 px) and at half of it (≈ 32 px, a 4 px border cell,
 /// where blur couples the border's edges with the data bits'). RMS over 20 poses of the
@@ -363,7 +363,7 @@ fn inner_dark_cells_match_the_rendered_tag() {
     }
 }
 
-/// Issue 18: on images formed other ways than area sampling (tests/../src/sim/degrade.rs),
+/// On images formed other ways than area sampling (tests/../src/sim/degrade.rs),
 /// the corners vservo uses are never worse than libapriltag's, and the edge fits' gain on
 /// sharp renders stays; tagStandard41h12 is refined too. RMS over 10 random poses per case
 /// against the printed corners' projections (the full table: scripts/corners_study.sh).

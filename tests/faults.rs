@@ -1,4 +1,4 @@
-//! Faults at the edges of the binaries (issue 27, item 4): input that reaches arithmetic,
+//! Faults at the edges of the binaries: input that reaches arithmetic,
 //! and a standard output that closes early (`| head`).
 
 mod common;

@@ -1,4 +1,4 @@
-//! A full disk under the sinks (issue 20, item 2), on a 256 KiB tmpfs made for the test
+//! A full disk under the sinks, on a 256 KiB tmpfs made for the test
 //! (root only: CI runs as root): the JSON lines end on a whole record, the reason is said once,
 //! no command is lost from the sinks that still work, and the exit code says a file was cut.
 #![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
@@ -106,7 +106,7 @@ fn a_full_disk_under_the_recording_loses_no_command_and_says_so() {
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
-    // Issue 27, item 3: closed while there was room, not cut.
+    // Closed while there was room, not cut.
     assert_eq!(err.matches("the recording was closed at frame").count(), 1, "{err}");
     assert!(!err.contains("probably cut") && !err.contains("panicked"), "{err}");
     let lines = String::from_utf8(o.stdout).unwrap();
@@ -115,7 +115,7 @@ fn a_full_disk_under_the_recording_loses_no_command_and_says_so() {
     assert!(v.status.success(), "the recording verifies: {}", String::from_utf8_lossy(&v.stderr));
 }
 
-/// Issue 27, item 3: a disk that fills while the run records images. The recording is closed
+/// A disk that fills while the run records images. The recording is closed
 /// before the disk is full — it verifies, and holds the frames up to its close — the reason is
 /// said once with the frame, and every command is still issued (exit 1: the recording stopped
 /// before the run's end).
@@ -152,7 +152,7 @@ fn a_recording_whose_disk_fills_mid_run_is_closed_whole_and_the_run_goes_on() {
     assert!(free > 1 << 20, "room was kept: {free} bytes free");
 }
 
-/// Issue 27, item 1: the JSON lines on standard output, redirected to a full disk. The plant
+/// The JSON lines on standard output, redirected to a full disk. The plant
 /// that reads them would see commands stop: the run ends there (exit 1, one line saying so,
 /// the summary and the recording closed) rather than go on commanding nobody.
 #[test]
@@ -175,7 +175,7 @@ fn stdout_on_a_full_disk_ends_the_run_with_exit_1() {
     assert!(!err.contains("1001 frames"), "the run went on commanding nobody: {err}");
     let v = Command::new("rerun").args(["rrd", "verify"]).arg(&rrd).output().unwrap();
     assert!(v.status.success(), "the recording is closed: {}", String::from_utf8_lossy(&v.stderr));
-    // Issue 34, item 3: a regular file under standard output is cut back to its last whole
+    // A regular file under standard output is cut back to its last whole
     // record, as a --jsonl file is.
     let bytes = std::fs::read(&out).unwrap();
     assert!(
@@ -192,7 +192,7 @@ fn stdout_on_a_full_disk_ends_the_run_with_exit_1() {
     assert!(err.contains("the file ends on the last whole record"), "{err}");
 }
 
-/// Issue 34, item 3: standard output appended to (`>>`) or opened at a non-zero offset, on a
+/// Standard output appended to (`>>`) or opened at a non-zero offset, on a
 /// disk that fills: what the file held before stays, and it ends on a whole record (cut back to
 /// where the last whole record ended, not to the count of bytes vsrun wrote).
 #[test]
@@ -241,7 +241,7 @@ fn stdout_appended_to_on_a_full_disk_keeps_what_was_there_and_ends_on_a_whole_re
     }
 }
 
-/// Issue 34, item 3: a disk smaller than the video asset (an MP4 the recording holds as its
+/// A disk smaller than the video asset (an MP4 the recording holds as its
 /// video, written first). Found before writing: the recording is made without the asset (its
 /// frames as images, said in one line) and, the disk's margin gone, closed at its first frame
 /// with its footer: the real `rerun rrd verify` passes, and no message claims a check it did
@@ -274,7 +274,7 @@ fn a_disk_smaller_than_the_video_asset_gets_a_recording_that_verifies() {
     assert_eq!(String::from_utf8(o.stdout).unwrap().lines().count(), 601, "{err}");
 }
 
-/// Issue 34, item 3: a disk with room for some frames but not for the video asset and the
+/// A disk with room for some frames but not for the video asset and the
 /// margin: the recording is made without the asset, its frames as JPEG images, until the
 /// margin is reached; closed with its footer there, it verifies and holds images.
 #[test]

@@ -1,4 +1,4 @@
-//! Command limits a robot can take (issue 26): speed, acceleration, a soft start, each
+//! Command limits a robot can take: speed, acceleration, a soft start, each
 //! validated; and the initial estimate ẑ_1*(0) from the plan's reference depth.
 
 mod common;

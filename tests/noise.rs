@@ -63,7 +63,7 @@ fn the_noise_case_tracks_with_the_filter_on_the_residual() {
     // Without a filter the pixel noise reaches the decomposition whole: the rotation is
     // several times worse (and the translation worse too).
     assert!(nw > 3.0 * rw && nv > rv, "no filter: {nv} px {nw}°");
-    // Images in the loop at 30 frames/s: the tag is never lost (issue 10: ≤ 7 px, ≤ 4°).
+    // Images in the loop at 30 frames/s: the tag is never lost (≤ 7 px, ≤ 4°).
     let (mv, mw, ml) = run(&plan, &j("images"), &["--gains", "paper60", "--noise", "1", "--filter", "10"]);
     println!("images, 30 fps, 1 px noise, gains (60), residual filter: {mv:.3} px {mw:.3}°, {ml} frames lost");
     assert_eq!(ml, 0, "the tag was lost");

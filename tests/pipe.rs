@@ -261,7 +261,7 @@ fn vsplan_records_a_piped_stream_with_its_times() {
     assert!(dir.join("reference.png").is_file());
 }
 
-/// Issue 27, item 2: a free-running plant (`--latest-only`) that stops writing for 1.5 s is a
+/// A free-running plant (`--latest-only`) that stops writing for 1.5 s is a
 /// stall — one record "stalled" with the zero command, said when it starts and when it ends
 /// with its length — and the run goes on; a queued pipe (lockstep) never calls a pause one.
 #[test]

@@ -431,7 +431,7 @@ fn a_video_with_damaged_frames_runs_on_past_them() {
     }
 }
 
-/// Issue 34, item 3: a recorded source has no deadline, so its recording holds every frame and
+/// A recorded source has no deadline, so its recording holds every frame and
 /// every due image, however far behind the logger is: here a 3005-frame video (Matroska, so
 /// its frames go in as JPEG, each one due at --image-fps 1000), whose JPEG logging is slower
 /// than the tracking (it used to leave 161 images out of a run like this: "images not logged").

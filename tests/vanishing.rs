@@ -1,4 +1,4 @@
-//! Errors that used to vanish: each is now said, with its real reason (issue 20, item 4), and
+//! Errors that used to vanish: each is now said, with its real reason, and
 //! a spawned viewer listens on this machine only (item 5).
 #![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 

@@ -1,4 +1,4 @@
-//! The video source's gray (libavcodec's luma plane, issue 36 item 2) against the path it
+//! The video source's gray (libavcodec's luma plane) against the path it
 //! replaced (OpenCV's FFmpeg backend: the frame converted to BGR, then BGR → gray), frame by
 //! frame on the same files: the bundled H.264 clip, what vservo's own writer makes (MPEG-4 in
 //! MP4, MJPG in AVI) and clips ffmpeg encodes in other pixel formats (colour, full range, RGB,

@@ -50,7 +50,7 @@ pub struct InitialEstimates {
     pub from: String,
 }
 
-/// One tag's corners in a frame: whose they are and what chose them (issue 18;
+/// One tag's corners in a frame: whose they are and what chose them (
 /// [`crate::vision::tag::choose`]).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TagCornerSource {
