@@ -50,8 +50,8 @@ pub struct InitialEstimates {
     pub from: String,
 }
 
-/// One tag's corners in a frame: whose they are and what chose them (
-/// [`crate::vision::tag::choose`]).
+/// One tag's corners in a frame: whose they are and what chose them
+/// ([`crate::vision::tag::choose`]).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TagCornerSource {
     pub id: u32,
