@@ -135,6 +135,8 @@ pub struct TagDetector {
     /// (the C detector may blur its input in place, so it never sees the frame itself).
     buf: Vec<u8>,
     decimation: f32,
+    /// The library's worker threads as set now (`config.threads`, or what [`Self::set_threads`] asked).
+    threads: u8,
     /// Per tag id, its quad's polarity and clean cells ([`quad_cells`]), looked up once.
     inner_dark: std::collections::HashMap<u32, Option<QuadCells>>,
 }
@@ -169,13 +171,27 @@ impl TagDetector {
         inner.set_refine_edges(config.refine_edges);
         inner.set_thread_number(config.threads.max(1));
         let decimation = config.decimation;
+        let threads = config.threads.max(1);
         Ok(Self {
             raw: RawDetector(inner.into_raw()),
             config,
             buf: Vec::new(),
             decimation,
+            threads,
             inner_dark: std::collections::HashMap::new(),
         })
+    }
+
+    /// The library's worker threads for the searches from now on (≥ 1; its pool is made anew
+    /// on the next search when the number changes). A whole large frame segments faster on
+    /// two; a window of a few thousand pixels is quicker on one than the threads' hand-off.
+    pub fn set_threads(&mut self, threads: u8) {
+        let threads = threads.max(1);
+        if threads != self.threads {
+            // SAFETY: the detector is owned; nthreads is a plain field read per call.
+            unsafe { (*self.raw.0.as_ptr()).nthreads = threads as i32 };
+            self.threads = threads;
+        }
     }
 
     /// All accepted detections of the family (any id), corners in s_1..s_4 order, and the

@@ -17,6 +17,17 @@
 //! window it sees the same thresholded pixels as a full-frame search, and (undecimated)
 //! finds the same quad.
 //!
+//! The whole frame is searched decimated too, for the tag's last known size (the smallest side
+//! it had when last seen, kept while it is lost), the corners refined at full resolution as in a
+//! window — they agree with an undecimated search to 0.01 px (`tests/full_frame.rs`) — and, should
+//! they not refine, the tag found again undecimated in a window around it. A tag of unknown
+//! size is first looked for at the decimation that brings the frame to
+//! [`TrackerConfig::first_look_pixels`] (1080p: 2; 720p and less: 1). While the tag stays lost,
+//! every [`TrackerConfig::fine_look_every`]-th search looks finer instead, in turn: the whole
+//! frame at that first-look decimation, then undecimated tiles of it (overlapping by more than
+//! the tags the first look can miss), so that a tag that came back smaller than it left is found
+//! too, within a few frames, while no search costs more than a first look or one tile.
+//!
 //! A board is tracked the same way, its window around the box of its tags seen last and
 //! decimated for the smallest of them ([`Tracker::detect_board`]).
 //!
@@ -54,6 +65,14 @@ pub struct TrackerConfig {
     pub max_gap_secs: f64,
     /// A window covering more than this fraction of the frame is not worth it: full frame.
     pub max_window_fraction: f64,
+    /// A whole-frame search of a tag of unknown size segments at most this many pixels
+    /// (decimated to it), and an undecimated fine look covers the frame in tiles of about this.
+    pub first_look_pixels: f64,
+    /// While the tag is lost, every this-many-th whole-frame search is a finer look (0: never).
+    pub fine_look_every: u32,
+    /// The library's threads for whole-frame searches (windows use the detector's own):
+    /// two, on a machine that has them.
+    pub full_frame_threads: u8,
 }
 
 impl Default for TrackerConfig {
@@ -69,6 +88,9 @@ impl Default for TrackerConfig {
             margin_drop: 0.5,
             max_gap_secs: 0.5,
             max_window_fraction: 0.5,
+            first_look_pixels: 1.0e6,
+            fine_look_every: 3,
+            full_frame_threads: std::thread::available_parallelism().map_or(1, |n| n.get().min(2) as u8),
         }
     }
 }
@@ -164,6 +186,81 @@ fn bounds<'a>(points: impl Iterator<Item = &'a Point2<f64>>) -> (Vector2<f64>, V
     })
 }
 
+/// The decimation for a whole-frame search of a tag whose smallest side was `side` px, as a
+/// window is decimated: the tag's decimated side at least `decimated_side_px`.
+fn side_decimation(side: f64, cfg: &TrackerConfig) -> u32 {
+    let d = (side / cfg.decimated_side_px).floor();
+    if d.is_finite() {
+        (d.max(1.0) as u32).min(cfg.max_decimation.max(1))
+    } else {
+        1
+    }
+}
+
+/// The first look's decimation: the one that brings a `width × height` frame to at most
+/// `first_look_pixels` (1 for frames no larger).
+pub fn first_look_decimation(width: u32, height: u32, cfg: &TrackerConfig) -> u32 {
+    let d = (width as f64 * height as f64 / cfg.first_look_pixels).sqrt().ceil();
+    if d.is_finite() {
+        (d.max(1.0) as u32).min(cfg.max_decimation.max(1))
+    } else {
+        1
+    }
+}
+
+/// The whole-frame searches for a tag last seen with smallest side `known_side` (px), each a
+/// region with its decimation: the usual one (the frame, decimated as much as the tag's size
+/// allows but never finer than a first look; a first look when the size is not known), and the
+/// finer looks taken in turn while the tag stays lost — the frame at the first look's
+/// decimation (when the usual one is coarser: for frames no larger than `first_look_pixels`, the
+/// whole frame undecimated), then, for larger frames, the frame undecimated in tiles of about
+/// `first_look_pixels` each. Tiles start at multiples of 4
+/// pixels (the library's threshold tiles, as windows do) and overlap by more than a tag the
+/// first look can miss (side < `decimated_side_px` × its decimation) measures even turned by
+/// 45°, so such a tag lies wholly in one of them.
+pub fn full_frame_looks(
+    width: u32,
+    height: u32,
+    known_side: Option<f64>,
+    cfg: &TrackerConfig,
+) -> ((Region, f32), Vec<(Region, f32)>) {
+    let full = Region { x0: 0, y0: 0, width, height };
+    let d0 = first_look_decimation(width, height, cfg);
+    let usual = known_side.map_or(d0, |s| side_decimation(s, cfg).max(d0));
+    let mut fine = Vec::new();
+    if usual > d0 {
+        fine.push((full, d0 as f32));
+    }
+    if d0 > 1 {
+        let half = (cfg.decimated_side_px * d0 as f64 * std::f64::consts::SQRT_2 / 2.0).ceil() as u32;
+        let span = |i: u32, n: u32, len: u32| {
+            let lo = (i * len / n).saturating_sub(half) / 4 * 4;
+            let hi = ((i + 1) * len / n + half).min(len);
+            (lo, hi - lo)
+        };
+        for j in 0..d0 {
+            for i in 0..d0 {
+                let ((x0, w), (y0, h)) = (span(i, d0, width), span(j, d0, height));
+                fine.push((Region { x0, y0, width: w, height: h }, 1.0));
+            }
+        }
+    }
+    ((full, usual as f32), fine)
+}
+
+/// An undecimated window around `corners`: their box, the window margin around it, on the
+/// library's 4-pixel tiles.
+fn around(corners: &[Point2<f64>; 4], width: u32, height: u32, cfg: &TrackerConfig) -> Region {
+    let (lo, hi) = bounds(corners.iter());
+    let side = (0..4).map(|i| (corners[(i + 1) % 4] - corners[i]).norm()).fold(0.0, f64::max);
+    let pad = (cfg.margin_fraction * side).max(cfg.min_margin_px);
+    let x0 = ((lo.x - pad) / 4.0).floor().clamp(0.0, width as f64 / 4.0) as u32 * 4;
+    let y0 = ((lo.y - pad) / 4.0).floor().clamp(0.0, height as f64 / 4.0) as u32 * 4;
+    let x1 = ((((hi.x + pad) / 4.0).ceil() * 4.0).clamp(0.0, width as f64) as u32).max(x0);
+    let y1 = ((((hi.y + pad) / 4.0).ceil() * 4.0).clamp(0.0, height as f64) as u32).max(y0);
+    Region { x0, y0, width: x1 - x0, height: y1 - y0 }
+}
+
 /// What the tracker found in one frame (`D`: the one tag's [`Detection`], or a board's
 /// tags) and where it looked.
 #[derive(Clone, Debug, PartialEq)]
@@ -176,6 +273,9 @@ pub struct Tracked<D = Detection> {
     pub decimation: f32,
     /// Why the full frame was searched, if it was.
     pub fallback: Option<Fallback>,
+    /// Where the full-frame search looked (the frame, or a tile of a fine look) and at which
+    /// decimation, if it ran.
+    pub full_search: Option<(Region, f32)>,
 }
 
 /// What the tracker found of a board in one frame: the board's tags seen (and any other
@@ -208,6 +308,12 @@ pub struct Tracker {
     scratch: Vec<TagCorners>,
     /// For a board: the smallest seen tag's side (the window's decimation is chosen for it).
     board_tag_side: Option<f64>,
+    /// The tag's smallest side when last seen, kept while it is lost: how far a whole-frame
+    /// search may decimate.
+    known_side: Option<f64>,
+    /// Whole-frame searches in a row that did not find the tag, and the fine look due next.
+    misses: u32,
+    fine_next: usize,
 }
 
 impl Tracker {
@@ -220,17 +326,30 @@ impl Tracker {
             margin_mean: 0.0,
             scratch: Vec::with_capacity(8),
             board_tag_side: None,
+            known_side: None,
+            misses: 0,
+            fine_next: 0,
         }
     }
 
-    /// Forgets the tag (the next frame is searched in full).
+    /// Forgets the tag, its size too (the next frame is searched in full, as a first look).
     pub fn reset(&mut self) {
+        self.lose();
+        self.known_side = None;
+        self.misses = 0;
+        self.fine_next = 0;
+    }
+
+    /// The tag is not where it was (the next frame is searched in full; its size is kept).
+    fn lose(&mut self) {
         self.last = None;
         self.before = None;
         self.board_tag_side = None;
     }
 
     fn remember(&mut self, t: f64, tc: &TagCorners) {
+        self.known_side =
+            Some((0..4).map(|i| (tc.corners[(i + 1) % 4] - tc.corners[i]).norm()).fold(f64::INFINITY, f64::min));
         self.before = self.last.take();
         self.last = Some(Seen { time_secs: t, corners: tc.corners });
         self.margin_mean =
@@ -270,17 +389,31 @@ impl Tracker {
                         window: Some(region),
                         decimation,
                         fallback: None,
+                        full_search: None,
                     });
                 };
                 (Some(region), decimation, why)
             }
             Err(why) => (None, 1.0, why),
         };
-        let (tags, _) = self.detector.detect_all(img)?;
+        // The board's tags may be small: the whole frame undecimated (the detector's own), on
+        // the whole-frame threads.
+        self.detector.set_threads(self.config.full_frame_threads);
+        let all = self.detector.detect_all(img);
+        self.detector.set_threads(self.detector.config.threads);
+        let (tags, _) = all?;
         if !self.remember_board(t, &tags, ids) {
             self.reset();
         }
-        Ok(TrackedTags { detection: tags, found_by: FoundBy::Full, window, decimation, fallback: Some(fallback) })
+        let full_search = Some((Region::full(img), self.detector.config.decimation));
+        Ok(TrackedTags {
+            detection: tags,
+            found_by: FoundBy::Full,
+            window,
+            decimation,
+            fallback: Some(fallback),
+            full_search,
+        })
     }
 
     /// Remembers where the board's seen tags are; false when none of them is among `tags`.
@@ -313,6 +446,7 @@ impl Tracker {
                                 window: Some(region),
                                 decimation,
                                 fallback: None,
+                                full_search: None,
                             });
                         }
                         Detection::Found(_) => Fallback::MarginDropped,
@@ -323,12 +457,72 @@ impl Tracker {
                 }
                 Err(why) => (None, 1.0, why),
             };
-        let detection = self.detector.detect(img)?;
+        let (detection, look) = self.search_full(img)?;
         match &detection {
             Detection::Found(tc) => self.remember(t, tc),
-            _ => self.reset(),
+            _ => self.lose(),
         }
-        Ok(Tracked { detection, found_by: FoundBy::Full, window, decimation, fallback: Some(fallback) })
+        Ok(Tracked {
+            detection,
+            found_by: FoundBy::Full,
+            window,
+            decimation,
+            fallback: Some(fallback),
+            full_search: Some(look),
+        })
+    }
+
+    /// The whole-frame search for the configured tag ([`full_frame_looks`]): the usual look,
+    /// or a fine one when its turn has come in a run of misses; a tag found decimated whose
+    /// corners did not refine is found again undecimated around them (what an undecimated
+    /// search of the frame gives there). Returns what was found and where it looked.
+    fn search_full(&mut self, img: &GrayImage) -> Result<(Detection, (Region, f32)), DetectError> {
+        let want = self.detector.config.tag_id;
+        let (usual, fine) = full_frame_looks(img.width, img.height, self.known_side, &self.config);
+        let every = self.config.fine_look_every;
+        let (region, decimation) = if every > 0 && self.misses % every == every - 1 && !fine.is_empty() {
+            let look = fine[self.fine_next % fine.len()];
+            self.fine_next = (self.fine_next + 1) % fine.len();
+            look
+        } else {
+            usual
+        };
+        // The detector's own decimation, if set, is the least any search uses.
+        let decimation = decimation.max(self.detector.config.decimation);
+        self.detector.set_threads(self.config.full_frame_threads);
+        let searched = self.search_full_at(img, region, decimation, want);
+        self.detector.set_threads(self.detector.config.threads);
+        let detection = searched?;
+        if matches!(detection, Detection::Found(_)) {
+            self.misses = 0;
+            self.fine_next = 0;
+        } else {
+            self.misses = self.misses.saturating_add(1);
+        }
+        Ok((detection, (region, decimation)))
+    }
+
+    fn search_full_at(
+        &mut self,
+        img: &GrayImage,
+        region: Region,
+        decimation: f32,
+        want: u32,
+    ) -> Result<Detection, DetectError> {
+        self.scratch.clear();
+        self.detector.detect_in(img, region, decimation, Some(want), &mut self.scratch)?;
+        let detection = self.detector.select(&self.scratch);
+        if let Detection::Found(tc) = &detection {
+            if decimation > 1.0 && self.detector.config.subpixel_edges && !tc.refined {
+                let around = around(&tc.corners, img.width, img.height, &self.config);
+                self.scratch.clear();
+                self.detector.detect_in(img, around, 1.0, Some(want), &mut self.scratch)?;
+                if let found @ Detection::Found(_) = self.detector.select(&self.scratch) {
+                    return Ok(found);
+                }
+            }
+        }
+        Ok(detection)
     }
 }
 
@@ -405,6 +599,38 @@ mod tests {
             "{r:?}"
         );
         assert!(board_quad(&tags, &[5]).is_none());
+    }
+
+    #[test]
+    fn whole_frames_are_searched_as_decimated_as_the_tag_allows_and_finer_in_turn() {
+        let cfg = TrackerConfig::default();
+        // 1080p, the tag's size unknown: a first look at 2; the fine looks are four
+        // undecimated tiles that cover the frame, on 4-pixel tiles, overlapping by more than
+        // a 60 px tag turned 45° (85 px).
+        let (usual, fine) = full_frame_looks(1920, 1080, None, &cfg);
+        assert_eq!(usual, (Region { x0: 0, y0: 0, width: 1920, height: 1080 }, 2.0));
+        assert_eq!(fine.len(), 4);
+        for (r, d) in &fine {
+            assert_eq!((d, r.x0 % 4, r.y0 % 4), (&1.0, 0, 0));
+            assert!(r.area() as f64 <= 0.7e6, "{r:?}");
+        }
+        let (a, b) = (fine[0].0, fine[1].0);
+        assert!(a.x0 + a.width >= b.x0 + 85, "{a:?} {b:?}");
+        assert_eq!((fine[3].0.x0 + fine[3].0.width, fine[3].0.y0 + fine[3].0.height), (1920, 1080));
+        // A 130 px tag seen: the frame at 4, the first look's 2 first among the fine looks.
+        let (usual, fine) = full_frame_looks(1920, 1080, Some(130.0), &cfg);
+        assert_eq!(usual.1, 4.0);
+        assert_eq!(fine[0], (usual.0, 2.0));
+        assert_eq!(fine.len(), 5);
+        // A tag smaller than a first look finds is looked for at it, never finer.
+        assert_eq!(full_frame_looks(1920, 1080, Some(20.0), &cfg).0 .1, 2.0);
+        // 512²: undecimated at first; a 63 px tag at 2, then the whole frame at 1 in turn.
+        assert_eq!(
+            full_frame_looks(512, 512, None, &cfg),
+            ((Region { x0: 0, y0: 0, width: 512, height: 512 }, 1.0), vec![])
+        );
+        let (usual, fine) = full_frame_looks(512, 512, Some(63.0), &cfg);
+        assert_eq!((usual.1, fine), (2.0, vec![(usual.0, 1.0)]));
     }
 
     #[test]
