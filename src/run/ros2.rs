@@ -525,3 +525,51 @@ fn tf_thread(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::io::ros2::msg::{Header, Transform, TransformStamped};
+    use crate::io::ros2::servo::Generation;
+
+    #[test]
+    fn a_halt_holds_and_its_clearing_resumes_a_deceleration_does_not_hold() {
+        let (line, hold) = status_change(Generation::Jazzy, 6, "Close to a joint bound", false);
+        assert!(line.contains("JOINT_BOUND (6)") && line.contains("holds"), "{line}");
+        assert_eq!(hold, Some(Held::ServoHalt("JOINT_BOUND: \"Close to a joint bound\"".into())));
+        let (line, hold) = status_change(Generation::Jazzy, 0, "", true);
+        assert!(line.contains("NO_WARNING (0)") && line.contains("cleared"), "{line}");
+        assert_eq!(hold, None);
+        let (line, hold) = status_change(Generation::Humble, 3, "", false);
+        assert!(line.contains("DECELERATE_FOR_COLLISION (3)") && !line.contains("cleared"), "{line}");
+        assert_eq!(hold, None);
+    }
+
+    #[test]
+    fn the_needs_resolve_from_the_tree_keeping_what_the_flags_gave() {
+        let iso = |x: f64| nalgebra::Isometry3::translation(x, 0.0, 0.0);
+        let edge = |p: &str, c: &str, x: f64| TransformStamped {
+            header: Header { frame_id: p.into(), ..Default::default() },
+            child_frame_id: c.into(),
+            transform: Transform::from_isometry(&iso(x)),
+        };
+        let given = Mounting { tool_from_camera: Some(iso(9.0)), ..Default::default() };
+        let needs = TfNeeds {
+            configuration: Configuration::CameraInHand,
+            base_frame: "base_link".into(),
+            tool_frame: "tool0".into(),
+            given,
+            base_from_camera: true,
+            tool_from_camera: false,
+        };
+        let mut tree = TfTree::default();
+        assert!(needs.resolve(&tree, "cam").is_none());
+        tree.insert(&[edge("tool0", "cam", 0.1)], true);
+        tree.insert(&[edge("base_link", "tool0", 0.5)], false);
+        let (m, all_static) = needs.resolve(&tree, "cam").unwrap();
+        assert!(!all_static);
+        assert!((m.base_from_camera.unwrap().translation.vector.x - 0.6).abs() < 1e-12);
+        assert_eq!(m.tool_from_camera, given.tool_from_camera, "the flag's hand–eye transform kept");
+        assert_eq!(needs.names("cam"), vec!["base_link ← cam".to_string()]);
+    }
+}
