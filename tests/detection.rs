@@ -8,7 +8,7 @@
 
 mod common;
 
-use common::{mat3, to_mat3, to_vec3};
+use common::{holds, mat3, to_mat3, to_vec3};
 use nalgebra::{Isometry3, Point2, Vector3};
 use opencv::core::{Mat, Vector};
 use vservo::core::geometry::homography::{self, Prior};
@@ -107,22 +107,29 @@ fn corners_are_unbiased_and_accurate_at_paper_scale_and_large_scale() {
     {
         let (st, _) = run_scale(scale, family, 60, true);
         let (bx, by, rms) = (Stats::mean(&st.ex), Stats::mean(&st.ey), st.rms());
+        let max = st.ex.iter().chain(&st.ey).fold(0.0f64, |m, e| m.max(e.abs()));
         println!(
-            "detection {family} x{scale}: 60 poses, bias ({bx:+.4}, {by:+.4}) px, RMS {rms:.4} px, max {:.3} px",
-            st.ex.iter().chain(&st.ey).fold(0.0f64, |m, e| m.max(e.abs()))
+            "detection {family} x{scale}: 60 poses, bias ({bx:+.4}, {by:+.4}) px, RMS {rms:.4} px, max {max:.3} px"
         );
+        // README and docs/experiments.md: paper scale bias (−0.0000, −0.0002) px, RMS 0.0043 px,
+        // max 0.056 px (libapriltag's corners alone 0.062 px); ×4 RMS 0.0019 px (alone 0.048);
+        // tagStandard41h12 0.0043 px. Seeded poses and renders, the same every run: held to
+        // the figures' last digit (or 10 %).
+        let what = format!("detection {family} x{scale}");
+        let (doc_rms, doc_lib) = if scale == 1.0 { ("0.0043", "0.062") } else { ("0.0019", "0.048") };
+        holds(&format!("{what}: RMS px"), rms, doc_rms, 0.1);
+        if scale == 1.0 {
+            holds(&format!("{what}: bias u px"), bx, "-0.0000", 0.1);
+            holds(&format!("{what}: bias v px"), by, "-0.0002", 0.1);
+            holds(&format!("{what}: max px"), max, "0.056", 0.1);
+        }
         if family == TagFamily::Tag36h11 {
             // The border-edge line fits beat the library's quad corners (36h11 has a white
             // surround to fit against; 41h12's border is framed by data bits and keeps them).
             let (lib, _) = run_scale(scale, family, 60, false);
             println!("detection {family} x{scale}: library corners alone RMS {:.4} px", lib.rms());
-            assert!(rms < 0.5 * lib.rms(), "edge refinement RMS {rms} vs library {}", lib.rms());
+            holds(&format!("{what}: library corners alone RMS px"), lib.rms(), doc_lib, 0.1);
         }
-        assert!(bx.abs() <= 0.002 && by.abs() <= 0.002, "bias ({bx}, {by})");
-        // Within 2× of the figures README and docs/experiments.md cite (0.0043 px at paper
-        // scale, 0.0019 px at ×4).
-        let documented = if scale == 1.0 { 0.0043 } else { 0.0019 };
-        assert!(rms <= 2.0 * documented, "RMS {rms} px against the documented {documented} px");
     }
 }
 
@@ -133,15 +140,21 @@ fn render_detect_homography_decomposition_chain() {
         let bitmap = tag_bitmap(TagFamily::Tag36h11, 7).unwrap();
         let mut r = Renderer::new(sc.camera, bitmap, 0.2, RenderSettings::default());
         let mut det = TagDetector::new(DetectorConfig { tag_id: 7, ..Default::default() }).unwrap();
-        let ref_px = detect_one(&mut det, &r.render(&sc.reference)).to_vec();
+        let mut lib =
+            TagDetector::new(DetectorConfig { tag_id: 7, subpixel_edges: false, ..Default::default() }).unwrap();
+        let ref_img = r.render(&sc.reference);
+        let ref_px = detect_one(&mut det, &ref_img).to_vec();
+        let ref_lib = detect_one(&mut lib, &ref_img).to_vec();
         let ref_true = sc.project(&sc.reference).unwrap();
         let mut rng = Rng::new(9);
         let (mut rot_err, mut alpha_err, mut cv_rot_err, mut refined_err) = (vec![], vec![], vec![], vec![]);
+        let mut lib_rot_err = vec![];
         let n_star = sc.n_star();
         let k = mat3(&sc.camera.matrix());
         for _ in 0..50 {
             let pose = random_pose(&mut rng, &sc);
-            let cur = detect_one(&mut det, &r.render(&pose)).to_vec();
+            let img = r.render(&pose);
+            let cur = detect_one(&mut det, &img).to_vec();
             let rec = homography::reconstruct(
                 &sc.camera,
                 &ref_px,
@@ -156,6 +169,16 @@ fn render_detect_homography_decomposition_chain() {
             .unwrap();
             let r_bar_true = pose.rotation.to_rotation_matrix() * sc.r_star().transpose();
             rot_err.push(so3::angle_between(&rec.chosen().rotation, &r_bar_true).to_degrees());
+            // The same chain on libapriltag's corners alone (the decomposition's choice by n*).
+            let cur_lib = detect_one(&mut lib, &img).to_vec();
+            let prior = Prior {
+                normal: Some(n_star),
+                previous: None,
+                normal_fit: homography::NormalFit::Pixels,
+                starts: vec![],
+            };
+            let rec_lib = homography::reconstruct(&sc.camera, &ref_lib, &cur_lib, &prior).unwrap();
+            lib_rot_err.push(so3::angle_between(&rec_lib.chosen().rotation, &r_bar_true).to_degrees());
             refined_err.push(so3::angle_between(&rec.best().rotation, &r_bar_true).to_degrees());
             // α_i true = z_i*/z_i.
             let z = |iso: &Isometry3<f64>, i: usize| (iso * nalgebra::Point3::from(sc.target.points[i])).z;
@@ -191,11 +214,30 @@ fn render_detect_homography_decomposition_chain() {
             percentile(&mut cv_rot_err.clone(), 0.5), percentile(&mut cv_rot_err.clone(), 0.95),
             percentile(&mut alpha_err.clone(), 0.5), percentile(&mut alpha_err.clone(), 0.95)
         );
-        let med = percentile(&mut rot_err, 0.5);
-        assert!(med < if scale == 1.0 { 1.0 } else { 0.2 }, "median rotation error {med}° at x{scale}");
-        let med_refined = percentile(&mut refined_err, 0.5);
-        assert!(med_refined < med, "the known-normal fit helps: {med_refined}° vs {med}°");
-        assert!(percentile(&mut alpha_err, 0.95) < 0.01);
+        // docs/experiments.md ("Render → detect → homography → decomposition"): R̄ error median
+        // 0.141° (95th 0.34°) at paper scale, 0.017° (0.043°) at ×4, libapriltag's corners alone
+        // 3.94° and 0.52°; the known-n* fit in pixels 0.010° (95th 0.034°) / 0.001°; OpenCV's the
+        // same as ours; α_i error median 1.1·10⁻⁴ / 1.2·10⁻⁵. Seeded, the same every run: held
+        // to the figures' last digit (or 10 %).
+        let x = |doc: [&'static str; 2]| if scale == 1.0 { doc[0] } else { doc[1] };
+        let what = format!("chain x{scale}");
+        let med = percentile(&mut rot_err.clone(), 0.5);
+        holds(&format!("{what}: R̄ median °"), med, x(["0.141", "0.017"]), 0.1);
+        holds(&format!("{what}: R̄ 95th °"), percentile(&mut rot_err, 0.95), x(["0.34", "0.043"]), 0.1);
+        holds(
+            &format!("{what}: libapriltag alone, R̄ median °"),
+            percentile(&mut lib_rot_err, 0.5),
+            x(["3.94", "0.52"]),
+            0.1,
+        );
+        let med_refined = percentile(&mut refined_err.clone(), 0.5);
+        holds(&format!("{what}: known-n* fit median °"), med_refined, x(["0.010", "0.001"]), 0.1);
+        if scale == 1.0 {
+            holds(&format!("{what}: known-n* fit 95th °"), percentile(&mut refined_err, 0.95), "0.034", 0.1);
+        }
+        let cv = percentile(&mut cv_rot_err, 0.5);
+        holds(&format!("{what}: OpenCV's R̄ median °"), cv, x(["0.141", "0.017"]), 0.1);
+        holds(&format!("{what}: α median"), percentile(&mut alpha_err, 0.5), x(["1.1e-4", "1.2e-5"]), 0.1);
     }
 }
 
@@ -249,6 +291,19 @@ fn vignette(img: &mut GrayImage, strength: f64, cx: f64, cy: f64) {
         }
     }
 }
+
+/// docs/experiments.md's "Corners on degraded images": per case, (libapriltag, refined) RMS at
+/// tag ≈ 63 px, then at ≈ 32 px, as written there.
+const DEGRADED_DOC: [(&str, [(&str, &str); 2]); 8] = [
+    ("clean", [("0.090", "0.0091"), ("0.070", "0.0089")]),
+    ("blur 1.2", [("0.055", "0.010"), ("0.126", "0.103")]),
+    ("blur 1.6", [("0.059", "0.018"), ("0.271", "0.220")]),
+    ("blur 2.0", [("0.082", "0.061"), ("0.429", "0.386")]),
+    ("noise 8", [("0.097", "0.052"), ("0.073", "0.035")]),
+    ("vignetting 0.5", [("0.084", "0.011"), ("0.071", "0.009")]),
+    ("JPEG 50", [("0.090", "0.051"), ("0.083", "0.048")]),
+    ("blur 1.5, noise 5, vign., JPEG 70", [("0.086", "0.051"), ("0.231", "0.218")]),
+];
 
 /// On realistically degraded images (blur, noise, vignetting, JPEG, and all of them
 /// together) the refined corners are at least as accurate as libapriltag's own, at the
@@ -323,6 +378,20 @@ fn refined_corners_beat_the_librarys_on_degraded_images() {
                 bl / n as f64,
                 bo / n as f64
             );
+            // docs/experiments.md's table "Corners on degraded images": libapriltag → refined
+            // (held to the figures' last digit, or 5 %: seeded renders, the same every run).
+            let doc =
+                DEGRADED_DOC.iter().find(|(n, _)| *n == name).map(|(_, d)| if scale == 1.0 { d[0] } else { d[1] });
+            if let Some((doc_lib, doc_ref)) = doc {
+                holds(&format!("{name}, tag ≈ {:.0} px: libapriltag px", 63.0 * scale), rl, doc_lib, 0.05);
+                holds(&format!("{name}, tag ≈ {:.0} px: refined px", 63.0 * scale), ro, doc_ref, 0.05);
+            }
+            if scale == 0.5 && ["blur 1.2", "blur 1.6", "blur 2.0"].contains(&name) {
+                // docs/experiments.md: under blur libapriltag's corners too are pulled outwards,
+                // +0.07 to +0.21 px at 32 px.
+                let out = bl / n as f64;
+                assert!((0.065..0.215).contains(&out), "{name}: libapriltag's outward bias {out:+.4} px");
+            }
             assert!(ro <= rl * 1.02, "{name}, scale {scale}: refined {ro:.4} px vs the library's {rl:.4} px");
         }
     }
@@ -417,7 +486,9 @@ fn chosen_corners_are_never_worse_than_the_librarys_on_images_formed_other_ways(
         assert!(n >= 32, "{name}: found in {} of 10", n / 4);
         let (rl, ro) = ((sl / n as f64).sqrt(), (so / n as f64).sqrt());
         println!("{name:<18} libapriltag {rl:.4} px, vservo {ro:.4} px, refined alone in {refined} of {}", n / 4);
-        assert!(ro <= 1.03 * rl, "{name}: vservo {ro:.4} px against libapriltag's {rl:.4}");
+        // At or below libapriltag's, as README says of the study (scripts/corners_study.sh
+        // prints its count: all 55 cases both find).
+        assert!(ro <= rl, "{name}: vservo {ro:.4} px against libapriltag's {rl:.4}");
         if name.starts_with("sharp") {
             // The sharp-render gain: an order of magnitude, on the fits' corners alone.
             assert!(ro < 0.2 * rl && refined == n / 4, "{name}: {ro:.4} px, {refined} refined");

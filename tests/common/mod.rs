@@ -159,6 +159,21 @@ pub fn in_netns(script: &str) -> Command {
     c
 }
 
+/// Checks that `value` holds a figure the docs give, `documented` as written there ("0.0043",
+/// "-0.0002", "1.1e-4"): within `rel` of it, or within half its last written digit where
+/// that is wider (what the figure's rounding allows). Prints both.
+pub fn holds(what: &str, value: f64, documented: &str, rel: f64) {
+    let doc: f64 = documented.parse().unwrap_or_else(|_| panic!("not a number: {documented}"));
+    let (mantissa, exp) = match documented.find(['e', 'E']) {
+        Some(i) => (&documented[..i], documented[i + 1..].parse::<i32>().unwrap()),
+        None => (documented, 0),
+    };
+    let decimals = mantissa.find('.').map_or(0, |i| mantissa.len() - i - 1) as i32;
+    let tol = (rel * doc.abs()).max(0.5 * 10f64.powi(exp - decimals)) * (1.0 + 1e-9);
+    println!("{what}: {value:.6} (documented {documented})");
+    assert!((value - doc).abs() <= tol, "{what}: {value} against the documented {documented} (±{tol:.2e})");
+}
+
 /// `s` as one single-quoted shell word.
 pub fn sh_quote(s: &str) -> String {
     format!("'{}'", s.replace('\'', r"'\''"))
