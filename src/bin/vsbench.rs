@@ -337,6 +337,8 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
         "inner edges L/V",
         "fit out."
     );
+    // Cases both detectors find, and those where vservo's corners are at or below libapriltag's.
+    let (mut both, mut at_or_below) = (0usize, 0usize);
     for case in study_cases().into_iter().filter(|c| only.is_none_or(|o| c.name.contains(o))) {
         let print = Print {
             ink_spread_cells: case.ink_spread,
@@ -415,6 +417,10 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
             v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
         };
         let rms = |s: f64, n: usize| if n > 0 { format!("{:.4}", (s / n as f64).sqrt()) } else { "–".into() };
+        if n > 0 {
+            both += 1;
+            at_or_below += (se_ours <= se_lib) as usize;
+        }
         say!(
             "{:<52} | {:>9} | {:>9} | {:>9} | {:>5} | {:>5} | {:>6.3} | {:>6.3} | {:>15} | {:>+8.4}",
             case.name,
@@ -429,6 +435,7 @@ fn study(poses: usize, seed: u64, only: Option<&str>, family: TagFamily) -> Resu
             out_fit / n_fit.max(1) as f64
         );
     }
+    say!("{family}: vservo's corners at or below libapriltag's in {at_or_below} of the {both} cases both find");
     Ok(())
 }
 
