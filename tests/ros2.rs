@@ -795,3 +795,40 @@ fn bad_images_between_good_frames_are_lost_frames_said_once_per_kind_and_the_run
     assert!(run.records.iter().filter(|r| r["status"] == "tracking").count() > 15, "{}", run.stderr);
     assert!(run.peer["twists"].as_array().unwrap().iter().take(5).all(|t| vec3(&t["v"]) == [0.0; 3]));
 }
+
+#[test]
+fn a_servo_that_comes_late_ignores_the_twists_until_vservo_switches_it_to_twist() {
+    let y4m = frames_y4m(90);
+    let dir = lab_dir("servo-late");
+    let out = dir.join("servo.json");
+    let servo = side("fake_servo.py", &["--generation", "jazzy", "--seconds", "12", "--out", out.to_str().unwrap()]);
+    let run = run_lab(
+        "servo-late",
+        "RMW_IMPLEMENTATION=rmw_cyclonedds_cpp",
+        &["--ros2-twist", "/servo_node/delta_twist_cmds", "--ros2-image", "/camera/image_raw"],
+        &["--y4m", y4m.to_str().unwrap(), "--rate", "30", "--loops", "3"],
+        &[format!("sleep 3; {servo}")],
+    );
+    assert_eq!(run.vsrun_exit, 0, "{}", run.stderr);
+    let servo = json_of(&out);
+    let switched = servo["events"].as_array().unwrap().iter().find(|e| e["what"] == "switch_command_type").cloned();
+    assert_eq!(switched.as_ref().and_then(|e| e["success"].as_bool()), Some(true), "{servo}");
+    assert!(run.stderr.contains("command type TWIST (answered success)"), "{}", run.stderr);
+    let (ignored, accepted) = (servo["ignored"].as_u64().unwrap(), servo["accepted"].as_array().unwrap().len());
+    assert!(accepted > 60, "accepted once switched: {accepted}");
+    println!("servo late: {ignored} twists ignored before the switch, {accepted} accepted after");
+    // Without the handshake (--ros2-servo none) this Servo, as Jazzy's, takes none of them.
+    let out = dir.join("servo-none.json");
+    let servo = side("fake_servo.py", &["--generation", "jazzy", "--seconds", "8", "--out", out.to_str().unwrap()]);
+    let run = run_lab(
+        "servo-none",
+        "RMW_IMPLEMENTATION=rmw_cyclonedds_cpp",
+        &["--ros2-image", "/camera/image_raw", "--ros2-servo", "none"],
+        &["--y4m", y4m.to_str().unwrap(), "--rate", "30"],
+        &[servo],
+    );
+    assert_eq!(run.vsrun_exit, 0, "{}", run.stderr);
+    let servo = json_of(&out);
+    assert!(servo["ignored"].as_u64().unwrap() > 60 && servo["accepted"].as_array().unwrap().is_empty(), "{servo}");
+    assert!(!run.stderr.contains("MoveIt Servo"), "{}", run.stderr);
+}
