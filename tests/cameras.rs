@@ -275,7 +275,25 @@ fn corners_through_a_lens_are_undistorted_to_the_true_ideal_pixels() {
             with < 1.3 * without && with < 0.05 * ignored,
             "{name}: {with} px through the lens ({ignored} ignored, {without} without)"
         );
+        // docs/experiments.md: 0.0031 px through the lens, 0.0050 px with none, 0.48 px with the
+        // lens ignored (seeded renders, the same every run: to the last digit, or 10 %).
+        common::holds(&format!("{name}: through the lens, px"), with, "0.0031", 0.1);
+        common::holds(&format!("{name}: no lens, px"), without, "0.0050", 0.1);
+        common::holds(&format!("{name}: lens ignored, px"), ignored, "0.48", 0.1);
     }
+}
+
+/// The wide-angle lens of docs/experiments.md (k1 = −3, k2 = 5 on the ×4 camera): 50 s of
+/// rendering, so not in the suite (`cargo test --release --test cameras -- --ignored`).
+#[test]
+#[ignore]
+fn corners_through_a_wide_angle_lens() {
+    let (without, _) = corner_rms(Distortion::default(), 4.0);
+    let (with, ignored) = corner_rms(Distortion::from_coefficients(&[-3.0, 5.0, 0.0, 0.0]).unwrap(), 4.0);
+    println!("wide angle: corner RMS {with:.4} px through the lens ({ignored:.3} px ignored); {without:.4} px without a lens");
+    common::holds("wide angle: through the lens, px", with, "0.0014", 0.1);
+    common::holds("wide angle: lens ignored, px", ignored, "18.6", 0.1);
+    common::holds("wide angle: no lens, px", without, "0.0022", 0.1);
 }
 
 /// A 10 × 7-square chessboard (9 × 6 inner corners) of 3 cm squares as the renderer's
@@ -376,6 +394,20 @@ fn vsplan_calibrate_recovers_a_known_camera_from_rendered_chessboards() {
     );
     assert!(rel(cam.fu_px, truth.fu_px) < 0.003 && rel(cam.fv_px, truth.fv_px) < 0.003, "focal lengths");
     assert!((cam.u0_px - truth.u0_px).abs() < 1.0 && (cam.v0_px - truth.v0_px).abs() < 1.0, "principal point");
+    // docs/experiments.md: fx +0.026 %, fy +0.004 % (the targets above: 0.3 %, 1 px), the
+    // principal point within 0.25 px, RMS reprojection 0.063 px. Seeded views and OpenCV's
+    // calibration, the same every run: held to the figures' last digit (or 10 %).
+    common::holds("calibration: fx error %", 100.0 * (cam.fu_px / truth.fu_px - 1.0), "0.026", 0.1);
+    common::holds("calibration: fy error %", 100.0 * (cam.fv_px / truth.fv_px - 1.0), "0.004", 0.1);
+    let pp = (cam.u0_px - truth.u0_px).abs().max((cam.v0_px - truth.v0_px).abs());
+    common::holds("calibration: principal point, largest error px", pp, "0.25", 0.1);
+    let reprojection: f64 = stdout
+        .split("RMS reprojection ")
+        .nth(1)
+        .and_then(|r| r.split(" px").next())
+        .and_then(|x| x.parse().ok())
+        .unwrap_or_else(|| panic!("no RMS reprojection in {stdout}"));
+    common::holds("calibration: RMS reprojection px", reprojection, "0.063", 0.1);
     // Over the image: the undistortion (where each seen pixel is moved to, ideal − seen)
     // against the true lens's, and the ray through each pixel (which adds the principal
     // point's and focal lengths' errors), in pixels of the true focal length.
@@ -391,12 +423,14 @@ fn vsplan_calibrate_recovers_a_known_camera_from_rendered_chessboards() {
         }
     }
     println!("undistortion: worst difference {worst_map:.4} px over the image; the ray through a pixel: worst {worst_ray:.4} px");
-    // The undistortion within 0.3 px anywhere in the image.
+    // The undistortion within 0.3 px anywhere in the image (the target).
     assert!(worst_map < 0.3, "undistortion differs by {worst_map} px");
-    // (Measured: 0.18 px and 0.42 px; before the corners' saddle-point refinement 3.1 px of
-    // ray error from focal lengths 0.2 % long; with views that left the image's corners
-    // uncovered, 0.68 px of undistortion there.)
     assert!(worst_ray < 1.0, "rays differ by {worst_ray} px");
+    // docs/experiments.md: 0.17 px and 0.41 px (before the corners' saddle-point refinement
+    // 3.1 px of ray error from focal lengths 0.2 % long; with views that left the image's
+    // corners uncovered, 0.68 px of undistortion there).
+    common::holds("calibration: undistortion, worst px", worst_map, "0.17", 0.1);
+    common::holds("calibration: the ray through a pixel, worst px", worst_ray, "0.41", 0.1);
 }
 
 /// Θ_d, R̄, e_v through a lens (the lens figures): a dataset rendered with no lens and one
@@ -506,4 +540,10 @@ fn theta_d_rotation_bar_and_e_v_through_a_lens_are_as_good_as_without() {
     let ((pv, pw), (lv, lw)) = (window("nolens"), window("lens"));
     println!("closed loop, true RMS over 10–20 s: no lens {pv:.3} px, {pw:.3}°; through the lens {lv:.3} px, {lw:.3}°");
     assert!(lv <= 1.3 * pv + 0.05 && lw <= 1.3 * pw + 0.02, "through the lens {lv} px {lw}° vs {pv} px {pw}°");
+    // docs/experiments.md: 0.013 px / 0.068° through the lens, 0.010 px / 0.064° without (the
+    // same every run: to the last digit, or 10 %).
+    common::holds("closed loop through the lens: e_v px", lv, "0.013", 0.1);
+    common::holds("closed loop through the lens: e_ω °", lw, "0.068", 0.1);
+    common::holds("closed loop without a lens: e_v px", pv, "0.010", 0.1);
+    common::holds("closed loop without a lens: e_ω °", pw, "0.064", 0.1);
 }
