@@ -832,3 +832,40 @@ fn a_servo_that_comes_late_ignores_the_twists_until_vservo_switches_it_to_twist(
     assert!(servo["ignored"].as_u64().unwrap() > 60 && servo["accepted"].as_array().unwrap().is_empty(), "{servo}");
     assert!(!run.stderr.contains("MoveIt Servo"), "{}", run.stderr);
 }
+
+#[test]
+fn moveit_servo_humble_on_rclpy_fast_dds_is_started_and_its_halt_held() {
+    let y4m = frames_y4m(90);
+    let dir = lab_dir("servo-humble-rclpy");
+    let out = dir.join("servo.json");
+    let servo = side(
+        "rclpy_servo.py",
+        &["--seconds", "25", "--halt", "4", "--halt-from", "25", "--halt-for", "15", "--out", out.to_str().unwrap()],
+    );
+    let run = run_lab(
+        "servo-humble-rclpy",
+        "",
+        &["--ros2-image", "/camera/image_raw", "--ros2-distro", "humble"],
+        &["--y4m", y4m.to_str().unwrap()],
+        // Fast DDS sends a fixed-size type (std_msgs/Int8) to a reader on the same host through
+        // data sharing unless told not to, and RustDDS does not read shared memory: the
+        // status never came without this profile (docs/ros2.md).
+        &[format!(
+            "FASTDDS_DEFAULT_PROFILES_FILE={} {servo}",
+            common::sh_quote(
+                Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .join("scripts/ros2/fastdds_no_data_sharing.xml")
+                    .to_str()
+                    .unwrap()
+            )
+        )],
+    );
+    assert_eq!(run.vsrun_exit, 0, "{}", run.stderr);
+    let servo = json_of(&out);
+    let events = servo["events"].as_array().unwrap();
+    assert_eq!(events.iter().find(|e| e["what"] != "status").unwrap()["what"], "start_servo", "{events:?}");
+    assert!(run.stderr.contains("/servo_node/start_servo: started (\"start_servo\")"), "{}", run.stderr);
+    assert!(run.stderr.contains("MoveIt Servo status HALT_FOR_COLLISION (4)"), "{}", run.stderr);
+    held_for_servo(&run, "HALT_FOR_COLLISION");
+    assert!(servo["accepted"].as_u64().unwrap() > 60, "{servo}");
+}
