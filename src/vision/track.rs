@@ -65,6 +65,9 @@ pub struct TrackerConfig {
     pub max_gap_secs: f64,
     /// A window covering more than this fraction of the frame is not worth it: full frame.
     pub max_window_fraction: f64,
+    /// Decimate whole-frame searches (false: every whole frame undecimated, as before; the
+    /// corners are the same either way, the search at 1080p some 5–10 times slower).
+    pub decimate_full_frames: bool,
     /// A whole-frame search of a tag of unknown size segments at most this many pixels
     /// (decimated to it), and an undecimated fine look covers the frame in tiles of about this.
     pub first_look_pixels: f64,
@@ -88,6 +91,7 @@ impl Default for TrackerConfig {
             margin_drop: 0.5,
             max_gap_secs: 0.5,
             max_window_fraction: 0.5,
+            decimate_full_frames: true,
             first_look_pixels: 1.0e6,
             fine_look_every: 3,
             full_frame_threads: std::thread::available_parallelism().map_or(1, |n| n.get().min(2) as u8),
@@ -214,7 +218,8 @@ pub fn first_look_decimation(width: u32, height: u32, cfg: &TrackerConfig) -> u3
 /// finer looks taken in turn while the tag stays lost — the frame at the first look's
 /// decimation (when the usual one is coarser: for frames no larger than `first_look_pixels`, the
 /// whole frame undecimated), then, for larger frames, the frame undecimated in tiles of about
-/// `first_look_pixels` each. Tiles start at multiples of 4
+/// `first_look_pixels` each (with `decimate_full_frames` off: the frame undecimated, no
+/// other look). Tiles start at multiples of 4
 /// pixels (the library's threshold tiles, as windows do) and overlap by more than a tag the
 /// first look can miss (side < `decimated_side_px` × its decimation) measures even turned by
 /// 45°, so such a tag lies wholly in one of them.
@@ -225,6 +230,9 @@ pub fn full_frame_looks(
     cfg: &TrackerConfig,
 ) -> ((Region, f32), Vec<(Region, f32)>) {
     let full = Region { x0: 0, y0: 0, width, height };
+    if !cfg.decimate_full_frames {
+        return ((full, 1.0), vec![]);
+    }
     let d0 = first_look_decimation(width, height, cfg);
     let usual = known_side.map_or(d0, |s| side_decimation(s, cfg).max(d0));
     let mut fine = Vec::new();
@@ -631,6 +639,10 @@ mod tests {
         );
         let (usual, fine) = full_frame_looks(512, 512, Some(63.0), &cfg);
         assert_eq!((usual.1, fine), (2.0, vec![(usual.0, 1.0)]));
+        // Decimation off: the frame undecimated, always.
+        let off = TrackerConfig { decimate_full_frames: false, ..cfg };
+        assert_eq!(full_frame_looks(1920, 1080, Some(130.0), &off).1, vec![]);
+        assert_eq!(full_frame_looks(1920, 1080, Some(130.0), &off).0 .1, 1.0);
     }
 
     #[test]
