@@ -1,11 +1,13 @@
 //! Helpers shared by the integration tests: OpenCV matrix conversions (for the tests that
-//! compare with OpenCV), scratch folders, the bundled dataset, a fitted plan, the vsrun
-//! command line, .rrd checks with the real `rerun` CLI, and the private network namespace
-//! every DDS participant of the tests runs in.
+//! compare with OpenCV), scratch folders, the bundled dataset, a fitted plan, the binaries
+//! run from a test ([`Bin`]) and their JSON lines read back ([`records`]), .rrd checks with
+//! the real `rerun` CLI, the private network namespace every DDS participant of the tests
+//! runs in, and documented figures held ([`holds`]).
 #![allow(dead_code)]
 
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, ExitStatus};
 
 use nalgebra::{Matrix3, Vector3};
 use opencv::core::Mat;
@@ -63,9 +65,116 @@ pub fn fit_plan() -> &'static Path {
 
 /// `vsrun --plan PLAN --jsonl JSONL --save RRD`, to which a test adds the source.
 pub fn vsrun(plan: &Path, jsonl: &Path, rrd: &Path) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_vsrun"));
-    c.arg("--plan").arg(plan).arg("--jsonl").arg(jsonl).arg("--save").arg(rrd);
-    c
+    Bin::vsrun().plan(plan).jsonl(jsonl).save(rrd).command()
+}
+
+/// One run of a vservo binary from a test: [`Bin::vsrun`], [`Bin::vsplan`] or [`Bin::vsbench`],
+/// the arguments added (`plan`, `jsonl`, `save` for the usual ones), then [`Bin::ok`] (it must
+/// succeed), [`Bin::exits`] (with that code), [`Bin::output`] (whatever it does) — each
+/// waits for it and gives its output as text, and a failure's message says the command line
+/// and its standard error — or [`Bin::command`] for a test that spawns it itself (pipes,
+/// signals).
+pub struct Bin {
+    cmd: Command,
+    line: String,
+}
+
+/// What a [`Bin`] run gave.
+pub struct Ran {
+    pub status: ExitStatus,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+impl Bin {
+    fn new(path: &str, name: &str) -> Self {
+        Self { cmd: Command::new(path), line: name.to_string() }
+    }
+
+    pub fn vsrun() -> Self {
+        Self::new(env!("CARGO_BIN_EXE_vsrun"), "vsrun")
+    }
+
+    pub fn vsplan() -> Self {
+        Self::new(env!("CARGO_BIN_EXE_vsplan"), "vsplan")
+    }
+
+    pub fn vsbench() -> Self {
+        Self::new(env!("CARGO_BIN_EXE_vsbench"), "vsbench")
+    }
+
+    pub fn arg(mut self, a: impl AsRef<OsStr>) -> Self {
+        self.line += &format!(" {}", a.as_ref().to_string_lossy());
+        self.cmd.arg(a);
+        self
+    }
+
+    pub fn args<S: AsRef<OsStr>>(mut self, args: impl IntoIterator<Item = S>) -> Self {
+        for a in args {
+            self = self.arg(a);
+        }
+        self
+    }
+
+    /// `--plan PLAN`.
+    pub fn plan(self, plan: impl AsRef<OsStr>) -> Self {
+        self.arg("--plan").arg(plan)
+    }
+
+    /// `--jsonl PATH` (`-`: standard output).
+    pub fn jsonl(self, path: impl AsRef<OsStr>) -> Self {
+        self.arg("--jsonl").arg(path)
+    }
+
+    /// `--save RRD`.
+    pub fn save(self, rrd: impl AsRef<OsStr>) -> Self {
+        self.arg("--save").arg(rrd)
+    }
+
+    pub fn env(mut self, key: impl AsRef<OsStr>, value: impl AsRef<OsStr>) -> Self {
+        self.cmd.env(key, value);
+        self
+    }
+
+    /// Runs it to its end, whatever it exits with.
+    pub fn output(mut self) -> Ran {
+        let o = self.cmd.output().unwrap_or_else(|e| panic!("{}: {e}", self.line));
+        Ran {
+            status: o.status,
+            stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
+            stderr: String::from_utf8_lossy(&o.stderr).into_owned(),
+        }
+    }
+
+    /// Runs it to its end; it must succeed.
+    pub fn ok(self) -> Ran {
+        let line = self.line.clone();
+        let r = self.output();
+        assert!(r.status.success(), "{line}: {}\n{}", r.status, r.stderr);
+        r
+    }
+
+    /// Runs it to its end; it must exit with `code`.
+    pub fn exits(self, code: i32) -> Ran {
+        let line = self.line.clone();
+        let r = self.output();
+        assert_eq!(r.status.code(), Some(code), "{line}: {}\n{}", r.status, r.stderr);
+        r
+    }
+
+    /// The command itself, for a test that spawns it with its own pipes.
+    pub fn command(self) -> Command {
+        self.cmd
+    }
+}
+
+/// A JSON-lines file's records, in order.
+pub fn records(path: &Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    text.lines()
+        .enumerate()
+        .map(|(k, l)| serde_json::from_str(l).unwrap_or_else(|e| panic!("{} line {}: {e}", path.display(), k + 1)))
+        .collect()
 }
 
 /// Checks an .rrd with the real `rerun rrd verify`, then counts rows per entity and column
