@@ -4,8 +4,7 @@
 
 mod common;
 
-use std::process::Command;
-
+use common::Bin;
 use vservo::core::geometry::so3;
 use vservo::io::plan::Plan;
 use vservo::sim::Scenario;
@@ -46,27 +45,16 @@ fn a_synthetic_loop_runs_on_a_plan_of_another_camera() {
     let dir = common::out_dir().join("plan-1280x720");
     std::fs::create_dir_all(&dir).unwrap();
     let plan = dir.join("plan.json");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsbench"))
-        .arg("plan")
-        .arg(&plan)
-        .args(["--size", "1280x720"])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    Bin::vsbench().arg("plan").arg(&plan).args(["--size", "1280x720"]).ok();
     let jsonl = dir.join("run.jsonl");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(&plan)
+    let o = Bin::vsrun()
+        .plan(&plan)
         .args(["--synthetic", "--duration", "8", "--start-offset", "0,0,0.15,0.04,-0.03,0.1"])
-        .arg("--jsonl")
-        .arg(&jsonl)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{err}");
-    println!("{}", err.trim());
-    let recs: Vec<serde_json::Value> =
-        std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        .jsonl(&jsonl)
+        .ok();
+    println!("{}", o.stderr.trim());
+    let recs = common::records(&jsonl);
+    assert_eq!(recs.len(), 241, "8 s at 30 frames/s");
     assert!(
         recs.iter().all(|r| r["status"] == "tracking"),
         "frames lost: {}",
@@ -79,15 +67,12 @@ fn a_synthetic_loop_runs_on_a_plan_of_another_camera() {
     assert!(n(first) > 5.0 && w0[2].as_f64().unwrap().abs() > 0.1, "the start is off the desired pose: {first} {w0}");
     assert!(n(last) < 1.0, "converged onto the plan's trajectory: {last}");
     // The start pose, as given, is where the first frame's truth is.
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(&plan)
-        .args(["--synthetic", "--duration", "0.1", "--start-pose", "0.05,3.0,0.1,0.1,0.05,4.2", "--jsonl", "-"])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r: serde_json::Value =
-        serde_json::from_str(String::from_utf8_lossy(&o.stdout).lines().next().unwrap()).unwrap();
+    let o = Bin::vsrun()
+        .plan(&plan)
+        .args(["--synthetic", "--duration", "0.1", "--start-pose", "0.05,3.0,0.1,0.1,0.05,4.2"])
+        .jsonl("-")
+        .ok();
+    let r: serde_json::Value = serde_json::from_str(o.stdout.lines().next().unwrap()).unwrap();
     let x = &r["truth"]["x_f"];
     assert!((x[0].as_f64().unwrap() - 0.1).abs() < 1e-9 && (x[2].as_f64().unwrap() - 4.2).abs() < 1e-9, "{x}");
 }
@@ -105,25 +90,16 @@ fn options_take_negative_numbers() {
         &["--z1-star0", "-0.5"],
     ];
     for extra in runs {
-        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-            .args(["--plan"])
-            .arg(plan)
-            .args(["--synthetic", "--features", "ideal", "--duration", "0.2"])
-            .args(extra)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert!(o.status.success(), "{extra:?}: {err}");
-        assert!(!err.contains("unexpected argument"), "{extra:?}: {err}");
+        let o =
+            Bin::vsrun().plan(plan).args(["--synthetic", "--features", "ideal", "--duration", "0.2"]).args(extra).ok();
+        assert!(!o.stderr.contains("unexpected argument"), "{extra:?}: {}", o.stderr);
     }
     // vsplan's rotations too.
     let dir = common::out_dir().join("negative-r-star");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
-        .args(["fit"])
+    Bin::vsplan()
+        .arg("fit")
         .arg(common::short_desired(&dir, 8, true))
         .args(["--r-star-rotvec", "-3.0,0.1,-0.05", "-o"])
         .arg(dir.join("plan.json"))
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        .ok();
 }

@@ -11,7 +11,8 @@
 mod common;
 
 use std::path::Path;
-use std::process::Command;
+
+use common::Bin;
 
 const BASE_FROM_CAMERA: &str = "2.0,-0.3,0.4,1.0,0.5,0.8";
 const TOOL_FROM_TARGET: &str = "0.1,2.5,-0.2,0.02,-0.05,0.15";
@@ -21,18 +22,16 @@ const TOOL_FROM_CAMERA: &str = "0,0,1.5,0.03,0,0.1";
 /// with the paper's (slower) loop.
 fn run(plan: &Path, out: &Path, args: &[&str]) -> Vec<serde_json::Value> {
     let in_hand = args.contains(&"camera-in-hand");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(plan)
+    Bin::vsrun()
+        .plan(plan)
         .args(["--synthetic", "--duration", "3", "--z1-star0", "0", "--s1-hat0", "0,0,0", "--gains"])
         .arg(if in_hand { "in-hand" } else { "paper59" })
-        .arg("--jsonl")
-        .arg(out)
+        .jsonl(out)
         .args(args)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "vsrun {args:?}: {}", String::from_utf8_lossy(&o.stderr));
-    std::fs::read_to_string(out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+        .ok();
+    let recs = common::records(out);
+    assert!(recs.len() >= 91, "3 s at 30 frames/s or more: {} records", recs.len());
+    recs
 }
 
 fn v3(x: &serde_json::Value) -> nalgebra::Vector3<f64> {
@@ -71,7 +70,8 @@ fn converted_commands_drive_the_plant_along_the_same_trajectory() {
     let tool = run(&plan, &j("tool"), &["--command-frame", "tool", "--tool-from-target", TOOL_FROM_TARGET]);
     let gap = max_corner_gap(&paper, &tool);
     println!("fixed camera, tool frame: largest true-corner gap {gap:.2e} px");
-    assert!(gap < 1e-6, "{gap}");
+    // docs/experiments.md: the paper-frame run's trajectory to 1e-10 px (held within 2×).
+    assert!(gap < 2e-10, "{gap}");
     let r = &tool[30];
     assert_eq!(r["command_in"]["frame"], "tool");
     assert_eq!(r["command_in"]["point"], "tool");
@@ -89,13 +89,16 @@ fn converted_commands_drive_the_plant_along_the_same_trajectory() {
     let fast = |n: &str, a: &[&str]| none(n, &[&["--fps", "120"], a].concat());
     let gap120 = max_corner_gap(&fast("paper120", &[]), &fast("base120", &base_args));
     println!("fixed camera, base frame, --hold none: largest true-corner gap {gap30:.3} px at 30 fps, {gap120:.3} px at 120 fps");
-    assert!(gap30 < 6.0 && gap120 < 1.5, "{gap30} {gap120}");
+    // docs/experiments.md: at most 3.2 px at 30 fps, 0.8 px at 120 fps (the same every run).
+    common::holds("base frame, --hold none: largest gap at 30 fps, px", gap30, "3.2", 0.05);
+    common::holds("base frame, --hold none: largest gap at 120 fps, px", gap120, "0.8", 0.05);
     assert!(gap120 < gap30 / 3.0, "the gap is the hold's: {gap30} → {gap120}");
     // Each corrected for its own hold (the default: body for the paper's frame, spatial for
     // the base's), both move the target as the continuous law asks: the gap all but closes.
     let corrected = max_corner_gap(&paper, &run(&plan, &j("base-held"), &base_args));
     println!("fixed camera, base frame, each command corrected for its hold: {corrected:.3} px at 30 fps");
-    assert!(corrected < gap30 / 10.0 && corrected < 0.2, "{corrected} against {gap30} uncorrected");
+    // (0.059 px, measured 2026-12-20; held within 2×.)
+    assert!(corrected < gap30 / 10.0 && corrected < 0.12, "{corrected} against {gap30} uncorrected");
 
     // Camera-in-hand, the tool carrying the camera.
     let hpaper = run(&plan, &j("hpaper"), &["--config", "camera-in-hand"]);
@@ -106,7 +109,7 @@ fn converted_commands_drive_the_plant_along_the_same_trajectory() {
     );
     let gap = max_corner_gap(&hpaper, &htool);
     println!("camera in hand, tool frame: largest true-corner gap {gap:.2e} px");
-    assert!(gap < 1e-6, "{gap}");
+    assert!(gap < 2e-10, "{gap}");
     assert_eq!(htool[30]["command_in"]["point"], "tool");
 }
 
@@ -129,15 +132,7 @@ fn frames_that_cannot_be_formed_are_refused() {
         (&["--command-frame", "base", "--base-from-camera", "1,2,3"][..], "3 numbers"),
         (&["--command-frame", "base", "--base-from-camera", matrix.to_str().unwrap()][..], "not a rotation"),
     ] {
-        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-            .arg("--plan")
-            .arg(&plan)
-            .arg("--synthetic")
-            .args(args)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        let err = Bin::vsrun().plan(&plan).arg("--synthetic").args(args).exits(2).stderr;
         assert!(err.contains(says) && err.lines().count() == 1, "{args:?}: {err}");
     }
 }

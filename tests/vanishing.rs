@@ -4,7 +4,7 @@
 
 mod common;
 
-use std::process::Command;
+use common::Bin;
 
 #[test]
 fn a_filter_cutoff_above_nyquist_is_said_once_and_the_run_goes_on() {
@@ -12,15 +12,12 @@ fn a_filter_cutoff_above_nyquist_is_said_once_and_the_run_goes_on() {
     let dir = common::out_dir().join("vanishing-filter");
     std::fs::create_dir_all(&dir).unwrap();
     let jsonl = dir.join("run.jsonl");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .args(["--plan"])
-        .arg(plan)
-        .args(["--synthetic", "--features", "ideal", "--fps", "30", "--duration", "2", "--filter", "1000", "--jsonl"])
-        .arg(&jsonl)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{err}");
+    let err = Bin::vsrun()
+        .plan(plan)
+        .args(["--synthetic", "--features", "ideal", "--fps", "30", "--duration", "2", "--filter", "1000"])
+        .jsonl(&jsonl)
+        .ok()
+        .stderr;
     let warnings: Vec<&str> = err.lines().filter(|l| l.contains("--filter 1000")).collect();
     assert_eq!(warnings.len(), 1, "{err}");
     assert!(warnings[0].contains("Nyquist") && warnings[0].contains("unfiltered"), "{err}");
@@ -30,14 +27,7 @@ fn a_filter_cutoff_above_nyquist_is_said_once_and_the_run_goes_on() {
 
 #[test]
 fn a_camera_that_does_not_exist_says_so() {
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .args(["--plan"])
-        .arg(common::fit_plan())
-        .args(["--camera", "57"])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
+    let err = Bin::vsrun().plan(common::fit_plan()).args(["--camera", "57"]).exits(2).stderr;
     assert!(err.contains("/dev/video57 does not exist"), "{err}");
     assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
@@ -69,14 +59,11 @@ fn spawn_starts_a_viewer_bound_to_this_machine_only() {
     use std::os::unix::fs::PermissionsExt;
     std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
     let path = format!("{}:{}", dir.display(), std::env::var("PATH").unwrap());
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .args(["--plan"])
-        .arg(common::fit_plan())
+    let o = Bin::vsrun()
+        .plan(common::fit_plan())
         .args(["--synthetic", "--features", "ideal", "--duration", "0.2", "--spawn"])
         .env("PATH", path)
-        .output()
-        .unwrap();
-    let started =
-        std::fs::read_to_string(&args).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&o.stderr)));
+        .output();
+    let started = std::fs::read_to_string(&args).unwrap_or_else(|e| panic!("{e}: {}", o.stderr));
     assert!(started.contains("--bind 127.0.0.1"), "{started}");
 }
