@@ -270,8 +270,9 @@ def loop(sim, args, bins, workdir, plan_path, ref_pose, q_start):
     sim.reset(q_start)
     rrd = os.path.join(workdir, f"loop-{sim.scene}.rrd")
     if args.ros2:
+        # The arm reads the twists itself (no MoveIt Servo to switch to TWIST).
         cmd = [bins["vsrun"], "--plan", plan_path, "--ros2-image", "/camera/image_raw", "--ros2-wait", "30",
-               "--jsonl", os.path.join(workdir, f"loop-{sim.scene}.vsrun.jsonl"), "--save", rrd]
+               "--ros2-servo", "none", "--jsonl", os.path.join(workdir, f"loop-{sim.scene}.vsrun.jsonl"), "--save", rrd]
     else:
         cmd = [bins["vsrun"], "--plan", plan_path, "--video", "-", "--jsonl", "-", "--save", rrd]
     if sim.scene == "fixed":
