@@ -18,9 +18,9 @@
 //! finds the same quad.
 //!
 //! The whole frame is searched decimated too, for the tag's last known size (the smallest side
-//! it had when last seen, kept while it is lost), the corners refined at full resolution as in a
-//! window — they agree with an undecimated search to 0.01 px (`tests/full_frame.rs`) — and, should
-//! they not refine, the tag found again undecimated in a window around it. A tag of unknown
+//! it had when last seen, kept while it is lost), and the tag found there is found again
+//! undecimated in a window around it: its corners are an undecimated search's (`tests/full_frame.rs`),
+//! for some 5–10 % of the whole frame's cost. A tag of unknown
 //! size is first looked for at the decimation that brings the frame to
 //! [`TrackerConfig::first_look_pixels`] (1080p: 2; 720p and less: 1). While the tag stays lost,
 //! every [`TrackerConfig::fine_look_every`]-th search looks finer instead, in turn: the whole
@@ -481,9 +481,8 @@ impl Tracker {
     }
 
     /// The whole-frame search for the configured tag ([`full_frame_looks`]): the usual look,
-    /// or a fine one when its turn has come in a run of misses; a tag found decimated whose
-    /// corners did not refine is found again undecimated around them (what an undecimated
-    /// search of the frame gives there). Returns what was found and where it looked.
+    /// or a fine one when its turn has come in a run of misses; a tag found decimated is found
+    /// again undecimated around its corners. Returns what was found and where it looked.
     fn search_full(&mut self, img: &GrayImage) -> Result<(Detection, (Region, f32)), DetectError> {
         let want = self.detector.config.tag_id;
         let (usual, fine) = full_frame_looks(img.width, img.height, self.known_side, &self.config);
@@ -521,7 +520,11 @@ impl Tracker {
         self.detector.detect_in(img, region, decimation, Some(want), &mut self.scratch)?;
         let detection = self.detector.select(&self.scratch);
         if let Detection::Found(tc) = &detection {
-            if decimation > 1.0 && self.detector.config.subpixel_edges && !tc.refined {
+            if decimation > 1.0 {
+                // Found decimated: searched again undecimated around it, which gives what an
+                // undecimated search of the whole frame gives there (the same 4-pixel tiles).
+                // The decimated quad's corners are worse, and where the edge fits are uncertain
+                // (noise) the corners blend them in: 0.067 against 0.059 px RMS at 2000 e⁻.
                 let around = around(&tc.corners, img.width, img.height, &self.config);
                 self.scratch.clear();
                 self.detector.detect_in(img, around, 1.0, Some(want), &mut self.scratch)?;
