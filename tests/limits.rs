@@ -3,23 +3,22 @@
 
 mod common;
 
-use std::process::Command;
+use common::Bin;
 
 fn run(extra: &[&str]) -> (Vec<serde_json::Value>, String) {
     let dir = common::out_dir().join("limits");
     std::fs::create_dir_all(&dir).unwrap();
     let jsonl = dir.join(format!("{}.jsonl", extra.join("_").replace(['-', '.'], "")));
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(common::fit_plan())
-        .args(["--synthetic", "--duration", "3", "--jsonl"])
-        .arg(&jsonl)
+    let err = Bin::vsrun()
+        .plan(common::fit_plan())
+        .args(["--synthetic", "--duration", "3"])
+        .jsonl(&jsonl)
         .args(extra)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr).to_string();
-    assert!(o.status.success(), "{err}");
-    (std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect(), err)
+        .ok()
+        .stderr;
+    let recs = common::records(&jsonl);
+    assert_eq!(recs.len(), 91, "{extra:?}: 3 s at 30 frames/s");
+    (recs, err)
 }
 
 fn vec3(v: &serde_json::Value) -> nalgebra::Vector3<f64> {
@@ -50,8 +49,11 @@ fn the_default_limits_follow_the_scene_and_bound_the_command() {
     let (free, _) = run(&["--a-max", "inf", "--alpha-max", "inf"]);
     let (auto, err) = run(&[]);
     let (a_max, alpha_max) = (said_limit(&err, "‖v̇‖").unwrap(), said_limit(&err, "‖ω̇‖").unwrap());
-    // The bundled plan: z_1* ≈ 4 m, 512² at f 1268 px (the image's corner at 0.29 f): z reach/τ_v², π/τ_ω².
-    assert!((10.0..20.0).contains(&a_max) && (alpha_max - std::f64::consts::PI / 0.49).abs() < 1e-3, "{err}");
+    // The bundled plan: z_1* ≈ 4 m, 512² at f 1268 px (the image's corner at 0.29 f): z reach/τ_v², π/τ_ω²
+    // (docs/equations.md: 12.7 m/s², 6.41 rad/s²).
+    common::holds("the bundled plan's a_max, m/s²", a_max, "12.7", 0.01);
+    common::holds("the bundled plan's α_max, rad/s²", alpha_max, "6.41", 0.01);
+    assert!((alpha_max - std::f64::consts::PI / 0.49).abs() < 1e-3, "{err}");
     // (The line says them to 3 decimals.)
     let (a, alpha) = worst_rates(&auto);
     assert!(a <= a_max + 1e-3 && alpha <= alpha_max + 1e-3, "{a} {alpha} against {a_max} {alpha_max}");
@@ -107,14 +109,7 @@ fn limits_that_make_no_sense_are_bad_input() {
         ("--stall-timeout", "0"),
         ("--stall-timeout", "nan"),
     ] {
-        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-            .arg("--plan")
-            .arg(common::fit_plan())
-            .args(["--synthetic", flag, v])
-            .output()
-            .unwrap();
-        assert_eq!(o.status.code(), Some(2), "{flag} {v}");
-        let err = String::from_utf8_lossy(&o.stderr);
+        let err = Bin::vsrun().plan(common::fit_plan()).args(["--synthetic", flag, v]).exits(2).stderr;
         assert!(err.contains(flag) && err.lines().count() == 1, "{flag} {v}: {err}");
     }
 }
@@ -145,28 +140,20 @@ fn a_scene_and_its_scaled_copy_give_the_same_error_history() {
     let dir = common::out_dir().join("scaled");
     let run = |depth: &str, tag: &str, features: &str| -> Vec<serde_json::Value> {
         let d = dir.join(format!("{depth}-{tag}"));
-        let o = Command::new(env!("CARGO_BIN_EXE_vsbench"))
-            .args(["scene"])
-            .arg(&d)
-            .args(["--size", "640x480", "--depth", depth, "--tag", tag])
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        Bin::vsbench().arg("scene").arg(&d).args(["--size", "640x480", "--depth", depth, "--tag", tag]).ok();
         let start = std::fs::read_to_string(d.join("start.txt")).unwrap();
         let jsonl = d.join(format!("{features}.jsonl"));
-        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-            .arg("--plan")
-            .arg(d.join("plan.json"))
-            .args(["--synthetic", "--duration", "6", "--features", features, "--start-pose", start.trim(), "--jsonl"])
-            .arg(&jsonl)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+        Bin::vsrun()
+            .plan(d.join("plan.json"))
+            .args(["--synthetic", "--duration", "6", "--features", features, "--start-pose", start.trim()])
+            .jsonl(&jsonl)
+            .ok();
+        common::records(&jsonl)
     };
     for features in ["ideal", "images"] {
         let (a, b) = (run("3.7", "0.2", features), run("1.85", "0.1", features));
         assert_eq!(a.len(), b.len());
+        assert!(a.len() >= 181, "{features}: 6 s at 30 frames/s or more, {} records", a.len());
         let (mut ev, mut v) = (0.0f64, 0.0f64);
         for (x, y) in a.iter().zip(&b) {
             assert_eq!(x["status"], y["status"]);
@@ -176,10 +163,9 @@ fn a_scene_and_its_scaled_copy_give_the_same_error_history() {
             ev = ev.max((vec3(&x["e_v"]) - vec3(&y["e_v"])).norm());
             v = v.max((vec3(&x["v"]) * 0.5 - vec3(&y["v"])).norm() / vec3(&x["v"]).norm().max(1e-3));
         }
-        // Ideal features: the same to rounding; images: the renders' rounding moves a corner
-        // by a few thousandths of a pixel.
-        let (ev_tol, v_tol) = if features == "ideal" { (1e-6, 1e-6) } else { (0.05, 0.05) };
-        assert!(ev <= ev_tol && v <= v_tol, "{features}: e_v differs by {ev} px, v (relative, halved) by {v}");
+        // The same history to rounding, with images too (docs/equations.md: exactly, under a
+        // pure scaling of the scene; measured 0 px and 2·10⁻¹⁶).
+        assert!(ev <= 1e-9 && v <= 1e-9, "{features}: e_v differs by {ev} px, v (relative, halved) by {v}");
         println!("scaled copy, {features}: e_v within {ev:e} px, v/2 within {v:e} (relative)");
     }
 }
@@ -187,53 +173,71 @@ fn a_scene_and_its_scaled_copy_give_the_same_error_history() {
 /// The hold between frames (core::hold): at 30 frames/s the command corrected for the twist
 /// it is held as tracks several times closer than the continuous-time law as written
 /// (`--hold none`), in both configurations and for a twist in the camera's axes (spatial).
+/// On the study's paper scene (`vsbench scene`, 640×480, from the paper's start scaled) with
+/// vsrun's defaults: the rows of `scripts/gains_study.sh` that docs/experiments.md gives.
 #[test]
 fn the_command_corrected_for_the_hold_tracks_closer_at_30_fps() {
     let d = common::out_dir().join("hold-scene");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsbench"))
-        .args(["scene"])
-        .arg(&d)
-        .args(["--size", "640x480", "--depth", "3.7", "--tag", "0.2"])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    Bin::vsbench().arg("scene").arg(&d).args(["--size", "640x480", "--depth", "3.7", "--tag", "0.2"]).ok();
     let start = std::fs::read_to_string(d.join("start.txt")).unwrap();
-    // Truth RMS of |e_v(u,v)| over 10–16 s (after the paper's far start has settled), px.
-    let rms = |name: &str, args: &[&str]| -> f64 {
+    // Truth over 10–20 s: RMS and worst of |e_v(u,v)| (px) and |e_ω| (°).
+    let truth = |name: &str, args: &[&str]| -> [f64; 4] {
         let jsonl = d.join(format!("{name}.jsonl"));
-        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-            .arg("--plan")
-            .arg(d.join("plan.json"))
-            .args(["--synthetic", "--duration", "16", "--start-pose", start.trim(), "--jsonl"])
-            .arg(&jsonl)
+        let err = Bin::vsrun()
+            .plan(d.join("plan.json"))
+            .args(["--synthetic", "--duration", "20", "--start-pose", start.trim()])
+            .jsonl(&jsonl)
             .args(args)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert!(o.status.success(), "{err}");
+            .ok()
+            .stderr;
         let said = if args.contains(&"none") { "hold none" } else { "hold " };
         assert!(err.contains(said), "vsrun says its hold: {err}");
-        let e: Vec<f64> = std::fs::read_to_string(&jsonl)
-            .unwrap()
-            .lines()
-            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        let e: Vec<(f64, f64)> = common::records(&jsonl)
+            .into_iter()
             .filter(|r| r["time_secs"].as_f64().unwrap() >= 10.0)
             .map(|r| {
                 assert_eq!(r["status"], "tracking", "{name}: {r}");
-                let e = vec3(&r["truth"]["e_v"]);
-                e.x.hypot(e.y)
+                let (v, w) = (vec3(&r["truth"]["e_v"]), vec3(&r["truth"]["e_omega"]));
+                (v.x.hypot(v.y), w.norm().to_degrees())
             })
             .collect();
-        (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt()
+        assert_eq!(e.len(), 301, "{name}: 10–20 s at 30 frames/s");
+        let rms = |f: fn(&(f64, f64)) -> f64| (e.iter().map(|x| f(x).powi(2)).sum::<f64>() / e.len() as f64).sqrt();
+        let worst = |f: fn(&(f64, f64)) -> f64| e.iter().map(f).fold(0.0, f64::max);
+        [rms(|x| x.0), worst(|x| x.0), rms(|x| x.1), worst(|x| x.1)]
     };
+    // docs/experiments.md, "Any scene without tuning": tag 0.2 m at 3.7 m, 640×480, e_v RMS /
+    // worst (px), e_ω RMS / worst (°); the same every run (to the last digit, or 5 %).
+    let doc = [("fixed", ["0.009", "0.023", "0.007", "0.017"]), ("in-hand", ["0.010", "0.027", "0.006", "0.014"])];
     for (name, args) in [
         ("fixed", &[][..]),
         ("in-hand", &["--config", "camera-in-hand"][..]),
         ("camera-frame", &["--command-frame", "camera"][..]),
     ] {
-        let held = rms(name, args);
-        let plain = rms(&format!("{name}-none"), &[args, &["--hold", "none"]].concat());
-        println!("{name}: truth e_v RMS over 10–16 s {held:.3} px corrected for the hold, {plain:.3} px as written");
-        assert!(held < 0.3 * plain && held < 0.15, "{name}: {held} px against {plain} px uncorrected");
+        let held = truth(name, args);
+        let plain = truth(&format!("{name}-none"), &[args, &["--hold", "none"]].concat());
+        println!(
+            "{name}: truth e_v RMS over 10–20 s {:.3} px corrected for the hold, {:.3} px as written; {held:?} {plain:?}",
+            held[0], plain[0]
+        );
+        assert!(
+            held[0] < 0.3 * plain[0] && held[0] < 0.15,
+            "{name}: {} px against {} px uncorrected",
+            held[0],
+            plain[0]
+        );
+        // docs/equations.md, "The hold between frames": as written → corrected.
+        let (written, corrected) = match name {
+            "fixed" => ("0.208", "0.009"),
+            "in-hand" => ("0.199", "0.010"),
+            _ => ("0.035", "0.010"),
+        };
+        common::holds(&format!("{name}: as written, e_v RMS px"), plain[0], written, 0.05);
+        common::holds(&format!("{name}: corrected, e_v RMS px"), held[0], corrected, 0.05);
+        if let Some((_, cells)) = doc.iter().find(|(n, _)| *n == name) {
+            for (k, (value, cell)) in held.iter().zip(cells).enumerate() {
+                common::holds(&format!("{name}, column {k}"), *value, cell, 0.05);
+            }
+        }
     }
 }
