@@ -8,16 +8,12 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use common::Bin;
 use nalgebra::Point2;
 use vservo::io::plan::Plan;
 use vservo::run::settings::RunSettings;
 use vservo::run::step::Runner;
 use vservo::vision::tag::TagCorners;
-
-fn ok(o: std::process::Output) -> std::process::Output {
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    o
-}
 
 /// A 2×2 board of 0.2 m overall (tags of 16/18 × 0.1 m, two cells apart), its dataset at
 /// `fps`, and the plan fitted from it.
@@ -25,34 +21,22 @@ fn board_plan(dir: &Path, fps: &str) -> (PathBuf, PathBuf) {
     let _ = std::fs::remove_dir_all(dir);
     std::fs::create_dir_all(dir).unwrap();
     let board = dir.join("board.json");
-    ok(Command::new(env!("CARGO_BIN_EXE_vsplan"))
-        .args(["board", "2x2", "--tag-size", &format!("{}", 0.2 * 8.0 / 18.0), "-o"])
-        .arg(&board)
-        .output()
-        .unwrap());
-    ok(Command::new(env!("CARGO_BIN_EXE_vsplan"))
+    Bin::vsplan().args(["board", "2x2", "--tag-size", &format!("{}", 0.2 * 8.0 / 18.0), "-o"]).arg(&board).ok();
+    Bin::vsplan()
         .arg("dataset")
         .arg(dir.join("ds"))
         .args(["--fps", fps, "--duration", "20", "--board"])
         .arg(&board)
-        .output()
-        .unwrap());
+        .ok();
     let plan = dir.join("plan.json");
-    ok(Command::new(env!("CARGO_BIN_EXE_vsplan"))
-        .arg("fit")
-        .arg(dir.join("ds/desired"))
-        .arg("--board")
-        .arg(&board)
-        .arg("-o")
-        .arg(&plan)
-        .output()
-        .unwrap());
+    Bin::vsplan().arg("fit").arg(dir.join("ds/desired")).arg("--board").arg(&board).arg("-o").arg(&plan).ok();
     (plan, dir.join("ds"))
 }
 
 fn figures(ds: &Path, plan: &Path, run: &Path) -> serde_json::Value {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/lens_figures.py");
-    let o = ok(Command::new("python3").arg(script).arg(ds).arg(plan).arg(run).output().unwrap());
+    let o = Command::new("python3").arg(script).arg(ds).arg(plan).arg(run).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     serde_json::from_slice(&o.stdout).unwrap()
 }
 
@@ -68,17 +52,9 @@ fn a_board_fits_runs_and_beats_one_tag_of_its_size() {
     assert_eq!(p.tag.id, board.tags[0].id);
     // On its video: every frame with all four tags.
     let run = dir.join("video.jsonl");
-    ok(Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(&plan)
-        .arg("--video")
-        .arg(ds.join("current.mp4"))
-        .arg("--jsonl")
-        .arg(&run)
-        .output()
-        .unwrap());
-    let recs: Vec<serde_json::Value> =
-        std::fs::read_to_string(&run).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    Bin::vsrun().plan(&plan).arg("--video").arg(ds.join("current.mp4")).jsonl(&run).ok();
+    let recs = common::records(&run);
+    assert_eq!(recs.len(), 101, "one record per frame of the 20 s video at 5 frames/s");
     assert!(
         recs.iter().all(|r| r["status"] == "tracking" && r["tags_used"] == serde_json::json!([0, 1, 2, 3])),
         "{}",
@@ -88,30 +64,11 @@ fn a_board_fits_runs_and_beats_one_tag_of_its_size() {
     let with_board = figures(&ds, &plan, &run);
     // One tag of the board's overall size, same trajectory, same rate.
     let single = dir.join("single");
-    ok(Command::new(env!("CARGO_BIN_EXE_vsplan"))
-        .arg("dataset")
-        .arg(&single)
-        .args(["--fps", "5", "--duration", "20"])
-        .output()
-        .unwrap());
+    Bin::vsplan().arg("dataset").arg(&single).args(["--fps", "5", "--duration", "20"]).ok();
     let splan = dir.join("single.plan.json");
-    ok(Command::new(env!("CARGO_BIN_EXE_vsplan"))
-        .arg("fit")
-        .arg(single.join("desired"))
-        .arg("-o")
-        .arg(&splan)
-        .output()
-        .unwrap());
+    Bin::vsplan().arg("fit").arg(single.join("desired")).arg("-o").arg(&splan).ok();
     let srun = dir.join("single.jsonl");
-    ok(Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(&splan)
-        .arg("--video")
-        .arg(single.join("current.mp4"))
-        .arg("--jsonl")
-        .arg(&srun)
-        .output()
-        .unwrap());
+    Bin::vsrun().plan(&splan).arg("--video").arg(single.join("current.mp4")).jsonl(&srun).ok();
     let one_tag = figures(&single, &splan, &srun);
     println!("2×2 board: {with_board}\none tag:   {one_tag}");
     let m = |f: &serde_json::Value, k: &str| f[k][0].as_f64().unwrap();
@@ -129,17 +86,10 @@ fn a_board_fits_runs_and_beats_one_tag_of_its_size() {
 
     // The synthetic loop through the board's images, and the noise case with ideal features.
     let syn = dir.join("synthetic.jsonl");
-    let o = ok(Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(&plan)
-        .args(["--synthetic", "--duration", "6"])
-        .arg("--jsonl")
-        .arg(&syn)
-        .output()
-        .unwrap());
-    println!("{}", String::from_utf8_lossy(&o.stderr).trim());
-    let recs: Vec<serde_json::Value> =
-        std::fs::read_to_string(&syn).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let o = Bin::vsrun().plan(&plan).args(["--synthetic", "--duration", "6"]).jsonl(&syn).ok();
+    println!("{}", o.stderr.trim());
+    let recs = common::records(&syn);
+    assert_eq!(recs.len(), 181, "6 s at 30 frames/s");
     let last = recs.last().unwrap();
     let ev = last["truth"]["e_v"][0].as_f64().unwrap().hypot(last["truth"]["e_v"][1].as_f64().unwrap());
     assert!(ev < 3.0 && last["status"] == "tracking", "{last}");

@@ -202,14 +202,7 @@ fn vsplan_takes_an_opencv_yaml_camera_beside_the_images() {
     let cam = camera_file::read(&common::dataset().join("camera.json")).unwrap().0;
     camera_file::write_opencv(&dir.join("camera.yml"), &cam, &[]).unwrap();
     let plan = dir.join("plan.json");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan"))
-        .arg("fit")
-        .arg(&desired)
-        .arg("-o")
-        .arg(&plan)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    common::Bin::vsplan().arg("fit").arg(&desired).arg("-o").arg(&plan).ok();
     let p = vservo::io::plan::Plan::load(&plan).unwrap();
     close(&cam, &p.camera);
     assert_eq!(p.samples.len(), 12);
@@ -217,15 +210,7 @@ fn vsplan_takes_an_opencv_yaml_camera_beside_the_images() {
     let mut wrong = cam;
     wrong.width_px = 640;
     camera_file::write_opencv(&dir.join("camera.yml"), &wrong, &[]).unwrap();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan"))
-        .arg("fit")
-        .arg(&desired)
-        .arg("-o")
-        .arg(&plan)
-        .output()
-        .unwrap();
-    let e = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{e}");
+    let e = common::Bin::vsplan().arg("fit").arg(&desired).arg("-o").arg(&plan).exits(2).stderr;
     assert!(e.trim().lines().count() == 1 && e.contains("640"), "{e}");
 }
 
@@ -362,16 +347,10 @@ fn vsplan_calibrate_recovers_a_known_camera_from_rendered_chessboards() {
     vservo::io::image::write_gray(&dir.join("view_99.png"), &vservo::vision::image::GrayImage::new(640, 480, 180))
         .unwrap();
     let out = common::out_dir().join("calibrated.yml");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan"))
-        .arg("calibrate")
-        .arg(&dir)
-        .args(["--board", "chessboard:9x6:0.03", "-o"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    println!("{stdout}{}", String::from_utf8_lossy(&o.stderr));
-    assert!(o.status.success());
+    let o =
+        common::Bin::vsplan().arg("calibrate").arg(&dir).args(["--board", "chessboard:9x6:0.03", "-o"]).arg(&out).ok();
+    let stdout = o.stdout;
+    println!("{stdout}{}", o.stderr);
     assert!(
         stdout.contains("view_99.png")
             && stdout.contains("board not found (left out)")
@@ -443,46 +422,17 @@ fn theta_d_rotation_bar_and_e_v_through_a_lens_are_as_good_as_without() {
     let dir = common::out_dir().join("lens-figures");
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    let bin = |b: &str| {
-        Command::new(match b {
-            "vsplan" => env!("CARGO_BIN_EXE_vsplan"),
-            _ => env!("CARGO_BIN_EXE_vsrun"),
-        })
-    };
-    let ok = |o: std::process::Output| {
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        o
-    };
+    use common::Bin;
     for (name, lens) in [("nolens", None), ("lens", Some("--distortion=-0.3,0.12,0,0"))] {
-        ok(bin("vsplan")
-            .arg("dataset")
-            .arg(dir.join(name))
-            .args(["--fps", "5", "--duration", "20"])
-            .args(lens)
-            .output()
-            .unwrap());
+        Bin::vsplan().arg("dataset").arg(dir.join(name)).args(["--fps", "5", "--duration", "20"]).args(lens).ok();
     }
     let figures = |name: &str, ds: &str, extra: &[&std::ffi::OsStr]| -> serde_json::Value {
         let (plan, run) = (dir.join(format!("{name}.plan.json")), dir.join(format!("{name}.jsonl")));
-        ok(bin("vsplan")
-            .arg("fit")
-            .arg(dir.join(ds).join("desired"))
-            .arg("-o")
-            .arg(&plan)
-            .args(extra)
-            .output()
-            .unwrap());
-        ok(bin("vsrun")
-            .arg("--plan")
-            .arg(&plan)
-            .arg("--video")
-            .arg(dir.join(ds).join("current.mp4"))
-            .arg("--jsonl")
-            .arg(&run)
-            .output()
-            .unwrap());
+        Bin::vsplan().arg("fit").arg(dir.join(ds).join("desired")).arg("-o").arg(&plan).args(extra).ok();
+        Bin::vsrun().plan(&plan).arg("--video").arg(dir.join(ds).join("current.mp4")).jsonl(&run).ok();
         let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/lens_figures.py");
-        let o = ok(Command::new("python3").arg(script).arg(dir.join(ds)).arg(&plan).arg(&run).output().unwrap());
+        let o = Command::new("python3").arg(script).arg(dir.join(ds)).arg(&plan).arg(&run).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let f: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         println!("{name}: {f}");
         assert_eq!(f["samples"], 101);
@@ -515,17 +465,11 @@ fn theta_d_rotation_bar_and_e_v_through_a_lens_are_as_good_as_without() {
     // detector undistorts): tracks as well as without one. True RMS over 10–20 s.
     let window = |name: &str| -> (f64, f64) {
         let jsonl = dir.join(format!("{name}.synthetic.jsonl"));
-        ok(bin("vsrun")
-            .arg("--plan")
-            .arg(dir.join(format!("{name}.plan.json")))
-            .arg("--synthetic")
-            .arg("--jsonl")
-            .arg(&jsonl)
-            .output()
-            .unwrap());
+        Bin::vsrun().plan(dir.join(format!("{name}.plan.json"))).arg("--synthetic").jsonl(&jsonl).ok();
         let (mut ev, mut ew, mut n) = (0.0, 0.0, 0.0);
-        for line in std::fs::read_to_string(&jsonl).unwrap().lines() {
-            let r: serde_json::Value = serde_json::from_str(line).unwrap();
+        let recs = common::records(&jsonl);
+        assert_eq!(recs.len(), 601, "{name}: 20 s at 30 frames/s");
+        for r in recs {
             assert_eq!(r["status"], "tracking", "{name}: frame {} lost", r["frame"]);
             if r["time_secs"].as_f64().unwrap() >= 10.0 {
                 let (v, w) = (&r["truth"]["e_v"], &r["truth"]["e_omega"]);

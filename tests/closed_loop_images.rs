@@ -7,9 +7,11 @@
 //! Prints the measured numbers (run with `--nocapture` to see them).
 #![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
 
+use std::path::{Path, PathBuf};
+
+use common::Bin;
 use vservo::core::control::Configuration;
 use vservo::sim::ideal::{self, IdealLoopConfig};
 
@@ -22,8 +24,7 @@ fn dir() -> PathBuf {
 fn plan(dir: &Path) -> PathBuf {
     let p = dir.join("plan.json");
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/paper/desired");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&data).arg("-o").arg(&p).output().unwrap();
-    assert!(o.status.success(), "vsplan: {}", String::from_utf8_lossy(&o.stderr));
+    Bin::vsplan().arg("fit").arg(&data).arg("-o").arg(&p).ok();
     p
 }
 
@@ -39,17 +40,7 @@ struct Window {
 
 /// `vsrun --synthetic --config CONFIG` with `extra` options, its JSON lines in `out`.
 fn run(plan: &Path, config: &str, extra: &[&str], out: &Path) -> Window {
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(plan)
-        .args(["--synthetic", "--config", config])
-        .args(extra)
-        .arg("--jsonl")
-        .arg(out)
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "vsrun: {stderr}");
+    let stderr = Bin::vsrun().plan(plan).args(["--synthetic", "--config", config]).args(extra).jsonl(out).ok().stderr;
     println!("{config} {extra:?}: {}", stderr.trim());
     let text = std::fs::read_to_string(out).unwrap();
     let (mut w, mut n) = (Window { ev: 0.0, ew: 0.0, ev_true: 0.0, ew_true: 0.0, lost: 0, frames: 0 }, 0.0);

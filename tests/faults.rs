@@ -3,6 +3,7 @@
 
 mod common;
 
+use common::Bin;
 use std::io::Read;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -16,10 +17,7 @@ fn board_sizes_that_overflow_are_bad_input_not_a_hang() {
         vec!["2x2", "--tag-size", "0.1", "--first-id", "4294967295"],
     ] {
         let t0 = Instant::now();
-        let o =
-            Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("board").args(&args).arg("-o").arg(&out).output().unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        let err = Bin::vsplan().arg("board").args(&args).arg("-o").arg(&out).exits(2).stderr;
         assert!(err.lines().count() == 1 && !err.contains("panicked"), "{args:?}: {err}");
         assert!(t0.elapsed() < Duration::from_secs(5), "{args:?} took {:?}", t0.elapsed());
     }
@@ -49,17 +47,19 @@ fn the_tools_survive_a_standard_output_closed_early() {
     images.truncate(40);
     assert!(!images.is_empty());
     // Many lines: the images several times over.
-    let mut c = Command::new(env!("CARGO_BIN_EXE_vsbench"));
-    c.arg("corners");
+    let mut c = Bin::vsbench().arg("corners");
     for _ in 0..4 {
-        c.args(&images);
+        c = c.args(&images);
     }
-    let (code, err) = closed_early(c);
+    let (code, err) = closed_early(c.command());
     assert_eq!(code, Some(0), "{err}");
     assert!(!err.contains("panicked"), "{err}");
-    let mut c = Command::new(env!("CARGO_BIN_EXE_vsplan"));
-    c.arg("fit").arg(common::dataset().join("desired")).arg("-o").arg(common::out_dir().join("closed-early.json"));
-    let (code, err) = closed_early(c);
+    let c = Bin::vsplan()
+        .arg("fit")
+        .arg(common::dataset().join("desired"))
+        .arg("-o")
+        .arg(common::out_dir().join("closed-early.json"));
+    let (code, err) = closed_early(c.command());
     assert!(matches!(code, Some(0)), "{code:?}: {err}");
     assert!(!err.contains("panicked"), "{err}");
 }

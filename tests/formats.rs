@@ -5,25 +5,16 @@
 mod common;
 
 use std::collections::BTreeSet;
-use std::process::Command;
+
+use common::Bin;
 
 fn keys_of(extra: &[&str]) -> BTreeSet<String> {
     let d = common::out_dir().join("formats");
     std::fs::create_dir_all(&d).unwrap();
     let out = d.join(format!("{}.jsonl", extra.join("_").replace(['-', '/', '.'], "")));
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(common::fit_plan())
-        .arg("--jsonl")
-        .arg(&out)
-        .args(["--duration", "1"])
-        .args(extra)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    Bin::vsrun().plan(common::fit_plan()).jsonl(&out).args(["--duration", "1"]).args(extra).ok();
     let mut keys = BTreeSet::new();
-    for line in std::fs::read_to_string(&out).unwrap().lines() {
-        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+    for v in common::records(&out) {
         keys.extend(v.as_object().unwrap().keys().cloned());
     }
     keys

@@ -37,14 +37,7 @@ fn plan_text() -> &'static str {
         let dir = common::out_dir().join("fuzz-plan");
         let desired = common::short_desired(&dir, 12, true);
         let out: PathBuf = dir.join("plan.json");
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_vsplan"))
-            .arg("fit")
-            .arg(&desired)
-            .arg("-o")
-            .arg(&out)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        common::Bin::vsplan().arg("fit").arg(&desired).arg("-o").arg(&out).ok();
         std::fs::read_to_string(out).unwrap()
     })
 }
