@@ -7,9 +7,7 @@
 
 mod common;
 
-use std::process::Command;
-
-use common::{dataset, fit_plan, out_dir, rrd_rows, vsrun};
+use common::{dataset, fit_plan, out_dir, rrd_rows, Bin};
 use vservo::io::plan::Plan;
 
 fn rotation_rows(v: &serde_json::Value) -> nalgebra::Rotation3<f64> {
@@ -83,7 +81,17 @@ fn vsplan_fit_makes_a_plan_whose_splines_follow_the_samples_and_the_truth() {
     );
     // The samples' noise is small since the known-normal fit is made in pixels (0.086° RMS
     // against the truth, most of it the plan's R* — a bias no smoothing removes): the spline
-    // must not be worse than the samples, and close to the truth.
+    // must not be worse than the samples, and close to the truth. docs/experiments.md: the
+    // samples' noise σ p_ed 0.004 px, Θ_d 0.024° (as vsplan says them); against the truth the
+    // samples 0.086°, the spline 0.080°, Θ̇_d 0.0069 rad/s (the same every run: to the last
+    // digit, or 5 %).
+    let sigma =
+        |r: &[vservo::core::spline::SmoothingReport]| r.iter().map(|x| x.noise_sigma.powi(2)).sum::<f64>().sqrt();
+    common::holds("plan: noise σ of p_ed, px", sigma(&plan.fit_report[0..2]), "0.004", 0.05);
+    common::holds("plan: noise σ of Θ_d, °", sigma(&plan.fit_report[3..6]).to_degrees(), "0.024", 0.05);
+    common::holds("plan: Θ_d samples against the truth, °", e_sample.to_degrees(), "0.086", 0.05);
+    common::holds("plan: Θ_d spline against the truth, °", e_spline.to_degrees(), "0.080", 0.05);
+    common::holds("plan: Θ̇_d against the truth, rad/s", e_rate, "0.0069", 0.05);
     assert!(
         e_spline <= e_sample && e_spline < 0.15f64.to_radians(),
         "smoothing does not approach the truth: spline {e_spline} vs samples {e_sample}"
@@ -102,9 +110,8 @@ fn vsrun_on_the_bundled_video_writes_jsonl_and_a_verified_rrd() {
     let plan = fit_plan();
     let jsonl = dir.join("cmd.jsonl");
     let rrd = dir.join("run.rrd");
-    let o = vsrun(&plan, &jsonl, &rrd).arg("--video").arg(dataset().join("current.mp4")).output().unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "vsrun failed: {stderr}");
+    let stderr =
+        Bin::vsrun().plan(plan).jsonl(&jsonl).save(&rrd).arg("--video").arg(dataset().join("current.mp4")).ok().stderr;
     println!("{stderr}");
     assert!(stderr.contains("601 frames"), "{stderr}");
     let text = std::fs::read_to_string(&jsonl).unwrap();
@@ -181,12 +188,15 @@ fn vsrun_synthetic_records_jpeg_frames_and_the_truth() {
     std::fs::create_dir_all(&dir).unwrap();
     let plan = fit_plan();
     let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
-    let o = vsrun(&plan, &jsonl, &rrd).args(["--synthetic", "--duration", "2", "--image-fps", "15"]).output().unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "vsrun failed: {stderr}");
+    let stderr = Bin::vsrun()
+        .plan(plan)
+        .jsonl(&jsonl)
+        .save(&rrd)
+        .args(["--synthetic", "--duration", "2", "--image-fps", "15"])
+        .ok()
+        .stderr;
     assert!(stderr.contains("61 frames, 0 lost") && stderr.contains("truth:"), "{stderr}");
-    let lines: Vec<serde_json::Value> =
-        std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let lines = common::records(&jsonl);
     assert_eq!(lines.len(), 61);
     for v in &lines {
         assert!(v["truth"]["e_v"].as_array().map(|a| a.len() == 3).unwrap_or(false), "truth in every synthetic record");
@@ -216,29 +226,16 @@ fn vsrun_synthetic_records_jpeg_frames_and_the_truth() {
 
 #[test]
 fn bad_input_exits_2_with_one_line() {
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .args(["--plan", "/no/such/plan.json", "--synthetic"])
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2));
-    let e = String::from_utf8_lossy(&o.stderr);
+    let e = Bin::vsrun().args(["--plan", "/no/such/plan.json", "--synthetic"]).exits(2).stderr;
     assert_eq!(e.trim().lines().count(), 1, "{e}");
     assert!(e.contains("/no/such/plan.json"));
     let empty = out_dir().join("empty");
     std::fs::create_dir_all(&empty).unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&empty).output().unwrap();
-    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
-    let o =
-        Command::new(env!("CARGO_BIN_EXE_vsplan")).args(["fit", "/tmp", "--tag", "tag36h11:99999"]).output().unwrap();
-    assert_eq!(o.status.code(), Some(2));
+    Bin::vsplan().arg("fit").arg(&empty).exits(2);
+    Bin::vsplan().args(["fit", "/tmp", "--tag", "tag36h11:99999"]).exits(2);
     let video = dataset().join("current.mp4");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .args(["--plan", "/no/such/plan.json", "--margin", "8", "--video"])
-        .arg(&video)
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--margin applies to --synthetic only"));
+    let e = Bin::vsrun().args(["--plan", "/no/such/plan.json", "--margin", "8", "--video"]).arg(&video).exits(2).stderr;
+    assert!(e.contains("--margin applies to --synthetic only"), "{e}");
 }
 
 #[test]
@@ -247,16 +244,14 @@ fn vsplan_record_from_a_video_makes_a_sequence_vsplan_fit_reads() {
     let _ = std::fs::remove_dir_all(&dir);
     let desired = dir.join("desired");
     let rrd = dir.join("record.rrd");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
+    let stdout = Bin::vsplan()
         .arg("record")
         .arg(dataset().join("current.mp4"))
         .arg(&desired)
         .args(["--duration", "1.5", "--reference", "3", "--save"])
         .arg(&rrd)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        .ok()
+        .stdout;
     // The live view, saved: the frames at 10 a second, the outline and the found series every frame.
     let rows = common::rrd_rows(&rrd);
     let (images, found, outline) = (
@@ -286,27 +281,18 @@ fn vsplan_record_from_a_video_makes_a_sequence_vsplan_fit_reads() {
     // vsplan fit takes the folder as it is (with the camera beside it).
     std::fs::copy(dataset().join("camera.json"), dir.join("camera.json")).unwrap();
     let plan = dir.join("plan.json");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&desired).arg("-o").arg(&plan).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    Bin::vsplan().arg("fit").arg(&desired).arg("-o").arg(&plan).ok();
     let p = Plan::load(&plan).unwrap();
     assert_eq!(p.samples.len(), 46);
     assert!((p.trajectory.end() - 1.5).abs() < 1e-6);
     // Into a folder that holds images already, or over an existing reference: refused.
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
-        .arg("record")
-        .arg(dataset().join("current.mp4"))
-        .arg(&desired)
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2));
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
+    Bin::vsplan().arg("record").arg(dataset().join("current.mp4")).arg(&desired).exits(2);
+    Bin::vsplan()
         .arg("record")
         .arg(dataset().join("current.mp4"))
         .arg(dir.join("other"))
         .args(["--reference", "0"])
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+        .exits(2);
 }
 
 #[test]
@@ -317,21 +303,10 @@ fn frames_from_another_camera_are_refused() {
     std::fs::create_dir_all(&dir).unwrap();
     let desired = common::short_desired(&dir, 8, true);
     let plan = dir.join("plan.json");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("fit").arg(&desired).arg("-o").arg(&plan).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    Bin::vsplan().arg("fit").arg(&desired).arg("-o").arg(&plan).ok();
     let jsonl = dir.join("run.jsonl");
     let video = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/large/current.mp4");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(&plan)
-        .arg("--video")
-        .arg(&video)
-        .arg("--jsonl")
-        .arg(&jsonl)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
+    let err = Bin::vsrun().plan(&plan).arg("--video").arg(&video).jsonl(&jsonl).exits(2).stderr;
     assert!(err.trim().lines().count() == 1 && err.contains("2048×2048") && err.contains("512×512"), "{err}");
     assert_eq!(
         std::fs::read_to_string(&jsonl).unwrap_or_default().lines().count(),
