@@ -9,6 +9,8 @@ mod common;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
+use common::{records, Bin};
+
 /// A free TCP port on 127.0.0.1 (bound, read, released).
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
@@ -35,10 +37,6 @@ fn h264_tcp(port: u16) -> Child {
     serve(&args, &format!("tcp://127.0.0.1:{port}?listen=1"))
 }
 
-fn records(path: &std::path::Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(path).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
-}
-
 #[test]
 fn a_tcp_stream_killed_for_two_seconds_is_reconnected_and_the_run_goes_on() {
     let plan = common::fit_plan();
@@ -49,8 +47,12 @@ fn a_tcp_stream_killed_for_two_seconds_is_reconnected_and_the_run_goes_on() {
     let mut server = h264_tcp(port);
     std::thread::sleep(Duration::from_millis(800));
     let url = format!("tcp://operator:s3cr3t-pw@127.0.0.1:{port}");
-    let run = common::vsrun(plan, &jsonl, &rrd)
+    let run = Bin::vsrun()
+        .plan(plan)
+        .jsonl(&jsonl)
+        .save(&rrd)
         .args(["--camera", &url, "--duration", "9"])
+        .command()
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -100,8 +102,12 @@ fn a_udp_stream_paused_for_two_seconds_is_a_stall_said_with_its_length() {
     let x264 = ["-c:v", "libx264", "-preset", "ultrafast", "-tune", "zerolatency", "-g", "15"];
     let args: Vec<&str> = x264.into_iter().chain(["-x264-params", "repeat-headers=1", "-f", "mpegts"]).collect();
     let mut server = serve(&args, &format!("udp://127.0.0.1:{port}?pkt_size=1316"));
-    let run = common::vsrun(plan, &jsonl, &rrd)
+    let run = Bin::vsrun()
+        .plan(plan)
+        .jsonl(&jsonl)
+        .save(&rrd)
         .args(["--camera", &format!("udp://127.0.0.1:{port}?overrun_nonfatal=1&fifo_size=1000000"), "--duration", "8"])
+        .command()
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -138,10 +144,10 @@ fn an_mjpeg_stream_over_http_is_tracked() {
     let url = format!("http://127.0.0.1:{port}/cam.mjpg");
     let mut server = serve(&["-c:v", "mjpeg", "-q:v", "3", "-f", "mpjpeg", "-listen", "1"], &url);
     std::thread::sleep(Duration::from_millis(800));
-    let o = common::vsrun(plan, &jsonl, &rrd).args(["--camera", &url, "--duration", "3"]).output().unwrap();
+    let o = Bin::vsrun().plan(plan).jsonl(&jsonl).save(&rrd).args(["--camera", &url, "--duration", "3"]).output();
     server.kill().unwrap();
     let _ = server.wait();
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = o.stderr;
     assert!(o.status.success(), "{err}");
     let rs = records(&jsonl);
     assert!(rs.len() > 30 && rs.iter().filter(|r| r["status"] == "tracking").count() > 30, "{err}");
@@ -151,14 +157,11 @@ fn an_mjpeg_stream_over_http_is_tracked() {
 fn a_url_with_nothing_serving_is_a_one_line_error_without_its_password() {
     let plan = common::fit_plan();
     let port = free_port();
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .args(["--plan"])
-        .arg(plan)
+    let err = Bin::vsrun()
+        .plan(plan)
         .args(["--camera", &format!("rtsp://me:pa55word@127.0.0.1:{port}/live")])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
+        .exits(2)
+        .stderr;
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("rtsp://me:***@127.0.0.1") && !err.contains("pa55word"), "{err}");
 }

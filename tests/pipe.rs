@@ -33,11 +33,12 @@ impl Frames {
 }
 
 fn vsrun(plan: &std::path::Path, extra: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .args(["--plan"])
-        .arg(plan)
-        .args(["--video", "-", "--jsonl", "-"])
+    common::Bin::vsrun()
+        .plan(plan)
+        .args(["--video", "-"])
+        .jsonl("-")
         .args(extra)
+        .command()
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -235,10 +236,11 @@ fn vsplan_records_a_piped_stream_with_its_times() {
     let mut frames = Frames::new(&plan);
     let dir = common::out_dir().join("pipe-record");
     let _ = std::fs::remove_dir_all(&dir);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_vsplan"))
+    let mut child = common::Bin::vsplan()
         .args(["record", "-"])
         .arg(dir.join("desired"))
         .args(["--reference", "0"])
+        .command()
         .stdin(Stdio::piped())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
