@@ -48,17 +48,8 @@ pub fn fit_plan() -> &'static Path {
         std::fs::create_dir_all(&dir).unwrap();
         let plan = dir.join("plan.json");
         let rrd = dir.join("plan.rrd");
-        let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
-            .args(["fit"])
-            .arg(dataset().join("desired"))
-            .arg("-o")
-            .arg(&plan)
-            .arg("--save")
-            .arg(&rrd)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "vsplan failed: {}", String::from_utf8_lossy(&o.stderr));
-        println!("{}", String::from_utf8_lossy(&o.stdout));
+        let o = Bin::vsplan().arg("fit").arg(dataset().join("desired")).arg("-o").arg(&plan).save(&rrd).ok();
+        println!("{}", o.stdout);
         plan
     })
 }
