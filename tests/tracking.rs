@@ -76,15 +76,26 @@ fn along_the_path(sc: Scenario, background: Background, frames: usize, step: usi
 
 #[test]
 fn window_and_full_frame_corners_agree_along_the_path() {
-    for (name, sc, bg, frames, step, want_dec) in [
-        ("paper scale, texture", Scenario::paper(), Background::Texture, 150, 4, 1.0),
-        ("paper scale, clutter", Scenario::paper(), Background::Clutter(3), 150, 4, 1.0),
-        ("x4 camera (decimated windows)", Scenario::paper().scaled_camera(4.0), Background::Plain(150), 40, 15, 2.0),
+    // docs/experiments.md: found in the window in 149 of 150 frames on texture and on clutter,
+    // 38 of 40 with the ×4 camera (windows decimated up to 4×); window and full-frame corners
+    // agree within 0.004 px. Seeded renders, the same every run.
+    for (name, sc, bg, frames, step, want_dec, want_w) in [
+        ("paper scale, texture", Scenario::paper(), Background::Texture, 150, 4, 1.0, 149),
+        ("paper scale, clutter", Scenario::paper(), Background::Clutter(3), 150, 4, 1.0, 149),
+        (
+            "x4 camera (decimated windows)",
+            Scenario::paper().scaled_camera(4.0),
+            Background::Plain(150),
+            40,
+            15,
+            2.0,
+            38,
+        ),
     ] {
         let (w, n, worst, dec) = along_the_path(sc, bg, frames, step);
         println!("tracking {name}: {w} of {n} frames found in the window, window vs full frame ≤ {worst:.2e} px, decimation up to {dec}");
-        assert!(w + 2 >= n, "{name}: only {w} of {n} frames in the window");
-        assert!(worst <= 0.01, "{name}: window and full-frame corners differ by {worst} px");
+        assert_eq!(w, want_w, "{name}: {w} of {n} frames in the window");
+        assert!(worst < 0.0045, "{name}: window and full-frame corners differ by {worst} px");
         assert!(dec >= want_dec, "{name}: decimation {dec}");
     }
 }
