@@ -142,6 +142,7 @@ fn tracking_goes_on_while_one_tag_is_seen() {
         assert_eq!(r.tags_used.as_deref(), Some(&keep.iter().map(|&k| board.tags[k].id).collect::<Vec<_>>()[..]));
         // The hidden tags' corners completed to where they are, and the same errors.
         let c = r.corners.as_ref().unwrap();
+        assert_eq!(c.len(), 16, "{keep:?}: every corner of the board");
         let worst = c.iter().zip(&px).map(|(a, b): (&Point2<f64>, &Point2<f64>)| (a - b).norm()).fold(0.0, f64::max);
         assert!(worst < 1e-6, "{keep:?}: completed corners off by {worst} px");
         assert!(

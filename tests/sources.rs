@@ -166,7 +166,7 @@ fn decoder_thread_queues_files_and_keeps_only_the_newest_live_frame() {
     }
     let dropped = d.dropped();
     d.finish();
-    assert!(seen.windows(2).all(|w| w[0] < w[1]), "newest first, in order: {seen:?}");
+    assert!(seen.len() >= 2 && seen.windows(2).all(|w| w[0] < w[1]), "newest first, in order: {seen:?}");
     assert!(
         dropped > 0 && seen.len() < 40,
         "a slow consumer sees fewer frames: {} seen, {dropped} dropped",
