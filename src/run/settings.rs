@@ -351,6 +351,24 @@ mod tests {
     }
 
     #[test]
+    fn the_papers_gains_as_time_constants_on_its_scene() {
+        // docs/equations.md: the paper's K_v (59) on its scene (z_1* ≈ 4.0 m) is τ_v = 0.66 /
+        // 0.50 / 0.80 s, its γ_1 = 3·10⁻⁶ τ_z ≈ 190 s, its Γ_2 τ_s ≈ 0.8 s.
+        let plan = plan();
+        let scale = plan.task_scale().unwrap();
+        let z = scale.z1_star_m;
+        assert!((z - 4.0).abs() < 0.05, "{z}");
+        let g = Gains::paper_noise_free();
+        for (k, want) in [(g.k_v.x, 0.66), (g.k_v.y, 0.50), (g.k_v.z, 0.80)] {
+            assert!((z / k - want).abs() < 0.005, "τ_v = {} s for K_v {k}, documented {want}", z / k);
+        }
+        let t = g.time_constants(&scale, Configuration::FixedCamera);
+        println!("τ_z {} s, τ_s {} s", t.tau_z, t.tau_s);
+        assert!((t.tau_z / 190.0 - 1.0).abs() < 0.05, "τ_z {} s, documented ≈ 190", t.tau_z);
+        assert!((t.tau_s - 0.8).abs() < 0.05, "τ_s {} s, documented ≈ 0.8", t.tau_s);
+    }
+
+    #[test]
     fn initial_estimates_given_override_the_plans_and_say_who_gave_them() {
         let plan = plan();
         let s1 = Vector3::new(0.1, 0.2, 0.3);
