@@ -222,6 +222,11 @@ fn name(what: &'static str, topic: &str, settings: &NodeSettings) -> Result<Name
     }
 }
 
+/// The QoS of services, both ends: reliable, keep last 10 (rcl's default for services).
+fn service_qos() -> QosProfile {
+    QosProfile::publisher_default().reliability_reliable(WhenFull::DEFAULT).history(History::KeepLast { depth: 10 })
+}
+
 impl Ros2Node {
     /// Joins the domain and starts the node (with its spinner, so that graph tools list it).
     pub fn open(settings: NodeSettings) -> Result<Self, Ros2Error> {
@@ -297,9 +302,7 @@ impl Ros2Node {
         Resp: ros2_client::Message + 'static,
     {
         let n = name("service", service, &self.settings)?;
-        let qos = QosProfile::publisher_default()
-            .reliability_reliable(WhenFull::DEFAULT)
-            .history(History::KeepLast { depth: 10 });
+        let qos = service_qos();
         self.node
             .create_server(self.settings.service_mapping, &n, &ServiceTypeName::new(pkg, ty), qos.clone(), qos)
             .map_err(dds(format!("offer service {service}")))
@@ -312,9 +315,7 @@ impl Ros2Node {
         Resp: ros2_client::Message + 'static,
     {
         let n = name("service", service, &self.settings)?;
-        let qos = QosProfile::publisher_default()
-            .reliability_reliable(WhenFull::DEFAULT)
-            .history(History::KeepLast { depth: 10 });
+        let qos = service_qos();
         self.node
             .create_client(self.settings.service_mapping, &n, &ServiceTypeName::new(pkg, ty), qos.clone(), qos)
             .map_err(dds(format!("call service {service}")))
