@@ -112,10 +112,12 @@ fn a_bad_camera_file_is_one_line_naming_the_key() {
         ("not a camera at all: [".to_string(), "camera"),
     ];
     for (text, key) in cases {
-        let e = camera_file::parse(&text).expect_err(key).0;
+        let e = camera_file::parse(&text).expect_err(key).to_string();
         assert!(e.contains(key) && !e.contains('\n'), "{key}: {e}");
     }
-    let e = camera_file::read(std::path::Path::new("/no/such/camera.yml")).unwrap_err().0;
+    let e = camera_file::read(std::path::Path::new("/no/such/camera.yml")).unwrap_err();
+    assert!(matches!(e, camera_file::CameraFileError::Unreadable { .. }), "{e:?}");
+    let e = e.to_string();
     assert!(e.contains("/no/such/camera.yml"), "{e}");
 }
 

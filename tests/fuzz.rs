@@ -332,7 +332,8 @@ fn fuzz_findings_are_refused() {
     let e = vservo::io::camera_file::parse(
         r#"{"fu_px": 1, "fv_px": 1e-300, "u0_px": 0, "v0_px": 0, "width_px": 1, "height_px": 1}"#,
     )
-    .unwrap_err()
-    .0;
+    .unwrap_err();
+    assert!(matches!(e, vservo::io::camera_file::CameraFileError::VservoJson(_)), "{e:?}");
+    let e = e.to_string();
     assert!(e.contains("focal"), "{e}");
 }

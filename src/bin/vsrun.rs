@@ -9,6 +9,7 @@ mod common;
 use clap::Parser;
 use common::{bad, runtime, Failure};
 use vservo::core::hold::Hold;
+use vservo::io::notice::Notices;
 use vservo::io::plan::Plan;
 use vservo::run::config::{ConfigError, RunConfig};
 use vservo::run::pipeline::{Outputs, Pipeline, Remote, Summary};
@@ -66,7 +67,8 @@ fn run(a: RunConfig) -> Result<(), Failure> {
     let duration = a.duration(&plan);
     let start = a.start(&plan).map_err(failed)?;
     say(start.notes.iter().map(|n| format!("warning: {n}")));
-    let mut node = a.ros2_node().map_err(failed)?;
+    let notices = Notices::new(|n| eprintln!("vsrun: {n}"));
+    let mut node = a.ros2_node(notices).map_err(failed)?;
     let (input, notes) = a.open_input(&plan, &start, &frames, duration, node.as_mut()).map_err(failed)?;
     say(notes);
     let det = TagDetector::new(DetectorConfig {

@@ -51,8 +51,11 @@ pub enum Hold {
 
 /// A hold that cannot apply to a command frame.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{0}")]
-pub struct HoldError(pub String);
+pub enum HoldError {
+    /// A spatial hold asked for a body twist (any frame but a fixed camera's camera or base).
+    #[error("--hold spatial: a command in the {} frame{} is a body twist (it turns with what moves); a spatial hold is for a fixed camera's camera or base frame", frame.name(), if *configuration == Configuration::CameraInHand { " with the camera in hand" } else { "" })]
+    SpatialOnBodyTwist { configuration: Configuration, frame: CommandFrame },
+}
 
 impl Hold {
     /// The hold a robot gives a command in `frame`: [`Hold::Auto`] made definite; a spatial
@@ -63,11 +66,7 @@ impl Hold {
         match self {
             Hold::Auto if outer => Ok(Hold::Spatial),
             Hold::Auto => Ok(Hold::Body),
-            Hold::Spatial if !outer => Err(HoldError(format!(
-                "--hold spatial: a command in the {} frame{} is a body twist (it turns with what moves); a spatial hold is for a fixed camera's camera or base frame",
-                frame.name(),
-                if configuration == Configuration::CameraInHand { " with the camera in hand" } else { "" }
-            ))),
+            Hold::Spatial if !outer => Err(HoldError::SpatialOnBodyTwist { configuration, frame }),
             h => Ok(h),
         }
     }

@@ -75,9 +75,39 @@ pub struct RobotTwist {
 }
 
 /// A robot frame that cannot be formed, or a transform that is not one.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{0}")]
-pub struct RobotError(pub String);
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum RobotError {
+    #[error("--tool-from-camera is the hand–eye transform of --config camera-in-hand; with a fixed camera give --tool-from-target")]
+    HandEyeWithFixedCamera,
+    #[error("--command-frame base needs --base-from-camera (the fixed camera's pose in the robot base)")]
+    BaseNeedsExtrinsics,
+    #[error("--command-frame tool needs --tool-from-target (the target's pose in the tool frame)")]
+    ToolNeedsTargetMount,
+    #[error("--tool-from-target is for --config fixed-camera (the target on the end-effector); in hand give --tool-from-camera")]
+    TargetMountInHand,
+    #[error("--base-from-camera is the fixed camera's extrinsics; with the camera in hand it moves")]
+    ExtrinsicsInHand,
+    #[error("--command-frame base with the camera in hand needs the tool's pose in the base as the arm moves (the robot's forward kinematics) and the hand–eye transform: vservo reads both from TF with --ros2-image (the images' frame, --ros2-tool-frame, --ros2-base-frame); without TF use --command-frame tool with --tool-from-camera")]
+    BaseInHandNeedsTf,
+    #[error(
+        "--command-frame tool needs --tool-from-camera (the camera's pose in the tool frame, the hand–eye transform)"
+    )]
+    ToolNeedsHandEye,
+    #[error("not a list of numbers ({0})")]
+    NotNumbers(String),
+    #[error("a number is not finite")]
+    NotFinite,
+    #[error("rotation vector of {0:.3} rad: more than a full turn (radians expected)")]
+    BeyondFullTurn(f64),
+    #[error("the 4×4 matrix's last row is {0:?}, not [0, 0, 0, 1]")]
+    NotHomogeneous([f64; 4]),
+    #[error("the 4×4 matrix's upper-left 3×3 is not a rotation (‖RᵀR − I‖_max = {off:.2e}, det {det:.4})")]
+    NotRotation { off: f64, det: f64 },
+    #[error(
+        "{0} numbers: expected 6 (rx,ry,rz,tx,ty,tz: rotation vector in rad, translation in m) or 16 (a 4×4 matrix)"
+    )]
+    Count(usize),
+}
 
 /// Whether `frame` can be formed for `configuration` from `mounting`, and no transform is
 /// given that the configuration cannot use.
@@ -85,30 +115,26 @@ pub fn check(configuration: Configuration, frame: CommandFrame, m: &Mounting) ->
     match configuration {
         Configuration::FixedCamera => {
             if m.tool_from_camera.is_some() {
-                return Err(RobotError("--tool-from-camera is the hand–eye transform of --config camera-in-hand; with a fixed camera give --tool-from-target".into()));
+                return Err(RobotError::HandEyeWithFixedCamera);
             }
             match frame {
-                CommandFrame::Base if m.base_from_camera.is_none() => Err(RobotError(
-                    "--command-frame base needs --base-from-camera (the fixed camera's pose in the robot base)".into(),
-                )),
-                CommandFrame::Tool if m.tool_from_target.is_none() => Err(RobotError(
-                    "--command-frame tool needs --tool-from-target (the target's pose in the tool frame)".into(),
-                )),
+                CommandFrame::Base if m.base_from_camera.is_none() => Err(RobotError::BaseNeedsExtrinsics),
+                CommandFrame::Tool if m.tool_from_target.is_none() => Err(RobotError::ToolNeedsTargetMount),
                 _ => Ok(()),
             }
         }
         Configuration::CameraInHand => {
             if m.tool_from_target.is_some() {
-                return Err(RobotError("--tool-from-target is for --config fixed-camera (the target on the end-effector); in hand give --tool-from-camera".into()));
+                return Err(RobotError::TargetMountInHand);
             }
             if m.base_from_camera.is_some() && frame != CommandFrame::Base {
-                return Err(RobotError(
-                    "--base-from-camera is the fixed camera's extrinsics; with the camera in hand it moves".into(),
-                ));
+                return Err(RobotError::ExtrinsicsInHand);
             }
             match frame {
-                CommandFrame::Base if m.base_from_camera.is_none() || m.tool_from_camera.is_none() => Err(RobotError("--command-frame base with the camera in hand needs the tool's pose in the base as the arm moves (the robot's forward kinematics) and the hand–eye transform: vservo reads both from TF with --ros2-image (the images' frame, --ros2-tool-frame, --ros2-base-frame); without TF use --command-frame tool with --tool-from-camera".into())),
-                CommandFrame::Tool if m.tool_from_camera.is_none() => Err(RobotError("--command-frame tool needs --tool-from-camera (the camera's pose in the tool frame, the hand–eye transform)".into())),
+                CommandFrame::Base if m.base_from_camera.is_none() || m.tool_from_camera.is_none() => {
+                    Err(RobotError::BaseInHandNeedsTf)
+                }
+                CommandFrame::Tool if m.tool_from_camera.is_none() => Err(RobotError::ToolNeedsHandEye),
                 _ => Ok(()),
             }
         }
@@ -192,33 +218,39 @@ pub fn parse_transform(text: &str) -> Result<Isometry3<f64>, RobotError> {
         .filter(|s| !s.is_empty())
         .map(|s| s.parse::<f64>())
         .collect();
-    let nums = nums.map_err(|e| RobotError(format!("not a list of numbers ({e})")))?;
+    let nums = nums.map_err(|e| RobotError::NotNumbers(e.to_string()))?;
     if nums.iter().any(|x| !x.is_finite()) {
-        return Err(RobotError("a number is not finite".into()));
+        return Err(RobotError::NotFinite);
     }
     match nums.len() {
         6 => {
             let rv = Vector3::new(nums[0], nums[1], nums[2]);
             if rv.norm() > 2.0 * std::f64::consts::PI {
-                return Err(RobotError(format!("rotation vector of {:.3} rad: more than a full turn (radians expected)", rv.norm())));
+                return Err(RobotError::BeyondFullTurn(rv.norm()));
             }
-            Ok(Isometry3::from_parts(Translation3::new(nums[3], nums[4], nums[5]), UnitQuaternion::from_rotation_matrix(&so3::exp(&rv))))
+            Ok(Isometry3::from_parts(
+                Translation3::new(nums[3], nums[4], nums[5]),
+                UnitQuaternion::from_rotation_matrix(&so3::exp(&rv)),
+            ))
         }
         16 => {
             let t = Matrix4::from_row_slice(&nums);
             let last = t.fixed_view::<1, 4>(3, 0);
             if (last[0].abs() + last[1].abs() + last[2].abs() + (last[3] - 1.0).abs()) > 1e-9 {
-                return Err(RobotError(format!("the 4×4 matrix's last row is {:?}, not [0, 0, 0, 1]", [last[0], last[1], last[2], last[3]])));
+                return Err(RobotError::NotHomogeneous([last[0], last[1], last[2], last[3]]));
             }
             let r = t.fixed_view::<3, 3>(0, 0).into_owned();
             let off = (r.transpose() * r - nalgebra::Matrix3::identity()).abs().max();
             if off > 1e-4 || r.determinant() < 0.0 {
-                return Err(RobotError(format!("the 4×4 matrix's upper-left 3×3 is not a rotation (‖RᵀR − I‖_max = {off:.2e}, det {:.4})", r.determinant())));
+                return Err(RobotError::NotRotation { off, det: r.determinant() });
             }
             let rot = so3::nearest_rotation(&r);
-            Ok(Isometry3::from_parts(Translation3::new(t[(0, 3)], t[(1, 3)], t[(2, 3)]), UnitQuaternion::from_rotation_matrix(&rot)))
+            Ok(Isometry3::from_parts(
+                Translation3::new(t[(0, 3)], t[(1, 3)], t[(2, 3)]),
+                UnitQuaternion::from_rotation_matrix(&rot),
+            ))
         }
-        n => Err(RobotError(format!("{n} numbers: expected 6 (rx,ry,rz,tx,ty,tz: rotation vector in rad, translation in m) or 16 (a 4×4 matrix)"))),
+        n => Err(RobotError::Count(n)),
     }
 }
 
@@ -269,9 +301,10 @@ mod tests {
         // Without the tool's pose in the base (no TF) it cannot be formed.
         let no_tf = Mounting { tool_from_camera: Some(tool_from_camera), ..Default::default() };
         let e = check(Configuration::CameraInHand, CommandFrame::Base, &no_tf).unwrap_err();
-        assert!(e.0.contains("forward kinematics") && e.0.contains("TF"), "{e}");
+        assert_eq!(e, RobotError::BaseInHandNeedsTf);
+        assert!(e.to_string().contains("forward kinematics") && e.to_string().contains("TF"), "{e}");
         // A base pose in hand is for the base frame only.
-        assert!(check(Configuration::CameraInHand, CommandFrame::Tool, &m).is_err());
+        assert_eq!(check(Configuration::CameraInHand, CommandFrame::Tool, &m), Err(RobotError::ExtrinsicsInHand));
     }
 
     #[test]
@@ -286,16 +319,20 @@ mod tests {
             .unwrap()
             .to_homogeneous()
             .is_identity(0.0));
+        assert_eq!(parse_transform("1 2 3"), Err(RobotError::Count(3)));
         assert!(parse_transform("1 2 3").unwrap_err().to_string().contains("3 numbers"));
-        assert!(parse_transform("[[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]")
-            .unwrap_err()
-            .to_string()
-            .contains("not a rotation"));
-        assert!(parse_transform("[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,1,1]]")
-            .unwrap_err()
-            .to_string()
-            .contains("last row"));
+        let scaled = parse_transform("[[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]").unwrap_err();
+        assert!(matches!(scaled, RobotError::NotRotation { det, .. } if (det - 2.0).abs() < 1e-12), "{scaled:?}");
+        assert!(scaled.to_string().contains("not a rotation"));
+        assert_eq!(
+            parse_transform("[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,1,1]]"),
+            Err(RobotError::NotHomogeneous([0.0, 0.0, 1.0, 1.0]))
+        );
+        assert!(
+            matches!(parse_transform("0,0,90,0,0,0"), Err(RobotError::BeyondFullTurn(a)) if (a - 90.0).abs() < 1e-12)
+        );
         assert!(parse_transform("0,0,90,0,0,0").unwrap_err().to_string().contains("radians"));
-        assert!(parse_transform("a,b").is_err());
+        assert!(matches!(parse_transform("a,b"), Err(RobotError::NotNumbers(_))));
+        assert_eq!(parse_transform("0,0,0,1,2,inf"), Err(RobotError::NotFinite));
     }
 }

@@ -22,29 +22,49 @@ pub enum Board {
 
 /// A calibration that could not be made (too few views, OpenCV refused, a camera that is not one).
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{0}")]
-pub struct CalibrateError(pub String);
+pub enum CalibrateError {
+    /// A board description that does not parse.
+    #[error(
+        "{0:?}: expected chessboard:COLSxROWS:SQUARE_M or circles:COLSxROWS:SPACING_M (e.g. chessboard:9x6:0.025)"
+    )]
+    BoardSyntax(String),
+    /// A board of too few or too many points, or a size that is not metres.
+    #[error("{0:?}: at least 2×2 (at most 100×100) points and a size in metres in (0, 10)")]
+    BoardRange(String),
+    #[error("no images")]
+    NoImages,
+    /// The images are not all of one size.
+    #[error("{name} is {width}×{height}, the first image {first_width}×{first_height}")]
+    SizeDiffers { name: String, width: u32, height: u32, first_width: u32, first_height: u32 },
+    /// The board was found in too few views.
+    #[error("the board was found in {found} of {images} images; at least 3 views are needed")]
+    TooFewViews { found: usize, images: usize },
+    /// OpenCV refused (its message on one line).
+    #[error("{0}")]
+    OpenCv(String),
+    /// The estimate is not a camera (non-positive focal lengths, coefficients out of range).
+    #[error("the calibration is not a usable camera: {0}")]
+    NotACamera(String),
+}
 
 impl std::str::FromStr for Board {
     type Err = CalibrateError;
     /// "chessboard:9x6:0.025" or "circles:7x5:0.03".
     fn from_str(s: &str) -> Result<Self, CalibrateError> {
-        Self::parse(s).map_err(CalibrateError)
+        Self::parse(s)
     }
 }
 
 impl Board {
-    fn parse(s: &str) -> Result<Self, String> {
-        let usage = || {
-            format!("{s:?}: expected chessboard:COLSxROWS:SQUARE_M or circles:COLSxROWS:SPACING_M (e.g. chessboard:9x6:0.025)")
-        };
+    fn parse(s: &str) -> Result<Self, CalibrateError> {
+        let usage = || CalibrateError::BoardSyntax(s.to_string());
         let parts: Vec<&str> = s.split(':').collect();
         let [kind, dims, size] = parts.as_slice() else { return Err(usage()) };
         let (c, r) = dims.split_once(['x', 'X']).ok_or_else(usage)?;
         let (cols, rows): (u32, u32) = (c.parse().map_err(|_| usage())?, r.parse().map_err(|_| usage())?);
         let m: f64 = size.parse().map_err(|_| usage())?;
         if !(cols >= 2 && rows >= 2 && cols <= 100 && rows <= 100 && m > 0.0 && m < 10.0) {
-            return Err(format!("{s:?}: at least 2×2 (at most 100×100) points and a size in metres in (0, 10)"));
+            return Err(CalibrateError::BoardRange(s.to_string()));
         }
         match *kind {
             "chessboard" => Ok(Board::Chessboard { cols, rows, square_m: m }),
@@ -142,17 +162,13 @@ pub struct Calibration {
     pub coverage: f64,
 }
 
-fn cv(e: opencv::Error) -> String {
-    e.message.split_whitespace().collect::<Vec<_>>().join(" ")
+fn cv(e: opencv::Error) -> CalibrateError {
+    CalibrateError::OpenCv(e.message.split_whitespace().collect::<Vec<_>>().join(" "))
 }
 
 /// Calibrates from named gray images of one size.
 pub fn calibrate(images: &[(String, GrayImage)], board: &Board) -> Result<Calibration, CalibrateError> {
-    calibrate_text(images, board).map_err(CalibrateError)
-}
-
-fn calibrate_text(images: &[(String, GrayImage)], board: &Board) -> Result<Calibration, String> {
-    let Some((_, first)) = images.first() else { return Err("no images".into()) };
+    let Some((_, first)) = images.first() else { return Err(CalibrateError::NoImages) };
     let (w, h) = (first.width, first.height);
     let object = board.object_points();
     let (mut obj_all, mut img_all) = (Vector::<Vector<Point3f>>::new(), Vector::<Vector<Point2f>>::new());
@@ -161,9 +177,15 @@ fn calibrate_text(images: &[(String, GrayImage)], board: &Board) -> Result<Calib
     let mut cells = [false; 16];
     for (name, img) in images {
         if (img.width, img.height) != (w, h) {
-            return Err(format!("{name} is {}×{}, the first image {w}×{h}", img.width, img.height));
+            return Err(CalibrateError::SizeDiffers {
+                name: name.clone(),
+                width: img.width,
+                height: img.height,
+                first_width: w,
+                first_height: h,
+            });
         }
-        let mat = crate::io::image::mat_from_gray(img).map_err(|e| e.to_string())?;
+        let mat = crate::io::image::mat_from_gray(img).map_err(|e| CalibrateError::OpenCv(e.to_string()))?;
         if let Some(pts) = board.find(&mat).map_err(cv)? {
             for p in pts.iter() {
                 let (cx, cy) = (
@@ -179,11 +201,7 @@ fn calibrate_text(images: &[(String, GrayImage)], board: &Board) -> Result<Calib
         views.push(View { name: name.clone(), rms_px: None });
     }
     if used.len() < 3 {
-        return Err(format!(
-            "the board was found in {} of {} images; at least 3 views are needed",
-            used.len(),
-            images.len()
-        ));
+        return Err(CalibrateError::TooFewViews { found: used.len(), images: images.len() });
     }
     let (mut k, mut d) = (Mat::default(), Mat::default());
     let (mut rvecs, mut tvecs) = (Vector::<Mat>::new(), Vector::<Mat>::new());
@@ -222,7 +240,7 @@ fn calibrate_text(images: &[(String, GrayImage)], board: &Board) -> Result<Calib
             .sum();
         views[vi].rms_px = Some((s / seen.len().max(1) as f64).sqrt());
     }
-    let at = |r: i32, c: i32| -> Result<f64, String> { k.at_2d::<f64>(r, c).map(|x| *x).map_err(cv) };
+    let at = |r: i32, c: i32| -> Result<f64, CalibrateError> { k.at_2d::<f64>(r, c).map(|x| *x).map_err(cv) };
     let coeffs: Vec<f64> =
         (0..d.total() as i32).map(|i| d.at::<f64>(i).map(|x| *x).map_err(cv)).collect::<Result<_, _>>()?;
     let (fu, fv, u0, v0) = (at(0, 0)?, at(1, 1)?, at(0, 2)?, at(1, 2)?);
@@ -234,8 +252,8 @@ fn calibrate_text(images: &[(String, GrayImage)], board: &Board) -> Result<Calib
         skew_angle_rad: std::f64::consts::FRAC_PI_2,
         width_px: w,
         height_px: h,
-        distortion: Distortion::from_coefficients(&coeffs).map_err(|e| e.to_string())?,
+        distortion: Distortion::from_coefficients(&coeffs).map_err(|e| CalibrateError::NotACamera(e.to_string()))?,
     };
-    camera.validate().map_err(|e| format!("the calibration is not a usable camera: {e}"))?;
+    camera.validate().map_err(|e| CalibrateError::NotACamera(e.to_string()))?;
     Ok(Calibration { camera, rms_px: rms, views, coverage: cells.iter().filter(|&&c| c).count() as f64 / 16.0 })
 }

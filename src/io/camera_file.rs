@@ -6,7 +6,7 @@
 //! `distortion_coefficients`, `image_width`, `image_height`). Read through OpenCV's
 //! FileStorage (the only user of it).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use opencv::core::{FileNode, FileStorage};
 use opencv::prelude::*;
@@ -24,31 +24,53 @@ pub enum CameraFormat {
 
 /// A camera file that cannot be read or is not a camera: one line naming the file and the key at fault.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{0}")]
-pub struct CameraFileError(pub String);
+pub enum CameraFileError {
+    /// The file cannot be read (missing, a directory, not UTF-8…).
+    #[error("camera file {}: {why}", path.display())]
+    Unreadable { path: PathBuf, why: String },
+    /// What the file's text holds is wrong (the error inside).
+    #[error("camera file {}: {error}", path.display())]
+    InFile { path: PathBuf, error: Box<CameraFileError> },
+    /// None of the formats: not vservo JSON, not a FileStorage (OpenCV's message, when it gave one).
+    #[error("not a camera file vservo knows (vservo JSON, OpenCV YAML/XML/JSON, ROS camera_info){detail}", detail = .0.as_ref().map(|m| format!(": {m}")).unwrap_or_default())]
+    UnknownFormat(Option<String>),
+    /// vservo's JSON camera with a field missing or out of range.
+    #[error("{0}")]
+    VservoJson(String),
+    /// A key the format needs is not there.
+    #[error("no key \"{0}\"")]
+    MissingKey(String),
+    /// A key is there but its value is not what it must be.
+    #[error("key \"{key}\": {why}")]
+    BadKey { key: String, why: String },
+    /// OpenCV's FileStorage failed reading a node.
+    #[error("{0}")]
+    Storage(String),
+    /// The file cannot be written.
+    #[error("{}: {why}", path.display())]
+    Write { path: PathBuf, why: String },
+}
+
+fn bad_key(key: &str, why: impl std::fmt::Display) -> CameraFileError {
+    CameraFileError::BadKey { key: key.to_string(), why: why.to_string() }
+}
 
 /// Reads a camera file; errors are one line naming the file and, when one is at fault, the key.
 pub fn read(path: &Path) -> Result<(Intrinsics, CameraFormat), CameraFileError> {
-    read_text(path).map_err(CameraFileError)
-}
-
-fn read_text(path: &Path) -> Result<(Intrinsics, CameraFormat), String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("camera file {}: {e}", path.display()))?;
-    parse(&text).map_err(|e| format!("camera file {}: {e}", path.display()))
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CameraFileError::Unreadable { path: path.to_path_buf(), why: e.to_string() })?;
+    parse(&text).map_err(|e| CameraFileError::InFile { path: path.to_path_buf(), error: Box::new(e) })
 }
 
 /// Parses a camera file's text (any of the formats).
 pub fn parse(text: &str) -> Result<(Intrinsics, CameraFormat), CameraFileError> {
-    parse_text(text).map_err(CameraFileError)
-}
-
-fn parse_text(text: &str) -> Result<(Intrinsics, CameraFormat), String> {
     let t = text.trim_start();
     if t.starts_with('{') {
         if let Ok(v) = serde_json::from_str::<serde_json::Value>(t) {
             if v.get("fu_px").is_some() {
-                let cam: Intrinsics = serde_json::from_value(v).map_err(|e| e.to_string())?;
-                cam.validate().map_err(|e| e.to_string())?;
+                let cam: Intrinsics =
+                    serde_json::from_value(v).map_err(|e| CameraFileError::VservoJson(e.to_string()))?;
+                cam.validate().map_err(|e| CameraFileError::VservoJson(e.to_string()))?;
                 return Ok((cam, CameraFormat::VservoJson));
             }
         }
@@ -59,21 +81,15 @@ fn parse_text(text: &str) -> Result<(Intrinsics, CameraFormat), String> {
     } else {
         format!("%YAML:1.0\n---\n{text}")
     };
-    let fs = FileStorage::new(&source, opencv::core::FileStorage_READ | opencv::core::FileStorage_MEMORY, "").map_err(
-        |e| {
-            format!(
-                "not a camera file vservo knows (vservo JSON, OpenCV YAML/XML/JSON, ROS camera_info): {}",
-                one_line(&e.message)
-            )
-        },
-    )?;
+    let fs = FileStorage::new(&source, opencv::core::FileStorage_READ | opencv::core::FileStorage_MEMORY, "")
+        .map_err(|e| CameraFileError::UnknownFormat(Some(one_line(&e.message))))?;
     if !fs.is_opened().unwrap_or(false) {
-        return Err("not a camera file vservo knows (vservo JSON, OpenCV YAML/XML/JSON, ROS camera_info)".into());
+        return Err(CameraFileError::UnknownFormat(None));
     }
-    let node = |key: &str| -> Result<FileNode, String> {
-        let n = fs.get(key).map_err(|e| one_line(&e.message))?;
+    let node = |key: &str| -> Result<FileNode, CameraFileError> {
+        let n = fs.get(key).map_err(|e| CameraFileError::Storage(one_line(&e.message)))?;
         if n.is_none().unwrap_or(true) {
-            return Err(format!("no key \"{key}\""));
+            return Err(CameraFileError::MissingKey(key.to_string()));
         }
         Ok(n)
     };
@@ -86,31 +102,31 @@ fn parse_text(text: &str) -> Result<(Intrinsics, CameraFormat), String> {
         Err(e) => return Err(e),
     };
     if let Some(m) = model {
-        let model = m.to_string().map_err(|e| one_line(&e.message))?;
+        let model = m.to_string().map_err(|e| CameraFileError::Storage(one_line(&e.message)))?;
         match model.as_str() {
             "plumb_bob" | "rational_polynomial" | "" => {}
             other => {
-                return Err(format!(
-                    "key \"distortion_model\": {other:?} is not supported (plumb_bob or rational_polynomial)"
+                return Err(bad_key(
+                    "distortion_model",
+                    format!("{other:?} is not supported (plumb_bob or rational_polynomial)"),
                 ))
             }
         }
     }
-    let size = |key: &str| -> Result<u32, String> {
+    let size = |key: &str| -> Result<u32, CameraFileError> {
         let n = node(key)?;
-        let v = n.real().map_err(|e| format!("key \"{key}\": {}", one_line(&e.message)))?;
+        let v = n.real().map_err(|e| bad_key(key, one_line(&e.message)))?;
         if !(v >= 1.0 && v <= 100_000.0 && v.fract() == 0.0) {
-            return Err(format!("key \"{key}\": {v} is not an image size in pixels"));
+            return Err(bad_key(key, format!("{v} is not an image size in pixels")));
         }
         Ok(v as u32)
     };
     let (width, height) = (size("image_width")?, size("image_height")?);
     let (rows, cols, a) = k;
     if (rows, cols) != (3, 3) {
-        return Err(format!("key \"camera_matrix\": {rows}×{cols}, expected 3×3"));
+        return Err(bad_key("camera_matrix", format!("{rows}×{cols}, expected 3×3")));
     }
-    let distortion =
-        Distortion::from_coefficients(&coeffs).map_err(|e| format!("key \"distortion_coefficients\": {e}"))?;
+    let distortion = Distortion::from_coefficients(&coeffs).map_err(|e| bad_key("distortion_coefficients", e))?;
     let cam = from_matrix(&a, width, height, distortion)?;
     Ok((cam, if ros { CameraFormat::RosCameraInfo } else { CameraFormat::OpenCv }))
 }
@@ -122,8 +138,8 @@ fn one_line(s: &str) -> String {
 
 /// A matrix node: an OpenCV matrix (`!!opencv-matrix`, `type_id="opencv-matrix"`) or a ROS
 /// map `{rows, cols, data}`, or a plain sequence; (rows, cols, row-major data).
-fn matrix(n: &FileNode, key: &str) -> Result<(usize, usize, Vec<f64>), String> {
-    let err = |why: String| format!("key \"{key}\": {why}");
+fn matrix(n: &FileNode, key: &str) -> Result<(usize, usize, Vec<f64>), CameraFileError> {
+    let err = |why: String| bad_key(key, why);
     let data_node =
         if n.is_map().unwrap_or(false) { n.get("data").map_err(|e| err(one_line(&e.message)))? } else { n.clone() };
     if !data_node.is_seq().unwrap_or(false) {
@@ -138,7 +154,7 @@ fn matrix(n: &FileNode, key: &str) -> Result<(usize, usize, Vec<f64>), String> {
         }
         data.push(x.real().map_err(|e| err(one_line(&e.message)))?);
     }
-    let dim = |name: &str| -> Result<Option<usize>, String> {
+    let dim = |name: &str| -> Result<Option<usize>, CameraFileError> {
         if !n.is_map().unwrap_or(false) {
             return Ok(None);
         }
@@ -163,15 +179,15 @@ fn matrix(n: &FileNode, key: &str) -> Result<(usize, usize, Vec<f64>), String> {
 }
 
 /// K (row-major) as A of (52): fu = K₀₀, cot φ = −K₀₁/fu, fv = K₁₁ sin φ, (u0, v0) = (K₀₂, K₁₂).
-fn from_matrix(k: &[f64], width: u32, height: u32, distortion: Distortion) -> Result<Intrinsics, String> {
+fn from_matrix(k: &[f64], width: u32, height: u32, distortion: Distortion) -> Result<Intrinsics, CameraFileError> {
     let k22 = k[8];
     if !(k[3] == 0.0 && k[6] == 0.0 && k[7] == 0.0 && k22 != 0.0) {
-        return Err("key \"camera_matrix\": not a calibration matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]]".into());
+        return Err(bad_key("camera_matrix", "not a calibration matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]]"));
     }
     let k: Vec<f64> = k.iter().map(|x| x / k22).collect();
     let (fu, s, u0, fy, v0) = (k[0], k[1], k[2], k[4], k[5]);
     if !(fu > 0.0 && fy > 0.0) {
-        return Err(format!("key \"camera_matrix\": singular or not a camera (fx = {fu}, fy = {fy})"));
+        return Err(bad_key("camera_matrix", format!("singular or not a camera (fx = {fu}, fy = {fy})")));
     }
     let phi = f64::atan2(1.0, -s / fu);
     let cam = Intrinsics {
@@ -184,7 +200,7 @@ fn from_matrix(k: &[f64], width: u32, height: u32, distortion: Distortion) -> Re
         height_px: height,
         distortion,
     };
-    cam.validate().map_err(|e| format!("key \"camera_matrix\": {e}"))?;
+    cam.validate().map_err(|e| bad_key("camera_matrix", e))?;
     Ok(cam)
 }
 
@@ -192,14 +208,11 @@ fn from_matrix(k: &[f64], width: u32, height: u32, distortion: Distortion) -> Re
 /// `camera_matrix`, `distortion_coefficients` (k1, k2, p1, p2, k3[, k4, k5, k6]),
 /// `image_width`, `image_height`, and any further numbers (e.g. the RMS reprojection error).
 pub fn write_opencv(path: &Path, cam: &Intrinsics, extra: &[(&str, f64)]) -> Result<(), CameraFileError> {
-    write_opencv_text(path, cam, extra).map_err(CameraFileError)
-}
-
-fn write_opencv_text(path: &Path, cam: &Intrinsics, extra: &[(&str, f64)]) -> Result<(), String> {
-    let err = |e: opencv::Error| format!("{}: {}", path.display(), one_line(&e.message));
+    let write_error = |why: String| CameraFileError::Write { path: path.to_path_buf(), why };
+    let err = |e: opencv::Error| write_error(one_line(&e.message));
     let mut fs = FileStorage::new(path.to_string_lossy().as_ref(), opencv::core::FileStorage_WRITE, "").map_err(err)?;
     if !fs.is_opened().map_err(err)? {
-        return Err(format!("{}: cannot write", path.display()));
+        return Err(write_error("cannot write".into()));
     }
     let a = cam.matrix();
     let rows: Vec<Vec<f64>> = (0..3).map(|r| (0..3).map(|c| a[(r, c)]).collect()).collect();

@@ -16,6 +16,7 @@ pub mod dataset;
 pub mod disk;
 #[cfg(feature = "vision")]
 pub mod image;
+pub mod notice;
 pub mod plan;
 #[cfg(feature = "ros2")]
 pub mod ros2;

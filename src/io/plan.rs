@@ -151,9 +151,30 @@ pub struct DesiredInput {
 }
 
 /// Why a desired image has no corners (the sample is skipped, with this reason).
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{0}")]
-pub struct NoCorners(pub String);
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum NoCorners {
+    /// The image could not be read or decoded.
+    #[error("{0}")]
+    Unreadable(String),
+    /// The image is not the camera's size.
+    #[error("image is {width}×{height}, camera is {camera_width}×{camera_height}")]
+    WrongSize { width: u32, height: u32, camera_width: u32, camera_height: u32 },
+    /// The tag is not in the image.
+    #[error("tag not found ({others} other tags seen)")]
+    TagNotFound { others: usize },
+    /// The tag's id is seen more than once.
+    #[error("tag id seen {count} times (ambiguous)")]
+    Ambiguous { count: usize },
+    /// The detector failed, or the tags seen are not the board's (its words).
+    #[error("{0}")]
+    Detector(String),
+    /// A corner the lens model cannot undistort.
+    #[error("corner ({x:.1}, {y:.1}) is beyond where the lens model can be inverted")]
+    BeyondLens { x: f64, y: f64 },
+    /// Too few of the board's tags are seen to place the others.
+    #[error("the seen corners do not determine the board's homography")]
+    BoardUndetermined,
+}
 
 /// A plan of a simulated scenario without images: the reference and the desired corners
 /// projected exactly (`fps` per second over the scenario's duration, `seconds`), fitted as
@@ -215,8 +236,8 @@ pub fn fit(
     for inp in inputs {
         let corners = match inp.corners {
             Ok(c) => c,
-            Err(NoCorners(reason)) => {
-                skipped.push(Skipped { time_secs: inp.time_secs, image: inp.image, reason });
+            Err(why) => {
+                skipped.push(Skipped { time_secs: inp.time_secs, image: inp.image, reason: why.to_string() });
                 continue;
             }
         };

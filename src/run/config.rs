@@ -14,6 +14,7 @@ use crate::core::geometry::homography::NormalFit;
 use crate::core::hold::Hold;
 use crate::core::robot::{CommandFrame, Mounting};
 use crate::io::bag::{BagError, BagSource};
+use crate::io::notice::Notices;
 use crate::io::plan::{Plan, PlanError};
 use crate::io::ros2::{Distro, ImageTopic, ImageType, NodeSettings, Ros2Error, Ros2Node};
 use crate::io::source::{
@@ -1040,7 +1041,7 @@ impl RunConfig {
     }
 
     /// The ROS 2 node, when images come from or twists go to ROS 2.
-    pub fn ros2_node(&self) -> Result<Option<Ros2Node>, ConfigError> {
+    pub fn ros2_node(&self, notices: Notices) -> Result<Option<Ros2Node>, ConfigError> {
         let r = &self.ros2;
         if !self.ros2_twists() {
             if r.ros2_frame_id.is_some() || r.ros2_wait != 0.0 || r.ros2_servo.is_some() || r.ros2_distro.is_some() {
@@ -1059,7 +1060,7 @@ impl RunConfig {
             }
         }
         let settings = NodeSettings::from_env(&r.ros2_node, &r.ros2_namespace)?.with_distro(r.ros2_distro);
-        Ok(Some(Ros2Node::open(settings)?))
+        Ok(Some(Ros2Node::open(settings, notices)?))
     }
 
     /// The twists' topic: --ros2-twist's, else MoveIt Servo's.

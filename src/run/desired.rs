@@ -250,28 +250,25 @@ impl CornerFinder {
     }
 
     fn ideal(&self, p: &Point2<f64>) -> Result<Point2<f64>, NoCorners> {
-        self.camera.ideal_from_seen(p).ok_or_else(|| {
-            NoCorners(format!("corner ({:.1}, {:.1}) is beyond where the lens model can be inverted", p.x, p.y))
-        })
+        self.camera.ideal_from_seen(p).ok_or(NoCorners::BeyondLens { x: p.x, y: p.y })
     }
 
     /// The corners, or why there are none. A board's points are every tag's (those not seen
     /// completed through the homography of the seen ones, [`crate::core::board::complete`]).
     pub fn corners(&mut self, img: &GrayImage) -> Result<Vec<Point2<f64>>, NoCorners> {
-        let why = |e: &dyn std::fmt::Display| NoCorners(e.to_string());
+        let why = |e: &dyn std::fmt::Display| NoCorners::Detector(e.to_string());
         let Some(board) = &self.board else {
             return match self.detector.detect(img).map_err(|e| why(&e))? {
                 Detection::Found(t) => t.corners.iter().map(|p| self.ideal(p)).collect(),
-                Detection::NotFound { others } => Err(NoCorners(format!("tag not found ({others} other tags seen)"))),
-                Detection::Ambiguous { count } => Err(NoCorners(format!("tag id seen {count} times (ambiguous)"))),
+                Detection::NotFound { others } => Err(NoCorners::TagNotFound { others }),
+                Detection::Ambiguous { count } => Err(NoCorners::Ambiguous { count }),
             };
         };
         let (tags, _) = self.detector.detect_all(img).map_err(|e| why(&e))?;
         let found: Vec<(u32, [Point2<f64>; 4])> = tags.iter().map(|t| (t.id, t.corners)).collect();
         let view = board.match_tags(&found).map_err(|e| why(&e))?;
         let seen = view.seen.iter().map(|&(k, p)| self.ideal(&p).map(|q| (k, q))).collect::<Result<Vec<_>, _>>()?;
-        crate::core::board::complete(&board.plane_points(), &seen)
-            .ok_or_else(|| NoCorners("the seen corners do not determine the board's homography".into()))
+        crate::core::board::complete(&board.plane_points(), &seen).ok_or(NoCorners::BoardUndetermined)
     }
 }
 
@@ -333,7 +330,7 @@ impl FolderFit {
                 Ok(None) => break,
                 // An unreadable image is a skipped sample, reported with the others.
                 Err(SourceError::BadFrame { time_secs, label, why, .. }) => {
-                    inputs.push(DesiredInput { time_secs, image: label, corners: Err(NoCorners(why)) });
+                    inputs.push(DesiredInput { time_secs, image: label, corners: Err(NoCorners::Unreadable(why)) });
                     continue;
                 }
                 Err(e) => return Err(e.into()),
@@ -345,10 +342,12 @@ impl FolderFit {
                 }
             }
             let corners = if (fr.image.width, fr.image.height) != (camera.width_px, camera.height_px) {
-                Err(NoCorners(format!(
-                    "image is {}×{}, camera is {}×{}",
-                    fr.image.width, fr.image.height, camera.width_px, camera.height_px
-                )))
+                Err(NoCorners::WrongSize {
+                    width: fr.image.width,
+                    height: fr.image.height,
+                    camera_width: camera.width_px,
+                    camera_height: camera.height_px,
+                })
             } else {
                 finder.corners(&fr.image)
             };
@@ -375,7 +374,7 @@ impl FolderFit {
             });
         }
         let corners =
-            finder.corners(&img).map_err(|NoCorners(why)| DesiredError::Reference { path: path.clone(), why })?;
+            finder.corners(&img).map_err(|e| DesiredError::Reference { path: path.clone(), why: e.to_string() })?;
         let plane: Vec<Point2<f64>> = match &self.board {
             Some(b) => b.plane_points(),
             None => Target::square(self.tag_size_m).points.iter().map(|p| Point2::new(p.x, p.y)).collect(),

@@ -27,6 +27,7 @@ use ros2_client::{Publisher, QosProfile, Subscription, WriteError};
 
 use crate::core::control::Configuration;
 use crate::core::robot::Mounting;
+use crate::io::notice::Notices;
 use crate::io::ros2::msg::{
     Header, SetBoolRequest, StringMsg, SuccessResponse, TfMessage, Time, TriggerRequest, Twist, TwistStamped, Vector3,
 };
@@ -87,7 +88,13 @@ impl Ros2Outputs {
         let services_stop = Arc::new(AtomicBool::new(false));
         let servo = match &settings.servo {
             Some(n) => {
-                Some(ServoLink::start(ServoClient::open(&mut node, n)?, remote.clone(), settings.discovery_wait)?)
+                let notices = node.notices.clone();
+                Some(ServoLink::start(
+                    ServoClient::open(&mut node, n)?,
+                    remote.clone(),
+                    settings.discovery_wait,
+                    notices,
+                )?)
             }
             None => None,
         };
@@ -97,9 +104,10 @@ impl Ros2Outputs {
         };
         let stop = services_stop.clone();
         let pauses = servo.as_ref().map(|s| s.pauses.clone());
+        let notices = node.notices.clone();
         let services = std::thread::Builder::new()
             .name("vservo-ros2-srv".into())
-            .spawn(move || serve(set_enabled, restart, remote, pauses, stop))
+            .spawn(move || serve(set_enabled, restart, remote, pauses, stop, notices))
             .map_err(|e| Ros2Error::Dds { what: "start the services' thread".into(), why: e.to_string() })?;
         Ok(Self {
             twist,
@@ -146,7 +154,11 @@ impl Ros2Outputs {
                 self.refused += 1;
                 Ok(())
             }
-            Err(e) => Err(SinkError(format!("ROS 2 twist on {}: {e}", self.twist_topic))),
+            Err(e) => Err(SinkError::Refused {
+                transport: "ROS 2 twist",
+                topic: self.twist_topic.clone(),
+                why: e.to_string(),
+            }),
         }
     }
 }
@@ -181,12 +193,12 @@ impl CommandSink for Ros2Outputs {
         std::thread::sleep(Duration::from_millis(100));
         zero?;
         if self.refused > 0 {
-            return Err(SinkError(format!(
-                "ROS 2: {} of {} twists on {} not sent (the subscriber's window was full: it took nothing for 10 commands)",
-                self.refused,
-                self.refused + self.published,
-                self.twist_topic
-            )));
+            return Err(SinkError::Dropped {
+                transport: "ROS 2",
+                topic: self.twist_topic.clone(),
+                dropped: self.refused,
+                total: self.refused + self.published,
+            });
         }
         Ok(())
     }
@@ -199,6 +211,7 @@ fn serve(
     remote: Arc<Remote>,
     servo_pauses: Option<mpsc::Sender<bool>>,
     stop: Arc<AtomicBool>,
+    notices: Notices,
 ) {
     let Ok(mut poll) = Poll::new() else { return };
     let _ = poll.registry().register(&mut set_enabled, Token(0), Interest::READABLE);
@@ -213,7 +226,7 @@ fn serve(
             } else {
                 "disabled: zero twists, estimates and the plan's clock held".to_string()
             };
-            eprintln!("vsrun: ROS 2 set_enabled {}: {message}", req.data);
+            notices.info(format!("ROS 2 set_enabled {}: {message}", req.data));
             let _ = set_enabled.send_response(id, SuccessResponse { success: true, message });
             // MoveIt Servo paused too, where it can be (its thread calls it: a service call
             // waits for its answer).
@@ -224,7 +237,7 @@ fn serve(
         while let Ok(Some((id, _))) = restart.receive_request() {
             remote.restart.store(true, Ordering::SeqCst);
             let message = "restarting: the plan from t = 0, estimates reset, at the next frame".to_string();
-            eprintln!("vsrun: ROS 2 restart: {message}");
+            notices.info(format!("ROS 2 restart: {message}"));
             let _ = restart.send_response(id, SuccessResponse { success: true, message });
         }
     }
@@ -243,13 +256,18 @@ pub struct ServoLink {
 }
 
 impl ServoLink {
-    pub fn start(client: ServoClient, remote: Arc<Remote>, wait: Duration) -> Result<Self, Ros2Error> {
+    pub fn start(
+        client: ServoClient,
+        remote: Arc<Remote>,
+        wait: Duration,
+        notices: Notices,
+    ) -> Result<Self, Ros2Error> {
         let (pauses, requests) = mpsc::channel();
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
         let thread = std::thread::Builder::new()
             .name("vservo-ros2-servo".into())
-            .spawn(move || servo_thread(client, remote, wait, requests, flag))
+            .spawn(move || servo_thread(client, remote, wait, requests, flag, notices))
             .map_err(|e| Ros2Error::Dds { what: "start MoveIt Servo's thread".into(), why: e.to_string() })?;
         Ok(Self { pauses, stop, thread: Some(thread) })
     }
@@ -289,13 +307,14 @@ fn servo_thread(
     wait: Duration,
     pauses: mpsc::Receiver<bool>,
     stop: Arc<AtomicBool>,
+    notices: Notices,
 ) {
     match client.start(wait, &stop) {
-        Ok(line) => eprintln!("vsrun: MoveIt Servo {line}"),
+        Ok(line) => notices.info(format!("MoveIt Servo {line}")),
         Err(_) if stop.load(Ordering::SeqCst) => {
-            eprintln!("vsrun: warning: MoveIt Servo {}: not reached before the run ended", client.start_service())
+            notices.warn(format!("MoveIt Servo {}: not reached before the run ended", client.start_service()))
         }
-        Err(line) => eprintln!("vsrun: warning: MoveIt Servo {line}"),
+        Err(line) => notices.warn(format!("MoveIt Servo {line}")),
     }
     let mut code: Option<i8> = None;
     let mut no_pause_said = false;
@@ -304,7 +323,7 @@ fn servo_thread(
             if code != Some(c) {
                 let was_halted = code.is_some_and(|p| client.generation.is_halt(p));
                 let (line, hold) = status_change(client.generation, c, &message, was_halted);
-                eprintln!("vsrun: {line}");
+                notices.info(line);
                 let mut h = remote.hold.lock().unwrap_or_else(|e| e.into_inner());
                 match hold {
                     Some(held) => *h = Some(held),
@@ -317,14 +336,14 @@ fn servo_thread(
         }
         while let Ok(paused) = pauses.try_recv() {
             match client.pause(paused, PAUSE_WAIT, &stop) {
-                Some(Ok(line)) => eprintln!("vsrun: MoveIt Servo {line}"),
-                Some(Err(line)) => eprintln!("vsrun: warning: MoveIt Servo {line}"),
+                Some(Ok(line)) => notices.info(format!("MoveIt Servo {line}")),
+                Some(Err(line)) => notices.warn(format!("MoveIt Servo {line}")),
                 None if !no_pause_said => {
                     no_pause_said = true;
-                    eprintln!(
-                        "vsrun: MoveIt Servo {}: no pause_servo service; Servo is not paused (vservo's twists are zero meanwhile)",
+                    notices.info(format!(
+                        "MoveIt Servo {}: no pause_servo service; Servo is not paused (vservo's twists are zero meanwhile)",
                         client.node
-                    );
+                    ));
                 }
                 None => {}
             }
@@ -417,13 +436,14 @@ impl MountFromTf {
         let statics = node.subscription::<TfMessage>("/tf_static", tf_static_qos())?;
         let dynamic = node.subscription::<TfMessage>("/tf", tf_qos())?;
         let camera = node.camera_frame.clone();
+        let notices = node.notices.clone();
         // Held from the first frame until the transforms are there.
         remote.set_hold(Some(Held::AwaitingMount(needs.names("the images' frame").join(", "))));
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
         let thread = std::thread::Builder::new()
             .name("vservo-ros2-tf".into())
-            .spawn(move || tf_thread(statics, dynamic, camera, needs, remote, wait, flag))
+            .spawn(move || tf_thread(statics, dynamic, camera, needs, remote, wait, flag, notices))
             .map_err(|e| Ros2Error::Dds { what: "start the TF thread".into(), why: e.to_string() })?;
         Ok(Self { stop, thread: Some(thread) })
     }
@@ -444,6 +464,7 @@ fn tf_thread(
     remote: Arc<Remote>,
     wait: Duration,
     stop: Arc<AtomicBool>,
+    notices: Notices,
 ) {
     let Ok(mut poll) = Poll::new() else { return };
     let _ = poll.registry().register(&mut statics, Token(0), Interest::READABLE);
@@ -494,7 +515,7 @@ fn tf_thread(
                         ));
                     }
                     let how = if all_static { "from /tf_static" } else { "from /tf, followed as the robot moves" };
-                    eprintln!("vsrun: mount from TF ({how}): {}", parts.join("; "));
+                    notices.info(format!("mount from TF ({how}): {}", parts.join("; ")));
                 }
             }
             None => {
@@ -515,11 +536,11 @@ fn tf_thread(
                         ),
                     };
                     let flags = if needs.tool_from_camera { "--tool-from-camera" } else { "--base-from-camera" };
-                    eprintln!(
-                        "vsrun: warning: mount from TF: no transform {what} on /tf_static or /tf within {:.1} s (--ros2-wait): \
+                    notices.warn(format!(
+                        "mount from TF: no transform {what} on /tf_static or /tf within {:.1} s (--ros2-wait): \
                          twists are zero until it comes (or give {flags} by hand)",
                         wait.as_secs_f64()
-                    );
+                    ));
                 }
             }
         }

@@ -46,13 +46,13 @@ fn decode(kind: ImageKind, data: &[u8], out: &mut GrayImage) -> Result<Time, Str
     match kind {
         ImageKind::Raw => {
             let msg: Image = from_cdr(data).map_err(|e| format!("a message that is not a sensor_msgs/Image: {e}"))?;
-            gray_from_image(&msg, out).map_err(|e| e.0)?;
+            gray_from_image(&msg, out).map_err(|e| e.to_string())?;
             Ok(msg.header.stamp)
         }
         ImageKind::Compressed => {
             let msg: CompressedImage =
                 from_cdr(data).map_err(|e| format!("a message that is not a sensor_msgs/CompressedImage: {e}"))?;
-            *out = gray_from_compressed(&msg).map_err(|e| e.0)?;
+            *out = gray_from_compressed(&msg).map_err(|e| e.to_string())?;
             Ok(msg.header.stamp)
         }
     }

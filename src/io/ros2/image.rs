@@ -30,72 +30,91 @@ fn bytes_per_pixel(encoding: &str) -> Option<usize> {
     })
 }
 
-/// An Image or CameraInfo message vservo cannot use (its encoding, sizes, or camera).
+/// An image message vservo cannot read: its encoding, sizes, step, data, or (compressed) bytes.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{0}")]
-pub struct ImageError(pub String);
+pub enum ImageError {
+    #[error("image encoding {0:?} is not one vservo reads ({list})", list = ENCODINGS.join(", "))]
+    Encoding(String),
+    #[error("image size {width}×{height} px is not 1..=100000 each way")]
+    Size { width: u32, height: u32 },
+    #[error("image size overflows")]
+    Overflow,
+    #[error("image step {step} bytes is shorter than a row of {width} px × {bytes_per_pixel} bytes")]
+    Step { step: u32, width: u32, bytes_per_pixel: usize },
+    /// A header that claims a frame far larger than what came: another fault than a short one.
+    #[error("image claims {width}×{height} px of {encoding} ({need} bytes) but holds {got} bytes")]
+    Claims { width: u32, height: u32, encoding: String, need: usize, got: usize },
+    #[error("image data holds {got} bytes, {width}×{height} px of {encoding} with step {step} needs {need}")]
+    ShortData { width: u32, height: u32, encoding: String, step: u32, need: usize, got: usize },
+    #[error("converting {encoding} to gray: {why}")]
+    Conversion { encoding: String, why: String },
+    #[error("compressed image format {0:?} is a depth image, not one vservo reads (jpeg, png of mono or colour)")]
+    CompressedDepth(String),
+    #[error("compressed image holds no data")]
+    CompressedEmpty,
+    #[error("compressed image ({format:?}) does not decode: {why}")]
+    CompressedUndecodable { format: String, why: String },
+    #[error("compressed image ({format:?}, {bytes} bytes) is not a JPEG or PNG OpenCV decodes")]
+    CompressedNotImage { format: String, bytes: usize },
+    #[error("compressed image: {0}")]
+    CompressedConversion(String),
+}
 
 impl ImageError {
     /// What kind of fault it is, for counting alike messages together: the encoding (with its
     /// name: `encoding "32FC1"`), the size, the step, the data, a compressed image that does
-    /// not decode; "other" for the rest.
+    /// not decode.
     pub fn kind(&self) -> String {
-        let m = self.0.as_str();
-        if let Some(rest) = m.strip_prefix("image encoding ") {
-            return format!("encoding {}", rest.split(" is not").next().unwrap_or(rest));
+        match self {
+            ImageError::Encoding(e) => format!("encoding {e:?}"),
+            ImageError::Size { .. } | ImageError::Overflow => "size".into(),
+            ImageError::Step { .. } => "step".into(),
+            ImageError::Claims { .. } => "claimed size".into(),
+            ImageError::ShortData { .. } => "data".into(),
+            ImageError::Conversion { .. } => "conversion".into(),
+            ImageError::CompressedDepth(_) => "compressed format".into(),
+            ImageError::CompressedEmpty
+            | ImageError::CompressedUndecodable { .. }
+            | ImageError::CompressedNotImage { .. }
+            | ImageError::CompressedConversion(_) => "compressed data".into(),
         }
-        for (prefix, kind) in [
-            ("image size", "size"),
-            ("image step", "step"),
-            ("image row size", "size"),
-            ("image data", "data"),
-            ("image claims", "claimed size"),
-            ("compressed image format", "compressed format"),
-            ("compressed image", "compressed data"),
-            ("converting", "conversion"),
-        ] {
-            if m.starts_with(prefix) {
-                return kind.to_string();
-            }
-        }
-        "other".to_string()
     }
 }
 
 /// Converts one image message to gray into `out` (its buffer reused). Errors are one line
 /// naming what is wrong with the message.
 pub fn gray_from_image(msg: &Image, out: &mut GrayImage) -> Result<(), ImageError> {
-    gray_from_image_text(msg, out).map_err(ImageError)
-}
-
-fn gray_from_image_text(msg: &Image, out: &mut GrayImage) -> Result<(), String> {
     let Some(bpp) = bytes_per_pixel(&msg.encoding) else {
-        return Err(format!("image encoding {:?} is not one vservo reads ({})", msg.encoding, ENCODINGS.join(", ")));
+        return Err(ImageError::Encoding(msg.encoding.clone()));
     };
     let (w, h) = (msg.width as usize, msg.height as usize);
     if w == 0 || h == 0 || w > 100_000 || h > 100_000 {
-        return Err(format!("image size {w}×{h} px is not 1..=100000 each way"));
+        return Err(ImageError::Size { width: msg.width, height: msg.height });
     }
     let step = msg.step as usize;
-    let row = w.checked_mul(bpp).ok_or("image row size overflows")?;
+    let row = w.checked_mul(bpp).ok_or(ImageError::Overflow)?;
     if step < row {
-        return Err(format!("image step {step} bytes is shorter than a row of {w} px × {bpp} bytes"));
+        return Err(ImageError::Step { step: msg.step, width: msg.width, bytes_per_pixel: bpp });
     }
-    let need = step.checked_mul(h - 1).and_then(|n| n.checked_add(row)).ok_or("image size overflows")?;
+    let need = step.checked_mul(h - 1).and_then(|n| n.checked_add(row)).ok_or(ImageError::Overflow)?;
     if msg.data.len() < need && need > 1 << 28 {
-        // A header that claims a frame far larger than what came: another fault than a short one.
-        return Err(format!(
-            "image claims {w}×{h} px of {} ({need} bytes) but holds {} bytes",
-            msg.encoding,
-            msg.data.len()
-        ));
+        return Err(ImageError::Claims {
+            width: msg.width,
+            height: msg.height,
+            encoding: msg.encoding.clone(),
+            need,
+            got: msg.data.len(),
+        });
     }
     if msg.data.len() < need {
-        return Err(format!(
-            "image data holds {} bytes, {w}×{h} px of {} with step {step} needs {need}",
-            msg.data.len(),
-            msg.encoding
-        ));
+        return Err(ImageError::ShortData {
+            width: msg.width,
+            height: msg.height,
+            encoding: msg.encoding.clone(),
+            step: msg.step,
+            need,
+            got: msg.data.len(),
+        });
     }
     out.width = msg.width;
     out.height = msg.height;
@@ -120,7 +139,7 @@ fn gray_from_image_text(msg: &Image, out: &mut GrayImage) -> Result<(), String> 
             Ok(())
         }
         _ => convert_with_opencv(msg, bpp, out)
-            .map_err(|e| format!("converting {} to gray: {}", msg.encoding, e.message)),
+            .map_err(|e| ImageError::Conversion { encoding: msg.encoding.clone(), why: e.message }),
     }
 }
 
@@ -130,25 +149,18 @@ fn gray_from_image_text(msg: &Image, out: &mut GrayImage) -> Result<(), String> 
 pub fn gray_from_compressed(msg: &CompressedImage) -> Result<GrayImage, ImageError> {
     let lower = msg.format.to_ascii_lowercase();
     if lower.contains("compresseddepth") || lower.contains("32fc1") || lower.contains("16uc1") {
-        return Err(ImageError(format!(
-            "compressed image format {:?} is a depth image, not one vservo reads (jpeg, png of mono or colour)",
-            msg.format
-        )));
+        return Err(ImageError::CompressedDepth(msg.format.clone()));
     }
     if msg.data.is_empty() {
-        return Err(ImageError("compressed image holds no data".into()));
+        return Err(ImageError::CompressedEmpty);
     }
     let bytes = opencv::core::Vector::<u8>::from_slice(&msg.data);
     let m = opencv::imgcodecs::imdecode(&bytes, opencv::imgcodecs::IMREAD_UNCHANGED)
-        .map_err(|e| ImageError(format!("compressed image ({:?}) does not decode: {}", msg.format, e.message)))?;
+        .map_err(|e| ImageError::CompressedUndecodable { format: msg.format.clone(), why: e.message })?;
     if m.empty() {
-        return Err(ImageError(format!(
-            "compressed image ({:?}, {} bytes) is not a JPEG or PNG OpenCV decodes",
-            msg.format,
-            msg.data.len()
-        )));
+        return Err(ImageError::CompressedNotImage { format: msg.format.clone(), bytes: msg.data.len() });
     }
-    crate::io::image::gray_from_mat(&m).map_err(|e| ImageError(format!("compressed image: {e}")))
+    crate::io::image::gray_from_mat(&m).map_err(|e| ImageError::CompressedConversion(e.to_string()))
 }
 
 /// Colour and Bayer frames through `cvtColor` (the rows copied out when padded).
@@ -194,17 +206,24 @@ pub enum CameraCheck {
     Conflicts(String),
 }
 
-/// The intrinsics a `CameraInfo` carries: K, and D for `plumb_bob` / `rational_polynomial`
-/// (another model: none, and said by the check).
-pub fn intrinsics_from_info(info: &CameraInfo) -> Result<Intrinsics, ImageError> {
-    intrinsics_from_info_text(info).map_err(ImageError)
+/// A `CameraInfo` that is not a camera.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum CameraInfoError {
+    /// D has coefficients the lens model does not take.
+    #[error("CameraInfo D: {0}")]
+    Distortion(String),
+    /// K is not a usable camera (non-positive focal lengths, centre outside the image…).
+    #[error("CameraInfo K: {0}")]
+    NotACamera(String),
 }
 
-fn intrinsics_from_info_text(info: &CameraInfo) -> Result<Intrinsics, String> {
+/// The intrinsics a `CameraInfo` carries: K, and D for `plumb_bob` / `rational_polynomial`
+/// (another model: none, and said by the check).
+pub fn intrinsics_from_info(info: &CameraInfo) -> Result<Intrinsics, CameraInfoError> {
     let k = &info.k;
     let distortion = match info.distortion_model.as_str() {
         "plumb_bob" | "rational_polynomial" if info.d.iter().any(|&c| c != 0.0) => {
-            Distortion::from_coefficients(&info.d).map_err(|e| e.to_string())?
+            Distortion::from_coefficients(&info.d).map_err(|e| CameraInfoError::Distortion(e.to_string()))?
         }
         _ => Distortion::default(),
     };
@@ -221,7 +240,7 @@ fn intrinsics_from_info_text(info: &CameraInfo) -> Result<Intrinsics, String> {
         height_px: info.height,
         distortion,
     };
-    cam.validate().map_err(|e| format!("CameraInfo K: {e}"))?;
+    cam.validate().map_err(|e| CameraInfoError::NotACamera(e.to_string()))?;
     Ok(cam)
 }
 
@@ -240,7 +259,7 @@ pub fn check_camera_info(info: &CameraInfo, plan: &Intrinsics) -> CameraCheck {
     }
     let cam = match intrinsics_from_info(info) {
         Ok(c) => c,
-        Err(e) => return CameraCheck::Conflicts(e.0),
+        Err(e) => return CameraCheck::Conflicts(e.to_string()),
     };
     let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-9);
     let size = plan.width_px.max(plan.height_px) as f64;
@@ -342,15 +361,19 @@ mod tests {
     #[test]
     fn bad_messages_are_one_line_errors_naming_the_fault() {
         let mut g = GrayImage::new(0, 0, 0);
-        let e = gray_from_image(&image("yuv422", 2, 2, 4, vec![0; 8]), &mut g).unwrap_err().0;
+        assert_eq!(
+            gray_from_image(&image("yuv422", 2, 2, 4, vec![0; 8]), &mut g),
+            Err(ImageError::Encoding("yuv422".into()))
+        );
+        let e = gray_from_image(&image("yuv422", 2, 2, 4, vec![0; 8]), &mut g).unwrap_err().to_string();
         assert!(e.contains("\"yuv422\"") && e.contains("mono8"), "{e}");
-        let e = gray_from_image(&image("mono8", 4, 4, 4, vec![0; 15]), &mut g).unwrap_err().0;
+        let e = gray_from_image(&image("mono8", 4, 4, 4, vec![0; 15]), &mut g).unwrap_err().to_string();
         assert!(e.contains("15 bytes") && e.contains("needs 16"), "{e}");
-        let e = gray_from_image(&image("rgb8", 4, 4, 8, vec![0; 64]), &mut g).unwrap_err().0;
+        let e = gray_from_image(&image("rgb8", 4, 4, 8, vec![0; 64]), &mut g).unwrap_err().to_string();
         assert!(e.contains("shorter than a row"), "{e}");
-        let e = gray_from_image(&image("mono8", 0, 4, 0, vec![]), &mut g).unwrap_err().0;
+        let e = gray_from_image(&image("mono8", 0, 4, 0, vec![]), &mut g).unwrap_err().to_string();
         assert!(e.contains("0×4"), "{e}");
-        let e = gray_from_image(&image("mono8", 1 << 16, 1 << 16, u32::MAX, vec![]), &mut g).unwrap_err().0;
+        let e = gray_from_image(&image("mono8", 1 << 16, 1 << 16, u32::MAX, vec![]), &mut g).unwrap_err().to_string();
         assert!(e.contains("claims") || e.contains("overflows"), "{e}");
         // Kinds, for counting alike faults together.
         let mut kind =

@@ -33,6 +33,7 @@ use ros2_client::{
 };
 
 use crate::core::camera::Intrinsics;
+use crate::io::notice::Notices;
 use crate::io::source::{Frame, FrameSource, SourceError};
 use crate::vision::image::GrayImage;
 use msg::{CameraInfo, CompressedImage, Header, Image, RosType};
@@ -193,6 +194,8 @@ pub struct Ros2Node {
     pub camera_frame: Arc<Mutex<Option<String>>>,
     /// Humble's 24-byte `ros_discovery_info` beside ros2-client's own (with `--ros2-distro humble`).
     _humble: Option<discovery::HumbleAnnouncer>,
+    /// Where what the node's parts have to say goes (the library does not print).
+    pub notices: Notices,
 }
 
 /// The QoS of a camera subscription: best effort, which matches both sensor-data (best
@@ -229,7 +232,7 @@ fn service_qos() -> QosProfile {
 
 impl Ros2Node {
     /// Joins the domain and starts the node (with its spinner, so that graph tools list it).
-    pub fn open(settings: NodeSettings) -> Result<Self, Ros2Error> {
+    pub fn open(settings: NodeSettings, notices: Notices) -> Result<Self, Ros2Error> {
         let mut builder = DomainParticipantBuilder::new(settings.domain_id);
         if settings.range == DiscoveryRange::Localhost {
             builder = builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]);
@@ -256,7 +259,7 @@ impl Ros2Node {
             .map_err(|e| Ros2Error::Dds { what: "start the spinner thread".into(), why: e.to_string() })?;
         let humble =
             settings.distro.gids_of_24_bytes().then(|| discovery::HumbleAnnouncer::start(&context)).transpose()?;
-        Ok(Self { node, settings, context, camera_frame: Arc::new(Mutex::new(None)), _humble: humble })
+        Ok(Self { node, settings, context, camera_frame: Arc::new(Mutex::new(None)), _humble: humble, notices })
     }
 
     /// The node's DDS participant (a handle: what it discovered, its GUID).
@@ -454,6 +457,7 @@ pub struct ImageTopic {
     unreadable: Unreadable,
     /// The images' `header.frame_id` (the camera's optical frame in TF), once one says it.
     camera_frame: Arc<Mutex<Option<String>>>,
+    notices: Notices,
 }
 
 impl ImageTopic {
@@ -508,6 +512,7 @@ impl ImageTopic {
             stall_timeout,
             unreadable: Unreadable::default(),
             camera_frame: node.camera_frame.clone(),
+            notices: node.notices.clone(),
         })
     }
 
@@ -531,7 +536,7 @@ impl ImageTopic {
         match image::check_camera_info(&info, &self.plan_camera) {
             image::CameraCheck::Agrees => Ok(()),
             image::CameraCheck::Differs(m) => {
-                eprintln!("vsrun: warning: {}: {m}", self.info_topic);
+                self.notices.warn(format!("{}: {m}", self.info_topic));
                 Ok(())
             }
             image::CameraCheck::Conflicts(m) => Err(SourceError::Stream {
@@ -555,20 +560,20 @@ impl ImageTopic {
         let entry = u.kinds.entry(kind.clone()).or_insert((0, why.clone()));
         entry.0 += 1;
         if entry.0 == 1 {
-            eprintln!(
-                "vsrun: warning: {}: the first unreadable image of its kind ({kind}): {why}; images like it are lost frames too, counted at the end",
+            self.notices.warn(format!(
+                "{}: the first unreadable image of its kind ({kind}): {why}; images like it are lost frames too, counted at the end",
                 self.topic
-            );
+            ));
         }
         if !u.stalled && since.elapsed() >= self.stall_timeout {
             u.stalled = true;
-            eprintln!(
-                "vsrun: warning: {}: every image for {:.1} s (--stall-timeout) was unreadable (encoding {:?}: {why}): \
+            self.notices.warn(format!(
+                "{}: every image for {:.1} s (--stall-timeout) was unreadable (encoding {:?}: {why}): \
                  nothing vservo reads comes on this topic; commands are zero, as in a stall, until a readable image comes",
                 self.topic,
                 since.elapsed().as_secs_f64(),
                 u.encoding
-            );
+            ));
         }
         if u.stalled {
             return None;
@@ -582,7 +587,7 @@ impl ImageTopic {
     fn readable(&mut self) {
         let u = &mut self.unreadable;
         if u.since.take().is_some() && std::mem::take(&mut u.stalled) {
-            eprintln!("vsrun: {}: readable images again", self.topic);
+            self.notices.info(format!("{}: readable images again", self.topic));
         }
     }
 
@@ -605,7 +610,12 @@ impl Drop for ImageTopic {
         let u = &self.unreadable;
         if u.total > 0 {
             let kinds: Vec<String> = u.kinds.iter().map(|(k, (n, _))| format!("{n} × {k}")).collect();
-            eprintln!("vsrun: {}: {} unreadable images (lost frames): {}", self.topic, u.total, kinds.join(", "));
+            self.notices.info(format!(
+                "{}: {} unreadable images (lost frames): {}",
+                self.topic,
+                u.total,
+                kinds.join(", ")
+            ));
         }
     }
 }
@@ -673,7 +683,7 @@ impl FrameSource for ImageTopic {
                     }
                     Err(e) => {
                         let encoding = msg.encoding().to_string();
-                        if let Some(err) = self.unreadable(e.kind(), e.0, &encoding, t) {
+                        if let Some(err) = self.unreadable(e.kind(), e.to_string(), &encoding, t) {
                             return Err(err);
                         }
                         continue;
@@ -683,7 +693,7 @@ impl FrameSource for ImageTopic {
             // Nothing yet (a stall is the decoder's to see: it watches every live source).
             if !self.received && !self.waiting_said && self.opened.elapsed() > Duration::from_secs(2) {
                 self.waiting_said = true;
-                eprintln!("vsrun: waiting for images on {} (nothing received in 2 s)", self.topic);
+                self.notices.info(format!("waiting for images on {} (nothing received in 2 s)", self.topic));
             }
             let _ = self.poll.poll(&mut self.events, Some(Duration::from_millis(20)));
         }

@@ -485,7 +485,13 @@ pub trait CommandSink: Send {
     fn finish(&mut self) -> Result<(), SinkError>;
 }
 
-/// A command sink that could not deliver, in its own words.
+/// A command sink that could not deliver.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{0}")]
-pub struct SinkError(pub String);
+pub enum SinkError {
+    /// The transport refused a command (its words).
+    #[error("{transport} on {topic}: {why}")]
+    Refused { transport: &'static str, topic: String, why: String },
+    /// Commands were dropped because the receiver took none for a while.
+    #[error("{transport}: {dropped} of {total} twists on {topic} not sent (the subscriber's window was full: it took nothing for 10 commands)")]
+    Dropped { transport: &'static str, topic: String, dropped: u64, total: u64 },
+}
