@@ -95,7 +95,7 @@ enum Command {
         /// Only the cases whose name contains this.
         #[arg(long)]
         only: Option<String>,
-        /// tag36h11 or tagStandard41h12.
+        /// Any of libapriltag's families (tag36h11, tagStandard41h12, tag25h9, …).
         #[arg(long, default_value = "tag36h11")]
         family: TagFamily,
     },
@@ -107,7 +107,7 @@ enum Command {
         /// Image files (any format OpenCV reads; colour is converted to gray).
         #[arg(required = true)]
         images: Vec<PathBuf>,
-        /// tag36h11 or tagStandard41h12.
+        /// Any of libapriltag's families (tag36h11, tagStandard41h12, tag25h9, …).
         #[arg(long, default_value = "tag36h11")]
         family: TagFamily,
     },

@@ -61,17 +61,18 @@ enum Command {
     /// (its bottom-right border corner; the top-left tag's).
     Board(BoardArgs),
     /// Write a tag as printed, its white margin included, to a PNG: to print (scale it so that
-    /// the black border is --tag-size across) or to texture a simulator's target with.
+    /// the border square is --tag-size across: the black border of tag16h5/25h9/36h11, the
+    /// white ring's outer edge of the others) or to texture a simulator's target with.
     Tag(TagArgs),
 }
 
 #[derive(clap::Args, Debug)]
 struct TagArgs {
-    /// The tag, FAMILY:ID (e.g. tag36h11:0).
+    /// The tag, FAMILY:ID (e.g. tag36h11:0, tagCircle21h7:3).
     #[arg(value_parser = common::parse_tag)]
     tag: (vservo::core::target::TagFamily, u32),
     /// Pixels per cell of the tag (tag36h11: 10 cells across with the margin, the black border
-    /// 8 of them).
+    /// 8 of them; tagStandard41h12: 11 with the margin, the border square 5).
     #[arg(long, default_value_t = 32)]
     cell_px: u32,
     #[arg(short, long, default_value = "tag.png")]
@@ -82,11 +83,13 @@ struct TagArgs {
 struct BoardArgs {
     /// Grid size, ROWSxCOLS (e.g. 2x2).
     grid: String,
-    /// Edge of each tag's black border, metres.
+    /// Edge of each tag's border square (the black border of tag16h5/25h9/36h11, the white
+    /// ring's outer edge of the others), metres.
     #[arg(long)]
     tag_size: f64,
-    /// Between neighbouring tags' black borders, metres (default: two cells of the tag, its
-    /// white margin on each side; whole cells keep the board renderable).
+    /// Between neighbouring tags' border squares, metres (default: what lies beyond the square
+    /// in the printed tag on both sides: two cells for tag36h11, its white margin; six for
+    /// tagStandard41h12, its data bits and margin. Whole cells keep the board renderable).
     #[arg(long)]
     gap: Option<f64>,
     #[arg(long, default_value = "tag36h11")]
@@ -171,7 +174,8 @@ struct FitArgs {
     /// camera.{json,yml,yaml,xml} in the folder or its parent.
     #[arg(help_heading = "Inputs", long)]
     camera: Option<PathBuf>,
-    /// Tag as FAMILY:ID (families: tag36h11, tagStandard41h12).
+    /// Tag as FAMILY:ID; families: tag16h5, tag25h9, tag36h11, tagCircle21h7, tagCircle49h12,
+    /// tagCustom48h12, tagStandard41h12, tagStandard52h13 (libapriltag's names).
     #[arg(help_heading = "Target", long, default_value = "tag36h11:0", value_parser = common::parse_tag)]
     tag: (vservo::core::target::TagFamily, u32),
     /// A board of several tags (a file from `vsplan board`, or written by hand): every tag of
@@ -390,16 +394,19 @@ fn tag(a: TagArgs) -> Result<(), Failure> {
         return Err(bad(anyhow::anyhow!("--cell-px must be in 1..=512, got {}", a.cell_px)));
     }
     let bitmap = vservo::vision::bitmap::tag_bitmap(family, id).map_err(bad)?;
-    let (n, c) = (bitmap.total_width, a.cell_px);
+    // The bitmap and a white margin of `m` cells (none for the families whose bitmap has one).
+    let (t, c) = (bitmap.total_width, a.cell_px);
+    let n = family.printed_cells();
+    let m = (n - t) / 2;
     let mut img = vservo::vision::image::GrayImage::new(n * c, n * c, 255);
-    for y in 0..n * c {
-        for x in 0..n * c {
-            img.pixels[(y * n * c + x) as usize] = bitmap.cells[((y / c) * n + x / c) as usize];
+    for y in m * c..(m + t) * c {
+        for x in m * c..(m + t) * c {
+            img.pixels[(y * n * c + x) as usize] = bitmap.cells[((y / c - m) * t + x / c - m) as usize];
         }
     }
     image::write_gray(&a.output, &img).map_err(runtime)?;
     eprintln!(
-        "vsplan: {} — {family}:{id}, {n}×{n} cells of {c} px; the black border is {} cells ({} px) across",
+        "vsplan: {} — {family}:{id}, {n}×{n} cells of {c} px; the border square (--tag-size) is {} cells ({} px) across",
         a.output.display(),
         bitmap.width_at_border,
         bitmap.width_at_border * c
@@ -417,7 +424,8 @@ fn board(a: BoardArgs) -> Result<(), Failure> {
     if !(a.tag_size.is_finite() && a.tag_size > 0.0) {
         return Err(bad(anyhow::anyhow!("--tag-size must be positive metres, got {}", a.tag_size)));
     }
-    let gap = a.gap.unwrap_or(2.0 * a.tag_size / a.family.border_cells());
+    let f = a.family;
+    let gap = a.gap.unwrap_or((f.printed_cells() as f64 - f.border_cells()) * a.tag_size / f.border_cells());
     if !(gap.is_finite() && gap >= 0.0) {
         return Err(bad(anyhow::anyhow!("--gap must be ≥ 0 metres, got {gap}")));
     }

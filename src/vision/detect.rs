@@ -22,10 +22,31 @@ use crate::vision::tag::{choose, CornerSource, Detection, TagCorners};
 /// The library's family for a [`TagFamily`].
 fn library(family: TagFamily) -> Family {
     match family {
+        TagFamily::Tag16h5 => Family::tag_16h5(),
+        TagFamily::Tag25h9 => Family::tag_25h9(),
         TagFamily::Tag36h11 => Family::tag_36h11(),
+        TagFamily::TagCircle21h7 => Family::tag_circle_21h7(),
+        TagFamily::TagCircle49h12 => Family::tag_circle_49h12(),
+        TagFamily::TagCustom48h12 => Family::tag_custom_48h12(),
         TagFamily::TagStandard41h12 => Family::tag_standard_41h12(),
+        TagFamily::TagStandard52h13 => Family::tag_standard_52h13(),
     }
 }
+
+/// Bytes of the table libapriltag builds to decode `family` correcting up to `bits` bits
+/// (its `quick_decode_init`: per code 1 + n + n(n−1) + n(n−1)(n−2) entries up to `bits`
+/// terms, n the code's bits, three slots an entry, 16 bytes a slot), and whether its slot
+/// count fits the library's `int`. The library exits the process when the allocation fails.
+pub fn decode_table(family: TagFamily, bits: u32) -> (u64, bool) {
+    let (codes, n) = (family.count() as u64, family.bits() as u64);
+    let terms = [1, n, n * (n - 1), n * (n - 1) * (n - 2)];
+    let per_code: u64 = terms.iter().take(bits as usize + 1).sum();
+    let slots = 3 * codes * per_code;
+    (16 * slots, slots <= i32::MAX as u64)
+}
+
+/// The largest decode table a detector may ask libapriltag for (bytes).
+const MAX_DECODE_TABLE_BYTES: u64 = 8 << 30;
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum DetectError {
@@ -38,6 +59,11 @@ pub enum DetectError {
     IdOutOfRange { family: TagFamily, id: u32, count: u32 },
     #[error("max Hamming distance {0} is too large (at most 3 supported by the library's tables)")]
     MaxHammingTooLarge(u32),
+    #[error(
+        "{family} with max Hamming distance {bits} needs a decode table of {mib} MiB (at most {} MiB): correct fewer bits",
+        MAX_DECODE_TABLE_BYTES >> 20
+    )]
+    DecodeTableTooLarge { family: TagFamily, bits: u32, mib: u64 },
     #[error("decimation must be ≥ 1, got {0}")]
     BadDecimation(f32),
     #[error("the AprilTag library could not create a detector: {0}")]
@@ -162,8 +188,13 @@ impl TagDetector {
         if !(config.decimation >= 1.0) {
             return Err(DetectError::BadDecimation(config.decimation));
         }
+        let bits = config.max_hamming.max(1);
+        let (bytes, fits) = decode_table(config.family, bits);
+        if !fits || bytes > MAX_DECODE_TABLE_BYTES {
+            return Err(DetectError::DecodeTableTooLarge { family: config.family, bits, mib: bytes >> 20 });
+        }
         let mut inner = DetectorBuilder::new()
-            .add_family_bits(library(config.family), config.max_hamming.max(1) as usize)
+            .add_family_bits(library(config.family), bits as usize)
             .build()
             .map_err(|e| DetectError::Library(format!("{e:?}")))?;
         inner.set_decimation(config.decimation);
