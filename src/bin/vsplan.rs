@@ -182,7 +182,9 @@ struct FitArgs {
     /// it seen in an image enters the homography; --tag and --tag-size are then the board's.
     #[arg(help_heading = "Target", long, conflicts_with_all = ["tag", "tag_size"])]
     board: Option<PathBuf>,
-    /// Edge of the tag's outer black border, metres (the paper's target: 0.2).
+    /// Edge of the tag's border square, metres (the paper's target: 0.2): the outer black border
+    /// of tag16h5, tag25h9 and tag36h11; for the circle, standard and custom families the white
+    /// ring's outer edge (their data bits lie outside it).
     #[arg(help_heading = "Target", long, default_value_t = 0.2)]
     tag_size: f64,
     /// Frame rate of the desired images (times t_k = k / fps).

@@ -1,6 +1,6 @@
 //! AprilTag detection through libapriltag (with `bitmap`, the only modules that touch it): the
 //! detector, its settings, whole frames or windows of them, and the chosen tag's four
-//! outer-border corners **in the order of the target points s_1..s_4** (see `target`), refined
+//! border-square corners **in the order of the target points s_1..s_4** (see `target`), refined
 //! by the edge fits and chosen by [`crate::vision::tag::choose`].
 //!
 //! Corner convention: the C library reports corners with pixel centres at half-integers
