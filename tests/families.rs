@@ -229,3 +229,19 @@ fn the_synthetic_loop_converges_with_tag25h9() {
 fn the_synthetic_loop_converges_with_tag_circle21h7() {
     closed_loop(TagFamily::TagCircle21h7, 5);
 }
+
+#[test]
+fn decode_tables_the_library_could_not_allocate_are_refused_before_it_is_asked() {
+    use vservo::vision::detect::{decode_table, DetectError};
+    // The classic families' tables as before (tag36h11 correcting 3 bits: 1.2 GB).
+    for (family, bits) in [(TagFamily::Tag36h11, 3), (TagFamily::TagStandard41h12, 3), (TagFamily::TagStandard52h13, 1)]
+    {
+        let (bytes, fits) = decode_table(family, bits);
+        assert!(fits && bytes < 8 << 30, "{family} at {bits}: {bytes} bytes");
+    }
+    for family in [TagFamily::TagStandard52h13, TagFamily::TagCircle49h12, TagFamily::TagCustom48h12] {
+        let e = TagDetector::new(DetectorConfig { family, max_hamming: 3, ..Default::default() }).unwrap_err();
+        assert!(matches!(e, DetectError::DecodeTableTooLarge { bits: 3, .. }), "{family}: {e}");
+        assert!(e.to_string().contains("MiB"), "{e}");
+    }
+}
