@@ -3,7 +3,8 @@
 //! square's, `--tag-size` its edge) against the render's truth; the tag `vsplan tag` prints is
 //! found in its PNG; `FAMILY:ID` parses for every family and refuses an id out of range; an
 //! unknown family's error names them all; boards of a reversed-border family render and are
-//! found tag by tag; and the synthetic closed loop converges with tag25h9 and tagCircle21h7.
+//! found tag by tag; and the synthetic closed loop converges with tag25h9, tagCircle21h7,
+//! tagStandard41h12 and tagCircle49h12, tracked in windows that hold the data bits.
 //! Prints the corner errors (run with `--nocapture`).
 #![cfg(all(feature = "vision", feature = "viz", feature = "cli"))]
 
@@ -209,6 +210,10 @@ fn closed_loop(family: TagFamily, id: u32) {
     assert_eq!(recs.len(), 301, "10 s at 30 frames/s");
     let lost = recs.iter().filter(|r| r["status"] != "tracking").count();
     assert_eq!(lost, 0, "{tag}: frames lost");
+    // Found in the window around the last detection after the first frame (its data bits
+    // outside the border square inside the window too), not by a search of the whole frame.
+    let windowed = recs.iter().filter(|r| r["found_by"] == "window").count();
+    assert!(windowed + 3 >= recs.len(), "{tag}: {windowed} of {} frames in the window", recs.len());
     // ‖e_v(u,v)‖ (px) and ‖e_ω‖ (°), true.
     let norm = |v: &serde_json::Value, n: usize| (0..n).map(|i| v[i].as_f64().unwrap().powi(2)).sum::<f64>().sqrt();
     let (first, last) = (&recs[0], recs.last().unwrap());
@@ -228,6 +233,13 @@ fn the_synthetic_loop_converges_with_tag25h9() {
 #[test]
 fn the_synthetic_loop_converges_with_tag_circle21h7() {
     closed_loop(TagFamily::TagCircle21h7, 5);
+}
+
+#[test]
+fn the_synthetic_loop_converges_with_tag_standard41h12_and_tag_circle49h12_tracked_in_windows() {
+    // The families whose bits reach furthest beyond the square (two and three cells of five).
+    closed_loop(TagFamily::TagStandard41h12, 5);
+    closed_loop(TagFamily::TagCircle49h12, 5);
 }
 
 #[test]

@@ -49,6 +49,11 @@ pub struct TrackerConfig {
     pub margin_fraction: f64,
     /// ...and at least this many pixels.
     pub min_margin_px: f64,
+    /// More margin for a tag whose data bits lie outside its quad (the reversed-border
+    /// families), as a fraction of the tag's side: the detector decodes them, so the window
+    /// must hold them. 0 for tag16h5, tag25h9 and tag36h11; [`Tracker::new`] raises it to
+    /// [`outside_fraction`] of the detector's family.
+    pub outside_fraction: f64,
     /// The prediction's error allowance, as a fraction of the predicted motion.
     pub motion_allowance: f64,
     /// Full frame when the predicted quad comes this close to the image border (pixels).
@@ -84,6 +89,7 @@ impl Default for TrackerConfig {
             enabled: true,
             margin_fraction: 0.3,
             min_margin_px: 16.0,
+            outside_fraction: 0.0,
             motion_allowance: 0.5,
             border_px: 3.0,
             decimated_side_px: 30.0,
@@ -168,7 +174,9 @@ pub fn plan_window_for(
     }
     // The window holds the last and the predicted quad, a margin and the motion allowance.
     let (lo, hi) = bounds(predicted.iter().chain(last.corners.iter()));
-    let pad = (cfg.margin_fraction * side).max(cfg.min_margin_px) + cfg.motion_allowance * motion;
+    let pad = (cfg.margin_fraction * side).max(cfg.min_margin_px)
+        + cfg.outside_fraction * tag_side.unwrap_or(side)
+        + cfg.motion_allowance * motion;
     let decimation =
         ((tag_side.unwrap_or(side) / cfg.decimated_side_px).floor() as u32).clamp(1, cfg.max_decimation.max(1));
     let align = 4.0 * decimation as f64;
@@ -181,6 +189,20 @@ pub fn plan_window_for(
         return Err(Fallback::WindowTooLarge);
     }
     Ok((region, decimation as f32))
+}
+
+/// How far a family's printed cells reach beyond the quad the detector finds, as a fraction of
+/// the quad's side, covering the tag at any turn in the image: the data bits' cells beyond the
+/// square and half a cell more, times √2 (a square turned by 45° reaches that much further
+/// along the image's axes than its quad). 0 when nothing is decoded outside the quad (tag16h5,
+/// tag25h9, tag36h11). Without it a window around a tagStandard41h12 of 63 px missed it in
+/// 185 of 301 frames of the synthetic loop (searched again in the full frame).
+pub fn outside_fraction(family: crate::core::target::TagFamily) -> f64 {
+    if !family.reversed_border() {
+        return 0.0;
+    }
+    let beyond = (family.total_cells() as f64 - family.border_cells()) / 2.0 + 0.5;
+    std::f64::consts::SQRT_2 * beyond / family.border_cells()
 }
 
 /// The axis-aligned box of `points`: its lowest and highest corner.
@@ -261,7 +283,7 @@ pub fn full_frame_looks(
 fn around(corners: &[Point2<f64>; 4], width: u32, height: u32, cfg: &TrackerConfig) -> Region {
     let (lo, hi) = bounds(corners.iter());
     let side = (0..4).map(|i| (corners[(i + 1) % 4] - corners[i]).norm()).fold(0.0, f64::max);
-    let pad = (cfg.margin_fraction * side).max(cfg.min_margin_px);
+    let pad = (cfg.margin_fraction * side).max(cfg.min_margin_px) + cfg.outside_fraction * side;
     let x0 = ((lo.x - pad) / 4.0).floor().clamp(0.0, width as f64 / 4.0) as u32 * 4;
     let y0 = ((lo.y - pad) / 4.0).floor().clamp(0.0, height as f64 / 4.0) as u32 * 4;
     let x1 = ((((hi.x + pad) / 4.0).ceil() * 4.0).clamp(0.0, width as f64) as u32).max(x0);
@@ -325,7 +347,8 @@ pub struct Tracker {
 }
 
 impl Tracker {
-    pub fn new(detector: TagDetector, config: TrackerConfig) -> Self {
+    pub fn new(detector: TagDetector, mut config: TrackerConfig) -> Self {
+        config.outside_fraction = config.outside_fraction.max(outside_fraction(detector.config.family));
         Self {
             detector,
             config,
