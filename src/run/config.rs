@@ -15,6 +15,7 @@ use crate::core::hold::Hold;
 use crate::core::robot::{CommandFrame, Mounting};
 use crate::io::bag::{BagError, BagSource};
 use crate::io::plan::{Plan, PlanError};
+use crate::io::ros2::detections::{DetectionTopic, Wanted};
 use crate::io::ros2::{Distro, ImageTopic, ImageType, NodeSettings, Ros2Error, Ros2Node};
 use crate::io::source::{
     Features, FrameSource, ImageFolder, LiveCamera, NetworkCamera, SourceError, Synthetic, Timing, VideoFile, Y4mStream,
@@ -167,6 +168,16 @@ pub struct Ros2Config {
     /// --ros2-twist's topic.
     #[cfg_attr(feature = "cli", arg(long, group = "source", value_name = "TOPIC", help_heading = "ROS 2"))]
     pub ros2_image: Option<String>,
+    /// Current stream from another detector: apriltag_msgs/msg/AprilTagDetectionArray on this
+    /// topic, as christianrauch/apriltag_ros publishes it (e.g. /apriltag/detections), one
+    /// message a frame at its header.stamp, newest only. The plan's tag (its family and id, or
+    /// a board's tags) is picked out of each message and its corners (libapriltag's, mapped to
+    /// s_1..s_4) go to the controller in place of vservo's own detection; other tags are
+    /// ignored, and a message without the plan's tag is a lost frame. No image topic is read.
+    /// The plan's camera stands for the intrinsics (--ros2-camera-info TOPIC checks it against
+    /// the detector's camera). Twists go out on --ros2-twist's topic.
+    #[cfg_attr(feature = "cli", arg(long, group = "source", value_name = "TOPIC", help_heading = "ROS 2"))]
+    pub ros2_detections: Option<String>,
     /// The message type of --ros2-image's topic; default: compressed when its name ends in
     /// /compressed, else raw.
     #[cfg_attr(
@@ -175,8 +186,8 @@ pub struct Ros2Config {
     )]
     pub ros2_image_type: Option<ImageType>,
     /// The CameraInfo topic; default: camera_info beside --ros2-image's topic
-    /// (/camera/image_raw → /camera/camera_info); "none" reads none.
-    #[cfg_attr(feature = "cli", arg(long, value_name = "TOPIC", requires = "ros2_image", help_heading = "ROS 2"))]
+    /// (/camera/image_raw → /camera/camera_info), none with --ros2-detections; "none" reads none.
+    #[cfg_attr(feature = "cli", arg(long, value_name = "TOPIC", help_heading = "ROS 2"))]
     pub ros2_camera_info: Option<String>,
     /// Publish every command as geometry_msgs/TwistStamped on this topic (reliable, keep-last
     /// 10), with any source; default with --ros2-image: /servo_node/delta_twist_cmds (MoveIt
@@ -549,6 +560,7 @@ impl RunConfig {
             },
             ros2: Ros2Config {
                 ros2_image: None,
+                ros2_detections: None,
                 ros2_image_type: None,
                 ros2_camera_info: None,
                 ros2_twist: None,
@@ -745,6 +757,9 @@ impl RunConfig {
         if s.margin > 4096 {
             return Err(flag(format!("--margin {} px is too large (at most 4096)", s.margin)));
         }
+        if self.ros2.ros2_camera_info.is_some() && !self.ros2_input() {
+            return Err(flag("--ros2-camera-info needs --ros2-image or --ros2-detections"));
+        }
         Ok(())
     }
 
@@ -794,7 +809,12 @@ impl RunConfig {
 
     /// Whether twists go to ROS 2.
     pub fn ros2_twists(&self) -> bool {
-        self.ros2.ros2_twist.is_some() || self.ros2.ros2_image.is_some()
+        self.ros2.ros2_twist.is_some() || self.ros2_input()
+    }
+
+    /// Whether the frames come from ROS 2 (images, or another detector's tags).
+    pub fn ros2_input(&self) -> bool {
+        self.ros2.ros2_image.is_some() || self.ros2.ros2_detections.is_some()
     }
 
     /// Who moves, the frame commands are given in, the mounting and the hold.
@@ -836,10 +856,12 @@ impl RunConfig {
         Ok(RobotFrames { configuration, command_frame, mounting, hold, tf })
     }
 
-    /// What TF is to give: with --ros2-image (whose images name the camera's frame), the
-    /// transforms the command frame needs that no flag gave.
+    /// What TF is to give: with --ros2-image or --ros2-detections (whose headers name the
+    /// camera's frame), the transforms the command frame needs that no flag gave.
     fn tf_needs(&self, configuration: Configuration, frame: CommandFrame, m: &Mounting) -> Option<TfNeeds> {
-        self.ros2.ros2_image.as_ref()?;
+        if !self.ros2_input() {
+            return None;
+        }
         let (base_from_camera, tool_from_camera) = match (configuration, frame) {
             (Configuration::FixedCamera, CommandFrame::Base) => (m.base_from_camera.is_none(), false),
             (Configuration::CameraInHand, CommandFrame::Tool) => (false, m.tool_from_camera.is_none()),
@@ -1045,7 +1067,7 @@ impl RunConfig {
         if !self.ros2_twists() {
             if r.ros2_frame_id.is_some() || r.ros2_wait != 0.0 || r.ros2_servo.is_some() || r.ros2_distro.is_some() {
                 return Err(flag(
-                    "--ros2-frame-id, --ros2-wait, --ros2-servo and --ros2-distro need --ros2-twist or --ros2-image",
+                    "--ros2-frame-id, --ros2-wait, --ros2-servo and --ros2-distro need --ros2-twist, --ros2-image or --ros2-detections",
                 ));
             }
             return Ok(None);
@@ -1172,7 +1194,7 @@ impl RunConfig {
         start: &Start,
         frames: &RobotFrames,
         duration: f64,
-        node: Option<&mut Ros2Node>,
+        mut node: Option<&mut Ros2Node>,
     ) -> Result<(Input, Vec<String>), ConfigError> {
         let s = &self.source;
         let mut notes = Vec::new();
@@ -1208,7 +1230,7 @@ impl RunConfig {
             } else {
                 decoded(Box::new(LiveCamera::open_with(c, timeout)?), Feed::Latest)
             }
-        } else if let (Some(topic), Some(node)) = (&self.ros2.ros2_image, node) {
+        } else if let (Some(topic), Some(node)) = (&self.ros2.ros2_image, node.as_deref_mut()) {
             let kind = self.ros2.ros2_image_type.unwrap_or_else(|| ImageType::of_topic(topic));
             // image_transport's …/compressed is a transport of the base topic, whose sibling
             // the camera_info is: /camera/image_raw/compressed → /camera/camera_info.
@@ -1225,6 +1247,18 @@ impl RunConfig {
             let src = ImageTopic::open(node, topic, kind, info.as_deref(), plan.camera, timeout)?;
             notes.push(format!("images from {}", src.describe()));
             decoded(Box::new(src), Feed::Latest)
+        } else if let (Some(topic), Some(node)) = (&self.ros2.ros2_detections, node.as_deref_mut()) {
+            // apriltag_ros has no sibling camera_info of its own topic: the plan's camera
+            // stands unless a topic is named.
+            let info = self.ros2.ros2_camera_info.as_deref().filter(|t| *t != "none");
+            let timeout = std::time::Duration::from_secs_f64(s.stall_timeout);
+            let wanted = Wanted::of_plan(plan);
+            let src = DetectionTopic::open(node, topic, info, plan.camera, wanted, timeout)?;
+            notes.push(format!(
+                "tags from {}: no image read, the detector's corners go to the controller",
+                src.describe()
+            ));
+            decoded(Box::new(src), Feed::Latest)
         } else if s.synthetic {
             let mut syn = Synthetic::for_plan(plan, start.scenario.initial, frames.configuration, self.fps(), duration)
                 .map_err(|e| ConfigError::Input(format!("--synthetic: {e}")))?
@@ -1233,7 +1267,7 @@ impl RunConfig {
             syn.features = s.features;
             Input::Synthetic(Box::new(syn))
         } else {
-            return Err(flag("no source: pass one of --video, --images, --bag, --camera, --ros2-image, --synthetic"));
+            return Err(flag("no source: pass one of --video, --images, --bag, --camera, --ros2-image, --ros2-detections, --synthetic"));
         };
         Ok((input, notes))
     }

@@ -12,6 +12,7 @@
 //! GIDs in `ros_discovery_info` beside the 16-byte ones of Iron and later (see
 //! [`discovery`]), and which generation of MoveIt Servo's interface ([`servo`]).
 
+pub mod detections;
 pub mod discovery;
 pub mod image;
 pub mod msg;
@@ -437,8 +438,8 @@ pub struct ImageTopic {
     plan_camera: Intrinsics,
     poll: Poll,
     events: Events,
-    /// The first frame's stamp, nanoseconds (times count from it).
-    origin_ns: Option<i128>,
+    /// Times from the stamps, counted from the first frame's.
+    clock: StampClock,
     index: u64,
     spare: Vec<GrayImage>,
     opened: Instant,
@@ -495,7 +496,7 @@ impl ImageTopic {
             plan_camera,
             poll,
             events: Events::with_capacity(16),
-            origin_ns: None,
+            clock: StampClock::default(),
             index: 0,
             spare: Vec::new(),
             opened: Instant::now(),
@@ -518,26 +519,9 @@ impl ImageTopic {
 
     /// The CameraInfo messages that arrived: the first checked (a conflict ends the run).
     fn take_info(&mut self) -> Result<(), SourceError> {
-        let Some(sub) = &self.info else { return Ok(()) };
-        let mut newest = None;
-        while let Ok(Some((m, _))) = sub.take() {
-            newest = Some(m);
-        }
-        let Some(info) = newest else { return Ok(()) };
-        if self.info_said {
-            return Ok(());
-        }
-        self.info_said = true;
-        match image::check_camera_info(&info, &self.plan_camera) {
-            image::CameraCheck::Agrees => Ok(()),
-            image::CameraCheck::Differs(m) => {
-                eprintln!("vsrun: warning: {}: {m}", self.info_topic);
-                Ok(())
-            }
-            image::CameraCheck::Conflicts(m) => Err(SourceError::Stream {
-                name: self.info_topic.clone(),
-                why: format!("{m} (the plan's camera must be this camera)"),
-            }),
+        match &self.info {
+            Some(sub) => take_camera_info(sub, &mut self.info_said, &self.info_topic, &self.plan_camera),
+            None => Ok(()),
         }
     }
 
@@ -588,6 +572,20 @@ impl ImageTopic {
 
     /// The stream time of a message: its stamp (or now where it is zero) from the first one's.
     fn time_of(&mut self, header: &Header) -> f64 {
+        self.clock.time_of(header)
+    }
+}
+
+/// Stream times from messages' `header.stamp`, counted from the first message's (the receipt
+/// time where a publisher leaves the stamp zero).
+#[derive(Debug, Default)]
+pub(crate) struct StampClock {
+    /// The first message's stamp, nanoseconds.
+    origin_ns: Option<i128>,
+}
+
+impl StampClock {
+    pub(crate) fn time_of(&mut self, header: &Header) -> f64 {
         let stamp_ns = if header.stamp.is_zero() {
             let d = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
             d.as_nanos() as i128
@@ -596,6 +594,35 @@ impl ImageTopic {
         };
         let origin = *self.origin_ns.get_or_insert(stamp_ns);
         (stamp_ns - origin) as f64 / 1e9
+    }
+}
+
+/// The CameraInfo messages that arrived on `sub`: the first is checked against the plan's
+/// camera (`said` then set): another camera ends the run, a smaller difference is a warning.
+pub(crate) fn take_camera_info(
+    sub: &Subscription<CameraInfo>,
+    said: &mut bool,
+    topic: &str,
+    plan_camera: &Intrinsics,
+) -> Result<(), SourceError> {
+    let mut newest = None;
+    while let Ok(Some((m, _))) = sub.take() {
+        newest = Some(m);
+    }
+    let Some(info) = newest else { return Ok(()) };
+    if std::mem::replace(said, true) {
+        return Ok(());
+    }
+    match image::check_camera_info(&info, plan_camera) {
+        image::CameraCheck::Agrees => Ok(()),
+        image::CameraCheck::Differs(m) => {
+            eprintln!("vsrun: warning: {topic}: {m}");
+            Ok(())
+        }
+        image::CameraCheck::Conflicts(m) => Err(SourceError::Stream {
+            name: topic.to_string(),
+            why: format!("{m} (the plan's camera must be this camera)"),
+        }),
     }
 }
 
@@ -612,7 +639,7 @@ impl Drop for ImageTopic {
 
 /// CameraInfo: reliable and transient-local publishers (latched, as some drivers publish
 /// it) are matched by a best-effort volatile reader too.
-fn camera_qos_for_info() -> QosProfile {
+pub(crate) fn camera_qos_for_info() -> QosProfile {
     camera_qos().history(History::KeepLast { depth: 1 })
 }
 

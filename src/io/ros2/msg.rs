@@ -339,6 +339,57 @@ ros_message!(
     )
 );
 
+/// apriltag_msgs/Point (christianrauch/apriltag_msgs `msg/Point.msg`: `float64 x`,
+/// `float64 y`): a point in pixels, as libapriltag reports it (pixel centres at half-integers).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct AprilTagPoint {
+    pub x: f64,
+    pub y: f64,
+}
+
+/// apriltag_msgs/AprilTagDetection (`msg/AprilTagDetection.msg`: `string family`, `int32 id`,
+/// `int32 hamming`, `float32 goodness`, `float32 decision_margin`, `Point centre`,
+/// `Point[4] corners`, `float64[9] homography`). christianrauch/apriltag_ros fills it from
+/// libapriltag's `apriltag_detection_t`: `family` is the family's name ("tag36h11"), `centre`
+/// is `c`, `corners` is `p` copied as it is (libapriltag's order, see
+/// [`crate::io::ros2::detections::corners_from_library`]) and `homography` is `H`, row-major.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct AprilTagDetection {
+    pub family: String,
+    pub id: i32,
+    pub hamming: i32,
+    pub goodness: f32,
+    pub decision_margin: f32,
+    pub centre: AprilTagPoint,
+    /// A fixed array of four: no length on the wire.
+    pub corners: [AprilTagPoint; 4],
+    pub homography: [f64; 9],
+}
+
+/// apriltag_msgs/AprilTagDetectionArray (`msg/AprilTagDetectionArray.msg`: `std_msgs/Header
+/// header`, `AprilTagDetection[] detections`): what apriltag_ros publishes on `detections`
+/// for every image, its header the image's (so `header.stamp` is the frame's time), and
+/// empty when no tag was seen.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct AprilTagDetectionArray {
+    pub header: Header,
+    pub detections: Vec<AprilTagDetection>,
+}
+ros_message!(
+    AprilTagDetectionArray,
+    "apriltag_msgs",
+    "AprilTagDetectionArray",
+    concat!(
+        "std_msgs/Header header\nAprilTagDetection[] detections\n",
+        header_deps!(),
+        dependency!(
+            "apriltag_msgs/AprilTagDetection",
+            "string family\nint32 id\nint32 hamming\nfloat32 goodness\nfloat32 decision_margin\nPoint centre\nPoint[4] corners\nfloat64[9] homography\n"
+        ),
+        dependency!("apriltag_msgs/Point", "float64 x\nfloat64 y\n")
+    )
+);
+
 /// A message as rosbag2 stores it (and DDS carries it): the 4-byte CDR encapsulation header
 /// (little-endian plain CDR, `00 01 00 00`), then the fields in order.
 pub fn to_cdr<T: Serialize>(msg: &T) -> Vec<u8> {
@@ -382,6 +433,64 @@ mod tests {
         assert_eq!(from_cdr::<TwistStamped>(&b).unwrap(), t);
         assert!(from_cdr::<TwistStamped>(&b[..20]).is_err());
         assert!(from_cdr::<TwistStamped>(&[0, 1]).unwrap_err().contains("4-byte"));
+    }
+
+    #[test]
+    fn an_apriltag_detection_array_lays_out_as_cdr_does() {
+        // The layout worked out by hand from the three .msg files of apriltag_msgs and CDR's
+        // rules (each primitive aligned to its size, counted from the end of the 4-byte
+        // encapsulation header; a sequence and a string lead with a uint32 length, the
+        // string's counting its NUL; a fixed array has no length).
+        let det = AprilTagDetection {
+            family: "tag36h11".into(),
+            id: 3,
+            hamming: 1,
+            goodness: 0.0,
+            decision_margin: 42.5,
+            centre: AprilTagPoint { x: 100.5, y: 200.25 },
+            corners: [
+                AprilTagPoint { x: 1.0, y: 2.0 },
+                AprilTagPoint { x: 3.0, y: 4.0 },
+                AprilTagPoint { x: 5.0, y: 6.0 },
+                AprilTagPoint { x: 7.0, y: 8.0 },
+            ],
+            homography: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        };
+        let m = AprilTagDetectionArray {
+            header: Header { stamp: Time { sec: 5, nanosec: 6 }, frame_id: "cam".into() },
+            detections: vec![det],
+        };
+        let b = to_cdr(&m);
+        let body = &b[4..];
+        let f64_at = |o: usize| f64::from_le_bytes(body[o..o + 8].try_into().unwrap());
+        let u32_at = |o: usize| u32::from_le_bytes(body[o..o + 4].try_into().unwrap());
+        // Header: sec, nanosec, "cam" (length 4 with its NUL) → 16 bytes.
+        assert_eq!(&body[..16], &[5, 0, 0, 0, 6, 0, 0, 0, 4, 0, 0, 0, b'c', b'a', b'm', 0]);
+        // detections: one element; family "tag36h11" (9 with the NUL) at 20..24 + 24..33.
+        assert_eq!(u32_at(16), 1);
+        assert_eq!(u32_at(20), 9);
+        assert_eq!(&body[24..33], b"tag36h11\0");
+        // id, hamming at 36 and 40 (33 padded to 36); goodness 44, decision_margin 48.
+        assert_eq!((u32_at(36), u32_at(40)), (3, 1));
+        assert_eq!(f32::from_le_bytes(body[44..48].try_into().unwrap()), 0.0);
+        assert_eq!(f32::from_le_bytes(body[48..52].try_into().unwrap()), 42.5);
+        // centre at 56 (52 padded to 8), the four corners at 72 without a length, then H.
+        assert_eq!(&body[52..56], &[0, 0, 0, 0]);
+        assert_eq!((f64_at(56), f64_at(64)), (100.5, 200.25));
+        let corners: Vec<f64> = (0..8).map(|i| f64_at(72 + 8 * i)).collect();
+        assert_eq!(corners, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]);
+        assert_eq!((f64_at(136), f64_at(136 + 4 * 8), f64_at(136 + 8 * 8)), (1.0, 1.0, 1.0));
+        assert_eq!(body.len(), 136 + 72);
+        assert_eq!(from_cdr::<AprilTagDetectionArray>(&b).unwrap(), m);
+        assert_eq!(AprilTagDetectionArray::type_name(), "apriltag_msgs/msg/AprilTagDetectionArray");
+        for u in [
+            "MSG: apriltag_msgs/AprilTagDetection",
+            "Point[4] corners",
+            "MSG: apriltag_msgs/Point",
+            "MSG: std_msgs/Header",
+        ] {
+            assert!(AprilTagDetectionArray::DEFINITION.contains(u), "{u}");
+        }
     }
 
     #[test]

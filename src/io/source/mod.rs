@@ -39,6 +39,17 @@ pub struct Frame {
     /// Synthetic runs with ideal features: no image (`image` is empty), the target points'
     /// exact projections instead. `None` for every frame that has pixels.
     pub ideal: Option<IdealPoints>,
+    /// Tags another detector found (`--ros2-detections`: apriltag_ros's messages): no image
+    /// (`image` is empty), the detection the runner takes in place of vservo's own.
+    pub detected: Option<Detected>,
+}
+
+/// What a frame's detection gives the runner: the plan's one tag (found, not found, seen
+/// twice), or the tags of a board plan seen (the runner completes the board from them).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Detected {
+    Tag(crate::vision::tag::Detection),
+    Tags(Vec<crate::vision::tag::TagCorners>),
 }
 
 /// The target points of a frame with ideal features (the paper's simulation).
@@ -79,6 +90,7 @@ impl Frame {
             sensor: None,
             decoded_at: std::time::Instant::now(),
             ideal: None,
+            detected: None,
         }
     }
 }

@@ -24,12 +24,11 @@ use std::time::Instant;
 
 use crate::core::robot::Mounting;
 
-use crate::io::source::{Frame, FrameSource, SourceError};
+use crate::io::source::{Detected, Frame, FrameSource, SourceError};
 use crate::run::step::{FrameRecord, Runner};
 use crate::sim::Scenario;
 use crate::vision::image::GrayImage;
 use crate::vision::tag::FoundBy;
-use crate::vision::tag::{Detection, TagCorners};
 use crate::vision::track::Tracker;
 
 #[cfg(feature = "ros2")]
@@ -299,7 +298,7 @@ impl Pipeline {
                 s.feedback(&command, record.command_in.as_ref());
             }
             sum.profile.control.total += t2.elapsed();
-            let image = fr.ideal.is_none().then_some(fr.image);
+            let image = (fr.ideal.is_none() && fr.detected.is_none()).then_some(fr.image);
             let (record, undelivered) = hand_off(
                 &mut sum,
                 record,
@@ -363,6 +362,17 @@ impl Pipeline {
             sum.profile.control.add(t2.elapsed());
             return Ok((record, command));
         }
+        if let Some(detected) = &fr.detected {
+            // Another detector's corners (already in s_1..s_4 order, vservo's pixels): the
+            // runner takes them as it takes the tracker's.
+            let t2 = Instant::now();
+            let (record, command) = match detected {
+                Detected::Tag(d) => self.runner.step(fr.index, fr.time_secs, d),
+                Detected::Tags(tags) => self.runner.step_tags(fr.index, fr.time_secs, tags),
+            };
+            sum.profile.control.add(t2.elapsed());
+            return Ok((record, command));
+        }
         let cam = &self.runner.plan.camera;
         if (fr.image.width, fr.image.height) != (cam.width_px, cam.height_px) {
             return Err(FrameSizeMismatch {
@@ -380,10 +390,6 @@ impl Pipeline {
         };
         // One tag, or a board's tags: looked for in a window around where they were, else in
         // the full frame; what was searched and why goes into the record either way.
-        enum Detected {
-            Tag(Detection),
-            Tags(Vec<TagCorners>),
-        }
         let (found_by, window, fallback, detected) = match &self.runner.plan.board {
             Some(board) => {
                 let ids: Vec<u32> = board.tags.iter().map(|t| t.id).collect();
