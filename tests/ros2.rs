@@ -869,3 +869,195 @@ fn moveit_servo_humble_on_rclpy_fast_dds_is_started_and_its_halt_held() {
     held_for_servo(&run, "HALT_FOR_COLLISION");
     assert!(servo["accepted"].as_u64().unwrap() > 60, "{servo}");
 }
+
+/// vsrun on `--ros2-detections /apriltag/detections` against `detections_pub.py` (apriltag_ros's
+/// messages on Cyclone DDS, corners projected from the bundled video's true poses) in one
+/// private network namespace; vsrun is stopped by SIGTERM once the peer is done.
+fn run_detections(name: &str, vsrun_args: &[&str], peer_args: &[&str]) -> Run {
+    let dir = lab_dir(name);
+    let (jsonl, err, peer_out) = (dir.join("run.jsonl"), dir.join("vsrun.err"), dir.join("peer.json"));
+    let q = common::sh_quote;
+    let plan = common::fit_plan().to_str().unwrap();
+    let truth = common::dataset().join("current_truth.jsonl");
+    let vsrun: Vec<String> = vsrun_args.iter().map(|s| q(s)).collect();
+    let mut peer = vec!["--plan", plan, "--truth", truth.to_str().unwrap(), "--out", peer_out.to_str().unwrap()];
+    peer.extend(peer_args);
+    let script = format!(
+        "{vsrun_bin} --plan {plan} --jsonl {jsonl} --ros2-detections /apriltag/detections --ros2-servo none \
+         --ros2-wait 30 {vsrun} 2> {err} & pid=$!\n\
+         {peer} --stop-pid $pid; peer=$?\n\
+         kill -TERM $pid 2>/dev/null; wait $pid; echo \"vsrun_exit=$?\"; exit $peer",
+        vsrun_bin = q(env!("CARGO_BIN_EXE_vsrun")),
+        plan = q(plan),
+        jsonl = q(jsonl.to_str().unwrap()),
+        err = q(err.to_str().unwrap()),
+        vsrun = vsrun.join(" "),
+        peer = side("detections_pub.py", &peer),
+    );
+    let o = common::in_netns(&script).output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    let stderr = std::fs::read_to_string(&err).unwrap_or_default();
+    assert!(
+        o.status.success(),
+        "{name}: the peer failed ({:?}): {}\nvsrun: {stderr}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let vsrun_exit =
+        stdout.lines().find_map(|l| l.strip_prefix("vsrun_exit=")).and_then(|s| s.trim().parse().ok()).unwrap_or(-1);
+    let peer: Value = serde_json::from_str(&std::fs::read_to_string(&peer_out).unwrap()).unwrap();
+    let records = common::records(&jsonl);
+    Run { peer, records, stderr, vsrun_exit }
+}
+
+fn points(v: &Value) -> Vec<[f64; 2]> {
+    v.as_array().unwrap().iter().map(|p| [p[0].as_f64().unwrap(), p[1].as_f64().unwrap()]).collect()
+}
+
+/// apriltag_msgs/AprilTagDetectionArray (christianrauch/apriltag_msgs) as apriltag_ros publishes
+/// it: the peer's corners are in libapriltag's order and pixel convention (p[0] at the tag's
+/// (−1, 1), half-integer pixel centres), beside a tag of another id and one of another family.
+/// vservo's records must hold the plan's tag's corners as s_1..s_4 exactly (the peer's own
+/// projection of s_1..s_4, 1e-9 px), within a few tenths of a pixel of what vservo's own
+/// detector finds in the video frames of those poses (a half pixel off, or another order, is
+/// far outside), and the controller's e_v, e_ω and command equal the library's runner fed those
+/// corners in-process.
+#[test]
+fn apriltag_ros_detections_drive_the_controller_with_their_corners_as_s1_to_s4() {
+    use vservo::core::control::Configuration;
+    use vservo::io::plan::Plan;
+    use vservo::run::{settings::RunSettings, step::Runner};
+    use vservo::vision::tag::{Detection, TagCorners};
+
+    let n = 60;
+    let run = run_detections("detections", &[], &["--frames", &n.to_string()]);
+    assert_eq!(run.vsrun_exit, 0, "{}", run.stderr);
+    assert_eq!(run.peer["matched"], true);
+    let published = run.peer["published"].as_array().unwrap();
+    let frames: Vec<&Value> = run.records.iter().filter(|r| r["stalled"] != true).collect();
+    assert_eq!(frames.len(), n, "every message a frame: {}", run.stderr);
+    assert!(run.stderr.contains(&format!("{n} detection messages, 0 without tag36h11 id 0")), "{}", run.stderr);
+
+    let own = pipe_records(&frames_y4m(n), &[]);
+    let plan = Plan::load(common::fit_plan()).unwrap();
+    let mut runner = Runner::new(plan.clone(), RunSettings::for_plan(&plan, Configuration::FixedCamera));
+    let (mut exact, mut to_own, mut law) = (0.0f64, 0.0f64, 0.0f64);
+    let twists = run.peer["twists"].as_array().unwrap();
+    for (k, r) in frames.iter().enumerate() {
+        assert_eq!(r["frame"], k as u64);
+        assert_eq!(r["status"], "tracking", "frame {k}: {r}");
+        assert_eq!(r["corners_from"][0]["id"], plan.tag.id);
+        // The frame's time is its stamp, from the first's.
+        let t = r["time_secs"].as_f64().unwrap();
+        let stamp = (published[k]["stamp_ns"].as_i64().unwrap() - published[0]["stamp_ns"].as_i64().unwrap()) as f64;
+        assert!((t - stamp / 1e9).abs() < 1e-12, "frame {k}: t {t}");
+        let got = points(&r["corners"]);
+        let s = points(&published[k]["s"]);
+        let seen = points(&own[k]["corners"]);
+        for i in 0..4 {
+            exact = exact.max((got[i][0] - s[i][0]).abs().max((got[i][1] - s[i][1]).abs()));
+            to_own = to_own.max(((got[i][0] - seen[i][0]).powi(2) + (got[i][1] - seen[i][1]).powi(2)).sqrt());
+        }
+        let corners = [0, 1, 2, 3].map(|i| nalgebra::Point2::new(s[i][0], s[i][1]));
+        let (mine, _) = runner.step(k as u64, t, &Detection::Found(TagCorners::new(plan.tag.id, corners)));
+        for (field, ours) in
+            [("e_v", mine.e_v.unwrap()), ("e_omega", mine.e_omega.unwrap()), ("v", mine.v), ("omega", mine.omega)]
+        {
+            let theirs = vec3(&r[field]);
+            for j in 0..3 {
+                law = law.max((theirs[j] - ours[j]).abs());
+            }
+        }
+        // The twist of the frame is its record's command_in.
+        let c = &r["command_in"];
+        for (a, b) in vec3(&twists[k]["v"])
+            .iter()
+            .zip(vec3(&c["v"]))
+            .chain(vec3(&twists[k]["omega"]).iter().zip(vec3(&c["omega"])))
+        {
+            assert!((a - b).abs() < 1e-12, "frame {k}: twist {a} against command_in {b}");
+        }
+    }
+    assert!(exact < 1e-9, "corners against the peer's s_1..s_4: {exact:e} px");
+    assert!(to_own < 0.35, "corners against vservo's own detection of the video: {to_own} px");
+    assert!(law < 1e-9, "e_v, e_ω, v, ω against the runner on the same corners: {law:e}");
+    println!("detections: corners exact to {exact:e} px, {to_own:.3} px from vservo's own detection, law {law:e}");
+}
+
+/// Messages without the plan's tag (another id, another family) are lost frames with the
+/// zero command, counted, and a run of them past --stall-timeout said once; a NaN corner of
+/// the plan's tag is an unreadable frame, said once for its kind and counted, the frames
+/// around it tracked.
+#[test]
+fn detections_without_the_plans_tag_are_lost_frames_and_a_nan_corner_is_said_once() {
+    let run = run_detections(
+        "detections-others",
+        &["--stall-timeout", "1"],
+        &["--others-only", "--frames", "75", "--rate", "30"],
+    );
+    assert_eq!(run.vsrun_exit, 0, "{}", run.stderr);
+    let frames: Vec<&Value> = run.records.iter().filter(|r| r["stalled"] != true).collect();
+    assert!(frames.len() >= 60, "{} frames: {}", frames.len(), run.stderr);
+    for r in &frames {
+        assert_eq!(r["status"], "lost", "{r}");
+        assert_eq!(r["reason"], "tag not found (2 other tags)", "{r}");
+        assert!(r["corners"].is_null());
+    }
+    assert!(run.peer["twists"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|t| vec3(&t["v"]) == [0.0; 3] && vec3(&t["omega"]) == [0.0; 3]));
+    let said = "no detection of tag36h11 id 0 for 1.0 s (--stall-timeout); the detector sees tag36h11 id 1, tagStandard41h12 id 0";
+    assert_eq!(run.stderr.matches(said).count(), 1, "{}", run.stderr);
+    let m = frames.len();
+    assert!(
+        run.stderr.contains(&format!(
+            "{m} detection messages, {m} without tag36h11 id 0 (lost frames; seen instead: {m} × tag36h11 id 1, {m} × tagStandard41h12 id 0)"
+        )),
+        "{}",
+        run.stderr
+    );
+
+    let run = run_detections("detections-nan", &[], &["--frames", "45", "--nan", "10", "--nan", "20", "--nan", "30"]);
+    assert_eq!(run.vsrun_exit, 0, "{}", run.stderr);
+    let frames: Vec<&Value> = run.records.iter().filter(|r| r["stalled"] != true).collect();
+    assert_eq!(frames.len(), 45, "{}", run.stderr);
+    for k in [10, 20, 30] {
+        assert_eq!(frames[k]["unreadable"], true, "frame {k}: {}", frames[k]);
+        assert!(frames[k]["reason"].as_str().unwrap().contains("corner p[2] is (NaN"), "{}", frames[k]);
+        assert_eq!(frames[k + 1]["status"], "tracking", "frame {}", k + 1);
+    }
+    assert_eq!(frames.iter().filter(|r| r["status"] == "tracking").count(), 42);
+    assert_eq!(
+        run.stderr.matches("the first unusable detection of its kind (non-finite corner)").count(),
+        1,
+        "{}",
+        run.stderr
+    );
+    assert!(
+        run.stderr.contains(
+            "45 detection messages, 0 without tag36h11 id 0, 3 unusable (lost frames): 3 × non-finite corner"
+        ),
+        "{}",
+        run.stderr
+    );
+
+    // Flags that cannot work: another source beside it, a CameraInfo topic without ROS 2 input.
+    let plan = common::fit_plan();
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan")
+        .arg(plan)
+        .args(["--ros2-detections", "/apriltag/detections", "--ros2-image", "/camera/image_raw"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .arg("--plan")
+        .arg(plan)
+        .args(["--synthetic", "--ros2-camera-info", "/camera/camera_info"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--ros2-camera-info needs --ros2-image or --ros2-detections"));
+}
