@@ -940,7 +940,10 @@ fn apriltag_ros_detections_drive_the_controller_with_their_corners_as_s1_to_s4()
 
     let own = pipe_records(&frames_y4m(n), &[]);
     let plan = Plan::load(common::fit_plan()).unwrap();
-    let mut runner = Runner::new(plan.clone(), RunSettings::for_plan(&plan, Configuration::FixedCamera));
+    // vsrun's defaults for the plan, the twists in the camera's axes as with ROS 2.
+    let mut settings = RunSettings::for_plan(&plan, Configuration::FixedCamera);
+    settings.command_frame = vservo::core::robot::CommandFrame::Camera;
+    let mut runner = Runner::new(plan.clone(), settings);
     let (mut exact, mut to_own, mut law) = (0.0f64, 0.0f64, 0.0f64);
     let twists = run.peer["twists"].as_array().unwrap();
     for (k, r) in frames.iter().enumerate() {
@@ -960,10 +963,19 @@ fn apriltag_ros_detections_drive_the_controller_with_their_corners_as_s1_to_s4()
         }
         let corners = [0, 1, 2, 3].map(|i| nalgebra::Point2::new(s[i][0], s[i][1]));
         let (mine, _) = runner.step(k as u64, t, &Detection::Found(TagCorners::new(plan.tag.id, corners)));
-        for (field, ours) in
-            [("e_v", mine.e_v.unwrap()), ("e_omega", mine.e_omega.unwrap()), ("v", mine.v), ("omega", mine.omega)]
-        {
-            let theirs = vec3(&r[field]);
+        let twist = mine.command_in.unwrap();
+        for (field, ours) in [
+            ("e_v", mine.e_v.unwrap()),
+            ("e_omega", mine.e_omega.unwrap()),
+            ("v", mine.v),
+            ("omega", mine.omega),
+            ("command_in.v", twist.v),
+            ("command_in.omega", twist.omega),
+        ] {
+            let theirs = match field.strip_prefix("command_in.") {
+                Some(f) => vec3(&r["command_in"][f]),
+                None => vec3(&r[field]),
+            };
             for j in 0..3 {
                 law = law.max((theirs[j] - ours[j]).abs());
             }
@@ -980,7 +992,7 @@ fn apriltag_ros_detections_drive_the_controller_with_their_corners_as_s1_to_s4()
     }
     assert!(exact < 1e-9, "corners against the peer's s_1..s_4: {exact:e} px");
     assert!(to_own < 0.35, "corners against vservo's own detection of the video: {to_own} px");
-    assert!(law < 1e-9, "e_v, e_ω, v, ω against the runner on the same corners: {law:e}");
+    assert!(law < 1e-9, "e_v, e_ω, v, ω and the twist against the runner on the same corners: {law:e}");
     println!("detections: corners exact to {exact:e} px, {to_own:.3} px from vservo's own detection, law {law:e}");
 }
 

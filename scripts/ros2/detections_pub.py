@@ -89,6 +89,11 @@ def detection(family, tag_id, corners_px):
                              centre=c, corners=pts, homography=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0])
 
 
+def finite(x):
+    """JSON has no NaN: a NaN corner is written as null."""
+    return x if math.isfinite(x) else None
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--plan", required=True)
@@ -156,7 +161,7 @@ def main():
         before = len(got_records)
         writer.write(AprilTagDetectionArray(header=header, detections=dets))
         published.append({"k": k, "stamp_ns": ns, "s": s_order,
-                          "detections": [{"family": d.family, "id": d.id, "corners": [[p.x, p.y] for p in d.corners]}
+                          "detections": [{"family": d.family, "id": d.id, "corners": [[finite(p.x), finite(p.y)] for p in d.corners]}
                                          for d in dets]})
         if a.rate > 0:
             end = time.monotonic() + 1.0 / a.rate
