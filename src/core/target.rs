@@ -48,7 +48,7 @@ impl Target {
 /// cells across the square the detector finds (`width_at_border`), across the whole bitmap
 /// (`total_width`) and whether that square is light inside a dark ring (`reversed_border`).
 /// They are stated here (src/core holds no FFI) and held against the library's own structs by
-/// a unit test in [`crate::vision::bitmap`].
+/// a unit test in the vision layer's bitmap module.
 ///
 /// In every family the target points s_1..s_4 are the corners of the `width_at_border` square
 /// (see the module header): for tag16h5, tag25h9 and tag36h11 the outer edge of the black
