@@ -59,7 +59,8 @@ pub use blueprint::{scene_eye, Figures};
 pub use outputs::{run_logger, ViewerError};
 pub use plan::log_plan;
 pub use record::RecordView;
-pub use run::{log_frame, room_for_video_asset, setup_run, video_asset, CornerTracks, Pixels, RunLogger, SeriesBatch};
+pub use run::{log_frame, room_for_video_asset, room_for_video_stream, setup_run, video_asset, video_stream};
+pub use run::{CornerTracks, Pixels, RunLogger, SeriesBatch, Video};
 pub use sink::{
     check_viewer, ends_with_rrd_footer, open_plan, open_run, spawn_options, viewer_address, NoViewer, Sink,
     FILE_BATCHING,

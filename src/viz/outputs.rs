@@ -6,7 +6,8 @@ use crate::io::plan::Plan;
 use crate::run::config::RunConfig;
 use crate::run::pipeline::{Input, VizSink};
 
-use super::{open_run, room_for_video_asset, setup_run, video_asset, viewer_address, RunLogger, Sink, VizError};
+use super::{open_run, room_for_video_asset, room_for_video_stream, setup_run, video_asset, video_stream};
+use super::{viewer_address, RunLogger, Sink, Video, VizError};
 
 /// Why the run's viewer or recording cannot be had.
 #[derive(Debug, thiserror::Error)]
@@ -46,17 +47,31 @@ pub fn run_logger(cfg: &RunConfig, plan: &Plan, input: &Input) -> Result<(Option
     let Some(s) = &sink else { return Ok((None, notes)) };
     let rec = open_run(s, o.figures, plan)?;
     setup_run(&rec, plan)?;
-    let mut video = input.video_asset().map(|p| p.to_path_buf());
-    // A disk without room for the asset (written first): the frames go in as images.
-    if let Some(Err(why)) = video.as_deref().map(|p| room_for_video_asset(s, p)) {
-        notes.push(format!("warning: {why}"));
-        video = None;
-    }
-    if let Some(p) = &video {
-        video_asset(&rec, p)?;
-    }
+    let video = if let Some((codec, p)) = input.video_stream() {
+        // Written a sample a frame: a disk without room for all of it gets the frames that
+        // fit (the disk watch closes the recording whole), said before the run.
+        if let Err(why) = room_for_video_stream(s, p) {
+            notes.push(format!("warning: {why}"));
+        }
+        video_stream(&rec, codec)?;
+        Video::Stream
+    } else if let Some(p) = input.video_asset() {
+        // A disk without room for the asset (written first): the frames go in as images.
+        match room_for_video_asset(s, p) {
+            Ok(()) => {
+                video_asset(&rec, p)?;
+                Video::Asset
+            }
+            Err(why) => {
+                notes.push(format!("warning: {why}"));
+                Video::Images
+            }
+        }
+    } else {
+        Video::Images
+    };
     let recycle = input.recycler();
-    let mut logger = RunLogger::new(rec, plan.camera, video.is_some(), (2.0 * cfg.fps().max(1.0)).round() as usize);
+    let mut logger = RunLogger::new(rec, plan.camera, video, (2.0 * cfg.fps().max(1.0)).round() as usize);
     // A viewer over the network may vanish: bound the wait for its final flush (the logger's
     // own flush gives up 0.5 s before the logger is left behind).
     logger = logger.with_series_rows(s.series_rows());

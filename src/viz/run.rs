@@ -19,6 +19,8 @@ pub enum Pixels {
     VideoFrame { time_secs: f64 },
     /// An encoded (JPEG) image, handed over to the recording.
     Encoded(Vec<u8>),
+    /// The frame's sample of the video stream begun by [`video_stream`].
+    Sample(crate::io::source::EncodedSample),
     /// Nothing this frame (image rate limit).
     Skip,
 }
@@ -44,6 +46,43 @@ pub fn room_for_video_asset(sink: &super::Sink, asset: &Path) -> Result<(), Stri
         size as f64 / 1e6,
         DISK_MARGIN as f64 / 1e6
     ))
+}
+
+/// Whether a recording to `sink` has room for a video logged as a stream, a sample a frame
+/// ([`video_stream`]): on a file's disk, the video's size and [`DISK_MARGIN`] free. When not,
+/// why, in one line: the recording is made all the same and closed whole, with its footer, when
+/// the disk's margin is reached ([`RunLogger::with_disk_watch`]), holding the frames up to there.
+pub fn room_for_video_stream(sink: &super::Sink, video: &Path) -> Result<(), String> {
+    let super::Sink::Save(rrd) = sink else { return Ok(()) };
+    let (Some(free), Ok(size)) = (crate::io::disk::free_bytes(rrd), std::fs::metadata(video).map(|m| m.len())) else {
+        return Ok(());
+    };
+    if free >= size.saturating_add(DISK_MARGIN) {
+        return Ok(());
+    }
+    Err(format!(
+        "the disk holding {} has {:.2} MB free, too little for the video {} ({:.2} MB) with {:.1} MB to spare: the recording is closed, with its footer, when the room runs out",
+        rrd.display(),
+        free as f64 / 1e6,
+        video.display(),
+        size as f64 / 1e6,
+        DISK_MARGIN as f64 / 1e6
+    ))
+}
+
+/// Starts a video stream: its codec, once; each frame then logs its own sample
+/// ([`Pixels::Sample`]), so that the recording never holds more of the video than the batcher
+/// does (unlike an asset, which is the whole file in one blob).
+pub fn video_stream(rec: &RecordingStream, codec: crate::io::source::StreamCodec) -> Result<(), VizError> {
+    use crate::io::source::StreamCodec;
+    use rerun::components::VideoCodec;
+    let codec = match codec {
+        StreamCodec::H264 => VideoCodec::H264,
+        StreamCodec::H265 => VideoCodec::H265,
+        StreamCodec::Av1 => VideoCodec::AV1,
+    };
+    rec.log_static("world/camera/image", &rerun::VideoStream::new(codec))?;
+    Ok(())
 }
 
 /// Logs an MP4 video once as an asset; frames then refer to it ([`Pixels::VideoFrame`]).
@@ -139,6 +178,7 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera:
             "world/camera/image",
             &rerun::EncodedImage::from_file_contents(bytes).with_media_type(rerun::MediaType::JPEG),
         )?,
+        Pixels::Sample(s) => log_sample(rec, s)?,
         Pixels::Skip => {}
     }
     if let Some(c) = &r.corners {
@@ -170,6 +210,14 @@ pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera:
         target_pose(rec, "world/target/truth", &t.x_f, &t.rotation_vector)?;
         rec.log("world/camera/image/truth", &rerun::Points2D::new(pts(&t.corners)))?;
     }
+    Ok(())
+}
+
+fn log_sample(rec: &RecordingStream, s: crate::io::source::EncodedSample) -> Result<(), VizError> {
+    rec.log(
+        "world/camera/image",
+        &rerun::VideoStream::update_fields().with_sample(s.bytes).with_is_keyframe(s.keyframe),
+    )?;
     Ok(())
 }
 
@@ -348,12 +396,23 @@ pub struct RunLogger {
     camera: Intrinsics,
     tracks: CornerTracks,
     series: SeriesBatch,
-    video: bool,
+    video: Video,
     jpeg_quality: i32,
     /// Streams to a viewer: how long the final flush may wait for it.
     flush_within: Option<std::time::Duration>,
     /// A recording to a file: its path, watched for the free space on its disk.
     disk: Option<DiskWatch>,
+}
+
+/// Where a recording's pixels come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Video {
+    /// The frames' gray images, as JPEG.
+    Images,
+    /// The video asset already logged ([`video_asset`]): frames refer to it.
+    Asset,
+    /// The video stream begun ([`video_stream`]): frames bring their samples.
+    Stream,
 }
 
 /// The free space under a recording, looked at every few frames: below [`DISK_MARGIN`] the
@@ -393,9 +452,9 @@ impl RunLogger {
         self
     }
 
-    /// `video`: the source is the video asset already logged ([`video_asset`]); frames are
-    /// then references to it. `track_frames`: length of the corner tracks.
-    pub fn new(rec: RecordingStream, camera: Intrinsics, video: bool, track_frames: usize) -> Self {
+    /// `video`: where the frames' pixels come from. `track_frames`: length of the corner
+    /// tracks.
+    pub fn new(rec: RecordingStream, camera: Intrinsics, video: Video, track_frames: usize) -> Self {
         Self {
             rec: Some(rec),
             camera,
@@ -423,8 +482,8 @@ impl crate::run::pipeline::FrameLogger for RunLogger {
     }
 
     fn wants_images(&self) -> bool {
-        // Frames of the video asset are references to its own frames.
-        !self.video
+        // Frames of a video asset or stream come with the video's own pixels.
+        self.video == Video::Images
     }
 }
 
@@ -468,12 +527,18 @@ impl RunLogger {
         self.watch_disk(f.record.frame)?;
         let Some(rec) = &self.rec else { return Ok(()) };
         let r = &f.record;
-        let pixels = if self.video {
-            Pixels::VideoFrame { time_secs: r.time_secs }
-        } else if let Some(img) = &f.image {
-            Pixels::Encoded(crate::io::image::encode_jpeg(img, self.jpeg_quality)?)
-        } else {
-            Pixels::Skip
+        if f.sample_only {
+            if let Some(s) = &f.sample {
+                set_time(rec, r.frame, r.time_secs);
+                log_sample(rec, s.clone())?;
+            }
+            return Ok(());
+        }
+        let pixels = match (self.video, &f.sample, &f.image) {
+            (Video::Asset, _, _) => Pixels::VideoFrame { time_secs: r.time_secs },
+            (Video::Stream, Some(s), _) => Pixels::Sample(s.clone()),
+            (Video::Images, _, Some(img)) => Pixels::Encoded(crate::io::image::encode_jpeg(img, self.jpeg_quality)?),
+            _ => Pixels::Skip,
         };
         log_frame(rec, pixels, r, &self.camera)?;
         self.tracks.log(rec, r.corners.as_deref())?;

@@ -39,6 +39,26 @@ pub struct Frame {
     /// Synthetic runs with ideal features: no image (`image` is empty), the target points'
     /// exact projections instead. `None` for every frame that has pixels.
     pub ideal: Option<IdealPoints>,
+    /// The frame's own encoded sample, from a video whose stream the Rerun viewer takes as it
+    /// is ([`FrameSource::video_stream`]); `None` otherwise.
+    pub sample: Option<EncodedSample>,
+}
+
+/// A codec whose samples the Rerun viewer decodes as a video stream.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StreamCodec {
+    H264,
+    H265,
+    Av1,
+}
+
+/// One frame's encoded data as the demuxer read it: H.264 / H.265 in Annex B (start codes; a
+/// keyframe carrying its parameter sets), AV1 as OBUs (a keyframe carrying the sequence
+/// header).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct EncodedSample {
+    pub bytes: Vec<u8>,
+    pub keyframe: bool,
 }
 
 /// The target points of a frame with ideal features (the paper's simulation).
@@ -79,6 +99,7 @@ impl Frame {
             sensor: None,
             decoded_at: std::time::Instant::now(),
             ideal: None,
+            sample: None,
         }
     }
 }
@@ -157,6 +178,14 @@ pub trait FrameSource {
     /// A video file the Rerun viewer can play itself (MP4 with H.264, H.265 or AV1): logged
     /// once as an asset, each frame then as a reference to its timestamp (`Frame::time_secs`).
     fn video_asset(&self) -> Option<&Path> {
+        None
+    }
+    /// A video whose encoded samples the Rerun viewer decodes as they are (H.264, H.265 or AV1
+    /// without reordered frames, which the viewer's video stream cannot take): its codec. Each
+    /// frame then carries its sample ([`Frame::sample`]), logged with the frame, so that a
+    /// recording holds the video a frame at a time, never the whole file at once. With the
+    /// file's path (its size: the room the recording needs).
+    fn video_stream(&self) -> Option<(StreamCodec, &Path)> {
         None
     }
     fn describe(&self) -> String;

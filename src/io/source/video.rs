@@ -1,6 +1,7 @@
 //! A video file through libavformat and libavcodec (the `ffmpeg-next` binding on the system's
-//! FFmpeg): frame times from the container, a few undecodable frames skipped as lost ones, MP4s
-//! the Rerun viewer plays logged as an asset.
+//! FFmpeg): frame times from the container, a few undecodable frames skipped as lost ones; for
+//! the Rerun viewer, each frame's own encoded sample (H.264 / H.265 in Annex B, AV1) when the
+//! stream has no reordered frames, else small MP4s it plays as an asset.
 //!
 //! The gray image is the decoder's own luma plane (Y of Y'CbCr), read straight from the decoded
 //! frame: no conversion to colour and back (OpenCV's FFmpeg backend always converts to BGR, and
@@ -15,7 +16,7 @@ use std::path::{Path, PathBuf};
 use ff::format::Pixel;
 use ffmpeg_next as ff;
 
-use super::{Frame, FramePool, FrameSource, SourceError};
+use super::{EncodedSample, Frame, FramePool, FrameSource, SourceError, StreamCodec};
 use crate::vision::image::GrayImage;
 
 /// A video file decoded by libavcodec; times from the container.
@@ -31,8 +32,11 @@ pub struct VideoFile {
     fps: f64,
     frames: Option<u64>,
     last_time: f64,
-    /// MP4-family container with a codec the Rerun viewer decodes.
+    /// MP4-family container with a codec the Rerun viewer decodes, reordered frames in the
+    /// stream, and at most [`VIDEO_ASSET_MAX_BYTES`]: logged whole as an asset.
     rerun_playable: bool,
+    /// A stream the viewer takes sample by sample: its samples, paired with the frames.
+    samples: Option<Samples>,
     /// The decoder's output, reused.
     decoded: ff::frame::Video,
     /// Formats with no 8-bit luma plane: to gray through libswscale (made on first need).
@@ -42,6 +46,174 @@ pub struct VideoFile {
     failures: u32,
     /// All packets read and the decoder told so (it then drains its last frames).
     eof_sent: bool,
+}
+
+/// The largest video logged whole as a Rerun asset (a stream with reordered frames, which the
+/// viewer's video stream cannot take): the asset is one blob, held in memory while it is
+/// written; beyond this the frames go into the recording as images, a frame at a time.
+pub const VIDEO_ASSET_MAX_BYTES: u64 = 4 << 20;
+
+/// The encoded samples of a stream the Rerun viewer decodes as it is: each packet sent to the
+/// decoder, in Annex B (H.264, H.265: FFmpeg's `*_mp4toannexb` filter, which puts the
+/// parameter sets before each keyframe) or as read (AV1, the sequence header put before each
+/// keyframe that lacks it), waits here for the frame it decodes to.
+struct Samples {
+    codec: StreamCodec,
+    annexb: Option<AnnexB>,
+    /// AV1's configuration OBUs (the sequence header), from the container.
+    av1_config: Vec<u8>,
+    /// (pts, sample) in decode order.
+    pending: std::collections::VecDeque<(Option<i64>, EncodedSample)>,
+    last_pts: Option<i64>,
+    /// A packet came with an earlier pts than the one before (reordered frames the container
+    /// did not declare): the viewer's stream cannot take them, no further samples are given.
+    reordered: bool,
+    /// Waiting samples at most (a decoder that gives no frame for many packets).
+    max_pending: usize,
+}
+
+/// libavcodec's AVCC → Annex B bitstream filter.
+struct AnnexB(*mut ff::ffi::AVBSFContext);
+
+// SAFETY: used only by the thread that owns the `VideoFile`, like `Scaler`.
+unsafe impl Send for AnnexB {}
+
+impl Drop for AnnexB {
+    fn drop(&mut self) {
+        // SAFETY: allocated by av_bsf_alloc, freed once.
+        unsafe { ff::ffi::av_bsf_free(&mut self.0) }
+    }
+}
+
+impl AnnexB {
+    fn new(name: &str, par: &ff::codec::Parameters, time_base: ff::Rational) -> Result<Self, String> {
+        let cname = std::ffi::CString::new(name).expect("no NUL");
+        // SAFETY: FFmpeg's documented sequence (get, alloc, copy parameters, init); the
+        // context is freed by Drop whatever fails after its allocation.
+        unsafe {
+            let filter = ff::ffi::av_bsf_get_by_name(cname.as_ptr());
+            if filter.is_null() {
+                return Err(format!("FFmpeg has no {name} filter"));
+            }
+            let mut ctx = std::ptr::null_mut();
+            if ff::ffi::av_bsf_alloc(filter, &mut ctx) < 0 {
+                return Err(format!("{name}: cannot allocate"));
+            }
+            let me = AnnexB(ctx);
+            if ff::ffi::avcodec_parameters_copy((*ctx).par_in, par.as_ptr()) < 0 {
+                return Err(format!("{name}: cannot copy the stream's parameters"));
+            }
+            (*ctx).time_base_in = time_base.into();
+            if ff::ffi::av_bsf_init(ctx) < 0 {
+                return Err(format!("{name}: cannot start"));
+            }
+            Ok(me)
+        }
+    }
+
+    /// The packet in Annex B (one packet in, one out for these filters).
+    fn filter(&mut self, packet: &ff::Packet) -> Result<Vec<EncodedSample>, String> {
+        use ff::packet::{Mut, Ref};
+        let mut input = ff::Packet::empty();
+        let mut out = Vec::new();
+        // SAFETY: a new reference to the packet's data goes into the filter (which takes it);
+        // what comes out is read, then unreferenced by `Packet`'s Drop.
+        unsafe {
+            if ff::ffi::av_packet_ref(input.as_mut_ptr(), packet.as_ptr()) < 0 {
+                return Err("cannot reference the packet".into());
+            }
+            if ff::ffi::av_bsf_send_packet(self.0, input.as_mut_ptr()) < 0 {
+                return Err("the Annex B filter refused a packet".into());
+            }
+            loop {
+                let mut p = ff::Packet::empty();
+                if ff::ffi::av_bsf_receive_packet(self.0, p.as_mut_ptr()) < 0 {
+                    break;
+                }
+                out.push(EncodedSample { bytes: p.data().unwrap_or_default().to_vec(), keyframe: p.is_key() });
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// Whether AV1 OBUs hold a sequence header (OBU type 1). Sizes as leb128 (the low-overhead
+/// format: every OBU but a last one has its size).
+fn av1_has_sequence_header(mut b: &[u8]) -> bool {
+    while let Some(&h) = b.first() {
+        let (kind, ext, has_size) = ((h >> 3) & 0xF, h & 4 != 0, h & 2 != 0);
+        if kind == 1 {
+            return true;
+        }
+        let mut i = 1 + ext as usize;
+        if !has_size {
+            return false;
+        }
+        let (mut size, mut shift) = (0usize, 0);
+        loop {
+            let Some(&c) = b.get(i) else { return false };
+            size |= ((c & 0x7F) as usize) << shift;
+            i += 1;
+            shift += 7;
+            if c & 0x80 == 0 || shift > 56 {
+                break;
+            }
+        }
+        b = b.get(i + size..).unwrap_or_default();
+    }
+    false
+}
+
+impl Samples {
+    /// The samples of `packet` (read in decode order), kept until their frames come out.
+    fn sent(&mut self, packet: &ff::Packet) {
+        if self.reordered {
+            return;
+        }
+        let pts = packet.pts();
+        if let (Some(p), Some(last)) = (pts, self.last_pts) {
+            if p <= last {
+                self.reordered = true;
+                self.pending.clear();
+                return;
+            }
+        }
+        self.last_pts = pts.or(self.last_pts);
+        let samples = match &mut self.annexb {
+            Some(f) => f.filter(packet).unwrap_or_default(),
+            None => {
+                let keyframe = packet.is_key();
+                let mut bytes = packet.data().unwrap_or_default().to_vec();
+                if self.codec == StreamCodec::Av1 && keyframe && !av1_has_sequence_header(&bytes) {
+                    bytes.splice(0..0, self.av1_config.iter().copied());
+                }
+                vec![EncodedSample { bytes, keyframe }]
+            }
+        };
+        for s in samples {
+            if self.pending.len() >= self.max_pending {
+                self.pending.pop_front();
+            }
+            self.pending.push_back((pts, s));
+        }
+    }
+
+    /// The sample of the frame decoded at `pts`: earlier ones (packets that gave no frame)
+    /// are passed over.
+    fn take(&mut self, pts: Option<i64>) -> Option<EncodedSample> {
+        if self.reordered {
+            return None;
+        }
+        if let Some(p) = pts {
+            while self.pending.front().is_some_and(|(q, _)| q.is_some_and(|q| q < p)) {
+                self.pending.pop_front();
+            }
+            if self.pending.front().is_some_and(|(q, _)| q.is_some_and(|q| q > p)) {
+                return None;
+            }
+        }
+        self.pending.pop_front().map(|(_, s)| s)
+    }
 }
 
 /// Decode errors in a row after which a video is taken to end early.
@@ -162,11 +334,58 @@ impl VideoFile {
             (n > 0.0 && n.is_finite()).then_some(n as u64)
         };
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
-        // Rerun's video asset plays H.264, H.265 and AV1 in an MP4-family container.
         use ff::codec::Id;
-        let codec = st.parameters().id();
-        let rerun_playable =
-            ["mp4", "m4v", "mov"].contains(&ext.as_str()) && matches!(codec, Id::H264 | Id::HEVC | Id::AV1);
+        let par = st.parameters();
+        let codec = par.id();
+        // SAFETY: the stream's own parameters, read while the input is open.
+        let (reorders, extradata) = unsafe {
+            let p = &*par.as_ptr();
+            let extra = if p.extradata.is_null() || p.extradata_size <= 0 {
+                Vec::new()
+            } else {
+                std::slice::from_raw_parts(p.extradata, p.extradata_size as usize).to_vec()
+            };
+            (p.video_delay > 0, extra)
+        };
+        // Rerun's video stream takes H.264, H.265 and AV1 samples in decode order, each at its
+        // presentation time: a stream whose frames are reordered (B-frames) it cannot take.
+        let stream_codec = match codec {
+            Id::H264 => Some(StreamCodec::H264),
+            Id::HEVC => Some(StreamCodec::H265),
+            Id::AV1 => Some(StreamCodec::Av1),
+            _ => None,
+        }
+        .filter(|_| !reorders);
+        let samples = match stream_codec {
+            Some(c) => {
+                let filter = match c {
+                    StreamCodec::H264 => Some("h264_mp4toannexb"),
+                    StreamCodec::H265 => Some("hevc_mp4toannexb"),
+                    StreamCodec::Av1 => None,
+                };
+                match filter.map(|f| AnnexB::new(f, &par, st.time_base())).transpose() {
+                    Ok(annexb) => Some(Samples {
+                        codec: c,
+                        annexb,
+                        av1_config: extradata.get(4..).unwrap_or_default().to_vec(),
+                        pending: Default::default(),
+                        last_pts: None,
+                        reordered: false,
+                        max_pending: 4 * cores + 16,
+                    }),
+                    // No filter: the frames go to the viewer as images.
+                    Err(_) => None,
+                }
+            }
+            None => None,
+        };
+        // Rerun's video asset plays H.264, H.265 and AV1 in an MP4-family container; a video
+        // the stream cannot carry goes whole, when small.
+        let small = std::fs::metadata(path).is_ok_and(|m| m.len() <= VIDEO_ASSET_MAX_BYTES);
+        let rerun_playable = samples.is_none()
+            && small
+            && ["mp4", "m4v", "mov"].contains(&ext.as_str())
+            && matches!(codec, Id::H264 | Id::HEVC | Id::AV1);
         Ok(Self {
             path: path.to_path_buf(),
             input,
@@ -179,6 +398,7 @@ impl VideoFile {
             frames,
             last_time: f64::NEG_INFINITY,
             rerun_playable,
+            samples,
             decoded: ff::frame::Video::empty(),
             scaler: None,
             spare: FramePool::default(),
@@ -214,6 +434,9 @@ impl VideoFile {
                 let mut packet = ff::Packet::empty();
                 match packet.read(&mut self.input) {
                     Ok(()) if packet.stream() == self.stream => {
+                        if let Some(s) = &mut self.samples {
+                            s.sent(&packet);
+                        }
                         if let Err(e) = self.decoder.send_packet(&packet) {
                             return Err(e.to_string());
                         }
@@ -309,7 +532,8 @@ impl FrameSource for VideoFile {
         self.last_time = t;
         let k = self.index;
         self.index += 1;
-        Ok(Some(Frame::decoded(k, t, img)))
+        let sample = self.samples.as_mut().and_then(|s| s.take(ts));
+        Ok(Some(Frame { sample, ..Frame::decoded(k, t, img) }))
     }
     fn recycle(&mut self, image: GrayImage) {
         self.spare.keep(image);
@@ -319,6 +543,9 @@ impl FrameSource for VideoFile {
     }
     fn video_asset(&self) -> Option<&Path> {
         self.rerun_playable.then_some(self.path.as_path())
+    }
+    fn video_stream(&self) -> Option<(StreamCodec, &Path)> {
+        self.samples.as_ref().map(|s| (s.codec, self.path.as_path()))
     }
     fn describe(&self) -> String {
         format!("video {} ({:.2} fps)", self.path.display(), self.fps)

@@ -62,6 +62,7 @@ pub struct Decoder {
     handle: Option<JoinHandle<Stage>>,
     len_hint: Option<u64>,
     video_asset: Option<std::path::PathBuf>,
+    video_stream: Option<(crate::io::source::StreamCodec, std::path::PathBuf)>,
     /// A live source ([`FrameSource::is_live`], or one fed newest-only): what the run cannot
     /// take is dropped, counted; otherwise the run waits for its outputs.
     live: bool,
@@ -130,6 +131,7 @@ impl Decoder {
         let stop = Arc::new(AtomicBool::new(false));
         let len_hint = source.len_hint();
         let video_asset = source.video_asset().map(|p| p.to_path_buf());
+        let video_stream = source.video_stream().map(|(c, p)| (c, p.to_path_buf()));
         // Newest-only is a live feed whatever the source (a pipe with --latest-only).
         let live = source.is_live() || feed == Feed::Latest;
         let (channel, tx_queue, slot) = match feed {
@@ -203,7 +205,19 @@ impl Decoder {
             })
             .expect("spawn the decode thread");
         let watch = StallWatch { last: None, period: 1.0 / 30.0, stalled: false, ended: None };
-        Self { channel, recycle, dropped, stop, handle: Some(handle), len_hint, video_asset, live, label, watch }
+        Self {
+            channel,
+            recycle,
+            dropped,
+            stop,
+            handle: Some(handle),
+            len_hint,
+            video_asset,
+            video_stream,
+            live,
+            label,
+            watch,
+        }
     }
 
     /// The length of a stall that ended with the frame just returned (once), seconds.
@@ -332,6 +346,14 @@ impl Input {
     pub fn video_asset(&self) -> Option<&std::path::Path> {
         match self {
             Input::Decoded(d) => d.video_asset.as_deref(),
+            Input::Synthetic(_) => None,
+        }
+    }
+    /// A video whose frames carry their encoded samples ([`FrameSource::video_stream`]): the
+    /// codec and the file.
+    pub fn video_stream(&self) -> Option<(crate::io::source::StreamCodec, &std::path::Path)> {
+        match self {
+            Input::Decoded(d) => d.video_stream.as_ref().map(|(c, p)| (*c, p.as_path())),
             Input::Synthetic(_) => None,
         }
     }

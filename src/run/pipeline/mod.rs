@@ -212,8 +212,16 @@ impl Pipeline {
                     let t = clock.at(time_secs, self.paused(), false);
                     let (mut record, _) = self.runner.step_unreadable(index.unwrap_or(next_index), t, what);
                     (record.unreadable, record.stalled) = (!stalled, stalled);
-                    let (record, undelivered) =
-                        hand_off(&mut sum, record, t0, None, &mut outputs, &mut schedule, &recycler, wait_for_logger);
+                    let (record, undelivered) = hand_off(
+                        &mut sum,
+                        record,
+                        t0,
+                        (None, None),
+                        &mut outputs,
+                        &mut schedule,
+                        &recycler,
+                        wait_for_logger,
+                    );
                     on_frame(&record);
                     if let Some(e) = undelivered {
                         failure = Some(e);
@@ -304,7 +312,7 @@ impl Pipeline {
                 &mut sum,
                 record,
                 fr.decoded_at,
-                image,
+                (image, fr.sample),
                 &mut outputs,
                 &mut schedule,
                 &recycler,
@@ -590,7 +598,8 @@ pub struct FrameSizeMismatch {
 }
 
 /// The rest of a frame after its command: to the sinks, into the sums, buffers back.
-/// `image`: the frame's pixels (None for a frame that could not be read). Also returns why
+/// `pixels`: the frame's pixels (None for a frame that could not be read) and its encoded
+/// sample (a video stream's). Also returns why
 /// a command sink could not deliver the command, if one could not (the run then ends).
 /// `wait_for_logger`: a recorded source (the run's stop flag): every due frame and image is
 /// handed to the logger, waiting for room; None (live): what the logger is too far behind
@@ -600,13 +609,14 @@ fn hand_off(
     sum: &mut Summary,
     mut record: FrameRecord,
     decoded_at: Instant,
-    mut image: Option<GrayImage>,
+    pixels: (Option<GrayImage>, Option<crate::io::source::EncodedSample>),
     outputs: &mut Outputs,
     due: &mut Schedule,
     recycler: &mpsc::Sender<GrayImage>,
     wait_for_logger: Option<&AtomicBool>,
 ) -> (Arc<FrameRecord>, Option<RunError>) {
     let t3 = Instant::now();
+    let (mut image, sample) = pixels;
     record.issued_unix_s =
         std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
     record.frame_age_ms = decoded_at.elapsed().as_secs_f64() * 1e3;
@@ -631,8 +641,9 @@ fn hand_off(
     if log_due && outputs.log_fps.is_finite() && outputs.log_fps > 0.0 {
         due.log = time_secs.max(due.log) + 1.0 / outputs.log_fps;
     }
-    if let (Some(v), true) = (&outputs.viz, log_due) {
-        let image_due = image.is_some() && v.wants_images() && outputs.image_fps > 0.0 && time_secs >= due.image - 1e-9;
+    if let (Some(v), true) = (&outputs.viz, log_due || sample.is_some()) {
+        let image_due =
+            log_due && image.is_some() && v.wants_images() && outputs.image_fps > 0.0 && time_secs >= due.image - 1e-9;
         let img = if image_due {
             due.image = time_secs.max(due.image) + 1.0 / outputs.image_fps;
             if wait_for_logger.is_some() || v.backlog() < outputs.max_backlog.max(1) {
@@ -644,7 +655,7 @@ fn hand_off(
         } else {
             None
         };
-        let frame = VizFrame { record: record.clone(), image: img };
+        let frame = VizFrame { record: record.clone(), image: img, sample, sample_only: !log_due };
         let back = match wait_for_logger {
             Some(stop) => {
                 // Images in flight stay as few as a live run's; records alone up to the queue's bound.

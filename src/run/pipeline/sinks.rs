@@ -241,6 +241,12 @@ pub(super) fn joined(handle: JoinHandle<SinkReport>) -> SinkReport {
 pub struct VizFrame {
     pub record: Arc<FrameRecord>,
     pub image: Option<GrayImage>,
+    /// The frame's encoded sample (a video stream's: every frame's, the next ones decode
+    /// from it).
+    pub sample: Option<crate::io::source::EncodedSample>,
+    /// Only the sample is due, not the frame (the logging rate's limit): the stream stays
+    /// whole while the overlays thin out.
+    pub sample_only: bool,
 }
 
 /// What a logger says went wrong: its own error, whatever its type (the Rerun recording's
