@@ -2,7 +2,11 @@
 
 Decodes a video to gray frames with ffmpeg (before timing), then plays a plant in lockstep
 against `vsrun --video -`: writes one YUV4MPEG2 frame, reads one line, repeats. Prints the
-latency percentiles. Run by scripts/pipe_bench.sh."""
+latency percentiles. With `--plant-fps F`, the plant runs on a clock of F frames/s: frame k is
+written at k / F s (or as soon as the previous line is in, when that is later), and it counts
+the frames answered within their period (before the next frame is due). The clip is played
+forward, back and forward again (no jump of the tag between passes). Run by
+scripts/pipe_bench.sh."""
 
 import json
 import subprocess
@@ -11,27 +15,47 @@ import time
 
 from vstools import percentile, y4m_frame, y4m_header
 
-vsrun, plan, video = sys.argv[1:4]
+args = sys.argv[1:]
+plant_fps = None
+if "--plant-fps" in args:
+    i = args.index("--plant-fps")
+    plant_fps = float(args[i + 1])
+    del args[i:i + 2]
+vsrun, plan, video = args[:3]
 probe = subprocess.run(["ffprobe", "-v", "error", "-select_streams", "v:0", "-show_entries", "stream=width,height",
                         "-of", "csv=p=0", video], capture_output=True, text=True, check=True)
 w, h = (int(x) for x in probe.stdout.strip().split(","))
 raw = subprocess.run(["ffmpeg", "-v", "error", "-i", video, "-f", "rawvideo", "-pix_fmt", "gray", "-"],
                      capture_output=True, check=True).stdout
 n = len(raw) // (w * h)
+order = list(range(n)) if plant_fps is None else list(range(n)) + list(range(n - 2, 0, -1)) + list(range(n))
+frames = [y4m_frame(raw[k * w * h:(k + 1) * w * h]) for k in order]
 run = subprocess.Popen([vsrun, "--plan", plan, "--video", "-", "--jsonl", "-"], stdin=subprocess.PIPE,
                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0)
-run.stdin.write(y4m_header(w, h, 30))
-lat, tracked = [], 0
-for k in range(n):
-    frame = y4m_frame(raw[k * w * h:(k + 1) * w * h])
+run.stdin.write(y4m_header(w, h, plant_fps or 30))
+lat, tracked, in_period = [], 0, 0
+period = 1.0 / plant_fps if plant_fps else 0.0
+start = time.perf_counter()
+for k, frame in enumerate(frames):
+    if plant_fps:
+        due = start + k * period
+        while time.perf_counter() < due:
+            pass
     t0 = time.perf_counter()
     run.stdin.write(frame)
     line = run.stdout.readline()
-    lat.append((time.perf_counter() - t0) * 1e3)
+    t1 = time.perf_counter()
+    lat.append((t1 - t0) * 1e3)
+    in_period += plant_fps is not None and t1 < start + (k + 1) * period
     tracked += json.loads(line)["status"] == "tracking"
 run.stdin.close()
 run.wait()
 s = sorted(lat[1:])
 pct = lambda p: percentile(s, p)
-print(f"lockstep over the pipe, {w}x{h} mono, {n} frames ({tracked} tracked): frame written -> command read "
-      f"p50 {pct(0.5):.2f} ms, p90 {pct(0.9):.2f} ms, p99 {pct(0.99):.2f} ms, max {s[-1]:.2f} ms")
+if plant_fps is None:
+    print(f"lockstep over the pipe, {w}x{h} mono, {len(frames)} frames ({tracked} tracked): frame written -> command read "
+          f"p50 {pct(0.5):.2f} ms, p90 {pct(0.9):.2f} ms, p99 {pct(0.99):.2f} ms, max {s[-1]:.2f} ms")
+else:
+    print(f"plant at {plant_fps:.0f} frames/s, {w}x{h} mono, {len(frames)} frames ({tracked} tracked): "
+          f"answered within the period {in_period} ({100 * in_period / len(frames):.1f} %); frame written -> command read "
+          f"p50 {pct(0.5):.3f} ms, p99 {pct(0.99):.3f} ms, max {s[-1]:.2f} ms")

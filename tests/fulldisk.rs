@@ -55,6 +55,25 @@ fn large_mp4() -> PathBuf {
     out
 }
 
+/// The bundled clip re-encoded as H.264 without B-frames (about 2.4 MB, larger than a 1 MiB
+/// disk): vsrun logs it as a video stream, a sample a frame.
+fn large_stream_mp4() -> PathBuf {
+    let out = common::out_dir().join("large-stream.mp4");
+    if !out.exists() {
+        let o = Command::new("ffmpeg")
+            .args(["-v", "error", "-y", "-i"])
+            .arg(common::dataset().join("current.mp4"))
+            .args(["-c:v", "libx264", "-bf", "0", "-b:v", "1000k", "-pix_fmt", "yuv420p"])
+            .arg(&out)
+            .output()
+            .expect("ffmpeg");
+        assert!(o.status.success(), "ffmpeg: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    let size = std::fs::metadata(&out).unwrap().len();
+    assert!(size > 2 << 20, "the clip is larger than the disk's margin: {size} bytes");
+    out
+}
+
 impl Drop for Tiny {
     fn drop(&mut self) {
         let _ = Command::new("umount").arg(&self.0).status();
@@ -300,5 +319,64 @@ fn without_room_for_the_video_asset_the_recording_holds_images_and_verifies() {
     let images = rows("/world/camera/image", "EncodedImage:blob");
     assert!(images > 0, "frames logged as images: {err}");
     assert_eq!(rows("/world/camera/image", "VideoFrameReference"), 0, "no video references without the video");
+    assert_eq!(String::from_utf8(o.stdout).unwrap().lines().count(), 601, "{err}");
+}
+
+/// A disk with room for the recording's margin and part of a video logged as a stream: said
+/// before the run (once), the recording is made as a stream all the same and closed whole,
+/// with its footer, when the margin is reached: it verifies and holds the samples of the first
+/// frames, not of all. Every command is issued.
+#[test]
+fn without_room_for_the_whole_video_stream_the_recording_holds_its_first_frames_and_verifies() {
+    let video = large_stream_mp4();
+    let size = std::fs::metadata(&video).unwrap().len();
+    let tiny = Tiny::of_size("fulldisk-stream", &format!("{}k", (4 << 10) + (size >> 10) / 2));
+    let rrd = tiny.0.join("run.rrd");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .args(["--plan"])
+        .arg(common::fit_plan())
+        .arg("--video")
+        .arg(&video)
+        .args(["--jsonl", "-", "--save"])
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("panicked") && !err.contains("verify` passes"), "{err}");
+    assert_eq!(err.matches("too little for the video").count(), 1, "said once: {err}");
+    assert!(err.contains("closed, with its footer, when the room runs out"), "{err}");
+    assert_eq!(err.matches("the recording was closed at frame").count(), 1, "{err}");
+    let rows = common::rrd_rows(&rrd);
+    let samples = rows("/world/camera/image", "VideoStream:sample");
+    assert!(samples > 0 && samples < 601, "the first frames' samples: {samples}\n{err}");
+    assert_eq!(rows("/world/camera/image", "VideoStream:codec"), 1, "{err}");
+    assert_eq!(rows("/world/camera/image", "EncodedImage:blob"), 0, "no images beside the stream");
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert_eq!(String::from_utf8(o.stdout).unwrap().lines().count(), 601, "{err}");
+}
+
+/// A disk smaller than the margin: the stream's recording is closed at its first frame, with
+/// its footer, and verifies.
+#[test]
+fn a_disk_smaller_than_the_video_stream_gets_a_recording_that_verifies() {
+    let video = large_stream_mp4();
+    let tiny = Tiny::of_size("fulldisk-stream-tiny", "1m");
+    let rrd = tiny.0.join("run.rrd");
+    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
+        .args(["--plan"])
+        .arg(common::fit_plan())
+        .arg("--video")
+        .arg(&video)
+        .args(["--jsonl", "-", "--save"])
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    let (ok, said) = verify(&rrd);
+    assert!(ok, "the recording verifies: {said}\n{err}");
+    assert_eq!(err.matches("too little for the video").count(), 1, "said once: {err}");
+    assert_eq!(err.matches("the recording was closed at frame 0,").count(), 1, "{err}");
+    assert_eq!(o.status.code(), Some(1), "{err}");
     assert_eq!(String::from_utf8(o.stdout).unwrap().lines().count(), 601, "{err}");
 }

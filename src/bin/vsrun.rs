@@ -73,6 +73,7 @@ fn run(a: RunConfig) -> Result<(), Failure> {
         family: plan.tag.family,
         tag_id: plan.tag.id,
         camera: Some(plan.camera),
+        subpixel_edges: !a.diagnostics.no_edge_fit,
         ..Default::default()
     })
     .map_err(bad)?;

@@ -457,6 +457,10 @@ pub struct DiagnosticsConfig {
     /// to command (tracking and full-frame frames apart).
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Diagnostics"))]
     pub profile: bool,
+    /// The corners as libapriltag gives them, without vservo's sub-pixel edge fit: for
+    /// timing the fit (`scripts/stage_profile.sh`), not for servoing (the corners are worse).
+    #[cfg_attr(feature = "cli", arg(long, help_heading = "Diagnostics"))]
+    pub no_edge_fit: bool,
 }
 
 /// How R̄ is taken from the homography (`--normal-fit`).
@@ -606,7 +610,7 @@ impl RunConfig {
                 image_fps: 30.0,
                 log_fps: None,
             },
-            diagnostics: DiagnosticsConfig { no_track: false, profile: false },
+            diagnostics: DiagnosticsConfig { no_track: false, profile: false, no_edge_fit: false },
         }
     }
 }

@@ -200,6 +200,8 @@ pub struct Runner {
     first_time: Option<f64>,
     /// The settings' hold made definite for the command frame.
     hold: Hold,
+    /// Time spent on the hold's correction and the limits since last taken (the profile).
+    hold_limits_time: std::time::Duration,
 }
 
 /// `v` moved towards `target` by at most `max_step` (the whole way when it is infinite).
@@ -256,6 +258,7 @@ impl Runner {
         let hold = settings.hold.resolve(settings.configuration, settings.command_frame).unwrap_or(Hold::Body);
         Self {
             hold,
+            hold_limits_time: std::time::Duration::ZERO,
             estimates: settings.initial_estimates,
             rng: Rng::new(settings.seed),
             fixed,
@@ -280,6 +283,12 @@ impl Runner {
     }
 
     /// The frame period: the median of the recent positive time steps (1/30 s before any).
+    /// Time spent on the hold's correction and the command's limits (a measured frame's
+    /// last steps) since last taken: zero for frames without a measurement.
+    pub fn take_hold_limits_time(&mut self) -> std::time::Duration {
+        std::mem::take(&mut self.hold_limits_time)
+    }
+
     pub fn period(&self) -> f64 {
         let n = self.steps.len();
         if n == 0 {
@@ -696,6 +705,7 @@ impl Runner {
         // error where the settings ask (control::AdaptationGate).
         let g = self.settings.adaptation_gate.map_or(1.0, |gate| gate.factor(&c.e_v, &c.e_omega));
         self.estimates.advance(&c, g * dt);
+        let timed = std::time::Instant::now();
         if self.hold == Hold::Body {
             // Held over the next frame period in the moving body's axes (core::hold).
             let h = self.period();
@@ -707,6 +717,7 @@ impl Runner {
         let (v, omega) = self.limited(c.v, c.omega, t, dt);
         c.v = v;
         c.omega = omega;
+        self.hold_limits_time += timed.elapsed();
         self.lost_streak = 0;
         self.last_command = Some(c);
         rec.status = Status::Tracking;

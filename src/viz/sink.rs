@@ -147,6 +147,9 @@ pub const FILE_BATCHING: rerun::log::ChunkBatcherConfig = rerun::log::ChunkBatch
 
 /// The recording `builder` makes for `sink`.
 pub(super) fn start(builder: rerun::RecordingStreamBuilder, sink: &Sink) -> Result<RecordingStream, VizError> {
+    if let Sink::Save(_) = sink {
+        fixed_mmap_threshold();
+    }
     let rec = match sink {
         // Rerun's RERUN_FLUSH_TICK_SECS, _NUM_BYTES and _NUM_ROWS still override it.
         Sink::Save(p) => builder.batcher_config(FILE_BATCHING.apply_env().unwrap_or(FILE_BATCHING)).save(p)?,
@@ -157,6 +160,28 @@ pub(super) fn start(builder: rerun::RecordingStreamBuilder, sink: &Sink) -> Resu
     // third timeline in every chunk (and in every row of a file's footer).
     rec.set_log_time_enabled(false);
     Ok(rec)
+}
+
+/// Keeps glibc's malloc from holding on to a recording's freed chunks. Its threshold above
+/// which blocks are mapped (and unmapped when freed) starts at 128 KiB but rises to the
+/// largest mapped block freed, up to 32 MiB: once a batch of video samples (up to
+/// [`FILE_BATCHING`]'s 1 MiB) has been freed, blocks of that size come from the heap of each
+/// thread that allocates them (the logger's, the batcher's, the file writer's) and stay there:
+/// measured, peak memory grew by 16 MB from a 1 MB to a 146 MB video, 6 MB with the threshold
+/// held at 128 KiB (`scripts/memory_bench.sh`). Left alone when MALLOC_MMAP_THRESHOLD_ is set.
+fn fixed_mmap_threshold() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            if std::env::var_os("MALLOC_MMAP_THRESHOLD_").is_none() {
+                // SAFETY: mallopt only sets an allocator parameter; any thread may call it.
+                unsafe {
+                    libc::mallopt(libc::M_MMAP_THRESHOLD, 128 << 10);
+                }
+            }
+        });
+    }
 }
 
 /// Whether the file at `path` ends as a finished .rrd does: with Rerun's stream footer (the

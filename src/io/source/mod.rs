@@ -17,7 +17,7 @@ mod y4m;
 pub use camera::{is_stream_spec, redact_url, LiveCamera, NetworkCamera};
 pub use folder::{parse_timestamps, read_timestamps, ImageFolder, TimestampError, Timing};
 pub use synthetic::{Features, Synthetic};
-pub use video::VideoFile;
+pub use video::{VideoFile, VIDEO_ASSET_MAX_BYTES};
 pub use y4m::Y4mStream;
 
 use crate::io::image::IMAGE_EXTENSIONS;

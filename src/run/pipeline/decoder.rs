@@ -131,9 +131,10 @@ impl Decoder {
         let stop = Arc::new(AtomicBool::new(false));
         let len_hint = source.len_hint();
         let video_asset = source.video_asset().map(|p| p.to_path_buf());
-        let video_stream = source.video_stream().map(|(c, p)| (c, p.to_path_buf()));
         // Newest-only is a live feed whatever the source (a pipe with --latest-only).
         let live = source.is_live() || feed == Feed::Latest;
+        // A stream with frames left out does not decode: a live feed's frames go as images.
+        let video_stream = source.video_stream().filter(|_| !live).map(|(c, p)| (c, p.to_path_buf()));
         let (channel, tx_queue, slot) = match feed {
             Feed::Queue => {
                 let (tx, rx) = mpsc::sync_channel(2);

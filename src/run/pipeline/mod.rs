@@ -421,6 +421,10 @@ impl Pipeline {
         record.window = window.map(|r| [r.x0 as f64 - shift, r.y0 as f64 - shift, r.width as f64, r.height as f64]);
         record.fallback = fallback;
         sum.profile.control.add(t2.elapsed());
+        let held = self.runner.take_hold_limits_time();
+        if !held.is_zero() {
+            sum.profile.hold_limits.add(held);
+        }
         Ok((record, command))
     }
 }
@@ -658,8 +662,10 @@ fn hand_off(
         let frame = VizFrame { record: record.clone(), image: img, sample, sample_only: !log_due };
         let back = match wait_for_logger {
             Some(stop) => {
-                // Images in flight stay as few as a live run's; records alone up to the queue's bound.
-                let bound = if frame.image.is_some() { outputs.max_backlog } else { MAX_VIZ_QUEUE };
+                // Images and video samples in flight stay as few as a live run's (memory
+                // independent of the video's size); records alone up to the queue's bound.
+                let pixels = frame.image.is_some() || frame.sample.is_some();
+                let bound = if pixels { outputs.max_backlog } else { MAX_VIZ_QUEUE };
                 let (back, waited) = v.send_waiting(frame, bound, stop);
                 if !waited.is_zero() {
                     sum.profile.viz_wait.add(waited);

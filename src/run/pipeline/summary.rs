@@ -39,6 +39,8 @@ pub struct Profile {
     pub detect_full: Stage,
     /// Measure + control + the plant step (synthetic).
     pub control: Stage,
+    /// Of `control`: the hold's correction and the limits, on measured frames.
+    pub hold_limits: Stage,
     /// Handing the record to the sinks (with any wait for the logger).
     pub handoff: Stage,
     /// Waiting for the Rerun logger to take a frame (a recorded source, whose recording
@@ -54,7 +56,7 @@ pub struct Profile {
 
 impl Profile {
     /// Every stage: its key (in `--stats`), what it is, its times.
-    pub fn stages(&self) -> [(&'static str, &'static str, &Stage); 11] {
+    pub fn stages(&self) -> [(&'static str, &'static str, &Stage); 12] {
         [
             ("decode", "decode + gray (decoder thread)", &self.decode),
             ("wait", "wait for a frame", &self.wait),
@@ -62,6 +64,7 @@ impl Profile {
             ("detect_window", "detect, window", &self.detect_window),
             ("detect_full", "detect, full frame", &self.detect_full),
             ("control", "measure + control (+ plant)", &self.control),
+            ("hold_limits", "  of it, hold correction + limits", &self.hold_limits),
             ("handoff", "hand-off to the sinks", &self.handoff),
             ("viz_wait", "  of it, wait for the Rerun logger", &self.viz_wait),
             ("jsonl", "JSON lines (writer thread)", &self.jsonl),
