@@ -432,40 +432,48 @@ fn a_video_with_damaged_frames_runs_on_past_them() {
 }
 
 /// A recorded source has no deadline, so its recording holds every frame and
-/// every due image, however far behind the logger is: here a 3005-frame video (Matroska, so
-/// its frames go in as JPEG, each one due at --image-fps 1000), whose JPEG logging is slower
-/// than the tracking (it used to leave 161 images out of a run like this: "images not logged").
+/// every due image, however far behind the logger is: here a 3005-frame video (MPEG-4 Part 2 in
+/// Matroska, a codec the viewer's video stream does not take, so its frames go in as JPEG, each
+/// one due at --image-fps 1000), whose JPEG logging is slower than the tracking (it used to
+/// leave 161 images out of a run like this: "images not logged"). The same video in H.264
+/// without B-frames goes in as a video stream: a sample for every frame.
 #[test]
 fn a_recorded_video_leaves_no_frame_or_image_out_of_its_recording() {
     let dir = out_dir().join("every-image");
     std::fs::create_dir_all(&dir).unwrap();
-    let video = dir.join("long.mkv");
-    let o = Command::new("ffmpeg")
-        .args(["-v", "error", "-y", "-stream_loop", "4", "-i"])
-        .arg(dataset().join("current.mp4"))
-        .args(["-c:v", "libx264", "-preset", "ultrafast", "-pix_fmt", "yuv420p"])
-        .arg(&video)
-        .output()
-        .expect("ffmpeg");
-    assert!(o.status.success(), "ffmpeg: {}", String::from_utf8_lossy(&o.stderr));
-    let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
-    let o = vsrun(fit_plan(), &jsonl, &rrd)
-        .arg("--video")
-        .arg(&video)
-        .args(["--image-fps", "1000", "--profile"])
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{stderr}");
-    let frames = summary_frames(&stderr);
-    assert_eq!(frames, 3005, "{stderr}");
-    assert!(!stderr.contains("not logged"), "{stderr}");
-    assert_eq!(records(&jsonl).len(), frames);
-    let rows = rrd_rows(&rrd);
-    assert_eq!(rows("/world/camera/image", "EncodedImage:blob"), frames, "an image per frame: {stderr}");
-    assert_eq!(rows("/world/camera/image/desired", "Points2D:positions"), frames, "overlays per frame");
-    assert_eq!(
-        rows("/signals/e_v/u", "Scalars:scalars"),
-        frames - records(&jsonl).iter().filter(|r| r["e_v"].is_null()).count()
-    );
+    for (name, codec, pixels) in [
+        ("long.mkv", ["-c:v", "mpeg4", "-q:v", "4"], "EncodedImage:blob"),
+        ("long-h264.mkv", ["-c:v", "libx264", "-preset", "ultrafast"], "VideoStream:sample"),
+    ] {
+        let video = dir.join(name);
+        let o = Command::new("ffmpeg")
+            .args(["-v", "error", "-y", "-stream_loop", "4", "-i"])
+            .arg(dataset().join("current.mp4"))
+            .args(codec)
+            .args(["-pix_fmt", "yuv420p"])
+            .arg(&video)
+            .output()
+            .expect("ffmpeg");
+        assert!(o.status.success(), "ffmpeg: {}", String::from_utf8_lossy(&o.stderr));
+        let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
+        let o = vsrun(fit_plan(), &jsonl, &rrd)
+            .arg("--video")
+            .arg(&video)
+            .args(["--image-fps", "1000", "--profile"])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{stderr}");
+        let frames = summary_frames(&stderr);
+        assert_eq!(frames, 3005, "{stderr}");
+        assert!(!stderr.contains("not logged"), "{stderr}");
+        assert_eq!(records(&jsonl).len(), frames);
+        let rows = rrd_rows(&rrd);
+        assert_eq!(rows("/world/camera/image", pixels), frames, "{name}: {pixels} per frame: {stderr}");
+        assert_eq!(rows("/world/camera/image/desired", "Points2D:positions"), frames, "overlays per frame");
+        assert_eq!(
+            rows("/signals/e_v/u", "Scalars:scalars"),
+            frames - records(&jsonl).iter().filter(|r| r["e_v"].is_null()).count()
+        );
+    }
 }

@@ -721,6 +721,7 @@ pub fn stdin_stream() -> Result<Y4mStream, ConfigError> {
     if unsafe { libc::isatty(0) } == 1 {
         return Err(ConfigError::Input("-: standard input is a terminal; pipe a YUV4MPEG2 stream into it (e.g. ffmpeg -i in.mp4 -f yuv4mpegpipe -pix_fmt gray - | …)".into()));
     }
+    crate::io::source::widen_stdin_pipe();
     Ok(Y4mStream::open(Box::new(std::io::stdin()), "standard input")?)
 }
 

@@ -18,7 +18,7 @@ pub use camera::{is_stream_spec, redact_url, LiveCamera, NetworkCamera};
 pub use folder::{parse_timestamps, read_timestamps, ImageFolder, TimestampError, Timing};
 pub use synthetic::{Features, Synthetic};
 pub use video::{VideoFile, VIDEO_ASSET_MAX_BYTES};
-pub use y4m::Y4mStream;
+pub use y4m::{widen_stdin_pipe, Y4mStream};
 
 use crate::io::image::IMAGE_EXTENSIONS;
 

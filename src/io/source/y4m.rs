@@ -76,6 +76,30 @@ impl Y4mStream {
     }
 }
 
+/// Widens the pipe on standard input, when it is one, to the most the system allows
+/// (`/proc/sys/fs/pipe-max-size`, 1 MiB by default; at most 4 MiB): with Linux's 64 KiB a
+/// 512² frame (256 KiB) goes through in four pieces, the writer blocked and woken, and the
+/// reader woken, for each — a handful of thread wake-ups a frame, each a scheduling delay on a
+/// busy machine; a frame that fits goes in one write and is read in one go.
+pub fn widen_stdin_pipe() {
+    #[cfg(target_os = "linux")]
+    {
+        let max = std::fs::read_to_string("/proc/sys/fs/pipe-max-size")
+            .ok()
+            .and_then(|s| s.trim().parse::<i32>().ok())
+            .unwrap_or(1 << 20)
+            .min(4 << 20);
+        // SAFETY: fstat and fcntl on standard input's descriptor, which outlives the call;
+        // a failure leaves the pipe as it was.
+        unsafe {
+            let mut st: libc::stat = std::mem::zeroed();
+            if libc::fstat(0, &mut st) == 0 && st.st_mode & libc::S_IFMT == libc::S_IFIFO {
+                libc::fcntl(0, libc::F_SETPIPE_SZ, max);
+            }
+        }
+    }
+}
+
 /// The value of `XTIME=` among a FRAME header's parameters, when there is one.
 fn y4m_frame_time(params: Option<&[u8]>) -> Result<Option<f64>, String> {
     let Some(params) = params else { return Ok(None) };
