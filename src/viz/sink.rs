@@ -168,7 +168,8 @@ pub(super) fn start(builder: rerun::RecordingStreamBuilder, sink: &Sink) -> Resu
 /// [`FILE_BATCHING`]'s 1 MiB) has been freed, blocks of that size come from the heap of each
 /// thread that allocates them (the logger's, the batcher's, the file writer's) and stay there:
 /// measured, peak memory grew by 16 MB from a 1 MB to a 146 MB video, 6 MB with the threshold
-/// held at 128 KiB (`scripts/memory_bench.sh`). Left alone when MALLOC_MMAP_THRESHOLD_ is set.
+/// held at 128 KiB (`scripts/memory_bench.sh`'s clips: +7 MB from 1 to 116 MB). Left alone
+/// when MALLOC_MMAP_THRESHOLD_ is set.
 fn fixed_mmap_threshold() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
