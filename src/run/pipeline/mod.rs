@@ -175,6 +175,9 @@ impl Pipeline {
         // A recorded source has no deadline: the run waits for the logger rather than leave a
         // frame or an image out of the recording (a live one drops them, counted).
         let wait_for_logger = (!input.is_live()).then_some(stop);
+        // Frames' encoded samples go to the logger only when the recording is a video stream
+        // (not from a live feed, whose left-out frames would break the stream's decoding).
+        let stream = input.video_stream().is_some();
         // Frames held for MoveIt Servo's halts and for the mount from TF (counted as paused
         // by the summary's count, moved to their own counts at the end).
         let (mut servo_halted, mut mount_awaited) = (0u64, 0u64);
@@ -312,7 +315,7 @@ impl Pipeline {
                 &mut sum,
                 record,
                 fr.decoded_at,
-                (image, fr.sample),
+                (image, fr.sample.filter(|_| stream)),
                 &mut outputs,
                 &mut schedule,
                 &recycler,
