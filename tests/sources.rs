@@ -162,7 +162,8 @@ fn decoder_thread_queues_files_and_keeps_only_the_newest_live_frame() {
     let mut seen = vec![];
     while let Some(f) = d.next() {
         seen.push(f.unwrap().index);
-        std::thread::sleep(std::time::Duration::from_millis(15));
+        // The first wait long enough for the decoder to run ahead on a loaded machine too.
+        std::thread::sleep(std::time::Duration::from_millis(if seen.len() == 1 { 300 } else { 15 }));
     }
     let dropped = d.dropped();
     d.finish();

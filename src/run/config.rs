@@ -469,6 +469,10 @@ pub struct DiagnosticsConfig {
     /// to command (tracking and full-frame frames apart).
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Diagnostics"))]
     pub profile: bool,
+    /// The corners as libapriltag gives them, without vservo's sub-pixel edge fit: for
+    /// timing the fit (`scripts/stage_profile.sh`), not for servoing (the corners are worse).
+    #[cfg_attr(feature = "cli", arg(long, help_heading = "Diagnostics"))]
+    pub no_edge_fit: bool,
 }
 
 /// How R̄ is taken from the homography (`--normal-fit`).
@@ -619,7 +623,7 @@ impl RunConfig {
                 image_fps: 30.0,
                 log_fps: None,
             },
-            diagnostics: DiagnosticsConfig { no_track: false, profile: false },
+            diagnostics: DiagnosticsConfig { no_track: false, profile: false, no_edge_fit: false },
         }
     }
 }
@@ -730,6 +734,7 @@ pub fn stdin_stream() -> Result<Y4mStream, ConfigError> {
     if unsafe { libc::isatty(0) } == 1 {
         return Err(ConfigError::Input("-: standard input is a terminal; pipe a YUV4MPEG2 stream into it (e.g. ffmpeg -i in.mp4 -f yuv4mpegpipe -pix_fmt gray - | …)".into()));
     }
+    crate::io::source::widen_stdin_pipe();
     Ok(Y4mStream::open(Box::new(std::io::stdin()), "standard input")?)
 }
 

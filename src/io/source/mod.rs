@@ -17,8 +17,8 @@ mod y4m;
 pub use camera::{is_stream_spec, redact_url, LiveCamera, NetworkCamera};
 pub use folder::{parse_timestamps, read_timestamps, ImageFolder, TimestampError, Timing};
 pub use synthetic::{Features, Synthetic};
-pub use video::VideoFile;
-pub use y4m::Y4mStream;
+pub use video::{VideoFile, VIDEO_ASSET_MAX_BYTES};
+pub use y4m::{widen_stdin_pipe, Y4mStream};
 
 use crate::io::image::IMAGE_EXTENSIONS;
 
@@ -42,6 +42,9 @@ pub struct Frame {
     /// Tags another detector found (`--ros2-detections`: apriltag_ros's messages): no image
     /// (`image` is empty), the detection the runner takes in place of vservo's own.
     pub detected: Option<Detected>,
+    /// The frame's own encoded sample, from a video whose stream the Rerun viewer takes as it
+    /// is ([`FrameSource::video_stream`]); `None` otherwise.
+    pub sample: Option<EncodedSample>,
 }
 
 /// What a frame's detection gives the runner: the plan's one tag (found, not found, seen
@@ -50,6 +53,23 @@ pub struct Frame {
 pub enum Detected {
     Tag(crate::vision::tag::Detection),
     Tags(Vec<crate::vision::tag::TagCorners>),
+}
+
+/// A codec whose samples the Rerun viewer decodes as a video stream.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StreamCodec {
+    H264,
+    H265,
+    Av1,
+}
+
+/// One frame's encoded data as the demuxer read it: H.264 / H.265 in Annex B (start codes; a
+/// keyframe carrying its parameter sets), AV1 as OBUs (a keyframe carrying the sequence
+/// header).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct EncodedSample {
+    pub bytes: Vec<u8>,
+    pub keyframe: bool,
 }
 
 /// The target points of a frame with ideal features (the paper's simulation).
@@ -91,6 +111,7 @@ impl Frame {
             decoded_at: std::time::Instant::now(),
             ideal: None,
             detected: None,
+            sample: None,
         }
     }
 }
@@ -169,6 +190,14 @@ pub trait FrameSource {
     /// A video file the Rerun viewer can play itself (MP4 with H.264, H.265 or AV1): logged
     /// once as an asset, each frame then as a reference to its timestamp (`Frame::time_secs`).
     fn video_asset(&self) -> Option<&Path> {
+        None
+    }
+    /// A video whose encoded samples the Rerun viewer decodes as they are (H.264, H.265 or AV1
+    /// without reordered frames, which the viewer's video stream cannot take): its codec. Each
+    /// frame then carries its sample ([`Frame::sample`]), logged with the frame, so that a
+    /// recording holds the video a frame at a time, never the whole file at once. With the
+    /// file's path (its size: the room the recording needs).
+    fn video_stream(&self) -> Option<(StreamCodec, &Path)> {
         None
     }
     fn describe(&self) -> String;

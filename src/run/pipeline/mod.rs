@@ -174,6 +174,9 @@ impl Pipeline {
         // A recorded source has no deadline: the run waits for the logger rather than leave a
         // frame or an image out of the recording (a live one drops them, counted).
         let wait_for_logger = (!input.is_live()).then_some(stop);
+        // Frames' encoded samples go to the logger only when the recording is a video stream
+        // (not from a live feed, whose left-out frames would break the stream's decoding).
+        let stream = input.video_stream().is_some();
         // Frames held for MoveIt Servo's halts and for the mount from TF (counted as paused
         // by the summary's count, moved to their own counts at the end).
         let (mut servo_halted, mut mount_awaited) = (0u64, 0u64);
@@ -211,8 +214,16 @@ impl Pipeline {
                     let t = clock.at(time_secs, self.paused(), false);
                     let (mut record, _) = self.runner.step_unreadable(index.unwrap_or(next_index), t, what);
                     (record.unreadable, record.stalled) = (!stalled, stalled);
-                    let (record, undelivered) =
-                        hand_off(&mut sum, record, t0, None, &mut outputs, &mut schedule, &recycler, wait_for_logger);
+                    let (record, undelivered) = hand_off(
+                        &mut sum,
+                        record,
+                        t0,
+                        (None, None),
+                        &mut outputs,
+                        &mut schedule,
+                        &recycler,
+                        wait_for_logger,
+                    );
                     on_frame(&record);
                     if let Some(e) = undelivered {
                         failure = Some(e);
@@ -303,7 +314,7 @@ impl Pipeline {
                 &mut sum,
                 record,
                 fr.decoded_at,
-                image,
+                (image, fr.sample.filter(|_| stream)),
                 &mut outputs,
                 &mut schedule,
                 &recycler,
@@ -419,6 +430,10 @@ impl Pipeline {
         record.window = window.map(|r| [r.x0 as f64 - shift, r.y0 as f64 - shift, r.width as f64, r.height as f64]);
         record.fallback = fallback;
         sum.profile.control.add(t2.elapsed());
+        let held = self.runner.take_hold_limits_time();
+        if !held.is_zero() {
+            sum.profile.hold_limits.add(held);
+        }
         Ok((record, command))
     }
 }
@@ -596,7 +611,8 @@ pub struct FrameSizeMismatch {
 }
 
 /// The rest of a frame after its command: to the sinks, into the sums, buffers back.
-/// `image`: the frame's pixels (None for a frame that could not be read). Also returns why
+/// `pixels`: the frame's pixels (None for a frame that could not be read) and its encoded
+/// sample (a video stream's). Also returns why
 /// a command sink could not deliver the command, if one could not (the run then ends).
 /// `wait_for_logger`: a recorded source (the run's stop flag): every due frame and image is
 /// handed to the logger, waiting for room; None (live): what the logger is too far behind
@@ -606,13 +622,14 @@ fn hand_off(
     sum: &mut Summary,
     mut record: FrameRecord,
     decoded_at: Instant,
-    mut image: Option<GrayImage>,
+    pixels: (Option<GrayImage>, Option<crate::io::source::EncodedSample>),
     outputs: &mut Outputs,
     due: &mut Schedule,
     recycler: &mpsc::Sender<GrayImage>,
     wait_for_logger: Option<&AtomicBool>,
 ) -> (Arc<FrameRecord>, Option<RunError>) {
     let t3 = Instant::now();
+    let (mut image, sample) = pixels;
     record.issued_unix_s =
         std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
     record.frame_age_ms = decoded_at.elapsed().as_secs_f64() * 1e3;
@@ -637,8 +654,9 @@ fn hand_off(
     if log_due && outputs.log_fps.is_finite() && outputs.log_fps > 0.0 {
         due.log = time_secs.max(due.log) + 1.0 / outputs.log_fps;
     }
-    if let (Some(v), true) = (&outputs.viz, log_due) {
-        let image_due = image.is_some() && v.wants_images() && outputs.image_fps > 0.0 && time_secs >= due.image - 1e-9;
+    if let (Some(v), true) = (&outputs.viz, log_due || sample.is_some()) {
+        let image_due =
+            log_due && image.is_some() && v.wants_images() && outputs.image_fps > 0.0 && time_secs >= due.image - 1e-9;
         let img = if image_due {
             due.image = time_secs.max(due.image) + 1.0 / outputs.image_fps;
             if wait_for_logger.is_some() || v.backlog() < outputs.max_backlog.max(1) {
@@ -650,11 +668,13 @@ fn hand_off(
         } else {
             None
         };
-        let frame = VizFrame { record: record.clone(), image: img };
+        let frame = VizFrame { record: record.clone(), image: img, sample, sample_only: !log_due };
         let back = match wait_for_logger {
             Some(stop) => {
-                // Images in flight stay as few as a live run's; records alone up to the queue's bound.
-                let bound = if frame.image.is_some() { outputs.max_backlog } else { MAX_VIZ_QUEUE };
+                // Images and video samples in flight stay as few as a live run's (memory
+                // independent of the video's size); records alone up to the queue's bound.
+                let pixels = frame.image.is_some() || frame.sample.is_some();
+                let bound = if pixels { outputs.max_backlog } else { MAX_VIZ_QUEUE };
                 let (back, waited) = v.send_waiting(frame, bound, stop);
                 if !waited.is_zero() {
                     sum.profile.viz_wait.add(waited);
