@@ -134,11 +134,11 @@ fn tracking_goes_on_while_one_tag_is_seen() {
         })
         .collect();
     let (all, _) = Runner::new(plan.clone(), settings.clone()).step_tags(0, t, &tags);
-    assert_eq!(all.status, vservo::run::step::Status::Tracking);
+    assert_eq!(all.status, vservo::run::record::Status::Tracking);
     for keep in [vec![3usize], vec![1, 2], vec![0]] {
         let seen: Vec<TagCorners> = keep.iter().map(|&k| tags[k].clone()).collect();
         let (r, _) = Runner::new(plan.clone(), settings.clone()).step_tags(0, t, &seen);
-        assert_eq!(r.status, vservo::run::step::Status::Tracking, "{keep:?}: {:?}", r.reason);
+        assert_eq!(r.status, vservo::run::record::Status::Tracking, "{keep:?}: {:?}", r.reason);
         assert_eq!(r.tags_used.as_deref(), Some(&keep.iter().map(|&k| board.tags[k].id).collect::<Vec<_>>()[..]));
         // The hidden tags' corners completed to where they are, and the same errors.
         let c = r.corners.as_ref().unwrap();
@@ -154,7 +154,7 @@ fn tracking_goes_on_while_one_tag_is_seen() {
     // No tag of the board: lost, with the reason.
     let other = TagCorners { id: 77, ..tags[0].clone() };
     let (r, _) = Runner::new(plan, settings).step_tags(0, t, &[other]);
-    assert_eq!(r.status, vservo::run::step::Status::Lost);
+    assert_eq!(r.status, vservo::run::record::Status::Lost);
     assert!(r.reason.unwrap().contains("no tag of the board"));
 }
 

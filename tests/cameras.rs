@@ -180,7 +180,7 @@ fn the_runner_measures_on_undistorted_corners() {
     };
     let (rec, _) = lens.step(0, t, &det(&seen));
     let (want, _) = ideal_runner.step(0, t, &det(&ideal));
-    assert_eq!(rec.status, vservo::run::step::Status::Tracking);
+    assert_eq!(rec.status, vservo::run::record::Status::Tracking);
     assert!(
         (rec.e_v.unwrap() - want.e_v.unwrap()).norm() < 1e-6
             && (rec.e_omega.unwrap() - want.e_omega.unwrap()).norm() < 1e-8,

@@ -52,7 +52,7 @@ fn settings() -> RunSettings {
 }
 
 /// Every number of a record is finite, and a tracking record has what it should.
-fn assert_finite_record(r: &vservo::run::step::FrameRecord) {
+fn assert_finite_record(r: &vservo::run::record::FrameRecord) {
     let v = serde_json::to_value(r).unwrap();
     fn walk(v: &Value, path: &str) {
         match v {
@@ -67,7 +67,7 @@ fn assert_finite_record(r: &vservo::run::step::FrameRecord) {
     for k in ["time_secs", "dt_secs", "v", "omega", "z1_star_hat", "s1_hat", "desired_corners"] {
         assert!(!v[k].is_null(), "{k} is null (not finite) in {v}");
     }
-    if r.status == vservo::run::step::Status::Tracking {
+    if r.status == vservo::run::record::Status::Tracking {
         for k in ["e_v", "e_omega", "g", "corners", "measurement"] {
             assert!(!v[k].is_null(), "{k} is null while tracking: {v}");
         }

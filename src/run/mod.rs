@@ -10,6 +10,7 @@ pub mod config;
 pub mod desired;
 #[cfg(feature = "vision")]
 pub mod pipeline;
+pub mod record;
 #[cfg(feature = "ros2")]
 pub mod ros2;
 pub mod settings;

@@ -35,7 +35,7 @@ use crate::io::ros2::servo::ServoClient;
 use crate::io::ros2::tf::TfTree;
 use crate::io::ros2::{command_qos, Ros2Error, Ros2Node};
 use crate::run::pipeline::{CommandSink, Held, Remote, SinkError};
-use crate::run::step::FrameRecord;
+use crate::run::record::FrameRecord;
 
 /// Commands and records out, services in; the node lives as long as this does.
 pub struct Ros2Outputs {

@@ -3,7 +3,6 @@
 //! with velocity limits and a hold when the tag is lost. Never touches: OpenCV, Rerun.
 
 use nalgebra::{Point2, Rotation3, Vector3};
-use serde::Serialize;
 
 use crate::core::control::Configuration;
 use crate::core::control::{CameraInHand, Command, Estimates, FixedCamera};
@@ -15,6 +14,7 @@ use crate::core::measure::measure;
 use crate::core::rng::Rng;
 use crate::core::robot::{CommandFrame, RobotTwist};
 use crate::io::plan::Plan;
+pub use crate::run::record::{FrameRecord, InitialEstimates, Status, TagCornerSource};
 use crate::run::settings::{FilterOn, RunSettings};
 use crate::vision::tag::Detection;
 
@@ -24,149 +24,6 @@ pub const MAX_STEP_PERIODS: f64 = 5.0;
 
 /// Time steps whose median is the frame period.
 const STEPS_KEPT: usize = 31;
-
-/// What the controller did with a frame (the record's `status`, in JSON "tracking",
-/// "holding" or "lost"). The adaptive estimates do not move unless tracking.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Status {
-    /// Measured and commanded.
-    Tracking,
-    /// No measurement (tag not found, frame unreadable or homography failed), the last
-    /// command held (`hold_frames`).
-    Holding,
-    /// No measurement, zero command.
-    Lost,
-    /// Disabled from outside (ROS 2's `set_enabled` false): zero command, the estimates
-    /// held, the plan's clock stopped.
-    Paused,
-}
-
-/// The estimates a run starts from, and why those.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct InitialEstimates {
-    pub z1_star: f64,
-    pub s1: Vector3<f64>,
-    pub from: String,
-}
-
-/// One tag's corners in a frame: whose they are and what chose them
-/// ([`crate::vision::tag::choose`]).
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct TagCornerSource {
-    pub id: u32,
-    /// "refined" (the edge fits'), "blend" or "library" (libapriltag's).
-    pub used: crate::vision::tag::CornerSource,
-    /// The edge fits' weight in the corners (1 refined, 0 libapriltag's).
-    pub weight: f64,
-    /// How the edge fits went (absent when they declined: too few clean edge points, or a
-    /// corner that would have moved over 1.5 px; or when refinement is off).
-    #[serde(flatten, skip_serializing_if = "Option::is_none")]
-    pub fit: Option<crate::vision::corners::EdgeFit>,
-}
-
-impl TagCornerSource {
-    pub fn of(tc: &crate::vision::tag::TagCorners) -> Self {
-        match &tc.quality {
-            Some(q) => Self { id: tc.id, used: q.used, weight: q.weight, fit: Some(q.fit) },
-            None => Self { id: tc.id, used: crate::vision::tag::CornerSource::Library, weight: 0.0, fit: None },
-        }
-    }
-}
-
-/// What one frame produced (also the JSON-lines record).
-#[derive(Clone, Debug, Serialize)]
-pub struct FrameRecord {
-    /// The frame's time on its source's clock, seconds: the container's timestamp, the
-    /// plant's `XTIME`, k / rate, or the wall clock since a live camera opened.
-    pub time_secs: f64,
-    pub frame: u64,
-    /// When this command was issued (handed to the outputs), seconds since the Unix epoch on
-    /// this machine's clock: a driver drops commands older than its timeout
-    /// (now − issued_unix_s).
-    pub issued_unix_s: f64,
-    /// From the frame received (decoded, read from the pipe, or rendered) to the command
-    /// issued, milliseconds.
-    pub frame_age_ms: f64,
-    pub status: Status,
-    pub reason: Option<String>,
-    /// The time step the controller integrated over (s).
-    pub dt_secs: f64,
-    /// Why the time step was bounded (a non-positive step, or a gap of many frame periods).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub dt_bounded: Option<String>,
-    /// After the plan's end: the desired held at its final value, zero feed-forward.
-    pub past_plan_end: bool,
-    /// The frame could not be read or decoded (a lost frame; `reason` says why).
-    #[serde(skip_serializing_if = "std::ops::Not::not")]
-    pub unreadable: bool,
-    /// No frame: the live source stalled (`reason` says for how long so far); this record
-    /// carries the zero command sent meanwhile. Its `frame` is the source's next index.
-    #[serde(skip_serializing_if = "std::ops::Not::not")]
-    pub stalled: bool,
-    /// The first frame after a stall: how long the stall lasted (from the frame before it to
-    /// this one), seconds.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub after_stall_secs: Option<f64>,
-    /// Measured corners after noise and filter, as the lens images them (serialized as
-    /// [u, v] pairs, like all vectors here).
-    pub corners: Option<Vec<Point2<f64>>>,
-    /// The same corners as ideal pinhole pixels (distortion removed): what the homography
-    /// used. Only for cameras with distortion (else equal to `corners`).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub corners_ideal: Option<Vec<Point2<f64>>>,
-    pub desired_corners: Vec<Point2<f64>>,
-    /// A board plan: the ids of the tags seen (their corners measured; the others' completed).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub tags_used: Option<Vec<u32>>,
-    /// Per tag measured, whose corners these are — the edge fits', libapriltag's or a blend —
-    /// and the quality of the fits that chose them (absent for exact points).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub corners_from: Option<Vec<TagCornerSource>>,
-    /// G (15), the projective homography from the reference corners to these, with
-    /// ‖G‖_F = 1 and g_33 ≥ 0 (when tracking).
-    pub g: Option<nalgebra::Matrix3<f64>>,
-    pub e_v: Option<Vector3<f64>>,
-    pub e_omega: Option<Vector3<f64>>,
-    pub v: Vector3<f64>,
-    pub omega: Vector3<f64>,
-    /// The same command in the robot frame asked for (`--command-frame`; absent for the
-    /// paper's), converted with this frame's R = R̄ R* (the last measured one while holding).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub command_in: Option<RobotTwist>,
-    pub z1_star_hat: f64,
-    /// The first record of a run (and after a restart): the initial estimates and where they
-    /// came from.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub initial_estimates: Option<InitialEstimates>,
-    pub s1_hat: Vector3<f64>,
-    /// Every physically valid decomposition of G (R̄, x̄_h, n*) and which one was chosen, why.
-    pub candidates: Vec<Candidate>,
-    pub choice: Option<crate::core::geometry::homography::Choice>,
-    /// What the controller used: p_1, α_1 (10), Θ (19) and R̄ — with a known n* the chosen
-    /// candidate refined with the normal held fixed, so it may differ from `candidates`.
-    pub measurement: Option<crate::core::control::Measurement>,
-    /// The target's pose reconstructed from this frame, when the plan knows the reference
-    /// pose (R* and x_f* by planar PnP): R = R̄ R* (5), m̄_1 = (z_1*/α_1) m_1 (10),
-    /// x_f = m̄_1 − R s_1 (3).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub pose_estimate: Option<crate::io::plan::PoseEstimate>,
-    /// How the tag was looked for: "window" (around the predicted quad) or "full" (frame).
-    pub found_by: Option<crate::vision::tag::FoundBy>,
-    /// The window searched first, `[u0, v0, width, height]` in pixels (its top-left pixel's
-    /// outer corner at (u0 − ½, v0 − ½)), when there was one.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub window: Option<[f64; 4]>,
-    /// Why the full frame was searched.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub fallback: Option<crate::vision::tag::Fallback>,
-    /// Something the run could not do as asked, said once on the frame where it happened.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub warning: Option<String>,
-    /// Synthetic runs: the true pose and the true tracking errors.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub truth: Option<crate::sim::scenario::TrackingTruth>,
-}
 
 pub struct Runner {
     pub plan: Plan,

@@ -11,7 +11,7 @@ use super::style::{corner_shapes, corners_style, pts, px, reference_pose, style_
 use super::style::{log_camera, reference, set_time, style, target_pose, AXES, BLUE, GRAY, GREEN, ORANGE, WINDOW};
 use crate::core::camera::Intrinsics;
 use crate::io::plan::Plan;
-use crate::run::step::FrameRecord;
+use crate::run::record::FrameRecord;
 
 /// What to show as the frame's pixels.
 pub enum Pixels {
@@ -226,7 +226,7 @@ fn log_sample(rec: &RecordingStream, s: crate::io::source::EncodedSample) -> Res
 pub(super) fn corners_label(r: &FrameRecord) -> Option<String> {
     use crate::vision::tag::CornerSource;
     let from = r.corners_from.as_ref()?;
-    let name = |s: &crate::run::step::TagCornerSource| match s.used {
+    let name = |s: &crate::run::record::TagCornerSource| match s.used {
         CornerSource::Refined => "refined".to_string(),
         CornerSource::Blend => format!("blend {:.2}", s.weight),
         CornerSource::Library => "libapriltag".to_string(),

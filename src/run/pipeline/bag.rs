@@ -15,7 +15,7 @@ use super::SinkReport;
 use crate::core::camera::Intrinsics;
 use crate::io::bag::{BagError, BagTopic, BagWriter};
 use crate::io::ros2::msg::{CameraInfo, Header, Image, StringMsg, Time, Twist, TwistStamped, Vector3};
-use crate::run::step::FrameRecord;
+use crate::run::record::FrameRecord;
 use crate::vision::image::GrayImage;
 
 /// What goes into the bag, and on which topics.

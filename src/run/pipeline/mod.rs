@@ -25,7 +25,8 @@ use std::time::Instant;
 use crate::core::robot::Mounting;
 
 use crate::io::source::{Detected, Frame, FrameSource, SourceError};
-use crate::run::step::{FrameRecord, Runner};
+use crate::run::record::FrameRecord;
+use crate::run::step::Runner;
 use crate::sim::Scenario;
 use crate::vision::image::GrayImage;
 use crate::vision::tag::FoundBy;
@@ -213,7 +214,9 @@ impl Pipeline {
                     }
                     let t = clock.at(time_secs, self.paused(), false);
                     let (mut record, _) = self.runner.step_unreadable(index.unwrap_or(next_index), t, what);
-                    (record.unreadable, record.stalled) = (!stalled, stalled);
+                    if stalled {
+                        record.stalled_source();
+                    }
                     let (record, undelivered) = hand_off(
                         &mut sum,
                         record,
@@ -272,10 +275,12 @@ impl Pipeline {
                 let (mut record, command) = self.runner.step_paused(fr.index, fr.time_secs);
                 match &held {
                     Some(h @ Held::ServoHalt(_)) => {
-                        (record.reason, servo_halted) = (Some(h.reason()), servo_halted + 1)
+                        record.held_because(h.reason());
+                        servo_halted += 1;
                     }
                     Some(h @ Held::AwaitingMount(_)) => {
-                        (record.reason, mount_awaited) = (Some(h.reason()), mount_awaited + 1)
+                        record.held_because(h.reason());
+                        mount_awaited += 1;
                     }
                     None => {}
                 }
@@ -291,19 +296,16 @@ impl Pipeline {
                 }
             };
             if let Input::Decoded(d) = &mut input {
-                record.after_stall_secs = d.take_stall_end();
+                record.after_stall(d.take_stall_end());
             }
             // The logger closed the recording (its disk about to fill): said with this frame.
             for m in outputs.viz.as_ref().map(|v| v.take_notices()).unwrap_or_default() {
-                record.warning = Some(match record.warning.take() {
-                    Some(w) => format!("{w}; {m}"),
-                    None => m,
-                });
+                record.warn(m);
             }
             let t2 = Instant::now();
             if let Input::Synthetic(s) = &mut input {
                 if let Some(sc) = &self.scenario {
-                    record.truth = sc.tracking_truth(&s.truth(), fr.time_secs);
+                    record.with_truth(sc.tracking_truth(&s.truth(), fr.time_secs));
                 }
                 // Zero-order hold: the plant moves under this command until the next frame.
                 s.feedback(&command, record.command_in.as_ref());
@@ -426,9 +428,12 @@ impl Pipeline {
             Detected::Tag(d) => self.runner.step(fr.index, fr.time_secs, d),
             Detected::Tags(tags) => self.runner.step_tags(fr.index, fr.time_secs, tags),
         };
-        record.found_by = Some(found_by);
-        record.window = window.map(|r| [r.x0 as f64 - shift, r.y0 as f64 - shift, r.width as f64, r.height as f64]);
-        record.fallback = fallback;
+        record.searched(
+            found_by,
+            window.map(|r| [r.x0 as f64, r.y0 as f64, r.width as f64, r.height as f64]),
+            shift,
+            fallback,
+        );
         sum.profile.control.add(t2.elapsed());
         let held = self.runner.take_hold_limits_time();
         if !held.is_zero() {
@@ -630,9 +635,7 @@ fn hand_off(
 ) -> (Arc<FrameRecord>, Option<RunError>) {
     let t3 = Instant::now();
     let (mut image, sample) = pixels;
-    record.issued_unix_s =
-        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
-    record.frame_age_ms = decoded_at.elapsed().as_secs_f64() * 1e3;
+    record.issued(decoded_at);
     let record = Arc::new(record);
     let mut undelivered = None;
     for c in &mut outputs.commands {

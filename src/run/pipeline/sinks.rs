@@ -8,7 +8,7 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::run::step::FrameRecord;
+use crate::run::record::FrameRecord;
 use crate::vision::image::GrayImage;
 
 use super::Stage;

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use crate::run::step::{FrameRecord, Status};
+use crate::run::record::{FrameRecord, Status};
 use crate::vision::tag::FoundBy;
 
 use super::Stage;
