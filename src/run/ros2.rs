@@ -456,6 +456,7 @@ impl MountFromTf {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn tf_thread(
     mut statics: Subscription<TfMessage>,
     mut dynamic: Subscription<TfMessage>,
