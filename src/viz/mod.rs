@@ -13,7 +13,8 @@
 //! Timelines: `frame` (sequence) and `time` (seconds).
 //!
 //! Rooms: `sink` (where a recording goes, opening it), `blueprint` (the layouts), `style`
-//! (colours and the shapes drawn), `run` (a vsrun recording and its logger), `plan` (a
+//! (colours and the shapes drawn), `run` (a vsrun recording and its logger), `columns` (its
+//! per-frame entities, sent as columns), `plan` (a
 //! plan's recording), `record` (`vsplan record`'s live view).
 
 /// Why a recording or a viewer failed.
@@ -48,6 +49,7 @@ macro_rules! viz_error {
 const APP: &str = "vservo";
 
 mod blueprint;
+mod columns;
 mod outputs;
 mod plan;
 mod record;
@@ -59,8 +61,8 @@ pub use blueprint::{scene_eye, Figures};
 pub use outputs::{run_logger, ViewerError};
 pub use plan::log_plan;
 pub use record::RecordView;
-pub use run::{log_frame, room_for_video_asset, room_for_video_stream, setup_run, video_asset, video_stream};
-pub use run::{CornerTracks, Pixels, RunLogger, SeriesBatch, Video};
+pub use run::{room_for_video_asset, room_for_video_stream, setup_run, video_asset, video_stream};
+pub use run::{CornerTracks, RunLogger, SeriesBatch, Video};
 pub use sink::{
     check_viewer, ends_with_rrd_footer, open_plan, open_run, spawn_options, viewer_address, NoViewer, Sink,
     FILE_BATCHING,

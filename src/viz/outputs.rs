@@ -74,7 +74,7 @@ pub fn run_logger(cfg: &RunConfig, plan: &Plan, input: &Input) -> Result<(Option
     let mut logger = RunLogger::new(rec, plan.camera, video, (2.0 * cfg.fps().max(1.0)).round() as usize);
     // A viewer over the network may vanish: bound the wait for its final flush (the logger's
     // own flush gives up 0.5 s before the logger is left behind).
-    logger = logger.with_series_rows(s.series_rows());
+    logger = logger.with_series_rows(s.series_rows()).with_frame_rows(s.frame_rows());
     let (within, what) = (s.flush_bound(), s.describe());
     if let Some(w) = within {
         logger = logger.with_flush_timeout(w - std::time::Duration::from_millis(500));

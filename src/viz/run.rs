@@ -7,23 +7,12 @@ use std::path::Path;
 use nalgebra::Point2;
 use rerun::RecordingStream;
 
-use super::style::{corner_shapes, corners_style, pts, px, reference_pose, style_truth, target_outline};
-use super::style::{log_camera, reference, set_time, style, target_pose, AXES, BLUE, GRAY, GREEN, ORANGE, WINDOW};
+use super::columns::FrameColumns;
+use super::style::{corners_style, px, reference_pose, style_truth, target_outline};
+use super::style::{log_camera, reference, set_time, style, AXES, BLUE, GRAY, GREEN, ORANGE, WINDOW};
 use crate::core::camera::Intrinsics;
 use crate::io::plan::Plan;
 use crate::run::step::FrameRecord;
-
-/// What to show as the frame's pixels.
-pub enum Pixels {
-    /// A frame of the video asset logged by [`video_asset`], at this presentation time.
-    VideoFrame { time_secs: f64 },
-    /// An encoded (JPEG) image, handed over to the recording.
-    Encoded(Vec<u8>),
-    /// The frame's sample of the video stream begun by [`video_stream`].
-    Sample(crate::io::source::EncodedSample),
-    /// Nothing this frame (image rate limit).
-    Skip,
-}
 
 /// Whether a recording to `sink` has room for the video asset at `asset`, which is written
 /// first: on a file's disk, the asset's size and [`DISK_MARGIN`] free. When not, why, in
@@ -71,7 +60,7 @@ pub fn room_for_video_stream(sink: &super::Sink, video: &Path) -> Result<(), Str
 }
 
 /// Starts a video stream: its codec, once; each frame then logs its own sample
-/// ([`Pixels::Sample`]), so that the recording never holds more of the video than the batcher
+/// (into the frame columns), so that the recording never holds more of the video than the batcher
 /// does (unlike an asset, which is the whole file in one blob).
 pub fn video_stream(rec: &RecordingStream, codec: crate::io::source::StreamCodec) -> Result<(), VizError> {
     use crate::io::source::StreamCodec;
@@ -85,7 +74,7 @@ pub fn video_stream(rec: &RecordingStream, codec: crate::io::source::StreamCodec
     Ok(())
 }
 
-/// Logs an MP4 video once as an asset; frames then refer to it ([`Pixels::VideoFrame`]).
+/// Logs an MP4 video once as an asset; frames then refer to it (`VideoFrameReference`).
 /// On a recording to a file, see [`room_for_video_asset`] first.
 pub fn video_asset(rec: &RecordingStream, path: &Path) -> Result<(), VizError> {
     rec.log_static("world/camera/image", &rerun::AssetVideo::from_file_path(path)?)?;
@@ -143,8 +132,9 @@ impl CornerTracks {
         Self { history: std::collections::VecDeque::with_capacity(length + 1), length }
     }
 
-    /// Adds this frame's corners (or forgets the track when the tag is lost) and logs it.
-    pub fn log(&mut self, rec: &RecordingStream, corners: Option<&[Point2<f64>]>) -> Result<(), VizError> {
+    /// Adds this frame's corners (or forgets the track when the tag is lost): the track's
+    /// strips, one per corner.
+    pub fn strips(&mut self, corners: Option<&[Point2<f64>]>) -> Vec<Vec<[f32; 2]>> {
         match corners {
             Some(c) => {
                 self.history.push_back(c.to_vec());
@@ -155,69 +145,53 @@ impl CornerTracks {
             None => self.history.clear(),
         }
         let n = self.history.front().map(|c| c.len()).unwrap_or(0);
-        let strips: Vec<Vec<[f32; 2]>> =
-            (0..n).map(|i| self.history.iter().filter_map(|c| c.get(i)).map(px).collect()).collect();
-        rec.log("world/camera/image/track", &rerun::LineStrips2D::new(strips))?;
-        Ok(())
+        (0..n).map(|i| self.history.iter().filter_map(|c| c.get(i)).map(px).collect()).collect()
     }
 }
 
 /// One `vsrun` frame's pixels, overlays (current and desired corners, the searched window,
-/// the true corners) and poses. The series go through [`SeriesBatch`].
-pub fn log_frame(rec: &RecordingStream, pixels: Pixels, r: &FrameRecord, camera: &Intrinsics) -> Result<(), VizError> {
-    set_time(rec, r.frame, r.time_secs);
-    match pixels {
-        // +1 µs: the viewer shows the latest frame at or before the reference.
-        Pixels::VideoFrame { time_secs } => rec.log(
-            "world/camera/image",
-            &rerun::VideoFrameReference::new(rerun::components::VideoTimestamp::from_nanos(
-                (time_secs * 1e9).round() as i64 + 1000,
-            )),
-        )?,
-        Pixels::Encoded(bytes) => rec.log(
-            "world/camera/image",
-            &rerun::EncodedImage::from_file_contents(bytes).with_media_type(rerun::MediaType::JPEG),
-        )?,
-        Pixels::Sample(s) => log_sample(rec, s)?,
-        Pixels::Skip => {}
+/// the true corners), poses and corner tracks, into the columns (JPEG images at once, as
+/// rows: they are large and few). The series go through [`SeriesBatch`].
+fn add_frame(
+    rec: &RecordingStream,
+    cols: &mut FrameColumns,
+    tracks: &mut CornerTracks,
+    f: &crate::run::pipeline::VizFrame,
+    video: Video,
+    jpeg_quality: i32,
+    camera: &Intrinsics,
+) -> Result<(), VizError> {
+    let r = &f.record;
+    let (n, t) = (r.frame, r.time_secs);
+    match (video, &f.sample, &f.image) {
+        (Video::Asset, _, _) => cols.video_frame(n, t, t),
+        (Video::Stream, Some(s), _) => cols.sample(n, t, s),
+        (Video::Images, _, Some(img)) => {
+            set_time(rec, n, t);
+            rec.log(
+                "world/camera/image",
+                &rerun::EncodedImage::from_file_contents(crate::io::image::encode_jpeg(img, jpeg_quality)?)
+                    .with_media_type(rerun::MediaType::JPEG),
+            )?;
+        }
+        _ => {}
     }
     if let Some(c) = &r.corners {
-        corner_shapes(rec, "world/camera/image/corners", c)?;
-        if let Some(label) = corners_label(r) {
-            rec.log("world/camera/image/corners/outline", &rerun::LineStrips2D::update_fields().with_labels([label]))?;
-        }
+        cols.corners(n, t, c, corners_label(r));
     }
     // The plan's corners are ideal pinhole pixels: drawn where the lens images them.
     let desired: Vec<Point2<f64>> = r.desired_corners.iter().map(|p| camera.seen_from_ideal(p)).collect();
-    corner_shapes(rec, "world/camera/image/desired", &desired)?;
-    match &r.window {
-        Some([u0, v0, w, h]) => rec.log(
-            "world/camera/image/window",
-            &rerun::Boxes2D::from_mins_and_sizes([[*u0 as f32, *v0 as f32]], [[*w as f32, *h as f32]]).with_labels([
-                if r.found_by == Some(crate::vision::tag::FoundBy::Window) {
-                    "window"
-                } else {
-                    "window (missed: full frame)"
-                },
-            ]),
-        )?,
-        None => rec.log("world/camera/image/window", &rerun::Clear::flat())?,
-    }
+    cols.desired(n, t, &desired);
+    let label =
+        if r.found_by == Some(crate::vision::tag::FoundBy::Window) { "window" } else { "window (missed: full frame)" };
+    cols.window(n, t, r.window.as_ref(), label);
     if let Some(p) = &r.pose_estimate {
-        target_pose(rec, "world/target/estimate", &p.x_f, &p.rotation_vector)?;
+        cols.estimate(n, t, &p.x_f, &p.rotation_vector);
     }
-    if let Some(t) = &r.truth {
-        target_pose(rec, "world/target/truth", &t.x_f, &t.rotation_vector)?;
-        rec.log("world/camera/image/truth", &rerun::Points2D::new(pts(&t.corners)))?;
+    if let Some(tr) = &r.truth {
+        cols.truth(n, t, &tr.x_f, &tr.rotation_vector, &tr.corners);
     }
-    Ok(())
-}
-
-fn log_sample(rec: &RecordingStream, s: crate::io::source::EncodedSample) -> Result<(), VizError> {
-    rec.log(
-        "world/camera/image",
-        &rerun::VideoStream::update_fields().with_sample(s.bytes).with_is_keyframe(s.keyframe),
-    )?;
+    cols.track(n, t, tracks.strips(r.corners.as_deref()));
     Ok(())
 }
 
@@ -396,6 +370,10 @@ pub struct RunLogger {
     camera: Intrinsics,
     tracks: CornerTracks,
     series: SeriesBatch,
+    /// The frames' pixels, overlays and poses, sent every `frame_rows` frames (or sooner:
+    /// [`FrameColumns::due`]).
+    frames: FrameColumns,
+    frame_rows: (usize, std::time::Duration),
     video: Video,
     jpeg_quality: i32,
     /// Streams to a viewer: how long the final flush may wait for it.
@@ -425,8 +403,8 @@ struct DiskWatch {
     closed: Option<String>,
 }
 
-/// The room kept on a recording's disk: what the batcher may hold (1 MiB, [`FILE_BATCHING`]
-/// and the series kept for columns), the footer (a row per chunk) and a few frames in flight.
+/// The room kept on a recording's disk: what the batcher and the frame columns may hold (1 MiB
+/// each, [`FILE_BATCHING`]; the series kept for columns), the footer (a row per chunk) and a few frames in flight.
 ///
 /// [`FILE_BATCHING`]: super::FILE_BATCHING
 pub const DISK_MARGIN: u64 = 4 << 20;
@@ -452,6 +430,14 @@ impl RunLogger {
         self
     }
 
+    /// Frames of pixels and overlays per chunk, and the oldest's age at most ([`Sink::frame_rows`]).
+    ///
+    /// [`Sink::frame_rows`]: super::Sink::frame_rows
+    pub fn with_frame_rows(mut self, (rows, age): (usize, std::time::Duration)) -> Self {
+        self.frame_rows = (rows.max(1), age);
+        self
+    }
+
     /// `video`: where the frames' pixels come from. `track_frames`: length of the corner
     /// tracks.
     pub fn new(rec: RecordingStream, camera: Intrinsics, video: Video, track_frames: usize) -> Self {
@@ -460,6 +446,8 @@ impl RunLogger {
             camera,
             tracks: CornerTracks::new(track_frames),
             series: SeriesBatch::new(64),
+            frames: FrameColumns::new(),
+            frame_rows: (1, std::time::Duration::ZERO),
             video,
             jpeg_quality: 90,
             flush_within: None,
@@ -506,7 +494,7 @@ impl RunLogger {
         );
         let flushed = match self.rec.take() {
             Some(rec) => {
-                let flushed = self.series.flush(&rec);
+                let flushed = self.frames.send(&rec).and_then(|()| self.series.flush(&rec));
                 // The footer is written when the last clone of the stream goes (its writer
                 // thread joined): the file is complete, or cut, once this returns.
                 drop(rec);
@@ -529,24 +517,21 @@ impl RunLogger {
         let r = &f.record;
         if f.sample_only {
             if let Some(s) = &f.sample {
-                set_time(rec, r.frame, r.time_secs);
-                log_sample(rec, s.clone())?;
+                self.frames.sample(r.frame, r.time_secs, s);
             }
-            return Ok(());
+        } else {
+            add_frame(rec, &mut self.frames, &mut self.tracks, f, self.video, self.jpeg_quality, &self.camera)?;
+            self.series.add(rec, r)?;
         }
-        let pixels = match (self.video, &f.sample, &f.image) {
-            (Video::Asset, _, _) => Pixels::VideoFrame { time_secs: r.time_secs },
-            (Video::Stream, Some(s), _) => Pixels::Sample(s.clone()),
-            (Video::Images, _, Some(img)) => Pixels::Encoded(crate::io::image::encode_jpeg(img, self.jpeg_quality)?),
-            _ => Pixels::Skip,
-        };
-        log_frame(rec, pixels, r, &self.camera)?;
-        self.tracks.log(rec, r.corners.as_deref())?;
-        self.series.add(rec, r)
+        if self.frames.due(self.frame_rows.0, self.frame_rows.1) {
+            self.frames.send(rec)?;
+        }
+        Ok(())
     }
 
     fn close(mut self: Box<Self>) -> Result<(), VizError> {
         if let Some(rec) = self.rec.take() {
+            self.frames.send(&rec)?;
             self.series.flush(&rec)?;
             if let Some(d) = self.flush_within {
                 if let Err(e) = rec.flush_with_timeout(d) {

@@ -62,6 +62,17 @@ impl Sink {
         }
     }
 
+    /// How many frames of pixels, overlays and poses go into one chunk an entity, and how
+    /// late the oldest of them may go (besides a MiB of them): for a file as
+    /// [`FILE_BATCHING`] batches rows, for a viewer few and soon, so that its view follows
+    /// the run.
+    pub fn frame_rows(&self) -> (usize, std::time::Duration) {
+        match self {
+            Sink::Save(_) => (FILE_BATCHING.flush_num_rows as usize, FILE_BATCHING.flush_tick),
+            Sink::Connect(_) | Sink::Spawn => (4, std::time::Duration::from_millis(100)),
+        }
+    }
+
     /// What the sink is, for messages.
     pub fn describe(&self) -> String {
         match self {
