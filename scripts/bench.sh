@@ -7,6 +7,10 @@
 #      vsrun with no outputs and of vsrun with JSON lines + .rrd, their ratios to decoding,
 #      and vsrun's p50/p99 latency from frame decoded to command (tracking frames and
 #      full-frame frames apart), best of REPEAT runs (default 3) for each figure;
+#   2b. per clip, the ViSP baseline (scripts/visp_bench.sh: ViSP 3.5's vpVideoReader and
+#      vpDetectorAprilTag, tag36h11, quad_decimate 2, its default one thread, on every frame;
+#      installs libvisp-dev if missing): its frames/s, its reader's alone, and vsrun with
+#      outputs against it (×ViSP), best of REPEAT runs; VSERVO_BENCH_VISP=0 leaves it out;
 #   3. a 1080p rosbag2 (MCAP, mono8 Image + CameraInfo; written once by `vsrun --record-bag
 #      --record-bag-images` from the 1080p clip, cached): frames/s of reading the bag alone
 #      (vsbench decode BAG: storage, CDR, gray) and of `vsrun --bag` with JSON lines + .rrd.
@@ -39,6 +43,10 @@ for spec in "${CLIPS[@]}"; do
     "$B/vsbench" decode "$f" > "$T/$1-$2.decode.$r.json"
     "$B/vsrun" --plan "$C/plan-$1.json" --video "$f" --stats "$T/$1-$2.bare.$r.json" 2>/dev/null || { echo "bench: vsrun failed on $f (run it by hand to see why)" >&2; exit 1; }
     "$B/vsrun" --plan "$C/plan-$1.json" --video "$f" --jsonl "$T/cmd.jsonl" --save "$T/run.rrd" --stats "$T/$1-$2.full.$r.json" 2>/dev/null || { echo "bench: vsrun failed on $f" >&2; exit 1; }
+    if [ "${VSERVO_BENCH_VISP:-1}" != 0 ]; then
+      bash scripts/visp_bench.sh "$f" > "$T/$1-$2.visp.$r.json"
+      bash scripts/visp_bench.sh "$f" --decode-only > "$T/$1-$2.vispread.$r.json"
+    fi
   done
 done
 
@@ -87,4 +95,18 @@ for c in clips:
     best = max((load(f"{k}.full.{r}.json") for r in range(1, rep + 1)), key=lambda x: x["frames_per_sec"])
     p = best["profile"]
     print(f"  {size} {scene}: " + ", ".join(f"{n} {p[n]['mean_us']:.0f}" for n in ["decode", "wait", "detect_window", "detect_full", "control", "handoff", "jsonl", "viz"]))
+if os.path.exists(os.path.join(d, clips[0].replace(" ", "-") + ".visp.1.json")):
+    print()
+    print("against ViSP 3.5 (vpVideoReader + vpDetectorAprilTag on every frame, tag36h11, quad_decimate 2, 1 thread; best of each):")
+    print("| clip | decode only | vsrun, JSONL + .rrd | ViSP | ×ViSP | ViSP's reader alone | ViSP's detector, ms a frame | ViSP found the tag |")
+    print("|---|---|---|---|---|---|---|---|")
+    for c in clips:
+        size, scene = c.split()
+        k = f"{size}-{scene}"
+        dec = max(load(f"{k}.decode.{r}.json")["frames_per_sec"] for r in range(1, rep + 1))
+        ff = max(load(f"{k}.full.{r}.json")["frames_per_sec"] for r in range(1, rep + 1))
+        vis = max((load(f"{k}.visp.{r}.json") for r in range(1, rep + 1)), key=lambda x: x["fps"])
+        vread = max(load(f"{k}.vispread.{r}.json")["fps"] for r in range(1, rep + 1))
+        print(f"| {size.replace('x', '×')} {scene} | {dec:.0f} fps | {ff:.0f} fps | {vis['fps']:.1f} fps | {ff / vis['fps']:.1f}× "
+              f"| {vread:.0f} fps | {1000 * vis['detect_seconds'] / vis['frames']:.2f} | {vis['detected']} / {vis['frames']} |")
 PY
