@@ -9,7 +9,7 @@
 # it, and compiles the program with g++ into $VSERVO_CACHE/visp (cached; rebuilt when the
 # source changes).
 # ViSP runs with OMP_WAIT_POLICY=passive unless the caller sets it: vpImageConvert's OpenMP
-# threads otherwise spin for a core, and on a loaded machine that makes ViSP's reader 4–5×
+# threads otherwise spin for a core, and on a loaded machine that makes ViSP's reader 6–7×
 # slower; the passive policy only ever helps ViSP, so the baseline is the stricter one.
 # Usage: bash scripts/visp_bench.sh CLIP.mp4 [--threads N] [--decode-only]
 #   prints one JSON line: {frames, seconds, fps, detected, decode_seconds, detect_seconds, …}
