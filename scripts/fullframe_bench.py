@@ -1,4 +1,4 @@
-"""The whole-frame search at the peer's pace (issue 36, item 4): how long vsrun takes for a frame
+"""The whole-frame search at the peer's pace: how long vsrun takes for a frame
 it must search in full, with nothing queued behind it.
 
 Decodes a clip to gray with ffmpeg (before timing), then plays a plant in lockstep against
@@ -18,17 +18,12 @@ import sys
 import tempfile
 import time
 
-from vstools import percentile, y4m_frame, y4m_header
+from vstools import gray_frames, percentile, y4m_frame, y4m_header
 
 vsrun, plan, video = sys.argv[1:4]
 extra = sys.argv[4:]
-probe = subprocess.run(["ffprobe", "-v", "error", "-select_streams", "v:0", "-show_entries", "stream=width,height",
-                        "-of", "csv=p=0", video], capture_output=True, text=True, check=True)
-w, h = (int(x) for x in probe.stdout.strip().split(","))
-raw = subprocess.run(["ffmpeg", "-v", "error", "-i", video, "-f", "rawvideo", "-pix_fmt", "gray", "-"],
-                     capture_output=True, check=True).stdout
-n = len(raw) // (w * h)
-frames = [raw[k * w * h:(k + 1) * w * h] for k in range(n)]
+w, h, frames = gray_frames(video)
+n = len(frames)
 tmp = tempfile.mkdtemp(prefix="vservo-fullframe-")
 
 

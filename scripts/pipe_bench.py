@@ -14,7 +14,7 @@ import subprocess
 import sys
 import time
 
-from vstools import percentile, y4m_frame, y4m_header
+from vstools import gray_frames, percentile, y4m_frame, y4m_header
 
 args = sys.argv[1:]
 plant_fps = None
@@ -23,14 +23,10 @@ if "--plant-fps" in args:
     plant_fps = float(args[i + 1])
     del args[i:i + 2]
 vsrun, plan, video = args[:3]
-probe = subprocess.run(["ffprobe", "-v", "error", "-select_streams", "v:0", "-show_entries", "stream=width,height",
-                        "-of", "csv=p=0", video], capture_output=True, text=True, check=True)
-w, h = (int(x) for x in probe.stdout.strip().split(","))
-raw = subprocess.run(["ffmpeg", "-v", "error", "-i", video, "-f", "rawvideo", "-pix_fmt", "gray", "-"],
-                     capture_output=True, check=True).stdout
-n = len(raw) // (w * h)
+w, h, gray = gray_frames(video)
+n = len(gray)
 order = list(range(n)) if plant_fps is None else list(range(n)) + list(range(n - 2, 0, -1)) + list(range(n))
-frames = [y4m_frame(raw[k * w * h:(k + 1) * w * h]) for k in order]
+frames = [y4m_frame(gray[k]) for k in order]
 run = subprocess.Popen([vsrun, "--plan", plan, "--video", "-", "--jsonl", "-"], stdin=subprocess.PIPE,
                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0)
 run.stdin.write(y4m_header(w, h, plant_fps or 30))

@@ -1,5 +1,8 @@
-"""What the scripts share: one percentile (the definition vsrun's summary uses) and the
-YUV4MPEG2 stream vsrun reads on standard input (`--video -`)."""
+"""What the scripts share: one percentile (the definition vsrun's summary uses), a clip
+decoded to gray frames, and the YUV4MPEG2 stream vsrun reads on standard input
+(`--video -`)."""
+
+import subprocess
 
 
 def percentile(values, p):
@@ -9,6 +12,17 @@ def percentile(values, p):
     if not s:
         return float("nan")
     return s[min(len(s) - 1, max(0, round((len(s) - 1) * p)))]
+
+
+def gray_frames(video):
+    """(width, height, frames) of `video` decoded to 8-bit gray by ffmpeg: each frame its
+    width × height bytes."""
+    probe = subprocess.run(["ffprobe", "-v", "error", "-select_streams", "v:0", "-show_entries",
+                            "stream=width,height", "-of", "csv=p=0", video], capture_output=True, text=True, check=True)
+    w, h = (int(x) for x in probe.stdout.strip().split(","))
+    raw = subprocess.run(["ffmpeg", "-v", "error", "-i", video, "-f", "rawvideo", "-pix_fmt", "gray", "-"],
+                         capture_output=True, check=True).stdout
+    return w, h, [raw[k * w * h:(k + 1) * w * h] for k in range(len(raw) // (w * h))]
 
 
 def y4m_header(width, height, fps, colour="mono"):
