@@ -55,46 +55,14 @@ mod tests {
     //! inputs chosen so that every term counts (a skewed camera, O_1 off the principal
     //! point, a rotation of about a radian, non-zero feed-forward and estimates).
     use super::*;
+    use crate::core::control::by_hand::{close, cross, gains, l_omega_23, skewed_camera, terms, Terms};
     use nalgebra::{Matrix3, Point2};
-
-    /// [x]× written out.
-    fn cross(x: &Vector3<f64>) -> Matrix3<f64> {
-        Matrix3::new(0.0, -x.z, x.y, x.z, 0.0, -x.x, -x.y, x.x, 0.0)
-    }
-
-    /// L_ω of (23) for Θ = u θ.
-    fn l_omega_23(theta: &Vector3<f64>) -> Matrix3<f64> {
-        let th = theta.norm();
-        let ux = cross(&(theta / th));
-        let sinc = |x: f64| x.sin() / x;
-        Matrix3::identity() - ux * (th / 2.0) + ux * ux * (1.0 - sinc(th) / sinc(th / 2.0).powi(2))
-    }
-
-    fn close(a: &Vector3<f64>, b: &Vector3<f64>, what: &str) {
-        assert!((a - b).norm() <= 1e-12 * b.norm().max(1e-300), "{what}: {a:?} against (hand) {b:?}");
-    }
 
     #[test]
     fn one_step_is_the_papers_28_to_31() {
-        let (fu, fv, u0, v0, phi) = (1210.0, 1190.0, 301.0, 247.0, 1.45);
-        let camera = Intrinsics {
-            fu_px: fu,
-            fv_px: fv,
-            u0_px: u0,
-            v0_px: v0,
-            skew_angle_rad: phi,
-            width_px: 640,
-            height_px: 480,
-            distortion: Default::default(),
-        };
-        let gains = Gains {
-            k_v: Vector3::new(6.0, 8.0, 5.0),
-            k_omega: Vector3::new(0.6, 0.8, 0.7),
-            gamma1: 2e-4,
-            gamma2: Vector3::new(4.2e-3, 5.6e-3, 2.8e-3),
-        };
+        let (camera, gains) = (skewed_camera(), gains(2e-4, Vector3::new(4.2e-3, 5.6e-3, 2.8e-3)));
         let r_star = Rotation3::from_euler_angles(2.9, 0.12, -0.3);
-        let law = FixedCamera { camera, gains, r_star };
+        let law = FixedCamera { camera: camera.clone(), gains: gains.clone(), r_star };
         let theta = Vector3::new(0.3, -0.5, 0.9);
         let m =
             Measurement { p1_px: Point2::new(352.5, 198.25), alpha1: 0.93, theta, rotation_bar: Rotation3::new(theta) };
@@ -110,16 +78,8 @@ mod tests {
         let c = law.step(&mut est, &m, &d, dt);
 
         // The paper's signals and matrices, by hand.
-        let a = Matrix3::new(fu, -fu * phi.cos() / phi.sin(), u0, 0.0, fv / phi.sin(), v0, 0.0, 0.0, 1.0); // (52)
-        let a_e = a - Matrix3::new(0.0, 0.0, u0, 0.0, 0.0, v0, 0.0, 0.0, 0.0); // (26)
-        let m1 = a.try_inverse().unwrap() * Vector3::new(m.p1_px.x, m.p1_px.y, 1.0); // (14)
-        let l_v = Matrix3::new(1.0, 0.0, -m1.x / m1.z, 0.0, 1.0, -m1.y / m1.z, 0.0, 0.0, 1.0); // (27)
-        let p_e = Vector3::new(m.p1_px.x, m.p1_px.y, -m.alpha1.ln()); // (17)
-        let e_v = p_e - d.p_ed; // (16)
-        let e_w = theta - d.theta_d; // (18)
+        let Terms { a_e, l_v, e_v, e_w, k_v, k_w, .. } = terms(&camera, &gains, &m, &d);
         let r = (Rotation3::new(theta) * r_star).into_inner(); // (5)
-        let k_v = Matrix3::from_diagonal(&gains.k_v);
-        let k_w = Matrix3::from_diagonal(&gains.k_omega);
         let omega = r.transpose() * l_omega_23(&theta).try_inverse().unwrap() * (d.theta_d_dot - k_w * e_w); // (28)
         let v = -(1.0 / m.alpha1)
             * r.transpose()

@@ -5,6 +5,8 @@
 //! Owns: the control laws as pure steps `step(&self, &mut Estimates, &Measurement,
 //! &Desired, dt) -> Command`. Never touches: I/O, OpenCV, AprilTag, Rerun.
 
+#[cfg(test)]
+mod by_hand;
 mod camera_in_hand;
 mod fixed_camera;
 mod gains;
