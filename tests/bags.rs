@@ -13,6 +13,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
+use common::{Bin, Ran};
+
 use serde_json::Value;
 
 /// The Python with rosbags (scripts/setup.sh's robot venv).
@@ -73,8 +75,9 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-fn vsrun(args: &[&std::ffi::OsStr]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_vsrun")).args(args).output().unwrap()
+/// `vsrun --plan P --bag BAG`, to which a test adds its flags.
+fn vsrun_bag(bag: &Path) -> Bin {
+    Bin::vsrun().plan(common::fit_plan()).arg("--bag").arg(bag)
 }
 
 fn jsonl(path: &Path) -> Vec<Value> {
@@ -83,10 +86,7 @@ fn jsonl(path: &Path) -> Vec<Value> {
 
 /// `vsrun --plan P --bag BAG --jsonl OUT` plus `extra`; the records.
 fn run_bag(bag: &Path, out: &Path, extra: &[&str]) -> Vec<Value> {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_vsrun"));
-    c.arg("--plan").arg(common::fit_plan()).arg("--bag").arg(bag).arg("--jsonl").arg(out).args(extra);
-    let o = c.output().unwrap();
-    assert!(o.status.success(), "vsrun --bag {}: {}", bag.display(), stderr(&o));
+    vsrun_bag(bag).jsonl(out).args(extra).ok();
     jsonl(out)
 }
 
@@ -111,15 +111,8 @@ fn assert_same_commands(what: &str, a: &[Value], b: &[Value]) {
 
 /// The same images as a YUV4MPEG2 stream into `vsrun --video -`, frame k at k / 30 s.
 fn run_pipe(imgs: &Path, n: usize, out: &Path) -> Vec<Value> {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(common::fit_plan())
-        .args(["--video", "-", "--jsonl"])
-        .arg(out)
-        .stdin(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child =
+        Bin::vsrun().plan(common::fit_plan()).args(["--video", "-"]).jsonl(out).stdin(Stdio::piped()).spawn();
     let mut stdin = child.stdin.take().unwrap();
     for k in 0..n {
         let img = vservo::io::image::read_gray(&imgs.join(format!("desired_{k:04}.png"))).unwrap();
@@ -130,8 +123,8 @@ fn run_pipe(imgs: &Path, n: usize, out: &Path) -> Vec<Value> {
         stdin.write_all(&img.pixels).unwrap();
     }
     drop(stdin);
-    let o = child.wait_with_output().unwrap();
-    assert!(o.status.success(), "vsrun --video -: {}", stderr(&o));
+    let o = Ran::of(child.wait_with_output().unwrap());
+    assert!(o.status.success(), "vsrun --video -: {}", o.stderr);
     jsonl(out)
 }
 
@@ -188,15 +181,7 @@ fn compressed_jpeg_in_a_bag_is_what_a_folder_of_the_same_jpegs_gives() {
     // The folder's times as the bag's stamps give them (whole nanoseconds from the first).
     let times: String = (0..n).map(|k| format!("{:.9}\n", k as f64 / 30.0)).collect();
     std::fs::write(jpegs.join("timestamps.txt"), times).unwrap();
-    let folder = vsrun(&[
-        "--plan".as_ref(),
-        common::fit_plan().as_os_str(),
-        "--images".as_ref(),
-        jpegs.as_os_str(),
-        "--jsonl".as_ref(),
-        d.join("folder.jsonl").as_os_str(),
-    ]);
-    assert!(folder.status.success(), "{}", stderr(&folder));
+    Bin::vsrun().plan(common::fit_plan()).arg("--images").arg(&jpegs).jsonl(d.join("folder.jsonl")).ok();
     let got = run_bag(&d.join("bag"), &d.join("bag.jsonl"), &[]);
     assert_same_commands("jpeg", &got, &jsonl(&d.join("folder.jsonl")));
 }
@@ -206,7 +191,7 @@ fn a_plan_from_a_bag_equals_the_plan_from_the_same_images_as_a_folder() {
     let d = scratch("plan");
     let imgs = images(&d, 60);
     let fit = |input: &Path, out: &Path, extra: &[&str]| {
-        let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
+        let o = Bin::vsplan()
             .arg("fit")
             .arg(input)
             .arg("--reference")
@@ -214,10 +199,8 @@ fn a_plan_from_a_bag_equals_the_plan_from_the_same_images_as_a_folder() {
             .arg("-o")
             .arg(out)
             .args(extra)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "vsplan fit {}: {}", input.display(), stderr(&o));
-        (vservo::io::plan::Plan::load(out).unwrap(), String::from_utf8_lossy(&o.stdout).into_owned())
+            .ok();
+        (vservo::io::plan::Plan::load(out).unwrap(), o.stdout)
     };
     let (folder, _) = fit(&imgs, &d.join("folder.json"), &["--camera", d.join("camera.json").to_str().unwrap()]);
     let ci = camera_info_arg();
@@ -316,16 +299,9 @@ fn vsrun_writes_a_bag_that_rosbags_reads_whole_with_the_commands_of_its_json_lin
     let rows = common::rrd_rows(&d.join("run.rrd"));
     assert!(rows("/world/camera/image", "") >= 30, "images in the run's recording");
     // A bag is never written over.
-    let again = vsrun(&[
-        "--plan".as_ref(),
-        common::fit_plan().as_os_str(),
-        "--bag".as_ref(),
-        src.as_os_str(),
-        "--record-bag".as_ref(),
-        out.as_os_str(),
-    ]);
-    assert_eq!(again.status.code(), Some(2), "{}", stderr(&again));
-    assert!(stderr(&again).contains("already"), "{}", stderr(&again));
+    let again = vsrun_bag(&src).arg("--record-bag").arg(&out).output();
+    assert_eq!(again.status.code(), Some(2), "{}", again.stderr);
+    assert!(again.stderr.contains("already"), "{}", again.stderr);
 }
 
 #[test]
@@ -355,18 +331,8 @@ fn bad_bags_are_one_line_and_exit_2_with_nothing_written() {
         let bag = PathBuf::from(made[name].as_str().unwrap_or_else(|| panic!("bad_bags.py made no {name}: {made}")));
         let out = d.join(format!("{name}.jsonl"));
         let rrd = d.join(format!("{name}.rrd"));
-        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-            .arg("--plan")
-            .arg(common::fit_plan())
-            .arg("--bag")
-            .arg(&bag)
-            .arg("--jsonl")
-            .arg(&out)
-            .arg("--save")
-            .arg(&rrd)
-            .output()
-            .unwrap();
-        let e = stderr(&o);
+        let o = vsrun_bag(&bag).jsonl(&out).save(&rrd).output();
+        let e = o.stderr;
         assert_eq!(o.status.code(), Some(2), "{name}: {e}");
         let last = e.lines().last().unwrap_or_default();
         assert!(last.starts_with("vsrun: ") && last.contains(says), "{name}: {e}");
@@ -379,15 +345,9 @@ fn bad_bags_are_one_line_and_exit_2_with_nothing_written() {
         } else {
             assert!(!out.exists() && !rrd.exists(), "{name}: outputs written for a bag that cannot be read");
         }
-        let fit = Command::new(env!("CARGO_BIN_EXE_vsplan"))
-            .arg("fit")
-            .arg(&bag)
-            .arg("-o")
-            .arg(d.join("p.json"))
-            .output()
-            .unwrap();
-        assert_eq!(fit.status.code(), Some(2), "vsplan fit {name}: {}", stderr(&fit));
-        assert!(!stderr(&fit).contains("panicked"));
+        let fit = Bin::vsplan().arg("fit").arg(&bag).arg("-o").arg(d.join("p.json")).output();
+        assert_eq!(fit.status.code(), Some(2), "vsplan fit {name}: {}", fit.stderr);
+        assert!(!fit.stderr.contains("panicked"));
     }
 }
 
@@ -397,22 +357,15 @@ fn several_image_topics_are_named_and_one_is_picked_by_flag() {
     let imgs = images(&d, 10);
     let bag = d.join("two");
     write_bag(&bag, &imgs, &["--fps", "30", "--second-image-topic", "/left/image_raw"]);
-    let o = vsrun(&["--plan".as_ref(), common::fit_plan().as_os_str(), "--bag".as_ref(), bag.as_os_str()]);
-    let e = stderr(&o);
+    let o = vsrun_bag(&bag).output();
+    let e = o.stderr;
     assert_eq!(o.status.code(), Some(2), "{e}");
     assert!(e.contains("/camera/image_raw") && e.contains("/left/image_raw") && e.contains("--bag-topic"), "{e}");
     let recs = run_bag(&bag, &d.join("left.jsonl"), &["--bag-topic", "/left/image_raw"]);
     assert_eq!(recs.len(), 10);
-    let o = vsrun(&[
-        "--plan".as_ref(),
-        common::fit_plan().as_os_str(),
-        "--bag".as_ref(),
-        bag.as_os_str(),
-        "--bag-topic".as_ref(),
-        "/nope".as_ref(),
-    ]);
+    let o = vsrun_bag(&bag).args(["--bag-topic", "/nope"]).output();
     assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("no topic /nope"), "{}", stderr(&o));
+    assert!(o.stderr.contains("no topic /nope"), "{}", o.stderr);
 }
 
 #[test]
@@ -422,8 +375,7 @@ fn vsplan_records_teaching_by_showing_from_a_bag() {
     let bag = d.join("taught");
     write_bag(&bag, &imgs, &["--fps", "15", "--encoding", "rgb8"]);
     let out = d.join("desired-out");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan")).arg("record").arg(&bag).arg(&out).output().unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
+    Bin::vsplan().arg("record").arg(&bag).arg(&out).ok();
     let times = std::fs::read_to_string(out.join("timestamps.txt")).unwrap();
     let t: Vec<f64> = times.lines().map(|l| l.split_whitespace().nth(1).unwrap().parse().unwrap()).collect();
     assert_eq!(t.len(), 15);

@@ -5,7 +5,6 @@ mod common;
 
 use common::Bin;
 use std::io::Read;
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 #[test]
@@ -24,8 +23,8 @@ fn board_sizes_that_overflow_are_bad_input_not_a_hang() {
 }
 
 /// A reader that takes one byte and goes away, as `| head -c 1` does.
-fn closed_early(mut c: Command) -> (Option<i32>, String) {
-    let mut child = c.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+fn closed_early(c: Bin) -> (Option<i32>, String) {
+    let mut child = c.spawn();
     let mut one = [0u8; 1];
     let _ = child.stdout.take().unwrap().read(&mut one);
     // The pipe is closed here (its reading end dropped).
@@ -51,7 +50,7 @@ fn the_tools_survive_a_standard_output_closed_early() {
     for _ in 0..4 {
         c = c.args(&images);
     }
-    let (code, err) = closed_early(c.command());
+    let (code, err) = closed_early(c);
     assert_eq!(code, Some(0), "{err}");
     assert!(!err.contains("panicked"), "{err}");
     let c = Bin::vsplan()
@@ -59,7 +58,7 @@ fn the_tools_survive_a_standard_output_closed_early() {
         .arg(common::dataset().join("desired"))
         .arg("-o")
         .arg(common::out_dir().join("closed-early.json"));
-    let (code, err) = closed_early(c.command());
+    let (code, err) = closed_early(c);
     assert!(matches!(code, Some(0)), "{code:?}: {err}");
     assert!(!err.contains("panicked"), "{err}");
 }

@@ -8,6 +8,8 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use common::{Bin, Ran};
+
 /// A small tmpfs, unmounted when dropped.
 struct Tiny(PathBuf);
 
@@ -28,6 +30,12 @@ impl Tiny {
         assert!(o.status.success(), "mount a tmpfs (needs root): {}", String::from_utf8_lossy(&o.stderr));
         Tiny(dir)
     }
+
+    /// A tmpfs of 4 MiB (the recording's margin) and half the size of `file`.
+    fn margin_and_half_of(name: &str, file: &Path) -> Self {
+        let size = std::fs::metadata(file).unwrap().len();
+        Self::of_size(name, &format!("{}k", (4 << 10) + (size >> 10) / 2))
+    }
 }
 
 /// `rerun rrd verify` on `rrd`: whether it passed, and what it said.
@@ -36,42 +44,37 @@ fn verify(rrd: &Path) -> (bool, String) {
     (v.status.success(), format!("{}{}", String::from_utf8_lossy(&v.stdout), String::from_utf8_lossy(&v.stderr)))
 }
 
-/// The bundled clip re-encoded as an MP4 (H.264, which Rerun plays: vsrun logs it as the
-/// recording's video asset) of about 1.3 MB, larger than a 1 MiB disk.
-fn large_mp4() -> PathBuf {
-    let out = common::out_dir().join("large-asset.mp4");
+/// The bundled clip re-encoded by ffmpeg with `codec` (its flags) into `name`, once; it must
+/// be larger than `min` bytes (`why` says what for).
+fn reencoded(name: &str, codec: &[&str], min: u64, why: &str) -> PathBuf {
+    let out = common::out_dir().join(name);
     if !out.exists() {
         let o = Command::new("ffmpeg")
             .args(["-v", "error", "-y", "-i"])
             .arg(common::dataset().join("current.mp4"))
-            .args(["-c:v", "libx264", "-b:v", "600k", "-pix_fmt", "yuv420p"])
+            .args(codec)
+            .args(["-pix_fmt", "yuv420p"])
             .arg(&out)
             .output()
             .expect("ffmpeg");
         assert!(o.status.success(), "ffmpeg: {}", String::from_utf8_lossy(&o.stderr));
     }
     let size = std::fs::metadata(&out).unwrap().len();
-    assert!(size > 1 << 20, "the clip is larger than the disk: {size} bytes");
+    assert!(size > min, "{why}: {size} bytes");
     out
+}
+
+/// The bundled clip re-encoded as an MP4 (H.264, which Rerun plays: vsrun logs it as the
+/// recording's video asset) of about 1.3 MB, larger than a 1 MiB disk.
+fn large_mp4() -> PathBuf {
+    reencoded("large-asset.mp4", &["-c:v", "libx264", "-b:v", "600k"], 1 << 20, "the clip is larger than the disk")
 }
 
 /// The bundled clip re-encoded as H.264 without B-frames (about 2.4 MB, larger than a 1 MiB
 /// disk): vsrun logs it as a video stream, a sample a frame.
 fn large_stream_mp4() -> PathBuf {
-    let out = common::out_dir().join("large-stream.mp4");
-    if !out.exists() {
-        let o = Command::new("ffmpeg")
-            .args(["-v", "error", "-y", "-i"])
-            .arg(common::dataset().join("current.mp4"))
-            .args(["-c:v", "libx264", "-bf", "0", "-b:v", "1000k", "-pix_fmt", "yuv420p"])
-            .arg(&out)
-            .output()
-            .expect("ffmpeg");
-        assert!(o.status.success(), "ffmpeg: {}", String::from_utf8_lossy(&o.stderr));
-    }
-    let size = std::fs::metadata(&out).unwrap().len();
-    assert!(size > 2 << 20, "the clip is larger than the disk's margin: {size} bytes");
-    out
+    let codec = ["-c:v", "libx264", "-bf", "0", "-b:v", "1000k"];
+    reencoded("large-stream.mp4", &codec, 2 << 20, "the clip is larger than the disk's margin")
 }
 
 impl Drop for Tiny {
@@ -80,16 +83,26 @@ impl Drop for Tiny {
     }
 }
 
-fn run(jsonl: &Path, rrd: &Path) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .args(["--plan"])
-        .arg(common::fit_plan())
-        .args(["--synthetic", "--features", "ideal", "--fps", "1000", "--duration", "1", "--jsonl"])
-        .arg(jsonl)
-        .arg("--save")
-        .arg(rrd)
-        .output()
-        .unwrap()
+/// vsrun on the fitted plan's ideal features at 1000 frames/s for 1 s (1001 frames).
+fn ideal_1000() -> Bin {
+    Bin::vsrun().plan(common::fit_plan()).args([
+        "--synthetic",
+        "--features",
+        "ideal",
+        "--fps",
+        "1000",
+        "--duration",
+        "1",
+    ])
+}
+
+fn run(jsonl: &Path, rrd: &Path) -> Ran {
+    ideal_1000().jsonl(jsonl).save(rrd).output()
+}
+
+/// vsrun on `video`, its JSON lines on standard output and its recording saved to `rrd`.
+fn run_video(video: &Path, rrd: &Path) -> Ran {
+    Bin::vsrun().plan(common::fit_plan()).arg("--video").arg(video).jsonl("-").save(rrd).output()
 }
 
 #[test]
@@ -98,7 +111,7 @@ fn a_full_disk_cuts_the_json_lines_at_a_whole_record_and_says_so() {
     let elsewhere = common::out_dir().join("fulldisk-elsewhere.rrd");
     let jsonl = tiny.0.join("run.jsonl");
     let o = run(&jsonl, &elsewhere);
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = &o.stderr;
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(!err.contains("panicked"), "{err}");
     assert_eq!(err.matches("No space left on device").count(), 1, "{err}");
@@ -109,29 +122,23 @@ fn a_full_disk_cuts_the_json_lines_at_a_whole_record_and_says_so() {
     let n = text.lines().inspect(|l| drop(serde_json::from_str::<serde_json::Value>(l).unwrap())).count();
     assert!(n > 10 && n < 1001, "{n} records");
     // The recording on a disk with room is whole.
-    let v = Command::new("rerun").args(["rrd", "verify"]).arg(&elsewhere).output().unwrap();
-    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
+    let (ok, said) = verify(&elsewhere);
+    assert!(ok, "{said}");
 }
 
 #[test]
 fn a_full_disk_under_the_recording_loses_no_command_and_says_so() {
     let tiny = Tiny::new("fulldisk-rrd");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .args(["--plan"])
-        .arg(common::fit_plan())
-        .args(["--synthetic", "--features", "ideal", "--fps", "1000", "--duration", "1", "--jsonl", "-", "--save"])
-        .arg(tiny.0.join("run.rrd"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
+    let o = ideal_1000().jsonl("-").save(tiny.0.join("run.rrd")).output();
+    let err = &o.stderr;
     assert_eq!(o.status.code(), Some(1), "{err}");
     // Closed while there was room, not cut.
     assert_eq!(err.matches("the recording was closed at frame").count(), 1, "{err}");
     assert!(!err.contains("probably cut") && !err.contains("panicked"), "{err}");
-    let lines = String::from_utf8(o.stdout).unwrap();
+    let lines = o.stdout;
     assert_eq!(lines.lines().count(), 1001, "every command reached standard output");
-    let v = Command::new("rerun").args(["rrd", "verify"]).arg(tiny.0.join("run.rrd")).output().unwrap();
-    assert!(v.status.success(), "the recording verifies: {}", String::from_utf8_lossy(&v.stderr));
+    let (ok, said) = verify(&tiny.0.join("run.rrd"));
+    assert!(ok, "the recording verifies: {said}");
 }
 
 /// A disk that fills while the run records images. The recording is closed
@@ -140,33 +147,27 @@ fn a_full_disk_under_the_recording_loses_no_command_and_says_so() {
 /// before the run's end).
 #[test]
 fn a_recording_whose_disk_fills_mid_run_is_closed_whole_and_the_run_goes_on() {
-    let dir = common::out_dir().join("fulldisk-midrun");
-    std::fs::create_dir_all(&dir).unwrap();
-    let o = Command::new("mount").args(["-t", "tmpfs", "-o", "size=8m", "tmpfs"]).arg(&dir).output().unwrap();
-    assert!(o.status.success(), "mount a tmpfs (needs root): {}", String::from_utf8_lossy(&o.stderr));
-    let tiny = Tiny(dir);
+    let tiny = Tiny::of_size("fulldisk-midrun", "8m");
     let rrd = tiny.0.join("run.rrd");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .args(["--plan"])
-        .arg(common::fit_plan())
-        .args(["--synthetic", "--duration", "20", "--image-fps", "30", "--jsonl", "-", "--save"])
-        .arg(&rrd)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
+    let o = Bin::vsrun()
+        .plan(common::fit_plan())
+        .args(["--synthetic", "--duration", "20", "--image-fps", "30"])
+        .jsonl("-")
+        .save(&rrd)
+        .output();
+    let err = &o.stderr;
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(!err.contains("panicked") && !err.contains("probably cut"), "{err}");
     assert_eq!(err.matches("the recording was closed at frame").count(), 1, "{err}");
-    let records: Vec<serde_json::Value> =
-        String::from_utf8(o.stdout).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let records: Vec<serde_json::Value> = o.stdout.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert_eq!(records.len(), 601, "every command was issued");
     let said: Vec<&serde_json::Value> =
         records.iter().filter(|r| r["warning"].as_str().is_some_and(|w| w.contains("recording was closed"))).collect();
     assert_eq!(said.len(), 1, "said once, in a record too");
     let closed_at: u64 = err.split("closed at frame ").nth(1).unwrap().split(',').next().unwrap().parse().unwrap();
     assert!(closed_at > 30 && closed_at < 600, "closed at frame {closed_at}: mid-run");
-    let v = Command::new("rerun").args(["rrd", "verify"]).arg(&rrd).output().unwrap();
-    assert!(v.status.success(), "the recording verifies: {}", String::from_utf8_lossy(&v.stderr));
+    let (ok, said) = verify(&rrd);
+    assert!(ok, "the recording verifies: {said}");
     let free = vservo::io::disk::free_bytes(&rrd).unwrap();
     assert!(free > 1 << 20, "room was kept: {free} bytes free");
 }
@@ -179,21 +180,14 @@ fn stdout_on_a_full_disk_ends_the_run_with_exit_1() {
     let tiny = Tiny::new("fulldisk-stdout");
     let out = tiny.0.join("stdout.jsonl");
     let rrd = common::out_dir().join("fulldisk-stdout.rrd");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .args(["--plan"])
-        .arg(common::fit_plan())
-        .args(["--synthetic", "--features", "ideal", "--fps", "1000", "--duration", "1", "--jsonl", "-", "--save"])
-        .arg(&rrd)
-        .stdout(std::fs::File::create(&out).unwrap())
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
+    let o = ideal_1000().jsonl("-").save(&rrd).stdout(std::fs::File::create(&out).unwrap()).output();
+    let err = &o.stderr;
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(!err.contains("panicked"), "{err}");
     assert!(err.contains("standard output") && err.contains("No space left on device"), "{err}");
     assert!(!err.contains("1001 frames"), "the run went on commanding nobody: {err}");
-    let v = Command::new("rerun").args(["rrd", "verify"]).arg(&rrd).output().unwrap();
-    assert!(v.status.success(), "the recording is closed: {}", String::from_utf8_lossy(&v.stderr));
+    let (ok, said) = verify(&rrd);
+    assert!(ok, "the recording is closed: {said}");
     // A regular file under standard output is cut back to its last whole
     // record, as a --jsonl file is.
     let bytes = std::fs::read(&out).unwrap();
@@ -228,14 +222,8 @@ fn stdout_appended_to_on_a_full_disk_keeps_what_was_there_and_ends_on_a_whole_re
             f.seek(std::io::SeekFrom::End(0)).unwrap();
         }
         f.flush().unwrap();
-        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-            .args(["--plan"])
-            .arg(common::fit_plan())
-            .args(["--synthetic", "--features", "ideal", "--fps", "1000", "--duration", "1", "--jsonl", "-"])
-            .stdout(f)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
+        let o = ideal_1000().jsonl("-").stdout(f).output();
+        let err = &o.stderr;
         assert_eq!(o.status.code(), Some(1), "append {append}: {err}");
         let bytes = std::fs::read(&out).unwrap();
         assert!(bytes.starts_with(before.as_bytes()), "append {append}: what the file held before was cut");
@@ -270,16 +258,8 @@ fn a_disk_smaller_than_the_video_asset_gets_a_recording_that_verifies() {
     let video = large_mp4();
     let tiny = Tiny::of_size("fulldisk-asset", "1m");
     let rrd = tiny.0.join("run.rrd");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .args(["--plan"])
-        .arg(common::fit_plan())
-        .arg("--video")
-        .arg(&video)
-        .args(["--jsonl", "-", "--save"])
-        .arg(&rrd)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
+    let o = run_video(&video, &rrd);
+    let err = &o.stderr;
     assert!(!err.contains("panicked"), "{err}");
     let (ok, said) = verify(&rrd);
     assert!(ok, "the recording verifies: {said}\n{err}");
@@ -290,7 +270,7 @@ fn a_disk_smaller_than_the_video_asset_gets_a_recording_that_verifies() {
     assert!(err.contains("footer written"), "{err}");
     // The recording stopped before the run's end: exit 1, and every command was issued.
     assert_eq!(o.status.code(), Some(1), "{err}");
-    assert_eq!(String::from_utf8(o.stdout).unwrap().lines().count(), 601, "{err}");
+    assert_eq!(o.stdout.lines().count(), 601, "{err}");
 }
 
 /// A disk with room for some frames but not for the video asset and the
@@ -299,27 +279,18 @@ fn a_disk_smaller_than_the_video_asset_gets_a_recording_that_verifies() {
 #[test]
 fn without_room_for_the_video_asset_the_recording_holds_images_and_verifies() {
     let video = large_mp4();
-    let size = std::fs::metadata(&video).unwrap().len();
     // The asset and 4 MiB would not fit; 4 MiB and some frames do.
-    let tiny = Tiny::of_size("fulldisk-asset-images", &format!("{}k", (4 << 10) + (size >> 10) / 2));
+    let tiny = Tiny::margin_and_half_of("fulldisk-asset-images", &video);
     let rrd = tiny.0.join("run.rrd");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .args(["--plan"])
-        .arg(common::fit_plan())
-        .arg("--video")
-        .arg(&video)
-        .args(["--jsonl", "-", "--save"])
-        .arg(&rrd)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
+    let o = run_video(&video, &rrd);
+    let err = &o.stderr;
     assert!(!err.contains("panicked") && !err.contains("verify` passes"), "{err}");
     assert_eq!(err.matches("too little for the video").count(), 1, "said once: {err}");
     let rows = common::rrd_rows(&rrd);
     let images = rows("/world/camera/image", "EncodedImage:blob");
     assert!(images > 0, "frames logged as images: {err}");
     assert_eq!(rows("/world/camera/image", "VideoFrameReference"), 0, "no video references without the video");
-    assert_eq!(String::from_utf8(o.stdout).unwrap().lines().count(), 601, "{err}");
+    assert_eq!(o.stdout.lines().count(), 601, "{err}");
 }
 
 /// A disk with room for the recording's margin and part of a video logged as a stream: said
@@ -329,19 +300,10 @@ fn without_room_for_the_video_asset_the_recording_holds_images_and_verifies() {
 #[test]
 fn without_room_for_the_whole_video_stream_the_recording_holds_its_first_frames_and_verifies() {
     let video = large_stream_mp4();
-    let size = std::fs::metadata(&video).unwrap().len();
-    let tiny = Tiny::of_size("fulldisk-stream", &format!("{}k", (4 << 10) + (size >> 10) / 2));
+    let tiny = Tiny::margin_and_half_of("fulldisk-stream", &video);
     let rrd = tiny.0.join("run.rrd");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .args(["--plan"])
-        .arg(common::fit_plan())
-        .arg("--video")
-        .arg(&video)
-        .args(["--jsonl", "-", "--save"])
-        .arg(&rrd)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
+    let o = run_video(&video, &rrd);
+    let err = &o.stderr;
     assert!(!err.contains("panicked") && !err.contains("verify` passes"), "{err}");
     assert_eq!(err.matches("too little for the video").count(), 1, "said once: {err}");
     assert!(err.contains("closed, with its footer, when the room runs out"), "{err}");
@@ -352,7 +314,7 @@ fn without_room_for_the_whole_video_stream_the_recording_holds_its_first_frames_
     assert_eq!(rows("/world/camera/image", "VideoStream:codec"), 1, "{err}");
     assert_eq!(rows("/world/camera/image", "EncodedImage:blob"), 0, "no images beside the stream");
     assert_eq!(o.status.code(), Some(1), "{err}");
-    assert_eq!(String::from_utf8(o.stdout).unwrap().lines().count(), 601, "{err}");
+    assert_eq!(o.stdout.lines().count(), 601, "{err}");
 }
 
 /// A disk smaller than the margin: the stream's recording is closed at its first frame, with
@@ -362,21 +324,13 @@ fn a_disk_smaller_than_the_video_stream_gets_a_recording_that_verifies() {
     let video = large_stream_mp4();
     let tiny = Tiny::of_size("fulldisk-stream-tiny", "1m");
     let rrd = tiny.0.join("run.rrd");
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .args(["--plan"])
-        .arg(common::fit_plan())
-        .arg("--video")
-        .arg(&video)
-        .args(["--jsonl", "-", "--save"])
-        .arg(&rrd)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
+    let o = run_video(&video, &rrd);
+    let err = &o.stderr;
     assert!(!err.contains("panicked"), "{err}");
     let (ok, said) = verify(&rrd);
     assert!(ok, "the recording verifies: {said}\n{err}");
     assert_eq!(err.matches("too little for the video").count(), 1, "said once: {err}");
     assert_eq!(err.matches("the recording was closed at frame 0,").count(), 1, "{err}");
     assert_eq!(o.status.code(), Some(1), "{err}");
-    assert_eq!(String::from_utf8(o.stdout).unwrap().lines().count(), 601, "{err}");
+    assert_eq!(o.stdout.lines().count(), 601, "{err}");
 }

@@ -47,15 +47,7 @@ fn a_tcp_stream_killed_for_two_seconds_is_reconnected_and_the_run_goes_on() {
     let mut server = h264_tcp(port);
     std::thread::sleep(Duration::from_millis(800));
     let url = format!("tcp://operator:s3cr3t-pw@127.0.0.1:{port}");
-    let run = Bin::vsrun()
-        .plan(plan)
-        .jsonl(&jsonl)
-        .save(&rrd)
-        .args(["--camera", &url, "--duration", "9"])
-        .command()
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let run = Bin::vsrun().plan(plan).jsonl(&jsonl).save(&rrd).args(["--camera", &url, "--duration", "9"]).spawn();
     std::thread::sleep(Duration::from_secs(3));
     server.kill().unwrap();
     server.wait().unwrap();
@@ -107,10 +99,7 @@ fn a_udp_stream_paused_for_two_seconds_is_a_stall_said_with_its_length() {
         .jsonl(&jsonl)
         .save(&rrd)
         .args(["--camera", &format!("udp://127.0.0.1:{port}?overrun_nonfatal=1&fifo_size=1000000"), "--duration", "8"])
-        .command()
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+        .spawn();
     std::thread::sleep(Duration::from_secs(3));
     let pid = server.id().to_string();
     assert!(Command::new("kill").args(["-STOP", &pid]).status().unwrap().success());

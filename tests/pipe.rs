@@ -33,17 +33,7 @@ impl Frames {
 }
 
 fn vsrun(plan: &std::path::Path, extra: &[&str]) -> Child {
-    common::Bin::vsrun()
-        .plan(plan)
-        .args(["--video", "-"])
-        .jsonl("-")
-        .args(extra)
-        .command()
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
+    common::Bin::vsrun().plan(plan).args(["--video", "-"]).jsonl("-").args(extra).stdin(Stdio::piped()).spawn()
 }
 
 fn header(img: &GrayImage, colour: &str) -> String {
@@ -240,12 +230,9 @@ fn vsplan_records_a_piped_stream_with_its_times() {
         .args(["record", "-"])
         .arg(dir.join("desired"))
         .args(["--reference", "0"])
-        .command()
         .stdin(Stdio::piped())
         .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+        .spawn();
     let mut stdin = child.stdin.take().unwrap();
     stdin.write_all(header(&frames.at(0.0), "C420jpeg").as_bytes()).unwrap();
     for k in 0..8 {

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{dataset, fit_plan, out_dir, rrd_rows, vsrun};
+use common::{dataset, fit_plan, out_dir, rrd_rows, vsrun, Bin, Ran};
 
 fn records(path: &Path) -> Vec<serde_json::Value> {
     std::fs::read_to_string(path)
@@ -46,11 +46,7 @@ fn each_signal_ends_the_run_with_whole_records_and_a_complete_recording() {
             let dir = out_dir().join(format!("signal-{sig}"));
             std::fs::create_dir_all(&dir).unwrap();
             let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
-            let child = vsrun(fit_plan(), &jsonl, &rrd)
-                .args(["--synthetic", "--config", "camera-in-hand"])
-                .stderr(Stdio::piped())
-                .spawn()
-                .unwrap();
+            let child = vsrun(fit_plan(), &jsonl, &rrd).args(["--synthetic", "--config", "camera-in-hand"]).spawn();
             (sig, child, jsonl, rrd)
         })
         .collect();
@@ -59,8 +55,8 @@ fn each_signal_ends_the_run_with_whole_records_and_a_complete_recording() {
         assert!(Command::new("kill").arg(format!("-{sig}")).arg(child.id().to_string()).status().unwrap().success());
     }
     for (sig, child, jsonl, rrd) in runs {
-        let o = child.wait_with_output().unwrap();
-        let stderr = String::from_utf8_lossy(&o.stderr);
+        let o = Ran::of(child.wait_with_output().unwrap());
+        let stderr = &o.stderr;
         assert!(o.status.success(), "SIG{sig}: the run should end normally: {stderr}");
         assert!(stderr.contains(&format!("(interrupted by SIG{sig})")), "SIG{sig}: {stderr}");
         let frames = summary_frames(&stderr);
@@ -77,15 +73,9 @@ fn an_absent_viewer_is_a_warning_or_with_require_viewer_an_error() {
     let url = format!("rerun+http://127.0.0.1:{}/proxy", free_port());
     let video = dataset().join("current.mp4");
     let t0 = Instant::now();
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(fit_plan())
-        .arg("--video")
-        .arg(&video)
-        .args(["--duration", "3", "--connect", &url])
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
+    let video_run = || Bin::vsrun().plan(fit_plan()).arg("--video").arg(&video);
+    let o = video_run().args(["--duration", "3", "--connect", &url]).output();
+    let stderr = &o.stderr;
     assert!(o.status.success(), "{stderr}");
     assert!(
         stderr.contains(&format!("warning: no Rerun viewer at {url}")) && stderr.contains("running without it"),
@@ -93,28 +83,14 @@ fn an_absent_viewer_is_a_warning_or_with_require_viewer_an_error() {
     );
     assert_eq!(summary_frames(&stderr), 91);
     assert!(t0.elapsed() < Duration::from_secs(20), "an absent viewer must not hold the run: {:?}", t0.elapsed());
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(fit_plan())
-        .arg("--video")
-        .arg(&video)
-        .args(["--connect", &url, "--require-viewer"])
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
+    let o = video_run().args(["--connect", &url, "--require-viewer"]).output();
+    let stderr = &o.stderr;
     assert_eq!(o.status.code(), Some(1), "{stderr}");
     assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
     assert!(stderr.contains("--require-viewer"), "{stderr}");
     // A URL that is not one is bad input.
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(fit_plan())
-        .arg("--video")
-        .arg(&video)
-        .args(["--connect", "localhost:9876"])
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = video_run().args(["--connect", "localhost:9876"]).output();
+    assert_eq!(o.status.code(), Some(2), "{}", o.stderr);
 }
 
 #[test]
@@ -145,14 +121,10 @@ fn a_viewer_killed_mid_run_delays_neither_commands_nor_the_exit() {
         std::thread::sleep(Duration::from_millis(100));
     }
     let url = format!("rerun+http://127.0.0.1:{port}/proxy");
-    let mut run = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(fit_plan())
+    let mut run = Bin::vsrun()
+        .plan(fit_plan())
         .args(["--synthetic", "--config", "camera-in-hand", "--duration", "5", "--jsonl", "-", "--connect", &url])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+        .spawn();
     // Commands arrive on stdout as they are made; the last one's arrival is the last frame.
     let stdout = run.stdout.take().unwrap();
     let reader = std::thread::spawn(move || {
@@ -170,9 +142,9 @@ fn a_viewer_killed_mid_run_delays_neither_commands_nor_the_exit() {
     assert_eq!(unsafe { libc::kill(-(server.id() as i32), libc::SIGKILL) }, 0);
     let _ = server.wait();
     let (n, last, eof) = reader.join().unwrap();
-    let o = run.wait_with_output().unwrap();
+    let o = Ran::of(run.wait_with_output().unwrap());
     let exit_after = eof - last;
-    let stderr = String::from_utf8_lossy(&o.stderr);
+    let stderr = &o.stderr;
     assert!(o.status.success(), "{stderr}");
     assert_eq!(n, 151, "every command of the 5 s run was written: {stderr}");
     assert_eq!(summary_frames(&stderr), 151);
@@ -191,16 +163,10 @@ fn a_clip_longer_than_the_plan_runs_to_its_end_with_the_desired_held() {
     let plan = dir.join("plan.json");
     // Run from the dataset's folder with a relative path: camera.json and reference.png are
     // found in the images' parent folder all the same.
-    let o = Command::new(env!("CARGO_BIN_EXE_vsplan"))
-        .current_dir(&dir)
-        .args(["fit", "desired", "-o"])
-        .arg(&plan)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    Bin::vsplan().current_dir(&dir).args(["fit", "desired", "-o"]).arg(&plan).ok();
     let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
-    let o = vsrun(&plan, &jsonl, &rrd).arg("--video").arg(dataset().join("current.mp4")).output().unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
+    let o = vsrun(&plan, &jsonl, &rrd).arg("--video").arg(dataset().join("current.mp4")).output();
+    let stderr = &o.stderr;
     assert!(o.status.success(), "{stderr}");
     let recs = records(&jsonl);
     assert_eq!(recs.len(), 601, "the whole clip, not cut at the plan's end");
@@ -217,12 +183,8 @@ fn a_clip_longer_than_the_plan_runs_to_its_end_with_the_desired_held() {
         "the desired corners hold their final value"
     );
     // --duration still stops earlier.
-    let o = vsrun(&plan, &jsonl, &rrd)
-        .arg("--video")
-        .arg(dataset().join("current.mp4"))
-        .args(["--duration", "2"])
-        .output()
-        .unwrap();
+    let o =
+        vsrun(&plan, &jsonl, &rrd).arg("--video").arg(dataset().join("current.mp4")).args(["--duration", "2"]).output();
     assert!(o.status.success());
     assert_eq!(records(&jsonl).len(), 61);
 }
@@ -251,8 +213,8 @@ fn unreadable_images_are_lost_frames_and_only_an_unreadable_folder_fails() {
     vservo::io::image::write_gray(&dir.join("frame_0020.png"), &vservo::vision::image::GrayImage::new(100, 80, 0))
         .unwrap();
     let (jsonl, rrd) = (dir.join("../bad-frames.jsonl"), dir.join("../bad-frames.rrd"));
-    let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--images").arg(&dir).output().unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
+    let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--images").arg(&dir).output();
+    let stderr = &o.stderr;
     assert!(o.status.success(), "{stderr}");
     let recs = records(&jsonl);
     assert_eq!(recs.len(), 30, "every frame has a record");
@@ -274,14 +236,8 @@ fn unreadable_images_are_lost_frames_and_only_an_unreadable_folder_fails() {
     for k in 0..3 {
         std::fs::write(none.join(format!("{k}.jpg")), b"garbage").unwrap();
     }
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(fit_plan())
-        .arg("--images")
-        .arg(&none)
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
+    let o = Bin::vsrun().plan(fit_plan()).arg("--images").arg(&none).output();
+    let stderr = &o.stderr;
     assert_eq!(o.status.code(), Some(1), "{stderr}");
     assert!(stderr.lines().last().unwrap().contains("no frame could be read (3 unreadable"), "{stderr}");
 }
@@ -296,8 +252,8 @@ fn hold_frames_holds_the_last_command_then_zero_with_the_estimates_frozen() {
         vservo::io::image::write_gray(&dir.join(format!("frame_{k:04}.png")), &blank).unwrap();
     }
     let (jsonl, rrd) = (dir.join("../hold.jsonl"), dir.join("../hold.rrd"));
-    let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--images").arg(&dir).args(["--hold-frames", "3"]).output().unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
+    let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--images").arg(&dir).args(["--hold-frames", "3"]).output();
+    let stderr = &o.stderr;
     assert!(o.status.success(), "{stderr}");
     let r = records(&jsonl);
     assert_eq!(r[11]["status"], "tracking");
@@ -326,8 +282,8 @@ fn a_gap_in_the_timestamps_is_bounded_and_reported() {
     let times: String = (0..20).map(|k| format!("{}\n", k as f64 / 30.0 + if k >= 10 { 2.0 } else { 0.0 })).collect();
     std::fs::write(dir.join("timestamps.txt"), times).unwrap();
     let (jsonl, rrd) = (dir.join("../gap.jsonl"), dir.join("../gap.rrd"));
-    let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--images").arg(&dir).output().unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
+    let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--images").arg(&dir).output();
+    let stderr = &o.stderr;
     assert!(o.status.success(), "{stderr}");
     let r = records(&jsonl);
     assert!(
@@ -401,8 +357,8 @@ fn a_video_with_damaged_frames_runs_on_past_them() {
     }
     std::fs::write(&video, &bytes).unwrap();
     let (jsonl, rrd) = (dir.join("cmd.jsonl"), dir.join("run.rrd"));
-    let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--video").arg(&video).output().unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
+    let o = vsrun(fit_plan(), &jsonl, &rrd).arg("--video").arg(&video).output();
+    let stderr = &o.stderr;
     println!("{stderr}");
     assert!(o.status.success(), "{stderr}");
     let recs = records(&jsonl);
@@ -460,9 +416,8 @@ fn a_recorded_video_leaves_no_frame_or_image_out_of_its_recording() {
             .arg("--video")
             .arg(&video)
             .args(["--image-fps", "1000", "--profile"])
-            .output()
-            .unwrap();
-        let stderr = String::from_utf8_lossy(&o.stderr);
+            .output();
+        let stderr = &o.stderr;
         assert!(o.status.success(), "{stderr}");
         let frames = summary_frames(&stderr);
         assert_eq!(frames, 3005, "{stderr}");

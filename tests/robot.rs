@@ -20,9 +20,10 @@ fn python() -> PathBuf {
 /// scripts/robot/vsrobot.py's figures for both configurations over 6 s, over ROS 2 (in a
 /// private network namespace) or the pipe.
 fn arm(ros2: bool) -> Vec<serde_json::Value> {
-    let bin = PathBuf::from(env!("CARGO_BIN_EXE_vsrun")).parent().unwrap().to_path_buf();
+    let bin = common::bin_dir();
     let out = common::out_dir().join(if ros2 { "robot-ros2" } else { "robot" });
     let figures = out.join("figures.json");
+    // Python runs the binaries (vsrobot.py --bin), not the test: a raw Command of it.
     let mut c = if ros2 {
         let mut c = common::in_netns("exec \"$@\"");
         c.arg("bash").arg(python());

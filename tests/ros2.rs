@@ -10,6 +10,8 @@ use std::process::Command;
 
 use serde_json::Value;
 
+use common::Bin;
+
 /// The first `n` frames of the bundled video as a gray YUV4MPEG2 file whose frame k says
 /// `XTIME` = round(k·10⁹/30) ns: the times peer.py stamps it with (integer nanoseconds).
 fn frames_y4m(n: usize) -> PathBuf {
@@ -84,6 +86,25 @@ fn lab_dir(name: &str) -> PathBuf {
     dir
 }
 
+/// A lab's `script` in a private network namespace: it must succeed (it exits with the
+/// peer's code). The peer's JSON from `peer_out`, vsrun's standard error from `err` and its
+/// exit code from the script's `vsrun_exit=` line (-1 without one).
+fn run_script(name: &str, script: &str, err: &Path, peer_out: &Path) -> (Value, String, i32) {
+    let o = common::in_netns(script).output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    let stderr = std::fs::read_to_string(err).unwrap_or_default();
+    assert!(
+        o.status.success(),
+        "{name}: the peer failed ({:?}): {}\nvsrun: {stderr}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let vsrun_exit =
+        stdout.lines().find_map(|l| l.strip_prefix("vsrun_exit=")).and_then(|s| s.trim().parse().ok()).unwrap_or(-1);
+    let peer: Value = serde_json::from_str(&std::fs::read_to_string(peer_out).unwrap()).unwrap();
+    (peer, stderr, vsrun_exit)
+}
+
 /// As [`run_in_netns`], with `env` before vsrun (e.g. `RMW_IMPLEMENTATION=…`) and `sides`
 /// (shell commands of other peers) started in the background first and waited for at the end.
 fn run_lab(name: &str, env: &str, vsrun_args: &[&str], peer_args: &[&str], sides: &[String]) -> Run {
@@ -94,11 +115,12 @@ fn run_lab(name: &str, env: &str, vsrun_args: &[&str], peer_args: &[&str], sides
     let vsrun: Vec<String> = vsrun_args.iter().map(|s| q(s)).collect();
     let peer: Vec<String> = peer_args.iter().map(|s| q(s)).collect();
     let sides: String = sides.iter().map(|c| format!("{c} & sides=\"$sides $!\"\n")).collect();
+    // A shell script, not a Bin: vsrun runs in the background beside the peers, in the namespace.
     let script = format!(
         "{sides}{env} {vsrun_bin} --plan {plan} --jsonl {jsonl} {wait} {vsrun} 2> {err} & pid=$!\n\
          {py} {peer_py} --camera {plan} --out {peer_out} --stop-pid $pid {peer}; peer=$?\n\
          kill -TERM $pid 2>/dev/null; wait $pid; echo \"vsrun_exit=$?\"; for s in $sides; do wait $s; done; exit $peer",
-        vsrun_bin = q(env!("CARGO_BIN_EXE_vsrun")),
+        vsrun_bin = q(common::VSRUN),
         plan = q(common::fit_plan().to_str().unwrap()),
         jsonl = q(jsonl.to_str().unwrap()),
         err = q(err.to_str().unwrap()),
@@ -109,18 +131,7 @@ fn run_lab(name: &str, env: &str, vsrun_args: &[&str], peer_args: &[&str], sides
         peer = peer.join(" "),
         wait = if vsrun_args.contains(&"--ros2-wait") { "" } else { "--ros2-wait 30" },
     );
-    let o = common::in_netns(&script).output().unwrap();
-    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
-    let stderr = std::fs::read_to_string(&err).unwrap_or_default();
-    assert!(
-        o.status.success(),
-        "{name}: the peer failed ({:?}): {}\nvsrun: {stderr}",
-        o.status,
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let vsrun_exit =
-        stdout.lines().find_map(|l| l.strip_prefix("vsrun_exit=")).and_then(|s| s.trim().parse().ok()).unwrap_or(-1);
-    let peer: Value = serde_json::from_str(&std::fs::read_to_string(&peer_out).unwrap()).unwrap();
+    let (peer, stderr, vsrun_exit) = run_script(name, &script, &err, &peer_out);
     let text = std::fs::read_to_string(&jsonl).unwrap();
     assert!(text.is_empty() || text.ends_with('\n'), "{name}: the JSON lines end mid-record");
     let records = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
@@ -130,16 +141,13 @@ fn run_lab(name: &str, env: &str, vsrun_args: &[&str], peer_args: &[&str], sides
 /// `vsrun --video -` on the same frames: its records.
 fn pipe_records(y4m: &Path, extra: &[&str]) -> Vec<Value> {
     let jsonl = y4m.with_extension(format!("pipe{}.jsonl", extra.len()));
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(common::fit_plan())
-        .args(["--video", "-", "--jsonl"])
-        .arg(&jsonl)
+    Bin::vsrun()
+        .plan(common::fit_plan())
+        .args(["--video", "-"])
+        .jsonl(&jsonl)
         .args(extra)
         .stdin(std::fs::File::open(y4m).unwrap())
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        .ok();
     std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
 }
 
@@ -282,29 +290,13 @@ fn a_camera_that_stalls_for_two_seconds_is_said_and_commands_go_to_zero() {
 #[test]
 fn ros2_flags_that_cannot_work_are_bad_input() {
     let plan = common::fit_plan();
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(plan)
-        .args(["--ros2-image", "/camera/image_raw", "--command-frame", "paper"])
-        .output()
-        .unwrap();
+    let o = Bin::vsrun().plan(plan).args(["--ros2-image", "/camera/image_raw", "--command-frame", "paper"]).output();
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("no ROS frame"));
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(plan)
-        .args(["--ros2-image", "/camera/image_raw"])
-        .env("ROS_DOMAIN_ID", "999")
-        .output()
-        .unwrap();
+    assert!(o.stderr.contains("no ROS frame"));
+    let o = Bin::vsrun().plan(plan).args(["--ros2-image", "/camera/image_raw"]).env("ROS_DOMAIN_ID", "999").output();
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("ROS_DOMAIN_ID=\"999\""));
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(plan)
-        .args(["--synthetic", "--ros2-frame-id", "x"])
-        .output()
-        .unwrap();
+    assert!(o.stderr.contains("ROS_DOMAIN_ID=\"999\""));
+    let o = Bin::vsrun().plan(plan).args(["--synthetic", "--ros2-frame-id", "x"]).output();
     assert_eq!(o.status.code(), Some(2));
 }
 
@@ -314,6 +306,7 @@ fn a_second_dds_vendor_cyclonedds_reads_the_twists_of_a_synthetic_run() {
     std::fs::create_dir_all(&dir).unwrap();
     let (jsonl, got) = (dir.join("run.jsonl"), dir.join("cyclone.json"));
     let q = |p: &Path| common::sh_quote(p.to_str().unwrap());
+    // A shell script, not a Bin: vsrun beside a DDS peer in the one network namespace.
     let script = format!(
         "{py} {listener} --seconds 8 --out {got} & l=$!\n\
          {vsrun} --plan {plan} --synthetic --duration 3 --ros2-twist /servo_node/delta_twist_cmds \
@@ -322,7 +315,7 @@ fn a_second_dds_vendor_cyclonedds_reads_the_twists_of_a_synthetic_run() {
         py = common::sh_quote(&python()),
         listener = q(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/ros2/cyclone_listener.py")),
         got = q(&got),
-        vsrun = q(Path::new(env!("CARGO_BIN_EXE_vsrun"))),
+        vsrun = q(Path::new(common::VSRUN)),
         plan = q(common::fit_plan()),
         jsonl = q(&jsonl),
     );
@@ -721,18 +714,15 @@ fn compressed_images_jpeg_and_png_give_the_twists_a_folder_of_those_files_gives(
         let ts_path = dir.join("timestamps.txt");
         std::fs::write(&ts_path, ts).unwrap();
         let jsonl = dir.join("folder.jsonl");
-        let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-            .arg("--plan")
-            .arg(common::fit_plan())
+        Bin::vsrun()
+            .plan(common::fit_plan())
             .arg("--images")
             .arg(&files)
             .arg("--timestamps")
             .arg(&ts_path)
-            .args(["--command-frame", "camera", "--jsonl"])
-            .arg(&jsonl)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            .args(["--command-frame", "camera"])
+            .jsonl(&jsonl)
+            .ok();
         let folder: Vec<Value> =
             std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
         let y4m = frames_y4m(60);
@@ -882,30 +872,20 @@ fn run_detections(name: &str, vsrun_args: &[&str], peer_args: &[&str]) -> Run {
     let vsrun: Vec<String> = vsrun_args.iter().map(|s| q(s)).collect();
     let mut peer = vec!["--plan", plan, "--truth", truth.to_str().unwrap(), "--out", peer_out.to_str().unwrap()];
     peer.extend(peer_args);
+    // A shell script, not a Bin: vsrun beside a DDS peer in the one network namespace.
     let script = format!(
         "{vsrun_bin} --plan {plan} --jsonl {jsonl} --ros2-detections /apriltag/detections --ros2-servo none \
          --ros2-wait 30 {vsrun} 2> {err} & pid=$!\n\
          {peer} --stop-pid $pid; peer=$?\n\
          kill -TERM $pid 2>/dev/null; wait $pid; echo \"vsrun_exit=$?\"; exit $peer",
-        vsrun_bin = q(env!("CARGO_BIN_EXE_vsrun")),
+        vsrun_bin = q(common::VSRUN),
         plan = q(plan),
         jsonl = q(jsonl.to_str().unwrap()),
         err = q(err.to_str().unwrap()),
         vsrun = vsrun.join(" "),
         peer = side("detections_pub.py", &peer),
     );
-    let o = common::in_netns(&script).output().unwrap();
-    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
-    let stderr = std::fs::read_to_string(&err).unwrap_or_default();
-    assert!(
-        o.status.success(),
-        "{name}: the peer failed ({:?}): {}\nvsrun: {stderr}",
-        o.status,
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let vsrun_exit =
-        stdout.lines().find_map(|l| l.strip_prefix("vsrun_exit=")).and_then(|s| s.trim().parse().ok()).unwrap_or(-1);
-    let peer: Value = serde_json::from_str(&std::fs::read_to_string(&peer_out).unwrap()).unwrap();
+    let (peer, stderr, vsrun_exit) = run_script(name, &script, &err, &peer_out);
     let records = common::records(&jsonl);
     Run { peer, records, stderr, vsrun_exit }
 }
@@ -1057,19 +1037,12 @@ fn detections_without_the_plans_tag_are_lost_frames_and_a_nan_corner_is_said_onc
 
     // Flags that cannot work: another source beside it, a CameraInfo topic without ROS 2 input.
     let plan = common::fit_plan();
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(plan)
+    let o = Bin::vsrun()
+        .plan(plan)
         .args(["--ros2-detections", "/apriltag/detections", "--ros2-image", "/camera/image_raw"])
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .arg("--plan")
-        .arg(plan)
-        .args(["--synthetic", "--ros2-camera-info", "/camera/camera_info"])
-        .output()
-        .unwrap();
+        .output();
+    assert_eq!(o.status.code(), Some(2), "{}", o.stderr);
+    let o = Bin::vsrun().plan(plan).args(["--synthetic", "--ros2-camera-info", "/camera/camera_info"]).output();
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--ros2-camera-info needs --ros2-image or --ros2-detections"));
+    assert!(o.stderr.contains("--ros2-camera-info needs --ros2-image or --ros2-detections"));
 }

@@ -63,18 +63,7 @@ fn samples_of(path: &Path, codec: StreamCodec) -> (usize, usize) {
 }
 
 fn vsrun_save(video: &Path, rrd: &Path) -> String {
-    let o = Command::new(env!("CARGO_BIN_EXE_vsrun"))
-        .args(["--plan"])
-        .arg(common::fit_plan())
-        .arg("--video")
-        .arg(video)
-        .arg("--save")
-        .arg(rrd)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert!(o.status.success(), "{err}");
-    err
+    common::Bin::vsrun().plan(common::fit_plan()).arg("--video").arg(video).save(rrd).ok().stderr
 }
 
 #[test]

@@ -7,7 +7,7 @@
 
 use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
-use std::process::{Command, ExitStatus};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
 
 use nalgebra::{Matrix3, Vector3};
 use opencv::core::Mat;
@@ -55,19 +55,22 @@ pub fn fit_plan() -> &'static Path {
 }
 
 /// `vsrun --plan PLAN --jsonl JSONL --save RRD`, to which a test adds the source.
-pub fn vsrun(plan: &Path, jsonl: &Path, rrd: &Path) -> Command {
-    Bin::vsrun().plan(plan).jsonl(jsonl).save(rrd).command()
+pub fn vsrun(plan: &Path, jsonl: &Path, rrd: &Path) -> Bin {
+    Bin::vsrun().plan(plan).jsonl(jsonl).save(rrd)
 }
 
 /// One run of a vservo binary from a test: [`Bin::vsrun`], [`Bin::vsplan`] or [`Bin::vsbench`],
-/// the arguments added (`plan`, `jsonl`, `save` for the usual ones), then [`Bin::ok`] (it must
-/// succeed), [`Bin::exits`] (with that code), [`Bin::output`] (whatever it does) — each
-/// waits for it and gives its output as text, and a failure's message says the command line
-/// and its standard error — or [`Bin::command`] for a test that spawns it itself (pipes,
-/// signals).
+/// the arguments added (`plan`, `jsonl`, `save` for the usual ones; `env`, `current_dir`,
+/// `stdin`, `stdout` where the test needs them), then [`Bin::ok`] (it must succeed),
+/// [`Bin::exits`] (with that code), [`Bin::output`] (whatever it does) — each waits for it and
+/// gives its output as text, and a failure's message says the command line and its standard
+/// error — or [`Bin::spawn`] for a test that feeds, reads or signals it while it runs (its
+/// [`Ran`] from [`Ran::of`]).
 pub struct Bin {
     cmd: Command,
     line: String,
+    /// Whether the test set its standard output ([`Bin::spawn`] pipes it otherwise).
+    stdout_set: bool,
 }
 
 /// What a [`Bin`] run gave.
@@ -77,13 +80,33 @@ pub struct Ran {
     pub stderr: String,
 }
 
+/// The folder the test's vservo binaries are built in (for a script that runs them itself).
+pub fn bin_dir() -> PathBuf {
+    Path::new(VSRUN).parent().unwrap().to_path_buf()
+}
+
+/// vsrun's path, for a shell script that starts it beside other processes (in a network
+/// namespace, say); anything else runs it through [`Bin::vsrun`].
+pub const VSRUN: &str = env!("CARGO_BIN_EXE_vsrun");
+
+impl Ran {
+    /// A finished child's output as text ([`Bin::spawn`]'s `wait_with_output`).
+    pub fn of(o: Output) -> Self {
+        Ran {
+            status: o.status,
+            stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
+            stderr: String::from_utf8_lossy(&o.stderr).into_owned(),
+        }
+    }
+}
+
 impl Bin {
     fn new(path: &str, name: &str) -> Self {
-        Self { cmd: Command::new(path), line: name.to_string() }
+        Self { cmd: Command::new(path), line: name.to_string(), stdout_set: false }
     }
 
     pub fn vsrun() -> Self {
-        Self::new(env!("CARGO_BIN_EXE_vsrun"), "vsrun")
+        Self::new(VSRUN, "vsrun")
     }
 
     pub fn vsplan() -> Self {
@@ -127,14 +150,39 @@ impl Bin {
         self
     }
 
+    /// Runs it from `dir` (relative paths in its arguments are from there).
+    pub fn current_dir(mut self, dir: impl AsRef<Path>) -> Self {
+        self.cmd.current_dir(dir);
+        self
+    }
+
+    /// Its standard input (a file, or [`Stdio::piped`] to write to the spawned child's).
+    pub fn stdin(mut self, s: impl Into<Stdio>) -> Self {
+        self.cmd.stdin(s);
+        self
+    }
+
+    /// Its standard output (a file: then [`Ran::stdout`] is empty).
+    pub fn stdout(mut self, s: impl Into<Stdio>) -> Self {
+        self.cmd.stdout(s);
+        self.stdout_set = true;
+        self
+    }
+
+    /// Starts it with its standard error piped, its standard output too unless set (and its
+    /// input as set): for a test that writes to it, reads it as it runs or signals it, then
+    /// waits with `wait_with_output` (its [`Ran`] through [`Ran::of`]).
+    pub fn spawn(mut self) -> Child {
+        if !self.stdout_set {
+            self.cmd.stdout(Stdio::piped());
+        }
+        self.cmd.stderr(Stdio::piped());
+        self.cmd.spawn().unwrap_or_else(|e| panic!("{}: {e}", self.line))
+    }
+
     /// Runs it to its end, whatever it exits with.
     pub fn output(mut self) -> Ran {
-        let o = self.cmd.output().unwrap_or_else(|e| panic!("{}: {e}", self.line));
-        Ran {
-            status: o.status,
-            stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
-            stderr: String::from_utf8_lossy(&o.stderr).into_owned(),
-        }
+        Ran::of(self.cmd.output().unwrap_or_else(|e| panic!("{}: {e}", self.line)))
     }
 
     /// Runs it to its end; it must succeed.
@@ -151,11 +199,6 @@ impl Bin {
         let r = self.output();
         assert_eq!(r.status.code(), Some(code), "{line}: {}\n{}", r.status, r.stderr);
         r
-    }
-
-    /// The command itself, for a test that spawns it with its own pipes.
-    pub fn command(self) -> Command {
-        self.cmd
     }
 }
 
