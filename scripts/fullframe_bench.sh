@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The whole-frame search at 1080p at the peer's pace (issue 36, item 4: p50 <= 10 ms, max <= 33 ms):
+# The whole-frame search at 1080p at the peer's pace (the target: p50 <= 10 ms, max <= 33 ms):
 # scripts/bench.sh's 1920×1080 cluttered clip (rendered by it, or here if missing) decoded to
 # gray, played in lockstep over the pipe to vsrun, every frame searched in full (--no-track),
 # then tracking with the tag covered 10 frames every 90. Prints p50/p99/max per run.

@@ -43,7 +43,7 @@ fn the_noise_case_tracks_with_the_filter_on_the_residual() {
     let (iv, iw, il) = run(&plan, &j("image"), &[&ideal[..], &["--filter-on", "image"]].concat());
     let (nv, nw, _) = run(&plan, &j("none"), &ideal[..8]);
     // R̄ fitted in H's Frobenius norm rather than in pixels: the small tag's tilt noise
-    // returns (session 5's 1.44°).
+    // returns (1.44° when it was the default).
     let (_, fw, _) = run(&plan, &j("frobenius"), &[&ideal[..], &["--normal-fit", "frobenius"]].concat());
     assert!(rw < 0.8 && fw > 1.5 * rw, "pixels {rw}°, Frobenius {fw}°");
     println!("ideal features, 1 kHz, 1 px noise, gains (60): residual filter {rv:.3} px {rw:.3}°; image filter {iv:.3} px {iw:.3}°; no filter {nv:.3} px {nw:.3}°");

@@ -364,7 +364,7 @@ fn a_camera_info_of_another_camera_ends_the_run_and_a_topic_of_nothing_readable_
 }
 
 // ---------------------------------------------------------------------------------------------
-// Issue 35: MoveIt Servo's handshake and status, Humble's graph, the mount from TF, compressed
+// As labs run ROS 2: MoveIt Servo's handshake and status, Humble's graph, the mount from TF, compressed
 // images and messages that never end the run. The peers of the types no wheel here has
 // (moveit_msgs, tf2_msgs, rmw_dds_common's Humble layout) are written with the cyclonedds
 // binding from the messages' published definitions (scripts/ros2/fake_servo.py, tf_pub.py);
