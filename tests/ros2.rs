@@ -825,7 +825,9 @@ fn a_servo_that_comes_late_ignores_the_twists_until_vservo_switches_it_to_twist(
 
 #[test]
 fn moveit_servo_humble_on_rclpy_fast_dds_is_started_and_its_halt_held() {
-    let y4m = frames_y4m(90);
+    // 3 s at 50 Hz: the halt comes after the status reader is matched (rclpy_servo.py halts
+    // no sooner than 1.5 s after the start) and clears before the end.
+    let y4m = frames_y4m(150);
     let dir = lab_dir("servo-humble-rclpy");
     let out = dir.join("servo.json");
     let servo = side(
@@ -836,7 +838,7 @@ fn moveit_servo_humble_on_rclpy_fast_dds_is_started_and_its_halt_held() {
         "servo-humble-rclpy",
         "",
         &["--ros2-image", "/camera/image_raw", "--ros2-distro", "humble"],
-        &["--y4m", y4m.to_str().unwrap()],
+        &["--y4m", y4m.to_str().unwrap(), "--rate", "50"],
         // Fast DDS sends a fixed-size type (std_msgs/Int8) to a reader on the same host through
         // data sharing unless told not to, and RustDDS does not read shared memory: the
         // status never came without this profile (docs/ros2.md).

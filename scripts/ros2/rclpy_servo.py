@@ -4,7 +4,8 @@
 wheels, so this peer checks vservo's service calls in Fast DDS's mapping (the request's
 identity in the related-sample-identity parameter) where fake_servo.py checks Cyclone's.
 
-Ignores twists until started; publishes NO_WARNING, then --halt CODE from the --halt-from-th
+Ignores twists until started; publishes its status every 0.1 s (as Servo does every cycle):
+NO_WARNING, then --halt CODE from the --halt-from-th
 accepted twist for --halt-for twists, then NO_WARNING. Writes what happened as JSON (--out).
 Run it only inside a private network namespace.
 """
@@ -30,12 +31,14 @@ def main():
     a = ap.parse_args()
     rclpy.init()
     node = Node("servo_node")
-    events, state = [], {"started": False, "accepted": 0, "ignored": 0, "halt_end": None, "done": False}
+    events, state = [], {"started": False, "accepted": 0, "ignored": 0, "halt_end": None, "done": False,
+                      "code": 0, "started_at": None}
 
     def service(name):
         def answer(req, resp):
             if name == "start_servo":
                 state["started"] = True
+                state["started_at"] = time.monotonic()
             events.append({"t": time.time(), "what": name})
             resp.success, resp.message = True, name
             return resp
@@ -55,11 +58,17 @@ def main():
             return
         state["accepted"] += 1
         k = state["accepted"]
-        if k == a.halt_from:
+        # The halt no sooner than 1.5 s after the start (vservo's status reader, matched in the
+        # same discovery as the service, has had time to match: a volatile status sent before
+        # reaches nobody; rclpy's subscription count does not see vservo's reader).
+        settled = time.monotonic() - state["started_at"] > 1.5
+        if k >= a.halt_from and state["halt_end"] is None and settled:
+            state["code"] = a.halt
             publish(a.halt)
             state["halt_end"] = k + a.halt_for
         if state["halt_end"] is not None and not state["done"] and k >= state["halt_end"]:
             state["done"] = True
+            state["code"] = 0
             publish(0)
 
     node.create_subscription(TwistStamped, "~/delta_twist_cmds", on_twist,
@@ -67,9 +76,10 @@ def main():
     end = time.monotonic() + a.seconds
     next_status = 0.0
     while time.monotonic() < end:
-        if state["accepted"] < a.halt_from and time.monotonic() > next_status:
-            publish(0)
-            next_status = time.monotonic() + 0.5
+        # The current code, again and again, as Servo publishes its status every cycle.
+        if time.monotonic() > next_status:
+            publish(state["code"])
+            next_status = time.monotonic() + 0.1
         rclpy.spin_once(node, timeout_sec=0.02)
     with open(a.out, "w") as f:
         json.dump({"events": events, "accepted": state["accepted"], "ignored": state["ignored"]}, f)
