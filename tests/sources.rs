@@ -144,7 +144,8 @@ fn decoder_thread_queues_files_and_keeps_only_the_newest_live_frame() {
     use vservo::run::pipeline::{Decoder, Feed};
     let dir = tmpdir("decoder");
     for k in 0..40 {
-        image::write_gray(&dir.join(format!("f{k:02}.png")), &frame(k % 10, 64, 48)).unwrap();
+        // Frames of a camera's size: decoding them takes longer than the consumer's first take.
+        image::write_gray(&dir.join(format!("f{k:02}.png")), &frame(k % 10, 640, 480)).unwrap();
     }
     let mut d = Decoder::spawn(Box::new(ImageFolder::open(&dir, &Timing::Fps(30.0)).unwrap()), Feed::Queue);
     let recycle = d.recycler();
