@@ -20,21 +20,7 @@ use crate::run::record::FrameRecord;
 /// as from any other source (and closed whole if even their room runs out). A viewer, or a
 /// disk whose free space cannot be told, has room.
 pub fn room_for_video_asset(sink: &super::Sink, asset: &Path) -> Result<(), String> {
-    let super::Sink::Save(rrd) = sink else { return Ok(()) };
-    let (Some(free), Ok(size)) = (crate::io::disk::free_bytes(rrd), std::fs::metadata(asset).map(|m| m.len())) else {
-        return Ok(());
-    };
-    if free >= size.saturating_add(DISK_MARGIN) {
-        return Ok(());
-    }
-    Err(format!(
-        "the disk holding {} has {:.2} MB free, too little for the video {} ({:.2} MB) with {:.1} MB to spare: the recording holds the frames as JPEG images instead of the video",
-        rrd.display(),
-        free as f64 / 1e6,
-        asset.display(),
-        size as f64 / 1e6,
-        DISK_MARGIN as f64 / 1e6
-    ))
+    room_for_video(sink, asset, "the recording holds the frames as JPEG images instead of the video")
 }
 
 /// Whether a recording to `sink` has room for a video logged as a stream, a sample a frame
@@ -42,6 +28,12 @@ pub fn room_for_video_asset(sink: &super::Sink, asset: &Path) -> Result<(), Stri
 /// why, in one line: the recording is made all the same and closed whole, with its footer, when
 /// the disk's margin is reached ([`RunLogger::with_disk_watch`]), holding the frames up to there.
 pub fn room_for_video_stream(sink: &super::Sink, video: &Path) -> Result<(), String> {
+    room_for_video(sink, video, "the recording is closed, with its footer, when the room runs out")
+}
+
+/// The check both share: `video`'s size and [`DISK_MARGIN`] free on the recording's disk, else
+/// a line ending in `then` (what the recording does about it).
+fn room_for_video(sink: &super::Sink, video: &Path, then: &str) -> Result<(), String> {
     let super::Sink::Save(rrd) = sink else { return Ok(()) };
     let (Some(free), Ok(size)) = (crate::io::disk::free_bytes(rrd), std::fs::metadata(video).map(|m| m.len())) else {
         return Ok(());
@@ -50,7 +42,7 @@ pub fn room_for_video_stream(sink: &super::Sink, video: &Path) -> Result<(), Str
         return Ok(());
     }
     Err(format!(
-        "the disk holding {} has {:.2} MB free, too little for the video {} ({:.2} MB) with {:.1} MB to spare: the recording is closed, with its footer, when the room runs out",
+        "the disk holding {} has {:.2} MB free, too little for the video {} ({:.2} MB) with {:.1} MB to spare: {then}",
         rrd.display(),
         free as f64 / 1e6,
         video.display(),
